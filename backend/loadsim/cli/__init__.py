@@ -1,0 +1,1 @@
+"""The ``loadsim`` command line."""

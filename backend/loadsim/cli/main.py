@@ -1,0 +1,181 @@
+"""``loadsim``: the command line. Human tables by default, one JSON object with ``--json``.
+
+Every error is one line on stderr and exit status 2; no traceback reaches the user.
+``check`` exits 1 when the profile is not feasible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from loadsim.errors import ConfigError
+
+__all__ = ["main"]
+
+
+def _finite(value):
+    """JSON has no infinity: non-finite numbers become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _bench(args):
+    from loadsim.physics.bench import load_bench
+
+    return load_bench(args.bench, args.set)
+
+
+def _fmt(value: float | None, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "none"
+    return f"{value:.{digits}g}"
+
+
+def _roots(pairs: list[list[float]]) -> str:
+    parts = []
+    for re, im in pairs:
+        if im < 0:
+            continue
+        parts.append(f"{re:.0f}" if im == 0 else f"{re:.0f}±{im:.0f}j")
+    return ", ".join(parts)
+
+
+def _analyze(args) -> tuple[dict, str]:
+    from loadsim.physics.figures import bench_figures
+
+    fig = bench_figures(_bench(args))
+    ext, ret = fig["extension"], fig["retraction"]
+    rows = [
+        ("force integrator gain", "N/(V s)", ext["dc_gain_n_per_v_s"], ret["dc_gain_n_per_v_s"]),
+        ("disturbance ff gain F_d", "V/(mm/s)", ext["disturbance_ff_gain_v_per_mm_s"], ret["disturbance_ff_gain_v_per_mm_s"]),
+        ("reference ff gain F_u (before K*)", "V s/N", ext["reference_ff_gain_v_s_per_n"], ret["reference_ff_gain_v_s_per_n"]),
+    ]
+    cl_rows = [
+        ("-3 dB bandwidth", "Hz", "bandwidth_hz"),
+        ("phase margin", "deg", "phase_margin_deg"),
+        ("gain margin", "dB", "gain_margin_db"),
+        ("dual-ten bandwidth, 1 dB", "Hz", "dual_ten_magnitude_hz"),
+        ("dual-ten bandwidth, 10 deg", "Hz", "dual_ten_phase_hz"),
+        ("velocity error constant", "1/s", "velocity_error_constant_1_s"),
+    ]
+    rows += [(name, unit, ext["closed_loop"][key], ret["closed_loop"][key]) for name, unit, key in cl_rows]
+    rows.append(("no-load maximum speed", "mm/s", fig["max_speed_mm_s"]["extension"], fig["max_speed_mm_s"]["retraction"]))
+    lines = [fig["bench"], f"closed loop with K_p = {fig['kp_v_per_n']:g} V/N, linearised at x_v = 0, p_L = 0", ""]
+    lines.append(f"{'':36} {'unit':>9} {'extension':>12} {'retraction':>12}")
+    lines += [f"{name:36} {unit:>9} {_fmt(e):>12} {_fmt(r):>12}" for name, unit, e, r in rows]
+    lines.append(f"{'poles of G_FU':36} {'rad/s':>9}  ext: {_roots(ext['poles_rad_s'])}")
+    lines.append(f"{'':36} {'':>9}  ret: {_roots(ret['poles_rad_s'])}")
+    lines.append(f"{'zeros of G_FXd':36} {'rad/s':>9}  {_roots(ext['disturbance_zeros_rad_s'])}")
+    return fig, "\n".join(lines)
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ConfigError(f"--amplitudes-n {text!r}: expected numbers separated by commas") from None
+    if not values:
+        raise ConfigError("--amplitudes-n: give at least one amplitude")
+    return values
+
+
+def _limits(args) -> tuple[dict, str]:
+    from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, loading_limits
+
+    if not (math.isfinite(args.test_speed_mm_s) and args.test_speed_mm_s >= 0):
+        raise ConfigError("--test-speed-mm-s must be a non-negative number")
+    bench = _bench(args)
+    limits = loading_limits(bench, _float_list(args.amplitudes_n), args.test_speed_mm_s)
+    result = {
+        "bench": bench.name,
+        "test_speed_mm_s": args.test_speed_mm_s,
+        "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
+        "limits": limits,
+    }
+    lines = [
+        f"{bench.name}: highest sine frequency per force amplitude,",
+        f"test article at a constant ±{args.test_speed_mm_s:g} mm/s (worse direction), "
+        f"friction and inertia {'included' if FRICTION_AND_INERTIA_INCLUDED else 'neglected'}",
+        "",
+        f"{'amplitude N':>12} {'max frequency Hz':>17}",
+    ]
+    lines += [f"{row['amplitude_n']:>12g} {row['max_frequency_hz']:>17.2f}" for row in limits]
+    return result, "\n".join(lines)
+
+
+def _check(args) -> tuple[dict, str, int]:
+    from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile
+    from loadsim.profiles import load_profile
+
+    profile = load_profile(args.profile)
+    bench = _bench(args)
+    result = check_profile(bench, profile, args.margin_fraction).summary()
+    verdict = "feasible" if result["feasible"] else "NOT feasible: the valve saturates"
+    lines = [
+        f"{profile.name} on {bench.name}: {verdict}",
+        f"minimum margin {result['min_margin']:.3f} of the limit speed (asked: {args.margin_fraction:g}); "
+        f"friction and inertia {'included' if FRICTION_AND_INERTIA_INCLUDED else 'neglected'}; "
+        f"test article {bench.test_article.model}",
+    ]
+    if result["violations"]:
+        lines += ["", f"{'start s':>9} {'end s':>9} {'force N':>9} {'needs mm/s':>11} {'limit mm/s':>11}"]
+        lines += [
+            f"{v['start_s']:>9.3f} {v['end_s']:>9.3f} {v['worst_force_n']:>9.0f} "
+            f"{v['required_speed_mm_s']:>11.1f} {v['limit_speed_mm_s']:>11.1f}"
+            for v in result["violations"]
+        ]
+    return result, "\n".join(lines), 0 if result["feasible"] else 1
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line and exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"loadsim: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="loadsim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def command(name: str, handler: Callable, help_text: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--bench", type=Path, help="bench configuration YAML (default: the shipped METU 2014 bench)")
+        p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a bench value; repeatable")
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.set_defaults(handler=handler)
+        return p
+
+    command("analyze", _analyze, "linear analysis: transfer functions, feedforward gains, closed-loop figures")
+    limits = command("limits", _limits, "loading-limit table: highest sine frequency per force amplitude")
+    limits.add_argument("--amplitudes-n", required=True, help="force amplitudes in N, comma separated")
+    limits.add_argument("--test-speed-mm-s", type=float, default=0.0, help="constant test-article speed, mm/s")
+    check = command("check", _check, "feasibility of a force profile against the valve's saturation limits")
+    check.add_argument("profile", type=Path, help="profile YAML or JSON")
+    check.add_argument("--margin-fraction", type=float, default=0.0, help="headroom to keep, as a fraction of the limit speed")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        result, text, *status = args.handler(args)
+    except ConfigError as exc:
+        print(f"loadsim {args.command}: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(_finite(result), indent=2) if args.json else text)
+    return status[0] if status else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

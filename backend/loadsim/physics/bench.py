@@ -1,0 +1,262 @@
+"""Bench configuration: the validated YAML description of one load simulator, with units.
+
+Every figure the console computes follows from this object; nothing about a bench is a
+constant in code. Working units are the consistent set mm, N, MPa, s and tonne (N s^2/mm).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from loadsim.errors import ConfigError, describe_validation_error
+
+__all__ = [
+    "BenchConfig",
+    "Cylinder",
+    "Valve",
+    "Supply",
+    "Fluid",
+    "Spring",
+    "ControllerDefaults",
+    "TestArticle",
+    "Simulation",
+    "default_bench_path",
+    "load_bench",
+    "parse_overrides",
+]
+
+_STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+_Positive = Field(gt=0)
+
+
+class Cylinder(BaseModel):
+    """The differential load cylinder and what moves with its piston."""
+
+    model_config = _STRICT
+    piston_diameter_mm: float = _Positive
+    rod_diameter_mm: float = _Positive
+    stroke_mm: float = _Positive
+    dead_length_mm: float = Field(ge=0, description="dead volume of each chamber as a length of its area")
+    moving_mass_kg: float = _Positive
+    viscous_friction_n_s_per_mm: float = Field(ge=0)
+
+    @model_validator(mode="after")
+    def _rod_inside_piston(self) -> Cylinder:
+        if self.rod_diameter_mm >= self.piston_diameter_mm:
+            raise ValueError(
+                f"rod_diameter_mm ({self.rod_diameter_mm:g}) must be smaller than "
+                f"piston_diameter_mm ({self.piston_diameter_mm:g})"
+            )
+        return self
+
+
+class Valve(BaseModel):
+    """A zero-lapped 4-way proportional valve, rated per metering edge."""
+
+    model_config = _STRICT
+    rated_flow_l_min: float = _Positive
+    rated_drop_mpa: float = Field(gt=0, description="pressure drop per metering edge at rated flow")
+    max_command_v: float = _Positive
+    bandwidth_hz: float = Field(gt=0, description="-3 dB frequency of the first-order spool lag")
+    laminar_drop_mpa: float = Field(
+        0.05, gt=0, description="drop below which the orifice law turns smoothly linear (numerics)"
+    )
+
+
+class Supply(BaseModel):
+    """Constant-pressure supply and tank."""
+
+    model_config = _STRICT
+    pressure_mpa: float = _Positive
+    tank_pressure_mpa: float = Field(0.0, ge=0)
+
+    @model_validator(mode="after")
+    def _tank_below_supply(self) -> Supply:
+        if self.tank_pressure_mpa >= self.pressure_mpa:
+            raise ValueError("tank_pressure_mpa must be below pressure_mpa")
+        return self
+
+
+class Fluid(BaseModel):
+    """Hydraulic fluid."""
+
+    model_config = _STRICT
+    bulk_modulus_mpa: float = _Positive
+
+
+class Spring(BaseModel):
+    """The spring pack between load cylinder and test article; uncoupled means a free piston."""
+
+    model_config = _STRICT
+    stiffness_n_per_mm: float | None = Field(None, gt=0)
+    coupled: bool = True
+
+    @model_validator(mode="after")
+    def _stiffness_when_coupled(self) -> Spring:
+        if self.coupled and self.stiffness_n_per_mm is None:
+            raise ValueError("stiffness_n_per_mm is required when the spring is coupled")
+        return self
+
+
+class ControllerDefaults(BaseModel):
+    """The bench's controller defaults (gains left out are designed from the bench)."""
+
+    model_config = _STRICT
+    period_s: float = Field(0.001, gt=0, le=0.01, description="control period")
+    kp_v_per_n: float = Field(gt=0, description="proportional force feedback gain")
+
+
+class TestArticle(BaseModel):
+    """The actuator under test: rigid (follows its set-point) or a compliant position servo."""
+
+    __test__ = False  # not a pytest test class
+    model_config = _STRICT
+    model: Literal["rigid", "compliant"] = "rigid"
+    stiffness_n_per_mm: float = Field(170.0, gt=0, description="servo stiffness about its set-point")
+    damping_n_s_per_mm: float = Field(29.0, ge=0)
+    mass_kg: float = Field(20.0, gt=0)
+
+
+class Simulation(BaseModel):
+    """Numerics of the simulated plant."""
+
+    model_config = _STRICT
+    substeps_per_period: int = Field(
+        10, ge=1, le=1000, description="fixed RK4 sub-steps per control period"
+    )
+
+
+class BenchConfig(BaseModel):
+    """One load simulator bench, validated; derived quantities are properties in working units."""
+
+    model_config = _STRICT
+    name: str = Field(min_length=1, max_length=200)
+    cylinder: Cylinder
+    valve: Valve
+    supply: Supply
+    fluid: Fluid
+    spring: Spring
+    controller: ControllerDefaults
+    test_article: TestArticle = TestArticle()
+    simulation: Simulation = Simulation()
+
+    @property
+    def area_a_mm2(self) -> float:
+        """Piston-side area A_A."""
+        return math.pi / 4 * self.cylinder.piston_diameter_mm**2
+
+    @property
+    def area_b_mm2(self) -> float:
+        """Rod-side annulus area A_B."""
+        c = self.cylinder
+        return math.pi / 4 * (c.piston_diameter_mm**2 - c.rod_diameter_mm**2)
+
+    @property
+    def area_ratio(self) -> float:
+        """alpha = A_B / A_A."""
+        return self.area_b_mm2 / self.area_a_mm2
+
+    @property
+    def half_stroke_mm(self) -> float:
+        """The piston travels +-half_stroke_mm about mid-stroke (x_p = 0)."""
+        return self.cylinder.stroke_mm / 2
+
+    @property
+    def volume_a0_mm3(self) -> float:
+        """Piston-side chamber volume at mid-stroke, dead volume included."""
+        return self.area_a_mm2 * (self.cylinder.dead_length_mm + self.half_stroke_mm)
+
+    @property
+    def volume_b0_mm3(self) -> float:
+        """Rod-side chamber volume at mid-stroke, dead volume included."""
+        return self.area_b_mm2 * (self.cylinder.dead_length_mm + self.half_stroke_mm)
+
+    @property
+    def flow_gain_mm3_s_v_sqrt_mpa(self) -> float:
+        """K_v: rated flow per volt of spool per square root of the drop per edge."""
+        v = self.valve
+        return v.rated_flow_l_min * 1e6 / 60 / v.max_command_v / math.sqrt(v.rated_drop_mpa)
+
+    @property
+    def full_open_conductance_mm3_s_sqrt_mpa(self) -> float:
+        """g = K_v * max command: flow per square root of drop at full opening, per edge."""
+        return self.flow_gain_mm3_s_v_sqrt_mpa * self.valve.max_command_v
+
+    @property
+    def spool_time_constant_s(self) -> float:
+        """T_a of the first-order spool lag."""
+        return 1 / (2 * math.pi * self.valve.bandwidth_hz)
+
+    @property
+    def moving_mass_t(self) -> float:
+        """Piston mass in tonnes (N s^2/mm)."""
+        return self.cylinder.moving_mass_kg * 1e-3
+
+    @property
+    def spring_stiffness_n_per_mm(self) -> float:
+        """k_s acting between piston and test article; 0 for a free piston."""
+        return self.spring.stiffness_n_per_mm if self.spring.coupled else 0.0
+
+
+def default_bench_path() -> Path:
+    """The shipped thesis bench, ``profiles/benches/metu-2014.yaml``."""
+    from loadsim.profiles.library import profiles_dir
+
+    return profiles_dir() / "benches" / "metu-2014.yaml"
+
+
+def parse_overrides(assignments: list[str]) -> dict[str, Any]:
+    """Turn ``["section.key=value", ...]`` into a nested dict; values are parsed as YAML scalars."""
+    nested: dict[str, Any] = {}
+    for text in assignments:
+        key, sep, raw = text.partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(parts):
+            raise ConfigError(f"--set {text!r}: expected section.key=value")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {key}: {raw!r} is not a value") from None
+        target = nested
+        for part in parts[:-1]:
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise ConfigError(f"--set {key}: {part} is a value, not a section")
+        target[parts[-1]] = value
+    return nested
+
+
+def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def load_bench(path: str | Path | None = None, overrides: list[str] | None = None) -> BenchConfig:
+    """Read and validate a bench file (default: the shipped bench), applying ``--set`` overrides.
+
+    Raises ConfigError with one line naming the file, the key and the reason.
+    """
+    path = Path(path) if path is not None else default_bench_path()
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read bench file ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path.name}: not valid YAML ({exc.__class__.__name__})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path.name}: a bench file is a mapping of sections")
+    data = _merge(data, parse_overrides(overrides or []))
+    try:
+        return BenchConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{path.name}: {describe_validation_error(exc)}") from None

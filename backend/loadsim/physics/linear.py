@@ -1,0 +1,181 @@
+"""Linear models of the bench (thesis chapter 4) and the closed-loop figures they give.
+
+The valve's orifice equations are linearised about an operating point (by default the
+critical point x_v = 0, p_L = 0, where the flow gain is largest and the damping least),
+separately for extension and retraction, giving the transfer functions
+
+    G_FU(s)  = F(s)/U(s)   = K_q k_s A_p / ((T_a s + 1) D(s))
+    G_FXd(s) = F(s)/X_d(s) = -k_s (C m s^3 + (C b + K_c m) s^2 + (K_c b + A A_p) s) / D(s)
+    D(s)     = C m s^3 + (C b + K_c m) s^2 + (K_c b + A A_p + C k_s) s + K_c k_s
+
+with the leading minus of G_FXd that the thesis's own m-file dropped (see domain.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import control
+import numpy as np
+from scipy.optimize import brentq
+
+from loadsim.errors import ConfigError
+from loadsim.physics.bench import BenchConfig
+from loadsim.physics.plant import steady_pressures_mpa
+
+__all__ = ["Direction", "DIRECTIONS", "LinearModel", "linearise", "closed_loop_figures", "dual_ten_band_hz"]
+
+Direction = Literal["extension", "retraction"]
+DIRECTIONS: tuple[Direction, Direction] = ("extension", "retraction")
+
+#: Frequency grid used to locate the first crossings before refining them.
+_GRID_RAD_S = np.logspace(-1, 5, 6000)
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """The linearised bench in one direction of motion (working units)."""
+
+    direction: Direction
+    flow_gain_mm3_s_v: float  # K_q (equivalent, eq. 4.30)
+    pressure_flow_mm3_s_mpa: float  # K_c (equivalent, eq. 4.31)
+    capacitance_mm3_mpa: float  # C = V_A / beta
+    effective_area_mm2: float  # A = (1 + alpha^2 V_A/V_B) A_p
+    dc_gain_n_per_v_s: float  # force integrator gain, K_q k_s A_p / (s-coefficient of D)
+    disturbance_ff_gain_v_per_mm_s: float  # velocity term of -G_FXd/G_FU (eq. 4.43)
+    g_fu: control.TransferFunction  # N / V
+    g_fxd: control.TransferFunction  # N / mm
+
+    @property
+    def reference_ff_gain_v_s_per_n(self) -> float:
+        """F_u gain before the scale K*: the inverse of the force integrator gain (eq. 4.50)."""
+        return 1.0 / self.dc_gain_n_per_v_s
+
+    @property
+    def poles_rad_s(self) -> np.ndarray:
+        """Poles of G_FU, sorted by real part then imaginary part."""
+        return _sorted(control.poles(self.g_fu))
+
+    @property
+    def disturbance_zeros_rad_s(self) -> np.ndarray:
+        """Zeros of G_FXd after cancelling the common pole at the origin."""
+        return _sorted(control.zeros(control.minreal(self.g_fxd, verbose=False)))
+
+
+def _sorted(values: np.ndarray) -> np.ndarray:
+    values = np.asarray(values, dtype=complex)
+    return values[np.lexsort((values.imag, -values.real))]
+
+
+def linearise(
+    bench: BenchConfig,
+    direction: Direction,
+    spool_v: float = 0.0,
+    load_pressure_mpa: float = 0.0,
+) -> LinearModel:
+    """Linear model about (x_v, p_L); the default is the critical point (0, 0).
+
+    ``spool_v`` must have the sign of the direction (>= 0 extension, <= 0 retraction).
+    """
+    if not bench.spring.coupled:
+        raise ConfigError("spring.coupled is false: a free piston has no force loop to linearise")
+    extending = direction == "extension"
+    if (extending and spool_v < 0) or (not extending and spool_v > 0):
+        raise ValueError(f"spool_v={spool_v} does not belong to {direction}")
+    a = bench.area_ratio
+    ps, pt = bench.supply.pressure_mpa, bench.supply.tank_pressure_mpa
+    kv = bench.flow_gain_mm3_s_v_sqrt_mpa
+    p_a, p_b = steady_pressures_mpa(bench, load_pressure_mpa, extending)
+    # Drops across the two open metering edges (eqs. 4.18-4.21): supply->A, B->tank when
+    # extending; A->tank, supply->B when retracting.
+    drop_a = ps - p_a if extending else p_a - pt
+    drop_b = p_b - pt if extending else ps - p_b
+    if drop_a <= 0 or drop_b <= 0:
+        raise ConfigError(f"load pressure {load_pressure_mpa} MPa is beyond what the supply can hold")
+    kq_a, kq_b = kv * math.sqrt(drop_a), kv * math.sqrt(drop_b)
+    sign = 1.0 if extending else -1.0
+    kc_a = sign * kv * spool_v / (2 * math.sqrt(drop_a))
+    kc_b = -sign * kv * spool_v / (2 * math.sqrt(drop_b))
+
+    v_a, v_b = bench.volume_a0_mm3, bench.volume_b0_mm3
+    r = v_a / v_b
+    kq = kq_a + a * r * kq_b
+    kc = (kc_a - a**3 * r * kc_b) / (1 + a**3)
+    c = v_a / bench.fluid.bulk_modulus_mpa
+    ap = bench.area_a_mm2
+    area = (1 + a**2 * r) * ap
+    m = bench.moving_mass_t
+    b = bench.cylinder.viscous_friction_n_s_per_mm
+    ks = bench.spring_stiffness_n_per_mm
+
+    den = [c * m, c * b + kc * m, kc * b + area * ap + c * ks, kc * ks]
+    valve = control.tf([1.0], [bench.spool_time_constant_s, 1.0])
+    g_fu = control.tf([kq * ks * ap], den) * valve
+    g_fxd = control.tf([-ks * c * m, -ks * (c * b + kc * m), -ks * (kc * b + area * ap), 0.0], den)
+    return LinearModel(
+        direction=direction,
+        flow_gain_mm3_s_v=kq,
+        pressure_flow_mm3_s_mpa=kc,
+        capacitance_mm3_mpa=c,
+        effective_area_mm2=area,
+        dc_gain_n_per_v_s=kq * ks * ap / den[2],
+        disturbance_ff_gain_v_per_mm_s=(kc * b + area * ap) / (kq * ap),
+        g_fu=g_fu,
+        g_fxd=g_fxd,
+    )
+
+
+def _response(sys: control.TransferFunction, w_rad_s: np.ndarray) -> np.ndarray:
+    return np.asarray(sys(1j * np.asarray(w_rad_s))).reshape(-1)
+
+
+def _first_crossing_hz(metric, w_rad_s: np.ndarray) -> float:
+    """First frequency where ``metric(w)`` (negative inside the band) turns positive."""
+    values = metric(w_rad_s)
+    outside = np.flatnonzero(values > 0)
+    if outside.size == 0:
+        return math.inf
+    i = outside[0]
+    if i == 0:
+        return w_rad_s[0] / (2 * math.pi)
+    w = brentq(lambda x: float(metric(np.array([x]))[0]), w_rad_s[i - 1], w_rad_s[i], xtol=1e-9, rtol=1e-12)
+    return w / (2 * math.pi)
+
+
+def dual_ten_band_hz(t_ref: control.TransferFunction) -> tuple[float, float]:
+    """Dual-ten bandwidths of a reference-to-output transfer function.
+
+    Returns the first frequency where |gain| leaves +-1 dB and the first where |phase|
+    exceeds 10 degrees.
+    """
+
+    def magnitude(w):
+        return np.abs(20 * np.log10(np.abs(_response(t_ref, w)))) - 1.0
+
+    def phase(w):
+        return np.abs(np.degrees(np.angle(_response(t_ref, w)))) - 10.0
+
+    return _first_crossing_hz(magnitude, _GRID_RAD_S), _first_crossing_hz(phase, _GRID_RAD_S)
+
+
+def closed_loop_figures(model: LinearModel, kp_v_per_n: float) -> dict[str, float]:
+    """Thesis Table 4-2 for proportional feedback ``kp_v_per_n`` (reference feedforward off)."""
+    loop = kp_v_per_n * model.g_fu
+    closed = control.feedback(loop, 1)
+
+    def below_3db(w):
+        return -3.0 - 20 * np.log10(np.abs(_response(closed, w)))
+
+    gm, pm, _, _ = control.margin(loop)
+    dual_mag_hz, dual_phase_hz = dual_ten_band_hz(closed)
+    s = 1e-9j  # velocity error constant: lim s->0 of s L(s)
+    return {
+        "bandwidth_hz": _first_crossing_hz(below_3db, _GRID_RAD_S),
+        "phase_margin_deg": float(pm),
+        "gain_margin_db": float(20 * math.log10(gm)) if np.isfinite(gm) else math.inf,
+        "dual_ten_magnitude_hz": dual_mag_hz,
+        "dual_ten_phase_hz": dual_phase_hz,
+        "velocity_error_constant_1_s": float(abs(s * _response(loop, np.array([s.imag]))[0])),
+    }

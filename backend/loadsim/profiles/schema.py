@@ -1,0 +1,379 @@
+"""Pydantic models of a test profile: a force or valve-command reference plus test-article motion."""
+
+import math
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal
+
+import numpy as np
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+__all__ = [
+    "MAX_COMMAND_V",
+    "MAX_DURATION_S",
+    "MAX_FORCE_N",
+    "MAX_FREQ_HZ",
+    "MAX_MULTISINE_COMPONENTS",
+    "MAX_POSITION_MM",
+    "MAX_TABLE_POINTS",
+    "DURATION_TOLERANCE_S",
+    "ChirpSegment",
+    "HoldSegment",
+    "MultisineSegment",
+    "Profile",
+    "RampSegment",
+    "Segment",
+    "SineComponent",
+    "SineSegment",
+    "StepSegment",
+    "TableSegment",
+    "segment_end_values",
+]
+
+MAX_DURATION_S = 3600.0
+MAX_FREQ_HZ = 200.0
+MAX_FORCE_N = 50_000.0
+MAX_COMMAND_V = 10.0
+MAX_POSITION_MM = 500.0
+MAX_TABLE_POINTS = 100_000
+MAX_MULTISINE_COMPONENTS = 200
+DURATION_TOLERANCE_S = 1e-3
+
+_UNIT_HELP = "in the channel unit (N for a force reference, V for a valve command, mm for test-article motion)"
+
+
+def _error(kind: str, loc: tuple[str | int, ...], message: str, value: Any) -> InitErrorDetails:
+    return InitErrorDetails(
+        type=PydanticCustomError(kind, "{message}", {"message": message}), loc=loc, input=value
+    )
+
+
+def _raise(title: str, errors: list[InitErrorDetails]) -> None:
+    if errors:
+        raise ValidationError.from_exception_data(title, errors)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class _Segment(_Model):
+    duration_s: float = Field(gt=0, le=MAX_DURATION_S, description="Segment length in seconds.")
+
+    def end_value(self, start_level: float) -> float:
+        """Value at the end of the segment, given the previous segment's end value."""
+        raise NotImplementedError
+
+    def _peaks(self, start_level: float) -> list[tuple[tuple[str | int, ...], float, tuple[str, ...]]]:
+        """Bounds on |value| as (field location, bound, terms summed into the bound)."""
+        raise NotImplementedError
+
+
+class HoldSegment(_Segment):
+    """Hold a constant level."""
+
+    type: Literal["hold"] = "hold"
+    value: float | None = Field(None, description=f"Level {_UNIT_HELP}; None holds the previous end value.")
+
+    def end_value(self, start_level: float) -> float:
+        return start_level if self.value is None else self.value
+
+    def _peaks(self, start_level):
+        return [] if self.value is None else [(("value",), abs(self.value), ("|value|",))]
+
+
+class RampSegment(_Segment):
+    """Linear ramp to a level."""
+
+    type: Literal["ramp"] = "ramp"
+    to: float = Field(description=f"End level {_UNIT_HELP}.")
+    start: float | None = Field(None, description=f"Start level {_UNIT_HELP}; None starts from the previous end value.")
+
+    def end_value(self, start_level: float) -> float:
+        return self.to
+
+    def _peaks(self, start_level):
+        peaks = [(("to",), abs(self.to), ("|to|",))]
+        if self.start is not None:
+            peaks.append((("start",), abs(self.start), ("|start|",)))
+        return peaks
+
+
+class StepSegment(_Segment):
+    """Jump to a level and hold it."""
+
+    type: Literal["step"] = "step"
+    value: float = Field(description=f"Level {_UNIT_HELP}.")
+
+    def end_value(self, start_level: float) -> float:
+        return self.value
+
+    def _peaks(self, start_level):
+        return [(("value",), abs(self.value), ("|value|",))]
+
+
+class _OscillationSegment(_Segment):
+    offset: float | None = Field(None, description=f"Mean level {_UNIT_HELP}; None starts from the previous end value.")
+
+    def resolved_offset(self, start_level: float) -> float:
+        """The offset, or the previous segment's end value when it is None."""
+        return start_level if self.offset is None else self.offset
+
+    def _amplitude_bound(self) -> tuple[str, float, str]:
+        """(field, bound on the oscillating part, term) for the limit check."""
+        return "amplitude", abs(self.amplitude), "|amplitude|"
+
+    def _peaks(self, start_level):
+        offset = self.resolved_offset(start_level)
+        field, bound, term = self._amplitude_bound()
+        terms = ("|offset|", term) if offset else (term,)
+        return [((field,), abs(offset) + bound, terms)]
+
+
+class SineSegment(_OscillationSegment):
+    """Sine ``offset + amplitude * sin(2 pi freq_hz t + phase)``, t from the segment start."""
+
+    type: Literal["sine"] = "sine"
+    amplitude: float = Field(description=f"Amplitude {_UNIT_HELP}.")
+    freq_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Frequency in Hz.")
+    phase_deg: float = Field(0.0, description="Phase at the segment start in degrees.")
+
+    def end_value(self, start_level: float) -> float:
+        phase_rad = 2 * math.pi * self.freq_hz * self.duration_s + math.radians(self.phase_deg)
+        return self.resolved_offset(start_level) + self.amplitude * math.sin(phase_rad)
+
+
+class ChirpSegment(_OscillationSegment):
+    """Swept sine from ``start_hz`` to ``end_hz``, starting at phase 0."""
+
+    type: Literal["chirp"] = "chirp"
+    amplitude: float = Field(description=f"Amplitude {_UNIT_HELP}.")
+    start_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Frequency at the segment start in Hz.")
+    end_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Frequency at the segment end in Hz.")
+    sweep: Literal["linear", "logarithmic"] = Field(
+        "linear", description="Linear or logarithmic (exponential) frequency sweep."
+    )
+
+    def cycles(self, tau_s: float | np.ndarray) -> float | np.ndarray:
+        """Phase in cycles at time ``tau_s`` from the segment start (integral of the frequency)."""
+        if self.sweep == "linear":
+            return tau_s * (self.start_hz + (self.end_hz - self.start_hz) * tau_s / (2 * self.duration_s))
+        log_ratio = math.log(self.end_hz / self.start_hz)
+        if log_ratio == 0:
+            return self.start_hz * tau_s
+        return self.start_hz * self.duration_s / log_ratio * np.expm1(log_ratio * tau_s / self.duration_s)
+
+    def end_value(self, start_level: float) -> float:
+        cycles = float(self.cycles(self.duration_s))
+        return self.resolved_offset(start_level) + self.amplitude * math.sin(2 * math.pi * cycles)
+
+
+class SineComponent(_Model):
+    """One component of a multisine."""
+
+    amplitude: float = Field(description=f"Amplitude {_UNIT_HELP}.")
+    freq_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Frequency in Hz.")
+    phase_deg: float = Field(0.0, description="Phase at the segment start in degrees.")
+
+
+class MultisineSegment(_OscillationSegment):
+    """Sum of sines on an offset."""
+
+    type: Literal["multisine"] = "multisine"
+    components: list[SineComponent] = Field(min_length=1, max_length=MAX_MULTISINE_COMPONENTS)
+
+    def end_value(self, start_level: float) -> float:
+        return self.resolved_offset(start_level) + math.fsum(
+            c.amplitude * math.sin(2 * math.pi * c.freq_hz * self.duration_s + math.radians(c.phase_deg))
+            for c in self.components
+        )
+
+    def _amplitude_bound(self) -> tuple[str, float, str]:
+        return "components", math.fsum(abs(c.amplitude) for c in self.components), "sum of |amplitude|"
+
+
+class TableSegment(_Segment):
+    """Linear interpolation between (time_s, value) points; the last value is held after the last point."""
+
+    type: Literal["table"] = "table"
+    duration_s: float = Field(
+        gt=0, le=MAX_DURATION_S, description="Segment length in seconds; defaults to the last point's time."
+    )
+    points: list[tuple[float, float]] = Field(
+        min_length=2,
+        max_length=MAX_TABLE_POINTS,
+        description=f"(time_s from the segment start, value {_UNIT_HELP}); strictly increasing times from 0.",
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_duration(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("duration_s") is None:
+            points = data.get("points")
+            if isinstance(points, (list, tuple)) and points and isinstance(points[-1], (list, tuple)) and points[-1]:
+                return {**data, "duration_s": points[-1][0]}
+        return data
+
+    @field_validator("points")
+    @classmethod
+    def _check_times(cls, points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        if points[0][0] != 0:
+            raise ValueError(f"the first point must be at 0 s, not {points[0][0]:g} s")
+        for index in range(1, len(points)):
+            if points[index][0] <= points[index - 1][0]:
+                raise ValueError(
+                    f"times must be strictly increasing: point {index} at {points[index][0]:g} s"
+                    f" is not after {points[index - 1][0]:g} s"
+                )
+        return points
+
+    @model_validator(mode="after")
+    def _check_duration(self) -> "TableSegment":
+        last_time_s = self.points[-1][0]
+        if self.duration_s < last_time_s:
+            message = f"{self.duration_s:g} s is shorter than the last point's time {last_time_s:g} s"
+            _raise("TableSegment", [_error("table_too_long", ("duration_s",), message, self.duration_s)])
+        return self
+
+    def end_value(self, start_level: float) -> float:
+        return self.points[-1][1]
+
+    def _peaks(self, start_level):
+        index = max(range(len(self.points)), key=lambda i: abs(self.points[i][1]))
+        return [(("points", index), abs(self.points[index][1]), ("|value|",))]
+
+
+Segment = Annotated[
+    HoldSegment | RampSegment | StepSegment | SineSegment | ChirpSegment | MultisineSegment | TableSegment,
+    Field(discriminator="type"),
+]
+_SEGMENT_TYPES = frozenset(
+    model.model_fields["type"].default
+    for model in (HoldSegment, RampSegment, StepSegment, SineSegment, ChirpSegment, MultisineSegment, TableSegment)
+)
+
+
+def segment_end_values(segments: Sequence[_Segment]) -> list[float]:
+    """End value of each segment, chaining start levels from 0.
+
+    Parameters
+    ----------
+    segments : sequence of Segment
+        One channel's segments in order.
+
+    Returns
+    -------
+    list of float
+        ``result[i]`` is segment i's end value and segment i+1's default start level.
+    """
+    end_values, level = [], 0.0
+    for segment in segments:
+        level = segment.end_value(level)
+        end_values.append(level)
+    return end_values
+
+
+def _start_levels(segments: Sequence[_Segment]) -> list[float]:
+    return [0.0, *segment_end_values(segments)[:-1]]
+
+
+def _without_union_tag(error: Any) -> InitErrorDetails:
+    loc = error["loc"]
+    if len(loc) > 1 and loc[1] in _SEGMENT_TYPES:
+        loc = (loc[0], *loc[2:])
+    return _error(error["type"], loc, error["msg"], error["input"])
+
+
+class Profile(_Model):
+    """A programmed test: a reference and an optional set-point motion of the test article."""
+
+    name: str = Field(min_length=1, max_length=200)
+    description: str = ""
+    mode: Literal["force", "open_loop"] = Field(
+        "force", description="force: reference in N, closed loop; open_loop: reference is a valve command in V."
+    )
+    preload_n: float = Field(
+        0.0,
+        ge=-MAX_FORCE_N,
+        le=MAX_FORCE_N,
+        description="Constant force in N the profile starts from, holds under the dynamic part and ends at (force mode).",
+    )
+    fade_in_s: float = Field(0.0, ge=0, description="Raised-cosine fade-in of the segment signals in seconds.")
+    fade_out_s: float = Field(0.0, ge=0, description="Raised-cosine fade-out of the segment signals in seconds.")
+    reference: list[Segment] = Field(min_length=1, description="Force (N) or valve command (V) segments.")
+    test_article: list[Segment] = Field(
+        default_factory=list,
+        description="Set-point motion of the test article in mm; empty holds it still at 0.",
+    )
+
+    @property
+    def duration_s(self) -> float:
+        """Total duration in seconds (sum of the reference segment durations)."""
+        return math.fsum(segment.duration_s for segment in self.reference)
+
+    @property
+    def reference_unit(self) -> str:
+        """Unit of the reference channel: ``"N"`` or ``"V"``."""
+        return "N" if self.mode == "force" else "V"
+
+    @field_validator("reference", "test_article", mode="wrap")
+    @classmethod
+    def _name_fields_without_tag(cls, value: Any, handler: Any) -> Any:
+        """Report ``reference.0.freq_hz`` rather than pydantic's ``reference.0.sine.freq_hz``."""
+        try:
+            return handler(value)
+        except ValidationError as exc:
+            _raise(exc.title, [_without_union_tag(error) for error in exc.errors()])
+            raise
+
+    @model_validator(mode="after")
+    def _check_profile(self) -> "Profile":
+        duration_s = self.duration_s
+        errors = []
+        if self.mode == "open_loop" and self.preload_n != 0:
+            message = f"must be 0 in open_loop mode, not {self.preload_n:g} N"
+            errors.append(_error("preload_in_open_loop", ("preload_n",), message, self.preload_n))
+        if duration_s > MAX_DURATION_S:
+            message = f"total duration {duration_s:g} s exceeds the {MAX_DURATION_S:g} s limit"
+            errors.append(_error("duration_exceeded", ("reference",), message, duration_s))
+        if self.fade_in_s + self.fade_out_s > duration_s:
+            message = (
+                f"fade_in_s + fade_out_s = {self.fade_in_s + self.fade_out_s:g} s"
+                f" exceeds the profile duration {duration_s:g} s"
+            )
+            errors.append(_error("fade_too_long", ("fade_out_s",), message, self.fade_out_s))
+        if self.test_article:
+            motion_s = math.fsum(segment.duration_s for segment in self.test_article)
+            if abs(motion_s - duration_s) > DURATION_TOLERANCE_S:
+                message = f"duration {motion_s:g} s differs from the reference duration {duration_s:g} s"
+                errors.append(_error("duration_mismatch", ("test_article",), message, motion_s))
+        if self.mode == "force":
+            errors += _limit_errors("reference", self.reference, MAX_FORCE_N, "N", self.preload_n)
+        else:
+            errors += _limit_errors("reference", self.reference, MAX_COMMAND_V, "V", 0.0)
+        errors += _limit_errors("test_article", self.test_article, MAX_POSITION_MM, "mm", 0.0)
+        _raise("Profile", errors)
+        return self
+
+
+def _limit_errors(
+    channel: str, segments: Sequence[_Segment], limit: float, unit: str, preload: float
+) -> list[InitErrorDetails]:
+    errors = []
+    for index, (segment, start_level) in enumerate(zip(segments, _start_levels(segments))):
+        for loc, bound, terms in segment._peaks(start_level):
+            if preload:
+                bound, terms = bound + abs(preload), (*terms, "|preload_n|")
+            if bound > limit:
+                detail = f" ({' + '.join(terms)})" if len(terms) > 1 else ""
+                message = f"{bound:g} {unit}{detail} exceeds the {limit:g} {unit} limit"
+                errors.append(_error("limit_exceeded", (channel, index, *loc), message, bound))
+    return errors

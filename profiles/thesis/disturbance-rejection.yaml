@@ -1,0 +1,11 @@
+name: Disturbance rejection
+description: >-
+  Zero-force regulation while the test article sweeps 5 mm from 0.1 to 7 Hz
+  (M.Sc. thesis Akova 2014, chapter 5).
+mode: force
+fade_in_s: 1
+fade_out_s: 1
+reference:
+  - {type: hold, duration_s: 60, value: 0}
+test_article:
+  - {type: chirp, duration_s: 60, amplitude: 5, start_hz: 0.1, end_hz: 7, sweep: linear}

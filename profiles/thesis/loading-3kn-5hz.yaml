@@ -1,0 +1,9 @@
+name: Loading 3 kN at 5 Hz
+description: >-
+  3000 N sinusoidal loading at 5 Hz, run against a compliant test article (a
+  bench property, not part of the profile). M.Sc. thesis Akova 2014, chapter 5.
+mode: force
+fade_in_s: 1
+fade_out_s: 1
+reference:
+  - {type: sine, duration_s: 10, amplitude: 3000, freq_hz: 5}

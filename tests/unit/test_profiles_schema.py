@@ -1,0 +1,193 @@
+"""Tests of the profile schema: defaults, continuity of levels and refusals with field and reason."""
+
+import math
+
+import pytest
+from pydantic import ValidationError
+
+from loadsim.errors import describe_validation_error
+from loadsim.profiles import (
+    MAX_FORCE_N,
+    MAX_TABLE_POINTS,
+    ChirpSegment,
+    HoldSegment,
+    Profile,
+    RampSegment,
+    SineSegment,
+    TableSegment,
+    segment_end_values,
+)
+
+
+def _profile(**fields):
+    return {"name": "test", "reference": [{"type": "hold", "duration_s": 10.0}], **fields}
+
+
+def _refusal(data) -> str:
+    with pytest.raises(ValidationError) as caught:
+        Profile.model_validate(data)
+    return describe_validation_error(caught.value)
+
+
+def test_defaults_and_duration():
+    profile = Profile.model_validate(
+        _profile(reference=[{"type": "step", "duration_s": 2, "value": 100}, {"type": "hold", "duration_s": 3.5}])
+    )
+    assert profile.mode == "force"
+    assert profile.preload_n == 0 and profile.fade_in_s == 0 and profile.fade_out_s == 0
+    assert profile.test_article == []
+    assert profile.duration_s == pytest.approx(5.5)
+    assert profile.reference_unit == "N"
+
+
+def test_models_are_frozen():
+    profile = Profile.model_validate(_profile())
+    with pytest.raises(ValidationError):
+        profile.preload_n = 1000.0
+
+
+def test_table_duration_defaults_to_last_point():
+    segment = TableSegment(points=[(0, 0), (1.5, 10)])
+    assert segment.duration_s == 1.5
+    assert TableSegment(points=[(0, 0), (1.5, 10)], duration_s=4).duration_s == 4
+
+
+def test_dump_round_trip():
+    profile = Profile.model_validate(
+        _profile(
+            reference=[{"type": "multisine", "duration_s": 1, "components": [{"amplitude": 5, "freq_hz": 2}]}],
+            test_article=[{"type": "table", "points": [[0, 0], [1, 2]]}],
+        )
+    )
+    assert Profile.model_validate(profile.model_dump()) == profile
+    assert Profile.model_validate_json(profile.model_dump_json()) == profile
+
+
+def test_segment_end_values_chain_previous_levels():
+    segments = [
+        RampSegment(duration_s=1, to=100),
+        HoldSegment(duration_s=1),
+        SineSegment(duration_s=1, amplitude=10, freq_hz=1.25),
+        ChirpSegment(duration_s=2, amplitude=3, start_hz=1, end_hz=2, offset=-5),
+    ]
+    # sine: 100 + 10 sin(2 pi 1.25); chirp: phase 2 pi * T (f0 + f1) / 2 = 2 pi * 3 cycles -> sin = 0
+    assert segment_end_values(segments) == pytest.approx([100, 100, 110, -5], abs=1e-9)
+
+
+def test_logarithmic_chirp_end_value():
+    segment = ChirpSegment(duration_s=2, amplitude=1, start_hz=1, end_hz=4, sweep="logarithmic")
+    cycles = 2 * (4 - 1) / math.log(4)  # integral of f0 (f1/f0)^(t/T) over T
+    assert segment.end_value(0.0) == pytest.approx(math.sin(2 * math.pi * cycles))
+
+
+@pytest.mark.parametrize(
+    ("data", "expected"),
+    [
+        (
+            _profile(reference=[{"type": "sine", "duration_s": 1, "amplitude": math.nan, "freq_hz": 1}]),
+            "reference.0.amplitude: Input should be a finite number",
+        ),
+        (
+            _profile(reference=[{"type": "hold", "duration_s": -1}]),
+            "reference.0.duration_s: Input should be greater than 0",
+        ),
+        (
+            _profile(reference=[{"type": "sine", "duration_s": 1, "amplitude": 1, "freq_hz": 1e9}]),
+            "reference.0.freq_hz: Input should be less than or equal to 200",
+        ),
+        (
+            _profile(reference=[{"type": "chirp", "duration_s": 1, "amplitude": 1, "start_hz": 0, "end_hz": 5}]),
+            "reference.0.start_hz: Input should be greater than 0",
+        ),
+        (
+            _profile(reference=[{"type": "table", "points": [[t, 0] for t in range(MAX_TABLE_POINTS + 1)]}]),
+            f"reference.0.points: List should have at most {MAX_TABLE_POINTS} items",
+        ),
+        (
+            _profile(reference=[{"type": "hold", "duration_s": 1, "valu": 3}]),
+            "reference.0.valu: Extra inputs are not permitted",
+        ),
+        (_profile(preload=5), "preload: Extra inputs are not permitted"),
+        (
+            _profile(reference=[{"type": "hold", "duration_s": 1}, {"type": "sine", "duration_s": 1, "amplitude": 60000, "freq_hz": 1}]),
+            "reference.1.amplitude: 60000 N exceeds the 50000 N limit",
+        ),
+        (
+            _profile(preload_n=5000, reference=[{"type": "sine", "duration_s": 1, "amplitude": 46000, "freq_hz": 1}]),
+            "reference.0.amplitude: 51000 N (|amplitude| + |preload_n|) exceeds the 50000 N limit",
+        ),
+        (
+            _profile(reference=[{"type": "step", "duration_s": 1, "value": 40000}, {"type": "sine", "duration_s": 1, "amplitude": 20000, "freq_hz": 1}]),
+            "reference.1.amplitude: 60000 N (|offset| + |amplitude|) exceeds the 50000 N limit",
+        ),
+        (
+            _profile(reference=[{"type": "multisine", "duration_s": 1, "components": [{"amplitude": 30000, "freq_hz": 1}, {"amplitude": 30000, "freq_hz": 2}]}]),
+            "reference.0.components: 60000 N exceeds the 50000 N limit",
+        ),
+        (
+            _profile(reference=[{"type": "table", "points": [[0, 0], [1, 2], [2, -70000]]}]),
+            "reference.0.points.2: 70000 N exceeds the 50000 N limit",
+        ),
+        (
+            _profile(mode="open_loop", reference=[{"type": "sine", "duration_s": 1, "amplitude": 12, "freq_hz": 1}]),
+            "reference.0.amplitude: 12 V exceeds the 10 V limit",
+        ),
+        (
+            _profile(test_article=[{"type": "ramp", "duration_s": 10, "to": 600}]),
+            "test_article.0.to: 600 mm exceeds the 500 mm limit",
+        ),
+        (
+            _profile(test_article=[{"type": "hold", "duration_s": 9.5}]),
+            "test_article: duration 9.5 s differs from the reference duration 10 s",
+        ),
+        (_profile(mode="open_loop", preload_n=500), "preload_n: must be 0 in open_loop mode, not 500 N"),
+        (_profile(preload_n=MAX_FORCE_N * 2), "preload_n: Input should be less than or equal to 50000"),
+        (
+            _profile(reference=[{"type": "table", "points": [[0, 0], [2, 1], [2, 3]]}]),
+            "reference.0.points: times must be strictly increasing: point 2 at 2 s is not after 2 s",
+        ),
+        (
+            _profile(reference=[{"type": "table", "points": [[0.5, 0], [2, 1]]}]),
+            "reference.0.points: the first point must be at 0 s, not 0.5 s",
+        ),
+        (
+            _profile(reference=[{"type": "table", "points": [[0, 0], [2, 1]], "duration_s": 1}]),
+            "reference.0.duration_s: 1 s is shorter than the last point's time 2 s",
+        ),
+        (
+            _profile(reference=[{"type": "hold", "duration_s": 3000}, {"type": "hold", "duration_s": 3000}]),
+            "reference: total duration 6000 s exceeds the 3600 s limit",
+        ),
+        (
+            _profile(fade_in_s=6, fade_out_s=5),
+            "fade_out_s: fade_in_s + fade_out_s = 11 s exceeds the profile duration 10 s",
+        ),
+        (_profile(fade_in_s=-1), "fade_in_s: Input should be greater than or equal to 0"),
+        (_profile(reference=[]), "reference: List should have at least 1 item"),
+        (_profile(reference=[{"type": "sinus", "duration_s": 1}]), "reference.0: Input tag 'sinus'"),
+        (_profile(name=""), "name: String should have at least 1 character"),
+    ],
+)
+def test_refusals_name_the_field_and_reason(data, expected):
+    assert expected in _refusal(data)
+
+
+def test_test_article_within_one_millisecond_is_accepted():
+    profile = Profile.model_validate(_profile(test_article=[{"type": "hold", "duration_s": 10.0005}]))
+    assert len(profile.test_article) == 1
+
+
+def test_several_problems_are_reported_together():
+    message = _refusal(
+        _profile(
+            mode="open_loop",
+            preload_n=1,
+            reference=[{"type": "sine", "duration_s": 1, "amplitude": 11, "freq_hz": 1}],
+        )
+    )
+    assert "preload_n:" in message and "reference.0.amplitude: 11 V" in message
+
+
+def test_json_schema_is_available():
+    schema = Profile.model_json_schema()
+    assert set(schema["properties"]) >= {"name", "mode", "preload_n", "reference", "test_article"}
