@@ -23,6 +23,10 @@ def _profile(**fields):
     return {"name": "test", "reference": [{"type": "hold", "duration_s": 10.0}], **fields}
 
 
+def _sine(**fields):
+    return {"type": "sine", "duration_s": 1, "amplitude": 1, "freq_hz": 1, **fields}
+
+
 def _refusal(data) -> str:
     with pytest.raises(ValidationError) as caught:
         Profile.model_validate(data)
@@ -84,7 +88,7 @@ def test_logarithmic_chirp_end_value():
     ("data", "expected"),
     [
         (
-            _profile(reference=[{"type": "sine", "duration_s": 1, "amplitude": math.nan, "freq_hz": 1}]),
+            _profile(reference=[_sine(amplitude=math.nan)]),
             "reference.0.amplitude: Input should be a finite number",
         ),
         (
@@ -92,7 +96,7 @@ def test_logarithmic_chirp_end_value():
             "reference.0.duration_s: Input should be greater than 0",
         ),
         (
-            _profile(reference=[{"type": "sine", "duration_s": 1, "amplitude": 1, "freq_hz": 1e9}]),
+            _profile(reference=[_sine(freq_hz=1e9)]),
             "reference.0.freq_hz: Input should be less than or equal to 200",
         ),
         (
@@ -109,19 +113,27 @@ def test_logarithmic_chirp_end_value():
         ),
         (_profile(preload=5), "preload: Extra inputs are not permitted"),
         (
-            _profile(reference=[{"type": "hold", "duration_s": 1}, {"type": "sine", "duration_s": 1, "amplitude": 60000, "freq_hz": 1}]),
+            _profile(reference=[{"type": "hold", "duration_s": 1}, _sine(amplitude=60000)]),
             "reference.1.amplitude: 60000 N exceeds the 50000 N limit",
         ),
         (
-            _profile(preload_n=5000, reference=[{"type": "sine", "duration_s": 1, "amplitude": 46000, "freq_hz": 1}]),
+            _profile(preload_n=5000, reference=[_sine(amplitude=46000)]),
             "reference.0.amplitude: 51000 N (|amplitude| + |preload_n|) exceeds the 50000 N limit",
         ),
         (
-            _profile(reference=[{"type": "step", "duration_s": 1, "value": 40000}, {"type": "sine", "duration_s": 1, "amplitude": 20000, "freq_hz": 1}]),
+            _profile(reference=[{"type": "step", "duration_s": 1, "value": 40000}, _sine(amplitude=20000)]),
             "reference.1.amplitude: 60000 N (|offset| + |amplitude|) exceeds the 50000 N limit",
         ),
         (
-            _profile(reference=[{"type": "multisine", "duration_s": 1, "components": [{"amplitude": 30000, "freq_hz": 1}, {"amplitude": 30000, "freq_hz": 2}]}]),
+            _profile(
+                reference=[
+                    {
+                        "type": "multisine",
+                        "duration_s": 1,
+                        "components": [{"amplitude": 30000, "freq_hz": 1}, {"amplitude": 30000, "freq_hz": 2}],
+                    }
+                ]
+            ),
             "reference.0.components: 60000 N exceeds the 50000 N limit",
         ),
         (
@@ -129,7 +141,7 @@ def test_logarithmic_chirp_end_value():
             "reference.0.points.2: 70000 N exceeds the 50000 N limit",
         ),
         (
-            _profile(mode="open_loop", reference=[{"type": "sine", "duration_s": 1, "amplitude": 12, "freq_hz": 1}]),
+            _profile(mode="open_loop", reference=[_sine(amplitude=12)]),
             "reference.0.amplitude: 12 V exceeds the 10 V limit",
         ),
         (
@@ -182,7 +194,7 @@ def test_several_problems_are_reported_together():
         _profile(
             mode="open_loop",
             preload_n=1,
-            reference=[{"type": "sine", "duration_s": 1, "amplitude": 11, "freq_hz": 1}],
+            reference=[_sine(amplitude=11)],
         )
     )
     assert "preload_n:" in message and "reference.0.amplitude: 11 V" in message

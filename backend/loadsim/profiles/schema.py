@@ -5,18 +5,11 @@ from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
 import numpy as np
-
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    field_validator,
-    model_validator,
-)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 __all__ = [
+    "DURATION_TOLERANCE_S",
     "MAX_COMMAND_V",
     "MAX_DURATION_S",
     "MAX_FORCE_N",
@@ -24,7 +17,6 @@ __all__ = [
     "MAX_MULTISINE_COMPONENTS",
     "MAX_POSITION_MM",
     "MAX_TABLE_POINTS",
-    "DURATION_TOLERANCE_S",
     "ChirpSegment",
     "HoldSegment",
     "MultisineSegment",
@@ -261,7 +253,7 @@ _SEGMENT_TYPES = frozenset(
 )
 
 
-def segment_end_values(segments: Sequence[_Segment]) -> list[float]:
+def segment_end_values(segments: Sequence[Segment]) -> list[float]:
     """End value of each segment, chaining start levels from 0.
 
     Parameters
@@ -281,7 +273,7 @@ def segment_end_values(segments: Sequence[_Segment]) -> list[float]:
     return end_values
 
 
-def _start_levels(segments: Sequence[_Segment]) -> list[float]:
+def _start_levels(segments: Sequence[Segment]) -> list[float]:
     return [0.0, *segment_end_values(segments)[:-1]]
 
 
@@ -304,7 +296,7 @@ class Profile(_Model):
         0.0,
         ge=-MAX_FORCE_N,
         le=MAX_FORCE_N,
-        description="Constant force in N the profile starts from, holds under the dynamic part and ends at (force mode).",
+        description="Force in N the profile starts from, holds under the dynamic part and ends at (force mode only).",
     )
     fade_in_s: float = Field(0.0, ge=0, description="Raised-cosine fade-in of the segment signals in seconds.")
     fade_out_s: float = Field(0.0, ge=0, description="Raised-cosine fade-out of the segment signals in seconds.")
@@ -331,8 +323,8 @@ class Profile(_Model):
         try:
             return handler(value)
         except ValidationError as exc:
-            _raise(exc.title, [_without_union_tag(error) for error in exc.errors()])
-            raise
+            errors = [_without_union_tag(error) for error in exc.errors()]
+            raise ValidationError.from_exception_data(exc.title, errors) from None
 
     @model_validator(mode="after")
     def _check_profile(self) -> "Profile":
@@ -365,7 +357,7 @@ class Profile(_Model):
 
 
 def _limit_errors(
-    channel: str, segments: Sequence[_Segment], limit: float, unit: str, preload: float
+    channel: str, segments: Sequence[Segment], limit: float, unit: str, preload: float
 ) -> list[InitErrorDetails]:
     errors = []
     for index, (segment, start_level) in enumerate(zip(segments, _start_levels(segments))):

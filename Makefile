@@ -1,0 +1,26 @@
+# The two set-up commands of the README: `make run` and `make test`.
+# Both create the virtual environment .venv and install the project into it on first use.
+
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: run test perf clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(VENV)/bin/loadsim analyze
+
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest
+
+perf: $(STAMP)
+	for script in tests/perf/bench_*.py; do $(VENV)/bin/python $$script || exit 1; done
+
+clean:
+	rm -rf $(VENV) .pytest_cache
