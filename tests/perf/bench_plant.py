@@ -67,12 +67,12 @@ def python_step_us(repeat: int, ticks: int = 20_000) -> float:
 
 
 def _open_loop_case(duration_s: float) -> tuple[object, np.ndarray, np.ndarray]:
-    """Free piston, 3 V 1 Hz sine; starts near the retraction end so 60 cycles of drift stay in stroke."""
+    """Free piston, 3 V 1 Hz sine; starts 3 mm off the retraction stop so 60 cycles stay in stroke."""
     bench = load_bench(FREE_PISTON)
     n = int(round(duration_s / bench.controller.period_s))
     t_s = np.arange(n) * bench.controller.period_s
     x0 = plant.initial_state(bench)
-    x0[plant.X_P] = -0.85 * bench.half_stroke_mm
+    x0[plant.X_P] = -0.97 * bench.half_stroke_mm  # 60 x 2.9 mm drift + a 22 mm swing: ends at ~+95 mm
     return bench, 3.0 * np.sin(2 * np.pi * 1.0 * t_s), x0
 
 

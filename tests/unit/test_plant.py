@@ -12,6 +12,7 @@ import control
 import numpy as np
 import pytest
 
+from loadsim.errors import ConfigError
 from loadsim.physics import linear, plant
 from loadsim.physics.bench import BenchConfig, load_bench
 
@@ -157,14 +158,17 @@ def sine_errors():
     """Relative max force error against 80 sub-steps, 2 V 20 Hz sine for 0.5 s on the shipped bench."""
     bench = _bench(SHIPPED)
     t_s = np.arange(500) * bench.controller.period_s
-    return _force_errors(bench, 2.0 * np.sin(2 * np.pi * 20 * t_s), [1, 2, 5, 10, 20, 40], reference=80)
+    return _force_errors(bench, 2.0 * np.sin(2 * np.pi * 20 * t_s), [10, 20, 40, 80], reference=160)
 
 
 def test_sub_steps_converge(sine_errors):
-    """More RK4 sub-steps per period give a smaller force error, >= 8x from 5 to 20 sub-steps."""
-    errors = [sine_errors[s] for s in (2, 5, 10, 20, 40)]
+    """More RK4 sub-steps per period give a smaller force error, >= 16x from 10 to 80 sub-steps.
+
+    (The spool crossing null, a kink in the flow law, lowers RK4's order; see the next test.)
+    """
+    errors = [sine_errors[s] for s in (10, 20, 40, 80)]
     assert all(a > b for a, b in zip(errors, errors[1:])), sine_errors
-    assert sine_errors[5] / sine_errors[20] >= 8, sine_errors
+    assert sine_errors[10] / sine_errors[80] >= 16, sine_errors
 
 
 def test_default_sub_steps_accurate(sine_errors):
@@ -173,9 +177,13 @@ def test_default_sub_steps_accurate(sine_errors):
     assert sine_errors[10] < 1e-3, sine_errors
 
 
-def test_one_sub_step_is_grossly_worse(sine_errors):
-    """One RK4 step per 1 ms (omega h ~ 2.7 on the 420 Hz mode) is orders of magnitude worse than 10."""
-    assert sine_errors[1] > 100 * sine_errors[10], sine_errors
+def test_too_few_sub_steps_are_refused():
+    """One RK4 step per 1 ms (omega h ~ 2.7 on the 420 Hz mode) is refused, naming the key and the fix."""
+    bench = _bench(SHIPPED)
+    with pytest.raises(ConfigError, match=r"simulation.substeps_per_period: 1 sub-steps .* use at least \d+"):
+        plant.simulate_open_loop(bench, np.zeros(10), substeps=1)
+    with pytest.raises(ConfigError, match="substeps_per_period"):
+        plant.plant_params(_bench(SHIPPED, ["simulation.substeps_per_period=3"]))
 
 
 def test_fourth_order_away_from_valve_null():
@@ -187,9 +195,9 @@ def test_fourth_order_away_from_valve_null():
     bench = _bench(SHIPPED)
     t_s = np.arange(500) * bench.controller.period_s
     command_v = 1.0 + 0.5 * np.sin(2 * np.pi * 20 * t_s)
-    errors = _force_errors(bench, command_v, [5, 10, 20], reference=80)
-    assert errors[5] / errors[10] > 12, errors
+    errors = _force_errors(bench, command_v, [10, 20, 40], reference=160)
     assert errors[10] / errors[20] > 12, errors
+    assert errors[20] / errors[40] > 12, errors
 
 
 # --- numerical linearisation cross-check ---------------------------------------------------
@@ -290,24 +298,16 @@ def test_free_piston_stops_at_end_of_stroke(command_v):
     assert np.all(states[:, [plant.P_A, plant.P_B]] >= 0.0)
 
 
-_SPURIOUS_STOP = pytest.mark.xfail(
-    strict=True,
-    reason="plant bug: with 10 sub-steps the piston on the extension stop is a spurious RK4 fixed point "
-    "(v_p = 1.59 mm/s while x_p is frozen, p_A above supply); see the test docstring",
-)
-
-
 @pytest.mark.parametrize(
     "command_v",
-    [pytest.param(10.0, id="extend", marks=_SPURIOUS_STOP), pytest.param(-10.0, id="retract")],
+    [pytest.param(10.0, id="extend"), pytest.param(-10.0, id="retract")],
 )
 def test_free_piston_at_rest_on_end_stop(command_v):
     """Held on its stop, the piston is at rest and its chamber pressures lie between tank and supply.
 
-    Fails for extension: near zero drop the laminar orifice band at full opening into the small
-    end-of-stroke rod chamber has a pressure eigenvalue of ~4e4 1/s, beyond RK4's stability
-    limit at 100 us sub-steps (lambda h ~ 4.2 > 2.79), and the map settles on a state that is
-    not an equilibrium of the ODE.
+    A regression check: with a laminar band too narrow for the sub-step, the fully open
+    orifice into the small end-of-stroke chamber is a pole beyond RK4's stability region and
+    the integrator settles on a state that is not an equilibrium (v_p = 1.6 mm/s, x_p frozen).
     """
     bench, states = _end_stop_run(command_v)
     final = states[-1]

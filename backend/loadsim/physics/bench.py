@@ -63,8 +63,11 @@ class Valve(BaseModel):
     rated_drop_mpa: float = Field(gt=0, description="pressure drop per metering edge at rated flow")
     max_command_v: float = _Positive
     bandwidth_hz: float = Field(gt=0, description="-3 dB frequency of the first-order spool lag")
-    laminar_drop_mpa: float = Field(
-        0.05, gt=0, description="drop below which the orifice law turns smoothly linear (numerics)"
+    laminar_drop_mpa: float | None = Field(
+        None,
+        gt=0,
+        description="drop below which the orifice law turns smoothly linear, a regularisation of the "
+        "root law near zero drop; default: the narrowest band the plant's sub-step integrates stably",
     )
 
 

@@ -17,11 +17,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
 
 __all__ = [
     "PlantParams",
     "plant_params",
+    "laminar_drop_mpa",
     "STATE_SIZE",
     "X_V",
     "P_A",
@@ -46,6 +48,12 @@ END_STOP_STIFFNESS_N_PER_MM = 1e5
 END_STOP_DAMPING_RATIO = 0.7
 #: Chamber volumes never shrink below this fraction of their mid-stroke value (numerics).
 MIN_VOLUME_FRACTION = 0.01
+#: Largest |lambda h| allowed for the stiffest chamber (RK4 is stable up to 2.78 on the real axis).
+STIFF_CHAMBER_LAMBDA_H = 2.0
+#: The laminar band is never narrower than this.
+MIN_LAMINAR_DROP_MPA = 0.05
+#: Largest omega h allowed for the fastest oscillation (hydraulic mode, end-stop contact).
+MAX_MODE_OMEGA_H = 1.0
 
 
 class PlantParams(NamedTuple):
@@ -74,8 +82,60 @@ class PlantParams(NamedTuple):
     article_mass_t: float
 
 
-def plant_params(bench: BenchConfig) -> PlantParams:
-    """The plant parameters of a bench."""
+def _smallest_chamber_mm3(bench: BenchConfig) -> float:
+    return max(
+        min(bench.area_a_mm2, bench.area_b_mm2) * bench.cylinder.dead_length_mm,
+        MIN_VOLUME_FRACTION * min(bench.volume_a0_mm3, bench.volume_b0_mm3),
+    )
+
+
+def laminar_drop_mpa(bench: BenchConfig) -> float:
+    """The orifice's laminar band: as configured, or the narrowest the bench's sub-step allows.
+
+    Inside the band a fully open orifice acts as the conductance g/sqrt(dp_l); feeding the
+    smallest chamber (its dead volume, at the end of the stroke) it is a real pole at
+    -beta g / (V sqrt(dp_l)) that RK4 must keep inside its stability region.
+    """
+    if bench.valve.laminar_drop_mpa is not None:
+        return bench.valve.laminar_drop_mpa
+    h = bench.controller.period_s / bench.simulation.substeps_per_period
+    rate = bench.fluid.bulk_modulus_mpa * bench.full_open_conductance_mm3_s_sqrt_mpa / _smallest_chamber_mm3(bench)
+    return max(MIN_LAMINAR_DROP_MPA, (rate * h / STIFF_CHAMBER_LAMBDA_H) ** 2)
+
+
+def _check_substeps(bench: BenchConfig, substeps: int) -> None:
+    """Refuse sub-steps too long for the bench's fastest dynamics: the fastest oscillation
+    (hydraulic mode or end-stop contact) needs omega h <= 1 and the stiffest chamber pole
+    must stay inside RK4's stability region."""
+    ap = bench.area_a_mm2
+    a = bench.area_ratio
+    c = bench.volume_a0_mm3 / bench.fluid.bulk_modulus_mpa
+    area = (1 + a**2 * bench.volume_a0_mm3 / bench.volume_b0_mm3) * ap
+    mode_rad_s = math.sqrt((area * ap + c * bench.spring_stiffness_n_per_mm) / (c * bench.moving_mass_t))
+    stop_rad_s = math.sqrt(END_STOP_STIFFNESS_N_PER_MM / bench.moving_mass_t)
+    chamber_1_s = (
+        bench.fluid.bulk_modulus_mpa
+        * bench.full_open_conductance_mm3_s_sqrt_mpa
+        / (_smallest_chamber_mm3(bench) * math.sqrt(laminar_drop_mpa(bench)))
+    )
+    needed = max(
+        max(mode_rad_s, stop_rad_s) * bench.controller.period_s / MAX_MODE_OMEGA_H,
+        chamber_1_s * bench.controller.period_s / STIFF_CHAMBER_LAMBDA_H,
+    )
+    if substeps < needed * (1 - 1e-9):
+        raise ConfigError(
+            f"simulation.substeps_per_period: {substeps} sub-steps per period cannot resolve this bench's "
+            f"fastest dynamics (hydraulic mode {mode_rad_s / (2 * math.pi):.0f} Hz, stiffest chamber "
+            f"{chamber_1_s:.0f} 1/s); use at least {math.ceil(needed * (1 - 1e-9))}"
+        )
+
+
+def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams:
+    """The plant parameters of a bench, for ``substeps`` RK4 sub-steps per control period.
+
+    Raises ConfigError when the sub-steps cannot resolve the bench's fastest mode.
+    """
+    _check_substeps(bench, substeps or bench.simulation.substeps_per_period)
     mass_t = bench.moving_mass_t
     article = bench.test_article
     return PlantParams(
@@ -88,7 +148,7 @@ def plant_params(bench: BenchConfig) -> PlantParams:
         max_command_v=bench.valve.max_command_v,
         supply_mpa=bench.supply.pressure_mpa,
         tank_mpa=bench.supply.tank_pressure_mpa,
-        laminar_drop_mpa=bench.valve.laminar_drop_mpa,
+        laminar_drop_mpa=laminar_drop_mpa(bench),
         bulk_modulus_mpa=bench.fluid.bulk_modulus_mpa,
         mass_t=mass_t,
         friction_n_s_per_mm=bench.cylinder.viscous_friction_n_s_per_mm,
@@ -106,7 +166,7 @@ def plant_params(bench: BenchConfig) -> PlantParams:
 @njit(cache=True, inline="always")
 def _root(drop_mpa, laminar_mpa):
     """Signed square root of a pressure drop, smoothly linear within the laminar band."""
-    return drop_mpa / (drop_mpa * drop_mpa + laminar_mpa * laminar_mpa) ** 0.25
+    return drop_mpa / math.sqrt(math.sqrt(drop_mpa * drop_mpa + laminar_mpa * laminar_mpa))
 
 
 @njit(cache=True)
@@ -279,4 +339,5 @@ def simulate_open_loop(
     if x0 is None:
         x0 = initial_state(bench, 0.0, float(set_mm[0]))
     subs = bench.simulation.substeps_per_period if substeps is None else substeps
-    return _run(np.asarray(x0, dtype=np.float64), command_v, set_mm[:-1].copy(), speed, plant_params(bench), period_s, subs, new_workspace())
+    params = plant_params(bench, subs)
+    return _run(np.asarray(x0, dtype=np.float64), command_v, set_mm[:-1].copy(), speed, params, period_s, subs, new_workspace())
