@@ -23,4 +23,4 @@ perf: $(STAMP)
 	for script in tests/perf/bench_*.py; do $(VENV)/bin/python $$script || exit 1; done
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache "$${LOADSIM_CACHE_DIR:-$${XDG_CACHE_HOME:-$$HOME/.cache}/loadsim}"

@@ -23,6 +23,10 @@ __all__ = [
     "Fluid",
     "Spring",
     "ControllerDefaults",
+    "ReferenceFeedforward",
+    "DisturbanceFeedforward",
+    "Kalman",
+    "Sensors",
     "TestArticle",
     "Simulation",
     "default_bench_path",
@@ -106,12 +110,67 @@ class Spring(BaseModel):
         return self
 
 
+class ReferenceFeedforward(BaseModel):
+    """F_u = K* gain s / (T_LP s + 1) on the force reference (thesis eq. 4.50)."""
+
+    model_config = _STRICT
+    enabled: bool = True
+    scale_extension: float = Field(0.75, ge=0, le=2, description="K* while the spool is at or above null")
+    scale_retraction: float = Field(0.78, ge=0, le=2, description="K* while the spool is below null")
+    filter_time_s: float = Field(0.001, gt=0, le=1, description="T_LP of the realising low-pass")
+    gain_extension_v_s_per_n: float | None = Field(None, ge=0, description="default: designed from the bench")
+    gain_retraction_v_s_per_n: float | None = Field(None, ge=0, description="default: designed from the bench")
+
+
+class DisturbanceFeedforward(BaseModel):
+    """F_d = gain * estimated test-article speed (velocity term of thesis eq. 4.43)."""
+
+    model_config = _STRICT
+    enabled: bool = True
+    gain_extension_v_per_mm_s: float | None = Field(None, ge=0, description="default: designed from the bench")
+    gain_retraction_v_per_mm_s: float | None = Field(None, ge=0, description="default: designed from the bench")
+
+
+class Kalman(BaseModel):
+    """Kinematic Kalman filter of the test-article motion (thesis 4.54-4.72)."""
+
+    model_config = _STRICT
+    process_intensity_mm2_per_s5: float = Field(1e7, gt=0, description="q~ of the Wiener-process acceleration model")
+    measurement_variance_mm2: float | None = Field(None, gt=0, description="R; default: encoder resolution squared")
+    process_covariance: tuple[
+        tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]
+    ] | None = Field(
+        None,
+        description="Q given as a matrix over (mm, mm/s, mm/s^2) instead of from q~ (e.g. thesis eq. 4.72)",
+    )
+
+
 class ControllerDefaults(BaseModel):
     """The bench's controller defaults (gains left out are designed from the bench)."""
 
     model_config = _STRICT
     period_s: float = Field(0.001, gt=0, le=0.01, description="control period")
-    kp_v_per_n: float = Field(gt=0, description="proportional force feedback gain")
+    kp_v_per_n: float = Field(gt=0, le=1, description="proportional force feedback gain")
+    reference_ff: ReferenceFeedforward = ReferenceFeedforward()
+    disturbance_ff: DisturbanceFeedforward = DisturbanceFeedforward()
+    kalman: Kalman = Kalman()
+    blend_time_s: float = Field(
+        0.05, gt=0, le=10, description="time constant with which a changed gain or switched path takes effect"
+    )
+
+
+class Sensors(BaseModel):
+    """How the bench measures: what the simulated bench imitates, and the Kalman filter's R."""
+
+    model_config = _STRICT
+    force_noise_std_n: float = Field(33.0, ge=0, description="transducer noise, 1 sigma (about +-100 N peak)")
+    force_range_n: float = Field(20_000.0, gt=0)
+    adc_bits: int = Field(16, ge=8, le=24, description="resolution of the analog inputs over +-range")
+    test_encoder_resolution_mm: float = Field(0.005, gt=0)
+    load_encoder_resolution_mm: float = Field(0.001, gt=0)
+    pressure_noise_std_mpa: float = Field(0.02, ge=0)
+    pressure_range_mpa: float = Field(25.0, gt=0)
+    spool_noise_std_v: float = Field(0.005, ge=0)
 
 
 class TestArticle(BaseModel):
@@ -132,6 +191,7 @@ class Simulation(BaseModel):
     substeps_per_period: int = Field(
         10, ge=1, le=1000, description="fixed RK4 sub-steps per control period"
     )
+    seed: int = Field(1, ge=0, lt=2**32, description="seed of the simulated sensor noise")
 
 
 class BenchConfig(BaseModel):
@@ -146,6 +206,7 @@ class BenchConfig(BaseModel):
     spring: Spring
     controller: ControllerDefaults
     test_article: TestArticle = TestArticle()
+    sensors: Sensors = Sensors()
     simulation: Simulation = Simulation()
 
     @property

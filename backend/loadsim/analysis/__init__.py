@@ -1,0 +1,1 @@
+"""Analysis of records: channels and files, metrics, frequency responses, identification, prediction."""

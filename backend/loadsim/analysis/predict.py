@@ -1,0 +1,115 @@
+"""Offline prediction: the closed loop (simulated sensors, controller step, plant) run as
+fast as the machine allows, with the very functions the real-time worker calls per tick."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from loadsim.analysis.records import Record
+from loadsim.channels import SIGNALS, column
+from loadsim.controller import step as control
+from loadsim.controller.design import design_controller
+from loadsim.errors import ConfigError
+from loadsim.physics import plant, sensors
+from loadsim.physics.bench import BenchConfig
+from loadsim.profiles import Profile, sample_profile
+
+__all__ = ["predict", "run_loop", "replay", "RESIDUAL_CHANNELS"]
+
+_REF = column("force_ref_n")
+_FORCE = column("force_n")
+_COMMAND = column("command_v")
+_SPOOL = column("spool_v")
+_LOAD_POS = column("load_position_mm")
+_LOAD_VEL = column("load_velocity_mm_s")
+_TEST_POS = column("test_position_mm")
+_TEST_VEL = column("test_velocity_est_mm_s")
+_PA = column("pressure_a_mpa")
+_PB = column("pressure_b_mpa")
+_SETPOINT = column("test_setpoint_mm")
+
+#: Channels compared between a record and its replay through the model.
+RESIDUAL_CHANNELS = ("force_n", "command_v", "spool_v", "load_position_mm", "load_velocity_mm_s", "pressure_a_mpa", "pressure_b_mpa")
+
+
+@njit(cache=True)
+def record_row(row, reference, command_v, reading, cstate, setpoint_mm):
+    """Fill one record row from what a tick read, commanded and estimated."""
+    row[_REF] = reference
+    row[_FORCE] = reading[sensors.FORCE]
+    row[_COMMAND] = command_v
+    row[_SPOOL] = reading[sensors.SPOOL]
+    row[_LOAD_POS] = reading[sensors.LOAD_POSITION]
+    row[_LOAD_VEL] = reading[sensors.LOAD_VELOCITY]
+    row[_TEST_POS] = reading[sensors.TEST_POSITION]
+    row[_TEST_VEL] = cstate[control.TEST_SPEED_EST]
+    row[_PA] = reading[sensors.PRESSURE_A]
+    row[_PB] = reading[sensors.PRESSURE_B]
+    row[_SETPOINT] = setpoint_mm
+
+
+@njit(cache=True)
+def _loop(x, cstate, pp, cp, sp, reference, setpoint_mm, period_s, substeps, out):
+    work = np.empty((5, x.shape[0]))
+    reading = np.empty(sensors.READINGS)
+    n = reference.shape[0]
+    for k in range(n):
+        sensors.measure(x, sp, reading)
+        u = control.step(cstate, cp, reference[k], reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION])
+        record_row(out[k], reference[k], u, reading, cstate, setpoint_mm[k])
+        speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
+        plant.step(x, u, setpoint_mm[k], speed, pp, period_s, substeps, work)
+
+
+def run_loop(
+    bench: BenchConfig,
+    reference: np.ndarray,
+    setpoint_mm: np.ndarray,
+    open_loop: bool = False,
+    meta: dict | None = None,
+) -> Record:
+    """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
+    set-point, from the equilibrium that holds the first reference, sensor noise seeded."""
+    reference = np.ascontiguousarray(reference, dtype=np.float64)
+    setpoint_mm = np.ascontiguousarray(setpoint_mm, dtype=np.float64)
+    period_s = bench.controller.period_s
+    substeps = bench.simulation.substeps_per_period
+    pp = plant.plant_params(bench)
+    x = plant.initial_state(bench, 0.0 if open_loop else float(reference[0]), float(setpoint_mm[0]))
+    out = np.empty((reference.shape[0], len(SIGNALS)), dtype=np.float32)
+    sensors.seed(bench.simulation.seed)
+    _loop(x, control.new_state(), pp, design_controller(bench, open_loop), sensors.sensor_params(bench), reference, setpoint_mm, period_s, substeps, out)
+    return Record(period_s, out, meta=dict(meta or {}, bench=bench.name, seed=bench.simulation.seed))
+
+
+def predict(bench: BenchConfig, profile: Profile) -> Record:
+    """The record a profile is predicted to give on this bench."""
+    samples = sample_profile(profile, bench.controller.period_s)
+    return run_loop(
+        bench,
+        samples.reference,
+        samples.test_position_mm,
+        open_loop=profile.mode == "open_loop",
+        meta={"profile": profile.name},
+    )
+
+
+def replay(bench: BenchConfig, record: Record, open_loop: bool = False) -> tuple[Record, dict[str, dict[str, float]]]:
+    """Drive the model with a record's measured test-article motion and its reference
+    (closed loop, thesis 5.3) or its valve command (open loop, thesis 3.2); return the
+    simulated record and the residuals (recorded minus simulated) per channel."""
+    rigid = bench.model_copy(update={"test_article": bench.test_article.model_copy(update={"model": "rigid"})})
+    drive = record.channel("command_v" if open_loop else "force_ref_n")
+    motion = record.channel("test_position_mm")
+    if np.isnan(drive).any():
+        raise ConfigError(f"the record has no complete {'command_v' if open_loop else 'force_ref_n'} channel to replay")
+    motion = np.nan_to_num(motion, nan=0.0)
+    simulated = run_loop(rigid, drive, motion, open_loop=open_loop, meta={"replay_of": record.meta.get("profile", "")})
+    residuals = {}
+    for name in RESIDUAL_CHANNELS:
+        error = record.channel(name) - simulated.channel(name)
+        if np.isnan(error).all():
+            continue
+        residuals[name] = {"rms": float(np.sqrt(np.nanmean(error**2))), "max_abs": float(np.nanmax(np.abs(error)))}
+    return simulated, residuals

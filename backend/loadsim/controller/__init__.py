@@ -1,0 +1,1 @@
+"""The discrete force controller, its Kalman velocity estimate, and its design from the bench."""
