@@ -226,6 +226,7 @@ def test_as_dict_is_json_lists(chirp_run):
         (lambda x: (x, x, {"band_hz": (10.0, 5.0)}), "low below high"),
         (lambda x: (x, x, {"band_hz": (10.0, 10.1)}), "fewer than two frequencies"),
         (lambda x: (x, x, {"segment_s": 40.0}), "half the record"),
+        (lambda x: (x, x, {"segment_s": 0.005}), "at least 16 samples"),
     ],
 )
 def test_refusals(make, match):

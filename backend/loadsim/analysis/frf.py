@@ -13,6 +13,7 @@ from loadsim.errors import ConfigError
 __all__ = [
     "MIN_RECORD_S",
     "MIN_SEGMENT_S",
+    "MIN_SEGMENT_SAMPLES",
     "SEGMENT_FRACTION",
     "OVERLAP",
     "SIGNIFICANT_DB",
@@ -28,6 +29,8 @@ MIN_RECORD_S = 4.0
 #: Default Welch segment: this fraction of the record, but at least MIN_SEGMENT_S (and at most half the record).
 SEGMENT_FRACTION = 1 / 16
 MIN_SEGMENT_S = 4.0
+#: Fewest samples in a segment given explicitly.
+MIN_SEGMENT_SAMPLES = 16
 #: Hann segments overlap by 3/4: the squared windows then sum to a constant, so every instant of a
 #: sweep weighs the same in the averaged spectra.
 OVERLAP = 0.75
@@ -167,8 +170,8 @@ def estimate_frf(
     Raises
     ------
     ConfigError
-        Different lengths, NaNs, a constant input, fewer than 4 s of data, a segment longer
-        than half the record, a band outside (0, Nyquist) or one holding fewer than two bins.
+        Different lengths, NaNs, a constant input, fewer than 4 s of data, a segment shorter
+        than 16 samples or longer than half the record, a band outside (0, Nyquist) or one holding fewer than two bins.
     """
     x = _samples(input, "input")
     y = _samples(output, "output")
@@ -183,8 +186,11 @@ def estimate_frf(
         raise ConfigError("the input is constant: nothing excites the response")
     if segment_s is None:
         segment_s = min(max(SEGMENT_FRACTION * duration_s, MIN_SEGMENT_S), duration_s / 2)
-    elif not 0 < segment_s <= duration_s / 2:
-        raise ConfigError(f"segment_s={segment_s:g}: a segment is positive and at most half the record ({duration_s / 2:g} s)")
+    elif not MIN_SEGMENT_SAMPLES * period_s <= segment_s <= duration_s / 2:
+        raise ConfigError(
+            f"segment_s={segment_s:g}: a segment spans at least {MIN_SEGMENT_SAMPLES} samples and at most "
+            f"half the record ({duration_s / 2:g} s)"
+        )
     per_segment = int(round(segment_s / period_s))
     welch = dict(
         fs=1.0 / period_s,
@@ -200,7 +206,8 @@ def estimate_frf(
     _, pxy = signal.csd(x, y, **welch)
 
     if band_hz is None:
-        keep = (freq_hz > 0) & (pxx >= pxx.max() * 10 ** (-SIGNIFICANT_DB / 10))
+        above_dc = freq_hz > 0
+        keep = above_dc & (pxx >= pxx[above_dc].max() * 10 ** (-SIGNIFICANT_DB / 10))
     else:
         low_hz, high_hz = band_hz
         nyquist_hz = 0.5 / period_s

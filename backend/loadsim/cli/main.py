@@ -13,6 +13,8 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from loadsim.errors import ConfigError
 
 __all__ = ["main"]
@@ -137,6 +139,115 @@ def _check(args) -> tuple[dict, str, int]:
     return result, "\n".join(lines), 0 if result["feasible"] else 1
 
 
+def _frequencies(text: str | None, option: str) -> tuple[float, ...]:
+    if not text:
+        return ()
+    try:
+        values = tuple(float(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise ConfigError(f"{option} {text!r}: expected frequencies in Hz separated by commas") from None
+    if not all(math.isfinite(f) and f > 0 for f in values):
+        raise ConfigError(f"{option}: frequencies must be positive numbers")
+    return values
+
+
+def _metric_lines(metrics: dict) -> list[str]:
+    lines = []
+    for key, value in metrics.items():
+        if isinstance(value, dict):
+            value = ", ".join(f"{f} Hz: {_fmt(v)}" for f, v in value.items())
+        elif isinstance(value, float):
+            value = _fmt(value, 5)
+        lines.append(f"{key:28} {value}")
+    return lines
+
+
+def _simulate(args) -> tuple[dict, str]:
+    from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+    from loadsim.analysis.predict import predict, replay
+    from loadsim.analysis.records import read_record
+
+    overrides = list(args.set)
+    if args.no_reference_ff:
+        overrides.append("controller.reference_ff.enabled=false")
+    if args.no_disturbance_ff:
+        overrides.append("controller.disturbance_ff.enabled=false")
+    from loadsim.physics.bench import load_bench
+
+    bench = load_bench(args.bench, overrides)
+    at_hz = _frequencies(args.at_hz, "--at-hz")
+    if args.replay:
+        if args.profile is not None:
+            raise ConfigError("give a PROFILE or --replay RECORD, not both")
+        open_loop = args.replay_mode == "open"
+        record, residuals = replay(bench, read_record(args.replay), open_loop=open_loop)
+        metrics = run_metrics(record, bench.valve.max_command_v, open_loop=open_loop)
+        result = dict(metrics, residuals=residuals)
+        title = f"replay of {args.replay.name} ({args.replay_mode} loop) on {bench.name}"
+    else:
+        if args.profile is None:
+            raise ConfigError("give a PROFILE (or --replay RECORD)")
+        from loadsim.profiles import load_profile
+
+        profile = load_profile(args.profile)
+        record = predict(bench, profile)
+        band = excitation_band_hz(profile)
+        if at_hz and band is None:
+            raise ConfigError("--at-hz needs a chirp or multisine force reference; use `loadsim frf` on the record")
+        result = run_metrics(record, bench.valve.max_command_v, profile.mode == "open_loop", band, at_hz)
+        title = f"{profile.name} on {bench.name}"
+    if args.out:
+        record.write(args.out)
+    lines = [title, ""] + _metric_lines({k: v for k, v in result.items() if k != "residuals"})
+    for channel, res in result.get("residuals", {}).items():
+        lines.append(f"residual {channel:19} rms {_fmt(res['rms'])}, max {_fmt(res['max_abs'])}")
+    if args.out:
+        lines.append(f"record written to {args.out}")
+    return result, "\n".join(lines)
+
+
+def _frf(args) -> tuple[dict, str]:
+    from loadsim.analysis.frf import estimate_frf
+    from loadsim.analysis.records import read_record
+
+    record = read_record(args.record)
+    band = _frequencies(args.band_hz, "--band-hz") or None
+    if band is not None and len(band) != 2:
+        raise ConfigError("--band-hz: give LOW,HIGH")
+    response = estimate_frf(record.channel(args.input), record.channel(args.output), record.period_s, band_hz=band)
+    dual = response.dual_ten_hz()
+    at_hz = _frequencies(args.at_hz, "--at-hz")
+    result = {
+        "input": args.input,
+        "output": args.output,
+        "band_hz": [float(response.freq_hz[0]), float(response.freq_hz[-1])],
+        "dual_ten_magnitude_hz": dual.magnitude_hz,
+        "dual_ten_phase_hz": dual.phase_hz,
+        "dual_ten_bandwidth_hz": min(dual.magnitude_hz, dual.phase_hz),
+        "dual_ten_limited_by_band": dual.magnitude_limited_by_band and dual.phase_limited_by_band,
+    }
+    if at_hz:
+        gain_db, phase_deg = response.at(np.asarray(at_hz))
+        result["gain_db_at_hz"] = {f"{f:g}": float(g) for f, g in zip(at_hz, gain_db)}
+        result["phase_deg_at_hz"] = {f"{f:g}": float(p) for f, p in zip(at_hz, phase_deg)}
+    if args.spectrum:
+        result["response"] = response.as_dict()
+    lines = [f"{args.output} over {args.input} from {args.record.name}", ""] + _metric_lines(
+        {k: v for k, v in result.items() if k not in ("input", "output", "response")}
+    )
+    return result, "\n".join(lines)
+
+
+def _identify(args) -> tuple[dict, str]:
+    from loadsim.analysis.identify import identify_friction
+    from loadsim.analysis.records import read_record
+
+    bench = _bench(args)
+    result = identify_friction(read_record(args.record), bench)
+    lines = [f"viscous friction from {args.record.name} (thesis 3.2, least squares through the origin)", ""]
+    return result, "\n".join(lines + _metric_lines(result))
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage errors as one line and exit status 2."""
 
@@ -163,6 +274,28 @@ def _parser() -> argparse.ArgumentParser:
     check = command("check", _check, "feasibility of a force profile against the valve's saturation limits")
     check.add_argument("profile", type=Path, help="profile YAML or JSON")
     check.add_argument("--margin-fraction", type=float, default=0.0, help="headroom to keep, as a fraction of the limit speed")
+    simulate = command("simulate", _simulate, "offline prediction: the closed loop run as fast as possible")
+    simulate.add_argument("profile", type=Path, nargs="?", help="profile YAML or JSON")
+    simulate.add_argument("--no-reference-ff", action="store_true", help="switch the reference feedforward off")
+    simulate.add_argument("--no-disturbance-ff", action="store_true", help="switch the disturbance feedforward off")
+    simulate.add_argument("--out", type=Path, help="write the record (.csv or .npz)")
+    simulate.add_argument("--at-hz", help="frequencies for gain and phase of a swept reference, comma separated")
+    simulate.add_argument("--replay", type=Path, metavar="RECORD", help="drive the model with a record's test-article motion")
+    simulate.add_argument(
+        "--replay-mode",
+        choices=("closed", "open"),
+        default="closed",
+        help="closed: replay the record's force reference through the controller; open: its valve command",
+    )
+    frf = command("frf", _frf, "measured frequency response of one channel over another in a record")
+    frf.add_argument("record", type=Path, help="record (.csv or .npz)")
+    frf.add_argument("--input", required=True, help="input channel, e.g. force_ref_n")
+    frf.add_argument("--output", required=True, help="output channel, e.g. force_n")
+    frf.add_argument("--at-hz", help="frequencies for gain and phase, comma separated")
+    frf.add_argument("--band-hz", help="LOW,HIGH: the excited band (default: where the input has power)")
+    frf.add_argument("--spectrum", action="store_true", help="include the whole response in the JSON")
+    identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
+    identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
     return parser
 
 
