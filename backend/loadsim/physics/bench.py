@@ -27,6 +27,7 @@ __all__ = [
     "DisturbanceFeedforward",
     "Kalman",
     "Sensors",
+    "Interlocks",
     "TestArticle",
     "Simulation",
     "default_bench_path",
@@ -184,6 +185,40 @@ class TestArticle(BaseModel):
     mass_kg: float = Field(20.0, gt=0)
 
 
+InterlockAction = Literal["warn", "unload", "valve_off"]
+
+
+class Interlocks(BaseModel):
+    """Limits the worker checks every tick, each with the action a violation takes.
+
+    ``unload`` ramps the force to zero under control, then nulls and disables the valve;
+    ``valve_off`` nulls and disables the valve at once; ``warn`` only records the event.
+    A time of 0 s trips on the first violating tick.
+    """
+
+    model_config = _STRICT
+    force_limit_n: float = Field(17_000.0, gt=0, description="|measured force| above this trips")
+    force_action: InterlockAction = "unload"
+    soft_stroke_mm: float = Field(95.0, gt=0, description="|load piston position| above this trips")
+    stroke_action: InterlockAction = "unload"
+    pressure_margin_mpa: float = Field(1.0, ge=0, description="a chamber above supply plus this trips")
+    pressure_action: InterlockAction = "unload"
+    sensor_stuck_s: float = Field(0.25, ge=0, description="a noisy analog input unchanged this long is stuck; 0: off")
+    sensor_action: InterlockAction = "valve_off"
+    saturation_time_s: float = Field(1.0, gt=0, description="valve command at its limit this long")
+    saturation_action: InterlockAction = "warn"
+    tracking_error_n: float = Field(4000.0, gt=0, description="|force reference - force| above this ...")
+    tracking_time_s: float = Field(0.5, ge=0, description="... for this long trips")
+    tracking_action: InterlockAction = "unload"
+    heartbeat_timeout_s: float = Field(1.0, gt=0, description="no supervisor heartbeat this long")
+    heartbeat_action: InterlockAction = "unload"
+    late_ticks: int = Field(20, ge=1, description="consecutive ticks late by more than late_tick_s")
+    late_tick_s: float = Field(0.0005, gt=0)
+    late_action: InterlockAction = "unload"
+    inputs_action: InterlockAction = "valve_off"  # the emergency-stop chain opened
+    unload_rate_n_per_s: float = Field(20_000.0, gt=0, description="force ramp rate of a controlled unload")
+
+
 class Simulation(BaseModel):
     """Numerics of the simulated plant."""
 
@@ -207,6 +242,7 @@ class BenchConfig(BaseModel):
     controller: ControllerDefaults
     test_article: TestArticle = TestArticle()
     sensors: Sensors = Sensors()
+    interlocks: Interlocks = Interlocks()
     simulation: Simulation = Simulation()
 
     @property

@@ -1,0 +1,1 @@
+"""The I/O boundary: one small interface to a bench, simulated or real."""
