@@ -248,6 +248,71 @@ def _identify(args) -> tuple[dict, str]:
     return result, "\n".join(lines + _metric_lines(result))
 
 
+def _io(bench, spec: str):
+    if spec == "sim":
+        from loadsim.bench.simulated import SimulatedBench
+
+        return SimulatedBench(bench)
+    if spec.startswith("udp://"):
+        from loadsim.bench.udp import UdpBench
+
+        return UdpBench(bench, spec)
+    raise ConfigError(f"--io {spec!r}: expected sim or udp://HOST:PORT")
+
+
+def _run(args) -> tuple[dict, str, int]:
+    import tempfile
+
+    from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+    from loadsim.analysis.records import Record
+    from loadsim.profiles import load_profile
+    from loadsim.runtime.oneshot import run_once
+
+    overrides = list(args.set)
+    if args.no_reference_ff:
+        overrides.append("controller.reference_ff.enabled=false")
+    if args.no_disturbance_ff:
+        overrides.append("controller.disturbance_ff.enabled=false")
+    from loadsim.physics.bench import load_bench
+
+    bench = load_bench(args.bench, overrides)
+    profile = load_profile(args.profile)
+    io = _io(bench, args.io)
+    journal_dir = args.journal_dir or Path(tempfile.mkdtemp(prefix="loadsim-journal-"))
+    record, summary = run_once(bench, profile, io, journal_dir, realtime=not args.no_realtime)
+    if args.out:
+        record.write(args.out)
+    n = min(summary["profile_samples"], len(record))
+    profile_part = Record(record.period_s, record.samples[:n], record.first_tick, record.meta)
+    open_loop = profile.mode == "open_loop"
+    band = excitation_band_hz(profile)
+    at_hz = _frequencies(args.at_hz, "--at-hz")
+    metrics = run_metrics(profile_part, bench.valve.max_command_v, open_loop, band if n == summary["profile_samples"] else None, at_hz)
+    result = dict(
+        metrics,
+        recorded_s=summary["duration_s"],
+        end_state=summary["end_state"],
+        cause=summary["cause"],
+        timing=summary["timing"],
+        io=summary["io"],
+        realtime=summary.get("realtime"),
+        run_id=summary["run_id"],
+        journal=str(Path(journal_dir) / f"{summary['run_id']}.journal"),
+    )
+    timing = summary["timing"]
+    lines = [f"{profile.name} on {bench.name} ({args.io}): {summary['end_state']}", ""] + _metric_lines(metrics)
+    if summary["cause"]:
+        lines.append(f"{'cause':28} {summary['cause'].get('message', summary['cause'])}")
+    if timing.get("period_jitter_us"):
+        jitter, cost = timing["period_jitter_us"], timing["tick_cost_us"]
+        lines.append(
+            f"{'timing':28} jitter p50/p99/max {jitter['p50']:.0f}/{jitter['p99']:.0f}/{jitter['max']:.0f} us, "
+            f"late ticks {timing['late_ticks']}, tick cost p50/p99 {cost['p50']:.0f}/{cost['p99']:.0f} us"
+        )
+    lines.append(f"{'journal':28} {result['journal']}")
+    return result, "\n".join(lines), 0 if summary["end_state"] == "done" else 1
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage errors as one line and exit status 2."""
 
@@ -294,6 +359,15 @@ def _parser() -> argparse.ArgumentParser:
     frf.add_argument("--at-hz", help="frequencies for gain and phase, comma separated")
     frf.add_argument("--band-hz", help="LOW,HIGH: the excited band (default: where the input has power)")
     frf.add_argument("--spectrum", action="store_true", help="include the whole response in the JSON")
+    run = command("run", _run, "one test in real time through the worker, without the server")
+    run.add_argument("profile", type=Path, help="profile YAML or JSON")
+    run.add_argument("--io", default="sim", help="sim (the simulated bench) or udp://HOST:PORT (an I/O target)")
+    run.add_argument("--out", type=Path, help="write the record (.csv or .npz), unload included")
+    run.add_argument("--journal-dir", type=Path, help="where the run's journal goes (default: a new temporary folder)")
+    run.add_argument("--at-hz", help="frequencies for gain and phase of a swept reference, comma separated")
+    run.add_argument("--no-reference-ff", action="store_true", help="switch the reference feedforward off")
+    run.add_argument("--no-disturbance-ff", action="store_true", help="switch the disturbance feedforward off")
+    run.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO, mlockall and a pinned core")
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
     return parser

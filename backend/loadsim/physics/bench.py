@@ -28,11 +28,13 @@ __all__ = [
     "Kalman",
     "Sensors",
     "Interlocks",
+    "Calibration",
     "TestArticle",
     "Simulation",
     "default_bench_path",
     "load_bench",
     "parse_overrides",
+    "merge",
 ]
 
 _STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -219,6 +221,116 @@ class Interlocks(BaseModel):
     unload_rate_n_per_s: float = Field(20_000.0, gt=0, description="force ramp rate of a controlled unload")
 
 
+class Calibration(BaseModel):
+    """How the I/O target's raw channels convert to working units (and back, for an emulator).
+
+    Analog inputs are volts, encoders are counts. Gain/offset channels read
+    ``working = gain * (volts - offset_v)``. A pressure channel with a table (pairs of
+    [volts, MPa] from a dead-weight calibration, thesis Appendix B.1) is interpolated
+    linearly between its points and extrapolated along its end segments, so an
+    over-pressure beyond the table still reads high. Encoders read
+    ``mm = sign * mm_per_count * (counts - zero_counts)``: ``zero_counts`` is the count at
+    position 0, and ``sign`` -1 turns round an encoder that counts the other way.
+    """
+
+    model_config = _STRICT
+    force_n_per_v: float = Field(2000.0, description="force transducer chain gain (+-10 V over +-20 kN); != 0")
+    force_offset_v: float = Field(0.0, description="force input at zero force")
+    spool_v_per_v: float = Field(1.0, description="spool LVDT gain, volts of spool per volt of input; != 0")
+    spool_offset_v: float = Field(0.0, description="LVDT input at spool null")
+    pressure_mpa_per_v: float = Field(2.5, description="pressure transducer gain (0-10 V over 0-25 MPa); != 0")
+    pressure_a_offset_v: float = Field(0.0, description="piston-side input at zero pressure")
+    pressure_b_offset_v: float = Field(0.0, description="rod-side input at zero pressure")
+    pressure_a_table: tuple[tuple[float, float], ...] | None = Field(
+        None, description="piston-side [volts, MPa] pairs, both strictly increasing; replaces gain/offset"
+    )
+    pressure_b_table: tuple[tuple[float, float], ...] | None = Field(
+        None, description="rod-side [volts, MPa] pairs, both strictly increasing; replaces gain/offset"
+    )
+    load_encoder_mm_per_count: float = Field(0.001, gt=0)
+    load_encoder_zero_counts: int = Field(0, ge=-(2**31), lt=2**31, description="load encoder count at x_p = 0")
+    load_encoder_sign: Literal[1, -1] = 1
+    test_encoder_mm_per_count: float = Field(0.005, gt=0)
+    test_encoder_zero_counts: int = Field(0, ge=-(2**31), lt=2**31, description="test encoder count at x_d = 0")
+    test_encoder_sign: Literal[1, -1] = Field(1, description="-1 when the test article's encoder counts toward -x")
+
+    @model_validator(mode="after")
+    def _usable(self) -> Calibration:
+        for key in ("force_n_per_v", "spool_v_per_v", "pressure_mpa_per_v"):
+            if getattr(self, key) == 0:
+                raise ValueError(f"{key} must not be zero")
+        for key in ("pressure_a_table", "pressure_b_table"):
+            table = getattr(self, key)
+            if table is None:
+                continue
+            if len(table) < 2:
+                raise ValueError(f"{key} needs at least two [volts, MPa] pairs")
+            for row in range(1, len(table)):
+                (v0, p0), (v1, p1) = table[row - 1], table[row]
+                if v1 <= v0:
+                    raise ValueError(f"{key}: volts must be strictly increasing ({v1:g} V after {v0:g} V at row {row})")
+                if p1 <= p0:
+                    raise ValueError(f"{key}: MPa must be strictly increasing ({p1:g} after {p0:g} at row {row})")
+        return self
+
+    @staticmethod
+    def _interpolate(x: float, table: tuple[tuple[float, float], ...], column: int) -> float:
+        """Piecewise-linear through ``table`` from its ``column`` (0: volts, 1: MPa) to the other,
+        extrapolated along the end segments."""
+        other = 1 - column
+        last = len(table) - 1
+        i = 1
+        while i < last and x > table[i][column]:
+            i += 1
+        x0, y0 = table[i - 1][column], table[i - 1][other]
+        x1, y1 = table[i][column], table[i][other]
+        return y0 + (x - x0) * (y1 - y0) / (x1 - x0)
+
+    def force_n(self, volts: float) -> float:
+        return self.force_n_per_v * (volts - self.force_offset_v)
+
+    def force_volts(self, force_n: float) -> float:
+        return force_n / self.force_n_per_v + self.force_offset_v
+
+    def spool_v(self, volts: float) -> float:
+        return self.spool_v_per_v * (volts - self.spool_offset_v)
+
+    def spool_volts(self, spool_v: float) -> float:
+        return spool_v / self.spool_v_per_v + self.spool_offset_v
+
+    def pressure_a_mpa(self, volts: float) -> float:
+        if self.pressure_a_table is not None:
+            return self._interpolate(volts, self.pressure_a_table, 0)
+        return self.pressure_mpa_per_v * (volts - self.pressure_a_offset_v)
+
+    def pressure_a_volts(self, mpa: float) -> float:
+        if self.pressure_a_table is not None:
+            return self._interpolate(mpa, self.pressure_a_table, 1)
+        return mpa / self.pressure_mpa_per_v + self.pressure_a_offset_v
+
+    def pressure_b_mpa(self, volts: float) -> float:
+        if self.pressure_b_table is not None:
+            return self._interpolate(volts, self.pressure_b_table, 0)
+        return self.pressure_mpa_per_v * (volts - self.pressure_b_offset_v)
+
+    def pressure_b_volts(self, mpa: float) -> float:
+        if self.pressure_b_table is not None:
+            return self._interpolate(mpa, self.pressure_b_table, 1)
+        return mpa / self.pressure_mpa_per_v + self.pressure_b_offset_v
+
+    def load_position_mm(self, counts: int) -> float:
+        return self.load_encoder_sign * self.load_encoder_mm_per_count * (counts - self.load_encoder_zero_counts)
+
+    def load_counts(self, position_mm: float) -> int:
+        return round(self.load_encoder_sign * position_mm / self.load_encoder_mm_per_count) + self.load_encoder_zero_counts
+
+    def test_position_mm(self, counts: int) -> float:
+        return self.test_encoder_sign * self.test_encoder_mm_per_count * (counts - self.test_encoder_zero_counts)
+
+    def test_counts(self, position_mm: float) -> int:
+        return round(self.test_encoder_sign * position_mm / self.test_encoder_mm_per_count) + self.test_encoder_zero_counts
+
+
 class Simulation(BaseModel):
     """Numerics of the simulated plant."""
 
@@ -243,6 +355,7 @@ class BenchConfig(BaseModel):
     test_article: TestArticle = TestArticle()
     sensors: Sensors = Sensors()
     interlocks: Interlocks = Interlocks()
+    calibration: Calibration = Calibration()
     simulation: Simulation = Simulation()
 
     @property
@@ -331,11 +444,12 @@ def parse_overrides(assignments: list[str]) -> dict[str, Any]:
     return nested
 
 
-def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+def merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """Nested dictionaries merged, ``overrides`` winning."""
     merged = dict(base)
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = _merge(merged[key], value)
+            merged[key] = merge(merged[key], value)
         else:
             merged[key] = value
     return merged
@@ -355,7 +469,7 @@ def load_bench(path: str | Path | None = None, overrides: list[str] | None = Non
         raise ConfigError(f"{path.name}: not valid YAML ({exc.__class__.__name__})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path.name}: a bench file is a mapping of sections")
-    data = _merge(data, parse_overrides(overrides or []))
+    data = merge(data, parse_overrides(overrides or []))
     try:
         return BenchConfig.model_validate(data)
     except ValidationError as exc:

@@ -1,0 +1,174 @@
+"""The UDP frames between the console and a bench's real-time I/O target. Pure: bytes in, tuples out.
+
+One sensor frame per control period from the target to the console, one command frame per
+period from the console to the target, each a single UDP datagram. All fields are
+little-endian, packed without padding (Python ``struct`` ``"<"``); ``f32``/``f64`` are
+IEEE 754 binary32/binary64, ``u32``/``i32`` are unsigned / two's-complement 32-bit integers.
+
+Sensor frame, target -> console, 48 bytes (``struct`` format ``<4sIdffffiiII``):
+
+======  =====  =======================  ======  ===============================================
+offset  type   field                    unit    meaning
+======  =====  =======================  ======  ===============================================
+0       4 B    magic                    --      ``b"LSS1"`` (0x4C 0x53 0x53 0x31)
+4       u32    sequence                 --      +1 per sample tick, wraps at 2^32
+8       f64    target_time_s            s       sampling instant since the target started
+16      f32    force_v                  V       force transducer amplifier input
+20      f32    spool_v                  V       spool LVDT input
+24      f32    pressure_a_v             V       piston-side (A) pressure transducer input
+28      f32    pressure_b_v             V       rod-side (B) pressure transducer input
+32      i32    load_counts              count   load-piston encoder counter
+36      i32    test_counts              count   test-article encoder counter
+40      u32    digital_inputs           bits    see ``DI_*`` below
+44      u32    last_command_sequence    --      sequence of the newest command frame applied
+======  =====  =======================  ======  ===============================================
+
+Digital inputs: bit 0 ``DI_ESTOP_OK`` emergency-stop chain closed (1 = OK, 0 = open: the
+console must treat the bench as stopped); bit 1 ``DI_SUPPLY_ON`` hydraulic supply on; bit 2
+``DI_VALVE_ENABLED`` the valve output is live (enabled, supplied, not tripped); bit 3
+``DI_WATCHDOG_TRIPPED`` the target's command watchdog has nulled the valve; bit 4
+``DI_DRIVE_ENABLED`` the test-article drive is enabled; bits 5-31 reserved, sent as 0.
+
+Command frame, console -> target, 24 bytes (``struct`` format ``<4sIfffI``):
+
+======  =====  =======================  ======  ===============================================
+offset  type   field                    unit    meaning
+======  =====  =======================  ======  ===============================================
+0       4 B    magic                    --      ``b"LSC1"`` (0x4C 0x53 0x43 0x31)
+4       u32    sequence                 --      +1 per command sent, wraps at 2^32
+8       f32    valve_command_v          V       valve drive for the coming period (+ extends)
+12      f32    setpoint_mm              mm      test-article position set-point
+16      f32    setpoint_speed_mm_s      mm/s    test-article set-point speed
+20      u32    enables                  bits    see ``EN_*`` below
+======  =====  =======================  ======  ===============================================
+
+Enables: bit 0 ``EN_VALVE`` valve output enabled; bit 1 ``EN_SUPPLY`` hydraulic supply on;
+bit 2 ``EN_DRIVE`` test-article drive enabled; bits 3-31 reserved, sent as 0.
+
+A receiver discards a datagram of the wrong size or magic (:class:`FrameError` here).
+The timing contract, the target's watchdog and the calibration of the raw channels are in
+``docs/io-target-frames.md``.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+__all__ = [
+    "FrameError",
+    "BenchIOError",
+    "SENSOR_MAGIC",
+    "COMMAND_MAGIC",
+    "SENSOR_FRAME_SIZE",
+    "COMMAND_FRAME_SIZE",
+    "DI_ESTOP_OK",
+    "DI_SUPPLY_ON",
+    "DI_VALVE_ENABLED",
+    "DI_WATCHDOG_TRIPPED",
+    "DI_DRIVE_ENABLED",
+    "EN_VALVE",
+    "EN_SUPPLY",
+    "EN_DRIVE",
+    "SEQUENCE_MODULUS",
+    "SensorFrame",
+    "CommandFrame",
+    "pack_sensor_frame",
+    "unpack_sensor_frame",
+    "pack_command_frame",
+    "unpack_command_frame",
+    "sequence_delta",
+]
+
+SENSOR_MAGIC = b"LSS1"
+COMMAND_MAGIC = b"LSC1"
+
+_SENSOR = struct.Struct("<4sIdffffiiII")
+_COMMAND = struct.Struct("<4sIfffI")
+SENSOR_FRAME_SIZE = _SENSOR.size  # 48
+COMMAND_FRAME_SIZE = _COMMAND.size  # 24
+
+DI_ESTOP_OK = 1 << 0
+DI_SUPPLY_ON = 1 << 1
+DI_VALVE_ENABLED = 1 << 2
+DI_WATCHDOG_TRIPPED = 1 << 3
+DI_DRIVE_ENABLED = 1 << 4
+
+EN_VALVE = 1 << 0
+EN_SUPPLY = 1 << 1
+EN_DRIVE = 1 << 2
+
+SEQUENCE_MODULUS = 1 << 32
+
+
+class FrameError(ValueError):
+    """A datagram that is not a frame of the expected kind, or values that do not fit one."""
+
+
+class BenchIOError(RuntimeError):
+    """The I/O target does not answer or cannot be reached."""
+
+
+class SensorFrame(NamedTuple):
+    """One sample of the target's raw inputs (volts and counts)."""
+
+    sequence: int
+    target_time_s: float
+    force_v: float
+    spool_v: float
+    pressure_a_v: float
+    pressure_b_v: float
+    load_counts: int
+    test_counts: int
+    digital_inputs: int
+    last_command_sequence: int
+
+
+class CommandFrame(NamedTuple):
+    """The console's outputs for the coming period."""
+
+    sequence: int
+    valve_command_v: float
+    setpoint_mm: float
+    setpoint_speed_mm_s: float
+    enables: int
+
+
+def _check(kind: str, data: bytes, size: int, magic: bytes) -> None:
+    if len(data) != size:
+        raise FrameError(f"{kind} frame: {len(data)} bytes, expected {size}")
+    if data[:4] != magic:
+        raise FrameError(f"{kind} frame: magic {bytes(data[:4])!r}, expected {magic!r}")
+
+
+def pack_sensor_frame(frame: SensorFrame) -> bytes:
+    """The 48 bytes of a sensor frame."""
+    try:
+        return _SENSOR.pack(SENSOR_MAGIC, *frame)
+    except (struct.error, OverflowError, TypeError) as exc:
+        raise FrameError(f"sensor frame: cannot pack {frame!r} ({exc})") from None
+
+
+def unpack_sensor_frame(data: bytes) -> SensorFrame:
+    """A sensor frame from its 48 bytes; FrameError on a wrong size or magic."""
+    _check("sensor", data, SENSOR_FRAME_SIZE, SENSOR_MAGIC)
+    return SensorFrame._make(_SENSOR.unpack(data)[1:])
+
+
+def pack_command_frame(frame: CommandFrame) -> bytes:
+    """The 24 bytes of a command frame."""
+    try:
+        return _COMMAND.pack(COMMAND_MAGIC, *frame)
+    except (struct.error, OverflowError, TypeError) as exc:
+        raise FrameError(f"command frame: cannot pack {frame!r} ({exc})") from None
+
+
+def unpack_command_frame(data: bytes) -> CommandFrame:
+    """A command frame from its 24 bytes; FrameError on a wrong size or magic."""
+    _check("command", data, COMMAND_FRAME_SIZE, COMMAND_MAGIC)
+    return CommandFrame._make(_COMMAND.unpack(data)[1:])
+
+
+def sequence_delta(newer: int, older: int) -> int:
+    """``newer - older`` across the 2^32 wrap, in [-2^31, 2^31): 1 for the next frame."""
+    return ((newer - older + (1 << 31)) % SEQUENCE_MODULUS) - (1 << 31)

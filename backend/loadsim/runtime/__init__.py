@@ -1,0 +1,1 @@
+"""The real-time worker: paced loop, state machine, interlocks, trace ring, journal."""

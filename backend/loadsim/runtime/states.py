@@ -1,0 +1,51 @@
+"""The bench state machine: the one source of truth for bench and run states.
+
+Every allowed transition is a row of :data:`TRANSITIONS`; any other is refused with the
+reason. The API's run states derive from these.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+__all__ = ["BenchState", "RunEnd", "TRANSITIONS", "TransitionError", "transition"]
+
+BenchState = Literal["offline", "idle", "armed", "running", "unloading", "tripped"]
+#: How a run ends.
+RunEnd = Literal["done", "stopped", "aborted", "tripped", "failed"]
+
+_ACTIVE: tuple[BenchState, ...] = ("idle", "armed", "running", "unloading")
+
+#: (state, event) -> next state.
+TRANSITIONS: dict[tuple[str, str], BenchState] = {
+    ("offline", "connect"): "idle",
+    ("idle", "arm"): "armed",
+    ("armed", "start"): "running",
+    ("armed", "disarm"): "idle",
+    ("armed", "stop"): "unloading",
+    ("armed", "abort"): "unloading",
+    ("running", "finish"): "unloading",
+    ("running", "stop"): "unloading",
+    ("running", "abort"): "unloading",
+    ("unloading", "abort"): "unloading",
+    ("unloading", "unloaded"): "idle",
+    ("tripped", "reset"): "idle",
+    ("tripped", "trip"): "tripped",
+    **{(state, "trip"): "tripped" for state in _ACTIVE},
+    **{(state, "fail"): "tripped" for state in (*_ACTIVE, "tripped")},
+}
+
+
+class TransitionError(ValueError):
+    """A command the bench cannot take in its present state."""
+
+
+def transition(state: BenchState, event: str) -> BenchState:
+    """The state after ``event``, or TransitionError saying why not."""
+    try:
+        return TRANSITIONS[(state, event)]
+    except KeyError:
+        allowed = sorted(e for (s, e) in TRANSITIONS if s == state)
+        raise TransitionError(
+            f"cannot {event} while {state}" + (f" (allowed: {', '.join(allowed)})" if allowed else "")
+        ) from None
