@@ -81,7 +81,7 @@ def test_simulate_writes_csv_record(chirp):
         rows = list(csv.reader(handle))
     assert tuple(rows[0]) == CHANNELS
     assert len(rows) - 1 == data["samples"]
-    assert all(len(row) == len(CHANNELS) for row in rows[1:: 1000])
+    assert all(len(row) == len(CHANNELS) for row in rows[1::1000])
     assert float(rows[-1][0]) == pytest.approx((data["samples"] - 1) * 1e-3)
 
 

@@ -16,6 +16,7 @@ SHIPPED = BENCHES / "metu-2014.yaml"
 EXTENDING_V, RETRACTING_V = 0.5, -0.5  # measured spool positions
 REF_RATE_N_S = 50_000.0
 TEST_SPEED_MM_S = 20.0
+PERIOD_S = 1e-3  # the shipped bench's control period
 
 
 def _bench(*overrides: str):
@@ -25,10 +26,9 @@ def _bench(*overrides: str):
 def _run(state, params, ticks, first_tick=0, ref_rate_n_s=0.0, error_n=0.0, speed_mm_s=0.0, spool_v=EXTENDING_V):
     """Commands of ``ticks`` steps from global tick ``first_tick``: force reference ramping at
     ``ref_rate_n_s``, measured force ``error_n`` below it, test article at exactly ``speed_mm_s``."""
-    period_s = 1e-3
     commands = np.empty(ticks)
     for i in range(ticks):
-        t_s = (first_tick + i) * period_s
+        t_s = (first_tick + i) * PERIOD_S
         ref_n = ref_rate_n_s * t_s
         commands[i] = control.step(state, params, ref_n, ref_n - error_n, spool_v, speed_mm_s * t_s)
     return commands
@@ -52,6 +52,7 @@ def test_designed_gains_follow_the_linear_model(bench):
     assert p.disturbance_gain_retraction_v_per_mm_s == pytest.approx(0.051, rel=0.05)
     assert p.kp_v_per_n == bench.controller.kp_v_per_n == 0.0065
     assert p.max_command_v == bench.valve.max_command_v
+    assert bench.controller.period_s == PERIOD_S
 
 
 def test_configured_gains_override_the_designed_ones(bench):

@@ -28,6 +28,9 @@ class SimulatedBench(BenchIO):
         self._substeps = bench.simulation.substeps_per_period
         self.state = plant.initial_state(bench)
         self._safe = True
+        # Load the compiled kernels now rather than in the first tick.
+        sensors.measure(self.state, self._sensors, self._reading)
+        plant.step(self.state.copy(), 0.0, 0.0, 0.0, self._plant, self._period_s, self._substeps, self._work)
         sensors.seed(bench.simulation.seed)
 
     def configure(self, force_n: float, test_position_mm: float) -> None:

@@ -179,6 +179,8 @@ def _simulate(args) -> tuple[dict, str]:
     if args.replay:
         if args.profile is not None:
             raise ConfigError("give a PROFILE or --replay RECORD, not both")
+        if at_hz:
+            raise ConfigError("--at-hz needs a swept profile; use `loadsim frf` on a replayed record")
         open_loop = args.replay_mode == "open"
         record, residuals = replay(bench, read_record(args.replay), open_loop=open_loop)
         metrics = run_metrics(record, bench.valve.max_command_v, open_loop=open_loop)
@@ -190,10 +192,10 @@ def _simulate(args) -> tuple[dict, str]:
         from loadsim.profiles import load_profile
 
         profile = load_profile(args.profile)
-        record = predict(bench, profile)
         band = excitation_band_hz(profile)
         if at_hz and band is None:
             raise ConfigError("--at-hz needs a chirp or multisine force reference; use `loadsim frf` on the record")
+        record = predict(bench, profile)
         result = run_metrics(record, bench.valve.max_command_v, profile.mode == "open_loop", band, at_hz)
         title = f"{profile.name} on {bench.name}"
     if args.out:
@@ -313,6 +315,23 @@ def _run(args) -> tuple[dict, str, int]:
     return result, "\n".join(lines), 0 if summary["end_state"] == "done" else 1
 
 
+def _worker(args) -> tuple[dict, str]:
+    from loadsim.runtime.process import serve_worker
+
+    bench = _bench(args)
+    status = serve_worker(
+        bench,
+        _io(bench, args.io),
+        args.socket,
+        args.journal_dir,
+        ring_name=args.ring,
+        realtime=not args.no_realtime,
+        exit_when_orphaned=args.exit_when_orphaned,
+        announce=lambda line: print(line, flush=True),
+    )
+    return status, f"worker ended in state {status['state']}"
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage errors as one line and exit status 2."""
 
@@ -368,6 +387,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-reference-ff", action="store_true", help="switch the reference feedforward off")
     run.add_argument("--no-disturbance-ff", action="store_true", help="switch the disturbance feedforward off")
     run.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO, mlockall and a pinned core")
+    worker = command("worker", _worker, "the real-time worker process: owns the bench, commanded over a local socket")
+    worker.add_argument("--io", default="sim", help="sim (the simulated bench) or udp://HOST:PORT (an I/O target)")
+    worker.add_argument("--socket", type=Path, required=True, help="Unix socket path for commands")
+    worker.add_argument("--journal-dir", type=Path, required=True, help="where run journals go")
+    worker.add_argument("--ring", help="name of the shared-memory trace ring (default: generated)")
+    worker.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO, mlockall and a pinned core")
+    worker.add_argument("--exit-when-orphaned", action="store_true", help="exit once a lost supervisor's unload is done")
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
     return parser

@@ -95,6 +95,13 @@ class Worker:
         self._hold_mm = 0.0
         self._unload: dict[str, float] | None = None
         self._valve_off = True
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load the compiled kernels now, not in the first tick of a run."""
+        scratch = np.zeros(sensors.READINGS)
+        control.step(control.new_state(), self._params, 0.0, 0.0, 0.0, 0.0)
+        record_row(self._row, 0.0, 0.0, scratch, control.new_state(), 0.0)
 
     # --- commands -------------------------------------------------------------------
 
@@ -132,6 +139,24 @@ class Worker:
 
     def _cmd_status(self) -> dict:
         return self.status()
+
+    def _cmd_hello(self, supervisor: bool = False) -> dict:
+        """A client introduces itself; a supervisor must then send heartbeats."""
+        if supervisor:
+            self.supervised = True
+            self.heartbeat_ns = time.perf_counter_ns()
+        return {"state": self.state, "period_s": self.period_s, "channels": list(CHANNELS)}
+
+    @property
+    def orphaned(self) -> bool:
+        """Supervised, the supervisor gone quiet, and nothing left to unload."""
+        age_s = (time.perf_counter_ns() - self.heartbeat_ns) / 1e9
+        return (
+            self.supervised
+            and age_s > self._monitor.limits.heartbeat_timeout_s
+            and self.run is None
+            and self._unload is None
+        )
 
     def _cmd_heartbeat(self) -> dict:
         self.heartbeat_ns = time.perf_counter_ns()
@@ -335,6 +360,7 @@ class Worker:
             "duration_s": run.rows * self.period_s,
             "timing": self.timing.summary(),
             "io": self.io.status(),
+            "realtime": self.realtime,
             "events": run.events[-100:],
         }
         run.journal.close(summary)

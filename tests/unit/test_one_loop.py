@@ -1,0 +1,92 @@
+"""The one-loop rule: the worker and the offline simulator run the very same step."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from loadsim.analysis.predict import predict
+from loadsim.bench.simulated import SimulatedBench
+from loadsim.profiles import load_profile
+from loadsim.runtime.journal import read_journal
+from loadsim.runtime.worker import Worker
+from tests.conftest import REPO
+
+THESIS = REPO / "profiles" / "thesis"
+
+
+def _cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "loadsim.cli.main", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("name", ["loading-3kn-5hz", "disturbance-rejection"])
+def test_worker_record_equals_the_prediction(bench, tmp_path, name):
+    """Ticked by the worker, the simulated bench gives the offline record sample for sample."""
+    profile = load_profile(THESIS / f"{name}.yaml")
+    expected = predict(bench, profile)
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})["run_id"]
+    for _ in range(len(expected) + 5000):
+        if worker.run is None:
+            break
+        worker.tick()
+    assert worker.last_run["end_state"] == "done"
+    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    assert len(record) > len(expected)  # the unload is recorded too
+    np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
+
+
+def test_real_time_run_gives_the_metrics_of_simulate(tmp_path):
+    """`loadsim run` (paced at 1 kHz) and `loadsim simulate` agree on the tracking chirp."""
+    profile = str(THESIS / "force-tracking-chirp.yaml")
+    simulated = _cli("simulate", profile, "--at-hz", "5,10", "--json")
+    assert simulated.returncode == 0, simulated.stderr
+    run = _cli("run", profile, "--at-hz", "5,10", "--json", "--journal-dir", str(tmp_path))
+    assert run.returncode == 0, run.stderr
+    expected, got = json.loads(simulated.stdout), json.loads(run.stdout)
+    for key, value in expected.items():
+        assert got[key] == value, key
+    assert got["end_state"] == "done"
+    timing = got["timing"]
+    assert timing["ticks"] >= got["samples"]
+    assert set(timing["period_jitter_us"]) == {"p50", "p99", "max"}
+    assert set(timing["tick_cost_us"]) == {"p50", "p99"}
+
+
+def test_sigkill_mid_run_leaves_a_contiguous_journal(tmp_path):
+    """Every sample from tick 0 to at least 100 ms before a SIGKILL is read back, contiguous."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "loadsim.cli.main", "run", str(THESIS / "loading-3kn-5hz.yaml"), "--journal-dir", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        journal = None
+        while time.monotonic() < deadline and journal is None:
+            found = list(tmp_path.glob("*.journal"))
+            journal = found[0] if found else None
+            time.sleep(0.05)
+        assert journal is not None, "the run never started"
+        time.sleep(1.5)
+        contents = read_journal(journal)
+        rows_before = len(contents.record(0.001))
+        time.sleep(0.5)
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    contents = read_journal(journal)
+    record = contents.record(0.001)
+    assert contents.trailer is None  # killed: never closed
+    assert contents.contiguous and record.first_tick == 0
+    # The kill came about 0.5 s after `rows_before` rows were on disk: at least those, plus
+    # everything up to 100 ms before the kill.
+    assert len(record) >= rows_before + 400 - 100
+    assert np.isfinite(record.samples).all()

@@ -1,0 +1,197 @@
+"""UDP frames of the I/O target, and the calibration of its raw channels: pure, no sockets."""
+
+import math
+import struct
+
+import pytest
+
+from loadsim.bench import frames
+from loadsim.bench.frames import (
+    COMMAND_FRAME_SIZE,
+    SENSOR_FRAME_SIZE,
+    CommandFrame,
+    FrameError,
+    SensorFrame,
+    pack_command_frame,
+    pack_sensor_frame,
+    sequence_delta,
+    unpack_command_frame,
+    unpack_sensor_frame,
+)
+from loadsim.errors import ConfigError
+from loadsim.physics.bench import Calibration, load_bench
+from tests.conftest import BENCHES, REPO
+
+SENSOR = SensorFrame(
+    sequence=4_000_000_123,
+    target_time_s=12.345678901234,
+    force_v=-1.25,
+    spool_v=0.5,
+    pressure_a_v=1.4375,
+    pressure_b_v=1.9,  # not exact in f32
+    load_counts=-123_456,
+    test_counts=2_000_000_000,
+    digital_inputs=frames.DI_ESTOP_OK | frames.DI_VALVE_ENABLED,
+    last_command_sequence=4_294_967_295,
+)
+COMMAND = CommandFrame(sequence=7, valve_command_v=-9.75, setpoint_mm=12.5, setpoint_speed_mm_s=-100.0, enables=0b111)
+
+
+def test_sizes_are_the_documented_ones():
+    assert SENSOR_FRAME_SIZE == 48 and COMMAND_FRAME_SIZE == 24
+    assert len(pack_sensor_frame(SENSOR)) == 48
+    assert len(pack_command_frame(COMMAND)) == 24
+
+
+def test_sensor_frame_round_trip():
+    back = unpack_sensor_frame(pack_sensor_frame(SENSOR))
+    assert back.sequence == SENSOR.sequence
+    assert back.target_time_s == SENSOR.target_time_s  # f64: exact
+    assert back.force_v == -1.25 and back.spool_v == 0.5 and back.pressure_a_v == 1.4375
+    assert back.pressure_b_v == pytest.approx(1.9, rel=1e-7)  # f32
+    assert (back.load_counts, back.test_counts) == (-123_456, 2_000_000_000)
+    assert back.digital_inputs == SENSOR.digital_inputs
+    assert back.last_command_sequence == 4_294_967_295
+
+
+def test_command_frame_round_trip():
+    assert unpack_command_frame(pack_command_frame(COMMAND)) == COMMAND
+
+
+def test_byte_layout_matches_the_table():
+    """Offsets and types as a lab would read them from the docstring's table."""
+    data = pack_sensor_frame(SENSOR)
+    assert data[0:4] == b"LSS1"
+    assert int.from_bytes(data[4:8], "little") == SENSOR.sequence
+    assert struct.unpack_from("<d", data, 8)[0] == SENSOR.target_time_s
+    assert struct.unpack_from("<f", data, 16)[0] == -1.25
+    assert struct.unpack_from("<f", data, 20)[0] == 0.5
+    assert struct.unpack_from("<f", data, 24)[0] == 1.4375
+    assert struct.unpack_from("<i", data, 32)[0] == -123_456
+    assert struct.unpack_from("<i", data, 36)[0] == 2_000_000_000
+    assert int.from_bytes(data[40:44], "little") == 0b101
+    assert int.from_bytes(data[44:48], "little") == 4_294_967_295
+    cmd = pack_command_frame(COMMAND)
+    assert cmd[0:4] == b"LSC1"
+    assert int.from_bytes(cmd[4:8], "little") == 7
+    assert struct.unpack_from("<fff", cmd, 8) == (-9.75, 12.5, -100.0)
+    assert int.from_bytes(cmd[20:24], "little") == 0b111
+
+
+def test_docs_list_every_field():
+    doc = (REPO / "docs" / "io-target-frames.md").read_text()
+    for name in SensorFrame._fields + CommandFrame._fields:
+        assert name in frames.__doc__, name
+        assert name in doc, name
+
+
+@pytest.mark.parametrize(
+    ("unpack", "data", "message"),
+    [
+        (unpack_sensor_frame, pack_sensor_frame(SENSOR)[:-1], "sensor frame: 47 bytes, expected 48"),
+        (unpack_sensor_frame, pack_sensor_frame(SENSOR) + b"\0", "sensor frame: 49 bytes, expected 48"),
+        (unpack_sensor_frame, b"XXXX" + pack_sensor_frame(SENSOR)[4:], "sensor frame: magic b'XXXX', expected b'LSS1'"),
+        (unpack_command_frame, pack_sensor_frame(SENSOR), "command frame: 48 bytes, expected 24"),
+        (unpack_command_frame, b"LSS1" + pack_command_frame(COMMAND)[4:], "command frame: magic b'LSS1'"),
+        (unpack_command_frame, b"", "command frame: 0 bytes"),
+    ],
+)
+def test_wrong_size_or_magic_is_refused(unpack, data, message):
+    with pytest.raises(FrameError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        unpack(data)
+
+
+def test_frame_error_is_a_value_error():
+    assert issubclass(FrameError, ValueError)
+
+
+@pytest.mark.parametrize(
+    "frame",
+    [
+        COMMAND._replace(sequence=-1),
+        COMMAND._replace(sequence=2**32),
+        COMMAND._replace(valve_command_v=1e39),  # beyond f32
+        COMMAND._replace(enables=-1),
+    ],
+)
+def test_values_that_do_not_fit_are_refused(frame):
+    with pytest.raises(FrameError, match="command frame: cannot pack"):
+        pack_command_frame(frame)
+
+
+def test_sequence_delta_wraps():
+    assert sequence_delta(5, 4) == 1
+    assert sequence_delta(0, 2**32 - 1) == 1
+    assert sequence_delta(2**32 - 1, 0) == -1
+    assert sequence_delta(3, 3) == 0
+
+
+# --- calibration ---------------------------------------------------------------------
+def test_default_calibration_spans_the_sensor_ranges(bench):
+    cal = bench.calibration
+    assert cal.force_n(10.0) == pytest.approx(bench.sensors.force_range_n)
+    assert cal.pressure_a_mpa(10.0) == pytest.approx(bench.sensors.pressure_range_mpa)
+    assert cal.load_encoder_mm_per_count == bench.sensors.load_encoder_resolution_mm
+    assert cal.test_encoder_mm_per_count == bench.sensors.test_encoder_resolution_mm
+
+
+def test_gain_and_offset_both_ways():
+    cal = Calibration(force_n_per_v=-1990.0, force_offset_v=0.02, spool_v_per_v=1.05, spool_offset_v=-0.01,
+                      pressure_mpa_per_v=2.4, pressure_a_offset_v=0.05, pressure_b_offset_v=-0.03)
+    assert cal.force_n(1.02) == pytest.approx(-1990.0)
+    assert cal.force_n(cal.force_volts(12_345.0)) == pytest.approx(12_345.0)
+    assert cal.spool_v(0.99) == pytest.approx(1.05)
+    assert cal.spool_v(cal.spool_volts(-7.5)) == pytest.approx(-7.5)
+    assert cal.pressure_a_mpa(5.05) == pytest.approx(12.0)
+    assert cal.pressure_b_mpa(-0.03) == pytest.approx(0.0)
+    assert cal.pressure_b_mpa(cal.pressure_b_volts(4.75)) == pytest.approx(4.75)
+
+
+def test_pressure_table_interpolates_and_extrapolates_both_ways():
+    table = [[0.02, 0.0], [2.0, 4.9], [4.0, 10.1], [8.0, 20.0]]
+    cal = Calibration(pressure_a_table=table, pressure_b_offset_v=0.1)
+    assert cal.pressure_a_mpa(2.0) == pytest.approx(4.9)
+    assert cal.pressure_a_mpa(3.0) == pytest.approx(7.5)  # halfway between rows 1 and 2
+    assert cal.pressure_a_mpa(10.0) == pytest.approx(20.0 + 2 * (20.0 - 10.1) / 4)  # above the table: keeps rising
+    assert cal.pressure_a_mpa(0.0) < 0.0  # below the table, along the first segment
+    for mpa in (-0.5, 0.0, 3.56, 4.9, 12.0, 24.0):
+        assert cal.pressure_a_mpa(cal.pressure_a_volts(mpa)) == pytest.approx(mpa)
+    assert cal.pressure_b_mpa(2.1) == pytest.approx(5.0)  # the other channel keeps gain/offset
+
+
+def test_encoders_with_zero_and_sign():
+    cal = Calibration(load_encoder_zero_counts=100_000, test_encoder_sign=-1, test_encoder_zero_counts=-40)
+    assert cal.load_position_mm(100_000) == 0.0
+    assert cal.load_position_mm(112_345) == pytest.approx(12.345)
+    assert cal.load_counts(12.345) == 112_345
+    assert cal.test_position_mm(-40 - 200) == pytest.approx(1.0)  # counts down while x_d increases
+    assert cal.test_counts(1.0) == -240
+    assert cal.test_counts(cal.test_position_mm(-12_345)) == -12_345
+
+
+@pytest.mark.parametrize(
+    ("override", "reason"),
+    [
+        ("calibration.pressure_a_table=[[0,0],[5,12],[4,20]]", "pressure_a_table: volts must be strictly increasing (4 V after 5 V at row 2)"),
+        ("calibration.pressure_b_table=[[0,0],[5,12],[6,12]]", "pressure_b_table: MPa must be strictly increasing"),
+        ("calibration.pressure_a_table=[[1,2]]", "pressure_a_table needs at least two [volts, MPa] pairs"),
+        ("calibration.pressure_a_table=[[1,2,3],[4,5]]", "calibration.pressure_a_table.0: Tuple should have at most 2 items"),
+        ("calibration.force_n_per_v=0", "force_n_per_v must not be zero"),
+        ("calibration.test_encoder_sign=2", "calibration.test_encoder_sign: Input should be 1 or -1"),
+        ("calibration.load_encoder_mm_per_count=0", "calibration.load_encoder_mm_per_count: Input should be greater than 0"),
+        ("calibration.gain=3", "calibration.gain: Extra inputs are not permitted"),
+    ],
+)
+def test_bad_calibration_is_refused_in_one_line(override, reason):
+    with pytest.raises(ConfigError) as info:
+        load_bench(BENCHES / "metu-2014.yaml", [override])
+    message = str(info.value)
+    assert "\n" not in message and message.startswith("metu-2014.yaml: ")
+    assert reason in message
+
+
+def test_calibration_from_overrides():
+    bench = load_bench(BENCHES / "metu-2014.yaml", ["calibration.pressure_a_table=[[0,0],[10,25.5]]", "calibration.test_encoder_sign=-1"])
+    assert bench.calibration.pressure_a_table == ((0.0, 0.0), (10.0, 25.5))
+    assert bench.calibration.test_position_mm(200) == pytest.approx(-1.0)
+    assert math.isclose(bench.calibration.pressure_a_mpa(5.0), 12.75)
