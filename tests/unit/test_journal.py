@@ -208,29 +208,29 @@ for tick in range(60_000):  # at most a minute: the parent kills it long before
 def test_rows_survive_a_sigkill(tmp_path):
     """Every row appended more than ~100 ms before a SIGKILL reads back, contiguous from tick 0."""
     path = tmp_path / "killed.journal"
-    child = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(path)], stdout=subprocess.PIPE, text=True)
     seen: list[tuple[float, int]] = []  # (time the parent read the line, tick printed)
+    with subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(path)], stdout=subprocess.PIPE, text=True) as child:
 
-    def follow() -> None:
-        for line in child.stdout:
-            seen.append((time.monotonic(), int(line)))
+        def follow() -> None:
+            for line in child.stdout:
+                seen.append((time.monotonic(), int(line)))
 
-    reader = threading.Thread(target=follow, daemon=True)
-    reader.start()
-    try:
-        deadline = time.monotonic() + 60
-        while not seen and child.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert seen, "the writer never started"
-        time.sleep(0.5)
-        killed_at = time.monotonic()
-        os.kill(child.pid, signal.SIGKILL)
-        assert child.wait(timeout=10) == -signal.SIGKILL
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait(timeout=10)
-    reader.join(timeout=10)
+        reader = threading.Thread(target=follow, daemon=True)
+        reader.start()
+        try:
+            deadline = time.monotonic() + 60
+            while not seen and child.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert seen, "the writer never started"
+            time.sleep(0.5)
+            killed_at = time.monotonic()
+            os.kill(child.pid, signal.SIGKILL)
+            assert child.wait(timeout=10) == -signal.SIGKILL
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait(timeout=10)
+        reader.join(timeout=10)
     before = [tick for t, tick in seen if t <= killed_at - 0.1]
     assert before and before[-1] >= 100, seen[-5:]  # the test ran long enough to mean something
     contents = read_journal(path)

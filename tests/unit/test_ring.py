@@ -6,7 +6,6 @@ import multiprocessing
 import os
 import subprocess
 import sys
-import textwrap
 import time
 from multiprocessing.shared_memory import SharedMemory
 from pathlib import Path
@@ -163,8 +162,11 @@ def _spawned_reader(name: str, want: int, deadline_s: float, results) -> None:
 
 @pytest.mark.parametrize(
     ("capacity", "burst", "pause_s"),
-    [(256, 20, 0.0005), (32, 2000, 0.0)],
-    ids=["keeps-up", "lapped"],  # ~40 kHz of rows; the writer flat out, lapping the reader mid-copy
+    [
+        (256, 20, 0.0005),  # bursts of 20 rows, ~30 kHz: the reader keeps up
+        (32, 2000, 0.0),  # the writer flat out (~1 row/us) laps the reader, also mid-copy
+    ],
+    ids=["keeps-up", "lapped"],
 )
 def test_reader_in_another_process_follows_the_writer(capacity, burst, pause_s):
     ctx = multiprocessing.get_context("spawn")
@@ -222,7 +224,7 @@ if __name__ == "__main__":
 def test_readers_leave_the_writers_block_and_the_resource_tracker_alone(tmp_path):
     """Readers in the writer's process, a spawned child and an unrelated process; no tracker noise."""
     script = tmp_path / "tracker_check.py"
-    script.write_text(textwrap.dedent(_TRACKER_SCRIPT))
+    script.write_text(_TRACKER_SCRIPT)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the spawned child imports this test module
     done = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr

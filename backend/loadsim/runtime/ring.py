@@ -15,7 +15,7 @@ __all__ = ["TraceRing", "RingFormatError"]
 MAGIC = b"LSRG"
 VERSION = 1
 #: Static part: magic, version u32, capacity u64, columns u64, writer's tracker id u64.
-_STATIC = struct.Struct("<4sIQQQ")
+_STATIC = struct.Struct("=4sIQQQ")
 #: The counters sit on their own cache line after the static part; rows start after them.
 _WRITTEN_AT = 64
 _COUNTERS = 2  # written, batch_end
@@ -60,23 +60,23 @@ class TraceRing:
     ====== ==================== ============================================================
 
     Publication and memory ordering: the writer stores a row's tick and values, then
-    ``written`` with one aligned 8-byte store (a numpy item assignment); a reader loads
-    ``written``, copies the rows below it, then loads the counters again and discards the
-    rows the writer may have overwritten meanwhile (row ``k`` is unsafe once the writer
-    may be filling row ``k + capacity``). This relies on the writer's stores becoming
-    visible in program order and on the reader's loads not being satisfied out of order
-    across the copy. x86-64 guarantees both (TSO). ARM64 does not without barriers, which
-    Python cannot issue; between the two stores (and between the reader's loads) lie
-    hundreds of interpreter instructions and numpy calls, each of which the C compiler
-    cannot reorder across, so a stale row would need the core to hold a store back for
-    microseconds. A stale row can only reach a live view or the recorder's copy; the
-    run's journal is written independently.
+    ``written`` with one aligned 8-byte store (a numpy item assignment, so no reader sees
+    half a counter); a reader loads ``written``, copies the rows below it, then loads the
+    counters again and drops the rows the writer may have refilled meanwhile (row ``k`` is
+    unsafe once the writer may be filling row ``k + capacity``). Each of these steps is a
+    separate call into numpy that the C compiler cannot reorder across, so what remains is
+    the hardware: the writer's stores must become visible in program order and the
+    reader's loads must not be satisfied out of order. x86-64 guarantees both (TSO).
+    ARM64 does not, and Python has no barrier to issue; there the two stores are a few
+    hundred nanoseconds of interpreter work apart, which makes a reader seeing the counter
+    before the row unlikely but not impossible. Such a stale row can reach only a live view
+    or the recorder's copy; the run's journal is written from the worker's own buffer.
     """
 
     def __init__(self, shm: SharedMemory, owner: bool):
-        magic, version, capacity, columns, tracker = _STATIC.unpack_from(shm.buf, 0)
-        if magic != MAGIC:
+        if shm.size < _ROWS_AT or bytes(shm.buf[:4]) != MAGIC:
             raise RingFormatError(f"shared memory {shm.name!r} is not a trace ring")
+        _, version, capacity, columns, _ = _STATIC.unpack_from(shm.buf, 0)
         if version != VERSION:
             raise RingFormatError(f"shared memory {shm.name!r}: ring version {version}, this reader knows {VERSION}")
         if capacity < 2 or columns < 1 or shm.size < _ROWS_AT + capacity * (8 + 4 * columns):
@@ -85,7 +85,6 @@ class TraceRing:
         self._owner = owner
         self.capacity = int(capacity)
         self.columns = int(columns)
-        self.tracker = int(tracker)
         self._counters = np.ndarray((_COUNTERS,), np.uint64, shm.buf, _WRITTEN_AT)
         self._ticks = np.ndarray((self.capacity,), np.uint64, shm.buf, _ROWS_AT)
         self._values = np.ndarray((self.capacity, self.columns), np.float32, shm.buf, _ROWS_AT + 8 * self.capacity)
@@ -120,7 +119,7 @@ class TraceRing:
             shm = SharedMemory(name, track=False)
         else:
             shm = SharedMemory(name)
-            if shm.size < _STATIC.size or _STATIC.unpack_from(shm.buf, 0)[4] != _tracker_id():
+            if shm.size < _ROWS_AT or _STATIC.unpack_from(shm.buf, 0)[4] != _tracker_id():
                 resource_tracker.unregister(shm._name, "shared_memory")  # the tracker's key: the name with its "/"
         try:
             return cls(shm, owner=False)

@@ -1,0 +1,90 @@
+"""`loadsim worker` as a process: commanded over its socket, streaming into its ring."""
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from loadsim.profiles import load_profile
+from loadsim.runtime.channel import ChannelError, WorkerClient
+from loadsim.runtime.journal import read_journal
+from loadsim.runtime.ring import TraceRing
+from tests.conftest import REPO
+
+
+def _wait(predicate, timeout_s: float, what: str):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def worker_process(tmp_path):
+    socket_path = tmp_path / "worker.sock"
+    ring = f"loadsim-test-{int(time.time() * 1e6)}"
+    process = subprocess.Popen(
+        [
+            sys.executable, "-m", "loadsim.cli.main", "worker",
+            "--socket", str(socket_path), "--journal-dir", str(tmp_path / "journals"),
+            "--ring", ring, "--exit-when-orphaned", "--set", "interlocks.heartbeat_timeout_s=0.3",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait(lambda: socket_path.exists() or process.poll() is not None, 120, "the worker socket")
+        assert process.poll() is None, process.stderr.read()
+        yield process, socket_path, ring, tmp_path / "journals"
+    finally:
+        if process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                process.kill()
+
+
+def test_a_run_over_the_socket_streams_into_the_ring(worker_process):
+    process, socket_path, ring_name, journals = worker_process
+    client = WorkerClient(socket_path)
+    assert client.request("hello", supervisor=True)["state"] == "idle"
+    profile = load_profile(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
+    short = profile.model_copy(update={"reference": [profile.reference[0].model_copy(update={"duration_s": 1.0})], "fade_in_s": 0.2, "fade_out_s": 0.2})
+    started = client.request("start", run={"profile": short.model_dump(mode="json"), "run_id": "socket-run"})
+    assert started == {"state": "running", "run_id": "socket-run"}
+    with pytest.raises(ChannelError, match="cannot start while running"):
+        client.request("start", run={"profile": short.model_dump(mode="json")})
+    ring = TraceRing.attach(ring_name)
+    try:
+        seen = _wait(lambda: client.request("heartbeat") and ring.written > 200 and ring.written, 30, "rows in the ring")
+        ticks, rows, cursor, lost = ring.read_since(0)
+        assert lost == 0 and len(ticks) >= seen and list(ticks[:3]) == [0, 1, 2]
+        _wait(lambda: client.request("heartbeat")["state"] == "idle", 30, "the run to end")
+    finally:
+        ring.close()
+    status = client.request("status")
+    assert status["last_run"]["end_state"] == "done"
+    contents = read_journal(journals / "socket-run.journal")
+    assert contents.trailer["end_state"] == "done" and contents.contiguous
+    client.close()
+
+
+def test_a_lost_supervisor_unloads_and_the_worker_exits(worker_process):
+    process, socket_path, _, journals = worker_process
+    client = WorkerClient(socket_path)
+    client.request("hello", supervisor=True)
+    profile = load_profile(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
+    client.request("start", run={"profile": profile.model_dump(mode="json"), "run_id": "orphan"})
+    time.sleep(0.5)
+    client.close()  # the supervisor vanishes mid-run without a word
+    process.wait(timeout=30)
+    contents = read_journal(journals / "orphan.journal")
+    assert contents.trailer["end_state"] == "tripped"
+    assert contents.trailer["cause"]["cause"] == "lost_supervisor"
+    assert abs(contents.record(0.001).channel("force_ref_n")[-1]) < 1.0
