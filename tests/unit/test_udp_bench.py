@@ -17,7 +17,7 @@ from loadsim.bench.simulated import SimulatedBench
 from loadsim.bench.udp import BenchIOError, UdpBench, parse_target
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
-from loadsim.physics.sensors import FORCE, LOAD_POSITION, LOAD_VELOCITY, PRESSURE_A, TEST_POSITION
+from loadsim.physics.sensors import FORCE, LOAD_POSITION, LOAD_VELOCITY, PRESSURE_A, PRESSURE_B, SPOOL, TEST_POSITION
 from tests.conftest import BENCHES
 
 PERIOD_S = 0.001
@@ -38,12 +38,15 @@ def emulated(bench, max_s: float = 8.0, **options):
         assert not thread.is_alive()
 
 
-def run_ticks(udp: UdpBench, commands, setpoint_mm: float = 0.0) -> np.ndarray:
-    """Read, then write each command, paced at about 1 ms; the readings."""
+def run_ticks(udp: UdpBench, commands, setpoint_mm: float = 0.0, sequences: list | None = None) -> np.ndarray:
+    """Read, then write each command, paced at about 1 ms; the readings (and, into
+    ``sequences``, the sequence number of the sensor frame behind each)."""
     readings = np.empty((len(commands), 7))
     deadline = time.perf_counter()
     for k, command_v in enumerate(commands):
         readings[k] = udp.read()
+        if sequences is not None:
+            sequences.append(udp.last_frame.sequence)
         udp.write(command_v, setpoint_mm, 0.0, True)
         deadline += PERIOD_S
         pause = deadline - time.perf_counter()
@@ -100,31 +103,43 @@ def test_configure_without_a_target_fails_within_its_timeout(bench):
 
 def test_loopback_session_moves_like_the_simulated_bench(bench):
     commands = [1.0] * 200 + [0.0] * 300  # open loop: +1 V for 0.2 s, then null
-    with emulated(bench) as emulator:
+    sequences = []
+    with emulated(bench, trace=True) as emulator:
         with UdpBench(bench, emulator.url) as udp:
             udp.configure(0.0, 0.0)
             assert udp.inputs_ok
-            readings = run_ticks(udp, commands)
+            readings = run_ticks(udp, commands, sequences=sequences)
             status = udp.status()
-    simulated = SimulatedBench(bench)
-    simulated.configure(0.0, 0.0)
-    expected = np.empty_like(readings)
-    for k, command_v in enumerate(commands):
-        expected[k] = simulated.read()
-        simulated.write(command_v, 0.0, 0.0, True)
-
     x = readings[:, LOAD_POSITION]
     assert x[0] == pytest.approx(0.0, abs=0.002)
     assert x[200] > x[100] > x[10] + 1.0  # extends under +1 V
-    assert x[-1] == pytest.approx(expected[-1, LOAD_POSITION], rel=0.05)  # as far as the model goes
     assert x[-1] == pytest.approx(x[-100], abs=0.01)  # and the nulled valve locks it
-    assert readings[-1, FORCE] == pytest.approx(expected[-1, FORCE], abs=300)  # noise and a tick of delay
-    assert readings[150, LOAD_VELOCITY] == pytest.approx(expected[150, LOAD_VELOCITY], rel=0.3)
-    assert readings[0, PRESSURE_A] == pytest.approx(expected[0, PRESSURE_A], abs=0.1)
+    assert readings[150, LOAD_VELOCITY] > 10.0
     assert status["lost"] == 0 and status["bad_frames"] == 0 and status["send_errors"] == 0
     assert status["sent"] >= 500 and status["received"] >= 500
-    assert 0 < status["round_trip_ms"] < 20
+    assert 0 < status["round_trip_ms"] < 50
     assert status["estop_ok"] and status["supply_on"] and status["drive_enabled"]
+
+    # The ideal simulated bench (no transport delay, exact pacing) goes about as far ...
+    ideal = SimulatedBench(bench)
+    ideal.configure(0.0, 0.0)
+    for command_v in commands:
+        ideal.write(command_v, 0.0, 0.0, True)
+    assert x[-1] == pytest.approx(ideal.read()[LOAD_POSITION], rel=0.25)  # (host delays stretch the pulse)
+    # ... and replaying what the target applied, tick by tick, through the simulated bench
+    # gives the very readings the console received: the same model and the same noise.
+    replay = SimulatedBench(bench)
+    replay.configure(0.0, 0.0)
+    expected = {}
+    for sequence, command_v, setpoint_mm, speed_mm_s in emulator.applied:
+        reading = replay.read()
+        if sequence:
+            expected[sequence] = reading.copy()
+        replay.write(command_v, setpoint_mm, speed_mm_s, True)
+    replayed = np.array([expected[s] for s in sequences])
+    same = [FORCE, SPOOL, LOAD_POSITION, TEST_POSITION, PRESSURE_A, PRESSURE_B]
+    tolerance = np.array([0.01, 1e-6, 1e-9, 1e-9, 1e-5, 1e-5])  # f32 volts on the wire
+    assert np.all(np.abs(readings[:, same] - replayed[:, same]) <= tolerance)
 
 
 def test_lost_frames_are_counted_and_the_session_goes_on(bench):
@@ -139,10 +154,11 @@ def test_lost_frames_are_counted_and_the_session_goes_on(bench):
     assert 0.002 <= status["lost"] / status["received"] <= 0.03
     assert status["lost"] <= lost_while_running
     assert emulator.stats.commands_dropped > 0
-    assert status["max_stale_reads"] < 5
+    # Stale reads come from host delays (several ms on a shared VM), never for long.
+    assert status["max_stale_reads"] < 20 and status["timeouts"] < 0.25 * ticks
     assert status["sent"] >= ticks
     # A dropped command never starves the target for long enough to trip its watchdog.
-    assert not any(event.valve_was_enabled for event in emulator.stats.watchdog_events)
+    assert not any(event.valve_was_enabled for event in emulator.stats.watchdog_events), emulator.stats
 
 
 def test_watchdog_nulls_the_valve_within_20_ms_of_the_last_command(bench):

@@ -85,13 +85,9 @@ class WatchdogEvent:
 
     last_command_s: float
     nulled_s: float
+    after_ms: float  # from the last command to the null, from the integer clock
     valve_was_enabled: bool
     tick_lateness_ms: float = 0.0
-
-    @property
-    def after_ms(self) -> float:
-        """Time from the last command to the null."""
-        return (self.nulled_s - self.last_command_s) * 1e3
 
 
 @dataclass
@@ -116,11 +112,7 @@ class TargetStats:
     elapsed_s: float = 0.0
 
     def as_dict(self) -> dict:
-        data = asdict(self)
-        data["watchdog_events"] = [
-            {**asdict(e), "after_ms": e.after_ms} for e in self.watchdog_events
-        ]
-        return data
+        return asdict(self)
 
 
 def _bind(host: str, port: int) -> socket.socket:
@@ -152,7 +144,8 @@ class TargetEmulator:
 
     ``log`` receives one line per notable event (console connected, watchdog tripped ...).
     The plant starts at rest in the equilibrium holding ``force_n`` with the test article
-    at ``test_position_mm``.
+    at ``test_position_mm``. ``trace`` keeps what was applied at every tick in :attr:`applied`
+    (a test's replay through :class:`~loadsim.bench.simulated.SimulatedBench`).
     """
 
     def __init__(
@@ -168,6 +161,7 @@ class TargetEmulator:
         log: Callable[[str], None] | None = None,
         force_n: float = 0.0,
         test_position_mm: float = 0.0,
+        trace: bool = False,
     ):
         if not (isinstance(drop_fraction, (int, float)) and 0.0 <= drop_fraction < 1.0):
             raise ConfigError(f"drop_fraction: {drop_fraction!r} is not in [0, 1)")
@@ -192,6 +186,8 @@ class TargetEmulator:
         self._sock = _bind(host, port)
         self.address = self._sock.getsockname()
         self._closed = False
+        #: With ``trace``: per tick (sequence sent or 0, valve V, set-point mm, speed mm/s) applied.
+        self.applied: list[tuple[int, float, float, float]] | None = [] if trace else None
         # Load the compiled plant and sensors now, not on the first tick.
         scratch = self.state.copy()
         plant.step(scratch, 0.0, self._setpoint_mm, 0.0, self._plant, self._period_s, self._substeps, self._work)
@@ -322,7 +318,7 @@ class TargetEmulator:
             if command is not None and not tripped and t_ns - last_command_ns >= watchdog_ns:
                 tripped = True
                 was_enabled = bool(command.enables & EN_VALVE)
-                event = WatchdogEvent(last_command_ns * 1e-9, t_s, was_enabled, lateness * 1e-6)
+                event = WatchdogEvent(last_command_ns * 1e-9, t_s, (t_ns - last_command_ns) * 1e-6, was_enabled, lateness * 1e-6)
                 stats.watchdog_events.append(event)
                 stats.watchdog_trips += 1
                 stats.valve_nulled_s = t_s
@@ -379,6 +375,8 @@ class TargetEmulator:
                         stats.send_errors += 1
 
             # 4. One period of the plant.
+            if self.applied is not None:
+                self.applied.append((sequence if console is not None else 0, command_v, setpoint_mm, speed_mm_s))
             plant.step(
                 self.state, command_v, setpoint_mm, speed_mm_s, self._plant, period_s, self._substeps, self._work
             )

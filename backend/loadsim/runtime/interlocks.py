@@ -11,6 +11,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydantic import ValidationError
+
+from loadsim.errors import describe_validation_error
 
 from loadsim.physics import sensors as s
 from loadsim.physics.bench import BenchConfig, Interlocks
@@ -42,7 +45,10 @@ def tightened(limits: Interlocks, run_limits: dict[str, float]) -> Interlocks:
         bench_value = getattr(limits, key)
         if value > bench_value:
             raise LimitError(f"limits.{key}: {value:g} is looser than the bench's {bench_value:g}; run limits only tighten")
-    return limits.model_copy(update=dict(run_limits))
+    try:
+        return Interlocks.model_validate({**limits.model_dump(), **run_limits})
+    except ValidationError as exc:
+        raise LimitError(describe_validation_error(exc, "limits.")) from None
 
 
 @dataclass(frozen=True)

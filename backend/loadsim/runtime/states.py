@@ -21,7 +21,6 @@ TRANSITIONS: dict[tuple[str, str], BenchState] = {
     ("offline", "connect"): "idle",
     ("idle", "arm"): "armed",
     ("armed", "start"): "running",
-    ("armed", "disarm"): "idle",
     ("armed", "stop"): "unloading",
     ("armed", "abort"): "unloading",
     ("running", "finish"): "unloading",
@@ -31,8 +30,8 @@ TRANSITIONS: dict[tuple[str, str], BenchState] = {
     ("unloading", "unloaded"): "idle",
     ("tripped", "reset"): "idle",
     ("tripped", "trip"): "tripped",
-    **{(state, "trip"): "tripped" for state in _ACTIVE},
-    **{(state, "fail"): "tripped" for state in (*_ACTIVE, "tripped")},
+    **{(state, "trip"): "tripped" for state in ("offline", *_ACTIVE)},
+    **{(state, "fail"): "tripped" for state in ("offline", *_ACTIVE, "tripped")},
 }
 
 

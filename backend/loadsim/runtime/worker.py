@@ -95,6 +95,7 @@ class Worker:
         self._hold_mm = 0.0
         self._unload: dict[str, float] | None = None
         self._valve_off = True
+        self._reported: set[str] = set()  # interlock causes recorded in this episode
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -122,6 +123,8 @@ class Worker:
             raise CommandError(f"{name}: {exc}") from None
         except (TransitionError, ConfigError, LimitError) as exc:
             raise CommandError(str(exc)) from None
+        except FileExistsError:
+            raise CommandError(f"{name}: that run_id has a journal already; run ids are unique") from None
         except ValidationError as exc:
             raise CommandError(describe_validation_error(exc)) from None
 
@@ -171,16 +174,10 @@ class Worker:
         self.io.configure(force_n, position_mm)
         self._hold_force_n, self._hold_mm = force_n, position_mm
         self._cstate = control.new_state()
+        self._reported.clear()
         self._monitor = InterlockMonitor(self.bench, self._monitor.limits if self.run else self.bench.interlocks)
         self._valve_off = False
         self._go("arm")
-
-    def _cmd_disarm(self) -> dict:
-        transition(self.state, "disarm")
-        self._valve_off = True
-        self.io.safe()
-        self._go("disarm")
-        return {"state": self.state}
 
     def _cmd_start(self, run: dict) -> dict:
         if self.state not in ("idle", "armed"):
@@ -209,6 +206,7 @@ class Worker:
         if self.state == "idle":
             self._arm(0.0 if open_loop else float(samples.reference[0]), float(samples.test_position_mm[0]))
         self._monitor = InterlockMonitor(self.bench, limits)
+        self._reported.clear()
         self.timing = TimingStats(self.period_s)
         self._go("start")
         gc.collect()
@@ -226,7 +224,8 @@ class Worker:
         transition(self.state, event)
         if self.run is not None and self.run.end is None:
             self.run.end = end
-        self._begin_unload()
+        if self._unload is None:
+            self._begin_unload()
         self._go(event)
         return {"state": self.state}
 
@@ -244,6 +243,7 @@ class Worker:
             raise CommandError("cannot reset while the trip's unload is still running")
         transition(self.state, "reset")
         self.trip = None
+        self._reported.clear()
         self._go("reset")
         return {"state": self.state}
 
@@ -266,7 +266,8 @@ class Worker:
             rate = self._monitor.limits.unload_rate_n_per_s
             start = self._unload["from_n"]
             left = max(abs(start) - rate * self._unload["elapsed_s"], 0.0)
-            return float(np.copysign(left, start)), self._hold_mm, 0.0
+            self._hold_force_n = float(np.copysign(left, start))
+            return self._hold_force_n, self._hold_mm, 0.0
         return self._hold_force_n, self._hold_mm, 0.0
 
     def tick(self, late: bool = False) -> None:
@@ -287,8 +288,10 @@ class Worker:
         force_ref = reference if controlling and not open_loop else None
         for event in self._monitor.check(self.tick_count, reading, command_v, force_ref, self.io.inputs_ok, late, heartbeat_age_s, io_lost):
             self._interlock(event)
-        if self._valve_off:
+        if self._valve_off or not np.isfinite(command_v):
             command_v = 0.0
+        if self.state != "running":
+            speed_mm_s = 0.0  # the test article holds where it is
         self.io.write(command_v, setpoint_mm, speed_mm_s, not self._valve_off)
         if self.run is not None:
             record_row(self._row, reference, command_v, reading, self._cstate, setpoint_mm)
@@ -302,20 +305,27 @@ class Worker:
         self.tick_count += 1
 
     def _interlock(self, event: InterlockEvent) -> None:
-        self._event({"kind": "interlock", **event.as_dict()})
-        if not event.trips or self.state == "tripped":
+        """Record an event once per episode; a trip latches its first cause and unloads, and
+        any later event that distrusts the sensors turns the valve off at once."""
+        if event.trips and event.cause in self._reported:
             return
-        self.trip = event
-        if self.run is not None and self.run.end is None:
+        self._event({"kind": "interlock", **event.as_dict()})
+        if not event.trips:
+            return
+        self._reported.add(event.cause)
+        if self.trip is None:
+            self.trip = event
+        if self.run is not None and self.run.end in (None, "done", "stopped", "aborted") and self.run.cause is None:
             self.run.end = "tripped"
             self.run.cause = event.as_dict()
         if event.action == "valve_off" or event.cause in _UNTRUSTED or self.state in ("idle", "offline"):
             self._valve_off = True
             self.io.safe()
             self._unload = None
-        elif self._unload is None:
+        elif self._unload is None and not self._valve_off:
             self._begin_unload()
-        self._go("trip")
+        if self.state != "tripped":
+            self._go("trip")
 
     def _advance(self, reading: np.ndarray) -> None:
         run = self.run
@@ -370,6 +380,7 @@ class Worker:
 
     def fail(self, reason: str) -> None:
         """A worker error: make the bench safe at once and end the run as failed."""
+        self.trip = InterlockEvent("worker_error", "valve_off", self.tick_count, reason)
         self._valve_off = True
         self.io.safe()
         self._unload = None

@@ -1,0 +1,65 @@
+"""Benchmark of the real-time loop: 60 s paced at 1 kHz through the worker on the simulated bench.
+
+Run from the repository root: ``.venv/bin/python tests/perf/bench_worker.py [--duration-s 60]``.
+Prints period jitter, late ticks and tick cost with real-time privileges requested (as
+``loadsim run`` does) and without them, measured in one run of each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+GOALS = "goals: p99 jitter <= 100 us, <= 0.1 % of ticks late by > 0.5 ms, tick cost p99 <= 100 us"
+
+
+def _profile(duration_s: float, folder: Path) -> Path:
+    path = folder / "bench-worker.yaml"
+    path.write_text(
+        "name: worker benchmark, 1 kN chirp\n"
+        "fade_in_s: 1\nfade_out_s: 1\n"
+        f"reference:\n  - {{type: chirp, duration_s: {duration_s}, amplitude: 1000, start_hz: 0.1, end_hz: 15}}\n"
+    )
+    return path
+
+
+def _run(profile: Path, realtime: bool, folder: Path) -> dict:
+    args = [sys.executable, "-m", "loadsim.cli.main", "run", str(profile), "--json", "--journal-dir", str(folder)]
+    if not realtime:
+        args.append("--no-realtime")
+    out = subprocess.run(args, capture_output=True, text=True, timeout=3600)
+    if out.returncode not in (0, 1):
+        raise SystemExit(out.stderr)
+    return json.loads(out.stdout)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration-s", type=float, default=60.0)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        profile = _profile(args.duration_s, folder)
+        results = {label: _run(profile, realtime, folder) for label, realtime in (("realtime", True), ("plain", False))}
+    print(f"bench_worker: {args.duration_s:g} s chirp paced at 1 kHz on the simulated bench; {GOALS}")
+    header = f"{'mode':10} {'end':6} {'ticks':>7} {'jit p50':>8} {'jit p99':>8} {'jit max':>9} {'late':>6} {'late %':>7} {'cost p50':>9} {'cost p99':>9}  privileges"
+    print(header)
+    print("-" * len(header))
+    for label, result in results.items():
+        t = result["timing"]
+        jitter, cost = t["period_jitter_us"], t["tick_cost_us"]
+        late_pct = 100 * t["late_ticks"] / max(t["ticks"], 1)
+        granted = ", ".join(f"{v}" for v in (result.get("realtime") or {}).values()) or "none requested"
+        print(
+            f"{label:10} {result['end_state']:6} {t['ticks']:>7} {jitter['p50']:>6.1f}us {jitter['p99']:>6.1f}us "
+            f"{jitter['max']:>7.0f}us {t['late_ticks']:>6} {late_pct:>6.3f}% {cost['p50']:>7.1f}us {cost['p99']:>7.1f}us  {granted}"
+        )
+
+
+if __name__ == "__main__":
+    main()
