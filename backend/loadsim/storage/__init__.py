@@ -1,0 +1,1 @@
+"""Persistence: SQLAlchemy models, sessions, migrations and the trace chunk codec."""
