@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/loadsim analyze
+	$(VENV)/bin/loadsim serve
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest

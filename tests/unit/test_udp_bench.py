@@ -38,9 +38,12 @@ def emulated(bench, max_s: float = 8.0, **options):
         assert not thread.is_alive()
 
 
-def run_ticks(udp: UdpBench, commands, setpoint_mm: float = 0.0, sequences: list | None = None) -> np.ndarray:
+def run_ticks(
+    udp: UdpBench, commands, setpoint_mm: float = 0.0, sequences: list | None = None, write_times: list | None = None
+) -> np.ndarray:
     """Read, then write each command, paced at about 1 ms; the readings (and, into
-    ``sequences``, the sequence number of the sensor frame behind each)."""
+    ``sequences``, the sequence number of the sensor frame behind each; into ``write_times``
+    when each command went out)."""
     readings = np.empty((len(commands), 7))
     deadline = time.perf_counter()
     for k, command_v in enumerate(commands):
@@ -48,6 +51,8 @@ def run_ticks(udp: UdpBench, commands, setpoint_mm: float = 0.0, sequences: list
         if sequences is not None:
             sequences.append(udp.last_frame.sequence)
         udp.write(command_v, setpoint_mm, 0.0, True)
+        if write_times is not None:
+            write_times.append(time.perf_counter())
         deadline += PERIOD_S
         pause = deadline - time.perf_counter()
         if pause > 0:
@@ -147,7 +152,8 @@ def test_lost_frames_are_counted_and_the_session_goes_on(bench):
     with emulated(bench, drop_fraction=0.01, seed=3) as emulator:
         with UdpBench(bench, emulator.url) as udp:
             udp.configure(0.0, 0.0)
-            readings = run_ticks(udp, [0.0] * ticks)
+            write_times = []
+            readings = run_ticks(udp, [0.0] * ticks, write_times=write_times)
             status = udp.status()
             lost_while_running = emulator.stats.frames_dropped
     assert np.isfinite(readings).all()
@@ -157,8 +163,11 @@ def test_lost_frames_are_counted_and_the_session_goes_on(bench):
     # Stale reads come from host delays (several ms on a shared VM), never for long.
     assert status["max_stale_reads"] < 20 and status["timeouts"] < 0.25 * ticks
     assert status["sent"] >= ticks
-    # A dropped command never starves the target for long enough to trip its watchdog.
-    assert not any(event.valve_was_enabled for event in emulator.stats.watchdog_events), emulator.stats
+    # A dropped command never starves the target for long enough to trip its watchdog (unless
+    # the host held this process up for longer than the watchdog time: then it trips, rightly).
+    longest_gap_s = np.diff(write_times).max()
+    tripped = any(event.valve_was_enabled for event in emulator.stats.watchdog_events)
+    assert not tripped or longest_gap_s > 0.015, (longest_gap_s, emulator.stats.watchdog_events)
 
 
 def test_watchdog_nulls_the_valve_within_20_ms_of_the_last_command(bench):

@@ -332,6 +332,44 @@ def _worker(args) -> tuple[dict, str]:
     return status, f"worker ended in state {status['state']}"
 
 
+def _serve(args) -> tuple[dict, str]:
+    import uvicorn
+
+    from loadsim.api.app import create_app
+    from loadsim.api.settings import Settings
+
+    settings = Settings.from_environment(
+        data_dir=args.data_dir, database_url=args.database_url, bench_path=args.bench, io=args.io, host=args.host, port=args.port,
+        realtime=not args.no_realtime,
+    )
+    app = create_app(settings, announce=lambda line: print(f"loadsim: {line}", flush=True))
+    print(f"loadsim: console on http://{settings.host}:{settings.port}/ (database {settings.database_url.split('@')[-1]})", flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+    return {}, "loadsim: stopped"
+
+
+def _users(args) -> tuple[dict, str]:
+    from sqlalchemy import select
+
+    from loadsim.api.security import hash_password
+    from loadsim.api.settings import Settings
+    from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
+    from loadsim.storage.models import ROLES, User
+
+    if args.role not in ROLES:
+        raise ConfigError(f"--role {args.role!r}: one of {', '.join(ROLES)}")
+    if len(args.password) < 8:
+        raise ConfigError("--password: at least 8 characters")
+    settings = Settings.from_environment(data_dir=args.data_dir, database_url=args.database_url)
+    upgrade_to_head(settings.database_url)
+    with session_factory(make_engine(settings.database_url))() as session:
+        if session.scalar(select(User).where(User.username == args.username)):
+            raise ConfigError(f"user {args.username!r} exists")
+        session.add(User(username=args.username, password_hash=hash_password(args.password), role=args.role))
+        session.commit()
+    return {"username": args.username, "role": args.role}, f"created {args.role} {args.username}"
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage errors as one line and exit status 2."""
 
@@ -394,6 +432,26 @@ def _parser() -> argparse.ArgumentParser:
     worker.add_argument("--ring", help="name of the shared-memory trace ring (default: generated)")
     worker.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO, mlockall and a pinned core")
     worker.add_argument("--exit-when-orphaned", action="store_true", help="exit once a lost supervisor's unload is done")
+    serve = sub.add_parser("serve", help="the console: API, worker and browser GUI", description="the console: API, worker and browser GUI")
+    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: loopback only)")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--io", default="sim", help="sim (the simulated bench) or udp://HOST:PORT (an I/O target)")
+    serve.add_argument("--bench", type=Path, help="bench configuration YAML (default: the shipped METU 2014 bench)")
+    serve.add_argument("--database-url", help="SQLAlchemy URL (default: LOADSIM_DATABASE_URL, else SQLite in the data directory)")
+    serve.add_argument("--data-dir", type=Path, help="data directory (default: LOADSIM_DATA_DIR, else ./data)")
+    serve.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO, mlockall and a pinned core")
+    serve.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    serve.set_defaults(handler=_serve)
+    users = sub.add_parser("users", help="manage users", description="manage users")
+    users_sub = users.add_subparsers(dest="users_command", required=True, parser_class=_Parser)
+    create = users_sub.add_parser("create", help="create a user")
+    create.add_argument("--username", required=True)
+    create.add_argument("--password", required=True)
+    create.add_argument("--role", required=True, help="viewer, operator or admin")
+    create.add_argument("--database-url")
+    create.add_argument("--data-dir", type=Path)
+    create.add_argument("--json", action="store_true")
+    create.set_defaults(handler=_users)
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
     return parser

@@ -1,7 +1,7 @@
 """Test profiles: schema, sampling at the control period and the shipped library."""
 
 from loadsim.profiles.library import PROFILE_SUFFIXES, PROFILES_DIR_ENV, list_profiles, load_profile, profiles_dir
-from loadsim.profiles.sampling import ProfileSamples, sample_profile
+from loadsim.profiles.sampling import ProfileSamples, sample_count, sample_profile
 from loadsim.profiles.schema import (
     DURATION_TOLERANCE_S,
     MAX_COMMAND_V,
@@ -49,6 +49,7 @@ __all__ = [
     "list_profiles",
     "load_profile",
     "profiles_dir",
+    "sample_count",
     "sample_profile",
     "segment_end_values",
 ]

@@ -20,7 +20,7 @@ from loadsim.profiles.schema import (
     segment_end_values,
 )
 
-__all__ = ["ProfileSamples", "sample_profile"]
+__all__ = ["ProfileSamples", "sample_profile", "sample_count"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,7 +70,7 @@ def sample_profile(profile: Profile, period_s: float) -> ProfileSamples:
     if not (math.isfinite(period_s) and period_s > 0):
         raise ConfigError(f"period_s: must be a finite positive number of seconds, not {period_s!r}")
     duration_s = profile.duration_s
-    time_s = np.arange(max(1, round(duration_s / period_s)) + 1) * period_s
+    time_s = np.arange(sample_count(profile, period_s)) * period_s
     time_s[-1] = duration_s
     envelope = _envelope(time_s, duration_s, profile.fade_in_s, profile.fade_out_s)
     reference = profile.preload_n + envelope * _sample_segments(profile.reference, time_s)
@@ -83,6 +83,11 @@ def sample_profile(profile: Profile, period_s: float) -> ProfileSamples:
     for array in arrays:
         array.flags.writeable = False
     return ProfileSamples(*arrays)
+
+
+def sample_count(profile: Profile, period_s: float) -> int:
+    """How many samples :func:`sample_profile` gives (at least 2)."""
+    return max(1, round(profile.duration_s / period_s)) + 1
 
 
 def _envelope(time_s: np.ndarray, duration_s: float, fade_in_s: float, fade_out_s: float) -> np.ndarray:

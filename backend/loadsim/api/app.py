@@ -1,0 +1,109 @@
+"""The FastAPI application: start-up (migrations, bootstrap, worker, recorder), routers, console."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from sqlalchemy.orm import sessionmaker
+
+from loadsim import __version__
+from loadsim.api.bootstrap import ensure_admin, ensure_bench, sync_library
+from loadsim.api.lease import Lease
+from loadsim.api.recorder import Recorder, import_orphans
+from loadsim.api.settings import Settings
+from loadsim.api.supervisor import WorkerLink
+from loadsim.errors import ConfigError
+from loadsim.physics.bench import BenchConfig, load_bench
+from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
+
+__all__ = ["AppState", "create_app", "API_PREFIX"]
+
+API_PREFIX = "/api/v1"
+
+
+@dataclass
+class AppState:
+    """What every request may need: settings, database, bench, worker, lease."""
+
+    settings: Settings
+    sessions: sessionmaker
+    bench: BenchConfig
+    bench_id: int
+    config_version_id: int
+    worker: WorkerLink
+    recorder: Recorder
+    lease: Lease
+    login_failures: dict = field(default_factory=dict)
+    admin_password: str | None = None
+
+
+def _start(settings: Settings, announce) -> AppState:
+    upgrade_to_head(settings.database_url)
+    engine = make_engine(settings.database_url)
+    sessions = session_factory(engine)
+    bench = load_bench(settings.bench_path)
+    with sessions() as session:
+        bench_row, version = ensure_bench(session, bench)
+        sync_library(session)
+        password = ensure_admin(session)
+        session.commit()
+        bench_id, version_id = bench_row.id, version.id
+    if password:
+        announce(f"first start: created user 'admin' with password {password} (shown once; change it)")
+    interrupted = import_orphans(sessions, settings.journal_dir)
+    if interrupted:
+        announce(f"imported the journals of {len(interrupted)} interrupted run(s)")
+    bench_file = settings.data_dir / "bench-active.yaml"
+    bench_file.write_text(yaml.safe_dump(bench.model_dump(mode="json"), sort_keys=False))
+    ring = f"loadsim-{os.getpid()}"
+    worker = WorkerLink(bench_file, settings.io, settings.worker_socket, settings.journal_dir, ring, settings.heartbeat_s, settings.realtime)
+    recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status)
+    recorder.start()
+    return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), admin_password=password)
+
+
+def create_app(settings: Settings, announce=print) -> FastAPI:
+    """The console's application; the worker starts with it and stops with it."""
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):
+        state = await asyncio.to_thread(_start, settings, announce)
+        app.state.loadsim = state
+        from loadsim.api.stream import FrameHub
+
+        hub = FrameHub(state)
+        app.state.hub = hub
+        task = asyncio.create_task(hub.run())
+        try:
+            yield
+        finally:
+            task.cancel()
+            state.recorder.close()
+            await asyncio.to_thread(state.worker.close)
+
+    app = FastAPI(title="loadsim", version=__version__, lifespan=lifespan, description="Operator console for electro-hydraulic load simulators")
+
+    @app.exception_handler(ConfigError)
+    async def config_error(_request: Request, exc: ConfigError):
+        return JSONResponse(status_code=422, content={"detail": [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]})
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_request: Request, exc: RequestValidationError):
+        errors = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
+        return JSONResponse(status_code=422, content={"detail": errors})
+
+    from loadsim.api.routes import router
+
+    app.include_router(router, prefix=API_PREFIX)
+    from loadsim.api.console import mount_console
+
+    mount_console(app)
+    return app

@@ -1,0 +1,68 @@
+"""What the server sets up in the database at start-up: the bench and its configuration
+version, the shipped profile library, and a first admin when there are no users."""
+
+from __future__ import annotations
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from loadsim.api.security import hash_password, new_password
+from loadsim.physics.bench import BenchConfig
+from loadsim.profiles import list_profiles
+from loadsim.storage.models import Bench, BenchConfigVersion, Profile, ProfileVersion, User
+
+__all__ = ["ensure_bench", "sync_library", "ensure_admin", "current_config"]
+
+
+def current_config(session: Session, bench: Bench) -> BenchConfigVersion:
+    return session.scalars(
+        select(BenchConfigVersion).where(BenchConfigVersion.bench_id == bench.id).order_by(BenchConfigVersion.version.desc())
+    ).first()
+
+
+def ensure_bench(session: Session, config: BenchConfig) -> tuple[Bench, BenchConfigVersion]:
+    """The bench row; a new configuration version when the file differs from the latest."""
+    bench = session.scalar(select(Bench).where(Bench.name == config.name))
+    if bench is None:
+        bench = Bench(name=config.name)
+        session.add(bench)
+        session.flush()
+    latest = current_config(session, bench)
+    body = config.model_dump(mode="json")
+    if latest is None or latest.config != body:
+        latest = BenchConfigVersion(
+            bench_id=bench.id, version=(latest.version + 1) if latest else 1, config=body, comment="from the bench file at start-up"
+        )
+        session.add(latest)
+        session.flush()
+    return bench, latest
+
+
+def sync_library(session: Session) -> int:
+    """Shipped profiles appear read-only; a changed file becomes a new version."""
+    count = 0
+    for key, profile in list_profiles():
+        row = session.scalar(select(Profile).where(Profile.library_key == key))
+        body = profile.model_dump(mode="json")
+        if row is None:
+            row = Profile(name=profile.name, source="library", library_key=key, latest_version=1)
+            session.add(row)
+            session.flush()
+            session.add(ProfileVersion(profile_id=row.id, version=1, body=body))
+        else:
+            latest = session.scalar(select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == row.latest_version))
+            if latest is None or latest.body != body:
+                row.latest_version += 1
+                row.name = profile.name
+                session.add(ProfileVersion(profile_id=row.id, version=row.latest_version, body=body))
+        count += 1
+    return count
+
+
+def ensure_admin(session: Session) -> str | None:
+    """With no users at all, create ``admin`` with a random password and return it (once)."""
+    if session.scalar(select(func.count(User.id))):
+        return None
+    password = new_password()
+    session.add(User(username="admin", password_hash=hash_password(password), role="admin"))
+    return password

@@ -1,0 +1,157 @@
+"""The recorder: drains the worker's trace ring into the database while a run goes on, and
+makes the stored run equal to its journal when it ends.
+
+It reads the ring on its own thread, never touching the loop. At start-up, journals whose
+runs never reached an end in the database are imported and those runs marked
+``interrupted``; no journaled sample is lost.
+"""
+
+from __future__ import annotations
+
+import threading
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy import delete, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+from loadsim.analysis.records import Record
+from loadsim.profiles import Profile, sample_count
+from loadsim.runtime.journal import read_journal
+from loadsim.runtime.ring import TraceRing
+from loadsim.storage.chunks import encode_rows
+from loadsim.storage.models import Run, RunEvent, TraceChunk
+
+__all__ = ["Recorder", "store_journal", "import_orphans", "CHUNK_ROWS"]
+
+#: Rows per stored chunk (1 s at 1 kHz).
+CHUNK_ROWS = 1000
+_OPEN_STATES = ("pending", "running")
+
+
+def _metrics(run: Run, record: Record) -> dict | None:
+    """The run's metrics over its profile part (the unload excluded)."""
+    profile = Profile.model_validate(run.profile_snapshot)
+    full = sample_count(profile, run.period_s)
+    n = min(len(record), full)
+    if n < 2:
+        return None
+    part = Record(record.period_s, record.samples[:n])
+    max_v = run.bench_snapshot["valve"]["max_command_v"]
+    band = excitation_band_hz(profile) if n == full else None
+    try:
+        return run_metrics(part, max_v, profile.mode == "open_loop", band)
+    except ValueError:  # too short for a frequency response
+        return run_metrics(part, max_v, profile.mode == "open_loop")
+
+
+def store_journal(session: Session, run: Run, journal_path: Path, end_state: str | None = None) -> None:
+    """Replace the run's chunks with every row of its journal, and finish the run from it."""
+    contents = read_journal(journal_path)
+    record = contents.record(run.period_s) if len(contents.ticks) else None
+    session.execute(delete(TraceChunk).where(TraceChunk.run_id == run.id))
+    if record is not None:
+        for start in range(0, len(record), CHUNK_ROWS):
+            rows = record.samples[start : start + CHUNK_ROWS]
+            session.add(TraceChunk(run_id=run.id, first_tick=record.first_tick + start, rows=len(rows), data=encode_rows(rows)))
+    trailer = contents.trailer or {}
+    run.samples = 0 if record is None else len(record)
+    run.duration_s = run.samples * run.period_s
+    run.state = end_state or trailer.get("end_state", "interrupted")
+    run.timing = trailer.get("timing")
+    run.trip_cause = trailer.get("cause")
+    run.ended_at = run.ended_at or datetime.now(timezone.utc)
+    run.metrics = _metrics(run, record) if record is not None else None
+    for event in trailer.get("events", []):
+        session.add(RunEvent(run_id=run.id, tick=event.get("tick"), kind=str(event.get("kind", "event")), body=event))
+
+
+def import_orphans(sessions: sessionmaker, journal_dir: Path) -> list[str]:
+    """Runs left open by a dead server: import their journals, mark them interrupted."""
+    imported = []
+    with sessions() as session:
+        for run in session.scalars(select(Run).where(Run.state.in_(_OPEN_STATES))):
+            path = Path(run.journal_path) if run.journal_path else journal_dir / f"{run.id}.journal"
+            if path.exists():
+                store_journal(session, run, path, end_state="interrupted")
+            else:
+                run.state = "interrupted"
+                run.ended_at = datetime.now(timezone.utc)
+            imported.append(run.id)
+        session.commit()
+    return imported
+
+
+class Recorder:
+    """Drains the ring into chunks of the running run; finishes the run from its journal."""
+
+    def __init__(self, sessions: sessionmaker, ring_name: str, journal_dir: Path, status, poll_s: float = 0.1):
+        self._sessions = sessions
+        self._ring = TraceRing.attach(ring_name)
+        self._journal_dir = journal_dir
+        self._status = status  # callable returning the worker's latest status
+        self._poll_s = poll_s
+        self._stop = threading.Event()
+        self._run_id: str | None = None
+        self._cursor = self._ring.written
+        self._pending: list[np.ndarray] = []
+        self._pending_first = 0
+        self.lost_rows = 0
+        self._thread = threading.Thread(target=self._loop, name="recorder", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def begin(self, run_id: str) -> None:
+        """A run was started: its rows are the ring's from now on."""
+        self._flush()
+        self._run_id = run_id
+        self._pending, self._pending_first = [], 0
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self._poll_s):
+            try:
+                self._drain()
+            except Exception:  # noqa: BLE001 - the recorder must go on; the journal is the backstop
+                pass
+
+    def _drain(self) -> None:
+        ticks, rows, self._cursor, lost = self._ring.read_since(self._cursor)
+        self.lost_rows += lost
+        if self._run_id is not None and len(rows):
+            if not self._pending:
+                self._pending_first = int(ticks[0])
+            self._pending.append(rows)
+            if sum(len(r) for r in self._pending) >= CHUNK_ROWS:
+                self._flush()
+        status = self._status()
+        last = status.get("last_run") or {}
+        if self._run_id is not None and status.get("run") is None and last.get("run_id") == self._run_id:
+            self.finish(self._run_id)
+
+    def _flush(self) -> None:
+        if self._run_id is None or not self._pending:
+            return
+        rows = np.concatenate(self._pending)
+        with self._sessions() as session:
+            session.add(TraceChunk(run_id=self._run_id, first_tick=self._pending_first, rows=len(rows), data=encode_rows(rows)))
+            session.commit()
+        self._pending = []
+
+    def finish(self, run_id: str) -> None:
+        """The run ended: store every journaled row and its end."""
+        self._pending = []
+        self._run_id = None
+        with self._sessions() as session:
+            run = session.get(Run, run_id)
+            if run is not None and run.state in _OPEN_STATES:
+                store_journal(session, run, Path(run.journal_path))
+                session.commit()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5)
+        self._ring.close()

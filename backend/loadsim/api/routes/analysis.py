@@ -1,0 +1,76 @@
+"""The current bench's design figures: linear analysis, loading limits, Bode plots, saturation curves."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Query
+
+from loadsim.api.deps import CurrentUser, StateDep
+from loadsim.physics.figures import bench_figures
+from loadsim.physics.linear import DIRECTIONS, linearise
+from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, loading_limits, saturation_curves
+
+router = APIRouter(prefix="/analysis", tags=["analysis"])
+
+
+def _finite(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    return value
+
+
+@router.get("/linear", summary="what `loadsim analyze --json` prints, for the current bench")
+def linear_figures(state: StateDep, _user: CurrentUser):
+    return _finite(bench_figures(state.bench))
+
+
+@router.get("/limits", summary="loading-limit table: highest sine frequency per force amplitude")
+def limits(
+    state: StateDep,
+    _user: CurrentUser,
+    amplitudes_n: str = Query("1000,3000,5000,7500,10000,15000", description="comma-separated force amplitudes in N"),
+    test_speed_mm_s: float = Query(0.0, ge=0, le=1000),
+):
+    try:
+        amplitudes = [float(a) for a in amplitudes_n.split(",") if a.strip()]
+    except ValueError:
+        amplitudes = []
+    if not amplitudes or len(amplitudes) > 50 or not all(math.isfinite(a) and 0 < a <= 1e6 for a in amplitudes):
+        raise HTTPException(422, [{"loc": ["query", "amplitudes_n"], "msg": "1 to 50 positive amplitudes in N, comma separated", "type": "value_error"}])
+    return {
+        "test_speed_mm_s": test_speed_mm_s,
+        "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
+        "limits": loading_limits(state.bench, amplitudes, test_speed_mm_s),
+    }
+
+
+@router.get("/bode", summary="open- and closed-loop frequency responses, extension and retraction")
+def bode(state: StateDep, _user: CurrentUser, points: int = Query(300, ge=10, le=2000)):
+    import control
+
+    freq_hz = np.logspace(-1, math.log10(500), points)
+    w = 2 * np.pi * freq_hz
+    kp = state.bench.controller.kp_v_per_n
+    out = {"freq_hz": freq_hz.tolist(), "kp_v_per_n": kp}
+    for direction in DIRECTIONS:
+        model = linearise(state.bench, direction)
+        loop = kp * model.g_fu
+        closed = control.feedback(loop, 1)
+        for name, sys in (("open_loop", loop), ("closed_loop", closed)):
+            response = np.asarray(sys(1j * w)).reshape(-1)
+            out[f"{direction}_{name}"] = {
+                "gain_db": (20 * np.log10(np.abs(response))).tolist(),
+                "phase_deg": np.degrees(np.unwrap(np.angle(response))).tolist(),
+            }
+    return out
+
+
+@router.get("/saturation-curves", summary="the valve's speed limits over the actuator's force range")
+def curves(state: StateDep, _user: CurrentUser):
+    return {**saturation_curves(state.bench), "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED}

@@ -1,0 +1,146 @@
+"""The bench: state, exclusive control, arming, controller settings, configuration versions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, Request, status
+from pydantic import BaseModel, Field, ValidationError
+from sqlalchemy import select
+
+from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.errors import describe_validation_error
+from loadsim.physics.bench import BenchConfig
+from loadsim.runtime.channel import ChannelError
+from loadsim.storage.models import BenchConfigVersion
+
+router = APIRouter(prefix="/bench", tags=["bench"])
+
+
+class BenchOut(BaseModel):
+    state: str = Field(description="offline, idle, armed, running, unloading or tripped")
+    valve_enabled: bool
+    trip: dict | None = Field(description="the latched interlock: cause, action, tick, values")
+    run: dict | None
+    lease: dict | None = Field(description="who holds exclusive control, and for how long more (s)")
+    controller: dict | None = Field(description="the controller settings in force (gains in V/N, V s/N, V/(mm/s))")
+    limits: dict | None = Field(description="interlock limits in force")
+    timing: dict | None = Field(description="period jitter and tick cost (us) of the current run")
+    events: list[dict]
+    configuration: dict = Field(description="the bench configuration, units in key names")
+    config_version_id: int
+
+
+class ControllerIn(BaseModel):
+    """Overrides of the bench's controller section, e.g. ``{"reference_ff": {"enabled": false}}``."""
+
+    model_config = {"extra": "forbid"}
+    controller: dict[str, Any]
+
+
+class BenchConfigIn(BaseModel):
+    config: dict[str, Any] = Field(description="a whole bench configuration, as the YAML file holds")
+    comment: str = Field("", max_length=2000)
+
+
+def require_lease(state, user) -> None:
+    if not state.lease.held_by(user.id):
+        holder = state.lease.describe()
+        who = f"held by {holder['username']}" if holder else "not taken"
+        raise HTTPException(status.HTTP_409_CONFLICT, f"take the bench's lease first (it is {who})")
+
+
+def worker_call(state, command: str, **args) -> dict:
+    try:
+        return state.worker.request(command, **args)
+    except ChannelError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+
+
+@router.get("", response_model=BenchOut)
+def get_bench(state: StateDep, _user: CurrentUser):
+    s = state.worker.status
+    return BenchOut(
+        state=s.get("state", "offline"),
+        valve_enabled=bool(s.get("valve_enabled")),
+        trip=s.get("trip"),
+        run=s.get("run"),
+        lease=state.lease.describe(),
+        controller=s.get("controller"),
+        limits=s.get("limits"),
+        timing=s.get("timing"),
+        events=s.get("events", []),
+        configuration=state.bench.model_dump(mode="json"),
+        config_version_id=state.config_version_id,
+    )
+
+
+@router.post("/lease", summary="take or renew exclusive control (expires unless renewed)")
+def take_lease(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    renewing = state.lease.held_by(user.id)
+    if state.lease.take(user.id, user.username) is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is controlled by {state.lease.describe()['username']}")
+    if not renewing:
+        audit(session, request, user, "lease_taken")
+        session.commit()
+    return state.lease.describe()
+
+
+@router.delete("/lease", status_code=204, summary="release exclusive control")
+def release_lease(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    if not state.lease.release(user.id):
+        raise HTTPException(status.HTTP_409_CONFLICT, "you do not hold the lease")
+    audit(session, request, user, "lease_released")
+    session.commit()
+
+
+@router.post("/arm", summary="enable the valve and hold zero force (lease holder)")
+def arm(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    require_lease(state, user)
+    result = worker_call(state, "arm")
+    audit(session, request, user, "arm")
+    session.commit()
+    return result
+
+
+@router.post("/reset", summary="clear a latched trip once its unload has finished (lease holder)")
+def reset(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    require_lease(state, user)
+    result = worker_call(state, "reset")
+    audit(session, request, user, "reset")
+    session.commit()
+    return result
+
+
+@router.put("/controller", summary="switch feedforward paths and change gains, bumplessly (lease holder)")
+def set_controller(body: ControllerIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    require_lease(state, user)
+    from loadsim.runtime.runspec import controller_settings
+
+    controller_settings(state.bench, body.controller)  # 422 with the field before the worker sees it
+    result = worker_call(state, "set_controller", controller=body.controller)
+    audit(session, request, user, "controller_changed", details_controller=body.controller)
+    session.commit()
+    return result
+
+
+@router.get("/config/versions", summary="every configuration version of this bench")
+def config_versions(state: StateDep, session: SessionDep, _user: CurrentUser):
+    rows = session.scalars(select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version))
+    return [{"id": r.id, "version": r.version, "comment": r.comment, "created_at": r.created_at, "config": r.config} for r in rows]
+
+
+@router.post("/config", status_code=201, summary="a new configuration version (admin; used at the next start)")
+def new_config(body: BenchConfigIn, request: Request, state: StateDep, session: SessionDep, user: Admin):
+    try:
+        config = BenchConfig.model_validate(body.config)
+    except ValidationError as exc:
+        raise HTTPException(422, [{"loc": ["body", "config"], "msg": describe_validation_error(exc), "type": "value_error"}]) from None
+    latest = session.scalars(select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version.desc())).first()
+    row = BenchConfigVersion(
+        bench_id=state.bench_id, version=(latest.version + 1) if latest else 1, config=config.model_dump(mode="json"), comment=body.comment, created_by=user.id
+    )
+    session.add(row)
+    audit(session, request, user, "bench_config_version", str(row.version), comment=body.comment)
+    session.commit()
+    return {"id": row.id, "version": row.version}

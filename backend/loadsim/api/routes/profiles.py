@@ -1,0 +1,132 @@
+"""Profiles: the shipped library (read-only) and the users' own, versioned; feasibility and prediction."""
+
+from __future__ import annotations
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Request, status
+from pydantic import BaseModel, Field
+from sqlalchemy import select
+
+from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+from loadsim.analysis.predict import predict
+from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.schemas import decimate_minmax
+from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
+from loadsim.profiles import Profile as ProfileBody
+from loadsim.storage.models import Profile, ProfileVersion
+
+router = APIRouter(prefix="/profiles", tags=["profiles"])
+
+PLOT_POINTS = 2000
+
+
+class ProfileOut(BaseModel):
+    id: int
+    name: str
+    source: str = Field(description="library (shipped, read-only) or user")
+    library_key: str | None
+    version: int
+    versions: list[int]
+    body: dict
+
+
+class CheckIn(BaseModel):
+    profile: ProfileBody
+    margin_fraction: float = Field(0.0, ge=0, lt=1, description="headroom to keep, as a fraction of the limit speed")
+
+
+class MarginIn(BaseModel):
+    margin_fraction: float = Field(0.0, ge=0, lt=1)
+
+
+def _out(session, row: Profile, version: ProfileVersion | None = None) -> ProfileOut:
+    versions = list(session.scalars(select(ProfileVersion.version).where(ProfileVersion.profile_id == row.id).order_by(ProfileVersion.version)))
+    version = version or session.scalar(select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == row.latest_version))
+    return ProfileOut(id=row.id, name=row.name, source=row.source, library_key=row.library_key, version=version.version, versions=versions, body=version.body)
+
+
+def load_version(session, profile_id: int, version: int | None = None) -> tuple[Profile, ProfileVersion]:
+    row = session.get(Profile, profile_id)
+    if row is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no profile {profile_id}")
+    number = version or row.latest_version
+    found = session.scalar(select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == number))
+    if found is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"profile {profile_id} has no version {number}")
+    return row, found
+
+
+def feasibility(state, profile: ProfileBody, margin_fraction: float) -> dict:
+    """Violations, the load locus and both saturation curves, decimated for plotting."""
+    result = check_profile(state.bench, profile, margin_fraction)
+    index = decimate_minmax(np.abs(result.speed_mm_s), PLOT_POINTS)
+    return {
+        **result.summary(),
+        "locus": {
+            "time_s": result.time_s[index].tolist(),
+            "force_n": result.force_n[index].tolist(),
+            "speed_mm_s": result.speed_mm_s[index].tolist(),
+            "margin": result.margin[index].tolist(),
+        },
+        "saturation_curves": saturation_curves(state.bench),
+        "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
+    }
+
+
+@router.get("", response_model=list[ProfileOut])
+def list_all(session: SessionDep, _user: CurrentUser):
+    return [_out(session, row) for row in session.scalars(select(Profile).order_by(Profile.source, Profile.name))]
+
+
+@router.post("", response_model=ProfileOut, status_code=201)
+def create(body: ProfileBody, request: Request, session: SessionDep, user: Operator):
+    row = Profile(name=body.name, source="user", owner_id=user.id, latest_version=1)
+    session.add(row)
+    session.flush()
+    version = ProfileVersion(profile_id=row.id, version=1, body=body.model_dump(mode="json"), created_by=user.id)
+    session.add(version)
+    audit(session, request, user, "profile_created", str(row.id))
+    session.commit()
+    return _out(session, row, version)
+
+
+@router.get("/{profile_id}", response_model=ProfileOut)
+def get_one(profile_id: int, session: SessionDep, _user: CurrentUser, version: int | None = None):
+    row, found = load_version(session, profile_id, version)
+    return _out(session, row, found)
+
+
+@router.put("/{profile_id}", response_model=ProfileOut, summary="a new version (versions are never changed)")
+def update(profile_id: int, body: ProfileBody, request: Request, session: SessionDep, user: Operator):
+    row, _ = load_version(session, profile_id)
+    if row.source == "library":
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "shipped profiles are read-only; create your own copy")
+    row.latest_version += 1
+    row.name = body.name
+    version = ProfileVersion(profile_id=row.id, version=row.latest_version, body=body.model_dump(mode="json"), created_by=user.id)
+    session.add(version)
+    audit(session, request, user, "profile_version", str(row.id), version=row.latest_version)
+    session.commit()
+    return _out(session, row, version)
+
+
+@router.post("/check", summary="feasibility of a profile against the valve's saturation limits")
+def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
+    return feasibility(state, body.profile, body.margin_fraction)
+
+
+@router.post("/{profile_id}/check", summary="feasibility of a stored profile")
+def check_stored(profile_id: int, state: StateDep, session: SessionDep, _user: CurrentUser, body: MarginIn | None = None):
+    _, found = load_version(session, profile_id)
+    return feasibility(state, ProfileBody.model_validate(found.body), (body or MarginIn()).margin_fraction)
+
+
+@router.post("/{profile_id}/predict", summary="offline prediction: metrics and a decimated predicted trace")
+def predict_stored(profile_id: int, state: StateDep, session: SessionDep, _user: CurrentUser):
+    _, found = load_version(session, profile_id)
+    profile = ProfileBody.model_validate(found.body)
+    record = predict(state.bench, profile)
+    metrics = run_metrics(record, state.bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
+    index = decimate_minmax(record.channel("force_n"), PLOT_POINTS)
+    trace = {name: record.channel(name)[index].tolist() for name in ("time_s", "force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")}
+    return {"metrics": metrics, "trace": trace}

@@ -1,0 +1,264 @@
+"""Runs: start (feasibility first), stop, abort, history, full-rate data, events, frequency response."""
+
+from __future__ import annotations
+
+import io
+import uuid
+from datetime import datetime, timezone
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Query, Request, status
+from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, Field, model_validator
+from sqlalchemy import select
+
+from loadsim.analysis.frf import estimate_frf
+from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.routes.bench import require_lease, worker_call
+from loadsim.api.routes.profiles import load_version
+from loadsim.api.schemas import decimate_minmax
+from loadsim.channels import CHANNELS, SIGNALS
+from loadsim.physics.saturation import check_profile
+from loadsim.profiles import Profile as ProfileBody
+from loadsim.runtime.interlocks import LimitError, tightened
+from loadsim.runtime.runspec import controller_settings
+from loadsim.storage.chunks import decode_rows
+from loadsim.storage.models import Run, RunEvent, TraceChunk
+
+router = APIRouter(prefix="/runs", tags=["runs"])
+
+
+class RunIn(BaseModel):
+    profile_id: int | None = Field(None, description="a stored profile (its latest version)")
+    profile: ProfileBody | None = Field(None, description="or an inline profile")
+    controller: dict[str, Any] = Field(default_factory=dict, description="overrides of the bench's controller section")
+    limits: dict[str, float] = Field(default_factory=dict, description="interlock limits that only tighten the bench's")
+    allow_saturation: bool = Field(False, description="run even though the feasibility check flags saturation (audited)")
+
+    @model_validator(mode="after")
+    def _one_profile(self):
+        if (self.profile_id is None) == (self.profile is None):
+            raise ValueError("give exactly one of profile_id and profile")
+        return self
+
+
+class RunOut(BaseModel):
+    id: str
+    state: str
+    profile_name: str
+    operator_id: int | None
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None
+    duration_s: float = Field(description="recorded duration, unload included")
+    samples: int
+    period_s: float
+    metrics: dict | None
+    timing: dict | None
+    trip_cause: dict | None
+    allow_saturation: bool
+    controller: dict
+    limits: dict
+    profile: dict
+    bench_config_version_id: int
+
+
+def _out(run: Run) -> RunOut:
+    return RunOut(
+        id=run.id, state=run.state, profile_name=run.profile_name, operator_id=run.operator_id, created_at=run.created_at,
+        started_at=run.started_at, ended_at=run.ended_at, duration_s=run.duration_s, samples=run.samples, period_s=run.period_s,
+        metrics=run.metrics, timing=run.timing, trip_cause=run.trip_cause, allow_saturation=run.allow_saturation,
+        controller=run.controller, limits=run.limits, profile=run.profile_snapshot, bench_config_version_id=run.bench_config_version_id,
+    )
+
+
+def _get(session, run_id: str) -> Run:
+    run = session.get(Run, run_id)
+    if run is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no run {run_id}")
+    return run
+
+
+def _unprocessable(field: str, message: str) -> HTTPException:
+    return HTTPException(422, [{"loc": ["body", field], "msg": message, "type": "value_error"}])
+
+
+@router.post("", response_model=RunOut, status_code=201, summary="start a run (lease holder; from idle it arms first)")
+def start(body: RunIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    require_lease(state, user)
+    version_id = None
+    if body.profile_id is not None:
+        _, version = load_version(session, body.profile_id)
+        profile, version_id = ProfileBody.model_validate(version.body), version.id
+    else:
+        profile = body.profile
+    try:
+        tightened(state.bench.interlocks, body.limits)
+    except LimitError as exc:
+        raise _unprocessable("limits", str(exc)) from None
+    settings = controller_settings(state.bench, body.controller)
+    if profile.mode == "force":
+        check = check_profile(state.bench, profile)
+        if not check.feasible and not body.allow_saturation:
+            summary = check.summary()
+            raise HTTPException(
+                422,
+                [{"loc": ["body", "profile"], "msg": "the profile saturates the valve; fix it or set allow_saturation", "type": "value_error.saturation", **summary}],
+            )
+    busy = state.worker.status.get("state")
+    if busy not in ("idle", "armed"):
+        raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is {busy}")
+    run = Run(
+        id=uuid.uuid4().hex, bench_id=state.bench_id, bench_config_version_id=state.config_version_id, profile_version_id=version_id,
+        operator_id=user.id, state="pending", profile_name=profile.name, bench_snapshot=state.bench.model_dump(mode="json"),
+        controller=settings.model_dump(mode="json"), profile_snapshot=profile.model_dump(mode="json"), limits=body.limits,
+        allow_saturation=body.allow_saturation, period_s=state.bench.controller.period_s, channels=list(CHANNELS),
+        journal_path=str(state.settings.journal_dir / "pending"),
+    )
+    run.journal_path = str(state.settings.journal_dir / f"{run.id}.journal")
+    session.add(run)
+    audit(session, request, user, "run_started", run.id, allow_saturation=body.allow_saturation, profile=profile.name)
+    session.commit()
+    spec = {"run_id": run.id, "profile": run.profile_snapshot, "controller": body.controller, "limits": body.limits}
+    try:
+        state.recorder.begin(run.id)
+        worker_call(state, "start", run=spec)
+    except HTTPException:
+        run.state = "failed"
+        run.ended_at = datetime.now(timezone.utc)
+        session.commit()
+        raise
+    run.state = "running"
+    run.started_at = datetime.now(timezone.utc)
+    session.commit()
+    return _out(run)
+
+
+@router.get("", response_model=list[RunOut])
+def list_runs(
+    session: SessionDep,
+    _user: CurrentUser,
+    state: str | None = Query(None, max_length=16),
+    profile_name: str | None = Query(None, max_length=200),
+    limit: int = Query(50, ge=1, le=500),
+    offset: int = Query(0, ge=0),
+):
+    query = select(Run).order_by(Run.created_at.desc())
+    if state:
+        query = query.where(Run.state == state)
+    if profile_name:
+        query = query.where(Run.profile_name.contains(profile_name))
+    return [_out(r) for r in session.scalars(query.limit(limit).offset(offset))]
+
+
+@router.get("/{run_id}", response_model=RunOut)
+def get_run(run_id: str, session: SessionDep, _user: CurrentUser):
+    return _out(_get(session, run_id))
+
+
+def _end(run_id: str, command: str, request: Request, state, session, user) -> dict:
+    run = _get(session, run_id)
+    current = (state.worker.status.get("run") or {}).get("run_id")
+    if run.state != "running" or current != run_id:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} is not running")
+    result = worker_call(state, command)
+    audit(session, request, user, f"run_{command}", run_id)
+    session.commit()
+    return result
+
+
+@router.post("/{run_id}/stop", summary="controlled unload (any operator: safety first)")
+def stop(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    return _end(run_id, "stop", request, state, session, user)
+
+
+@router.post("/{run_id}/abort", summary="immediate controlled unload (any operator)")
+def abort(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    return _end(run_id, "abort", request, state, session, user)
+
+
+def _rows(session, run: Run, start_s: float | None = None, end_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Ticks and rows of a stored run within [start_s, end_s]."""
+    query = select(TraceChunk).where(TraceChunk.run_id == run.id).order_by(TraceChunk.first_tick)
+    ticks, rows = [], []
+    lo = -np.inf if start_s is None else start_s / run.period_s
+    hi = np.inf if end_s is None else end_s / run.period_s
+    for chunk in session.scalars(query):
+        if chunk.first_tick + chunk.rows < lo or chunk.first_tick > hi:
+            continue
+        t = np.arange(chunk.first_tick, chunk.first_tick + chunk.rows)
+        keep = (t >= lo) & (t <= hi)
+        ticks.append(t[keep])
+        rows.append(decode_rows(chunk.data)[keep])
+    if not rows:
+        return np.empty(0, dtype=np.int64), np.empty((0, len(SIGNALS)), dtype=np.float32)
+    return np.concatenate(ticks), np.concatenate(rows)
+
+
+@router.get("/{run_id}/data", summary="stored channels, decimated preserving min/max")
+def data(
+    run_id: str,
+    session: SessionDep,
+    _user: CurrentUser,
+    channels: str | None = Query(None, description="comma-separated channel names (default: all)"),
+    start_s: float | None = Query(None, ge=0),
+    end_s: float | None = Query(None, ge=0),
+    max_points: int = Query(2000, ge=10, le=200_000),
+):
+    run = _get(session, run_id)
+    names = [c.strip() for c in channels.split(",")] if channels else list(SIGNALS)
+    unknown = [n for n in names if n not in SIGNALS]
+    if unknown:
+        raise HTTPException(422, [{"loc": ["query", "channels"], "msg": f"unknown channels {unknown}; channels are {list(SIGNALS)}", "type": "value_error"}])
+    ticks, rows = _rows(session, run, start_s, end_s)
+    index = decimate_minmax(rows[:, SIGNALS.index(names[0])].astype(np.float64), max_points) if len(ticks) else np.arange(0)
+    return {
+        "time_s": (ticks[index] * run.period_s).tolist(),
+        "channels": {n: rows[index, SIGNALS.index(n)].astype(float).tolist() for n in names},
+        "samples": int(len(ticks)),
+        "decimated": bool(len(index) < len(ticks)),
+    }
+
+
+@router.get("/{run_id}/data.csv", summary="every stored sample, full rate, streamed")
+def data_csv(run_id: str, session: SessionDep, _user: CurrentUser):
+    run = _get(session, run_id)
+    chunk_ids = list(session.scalars(select(TraceChunk.id).where(TraceChunk.run_id == run.id).order_by(TraceChunk.first_tick)))
+    sessions = session.get_bind()
+
+    def lines():
+        yield (",".join(CHANNELS) + "\n").encode()
+        from sqlalchemy.orm import Session as _Session
+
+        with _Session(sessions) as reader:
+            for chunk_id in chunk_ids:
+                chunk = reader.get(TraceChunk, chunk_id)
+                rows = decode_rows(chunk.data).astype(np.float64)
+                time_s = np.arange(chunk.first_tick, chunk.first_tick + chunk.rows) * run.period_s
+                buffer = io.StringIO()
+                np.savetxt(buffer, np.column_stack([time_s, rows]), delimiter=",", fmt=["%.6f"] + ["%.7g"] * len(SIGNALS))
+                yield buffer.getvalue().encode()
+                reader.expunge(chunk)
+
+    headers = {"Content-Disposition": f'attachment; filename="run-{run.id}.csv"'}
+    return StreamingResponse(lines(), media_type="text/csv", headers=headers)
+
+
+@router.get("/{run_id}/events", summary="state changes, interlock events and operator actions")
+def events(run_id: str, session: SessionDep, _user: CurrentUser):
+    run = _get(session, run_id)
+    rows = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id))
+    return [{"tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind, **e.body} for e in rows]
+
+
+@router.get("/{run_id}/frf", summary="measured frequency response of a stored run")
+def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query("force_ref_n"), output: str = Query("force_n")):  # noqa: A002
+    run = _get(session, run_id)
+    for where, name in (("input", input), ("output", output)):
+        if name not in SIGNALS:
+            raise HTTPException(422, [{"loc": ["query", where], "msg": f"unknown channel {name!r}", "type": "value_error"}])
+    _, rows = _rows(session, run)
+    response = estimate_frf(rows[:, SIGNALS.index(input)], rows[:, SIGNALS.index(output)], run.period_s)
+    dual = response.dual_ten_hz()
+    return {"input": input, "output": output, **response.as_dict(), "dual_ten_magnitude_hz": dual.magnitude_hz, "dual_ten_phase_hz": dual.phase_hz}

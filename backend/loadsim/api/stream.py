@@ -1,0 +1,137 @@
+"""Live traces over WebSocket: one batched, min/max-decimated frame per display tick.
+
+Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, lease);
+``timing``; ``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers
+(run-relative ticks: time = tick * period_s); ``buckets`` (how many time buckets);
+``channels``: for every subscribed channel ``{"min": [...], "max": [...]}`` per bucket;
+``lost``: rows the hub missed since the last frame. A client subscribes by sending
+``{"channels": ["force_n", ...], "buckets": 20}``. A slow client skips frames (it always
+gets the newest); one that stops reading for 10 s is dropped. Nothing here waits on a
+client, and nothing waits on the loop: the hub only reads the trace ring.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import time
+
+import numpy as np
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+
+from loadsim.api.deps import SESSION_COOKIE, authenticate
+from loadsim.channels import SIGNALS
+from loadsim.runtime.ring import TraceRing
+
+__all__ = ["FrameHub", "router", "DEFAULT_CHANNELS"]
+
+router = APIRouter(tags=["stream"])
+DEFAULT_CHANNELS = ("force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm", "test_velocity_est_mm_s", "pressure_a_mpa", "pressure_b_mpa")
+DROP_AFTER_S = 10.0
+
+
+class _Client:
+    def __init__(self, websocket: WebSocket):
+        self.websocket = websocket
+        self.channels = list(DEFAULT_CHANNELS)
+        self.buckets = 20
+        self.queue: asyncio.Queue = asyncio.Queue(maxsize=1)
+        self.last_sent = time.monotonic()
+
+    def offer(self, frame: str) -> None:
+        """Keep only the newest frame for a client that is behind."""
+        if self.queue.full():
+            with contextlib.suppress(asyncio.QueueEmpty):
+                self.queue.get_nowait()
+        self.queue.put_nowait(frame)
+
+
+def _buckets(rows: np.ndarray, count: int) -> list[np.ndarray]:
+    edges = np.linspace(0, len(rows), min(count, len(rows)) + 1).astype(int)
+    return [rows[a:b] for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+class FrameHub:
+    """Reads the ring at the frame rate and fans one frame out to every client."""
+
+    def __init__(self, state):
+        self.state = state
+        self.clients: set[_Client] = set()
+        self.ring = TraceRing.attach(state.worker.ring_name)
+        self.cursor = self.ring.written
+        self.seq = 0
+
+    def frame_for(self, client: _Client, ticks: np.ndarray, rows: np.ndarray, lost: int, header: dict) -> str:
+        channels = {}
+        parts = _buckets(rows, client.buckets) if len(rows) else []
+        for name in client.channels:
+            i = SIGNALS.index(name)
+            channels[name] = {"min": [float(p[:, i].min()) for p in parts], "max": [float(p[:, i].max()) for p in parts]}
+        body = dict(header, buckets=len(parts), channels=channels, lost=lost)
+        body["first_tick"] = int(ticks[0]) if len(ticks) else None
+        body["last_tick"] = int(ticks[-1]) if len(ticks) else None
+        return json.dumps(body)
+
+    async def run(self) -> None:
+        period = 1.0 / self.state.settings.frame_hz
+        while True:
+            await asyncio.sleep(period)
+            ticks, rows, self.cursor, lost = self.ring.read_since(self.cursor)
+            if not self.clients:
+                continue
+            self.seq += 1
+            status = self.state.worker.status
+            header = {
+                "type": "frame",
+                "seq": self.seq,
+                "period_s": self.state.bench.controller.period_s,
+                "bench": {k: status.get(k) for k in ("state", "valve_enabled", "trip", "run")} | {"lease": self.state.lease.describe()},
+                "timing": status.get("timing"),
+            }
+            now = time.monotonic()
+            for client in list(self.clients):
+                if now - client.last_sent > DROP_AFTER_S:
+                    self.clients.discard(client)
+                    with contextlib.suppress(Exception):
+                        await client.websocket.close(code=1008, reason="too slow")
+                    continue
+                client.offer(self.frame_for(client, ticks, rows, lost, header))
+
+
+def _ws_user(websocket: WebSocket, state):
+    header = websocket.headers.get("authorization", "")
+    token = header[7:].strip() if header.lower().startswith("bearer ") else websocket.cookies.get(SESSION_COOKIE)
+    with state.sessions() as session:
+        return authenticate(session, token)
+
+
+@router.websocket("/stream")
+async def stream(websocket: WebSocket):
+    state = websocket.app.state.loadsim
+    hub: FrameHub = websocket.app.state.hub
+    if await asyncio.to_thread(_ws_user, websocket, state) is None:
+        await websocket.close(code=1008, reason="not authenticated")
+        return
+    await websocket.accept()
+    client = _Client(websocket)
+    hub.clients.add(client)
+
+    async def receive():
+        while True:
+            message = json.loads(await websocket.receive_text())
+            names = [n for n in message.get("channels", client.channels) if n in SIGNALS]
+            client.channels = names or client.channels
+            client.buckets = int(min(max(int(message.get("buckets", client.buckets)), 1), 200))
+
+    receiver = asyncio.create_task(receive())
+    try:
+        while True:
+            frame = await client.queue.get()
+            await websocket.send_text(frame)
+            client.last_sent = time.monotonic()
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        receiver.cancel()
+        hub.clients.discard(client)
