@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from loadsim.bench.emulator import TargetEmulator, main_emulate
+from loadsim.bench.emulator import TargetEmulator, main_emulate, run_target
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.bench.udp import BenchIOError, UdpBench, parse_target
 from loadsim.errors import ConfigError
@@ -269,6 +269,14 @@ def test_reads_go_stale_when_the_target_stops(bench):
     assert udp.stale >= 4 and udp.status()["timeouts"] >= 4
     assert np.array_equal(reading, last) or udp.stale == 4
     udp.close()
+
+
+def test_run_target_stops_by_itself(bench):
+    start = time.perf_counter()
+    stats = run_target(bench, "127.0.0.1", 0, duration_s=0.1)
+    assert time.perf_counter() - start < 1.0
+    assert 50 <= stats.ticks <= 101 and stats.frames_sent == 0 and stats.console is None  # no console came
+    assert stats.as_dict()["ticks"] == stats.ticks
 
 
 def test_emulate_target_command_line(capsys):

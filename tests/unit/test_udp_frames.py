@@ -177,6 +177,10 @@ def test_encoders_with_zero_and_sign():
         ("calibration.pressure_a_table=[[1,2]]", "pressure_a_table needs at least two [volts, MPa] pairs"),
         ("calibration.pressure_a_table=[[1,2,3],[4,5]]", "calibration.pressure_a_table.0: Tuple should have at most 2 items"),
         ("calibration.force_n_per_v=0", "force_n_per_v must not be zero"),
+        (
+            "calibration={pressure_a_offset_v: 0.1, pressure_a_table: [[0, 0], [10, 25]]}",
+            "pressure_a_offset_v has no effect with pressure_a_table",
+        ),
         ("calibration.test_encoder_sign=2", "calibration.test_encoder_sign: Input should be 1 or -1"),
         ("calibration.load_encoder_mm_per_count=0", "calibration.load_encoder_mm_per_count: Input should be greater than 0"),
         ("calibration.gain=3", "calibration.gain: Extra inputs are not permitted"),

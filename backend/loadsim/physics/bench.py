@@ -263,6 +263,9 @@ class Calibration(BaseModel):
             table = getattr(self, key)
             if table is None:
                 continue
+            offset = key.replace("_table", "_offset_v")
+            if getattr(self, offset) != 0:
+                raise ValueError(f"{offset} has no effect with {key} (put the offset into the table)")
             if len(table) < 2:
                 raise ValueError(f"{key} needs at least two [volts, MPa] pairs")
             for row in range(1, len(table)):
