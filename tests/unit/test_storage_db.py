@@ -5,6 +5,7 @@ Tests taking ``database_url`` run on SQLite and on PostgreSQL (see tests/db.py).
 
 from __future__ import annotations
 
+import shutil
 import socket
 import subprocess
 import sys
@@ -225,10 +226,21 @@ def test_in_memory_sqlite_is_one_shared_database() -> None:
         engine.dispose()
 
 
-def test_postgres_engine_pre_pings() -> None:
-    engine = make_engine(f"postgresql://u:{SECRET}@127.0.0.1:1/d")
-    assert engine.pool._pre_ping
-    assert engine.dialect.driver == "psycopg"
+def test_engines_survive_a_dropped_connection(migrated_engine: Engine) -> None:
+    """PostgreSQL: a pooled connection the server closed is replaced (pre-ping), not handed out."""
+    if migrated_engine.dialect.name != "postgresql":
+        pytest.skip("a SQLite connection cannot be closed by a server")
+    assert migrated_engine.dialect.driver == "psycopg"
+    with migrated_engine.connect() as connection:
+        pid = connection.execute(text("select pg_backend_pid()")).scalar()
+    other = make_engine(migrated_engine.url)
+    try:
+        with other.connect() as killer:
+            assert killer.execute(text("select pg_terminate_backend(:pid)"), {"pid": pid}).scalar()
+    finally:
+        other.dispose()
+    with migrated_engine.connect() as connection:  # the pool's connection is the dead one
+        assert connection.execute(text("select pg_backend_pid()")).scalar() != pid
 
 
 def test_sessions_keep_objects_loaded_after_commit(migrated_engine: Engine) -> None:
@@ -339,6 +351,43 @@ def test_concurrent_upgrades_on_a_fresh_database(database_url: str, tmp_path: Pa
     try:
         assert current_revision(engine) == "0001"
         assert schema_diff(engine) == []
+    finally:
+        engine.dispose()
+
+
+FAILING_MIGRATION = """
+import sqlalchemy as sa
+from alembic import op
+
+revision = "0099"
+down_revision = "0001"
+branch_labels = None
+depends_on = None
+
+
+def upgrade():
+    op.create_table("half_made", sa.Column("id", sa.Integer(), primary_key=True))
+    raise RuntimeError("migration bug")
+
+
+def downgrade():
+    pass
+"""
+
+
+def test_a_failed_upgrade_changes_nothing(database_url: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """All migrations of one upgrade are one transaction: a bug in the last leaves no half schema."""
+    repo = Path(db.__file__).resolve().parents[3]
+    shutil.copy(repo / "alembic.ini", tmp_path / "alembic.ini")
+    shutil.copytree(repo / "alembic", tmp_path / "alembic", ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "alembic" / "versions" / "0099_failing.py").write_text(FAILING_MIGRATION)
+    monkeypatch.setenv(db.ALEMBIC_INI_ENV, str(tmp_path / "alembic.ini"))
+    with pytest.raises(RuntimeError, match="migration bug"):
+        upgrade_to_head(database_url)
+    engine = make_engine(database_url)
+    try:
+        assert set(inspect(engine).get_table_names()) <= {"alembic_version"}
+        assert current_revision(engine) is None
     finally:
         engine.dispose()
 

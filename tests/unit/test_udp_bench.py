@@ -258,7 +258,7 @@ def test_calibration_round_trips_through_the_target():
 
 def test_reads_go_stale_when_the_target_stops(bench):
     with emulated(bench) as emulator:
-        udp = UdpBench(bench, emulator.url)
+        udp = UdpBench(bench, emulator.url, stale_limit=8)
         udp.configure(0.0, 0.0)
         run_ticks(udp, [0.0] * 10)
     last = udp.read().copy()  # at most one frame still in flight
@@ -266,8 +266,12 @@ def test_reads_go_stale_when_the_target_stops(bench):
     for _ in range(5):
         reading = udp.read()
     assert time.perf_counter() - start < 0.1  # each read waits at most ~2 ms
-    assert udp.stale >= 4 and udp.status()["timeouts"] >= 4
-    assert np.array_equal(reading, last) or udp.stale == 4
+    assert udp.stale_reads >= 4 and udp.status()["timeouts"] >= 4
+    assert np.array_equal(reading, last) or udp.stale_reads == 4
+    assert not udp.stale  # not yet lost: that takes stale_limit reads in a row
+    for _ in range(udp.stale_limit):
+        udp.read()
+    assert udp.stale and udp.status()["stale"]
     udp.close()
 
 

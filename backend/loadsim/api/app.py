@@ -49,13 +49,11 @@ def _start(settings: Settings, announce) -> AppState:
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
     sessions = session_factory(engine)
-    bench = load_bench(settings.bench_path)
     with sessions() as session:
-        bench_row, version = ensure_bench(session, bench)
+        bench, bench_id, version_id = ensure_bench(session, load_bench(settings.bench_path), explicit=settings.bench_path is not None)
         sync_library(session)
         password = ensure_admin(session)
         session.commit()
-        bench_id, version_id = bench_row.id, version.id
     if password:
         announce(f"first start: created user 'admin' with password {password} (shown once; change it)")
     interrupted = import_orphans(sessions, settings.journal_dir)

@@ -20,22 +20,27 @@ def current_config(session: Session, bench: Bench) -> BenchConfigVersion:
     ).first()
 
 
-def ensure_bench(session: Session, config: BenchConfig) -> tuple[Bench, BenchConfigVersion]:
-    """The bench row; a new configuration version when the file differs from the latest."""
-    bench = session.scalar(select(Bench).where(Bench.name == config.name))
+def ensure_bench(session: Session, config: BenchConfig, explicit: bool) -> tuple[BenchConfig, int, int]:
+    """The bench in force and its row and configuration version ids.
+
+    The database's newest version is in force (an admin may have added one with
+    POST /bench/config); a bench file given explicitly becomes a new version when it
+    differs, and seeds version 1 of an empty database.
+    """
+    bench = session.scalars(select(Bench).order_by(Bench.id)).first()
     if bench is None:
         bench = Bench(name=config.name)
         session.add(bench)
         session.flush()
     latest = current_config(session, bench)
     body = config.model_dump(mode="json")
-    if latest is None or latest.config != body:
+    if latest is None or (explicit and latest.config != body):
         latest = BenchConfigVersion(
             bench_id=bench.id, version=(latest.version + 1) if latest else 1, config=body, comment="from the bench file at start-up"
         )
         session.add(latest)
         session.flush()
-    return bench, latest
+    return BenchConfig.model_validate(latest.config), bench.id, latest.id
 
 
 def sync_library(session: Session) -> int:

@@ -5,7 +5,7 @@ answers with one command frame per period (format in :mod:`loadsim.bench.frames`
 target is the clock: :meth:`UdpBench.read` waits (briefly) for the sensor frame newer than
 the one it returned last, so a worker loop that reads, steps its controller and writes runs
 in step with the target's sampling. A period without a new frame reuses the last values and
-makes the bench ``stale``; an interlock trips on that, and the target's own watchdog nulls
+counts toward ``stale``; an interlock trips on that, and the target's own watchdog nulls
 the valve 20 ms after the last command whatever the console does.
 
 Counters: ``lost`` counts sensor frames the target sent that never arrived (sequence gaps),
@@ -110,9 +110,14 @@ class UdpBench(BenchIO):
     ``read_timeout_s`` (default two control periods) bounds how long a read waits for a new
     sensor frame; ``connect_timeout_s`` bounds :meth:`configure`'s wait for the target's first
     answer. ``local_address`` (host, port) binds the console's socket; by default the system
-    chooses the interface and an ephemeral port. The raw channels are converted with
-    ``bench.calibration``.
+    chooses the interface and an ephemeral port. :attr:`stale` turns True after
+    ``stale_limit`` reads in a row without a new frame (default 5: up to about 10 ms, half the
+    target's watchdog time). The raw channels are converted with ``bench.calibration``.
     """
+
+    #: :meth:`read` waits for the target's next sample: the target is the loop's clock, and a
+    #: loop around this bench should not pace itself on a second clock of its own.
+    self_paced: bool = True
 
     def __init__(
         self,
@@ -122,6 +127,7 @@ class UdpBench(BenchIO):
         read_timeout_s: float | None = None,
         connect_timeout_s: float = 1.0,
         local_address: tuple[str, int] | None = None,
+        stale_limit: int = 5,
     ):
         host, port = parse_target(target)
         self.bench = bench
@@ -133,6 +139,9 @@ class UdpBench(BenchIO):
             raise ConfigError(f"read_timeout_s: {timeout!r} is not a time between 0 and 1 s")
         if not (math.isfinite(connect_timeout_s) and connect_timeout_s > 0):
             raise ConfigError(f"connect_timeout_s: {connect_timeout_s!r} is not a positive time")
+        if not (isinstance(stale_limit, int) and stale_limit >= 1):
+            raise ConfigError(f"stale_limit: {stale_limit!r} is not a count of at least 1")
+        self.stale_limit = stale_limit
         self._read_timeout_ns = int(timeout * 1e9)
         self._connect_timeout_s = connect_timeout_s
         family, address = _resolve(target, host, port)
@@ -177,7 +186,13 @@ class UdpBench(BenchIO):
 
     # --- properties -------------------------------------------------------------------
     @property
-    def stale(self) -> int:
+    def stale(self) -> bool:
+        """True once ``stale_limit`` reads in a row found no new sensor frame: the I/O is
+        lost (an interlock trips on it); False again with the next frame."""
+        return self._stale >= self.stale_limit
+
+    @property
+    def stale_reads(self) -> int:
         """Consecutive reads that found no new sensor frame (0 while frames arrive)."""
         return self._stale
 
@@ -231,7 +246,7 @@ class UdpBench(BenchIO):
 
     def read(self) -> np.ndarray:
         """The newest sensor frame in working units, waiting at most the read timeout for
-        one newer than the last; without one the last values are reused and ``stale`` grows.
+        one newer than the last; without one the last values are reused and ``stale_reads`` grows.
         """
         self._check_open()
         self._drain()
@@ -300,6 +315,7 @@ class UdpBench(BenchIO):
             "bad_frames": self.bad_frames,
             "target_restarts": self.target_restarts,
             "timeouts": self.timeouts,
+            "stale": self._stale >= self.stale_limit,
             "stale_reads": self._stale,
             "max_stale_reads": self.max_stale,
             "round_trip_ms": self.round_trip_ms,

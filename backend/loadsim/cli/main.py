@@ -452,12 +452,18 @@ def _parser() -> argparse.ArgumentParser:
     create.add_argument("--data-dir", type=Path)
     create.add_argument("--json", action="store_true")
     create.set_defaults(handler=_users)
+    sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["emulate-target"]:
+        from loadsim.bench.emulator import main_emulate
+
+        return main_emulate(argv[1:])
     args = _parser().parse_args(argv)
     try:
         result, text, *status = args.handler(args)

@@ -23,7 +23,8 @@ def run_paced(
     An exception in a tick makes the bench safe and ends the run as failed; the loop goes
     on in the safe state, so the worker still answers.
     """
-    pacer = pacer or Pacer(worker.period_s, late_s=worker.bench.interlocks.late_tick_s)
+    external = bool(getattr(worker.io, "self_paced", False))
+    pacer = pacer or Pacer(worker.period_s, late_s=worker.bench.interlocks.late_tick_s, external=external)
     pacer.restart()
     while not should_stop():
         period_s, late = pacer.wait()

@@ -78,9 +78,14 @@ class TimingStats:
 
 
 class Pacer:
-    """Absolute deadlines every ``period_s``: sleep, then spin the last ``spin_s``."""
+    """Absolute deadlines every ``period_s``: sleep, then spin the last ``spin_s``.
 
-    def __init__(self, period_s: float, spin_s: float = 150e-6, late_s: float = 0.0005):
+    With ``external`` the bench paces the loop (an I/O target whose frames arrive at its own
+    1 kHz, waited for in ``read``): the pacer does not sleep, it only measures.
+    """
+
+    def __init__(self, period_s: float, spin_s: float = 150e-6, late_s: float = 0.0005, external: bool = False):
+        self.external = external
         self.period_ns = round(period_s * 1e9)
         self.spin_ns = round(spin_s * 1e9)
         self.late_ns = round(late_s * 1e9)
@@ -97,6 +102,11 @@ class Pacer:
 
         A tick later than a whole period is not made up: the deadline moves on.
         """
+        if self.external:
+            now = time.perf_counter_ns()
+            period_ns = now - self.last_wake_ns
+            self.last_wake_ns = now
+            return period_ns / 1e9, period_ns - self.period_ns > self.late_ns
         self.deadline_ns += self.period_ns
         remaining = self.deadline_ns - time.perf_counter_ns() - self.spin_ns
         if remaining > 0:

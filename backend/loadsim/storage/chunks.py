@@ -38,10 +38,13 @@ import numpy as np
 __all__ = ["FORMAT_VERSION", "ZLIB_LEVEL", "HEADER_SIZE", "encode_rows", "decode_rows", "chunk_shape"]
 
 FORMAT_VERSION = 1
-#: zlib level 6. Measured on 60 s predicted records at 1 kHz (11 float32 signals, sensor noise
-#: and quantisation; 1000-row chunks; one core of the development machine): level 6 stores
-#: 1.69-1.76x smaller than raw and encodes at ~30 MB/s, level 1 1.63-1.69x at ~80 MB/s. A run
-#: writes 44 kB/s, so level 6 costs ~1.5 ms of CPU per second of run: the smaller store wins.
+#: zlib level 6. Measured on predicted 1 kHz records (``predict`` of the thesis profiles
+#: force-tracking-chirp, disturbance-rejection and loading-10kn-1hz on the shipped bench: 11
+#: float32 signals with sensor noise and quantisation), 1000-row chunks, one core of the
+#: development machine: level 6 stores 1.69-2.17x smaller than raw at ~33 MB/s encoding
+#: (1.3 ms a chunk); level 1 1.63-2.06x at 70-95 MB/s (0.6 ms); decoding ~190 MB/s either way
+#: (0.23 ms). zlib of the plain rows gives only 1.24-1.29x. A run writes 44 kB/s, so level 6
+#: costs ~1.3 ms of CPU per second of run: the smaller store wins.
 ZLIB_LEVEL = 6
 _MAGIC = b"LT"
 _HEADER = struct.Struct("<2sBHI")

@@ -201,6 +201,10 @@ def _first_line(error: BaseException) -> str:
 def upgrade_to_head(url: str | URL) -> None:
     """Run the Alembic migrations on ``url`` up to the newest; nothing to do if already there.
 
+    The upgrade is one transaction holding a lock (an advisory lock on PostgreSQL, the write
+    lock on SQLite), so processes starting together migrate one at a time. Within one process
+    call it from one thread at a time: Alembic's ``context`` and ``op`` are process-wide.
+
     Raises
     ------
     ConfigError

@@ -130,7 +130,7 @@ def config_versions(state: StateDep, session: SessionDep, _user: CurrentUser):
     return [{"id": r.id, "version": r.version, "comment": r.comment, "created_at": r.created_at, "config": r.config} for r in rows]
 
 
-@router.post("/config", status_code=201, summary="a new configuration version (admin; used at the next start)")
+@router.post("/config", status_code=201, summary="a new configuration version (admin; in force from the next start)")
 def new_config(body: BenchConfigIn, request: Request, state: StateDep, session: SessionDep, user: Admin):
     try:
         config = BenchConfig.model_validate(body.config)

@@ -1,0 +1,161 @@
+"""Fixtures of the end-to-end API suite: a real ``loadsim serve`` per database back end.
+
+- ``server`` (session scope, ids ``[sqlite]`` and ``[postgresql]``): one server per back
+  end on a fresh data directory and an empty database, with the first admin's password
+  read from its output. It is stopped right after the last test that uses it, so it does
+  not load the machine while other suites run. PostgreSQL comes from
+  ``$LOADSIM_TEST_POSTGRES_URL`` (``source .ci/postgres`` starts one): skipped without it,
+  failed without it under CI (see tests/db.py).
+- ``fresh_database`` makes further empty databases, for tests that run servers of their own
+  (the crash-and-restart test).
+- ``admin``: an httpx client with an admin session token; ``make_user(role)`` creates users.
+
+Tests share one bench per back end: each one leaves the lease released and the bench idle
+(``settle``), and names its users uniquely.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, make_url
+from sqlalchemy.pool import NullPool
+
+from loadsim.storage.db import normalize_url
+from tests.api.live import LiveServer, client, new_user, settle
+from tests.db import BACKENDS, POSTGRES_URL_ENV, running_in_ci
+
+#: Live servers by back end, so the hooks below can stop one after its last test.
+_LIVE: dict[str, LiveServer] = {}
+_LAST_USER: dict[str, str] = {}  # backend -> node id of the last test using its server
+
+
+def _admin_engine(url: str):
+    return create_engine(normalize_url(url), isolation_level="AUTOCOMMIT", poolclass=NullPool, connect_args={"connect_timeout": 10})
+
+
+@contextlib.contextmanager
+def postgres_database(purpose: str) -> Iterator[str]:
+    """A new, empty database on ``$LOADSIM_TEST_POSTGRES_URL``'s server, dropped afterwards."""
+    configured = os.environ.get(POSTGRES_URL_ENV, "").strip()
+    if not configured:
+        reason = f"${POSTGRES_URL_ENV} is not set (`source .ci/postgres` starts a throw-away PostgreSQL)"
+        if running_in_ci():
+            pytest.fail(f"CI must test on PostgreSQL, but {reason}", pytrace=False)
+        pytest.skip(reason)
+    name = f"loadsim_api_{purpose}_{uuid.uuid4().hex[:8]}"
+    admin = _admin_engine(configured)
+    try:
+        with admin.connect() as connection:
+            connection.exec_driver_sql(f'CREATE DATABASE "{name}"')
+        yield make_url(configured).set(database=name).render_as_string(hide_password=False)
+    finally:
+        with contextlib.suppress(Exception), admin.connect() as connection:
+            connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        admin.dispose()
+
+
+@contextlib.contextmanager
+def database_for(backend: str, folder: Path, purpose: str) -> Iterator[str]:
+    """An empty database URL on ``backend``: a SQLite file in ``folder`` or a new PostgreSQL database."""
+    if backend == "sqlite":
+        yield f"sqlite:///{folder / 'loadsim.db'}"
+    else:
+        with postgres_database(purpose) as url:
+            yield url
+
+
+@dataclass
+class Deployment:
+    """A running server and what every test needs to talk to it."""
+
+    backend: str
+    server: LiveServer
+    admin_token: str
+
+    @property
+    def base_url(self) -> str:
+        return self.server.base_url
+
+    @property
+    def data_dir(self) -> Path:
+        return self.server.data_dir
+
+    def client(self, token: str | None = None) -> httpx.Client:
+        return self.server.client(token)
+
+
+@pytest.fixture(scope="session", params=BACKENDS)
+def server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
+    """``loadsim serve`` on loopback over a fresh data directory and database (one per back end)."""
+    backend = request.param
+    folder = tmp_path_factory.mktemp(f"api-{backend}")
+    with database_for(backend, folder, "session") as url:
+        live = LiveServer(folder / "data", url)
+        _LIVE[backend] = live
+        try:
+            live.start()
+            print(f"\n[{backend}] loadsim serve ready in {live.startup_s:.1f} s on {live.base_url}")
+            yield Deployment(backend, live, live.admin_token())
+        finally:
+            live.stop()
+            _LIVE.pop(backend, None)
+
+
+@pytest.fixture
+def admin(server: Deployment) -> Iterator[httpx.Client]:
+    with server.client(server.admin_token) as http:
+        yield http
+
+
+@pytest.fixture
+def make_user(server: Deployment, admin: httpx.Client):
+    """``make_user(role)`` -> (username, password, client with that user's session token)."""
+    made: list[httpx.Client] = []
+
+    def make(role: str, prefix: str | None = None):
+        username, password, token = new_user(server.server, admin, role, prefix)
+        http = server.client(token)
+        made.append(http)
+        return username, password, http
+
+    yield make
+    for http in made:
+        with contextlib.suppress(httpx.HTTPError):
+            http.delete("/bench/lease")  # whoever still holds it lets go
+        http.close()
+
+
+@pytest.fixture
+def idle_bench(server: Deployment, admin: httpx.Client) -> Iterator[None]:
+    """The bench is idle before the test and is brought back to idle after it."""
+    settle(admin)
+    yield
+    settle(admin)
+
+
+# --- stop each server after its last test ---------------------------------------------
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    _LAST_USER.clear()
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        if callspec is not None and "server" in getattr(item, "fixturenames", ()) and "server" in callspec.params:
+            _LAST_USER[callspec.params["server"]] = item.nodeid
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None):
+    yield
+    for backend, nodeid in list(_LAST_USER.items()):
+        if item.nodeid == nodeid and backend in _LIVE:
+            _LIVE[backend].stop()

@@ -1,0 +1,105 @@
+"""A run through the networked I/O path: `loadsim run --io udp://…` against `loadsim emulate-target`."""
+
+import json
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.conftest import REPO
+
+PROFILE = str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
+#: Console and target share this 2-core machine with the test runner: the late-tick
+#: interlock (tested on its own elsewhere) is relaxed so a host stall does not end the run.
+LENIENT = ("--set", "interlocks.late_ticks=500")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def target(request):
+    """An emulated I/O target on loopback; yields (url, process) and stops it afterwards."""
+    port = _free_udp_port()
+    extra = getattr(request, "param", [])
+    process = subprocess.Popen(
+        [sys.executable, "-m", "loadsim.cli.main", "emulate-target", "--port", str(port), "--duration-s", "120", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert "listening" in process.stdout.readline()
+    yield f"udp://127.0.0.1:{port}", process
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+
+
+def _run(url: str, tmp_path, *extra):
+    return subprocess.run(
+        [sys.executable, "-m", "loadsim.cli.main", "run", PROFILE, "--io", url, "--json", "--journal-dir", str(tmp_path), *LENIENT, *extra],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+
+
+def test_a_run_through_the_emulated_target_completes(target, tmp_path):
+    url, _ = target
+    out = _run(url, tmp_path)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["end_state"] == "done", result["cause"]
+    assert result["io"]["lost"] == 0 and result["io"]["received"] >= result["samples"]
+    assert result["peak_force_n"] == pytest.approx(3000, rel=0.1)
+
+
+@pytest.mark.parametrize("target", [["--drop-fraction", "0.01"]], indirect=True)
+def test_with_one_percent_of_frames_dropped_the_run_completes_and_counts_them(target, tmp_path):
+    url, _ = target
+    out = _run(url, tmp_path)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["end_state"] == "done", result["cause"]
+    lost_fraction = result["io"]["lost"] / result["io"]["received"]
+    assert 0.002 < lost_fraction < 0.03
+
+
+def test_the_target_nulls_the_valve_within_20_ms_when_the_console_is_killed(target, tmp_path):
+    url, emulator = target
+    console = subprocess.Popen(
+        [sys.executable, "-m", "loadsim.cli.main", "run", PROFILE, "--io", url, "--journal-dir", str(tmp_path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    lines = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # wait until the run has the valve enabled
+            line = emulator.stdout.readline()
+            lines.append(line)
+            if "watchdog reset" in line or ("console connected" in line and list(tmp_path.glob("*.journal"))):
+                break
+        time.sleep(2.0)
+        console.send_signal(signal.SIGKILL)
+        console.wait(timeout=10)
+        while time.monotonic() < deadline:
+            line = emulator.stdout.readline()
+            lines.append(line)
+            if "watchdog tripped" in line and "was disabled" not in line:
+                break
+    finally:
+        if console.poll() is None:
+            console.kill()
+    trips = [re.search(r"watchdog tripped ([\d.]+) ms", line) for line in lines if "tripped" in line and "was disabled" not in line]
+    assert trips and trips[-1] is not None, "".join(lines)
+    assert float(trips[-1].group(1)) <= 22.0
