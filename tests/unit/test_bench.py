@@ -48,6 +48,8 @@ def test_override_values_parse_as_yaml_scalars():
         ("supply.pressure_mpa=high", "supply.pressure_mpa", "valid number"),
         ("spring.coupled=maybe", "spring.coupled", "valid boolean"),
         ("test_article.model=elastic", "test_article.model", "'rigid' or 'compliant'"),
+        ("interlocks.soft_stroke_mm=100", "interlocks.soft_stroke_mm", "must lie inside the stroke"),
+        ("interlocks.force_action=ignore", "interlocks.force_action", "'warn', 'unload' or 'valve_off'"),
     ],
 )
 def test_bad_values_are_refused_in_one_line_naming_the_key(override, key, reason):

@@ -361,6 +361,15 @@ class BenchConfig(BaseModel):
     calibration: Calibration = Calibration()
     simulation: Simulation = Simulation()
 
+    @model_validator(mode="after")
+    def _soft_stroke_inside_the_stroke(self) -> BenchConfig:
+        if self.interlocks.soft_stroke_mm >= self.cylinder.stroke_mm / 2:
+            raise ValueError(
+                f"interlocks.soft_stroke_mm ({self.interlocks.soft_stroke_mm:g}) must lie inside the stroke "
+                f"(below half of cylinder.stroke_mm, {self.cylinder.stroke_mm / 2:g})"
+            )
+        return self
+
     @property
     def area_a_mm2(self) -> float:
         """Piston-side area A_A."""
