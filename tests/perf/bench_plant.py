@@ -9,17 +9,15 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import shutil
-import statistics
 import subprocess
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from loadsim.physics import linear, plant
 from loadsim.physics.bench import load_bench
+from perfkit import median_s, print_table
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCHES = ROOT / "profiles" / "benches"
@@ -37,17 +35,6 @@ for d in linear.DIRECTIONS:
 """
 
 
-def _median_s(fn: Callable[[], object], repeat: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def python_step_us(repeat: int, ticks: int = 20_000) -> float:
     """One 1 ms step called from Python, once per tick, as the real-time worker does."""
     bench = load_bench(SHIPPED)
@@ -63,7 +50,7 @@ def python_step_us(repeat: int, ticks: int = 20_000) -> float:
         for u in commands:
             plant.step(x, u, 0.0, 0.0, params, period_s, substeps, work)
 
-    return _median_s(run, repeat) / ticks * 1e6
+    return median_s(run, repeat) / ticks * 1e6
 
 
 def _open_loop_case(duration_s: float) -> tuple[object, np.ndarray, np.ndarray]:
@@ -79,7 +66,7 @@ def _open_loop_case(duration_s: float) -> tuple[object, np.ndarray, np.ndarray]:
 def open_loop_s(repeat: int, duration_s: float = 60.0) -> tuple[float, int]:
     """Wall time of simulate_open_loop over ``duration_s`` of plant time, and its step count."""
     bench, command_v, x0 = _open_loop_case(duration_s)
-    return _median_s(lambda: plant.simulate_open_loop(bench, command_v, x0=x0), repeat), command_v.size
+    return median_s(lambda: plant.simulate_open_loop(bench, command_v, x0=x0), repeat), command_v.size
 
 
 def analyze_in_process_s(repeat: int) -> float:
@@ -90,13 +77,13 @@ def analyze_in_process_s(repeat: int) -> float:
         for d in linear.DIRECTIONS:
             linear.closed_loop_figures(linear.linearise(bench, d), bench.controller.kp_v_per_n)
 
-    return _median_s(run, repeat)
+    return median_s(run, repeat)
 
 
 def analyze_fresh_interpreter_s(repeat: int) -> float:
     """The same figures in a new Python process: interpreter start and imports included."""
     cmd = [sys.executable, "-c", _ANALYZE_SNIPPET]
-    return _median_s(lambda: subprocess.run(cmd, check=True, cwd=ROOT), repeat)
+    return median_s(lambda: subprocess.run(cmd, check=True, cwd=ROOT), repeat)
 
 
 def analyze_cli_s(repeat: int) -> tuple[float | None, str]:
@@ -114,7 +101,7 @@ def analyze_cli_s(repeat: int) -> tuple[float | None, str]:
     if probe.returncode != 0:
         last = (probe.stderr.strip().splitlines() or ["?"])[-1]
         return None, f"exit {probe.returncode}: {last[:60]}"
-    return _median_s(lambda: subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True), repeat, warmup=0), ""
+    return median_s(lambda: subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True), repeat, warmup=0), ""
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -149,13 +136,7 @@ def main(argv: list[str] | None = None) -> None:
     else:
         rows.append(("loadsim analyze --json (subprocess)", f"{cli_s * 1e3:.0f}", "ms", f"{cli_s / an_fresh_s:.2f}x imports-included figures"))
 
-    head = ("quantity", "median", "unit", "ratio / note")
-    widths = [max(len(row[i]) for row in [head, *rows]) for i in range(3)]
-    print(f"bench_plant: median of {r} runs after warm-up (fresh-interpreter lines: {max(1, r // 2)})")
-    print(f"{head[0]:<{widths[0]}}  {head[1]:>{widths[1]}}  {head[2]:<{widths[2]}}  {head[3]}")
-    print("-" * (sum(widths) + 6 + max(len(row[3]) for row in [head, *rows])))
-    for name, value, unit, note in rows:
-        print(f"{name:<{widths[0]}}  {value:>{widths[1]}}  {unit:<{widths[2]}}  {note}")
+    print_table(f"bench_plant: median of {r} runs after warm-up (fresh-interpreter lines: {max(1, r // 2)})", rows)
 
 
 if __name__ == "__main__":

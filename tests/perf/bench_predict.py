@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,7 @@ from loadsim.controller import step as control
 from loadsim.controller.design import design_controller
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import load_profile, sample_profile
+from perfkit import median_s, print_table
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "profiles" / "benches" / "metu-2014.yaml"
@@ -30,25 +29,14 @@ REAL_TIME_GOAL = 500.0
 HOUR_S = 3600.0
 
 
-def _median_s(fn: Callable[[], object], repeat: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def predict_s(bench, name: str, repeat: int) -> tuple[float, float, int, float]:
     """predict() of one thesis profile, the compiled loop alone (run_loop on pre-sampled
     signals), the tick count and the simulated duration."""
     profile = load_profile(THESIS / f"{name}.yaml")
     samples = sample_profile(profile, bench.controller.period_s)
     ticks = samples.reference.shape[0]
-    full_s = _median_s(lambda: predict(bench, profile), repeat)
-    loop_s = _median_s(lambda: run_loop(bench, samples.reference, samples.test_position_mm), repeat)
+    full_s = median_s(lambda: predict(bench, profile), repeat)
+    loop_s = median_s(lambda: run_loop(bench, samples.reference, samples.test_position_mm), repeat)
     return full_s, loop_s, ticks, ticks * bench.controller.period_s
 
 
@@ -72,7 +60,7 @@ def python_step_us(bench, repeat: int, ticks: int = 20_000) -> float:
         for ref, force, spool, position in inputs:
             step(state, params, ref, force, spool, position)
 
-    return _median_s(run, repeat) / ticks * 1e6
+    return median_s(run, repeat) / ticks * 1e6
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -131,13 +119,7 @@ def main(argv: list[str] | None = None) -> None:
         )
     )
 
-    head = ("quantity", "median", "unit", "ratio / note")
-    widths = [max(len(row[i]) for row in [head, *rows]) for i in range(3)]
-    print(f"bench_predict: median of {r} runs after warm-up, {bench.name}")
-    print(f"{head[0]:<{widths[0]}}  {head[1]:>{widths[1]}}  {head[2]:<{widths[2]}}  {head[3]}")
-    print("-" * (sum(widths) + 6 + max(len(row[3]) for row in [head, *rows])))
-    for name, value, unit, note in rows:
-        print(f"{name:<{widths[0]}}  {value:>{widths[1]}}  {unit:<{widths[2]}}  {note}")
+    print_table(f"bench_predict: median of {r} runs after warm-up, {bench.name}", rows)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ import argparse
 import statistics
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -18,21 +17,11 @@ import numpy as np
 from loadsim.channels import SIGNALS
 from loadsim.runtime.journal import JournalWriter, read_journal
 from loadsim.runtime.ring import TraceRing
+from perfkit import median_s, print_table
 
 COLUMNS = len(SIGNALS)
 PERIOD_US = 1000.0
 FLUSH_ROWS = 50  # rows between flushes at 1 kHz with the worker's 50 ms flush interval
-
-
-def _median_s(fn: Callable[[], object], repeat: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def ring_write_us(repeat: int, rows: int = 20_000) -> float:
@@ -45,7 +34,7 @@ def ring_write_us(repeat: int, rows: int = 20_000) -> float:
             ring.write(tick, row)
 
     try:
-        return _median_s(run, repeat) / rows * 1e6
+        return median_s(run, repeat) / rows * 1e6
     finally:
         ring.close()
         ring.unlink()
@@ -61,7 +50,7 @@ def ring_write_many_us(repeat: int, calls: int = 2_000) -> float:
             ring.write_many(i * FLUSH_ROWS, block)
 
     try:
-        return _median_s(run, repeat) / calls * 1e6
+        return median_s(run, repeat) / calls * 1e6
     finally:
         ring.close()
         ring.unlink()
@@ -78,7 +67,7 @@ def ring_poll_us(repeat: int, polls: int = 2_000) -> float:
             reader.read_since(ring.written - FLUSH_ROWS)
 
     try:
-        return _median_s(run, repeat) / polls * 1e6
+        return median_s(run, repeat) / polls * 1e6
     finally:
         reader.close()
         ring.close()
@@ -91,7 +80,7 @@ def ring_read_rows_per_s(repeat: int, capacity: int = 65_536) -> float:
     reader = TraceRing.attach(ring.name)
     ring.write_many(0, np.ones((capacity, COLUMNS), dtype=np.float32))
     try:
-        return (capacity - 1) / _median_s(lambda: reader.read_since(ring.written - capacity + 1), repeat)
+        return (capacity - 1) / median_s(lambda: reader.read_since(ring.written - capacity + 1), repeat)
     finally:
         reader.close()
         ring.close()
@@ -138,7 +127,7 @@ def journal_not_due_ns(directory: Path, repeat: int, calls: int = 20_000) -> flo
             writer.flush_if_due(0.01)
 
     try:
-        return _median_s(run, repeat) / calls * 1e9
+        return median_s(run, repeat) / calls * 1e9
     finally:
         writer.close({})
 
@@ -153,7 +142,7 @@ def journal_read_s(directory: Path, repeat: int, seconds: int = 60) -> tuple[flo
             writer.append(f * FLUSH_ROWS + i, block[i])
         writer.flush()
     writer.close({})
-    return _median_s(lambda: read_journal(path), repeat), path.stat().st_size
+    return median_s(lambda: read_journal(path), repeat), path.stat().st_size
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -190,13 +179,7 @@ def main(argv: list[str] | None = None) -> None:
         ("read_journal, 60 s at 1 kHz", f"{read_s * 1e3:.1f}", "ms", f"{size / 1e6:.1f} MB, {60_000 / read_s / 1e6:.1f} Mrow/s"),
     ]
 
-    head = ("quantity", "median", "unit", "ratio / note")
-    widths = [max(len(row[i]) for row in [head, *rows]) for i in range(3)]
-    print(f"bench_ring: median of {r} runs after warm-up, {COLUMNS} float32 columns per row")
-    print(f"{head[0]:<{widths[0]}}  {head[1]:>{widths[1]}}  {head[2]:<{widths[2]}}  {head[3]}")
-    print("-" * (sum(widths) + 6 + max(len(row[3]) for row in [head, *rows])))
-    for name, value, unit, note in rows:
-        print(f"{name:<{widths[0]}}  {value:>{widths[1]}}  {unit:<{widths[2]}}  {note}")
+    print_table(f"bench_ring: median of {r} runs after warm-up, {COLUMNS} float32 columns per row", rows)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,6 @@ import asyncio
 import contextlib
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import yaml
 from fastapi import FastAPI, Request
