@@ -87,11 +87,12 @@ def import_orphans(sessions: sessionmaker, journal_dir: Path) -> list[str]:
 class Recorder:
     """Drains the ring into chunks of the running run; finishes the run from its journal."""
 
-    def __init__(self, sessions: sessionmaker, ring_name: str, journal_dir: Path, status, poll_s: float = 0.1):
+    def __init__(self, sessions: sessionmaker, ring_name: str, journal_dir: Path, status, alive, poll_s: float = 0.1):
         self._sessions = sessions
         self._ring = TraceRing.attach(ring_name)
         self._journal_dir = journal_dir
         self._status = status  # callable returning the worker's latest status
+        self._alive = alive  # callable: is the worker process running?
         self._poll_s = poll_s
         self._stop = threading.Event()
         self._run_id: str | None = None
@@ -126,6 +127,9 @@ class Recorder:
             self._pending.append(rows)
             if sum(len(r) for r in self._pending) >= CHUNK_ROWS:
                 self._flush()
+        if self._run_id is not None and not self._alive():
+            self.finish(self._run_id, end_state="failed")  # the worker died: keep what it journaled
+            return
         status = self._status()
         last = status.get("last_run") or {}
         if self._run_id is not None and status.get("run") is None and last.get("run_id") == self._run_id:
@@ -140,14 +144,14 @@ class Recorder:
             session.commit()
         self._pending = []
 
-    def finish(self, run_id: str) -> None:
-        """The run ended: store every journaled row and its end."""
+    def finish(self, run_id: str, end_state: str | None = None) -> None:
+        """The run ended: store every journaled row and its end (``end_state`` overrides the journal's)."""
         self._pending = []
         self._run_id = None
         with self._sessions() as session:
             run = session.get(Run, run_id)
             if run is not None and run.state in _OPEN_STATES:
-                store_journal(session, run, Path(run.journal_path))
+                store_journal(session, run, Path(run.journal_path), end_state=end_state)
                 session.commit()
 
     def close(self) -> None:
