@@ -13,9 +13,10 @@ import pytest
 from tests.conftest import REPO
 
 PROFILE = str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
-#: Console and target share this 2-core machine with the test runner: the late-tick
-#: interlock (tested on its own elsewhere) is relaxed so a host stall does not end the run.
-LENIENT = ("--set", "interlocks.late_ticks=500")
+#: Console and target share this 2-core machine with the test runner: the late-tick and
+#: lost-I/O interlocks (tested on their own elsewhere) are relaxed so that a host stall of
+#: a few tens of milliseconds does not end the run.
+LENIENT = ("--set", "interlocks.late_ticks=500", "--set", "interlocks.io_stale_reads=50")
 
 
 def _free_udp_port() -> int:
@@ -56,9 +57,9 @@ def _run(url: str, tmp_path, *extra):
 def test_a_run_through_the_emulated_target_completes(target, tmp_path):
     url, _ = target
     out = _run(url, tmp_path)
-    assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
-    assert result["end_state"] == "done", result["cause"]
+    assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
+    assert out.returncode == 0
     assert result["io"]["lost"] == 0 and result["io"]["received"] >= result["samples"]
     assert result["peak_force_n"] == pytest.approx(3000, rel=0.1)
 
@@ -67,9 +68,9 @@ def test_a_run_through_the_emulated_target_completes(target, tmp_path):
 def test_with_one_percent_of_frames_dropped_the_run_completes_and_counts_them(target, tmp_path):
     url, _ = target
     out = _run(url, tmp_path)
-    assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
-    assert result["end_state"] == "done", result["cause"]
+    assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
+    assert out.returncode == 0
     lost_fraction = result["io"]["lost"] / result["io"]["received"]
     assert 0.002 < lost_fraction < 0.03
 

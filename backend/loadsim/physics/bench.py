@@ -218,6 +218,7 @@ class Interlocks(BaseModel):
     late_tick_s: float = Field(0.0005, gt=0)
     late_action: InterlockAction = "unload"
     inputs_action: InterlockAction = "valve_off"  # the emergency-stop chain opened
+    io_stale_reads: int = Field(5, ge=1, le=1000, description="reads in a row without a new frame from the I/O target (sensor_action)")
     unload_rate_n_per_s: float = Field(20_000.0, gt=0, description="force ramp rate of a controlled unload")
 
 
