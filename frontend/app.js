@@ -1,0 +1,328 @@
+// The operator console: login, status header, bench, profiles and runs views.
+import { ApiError, get, post, put, del, request, API } from "./api.js";
+import { LiveView, TRACE_TYPE, baseLayout } from "./live.js";
+
+const $ = (id) => document.getElementById(id);
+const LEASE_RENEW_MS = 10000;
+const POLL_MS = 2000;
+
+const app = {
+  me: null,
+  bench: null,        // last GET /bench or frame.bench
+  profiles: [],
+  live: null,
+  timers: [],
+  selectedProfile: null,
+};
+window.loadsimConsole = app; // for tests and debugging
+
+// --- messages ------------------------------------------------------------------------
+
+function say(text, kind = "info") {
+  const el = $("message");
+  el.textContent = text;
+  el.dataset.kind = kind;
+}
+
+function refusal(action, error) {
+  if (error instanceof ApiError) {
+    const why = error.status === 403 ? "refused (403)" : error.status === 409 ? "conflict (409)" : `failed (${error.status})`;
+    say(`${action}: ${why}: ${error.detail}`, "error");
+  } else {
+    say(`${action}: ${error}`, "error");
+  }
+}
+
+async function act(action, fn) {
+  say(`${action}…`);
+  try {
+    const result = await fn();
+    say(`${action}: done`);
+    refreshBench();
+    return result;
+  } catch (error) {
+    refusal(action, error);
+    return undefined;
+  }
+}
+
+const fmt = (v, digits = 4) => (typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toPrecision(digits)) : v === null || v === undefined ? "–" : typeof v === "object" ? JSON.stringify(v) : String(v));
+
+function metricsTable(table, metrics) {
+  table.replaceChildren();
+  for (const [key, value] of Object.entries(metrics || {})) {
+    const row = table.insertRow();
+    const th = document.createElement("th");
+    th.scope = "row";
+    th.textContent = key;
+    row.append(th);
+    row.insertCell().textContent = fmt(value);
+  }
+}
+
+// --- login ---------------------------------------------------------------------------
+
+async function login(event) {
+  event.preventDefault();
+  $("login-error").textContent = "";
+  try {
+    await request("POST", "/auth/token", { username: $("login-username").value, password: $("login-password").value }, { form: true });
+    await enter();
+  } catch (error) {
+    $("login-error").textContent = error instanceof ApiError ? `Login failed: ${error.detail}` : String(error);
+  }
+}
+
+async function enter() {
+  app.me = await get("/auth/me");
+  $("login-view").hidden = true;
+  $("console").hidden = false;
+  $("hdr-user").textContent = `${app.me.username} (${app.me.role})`;
+  app.live = new LiveView({ onFrame: (frame) => { showBench(frame.bench); showTiming(frame.timing); $("frame-count").textContent = app.live.frames; } });
+  app.live.render();
+  app.live.start();
+  await refreshBench();
+  await loadProfiles();
+  app.timers.push(setInterval(refreshBench, POLL_MS));
+  app.timers.push(setInterval(renewLease, LEASE_RENEW_MS));
+}
+
+async function logout() {
+  if (leaseMine()) await del("/bench/lease").catch(() => {});
+  await post("/auth/logout").catch(() => {});
+  location.reload();
+}
+
+// --- header and bench state ------------------------------------------------------------
+
+function leaseMine() {
+  return !!(app.me && app.bench && app.bench.lease && app.bench.lease.username === app.me.username);
+}
+
+function currentRunId() {
+  return app.bench && app.bench.run ? app.bench.run.run_id : null;
+}
+
+function showBench(bench) {
+  if (!bench) return;
+  app.bench = { ...(app.bench || {}), ...bench };
+  const state = bench.state || "offline";
+  $("hdr-state").textContent = state + (bench.valve_enabled ? " (valve on)" : "");
+  $("hdr-state").dataset.state = state;
+  const lease = bench.lease;
+  $("hdr-lease").textContent = lease ? `${lease.username}${leaseMine() ? " (you)" : ""}` : "free";
+  const trip = bench.trip;
+  $("hdr-trip").textContent = trip ? `TRIPPED: ${trip.cause || JSON.stringify(trip)}` : "ok";
+  $("hdr-trip").dataset.tripped = trip ? "yes" : "no";
+  $("hdr-run").textContent = bench.run ? bench.run.run_id.slice(0, 8) : "none";
+  const controller = app.bench.controller;
+  if (controller) {
+    if (document.activeElement !== $("ff-reference")) $("ff-reference").checked = !!(controller.reference_ff && controller.reference_ff.enabled);
+    if (document.activeElement !== $("ff-disturbance")) $("ff-disturbance").checked = !!(controller.disturbance_ff && controller.disturbance_ff.enabled);
+  }
+  const sat = app.bench.configuration && app.bench.configuration.valve && app.bench.configuration.valve.max_command_v;
+  if (sat && app.live) app.live.saturationV = sat;
+}
+
+function showTiming(timing) {
+  if (!timing) return;
+  const p99 = timing.period_jitter_us && timing.period_jitter_us.p99;
+  $("timing-p99").textContent = typeof p99 === "number" ? p99.toFixed(1) : "–";
+  $("timing-late").textContent = timing.late_ticks ?? "–";
+}
+
+async function refreshBench() {
+  try {
+    const bench = await get("/bench");
+    showBench(bench);
+    showTiming(bench.timing);
+  } catch (error) {
+    if (error instanceof ApiError && error.status === 401) location.reload();
+  }
+}
+
+async function renewLease() {
+  if (leaseMine()) await post("/bench/lease").catch(() => {});
+}
+
+// --- bench view ------------------------------------------------------------------------
+
+function wireBench() {
+  $("take-control").onclick = () => act("Take control", () => post("/bench/lease"));
+  $("release-control").onclick = () => act("Release control", () => del("/bench/lease"));
+  $("arm").onclick = () => act("Arm", () => post("/bench/arm"));
+  $("reset").onclick = () => act("Reset", () => post("/bench/reset"));
+  $("start-run").onclick = () => act("Start run", async () => {
+    const id = Number($("run-profile").value);
+    if (!id) throw new Error("pick a profile first");
+    const run = await post("/runs", { profile_id: id, allow_saturation: $("allow-saturation").checked });
+    app.live.clear();
+    return run;
+  });
+  const end = (label, command) => act(label, () => {
+    const id = currentRunId();
+    if (!id) throw new Error("no run is in progress");
+    return post(`/runs/${id}/${command}`);
+  });
+  $("stop-run").onclick = () => end("Stop", "stop");
+  $("abort-run").onclick = () => end("Abort", "abort");
+  $("hdr-abort").onclick = () => end("Abort", "abort");
+  for (const [id, key] of [["ff-reference", "reference_ff"], ["ff-disturbance", "disturbance_ff"]]) {
+    $(id).onchange = async (event) => {
+      const enabled = event.target.checked;
+      const ok = await act(event.target.parentElement.textContent.trim(), () => put("/bench/controller", { controller: { [key]: { enabled } } }));
+      if (ok === undefined) event.target.checked = !enabled;
+    };
+  }
+}
+
+// --- profiles view ---------------------------------------------------------------------
+
+async function loadProfiles() {
+  app.profiles = await get("/profiles");
+  for (const select of [$("run-profile"), $("profile-list")]) {
+    const keep = select.value;
+    select.replaceChildren(...app.profiles.map((p) => new Option(p.name, p.id)));
+    if (keep) select.value = keep;
+  }
+}
+
+function selectedProfile() {
+  const id = Number($("profile-list").value);
+  return app.profiles.find((p) => p.id === id) || null;
+}
+
+function showProfileDetail() {
+  const p = selectedProfile();
+  if (!p) return;
+  $("profile-detail").textContent = `${p.name} — ${p.source}, version ${p.version}, mode ${p.body.mode || "force"}` + (p.body.description ? `: ${p.body.description}` : "");
+  $("run-profile").value = String(p.id);
+}
+
+async function checkProfile() {
+  const p = selectedProfile();
+  if (!p) return say("Check feasibility: select a profile first", "error");
+  try {
+    const result = await post(`/profiles/${p.id}/check`);
+    plotLocus(result);
+    const worst = result.violations.length ? `; ${result.violations.length} violating interval(s)` : "";
+    $("check-summary").textContent = `${result.feasible ? "Feasible" : "NOT feasible: the valve saturates"}; minimum margin ${fmt(result.min_margin, 3)}${worst}`;
+    $("check-summary").dataset.feasible = String(result.feasible);
+    say("Check feasibility: done");
+  } catch (error) {
+    refusal("Check feasibility", error);
+  }
+}
+
+function plotLocus(result) {
+  const { locus, saturation_curves: curves } = result;
+  const bad = locus.margin.map((m) => m < result.margin_fraction);
+  const pick = (arr) => arr.filter((_, i) => bad[i]);
+  const data = [
+    { type: "scatter", mode: "lines", name: "extension limit", x: curves.force_n, y: curves.extension_speed_mm_s, line: { color: "#2c3e50" } },
+    { type: "scatter", mode: "lines", name: "retraction limit", x: curves.force_n, y: curves.retraction_speed_mm_s, line: { color: "#7f8c8d" } },
+    { type: TRACE_TYPE, mode: "lines", name: "load locus", x: locus.force_n, y: locus.speed_mm_s, line: { color: "#2980b9", width: 1 } },
+    { type: TRACE_TYPE, mode: "markers", name: "violations", x: pick(locus.force_n), y: pick(locus.speed_mm_s), marker: { color: "#c0392b", size: 5 } },
+  ];
+  Plotly.react($("plot-locus"), data, baseLayout("Load locus against saturation", "force (N)", "speed (mm/s)"), { displaylogo: false, responsive: true });
+}
+
+async function predictProfile() {
+  const p = selectedProfile();
+  if (!p) return say("Predict: select a profile first", "error");
+  say("Predict: running…");
+  try {
+    const { metrics, trace } = await post(`/profiles/${p.id}/predict`);
+    metricsTable($("predict-metrics"), metrics);
+    const data = [
+      { type: TRACE_TYPE, mode: "lines", name: "force reference", x: trace.time_s, y: trace.force_ref_n, line: { width: 1 } },
+      { type: TRACE_TYPE, mode: "lines", name: "predicted force", x: trace.time_s, y: trace.force_n, line: { width: 1 } },
+      { type: TRACE_TYPE, mode: "lines", name: "predicted command", x: trace.time_s, y: trace.command_v, yaxis: "y2", line: { width: 1 } },
+    ];
+    const layout = baseLayout("Prediction", "time (s)", "force (N)");
+    layout.yaxis2 = { title: { text: "command (V)" }, overlaying: "y", side: "right" };
+    layout.margin.r = 60;
+    Plotly.react($("plot-predict"), data, layout, { displaylogo: false, responsive: true });
+    say("Predict: done");
+  } catch (error) {
+    refusal("Predict", error);
+  }
+}
+
+// --- runs view -----------------------------------------------------------------------
+
+async function loadRuns() {
+  try {
+    const runs = await get("/runs");
+    const body = $("runs-table").tBodies[0];
+    body.replaceChildren();
+    for (const run of runs) {
+      const row = body.insertRow();
+      row.dataset.runId = run.id;
+      row.dataset.state = run.state;
+      row.insertCell().textContent = run.started_at ? new Date(run.started_at).toLocaleString() : "–";
+      const open = document.createElement("button");
+      open.type = "button";
+      open.className = "link";
+      open.textContent = run.profile_name;
+      open.setAttribute("aria-label", `Open run ${run.profile_name} ${run.id.slice(0, 8)}`);
+      open.onclick = () => openRun(run.id);
+      row.insertCell().append(open);
+      row.insertCell().textContent = run.state;
+      row.insertCell().textContent = fmt(run.duration_s, 4);
+      row.insertCell().textContent = run.samples;
+    }
+  } catch (error) {
+    refusal("Runs", error);
+  }
+}
+
+async function openRun(id) {
+  try {
+    const [run, stored] = await Promise.all([get(`/runs/${id}`), get(`/runs/${id}/data?channels=force_n,force_ref_n,command_v&max_points=2000`)]);
+    $("run-detail").hidden = false;
+    $("run-title").textContent = `${run.profile_name}: ${run.state} (${id.slice(0, 8)})`;
+    $("run-csv").href = `${API}/runs/${id}/data.csv`;
+    $("run-csv").setAttribute("download", `run-${id}.csv`);
+    metricsTable($("run-metrics"), { ...(run.metrics || {}), "timing p99 jitter us": run.timing && run.timing.period_jitter_us ? run.timing.period_jitter_us.p99 : null, "late ticks": run.timing ? run.timing.late_ticks : null });
+    const t = stored.time_s;
+    const data = [
+      { type: TRACE_TYPE, mode: "lines", name: "force reference", x: t, y: stored.channels.force_ref_n, line: { width: 1 } },
+      { type: TRACE_TYPE, mode: "lines", name: "force", x: t, y: stored.channels.force_n, line: { width: 1 } },
+      { type: TRACE_TYPE, mode: "lines", name: "command", x: t, y: stored.channels.command_v, yaxis: "y2", line: { width: 1 } },
+    ];
+    const layout = baseLayout(`Stored data (${stored.samples} samples${stored.decimated ? ", min/max decimated" : ""})`, "run time (s)", "force (N)");
+    layout.yaxis2 = { title: { text: "command (V)" }, overlaying: "y", side: "right" };
+    layout.margin.r = 60;
+    Plotly.react($("plot-run"), data, layout, { displaylogo: false, responsive: true });
+  } catch (error) {
+    refusal("Open run", error);
+  }
+}
+
+// --- navigation ----------------------------------------------------------------------
+
+function show(view) {
+  for (const button of document.querySelectorAll("nav [data-view]")) {
+    if (button.dataset.view === view) button.setAttribute("aria-current", "page");
+    else button.removeAttribute("aria-current");
+  }
+  for (const section of document.querySelectorAll(".view")) section.hidden = section.id !== `view-${view}`;
+  if (view === "runs") loadRuns();
+  if (view === "profiles") loadProfiles().then(showProfileDetail);
+  window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
+}
+
+// --- start ---------------------------------------------------------------------------
+
+$("login-form").addEventListener("submit", login);
+$("logout").onclick = logout;
+for (const button of document.querySelectorAll("nav [data-view]")) button.onclick = () => show(button.dataset.view);
+$("profile-list").onchange = showProfileDetail;
+$("check-profile").onclick = checkProfile;
+$("predict-profile").onclick = predictProfile;
+$("refresh-runs").onclick = loadRuns;
+wireBench();
+// Leaving the page lets go of the bench (the lease would expire anyway without renewals).
+window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });
+get("/auth/me").then(enter, () => $("login-username").focus());

@@ -1,0 +1,183 @@
+"""The browser console end to end: an operator's run from login to CSV, a viewer watching it.
+
+Drives Debian's chromium against a real ``loadsim serve``; saves a screenshot of every view
+to docs/screenshots/.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+import time
+import warnings
+
+PROFILE = "Loading 3 kN at 5 Hz"
+FORCE_POINTS = "() => { const d = document.getElementById('plot-force').data; return d && d[1] ? d[1].x.length : 0; }"
+FRAMES = "() => window.loadsimConsole.live ? window.loadsimConsole.live.frames : 0"
+
+def log_in(page, username: str, password: str) -> None:
+    page.goto("/")
+    page.get_by_label("Username").fill(username)
+    page.get_by_label("Password").fill(password)
+    page.get_by_role("button", name="Log in").click()
+    page.locator("#hdr-user").filter(has_text=username).wait_for()
+
+
+def bench_state(page) -> str:
+    return page.locator("#hdr-state").get_attribute("data-state")
+
+
+def wait_state(page, states: tuple[str, ...], timeout_s: float) -> str:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        state = bench_state(page)
+        if state in states:
+            return state
+        page.wait_for_timeout(200)
+    trip = page.locator("#hdr-trip").inner_text()
+    raise AssertionError(f"the header never showed {states} within {timeout_s:g} s (last: {bench_state(page)}; interlock: {trip})")
+
+
+#: Trips that say the host starved the (``--no-realtime``) worker of CPU, not that the console failed.
+HOST_STARVED = ("late_ticks",)
+
+
+def start_run(page, attempts: int = 3) -> None:
+    """Start run and wait until the header shows it running.
+
+    On a loaded machine the unprivileged worker can miss its deadlines and trip on late
+    ticks; then the operator clears the trip with Reset and starts again, as on the bench.
+    """
+    for attempt in range(1, attempts + 1):
+        page.get_by_role("button", name="Start run").click()
+        state = wait_state(page, ("running", "tripped"), 20)
+        if state == "running":
+            page.wait_for_timeout(1000)
+            state = bench_state(page)
+            if state == "running":
+                return
+        trip = page.locator("#hdr-trip").inner_text()
+        if not any(cause in trip for cause in HOST_STARVED) or attempt == attempts:
+            raise AssertionError(f"the run did not keep running (attempt {attempt}): {state}, interlock {trip}")
+        warnings.warn(f"attempt {attempt}: the worker tripped on late ticks (host overloaded); Reset and retry", stacklevel=2)
+        wait_state(page, ("tripped",), 30)
+        deadline = time.monotonic() + 30
+        while bench_state(page) != "idle" and time.monotonic() < deadline:
+            page.get_by_role("button", name="Reset").click()
+            page.wait_for_timeout(500)
+        wait_state(page, ("idle",), 10)
+
+
+def test_root_redirects_to_the_console_and_plotly_is_served_locally(new_page, live, screenshots):
+    page = new_page()
+    page.goto("/")
+    assert page.url.endswith("/console/")
+    page.get_by_role("button", name="Log in").wait_for()
+    page.screenshot(path=str(screenshots / "login.png"))
+    assert page.evaluate("typeof Plotly") == "object"
+    assert page.request.get("/static/plotly.min.js").ok
+
+
+def test_wrong_password_is_refused(new_page):
+    page = new_page()
+    page.goto("/")
+    page.get_by_label("Username").fill("admin")
+    page.get_by_label("Password").fill("not-the-password")
+    page.get_by_role("button", name="Log in").click()
+    page.locator("#login-error").filter(has_text="Login failed").wait_for()
+    assert page.locator("#console").is_hidden()
+
+
+def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, screenshots, tmp_path):
+    operator, operator_pw = make_user("operator")
+    viewer, viewer_pw = make_user("viewer")
+    page = new_page()
+    log_in(page, operator, operator_pw)
+    for label in ("Take control", "Release control", "Arm", "Start run", "Stop", "Reset"):
+        assert page.get_by_role("button", name=label, exact=True).is_visible()
+    assert page.get_by_role("button", name="Abort", exact=True).count() == 2  # header and bench view
+    assert page.get_by_role("switch", name="Reference feedforward").is_visible()
+    assert page.get_by_role("switch", name="Disturbance feedforward").is_visible()
+    wait_state(page, ("idle",), 30)
+
+    # Take control: the header names the lease holder.
+    page.get_by_role("button", name="Take control").click()
+    page.locator("#hdr-lease").filter(has_text=operator).wait_for()
+
+    # The feedforward switches change the controller (PUT /bench/controller) and back.
+    switch = page.get_by_role("switch", name="Reference feedforward")
+    assert switch.is_checked()
+    switch.click()
+    page.locator("#message").filter(has_text="Reference feedforward: done").wait_for()
+    assert not switch.is_checked()
+    page.wait_for_timeout(2500)  # the next GET /bench poll shows the worker's new setting
+    assert not switch.is_checked()
+    switch.click()
+    page.locator("#message").filter(has_text="Reference feedforward: done").wait_for()
+    assert switch.is_checked()
+
+    # Profiles: feasibility and prediction of a thesis profile.
+    page.get_by_role("button", name="Profiles", exact=True).click()
+    page.get_by_label("Profile library").select_option(label=PROFILE)
+    page.get_by_role("button", name="Check feasibility").click()
+    page.wait_for_function("() => { const d = document.getElementById('plot-locus').data; return d && d.length === 4 && d[2].x.length > 100 && d[0].x.length > 10; }")
+    assert page.locator("#check-summary").inner_text().startswith("Feasible")
+    page.get_by_role("button", name="Predict").click()
+    page.get_by_role("table", name="Predicted metrics").get_by_text("rms_error_n").wait_for(timeout=60_000)
+    page.wait_for_function("() => { const d = document.getElementById('plot-predict').data; return d && d[1].x.length > 100; }")
+    page.screenshot(path=str(screenshots / "profiles.png"), full_page=True)
+
+    # A viewer, in a second browser context, is watching before the run starts.
+    watcher = new_page()
+    log_in(watcher, viewer, viewer_pw)
+    watcher.wait_for_function(f"() => ({FRAMES})() > 0", timeout=10_000)
+
+    # Bench: start the run, watch the live force trace grow.
+    page.get_by_role("button", name="Bench", exact=True).click()
+    page.get_by_label("Profile", exact=True).select_option(label=PROFILE)
+    start_run(page)
+    page.wait_for_function(f"() => ({FORCE_POINTS})() > 0", timeout=10_000)
+    first = page.evaluate(FORCE_POINTS)
+    page.wait_for_timeout(2000)
+    second = page.evaluate(FORCE_POINTS)
+    assert second > first, f"the live force trace did not grow: {first} -> {second} points"
+    assert bench_state(page) == "running", page.locator("#hdr-trip").inner_text()
+
+    # The viewer sees the same run live, and its request for control is refused.
+    assert bench_state(watcher) == "running", watcher.locator("#hdr-trip").inner_text()
+    seen = watcher.evaluate(FORCE_POINTS)
+    watcher.wait_for_function(f"() => ({FORCE_POINTS})() > {seen}", timeout=5_000)
+    watcher.get_by_role("button", name="Take control").click()
+    watcher.locator("#message").filter(has_text="403").wait_for()
+    assert "Take control" in watcher.locator("#message").inner_text()
+    assert operator in watcher.locator("#hdr-lease").inner_text()
+    page.screenshot(path=str(screenshots / "bench-running.png"))
+    watcher.screenshot(path=str(screenshots / "bench-viewer.png"))
+
+    # The run ends; the header returns to idle.
+    wait_state(page, ("idle",), 60)
+
+    # Runs: the run is done; open it and download its CSV.
+    page.get_by_role("button", name="Runs", exact=True).click()
+    row = page.locator("#runs-table tbody tr").filter(has_text=PROFILE).first
+    row.wait_for()
+    assert row.get_attribute("data-state") == "done", row.inner_text()
+    row.get_by_role("button").click()
+    page.get_by_role("table", name="Run metrics").get_by_text("rms_error_n").wait_for()
+    page.wait_for_function("() => { const d = document.getElementById('plot-run').data; return d && d[1].x.length > 100; }")
+    samples = int(row.locator("td").nth(4).inner_text())
+    with page.expect_download() as download_info:
+        page.get_by_role("link", name="Download CSV").click()
+    target = tmp_path / "run.csv"
+    download_info.value.save_as(target)
+    with target.open(newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][:3] == ["time_s", "force_ref_n", "force_n"]
+    assert len(rows) - 1 == samples
+    assert 10_000 <= samples <= 20_000, samples
+    assert re.fullmatch(r"[0-9.]+", rows[1][0])
+    page.screenshot(path=str(screenshots / "runs.png"), full_page=True)
+
+    page.get_by_role("button", name="Bench", exact=True).click()
+    page.get_by_role("button", name="Release control").click()
+    page.locator("#hdr-lease").filter(has_text="free").wait_for()
