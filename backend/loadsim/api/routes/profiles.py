@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Request, status
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Path, Query, Request, status
 from pydantic import BaseModel, Field
 from sqlalchemy import select
 
@@ -18,6 +20,8 @@ from loadsim.storage.models import Profile, ProfileVersion
 router = APIRouter(prefix="/profiles", tags=["profiles"])
 
 PLOT_POINTS = 2000
+#: Database ids are 32-bit on every backend.
+ProfileId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
 class ProfileOut(BaseModel):
@@ -91,13 +95,13 @@ def create(body: ProfileBody, request: Request, session: SessionDep, user: Opera
 
 
 @router.get("/{profile_id}", response_model=ProfileOut)
-def get_one(profile_id: int, session: SessionDep, _user: CurrentUser, version: int | None = None):
+def get_one(profile_id: ProfileId, session: SessionDep, _user: CurrentUser, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None):
     row, found = load_version(session, profile_id, version)
     return _out(session, row, found)
 
 
 @router.put("/{profile_id}", response_model=ProfileOut, summary="a new version (versions are never changed)")
-def update(profile_id: int, body: ProfileBody, request: Request, session: SessionDep, user: Operator):
+def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: SessionDep, user: Operator):
     row, _ = load_version(session, profile_id)
     if row.source == "library":
         raise HTTPException(status.HTTP_403_FORBIDDEN, "shipped profiles are read-only; create your own copy")
@@ -116,13 +120,13 @@ def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
 
 
 @router.post("/{profile_id}/check", summary="feasibility of a stored profile")
-def check_stored(profile_id: int, state: StateDep, session: SessionDep, _user: CurrentUser, body: MarginIn | None = None):
+def check_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser, body: MarginIn | None = None):
     _, found = load_version(session, profile_id)
     return feasibility(state, ProfileBody.model_validate(found.body), (body or MarginIn()).margin_fraction)
 
 
 @router.post("/{profile_id}/predict", summary="offline prediction: metrics and a decimated predicted trace")
-def predict_stored(profile_id: int, state: StateDep, session: SessionDep, _user: CurrentUser):
+def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser):
     _, found = load_version(session, profile_id)
     profile = ProfileBody.model_validate(found.body)
     record = predict(state.bench, profile)

@@ -30,7 +30,7 @@ router = APIRouter(prefix="/runs", tags=["runs"])
 
 
 class RunIn(BaseModel):
-    profile_id: int | None = Field(None, description="a stored profile (its latest version)")
+    profile_id: int | None = Field(None, ge=1, le=2**31 - 1, description="a stored profile (its latest version)")
     profile: ProfileBody | None = Field(None, description="or an inline profile")
     controller: dict[str, Any] = Field(default_factory=dict, description="overrides of the bench's controller section")
     limits: dict[str, float] = Field(default_factory=dict, description="interlock limits that only tighten the bench's")
