@@ -49,7 +49,7 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm):
     row[_SETPOINT] = setpoint_mm
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _loop(x, cstate, pp, cp, sp, reference, setpoint_mm, period_s, substeps, out):
     work = np.empty((5, x.shape[0]))
     reading = np.empty(sensors.READINGS)

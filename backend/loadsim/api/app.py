@@ -11,6 +11,7 @@ import yaml
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DataError
 from sqlalchemy.orm import sessionmaker
 
 from loadsim import __version__
@@ -90,7 +91,14 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
 
     @app.exception_handler(ConfigError)
     async def config_error(_request: Request, exc: ConfigError):
-        return JSONResponse(status_code=422, content={"detail": [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]})
+        key, sep, reason = str(exc).partition(": ")
+        loc = ["body", *key.split(".")] if sep and " " not in key else ["body"]
+        return JSONResponse(status_code=422, content={"detail": [{"loc": loc, "msg": reason if len(loc) > 1 else str(exc), "type": "value_error"}]})
+
+    @app.exception_handler(DataError)
+    async def data_error(_request: Request, _exc: DataError):
+        message = "a value the database cannot store (e.g. a NUL character or an over-long text)"
+        return JSONResponse(status_code=422, content={"detail": [{"loc": ["body"], "msg": message, "type": "value_error"}]})
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, exc: RequestValidationError):

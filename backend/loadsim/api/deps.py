@@ -90,7 +90,7 @@ def audit(session: Session, request: Request | None, user: User | None, action: 
             user_id=user.id if user else None,
             username=user.username if user else "",
             action=action,
-            target=target,
+            target=target[:200],
             details=details,
             remote_addr=client_address(request) if request else "",
         )

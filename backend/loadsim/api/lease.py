@@ -25,24 +25,28 @@ class Lease:
         self._holder: LeaseHolder | None = None
         self._lock = threading.Lock()
 
+    def _current(self) -> LeaseHolder | None:
+        """The holder, expiring it if due; call with the lock held."""
+        if self._holder is not None and self._holder.expires_monotonic < time.monotonic():
+            self._holder = None
+        return self._holder
+
     def holder(self) -> LeaseHolder | None:
         with self._lock:
-            if self._holder is not None and self._holder.expires_monotonic < time.monotonic():
-                self._holder = None
-            return self._holder
+            return self._current()
 
     def take(self, user_id: int, username: str, purpose: str = "operator", duration_s: float | None = None) -> LeaseHolder | None:
         """Take or renew; returns None when someone else holds it."""
-        current = self.holder()
         with self._lock:
+            current = self._current()
             if current is not None and current.user_id != user_id:
                 return None
             self._holder = LeaseHolder(user_id, username, time.monotonic() + (duration_s or self.duration_s), purpose)
             return self._holder
 
     def release(self, user_id: int) -> bool:
-        current = self.holder()
         with self._lock:
+            current = self._current()
             if current is None or current.user_id != user_id:
                 return False
             self._holder = None

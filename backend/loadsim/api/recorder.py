@@ -65,7 +65,7 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     run.ended_at = run.ended_at or datetime.now(timezone.utc)
     run.metrics = _metrics(run, record) if record is not None else None
     for event in trailer.get("events", []):
-        session.add(RunEvent(run_id=run.id, tick=event.get("tick"), kind=str(event.get("kind", "event")), body=event))
+        session.add(RunEvent(run_id=run.id, tick=event.get("run_tick"), kind=str(event.get("kind", "event")), body=event))
 
 
 def import_orphans(sessions: sessionmaker, journal_dir: Path) -> list[str]:
@@ -100,16 +100,20 @@ class Recorder:
         self._pending: list[np.ndarray] = []
         self._pending_first = 0
         self.lost_rows = 0
+        self._lock = threading.Lock()  # begin, drain and finish from the API and the recorder's thread
         self._thread = threading.Thread(target=self._loop, name="recorder", daemon=True)
 
     def start(self) -> None:
         self._thread.start()
 
     def begin(self, run_id: str) -> None:
-        """A run was started: its rows are the ring's from now on."""
-        self._flush()
-        self._run_id = run_id
-        self._pending, self._pending_first = [], 0
+        """A run was started: its rows are the ring's from now on (a previous run still
+        pointed at has ended: the bench was idle; it is finished first)."""
+        with self._lock:
+            if self._run_id is not None and self._run_id != run_id:
+                self._finish(self._run_id)
+            self._run_id = run_id
+            self._pending, self._pending_first = [], 0
 
     def _loop(self) -> None:
         while not self._stop.wait(self._poll_s):
@@ -119,6 +123,10 @@ class Recorder:
                 pass
 
     def _drain(self) -> None:
+        with self._lock:
+            self._drain_locked()
+
+    def _drain_locked(self) -> None:
         ticks, rows, self._cursor, lost = self._ring.read_since(self._cursor)
         self.lost_rows += lost
         if self._run_id is not None and len(rows):
@@ -128,12 +136,12 @@ class Recorder:
             if sum(len(r) for r in self._pending) >= CHUNK_ROWS:
                 self._flush()
         if self._run_id is not None and not self._alive():
-            self.finish(self._run_id, end_state="failed")  # the worker died: keep what it journaled
+            self._finish(self._run_id, end_state="failed")  # the worker died: keep what it journaled
             return
         status = self._status()
         last = status.get("last_run") or {}
         if self._run_id is not None and status.get("run") is None and last.get("run_id") == self._run_id:
-            self.finish(self._run_id)
+            self._finish(self._run_id)
 
     def _flush(self) -> None:
         if self._run_id is None or not self._pending:
@@ -144,7 +152,7 @@ class Recorder:
             session.commit()
         self._pending = []
 
-    def finish(self, run_id: str, end_state: str | None = None) -> None:
+    def _finish(self, run_id: str, end_state: str | None = None) -> None:
         """The run ended: store every journaled row and its end (``end_state`` overrides the journal's)."""
         self._pending = []
         self._run_id = None

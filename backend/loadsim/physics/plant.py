@@ -303,7 +303,7 @@ def spring_force_n(states: np.ndarray, bench: BenchConfig) -> np.ndarray:
     return bench.spring_stiffness_n_per_mm * (states[..., X_P] - states[..., X_D])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _run(x0, command_v, set_mm, set_speed_mm_s, p, period_s, substeps, work):
     n = command_v.shape[0]
     states = np.empty((n + 1, x0.shape[0]))

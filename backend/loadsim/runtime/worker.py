@@ -135,6 +135,8 @@ class Worker:
 
     def _event(self, event: dict) -> None:
         event = {"tick": self.tick_count, **event}
+        if self.run is not None:
+            event["run_tick"] = self.run.rows
         self.events.append(event)
         del self.events[:-200]
         if self.run is not None:

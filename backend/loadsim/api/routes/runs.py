@@ -122,8 +122,8 @@ def start(body: RunIn, request: Request, state: StateDep, session: SessionDep, u
     session.commit()
     spec = {"run_id": run.id, "profile": run.profile_snapshot, "controller": body.controller, "limits": body.limits}
     try:
-        state.recorder.begin(run.id)
         worker_call(state, "start", run=spec)
+        state.recorder.begin(run.id)
     except HTTPException:
         run.state = "failed"
         run.ended_at = datetime.now(timezone.utc)
@@ -142,7 +142,7 @@ def list_runs(
     state: str | None = Query(None, max_length=16),
     profile_name: str | None = Query(None, max_length=200),
     limit: int = Query(50, ge=1, le=500),
-    offset: int = Query(0, ge=0),
+    offset: int = Query(0, ge=0, le=2**31 - 1),
 ):
     query = select(Run).order_by(Run.created_at.desc())
     if state:
@@ -249,7 +249,9 @@ def data_csv(run_id: str, session: SessionDep, _user: CurrentUser):
 def events(run_id: str, session: SessionDep, _user: CurrentUser):
     run = _get(session, run_id)
     rows = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id))
-    return [{"tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind, **e.body} for e in rows]
+    return [
+        {**e.body, "tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind} for e in rows
+    ]
 
 
 @router.get("/{run_id}/frf", summary="measured frequency response of a stored run")
