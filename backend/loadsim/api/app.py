@@ -93,7 +93,7 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
     async def config_error(_request: Request, exc: ConfigError):
         key, sep, reason = str(exc).partition(": ")
         loc = ["body", *key.split(".")] if sep and " " not in key else ["body"]
-        return JSONResponse(status_code=422, content={"detail": [{"loc": loc, "msg": reason if len(loc) > 1 else str(exc), "type": "value_error"}]})
+        return JSONResponse(status_code=422, content={"detail": [{"loc": loc, "msg": str(exc), "type": "value_error"}]})
 
     @app.exception_handler(DataError)
     async def data_error(_request: Request, _exc: DataError):

@@ -119,10 +119,15 @@ async def stream(websocket: WebSocket):
 
     async def receive():
         while True:
-            message = json.loads(await websocket.receive_text())
-            names = [n for n in message.get("channels", client.channels) if n in SIGNALS]
+            text = await websocket.receive_text()
+            try:
+                message = json.loads(text)
+                names = [n for n in message.get("channels", client.channels) if n in SIGNALS]
+                buckets = int(min(max(int(message.get("buckets", client.buckets)), 1), 200))
+            except (ValueError, TypeError, AttributeError):
+                continue  # a malformed subscription changes nothing
             client.channels = names or client.channels
-            client.buckets = int(min(max(int(message.get("buckets", client.buckets)), 1), 200))
+            client.buckets = buckets
 
     receiver = asyncio.create_task(receive())
     try:

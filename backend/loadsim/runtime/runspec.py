@@ -25,7 +25,12 @@ class RunSpec(BaseModel):
 
 
 def controller_settings(bench: BenchConfig, overrides: dict[str, Any]) -> ControllerDefaults:
-    """The bench's controller section with overrides applied, validated."""
+    """The bench's controller section with overrides applied, validated.
+
+    The control period is the bench's (the loop ticks at it); overrides cannot change it.
+    """
+    if "period_s" in overrides and overrides["period_s"] != bench.controller.period_s:
+        raise ConfigError("controller.period_s: the control period is the bench's and cannot be overridden")
     try:
         return ControllerDefaults.model_validate(merge(bench.controller.model_dump(), overrides))
     except ValidationError as exc:
