@@ -37,6 +37,18 @@ def _bench(args):
     return load_bench(args.bench, args.set)
 
 
+def _bench_with_paths(args):
+    """The bench with ``--no-reference-ff`` / ``--no-disturbance-ff`` applied as overrides."""
+    from loadsim.physics.bench import load_bench
+
+    overrides = list(args.set)
+    if args.no_reference_ff:
+        overrides.append("controller.reference_ff.enabled=false")
+    if args.no_disturbance_ff:
+        overrides.append("controller.disturbance_ff.enabled=false")
+    return load_bench(args.bench, overrides)
+
+
 def _fmt(value: float | None, digits: int = 4) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "none"
@@ -167,14 +179,7 @@ def _simulate(args) -> tuple[dict, str]:
     from loadsim.analysis.predict import predict, replay
     from loadsim.analysis.records import read_record
 
-    overrides = list(args.set)
-    if args.no_reference_ff:
-        overrides.append("controller.reference_ff.enabled=false")
-    if args.no_disturbance_ff:
-        overrides.append("controller.disturbance_ff.enabled=false")
-    from loadsim.physics.bench import load_bench
-
-    bench = load_bench(args.bench, overrides)
+    bench = _bench_with_paths(args)
     at_hz = _frequencies(args.at_hz, "--at-hz")
     if args.replay:
         if args.profile is not None:
@@ -270,14 +275,7 @@ def _run(args) -> tuple[dict, str, int]:
     from loadsim.profiles import load_profile
     from loadsim.runtime.oneshot import run_once
 
-    overrides = list(args.set)
-    if args.no_reference_ff:
-        overrides.append("controller.reference_ff.enabled=false")
-    if args.no_disturbance_ff:
-        overrides.append("controller.disturbance_ff.enabled=false")
-    from loadsim.physics.bench import load_bench
-
-    bench = load_bench(args.bench, overrides)
+    bench = _bench_with_paths(args)
     profile = load_profile(args.profile)
     io = _io(bench, args.io)
     journal_dir = args.journal_dir or Path(tempfile.mkdtemp(prefix="loadsim-journal-"))
