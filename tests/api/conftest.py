@@ -29,7 +29,7 @@ from sqlalchemy import create_engine, make_url
 from sqlalchemy.pool import NullPool
 
 from loadsim.storage.db import normalize_url
-from tests.api.live import LiveServer, client, new_user, settle
+from tests.api.live import LiveServer, new_user, settle
 from tests.db import BACKENDS, POSTGRES_URL_ENV, running_in_ci
 
 #: Live servers by back end, so the hooks below can stop one after its last test.
@@ -92,21 +92,38 @@ class Deployment:
         return self.server.client(token)
 
 
-@pytest.fixture(scope="session", params=BACKENDS)
-def server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
-    """``loadsim serve`` on loopback over a fresh data directory and database (one per back end)."""
-    backend = request.param
-    folder = tmp_path_factory.mktemp(f"api-{backend}")
-    with database_for(backend, folder, "session") as url:
+@contextlib.contextmanager
+def deployment(backend: str, folder: Path, purpose: str, registry: dict | None = None) -> Iterator[Deployment]:
+    """A started server on a fresh data directory and database, stopped afterwards."""
+    with database_for(backend, folder, purpose) as url:
         live = LiveServer(folder / "data", url)
-        _LIVE[backend] = live
+        if registry is not None:
+            registry[backend] = live
         try:
             live.start()
-            print(f"\n[{backend}] loadsim serve ready in {live.startup_s:.1f} s on {live.base_url}")
+            print(f"\n[{backend}] loadsim serve ({purpose}) ready in {live.startup_s:.1f} s on {live.base_url}")
             yield Deployment(backend, live, live.admin_token())
         finally:
             live.stop()
-            _LIVE.pop(backend, None)
+            if registry is not None:
+                registry.pop(backend, None)
+
+
+@pytest.fixture(scope="session", params=BACKENDS)
+def server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
+    """``loadsim serve`` on loopback over a fresh data directory and database (one per back end)."""
+    with deployment(request.param, tmp_path_factory.mktemp(f"api-{request.param}"), "session", _LIVE) as deployed:
+        yield deployed
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def fuzz_server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
+    """A server of the module's own, for fuzzing: what a fuzzer does there stays there
+    (a request that stops the worker, say, must not take the shared bench down).
+    Tests using it run after all others (see ``pytest_collection_modifyitems``).
+    """
+    with deployment(request.param, tmp_path_factory.mktemp(f"fuzz-{request.param}"), "fuzz") as deployed:
+        yield deployed
 
 
 @pytest.fixture
@@ -146,6 +163,11 @@ def idle_bench(server: Deployment, admin: httpx.Client) -> Iterator[None]:
 
 @pytest.hookimpl(trylast=True)
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # Fuzzing last, when the shared servers are gone: two benches ticking at once on two
+    # cores would only make the heartbeats (and the tests) flakier.
+    fuzzing = [item for item in items if "fuzz_server" in getattr(item, "fixturenames", ())]
+    if fuzzing:
+        items[:] = [item for item in items if "fuzz_server" not in getattr(item, "fixturenames", ())] + fuzzing
     _LAST_USER.clear()
     for item in items:
         callspec = getattr(item, "callspec", None)

@@ -12,13 +12,14 @@ from __future__ import annotations
 import json
 import random
 import string
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import quote
 
 import httpx
 
-__all__ = ["Fuzzer", "Finding", "operations"]
+__all__ = ["KNOWN_BUGS", "Finding", "Fuzzer", "known_bug", "operations", "tame"]
 
 NASTY: list[Any] = [
     None, "", " ", "nan", "NaN", "inf", "-Infinity", "1e400", 0, -1, -0.0, 1, 2**31, 2**63, -(2**63), 10**30,
@@ -45,11 +46,44 @@ class Finding:
         return f"{self.method} {self.url} body={str(body)[:600]!s} -> {self.status}: {self.text[:600]}"
 
 
+#: Bugs reported and not fixed yet: (what, does this finding show it). Findings that match
+#: are counted apart, so the fuzzer keeps looking for others; each such bug has its own test.
+#: (Empty: the out-of-range ids and the strings PostgreSQL cannot store were fixed.)
+KNOWN_BUGS: list[tuple[str, Callable[[Finding], bool]]] = []
+
+
+def known_bug(finding: Finding) -> str | None:
+    """The known bug a finding is an instance of, if any."""
+    return next((what for what, shows in KNOWN_BUGS if finding.status == 500 and shows(finding)), None)
+
+
+def tame(body: Any, max_duration_s: float) -> Any:
+    """``body`` with every duration and table time cut to ``max_duration_s``.
+
+    A prediction of an hour-long profile takes seconds (test_heartbeat.py covers that it no
+    longer starves the heartbeats); the fuzzer keeps to short profiles to stay quick.
+    """
+    if isinstance(body, dict):
+        out = {k: tame(v, max_duration_s) for k, v in body.items()}
+        if isinstance(out.get("duration_s"), (int, float)) and not isinstance(out["duration_s"], bool) and out["duration_s"] > max_duration_s:
+            out["duration_s"] = max_duration_s
+        if out.get("type") == "table" and isinstance(out.get("points"), list):
+            out["points"] = [
+                [min(p[0], max_duration_s), *p[1:]] if isinstance(p, list) and p and isinstance(p[0], (int, float)) and not isinstance(p[0], bool) else p
+                for p in out["points"]
+            ]
+        return out
+    if isinstance(body, list):
+        return [tame(v, max_duration_s) for v in body]
+    return body
+
+
 @dataclass
 class Fuzzer:
     schema: dict
     rng: random.Random
     bad_probability: float = 0.15
+    max_duration_s: float = 30.0
     ids: dict[str, list] = field(default_factory=lambda: {"profile_id": [1, 2, 7], "run_id": []})
 
     # --- values from schemas --------------------------------------------------------
@@ -145,6 +179,8 @@ class Fuzzer:
             choices += [high, high - 1e-9, high / 2]
         if low is not None and high is not None:
             choices += [self.rng.uniform(low, high) for _ in range(3)]
+        if integer:
+            choices += [2**31 - 1, 2**31, 2**63 - 1, 2**63]
         value = self.rng.choice(choices)
         return round(value) if integer else float(value)
 
@@ -153,8 +189,8 @@ class Fuzzer:
     def segment(self, max_duration: float) -> dict:
         duration = round(self.rng.choice([0.001, 0.05, 0.5, 1.0, 2.0, self.rng.uniform(0.01, max_duration)]), 3) or 0.001
         kind = self.rng.choice(["hold", "ramp", "step", "sine", "chirp", "multisine", "table"])
-        level = lambda: self.rng.choice([0.0, 100.0, -2000.0, 5000.0, self.rng.uniform(-10000, 10000)])  # noqa: E731
-        hz = lambda: self.rng.choice([0.01, 0.1, 1.0, 5.0, 50.0, 200.0, self.rng.uniform(0.01, 200)])  # noqa: E731
+        level = lambda: self.rng.choice([0.0, 100.0, -2000.0, 5000.0, self.rng.uniform(-10000, 10000)])
+        hz = lambda: self.rng.choice([0.01, 0.1, 1.0, 5.0, 50.0, 200.0, self.rng.uniform(0.01, 200)])
         if kind == "hold":
             return {"type": "hold", "duration_s": duration, **({"value": level()} if self.rng.random() < 0.7 else {})}
         if kind == "ramp":
@@ -231,12 +267,12 @@ class Fuzzer:
             node = self.resolve(content["application/json"].get("schema", {}))
             roll = self.rng.random()
             if roll < 0.05:
-                request["content"] = self.rng.choice([b"{", b"not json", b"", b"[1,2", "\"\\ud800\"".encode(), b"\xff\xfe", b"NaN"])
+                request["content"] = self.rng.choice([b"{", b"not json", b"", b"[1,2", b"\"\\ud800\"", b"\xff\xfe", b"NaN"])
                 request["headers"] = {"content-type": "application/json"}
             elif roll < 0.1:
                 request["json"] = self.nasty()
             else:
-                request["json"] = self.body(path, node)
+                request["json"] = tame(self.body(path, node), self.max_duration_s)
         elif "application/x-www-form-urlencoded" in content:
             node = self.resolve(content["application/x-www-form-urlencoded"]["schema"])
             form = self.obj(node, 0)

@@ -23,8 +23,8 @@ import httpx
 
 __all__ = [
     "API",
-    "LiveServer",
     "PROFILE_10S",
+    "LiveServer",
     "bearer",
     "client",
     "free_port",

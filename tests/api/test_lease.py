@@ -77,7 +77,6 @@ def test_a_lease_expires_in_real_time():
     assert lease.take(2, "bob") is not None
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: Lease.take checks the holder outside its lock: two operators taking a free lease at once both get it")
 def test_two_operators_taking_a_free_lease_at_once_cannot_both_get_it(monkeypatch):
     lease = Lease(30.0)
     both_looked = threading.Barrier(2, timeout=5)

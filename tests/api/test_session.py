@@ -240,16 +240,16 @@ def test_the_run_events_tell_its_states(scripted):
     assert ("state", "running") in kinds and ("state", "unloading") in kinds and ("state", "idle") in kinds
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: event time_s = worker tick count * period (time since the worker started), not run time")
 def test_event_times_are_run_times(scripted):
+    """Event times are run times (they were the worker's tick count times the period)."""
     finish = next(e for e in scripted["events"] if e.get("event") == "finish")
     assert finish["time_s"] == pytest.approx(10.0, abs=0.05)  # the profile ends at 10 s
 
 
 def test_run_timestamps_round_trip(scripted):
     """POST /runs and GET /runs/{id} give the same created_at, with its UTC offset."""
-    posted = datetime.fromisoformat(scripted["start"]["created_at"].replace("Z", "+00:00"))
+    posted = datetime.fromisoformat(scripted["start"]["created_at"])
     if scripted["backend"] == "sqlite" and "Z" not in scripted["run"]["created_at"] and "+" not in scripted["run"]["created_at"]:
         pytest.xfail("BUG (SQLite): GET /runs/{id} returns naive timestamps; POST /runs returned them in UTC ('Z')")
-    fetched = datetime.fromisoformat(scripted["run"]["created_at"].replace("Z", "+00:00"))
+    fetched = datetime.fromisoformat(scripted["run"]["created_at"])
     assert fetched == posted and fetched.utcoffset() is not None

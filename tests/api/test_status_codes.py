@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import copy
 import json
+import threading
 import time
+import uuid
 
 import httpx
 import pytest
@@ -75,9 +77,8 @@ def test_every_protected_endpoint_needs_credentials(server):
 
 def test_the_stream_refuses_a_client_without_credentials(server):
     for headers in ({}, bearer("lsim_not-a-token")):
-        with pytest.raises(InvalidStatus) as refused:
-            with connect(server.server.ws_url, additional_headers=headers, open_timeout=10):
-                pass
+        with pytest.raises(InvalidStatus) as refused, connect(server.server.ws_url, additional_headers=headers, open_timeout=10):
+            pass
         # Closed before the handshake is accepted: Starlette answers 403 (not 401) for a WebSocket.
         assert refused.value.response.status_code in (401, 403)
 
@@ -207,51 +208,69 @@ def test_a_second_start_while_running_is_409(idle_bench, make_user):
     assert wait_run_final(operator, first.json()["id"], 30)["state"] == "done"
 
 
-def _start_twice_at_once(operator) -> tuple[str, httpx.Response]:
-    first = operator.post("/runs", json={"profile": short_profile(1.0)})
-    assert first.status_code == 201, first.text
-    return first.json()["id"], operator.post("/runs", json={"profile": short_profile(1.0)})
+def _start_twice_at_once(server, token: str, delay_s: float) -> tuple[httpx.Response, httpx.Response]:
+    """Two starts, the second sent ``delay_s`` after the first: it passes the API's checks while
+    the worker is still starting the first (the API's view of the bench then still says idle)."""
+    results: dict[str, httpx.Response] = {}
+    tag = uuid.uuid4().hex[:8]
+
+    def post(key: str) -> None:
+        with server.client(token) as http:
+            results[key] = http.post("/runs", json={"profile": short_profile(1.0, name=f"api test race {tag} {key}")})
+
+    first = threading.Thread(target=post, args=("first",))
+    second = threading.Thread(target=post, args=("second",))
+    first.start()
+    time.sleep(delay_s)
+    second.start()
+    first.join(timeout=60)
+    second.join(timeout=60)
+    return results["first"], results["second"]
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a start refused by the worker (409) re-points the recorder at the refused run; the running run is never finished")
-def test_a_refused_second_start_leaves_the_first_run_recorded(idle_bench, admin, make_user):
+def test_a_refused_second_start_leaves_the_first_run_recorded(server, idle_bench, admin, make_user):
+    """A start the worker refuses must not take the recorder from the run it is running
+    (it used to: the running run stayed 'running' with no samples until a restart)."""
     _, _, operator = make_user("operator")
+    token = operator.headers["authorization"].split()[1]
     assert operator.post("/bench/lease").status_code == 200
-    for _attempt in range(3):
-        run_id, second = _start_twice_at_once(operator)
-        assert second.status_code == 409
-        if "cannot start" in second.json()["detail"]:  # refused by the worker, not by the API's stale status
-            break
+    for delay_s in (0.05, 0.02, 0.1, 0.03, 0.15, 0.07):
+        a, b = _start_twice_at_once(server, token, delay_s)
+        accepted = [r for r in (a, b) if r.status_code == 201]
+        refused = [r for r in (a, b) if r.status_code == 409]
+        assert len(accepted) == 1 and len(refused) == 1, (a.text, b.text)
+        run_id = accepted[0].json()["id"]
+        if "cannot start" in refused[0].json()["detail"]:  # refused by the worker, not by the API's check
+            # The refused request made a run row too (left 'failed'); the bug needs it made second.
+            race = accepted[0].json()["profile_name"].rsplit(" ", 1)[0]
+            rows = {r["id"]: r for r in operator.get("/runs", params={"profile_name": race}).json()}
+            failed = [r for r in rows.values() if r["id"] != run_id]
+            if len(failed) == 1 and failed[0]["state"] == "failed" and failed[0]["created_at"] > rows[run_id]["created_at"]:
+                break
         wait_run_final(operator, run_id, 30)
         wait_bench_state(operator, "idle", 30)
     else:
         pytest.skip("the API's status caught up each time: could not reach the worker's refusal")
-    wait_bench_state(operator, "idle", 30)
-    time.sleep(1.0)  # the recorder polls every 0.1 s
-    run = operator.get(f"/runs/{run_id}").json()
-    assert run["state"] == "done" and run["samples"] > 1000, run["state"]
+    run = wait_run_final(operator, run_id, 30)
+    assert run["state"] == "done" and run["samples"] > 1000, (run["state"], run["samples"])
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a start right after the bench turns idle re-points the recorder before it finished the previous run")
 def test_back_to_back_runs_are_all_recorded(idle_bench, admin, make_user):
+    """A script that starts the next run the moment the bench is idle again loses no run
+    (the start used to take the recorder before it had finished the previous run)."""
     _, _, operator = make_user("operator")
     assert operator.post("/bench/lease").status_code == 200
-    for _attempt in range(3):
-        first = operator.post("/runs", json={"profile": short_profile(1.0)})
-        assert first.status_code == 201
+    first = operator.post("/runs", json={"profile": short_profile(1.0)})
+    assert first.status_code == 201, first.text
+    ids = [first.json()["id"]]
+    for _ in range(3):
         wait_bench_state(operator, "running", 10)
-        wait_bench_state(operator, "idle", 30)  # the bench is free again: a script starts the next run
-        second = operator.post("/runs", json={"profile": short_profile(1.0)})
-        assert second.status_code == 201, second.text
-        wait_run_final(operator, second.json()["id"], 30)
-        wait_bench_state(operator, "idle", 30)
-        time.sleep(0.5)
-        if operator.get(f"/runs/{first.json()['id']}").json()["state"] != "done":
-            break
-    else:
-        pytest.skip("the recorder won the race each time")
-    state = operator.get(f"/runs/{first.json()['id']}").json()["state"]
-    assert state == "done", f"the first run is still {state!r}"
+        wait_until(lambda: operator.get("/bench").json()["state"] == "idle", 30, interval_s=0.002, what="idle")
+        following = operator.post("/runs", json={"profile": short_profile(1.0)})
+        assert following.status_code == 201, following.text
+        ids.append(following.json()["id"])
+    runs = [wait_run_final(operator, run_id, 30) for run_id in ids]
+    assert [(r["state"], r["samples"] > 1000) for r in runs] == [("done", True)] * len(ids)
 
 
 def test_stopping_a_run_that_is_not_running_is_409(idle_bench, admin, make_user):
@@ -355,13 +374,7 @@ def lease_holder(idle_bench, make_user):
 def test_bad_controller_settings_are_422_with_field_and_reason(lease_holder, case):
     body, field, reason = BAD_CONTROLLERS[case]
     detail = _field_error(lease_holder.put("/bench/controller", json=body))
-    assert any(field in e["msg"] and reason.lower() in e["msg"].lower() for e in detail), detail
-
-
-@pytest.mark.xfail(strict=True, reason="BUG: controller errors have loc ['body']; the field is only named inside msg")
-def test_bad_controller_settings_name_the_field_in_loc(lease_holder):
-    detail = _field_error(lease_holder.put("/bench/controller", json={"controller": {"kp_v_per_n": -1}}))
-    assert detail[0]["loc"] == ["body", "controller", "kp_v_per_n"]
+    assert any(e["loc"] == ["body", *field.split(".")] and reason.lower() in e["msg"].lower() for e in detail), detail
 
 
 def test_unknown_top_level_controller_keys_are_422(lease_holder):
@@ -378,8 +391,9 @@ def test_good_controller_settings_are_applied(lease_holder):
     assert response.status_code == 200 and response.json()["controller"]["reference_ff"]["enabled"] is True
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: PUT /bench/controller accepts period_s: the controller is redesigned for 10 ms while the loop ticks at 1 ms")
 def test_the_control_period_cannot_be_changed_on_the_fly(lease_holder):
+    """The loop ticks at the bench's period: a controller designed for another is refused
+    (it used to be accepted, and redesigned for 10 ms while the loop went on at 1 ms)."""
     try:
         response = lease_holder.put("/bench/controller", json={"controller": {"period_s": 0.01}})
         assert response.status_code == 422, response.json()
@@ -394,7 +408,8 @@ def test_bad_run_requests_are_422(lease_holder):
         "looser limit": ({"profile": short_profile(), "limits": {"force_limit_n": 1e9}}, ["body", "limits"], "looser"),
         "unknown limit": ({"profile": short_profile(), "limits": {"bogus": 1}}, ["body", "limits"], "not a run limit"),
         "nan limit": ({"profile": short_profile(), "limits": {"force_limit_n": "nan"}}, ["body", "limits"], "non-negative"),
-        "bad controller": ({"profile": short_profile(), "controller": {"kp_v_per_n": 0}}, ["body"], "controller.kp_v_per_n"),
+        "bad controller": ({"profile": short_profile(), "controller": {"kp_v_per_n": 0}}, ["body", "controller", "kp_v_per_n"], "greater than 0"),
+        "another control period": ({"profile": short_profile(), "controller": {"period_s": 0.005}}, ["body", "controller", "period_s"], "cannot be overridden"),
         "bad inline profile": ({"profile": {**short_profile(), "fade_in_s": -1}}, ["body", "profile", "fade_in_s"], "greater than or equal"),
     }
     for case, (body, loc, reason) in cases.items():
