@@ -16,19 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from loadsim.errors import ConfigError
+from loadsim.jsonsafe import finite_or_none
 
 __all__ = ["main"]
-
-
-def _finite(value):
-    """JSON has no infinity: non-finite numbers become null."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
 
 
 def _bench(args):
@@ -468,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"loadsim {args.command}: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps(_finite(result), indent=2) if args.json else text)
+    print(json.dumps(finite_or_none(result), indent=2) if args.json else text)
     return status[0] if status else 0
 
 

@@ -8,6 +8,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query
 
 from loadsim.api.deps import CurrentUser, StateDep
+from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.figures import bench_figures
 from loadsim.physics.linear import DIRECTIONS, linearise
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, loading_limits, saturation_curves
@@ -15,19 +16,9 @@ from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, loading_li
 router = APIRouter(prefix="/analysis", tags=["analysis"])
 
 
-def _finite(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite(v) for v in value]
-    return value
-
-
 @router.get("/linear", summary="what `loadsim analyze --json` prints, for the current bench")
 def linear_figures(state: StateDep, _user: CurrentUser):
-    return _finite(bench_figures(state.bench))
+    return finite_or_none(bench_figures(state.bench))
 
 
 @router.get("/limits", summary="loading-limit table: highest sine frequency per force amplitude")
