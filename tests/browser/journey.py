@@ -1,0 +1,62 @@
+"""Steps of an operator's journey in the console, shared by the browser tests."""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+PROFILE = "Loading 3 kN at 5 Hz"
+FORCE_POINTS = "() => { const d = document.getElementById('plot-force').data; return d && d[1] ? d[1].x.length : 0; }"
+FRAMES = "() => window.loadsimConsole.live ? window.loadsimConsole.live.frames : 0"
+
+def log_in(page, username: str, password: str) -> None:
+    page.goto("/")
+    page.get_by_label("Username").fill(username)
+    page.get_by_label("Password").fill(password)
+    page.get_by_role("button", name="Log in").click()
+    page.locator("#hdr-user").filter(has_text=username).wait_for()
+
+
+def bench_state(page) -> str:
+    return page.locator("#hdr-state").get_attribute("data-state")
+
+
+def wait_state(page, states: tuple[str, ...], timeout_s: float) -> str:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        state = bench_state(page)
+        if state in states:
+            return state
+        page.wait_for_timeout(200)
+    trip = page.locator("#hdr-trip").inner_text()
+    raise AssertionError(f"the header never showed {states} within {timeout_s:g} s (last: {bench_state(page)}; interlock: {trip})")
+
+
+#: Trips that say the host starved the (``--no-realtime``) worker of CPU, not that the console failed.
+HOST_STARVED = ("late_ticks",)
+
+
+def start_run(page, attempts: int = 3) -> None:
+    """Start run and wait until the header shows it running.
+
+    On a loaded machine the unprivileged worker can miss its deadlines and trip on late
+    ticks; then the operator clears the trip with Reset and starts again, as on the bench.
+    """
+    for attempt in range(1, attempts + 1):
+        page.get_by_role("button", name="Start run").click()
+        state = wait_state(page, ("running", "tripped"), 20)
+        if state == "running":
+            page.wait_for_timeout(1000)
+            state = bench_state(page)
+            if state == "running":
+                return
+        trip = page.locator("#hdr-trip").inner_text()
+        if not any(cause in trip for cause in HOST_STARVED) or attempt == attempts:
+            raise AssertionError(f"the run did not keep running (attempt {attempt}): {state}, interlock {trip}")
+        warnings.warn(f"attempt {attempt}: the worker tripped on late ticks (host overloaded); Reset and retry", stacklevel=2)
+        wait_state(page, ("tripped",), 30)
+        deadline = time.monotonic() + 30
+        while bench_state(page) != "idle" and time.monotonic() < deadline:
+            page.get_by_role("button", name="Reset").click()
+            page.wait_for_timeout(500)
+        wait_state(page, ("idle",), 10)
