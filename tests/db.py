@@ -15,6 +15,7 @@ migration. Import the fixtures into a conftest: ``from tests.db import database_
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,6 +32,7 @@ __all__ = [
     "BACKENDS",
     "running_in_ci",
     "postgres_session_database",
+    "scratch_postgres_database",
     "database_url",
     "migrated_engine",
     "reset_postgres_schema",
@@ -55,9 +57,12 @@ def _admin_engine(url: str) -> Engine:
     return create_engine(url, isolation_level="AUTOCOMMIT", poolclass=NullPool, connect_args={"connect_timeout": 10})
 
 
-@pytest.fixture(scope="session")
-def postgres_session_database() -> Iterator[str]:
-    """URL of a database made for this session on ``$LOADSIM_TEST_POSTGRES_URL``'s server."""
+@contextlib.contextmanager
+def scratch_postgres_database(prefix: str) -> Iterator[str]:
+    """URL of a new, empty database on ``$LOADSIM_TEST_POSTGRES_URL``'s server, dropped afterwards.
+
+    Skips without that variable, except under CI, where it fails.
+    """
     configured = os.environ.get(POSTGRES_URL_ENV, "").strip()
     if not configured:
         reason = f"${POSTGRES_URL_ENV} is not set (`source .ci/postgres` starts a throw-away PostgreSQL)"
@@ -65,7 +70,7 @@ def postgres_session_database() -> Iterator[str]:
             pytest.fail(f"CI must test on PostgreSQL, but {reason}", pytrace=False)
         pytest.skip(reason)
     server = make_url(normalize_url(configured))
-    name = f"loadsim_test_{uuid4().hex[:12]}"
+    name = f"{prefix}_{uuid4().hex[:12]}"
     admin = _admin_engine(server.render_as_string(hide_password=False))
     try:
         with admin.connect() as connection:
@@ -79,9 +84,16 @@ def postgres_session_database() -> Iterator[str]:
     try:
         yield server.set(database=name).render_as_string(hide_password=False)
     finally:
-        with admin.connect() as connection:
+        with contextlib.suppress(exc.DBAPIError), admin.connect() as connection:
             connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
         admin.dispose()
+
+
+@pytest.fixture(scope="session")
+def postgres_session_database() -> Iterator[str]:
+    """URL of a database made for this session on ``$LOADSIM_TEST_POSTGRES_URL``'s server."""
+    with scratch_postgres_database("loadsim_test") as url:
+        yield url
 
 
 def reset_postgres_schema(url: str) -> None:

@@ -17,49 +17,19 @@ Tests share one bench per back end: each one leaves the lease released and the b
 from __future__ import annotations
 
 import contextlib
-import os
-import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
 import pytest
-from sqlalchemy import create_engine, make_url
-from sqlalchemy.pool import NullPool
 
-from loadsim.storage.db import normalize_url
 from tests.api.live import LiveServer, new_user, settle
-from tests.db import BACKENDS, POSTGRES_URL_ENV, running_in_ci
+from tests.db import BACKENDS, scratch_postgres_database
 
 #: Live servers by back end, so the hooks below can stop one after its last test.
 _LIVE: dict[str, LiveServer] = {}
 _LAST_USER: dict[str, str] = {}  # backend -> node id of the last test using its server
-
-
-def _admin_engine(url: str):
-    return create_engine(normalize_url(url), isolation_level="AUTOCOMMIT", poolclass=NullPool, connect_args={"connect_timeout": 10})
-
-
-@contextlib.contextmanager
-def postgres_database(purpose: str) -> Iterator[str]:
-    """A new, empty database on ``$LOADSIM_TEST_POSTGRES_URL``'s server, dropped afterwards."""
-    configured = os.environ.get(POSTGRES_URL_ENV, "").strip()
-    if not configured:
-        reason = f"${POSTGRES_URL_ENV} is not set (`source .ci/postgres` starts a throw-away PostgreSQL)"
-        if running_in_ci():
-            pytest.fail(f"CI must test on PostgreSQL, but {reason}", pytrace=False)
-        pytest.skip(reason)
-    name = f"loadsim_api_{purpose}_{uuid.uuid4().hex[:8]}"
-    admin = _admin_engine(configured)
-    try:
-        with admin.connect() as connection:
-            connection.exec_driver_sql(f'CREATE DATABASE "{name}"')
-        yield make_url(configured).set(database=name).render_as_string(hide_password=False)
-    finally:
-        with contextlib.suppress(Exception), admin.connect() as connection:
-            connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
-        admin.dispose()
 
 
 @contextlib.contextmanager
@@ -68,7 +38,7 @@ def database_for(backend: str, folder: Path, purpose: str) -> Iterator[str]:
     if backend == "sqlite":
         yield f"sqlite:///{folder / 'loadsim.db'}"
     else:
-        with postgres_database(purpose) as url:
+        with scratch_postgres_database(f"loadsim_api_{purpose}") as url:
             yield url
 
 
