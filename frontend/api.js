@@ -2,10 +2,11 @@
 export const API = "/api/v1";
 
 export class ApiError extends Error {
-  constructor(status, detail) {
+  constructor(status, detail, raw) {
     super(`${status}: ${detail}`);
     this.status = status;
-    this.detail = detail;
+    this.detail = detail;  // readable text
+    this.raw = raw;        // the response's detail as sent (a 422's list of {loc, msg, type})
   }
 }
 
@@ -30,7 +31,10 @@ export async function request(method, path, body, { form = false } = {}) {
   const text = await response.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch { data = text; }
-  if (!response.ok) throw new ApiError(response.status, describe(data && data.detail !== undefined ? data.detail : data));
+  if (!response.ok) {
+    const detail = data && data.detail !== undefined ? data.detail : data;
+    throw new ApiError(response.status, describe(detail), detail);
+  }
   return data;
 }
 

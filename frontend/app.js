@@ -1,8 +1,11 @@
-// The operator console: login, status header, bench, profiles and runs views.
+// The operator console: login, status header, bench, profiles, runs and design views.
 import { ApiError, get, post, put, del, request, API } from "./api.js";
 import { LiveView, TRACE_TYPE, baseLayout } from "./live.js";
+import { $, say, refusal, fmt, metricsTable } from "./ui.js";
+import { ProfileEditor } from "./editor.js";
+import { loadRuns, wireRuns } from "./runs.js";
+import { loadDesign, wireDesign } from "./design.js";
 
-const $ = (id) => document.getElementById(id);
 const LEASE_RENEW_MS = 10000;
 const POLL_MS = 2000;
 
@@ -12,26 +15,12 @@ const app = {
   profiles: [],
   live: null,
   timers: [],
-  selectedProfile: null,
+  shownVersion: null,  // an older version of the selected profile, when one is picked
+  editor: null,
 };
 window.loadsimConsole = app; // for tests and debugging
 
-// --- messages ------------------------------------------------------------------------
-
-function say(text, kind = "info") {
-  const el = $("message");
-  el.textContent = text;
-  el.dataset.kind = kind;
-}
-
-function refusal(action, error) {
-  if (error instanceof ApiError) {
-    const why = error.status === 403 ? "refused (403)" : error.status === 409 ? "conflict (409)" : `failed (${error.status})`;
-    say(`${action}: ${why}: ${error.detail}`, "error");
-  } else {
-    say(`${action}: ${error}`, "error");
-  }
-}
+// --- actions -------------------------------------------------------------------------
 
 async function act(action, fn) {
   say(`${action}…`);
@@ -43,20 +32,6 @@ async function act(action, fn) {
   } catch (error) {
     refusal(action, error);
     return undefined;
-  }
-}
-
-const fmt = (v, digits = 4) => (typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toPrecision(digits)) : v === null || v === undefined ? "–" : typeof v === "object" ? JSON.stringify(v) : String(v));
-
-function metricsTable(table, metrics) {
-  table.replaceChildren();
-  for (const [key, value] of Object.entries(metrics || {})) {
-    const row = table.insertRow();
-    const th = document.createElement("th");
-    th.scope = "row";
-    th.textContent = key;
-    row.append(th);
-    row.insertCell().textContent = fmt(value);
   }
 }
 
@@ -187,23 +162,71 @@ async function loadProfiles() {
   }
 }
 
+// The selected profile at the version chosen in "Version" (the latest unless another is picked).
 function selectedProfile() {
   const id = Number($("profile-list").value);
-  return app.profiles.find((p) => p.id === id) || null;
+  const p = app.profiles.find((q) => q.id === id) || null;
+  return p && app.shownVersion && app.shownVersion.id === p.id ? app.shownVersion : p;
 }
 
 function showProfileDetail() {
+  const listed = app.profiles.find((q) => q.id === Number($("profile-list").value));
+  if (!listed) return;
+  if (!app.shownVersion || app.shownVersion.id !== listed.id) {
+    app.shownVersion = null;
+    $("profile-version").replaceChildren(...listed.versions.map((v) => new Option(`${v}${v === listed.version ? " (latest)" : ""}`, v)));
+    $("profile-version").value = String(listed.version);
+  }
   const p = selectedProfile();
-  if (!p) return;
-  $("profile-detail").textContent = `${p.name} — ${p.source}, version ${p.version}, mode ${p.body.mode || "force"}` + (p.body.description ? `: ${p.body.description}` : "");
+  const latest = p.version === listed.version;
+  $("profile-detail").textContent = `${p.name} — ${p.source}, version ${p.version} of ${listed.versions.length}${latest ? "" : ` (latest: ${listed.version})`}, mode ${p.body.mode || "force"}` + (p.body.description ? `: ${p.body.description}` : "");
+  $("profile-detail").dataset.version = String(p.version);
+  $("edit-profile").hidden = p.source === "library";
+  $("predict-profile").disabled = !latest; // prediction runs on the stored latest version
   $("run-profile").value = String(p.id);
+}
+
+async function showVersion() {
+  const listed = app.profiles.find((q) => q.id === Number($("profile-list").value));
+  if (!listed) return;
+  const version = Number($("profile-version").value);
+  try {
+    app.shownVersion = version === listed.version ? null : await get(`/profiles/${listed.id}?version=${version}`);
+    showProfileDetail();
+  } catch (error) {
+    refusal("Version", error);
+  }
+}
+
+async function profileSaved(stored) {
+  app.shownVersion = null;
+  await loadProfiles();
+  $("profile-list").value = String(stored.id);
+  showProfileDetail();
+}
+
+function wireProfiles() {
+  const editor = new ProfileEditor({ saved: profileSaved });
+  app.editor = editor;
+  const withProfile = (action, fn) => () => {
+    const p = selectedProfile();
+    if (!p) return say(`${action}: select a profile first`, "error");
+    fn(p);
+  };
+  $("new-profile").onclick = () => editor.create();
+  $("edit-profile").onclick = withProfile("Edit profile", (p) => editor.edit(p));
+  $("copy-profile").onclick = withProfile("Copy to my profiles", (p) => editor.copy(p));
+  $("profile-list").onchange = showProfileDetail;
+  $("profile-version").onchange = showVersion;
+  $("check-profile").onclick = checkProfile;
+  $("predict-profile").onclick = predictProfile;
 }
 
 async function checkProfile() {
   const p = selectedProfile();
   if (!p) return say("Check feasibility: select a profile first", "error");
   try {
-    const result = await post(`/profiles/${p.id}/check`);
+    const result = await post("/profiles/check", { profile: p.body });
     plotLocus(result);
     const worst = result.violations.length ? `; ${result.violations.length} violating interval(s)` : "";
     $("check-summary").textContent = `${result.feasible ? "Feasible" : "NOT feasible: the valve saturates"}; minimum margin ${fmt(result.min_margin, 3)}${worst}`;
@@ -249,57 +272,6 @@ async function predictProfile() {
   }
 }
 
-// --- runs view -----------------------------------------------------------------------
-
-async function loadRuns() {
-  try {
-    const runs = await get("/runs");
-    const body = $("runs-table").tBodies[0];
-    body.replaceChildren();
-    for (const run of runs) {
-      const row = body.insertRow();
-      row.dataset.runId = run.id;
-      row.dataset.state = run.state;
-      row.insertCell().textContent = run.started_at ? new Date(run.started_at).toLocaleString() : "–";
-      const open = document.createElement("button");
-      open.type = "button";
-      open.className = "link";
-      open.textContent = run.profile_name;
-      open.setAttribute("aria-label", `Open run ${run.profile_name} ${run.id.slice(0, 8)}`);
-      open.onclick = () => openRun(run.id);
-      row.insertCell().append(open);
-      row.insertCell().textContent = run.state;
-      row.insertCell().textContent = fmt(run.duration_s, 4);
-      row.insertCell().textContent = run.samples;
-    }
-  } catch (error) {
-    refusal("Runs", error);
-  }
-}
-
-async function openRun(id) {
-  try {
-    const [run, stored] = await Promise.all([get(`/runs/${id}`), get(`/runs/${id}/data?channels=force_n,force_ref_n,command_v&max_points=2000`)]);
-    $("run-detail").hidden = false;
-    $("run-title").textContent = `${run.profile_name}: ${run.state} (${id.slice(0, 8)})`;
-    $("run-csv").href = `${API}/runs/${id}/data.csv`;
-    $("run-csv").setAttribute("download", `run-${id}.csv`);
-    metricsTable($("run-metrics"), { ...(run.metrics || {}), "timing p99 jitter us": run.timing && run.timing.period_jitter_us ? run.timing.period_jitter_us.p99 : null, "late ticks": run.timing ? run.timing.late_ticks : null });
-    const t = stored.time_s;
-    const data = [
-      { type: TRACE_TYPE, mode: "lines", name: "force reference", x: t, y: stored.channels.force_ref_n, line: { width: 1 } },
-      { type: TRACE_TYPE, mode: "lines", name: "force", x: t, y: stored.channels.force_n, line: { width: 1 } },
-      { type: TRACE_TYPE, mode: "lines", name: "command", x: t, y: stored.channels.command_v, yaxis: "y2", line: { width: 1 } },
-    ];
-    const layout = baseLayout(`Stored data (${stored.samples} samples${stored.decimated ? ", min/max decimated" : ""})`, "run time (s)", "force (N)");
-    layout.yaxis2 = { title: { text: "command (V)" }, overlaying: "y", side: "right" };
-    layout.margin.r = 60;
-    Plotly.react($("plot-run"), data, layout, { displaylogo: false, responsive: true });
-  } catch (error) {
-    refusal("Open run", error);
-  }
-}
-
 // --- navigation ----------------------------------------------------------------------
 
 function show(view) {
@@ -309,6 +281,7 @@ function show(view) {
   }
   for (const section of document.querySelectorAll(".view")) section.hidden = section.id !== `view-${view}`;
   if (view === "runs") loadRuns();
+  if (view === "design") loadDesign();
   if (view === "profiles") loadProfiles().then(showProfileDetail);
   window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
 }
@@ -318,11 +291,10 @@ function show(view) {
 $("login-form").addEventListener("submit", login);
 $("logout").onclick = logout;
 for (const button of document.querySelectorAll("nav [data-view]")) button.onclick = () => show(button.dataset.view);
-$("profile-list").onchange = showProfileDetail;
-$("check-profile").onclick = checkProfile;
-$("predict-profile").onclick = predictProfile;
-$("refresh-runs").onclick = loadRuns;
 wireBench();
+wireProfiles();
+wireRuns();
+wireDesign();
 // Leaving the page lets go of the bench (the lease would expire anyway without renewals).
 window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });
 get("/auth/me").then(enter, () => $("login-username").focus());

@@ -1,4 +1,4 @@
-"""Profiles: the shipped library (read-only) and the users' own, versioned; feasibility and prediction."""
+"""Profiles: the shipped library (read-only) and the users' own, versioned; sampling, feasibility and prediction."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.schemas import decimate_minmax
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
+from loadsim.profiles import sample_profile
 from loadsim.storage.models import Profile, ProfileVersion
 
 router = APIRouter(prefix="/profiles", tags=["profiles"])
@@ -112,6 +113,20 @@ def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: 
     audit(session, request, user, "profile_version", str(row.id), version=row.latest_version)
     session.commit()
     return _out(session, row, version)
+
+
+@router.post("/sample", summary="a profile sampled at the control period: reference and test-article motion, decimated")
+def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
+    samples = sample_profile(body, state.bench.controller.period_s)
+    index = np.union1d(decimate_minmax(samples.reference, PLOT_POINTS), decimate_minmax(samples.test_position_mm, PLOT_POINTS))
+    return {
+        "duration_s": body.duration_s,
+        "reference_unit": body.reference_unit,
+        "samples": int(samples.time_s.size),
+        "time_s": samples.time_s[index].tolist(),
+        "reference": samples.reference[index].tolist(),
+        "test_position_mm": samples.test_position_mm[index].tolist(),
+    }
 
 
 @router.post("/check", summary="feasibility of a profile against the valve's saturation limits")

@@ -13,7 +13,7 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 
-from loadsim.analysis.frf import estimate_frf
+from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.routes.bench import require_lease, worker_call
 from loadsim.api.routes.profiles import load_version
@@ -263,4 +263,8 @@ def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query
     _, rows = _rows(session, run)
     response = estimate_frf(rows[:, SIGNALS.index(input)], rows[:, SIGNALS.index(output)], run.period_s)
     dual = response.dual_ten_hz()
-    return {"input": input, "output": output, **response.as_dict(), "dual_ten_magnitude_hz": dual.magnitude_hz, "dual_ten_phase_hz": dual.phase_hz}
+    return {
+        "input": input, "output": output, **response.as_dict(),
+        "dual_ten_magnitude_hz": dual.magnitude_hz, "dual_ten_phase_hz": dual.phase_hz,
+        "gain_tolerance_db": GAIN_TOLERANCE_DB, "phase_tolerance_deg": PHASE_TOLERANCE_DEG,
+    }  # fmt: skip

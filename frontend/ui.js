@@ -1,0 +1,66 @@
+// Shared helpers of the console's views: the message line, refusals, number formatting, tables.
+import { ApiError } from "./api.js";
+
+export const $ = (id) => document.getElementById(id);
+
+export function say(text, kind = "info") {
+  const el = $("message");
+  el.textContent = text;
+  el.dataset.kind = kind;
+}
+
+export function refusal(action, error) {
+  if (error instanceof ApiError) {
+    const why = error.status === 403 ? "refused (403)" : error.status === 409 ? "conflict (409)" : `failed (${error.status})`;
+    say(`${action}: ${why}: ${error.detail}`, "error");
+  } else {
+    say(`${action}: ${error}`, "error");
+  }
+}
+
+export const fmt = (v, digits = 4) => (typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toPrecision(digits)) : v === null || v === undefined ? "–" : typeof v === "object" ? JSON.stringify(v) : String(v));
+
+// A two-column table of key/value rows (metrics, timing).
+export function metricsTable(table, metrics) {
+  table.replaceChildren();
+  for (const [key, value] of Object.entries(metrics || {})) {
+    const row = table.insertRow();
+    const th = document.createElement("th");
+    th.scope = "row";
+    th.textContent = key;
+    row.append(th);
+    row.insertCell().textContent = fmt(value);
+  }
+}
+
+// A table from column headings and rows of cells; an optional caption names it.
+export function fillTable(table, headings, rows) {
+  table.replaceChildren();
+  const head = table.createTHead().insertRow();
+  for (const heading of headings) {
+    const th = document.createElement("th");
+    th.scope = "col";
+    th.textContent = heading;
+    head.append(th);
+  }
+  const body = table.createTBody();
+  for (const cells of rows) {
+    const row = body.insertRow();
+    for (const cell of cells) row.insertCell().textContent = fmt(cell);
+  }
+}
+
+// An element with attributes and children: el("button", { type: "button" }, "Save").
+export function el(tag, attributes = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [key, value] of Object.entries(attributes)) {
+    if (value === undefined || value === null || value === false) continue;
+    if (key.startsWith("on")) node.addEventListener(key.slice(2), value);
+    else if (key in node && typeof value !== "string") node[key] = value;
+    else node.setAttribute(key, value === true ? "" : value);
+  }
+  node.append(...children);
+  return node;
+}
+
+export const PLOT_CONFIG = { displaylogo: false, responsive: true };
