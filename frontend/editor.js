@@ -100,7 +100,6 @@ export class ProfileEditor {
     const d = this.draft;
     const title = this.target ? `Editing “${this.target.name}” (saves version ${Math.max(...this.target.versions) + 1})` : "New profile";
     const form = el("form", { id: "editor-form", novalidate: true, onsubmit: (e) => { e.preventDefault(); this.save(); } },
-      el("h2", { id: "editor-title" }, title),
       el("div", { class: "editor-grid" },
         this.input(["name"], "Name", d.name, { type: "text", required: true }),
         this.input(["description"], "Description", d.description, { type: "text" }),
@@ -114,7 +113,8 @@ export class ProfileEditor {
       el("div", { class: "group" },
         el("button", { type: "submit", id: "editor-save" }, "Save profile"),
         el("button", { type: "button", onclick: () => this.close() }, "Close editor")));
-    this.root.replaceChildren(form, el("div", { id: "plot-editor", class: "plot", role: "img", "aria-label": "Preview of the reference and the test-article motion" }));
+    const preview = this.root.querySelector("#plot-editor") || el("div", { id: "plot-editor", class: "plot", role: "img", "aria-label": "Preview of the reference and the test-article motion" });
+    this.root.replaceChildren(el("h2", { id: "editor-title" }, title), preview, form);
   }
 
   // A labelled field bound to the draft at `path`; its id follows the path, so the server's

@@ -130,7 +130,10 @@ async function plotData(run, range = null) {
     plot.dataset.zoomable = "yes";
     plot.on("plotly_relayout", (change) => {
       if (change["xaxis.autorange"]) plotData(shown).catch((e) => refusal("Stored data", e));
-      else if ("xaxis.range[0]" in change) plotData(shown, [Number(change["xaxis.range[0]"]), Number(change["xaxis.range[1]"])]).catch((e) => refusal("Stored data", e));
+      else if ("xaxis.range[0]" in change || "xaxis.range" in change) {
+        const range = change["xaxis.range"] || [change["xaxis.range[0]"], change["xaxis.range[1]"]];
+        plotData(shown, range.map(Number)).catch((e) => refusal("Stored data", e));
+      }
     });
   }
 }
@@ -146,7 +149,7 @@ async function plotFrf(run) {
     { type: "scatter", mode: "lines", name: "phase (deg)", x: frf.freq_hz, y: frf.phase_deg, yaxis: "y2", line: { color: "#b45309" } },
   ];
   const band = (yref, y) => ({ type: "rect", xref: "paper", x0: 0, x1: 1, yref, y0: -y, y1: y, fillcolor: "#16a34a", opacity: 0.15, line: { width: 0 } });
-  const mark = (x, text) => ({ type: "line", xref: "x", x0: x, x1: x, yref: "paper", y0: 0, y1: 1, line: { color: "#c0392b", dash: "dot", width: 1.5 }, label: { text, textposition: "end", font: { size: 11 } } });
+  const mark = (x, text) => ({ type: "line", xref: "x", x0: x, x1: x, yref: "paper", y0: 0, y1: 1, line: { color: "#c0392b", dash: "dot", width: 1.5 }, label: { text, textposition: "middle", font: { size: 11, color: "#c0392b" } } });
   const layout = baseLayout(`Frequency response ${frf.output} / ${frf.input}; dual-ten ${fmt(frf.dual_ten_magnitude_hz, 3)} Hz (±${gainTol} dB), ${fmt(frf.dual_ten_phase_hz, 3)} Hz (±${phaseTol}°)`, "frequency (Hz)", "gain (dB)");
   layout.xaxis = { ...layout.xaxis, type: "log", anchor: "y2" };
   layout.yaxis.domain = [0.53, 1];
