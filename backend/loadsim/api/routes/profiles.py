@@ -14,8 +14,7 @@ from loadsim.analysis.predict import predict
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.schemas import decimate_minmax
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
-from loadsim.profiles import Profile as ProfileBody
-from loadsim.profiles import sample_profile
+from loadsim.profiles import Profile as ProfileBody, sample_profile
 from loadsim.storage.models import Profile, ProfileVersion
 
 router = APIRouter(prefix="/profiles", tags=["profiles"])
