@@ -155,9 +155,15 @@ function wireBench() {
 
 async function loadProfiles() {
   app.profiles = await get("/profiles");
+  const groups = [["library", "Library (read-only)"], ["user", "User profiles"]];
   for (const select of [$("run-profile"), $("profile-list")]) {
     const keep = select.value;
-    select.replaceChildren(...app.profiles.map((p) => new Option(p.name, p.id)));
+    select.replaceChildren(...groups.map(([source, label]) => {
+      const group = document.createElement("optgroup");
+      group.label = label;
+      group.append(...app.profiles.filter((p) => p.source === source).map((p) => new Option(p.name, p.id)));
+      return group;
+    }).filter((group) => group.children.length));
     if (keep) select.value = keep;
   }
 }

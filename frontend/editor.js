@@ -132,7 +132,7 @@ export class ProfileEditor {
   // "Reference segment 2 " (the hidden start of a nested field's accessible name).
   context(path) {
     let text = `${CHANNELS[path[0]]} segment ${path[1] + 1} `;
-    if (path[2] === "components" && path.length > 4) text += `component ${path[3] + 1} `;
+    if (path[2] === "components" && path.length > 3) text += `component ${path[3] + 1} `;
     return text;
   }
 
