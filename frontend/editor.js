@@ -335,8 +335,8 @@ export class ProfileEditor {
       const stored = this.target ? await put(`/profiles/${this.target.id}`, this.draft) : await post("/profiles", this.draft);
       this.showErrors([]);
       this.close();
-      say(`${action}: saved “${stored.name}” version ${stored.version}`);
       await this.saved(stored);
+      say(`${action}: saved “${stored.name}” version ${stored.version}`);
     } catch (error) {
       if (error instanceof ApiError && error.status === 422) {
         this.showErrors(error.raw);
