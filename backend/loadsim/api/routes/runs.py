@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-import io
 import uuid
 from datetime import datetime, timezone
 from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, status
-from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 
 from loadsim.analysis.frf import estimate_frf
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.downloads import export_response
 from loadsim.api.routes.bench import require_lease, worker_call
 from loadsim.api.routes.profiles import load_version
 from loadsim.api.schemas import decimate_minmax
@@ -223,26 +222,7 @@ def data(
 
 @router.get("/{run_id}/data.csv", summary="every stored sample, full rate, streamed")
 def data_csv(run_id: str, session: SessionDep, _user: CurrentUser):
-    run = _get(session, run_id)
-    chunk_ids = list(session.scalars(select(TraceChunk.id).where(TraceChunk.run_id == run.id).order_by(TraceChunk.first_tick)))
-    sessions = session.get_bind()
-
-    def lines():
-        yield (",".join(CHANNELS) + "\n").encode()
-        from sqlalchemy.orm import Session as _Session
-
-        with _Session(sessions) as reader:
-            for chunk_id in chunk_ids:
-                chunk = reader.get(TraceChunk, chunk_id)
-                rows = decode_rows(chunk.data).astype(np.float64)
-                time_s = np.arange(chunk.first_tick, chunk.first_tick + chunk.rows) * run.period_s
-                buffer = io.StringIO()
-                np.savetxt(buffer, np.column_stack([time_s, rows]), delimiter=",", fmt=["%.6f"] + ["%.7g"] * len(SIGNALS))
-                yield buffer.getvalue().encode()
-                reader.expunge(chunk)
-
-    headers = {"Content-Disposition": f'attachment; filename="run-{run.id}.csv"'}
-    return StreamingResponse(lines(), media_type="text/csv", headers=headers)
+    return export_response(session, _get(session, run_id), "csv")
 
 
 @router.get("/{run_id}/events", summary="state changes, interlock events and operator actions")

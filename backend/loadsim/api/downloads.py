@@ -1,0 +1,17 @@
+"""The HTTP response of a run's export: streamed, with a ``run-<id>.<format>`` file name."""
+
+from __future__ import annotations
+
+from fastapi.responses import StreamingResponse
+from sqlalchemy.orm import Session
+
+from loadsim.exports import MEDIA_TYPES, export_stream
+from loadsim.storage.models import Run
+
+__all__ = ["export_response"]
+
+
+def export_response(session: Session, run: Run, fmt: str) -> StreamingResponse:
+    """Stream ``run`` as ``fmt`` (a key of :data:`loadsim.exports.MEDIA_TYPES`), read with sessions of its own."""
+    headers = {"Content-Disposition": f'attachment; filename="run-{run.id}.{fmt}"'}
+    return StreamingResponse(export_stream(session.get_bind(), run, fmt), media_type=MEDIA_TYPES[fmt], headers=headers)

@@ -1,0 +1,92 @@
+"""A stored run's samples, chunk by chunk in time order, and its metadata for file headers."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from datetime import datetime, timezone
+
+import numpy as np
+from sqlalchemy import Engine, func, select
+from sqlalchemy.orm import Session
+
+import loadsim
+from loadsim.channels import SIGNALS
+from loadsim.jsonsafe import finite_or_none
+from loadsim.storage.chunks import decode_rows
+from loadsim.storage.models import BenchConfigVersion, Run, TraceChunk
+
+__all__ = ["Chunk", "iter_chunks", "load_samples", "row_count", "run_metadata", "utc_text"]
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Consecutive rows of a run: ``rows[i]`` is tick ``first_tick + i``."""
+
+    first_tick: int
+    rows: np.ndarray  # (n, len(SIGNALS)) float32
+
+    def time_s(self, period_s: float) -> np.ndarray:
+        return (self.first_tick + np.arange(len(self.rows), dtype=np.int64)) * period_s
+
+
+def iter_chunks(engine: Engine, run_id: str) -> Iterator[Chunk]:
+    """The run's chunks in tick order, read with a session of its own (one chunk in memory at a time)."""
+    with Session(engine) as reader:
+        ids = list(reader.scalars(select(TraceChunk.id).where(TraceChunk.run_id == run_id).order_by(TraceChunk.first_tick)))
+        for chunk_id in ids:
+            chunk = reader.get(TraceChunk, chunk_id)
+            yield Chunk(chunk.first_tick, decode_rows(chunk.data, columns=len(SIGNALS)))
+            reader.expunge(chunk)
+
+
+def load_samples(engine: Engine, run_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """Every tick (int64) and row (float32, ``(n, len(SIGNALS))``) of the run, in memory."""
+    chunks = list(iter_chunks(engine, run_id))
+    if not chunks:
+        return np.empty(0, dtype=np.int64), np.empty((0, len(SIGNALS)), dtype=np.float32)
+    ticks = np.concatenate([np.arange(c.first_tick, c.first_tick + len(c.rows), dtype=np.int64) for c in chunks])
+    return ticks, np.concatenate([c.rows for c in chunks])
+
+
+def row_count(engine: Engine, run_id: str) -> int:
+    """Rows stored for the run, from the chunk headers' row counts."""
+    with Session(engine) as reader:
+        return int(reader.scalar(select(func.coalesce(func.sum(TraceChunk.rows), 0)).where(TraceChunk.run_id == run_id)))
+
+
+def utc_text(value: datetime | None) -> str:
+    """ISO 8601 text of a stored time, in UTC ("" for None); SQLite gives it back without a zone."""
+    if value is None:
+        return ""
+    return (value if value.tzinfo else value.replace(tzinfo=timezone.utc)).isoformat()
+
+
+def _json(value) -> str:
+    return json.dumps(finite_or_none(value), sort_keys=True)
+
+
+def run_metadata(engine: Engine, run: Run) -> dict[str, str | float | int]:
+    """Flat metadata of a run for file headers: text and numbers only, dicts as JSON text."""
+    with Session(engine) as reader:
+        config_version = reader.scalar(select(BenchConfigVersion.version).where(BenchConfigVersion.id == run.bench_config_version_id))
+    return {
+        "id": run.id,
+        "profile_name": run.profile_name,
+        "state": run.state,
+        "period_s": float(run.period_s),
+        "samples": int(run.samples),
+        "duration_s": float(run.duration_s),
+        "created_at": utc_text(run.created_at),
+        "started_at": utc_text(run.started_at),
+        "ended_at": utc_text(run.ended_at),
+        "software_version": loadsim.__version__,
+        "bench_config_version_id": int(run.bench_config_version_id),
+        "bench_config_version": int(config_version or 0),
+        "controller_json": _json(run.controller),
+        "limits_json": _json(run.limits),
+        "profile_json": _json(run.profile_snapshot),
+        "metrics_json": _json(run.metrics),
+        "trip_cause_json": _json(run.trip_cause),
+    }
