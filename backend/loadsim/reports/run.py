@@ -72,7 +72,7 @@ def _time_plots(run: Run, profile: Profile, bench: BenchConfig, time_s, channels
     force = [lines["force_n"]] if open_loop else [lines["force_ref_n"], lines["force_n"]]
     valve = [lines["command_v"], lines["spool_v"], *([lines["force_ref_n"]] if open_loop else [])]
     motion = [lines["test_position_mm"], {**lines["test_velocity_est_mm_s"], "yaxis": "y2"}]
-    second_axis = {"yaxis2": {"title": {"text": "estimated speed (mm/s)"}, "overlaying": "y", "side": "right"}}
+    second_axis = {"yaxis2": {"title": {"text": "estimated speed (mm/s)"}, "overlaying": "y", "side": "right"}, "margin": {"l": 70, "r": 70, "t": 20, "b": 50}}
     plots = [
         ("Force tracking", "force", force, _layout("force (N)")),
         ("Valve command and spool", "valve", valve, _layout("volts (V)", shapes=band, annotations=[{
@@ -114,7 +114,7 @@ def _frequency_response(run: Run, profile: Profile, rows: np.ndarray, band_hz: t
             ("dual-ten bandwidth (Hz)", min(dual.magnitude_hz, dual.phase_hz), ""),
         ], header=("", "value", "note"))  # fmt: skip
     layout = _layout("gain (dB)", "frequency (Hz)", shapes=shapes)
-    layout["xaxis"]["type"] = "log"
+    layout["xaxis"].update(type="log", anchor="y2")
     layout["yaxis"]["domain"] = [0.55, 1]
     layout["yaxis2"] = {"title": {"text": "phase (deg)"}, "domain": [0, 0.45], "anchor": "x"}
     note = paragraph(
