@@ -16,7 +16,7 @@ from scipy.io import savemat
 from sqlalchemy import Engine
 
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
-from loadsim.exports.trace import iter_chunks, row_count, run_metadata
+from loadsim.exports.trace import load_samples, run_metadata
 from loadsim.storage.models import Run
 
 __all__ = ["MATLAB_NAME", "write_mat"]
@@ -31,22 +31,6 @@ def _checked(names) -> None:
         raise ValueError(f"not valid MATLAB names: {bad}")
 
 
-def _columns(engine: Engine, run: Run) -> tuple[np.ndarray, np.ndarray]:
-    """Every stored sample as float32 columns (one row per signal) and their ticks, in one pass."""
-    n = row_count(engine, run.id)
-    ticks = np.empty(n, dtype=np.int64)
-    columns = np.empty((len(SIGNALS), n), dtype=np.float32)
-    at = 0
-    for chunk in iter_chunks(engine, run.id):
-        rows = len(chunk.rows)
-        ticks[at : at + rows] = np.arange(chunk.first_tick, chunk.first_tick + rows)
-        columns[:, at : at + rows] = chunk.rows.T
-        at += rows
-    if at != n:
-        raise ValueError(f"run {run.id}: its chunks changed while being exported ({at} rows read, {n} expected)")
-    return ticks, columns
-
-
 def _put(stream, name: str, value) -> None:
     savemat(stream, {name: value}, do_compression=True, oned_as="column")
 
@@ -55,12 +39,12 @@ def write_mat(engine: Engine, run: Run, path: Path) -> None:
     """Write the run to ``path`` as a MAT v5 file (see the module docstring)."""
     metadata = run_metadata(engine, run)
     _checked([*CHANNELS, "units", "run", *metadata])
-    ticks, columns = _columns(engine, run)
+    ticks, rows = load_samples(engine, run.id)
     with open(path, "wb") as stream:
         # savemat on an open file writes the file header only at its start: each call appends.
         _put(stream, "time_s", ticks * run.period_s)
         del ticks
         for index, name in enumerate(SIGNALS):
-            _put(stream, name, columns[index].astype(np.float64))
+            _put(stream, name, rows[:, index].astype(np.float64))
         _put(stream, "units", dict(UNITS))
         _put(stream, "run", metadata)

@@ -42,12 +42,21 @@ def iter_chunks(engine: Engine, run_id: str) -> Iterator[Chunk]:
 
 
 def load_samples(engine: Engine, run_id: str) -> tuple[np.ndarray, np.ndarray]:
-    """Every tick (int64) and row (float32, ``(n, len(SIGNALS))``) of the run, in memory."""
-    chunks = list(iter_chunks(engine, run_id))
-    if not chunks:
-        return np.empty(0, dtype=np.int64), np.empty((0, len(SIGNALS)), dtype=np.float32)
-    ticks = np.concatenate([np.arange(c.first_tick, c.first_tick + len(c.rows), dtype=np.int64) for c in chunks])
-    return ticks, np.concatenate([c.rows for c in chunks])
+    """Every tick (int64) and row (float32, ``(n, len(SIGNALS))``) of the run, read into arrays made once."""
+    n = row_count(engine, run_id)
+    ticks = np.empty(n, dtype=np.int64)
+    rows = np.empty((n, len(SIGNALS)), dtype=np.float32)
+    at = 0
+    for chunk in iter_chunks(engine, run_id):
+        count = len(chunk.rows)
+        if at + count > n:
+            break
+        ticks[at : at + count] = np.arange(chunk.first_tick, chunk.first_tick + count)
+        rows[at : at + count] = chunk.rows
+        at += count
+    if at != n:
+        raise ValueError(f"run {run_id}: its chunks changed while being read ({n} rows announced)")
+    return ticks, rows
 
 
 def row_count(engine: Engine, run_id: str) -> int:
