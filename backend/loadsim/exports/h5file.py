@@ -39,9 +39,11 @@ def write_h5(engine: Engine, run: Run, path: Path) -> None:
         at = 0
         for chunk in iter_chunks(engine, run.id):
             rows = len(chunk.rows)
+            if at + rows > n:  # a chunk stored since the count (a run still recording): left for the next export
+                break
             datasets["time_s"][at : at + rows] = chunk.time_s(run.period_s)
             for index, name in enumerate(SIGNALS):
                 datasets[name][at : at + rows] = chunk.rows[:, index]
             at += rows
         if at != n:
-            raise ValueError(f"run {run.id}: its chunks changed while being exported ({at} rows read, {n} expected)")
+            raise ValueError(f"run {run.id}: its chunks changed while being exported ({n} rows announced)")

@@ -49,7 +49,7 @@ def load_samples(engine: Engine, run_id: str) -> tuple[np.ndarray, np.ndarray]:
     at = 0
     for chunk in iter_chunks(engine, run_id):
         count = len(chunk.rows)
-        if at + count > n:
+        if at + count > n:  # a chunk stored since the count (a run still recording): left for the next read
             break
         ticks[at : at + count] = np.arange(chunk.first_tick, chunk.first_tick + count)
         rows[at : at + count] = chunk.rows
