@@ -17,6 +17,7 @@ import h5py
 import numpy as np
 import pytest
 import scipy.io
+from sqlalchemy import delete
 from sqlalchemy.orm import Session
 
 import loadsim
@@ -25,7 +26,7 @@ from loadsim.api.recorder import CHUNK_ROWS
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
 from loadsim.exports import FORMATS, export_stream
 from loadsim.exports.matfile import MATLAB_NAME
-from loadsim.exports.trace import run_metadata
+from loadsim.exports.trace import counted_chunks, run_metadata
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.reports import render_page, run_sections
@@ -165,6 +166,23 @@ def test_a_run_without_samples_exports_valid_empty_files(migrated_engine, record
     else:
         with h5py.File(path, "r") as h5:
             assert all(h5[name].shape == (0,) for name in CHANNELS) and h5.attrs["samples"] == 0
+
+
+def test_a_read_keeps_to_the_rows_counted_when_it_began(stored):
+    engine, run, predicted = stored
+    n, chunks = counted_chunks(engine, run.id)
+    assert n == len(predicted)
+    with Session(engine) as session:  # the recorder stores one more chunk meanwhile
+        session.add(TraceChunk(run_id=run.id, first_tick=n, rows=10, data=encode_rows(predicted.samples[:10])))
+        session.commit()
+    assert sum(len(chunk.rows) for chunk in chunks) == n
+    n, chunks = counted_chunks(engine, run.id)
+    assert n == len(predicted) + 10
+    with Session(engine) as session:  # the run is re-stored meanwhile: a chunk goes
+        session.execute(delete(TraceChunk).where(TraceChunk.run_id == run.id, TraceChunk.first_tick == 0))
+        session.commit()
+    with pytest.raises(ValueError, match="chunks changed while being read"):
+        list(chunks)
 
 
 def test_unknown_format_is_refused(stored):

@@ -15,7 +15,7 @@ import numpy as np
 from sqlalchemy import Engine
 
 from loadsim.channels import SIGNALS, UNITS
-from loadsim.exports.trace import iter_chunks, row_count, run_metadata
+from loadsim.exports.trace import counted_chunks, run_metadata
 from loadsim.storage.models import Run
 
 __all__ = ["H5_CHUNK_ROWS", "write_h5"]
@@ -28,7 +28,7 @@ _GZIP_LEVEL = 4
 def write_h5(engine: Engine, run: Run, path: Path) -> None:
     """Write the run to ``path`` as HDF5 (see the module docstring)."""
     metadata = run_metadata(engine, run)
-    n = row_count(engine, run.id)
+    n, chunks = counted_chunks(engine, run.id)
     with h5py.File(path, "w") as h5:
         h5.attrs.update(metadata)
         options = dict(shape=(n,), maxshape=(None,), chunks=(H5_CHUNK_ROWS,), compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=True)
@@ -37,13 +37,9 @@ def write_h5(engine: Engine, run: Run, path: Path) -> None:
         for name, dataset in datasets.items():
             dataset.attrs["units"] = UNITS[name]
         at = 0
-        for chunk in iter_chunks(engine, run.id):
+        for chunk in chunks:
             rows = len(chunk.rows)
-            if at + rows > n:  # a chunk stored since the count (a run still recording): left for the next export
-                break
             datasets["time_s"][at : at + rows] = chunk.time_s(run.period_s)
             for index, name in enumerate(SIGNALS):
                 datasets[name][at : at + rows] = chunk.rows[:, index]
             at += rows
-        if at != n:
-            raise ValueError(f"run {run.id}: its chunks changed while being exported ({n} rows announced)")

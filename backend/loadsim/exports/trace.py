@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
+from contextlib import closing
 from dataclasses import dataclass
 from datetime import datetime, timezone
 
@@ -17,7 +18,7 @@ from loadsim.jsonsafe import finite_or_none
 from loadsim.storage.chunks import decode_rows
 from loadsim.storage.models import BenchConfigVersion, Run, TraceChunk
 
-__all__ = ["Chunk", "iter_chunks", "load_samples", "row_count", "run_metadata", "utc_text"]
+__all__ = ["Chunk", "counted_chunks", "iter_chunks", "load_samples", "row_count", "run_metadata", "utc_text"]
 
 
 @dataclass(frozen=True)
@@ -41,21 +42,39 @@ def iter_chunks(engine: Engine, run_id: str) -> Iterator[Chunk]:
             reader.expunge(chunk)
 
 
+def counted_chunks(engine: Engine, run_id: str) -> tuple[int, Iterator[Chunk]]:
+    """The run's row count now, and its chunks holding exactly those rows.
+
+    Chunks stored after the count (a run still recording) are left for the next read; the
+    iterator raises ValueError at its end if chunks went missing (a run re-stored meanwhile).
+    """
+    n = row_count(engine, run_id)
+    return n, _first_rows(engine, run_id, n)
+
+
+def _first_rows(engine: Engine, run_id: str, n: int) -> Iterator[Chunk]:
+    at = 0
+    with closing(iter_chunks(engine, run_id)) as chunks:
+        for chunk in chunks:
+            if at + len(chunk.rows) > n:
+                break
+            yield chunk
+            at += len(chunk.rows)
+    if at != n:
+        raise ValueError(f"run {run_id}: its chunks changed while being read ({at} of the {n} rows counted)")
+
+
 def load_samples(engine: Engine, run_id: str) -> tuple[np.ndarray, np.ndarray]:
     """Every tick (int64) and row (float32, ``(n, len(SIGNALS))``) of the run, read into arrays made once."""
-    n = row_count(engine, run_id)
+    n, chunks = counted_chunks(engine, run_id)
     ticks = np.empty(n, dtype=np.int64)
     rows = np.empty((n, len(SIGNALS)), dtype=np.float32)
     at = 0
-    for chunk in iter_chunks(engine, run_id):
+    for chunk in chunks:
         count = len(chunk.rows)
-        if at + count > n:  # a chunk stored since the count (a run still recording): left for the next read
-            break
         ticks[at : at + count] = np.arange(chunk.first_tick, chunk.first_tick + count)
         rows[at : at + count] = chunk.rows
         at += count
-    if at != n:
-        raise ValueError(f"run {run_id}: its chunks changed while being read ({n} rows announced)")
     return ticks, rows
 
 
