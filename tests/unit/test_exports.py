@@ -24,7 +24,7 @@ import loadsim
 from loadsim.analysis.predict import predict
 from loadsim.api.recorder import CHUNK_ROWS
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
-from loadsim.exports import FORMATS, export_stream
+from loadsim.exports import FORMATS, export_stream, h5file
 from loadsim.exports.matfile import MATLAB_NAME
 from loadsim.exports.trace import counted_chunks, run_metadata
 from loadsim.physics.bench import load_bench
@@ -135,13 +135,15 @@ def test_mat_variables_are_columns(stored, tmp_path):
     assert mat["force_n"].shape == (len(predicted), 1) and mat["time_s"].shape == (len(predicted), 1)
 
 
-def test_h5_loads_with_h5py_and_equals_the_stored_samples(stored, tmp_path):
+@pytest.mark.parametrize("block_rows", [2500, 16384])  # blocks across the stored chunks' bounds, and one
+def test_h5_loads_with_h5py_and_equals_the_stored_samples(stored, tmp_path, monkeypatch, block_rows):
     engine, run, predicted = stored
+    monkeypatch.setattr(h5file, "H5_CHUNK_ROWS", block_rows)
     with h5py.File(_file(engine, run, "h5", tmp_path), "r") as h5:
         assert set(h5) == set(CHANNELS)
         for index, name in enumerate(SIGNALS):
             dataset = h5[name]
-            assert dataset.compression == "gzip" and dataset.chunks is not None
+            assert dataset.compression == "gzip" and dataset.chunks == (block_rows,)
             assert dataset.attrs["units"] == UNITS[name]
             np.testing.assert_array_equal(dataset[:].astype(np.float64), predicted.samples[:, index].astype(np.float64))
         np.testing.assert_array_equal(h5["time_s"][:], np.arange(len(predicted)) * run.period_s)
