@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import csv
 
+import h5py
+import numpy as np
+import scipy.io
+
 from tests.api.live import unique
 from tests.browser.journey import log_in, start_run, wait_state
 
@@ -87,16 +91,27 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
     page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(screenshots / "run-detail.png"), full_page=True)
 
-    # Downloads: the export and report links, and the CSV with every sample.
-    for label, href in (
-        ("Download MAT", f"/api/v1/runs/{run['id']}/export?format=mat"),
-        ("Download HDF5", f"/api/v1/runs/{run['id']}/export?format=h5"),
-        ("Download report", f"/api/v1/runs/{run['id']}/report"),
+    # Downloads, as the operator clicks them: CSV, MAT and HDF5 hold the same samples; the report opens.
+    files = {}
+    for label, suffix, href in (
+        ("Download CSV", "csv", f"/api/v1/runs/{run['id']}/data.csv"),
+        ("Download MAT", "mat", f"/api/v1/runs/{run['id']}/export?format=mat"),
+        ("Download HDF5", "h5", f"/api/v1/runs/{run['id']}/export?format=h5"),
+        ("Download report", "html", f"/api/v1/runs/{run['id']}/report"),
     ):
-        assert page.get_by_role("link", name=label).get_attribute("href") == href
-    with page.expect_download() as download_info:
-        page.get_by_role("link", name="Download CSV").click()
-    target = tmp_path / "run.csv"
-    download_info.value.save_as(target)
-    with target.open(newline="") as f:
-        assert len(list(csv.reader(f))) - 1 == run["samples"]
+        link = page.get_by_role("link", name=label)
+        assert link.get_attribute("href") == href
+        with page.expect_download() as download_info:
+            link.click()
+        files[suffix] = tmp_path / f"run.{suffix}"
+        download_info.value.save_as(files[suffix])
+    with files["csv"].open(newline="") as f:
+        rows = list(csv.reader(f))
+    header, table = rows[0], np.array(rows[1:], dtype=np.float64)
+    assert len(table) == run["samples"]
+    mat = scipy.io.loadmat(files["mat"], squeeze_me=True)
+    with h5py.File(files["h5"], "r") as h5:
+        for i, name in enumerate(header):
+            np.testing.assert_allclose(mat[name], table[:, i], rtol=1e-6, atol=1e-6, err_msg=name)
+            np.testing.assert_allclose(h5[name][:], table[:, i], rtol=1e-6, atol=1e-6, err_msg=name)
+    assert "<html" in files["html"].read_text()[:200].lower()
