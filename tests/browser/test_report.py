@@ -6,7 +6,11 @@ recorded), so it proves that the page needs nothing but itself. Saves docs/scree
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+
+from loadsim.physics.bench import load_bench
+from loadsim.reports.run import actuator_force_n
 
 from tests.api.live import wait_bench_state, wait_run_final
 
@@ -84,7 +88,8 @@ def test_the_report_opens_offline_and_plots_the_stored_data(browser, admin, fini
     (error,) = figures[f"{run_id}-error"]
     assert error["y"] == [r - f for r, f in zip(data["channels"]["force_ref_n"], data["channels"]["force_n"])]
     locus = {t["meta"]: t for t in figures[f"{run_id}-locus"]}
-    assert locus["load_locus"]["x"] == data["channels"]["force_n"] and locus["load_locus"]["y"] == data["channels"]["load_velocity_mm_s"]
+    pressures = {name: np.asarray(data["channels"][name]) for name in ("pressure_a_mpa", "pressure_b_mpa")}
+    assert locus["load_locus"]["x"] == actuator_force_n(load_bench(), pressures).tolist() and locus["load_locus"]["y"] == data["channels"]["load_velocity_mm_s"]
     frf = {t["meta"]: t for t in figures[f"{run_id}-frf"]}
     stored = admin.get(f"/runs/{run_id}").json()["metrics"]
     assert len(frf["gain_db"]["x"]) > 5 and 0.5 <= frf["gain_db"]["x"][0] and frf["gain_db"]["x"][-1] <= 10

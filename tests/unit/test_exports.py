@@ -30,7 +30,7 @@ from loadsim.exports.trace import counted_chunks, run_metadata
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.reports import render_page, run_sections
-from loadsim.reports.run import decimated
+from loadsim.reports.run import actuator_force_n, decimated
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Bench, BenchConfigVersion, Run, RunEvent, TraceChunk, User
 
@@ -248,7 +248,7 @@ def test_report_plots_equal_the_stored_data_decimated_as_the_data_route(stored):
     max_v = load_bench().valve.max_command_v
     assert {s["y0"] for s in valve["layout"]["shapes"] if s["type"] == "line"} == {-max_v, max_v}
     locus = {trace["meta"]: trace for trace in figures[f"{run.id}-locus"]["data"]}
-    assert locus["load_locus"]["x"] == channels["force_n"].tolist() and locus["load_locus"]["y"] == channels["load_velocity_mm_s"].tolist()
+    assert locus["load_locus"]["x"] == actuator_force_n(load_bench(), channels).tolist() and locus["load_locus"]["y"] == channels["load_velocity_mm_s"].tolist()
     assert min(locus["retraction_speed_mm_s"]["y"]) < 0 < max(locus["extension_speed_mm_s"]["y"])
     frf = {trace["meta"]: trace for trace in figures[f"{run.id}-frf"]["data"]}
     assert 0.5 <= min(frf["gain_db"]["x"]) and max(frf["gain_db"]["x"]) <= 12

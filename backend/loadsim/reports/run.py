@@ -25,7 +25,7 @@ from loadsim.profiles import Profile, sample_count
 from loadsim.reports.page import Fragment, figure, json_block, paragraph, table
 from loadsim.storage.models import BenchConfigVersion, Run, RunEvent, User
 
-__all__ = ["DEFAULT_MAX_POINTS", "decimated", "run_sections"]
+__all__ = ["DEFAULT_MAX_POINTS", "actuator_force_n", "decimated", "run_sections"]
 
 #: Points per time plot: the default of ``GET /runs/{id}/data``.
 DEFAULT_MAX_POINTS = 2000
@@ -129,10 +129,18 @@ def _load_locus(run: Run, bench: BenchConfig, channels: dict[str, np.ndarray], l
     traces = [
         _line(curves["force_n"], curves["extension_speed_mm_s"], "extension saturation", "extension_speed_mm_s"),
         _line(curves["force_n"], curves["retraction_speed_mm_s"], "retraction saturation", "retraction_speed_mm_s"),
-        _line(channels["force_n"], channels["load_velocity_mm_s"], "measured", "load_locus", mode="markers", marker={"size": 3}),
+        _line(actuator_force_n(bench, channels), channels["load_velocity_mm_s"], "measured", "load_locus", mode="markers", marker={"size": 3}),
     ]
-    note = paragraph("Measured spring force against load-piston speed; the curves bound the speed the fully open valve gives at each actuator force.")
+    note = paragraph(
+        "Actuator force from the chamber pressures (p_A A_A - p_B A_B) against load-piston speed; the curves bound the speed"
+        " the fully open valve gives at each actuator force."
+    )
     return Fragment("Load locus", note + figure(f"{run.id}-locus", traces, _layout("load-piston speed (mm/s)", "force (N)")), level)
+
+
+def actuator_force_n(bench: BenchConfig, channels: dict[str, np.ndarray]) -> np.ndarray:
+    """The hydraulic force on the load piston, from the measured chamber pressures (MPa x mm^2 = N)."""
+    return channels["pressure_a_mpa"] * bench.area_a_mm2 - channels["pressure_b_mpa"] * bench.area_b_mm2
 
 
 def _flat(metrics: dict) -> list[tuple]:
