@@ -42,6 +42,10 @@ from loadsim.storage.models import (
     Base,
     Bench,
     BenchConfigVersion,
+    Execution,
+    ExecutionStep,
+    Plan,
+    PlanVersion,
     Profile,
     ProfileVersion,
     Run,
@@ -50,7 +54,7 @@ from loadsim.storage.models import (
     User,
 )
 
-TABLES = {
+BASE_TABLES = {
     "users",
     "api_tokens",
     "benches",
@@ -62,6 +66,9 @@ TABLES = {
     "run_events",
     "audit_log",
 }
+PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
+TABLES = BASE_TABLES | PLAN_TABLES
+HEAD = "0002"
 SECRET = "s3cret-pa55"
 
 
@@ -261,7 +268,7 @@ def test_migrations_make_exactly_the_models_schema(database_url: str) -> None:
     try:
         assert schema_diff(engine) == []
         assert set(inspect(engine).get_table_names()) == TABLES | {"alembic_version"}
-        assert current_revision(engine) == head_revision() == "0001"
+        assert current_revision(engine) == head_revision() == HEAD
     finally:
         engine.dispose()
 
@@ -304,7 +311,7 @@ def test_upgrade_twice_is_a_no_op(database_url: str) -> None:
         with session_factory(engine).begin() as session:
             session.add(Bench(name="survives"))
         upgrade_to_head(database_url)
-        assert current_revision(engine) == "0001"
+        assert current_revision(engine) == HEAD
         assert schema_diff(engine) == []
         with session_factory(engine)() as session:
             assert session.scalars(select(Bench.name)).all() == ["survives"]
@@ -349,7 +356,7 @@ def test_concurrent_upgrades_on_a_fresh_database(database_url: str, tmp_path: Pa
     assert [start.returncode for start in starts] == [0] * 4, outputs
     engine = make_engine(database_url)
     try:
-        assert current_revision(engine) == "0001"
+        assert current_revision(engine) == HEAD
         assert schema_diff(engine) == []
     finally:
         engine.dispose()
@@ -360,7 +367,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = "0099"
-down_revision = "0001"
+down_revision = "0002"
 branch_labels = None
 depends_on = None
 
@@ -414,6 +421,27 @@ def test_downgrade_to_base_drops_everything(database_url: str) -> None:
     finally:
         engine.dispose()
 
+
+
+def test_plans_migration_upgrades_a_0001_database_and_downgrades_to_it(database_url: str) -> None:
+    """0002 adds the plan tables beside existing data, and its downgrade removes only them."""
+    config = alembic_config(database_url)
+    command.upgrade(config, "0001")
+    engine = make_engine(database_url)
+    try:
+        assert set(inspect(engine).get_table_names()) == BASE_TABLES | {"alembic_version"}
+        with session_factory(engine).begin() as session:
+            session.add(Bench(name="kept"))
+        command.upgrade(config, "0002")
+        assert current_revision(engine) == "0002" and schema_diff(engine) == []
+        assert PLAN_TABLES <= set(inspect(engine).get_table_names())
+        command.downgrade(config, "0001")
+        assert set(inspect(engine).get_table_names()) == BASE_TABLES | {"alembic_version"}
+        assert current_revision(engine) == "0001"
+        with session_factory(engine)() as session:
+            assert session.scalars(select(Bench.name)).all() == ["kept"]
+    finally:
+        engine.dispose()
 
 # --- rows -------------------------------------------------------------------------------------
 
@@ -646,3 +674,38 @@ def test_wrong_password_is_a_masked_config_error(database_url: str) -> None:
     message = str(caught.value)
     assert "password authentication failed" in message
     assert SECRET not in message and "\n" not in message
+
+
+def test_plan_and_execution_rows_round_trip(migrated_engine: Engine) -> None:
+    Session = session_factory(migrated_engine)
+    body = {"name": "acceptance", "steps": [{"name": "sweep", "profile_key": "thesis/force-tracking-chirp", "criteria": [{"metric": "rms_error_n", "upper": 50.0}]}]}
+    measurement = {"metric": "rms_error_n", "value": 62.1, "unit": "N", "lower": None, "upper": 50.0, "equals": None, "passed": False, "text": "x"}
+    with Session.begin() as session:
+        run = make_run_graph(session)
+        plan = Plan(name="acceptance", owner_id=run.operator_id, latest_version=1)
+        session.add(plan)
+        session.flush()
+        version = PlanVersion(plan_id=plan.id, version=1, body=body, created_by=run.operator_id)
+        session.add(version)
+        session.flush()
+        execution = Execution(plan_version_id=version.id, plan_name="acceptance", operator_id=run.operator_id, operator="ada", state="failed", verdict="fail")
+        session.add(execution)
+        session.flush()
+        session.add_all(
+            [
+                ExecutionStep(execution_id=execution.id, index=0, step_index=0, repeat_index=0, name="sweep", state="failed", run_id=run.id, measurements=[measurement]),
+                ExecutionStep(execution_id=execution.id, index=1, step_index=0, repeat_index=1, name="sweep", state="skipped"),
+            ]
+        )
+    with Session() as session:
+        execution = session.scalars(select(Execution)).one()
+        assert (execution.state, execution.verdict, execution.message, execution.current) == ("failed", "fail", "", None)
+        assert execution.plan_version.body == body and execution.plan_version.version == 1
+        steps = session.scalars(select(ExecutionStep).order_by(ExecutionStep.index)).all()
+        assert [(s.index, s.repeat_index, s.state, s.run_id) for s in steps] == [(0, 0, "failed", "run-0001"), (1, 1, "skipped", None)]
+        assert steps[0].measurements == [measurement] and steps[1].measurements == []
+    with Session.begin() as session:  # one run of a step per (execution, index)
+        session.add(ExecutionStep(execution_id=execution.id, index=1, step_index=0, repeat_index=1, name="again", state="pending"))
+        with pytest.raises(IntegrityError):
+            session.flush()
+        session.rollback()

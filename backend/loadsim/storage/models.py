@@ -19,13 +19,23 @@ __all__ = [
     "TraceChunk",
     "RunEvent",
     "AuditEntry",
+    "Plan",
+    "PlanVersion",
+    "Execution",
+    "ExecutionStep",
     "ROLES",
     "RUN_STATES",
+    "EXECUTION_STATES",
+    "STEP_STATES",
 ]
 
 ROLES = ("viewer", "operator", "admin")
 #: A run's states in the database: the worker's run ends, plus pending, running and interrupted.
 RUN_STATES = ("pending", "running", "done", "stopped", "aborted", "tripped", "failed", "interrupted")
+#: An execution of a test plan: running or paused while it goes on, then how it ended.
+EXECUTION_STATES = ("running", "paused", "passed", "failed", "aborted", "error", "interrupted")
+#: One run of a plan's step.
+STEP_STATES = ("pending", "running", "paused", "passed", "failed", "error", "skipped", "aborted")
 
 
 def utcnow() -> datetime:
@@ -173,3 +183,63 @@ class AuditEntry(Base):
     target: Mapped[str] = mapped_column(String(200), default="")
     details: Mapped[dict] = mapped_column(JSON, default=dict)
     remote_addr: Mapped[str] = mapped_column(String(64), default="")
+
+
+class Plan(Base):
+    """A named test plan; its bodies are its versions."""
+
+    __tablename__ = "plans"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), index=True)
+    owner_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), nullable=True)
+    latest_version: Mapped[int] = mapped_column(Integer, default=1)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class PlanVersion(Base):
+    """An immutable version of a plan's body; a changed plan is a new version."""
+
+    __tablename__ = "plan_versions"
+    __table_args__ = (UniqueConstraint("plan_id", "version"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id"), index=True)
+    version: Mapped[int] = mapped_column(Integer)
+    body: Mapped[dict] = mapped_column(JSON)
+    created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id"), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class Execution(Base):
+    """One unattended execution of a plan version, and its verdict."""
+
+    __tablename__ = "executions"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    plan_version_id: Mapped[int] = mapped_column(ForeignKey("plan_versions.id"), index=True)
+    plan_name: Mapped[str] = mapped_column(String(200))
+    operator_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), nullable=True)
+    operator: Mapped[str] = mapped_column(String(64), default="")
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    verdict: Mapped[str | None] = mapped_column(String(8), nullable=True)
+    message: Mapped[str] = mapped_column(Text, default="")
+    current: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow, index=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    plan_version: Mapped[PlanVersion] = relationship()
+
+
+class ExecutionStep(Base):
+    """One run of a step of an execution (a step repeated three times has three rows)."""
+
+    __tablename__ = "execution_steps"
+    __table_args__ = (UniqueConstraint("execution_id", "index"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    execution_id: Mapped[int] = mapped_column(ForeignKey("executions.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    step_index: Mapped[int] = mapped_column(Integer)
+    repeat_index: Mapped[int] = mapped_column(Integer)
+    name: Mapped[str] = mapped_column(String(200))
+    state: Mapped[str] = mapped_column(String(16))
+    run_id: Mapped[str | None] = mapped_column(ForeignKey("runs.id"), nullable=True)
+    measurements: Mapped[list] = mapped_column(JSON, default=list)
+    message: Mapped[str] = mapped_column(Text, default="")
