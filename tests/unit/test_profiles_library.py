@@ -50,7 +50,7 @@ def test_shipped_thesis_profiles_load_and_sample(key):
 def test_list_profiles_finds_the_thesis_library():
     keys = [key for key, _ in list_profiles()]
     assert {f"thesis/{key}" for key in THESIS_PROFILES} <= set(keys)
-    assert not any(key.startswith("benches/") for key in keys)
+    assert not any(key.startswith(("benches/", "plans/")) for key in keys)
 
 
 def test_thesis_profile_contents():
@@ -152,12 +152,13 @@ def test_csv_table_values_are_validated(tmp_path):
         load_profile(path)
 
 
-def test_list_profiles_recurses_and_skips_benches(tmp_path):
+def test_list_profiles_recurses_and_skips_benches_and_plans(tmp_path):
     profile = "name: p\nreference:\n  - {type: hold, duration_s: 1}\n"
     _write(tmp_path / "top.yaml", profile)
     _write(tmp_path / "group" / "nested.yml", profile)
     _write(tmp_path / "group" / "data.csv", "time_s,value\n")
     _write(tmp_path / "benches" / "rig.yaml", "not: a profile\n")
+    _write(tmp_path / "plans" / "battery.yaml", "name: a plan\nsteps: []\n")
     assert [key for key, _ in list_profiles(tmp_path)] == ["group/nested", "top"]
 
 

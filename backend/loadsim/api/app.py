@@ -16,6 +16,7 @@ from sqlalchemy.orm import sessionmaker
 
 from loadsim import __version__
 from loadsim.api.bootstrap import ensure_admin, ensure_bench, sync_library
+from loadsim.api.executor import Executor, interrupt_orphans
 from loadsim.api.lease import Lease
 from loadsim.api.recorder import Recorder, import_orphans
 from loadsim.api.settings import Settings
@@ -31,7 +32,7 @@ API_PREFIX = "/api/v1"
 
 @dataclass
 class AppState:
-    """What every request may need: settings, database, bench, worker, lease."""
+    """What every request may need: settings, database, bench, worker, lease, the plan executor."""
 
     settings: Settings
     sessions: sessionmaker
@@ -43,6 +44,10 @@ class AppState:
     lease: Lease
     login_failures: dict = field(default_factory=dict)
     admin_password: str | None = None
+    executor: Executor = field(init=False)
+
+    def __post_init__(self):
+        self.executor = Executor(self)
 
 
 def _start(settings: Settings, announce) -> AppState:
@@ -59,6 +64,9 @@ def _start(settings: Settings, announce) -> AppState:
     interrupted = import_orphans(sessions, settings.journal_dir)
     if interrupted:
         announce(f"imported the journals of {len(interrupted)} interrupted run(s)")
+    executions = interrupt_orphans(sessions)
+    if executions:
+        announce(f"marked {len(executions)} execution(s) the last server left unfinished as interrupted")
     bench_file = settings.data_dir / "bench-active.yaml"
     bench_file.write_text(yaml.safe_dump(bench.model_dump(mode="json"), sort_keys=False))
     ring = f"loadsim-{os.getpid()}"
@@ -83,6 +91,7 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
         try:
             yield
         finally:
+            await asyncio.to_thread(state.executor.shutdown)  # its run unloads while the recorder still records
             task.cancel()
             state.recorder.close()
             await asyncio.to_thread(state.worker.close)

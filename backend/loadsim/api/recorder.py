@@ -24,15 +24,16 @@ from loadsim.runtime.ring import TraceRing
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Run, RunEvent, TraceChunk
 
-__all__ = ["Recorder", "store_journal", "import_orphans", "CHUNK_ROWS"]
+__all__ = ["Recorder", "store_journal", "import_orphans", "run_record_metrics", "CHUNK_ROWS"]
 
 #: Rows per stored chunk (1 s at 1 kHz).
 CHUNK_ROWS = 1000
 _OPEN_STATES = ("pending", "running")
 
 
-def _metrics(run: Run, record: Record) -> dict | None:
-    """The run's metrics over its profile part (the unload excluded)."""
+def run_record_metrics(run: Run, record: Record, at_hz: tuple[float, ...] = ()) -> dict | None:
+    """The run's metrics over its profile part (the unload excluded); ``at_hz``: frequencies
+    for gain and phase of a swept reference."""
     profile = Profile.model_validate(run.profile_snapshot)
     full = sample_count(profile, run.period_s)
     n = min(len(record), full)
@@ -42,7 +43,7 @@ def _metrics(run: Run, record: Record) -> dict | None:
     max_v = run.bench_snapshot["valve"]["max_command_v"]
     band = excitation_band_hz(profile) if n == full else None
     try:
-        return run_metrics(part, max_v, profile.mode == "open_loop", band)
+        return run_metrics(part, max_v, profile.mode == "open_loop", band, at_hz if band else ())
     except ValueError:  # too short for a frequency response
         return run_metrics(part, max_v, profile.mode == "open_loop")
 
@@ -63,7 +64,7 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     run.timing = trailer.get("timing")
     run.trip_cause = trailer.get("cause")
     run.ended_at = run.ended_at or datetime.now(timezone.utc)
-    run.metrics = _metrics(run, record) if record is not None else None
+    run.metrics = run_record_metrics(run, record) if record is not None else None
     for event in trailer.get("events", []):
         session.add(RunEvent(run_id=run.id, tick=event.get("run_tick"), kind=str(event.get("kind", "event")), body=event))
 

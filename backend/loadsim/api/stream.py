@@ -1,7 +1,8 @@
 """Live traces over WebSocket: one batched, min/max-decimated frame per display tick.
 
 Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, lease);
-``timing``; ``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers
+``timing``; ``execution`` (null, or the plan execution going on: ``id``, ``plan_name``,
+``state``, ``current``, ``total``, ``step_name``, ``repeat_index``, ``message``); ``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers
 (run-relative ticks: time = tick * period_s); ``buckets`` (how many time buckets);
 ``channels``: for every subscribed channel ``{"min": [...], "max": [...]}`` per bucket;
 ``lost``: rows the hub missed since the last frame. A client subscribes by sending
@@ -88,6 +89,7 @@ class FrameHub:
                 "period_s": self.state.bench.controller.period_s,
                 "bench": {k: status.get(k) for k in ("state", "valve_enabled", "trip", "run")} | {"lease": self.state.lease.describe()},
                 "timing": status.get("timing"),
+                "execution": self.state.executor.describe(),
             }
             now = time.monotonic()
             for client in list(self.clients):

@@ -16,7 +16,8 @@ __all__ = ["PROFILES_DIR_ENV", "PROFILE_SUFFIXES", "list_profiles", "load_profil
 
 PROFILES_DIR_ENV = "LOADSIM_PROFILES_DIR"
 PROFILE_SUFFIXES = (".yaml", ".yml", ".json")
-_BENCHES_DIR = "benches"
+#: Folders of the library that hold other documents than profiles.
+_NOT_PROFILES = ("benches", "plans")
 _CHANNELS = ("reference", "test_article")
 
 
@@ -59,7 +60,7 @@ def load_profile(path: str | os.PathLike[str]) -> Profile:
 
 
 def list_profiles(directory: str | os.PathLike[str] | None = None) -> list[tuple[str, Profile]]:
-    """Load every profile under a directory, recursively, skipping its ``benches/`` folder.
+    """Load every profile under a directory, recursively, skipping its ``benches/`` and ``plans/`` folders.
 
     Parameters
     ----------
@@ -83,7 +84,7 @@ def list_profiles(directory: str | os.PathLike[str] | None = None) -> list[tuple
     profiles: dict[str, Profile] = {}
     for path in sorted(root.rglob("*")):
         relative = path.relative_to(root)
-        if relative.parts[0] == _BENCHES_DIR or path.suffix.lower() not in PROFILE_SUFFIXES or not path.is_file():
+        if relative.parts[0] in _NOT_PROFILES or path.suffix.lower() not in PROFILE_SUFFIXES or not path.is_file():
             continue
         key = relative.with_suffix("").as_posix()
         if key in profiles:

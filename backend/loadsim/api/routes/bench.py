@@ -77,8 +77,10 @@ def get_bench(state: StateDep, _user: CurrentUser):
 
 @router.post("/lease", summary="take or renew exclusive control (expires unless renewed)")
 def take_lease(request: Request, state: StateDep, session: SessionDep, user: Operator):
-    renewing = state.lease.held_by(user.id)
-    if state.lease.take(user.id, user.username) is None:
+    holder = state.lease.holder()
+    renewing = holder is not None and holder.user_id == user.id
+    # A renewal keeps the purpose: an execution's lease stays the execution's.
+    if state.lease.take(user.id, user.username, holder.purpose if renewing else "operator") is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is controlled by {state.lease.describe()['username']}")
     if not renewing:
         audit(session, request, user, "lease_taken")
@@ -88,6 +90,7 @@ def take_lease(request: Request, state: StateDep, session: SessionDep, user: Ope
 
 @router.delete("/lease", status_code=204, summary="release exclusive control")
 def release_lease(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    state.executor.refuse_manual_control()
     if not state.lease.release(user.id):
         raise HTTPException(status.HTTP_409_CONFLICT, "you do not hold the lease")
     audit(session, request, user, "lease_released")
@@ -96,6 +99,7 @@ def release_lease(request: Request, state: StateDep, session: SessionDep, user: 
 
 @router.post("/arm", summary="enable the valve and hold zero force (lease holder)")
 def arm(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    state.executor.refuse_manual_control()
     require_lease(state, user)
     result = worker_call(state, "arm")
     audit(session, request, user, "arm")
@@ -105,6 +109,7 @@ def arm(request: Request, state: StateDep, session: SessionDep, user: Operator):
 
 @router.post("/reset", summary="clear a latched trip once its unload has finished (lease holder)")
 def reset(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    state.executor.refuse_manual_control()
     require_lease(state, user)
     result = worker_call(state, "reset")
     audit(session, request, user, "reset")
@@ -114,6 +119,7 @@ def reset(request: Request, state: StateDep, session: SessionDep, user: Operator
 
 @router.put("/controller", summary="switch feedforward paths and change gains, bumplessly (lease holder)")
 def set_controller(body: ControllerIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    state.executor.refuse_manual_control()
     require_lease(state, user)
     from loadsim.runtime.runspec import controller_settings
 

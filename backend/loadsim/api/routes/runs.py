@@ -84,8 +84,12 @@ def _unprocessable(field: str, message: str) -> HTTPException:
     return HTTPException(422, [{"loc": ["body", field], "msg": message, "type": "value_error"}])
 
 
-@router.post("", response_model=RunOut, status_code=201, summary="start a run (lease holder; from idle it arms first)")
-def start(body: RunIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+def start_run(state, session, user, body: RunIn, request: Request | None = None, **audit_details) -> Run:
+    """Start a run as ``user`` (who must hold the lease): feasibility, limits, audit, worker.
+
+    The one way a run starts, for an operator's request and for a plan's step alike; refusals
+    are HTTPExceptions (409 lease or bench, 404 profile, 422 limits, controller or saturation).
+    """
     require_lease(state, user)
     version_id = None
     if body.profile_id is not None:
@@ -118,7 +122,7 @@ def start(body: RunIn, request: Request, state: StateDep, session: SessionDep, u
     )
     run.journal_path = str(state.settings.journal_dir / f"{run.id}.journal")
     session.add(run)
-    audit(session, request, user, "run_started", run.id, allow_saturation=body.allow_saturation, profile=profile.name)
+    audit(session, request, user, "run_started", run.id, allow_saturation=body.allow_saturation, profile=profile.name, **audit_details)
     session.commit()
     spec = {"run_id": run.id, "profile": run.profile_snapshot, "controller": body.controller, "limits": body.limits}
     try:
@@ -132,7 +136,13 @@ def start(body: RunIn, request: Request, state: StateDep, session: SessionDep, u
     run.state = "running"
     run.started_at = datetime.now(timezone.utc)
     session.commit()
-    return _out(run)
+    return run
+
+
+@router.post("", response_model=RunOut, status_code=201, summary="start a run (lease holder; from idle it arms first)")
+def start(body: RunIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    state.executor.refuse_manual_control()
+    return _out(start_run(state, session, user, body, request))
 
 
 @router.get("", response_model=list[RunOut])

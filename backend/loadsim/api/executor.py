@@ -1,0 +1,398 @@
+"""The executor: runs a test plan's steps unattended, in order, on one background thread.
+
+One execution at a time. It holds the bench lease for its operator (purpose ``plan <name>``)
+and renews it until the end; each step's run is started exactly as an operator's
+``POST /runs`` (:func:`loadsim.api.routes.runs.start_run`), awaited until the recorder has
+finished it in the database, and graded from the stored rows by the step's criteria. A run
+that trips or ends other than ``done`` makes the step ``error`` (the cause in its message)
+and the bench is reset before the next step. Every wait is bounded; an unexpected
+exception ends the execution in ``error`` with the message and unloads the bench.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+
+from fastapi import HTTPException, status
+from sqlalchemy import select
+
+from loadsim.analysis.records import Record
+from loadsim.api.recorder import run_record_metrics
+from loadsim.api.routes.bench import worker_call
+from loadsim.api.routes.runs import RunIn, _rows, start_run
+from loadsim.plans import PlanBody, Step, frequencies_hz, grade
+from loadsim.profiles import Profile as ProfileBody
+from loadsim.storage.models import Execution, ExecutionStep, PlanVersion, Profile, Run, User
+
+__all__ = ["Executor", "interrupt_orphans", "LIVE_STATES"]
+
+#: Execution states while it goes on.
+LIVE_STATES = ("running", "paused")
+POLL_S = 0.2
+#: How long a run may take beyond its profile's duration before it is aborted.
+RUN_OVERTIME_S = 60.0
+#: How long the bench may take to be ready for the next step (an unload, a trip's reset).
+BENCH_READY_S = 60.0
+#: How long a paused execution waits for an operator's continue.
+PAUSE_LIMIT_S = 8 * 3600.0
+#: How long an abort or a shutdown waits for the execution's thread to end.
+ABORT_WAIT_S = 60.0
+
+
+class _Aborted(Exception):
+    """The execution was aborted (by an operator, a shutdown, or the lost lease)."""
+
+
+def _now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+def describe_detail(exc: HTTPException) -> str:
+    """An HTTPException's detail as one line."""
+    if isinstance(exc.detail, list):
+        return "; ".join(str(d.get("msg", d)) if isinstance(d, dict) else str(d) for d in exc.detail)
+    return str(exc.detail)
+
+
+def _trip_text(run: Run) -> str:
+    cause = run.trip_cause or {}
+    reason = cause.get("message") or cause.get("cause")
+    return f"the run ended {run.state}" + (f": {reason}" if reason else "")
+
+
+@dataclass
+class _Active:
+    """The execution going on, as the API's request threads and the executor's share it."""
+
+    execution_id: int
+    plan_name: str
+    user_id: int
+    username: str
+    total: int
+    abort: threading.Event = field(default_factory=threading.Event)
+    resume: threading.Event = field(default_factory=threading.Event)
+    abort_reason: str = ""
+    snapshot: dict = field(default_factory=dict)
+    thread: threading.Thread | None = None
+
+    @property
+    def purpose(self) -> str:
+        return f"plan {self.plan_name}"[:200]
+
+
+def interrupt_orphans(sessions) -> list[int]:
+    """Executions left running or paused by a dead server: mark them ``interrupted``."""
+    ids = []
+    with sessions() as session:
+        for execution in session.scalars(select(Execution).where(Execution.state.in_(LIVE_STATES))):
+            execution.state, execution.verdict, execution.current = "interrupted", None, None
+            execution.message = "the server stopped during the execution"
+            execution.ended_at = _now()
+            for row in session.scalars(select(ExecutionStep).where(ExecutionStep.execution_id == execution.id)):
+                if row.state in ("running", "paused"):
+                    row.state, row.message = "aborted", "the server stopped"
+                elif row.state == "pending":
+                    row.state = "skipped"
+            ids.append(execution.id)
+        session.commit()
+    return ids
+
+
+class Executor:
+    """Starts, follows, pauses, resumes and aborts executions; one at a time."""
+
+    def __init__(self, state):
+        self._state = state
+        self._lock = threading.Lock()
+        self._active: _Active | None = None
+
+    # --- what the routes and the stream ask --------------------------------------------
+
+    def active_id(self) -> int | None:
+        active = self._active
+        return active.execution_id if active else None
+
+    def describe(self) -> dict | None:
+        """The WebSocket frame's ``execution`` field."""
+        active = self._active
+        return dict(active.snapshot) if active else None
+
+    def refuse_manual_control(self) -> None:
+        """409 naming the execution while one holds the bench."""
+        active = self._active
+        if active is not None:
+            raise HTTPException(
+                status.HTTP_409_CONFLICT, f"execution {active.execution_id} of plan {active.plan_name!r} controls the bench; abort it first"
+            )
+
+    # --- commands ----------------------------------------------------------------------
+
+    def start(self, session, version: PlanVersion, plan: PlanBody, user: User) -> Execution:
+        """Create the execution of a plan version (one row per run of a step), take the lease
+        and start the thread; 409, with nothing written, if the bench is not free. Whatever the
+        caller added to ``session`` (its audit entry) is committed with it."""
+        state = self._state
+        with self._lock:
+            if self._active is not None:
+                raise HTTPException(status.HTTP_409_CONFLICT, f"execution {self._active.execution_id} is already {self._active.snapshot.get('state', 'running')}")
+            holder = state.lease.holder()
+            if holder is not None and holder.user_id != user.id:
+                raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is controlled by {holder.username}")
+            bench = state.worker.status.get("state")
+            if bench not in ("idle", "armed"):
+                raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is {bench}")
+            execution = Execution(
+                plan_version_id=version.id, plan_name=plan.name, operator_id=user.id, operator=user.username, state="running", started_at=_now()
+            )
+            session.add(execution)
+            session.flush()
+            runs = [(i, r, step.name) for i, step in enumerate(plan.steps) for r in range(step.repeat)]
+            for index, (step_index, repeat_index, name) in enumerate(runs):
+                session.add(ExecutionStep(execution_id=execution.id, index=index, step_index=step_index, repeat_index=repeat_index, name=name, state="pending"))
+            active = _Active(execution.id, plan.name, user.id, user.username, len(runs))
+            if state.lease.take(user.id, user.username, active.purpose) is None:
+                raise HTTPException(status.HTTP_409_CONFLICT, "the bench's lease was just taken by someone else")
+            try:
+                session.commit()
+            except Exception:
+                state.lease.release(user.id)
+                raise
+            active.snapshot = self._snapshot(active, "running", None, None, "")
+            active.thread = threading.Thread(target=self._main, args=(active,), name=f"execution-{execution.id}", daemon=True)
+            self._active = active
+            active.thread.start()
+            return execution
+
+    def proceed(self, execution_id: int, wait_s: float = 5.0) -> bool:
+        """Resume a paused execution and wait (bounded) until it has; False if it is not live here."""
+        active = self._active
+        if active is None or active.execution_id != execution_id:
+            return False
+        active.resume.set()
+        deadline = time.monotonic() + wait_s
+        while active.snapshot.get("state") == "paused" and time.monotonic() < deadline and active.thread.is_alive():
+            time.sleep(0.02)
+        return True
+
+    def abort(self, execution_id: int, reason: str, wait_s: float = ABORT_WAIT_S) -> bool:
+        """Abort the execution and wait (bounded) for its run to unload; False if it is not live here."""
+        active = self._active
+        if active is None or active.execution_id != execution_id:
+            return False
+        active.abort_reason = active.abort_reason or reason
+        active.abort.set()
+        if active.thread is not None and active.thread is not threading.current_thread():
+            active.thread.join(timeout=wait_s)
+        return True
+
+    def shutdown(self) -> None:
+        """The server stops: a live execution is aborted (its run unloaded)."""
+        active = self._active
+        if active is not None:
+            self.abort(active.execution_id, "the server was shut down")
+
+    # --- the thread --------------------------------------------------------------------
+
+    def _main(self, active: _Active) -> None:
+        try:
+            self._execute(active)
+        except Exception as exc:  # noqa: BLE001 - never die silently: end in error, bench unloaded
+            self._unload()
+            self._end(active, "error", "fail", f"internal error: {type(exc).__name__}: {exc}", "error")
+        finally:
+            self._state.lease.release(active.user_id)
+            with self._lock:
+                self._active = None
+
+    def _execute(self, active: _Active) -> None:
+        sessions = self._state.sessions
+        with sessions() as session:
+            execution = session.get(Execution, active.execution_id)
+            plan = PlanBody.model_validate(execution.plan_version.body)
+            rows = [(r.id, r.step_index, r.repeat_index) for r in self._rows(session, active.execution_id)]
+        failed = stopped = False
+        try:
+            for row_id, step_index, repeat_index in rows:
+                step = plan.steps[step_index]
+                if stopped:
+                    self._set_row(row_id, state="skipped", message="skipped: an earlier step failed and the policy is stop")
+                    continue
+                if step.pause_before and repeat_index == 0:
+                    self._pause(active, row_id, step)
+                outcome = self._run_step(active, row_id, step)
+                if outcome in ("failed", "error"):
+                    failed = True
+                    stopped = plan.policy(step) == "stop"
+        except _Aborted:
+            self._end(active, "aborted", None, active.abort_reason or "aborted", "aborted")
+            return
+        with sessions() as session:
+            rows_done = self._rows(session, active.execution_id)
+            passed = sum(r.state == "passed" for r in rows_done)
+        summary = f"{passed} of {len(rows_done)} step runs passed"
+        self._end(active, "failed" if failed else "passed", "fail" if failed else "pass", summary, "skipped")
+
+    @staticmethod
+    def _rows(session, execution_id: int) -> list[ExecutionStep]:
+        return list(session.scalars(select(ExecutionStep).where(ExecutionStep.execution_id == execution_id).order_by(ExecutionStep.index)))
+
+    def _set_row(self, row_id: int, **values) -> None:
+        with self._state.sessions() as session:
+            row = session.get(ExecutionStep, row_id)
+            for key, value in values.items():
+                setattr(row, key, value)
+            session.commit()
+
+    def _set_execution(self, active: _Active, row_id: int | None, state: str, message: str = "") -> None:
+        """The execution's state and current step, in the database and the stream's snapshot."""
+        with self._state.sessions() as session:
+            execution = session.get(Execution, active.execution_id)
+            row = session.get(ExecutionStep, row_id) if row_id is not None else None
+            execution.state, execution.message = state, message
+            execution.current = row.index if row is not None else None
+            if row is not None:
+                row.state = state
+            session.commit()
+            active.snapshot = self._snapshot(active, state, row, execution.current, message)
+
+    @staticmethod
+    def _snapshot(active: _Active, state: str, row: ExecutionStep | None, current: int | None, message: str) -> dict:
+        return {
+            "id": active.execution_id, "plan_name": active.plan_name, "state": state, "current": current, "total": active.total,
+            "step_name": row.name if row is not None else None, "repeat_index": row.repeat_index if row is not None else None, "message": message,
+        }  # fmt: skip
+
+    def _end(self, active: _Active, state: str, verdict: str | None, message: str, open_rows: str) -> None:
+        """Finish the execution; steps still open become ``open_rows`` (pending ones skipped)."""
+        with self._state.sessions() as session:
+            execution = session.get(Execution, active.execution_id)
+            execution.state, execution.verdict, execution.message, execution.current = state, verdict, message[:5000], None
+            execution.ended_at = _now()
+            for row in self._rows(session, active.execution_id):
+                if row.state == "pending":
+                    row.state = "skipped"
+                elif row.state in ("running", "paused"):
+                    row.state, row.message = open_rows, row.message or message[:5000]
+            session.commit()
+        active.snapshot = self._snapshot(active, state, None, None, message)
+
+    # --- waiting -------------------------------------------------------------------------
+
+    def _tick(self, active: _Active, abortable: bool = True) -> None:
+        """One poll: renew the lease; raise _Aborted when aborted (or the lease is lost)."""
+        if self._state.lease.take(active.user_id, active.username, active.purpose) is None:
+            active.abort_reason = active.abort_reason or "the bench's lease was lost"
+            active.abort.set()
+        if abortable and active.abort.is_set():
+            raise _Aborted
+        time.sleep(POLL_S)
+
+    def _pause(self, active: _Active, row_id: int, step: Step) -> None:
+        active.resume.clear()
+        self._set_execution(active, row_id, "paused", step.pause_message or f"paused before {step.name}")
+        deadline = time.monotonic() + PAUSE_LIMIT_S
+        while not active.resume.is_set():
+            if time.monotonic() > deadline:
+                active.abort_reason = f"no continue within {PAUSE_LIMIT_S:g} s of the pause"
+                active.abort.set()
+            self._tick(active)
+
+    def _bench_ready(self, active: _Active) -> str | None:
+        """Wait until the bench is idle or armed, resetting a trip once its unload is done;
+        the reason it is not, after the bound."""
+        deadline = time.monotonic() + BENCH_READY_S
+        while True:
+            bench = self._state.worker.status.get("state")
+            if bench in ("idle", "armed"):
+                return None
+            if bench == "tripped":
+                try:
+                    worker_call(self._state, "reset")
+                except HTTPException:
+                    pass  # its unload is still running: try again
+            if time.monotonic() > deadline:
+                return f"the bench was {bench} for {BENCH_READY_S:g} s"
+            self._tick(active)
+
+    def _unload(self) -> None:
+        """Controlled unload of whatever the bench is doing (errors ignored: best effort)."""
+        if self._state.worker.status.get("state") in ("armed", "running"):
+            try:
+                worker_call(self._state, "abort")
+            except HTTPException:
+                pass
+
+    def _wait_run(self, active: _Active, run_id: str, duration_s: float) -> Run:
+        """The run, once the recorder has finished it; aborting it on an abort or overtime."""
+        deadline = time.monotonic() + duration_s + RUN_OVERTIME_S
+        aborting = False
+        while True:
+            with self._state.sessions() as session:
+                run = session.get(Run, run_id)
+                if run.state not in ("pending", "running"):
+                    return run
+            if not aborting and (active.abort.is_set() or time.monotonic() > deadline):
+                aborting = True
+                active.abort_reason = active.abort_reason or f"the run did not end within {duration_s + RUN_OVERTIME_S:g} s"
+                active.abort.set()
+                self._unload()
+                deadline = time.monotonic() + BENCH_READY_S
+            elif aborting and time.monotonic() > deadline:
+                raise RuntimeError(f"run {run_id} did not end after its abort")
+            self._tick(active, abortable=False)
+
+    # --- a step --------------------------------------------------------------------------
+
+    def _run_in(self, session, step: Step) -> RunIn:
+        settings = {"controller": step.controller, "limits": step.limits, "allow_saturation": step.allow_saturation}
+        if step.profile_key is not None:
+            row = session.scalar(select(Profile).where(Profile.library_key == step.profile_key))
+            if row is None:
+                raise HTTPException(422, f"no library profile {step.profile_key!r}")
+            return RunIn(profile_id=row.id, **settings)
+        if step.profile_id is not None:
+            return RunIn(profile_id=step.profile_id, **settings)
+        return RunIn(profile=step.profile, **settings)
+
+    def _run_step(self, active: _Active, row_id: int, step: Step) -> str:
+        not_ready = self._bench_ready(active)
+        self._set_execution(active, row_id, "running")
+        if not_ready:
+            self._set_row(row_id, state="error", message=not_ready)
+            return "error"
+        with self._state.sessions() as session:
+            user = session.get(User, active.user_id)
+            try:
+                run = start_run(self._state, session, user, self._run_in(session, step), execution=active.execution_id)
+            except HTTPException as exc:
+                self._set_row(row_id, state="error", message=f"the run did not start: {describe_detail(exc)}")
+                return "error"
+            run_id = run.id
+            duration_s = ProfileBody.model_validate(run.profile_snapshot).duration_s
+        self._set_row(row_id, run_id=run_id)
+        run = self._wait_run(active, run_id, duration_s)
+        if active.abort.is_set():
+            self._set_row(row_id, state="aborted", message=active.abort_reason)
+            raise _Aborted
+        if run.state != "done":
+            self._set_row(row_id, state="error", message=_trip_text(run))
+            return "error"
+        measurements, passed = grade(step.criteria, self._metrics(run, step))
+        failing = sum(not m["passed"] for m in measurements)
+        outcome = "passed" if passed else "failed"
+        self._set_row(row_id, state=outcome, measurements=measurements, message="" if passed else f"{failing} of {len(measurements)} criteria failed")
+        return outcome
+
+    def _metrics(self, run: Run, step: Step) -> dict | None:
+        """The run's metrics from its stored rows, with the response at the criteria's frequencies."""
+        at_hz = frequencies_hz(step.criteria)
+        if not at_hz:
+            return run.metrics
+        with self._state.sessions() as session:
+            ticks, rows = _rows(session, run)
+        if len(rows) < 2:
+            return None
+        return run_record_metrics(run, Record(run.period_s, rows, first_tick=int(ticks[0])), at_hz)
