@@ -25,12 +25,10 @@ from loadsim.api.routes.bench import worker_call
 from loadsim.api.routes.runs import RunIn, _rows, start_run
 from loadsim.plans import PlanBody, Step, frequencies_hz, grade
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.storage.models import Execution, ExecutionStep, PlanVersion, Profile, Run, User
+from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Profile, Run, User
 
-__all__ = ["Executor", "interrupt_orphans", "LIVE_STATES"]
+__all__ = ["Executor", "interrupt_orphans"]
 
-#: Execution states while it goes on.
-LIVE_STATES = ("running", "paused")
 POLL_S = 0.2
 #: How long a run may take beyond its profile's duration before it is aborted.
 RUN_OVERTIME_S = 60.0
@@ -87,7 +85,7 @@ def interrupt_orphans(sessions) -> list[int]:
     """Executions left running or paused by a dead server: mark them ``interrupted``."""
     ids = []
     with sessions() as session:
-        for execution in session.scalars(select(Execution).where(Execution.state.in_(LIVE_STATES))):
+        for execution in session.scalars(select(Execution).where(Execution.state.in_(LIVE_EXECUTION_STATES))):
             execution.state, execution.verdict, execution.current = "interrupted", None, None
             execution.message = "the server stopped during the execution"
             execution.ended_at = _now()

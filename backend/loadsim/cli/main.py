@@ -1,7 +1,7 @@
 """``loadsim``: the command line. Human tables by default, one JSON object with ``--json``.
 
 Every error is one line on stderr and exit status 2; no traceback reaches the user.
-``check`` exits 1 when the profile is not feasible.
+``check`` exits 1 when the profile is not feasible, ``plan run`` when the plan fails.
 """
 
 from __future__ import annotations
@@ -358,6 +358,12 @@ def _users(args) -> tuple[dict, str]:
     return {"username": args.username, "role": args.role}, f"created {args.role} {args.username}"
 
 
+def _plan_run(args) -> tuple[dict, str, int]:
+    from loadsim.cli.plan import run_plan
+
+    return run_plan(args)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage errors as one line and exit status 2."""
 
@@ -440,6 +446,19 @@ def _parser() -> argparse.ArgumentParser:
     create.add_argument("--data-dir", type=Path)
     create.add_argument("--json", action="store_true")
     create.set_defaults(handler=_users)
+    plan = sub.add_parser("plan", help="test plans on a console server", description="test plans on a console server")
+    plan_sub = plan.add_subparsers(dest="plan_command", required=True, parser_class=_Parser)
+    plan_run = plan_sub.add_parser(
+        "run", help="run a plan unattended: print each step's verdict; exit 0 pass, 1 fail, 2 error",
+        description="create the plan (or a new version of the plan of the same name), run it, print each step's verdict",
+    )  # fmt: skip
+    plan_run.add_argument("file", type=Path, help="plan YAML or JSON")
+    plan_run.add_argument("--server", required=True, help="the console's URL, e.g. http://127.0.0.1:8000")
+    plan_run.add_argument("--token", help="an API token (default: $LOADSIM_TOKEN)")
+    plan_run.add_argument("--report", type=Path, metavar="PATH", help="write the execution's HTML report here")
+    plan_run.add_argument("--timeout-s", type=float, help="abort the execution if it has no verdict after this long")
+    plan_run.add_argument("--json", action="store_true", help="print the ended execution as one JSON object")
+    plan_run.set_defaults(handler=_plan_run)
     sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
@@ -458,7 +477,8 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"loadsim {args.command}: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps(finite_or_none(result), indent=2) if args.json else text)
+    if args.json or text:
+        print(json.dumps(finite_or_none(result), indent=2) if args.json else text)
     return status[0] if status else 0
 
 

@@ -26,6 +26,7 @@ __all__ = [
     "ROLES",
     "RUN_STATES",
     "EXECUTION_STATES",
+    "LIVE_EXECUTION_STATES",
     "STEP_STATES",
 ]
 
@@ -34,6 +35,7 @@ ROLES = ("viewer", "operator", "admin")
 RUN_STATES = ("pending", "running", "done", "stopped", "aborted", "tripped", "failed", "interrupted")
 #: An execution of a test plan: running or paused while it goes on, then how it ended.
 EXECUTION_STATES = ("running", "paused", "passed", "failed", "aborted", "error", "interrupted")
+LIVE_EXECUTION_STATES = EXECUTION_STATES[:2]
 #: One run of a plan's step.
 STEP_STATES = ("pending", "running", "paused", "passed", "failed", "error", "skipped", "aborted")
 

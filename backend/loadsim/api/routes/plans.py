@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import datetime, timezone
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, Request, status
@@ -10,12 +10,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.api.executor import LIVE_STATES
 from loadsim.errors import ConfigError
 from loadsim.plans import PlanBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
-from loadsim.storage.models import Execution, ExecutionStep, Plan, PlanVersion, Profile, Run
+from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, Plan, PlanVersion, Profile, Run
 
 router = APIRouter(tags=["plans"])
 
@@ -75,6 +74,11 @@ class ExecutionOut(BaseModel):
     steps: list[ExecutionStepOut]
 
 
+def _utc(value: datetime | None) -> datetime | None:
+    """SQLite hands back naive datetimes (the UTC wall time stored): say they are UTC."""
+    return value.replace(tzinfo=timezone.utc) if value is not None and value.tzinfo is None else value
+
+
 def _unprocessable(loc: list, message: str) -> HTTPException:
     return HTTPException(422, [{"loc": ["body", *loc], "msg": message, "type": "value_error"}])
 
@@ -112,7 +116,7 @@ def _load(session, plan_id: int, version: int | None = None) -> tuple[Plan, Plan
 
 
 def _plan_out(session, plan: Plan, version: PlanVersion) -> PlanOut:
-    return PlanOut(id=plan.id, name=plan.name, version=version.version, versions=_versions(session, plan.id), body=version.body, created_at=version.created_at)
+    return PlanOut(id=plan.id, name=plan.name, version=version.version, versions=_versions(session, plan.id), body=version.body, created_at=_utc(version.created_at))
 
 
 def execution_out(session, execution: Execution) -> ExecutionOut:
@@ -129,8 +133,8 @@ def execution_out(session, execution: Execution) -> ExecutionOut:
     version = execution.plan_version
     return ExecutionOut(
         id=execution.id, plan_id=version.plan_id, plan_version=version.version, plan_name=execution.plan_name, operator=execution.operator,
-        state=execution.state, verdict=execution.verdict, message=execution.message, created_at=execution.created_at,
-        started_at=execution.started_at, ended_at=execution.ended_at, current=execution.current, steps=steps,
+        state=execution.state, verdict=execution.verdict, message=execution.message, created_at=_utc(execution.created_at),
+        started_at=_utc(execution.started_at), ended_at=_utc(execution.ended_at), current=execution.current, steps=steps,
     )  # fmt: skip
 
 
@@ -208,7 +212,7 @@ def get_execution(execution_id: Id, session: SessionDep, _user: CurrentUser):
 @router.post("/executions/{execution_id}/abort", response_model=ExecutionOut, summary="abort (any operator): the run unloads, the rest is skipped")
 def abort_execution(execution_id: Id, request: Request, state: StateDep, session: SessionDep, user: Operator):
     execution = _execution(session, execution_id)
-    if execution.state not in LIVE_STATES:
+    if execution.state not in LIVE_EXECUTION_STATES:
         raise HTTPException(status.HTTP_409_CONFLICT, f"execution {execution_id} has ended ({execution.state})")
     audit(session, request, user, "execution_aborted", str(execution_id))
     session.commit()
