@@ -36,7 +36,8 @@ INLINE = {"name": "p", "reference": [{"type": "hold", "duration_s": 1}]}
 
 @pytest.mark.parametrize("source", [{"profile_key": "thesis/x"}, {"profile_id": 3}, {"profile": INLINE}])
 def test_a_step_names_its_profile_one_way(source):
-    assert PlanBody.model_validate(plan(steps=[{"name": "s", **source}])).steps[0].model_dump(include=set(source), mode="json") == source
+    step = PlanBody.model_validate(plan(steps=[{"name": "s", **source}])).steps[0]
+    assert [name for name in ("profile_key", "profile_id", "profile") if getattr(step, name) is not None] == list(source)
 
 
 @pytest.mark.parametrize(
