@@ -78,7 +78,7 @@ def test_bad_criteria_name_the_field_and_reason(criterion, where, reason):
         ({"owner": "me"}, ("owner",)),
         ({"steps": [{**STEP, "repeat": 0}]}, ("steps", 0, "repeat")),
         ({"steps": [{**STEP, "repeat": 101}]}, ("steps", 0, "repeat")),
-        ({"steps": [{**STEP, "limits": {"max_force_n": float("nan")}}]}, ("steps", 0, "limits", "max_force_n")),
+        ({"steps": [{**STEP, "limits": {"force_limit_n": float("nan")}}]}, ("steps", 0, "limits", "force_limit_n")),
         ({"steps": [{**STEP, "criteria": [{"metric": "rms_error_n", "upper": 1}] * 51}]}, ("steps", 0, "criteria")),
     ],
 )
