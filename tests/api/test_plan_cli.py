@@ -4,6 +4,7 @@ subprocesses against the live server, with an API token."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +15,9 @@ import yaml
 
 from tests.api.live import short_profile, unique
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "run_plan.py"
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "examples" / "run_plan.py"
+README = REPO / "README.md"
 
 
 @pytest.fixture
@@ -93,25 +96,30 @@ def test_plan_run_errors_are_one_line_and_exit_2(server, api_token, tmp_path):
     assert "Traceback" not in result.stderr
 
 
+def test_the_readme_shows_the_example_script_as_it_is():
+    readme = README.read_text()
+    section = readme[readme.index("## Test plans and automation") :]
+    shown = section[section.index("```python\n") + len("```python\n") :]
+    assert shown[: shown.index("```\n")] == EXAMPLE.read_text()
+
+
 def test_the_readme_automation_example_runs_a_plan_and_downloads(server, api_token, idle_bench, tmp_path):
     plan = tmp_path / "plan.json"
     plan.write_text(json.dumps(plan_document(unique("example"), 500)))
-    out = tmp_path / "results"
-    result = subprocess.run(
-        [sys.executable, str(EXAMPLE), str(plan), "--server", server.base_url, "--token", api_token, "--out", str(out)],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+    environment = {**os.environ, "LOADSIM_SERVER": server.base_url, "LOADSIM_TOKEN": api_token}
+    result = subprocess.run([sys.executable, str(EXAMPLE), str(plan)], capture_output=True, text=True, timeout=120, cwd=tmp_path, env=environment)
     assert result.returncode == 0, result.stdout + result.stderr
     lines = result.stdout.splitlines()
     assert lines[0].startswith("execution ") and lines[0].endswith(": passed, verdict pass")
+    assert lines[1] == "  short sine: passed" and lines[2].startswith("    rms_error_n = ")
     execution_id = lines[0].split()[1].rstrip(":")
-    report = out / f"execution-{execution_id}.html"
+    report = tmp_path / f"execution-{execution_id}.html"
     if has_route(server, "executions", "report"):
-        assert report.stat().st_size > 0 and f"saved {report}" in lines
+        assert report.stat().st_size > 0 and f"saved {report.name}" in lines
     else:
-        assert not report.exists() and f"not available on this server (404): /executions/{execution_id}/report" in lines
-    data = list(out.glob("run-*.h5"))
+        assert not report.exists() and f"not available (404): /executions/{execution_id}/report" in lines
+    data = list(tmp_path.glob("run-*.h5"))
     if has_route(server, "runs", "export"):
         assert len(data) == 1 and data[0].read_bytes()[:8] == b"\x89HDF\r\n\x1a\n"
     else:
-        assert data == [] and any(line.startswith("not available on this server (404): /runs/") for line in lines)
+        assert data == [] and any(line.startswith("not available (404): /runs/") for line in lines)
