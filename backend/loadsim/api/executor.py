@@ -298,21 +298,21 @@ class Executor:
                 active.abort.set()
             self._tick(active)
 
-    def _bench_ready(self, active: _Active) -> str | None:
+    def _bench_ready(self, active: _Active) -> None:
         """Wait until the bench is idle or armed, resetting a trip once its unload is done;
-        the reason it is not, after the bound."""
+        a bench that is not ready after the bound ends the execution (RuntimeError)."""
         deadline = time.monotonic() + BENCH_READY_S
         while True:
             bench = self._state.worker.status.get("state")
             if bench in ("idle", "armed"):
-                return None
+                return
             if bench == "tripped":
                 try:
                     worker_call(self._state, "reset")
                 except HTTPException:
                     pass  # its unload is still running: try again
             if time.monotonic() > deadline:
-                return f"the bench was {bench} for {BENCH_READY_S:g} s"
+                raise RuntimeError(f"the bench was {bench} for {BENCH_READY_S:g} s, not ready for the next step")
             self._tick(active)
 
     def _unload(self) -> None:
@@ -356,11 +356,8 @@ class Executor:
         return RunIn(profile=step.profile, **settings)
 
     def _run_step(self, active: _Active, row_id: int, step: Step) -> str:
-        not_ready = self._bench_ready(active)
+        self._bench_ready(active)
         self._set_execution(active, row_id, "running")
-        if not_ready:
-            self._set_row(row_id, state="error", message=not_ready)
-            return "error"
         with self._state.sessions() as session:
             user = session.get(User, active.user_id)
             try:
