@@ -44,6 +44,10 @@ class _Aborted(Exception):
     """The execution was aborted (by an operator, a shutdown, or the lost lease)."""
 
 
+class _BenchFault(Exception):
+    """The bench cannot go on (not ready, a run that does not end): the execution ends in error."""
+
+
 def _now() -> datetime:
     return datetime.now(timezone.utc)
 
@@ -199,7 +203,8 @@ class Executor:
             self._execute(active)
         except Exception as exc:  # noqa: BLE001 - never die silently: end in error, bench unloaded
             self._unload()
-            self._end(active, "error", "fail", f"internal error: {type(exc).__name__}: {exc}", "error")
+            message = str(exc) if isinstance(exc, _BenchFault) else f"internal error: {type(exc).__name__}: {exc}"
+            self._end(active, "error", "fail", message, "error")
         finally:
             self._state.lease.release(active.user_id)
             with self._lock:
@@ -300,7 +305,7 @@ class Executor:
 
     def _bench_ready(self, active: _Active) -> None:
         """Wait until the bench is idle or armed, resetting a trip once its unload is done;
-        a bench that is not ready after the bound ends the execution (RuntimeError)."""
+        a bench that is not ready after the bound ends the execution (_BenchFault)."""
         deadline = time.monotonic() + BENCH_READY_S
         while True:
             bench = self._state.worker.status.get("state")
@@ -312,7 +317,7 @@ class Executor:
                 except HTTPException:
                     pass  # its unload is still running: try again
             if time.monotonic() > deadline:
-                raise RuntimeError(f"the bench was {bench} for {BENCH_READY_S:g} s, not ready for the next step")
+                raise _BenchFault(f"the bench was {bench} for {BENCH_READY_S:g} s, not ready for the next step")
             self._tick(active)
 
     def _unload(self) -> None:
@@ -339,7 +344,7 @@ class Executor:
                 self._unload()
                 deadline = time.monotonic() + BENCH_READY_S
             elif aborting and time.monotonic() > deadline:
-                raise RuntimeError(f"run {run_id} did not end after its abort")
+                raise _BenchFault(f"run {run_id} did not end within {BENCH_READY_S:g} s of its abort")
             self._tick(active, abortable=False)
 
     # --- a step --------------------------------------------------------------------------
