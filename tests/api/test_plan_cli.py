@@ -71,6 +71,22 @@ def test_plan_run_prints_verdicts_and_exits_by_them(server, api_token, idle_benc
     body = json.loads(failed.stdout)
     assert (body["state"], body["verdict"], body["plan_version"]) == ("failed", "fail", 2)
     assert body["steps"][0]["measurements"][0]["text"].endswith("limit <= 1 N: FAIL")
+    again = loadsim("plan", "run", str(path), "--server", server.base_url, "--token", api_token, "--json")
+    assert again.returncode == 1 and json.loads(again.stdout)["plan_version"] == 2  # the same document: no new version
+
+
+def test_plan_run_aborts_an_execution_without_a_verdict_in_time(server, api_token, idle_bench, make_user, tmp_path):
+    path = tmp_path / "long.yaml"
+    document = plan_document(unique("cli timeout"), 500)
+    document["steps"][0]["profile"] = short_profile(30.0)
+    path.write_text(yaml.safe_dump(document))
+    result = loadsim("plan", "run", str(path), "--server", server.base_url, "--token", api_token, "--timeout-s", "3")
+    execution_id = result.stdout.split()[1].rstrip(":")
+    assert (result.returncode, result.stderr) == (2, f"loadsim plan: no verdict within 3 s: execution {execution_id} aborted\n")
+    _, _, viewer = make_user("viewer")
+    execution = viewer.get(f"/executions/{execution_id}").json()
+    assert (execution["state"], [s["state"] for s in execution["steps"]]) == ("aborted", ["aborted"])
+    assert viewer.get(f"/runs/{execution['steps'][0]['run_id']}").json()["state"] == "aborted"
 
 
 def test_plan_run_errors_are_one_line_and_exit_2(server, api_token, tmp_path):

@@ -134,8 +134,7 @@ class Executor:
 
     def start(self, session, version: PlanVersion, plan: PlanBody, user: User) -> Execution:
         """Create the execution of a plan version (one row per run of a step), take the lease
-        and start the thread; 409, with nothing written, if the bench is not free. Whatever the
-        caller added to ``session`` (its audit entry) is committed with it."""
+        and start the thread; 409, with nothing written, if the bench is not free."""
         state = self._state
         with self._lock:
             if self._active is not None:

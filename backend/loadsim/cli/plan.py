@@ -1,6 +1,7 @@
 """``loadsim plan run FILE``: run a test plan on a console server, print each step's verdict.
 
-The plan is created on the server, or becomes a new version of the plan of the same name;
+The plan is created on the server, or becomes a new version of the plan of the same name
+(unless that plan's latest version is the same document);
 an execution starts, and each run of a step is printed with its measurements as it ends.
 Exit status 0 on pass, 1 on fail (or an execution that ended without a verdict), 2 on a
 usage, connection or HTTP error. Talks to the API over HTTP only (standard library).
@@ -102,7 +103,13 @@ def run_plan(args) -> tuple[dict, str, int]:
     say = (lambda line: None) if args.json else (lambda line: print(line, flush=True))
     body = plan.model_dump(mode="json")
     same = [p for p in api.call("GET", "/plans") if p["name"] == plan.name]
-    stored = api.call("PUT", f"/plans/{max(p['id'] for p in same)}", body) if same else api.call("POST", "/plans", body)
+    latest = max(same, key=lambda p: p["id"]) if same else None
+    if latest is None:
+        stored = api.call("POST", "/plans", body)
+    elif latest["body"] != body:
+        stored = api.call("PUT", f"/plans/{latest['id']}", body)
+    else:
+        stored = latest  # unchanged: run the version there is
     execution = api.call("POST", f"/plans/{stored['id']}/executions", {"version": stored["version"]})
     eid = execution["id"]
     say(f"execution {eid}: plan {plan.name!r} (id {stored['id']}, version {stored['version']}), {len(execution['steps'])} step runs")

@@ -191,8 +191,9 @@ def update_plan(plan_id: Id, body: PlanBody, request: Request, state: StateDep, 
 def start_execution(plan_id: Id, request: Request, state: StateDep, session: SessionDep, user: Operator, body: ExecutionIn | None = None):
     plan, version = _load(session, plan_id, (body or ExecutionIn()).version)
     document = PlanBody.model_validate(version.body)
-    audit(session, request, user, "execution_started", str(plan.id), plan=document.name, version=version.version)
     execution = state.executor.start(session, version, document, user)
+    audit(session, request, user, "execution_started", str(execution.id), plan_id=plan.id, plan=document.name, version=version.version)
+    session.commit()
     return execution_out(session, execution)
 
 
