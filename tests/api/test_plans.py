@@ -210,3 +210,17 @@ def test_a_criterion_the_run_cannot_measure_fails_as_not_measured(server, make_u
     ((measurement,),) = [s["measurements"] for s in ended["steps"]]
     assert (ended["verdict"], measurement["value"], measurement["unit"], measurement["passed"]) == ("fail", None, "dB", False)
     assert measurement["text"] == f"{metric} not measured; limit >= -1 dB: FAIL"
+
+
+def test_a_tripped_step_is_an_error_with_its_cause_and_the_bench_is_reset_for_the_next(server, make_user, idle_bench):
+    _, _, http = make_user("operator")
+    body = short_plan(unique("tripping"))
+    tripping = body["steps"][0] | {"name": "over the force limit", "limits": {"force_limit_n": 300}}
+    body |= {"on_failure": "continue", "steps": [tripping, body["steps"][0]]}
+    eid = http.post(f"/plans/{http.post('/plans', json=body).json()['id']}/executions").json()["id"]
+    ended = wait_ended(http, eid, timeout_s=90)
+    first, second = ended["steps"]
+    assert (first["state"], first["run_state"], first["measurements"]) == ("error", "tripped", []), first
+    assert first["message"].startswith("the run ended tripped: ") and "300" in first["message"]
+    assert (second["state"], second["run_state"]) == ("passed", "done"), second  # the trip was reset
+    assert (ended["state"], ended["verdict"], ended["message"]) == ("failed", "fail", "1 of 2 step runs passed")
