@@ -88,3 +88,18 @@ def test_a_lost_supervisor_unloads_and_the_worker_exits(worker_process):
     assert contents.trailer["end_state"] == "tripped"
     assert contents.trailer["cause"]["cause"] == "lost_supervisor"
     assert abs(contents.record(0.001).channel("force_ref_n")[-1]) < 1.0
+
+
+def test_any_supervisor_command_counts_as_a_heartbeat(worker_process):
+    """A supervisor's commands show it alive (a long start holds its heartbeats back); once it
+    says nothing at all, the heartbeat interlock still orphans the worker, which exits."""
+    process, socket_path, _, _ = worker_process
+    client = WorkerClient(socket_path)
+    client.request("hello", supervisor=True)
+    deadline = time.monotonic() + 1.0  # over three heartbeat timeouts (0.3 s) of status requests only
+    while time.monotonic() < deadline:
+        assert client.request("status")["state"] == "idle"
+        time.sleep(0.05)
+    assert process.poll() is None
+    _wait(lambda: process.poll() is not None, 10, "the orphaned worker to exit")
+    client.close()

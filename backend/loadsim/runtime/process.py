@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from pathlib import Path
 
 from loadsim.bench.base import BenchIO
@@ -50,7 +51,12 @@ def serve_worker(
     def handle(conn, command: str, args: dict) -> dict:
         if command == "hello" and args.get("supervisor"):
             supervisors.add(conn)
-        return worker.command(command, args)
+        result = worker.command(command, args)
+        if conn in supervisors:
+            # Any command the supervisor sends shows it alive: a slow one (a start under load)
+            # holds its heartbeats back, and must not trip the run it started on its first tick.
+            worker.heartbeat_ns = time.perf_counter_ns()
+        return result
 
     def on_close(conn) -> None:
         supervisors.discard(conn)  # the heartbeat interlock notices the silence
