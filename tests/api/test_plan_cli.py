@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import httpx
+import h5py
 import pytest
 import yaml
 
@@ -33,13 +33,6 @@ def plan_document(name: str, rms_upper_n: float) -> dict:
     return {"name": name, "steps": [{"name": "short sine", "profile": short_profile(1.0), "criteria": criteria}]}
 
 
-def has_route(server, resource: str, action: str) -> bool:
-    """Whether the server has GET /api/v1/{resource}/{id}/{action} (the report and export
-    routes come from another branch: before its merge the clients must say so clearly)."""
-    paths = httpx.get(f"{server.base_url}/openapi.json", timeout=30).json()["paths"]
-    return any(p.startswith(f"/api/v1/{resource}/{{") and p.endswith(f"}}/{action}") and "get" in paths[p] for p in paths)
-
-
 def loadsim(*args: str, timeout_s: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "loadsim.cli.main", *args], capture_output=True, text=True, timeout=timeout_s)
 
@@ -56,13 +49,10 @@ def test_plan_run_prints_verdicts_and_exits_by_them(server, api_token, idle_benc
     assert lines[2].strip().startswith("rms_error_n = ") and lines[2].endswith("limit <= 500 N: PASS")
     assert lines[3].strip() == "saturated_fraction = 0; limit == 0: PASS"
     assert " passed: verdict pass (1 of 1 step runs passed)" in lines[4]
-    execution_id = lines[0].split()[1].rstrip(":")
-    if has_route(server, "executions", "report"):
-        assert passed.returncode == 0, passed.stderr
-        assert report.stat().st_size > 0 and lines[5] == f"report: {report} ({report.stat().st_size} bytes)"
-    else:  # before the report route exists: a clear one-line message, exit 2
-        assert passed.returncode == 2 and not report.exists()
-        assert passed.stderr == f"loadsim plan: the server has no report for execution {execution_id} (GET /api/v1/executions/{execution_id}/report answered 404)\n"
+    assert passed.returncode == 0, passed.stderr
+    assert lines[5] == f"report: {report} ({report.stat().st_size} bytes)"
+    page = report.read_text()
+    assert f"Test plan {name}: passed" in page and "short sine (repeat 1): passed" in page and "rms_error_n" in page
 
     # The same name again: a new version of that plan; a failing criterion exits 1.
     path.write_text(yaml.safe_dump(plan_document(name, rms_upper_n=1)))
@@ -130,12 +120,7 @@ def test_the_readme_automation_example_runs_a_plan_and_downloads(server, api_tok
     assert lines[1] == "  short sine: passed" and lines[2].startswith("    rms_error_n = ")
     execution_id = lines[0].split()[1].rstrip(":")
     report = tmp_path / f"execution-{execution_id}.html"
-    if has_route(server, "executions", "report"):
-        assert report.stat().st_size > 0 and f"saved {report.name}" in lines
-    else:
-        assert not report.exists() and f"not available (404): /executions/{execution_id}/report" in lines
-    data = list(tmp_path.glob("run-*.h5"))
-    if has_route(server, "runs", "export"):
-        assert len(data) == 1 and data[0].read_bytes()[:8] == b"\x89HDF\r\n\x1a\n"
-    else:
-        assert data == [] and any(line.startswith("not available (404): /runs/") for line in lines)
+    assert f"saved {report.name}" in lines and "<h1>Test plan " in report.read_text()
+    (data,) = tmp_path.glob("run-*.h5")
+    with h5py.File(data, "r") as h5:
+        assert h5.attrs["samples"] == len(h5["force_n"]) > 0

@@ -6,6 +6,7 @@ Runs are paced in real time, so each test runs as few and as short runs as it ca
 
 from __future__ import annotations
 
+import html
 import json
 import time
 
@@ -100,6 +101,13 @@ def test_the_thesis_loading_battery_runs_unattended_to_a_verdict(server, make_us
         peak = next(m for m in step["measurements"] if m["metric"] == "peak_force_n")
         assert peak["lower"] == 0.9 * amplitude and peak["value"] == run["metrics"]["peak_force_n"]
     assert http.get("/bench").json()["lease"] is None  # released at the end
+    report = http.get(f"/executions/{eid}/report", params={"max_points": 300})
+    assert report.status_code == 200 and report.headers["content-type"].startswith("text/html")
+    page = report.text
+    assert f"Test plan {name}: failed" in page and page.count('data-figure-for="') >= 3 * 6
+    for step in ended["steps"]:
+        assert f"{step['name']} (repeat 1): {step['state']}" in page and f'id="{step["run_id"]}-force"' in page
+        assert all(html.escape(m["text"]) in page for m in step["measurements"])
     listed = http.get("/executions", params={"limit": 5}).json()
     assert listed[0]["id"] == eid
 

@@ -6,12 +6,15 @@ from datetime import datetime, timezone
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, Request, status
+from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.errors import ConfigError
 from loadsim.plans import PlanBody
+from loadsim.reports import execution_sections, render_page
+from loadsim.reports.run import DEFAULT_MAX_POINTS
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, Plan, PlanVersion, Profile, Run
@@ -208,6 +211,14 @@ def list_executions(
 @router.get("/executions/{execution_id}", response_model=ExecutionOut)
 def get_execution(execution_id: Id, session: SessionDep, _user: CurrentUser):
     return execution_out(session, _execution(session, execution_id))
+
+
+@router.get("/executions/{execution_id}/report", response_class=HTMLResponse, summary="self-contained HTML report of an execution (opens offline)")
+def execution_report(execution_id: Id, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=10, le=200_000)):
+    execution = _execution(session, execution_id)
+    summary = execution_out(session, execution).model_dump(mode="json")
+    page = render_page(f"Test plan {execution.plan_name}: {execution.state}", execution_sections(session, summary, execution.plan_version.body, max_points))
+    return HTMLResponse(page, headers={"Content-Disposition": f'inline; filename="execution-{execution.id}-report.html"'})
 
 
 @router.post("/executions/{execution_id}/abort", response_model=ExecutionOut, summary="abort (any operator): the run unloads, the rest is skipped")
