@@ -2,10 +2,11 @@
 export const API = "/api/v1";
 
 export class ApiError extends Error {
-  constructor(status, detail) {
+  constructor(status, detail, body = null) {
     super(`${status}: ${detail}`);
     this.status = status;
     this.detail = detail;
+    this.body = body;  // the parsed response, e.g. a 422's detail list with each loc
   }
 }
 
@@ -30,7 +31,7 @@ export async function request(method, path, body, { form = false } = {}) {
   const text = await response.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch { data = text; }
-  if (!response.ok) throw new ApiError(response.status, describe(data && data.detail !== undefined ? data.detail : data));
+  if (!response.ok) throw new ApiError(response.status, describe(data && data.detail !== undefined ? data.detail : data), data);
   return data;
 }
 

@@ -1,6 +1,7 @@
 // The operator console: login, status header, bench, profiles and runs views.
 import { ApiError, get, post, put, del, request, API } from "./api.js";
 import { LiveView, TRACE_TYPE, baseLayout } from "./live.js";
+import { executionFrame, liveExecutionId, showPlans, wirePlans } from "./plans.js";
 
 const $ = (id) => document.getElementById(id);
 const LEASE_RENEW_MS = 10000;
@@ -78,7 +79,7 @@ async function enter() {
   $("login-view").hidden = true;
   $("console").hidden = false;
   $("hdr-user").textContent = `${app.me.username} (${app.me.role})`;
-  app.live = new LiveView({ onFrame: (frame) => { showBench(frame.bench); showTiming(frame.timing); $("frame-count").textContent = app.live.frames; } });
+  app.live = new LiveView({ onFrame: (frame) => { showBench(frame.bench); showTiming(frame.timing); executionFrame(frame.execution); $("frame-count").textContent = app.live.frames; } });
   app.live.render();
   app.live.start();
   await refreshBench();
@@ -145,6 +146,17 @@ async function renewLease() {
   if (leaseMine()) await post("/bench/lease").catch(() => {});
 }
 
+// Abort, without asking: the run's controlled unload and, when a plan is executing, the plan too.
+function abort() {
+  return act("Abort", async () => {
+    const run = currentRunId(), execution = liveExecutionId();
+    if (!run && execution === null) throw new Error("no run is in progress");
+    const results = await Promise.allSettled([run && post(`/runs/${run}/abort`), execution !== null && post(`/executions/${execution}/abort`)]);
+    const failed = results.find((r) => r.status === "rejected");
+    if (failed && results.every((r) => r.status === "rejected" || !r.value)) throw failed.reason;
+  });
+}
+
 // --- bench view ------------------------------------------------------------------------
 
 function wireBench() {
@@ -165,8 +177,8 @@ function wireBench() {
     return post(`/runs/${id}/${command}`);
   });
   $("stop-run").onclick = () => end("Stop", "stop");
-  $("abort-run").onclick = () => end("Abort", "abort");
-  $("hdr-abort").onclick = () => end("Abort", "abort");
+  $("abort-run").onclick = abort;
+  $("hdr-abort").onclick = abort;
   for (const [id, key] of [["ff-reference", "reference_ff"], ["ff-disturbance", "disturbance_ff"]]) {
     $(id).onchange = async (event) => {
       const enabled = event.target.checked;
@@ -310,6 +322,7 @@ function show(view) {
   for (const section of document.querySelectorAll(".view")) section.hidden = section.id !== `view-${view}`;
   if (view === "runs") loadRuns();
   if (view === "profiles") loadProfiles().then(showProfileDetail);
+  if (view === "plans") showPlans();
   window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
 }
 
@@ -323,6 +336,7 @@ $("check-profile").onclick = checkProfile;
 $("predict-profile").onclick = predictProfile;
 $("refresh-runs").onclick = loadRuns;
 wireBench();
+wirePlans({ say, refusal, openRun: (id) => { show("runs"); openRun(id); } });
 // Leaving the page lets go of the bench (the lease would expire anyway without renewals).
 window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });
 get("/auth/me").then(enter, () => $("login-username").focus());

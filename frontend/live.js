@@ -1,20 +1,30 @@
-// Live traces: a ring of typed arrays per trace, redrawn with Plotly.react at most once per
-// received frame (throttled to the display), never extendTraces on growing arrays.
+// Live traces: a ring of typed arrays per trace, redrawn with Plotly.react at most
+// MAX_RENDER_HZ times a second (never extendTraces on growing arrays). The operator can pause
+// the redraws (frames are still taken in), zoom or pan a plot (it stops following the moving
+// window until "Follow" or a double click), and choose the window's length.
 
-export const WINDOW_S = 15;          // the fixed time window shown
-export const MAX_RENDER_HZ = 10;     // redraws per second at most (never more than the frame rate)
-const CAPACITY = 16384;              // points per trace ring (min and max per bucket)
+export const WINDOWS_S = [5, 15, 60];  // window lengths the operator can choose
+export const DEFAULT_WINDOW_S = 15;
+export const MAX_RENDER_HZ = 10;       // redraws per second at most (never more than the frame rate)
+const NOMINAL_FRAME_HZ = 25;           // the server's frame rate (settings.frame_hz)
+const MAX_POINTS = 2000;               // points per trace given to Plotly (min/max decimated)
+const RECONNECT_MIN_MS = 500;          // first retry after the stream drops; doubles up to
+const RECONNECT_MAX_MS = 8000;
+const SILENT_MS = 5000;                // an open stream without frames this long is reconnected
+const SAMPLES = 8192;                  // timing samples kept for the benchmark between drains
 
 export class Ring {
-  constructor(capacity = CAPACITY) {
+  constructor(capacity) {
     this.t = new Float64Array(capacity);
     this.v = new Float64Array(capacity);
     this.capacity = capacity;
     this.clear();
   }
   clear() { this.start = 0; this.length = 0; }
+  at(i) { return (this.start + i) % this.capacity; }
+  last() { return this.length ? this.t[this.at(this.length - 1)] : 0; }
   push(t, v) {
-    const i = (this.start + this.length) % this.capacity;
+    const i = this.at(this.length);
     this.t[i] = t; this.v[i] = v;
     if (this.length < this.capacity) this.length++;
     else this.start = (this.start + 1) % this.capacity;
@@ -25,15 +35,54 @@ export class Ring {
       this.length--;
     }
   }
-  // Contiguous copies, oldest first (what Plotly is given).
-  arrays() {
-    const x = new Float64Array(this.length), y = new Float64Array(this.length);
-    const first = Math.min(this.length, this.capacity - this.start);
-    x.set(this.t.subarray(this.start, this.start + first)); y.set(this.v.subarray(this.start, this.start + first));
-    if (first < this.length) {
-      x.set(this.t.subarray(0, this.length - first), first); y.set(this.v.subarray(0, this.length - first), first);
+  // First logical index whose time is >= t (the times are in order).
+  lowerBound(t) {
+    let lo = 0, hi = this.length;
+    while (lo < hi) {
+      const mid = (lo + hi) >> 1;
+      if (this.t[this.at(mid)] < t) lo = mid + 1; else hi = mid;
+    }
+    return lo;
+  }
+  // Fresh arrays of the points in [t0, t1] (one beyond each end, so lines reach the edges),
+  // min/max decimated to at most maxPoints: what Plotly is given.
+  window(t0, t1, maxPoints = MAX_POINTS) {
+    const i0 = Math.max(0, this.lowerBound(t0) - 1), i1 = Math.min(this.length, this.lowerBound(t1) + 1);
+    const n = Math.max(0, i1 - i0);
+    if (n <= maxPoints) {
+      const x = new Float64Array(n), y = new Float64Array(n);
+      for (let k = 0; k < n; k++) { const j = this.at(i0 + k); x[k] = this.t[j]; y[k] = this.v[j]; }
+      return { x, y };
+    }
+    const group = Math.ceil(n / Math.floor(maxPoints / 2));
+    const groups = Math.ceil(n / group);
+    const x = new Float64Array(2 * groups), y = new Float64Array(2 * groups);
+    for (let g = 0; g < groups; g++) {
+      let lo = -1, hi = -1;
+      for (let k = i0 + g * group; k < Math.min(i1, i0 + (g + 1) * group); k++) {
+        const j = this.at(k);
+        if (lo < 0 || this.v[j] < this.v[lo]) lo = j;
+        if (hi < 0 || this.v[j] > this.v[hi]) hi = j;
+      }
+      const [a, b] = this.t[lo] <= this.t[hi] ? [lo, hi] : [hi, lo];  // in time order
+      x[2 * g] = this.t[a]; y[2 * g] = this.v[a];
+      x[2 * g + 1] = this.t[b]; y[2 * g + 1] = this.v[b];
     }
     return { x, y };
+  }
+}
+
+// Durations (ms) of one kind of work, kept in a fixed buffer until drained (no growth).
+class Samples {
+  constructor(capacity = SAMPLES) { this.values = new Float64Array(capacity); this.count = 0; this.dropped = 0; }
+  add(ms) {
+    if (this.count < this.values.length) this.values[this.count++] = ms;
+    else this.dropped++;
+  }
+  drain() {
+    const out = { ms: Array.from(this.values.subarray(0, this.count)), dropped: this.dropped };
+    this.count = 0; this.dropped = 0;
+    return out;
   }
 }
 
@@ -55,14 +104,20 @@ function webglKind() {
 }
 export const TRACE_TYPE = webglKind();
 
-// Plot definitions: div id, title, y axis label, channels (name, label).
+// Plot definitions: div id, title, y axis label (and y2 for a second axis), traces
+// [channel, label, axis]. force_error_n is derived here from the frame's force channels.
 export const LIVE_PLOTS = [
   { id: "plot-force", title: "Force", y: "force (N)", channels: [["force_ref_n", "force reference"], ["force_n", "force"]] },
+  { id: "plot-error", title: "Force error", y: "reference − force (N)", channels: [["force_error_n", "force error"]] },
   { id: "plot-valve", title: "Valve", y: "volts (V)", channels: [["command_v", "command"], ["spool_v", "spool"]], band: true },
-  { id: "plot-position", title: "Test article", y: "position (mm)", channels: [["test_position_mm", "position"]] },
+  { id: "plot-position", title: "Test article", y: "position (mm)", y2: "estimated speed (mm/s)", channels: [["test_position_mm", "position"], ["test_velocity_est_mm_s", "estimated speed", "y2"]] },
   { id: "plot-pressure", title: "Chamber pressures", y: "pressure (MPa)", channels: [["pressure_a_mpa", "chamber A"], ["pressure_b_mpa", "chamber B"]] },
 ];
-export const LIVE_CHANNELS = LIVE_PLOTS.flatMap((p) => p.channels.map((c) => c[0]));
+// Traces computed from subscribed channels: name -> [minuend, subtrahend].
+const DERIVED = { force_error_n: ["force_ref_n", "force_n"] };
+const TRACES = LIVE_PLOTS.flatMap((p) => p.channels.map((c) => c[0]));
+export const LIVE_CHANNELS = [...new Set(TRACES.flatMap((name) => DERIVED[name] || [name]))];
+const MEASURED = TRACES.filter((name) => !DERIVED[name]);
 
 export function baseLayout(title, xTitle, yTitle) {
   return {
@@ -75,28 +130,43 @@ export function baseLayout(title, xTitle, yTitle) {
   };
 }
 
+const $ = (id) => document.getElementById(id);
+
 export class LiveView {
   constructor({ onFrame, buckets = 5 }) {
     this.onFrame = onFrame;
     this.buckets = buckets;
-    this.rings = Object.fromEntries(LIVE_CHANNELS.map((c) => [c, new Ring()]));
+    // Enough for the longest window at the nominal frame rate, a min and a max per bucket, with room for bursts.
+    const capacity = Math.ceil(Math.max(...WINDOWS_S) * NOMINAL_FRAME_HZ * buckets * 2 * 1.5);
+    this.rings = Object.fromEntries(TRACES.map((c) => [c, new Ring(capacity)]));
+    this.windowS = DEFAULT_WINDOW_S;
+    this.follow = Object.fromEntries(LIVE_PLOTS.map((p) => [p.id, true]));  // false while zoomed
+    this.paused = false;
     this.runId = undefined;
     this.lastTick = -1;
     this.dirty = false;
     this.frames = 0;
+    this.renders = 0;
     this.saturationV = 10;
     this.socket = null;
+    this.connected = false;
+    this.down = false;                     // the stream dropped and no frame has come since
+    this.retryMs = RECONNECT_MIN_MS;
+    this.lastFrameAt = 0;
     this.stopped = false;
     this.drawn = false;
     this.lastRender = 0;
+    this.samples = { ingest: new Samples(), render: new Samples() };
   }
 
   start() {
     this.stopped = false;
+    this.wireControls();
     this.connect();
     const loop = (now) => {
       if (this.stopped) return;
-      if (this.dirty && now - this.lastRender >= 1000 / MAX_RENDER_HZ && this.visible()) {
+      if (this.connected && now - this.lastFrameAt > SILENT_MS) this.socket.close();  // a stream gone silent
+      if (this.dirty && !this.paused && now - this.lastRender >= 1000 / MAX_RENDER_HZ && this.visible()) {
         this.dirty = false;
         this.lastRender = now;
         this.render();
@@ -106,30 +176,117 @@ export class LiveView {
     requestAnimationFrame(loop);
   }
 
-  // Only draw what can be seen: the plots' section is shown and the page is visible.
-  visible() {
-    const el = document.getElementById(LIVE_PLOTS[0].id);
-    return !document.hidden && !!el && el.offsetParent !== null;
-  }
-
   stop() {
     this.stopped = true;
     if (this.socket) this.socket.close();
   }
 
+  // Only draw what can be seen: the plots' section is shown and the page is visible.
+  visible() {
+    const el = $(LIVE_PLOTS[0].id);
+    return !document.hidden && !!el && el.offsetParent !== null;
+  }
+
+  // --- controls: pause, window, follow; zoom is Plotly's own ----------------------------
+
+  wireControls() {
+    const pause = $("live-pause"), windowSelect = $("live-window"), follow = $("live-follow");
+    if (pause) pause.onclick = () => this.setPaused(!this.paused);
+    if (windowSelect) {
+      windowSelect.replaceChildren(...WINDOWS_S.map((s) => new Option(`${s} s`, String(s), false, s === this.windowS)));
+      windowSelect.onchange = () => this.setWindow(Number(windowSelect.value));
+    }
+    if (follow) follow.onclick = () => this.followAll();
+    this.showControls();
+  }
+
+  showControls() {
+    const pause = $("live-pause"), follow = $("live-follow");
+    if (pause) {
+      pause.textContent = this.paused ? "Resume" : "Pause";
+      pause.setAttribute("aria-pressed", String(this.paused));
+    }
+    if (follow) follow.disabled = Object.values(this.follow).every(Boolean);
+  }
+
+  setPaused(paused) {
+    this.paused = paused;
+    if (!paused) this.lastRender = 0;  // resume draws the latest at once
+    this.showControls();
+  }
+
+  setWindow(seconds) {
+    this.windowS = seconds;
+    this.followAll();
+  }
+
+  followAll() {
+    for (const id of Object.keys(this.follow)) this.follow[id] = true;
+    this.dirty = true;
+    this.lastRender = 0;
+    this.showControls();
+  }
+
+  // A user's zoom or pan stops that plot following; autoscale (double click) follows again.
+  watchZoom(el, id) {
+    if (el.dataset.zoomWatched) return;
+    el.dataset.zoomWatched = "yes";
+    el.on("plotly_relayout", (change) => {
+      if (change["xaxis.autorange"]) this.follow[id] = true;
+      else if ("xaxis.range[0]" in change || "xaxis.range" in change) this.follow[id] = false;
+      else return;
+      this.dirty = true;
+      this.showControls();
+    });
+  }
+
+  // --- the stream: reconnect with bounded backoff, a banner while it is down -------------
+
   connect() {
     const scheme = location.protocol === "https:" ? "wss" : "ws";
     const socket = new WebSocket(`${scheme}://${location.host}/api/v1/stream`);
     this.socket = socket;
-    socket.onopen = () => socket.send(JSON.stringify({ channels: LIVE_CHANNELS, buckets: this.buckets }));
+    socket.onopen = () => {
+      this.connected = true;
+      this.lastFrameAt = performance.now();
+      socket.send(JSON.stringify({ channels: LIVE_CHANNELS, buckets: this.buckets }));
+    };
     socket.onmessage = (event) => {
+      if (this.socket !== socket) return;
       const frame = JSON.parse(event.data);
-      if (frame.type === "frame") this.ingest(frame);
+      if (frame.type !== "frame") return;
+      this.lastFrameAt = performance.now();
+      if (this.down) this.streamUp();
+      const began = performance.now();
+      this.ingest(frame);
+      this.samples.ingest.add(performance.now() - began);
     };
     socket.onclose = () => {
-      if (this.socket === socket && !this.stopped) setTimeout(() => this.connect(), 1000);
+      if (this.socket !== socket || this.stopped) return;
+      this.connected = false;
+      const delayMs = this.retryMs;
+      this.retryMs = Math.min(RECONNECT_MAX_MS, 2 * this.retryMs);
+      this.streamDown(delayMs);
+      setTimeout(() => { if (!this.stopped) this.connect(); }, delayMs);
     };
   }
+
+  streamDown(delayMs) {
+    this.down = true;
+    const banner = $("stream-banner");
+    if (!banner) return;
+    banner.textContent = `Live data lost: reconnecting in ${(delayMs / 1000).toFixed(1)} s…`;
+    banner.hidden = false;
+  }
+
+  streamUp() {
+    this.down = false;
+    this.retryMs = RECONNECT_MIN_MS;
+    const banner = $("stream-banner");
+    if (banner) { banner.hidden = true; banner.textContent = ""; }
+  }
+
+  // --- frames in, plots out ---------------------------------------------------------
 
   clear() {
     for (const ring of Object.values(this.rings)) ring.clear();
@@ -147,15 +304,20 @@ export class LiveView {
       const span = frame.last_tick - frame.first_tick + 1;
       for (let b = 0; b < frame.buckets; b++) {
         const t = (frame.first_tick + (b + 0.5) * span / frame.buckets) * frame.period_s;
-        for (const name of LIVE_CHANNELS) {
+        for (const name of MEASURED) {
           const c = frame.channels[name];
           if (!c) continue;
           this.rings[name].push(t, c.min[b]);
           if (c.max[b] !== c.min[b]) this.rings[name].push(t, c.max[b]);
         }
+        // A derived trace from the buckets' mid-ranges (a bucket is a few ms of the 1 kHz loop).
+        for (const [name, [a, s]] of Object.entries(DERIVED)) {
+          const ca = frame.channels[a], cs = frame.channels[s];
+          if (ca && cs) this.rings[name].push(t, (ca.min[b] + ca.max[b]) / 2 - (cs.min[b] + cs.max[b]) / 2);
+        }
       }
       this.lastTick = frame.last_tick;
-      const tMin = frame.last_tick * frame.period_s - WINDOW_S;
+      const tMin = frame.last_tick * frame.period_s - Math.max(...WINDOWS_S);
       for (const ring of Object.values(this.rings)) ring.dropBefore(tMin);
       this.dirty = true;
     }
@@ -163,23 +325,33 @@ export class LiveView {
   }
 
   render() {
-    const tEnd = Math.max(WINDOW_S, ...Object.values(this.rings).map((r) => (r.length ? r.t[(r.start + r.length - 1) % r.capacity] : 0)));
+    const began = performance.now();
+    const tEnd = Math.max(this.windowS, ...Object.values(this.rings).map((r) => r.last()));
     for (const plot of LIVE_PLOTS) {
-      const el = document.getElementById(plot.id);
+      const el = $(plot.id);
       if (!el) continue;
-      const data = plot.channels.map(([name, label]) => {
-        const { x, y } = this.rings[name].arrays();
-        return { type: TRACE_TYPE, mode: "lines", name: label, x, y, line: { width: 1 } };
+      const following = this.follow[plot.id] || !(el.layout && el.layout.xaxis && el.layout.xaxis.range);
+      const range = following ? [tEnd - this.windowS, tEnd] : el.layout.xaxis.range.slice();
+      const data = plot.channels.map(([name, label, axis]) => {
+        const { x, y } = this.rings[name].window(range[0], range[1]);
+        return { type: TRACE_TYPE, mode: "lines", name: label, x, y, line: { width: 1 }, ...(axis ? { yaxis: axis } : {}) };
       });
       const layout = baseLayout(plot.title, "run time (s)", plot.y);
-      layout.xaxis.range = [tEnd - WINDOW_S, tEnd];
+      layout.xaxis.range = range;
+      if (plot.y2) {
+        layout.yaxis2 = { title: { text: plot.y2 }, overlaying: "y", side: "right" };
+        layout.margin.r = 60;
+      }
       if (plot.band) {
         const v = this.saturationV;
         layout.shapes = [v, -v].map((y) => ({ type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y, line: { color: "#c0392b", dash: "dash", width: 1 } }));
         layout.yaxis.range = [-1.2 * v, 1.2 * v];
       }
       Plotly.react(el, data, layout, { displaylogo: false, responsive: true });
+      this.watchZoom(el, plot.id);
     }
     this.drawn = true;
+    this.renders++;
+    this.samples.render.add(performance.now() - began);
   }
 }

@@ -1,0 +1,244 @@
+// The Plans view: test plans (list, a JSON editor, save, start) and the execution view that
+// follows a plan's progress (GET /executions/{id} every second while it is live, and at once
+// when a frame's `execution` changes); the header shows the execution a frame carries.
+import { ApiError, API, get, post, put } from "./api.js";
+
+const $ = (id) => document.getElementById(id);
+const POLL_MS = 1000;
+const LIVE_STATES = ["running", "paused"];
+const NEW_PLAN = {
+  name: "New plan",
+  description: "",
+  on_failure: "stop",
+  steps: [{
+    name: "Sine 2 kN at 2 Hz",
+    profile: { name: "plan sine 2 kN 2 Hz", fade_in_s: 0.5, fade_out_s: 0.5, reference: [{ type: "sine", duration_s: 5, amplitude: 2000, freq_hz: 2 }] },
+    criteria: [{ metric: "rms_error_n", upper: 50 }, { metric: "saturated_fraction", equals: 0 }],
+  }],
+};
+
+const plans = {
+  list: [],
+  planId: null,        // the plan in the editor (null: a new plan)
+  execution: null,     // the execution shown (ExecutionOut)
+  framed: null,        // the last frame's `execution`
+  timer: null,
+  ui: null,            // { say, refusal, openRun } from the console
+};
+
+const isLive = (execution) => !!execution && LIVE_STATES.includes(execution.state);
+
+/** The execution to abort with the header's Abort: the one running or paused, else null. */
+export function liveExecutionId() {
+  if (isLive(plans.framed)) return plans.framed.id;
+  if (isLive(plans.execution)) return plans.execution.id;
+  return null;
+}
+
+/** A frame's `execution` (or null): the header line, and a refresh of the view when it moved on. */
+export function executionFrame(execution) {
+  const previous = plans.framed;
+  plans.framed = execution || null;
+  const header = $("hdr-plan");
+  if (header) {
+    header.textContent = execution ? describeFramed(execution) : "none";
+    header.dataset.state = execution ? execution.state : "none";
+  }
+  if (!execution) return;
+  const moved = !previous || previous.id !== execution.id || previous.state !== execution.state || previous.current !== execution.current;
+  const shown = plans.execution;
+  if (moved && (!shown || shown.id === execution.id || (isLive(execution) && !isLive(shown)))) loadExecution(execution.id);
+}
+
+function describeFramed(e) {
+  const step = e.current === null || e.current === undefined ? "" : `: step ${e.current + 1}/${e.total} ${e.step_name}${e.repeat_index ? ` (repeat ${e.repeat_index + 1})` : ""}`;
+  return `${e.plan_name}${step}, ${e.state}${e.state === "paused" && e.message ? ` — ${e.message}` : ""}`;
+}
+
+export function wirePlans(ui) {
+  plans.ui = ui;
+  $("plan-list").onchange = () => selectPlan(Number($("plan-list").value));
+  $("plan-new").onclick = () => edit(null, NEW_PLAN);
+  $("plan-save").onclick = savePlan;
+  $("plan-start").onclick = startPlan;
+  $("execution-continue").onclick = () => command("continue", "Continue");
+  $("execution-abort").onclick = () => command("abort", "Abort plan");
+  $("refresh-executions").onclick = loadExecutions;
+}
+
+export async function showPlans() {
+  await Promise.all([loadPlans(), loadExecutions()]);
+  if (plans.planId === null && !$("plan-editor").value) {
+    if (plans.list.length) selectPlan(plans.list[0].id);
+    else edit(null, NEW_PLAN);
+  }
+}
+
+// --- plans: list, editor, save -----------------------------------------------------------
+
+async function loadPlans() {
+  try {
+    plans.list = await get("/plans");
+    $("plan-list").replaceChildren(...plans.list.map((p) => new Option(`${p.name} (v${p.version})`, p.id)));
+    if (plans.planId !== null) $("plan-list").value = String(plans.planId);
+  } catch (error) {
+    plans.ui.refusal("Plans", error);
+  }
+}
+
+function selectPlan(id) {
+  const plan = plans.list.find((p) => p.id === id);
+  if (plan) edit(plan, plan.body);
+}
+
+function edit(plan, body) {
+  plans.planId = plan ? plan.id : null;
+  $("plan-editor").value = JSON.stringify(body, null, 2);
+  $("plan-editing").textContent = plan ? `Editing ${plan.name}, version ${plan.version} of ${plan.versions.length}; Save makes version ${Math.max(...plan.versions) + 1}.` : "A new plan: Save stores it.";
+  $("plan-start").disabled = !plan;
+  showErrors([]);
+  if (plan) $("plan-list").value = String(plan.id);
+  else $("plan-list").selectedIndex = -1;
+}
+
+// The editor's problems, each with where it is: JSON syntax, or the API's 422 loc and msg.
+function showErrors(items) {
+  $("plan-errors").replaceChildren(...items.map((text) => Object.assign(document.createElement("li"), { textContent: text })));
+  $("plan-editor").setAttribute("aria-invalid", String(items.length > 0));
+}
+
+function unprocessable(error) {
+  const detail = error.body && Array.isArray(error.body.detail) ? error.body.detail : null;
+  if (!detail) return [error.detail];
+  return detail.map((d) => `${(d.loc || []).filter((part) => part !== "body").join(" → ") || "plan"}: ${d.msg}`);
+}
+
+async function savePlan() {
+  let body;
+  try {
+    body = JSON.parse($("plan-editor").value);
+  } catch (error) {
+    showErrors([`not valid JSON: ${error.message}`]);
+    return plans.ui.say("Save plan: the plan is not valid JSON", "error");
+  }
+  try {
+    const saved = plans.planId === null ? await post("/plans", body) : await put(`/plans/${plans.planId}`, body);
+    plans.planId = saved.id;
+    await loadPlans();
+    edit(saved, saved.body);
+    plans.ui.say(`Save plan: ${saved.name} version ${saved.version} saved`);
+  } catch (error) {
+    if (error instanceof ApiError && error.status === 422) showErrors(unprocessable(error));
+    plans.ui.refusal("Save plan", error);
+  }
+}
+
+async function startPlan() {
+  if (plans.planId === null) return plans.ui.say("Start plan: save the plan first", "error");
+  try {
+    const execution = await post(`/plans/${plans.planId}/executions`, { version: null });
+    plans.ui.say(`Start plan: ${execution.plan_name} started`);
+    showExecution(execution);
+    loadExecutions();
+  } catch (error) {
+    plans.ui.refusal("Start plan", error);
+  }
+}
+
+// --- executions: list, the one followed, its commands ----------------------------------------
+
+async function loadExecutions() {
+  try {
+    const executions = await get("/executions?limit=10");
+    const body = $("executions-table").tBodies[0];
+    body.replaceChildren();
+    for (const e of executions) {
+      const row = body.insertRow();
+      row.dataset.state = e.state;
+      const open = Object.assign(document.createElement("button"), { type: "button", className: "link", textContent: `${e.plan_name} #${e.id}` });
+      open.setAttribute("aria-label", `Open execution ${e.id} of ${e.plan_name}`);
+      open.onclick = () => showExecution(e);
+      row.insertCell().append(open);
+      row.insertCell().textContent = e.state;
+      row.insertCell().textContent = e.verdict || "–";
+      row.insertCell().textContent = e.started_at ? new Date(e.started_at).toLocaleString() : "–";
+    }
+    if (!plans.execution && executions.length && isLive(executions[0])) showExecution(executions[0]);
+  } catch (error) {
+    plans.ui.refusal("Executions", error);
+  }
+}
+
+async function loadExecution(id) {
+  try {
+    showExecution(await get(`/executions/${id}`));
+  } catch (error) {
+    plans.ui.refusal("Execution", error);
+  }
+}
+
+async function command(verb, label) {
+  const e = plans.execution;
+  if (!e) return;
+  try {
+    showExecution(await post(`/executions/${e.id}/${verb}`));
+    plans.ui.say(`${label}: done`);
+  } catch (error) {
+    plans.ui.refusal(label, error);
+  }
+}
+
+function follow(execution) {
+  const live = isLive(execution);
+  if (live && plans.timer === null) plans.timer = setInterval(() => plans.execution && loadExecution(plans.execution.id), POLL_MS);
+  if (!live && plans.timer !== null) {
+    clearInterval(plans.timer);
+    plans.timer = null;
+    loadExecutions();  // the list shows the ended state and verdict
+  }
+}
+
+function showExecution(e) {
+  plans.execution = e;
+  follow(e);
+  $("execution").hidden = false;
+  $("execution").dataset.state = e.state;
+  $("execution-title").textContent = `${e.plan_name} (version ${e.plan_version}), execution #${e.id} by ${e.operator}`;
+  const verdict = $("execution-verdict");
+  verdict.textContent = e.verdict ? `Verdict: ${e.verdict.toUpperCase()}` : `State: ${e.state}`;
+  verdict.dataset.verdict = e.verdict || "none";
+  $("execution-message").textContent = e.message || "";
+  $("execution-continue").hidden = e.state !== "paused";
+  $("execution-abort").disabled = !isLive(e);
+  $("execution-report").href = `${API}/executions/${e.id}/report`;
+  $("execution-report").setAttribute("download", `execution-${e.id}.html`);
+  const body = $("execution-steps").tBodies[0];
+  body.replaceChildren();
+  for (const step of e.steps) {
+    const row = body.insertRow();
+    row.dataset.state = step.state;
+    if (step.index === e.current) row.setAttribute("aria-current", "step");
+    row.insertCell().textContent = String(step.index + 1);
+    row.insertCell().textContent = step.name + (step.repeat_index ? ` (repeat ${step.repeat_index + 1})` : "");
+    row.insertCell().textContent = step.state;
+    const run = row.insertCell();
+    if (step.run_id) {
+      const open = Object.assign(document.createElement("button"), { type: "button", className: "link", textContent: step.run_id.slice(0, 8) });
+      open.setAttribute("aria-label", `Open run ${step.run_id.slice(0, 8)} of step ${step.index + 1}`);
+      open.onclick = () => plans.ui.openRun(step.run_id);
+      run.append(open, step.run_state ? ` ${step.run_state}` : "");
+    } else {
+      run.textContent = "–";
+    }
+    const measured = row.insertCell();
+    const list = document.createElement("ul");
+    list.className = "measurements";
+    for (const m of step.measurements) {
+      const item = Object.assign(document.createElement("li"), { textContent: m.text });
+      item.dataset.passed = String(m.passed);
+      list.append(item);
+    }
+    measured.append(list);
+    if (step.message) measured.append(Object.assign(document.createElement("p"), { className: "step-message", textContent: step.message }));
+  }
+}

@@ -1,0 +1,150 @@
+"""The bench's live view: pause and resume, the window, zoom that survives frames, the force
+error and estimated-speed traces, the reconnect banner, and Abort at any scroll position."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.api.live import short_profile, unique, wait_run_final
+from tests.browser.journey import FRAMES, log_in, start_run, wait_state
+
+RENDERS = "() => window.loadsimConsole.live.renders"
+X_RANGE = "(id) => document.getElementById(id).layout.xaxis.range"
+LAST_X = "(id) => { const x = document.getElementById(id).data[0].x; return x.length ? x[x.length - 1] : null; }"
+
+
+@pytest.fixture
+def long_profile(admin) -> str:
+    """A feasible 60 s sine (2 kN, 2 Hz) stored as a user profile: it outlasts the test."""
+    body = short_profile(60.0, 2000.0, name=unique("live view 60 s"))
+    response = admin.post("/profiles", json=body)
+    assert response.status_code == 201, response.text
+    return body["name"]
+
+
+def span(page, plot_id: str) -> float:
+    low, high = page.evaluate(X_RANGE, plot_id)
+    return high - low
+
+
+def wait_renders(page, count: int = 2) -> None:
+    done = page.evaluate(RENDERS) + count
+    page.wait_for_function(f"() => ({RENDERS})() >= {done}")
+
+
+def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admin, screenshots):
+    username, password = make_user("operator")
+    page = new_page()
+    dialogs = []
+    page.on("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.dismiss()))
+    log_in(page, username, password)
+    wait_state(page, ("idle",), 30)
+    page.get_by_role("button", name="Take control").click()
+    page.locator("#hdr-lease").filter(has_text=username).wait_for()
+    page.get_by_label("Profile", exact=True).select_option(label=long_profile)
+    start_run(page)
+    page.wait_for_function(f"() => ({LAST_X})('plot-force') > 3", timeout=15_000)
+
+    # Every plot keeps its accessible name; the error and estimated-speed traces have data.
+    for name in ("Force reference and force", "Force error", "Valve command and spool", "Test-article position and estimated speed", "Chamber pressures"):
+        assert page.get_by_role("img", name=name, exact=True).is_visible(), name
+    error = page.evaluate("() => Array.from(document.getElementById('plot-error').data[0].y)")
+    assert len(error) > 50
+    assert 0 < max(abs(e) for e in error) < 2000, "the force error is reference minus force of a 2 kN sine"
+    speed = page.evaluate("() => { const d = document.getElementById('plot-position').data[1]; return { axis: d.yaxis, n: d.y.length, peak: Math.max(...Array.from(d.y, Math.abs)) }; }")
+    assert speed["axis"] == "y2" and speed["n"] > 50 and speed["peak"] > 0, speed
+    assert page.evaluate("() => document.getElementById('plot-valve').layout.shapes.length") == 2  # the saturation band
+
+    # Window: the x span follows the choice.
+    window = page.get_by_label("Window")
+    assert span(page, "plot-force") == pytest.approx(15)
+    for seconds in (5, 60, 15):
+        window.select_option(label=f"{seconds} s")
+        wait_renders(page)
+        assert span(page, "plot-force") == pytest.approx(seconds)
+        assert span(page, "plot-pressure") == pytest.approx(seconds)
+
+    # Pause: frames are still taken in, the plots are not redrawn; Resume shows the latest.
+    page.get_by_role("button", name="Pause", exact=True).click()
+    page.get_by_role("button", name="Resume", exact=True).wait_for()
+    page.wait_for_timeout(300)  # a redraw already under way finishes
+    renders, frames, last = page.evaluate(RENDERS), page.evaluate(FRAMES), page.evaluate(LAST_X, "plot-force")
+    page.wait_for_timeout(2000)
+    assert page.evaluate(RENDERS) == renders, "the plots were redrawn while paused"
+    assert page.evaluate(LAST_X, "plot-force") == last
+    assert page.evaluate(FRAMES) > frames + 10, "frames stopped while paused"
+    page.get_by_role("button", name="Resume", exact=True).click()
+    page.get_by_role("button", name="Pause", exact=True).wait_for()
+    wait_renders(page, 1)
+    assert page.evaluate(LAST_X, "plot-force") > last + 1.5, "resume did not catch up with the frames taken in"
+
+    # Zoom: a drag on the force plot zooms x; the zoom survives the frames; Follow returns.
+    box = page.locator("#plot-force .nsewdrag").bounding_box()
+    y = box["y"] + box["height"] / 2
+    page.mouse.move(box["x"] + 0.3 * box["width"], y)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 0.45 * box["width"], y + 2, steps=5)
+    page.mouse.move(box["x"] + 0.5 * box["width"], y + 2, steps=5)
+    page.mouse.up()
+    page.get_by_role("button", name="Follow").wait_for(state="attached")
+    page.wait_for_function("() => !document.getElementById('live-follow').disabled")
+    zoomed = page.evaluate(X_RANGE, "plot-force")
+    assert zoomed[1] - zoomed[0] == pytest.approx(15 * 0.2, rel=0.15), zoomed
+    wait_renders(page, 3)
+    assert page.evaluate(X_RANGE, "plot-force") == pytest.approx(zoomed), "a frame reset the user's zoom"
+    assert span(page, "plot-error") == pytest.approx(15), "the other plots keep following"
+    page.get_by_role("button", name="Follow").click()
+    wait_renders(page)
+    assert span(page, "plot-force") == pytest.approx(15)
+    assert page.evaluate(X_RANGE, "plot-force")[1] > zoomed[1]
+    page.screenshot(path=str(screenshots / "bench-live.png"))
+
+    # Abort: reachable with the page scrolled to the bottom, and it asks nothing.
+    page.evaluate("() => window.scrollTo(0, document.body.scrollHeight)")
+    assert page.evaluate("() => window.scrollY") > 0
+    abort = page.locator("#hdr-abort")
+    box = abort.bounding_box()
+    assert 0 <= box["y"] and box["y"] + box["height"] <= 1000, f"Abort is off screen when scrolled: {box}"
+    run_id = page.evaluate("() => window.loadsimConsole.bench.run.run_id")
+    page.get_by_role("button", name="Abort", exact=True).first.click()
+    wait_state(page, ("idle",), 30)
+    assert wait_run_final(admin, run_id)["state"] == "aborted"
+    assert dialogs == [], f"Abort asked for confirmation: {dialogs}"
+    page.get_by_role("button", name="Release control").click()
+    page.locator("#hdr-lease").filter(has_text="free").wait_for()
+
+
+def test_reconnect_banner_while_the_stream_is_down(new_page, make_user):
+    username, password = make_user("viewer")
+    page = new_page()
+    sockets, blocked = [], []
+
+    def route(ws):
+        if blocked:
+            ws.close(code=1011, reason="blocked by the test")
+        else:
+            ws.connect_to_server()
+            sockets.append(ws)
+
+    page.route_web_socket("**/api/v1/stream", route)
+    log_in(page, username, password)
+    page.wait_for_function(f"() => ({FRAMES})() > 5")
+    banner = page.locator("#stream-banner")
+    assert banner.is_hidden()
+
+    # The server side drops the socket and refuses the reconnections for a while.
+    blocked.append(True)
+    sockets[-1].close(code=1011, reason="dropped by the test")
+    alert = page.get_by_role("alert").filter(has_text="reconnecting")
+    alert.wait_for(timeout=5_000)
+    frames = page.evaluate(FRAMES)
+    page.wait_for_timeout(2500)
+    assert banner.is_visible(), "the banner went away while the stream was still down"
+    assert page.evaluate(FRAMES) == frames
+    attempts = len(sockets)
+
+    # The stream comes back: frames flow and the banner goes.
+    blocked.clear()
+    banner.wait_for(state="hidden", timeout=15_000)
+    assert len(sockets) > attempts
+    assert page.evaluate(FRAMES) > frames
