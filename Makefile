@@ -20,7 +20,7 @@ test: $(STAMP)
 	$(VENV)/bin/python -m pytest
 
 perf: $(STAMP)
-	for script in tests/perf/bench_*.py; do $(VENV)/bin/python $$script || exit 1; done
+	for script in tests/perf/bench_*.py; do PYTHONPATH=. $(VENV)/bin/python $$script || exit 1; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache "$${LOADSIM_CACHE_DIR:-$${XDG_CACHE_HOME:-$$HOME/.cache}/loadsim}"

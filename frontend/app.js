@@ -146,14 +146,21 @@ async function renewLease() {
   if (leaseMine()) await post("/bench/lease").catch(() => {});
 }
 
-// Abort, without asking: the run's controlled unload and, when a plan is executing, the plan too.
+// Abort, without asking. A plan that is executing is aborted as a whole (its executor aborts
+// the step's run: a controlled unload); otherwise, or if that fails, the run is aborted.
 function abort() {
   return act("Abort", async () => {
-    const run = currentRunId(), execution = liveExecutionId();
-    if (!run && execution === null) throw new Error("no run is in progress");
-    const results = await Promise.allSettled([run && post(`/runs/${run}/abort`), execution !== null && post(`/executions/${execution}/abort`)]);
-    const failed = results.find((r) => r.status === "rejected");
-    if (failed && results.every((r) => r.status === "rejected" || !r.value)) throw failed.reason;
+    const execution = liveExecutionId();
+    if (execution !== null) {
+      try {
+        return await post(`/executions/${execution}/abort`);
+      } catch (error) {
+        if (!currentRunId()) throw error;
+      }
+    }
+    const run = currentRunId();
+    if (!run) throw new Error("no run is in progress");
+    return post(`/runs/${run}/abort`);
   });
 }
 

@@ -7,7 +7,7 @@ export const WINDOWS_S = [5, 15, 60];  // window lengths the operator can choose
 export const DEFAULT_WINDOW_S = 15;
 export const MAX_RENDER_HZ = 10;       // redraws per second at most (never more than the frame rate)
 const NOMINAL_FRAME_HZ = 25;           // the server's frame rate (settings.frame_hz)
-const MAX_POINTS = 2000;               // points per trace given to Plotly (min/max decimated)
+const MAX_POINTS = 1200;               // points per trace given to Plotly (min/max decimated: 2 per pixel)
 const RECONNECT_MIN_MS = 500;          // first retry after the stream drops; doubles up to
 const RECONNECT_MAX_MS = 8000;
 const SILENT_MS = 5000;                // an open stream without frames this long is reconnected
@@ -146,6 +146,8 @@ export class LiveView {
     this.lastTick = -1;
     this.dirty = false;
     this.frames = 0;
+    this.skipped = 0;                      // frames the server sent that never arrived (seq gaps)
+    this.lastSeq = null;
     this.renders = 0;
     this.saturationV = 10;
     this.socket = null;
@@ -296,6 +298,8 @@ export class LiveView {
 
   ingest(frame) {
     this.frames++;
+    if (this.lastSeq !== null && frame.seq > this.lastSeq + 1) this.skipped += frame.seq - this.lastSeq - 1;
+    this.lastSeq = frame.seq;
     const runId = frame.bench && frame.bench.run ? frame.bench.run.run_id : null;
     if (runId && runId !== this.runId) this.clear();        // a new run: start a new window
     if (runId) this.runId = runId;

@@ -105,6 +105,9 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     abort = page.locator("#hdr-abort")
     box = abort.bounding_box()
     assert 0 <= box["y"] and box["y"] + box["height"] <= 1000, f"Abort is off screen when scrolled: {box}"
+    for fx, fy in ((0.5, 0.5), (0.05, 0.1), (0.95, 0.1), (0.05, 0.9), (0.95, 0.9)):
+        top = page.evaluate("([x, y]) => document.elementFromPoint(x, y).id", [box["x"] + fx * box["width"], box["y"] + fy * box["height"]])
+        assert top == "hdr-abort", f"something covers Abort at {fx}, {fy}: #{top}"
     run_id = page.evaluate("() => window.loadsimConsole.bench.run.run_id")
     page.get_by_role("button", name="Abort", exact=True).first.click()
     wait_state(page, ("idle",), 30)

@@ -1,0 +1,176 @@
+"""Benchmark of the browser console's live view over a long run: frame rate kept, frame
+handling time in the page, and the JS heap after garbage collection (does it grow?).
+
+Run from the repository root (the repository on the path, for ``tests.*``):
+``PYTHONPATH=. .venv/bin/python tests/perf/bench_console.py [--duration-s 600]``.
+Starts its own ``loadsim serve --no-realtime`` (tests/api/live.py) over a fresh SQLite
+database, starts a user profile (a sine lasting the whole benchmark) over the API, and opens
+the console's Bench view, all plots live, in headless Debian chromium (the browser suite's
+launch arguments, SwiftShader for WebGL). Every minute it forces garbage collection over
+CDP (``HeapProfiler.collectGarbage``) and reads the heap (``Runtime.getHeapUsage``).
+Goal (measured, not asserted): heap at the end <= 1.1 x the heap at minute 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from playwright.sync_api import sync_playwright
+
+from perfkit import print_table
+from tests.api.live import LiveServer, client, new_user, wait_bench_state
+from tests.browser.conftest import CHROMIUM, LAUNCH_ARGS
+from tests.browser.journey import log_in
+
+FRAME_HZ = 25.0  # the server's frame rate (settings.frame_hz)
+WARMUP_S = 60.0  # the first heap reading (minute 1); timings are taken from here on
+DRAIN_S = 20.0  # the page keeps 8192 samples per kind: drain well before that fills
+STATE = "() => { const l = window.loadsimConsole.live; return { frames: l.frames, seq: l.lastSeq, skipped: l.skipped, renders: l.renders }; }"
+DRAIN = "() => { const s = window.loadsimConsole.live.samples; return { ingest: s.ingest.drain(), render: s.render.drain() }; }"
+
+
+def percentile(values: list[float], q: float) -> float:
+    values = sorted(values)
+    return values[min(len(values) - 1, int(q / 100 * len(values)))] if values else float("nan")
+
+
+def heap_after_gc(cdp) -> float:
+    """Used JS heap (MiB) after two forced collections."""
+    for _ in range(2):
+        cdp.send("HeapProfiler.collectGarbage")
+    return cdp.send("Runtime.getHeapUsage")["usedSize"] / 2**20
+
+
+def start_run(http, profile_id: int, attempts: int = 3) -> str:
+    """POST /runs and wait until it runs; a host-starved trip (late ticks) is reset and retried."""
+    for _ in range(attempts):
+        run = http.post("/runs", json={"profile_id": profile_id})
+        assert run.status_code in (200, 201, 202), run.text
+        bench = wait_bench_state(http, ("running", "tripped"), 30)
+        time.sleep(2)
+        bench = http.get("/bench").json()
+        if bench["state"] == "running":
+            return run.json()["id"]
+        print(f"the run did not keep running ({bench['state']}, {bench.get('trip')}); reset and retry", file=sys.stderr)
+        wait_bench_state(http, ("tripped", "idle"), 30)
+        http.post("/bench/reset")
+        wait_bench_state(http, ("idle",), 30)
+    raise SystemExit("the run would not start and keep running")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration-s", type=float, default=600.0, help="how long the live view is watched (default 600)")
+    parser.add_argument("--amplitude-n", type=float, default=3000.0)
+    parser.add_argument("--freq-hz", type=float, default=1.0)
+    args = parser.parse_args()
+    if args.duration_s <= WARMUP_S:
+        parser.error(f"--duration-s must be longer than the {WARMUP_S:g} s warm-up")
+
+    with tempfile.TemporaryDirectory(prefix="bench-console-") as folder:
+        server = LiveServer(Path(folder) / "data", f"sqlite:///{folder}/loadsim.db")
+        server.start()
+        try:
+            return bench(server, args)
+        finally:
+            server.stop()
+
+
+def bench(server: LiveServer, args) -> int:
+    with client(server.base_url, server.admin_token()) as admin:
+        username, password, token = new_user(server, admin, "operator", prefix="bench_console")
+    with client(server.base_url, token) as http:
+        run_s = args.duration_s + 180  # outlasts the page's start-up and the warm-up
+        profile = {
+            "name": f"bench console {args.amplitude_n:g} N {args.freq_hz:g} Hz",
+            "fade_in_s": 1,
+            "fade_out_s": 1,
+            "reference": [{"type": "sine", "duration_s": run_s, "amplitude": args.amplitude_n, "freq_hz": args.freq_hz}],
+        }
+        created = http.post("/profiles", json=profile)
+        assert created.status_code == 201, created.text
+        assert http.post("/bench/lease").status_code in (200, 201)
+        wait_bench_state(http, ("idle",), 60)
+        run_id = start_run(http, created.json()["id"])
+
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=LAUNCH_ARGS)
+            context = browser.new_context(base_url=server.base_url, viewport={"width": 1400, "height": 1000})
+            page = context.new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda error: errors.append(str(error)))
+            log_in(page, username, password)  # the same operator: the page renews the lease
+            page.wait_for_function("() => window.loadsimConsole.live && window.loadsimConsole.live.renders > 10", timeout=60_000)
+            cdp = context.new_cdp_session(page)
+            opened = time.monotonic()
+
+            heaps: list[tuple[float, float]] = []
+            ingest: list[float] = []
+            render: list[float] = []
+            dropped = 0
+            start_state = None
+            next_drain = next_heap = opened + WARMUP_S
+            end = opened + args.duration_s
+            while True:
+                now = time.monotonic()
+                if now >= next_drain or now >= end:
+                    drained = page.evaluate(DRAIN)
+                    if start_state is not None:  # samples before minute 1 are the warm-up
+                        ingest += drained["ingest"]["ms"]
+                        render += drained["render"]["ms"]
+                        dropped += drained["ingest"]["dropped"] + drained["render"]["dropped"]
+                    next_drain = now + DRAIN_S
+                if now >= next_heap or now >= end:
+                    heaps.append((now - opened, heap_after_gc(cdp)))
+                    print(f"{now - opened:6.0f} s: heap {heaps[-1][1]:.2f} MiB after GC", file=sys.stderr, flush=True)
+                    if start_state is None:
+                        start_state = (time.monotonic(), page.evaluate(STATE))
+                        page.evaluate(DRAIN)  # the GC pause is not frame handling
+                    next_heap = now + 60
+                if now >= end:
+                    break
+                http.post("/bench/lease")  # renewal, in case the page is too busy to
+                page.wait_for_timeout(min(5000, max(100, 1000 * (min(next_drain, next_heap, end) - time.monotonic()))))
+
+            end_at, end_state = time.monotonic(), page.evaluate(STATE)
+            bench_now = http.get("/bench").json()
+            still_running = bench_now["state"] == "running" and (bench_now.get("run") or {}).get("run_id") == run_id
+            context.close()
+            browser.close()
+        http.post(f"/runs/{run_id}/abort")
+        wait_bench_state(http, ("idle", "tripped"), 60)
+        http.delete("/bench/lease")
+
+    t0, s0 = start_state
+    span_s = end_at - t0
+    frames = end_state["frames"] - s0["frames"]
+    expected = span_s * FRAME_HZ
+    heap1, heap_end = heaps[0][1], heaps[-1][1]
+    rows = [
+        ("watched (from minute 1)", f"{span_s:.0f}", "s", f"run {run_id[:8]} {'still running' if still_running else 'NOT running at the end'}"),
+        ("frames received", f"{frames}", "frames", f"{frames / expected:.3f} of {expected:.0f} expected at {FRAME_HZ:g} Hz"),
+        ("frames sent by the server", f"{end_state['seq'] - s0['seq']}", "frames", f"{(end_state['seq'] - s0['seq']) / span_s:.2f} per s (frame seq)"),
+        ("frames skipped (seq gaps)", f"{end_state['skipped'] - s0['skipped']}", "frames", "sent, but replaced by a newer one before the page took it"),
+        ("redraws", f"{end_state['renders'] - s0['renders']}", "redraws", f"{(end_state['renders'] - s0['renders']) / span_s:.1f} per s (at most 10)"),
+        ("ingest p50", f"{statistics.median(ingest):.3f}", "ms", f"{len(ingest)} frames"),
+        ("ingest p99", f"{percentile(ingest, 99):.3f}", "ms", ""),
+        ("render p50", f"{statistics.median(render):.2f}", "ms", f"{len(render)} redraws of the 5 plots"),
+        ("render p99", f"{percentile(render, 99):.2f}", "ms", f"samples lost to a full buffer: {dropped}"),
+        ("heap after GC, minute 1", f"{heap1:.2f}", "MiB", ""),
+        (f"heap after GC, at {heaps[-1][0]:.0f} s", f"{heap_end:.2f}", "MiB", ""),
+        ("heap ratio end / minute 1", f"{heap_end / heap1:.3f}", "", "goal <= 1.1"),
+        ("heap per minute", " ".join(f"{h:.2f}" for _, h in heaps), "MiB", ""),
+    ]
+    print_table(f"console live view, {args.duration_s:g} s, {args.amplitude_n:g} N {args.freq_hz:g} Hz sine", rows)
+    if errors:
+        print(f"script errors in the page: {errors}", file=sys.stderr)
+    return 0 if still_running and not errors else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
