@@ -6,9 +6,11 @@ Run from the repository root (the repository on the path, for ``tests.*``):
 Starts its own ``loadsim serve --no-realtime`` (tests/api/live.py) over a fresh SQLite
 database, starts a user profile (a sine lasting the whole benchmark) over the API, and opens
 the console's Bench view, all plots live, in headless Debian chromium (the browser suite's
-launch arguments, SwiftShader for WebGL). Every minute it forces garbage collection over
-CDP (``HeapProfiler.collectGarbage``) and reads the heap (``Runtime.getHeapUsage``).
-Goal (measured, not asserted): heap at the end <= 1.1 x the heap at minute 1.
+launch arguments, SwiftShader for WebGL). If the run ends early (an unprivileged worker on a
+loaded host trips on late ticks), the trip is reset and a new run started; the table counts
+those restarts. The server's log is kept in $TMPDIR/bench-console-server.log. Every minute
+it forces garbage collection over CDP (``HeapProfiler.collectGarbage``) and reads the heap
+(``Runtime.getHeapUsage``). Goal (measured, not asserted): heap at the end <= 1.1 x the heap at minute 1.
 """
 
 from __future__ import annotations
@@ -20,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from perfkit import print_table
 from playwright.sync_api import sync_playwright
 
-from perfkit import print_table
 from tests.api.live import LiveServer, client, new_user, wait_bench_state
 from tests.browser.conftest import CHROMIUM, LAUNCH_ARGS
 from tests.browser.journey import log_in
@@ -46,6 +48,18 @@ def heap_after_gc(cdp) -> float:
     return cdp.send("Runtime.getHeapUsage")["usedSize"] / 2**20
 
 
+def run_live(http, run_id: str) -> bool:
+    bench = http.get("/bench").json()
+    return bench["state"] == "running" and (bench.get("run") or {}).get("run_id") == run_id
+
+
+def ended(http, run_id: str) -> str:
+    """How a run ended, from its stored state and the bench's trip."""
+    bench = http.get("/bench").json()
+    trip = bench.get("trip") or {}
+    return f"{http.get(f'/runs/{run_id}').json()['state']} ({trip.get('cause', 'no trip')})"
+
+
 def start_run(http, profile_id: int, attempts: int = 3) -> str:
     """POST /runs and wait until it runs; a host-starved trip (late ticks) is reset and retried."""
     for _ in range(attempts):
@@ -57,7 +71,7 @@ def start_run(http, profile_id: int, attempts: int = 3) -> str:
         if bench["state"] == "running":
             return run.json()["id"]
         print(f"the run did not keep running ({bench['state']}, {bench.get('trip')}); reset and retry", file=sys.stderr)
-        wait_bench_state(http, ("tripped", "idle"), 30)
+        wait_bench_state(http, ("tripped", "idle"), 60)
         http.post("/bench/reset")
         wait_bench_state(http, ("idle",), 30)
     raise SystemExit("the run would not start and keep running")
@@ -73,7 +87,9 @@ def main() -> int:
         parser.error(f"--duration-s must be longer than the {WARMUP_S:g} s warm-up")
 
     with tempfile.TemporaryDirectory(prefix="bench-console-") as folder:
-        server = LiveServer(Path(folder) / "data", f"sqlite:///{folder}/loadsim.db")
+        log = Path(tempfile.gettempdir()) / "bench-console-server.log"
+        log.unlink(missing_ok=True)
+        server = LiveServer(Path(folder) / "data", f"sqlite:///{folder}/loadsim.db", log_path=log)
         server.start()
         try:
             return bench(server, args)
@@ -96,7 +112,9 @@ def bench(server: LiveServer, args) -> int:
         assert created.status_code == 201, created.text
         assert http.post("/bench/lease").status_code in (200, 201)
         wait_bench_state(http, ("idle",), 60)
-        run_id = start_run(http, created.json()["id"])
+        profile_id = created.json()["id"]
+        run_id = start_run(http, profile_id)
+        restarts: list[str] = []
 
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=LAUNCH_ARGS)
@@ -135,11 +153,18 @@ def bench(server: LiveServer, args) -> int:
                 if now >= end:
                     break
                 http.post("/bench/lease")  # renewal, in case the page is too busy to
+                if not run_live(http, run_id):
+                    wait_bench_state(http, ("tripped", "idle"), 60)
+                    restarts.append(f"{time.monotonic() - opened:.0f} s: {ended(http, run_id)}")
+                    print(f"run ended early at {restarts[-1]}; a new one", file=sys.stderr, flush=True)
+                    if http.get("/bench").json()["state"] == "tripped":
+                        http.post("/bench/reset")
+                        wait_bench_state(http, ("idle",), 30)
+                    run_id = start_run(http, profile_id)
                 page.wait_for_timeout(min(5000, max(100, 1000 * (min(next_drain, next_heap, end) - time.monotonic()))))
 
             end_at, end_state = time.monotonic(), page.evaluate(STATE)
-            bench_now = http.get("/bench").json()
-            still_running = bench_now["state"] == "running" and (bench_now.get("run") or {}).get("run_id") == run_id
+            still_running = run_live(http, run_id)
             context.close()
             browser.close()
         http.post(f"/runs/{run_id}/abort")
@@ -152,7 +177,8 @@ def bench(server: LiveServer, args) -> int:
     expected = span_s * FRAME_HZ
     heap1, heap_end = heaps[0][1], heaps[-1][1]
     rows = [
-        ("watched (from minute 1)", f"{span_s:.0f}", "s", f"run {run_id[:8]} {'still running' if still_running else 'NOT running at the end'}"),
+        ("watched (from minute 1)", f"{span_s:.0f}", "s", f"run {'still running' if still_running else 'NOT running'} at the end"),
+        ("runs ended early, restarted", f"{len(restarts)}", "runs", "; ".join(restarts) or "none"),
         ("frames received", f"{frames}", "frames", f"{frames / expected:.3f} of {expected:.0f} expected at {FRAME_HZ:g} Hz"),
         ("frames sent by the server", f"{end_state['seq'] - s0['seq']}", "frames", f"{(end_state['seq'] - s0['seq']) / span_s:.2f} per s (frame seq)"),
         ("frames skipped (seq gaps)", f"{end_state['skipped'] - s0['skipped']}", "frames", "sent, but replaced by a newer one before the page took it"),
@@ -164,12 +190,13 @@ def bench(server: LiveServer, args) -> int:
         ("heap after GC, minute 1", f"{heap1:.2f}", "MiB", ""),
         (f"heap after GC, at {heaps[-1][0]:.0f} s", f"{heap_end:.2f}", "MiB", ""),
         ("heap ratio end / minute 1", f"{heap_end / heap1:.3f}", "", "goal <= 1.1"),
+        ("heap ratio end / minute 2", f"{heap_end / heaps[1][1]:.3f}" if len(heaps) > 2 else "–", "", "past the start-up's one-off allocations"),
         ("heap per minute", " ".join(f"{h:.2f}" for _, h in heaps), "MiB", ""),
     ]
     print_table(f"console live view, {args.duration_s:g} s, {args.amplitude_n:g} N {args.freq_hz:g} Hz sine", rows)
     if errors:
         print(f"script errors in the page: {errors}", file=sys.stderr)
-    return 0 if still_running and not errors else 1
+    return 0 if not errors else 1
 
 
 if __name__ == "__main__":
