@@ -209,7 +209,7 @@ function showExecution(e) {
   verdict.dataset.verdict = e.verdict || "none";
   $("execution-message").textContent = e.message || "";
   $("execution-continue").hidden = e.state !== "paused";
-  $("execution-abort").disabled = !isLive(e);
+  $("execution-abort").hidden = !isLive(e);
   $("execution-report").href = `${API}/executions/${e.id}/report`;
   $("execution-report").setAttribute("download", `execution-${e.id}.html`);
   const body = $("execution-steps").tBodies[0];

@@ -60,3 +60,25 @@ def start_run(page, attempts: int = 3) -> None:
             page.get_by_role("button", name="Reset").click()
             page.wait_for_timeout(500)
         wait_state(page, ("idle",), 10)
+
+
+def settle_idle(page, timeout_s: float = 60) -> None:
+    """Wait for an idle bench; a trip a starved host left behind (late ticks) is reset first.
+
+    The operator takes control for the Reset (in the Bench view) and releases it again.
+    """
+    if wait_state(page, ("idle", "tripped"), timeout_s) == "idle":
+        return
+    trip = page.locator("#hdr-trip").inner_text()
+    if not any(cause in trip for cause in HOST_STARVED):
+        raise AssertionError(f"the bench is tripped, not by the host: {trip}")
+    warnings.warn(f"the bench was left tripped ({trip}); Reset", stacklevel=2)
+    page.get_by_role("button", name="Bench", exact=True).click()
+    page.get_by_role("button", name="Take control").click()
+    deadline = time.monotonic() + 30
+    while bench_state(page) != "idle" and time.monotonic() < deadline:
+        page.get_by_role("button", name="Reset").click()
+        page.wait_for_timeout(500)
+    wait_state(page, ("idle",), 10)
+    page.get_by_role("button", name="Release control").click()
+    page.locator("#hdr-lease").filter(has_text="free").wait_for()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from tests.api.live import short_profile, unique, wait_run_final
-from tests.browser.journey import FRAMES, log_in, start_run, wait_state
+from tests.browser.journey import FRAMES, log_in, settle_idle, start_run, wait_state
 
 RENDERS = "() => window.loadsimConsole.live.renders"
 X_RANGE = "(id) => document.getElementById(id).layout.xaxis.range"
@@ -38,7 +38,7 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     dialogs = []
     page.on("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.dismiss()))
     log_in(page, username, password)
-    wait_state(page, ("idle",), 30)
+    settle_idle(page)
     page.get_by_role("button", name="Take control").click()
     page.locator("#hdr-lease").filter(has_text=username).wait_for()
     page.get_by_label("Profile", exact=True).select_option(label=long_profile)

@@ -5,9 +5,10 @@ header's Abort ends a plan that is executing."""
 from __future__ import annotations
 
 import json
+import warnings
 
 from tests.api.live import short_profile, unique, wait_until
-from tests.browser.journey import log_in, wait_state
+from tests.browser.journey import HOST_STARVED, log_in, settle_idle, wait_state
 
 
 def plan(name: str, second_limit_n: float) -> dict:
@@ -25,6 +26,11 @@ def plan(name: str, second_limit_n: float) -> dict:
     }  # fmt: skip
 
 
+def starved(execution: dict) -> bool:
+    """A step's run tripped because the host starved the worker (not the console's doing)."""
+    return any(step["state"] == "error" and any(cause in step["message"] for cause in (*HOST_STARVED, "late ticks")) for step in execution["steps"])
+
+
 def open_plans(page) -> None:
     page.get_by_role("button", name="Plans", exact=True).click()
     page.get_by_label("Plan (JSON)").wait_for()
@@ -34,7 +40,6 @@ def test_a_plan_from_the_editor_to_its_verdict(new_page, make_user, admin, scree
     username, password = make_user("operator")
     page = new_page()
     log_in(page, username, password)
-    wait_state(page, ("idle",), 30)
     open_plans(page)
     page.get_by_role("button", name="New plan").click()
     editor = page.get_by_label("Plan (JSON)")
@@ -64,27 +69,35 @@ def test_a_plan_from_the_editor_to_its_verdict(new_page, make_user, admin, scree
     page.locator("#message").filter(has_text="version 2 saved").wait_for()
     page.get_by_label("Test plans").get_by_text(f"{name} (v2)").wait_for(state="attached")
 
-    # Start: step 1 runs, step 2 waits for Continue; the header shows the plan.
-    page.get_by_role("button", name="Start plan").click()
-    execution = page.get_by_role("region", name="Plan execution")
-    execution.wait_for()
-    page.locator("#hdr-plan").filter(has_text=name).wait_for()
-    page.get_by_role("button", name="Continue").wait_for(timeout=90_000)
-    assert "Check the test article" in execution.inner_text()
+    # Start: step 1 runs, step 2 waits for Continue; the header shows the plan. (A run the
+    # host starved into a late-tick trip is the host's doing: then the plan is started again.)
     steps = page.get_by_role("table", name="Plan steps")
-    assert steps.locator("tbody tr").nth(0).get_attribute("data-state") == "passed"
-    page.get_by_role("button", name="Continue").click()
+    for attempt in range(1, 4):
+        settle_idle(page)
+        open_plans(page)
+        page.get_by_role("button", name="Start plan").click()
+        execution = page.get_by_role("region", name="Plan execution")
+        page.locator("#execution[data-state='running'], #execution[data-state='paused']").wait_for()
+        page.locator("#hdr-plan").filter(has_text=name).wait_for()
+        page.get_by_role("button", name="Continue").wait_for(timeout=90_000)
+        assert "Check the test article" in execution.inner_text()
+        assert "Check the test article" in page.locator("#hdr-plan").inner_text()
+        page.get_by_role("button", name="Continue").click()
+        page.locator("#execution-verdict[data-verdict='fail'], #execution-verdict[data-verdict='pass']").wait_for(timeout=90_000)
+        execution_id = int(page.evaluate("() => document.getElementById('execution-report').getAttribute('href').split('/').at(-2)"))
+        stored = admin.get(f"/executions/{execution_id}").json()
+        if not starved(stored) or attempt == 3:
+            break
+        warnings.warn(f"attempt {attempt}: a step's run tripped on late ticks (host overloaded); the plan again", stacklevel=1)
 
     # The verdict: step 1 passed, step 2 failed on its rms limit, with the measured value.
-    page.locator("#execution-verdict[data-verdict='fail']").wait_for(timeout=90_000)
+    assert page.locator("#execution-verdict").get_attribute("data-verdict") == "fail"
     rows = steps.locator("tbody tr")
     assert [rows.nth(i).get_attribute("data-state") for i in range(rows.count())] == ["passed", "failed"]
     assert rows.nth(0).locator("li[data-passed='true']").count() == 2
     failing = rows.nth(1).locator("li[data-passed='false']")
     assert failing.count() == 1
     assert "rms_error_n" in failing.inner_text() and "FAIL" in failing.inner_text()
-    execution_id = int(page.evaluate("() => document.getElementById('execution-report').getAttribute('href').split('/').at(-2)"))
-    stored = admin.get(f"/executions/{execution_id}").json()
     assert stored["verdict"] == "fail" and stored["steps"][1]["measurements"][0]["text"] == failing.inner_text()
     assert page.get_by_role("link", name="Download report").get_attribute("href") == f"/api/v1/executions/{execution_id}/report"
     page.get_by_role("table", name="Plan executions").get_by_role("button", name=f"Open execution {execution_id} of {name}").wait_for()
@@ -101,11 +114,11 @@ def test_the_header_abort_ends_an_executing_plan(new_page, make_user, admin):
     username, password = make_user("operator")
     page = new_page()
     log_in(page, username, password)
-    wait_state(page, ("idle",), 30)
     body = plan(unique("browser plan abort"), 1000)
     body["steps"][0]["profile"] = short_profile(30.0, 1000.0, name="plan long step")
     created = admin.post("/plans", json=body)
     assert created.status_code == 201, created.text
+    settle_idle(page)
     open_plans(page)
     page.get_by_label("Test plans").select_option(label=f"{body['name']} (v1)")
     page.get_by_role("button", name="Start plan").click()
