@@ -343,7 +343,7 @@ export class LiveView {
       const layout = baseLayout(plot.title, "run time (s)", plot.y);
       layout.xaxis.range = range;
       if (plot.y2) {
-        layout.yaxis2 = { title: { text: plot.y2 }, overlaying: "y", side: "right" };
+        layout.yaxis2 = { title: { text: plot.y2 }, overlaying: "y", side: "right", zeroline: false, showgrid: false };
         layout.margin.r = 60;
       }
       if (plot.band) {
