@@ -3,8 +3,9 @@ import { ApiError, get, post, put, del, request, API } from "./api.js";
 import { LiveView, TRACE_TYPE, baseLayout } from "./live.js";
 import { $, say, refusal, fmt, metricsTable } from "./ui.js";
 import { ProfileEditor } from "./editor.js";
-import { loadRuns, wireRuns } from "./runs.js";
+import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
+import { executionFrame, liveExecutionId, showPlans, wirePlans } from "./plans.js";
 
 const LEASE_RENEW_MS = 10000;
 const POLL_MS = 2000;
@@ -53,7 +54,7 @@ async function enter() {
   $("login-view").hidden = true;
   $("console").hidden = false;
   $("hdr-user").textContent = `${app.me.username} (${app.me.role})`;
-  app.live = new LiveView({ onFrame: (frame) => { showBench(frame.bench); showTiming(frame.timing); $("frame-count").textContent = app.live.frames; } });
+  app.live = new LiveView({ onFrame: (frame) => { showBench(frame.bench); showTiming(frame.timing); executionFrame(frame.execution); $("frame-count").textContent = app.live.frames; } });
   app.live.render();
   app.live.start();
   await refreshBench();
@@ -120,6 +121,24 @@ async function renewLease() {
   if (leaseMine()) await post("/bench/lease").catch(() => {});
 }
 
+// Abort, without asking. A plan that is executing is aborted as a whole (its executor aborts
+// the step's run: a controlled unload); otherwise, or if that fails, the run is aborted.
+function abort() {
+  return act("Abort", async () => {
+    const execution = liveExecutionId();
+    if (execution !== null) {
+      try {
+        return await post(`/executions/${execution}/abort`);
+      } catch (error) {
+        if (!currentRunId()) throw error;
+      }
+    }
+    const run = currentRunId();
+    if (!run) throw new Error("no run is in progress");
+    return post(`/runs/${run}/abort`);
+  });
+}
+
 // --- bench view ------------------------------------------------------------------------
 
 function wireBench() {
@@ -140,8 +159,8 @@ function wireBench() {
     return post(`/runs/${id}/${command}`);
   });
   $("stop-run").onclick = () => end("Stop", "stop");
-  $("abort-run").onclick = () => end("Abort", "abort");
-  $("hdr-abort").onclick = () => end("Abort", "abort");
+  $("abort-run").onclick = abort;
+  $("hdr-abort").onclick = abort;
   for (const [id, key] of [["ff-reference", "reference_ff"], ["ff-disturbance", "disturbance_ff"]]) {
     $(id).onchange = async (event) => {
       const enabled = event.target.checked;
@@ -289,6 +308,7 @@ function show(view) {
   if (view === "runs") loadRuns();
   if (view === "design") loadDesign();
   if (view === "profiles") loadProfiles().then(showProfileDetail);
+  if (view === "plans") showPlans();
   window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
 }
 
@@ -301,6 +321,7 @@ wireBench();
 wireProfiles();
 wireRuns();
 wireDesign();
+wirePlans({ openRun: (id) => { show("runs"); openRun(id); } });
 // Leaving the page lets go of the bench (the lease would expire anyway without renewals).
 window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });
 get("/auth/me").then(enter, () => $("login-username").focus());
