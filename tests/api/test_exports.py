@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import scipy.io
 
+import loadsim
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
 from tests.api.live import new_user, settle, short_profile, wait_bench_state, wait_run_final
 
@@ -99,6 +100,7 @@ def test_h5_export_equals_the_stored_samples(recorded, tmp_path):
             np.testing.assert_array_equal(h5[name][:].astype(np.float64), data["channels"][name])
             assert h5[name].attrs["units"] == UNITS[name]
         assert h5.attrs["id"] == run["id"] and h5.attrs["samples"] == run["samples"]
+        assert h5.attrs["software_version"] == run["software_version"] == loadsim.__version__  # the version that ran it
 
 
 def test_the_report_is_html_of_the_run(recorded):

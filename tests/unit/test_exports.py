@@ -66,6 +66,7 @@ def _store(engine, bench, samples: np.ndarray | None, name: str = PROFILE["name"
             controller=bench.controller.model_dump(mode="json"), profile_snapshot={**PROFILE, "name": name}, limits={"max_force_n": 9000.0},
             period_s=bench.controller.period_s, channels=list(CHANNELS), samples=n, duration_s=n * bench.controller.period_s,
             timing={"period_p99_us": 12.5, "late_ticks": 0}, metrics={"rms_error_n": 41.5, "gain_db_at_hz": {"10": -0.4}},
+            software_version="0.0.9",
         )  # fmt: skip
         session.add(run)
         for start in range(0, n, CHUNK_ROWS):
@@ -123,7 +124,7 @@ def test_mat_loads_with_scipy_and_equals_the_stored_samples(stored, tmp_path):
     meta = mat["run"]
     assert str(meta["id"]) == run.id and str(meta["profile_name"]) == PROFILE["name"] and str(meta["state"]) == "done"
     assert float(meta["period_s"]) == run.period_s and int(meta["samples"]) == len(predicted)
-    assert str(meta["software_version"]) == loadsim.__version__ and int(meta["bench_config_version"]) == 3
+    assert str(meta["software_version"]) == "0.0.9" and str(meta["exported_by"]) == f"loadsim {loadsim.__version__}" and int(meta["bench_config_version"]) == 3
     assert str(meta["started_at"]) == T0.isoformat()
     assert json.loads(str(meta["controller_json"])) == run.controller
     assert json.loads(str(meta["metrics_json"])) == run.metrics
@@ -150,7 +151,7 @@ def test_h5_loads_with_h5py_and_equals_the_stored_samples(stored, tmp_path, monk
         assert h5["time_s"].attrs["units"] == "s"
         attrs = dict(h5.attrs)
         assert attrs["id"] == run.id and attrs["profile_name"] == PROFILE["name"] and attrs["period_s"] == run.period_s
-        assert attrs["software_version"] == loadsim.__version__ and attrs["samples"] == len(predicted)
+        assert attrs["software_version"] == "0.0.9" and attrs["exported_by"] == f"loadsim {loadsim.__version__}" and attrs["samples"] == len(predicted)
         assert attrs["started_at"] == T0.isoformat() and attrs["ended_at"] == (T0 + timedelta(seconds=10)).isoformat()
         assert json.loads(attrs["controller_json"]) == run.controller and json.loads(attrs["limits_json"]) == run.limits
 
@@ -230,7 +231,7 @@ def test_report_is_self_contained(stored):
     for title in ("Run summary", "Metrics", "Bench and controller", "Force tracking", "Force error", "Valve command and spool",
                   "Test-article motion", "Chamber pressures", "Frequency response", "Load locus", "Events", "Timing"):  # fmt: skip
         assert f">{title}</h2>" in page, title
-    assert "dual-ten bandwidth (Hz)" in page and "olga" in page and loadsim.__version__ in page
+    assert "dual-ten bandwidth (Hz)" in page and "olga" in page and loadsim.__version__ in page and "<td>0.0.9</td>" in page
 
 
 def test_report_plots_equal_the_stored_data_decimated_as_the_data_route(stored):

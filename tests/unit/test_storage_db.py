@@ -68,7 +68,7 @@ BASE_TABLES = {
 }
 PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
 TABLES = BASE_TABLES | PLAN_TABLES
-HEAD = "0002"
+HEAD = "0003"
 SECRET = "s3cret-pa55"
 
 
@@ -367,7 +367,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = "0099"
-down_revision = "0002"
+down_revision = "0003"
 branch_labels = None
 depends_on = None
 
@@ -423,25 +423,42 @@ def test_downgrade_to_base_drops_everything(database_url: str) -> None:
 
 
 
-def test_plans_migration_upgrades_a_0001_database_and_downgrades_to_it(database_url: str) -> None:
-    """0002 adds the plan tables beside existing data, and its downgrade removes only them."""
+def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_url: str) -> None:
+    """0002 adds the plan tables and 0003 the runs' software version beside existing data
+    (a run stored before has none); their downgrades remove only what they added."""
     config = alembic_config(database_url)
     command.upgrade(config, "0001")
     engine = make_engine(database_url)
     try:
         assert set(inspect(engine).get_table_names()) == BASE_TABLES | {"alembic_version"}
         with session_factory(engine).begin() as session:
-            session.add(Bench(name="kept"))
+            bench = Bench(name="kept")
+            session.add(bench)
+            session.flush()
+            version = BenchConfigVersion(bench_id=bench.id, version=1, config={})
+            session.add(version)
+            session.flush()
+            # A run as 0001 stores it (a Core insert names only the columns given and those with defaults).
+            session.execute(Run.__table__.insert().values(
+                id="run-0001", bench_id=bench.id, bench_config_version_id=version.id, state="done", bench_snapshot={},
+                controller={}, profile_snapshot={}, limits={}, period_s=0.001, channels=[],
+            ))  # fmt: skip
         command.upgrade(config, "0002")
-        assert current_revision(engine) == "0002" and schema_diff(engine) == []
-        assert PLAN_TABLES <= set(inspect(engine).get_table_names())
+        assert current_revision(engine) == "0002" and PLAN_TABLES <= set(inspect(engine).get_table_names())
+        assert "software_version" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+        command.upgrade(config, "0003")
+        assert current_revision(engine) == HEAD and schema_diff(engine) == []
+        with session_factory(engine)() as session:
+            assert session.get(Run, "run-0001").software_version is None
         command.downgrade(config, "0001")
         assert set(inspect(engine).get_table_names()) == BASE_TABLES | {"alembic_version"}
         assert current_revision(engine) == "0001"
-        with session_factory(engine)() as session:
-            assert session.scalars(select(Bench.name)).all() == ["kept"]
+        assert "software_version" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+        with engine.connect() as connection:
+            assert connection.execute(text("select id from runs")).scalars().all() == ["run-0001"]
     finally:
         engine.dispose()
+
 
 # --- rows -------------------------------------------------------------------------------------
 

@@ -22,7 +22,8 @@ from sqlalchemy import select
 from loadsim.analysis.records import Record
 from loadsim.api.recorder import run_record_metrics
 from loadsim.api.routes.bench import worker_call
-from loadsim.api.routes.runs import RunIn, _rows, start_run
+from loadsim.api.routes.runs import RunIn, start_run
+from loadsim.exports.trace import load_samples
 from loadsim.plans import PlanBody, Step, frequencies_hz, grade
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Profile, Run, User
@@ -391,7 +392,7 @@ class Executor:
         if not at_hz:
             return run.metrics
         with self._state.sessions() as session:
-            ticks, rows = _rows(session, run)
+            ticks, rows = load_samples(session.get_bind(), run.id)
         if len(rows) < 2:
             return None
         return run_record_metrics(run, Record(run.period_s, rows, first_tick=int(ticks[0])), at_hz)

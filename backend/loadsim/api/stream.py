@@ -76,8 +76,13 @@ class FrameHub:
 
     async def run(self) -> None:
         period = 1.0 / self.state.settings.frame_hz
+        loop = asyncio.get_running_loop()
+        due = loop.time()
         while True:
-            await asyncio.sleep(period)
+            # To a fixed schedule, so the frame rate does not drift by the work of each frame;
+            # after a stall the schedule restarts from now instead of sending a burst.
+            due = max(due + period, loop.time())
+            await asyncio.sleep(due - loop.time())
             ticks, rows, self.cursor, lost = self.ring.read_since(self.cursor)
             if not self.clients:
                 continue

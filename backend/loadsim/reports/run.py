@@ -164,6 +164,7 @@ def _summary(session: Session, run: Run, profile: Profile, level: int) -> Fragme
         ("duration (s)", run.duration_s), ("samples", run.samples), ("period (s)", run.period_s),
         ("trip cause", run.trip_cause or "none"), ("saturation allowed", "yes" if run.allow_saturation else "no"),
         ("bench configuration", f"version {config_version} (id {run.bench_config_version_id})"),
+        ("loadsim version (run)", run.software_version or "not recorded"),
         ("loadsim version (this report)", loadsim.__version__),
     ]  # fmt: skip
     return Fragment("Run summary", table(rows), level)

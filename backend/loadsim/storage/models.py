@@ -147,6 +147,7 @@ class Run(Base):
     trip_cause: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     metrics: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     journal_path: Mapped[str] = mapped_column(Text, default="")
+    software_version: Mapped[str | None] = mapped_column(String(32), nullable=True)  # the loadsim that ran it
 
 
 class TraceChunk(Base):

@@ -11,6 +11,7 @@ from fastapi import APIRouter, HTTPException, Query, Request, status
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 
+from loadsim import __version__
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.downloads import export_response
@@ -18,6 +19,7 @@ from loadsim.api.routes.bench import require_lease, worker_call
 from loadsim.api.routes.profiles import load_version
 from loadsim.api.schemas import decimate_minmax
 from loadsim.channels import CHANNELS, SIGNALS
+from loadsim.exports.trace import load_samples
 from loadsim.physics.saturation import check_profile
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
@@ -61,6 +63,7 @@ class RunOut(BaseModel):
     limits: dict
     profile: dict
     bench_config_version_id: int
+    software_version: str | None = Field(description="the loadsim version that ran it (null for runs stored before it was recorded)")
 
 
 def _out(run: Run) -> RunOut:
@@ -69,10 +72,11 @@ def _out(run: Run) -> RunOut:
         started_at=run.started_at, ended_at=run.ended_at, duration_s=run.duration_s, samples=run.samples, period_s=run.period_s,
         metrics=run.metrics, timing=run.timing, trip_cause=run.trip_cause, allow_saturation=run.allow_saturation,
         controller=run.controller, limits=run.limits, profile=run.profile_snapshot, bench_config_version_id=run.bench_config_version_id,
+        software_version=run.software_version,
     )
 
 
-def _get(session, run_id: str) -> Run:
+def run_or_404(session, run_id: str) -> Run:
     run = session.get(Run, run_id)
     if run is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no run {run_id}")
@@ -117,7 +121,7 @@ def start_run(state, session, user, body: RunIn, request: Request | None = None,
         operator_id=user.id, state="pending", profile_name=profile.name, bench_snapshot=state.bench.model_dump(mode="json"),
         controller=settings.model_dump(mode="json"), profile_snapshot=profile.model_dump(mode="json"), limits=body.limits,
         allow_saturation=body.allow_saturation, period_s=state.bench.controller.period_s, channels=list(CHANNELS),
-        journal_path=str(state.settings.journal_dir / "pending"),
+        journal_path=str(state.settings.journal_dir / "pending"), software_version=__version__,
     )
     run.journal_path = str(state.settings.journal_dir / f"{run.id}.journal")
     session.add(run)
@@ -163,11 +167,11 @@ def list_runs(
 
 @router.get("/{run_id}", response_model=RunOut)
 def get_run(run_id: str, session: SessionDep, _user: CurrentUser):
-    return _out(_get(session, run_id))
+    return _out(run_or_404(session, run_id))
 
 
 def _end(run_id: str, command: str, request: Request, state, session, user) -> dict:
-    run = _get(session, run_id)
+    run = run_or_404(session, run_id)
     current = (state.worker.status.get("run") or {}).get("run_id")
     if run.state != "running" or current != run_id:
         raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} is not running")
@@ -215,7 +219,7 @@ def data(
     end_s: float | None = Query(None, ge=0),
     max_points: int = Query(2000, ge=10, le=200_000),
 ):
-    run = _get(session, run_id)
+    run = run_or_404(session, run_id)
     names = [c.strip() for c in channels.split(",")] if channels else list(SIGNALS)
     unknown = [n for n in names if n not in SIGNALS]
     if unknown:
@@ -232,12 +236,12 @@ def data(
 
 @router.get("/{run_id}/data.csv", summary="every stored sample, full rate, streamed")
 def data_csv(run_id: str, session: SessionDep, _user: CurrentUser):
-    return export_response(session, _get(session, run_id), "csv")
+    return export_response(session, run_or_404(session, run_id), "csv")
 
 
 @router.get("/{run_id}/events", summary="state changes, interlock events and operator actions")
 def events(run_id: str, session: SessionDep, _user: CurrentUser):
-    run = _get(session, run_id)
+    run = run_or_404(session, run_id)
     rows = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id))
     return [
         {**e.body, "tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind} for e in rows
@@ -246,11 +250,11 @@ def events(run_id: str, session: SessionDep, _user: CurrentUser):
 
 @router.get("/{run_id}/frf", summary="measured frequency response of a stored run")
 def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query("force_ref_n"), output: str = Query("force_n")):  # noqa: A002
-    run = _get(session, run_id)
+    run = run_or_404(session, run_id)
     for where, name in (("input", input), ("output", output)):
         if name not in SIGNALS:
             raise HTTPException(422, [{"loc": ["query", where], "msg": f"unknown channel {name!r}", "type": "value_error"}])
-    _, rows = _rows(session, run)
+    _, rows = load_samples(session.get_bind(), run.id)
     response = estimate_frf(rows[:, SIGNALS.index(input)], rows[:, SIGNALS.index(output)], run.period_s)
     dual = response.dual_ten_hz()
     return {
