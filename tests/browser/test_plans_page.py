@@ -36,7 +36,7 @@ def open_plans(page) -> None:
     page.get_by_label("Plan (JSON)").wait_for()
 
 
-def test_a_plan_from_the_editor_to_its_verdict(new_page, make_user, admin, screenshots):
+def test_a_plan_from_the_editor_to_its_verdict(new_page, make_user, admin, screenshots, tmp_path):
     username, password = make_user("operator")
     page = new_page()
     log_in(page, username, password)
@@ -100,6 +100,16 @@ def test_a_plan_from_the_editor_to_its_verdict(new_page, make_user, admin, scree
     assert "rms_error_n" in failing.inner_text() and "FAIL" in failing.inner_text()
     assert stored["verdict"] == "fail" and stored["steps"][1]["measurements"][0]["text"] == failing.inner_text()
     assert page.get_by_role("link", name="Download report").get_attribute("href") == f"/api/v1/executions/{execution_id}/report"
+    with page.expect_download() as download_info:
+        page.get_by_role("link", name="Download report").click()
+    report = tmp_path / "execution.html"
+    download_info.value.save_as(report)
+    reader = new_page()
+    reader.goto(report.as_uri())  # offline: the page holds plotly.js and its data
+    reader.wait_for_function("document.querySelectorAll('.js-plotly-plot').length >= 2 * 6", timeout=30_000)
+    assert "Verdict" in reader.locator("h2").all_inner_texts() and "fail" in reader.locator("section").first.inner_text()
+    for run in (step["run_id"] for step in stored["steps"]):
+        assert reader.locator(f"[id='{run}-force'] .scatterlayer .trace").count() == 2
     page.get_by_role("table", name="Plan executions").get_by_role("button", name=f"Open execution {execution_id} of {name}").wait_for()
     assert page.locator("#hdr-plan").get_attribute("data-state") in ("failed", "none")
     page.screenshot(path=str(screenshots / "plans.png"), full_page=True)
