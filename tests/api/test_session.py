@@ -249,7 +249,5 @@ def test_event_times_are_run_times(scripted):
 def test_run_timestamps_round_trip(scripted):
     """POST /runs and GET /runs/{id} give the same created_at, with its UTC offset."""
     posted = datetime.fromisoformat(scripted["start"]["created_at"])
-    if scripted["backend"] == "sqlite" and "Z" not in scripted["run"]["created_at"] and "+" not in scripted["run"]["created_at"]:
-        pytest.xfail("BUG (SQLite): GET /runs/{id} returns naive timestamps; POST /runs returned them in UTC ('Z')")
     fetched = datetime.fromisoformat(scripted["run"]["created_at"])
     assert fetched == posted and fetched.utcoffset() is not None

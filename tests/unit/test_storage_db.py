@@ -19,7 +19,7 @@ from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Column, Engine, Integer, MetaData, String, UniqueConstraint, delete, func, inspect, select, text
+from sqlalchemy import Column, Engine, Integer, MetaData, String, UniqueConstraint, delete, exc, func, inspect, select, text
 from sqlalchemy.exc import IntegrityError
 
 from loadsim.channels import SIGNALS
@@ -465,11 +465,6 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
 T0 = datetime(2024, 5, 17, 9, 30, 0, 123456, tzinfo=timezone.utc)
 
 
-def as_utc(value: datetime) -> datetime:
-    """SQLite hands back naive datetimes (the UTC wall time stored); PostgreSQL aware ones."""
-    return value if value.tzinfo else value.replace(tzinfo=timezone.utc)
-
-
 def make_run_graph(session, run_id: str = "run-0001") -> Run:  # noqa: ANN001
     admin = User(username="ada", password_hash="$argon2id$v=19$...", role="admin")
     session.add(admin)
@@ -534,12 +529,12 @@ def test_every_table_round_trips(migrated_engine: Engine) -> None:
     with Session() as session:
         user = session.scalars(select(User)).one()
         assert (user.username, user.role, user.disabled) == ("ada", "admin", False)
-        assert abs(as_utc(user.created_at) - datetime.now(timezone.utc)) < timedelta(minutes=5)
+        assert abs(user.created_at - datetime.now(timezone.utc)) < timedelta(minutes=5)
 
         token = session.scalars(select(ApiToken)).one()
         assert token.user.username == "ada"
         assert (token.kind, token.revoked, token.token_sha256) == ("api", False, "ab" * 32)
-        assert as_utc(token.expires_at) == T0 + timedelta(days=30)
+        assert token.expires_at == T0 + timedelta(days=30)
 
         bench = session.scalars(select(Bench)).one()
         config = session.scalars(select(BenchConfigVersion)).one()
@@ -563,7 +558,7 @@ def test_every_table_round_trips(migrated_engine: Engine) -> None:
         assert run.channels == list(SIGNALS)
         assert (run.samples, run.period_s, run.duration_s, run.allow_saturation) == (60_001, 0.001, 60.0, False)
         assert run.trip_cause is None and run.metrics == {"rms_force_error_n": 41.7}
-        assert as_utc(run.started_at) == T0 and as_utc(run.ended_at) == T0 + timedelta(seconds=60)
+        assert run.started_at.tzinfo is not None and run.started_at == T0 and run.ended_at == T0 + timedelta(seconds=60)
 
         chunks = session.scalars(select(TraceChunk).order_by(TraceChunk.first_tick)).all()
         assert [(c.first_tick, c.rows) for c in chunks] == [(0, 500), (500, 500)]
@@ -726,3 +721,20 @@ def test_plan_and_execution_rows_round_trip(migrated_engine: Engine) -> None:
         with pytest.raises(IntegrityError):
             session.flush()
         session.rollback()
+
+
+def test_moments_are_stored_in_utc_and_read_back_aware(database_url: str) -> None:
+    """Whatever zone a time is given in, it reads back as the same moment, in UTC; a naive one is refused."""
+    upgrade_to_head(database_url)
+    engine = make_engine(database_url)
+    try:
+        ankara = timezone(timedelta(hours=3))
+        with session_factory(engine).begin() as session:
+            session.add(Bench(name="zoned", created_at=datetime(2026, 1, 2, 15, 0, tzinfo=ankara)))
+        with session_factory(engine)() as session:
+            stored = session.scalars(select(Bench.created_at).where(Bench.name == "zoned")).one()
+        assert stored == datetime(2026, 1, 2, 12, 0, tzinfo=timezone.utc) and stored.utcoffset() == timedelta(0)
+        with pytest.raises(exc.StatementError, match="naive datetime"), session_factory(engine).begin() as session:
+            session.add(Bench(name="naive", created_at=datetime(2026, 1, 2, 12, 0)))
+    finally:
+        engine.dispose()

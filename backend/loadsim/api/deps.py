@@ -47,8 +47,7 @@ def authenticate(session: Session, token: str | None) -> User | None:
     if row is None or row.revoked:
         return None
     if row.expires_at is not None:
-        expires = row.expires_at if row.expires_at.tzinfo else row.expires_at.replace(tzinfo=timezone.utc)
-        if expires < datetime.now(timezone.utc):
+        if row.expires_at < datetime.now(timezone.utc):
             return None
     user = session.get(User, row.user_id)
     return None if user is None or user.disabled else user

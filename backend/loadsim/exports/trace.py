@@ -85,10 +85,8 @@ def row_count(engine: Engine, run_id: str) -> int:
 
 
 def utc_text(value: datetime | None) -> str:
-    """ISO 8601 text of a stored time, in UTC ("" for None); SQLite gives it back without a zone."""
-    if value is None:
-        return ""
-    return (value if value.tzinfo else value.replace(tzinfo=timezone.utc)).isoformat()
+    """ISO 8601 text of a stored time, in UTC ("" for None)."""
+    return "" if value is None else value.astimezone(timezone.utc).isoformat()
 
 
 def _json(value) -> str:

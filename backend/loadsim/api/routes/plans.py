@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, Request, status
@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.versions import load_version, version_numbers
 from loadsim.errors import ConfigError
 from loadsim.plans import PlanBody
 from loadsim.reports import execution_sections, render_page
@@ -77,11 +78,6 @@ class ExecutionOut(BaseModel):
     steps: list[ExecutionStepOut]
 
 
-def _utc(value: datetime | None) -> datetime | None:
-    """SQLite hands back naive datetimes (the UTC wall time stored): say they are UTC."""
-    return value.replace(tzinfo=timezone.utc) if value is not None and value.tzinfo is None else value
-
-
 def _unprocessable(loc: list, message: str) -> HTTPException:
     return HTTPException(422, [{"loc": ["body", *loc], "msg": message, "type": "value_error"}])
 
@@ -103,23 +99,12 @@ def _validate_steps(state, session, body: PlanBody) -> None:
             raise _unprocessable(["steps", i, "controller"], str(exc)) from None
 
 
-def _versions(session, plan_id: int) -> list[int]:
-    return list(session.scalars(select(PlanVersion.version).where(PlanVersion.plan_id == plan_id).order_by(PlanVersion.version)))
-
-
 def _load(session, plan_id: int, version: int | None = None) -> tuple[Plan, PlanVersion]:
-    plan = session.get(Plan, plan_id)
-    if plan is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no plan {plan_id}")
-    number = version or plan.latest_version
-    found = session.scalar(select(PlanVersion).where(PlanVersion.plan_id == plan.id, PlanVersion.version == number))
-    if found is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"plan {plan_id} has no version {number}")
-    return plan, found
+    return load_version(session, Plan, PlanVersion.plan_id, plan_id, version, "plan")
 
 
 def _plan_out(session, plan: Plan, version: PlanVersion) -> PlanOut:
-    return PlanOut(id=plan.id, name=plan.name, version=version.version, versions=_versions(session, plan.id), body=version.body, created_at=_utc(version.created_at))
+    return PlanOut(id=plan.id, name=plan.name, version=version.version, versions=version_numbers(session, PlanVersion.plan_id, plan.id), body=version.body, created_at=version.created_at)
 
 
 def execution_out(session, execution: Execution) -> ExecutionOut:
@@ -136,8 +121,8 @@ def execution_out(session, execution: Execution) -> ExecutionOut:
     version = execution.plan_version
     return ExecutionOut(
         id=execution.id, plan_id=version.plan_id, plan_version=version.version, plan_name=execution.plan_name, operator=execution.operator,
-        state=execution.state, verdict=execution.verdict, message=execution.message, created_at=_utc(execution.created_at),
-        started_at=_utc(execution.started_at), ended_at=_utc(execution.ended_at), current=execution.current, steps=steps,
+        state=execution.state, verdict=execution.verdict, message=execution.message, created_at=execution.created_at,
+        started_at=execution.started_at, ended_at=execution.ended_at, current=execution.current, steps=steps,
     )  # fmt: skip
 
 

@@ -11,6 +11,7 @@ from sqlalchemy import select
 
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
+from loadsim.api import versions
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.schemas import decimate_minmax
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
@@ -44,20 +45,13 @@ class MarginIn(BaseModel):
 
 
 def _out(session, row: Profile, version: ProfileVersion | None = None) -> ProfileOut:
-    versions = list(session.scalars(select(ProfileVersion.version).where(ProfileVersion.profile_id == row.id).order_by(ProfileVersion.version)))
-    version = version or session.scalar(select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == row.latest_version))
-    return ProfileOut(id=row.id, name=row.name, source=row.source, library_key=row.library_key, version=version.version, versions=versions, body=version.body)
+    version = version or load_version(session, row.id)[1]
+    numbers = versions.version_numbers(session, ProfileVersion.profile_id, row.id)
+    return ProfileOut(id=row.id, name=row.name, source=row.source, library_key=row.library_key, version=version.version, versions=numbers, body=version.body)
 
 
 def load_version(session, profile_id: int, version: int | None = None) -> tuple[Profile, ProfileVersion]:
-    row = session.get(Profile, profile_id)
-    if row is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no profile {profile_id}")
-    number = version or row.latest_version
-    found = session.scalar(select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == number))
-    if found is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"profile {profile_id} has no version {number}")
-    return row, found
+    return versions.load_version(session, Profile, ProfileVersion.profile_id, profile_id, version, "profile")
 
 
 def feasibility(state, profile: ProfileBody, margin_fraction: float) -> dict:
