@@ -70,8 +70,10 @@ def _start(settings: Settings, announce) -> AppState:
     bench_file = settings.data_dir / "bench-active.yaml"
     bench_file.write_text(yaml.safe_dump(bench.model_dump(mode="json"), sort_keys=False))
     ring = f"loadsim-{os.getpid()}"
-    worker = WorkerLink(bench_file, settings.io, settings.worker_socket, settings.journal_dir, ring, settings.heartbeat_s, settings.realtime)
-    recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive)
+    worker = WorkerLink(
+        bench_file, settings.io, settings.worker_socket, settings.journal_dir, ring, settings.heartbeat_s, settings.realtime, announce
+    )
+    recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation)
     recorder.start()
     return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), admin_password=password)
 

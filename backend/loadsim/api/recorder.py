@@ -88,12 +88,15 @@ def import_orphans(sessions: sessionmaker, journal_dir: Path) -> list[str]:
 class Recorder:
     """Drains the ring into chunks of the running run; finishes the run from its journal."""
 
-    def __init__(self, sessions: sessionmaker, ring_name: str, journal_dir: Path, status, alive, poll_s: float = 0.1):
+    def __init__(self, sessions: sessionmaker, ring_name: str, journal_dir: Path, status, alive, generation, poll_s: float = 0.1):
         self._sessions = sessions
+        self._ring_name = ring_name
         self._ring = TraceRing.attach(ring_name)
         self._journal_dir = journal_dir
         self._status = status  # callable returning the worker's latest status
         self._alive = alive  # callable: is the worker process running?
+        self._generation = generation  # callable: which worker (a new one writes a new ring)
+        self._ring_generation = generation()
         self._poll_s = poll_s
         self._stop = threading.Event()
         self._run_id: str | None = None
@@ -128,6 +131,8 @@ class Recorder:
             self._drain_locked()
 
     def _drain_locked(self) -> None:
+        if self._generation() != self._ring_generation:
+            self._attach_new_ring()
         ticks, rows, self._cursor, lost = self._ring.read_since(self._cursor)
         self.lost_rows += lost
         if self._run_id is not None and len(rows):
@@ -143,6 +148,15 @@ class Recorder:
         last = status.get("last_run") or {}
         if self._run_id is not None and status.get("run") is None and last.get("run_id") == self._run_id:
             self._finish(self._run_id)
+
+    def _attach_new_ring(self) -> None:
+        """A new worker: a run the old one left open has failed (its journal holds what it ran)."""
+        if self._run_id is not None:
+            self._finish(self._run_id, end_state="failed")
+        generation = self._generation()
+        ring = TraceRing.attach(self._ring_name)
+        self._ring.close()
+        self._ring, self._cursor, self._ring_generation = ring, ring.written, generation
 
     def _flush(self) -> None:
         if self._run_id is None or not self._pending:

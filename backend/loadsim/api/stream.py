@@ -60,6 +60,7 @@ class FrameHub:
         self.state = state
         self.clients: set[_Client] = set()
         self.ring = TraceRing.attach(state.worker.ring_name)
+        self.ring_generation = state.worker.generation
         self.cursor = self.ring.written
         self.seq = 0
 
@@ -74,6 +75,13 @@ class FrameHub:
         body["last_tick"] = int(ticks[-1]) if len(ticks) else None
         return json.dumps(body)
 
+    def _attach_new_ring(self) -> None:
+        """A new worker writes a new ring: read that one from now on."""
+        generation = self.state.worker.generation
+        ring = TraceRing.attach(self.state.worker.ring_name)
+        self.ring.close()
+        self.ring, self.cursor, self.ring_generation = ring, ring.written, generation
+
     async def run(self) -> None:
         period = 1.0 / self.state.settings.frame_hz
         loop = asyncio.get_running_loop()
@@ -83,6 +91,11 @@ class FrameHub:
             # after a stall the schedule restarts from now instead of sending a burst.
             due = max(due + period, loop.time())
             await asyncio.sleep(due - loop.time())
+            if self.state.worker.generation != self.ring_generation:
+                try:
+                    self._attach_new_ring()
+                except (OSError, ValueError):
+                    continue  # not there yet: the next tick tries again
             ticks, rows, self.cursor, lost = self.ring.read_since(self.cursor)
             if not self.clients:
                 continue

@@ -1,6 +1,12 @@
 """The API's link to its worker: starts the worker process, supervises it with heartbeats,
-and forwards commands. If the API dies, the worker's heartbeat interlock unloads the bench
-and the worker exits; if the worker dies, the API notices and marks the run failed."""
+forwards commands, and starts a new worker when one exits.
+
+If the API dies, the worker's heartbeat interlock unloads the bench and the worker exits. If
+the worker exits while the API lives (a crash, or a heartbeat gap on a starved host that made
+it unload and leave), the API marks its run failed (see :mod:`loadsim.api.recorder`) and
+starts a new worker, idle with the valve closed, after a growing pause; ``generation``
+counts the workers, so readers of the trace ring know to attach to the new one's.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +18,11 @@ from pathlib import Path
 
 from loadsim.runtime.channel import ChannelError, WorkerClient
 
-__all__ = ["WorkerLink", "WorkerGone"]
+__all__ = ["WorkerLink", "WorkerGone", "RESTART_DELAYS_S"]
+
+#: Pauses before successive attempts to start a new worker (the last one repeats).
+RESTART_DELAYS_S = (1.0, 2.0, 5.0, 10.0)
+_START_TIMEOUT_S = 120.0
 
 
 class WorkerGone(ChannelError):
@@ -22,32 +32,52 @@ class WorkerGone(ChannelError):
 class WorkerLink:
     """A supervised worker process and a thread-safe channel to it."""
 
-    def __init__(self, bench_file: Path, io: str, socket_path: Path, journal_dir: Path, ring_name: str, heartbeat_s: float, realtime: bool):
+    def __init__(
+        self, bench_file: Path, io: str, socket_path: Path, journal_dir: Path, ring_name: str, heartbeat_s: float, realtime: bool,
+        announce=print,
+    ):  # fmt: skip
         self.socket_path = socket_path
         self.ring_name = ring_name
+        self.log_path = socket_path.with_name("worker.log")
+        self.generation = 0
+        self._announce = announce
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.status: dict = {"state": "offline"}
-        args = [
+        self._args = [
             sys.executable, "-m", "loadsim.cli.main", "worker",
             "--bench", str(bench_file), "--io", io, "--socket", str(socket_path),
             "--journal-dir", str(journal_dir), "--ring", ring_name, "--exit-when-orphaned",
-        ]
+        ]  # fmt: skip
         if not realtime:
-            args.append("--no-realtime")
-        socket_path.unlink(missing_ok=True)
-        self.process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        deadline = time.monotonic() + 120
-        while not socket_path.exists():
-            if self.process.poll() is not None or time.monotonic() > deadline:
-                output = self.process.stdout.read() if self.process.stdout else ""
-                raise WorkerGone(f"the worker did not start: {output.strip()[-500:]}")
-            time.sleep(0.05)
-        self._client = WorkerClient(socket_path)
-        self.hello = self._client.request("hello", supervisor=True)
-        self.status = self._client.request("status")
+            self._args.append("--no-realtime")
+        self._client: WorkerClient | None = None
+        self._spawn()
         self._thread = threading.Thread(target=self._heartbeat, args=(heartbeat_s,), name="worker-heartbeat", daemon=True)
         self._thread.start()
+
+    def _spawn(self) -> None:
+        """Start a worker and connect to it as its supervisor."""
+        self.socket_path.unlink(missing_ok=True)
+        with self.log_path.open("ab") as log:  # the worker's output; never a pipe nobody reads
+            process = subprocess.Popen(self._args, stdout=log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + _START_TIMEOUT_S
+        while not self.socket_path.exists():
+            if process.poll() is not None or time.monotonic() > deadline:
+                process.kill()
+                process.wait()
+                tail = self.log_path.read_text(errors="replace").strip()[-500:]
+                raise WorkerGone(f"the worker did not start: {tail}")
+            time.sleep(0.05)
+        client = WorkerClient(self.socket_path)
+        hello = client.request("hello", supervisor=True)
+        status = client.request("status")
+        with self._lock:
+            previous, self._client, self.process = self._client, client, process
+            self.hello, self.status = hello, status
+            self.generation += 1
+        if previous is not None:
+            previous.close()
 
     @property
     def alive(self) -> bool:
@@ -60,6 +90,7 @@ class WorkerLink:
             return self._client.request(command, **args)
 
     def _heartbeat(self, period_s: float) -> None:
+        failures = 0
         while not self._stop.wait(period_s):
             try:
                 self.request("heartbeat")
@@ -67,11 +98,26 @@ class WorkerLink:
             except ChannelError:
                 self.status = {"state": "offline", "error": "worker not answering"}
                 if not self.alive:
-                    return
+                    failures = self._replace(failures)
+
+    def _replace(self, failures: int) -> int:
+        """Start a new worker after the pause due; the count of failed attempts so far is returned."""
+        delay_s = RESTART_DELAYS_S[min(failures, len(RESTART_DELAYS_S) - 1)]
+        self._announce(f"the worker exited (code {self.process.returncode}); starting a new one in {delay_s:g} s (log: {self.log_path})")
+        if self._stop.wait(delay_s):
+            return failures
+        try:
+            self._spawn()
+        except (ChannelError, OSError) as exc:
+            self._announce(f"the new worker did not start: {exc}")
+            return failures + 1
+        self._announce(f"worker {self.generation} ready")
+        return 0
 
     def close(self, timeout_s: float = 30.0) -> None:
         """Stop the worker: a run in progress is aborted and unloaded before it exits."""
         self._stop.set()
+        self._thread.join(timeout=timeout_s)
         if self.alive:
             self.process.terminate()
             try:
