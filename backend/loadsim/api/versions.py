@@ -6,7 +6,7 @@ from __future__ import annotations
 from fastapi import HTTPException, status
 from sqlalchemy import select
 
-__all__ = ["version_numbers", "load_version"]
+__all__ = ["version_numbers", "load_version", "add_version"]
 
 
 def version_numbers(session, back_reference, owner_id: int) -> list[int]:
@@ -26,3 +26,12 @@ def load_version(session, owner_model, back_reference, owner_id: int, version: i
     if found is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"{noun} {owner_id} has no version {number}")
     return owner, found
+
+
+def add_version(session, owner, back_reference, name: str, body: dict, user_id: int):
+    """A new latest version of ``owner`` (renamed ``name``), added to the session."""
+    owner.latest_version += 1
+    owner.name = name
+    version = back_reference.class_(version=owner.latest_version, body=body, created_by=user_id, **{back_reference.key: owner.id})
+    session.add(version)
+    return version

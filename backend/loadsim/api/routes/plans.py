@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.api.versions import load_version, version_numbers
+from loadsim.api.versions import add_version, load_version, version_numbers
 from loadsim.errors import ConfigError
 from loadsim.plans import PlanBody
 from loadsim.reports import execution_sections, render_page
@@ -163,10 +163,7 @@ def get_plan(plan_id: Id, session: SessionDep, _user: CurrentUser, version: Anno
 def update_plan(plan_id: Id, body: PlanBody, request: Request, state: StateDep, session: SessionDep, user: Operator):
     plan, _ = _load(session, plan_id)
     _validate_steps(state, session, body)
-    plan.latest_version += 1
-    plan.name = body.name
-    version = PlanVersion(plan_id=plan.id, version=plan.latest_version, body=body.model_dump(mode="json"), created_by=user.id)
-    session.add(version)
+    version = add_version(session, plan, PlanVersion.plan_id, body.name, body.model_dump(mode="json"), user.id)
     audit(session, request, user, "plan_version", str(plan.id), version=plan.latest_version)
     session.commit()
     return _plan_out(session, plan, version)

@@ -99,10 +99,7 @@ def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: 
     row, _ = load_version(session, profile_id)
     if row.source == "library":
         raise HTTPException(status.HTTP_403_FORBIDDEN, "shipped profiles are read-only; create your own copy")
-    row.latest_version += 1
-    row.name = body.name
-    version = ProfileVersion(profile_id=row.id, version=row.latest_version, body=body.model_dump(mode="json"), created_by=user.id)
-    session.add(version)
+    version = versions.add_version(session, row, ProfileVersion.profile_id, body.name, body.model_dump(mode="json"), user.id)
     audit(session, request, user, "profile_version", str(row.id), version=row.latest_version)
     session.commit()
     return _out(session, row, version)
