@@ -104,6 +104,7 @@ def reset_postgres_schema(url: str) -> None:
             connection.exec_driver_sql(
                 "SELECT pg_terminate_backend(pid) FROM pg_stat_activity"
                 " WHERE datname = current_database() AND pid <> pg_backend_pid()"
+                " AND usename = current_user AND backend_type = 'client backend'"  # not autovacuum, say
             )
             connection.exec_driver_sql("SET lock_timeout = '10s'")
             connection.exec_driver_sql("DROP SCHEMA IF EXISTS public CASCADE")
