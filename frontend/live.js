@@ -105,7 +105,7 @@ function webglKind() {
 export const TRACE_TYPE = webglKind();
 
 // Plot definitions: div id, title, y axis label (and y2 for a second axis), traces
-// [channel, label, axis]. force_error_n is derived here from the frame's force channels.
+// [channel, label, axis]; force_error_n is the server's, from every sample of the loop.
 export const LIVE_PLOTS = [
   { id: "plot-force", title: "Force", y: "force (N)", channels: [["force_ref_n", "force reference"], ["force_n", "force"]] },
   { id: "plot-error", title: "Force error", y: "reference − force (N)", channels: [["force_error_n", "force error"]] },
@@ -113,11 +113,7 @@ export const LIVE_PLOTS = [
   { id: "plot-position", title: "Test article", y: "position (mm)", y2: "estimated speed (mm/s)", channels: [["test_position_mm", "position"], ["test_velocity_est_mm_s", "estimated speed", "y2"]] },
   { id: "plot-pressure", title: "Chamber pressures", y: "pressure (MPa)", channels: [["pressure_a_mpa", "chamber A"], ["pressure_b_mpa", "chamber B"]] },
 ];
-// Traces computed from subscribed channels: name -> [minuend, subtrahend].
-const DERIVED = { force_error_n: ["force_ref_n", "force_n"] };
-const TRACES = LIVE_PLOTS.flatMap((p) => p.channels.map((c) => c[0]));
-export const LIVE_CHANNELS = [...new Set(TRACES.flatMap((name) => DERIVED[name] || [name]))];
-const MEASURED = TRACES.filter((name) => !DERIVED[name]);
+export const LIVE_CHANNELS = LIVE_PLOTS.flatMap((p) => p.channels.map((c) => c[0]));
 
 export function baseLayout(title, xTitle, yTitle) {
   return {
@@ -138,7 +134,7 @@ export class LiveView {
     this.buckets = buckets;
     // Enough for the longest window at the nominal frame rate, a min and a max per bucket, with room for bursts.
     const capacity = Math.ceil(Math.max(...WINDOWS_S) * NOMINAL_FRAME_HZ * buckets * 2 * 1.5);
-    this.rings = Object.fromEntries(TRACES.map((c) => [c, new Ring(capacity)]));
+    this.rings = Object.fromEntries(LIVE_CHANNELS.map((c) => [c, new Ring(capacity)]));
     this.windowS = DEFAULT_WINDOW_S;
     this.follow = Object.fromEntries(LIVE_PLOTS.map((p) => [p.id, true]));  // false while zoomed
     this.paused = false;
@@ -308,16 +304,11 @@ export class LiveView {
       const span = frame.last_tick - frame.first_tick + 1;
       for (let b = 0; b < frame.buckets; b++) {
         const t = (frame.first_tick + (b + 0.5) * span / frame.buckets) * frame.period_s;
-        for (const name of MEASURED) {
+        for (const name of LIVE_CHANNELS) {
           const c = frame.channels[name];
           if (!c) continue;
           this.rings[name].push(t, c.min[b]);
           if (c.max[b] !== c.min[b]) this.rings[name].push(t, c.max[b]);
-        }
-        // A derived trace from the buckets' mid-ranges (a bucket is a few ms of the 1 kHz loop).
-        for (const [name, [a, s]] of Object.entries(DERIVED)) {
-          const ca = frame.channels[a], cs = frame.channels[s];
-          if (ca && cs) this.rings[name].push(t, (ca.min[b] + ca.max[b]) / 2 - (cs.min[b] + cs.max[b]) / 2);
         }
       }
       this.lastTick = frame.last_tick;

@@ -8,7 +8,7 @@ import time
 import pytest
 from websockets.sync.client import connect
 
-from tests.api.live import bearer
+from tests.api.live import bearer, short_profile
 
 
 def _frames(ws, count: int) -> list[dict]:
@@ -55,3 +55,26 @@ def test_a_malformed_message_does_not_end_subscriptions(server):
         assert json.loads(ws.recv(timeout=5))["type"] == "frame"  # the stream goes on ...
         ws.send(json.dumps({"channels": ["command_v"]}))
         _settled(ws, {"command_v"})  # ... and so should subscriptions
+
+
+def test_the_force_error_is_streamed_from_every_sample(server, admin, idle_bench):
+    """force_error_n is reference - force at the full rate, bucketed like the signals: each
+    bucket's error lies within the bounds the reference and force buckets allow."""
+    wanted = {"force_ref_n", "force_n", "force_error_n"}
+    with connect(server.server.ws_url, additional_headers=bearer(server.admin_token), open_timeout=10) as ws:
+        ws.send(json.dumps({"channels": sorted(wanted), "buckets": 40}))
+        _settled(ws, wanted)
+        assert admin.post("/bench/lease").status_code == 200
+        started = admin.post("/runs", json={"profile": short_profile(2.0, amplitude=2000.0)})
+        assert started.status_code == 201, started.text
+        buckets, largest_n = 0, 0.0
+        for frame in _frames(ws, 60):
+            run = frame["bench"]["run"]
+            if not (run and run["run_id"] == started.json()["id"] and frame["buckets"]):
+                continue
+            ref, force, error = (frame["channels"][name] for name in ("force_ref_n", "force_n", "force_error_n"))
+            for b in range(frame["buckets"]):
+                assert ref["min"][b] - force["max"][b] - 1e-3 <= error["min"][b] <= error["max"][b] <= ref["max"][b] - force["min"][b] + 1e-3
+                largest_n = max(largest_n, abs(error["min"][b]), abs(error["max"][b]))
+            buckets += frame["buckets"]
+    assert buckets >= 200 and largest_n > 1.0, (buckets, largest_n)

@@ -2,15 +2,15 @@
 
 Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, lease);
 ``timing``; ``execution`` (null, or the plan execution going on: ``id``, ``plan_name``,
-``state``, ``current``, ``total``, ``step_name``, ``repeat_index``, ``message``); ``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers
-(run-relative ticks: time = tick * period_s); ``buckets`` (how many time buckets);
-``channels``: for every subscribed channel ``{"min": [...], "max": [...]}`` per bucket;
-``lost``: rows the hub missed since the last frame. A client subscribes by sending
-``{"channels": ["force_n", ...], "buckets": 20}``. A slow client skips frames (it always
-gets the newest); one that stops reading for 10 s is dropped. Nothing here waits on a
-client, and nothing waits on the loop: the hub only reads the trace ring.
+``state``, ``current``, ``total``, ``step_name``, ``repeat_index``, ``message``);
+``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers (run-relative
+ticks: time = tick * period_s); ``buckets`` (how many time buckets); ``channels``: for every
+subscribed channel ``{"min": [...], "max": [...]}`` per bucket; ``lost``: rows the hub
+missed since the last frame. A client subscribes by sending ``{"channels": ["force_n", ...],
+"buckets": 20}``; the channels are the record's signals and ``force_error_n``. A slow client
+skips frames (it always gets the newest); one that stops reading for 10 s is dropped.
+Nothing here waits on a client, and nothing waits on the loop: the hub only reads the ring.
 """
-
 from __future__ import annotations
 
 import asyncio
@@ -22,14 +22,18 @@ import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from loadsim.api.deps import SESSION_COOKIE, authenticate
-from loadsim.channels import SIGNALS
+from loadsim.channels import SIGNALS, column
 from loadsim.runtime.ring import TraceRing
 
-__all__ = ["FrameHub", "router", "DEFAULT_CHANNELS"]
+__all__ = ["FrameHub", "router", "DEFAULT_CHANNELS", "STREAM_CHANNELS"]
 
 router = APIRouter(tags=["stream"])
 DEFAULT_CHANNELS = ("force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm", "test_velocity_est_mm_s", "pressure_a_mpa", "pressure_b_mpa")
 DROP_AFTER_S = 10.0
+#: The force error (reference - force, N), computed at the full rate before bucketing.
+FORCE_ERROR = "force_error_n"
+#: What a client may subscribe to: the record's signals and the force error.
+STREAM_CHANNELS = (*SIGNALS, FORCE_ERROR)
 
 
 class _Client:
@@ -48,9 +52,17 @@ class _Client:
         self.queue.put_nowait(frame)
 
 
-def _buckets(rows: np.ndarray, count: int) -> list[np.ndarray]:
-    edges = np.linspace(0, len(rows), min(count, len(rows)) + 1).astype(int)
-    return [rows[a:b] for a, b in zip(edges[:-1], edges[1:]) if b > a]
+def _edges(rows: int, count: int) -> list[tuple[int, int]]:
+    """Bounds of ``count`` (or fewer, never empty) buckets of consecutive rows."""
+    edges = np.linspace(0, rows, min(count, rows) + 1).astype(int)
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def _series(rows: np.ndarray, name: str) -> np.ndarray:
+    """One streamed channel over the rows: a record signal, or the force error."""
+    if name == FORCE_ERROR:
+        return rows[:, column("force_ref_n")] - rows[:, column("force_n")]
+    return rows[:, column(name)]
 
 
 class FrameHub:
@@ -66,11 +78,11 @@ class FrameHub:
 
     def frame_for(self, client: _Client, ticks: np.ndarray, rows: np.ndarray, lost: int, header: dict) -> str:
         channels = {}
-        parts = _buckets(rows, client.buckets) if len(rows) else []
+        edges = _edges(len(rows), client.buckets)
         for name in client.channels:
-            i = SIGNALS.index(name)
-            channels[name] = {"min": [float(p[:, i].min()) for p in parts], "max": [float(p[:, i].max()) for p in parts]}
-        body = dict(header, buckets=len(parts), channels=channels, lost=lost)
+            series = _series(rows, name)
+            channels[name] = {"min": [float(series[a:b].min()) for a, b in edges], "max": [float(series[a:b].max()) for a, b in edges]}
+        body = dict(header, buckets=len(edges), channels=channels, lost=lost)
         body["first_tick"] = int(ticks[0]) if len(ticks) else None
         body["last_tick"] = int(ticks[-1]) if len(ticks) else None
         return json.dumps(body)
@@ -142,7 +154,7 @@ async def stream(websocket: WebSocket):
             text = await websocket.receive_text()
             try:
                 message = json.loads(text)
-                names = [n for n in message.get("channels", client.channels) if n in SIGNALS]
+                names = [n for n in message.get("channels", client.channels) if n in STREAM_CHANNELS]
                 buckets = int(min(max(int(message.get("buckets", client.buckets)), 1), 200))
             except (ValueError, TypeError, AttributeError):
                 continue  # a malformed subscription changes nothing
