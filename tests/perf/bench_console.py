@@ -10,7 +10,7 @@ launch arguments, SwiftShader for WebGL). If the run ends early (an unprivileged
 loaded host trips on late ticks), the trip is reset and a new run started; the table counts
 those restarts. The server's log is kept in $TMPDIR/bench-console-server.log. Every minute
 it forces garbage collection over CDP (``HeapProfiler.collectGarbage``) and reads the heap
-(``Runtime.getHeapUsage``). Goal (measured, not asserted): heap at the end <= 1.1 x the heap at minute 1.
+(``Runtime.getHeapUsage``), the least of five readings (see :func:`heap_after_gc`). Goal (measured, not asserted): heap at the end <= 1.1 x the heap at minute 1.
 """
 
 from __future__ import annotations
@@ -41,11 +41,20 @@ def percentile(values: list[float], q: float) -> float:
     return values[min(len(values) - 1, int(q / 100 * len(values)))] if values else float("nan")
 
 
-def heap_after_gc(cdp) -> float:
-    """Used JS heap (MiB) after two forced collections."""
-    for _ in range(2):
+def heap_after_gc(cdp, readings: int = 5, gap_s: float = 0.3) -> float:
+    """The live JS heap (MiB): the least used heap over a few forced collections 0.3 s apart.
+
+    The page keeps drawing while it is measured; a collection forced during a redraw counts
+    that redraw's temporaries (several MiB: one reading alone varied by +-15 % minute to
+    minute), the least of a few readings is the heap the page retains.
+    """
+    used = []
+    for _ in range(readings):
         cdp.send("HeapProfiler.collectGarbage")
-    return cdp.send("Runtime.getHeapUsage")["usedSize"] / 2**20
+        cdp.send("HeapProfiler.collectGarbage")
+        used.append(cdp.send("Runtime.getHeapUsage")["usedSize"] / 2**20)
+        time.sleep(gap_s)
+    return min(used)
 
 
 def run_live(http, run_id: str) -> bool:
