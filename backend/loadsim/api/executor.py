@@ -86,6 +86,15 @@ class _Active:
         return f"plan {self.plan_name}"[:200]
 
 
+def _close_rows(rows: list[ExecutionStep], open_state: str, message: str) -> None:
+    """An execution ends: its pending step runs are skipped, a running or paused one becomes ``open_state``."""
+    for row in rows:
+        if row.state == "pending":
+            row.state = "skipped"
+        elif row.state in ("running", "paused"):
+            row.state, row.message = open_state, row.message or message
+
+
 def interrupt_orphans(sessions) -> list[int]:
     """Executions left running or paused by a dead server: mark them ``interrupted``."""
     ids = []
@@ -94,11 +103,7 @@ def interrupt_orphans(sessions) -> list[int]:
             execution.state, execution.verdict, execution.current = "interrupted", None, None
             execution.message = "the server stopped during the execution"
             execution.ended_at = _now()
-            for row in session.scalars(select(ExecutionStep).where(ExecutionStep.execution_id == execution.id)):
-                if row.state in ("running", "paused"):
-                    row.state, row.message = "aborted", "the server stopped"
-                elif row.state == "pending":
-                    row.state = "skipped"
+            _close_rows(Executor._rows(session, execution.id), "aborted", "the server stopped")
             ids.append(execution.id)
         session.commit()
     return ids
@@ -274,11 +279,7 @@ class Executor:
             execution = session.get(Execution, active.execution_id)
             execution.state, execution.verdict, execution.message, execution.current = state, verdict, message[:5000], None
             execution.ended_at = _now()
-            for row in self._rows(session, active.execution_id):
-                if row.state == "pending":
-                    row.state = "skipped"
-                elif row.state in ("running", "paused"):
-                    row.state, row.message = open_rows, row.message or message[:5000]
+            _close_rows(self._rows(session, active.execution_id), open_rows, message[:5000])
             session.commit()
         active.snapshot = self._snapshot(active, state, None, None, message)
 

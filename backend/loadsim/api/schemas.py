@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from fastapi import HTTPException
 
-__all__ = ["decimate_minmax"]
+__all__ = ["decimate_minmax", "unprocessable"]
 
 
 def decimate_minmax(values: np.ndarray, max_points: int) -> np.ndarray:
@@ -22,3 +23,8 @@ def decimate_minmax(values: np.ndarray, max_points: int) -> np.ndarray:
         a, b = lo + int(np.argmin(chunk)), lo + int(np.argmax(chunk))
         keep.extend(sorted({a, b}))
     return np.asarray(keep, dtype=np.int64)
+
+
+def unprocessable(loc: list, message: str) -> HTTPException:
+    """A 422 naming the field (``loc``, as FastAPI's own errors do) and the reason."""
+    return HTTPException(422, [{"loc": loc, "msg": message, "type": "value_error"}])

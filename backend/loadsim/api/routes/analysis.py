@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, Query
 
+from loadsim.api.schemas import unprocessable
 from loadsim.api.deps import CurrentUser, StateDep
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.figures import bench_figures
@@ -33,7 +34,7 @@ def limits(
     except ValueError:
         amplitudes = []
     if not amplitudes or len(amplitudes) > 50 or not all(math.isfinite(a) and 0 < a <= 1e6 for a in amplitudes):
-        raise HTTPException(422, [{"loc": ["query", "amplitudes_n"], "msg": "1 to 50 positive amplitudes in N, comma separated", "type": "value_error"}])
+        raise unprocessable(["query", "amplitudes_n"], "1 to 50 positive amplitudes in N, comma separated")
     return {
         "test_speed_mm_s": test_speed_mm_s,
         "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,

@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException, Request, status
 from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 
+from loadsim.api.schemas import unprocessable
 from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.errors import describe_validation_error
 from loadsim.physics.bench import BenchConfig
@@ -141,7 +142,7 @@ def new_config(body: BenchConfigIn, request: Request, state: StateDep, session: 
     try:
         config = BenchConfig.model_validate(body.config)
     except ValidationError as exc:
-        raise HTTPException(422, [{"loc": ["body", "config"], "msg": describe_validation_error(exc), "type": "value_error"}]) from None
+        raise unprocessable(["body", "config"], describe_validation_error(exc)) from None
     latest = session.scalars(select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version.desc())).first()
     row = BenchConfigVersion(
         bench_id=state.bench_id, version=(latest.version + 1) if latest else 1, config=config.model_dump(mode="json"), comment=body.comment, created_by=user.id

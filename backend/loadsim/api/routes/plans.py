@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.schemas import unprocessable
 from loadsim.api.versions import add_version, load_version, version_numbers
 from loadsim.errors import ConfigError
 from loadsim.plans import PlanBody
@@ -78,25 +79,22 @@ class ExecutionOut(BaseModel):
     steps: list[ExecutionStepOut]
 
 
-def _unprocessable(loc: list, message: str) -> HTTPException:
-    return HTTPException(422, [{"loc": ["body", *loc], "msg": message, "type": "value_error"}])
-
 
 def _validate_steps(state, session, body: PlanBody) -> None:
     """What the schema alone cannot know: the profiles exist, limits only tighten, the controller overrides apply."""
     for i, step in enumerate(body.steps):
         if step.profile_key is not None and session.scalar(select(Profile.id).where(Profile.library_key == step.profile_key)) is None:
-            raise _unprocessable(["steps", i, "profile_key"], f"no library profile {step.profile_key!r}")
+            raise unprocessable(["body", "steps", i, "profile_key"], f"no library profile {step.profile_key!r}")
         if step.profile_id is not None and session.get(Profile, step.profile_id) is None:
-            raise _unprocessable(["steps", i, "profile_id"], f"no profile {step.profile_id}")
+            raise unprocessable(["body", "steps", i, "profile_id"], f"no profile {step.profile_id}")
         try:
             tightened(state.bench.interlocks, step.limits)
         except LimitError as exc:
-            raise _unprocessable(["steps", i, "limits"], str(exc)) from None
+            raise unprocessable(["body", "steps", i, "limits"], str(exc)) from None
         try:
             controller_settings(state.bench, step.controller)
         except ConfigError as exc:
-            raise _unprocessable(["steps", i, "controller"], str(exc)) from None
+            raise unprocessable(["body", "steps", i, "controller"], str(exc)) from None
 
 
 def _load(session, plan_id: int, version: int | None = None) -> tuple[Plan, PlanVersion]:

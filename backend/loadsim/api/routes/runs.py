@@ -17,7 +17,7 @@ from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.downloads import export_response
 from loadsim.api.routes.bench import require_lease, worker_call
 from loadsim.api.routes.profiles import load_version
-from loadsim.api.schemas import decimate_minmax
+from loadsim.api.schemas import decimate_minmax, unprocessable
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.exports.trace import load_samples
 from loadsim.physics.saturation import check_profile
@@ -83,9 +83,6 @@ def run_or_404(session, run_id: str) -> Run:
     return run
 
 
-def _unprocessable(field: str, message: str) -> HTTPException:
-    return HTTPException(422, [{"loc": ["body", field], "msg": message, "type": "value_error"}])
-
 
 def start_run(state, session, user, body: RunIn, request: Request | None = None, **audit_details) -> Run:
     """Start a run as ``user`` (who must hold the lease): feasibility, limits, audit, worker.
@@ -103,7 +100,7 @@ def start_run(state, session, user, body: RunIn, request: Request | None = None,
     try:
         tightened(state.bench.interlocks, body.limits)
     except LimitError as exc:
-        raise _unprocessable("limits", str(exc)) from None
+        raise unprocessable(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
     if profile.mode == "force":
         check = check_profile(state.bench, profile)
@@ -223,7 +220,7 @@ def data(
     names = [c.strip() for c in channels.split(",")] if channels else list(SIGNALS)
     unknown = [n for n in names if n not in SIGNALS]
     if unknown:
-        raise HTTPException(422, [{"loc": ["query", "channels"], "msg": f"unknown channels {unknown}; channels are {list(SIGNALS)}", "type": "value_error"}])
+        raise unprocessable(["query", "channels"], f"unknown channels {unknown}; channels are {list(SIGNALS)}")
     ticks, rows = _rows(session, run, start_s, end_s)
     index = decimate_minmax(rows[:, SIGNALS.index(names[0])].astype(np.float64), max_points) if len(ticks) else np.arange(0)
     return {
@@ -253,7 +250,7 @@ def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query
     run = run_or_404(session, run_id)
     for where, name in (("input", input), ("output", output)):
         if name not in SIGNALS:
-            raise HTTPException(422, [{"loc": ["query", where], "msg": f"unknown channel {name!r}", "type": "value_error"}])
+            raise unprocessable(["query", where], f"unknown channel {name!r}")
     _, rows = load_samples(session.get_bind(), run.id)
     response = estimate_frf(rows[:, SIGNALS.index(input)], rows[:, SIGNALS.index(output)], run.period_s)
     dual = response.dual_ten_hz()
