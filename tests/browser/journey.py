@@ -57,7 +57,7 @@ def start_run(page, attempts: int = 3) -> None:
         wait_state(page, ("tripped",), 30)
         deadline = time.monotonic() + 30
         while bench_state(page) != "idle" and time.monotonic() < deadline:
-            page.get_by_role("button", name="Reset").click()
+            page.get_by_role("button", name="Reset", exact=True).click()
             page.wait_for_timeout(500)
         wait_state(page, ("idle",), 10)
 
@@ -77,7 +77,7 @@ def settle_idle(page, timeout_s: float = 60) -> None:
     page.get_by_role("button", name="Take control").click()
     deadline = time.monotonic() + 30
     while bench_state(page) != "idle" and time.monotonic() < deadline:
-        page.get_by_role("button", name="Reset").click()
+        page.get_by_role("button", name="Reset", exact=True).click()
         page.wait_for_timeout(500)
     wait_state(page, ("idle",), 10)
     page.get_by_role("button", name="Release control").click()

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.io
 
 from tests.api.live import unique
-from tests.browser.journey import log_in, start_run, wait_state
+from tests.browser.journey import log_in, settle_idle, start_run, wait_state
 
 ROWS = "() => document.querySelectorAll('#runs-table tbody tr').length"
 RUN_POINTS = "([lo, hi]) => document.getElementById('plot-run').data[0].x.filter((t) => t >= lo && t <= hi).length"
@@ -36,7 +36,7 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
     username, password = make_user("operator")
     page = new_page()
     log_in(page, username, password)
-    wait_state(page, ("idle",), 30)
+    settle_idle(page)  # a trip a starved host left behind is reset first
     page.get_by_role("button", name="Take control").click()
     page.locator("#hdr-lease").filter(has_text=username).wait_for()
     page.get_by_label("Profile", exact=True).select_option(label=name)
