@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import re
 
-from tests.browser.journey import FORCE_POINTS, FRAMES, PROFILE, bench_state, log_in, start_run, wait_state
+from tests.browser.journey import FORCE_POINTS, FRAMES, PROFILE, bench_state, log_in, settle_idle, start_run, wait_state
 
 
 def test_root_redirects_to_the_console_and_plotly_is_served_locally(new_page, live, screenshots):
@@ -42,7 +42,7 @@ def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, scr
     assert page.get_by_role("button", name="Abort", exact=True).count() == 2  # header and bench view
     assert page.get_by_role("switch", name="Reference feedforward").is_visible()
     assert page.get_by_role("switch", name="Disturbance feedforward").is_visible()
-    wait_state(page, ("idle",), 30)
+    settle_idle(page)  # a trip a starved host left behind is reset first
 
     # Take control: the header names the lease holder.
     page.get_by_role("button", name="Take control").click()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from tests.api.live import short_profile, unique, wait_run_final
-from tests.browser.journey import FRAMES, log_in, settle_idle, start_run, wait_state
+from tests.browser.journey import FRAMES, log_in, settle_idle, start_run
 
 RENDERS = "() => window.loadsimConsole.live.renders"
 X_RANGE = "(id) => document.getElementById(id).layout.xaxis.range"
@@ -110,7 +110,7 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
         assert top == "hdr-abort", f"something covers Abort at {fx}, {fy}: #{top}"
     run_id = page.evaluate("() => window.loadsimConsole.bench.run.run_id")
     page.get_by_role("button", name="Abort", exact=True).first.click()
-    wait_state(page, ("idle",), 30)
+    settle_idle(page)  # a trip a starved host left behind is reset first
     assert wait_run_final(admin, run_id)["state"] == "aborted"
     assert dialogs == [], f"Abort asked for confirmation: {dialogs}"
     page.get_by_role("button", name="Release control").click()

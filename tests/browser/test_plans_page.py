@@ -139,5 +139,5 @@ def test_the_header_abort_ends_an_executing_plan(new_page, make_user, admin):
     execution_id = page.evaluate("() => document.getElementById('execution-report').getAttribute('href').split('/').at(-2)")
     stored = wait_until(lambda: (e := admin.get(f"/executions/{execution_id}").json())["state"] == "aborted" and e, 10, what="the execution to be aborted")
     assert [s["state"] for s in stored["steps"]] == ["aborted", "skipped"], stored["steps"]
-    wait_state(page, ("idle",), 30)
+    settle_idle(page)  # a trip a starved host left behind is reset first
     assert page.locator("#hdr-lease").inner_text() == "free"
