@@ -2,7 +2,13 @@
 // MAX_RENDER_HZ times a second (never extendTraces on growing arrays). The operator can pause
 // the redraws (frames are still taken in), zoom or pan a plot (it stops following the moving
 // window until "Follow" or a double click), and choose the window's length.
-
+//
+// The axes hold still while the traces move: x is the time before the latest sample (ticks
+// -15 ... 0 s; the run time of 0 is shown beside the controls) and a y range changes only in
+// round steps, when the data leaves it or shrinks well inside it. Plotly keeps a measurement
+// of every tick label it has drawn (text and position, up to 10,000, then it starts again):
+// labels sliding with run time would fill that cache every half a minute, and the page's
+// heap would swing by several MiB with it.
 export const WINDOWS_S = [5, 15, 60];  // window lengths the operator can choose
 export const DEFAULT_WINDOW_S = 15;
 export const MAX_RENDER_HZ = 10;       // redraws per second at most (never more than the frame rate)
@@ -45,13 +51,13 @@ export class Ring {
     return lo;
   }
   // Fresh arrays of the points in [t0, t1] (one beyond each end, so lines reach the edges),
-  // min/max decimated to at most maxPoints: what Plotly is given.
-  window(t0, t1, maxPoints = MAX_POINTS) {
+  // min/max decimated to at most maxPoints, times less origin: what Plotly is given.
+  window(t0, t1, origin = 0, maxPoints = MAX_POINTS) {
     const i0 = Math.max(0, this.lowerBound(t0) - 1), i1 = Math.min(this.length, this.lowerBound(t1) + 1);
     const n = Math.max(0, i1 - i0);
     if (n <= maxPoints) {
       const x = new Float64Array(n), y = new Float64Array(n);
-      for (let k = 0; k < n; k++) { const j = this.at(i0 + k); x[k] = this.t[j]; y[k] = this.v[j]; }
+      for (let k = 0; k < n; k++) { const j = this.at(i0 + k); x[k] = this.t[j] - origin; y[k] = this.v[j]; }
       return { x, y };
     }
     const group = Math.ceil(n / Math.floor(maxPoints / 2));
@@ -65,11 +71,34 @@ export class Ring {
         if (hi < 0 || this.v[j] > this.v[hi]) hi = j;
       }
       const [a, b] = this.t[lo] <= this.t[hi] ? [lo, hi] : [hi, lo];  // in time order
-      x[2 * g] = this.t[a]; y[2 * g] = this.v[a];
-      x[2 * g + 1] = this.t[b]; y[2 * g + 1] = this.v[b];
+      x[2 * g] = this.t[a] - origin; y[2 * g] = this.v[a];
+      x[2 * g + 1] = this.t[b] - origin; y[2 * g + 1] = this.v[b];
     }
     return { x, y };
   }
+}
+
+// A y range that holds still: the data's extent [lo, hi] widened to round steps; the current
+// range is kept while the data fits in it and fills at least FILL of it.
+const FILL = 0.4;
+export function steadyRange(current, lo, hi) {
+  if (!(hi >= lo)) return current || [-1, 1];  // no data yet
+  if (current && lo >= current[0] && hi <= current[1] && hi - lo >= FILL * (current[1] - current[0])) return current;
+  const pad = 0.05 * (hi - lo) || 0.05 * Math.abs(hi) || 1;
+  const step = roundStep((hi - lo + 2 * pad) / 4);
+  return [Math.floor((lo - pad) / step) * step, Math.ceil((hi + pad) / step) * step];
+}
+
+// The least of 1, 2 or 5 times a power of ten that is at least x (x > 0).
+function roundStep(x) {
+  const power = 10 ** Math.floor(Math.log10(x));
+  return [1, 2, 5, 10].find((m) => m * power >= x * (1 - 1e-9)) * power;
+}
+
+function extent(traces) {
+  let lo = Infinity, hi = -Infinity;
+  for (const { y } of traces) for (const v of y) { if (v < lo) lo = v; if (v > hi) hi = v; }
+  return [lo, hi];
 }
 
 // Durations (ms) of one kind of work, kept in a fixed buffer until drained (no growth).
@@ -137,6 +166,10 @@ export class LiveView {
     this.rings = Object.fromEntries(LIVE_CHANNELS.map((c) => [c, new Ring(capacity)]));
     this.windowS = DEFAULT_WINDOW_S;
     this.follow = Object.fromEntries(LIVE_PLOTS.map((p) => [p.id, true]));  // false while zoomed
+    this.origin = {};                      // per plot: the run time at x = 0 (held while zoomed)
+    this.zooms = Object.fromEntries(LIVE_PLOTS.map((p) => [p.id, 0]));  // per plot: zooms ended
+    this.yRanges = {};                     // per plot and y axis: the steady range last drawn
+    this.tEnd = 0;                         // run time of the latest sample drawn (s)
     this.paused = false;
     this.runId = undefined;
     this.lastTick = -1;
@@ -219,10 +252,17 @@ export class LiveView {
   }
 
   followAll() {
-    for (const id of Object.keys(this.follow)) this.follow[id] = true;
+    for (const id of Object.keys(this.follow)) this.startFollowing(id);
     this.dirty = true;
     this.lastRender = 0;
     this.showControls();
+  }
+
+  // The axes' uirevision changes when a zoom ends, so that Plotly drops the user's ranges
+  // (following draws the same [-window, 0] each time, which Plotly would take for "unchanged").
+  startFollowing(id) {
+    if (!this.follow[id]) this.zooms[id]++;
+    this.follow[id] = true;
   }
 
   // A user's zoom or pan stops that plot following; autoscale (double click) follows again.
@@ -230,7 +270,7 @@ export class LiveView {
     if (el.dataset.zoomWatched) return;
     el.dataset.zoomWatched = "yes";
     el.on("plotly_relayout", (change) => {
-      if (change["xaxis.autorange"]) this.follow[id] = true;
+      if (change["xaxis.autorange"]) this.startFollowing(id);
       else if ("xaxis.range[0]" in change || "xaxis.range" in change) this.follow[id] = false;
       else return;
       this.dirty = true;
@@ -289,6 +329,7 @@ export class LiveView {
   clear() {
     for (const ring of Object.values(this.rings)) ring.clear();
     this.lastTick = -1;
+    this.origin = {};
     this.dirty = true;
   }
 
@@ -321,32 +362,48 @@ export class LiveView {
 
   render() {
     const began = performance.now();
-    const tEnd = Math.max(this.windowS, ...Object.values(this.rings).map((r) => r.last()));
+    this.tEnd = Math.max(0, ...Object.values(this.rings).map((r) => r.last()));
     for (const plot of LIVE_PLOTS) {
       const el = $(plot.id);
       if (!el) continue;
-      const following = this.follow[plot.id] || !(el.layout && el.layout.xaxis && el.layout.xaxis.range);
-      const range = following ? [tEnd - this.windowS, tEnd] : el.layout.xaxis.range.slice();
+      const zoomed = !this.follow[plot.id] && el.layout && el.layout.xaxis && el.layout.xaxis.range;
+      if (!zoomed || !(plot.id in this.origin)) this.origin[plot.id] = this.tEnd;
+      const origin = this.origin[plot.id];
+      const range = zoomed ? el.layout.xaxis.range.slice() : [-this.windowS, 0];
       const data = plot.channels.map(([name, label, axis]) => {
-        const { x, y } = this.rings[name].window(range[0], range[1]);
+        const { x, y } = this.rings[name].window(origin + range[0], origin + range[1], origin);
         return { type: TRACE_TYPE, mode: "lines", name: label, x, y, line: { width: 1 }, ...(axis ? { yaxis: axis } : {}) };
       });
-      const layout = baseLayout(plot.title, "run time (s)", plot.y);
-      layout.xaxis.range = range;
+      const layout = baseLayout(plot.title, "time (s), 0 = latest sample", plot.y);
+      const uirevision = this.zooms[plot.id];
+      Object.assign(layout.xaxis, { range, uirevision });
+      Object.assign(layout.yaxis, { range: this.yRange(plot, "y", el, zoomed, data), uirevision });
       if (plot.y2) {
-        layout.yaxis2 = { title: { text: plot.y2 }, overlaying: "y", side: "right", zeroline: false, showgrid: false };
+        layout.yaxis2 = { title: { text: plot.y2 }, overlaying: "y", side: "right", zeroline: false, showgrid: false, range: this.yRange(plot, "y2", el, zoomed, data), uirevision };
         layout.margin.r = 60;
       }
       if (plot.band) {
         const v = this.saturationV;
         layout.shapes = [v, -v].map((y) => ({ type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y, line: { color: "#c0392b", dash: "dash", width: 1 } }));
-        layout.yaxis.range = [-1.2 * v, 1.2 * v];
       }
       Plotly.react(el, data, layout, { displaylogo: false, responsive: true });
       this.watchZoom(el, plot.id);
     }
+    const time = $("live-time");
+    if (time) time.textContent = this.tEnd.toFixed(1);
     this.drawn = true;
     this.renders++;
     this.samples.render.add(performance.now() - began);
+  }
+
+  // A plot's y range: the user's while zoomed, the saturation band's for the valve, else steady.
+  yRange(plot, axis, el, zoomed, data) {
+    const name = axis === "y" ? "yaxis" : "yaxis2";
+    if (zoomed && el.layout[name] && el.layout[name].range) return el.layout[name].range.slice();
+    if (plot.band && axis === "y") return [-1.2 * this.saturationV, 1.2 * this.saturationV];
+    const key = `${plot.id}.${axis}`;
+    const [lo, hi] = extent(data.filter((trace) => (trace.yaxis || "y") === axis));
+    this.yRanges[key] = steadyRange(this.yRanges[key], lo, hi);
+    return this.yRanges[key];
   }
 }

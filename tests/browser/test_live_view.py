@@ -10,7 +10,9 @@ from tests.browser.journey import FRAMES, log_in, settle_idle, start_run
 
 RENDERS = "() => window.loadsimConsole.live.renders"
 X_RANGE = "(id) => document.getElementById(id).layout.xaxis.range"
-LAST_X = "(id) => { const x = document.getElementById(id).data[0].x; return x.length ? x[x.length - 1] : null; }"
+Y_RANGE = "(id) => document.getElementById(id).layout.yaxis.range"
+T_END = "() => window.loadsimConsole.live.tEnd"  # run time of the latest sample drawn (x = 0)
+ORIGIN = "(id) => window.loadsimConsole.live.origin[id]"
 
 
 @pytest.fixture
@@ -43,7 +45,8 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     page.locator("#hdr-lease").filter(has_text=username).wait_for()
     page.get_by_label("Profile", exact=True).select_option(label=long_profile)
     start_run(page)
-    page.wait_for_function(f"() => ({LAST_X})('plot-force') > 3", timeout=15_000)
+    page.wait_for_function(f"() => ({T_END})() > 3", timeout=15_000)
+    assert float(page.locator("#live-time").text_content()) > 3, "the run time at x = 0 is shown"
 
     # Every plot keeps its accessible name; the error and estimated-speed traces have data.
     for name in ("Force reference and force", "Force error", "Valve command and spool", "Test-article position and estimated speed", "Chamber pressures"):
@@ -55,28 +58,42 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     assert speed["axis"] == "y2" and speed["n"] > 50 and speed["peak"] > 0, speed
     assert page.evaluate("() => document.getElementById('plot-valve').layout.shapes.length") == 2  # the saturation band
 
+    # The axes hold still while the traces move: x is the time before the latest sample, the
+    # y range of a steady sine does not change from one redraw to the next.
+    ranges = [(page.evaluate(X_RANGE, "plot-force"), page.evaluate(Y_RANGE, "plot-force"), page.evaluate(T_END))]
+    for _ in range(3):
+        wait_renders(page)
+        ranges.append((page.evaluate(X_RANGE, "plot-force"), page.evaluate(Y_RANGE, "plot-force"), page.evaluate(T_END)))
+    assert all(x == [-15, 0] for x, _, _ in ranges), ranges
+    assert all(y == ranges[-1][1] for _, y, _ in ranges[1:]), f"the y range moved while the sine was steady: {ranges}"
+    low, high = ranges[-1][1]
+    assert low < -2000 and high > 2000 and high - low < 12_000, ranges[-1][1]
+    assert ranges[-1][2] > ranges[0][2], "the latest sample did not advance"
+    last_x = page.evaluate("() => { const x = document.getElementById('plot-force').data[1].x; return x[x.length - 1]; }")
+    assert -0.5 < last_x <= 0.5, f"the latest force sample is drawn at {last_x} s, not at 0"
+
     # Window: the x span follows the choice.
     window = page.get_by_label("Window")
     assert span(page, "plot-force") == pytest.approx(15)
     for seconds in (5, 60, 15):
         window.select_option(label=f"{seconds} s")
         wait_renders(page)
-        assert span(page, "plot-force") == pytest.approx(seconds)
+        assert page.evaluate(X_RANGE, "plot-force") == [-seconds, 0]
         assert span(page, "plot-pressure") == pytest.approx(seconds)
 
     # Pause: frames are still taken in, the plots are not redrawn; Resume shows the latest.
     page.get_by_role("button", name="Pause", exact=True).click()
     page.get_by_role("button", name="Resume", exact=True).wait_for()
     page.wait_for_timeout(300)  # a redraw already under way finishes
-    renders, frames, last = page.evaluate(RENDERS), page.evaluate(FRAMES), page.evaluate(LAST_X, "plot-force")
+    renders, frames, last = page.evaluate(RENDERS), page.evaluate(FRAMES), page.evaluate(T_END)
     page.wait_for_timeout(2000)
     assert page.evaluate(RENDERS) == renders, "the plots were redrawn while paused"
-    assert page.evaluate(LAST_X, "plot-force") == last
+    assert page.evaluate(T_END) == last
     assert page.evaluate(FRAMES) > frames + 10, "frames stopped while paused"
     page.get_by_role("button", name="Resume", exact=True).click()
     page.get_by_role("button", name="Pause", exact=True).wait_for()
     wait_renders(page, 1)
-    assert page.evaluate(LAST_X, "plot-force") > last + 1.5, "resume did not catch up with the frames taken in"
+    assert page.evaluate(T_END) > last + 1.5, "resume did not catch up with the frames taken in"
 
     # Zoom: a drag on the force plot zooms x; the zoom survives the frames; Follow returns.
     box = page.locator("#plot-force .nsewdrag").bounding_box()
@@ -88,15 +105,18 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     page.mouse.up()
     page.get_by_role("button", name="Follow").wait_for(state="attached")
     page.wait_for_function("() => !document.getElementById('live-follow').disabled")
-    zoomed = page.evaluate(X_RANGE, "plot-force")
+    zoomed, origin = page.evaluate(X_RANGE, "plot-force"), page.evaluate(ORIGIN, "plot-force")
     assert zoomed[1] - zoomed[0] == pytest.approx(15 * 0.2, rel=0.15), zoomed
+    assert -15 < zoomed[0] < zoomed[1] < 0, zoomed
     wait_renders(page, 3)
     assert page.evaluate(X_RANGE, "plot-force") == pytest.approx(zoomed), "a frame reset the user's zoom"
-    assert span(page, "plot-error") == pytest.approx(15), "the other plots keep following"
+    assert page.evaluate(ORIGIN, "plot-force") == origin, "the zoomed plot's data moved under the zoom"
+    assert page.evaluate(ORIGIN, "plot-error") > origin, "the other plots keep following"
+    assert page.evaluate(X_RANGE, "plot-error") == [-15, 0]
     page.get_by_role("button", name="Follow").click()
     wait_renders(page)
-    assert span(page, "plot-force") == pytest.approx(15)
-    assert page.evaluate(X_RANGE, "plot-force")[1] > zoomed[1]
+    assert page.evaluate(X_RANGE, "plot-force") == [-15, 0]
+    assert page.evaluate(ORIGIN, "plot-force") > origin
     page.screenshot(path=str(screenshots / "bench-live.png"))
 
     # Abort: reachable with the page scrolled to the bottom, and it asks nothing.
