@@ -8,14 +8,20 @@ database, starts a user profile (a sine lasting the whole benchmark) over the AP
 the console's Bench view, all plots live, in headless Debian chromium (the browser suite's
 launch arguments, SwiftShader for WebGL). If the run ends early (an unprivileged worker on a
 loaded host trips on late ticks), the trip is reset and a new run started; the table counts
-those restarts. The server's log is kept in $TMPDIR/bench-console-server.log. Every minute
-it forces garbage collection over CDP (``HeapProfiler.collectGarbage``) and reads the heap
-(``Runtime.getHeapUsage``), the least of five readings (see :func:`heap_after_gc`). Goal (measured, not asserted): heap at the end <= 1.1 x the heap at minute 1.
+those restarts. The server's log is kept in $TMPDIR/bench-console-server.log.
+
+Every minute it takes a heap snapshot over CDP (``HeapProfiler.takeHeapSnapshot``, which
+collects garbage first) and sums what the page retains: the JS heap (every V8 object) and,
+apart, the DOM and other embedder objects. Goal (measured, not asserted): JS heap at the end
+<= 1.1 x at minute 1. It also prints V8's own used-heap figure (``Runtime.getHeapUsage``
+after forced collections), which is not the retained set: it swung by 3.5 MiB between two
+levels from one minute to the next while the snapshot's retained set stayed within 0.1 MiB.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
@@ -42,12 +48,7 @@ def percentile(values: list[float], q: float) -> float:
 
 
 def heap_after_gc(cdp, readings: int = 5, gap_s: float = 0.3) -> float:
-    """The live JS heap (MiB): the least used heap over a few forced collections 0.3 s apart.
-
-    The page keeps drawing while it is measured; a collection forced during a redraw counts
-    that redraw's temporaries (several MiB: one reading alone varied by +-15 % minute to
-    minute), the least of a few readings is the heap the page retains.
-    """
+    """V8's used heap (MiB): the least over a few forced collections 0.3 s apart."""
     used = []
     for _ in range(readings):
         cdp.send("HeapProfiler.collectGarbage")
@@ -55,6 +56,31 @@ def heap_after_gc(cdp, readings: int = 5, gap_s: float = 0.3) -> float:
         used.append(cdp.send("Runtime.getHeapUsage")["usedSize"] / 2**20)
         time.sleep(gap_s)
     return min(used)
+
+
+def retained_mib(cdp) -> tuple[float, float]:
+    """(JS heap, DOM and embedder) retained by the page, MiB, from one heap snapshot."""
+    chunks: list[str] = []
+
+    def collect(event: dict) -> None:
+        chunks.append(event["chunk"])
+
+    cdp.on("HeapProfiler.addHeapSnapshotChunk", collect)
+    try:
+        cdp.send("HeapProfiler.takeHeapSnapshot", {"reportProgress": False})
+    finally:
+        cdp.remove_listener("HeapProfiler.addHeapSnapshotChunk", collect)
+    snapshot = json.loads("".join(chunks))
+    meta = snapshot["snapshot"]["meta"]
+    fields = meta["node_fields"]
+    native = meta["node_types"][0].index("native")
+    kind, size = fields.index("type"), fields.index("self_size")
+    nodes = snapshot["nodes"]
+    width = len(fields)
+    sizes = [0, 0]
+    for k in range(0, len(nodes), width):
+        sizes[nodes[k + kind] == native] += nodes[k + size]
+    return sizes[0] / 2**20, sizes[1] / 2**20
 
 
 def run_live(http, run_id: str) -> bool:
@@ -136,7 +162,7 @@ def bench(server: LiveServer, args) -> int:
             cdp = context.new_cdp_session(page)
             opened = time.monotonic()
 
-            heaps: list[tuple[float, float]] = []
+            heaps: list[tuple[float, float, float, float]] = []  # (s, JS heap, DOM, V8 used)
             ingest: list[float] = []
             render: list[float] = []
             dropped = 0
@@ -153,8 +179,8 @@ def bench(server: LiveServer, args) -> int:
                         dropped += drained["ingest"]["dropped"] + drained["render"]["dropped"]
                     next_drain = now + DRAIN_S
                 if now >= next_heap or now >= end:
-                    heaps.append((now - opened, heap_after_gc(cdp)))
-                    print(f"{now - opened:6.0f} s: heap {heaps[-1][1]:.2f} MiB after GC", file=sys.stderr, flush=True)
+                    heaps.append((now - opened, *retained_mib(cdp), heap_after_gc(cdp)))
+                    print(f"{now - opened:6.0f} s: JS heap {heaps[-1][1]:.2f} MiB, DOM {heaps[-1][2]:.2f} MiB, V8 used {heaps[-1][3]:.2f} MiB", file=sys.stderr, flush=True)
                     if start_state is None:
                         start_state = (time.monotonic(), page.evaluate(STATE))
                         page.evaluate(DRAIN)  # the GC pause is not frame handling
@@ -196,11 +222,12 @@ def bench(server: LiveServer, args) -> int:
         ("ingest p99", f"{percentile(ingest, 99):.3f}", "ms", ""),
         ("render p50", f"{statistics.median(render):.2f}", "ms", f"{len(render)} redraws of the 5 plots"),
         ("render p99", f"{percentile(render, 99):.2f}", "ms", f"samples lost to a full buffer: {dropped}"),
-        ("heap after GC, minute 1", f"{heap1:.2f}", "MiB", ""),
-        (f"heap after GC, at {heaps[-1][0]:.0f} s", f"{heap_end:.2f}", "MiB", ""),
-        ("heap ratio end / minute 1", f"{heap_end / heap1:.3f}", "", "goal <= 1.1"),
-        ("heap ratio end / minute 2", f"{heap_end / heaps[1][1]:.3f}" if len(heaps) > 2 else "–", "", "past the start-up's one-off allocations"),
-        ("heap per minute", " ".join(f"{h:.2f}" for _, h in heaps), "MiB", ""),
+        ("JS heap retained, minute 1", f"{heap1:.2f}", "MiB", "heap snapshot: every V8 object reachable"),
+        (f"JS heap retained, at {heaps[-1][0]:.0f} s", f"{heap_end:.2f}", "MiB", ""),
+        ("JS heap ratio end / minute 1", f"{heap_end / heap1:.3f}", "", "goal <= 1.1"),
+        ("JS heap per minute", " ".join(f"{h[1]:.2f}" for h in heaps), "MiB", ""),
+        ("DOM and embedder per minute", " ".join(f"{h[2]:.2f}" for h in heaps), "MiB", f"ratio end / minute 1 {heaps[-1][2] / heaps[0][2]:.3f}"),
+        ("V8 used heap per minute", " ".join(f"{h[3]:.2f}" for h in heaps), "MiB", "Runtime.getHeapUsage after GC, least of 5 (not the retained set)"),
     ]
     print_table(f"console live view, {args.duration_s:g} s, {args.amplitude_n:g} N {args.freq_hz:g} Hz sine", rows)
     if errors:
