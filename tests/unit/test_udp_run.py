@@ -61,7 +61,12 @@ def test_a_run_through_the_emulated_target_completes(target, tmp_path):
     assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
     assert out.returncode == 0
     assert result["io"]["lost"] == 0 and result["io"]["received"] >= result["samples"]
-    assert result["peak_force_n"] == pytest.approx(3000, rel=0.25)  # the network adds a period of delay: some overshoot
+    # The force followed the 3 kN sine through the network (one period of delay: some
+    # overshoot). The RMS error, not the peak: a host stall on this shared machine spikes the
+    # peak force for a few ms (seen at 1.3 x), which barely moves the RMS (188 N measured
+    # under load; a loop that does not track gives about 2 kN).
+    assert result["peak_force_n"] > 0.75 * 3000
+    assert result["rms_error_n"] < 0.15 * 3000, result["rms_error_n"]
 
 
 @pytest.mark.parametrize("target", [["--drop-fraction", "0.01"]], indirect=True)
