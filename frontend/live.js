@@ -81,7 +81,7 @@ export class Ring {
 // A y range that holds still: the data's extent [lo, hi] widened to round steps; the current
 // range is kept while the data fits in it and fills at least FILL of it.
 const FILL = 0.4;
-export function steadyRange(current, lo, hi) {
+function steadyRange(current, lo, hi) {
   if (!(hi >= lo)) return current || [-1, 1];  // no data yet
   if (current && lo >= current[0] && hi <= current[1] && hi - lo >= FILL * (current[1] - current[0])) return current;
   const pad = 0.05 * (hi - lo) || 0.05 * Math.abs(hi) || 1;
