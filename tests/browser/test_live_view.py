@@ -46,7 +46,7 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     page.get_by_label("Profile", exact=True).select_option(label=long_profile)
     start_run(page)
     page.wait_for_function(f"() => ({T_END})() > 3", timeout=15_000)
-    assert float(page.locator("#live-time").text_content()) > 3, "the run time at x = 0 is shown"
+    assert float(page.locator("#live-time").text_content()) >= 2.9, "the run time at x = 0 is shown (to 0.1 s)"
 
     # Every plot keeps its accessible name; the error and estimated-speed traces have data.
     for name in ("Force reference and force", "Force error", "Valve command and spool", "Test-article position and estimated speed", "Chamber pressures"):
