@@ -23,6 +23,7 @@ import httpx
 
 __all__ = [
     "API",
+    "CHIRP_5S",
     "PROFILE_10S",
     "LiveServer",
     "bearer",
@@ -52,6 +53,15 @@ PROFILE_10S = {
     "fade_in_s": 1,
     "fade_out_s": 1,
     "reference": [{"type": "sine", "duration_s": 10, "amplitude": 2000, "freq_hz": 2}],
+}
+
+
+#: A 5 s, 1 kN chirp from 1 to 15 Hz (feasible): long enough for a frequency response (4 s at least).
+CHIRP_5S = {
+    "name": "api test chirp 1 to 15 Hz",
+    "fade_in_s": 0.25,
+    "fade_out_s": 0.25,
+    "reference": [{"type": "chirp", "duration_s": 5, "amplitude": 1000, "start_hz": 1, "end_hz": 15, "sweep": "linear"}],
 }
 
 

@@ -14,7 +14,7 @@ from websockets.sync.client import connect
 
 from loadsim.plans import load_plan
 from loadsim.profiles import profiles_dir
-from tests.api.live import bearer, short_profile, unique, wait_run_final, wait_until
+from tests.api.live import CHIRP_5S, bearer, short_profile, unique, wait_run_final, wait_until
 
 SHIPPED_PLAN = profiles_dir() / "plans" / "thesis-loading.yaml"
 
@@ -218,6 +218,23 @@ def test_a_criterion_the_run_cannot_measure_fails_as_not_measured(server, make_u
     ((measurement,),) = [s["measurements"] for s in ended["steps"]]
     assert (ended["verdict"], measurement["value"], measurement["unit"], measurement["passed"]) == ("fail", None, "dB", False)
     assert measurement["text"] == f"{metric} not measured; limit >= -1 dB: FAIL"
+    run = http.get(f"/runs/{ended['steps'][0]['run_id']}").json()
+    assert run["response_at_hz"] == [5.0] and "gain_db_at_hz" not in run["metrics"]  # asked for, but nothing swept
+
+
+def test_response_criteria_are_graded_on_the_response_the_run_reports(server, make_user, idle_bench):
+    """The step's run reports the response at its criteria's frequencies (the recorder computes it once); the measurements are those values."""
+    _, _, http = make_user("operator")
+    criteria = [{"metric": "gain_db_at_hz[2.5]", "lower": -1, "upper": 1}, {"metric": "phase_deg_at_hz[5]", "upper": 180}]
+    body = {"name": unique("response"), "steps": [{"name": "sweep", "profile": CHIRP_5S, "criteria": criteria}]}
+    eid = http.post(f"/plans/{http.post('/plans', json=body).json()['id']}/executions").json()["id"]
+    ended = wait_ended(http, eid, timeout_s=60)
+    (step,) = ended["steps"]
+    assert (ended["verdict"], step["state"]) == ("pass", "passed"), step
+    run = http.get(f"/runs/{step['run_id']}").json()
+    assert run["response_at_hz"] == [2.5, 5.0]
+    gain, phase = step["measurements"]
+    assert (gain["value"], phase["value"]) == (run["metrics"]["gain_db_at_hz"]["2.5"], run["metrics"]["phase_deg_at_hz"]["5"])
 
 
 def test_a_tripped_step_is_an_error_with_its_cause_and_the_bench_is_reset_for_the_next(server, make_user, idle_bench):

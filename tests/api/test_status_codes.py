@@ -411,6 +411,14 @@ def test_bad_run_requests_are_422(lease_holder):
         "bad controller": ({"profile": short_profile(), "controller": {"kp_v_per_n": 0}}, ["body", "controller", "kp_v_per_n"], "greater than 0"),
         "another control period": ({"profile": short_profile(), "controller": {"period_s": 0.005}}, ["body", "controller", "period_s"], "cannot be overridden"),
         "bad inline profile": ({"profile": {**short_profile(), "fade_in_s": -1}}, ["body", "profile", "fade_in_s"], "greater than or equal"),
+        "response at 0 Hz": ({"profile": short_profile(), "response_at_hz": [5, 0]}, ["body", "response_at_hz", 1], "greater than 0"),
+        "response at -5 Hz": ({"profile": short_profile(), "response_at_hz": [-5]}, ["body", "response_at_hz", 0], "greater than 0"),
+        "response at Nyquist": ({"profile": short_profile(), "response_at_hz": [500]}, ["body", "response_at_hz", 0], "less than 500"),
+        "response at 600 Hz": ({"profile": short_profile(), "response_at_hz": [600]}, ["body", "response_at_hz", 0], "less than 500"),
+        "response at nan Hz": ({"profile": short_profile(), "response_at_hz": ["nan"]}, ["body", "response_at_hz", 0], "finite"),
+        "response at ten Hz": ({"profile": short_profile(), "response_at_hz": ["ten"]}, ["body", "response_at_hz", 0], "valid number"),
+        "response at 21 frequencies": ({"profile": short_profile(), "response_at_hz": list(range(1, 22))}, ["body", "response_at_hz"], "at most 20"),
+        "response not a list": ({"profile": short_profile(), "response_at_hz": "5"}, ["body", "response_at_hz"], "valid list"),
     }
     for case, (body, loc, reason) in cases.items():
         detail = _field_error(lease_holder.post("/runs", json=body))

@@ -1,5 +1,6 @@
-"""The executor's failure paths on a fake worker: an unexpected exception, a bench that is
-never ready, and executions a dead server left behind. (Real runs: tests/api/test_plans.py.)"""
+"""The executor on a fake worker: the run a step asks for, and the failure paths (an
+unexpected exception, a bench that is never ready, and executions a dead server left
+behind). (Real runs: tests/api/test_plans.py.)"""
 
 from __future__ import annotations
 
@@ -7,12 +8,13 @@ import threading
 from types import SimpleNamespace
 
 import pytest
+from fastapi import HTTPException
 from sqlalchemy import select
 
 from loadsim.api import executor as executor_module
 from loadsim.api.executor import Executor, interrupt_orphans
 from loadsim.api.lease import Lease
-from loadsim.plans import PlanBody
+from loadsim.plans import PlanBody, Step
 from loadsim.storage.db import session_factory
 from loadsim.storage.models import Execution, ExecutionStep, Plan, PlanVersion, Profile, User
 from tests.api.live import wait_until
@@ -67,6 +69,18 @@ def ended(sessions, executor: Executor, execution_id: int) -> tuple[Execution, l
         return execution, rows
 
 
+def test_a_step_s_run_asks_for_the_response_at_the_frequencies_its_criteria_name(setup):
+    criteria = [{"metric": m, "lower": -1} for m in ("gain_db_at_hz[10]", "phase_deg_at_hz[2.5]", "gain_db_at_hz[2.5]", "rms_error_n")]
+    step = Step.model_validate({**BODY["steps"][0], "criteria": criteria})
+    executor = Executor(SimpleNamespace())
+    with setup() as session:
+        body = executor._run_in(session, step)
+        assert (body.profile_id, body.response_at_hz) == (session.scalars(select(Profile.id)).one(), [2.5, 10.0])
+        with pytest.raises(HTTPException) as missing:
+            executor._run_in(session, step.model_copy(update={"profile_key": "thesis/no-such"}))
+    assert (missing.value.status_code, missing.value.detail) == (422, "no library profile 'thesis/no-such'")
+
+
 def test_an_unexpected_exception_ends_the_execution_in_error_and_unloads_the_bench(setup, monkeypatch):
     def broken(*_args, **_kwargs):
         raise ZeroDivisionError("a bug")
@@ -94,8 +108,6 @@ def test_a_bench_that_never_gets_ready_ends_the_execution_in_error(setup, monkey
 
 
 def test_a_second_execution_or_a_busy_bench_is_refused_with_nothing_written(setup, monkeypatch):
-    from fastapi import HTTPException
-
     monkeypatch.setattr(executor_module, "POLL_S", 0.05)
     state = SimpleNamespace(sessions=setup, lease=Lease(30.0), worker=FakeWorker("running"))
     executor = Executor(state)

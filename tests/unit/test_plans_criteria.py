@@ -45,7 +45,7 @@ def test_every_known_metric_parses():
         ("gain_db_at_hz[0]", "above 0"),
         ("phase_deg_at_hz[-3]", "above 0"),
         ("phase_deg_at_hz[nan]", "above 0"),
-        ("phase_deg_at_hz[501]", "at most 500"),
+        ("phase_deg_at_hz[500]", "below 500"),  # the Nyquist frequency of the 1 kHz loop
     ],
 )
 def test_unknown_or_malformed_metrics_are_refused(name, reason):

@@ -86,6 +86,14 @@ def test_bad_plans_name_the_field(changes, loc):
     assert errors(plan(**changes))[0][0] == loc
 
 
+def test_a_step_asks_for_the_response_at_20_frequencies_at_most():
+    """Its run reports the response at the frequencies its criteria name (POST /runs' response_at_hz)."""
+    criteria = [{"metric": f"gain_db_at_hz[{f}]", "lower": -1} for f in range(1, 21)] + [{"metric": "phase_deg_at_hz[20]", "lower": -10}]
+    assert len(PlanBody.model_validate(plan(steps=[{**STEP, "criteria": criteria}])).steps[0].criteria) == 21
+    ((loc, msg),) = errors(plan(steps=[{**STEP, "criteria": [*criteria, {"metric": "phase_deg_at_hz[21]", "lower": -10}]}]))
+    assert loc == ("steps", 0, "criteria") and "the response at 21 frequencies; a run reports it at 20 at most" in msg
+
+
 def test_the_shipped_plan_loads_and_names_library_profiles():
     body = load_plan(profiles_dir() / "plans" / "thesis-loading.yaml")
     keys = [s.profile_key for s in body.steps]

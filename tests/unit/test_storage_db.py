@@ -19,7 +19,7 @@ from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Column, Engine, Integer, MetaData, String, UniqueConstraint, delete, exc, func, inspect, select, text
+from sqlalchemy import Column, Engine, Integer, MetaData, String, Table, UniqueConstraint, delete, exc, func, inspect, select, text
 from sqlalchemy.exc import IntegrityError
 
 from loadsim.channels import SIGNALS
@@ -68,7 +68,7 @@ BASE_TABLES = {
 }
 PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
 TABLES = BASE_TABLES | PLAN_TABLES
-HEAD = "0003"
+HEAD = "0004"
 SECRET = "s3cret-pa55"
 
 
@@ -367,7 +367,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = "0099"
-down_revision = "0003"
+down_revision = "0004"
 branch_labels = None
 depends_on = None
 
@@ -424,8 +424,9 @@ def test_downgrade_to_base_drops_everything(database_url: str) -> None:
 
 
 def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_url: str) -> None:
-    """0002 adds the plan tables and 0003 the runs' software version beside existing data
-    (a run stored before has none); their downgrades remove only what they added."""
+    """0002 adds the plan tables, 0003 the runs' software version and 0004 their response
+    frequencies beside existing data (a run stored before has none of either); their
+    downgrades remove only what they added."""
     config = alembic_config(database_url)
     command.upgrade(config, "0001")
     engine = make_engine(database_url)
@@ -438,22 +439,27 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
             version = BenchConfigVersion(bench_id=bench.id, version=1, config={})
             session.add(version)
             session.flush()
-            # A run as 0001 stores it (a Core insert names only the columns given and those with defaults).
-            session.execute(Run.__table__.insert().values(
-                id="run-0001", bench_id=bench.id, bench_config_version_id=version.id, state="done", bench_snapshot={},
-                controller={}, profile_snapshot={}, limits={}, period_s=0.001, channels=[],
+            # A run as 0001 stores it, in the table as 0001 made it (the model's defaults name later columns).
+            runs_0001 = Table("runs", MetaData(), autoload_with=session.connection())
+            session.execute(runs_0001.insert().values(
+                id="run-0001", bench_id=bench.id, bench_config_version_id=version.id, state="done", profile_name="", created_at=T0,
+                bench_snapshot={}, controller={}, profile_snapshot={}, limits={}, allow_saturation=False, period_s=0.001, channels=[],
+                samples=0, duration_s=0.0, journal_path="",
             ))  # fmt: skip
         command.upgrade(config, "0002")
         assert current_revision(engine) == "0002" and PLAN_TABLES <= set(inspect(engine).get_table_names())
         assert "software_version" not in {c["name"] for c in inspect(engine).get_columns("runs")}
         command.upgrade(config, "0003")
+        assert "response_at_hz" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+        command.upgrade(config, "0004")
         assert current_revision(engine) == HEAD and schema_diff(engine) == []
         with session_factory(engine)() as session:
-            assert session.get(Run, "run-0001").software_version is None
+            run = session.get(Run, "run-0001")
+            assert (run.software_version, run.response_at_hz) == (None, [])
         command.downgrade(config, "0001")
         assert set(inspect(engine).get_table_names()) == BASE_TABLES | {"alembic_version"}
         assert current_revision(engine) == "0001"
-        assert "software_version" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+        assert {"software_version", "response_at_hz"}.isdisjoint(c["name"] for c in inspect(engine).get_columns("runs"))
         with engine.connect() as connection:
             assert connection.execute(text("select id from runs")).scalars().all() == ["run-0001"]
     finally:
@@ -504,6 +510,7 @@ def make_run_graph(session, run_id: str = "run-0001") -> Run:  # noqa: ANN001
         trip_cause=None,
         metrics={"rms_force_error_n": 41.7},
         journal_path="/var/lib/loadsim/journal/run-0001.bin",
+        response_at_hz=[5.0, 12.5],
     )
     session.add(run)
     session.flush()
@@ -558,6 +565,7 @@ def test_every_table_round_trips(migrated_engine: Engine) -> None:
         assert run.channels == list(SIGNALS)
         assert (run.samples, run.period_s, run.duration_s, run.allow_saturation) == (60_001, 0.001, 60.0, False)
         assert run.trip_cause is None and run.metrics == {"rms_force_error_n": 41.7}
+        assert run.response_at_hz == [5.0, 12.5]
         assert run.started_at.tzinfo is not None and run.started_at == T0 and run.ended_at == T0 + timedelta(seconds=60)
 
         chunks = session.scalars(select(TraceChunk).order_by(TraceChunk.first_tick)).all()

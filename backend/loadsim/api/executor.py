@@ -2,11 +2,12 @@
 
 One execution at a time. It holds the bench lease for its operator (purpose ``plan <name>``)
 and renews it until the end; each step's run is started exactly as an operator's
-``POST /runs`` (:func:`loadsim.api.routes.runs.start_run`), awaited until the recorder has
-finished it in the database, and graded from the stored rows by the step's criteria. A run
-that trips or ends other than ``done`` makes the step ``error`` (the cause in its message)
-and the bench is reset before the next step. Every wait is bounded; an unexpected
-exception ends the execution in ``error`` with the message and unloads the bench.
+``POST /runs`` (:func:`loadsim.api.routes.runs.start_run`, with the response at the
+frequencies its criteria name), awaited until the recorder has finished it in the database,
+and graded by the step's criteria on the metrics the recorder stored. A run that trips or
+ends other than ``done`` makes the step ``error`` (the cause in its message) and the bench
+is reset before the next step. Every wait is bounded; an unexpected exception ends the
+execution in ``error`` with the message and unloads the bench.
 """
 
 from __future__ import annotations
@@ -19,14 +20,12 @@ from datetime import datetime, timezone
 from fastapi import HTTPException, status
 from sqlalchemy import select
 
-from loadsim.analysis.records import Record
-from loadsim.api.recorder import run_record_metrics
 from loadsim.api.routes.bench import worker_call
+from loadsim.api.routes.profiles import library_profile
 from loadsim.api.routes.runs import RunIn, start_run
-from loadsim.exports.trace import load_samples
 from loadsim.plans import PlanBody, Step, frequencies_hz, grade
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Profile, Run, User
+from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Run, User
 
 __all__ = ["Executor", "interrupt_orphans"]
 
@@ -351,9 +350,12 @@ class Executor:
     # --- a step --------------------------------------------------------------------------
 
     def _run_in(self, session, step: Step) -> RunIn:
-        settings = {"controller": step.controller, "limits": step.limits, "allow_saturation": step.allow_saturation}
+        settings = {
+            "controller": step.controller, "limits": step.limits, "allow_saturation": step.allow_saturation,
+            "response_at_hz": list(frequencies_hz(step.criteria)),
+        }  # fmt: skip
         if step.profile_key is not None:
-            row = session.scalar(select(Profile).where(Profile.library_key == step.profile_key))
+            row = library_profile(session, step.profile_key)
             if row is None:
                 raise HTTPException(422, f"no library profile {step.profile_key!r}")
             return RunIn(profile_id=row.id, **settings)
@@ -381,19 +383,8 @@ class Executor:
         if run.state != "done":
             self._set_row(row_id, state="error", message=_trip_text(run))
             return "error"
-        measurements, passed = grade(step.criteria, self._metrics(run, step))
+        measurements, passed = grade(step.criteria, run.metrics)
         failing = sum(not m["passed"] for m in measurements)
         outcome = "passed" if passed else "failed"
         self._set_row(row_id, state=outcome, measurements=measurements, message="" if passed else f"{failing} of {len(measurements)} criteria failed")
         return outcome
-
-    def _metrics(self, run: Run, step: Step) -> dict | None:
-        """The run's metrics from its stored rows, with the response at the criteria's frequencies."""
-        at_hz = frequencies_hz(step.criteria)
-        if not at_hz:
-            return run.metrics
-        with self._state.sessions() as session:
-            ticks, rows = load_samples(session.get_bind(), run.id)
-        if len(rows) < 2:
-            return None
-        return run_record_metrics(run, Record(run.period_s, rows, first_tick=int(ticks[0])), at_hz)

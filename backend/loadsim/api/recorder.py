@@ -33,7 +33,7 @@ _OPEN_STATES = ("pending", "running")
 
 def run_record_metrics(run: Run, record: Record, at_hz: tuple[float, ...] = ()) -> dict | None:
     """The run's metrics over its profile part (the unload excluded); ``at_hz``: frequencies
-    for gain and phase of a swept reference."""
+    for gain and phase of a swept reference (none if one lies outside the estimated band)."""
     profile = Profile.model_validate(run.profile_snapshot)
     full = sample_count(profile, run.period_s)
     n = min(len(record), full)
@@ -44,7 +44,9 @@ def run_record_metrics(run: Run, record: Record, at_hz: tuple[float, ...] = ()) 
     band = excitation_band_hz(profile) if n == full else None
     try:
         return run_metrics(part, max_v, profile.mode == "open_loop", band, at_hz if band else ())
-    except ValueError:  # too short for a frequency response
+    except ValueError:  # a frequency outside the estimated band, or too short for a frequency response
+        if band and at_hz:
+            return run_record_metrics(run, record)  # the dual-ten stands
         return run_metrics(part, max_v, profile.mode == "open_loop")
 
 
@@ -64,7 +66,7 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     run.timing = trailer.get("timing")
     run.trip_cause = trailer.get("cause")
     run.ended_at = run.ended_at or datetime.now(timezone.utc)
-    run.metrics = run_record_metrics(run, record) if record is not None else None
+    run.metrics = run_record_metrics(run, record, tuple(run.response_at_hz)) if record is not None else None
     for event in trailer.get("events", []):
         session.add(RunEvent(run_id=run.id, tick=event.get("run_tick"), kind=str(event.get("kind", "event")), body=event))
 

@@ -13,7 +13,7 @@ import re
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["METRICS", "AT_HZ_METRICS", "MAX_AT_HZ", "MetricName", "parse_metric", "unit_of", "frequencies_hz", "evaluate", "grade"]
+__all__ = ["METRICS", "AT_HZ_METRICS", "MAX_AT_HZ", "MAX_RESPONSE_FREQUENCIES", "MetricName", "parse_metric", "unit_of", "frequencies_hz", "evaluate", "grade"]
 
 #: Scalar metrics of a run (see :func:`loadsim.analysis.metrics.run_metrics`).
 METRICS = (
@@ -29,8 +29,10 @@ METRICS = (
 )
 #: Metrics measured at a frequency, written ``name[F]`` with F in Hz.
 AT_HZ_METRICS = ("gain_db_at_hz", "phase_deg_at_hz")
-#: The highest frequency a criterion may ask for (the loop's Nyquist frequency at 1 kHz).
+#: Response frequencies lie above 0 and below this, the loop's Nyquist frequency at 1 kHz.
 MAX_AT_HZ = 500.0
+#: The most frequencies a run reports its response at.
+MAX_RESPONSE_FREQUENCIES = 20
 _AT_HZ = re.compile(r"^(\w+)\[\s*([^\]]+?)\s*\]$")
 _UNITS = (("_n", "N"), ("_hz", "Hz"), ("_deg", "deg"), ("_db", "dB"), ("_s", "s"))
 
@@ -59,8 +61,8 @@ def parse_metric(name: str) -> MetricName:
             freq_hz = float(match.group(2))
         except ValueError:
             raise ValueError(f"{name!r}: the frequency {match.group(2)!r} is not a number (Hz)") from None
-        if not (math.isfinite(freq_hz) and 0 < freq_hz <= MAX_AT_HZ):
-            raise ValueError(f"{name!r}: the frequency must be above 0 and at most {MAX_AT_HZ:g} Hz")
+        if not (math.isfinite(freq_hz) and 0 < freq_hz < MAX_AT_HZ):
+            raise ValueError(f"{name!r}: the frequency must be above 0 and below {MAX_AT_HZ:g} Hz")
         return MetricName(match.group(1), freq_hz)
     if name in METRICS:
         return MetricName(name)

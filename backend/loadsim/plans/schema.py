@@ -11,7 +11,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from loadsim.errors import ConfigError, describe_validation_error
-from loadsim.plans.criteria import parse_metric
+from loadsim.plans.criteria import MAX_RESPONSE_FREQUENCIES, frequencies_hz, parse_metric
 from loadsim.profiles import Profile
 
 __all__ = ["Criterion", "Step", "PlanBody", "Policy", "load_plan"]
@@ -65,6 +65,14 @@ class Step(BaseModel):
     pause_message: str = Field("", max_length=2000)
     on_failure: Policy | None = Field(None, description="null: the plan's policy")
     criteria: list[Criterion] = Field(default_factory=list, max_length=50)
+
+    @field_validator("criteria")
+    @classmethod
+    def _few_frequencies(cls, criteria: list[Criterion]) -> list[Criterion]:
+        count = len(frequencies_hz(criteria))
+        if count > MAX_RESPONSE_FREQUENCIES:
+            raise ValueError(f"the criteria ask for the response at {count} frequencies; a run reports it at {MAX_RESPONSE_FREQUENCIES} at most")
+        return criteria
 
     @model_validator(mode="after")
     def _one_profile(self):

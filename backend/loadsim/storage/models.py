@@ -167,6 +167,7 @@ class Run(Base):
     metrics: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     journal_path: Mapped[str] = mapped_column(Text, default="")
     software_version: Mapped[str | None] = mapped_column(String(32), nullable=True)  # the loadsim that ran it
+    response_at_hz: Mapped[list] = mapped_column(JSON, default=list)  # where its metrics give the swept response
 
 
 class TraceChunk(Base):

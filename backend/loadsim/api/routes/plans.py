@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.routes.profiles import library_profile
 from loadsim.api.schemas import unprocessable
 from loadsim.api.versions import add_version, load_version, version_numbers
 from loadsim.errors import ConfigError
@@ -83,7 +84,7 @@ class ExecutionOut(BaseModel):
 def _validate_steps(state, session, body: PlanBody) -> None:
     """What the schema alone cannot know: the profiles exist, limits only tighten, the controller overrides apply."""
     for i, step in enumerate(body.steps):
-        if step.profile_key is not None and session.scalar(select(Profile.id).where(Profile.library_key == step.profile_key)) is None:
+        if step.profile_key is not None and library_profile(session, step.profile_key) is None:
             raise unprocessable(["body", "steps", i, "profile_key"], f"no library profile {step.profile_key!r}")
         if step.profile_id is not None and session.get(Profile, step.profile_id) is None:
             raise unprocessable(["body", "steps", i, "profile_id"], f"no profile {step.profile_id}")

@@ -54,6 +54,11 @@ def load_version(session, profile_id: int, version: int | None = None) -> tuple[
     return versions.load_version(session, Profile, ProfileVersion.profile_id, profile_id, version, "profile")
 
 
+def library_profile(session, key: str) -> Profile | None:
+    """The stored row of the shipped library's profile ``key`` (e.g. thesis/loading-3kn-5hz), or None."""
+    return session.scalar(select(Profile).where(Profile.library_key == key))
+
+
 def feasibility(state, profile: ProfileBody, margin_fraction: float) -> dict:
     """Violations, the load locus and both saturation curves, decimated for plotting."""
     result = check_profile(state.bench, profile, margin_fraction)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import uuid
 from datetime import datetime, timezone
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, status
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 from sqlalchemy import select
 
 from loadsim import __version__
@@ -21,6 +21,7 @@ from loadsim.api.schemas import decimate_minmax, unprocessable
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.exports.trace import load_samples
 from loadsim.physics.saturation import check_profile
+from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
@@ -29,6 +30,13 @@ from loadsim.storage.models import Run, RunEvent, TraceChunk
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
+ResponseHz = Annotated[float, Field(gt=0, lt=MAX_AT_HZ, allow_inf_nan=False)]
+RESPONSE_AT_HZ = (
+    f"the frequencies (Hz, above 0 and below {MAX_AT_HZ:g}, the 1 kHz loop's Nyquist frequency) at which a swept "
+    "(chirp or multisine) run's tracking response is reported as gain_db_at_hz / phase_deg_at_hz in its metrics; "
+    "sorted, each once (no response for a run that does not sweep, nor at any of them if one lies outside the band it estimates)"
+)
+
 
 class RunIn(BaseModel):
     profile_id: int | None = Field(None, ge=1, le=2**31 - 1, description="a stored profile (its latest version)")
@@ -36,6 +44,12 @@ class RunIn(BaseModel):
     controller: dict[str, Any] = Field(default_factory=dict, description="overrides of the bench's controller section")
     limits: dict[str, float] = Field(default_factory=dict, description="interlock limits that only tighten the bench's")
     allow_saturation: bool = Field(False, description="run even though the feasibility check flags saturation (audited)")
+    response_at_hz: list[ResponseHz] = Field(default_factory=list, max_length=MAX_RESPONSE_FREQUENCIES, description=RESPONSE_AT_HZ)
+
+    @field_validator("response_at_hz")
+    @classmethod
+    def _sorted_once(cls, freqs_hz: list[float]) -> list[float]:
+        return sorted(set(freqs_hz))
 
     @model_validator(mode="after")
     def _one_profile(self):
@@ -64,6 +78,7 @@ class RunOut(BaseModel):
     profile: dict
     bench_config_version_id: int
     software_version: str | None = Field(description="the loadsim version that ran it (null for runs stored before it was recorded)")
+    response_at_hz: list[float] = Field(description=RESPONSE_AT_HZ)
 
 
 def _out(run: Run) -> RunOut:
@@ -72,7 +87,7 @@ def _out(run: Run) -> RunOut:
         started_at=run.started_at, ended_at=run.ended_at, duration_s=run.duration_s, samples=run.samples, period_s=run.period_s,
         metrics=run.metrics, timing=run.timing, trip_cause=run.trip_cause, allow_saturation=run.allow_saturation,
         controller=run.controller, limits=run.limits, profile=run.profile_snapshot, bench_config_version_id=run.bench_config_version_id,
-        software_version=run.software_version,
+        software_version=run.software_version, response_at_hz=run.response_at_hz,
     )
 
 
@@ -118,7 +133,7 @@ def start_run(state, session, user, body: RunIn, request: Request | None = None,
         operator_id=user.id, state="pending", profile_name=profile.name, bench_snapshot=state.bench.model_dump(mode="json"),
         controller=settings.model_dump(mode="json"), profile_snapshot=profile.model_dump(mode="json"), limits=body.limits,
         allow_saturation=body.allow_saturation, period_s=state.bench.controller.period_s, channels=list(CHANNELS),
-        journal_path=str(state.settings.journal_dir / "pending"), software_version=__version__,
+        journal_path=str(state.settings.journal_dir / "pending"), software_version=__version__, response_at_hz=body.response_at_hz,
     )
     run.journal_path = str(state.settings.journal_dir / f"{run.id}.journal")
     session.add(run)
