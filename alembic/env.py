@@ -34,11 +34,7 @@ MIGRATION_LOCK_KEY = 0x6C6F616473696D  # "loadsim"
 
 
 def database_url() -> str:
-    url = (
-        config.attributes.get("url")
-        or context.get_x_argument(as_dictionary=True).get("url")
-        or os.environ.get(DATABASE_URL_ENV)
-    )
+    url = config.attributes.get("url") or context.get_x_argument(as_dictionary=True).get("url") or os.environ.get(DATABASE_URL_ENV)
     if not url:
         raise CommandError(f"no database URL: set {DATABASE_URL_ENV} or pass -x url=...")
     return normalize_url(url)

@@ -1,6 +1,6 @@
 """Run a test plan on a loadsim console, wait for its verdict, download its report and data.
 
-    LOADSIM_SERVER=http://127.0.0.1:8000 LOADSIM_TOKEN=... python examples/run_plan.py plan.json
+LOADSIM_SERVER=http://127.0.0.1:8000 LOADSIM_TOKEN=... python examples/run_plan.py plan.json
 """
 
 import json

@@ -65,11 +65,17 @@ def tame(body: Any, max_duration_s: float) -> Any:
     """
     if isinstance(body, dict):
         out = {k: tame(v, max_duration_s) for k, v in body.items()}
-        if isinstance(out.get("duration_s"), (int, float)) and not isinstance(out["duration_s"], bool) and out["duration_s"] > max_duration_s:
+        if (
+            isinstance(out.get("duration_s"), (int, float))
+            and not isinstance(out["duration_s"], bool)
+            and out["duration_s"] > max_duration_s
+        ):
             out["duration_s"] = max_duration_s
         if out.get("type") == "table" and isinstance(out.get("points"), list):
             out["points"] = [
-                [min(p[0], max_duration_s), *p[1:]] if isinstance(p, list) and p and isinstance(p[0], (int, float)) and not isinstance(p[0], bool) else p
+                [min(p[0], max_duration_s), *p[1:]]
+                if isinstance(p, list) and p and isinstance(p[0], (int, float)) and not isinstance(p[0], bool)
+                else p
                 for p in out["points"]
             ]
         return out
@@ -200,11 +206,22 @@ class Fuzzer:
         if kind == "sine":
             return {"type": "sine", "duration_s": duration, "amplitude": level(), "freq_hz": hz(), "phase_deg": self.rng.uniform(-720, 720)}
         if kind == "chirp":
-            return {"type": "chirp", "duration_s": duration, "amplitude": level(), "start_hz": hz(), "end_hz": hz(), "sweep": self.rng.choice(["linear", "logarithmic"])}
+            return {
+                "type": "chirp",
+                "duration_s": duration,
+                "amplitude": level(),
+                "start_hz": hz(),
+                "end_hz": hz(),
+                "sweep": self.rng.choice(["linear", "logarithmic"]),
+            }
         if kind == "multisine":
             count = self.rng.choice([1, 2, 5, 50, 200])
             amplitude = 10000.0 / count
-            return {"type": "multisine", "duration_s": duration, "components": [{"amplitude": amplitude, "freq_hz": hz()} for _ in range(count)]}
+            return {
+                "type": "multisine",
+                "duration_s": duration,
+                "components": [{"amplitude": amplitude, "freq_hz": hz()} for _ in range(count)],
+            }
         points, t = [[0.0, level()]], 0.0
         for _ in range(self.rng.choice([1, 2, 10, 500])):
             t = round(t + self.rng.choice([0.001, 0.01, 0.3]), 6)
@@ -256,7 +273,9 @@ class Fuzzer:
                 if name == "channels" and self.rng.random() < 0.6:
                     value = ",".join(self.rng.sample(WORDS, self.rng.randint(1, 3)))
                 if name == "amplitudes_n" and self.rng.random() < 0.6:
-                    value = ",".join(str(self.rng.choice([1000, 1e5, -5, "nan", "inf", "x", 0, 1e6, 5e-324])) for _ in range(self.rng.randint(1, 60)))
+                    value = ",".join(
+                        str(self.rng.choice([1000, 1e5, -5, "nan", "inf", "x", 0, 1e6, 5e-324])) for _ in range(self.rng.randint(1, 60))
+                    )
                 if value is not None:
                     params[name] = value if not isinstance(value, (dict, list)) else json.dumps(value)
         if self.rng.random() < 0.05:
@@ -267,7 +286,7 @@ class Fuzzer:
             node = self.resolve(content["application/json"].get("schema", {}))
             roll = self.rng.random()
             if roll < 0.05:
-                request["content"] = self.rng.choice([b"{", b"not json", b"", b"[1,2", b"\"\\ud800\"", b"\xff\xfe", b"NaN"])
+                request["content"] = self.rng.choice([b"{", b"not json", b"", b"[1,2", b'"\\ud800"', b"\xff\xfe", b"NaN"])
                 request["headers"] = {"content-type": "application/json"}
             elif roll < 0.1:
                 request["json"] = self.nasty()

@@ -39,7 +39,12 @@ def test_a_long_prediction_does_not_stop_a_running_test(own_server):
             predicted = viewer.post(f"/profiles/{profile_id}/predict", timeout=300)
             took = time.monotonic() - began
         assert predicted.status_code == 200
-        run = wait_until(lambda: (r := admin.get(f"/runs/{run_id}").json())["state"] not in ("pending", "running") and r, 60, interval_s=0.2, what="the run to end")
+        run = wait_until(
+            lambda: (r := admin.get(f"/runs/{run_id}").json())["state"] not in ("pending", "running") and r,
+            60,
+            interval_s=0.2,
+            what="the run to end",
+        )
         bench = admin.get("/bench").json()
         print(f"\nprediction took {took:.1f} s; run {run['state']} ({run['trip_cause']}); bench {bench['state']}")
         assert run["state"] == "done", run["trip_cause"]

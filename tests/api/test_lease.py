@@ -90,7 +90,9 @@ def test_two_operators_taking_a_free_lease_at_once_cannot_both_get_it(monkeypatc
 
     monkeypatch.setattr(Lease, "holder", holder_then_wait)
     results: dict[int, object] = {}
-    threads = [threading.Thread(target=lambda uid=uid: results.update({uid: lease.take(uid, f"user{uid}")}), name=f"taker-{uid}") for uid in (1, 2)]
+    threads = [
+        threading.Thread(target=lambda uid=uid: results.update({uid: lease.take(uid, f"user{uid}")}), name=f"taker-{uid}") for uid in (1, 2)
+    ]
     for thread in threads:
         thread.start()
     for thread in threads:

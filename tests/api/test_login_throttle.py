@@ -30,7 +30,9 @@ def test_five_failed_logins_within_a_minute_lock_that_username_out(server, make_
 
 def test_a_username_that_does_not_exist_is_throttled_the_same(server):
     with httpx.Client(base_url=f"{server.base_url}{API}", timeout=30) as http:
-        codes = [http.post("/auth/token", data={"username": f"ghost_{server.backend}", "password": "nope-nope"}).status_code for _ in range(6)]
+        codes = [
+            http.post("/auth/token", data={"username": f"ghost_{server.backend}", "password": "nope-nope"}).status_code for _ in range(6)
+        ]
     assert codes == [401] * 5 + [429]
 
 

@@ -96,7 +96,9 @@ def test_fuzzing_every_operation_finds_no_server_error(fuzz_server, fuzz_token, 
     finally:
         http.close()
     elapsed = time.monotonic() - started
-    print(f"\n[{fuzz_server.backend}] fuzz: {sum(counts.values())} requests in {elapsed:.1f} s (seed {SEED}, {round_ + 1} rounds): {dict(sorted(counts.items()))}")
+    print(
+        f"\n[{fuzz_server.backend}] fuzz: {sum(counts.values())} requests in {elapsed:.1f} s (seed {SEED}, {round_ + 1} rounds): {dict(sorted(counts.items()))}"
+    )
     known = [f for f in findings if known_bug(f)]
     findings = [f for f in findings if not known_bug(f)]
     if known:
@@ -129,7 +131,14 @@ def test_out_of_range_integers_are_client_errors(fuzz_server, fuzz_token):
     for method, path, params in OUT_OF_RANGE:
         body = short_profile() if method == "PUT" else None
         # One connection per request: uvicorn drops a connection after an unhandled error.
-        response = httpx.request(method, f"{fuzz_server.base_url}{API}{path}", params=params, json=body, headers={"Authorization": f"Bearer {fuzz_token}"}, timeout=30)
+        response = httpx.request(
+            method,
+            f"{fuzz_server.base_url}{API}{path}",
+            params=params,
+            json=body,
+            headers={"Authorization": f"Bearer {fuzz_token}"},
+            timeout=30,
+        )
         codes[(method, path, str(params))] = response.status_code
     assert all(code < 500 for code in codes.values()), codes
 
@@ -149,6 +158,8 @@ def test_strings_the_database_cannot_store_are_client_errors(fuzz_server, fuzz_t
     """Strings PostgreSQL cannot take as sent are refused, not 500 (they were, on PostgreSQL)."""
     codes = {}
     for method, path, kwargs in UNSTORABLE:
-        response = httpx.request(method, f"{fuzz_server.base_url}{API}{path}", headers={"Authorization": f"Bearer {fuzz_token}"}, timeout=30, **kwargs)
+        response = httpx.request(
+            method, f"{fuzz_server.base_url}{API}{path}", headers={"Authorization": f"Bearer {fuzz_token}"}, timeout=30, **kwargs
+        )
         codes[(method, path, repr(kwargs)[:60])] = response.status_code
     assert all(code < 500 for code in codes.values()), codes

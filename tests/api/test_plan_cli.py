@@ -42,7 +42,9 @@ def test_plan_run_prints_verdicts_and_exits_by_them(server, api_token, idle_benc
     path = tmp_path / "plan.yaml"
     path.write_text(yaml.safe_dump(plan_document(name, rms_upper_n=500)))
     report = tmp_path / "report.html"
-    passed = loadsim("plan", "run", str(path), "--server", server.base_url, "--token", api_token, "--report", str(report), "--timeout-s", "90")
+    passed = loadsim(
+        "plan", "run", str(path), "--server", server.base_url, "--token", api_token, "--report", str(report), "--timeout-s", "90"
+    )
     lines = passed.stdout.splitlines()
     assert lines[0].startswith("execution ") and f"plan {name!r} (id " in lines[0] and "version 1), 1 step runs" in lines[0], passed.stdout
     assert lines[1].startswith("[1/1] short sine #1: passed (run ") and lines[1].endswith(", done)")
@@ -90,13 +92,18 @@ def test_plan_run_errors_are_one_line_and_exit_2(server, api_token, tmp_path):
         result = loadsim("plan", "run", str(good), "--server", server.base_url, *extra)
         assert (result.returncode, result.stderr.strip(), result.stdout) == (2, message, "")
     bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"name": "x", "steps": [{"name": "s", "profile_key": "thesis/x", "criteria": [{"metric": "nope", "upper": 1}]}]}))
+    bad.write_text(
+        json.dumps({"name": "x", "steps": [{"name": "s", "profile_key": "thesis/x", "criteria": [{"metric": "nope", "upper": 1}]}]})
+    )
     result = loadsim("plan", "run", str(bad), "--server", server.base_url, "--token", api_token)
     assert result.returncode == 2 and result.stderr.startswith("loadsim plan: bad.json: steps.0.criteria.0.metric: unknown metric 'nope'")
     unknown = tmp_path / "unknown.json"
     unknown.write_text(json.dumps({"name": "x", "steps": [{"name": "s", "profile_key": "thesis/no-such"}]}))
     result = loadsim("plan", "run", str(unknown), "--server", server.base_url, "--token", api_token)
-    assert (result.returncode, result.stderr) == (2, "loadsim plan: POST /plans: HTTP 422: body.steps.0.profile_key: no library profile 'thesis/no-such'\n")
+    assert (result.returncode, result.stderr) == (
+        2,
+        "loadsim plan: POST /plans: HTTP 422: body.steps.0.profile_key: no library profile 'thesis/no-such'\n",
+    )
     result = loadsim("plan", "run", str(good), "--server", "http://127.0.0.1:9", "--token", api_token)
     assert result.returncode == 2 and result.stderr.startswith("loadsim plan: cannot reach http://127.0.0.1:9/api/v1: ")
     assert "Traceback" not in result.stderr
@@ -113,7 +120,9 @@ def test_the_readme_automation_example_runs_a_plan_and_downloads(server, api_tok
     plan = tmp_path / "plan.json"
     plan.write_text(json.dumps(plan_document(unique("example"), 500)))
     environment = {**os.environ, "LOADSIM_SERVER": server.base_url, "LOADSIM_TOKEN": api_token}
-    result = subprocess.run([sys.executable, str(EXAMPLE), str(plan)], capture_output=True, text=True, timeout=120, cwd=tmp_path, env=environment)
+    result = subprocess.run(
+        [sys.executable, str(EXAMPLE), str(plan)], capture_output=True, text=True, timeout=120, cwd=tmp_path, env=environment
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     lines = result.stdout.splitlines()
     assert lines[0].startswith("execution ") and lines[0].endswith(": passed, verdict pass")

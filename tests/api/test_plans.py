@@ -37,7 +37,9 @@ def wait_execution(http, execution_id: int, predicate, timeout_s: float, what: s
 
 
 def wait_ended(http, execution_id: int, timeout_s: float = 120.0) -> dict:
-    return wait_execution(http, execution_id, lambda e: e["state"] not in ("running", "paused"), timeout_s, f"execution {execution_id} to end")
+    return wait_execution(
+        http, execution_id, lambda e: e["state"] not in ("running", "paused"), timeout_s, f"execution {execution_id} to end"
+    )
 
 
 def frame_with_execution(ws, predicate, timeout_s: float = 10.0) -> dict:
@@ -66,7 +68,12 @@ def test_the_thesis_loading_battery_runs_unattended_to_a_verdict(server, make_us
         assert started.status_code == 201, started.text
         execution = started.json()
         eid = execution["id"]
-        assert (execution["state"], execution["verdict"], execution["operator"], execution["plan_version"]) == ("running", None, operator, 1)
+        assert (execution["state"], execution["verdict"], execution["operator"], execution["plan_version"]) == (
+            "running",
+            None,
+            operator,
+            1,
+        )
         assert [(s["index"], s["step_index"], s["repeat_index"]) for s in execution["steps"]] == [(0, 0, 0), (1, 1, 0), (2, 2, 0)]
 
         frame = frame_with_execution(ws, lambda e: e["id"] == eid and e["current"] is not None)
@@ -192,7 +199,12 @@ def test_a_pause_waits_for_continue(server, make_user, idle_bench):
     plan_id = http.post("/plans", json=body).json()["id"]
     eid = http.post(f"/plans/{plan_id}/executions").json()["id"]
     paused = wait_execution(http, eid, lambda e: e["state"] == "paused", 30, "the pause")
-    assert (paused["current"], paused["message"], paused["steps"][0]["state"], paused["steps"][0]["run_id"]) == (0, "mount the 10 kN spring", "paused", None)
+    assert (paused["current"], paused["message"], paused["steps"][0]["state"], paused["steps"][0]["run_id"]) == (
+        0,
+        "mount the 10 kN spring",
+        "paused",
+        None,
+    )
     with connect(server.server.ws_url, additional_headers=bearer(server.admin_token), open_timeout=10) as ws:
         frame = frame_with_execution(ws, lambda e: e["id"] == eid)
         assert (frame["execution"]["state"], frame["execution"]["message"]) == ("paused", "mount the 10 kN spring")

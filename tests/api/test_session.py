@@ -96,7 +96,9 @@ def scripted(server, tmp_path_factory):
         seen["decimated"] = api.get(f"/runs/{run_id}/data", params={"max_points": 1000}).json()
         seen["decimated_force"] = api.get(f"/runs/{run_id}/data", params={"max_points": 400, "channels": "force_n"}).json()
         seen["full"] = api.get(f"/runs/{run_id}/data", params={"max_points": 200_000}).json()
-        seen["window"] = api.get(f"/runs/{run_id}/data", params={"start_s": 2, "end_s": 3, "max_points": 200_000, "channels": "force_n,command_v"}).json()
+        seen["window"] = api.get(
+            f"/runs/{run_id}/data", params={"start_s": 2, "end_s": 3, "max_points": 200_000, "channels": "force_n,command_v"}
+        ).json()
         seen["events"] = api.get(f"/runs/{run_id}/events").json()
         seen["frf"] = api.get(f"/runs/{run_id}/frf").status_code
         seen["listed"] = [r["id"] for r in api.get("/runs", params={"profile_name": PROFILE_10S["name"]}).json()]
@@ -154,7 +156,16 @@ def test_websocket_frames_show_the_run(scripted):
     with_data = [f for f in running if f["buckets"] > 0]
     assert len(with_data) >= 20
     for frame in with_data:
-        assert set(frame["channels"]) == {"force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm", "test_velocity_est_mm_s", "pressure_a_mpa", "pressure_b_mpa"}
+        assert set(frame["channels"]) == {
+            "force_ref_n",
+            "force_n",
+            "command_v",
+            "spool_v",
+            "test_position_mm",
+            "test_velocity_est_mm_s",
+            "pressure_a_mpa",
+            "pressure_b_mpa",
+        }
         for name, series in frame["channels"].items():
             assert len(series["min"]) == len(series["max"]) == frame["buckets"] > 0, name
             assert all(lo <= hi for lo, hi in zip(series["min"], series["max"])), name

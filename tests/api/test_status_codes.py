@@ -146,7 +146,15 @@ def test_a_viewer_may_not_control_the_bench(server, admin, make_user):
 
 def test_a_viewer_may_watch(server, make_user):
     _, _, viewer = make_user("viewer")
-    for path in ("/auth/me", "/bench", "/bench/config/versions", "/profiles", f"/profiles/{PROFILE_ID}", "/runs", "/analysis/saturation-curves"):
+    for path in (
+        "/auth/me",
+        "/bench",
+        "/bench/config/versions",
+        "/profiles",
+        f"/profiles/{PROFILE_ID}",
+        "/runs",
+        "/analysis/saturation-curves",
+    ):
         assert viewer.get(path).status_code == 200, path
     assert viewer.post(f"/profiles/{PROFILE_ID}/check").status_code == 200
     token = viewer.headers["authorization"].split()[1]
@@ -408,16 +416,32 @@ def test_bad_run_requests_are_422(lease_holder):
         "looser limit": ({"profile": short_profile(), "limits": {"force_limit_n": 1e9}}, ["body", "limits"], "looser"),
         "unknown limit": ({"profile": short_profile(), "limits": {"bogus": 1}}, ["body", "limits"], "not a run limit"),
         "nan limit": ({"profile": short_profile(), "limits": {"force_limit_n": "nan"}}, ["body", "limits"], "non-negative"),
-        "bad controller": ({"profile": short_profile(), "controller": {"kp_v_per_n": 0}}, ["body", "controller", "kp_v_per_n"], "greater than 0"),
-        "another control period": ({"profile": short_profile(), "controller": {"period_s": 0.005}}, ["body", "controller", "period_s"], "cannot be overridden"),
-        "bad inline profile": ({"profile": {**short_profile(), "fade_in_s": -1}}, ["body", "profile", "fade_in_s"], "greater than or equal"),
+        "bad controller": (
+            {"profile": short_profile(), "controller": {"kp_v_per_n": 0}},
+            ["body", "controller", "kp_v_per_n"],
+            "greater than 0",
+        ),
+        "another control period": (
+            {"profile": short_profile(), "controller": {"period_s": 0.005}},
+            ["body", "controller", "period_s"],
+            "cannot be overridden",
+        ),
+        "bad inline profile": (
+            {"profile": {**short_profile(), "fade_in_s": -1}},
+            ["body", "profile", "fade_in_s"],
+            "greater than or equal",
+        ),
         "response at 0 Hz": ({"profile": short_profile(), "response_at_hz": [5, 0]}, ["body", "response_at_hz", 1], "greater than 0"),
         "response at -5 Hz": ({"profile": short_profile(), "response_at_hz": [-5]}, ["body", "response_at_hz", 0], "greater than 0"),
         "response at Nyquist": ({"profile": short_profile(), "response_at_hz": [500]}, ["body", "response_at_hz", 0], "less than 500"),
         "response at 600 Hz": ({"profile": short_profile(), "response_at_hz": [600]}, ["body", "response_at_hz", 0], "less than 500"),
         "response at nan Hz": ({"profile": short_profile(), "response_at_hz": ["nan"]}, ["body", "response_at_hz", 0], "finite"),
         "response at ten Hz": ({"profile": short_profile(), "response_at_hz": ["ten"]}, ["body", "response_at_hz", 0], "valid number"),
-        "response at 21 frequencies": ({"profile": short_profile(), "response_at_hz": list(range(1, 22))}, ["body", "response_at_hz"], "at most 20"),
+        "response at 21 frequencies": (
+            {"profile": short_profile(), "response_at_hz": list(range(1, 22))},
+            ["body", "response_at_hz"],
+            "at most 20",
+        ),
         "response not a list": ({"profile": short_profile(), "response_at_hz": "5"}, ["body", "response_at_hz"], "valid list"),
     }
     for case, (body, loc, reason) in cases.items():

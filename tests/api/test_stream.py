@@ -74,7 +74,9 @@ def test_the_force_error_is_streamed_from_every_sample(server, admin, idle_bench
                 continue
             ref, force, error = (frame["channels"][name] for name in ("force_ref_n", "force_n", "force_error_n"))
             for b in range(frame["buckets"]):
-                assert ref["min"][b] - force["max"][b] - 1e-3 <= error["min"][b] <= error["max"][b] <= ref["max"][b] - force["min"][b] + 1e-3
+                assert (
+                    ref["min"][b] - force["max"][b] - 1e-3 <= error["min"][b] <= error["max"][b] <= ref["max"][b] - force["min"][b] + 1e-3
+                )
                 largest_n = max(largest_n, abs(error["min"][b]), abs(error["max"][b]))
             buckets += frame["buckets"]
     assert buckets >= 200 and largest_n > 1.0, (buckets, largest_n)

@@ -9,6 +9,7 @@ PROFILE = "Loading 3 kN at 5 Hz"
 FORCE_POINTS = "() => { const d = document.getElementById('plot-force').data; return d && d[1] ? d[1].x.length : 0; }"
 FRAMES = "() => window.loadsimConsole.live ? window.loadsimConsole.live.frames : 0"
 
+
 def log_in(page, username: str, password: str) -> None:
     page.goto("/")
     page.get_by_label("Username").fill(username)

@@ -64,7 +64,9 @@ def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, scr
     page.get_by_role("button", name="Profiles", exact=True).click()
     page.get_by_label("Profile library").select_option(label=PROFILE)
     page.get_by_role("button", name="Check feasibility").click()
-    page.wait_for_function("() => { const d = document.getElementById('plot-locus').data; return d && d.length === 4 && d[2].x.length > 100 && d[0].x.length > 10; }")
+    page.wait_for_function(
+        "() => { const d = document.getElementById('plot-locus').data; return d && d.length === 4 && d[2].x.length > 100 && d[0].x.length > 10; }"
+    )
     assert page.locator("#check-summary").inner_text().startswith("Feasible")
     page.get_by_role("button", name="Predict").click()
     page.get_by_role("table", name="Predicted metrics").get_by_text("rms_error_n").wait_for(timeout=60_000)

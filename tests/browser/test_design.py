@@ -23,7 +23,9 @@ def test_design_view_shows_the_current_benchs_figures(new_page, make_user, admin
     # Bode plots: open and closed loop, extension and retraction, gain and phase.
     page.wait_for_function("() => { const p = document.getElementById('plot-bode'); return p.data && p.data.length === 8; }")
     bode = admin.get("/analysis/bode").json()
-    traces = page.evaluate("document.getElementById('plot-bode').data.map((d) => ({name: d.name, n: d.x.length, y0: d.y[0], axis: d.yaxis || 'y'}))")
+    traces = page.evaluate(
+        "document.getElementById('plot-bode').data.map((d) => ({name: d.name, n: d.x.length, y0: d.y[0], axis: d.yaxis || 'y'}))"
+    )
     names = {f"{d}, {loop} loop" for d in ("extension", "retraction") for loop in ("open", "closed")}
     assert {t["name"] for t in traces if t["axis"] == "y"} == names
     assert {t["name"] for t in traces if t["axis"] == "y2"} == {f"{name} phase" for name in names}
@@ -35,10 +37,16 @@ def test_design_view_shows_the_current_benchs_figures(new_page, make_user, admin
     linear = admin.get("/analysis/linear").json()
     figures = page.get_by_role("table", name="Design figures (thesis table 4-2)")
     rows = {cells[0]: cells[1:] for cells in _cells(figures)}
-    for label, key in (("phase margin (deg)", "phase_margin_deg"), ("-3 dB bandwidth (Hz)", "bandwidth_hz"), ("velocity error constant Kv (1/s)", "velocity_error_constant_1_s")):
+    for label, key in (
+        ("phase margin (deg)", "phase_margin_deg"),
+        ("-3 dB bandwidth (Hz)", "bandwidth_hz"),
+        ("velocity error constant Kv (1/s)", "velocity_error_constant_1_s"),
+    ):
         for shown, direction in zip(rows[label], ("extension", "retraction")):
             assert float(shown) == pytest.approx(linear[direction]["closed_loop"][key], rel=1e-3), (label, direction)
-    assert float(rows["dual-ten bandwidth, 1 dB (Hz)"][0]) == pytest.approx(linear["extension"]["closed_loop"]["dual_ten_magnitude_hz"], rel=1e-3)
+    assert float(rows["dual-ten bandwidth, 1 dB (Hz)"][0]) == pytest.approx(
+        linear["extension"]["closed_loop"]["dual_ten_magnitude_hz"], rel=1e-3
+    )
 
     # The bench's parameters by section, units from the key names.
     cylinder = {cells[0]: cells[1:] for cells in _cells(page.get_by_role("table", name="Bench parameters: cylinder"))}

@@ -49,12 +49,20 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     assert float(page.locator("#live-time").text_content()) >= 2.9, "the run time at x = 0 is shown (to 0.1 s)"
 
     # Every plot keeps its accessible name; the error and estimated-speed traces have data.
-    for name in ("Force reference and force", "Force error", "Valve command and spool", "Test-article position and estimated speed", "Chamber pressures"):
+    for name in (
+        "Force reference and force",
+        "Force error",
+        "Valve command and spool",
+        "Test-article position and estimated speed",
+        "Chamber pressures",
+    ):
         assert page.get_by_role("img", name=name, exact=True).is_visible(), name
     error = page.evaluate("() => Array.from(document.getElementById('plot-error').data[0].y)")
     assert len(error) > 50
     assert 0 < max(abs(e) for e in error) < 2000, "the force error is reference minus force of a 2 kN sine"
-    speed = page.evaluate("() => { const d = document.getElementById('plot-position').data[1]; return { axis: d.yaxis, n: d.y.length, peak: Math.max(...Array.from(d.y, Math.abs)) }; }")
+    speed = page.evaluate(
+        "() => { const d = document.getElementById('plot-position').data[1]; return { axis: d.yaxis, n: d.y.length, peak: Math.max(...Array.from(d.y, Math.abs)) }; }"
+    )
     assert speed["axis"] == "y2" and speed["n"] > 50 and speed["peak"] > 0, speed
     assert page.evaluate("() => document.getElementById('plot-valve').layout.shapes.length") == 2  # the saturation band
 

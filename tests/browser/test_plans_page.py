@@ -28,7 +28,9 @@ def plan(name: str, second_limit_n: float) -> dict:
 
 def starved(execution: dict) -> bool:
     """A step's run tripped because the host starved the worker (not the console's doing)."""
-    return any(step["state"] == "error" and any(cause in step["message"] for cause in (*HOST_STARVED, "late ticks")) for step in execution["steps"])
+    return any(
+        step["state"] == "error" and any(cause in step["message"] for cause in (*HOST_STARVED, "late ticks")) for step in execution["steps"]
+    )
 
 
 def open_plans(page) -> None:
@@ -137,7 +139,9 @@ def test_the_header_abort_ends_an_executing_plan(new_page, make_user, admin):
     page.get_by_role("button", name="Abort", exact=True).first.click()
     page.locator("#execution[data-state='aborted']").wait_for(timeout=30_000)
     execution_id = page.evaluate("() => document.getElementById('execution-report').getAttribute('href').split('/').at(-2)")
-    stored = wait_until(lambda: (e := admin.get(f"/executions/{execution_id}").json())["state"] == "aborted" and e, 10, what="the execution to be aborted")
+    stored = wait_until(
+        lambda: (e := admin.get(f"/executions/{execution_id}").json())["state"] == "aborted" and e, 10, what="the execution to be aborted"
+    )
     assert [s["state"] for s in stored["steps"]] == ["aborted", "skipped"], stored["steps"]
     settle_idle(page)  # a trip a starved host left behind is reset first
     assert page.locator("#hdr-lease").inner_text() == "free"

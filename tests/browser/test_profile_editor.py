@@ -119,7 +119,9 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
     _wait_preview(page, "d === 7 && Math.max(...pos) > 1.99")
     page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(screenshots / "profile-editor.png"), full_page=True)
-    unlabelled = page.evaluate("[...document.querySelectorAll('input, select, textarea')].filter((e) => !e.labels.length).map((e) => e.id || e.outerHTML)")
+    unlabelled = page.evaluate(
+        "[...document.querySelectorAll('input, select, textarea')].filter((e) => !e.labels.length).map((e) => e.id || e.outerHTML)"
+    )
     assert unlabelled == [], f"form fields without a label: {unlabelled}"
 
     # Save: version 1 in the library.

@@ -57,14 +57,19 @@ def test_the_report_opens_offline_and_plots_the_stored_data(browser, admin, fini
 
     context = browser.new_context(viewport={"width": 1280, "height": 900})
     blocked, errors = [], []
-    context.route("**/*", lambda route: route.continue_() if route.request.url == report.as_uri() else (blocked.append(route.request.url), route.abort()))
+    context.route(
+        "**/*",
+        lambda route: route.continue_() if route.request.url == report.as_uri() else (blocked.append(route.request.url), route.abort()),
+    )
     page = context.new_page()
     page.on("pageerror", lambda error: errors.append(str(error)))
     try:
         page.goto(report.as_uri())
         page.wait_for_function(f"document.querySelectorAll('.js-plotly-plot').length === {len(FIGURES)}", timeout=30_000)
         figures = _figures(page)
-        drawn = page.evaluate("() => [...document.querySelectorAll('.js-plotly-plot')].map(gd => gd.querySelectorAll('.scatterlayer .trace path, .scatterlayer .trace .point').length)")
+        drawn = page.evaluate(
+            "() => [...document.querySelectorAll('.js-plotly-plot')].map(gd => gd.querySelectorAll('.scatterlayer .trace path, .scatterlayer .trace .point').length)"
+        )
         page.screenshot(path=str(screenshots / "report.png"), full_page=True)
     finally:
         context.close()
@@ -89,7 +94,10 @@ def test_the_report_opens_offline_and_plots_the_stored_data(browser, admin, fini
     assert error["y"] == [r - f for r, f in zip(data["channels"]["force_ref_n"], data["channels"]["force_n"])]
     locus = {t["meta"]: t for t in figures[f"{run_id}-locus"]}
     pressures = {name: np.asarray(data["channels"][name]) for name in ("pressure_a_mpa", "pressure_b_mpa")}
-    assert locus["load_locus"]["x"] == actuator_force_n(load_bench(), pressures).tolist() and locus["load_locus"]["y"] == data["channels"]["load_velocity_mm_s"]
+    assert (
+        locus["load_locus"]["x"] == actuator_force_n(load_bench(), pressures).tolist()
+        and locus["load_locus"]["y"] == data["channels"]["load_velocity_mm_s"]
+    )
     frf = {t["meta"]: t for t in figures[f"{run_id}-frf"]}
     stored = admin.get(f"/runs/{run_id}").json()["metrics"]
     assert len(frf["gain_db"]["x"]) > 5 and 0.5 <= frf["gain_db"]["x"][0] and frf["gain_db"]["x"][-1] <= 10

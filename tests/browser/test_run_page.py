@@ -47,7 +47,9 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
     # History filters: the profile name finds the run; a state it is not in hides it.
     page.get_by_role("button", name="Runs", exact=True).click()
     page.get_by_label("Profile name").fill(name)
-    page.wait_for_function(f"() => ({ROWS})() >= 1 && [...document.querySelectorAll('#runs-table tbody tr')].every((r) => r.textContent.includes('{name}'))")
+    page.wait_for_function(
+        f"() => ({ROWS})() >= 1 && [...document.querySelectorAll('#runs-table tbody tr')].every((r) => r.textContent.includes('{name}'))"
+    )
     runs = admin.get("/runs", params={"profile_name": name}).json()
     run = next(r for r in runs if r["state"] == "done")
     page.get_by_label("State", exact=True).select_option("tripped")
@@ -82,10 +84,15 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
     frf = admin.get(f"/runs/{run['id']}/frf").json()
     assert page.get_by_role("region", name="Frequency response").is_visible()
     page.wait_for_function("() => { const p = document.getElementById('plot-frf'); return p.data && p.data[0].x.length > 5; }")
-    plot = page.evaluate("(() => { const p = document.getElementById('plot-frf'); return {n: p.data[0].x.length, shapes: p.layout.shapes, type: p.layout.xaxis.type}; })()")
+    plot = page.evaluate(
+        "(() => { const p = document.getElementById('plot-frf'); return {n: p.data[0].x.length, shapes: p.layout.shapes, type: p.layout.xaxis.type}; })()"
+    )
     assert plot["n"] == len(frf["freq_hz"]) and plot["type"] == "log"
     bands = [(s["yref"], s["y0"], s["y1"]) for s in plot["shapes"] if s["type"] == "rect"]
-    assert bands == [("y", -frf["gain_tolerance_db"], frf["gain_tolerance_db"]), ("y2", -frf["phase_tolerance_deg"], frf["phase_tolerance_deg"])]
+    assert bands == [
+        ("y", -frf["gain_tolerance_db"], frf["gain_tolerance_db"]),
+        ("y2", -frf["phase_tolerance_deg"], frf["phase_tolerance_deg"]),
+    ]
     marks = sorted(s["x0"] for s in plot["shapes"] if s["type"] == "line")
     assert marks == sorted([frf["dual_ten_magnitude_hz"], frf["dual_ten_phase_hz"]])
     page.evaluate("window.scrollTo(0, 0)")

@@ -38,7 +38,9 @@ from tests.browser.journey import log_in
 FRAME_HZ = 25.0  # the server's frame rate (settings.frame_hz)
 WARMUP_S = 60.0  # the first heap reading (minute 1); timings are taken from here on
 DRAIN_S = 20.0  # the page keeps 8192 samples per kind: drain well before that fills
-STATE = "() => { const l = window.loadsimConsole.live; return { frames: l.frames, seq: l.lastSeq, skipped: l.skipped, renders: l.renders }; }"
+STATE = (
+    "() => { const l = window.loadsimConsole.live; return { frames: l.frames, seq: l.lastSeq, skipped: l.skipped, renders: l.renders }; }"
+)
 DRAIN = "() => { const s = window.loadsimConsole.live.samples; return { ingest: s.ingest.drain(), render: s.render.drain() }; }"
 
 
@@ -180,7 +182,11 @@ def bench(server: LiveServer, args) -> int:
                     next_drain = now + DRAIN_S
                 if now >= next_heap or now >= end:
                     heaps.append((now - opened, *retained_mib(cdp), heap_after_gc(cdp)))
-                    print(f"{now - opened:6.0f} s: JS heap {heaps[-1][1]:.2f} MiB, DOM {heaps[-1][2]:.2f} MiB, V8 used {heaps[-1][3]:.2f} MiB", file=sys.stderr, flush=True)
+                    print(
+                        f"{now - opened:6.0f} s: JS heap {heaps[-1][1]:.2f} MiB, DOM {heaps[-1][2]:.2f} MiB, V8 used {heaps[-1][3]:.2f} MiB",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                     if start_state is None:
                         start_state = (time.monotonic(), page.evaluate(STATE))
                         page.evaluate(DRAIN)  # the GC pause is not frame handling
@@ -215,9 +221,24 @@ def bench(server: LiveServer, args) -> int:
         ("watched (from minute 1)", f"{span_s:.0f}", "s", f"run {'still running' if still_running else 'NOT running'} at the end"),
         ("runs ended early, restarted", f"{len(restarts)}", "runs", "; ".join(restarts) or "none"),
         ("frames received", f"{frames}", "frames", f"{frames / expected:.3f} of {expected:.0f} expected at {FRAME_HZ:g} Hz"),
-        ("frames sent by the server", f"{end_state['seq'] - s0['seq']}", "frames", f"{(end_state['seq'] - s0['seq']) / span_s:.2f} per s (frame seq)"),
-        ("frames skipped (seq gaps)", f"{end_state['skipped'] - s0['skipped']}", "frames", "sent, but replaced by a newer one before the page took it"),
-        ("redraws", f"{end_state['renders'] - s0['renders']}", "redraws", f"{(end_state['renders'] - s0['renders']) / span_s:.1f} per s (at most 10)"),
+        (
+            "frames sent by the server",
+            f"{end_state['seq'] - s0['seq']}",
+            "frames",
+            f"{(end_state['seq'] - s0['seq']) / span_s:.2f} per s (frame seq)",
+        ),
+        (
+            "frames skipped (seq gaps)",
+            f"{end_state['skipped'] - s0['skipped']}",
+            "frames",
+            "sent, but replaced by a newer one before the page took it",
+        ),
+        (
+            "redraws",
+            f"{end_state['renders'] - s0['renders']}",
+            "redraws",
+            f"{(end_state['renders'] - s0['renders']) / span_s:.1f} per s (at most 10)",
+        ),
         ("ingest p50", f"{statistics.median(ingest):.3f}", "ms", f"{len(ingest)} frames"),
         ("ingest p99", f"{percentile(ingest, 99):.3f}", "ms", ""),
         ("render p50", f"{statistics.median(render):.2f}", "ms", f"{len(render)} redraws of the 5 plots"),
@@ -226,8 +247,18 @@ def bench(server: LiveServer, args) -> int:
         (f"JS heap retained, at {heaps[-1][0]:.0f} s", f"{heap_end:.2f}", "MiB", ""),
         ("JS heap ratio end / minute 1", f"{heap_end / heap1:.3f}", "", "goal <= 1.1"),
         ("JS heap per minute", " ".join(f"{h[1]:.2f}" for h in heaps), "MiB", ""),
-        ("DOM and embedder per minute", " ".join(f"{h[2]:.2f}" for h in heaps), "MiB", f"ratio end / minute 1 {heaps[-1][2] / heaps[0][2]:.3f}"),
-        ("V8 used heap per minute", " ".join(f"{h[3]:.2f}" for h in heaps), "MiB", "Runtime.getHeapUsage after GC, least of 5 (not the retained set)"),
+        (
+            "DOM and embedder per minute",
+            " ".join(f"{h[2]:.2f}" for h in heaps),
+            "MiB",
+            f"ratio end / minute 1 {heaps[-1][2] / heaps[0][2]:.3f}",
+        ),
+        (
+            "V8 used heap per minute",
+            " ".join(f"{h[3]:.2f}" for h in heaps),
+            "MiB",
+            "Runtime.getHeapUsage after GC, least of 5 (not the retained set)",
+        ),
     ]
     print_table(f"console live view, {args.duration_s:g} s, {args.amplitude_n:g} N {args.freq_hz:g} Hz sine", rows)
     if errors:

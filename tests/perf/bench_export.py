@@ -133,6 +133,7 @@ def main() -> None:
         print(json.dumps(measure(args.database_url, args.measure)))
         return
     from perfkit import print_table
+
     with tempfile.TemporaryDirectory(prefix="loadsim-bench-export-") as folder:
         url = f"sqlite:///{Path(folder) / 'loadsim.db'}"
         rows, channels, build_s = _child(["--build", "--duration-s", str(args.duration_s), "--database-url", url])

@@ -134,7 +134,9 @@ def main(argv: list[str] | None = None) -> None:
     if cli_s is None:
         rows.append(("loadsim analyze --json (subprocess)", "-", "", f"skipped: {cli_note}"))
     else:
-        rows.append(("loadsim analyze --json (subprocess)", f"{cli_s * 1e3:.0f}", "ms", f"{cli_s / an_fresh_s:.2f}x imports-included figures"))
+        rows.append(
+            ("loadsim analyze --json (subprocess)", f"{cli_s * 1e3:.0f}", "ms", f"{cli_s / an_fresh_s:.2f}x imports-included figures")
+        )
 
     print_table(f"bench_plant: median of {r} runs after warm-up (fresh-interpreter lines: {max(1, r // 2)})", rows)
 

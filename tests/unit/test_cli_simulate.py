@@ -19,9 +19,7 @@ RUN_KEYS = {"rms_error_n", "max_abs_error_n", "saturated_fraction", "peak_force_
 
 
 def run(*args) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "loadsim.cli.main", *map(str, args)], capture_output=True, text=True, timeout=300
-    )
+    return subprocess.run([sys.executable, "-m", "loadsim.cli.main", *map(str, args)], capture_output=True, text=True, timeout=300)
 
 
 def run_json(*args) -> dict:

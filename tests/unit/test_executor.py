@@ -139,7 +139,12 @@ def test_executions_a_dead_server_left_are_marked_interrupted(setup):
     assert interrupt_orphans(setup) == [ids[0]]
     with setup() as session:
         live, done = (session.get(Execution, i) for i in ids)
-        assert (live.state, live.verdict, live.current, live.message) == ("interrupted", None, None, "the server stopped during the execution")
+        assert (live.state, live.verdict, live.current, live.message) == (
+            "interrupted",
+            None,
+            None,
+            "the server stopped during the execution",
+        )
         assert (done.state, done.verdict) == ("passed", "pass")
         rows = session.scalars(select(ExecutionStep).order_by(ExecutionStep.index)).all()
         assert [(r.state, r.message) for r in rows] == [("aborted", "the server stopped"), ("skipped", "")]

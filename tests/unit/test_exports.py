@@ -124,7 +124,11 @@ def test_mat_loads_with_scipy_and_equals_the_stored_samples(stored, tmp_path):
     meta = mat["run"]
     assert str(meta["id"]) == run.id and str(meta["profile_name"]) == PROFILE["name"] and str(meta["state"]) == "done"
     assert float(meta["period_s"]) == run.period_s and int(meta["samples"]) == len(predicted)
-    assert str(meta["software_version"]) == "0.0.9" and str(meta["exported_by"]) == f"loadsim {loadsim.__version__}" and int(meta["bench_config_version"]) == 3
+    assert (
+        str(meta["software_version"]) == "0.0.9"
+        and str(meta["exported_by"]) == f"loadsim {loadsim.__version__}"
+        and int(meta["bench_config_version"]) == 3
+    )
     assert str(meta["started_at"]) == T0.isoformat()
     assert json.loads(str(meta["controller_json"])) == run.controller
     assert json.loads(str(meta["metrics_json"])) == run.metrics
@@ -151,7 +155,11 @@ def test_h5_loads_with_h5py_and_equals_the_stored_samples(stored, tmp_path, monk
         assert h5["time_s"].attrs["units"] == "s"
         attrs = dict(h5.attrs)
         assert attrs["id"] == run.id and attrs["profile_name"] == PROFILE["name"] and attrs["period_s"] == run.period_s
-        assert attrs["software_version"] == "0.0.9" and attrs["exported_by"] == f"loadsim {loadsim.__version__}" and attrs["samples"] == len(predicted)
+        assert (
+            attrs["software_version"] == "0.0.9"
+            and attrs["exported_by"] == f"loadsim {loadsim.__version__}"
+            and attrs["samples"] == len(predicted)
+        )
         assert attrs["started_at"] == T0.isoformat() and attrs["ended_at"] == (T0 + timedelta(seconds=10)).isoformat()
         assert json.loads(attrs["controller_json"]) == run.controller and json.loads(attrs["limits_json"]) == run.limits
 
@@ -249,7 +257,10 @@ def test_report_plots_equal_the_stored_data_decimated_as_the_data_route(stored):
     max_v = load_bench().valve.max_command_v
     assert {s["y0"] for s in valve["layout"]["shapes"] if s["type"] == "line"} == {-max_v, max_v}
     locus = {trace["meta"]: trace for trace in figures[f"{run.id}-locus"]["data"]}
-    assert locus["load_locus"]["x"] == actuator_force_n(load_bench(), channels).tolist() and locus["load_locus"]["y"] == channels["load_velocity_mm_s"].tolist()
+    assert (
+        locus["load_locus"]["x"] == actuator_force_n(load_bench(), channels).tolist()
+        and locus["load_locus"]["y"] == channels["load_velocity_mm_s"].tolist()
+    )
     assert min(locus["retraction_speed_mm_s"]["y"]) < 0 < max(locus["extension_speed_mm_s"]["y"])
     frf = {trace["meta"]: trace for trace in figures[f"{run.id}-frf"]["data"]}
     assert 0.5 <= min(frf["gain_db"]["x"]) and max(frf["gain_db"]["x"]) <= 12

@@ -24,9 +24,7 @@ FRICTION_3 = ["cylinder.viscous_friction_n_s_per_mm=3"]
 DURATION_S = 5.0
 
 
-def _record(
-    bench: BenchConfig, command_v: float, start_mm: float = -60.0, pressure_noise_mpa: float = 0.0
-) -> Record:
+def _record(bench: BenchConfig, command_v: float, start_mm: float = -60.0, pressure_noise_mpa: float = 0.0) -> Record:
     """An open-loop run: ``command_v`` amplitude 1 Hz sine from piston position ``start_mm``."""
     period_s = bench.controller.period_s
     t_s = np.arange(int(round(DURATION_S / period_s))) * period_s
@@ -63,9 +61,7 @@ def test_identifies_the_bench_friction(overrides, command_v):
     """b comes back within 3 % of the bench's value (6.5, or 3 by override), at 3 V and 5 V."""
     bench = load_bench(FREE_PISTON, overrides)
     result = identify_friction(_record(bench, command_v), bench)
-    assert result["viscous_friction_n_s_per_mm"] == pytest.approx(
-        bench.cylinder.viscous_friction_n_s_per_mm, rel=0.03
-    )
+    assert result["viscous_friction_n_s_per_mm"] == pytest.approx(bench.cylinder.viscous_friction_n_s_per_mm, rel=0.03)
     assert result["r_squared"] > 0.99
     assert result["rms_residual_n"] < 5.0
     assert result["samples"] > 0.99 * DURATION_S / bench.controller.period_s
@@ -77,9 +73,7 @@ def test_identifies_friction_through_pressure_noise(overrides):
     """With 0.02 MPa sensor noise on each pressure b is within 10 %; the residual is the noise force."""
     bench = load_bench(FREE_PISTON, overrides)
     result = identify_friction(_record(bench, 3.0, pressure_noise_mpa=0.02), bench)
-    assert result["viscous_friction_n_s_per_mm"] == pytest.approx(
-        bench.cylinder.viscous_friction_n_s_per_mm, rel=0.10
-    )
+    assert result["viscous_friction_n_s_per_mm"] == pytest.approx(bench.cylinder.viscous_friction_n_s_per_mm, rel=0.10)
     noise_n = 0.02 * np.hypot(bench.area_a_mm2, bench.area_b_mm2)
     assert result["rms_residual_n"] == pytest.approx(noise_n, rel=0.1)
     assert result["viscous_friction_std_error_n_s_per_mm"] < 0.05

@@ -373,9 +373,7 @@ def test_tightened_refuses_looser_limits(bench, key):
         tightened(bench.interlocks, {key: bench_value * 1.01 + 0.001})
 
 
-@pytest.mark.parametrize(
-    "key", ["unload_rate_n_per_s", "heartbeat_timeout_s", "late_ticks", "sensor_stuck_s", "force_action", "bogus"]
-)
+@pytest.mark.parametrize("key", ["unload_rate_n_per_s", "heartbeat_timeout_s", "late_ticks", "sensor_stuck_s", "force_action", "bogus"])
 def test_tightened_refuses_keys_a_run_cannot_set(bench, key):
     """A run cannot change keys outside the run-limit list (e.g. a faster unload or a longer timeout)."""
     with pytest.raises(LimitError, match=rf"limits\.{key}: not a run limit"):

@@ -103,7 +103,9 @@ def test_torn_tail_keeps_every_earlier_frame(tmp_path):
     data = path.read_bytes()
     last_start, end = sizes[-2], sizes[-1]
     assert end == len(data)
-    for cut in sorted({last_start + 1, last_start + 4, last_start + FRAME_HEADER - 1, last_start + FRAME_HEADER, last_start + 100, end - 1}):
+    for cut in sorted(
+        {last_start + 1, last_start + 4, last_start + FRAME_HEADER - 1, last_start + FRAME_HEADER, last_start + 100, end - 1}
+    ):
         path.write_bytes(data[:cut])
         contents = read_journal(path)
         assert contents.torn_tail and not contents.corrupt, cut

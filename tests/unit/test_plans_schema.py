@@ -42,7 +42,11 @@ def test_a_step_names_its_profile_one_way(source):
 
 @pytest.mark.parametrize(
     ("sources", "got"),
-    [({}, "none"), ({"profile_key": "thesis/x", "profile_id": 3}, "profile_key, profile_id"), ({"profile_id": 3, "profile": INLINE}, "profile_id, profile")],
+    [
+        ({}, "none"),
+        ({"profile_key": "thesis/x", "profile_id": 3}, "profile_key, profile_id"),
+        ({"profile_id": 3, "profile": INLINE}, "profile_id, profile"),
+    ],
 )
 def test_a_step_with_no_profile_or_two_is_refused(sources, got):
     ((loc, msg),) = errors(plan(steps=[{"name": "s", **sources}]))

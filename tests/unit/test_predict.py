@@ -33,7 +33,10 @@ def disturbance_error_n():
         bench = _bench(*overrides)
         record = predict(bench, profile)
         response = estimate_frf(
-            bench.spring_stiffness_n_per_mm * record.channel("test_position_mm"), record.channel("force_n"), record.period_s, band_hz=(0.1, 7.0)
+            bench.spring_stiffness_n_per_mm * record.channel("test_position_mm"),
+            record.channel("force_n"),
+            record.period_s,
+            band_hz=(0.1, 7.0),
         )
         gain_db, _ = response.at(np.array([1.7, 4.0, 6.0]))
         errors[label] = dict(zip((1.7, 4.0, 6.0), 10 ** (gain_db / 20) * bench.spring_stiffness_n_per_mm * 5.0))

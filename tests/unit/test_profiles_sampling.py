@@ -61,9 +61,7 @@ def test_samples_are_read_only():
 
 
 def test_hold_step_and_hold_previous():
-    samples = _sample(
-        HoldSegment(duration_s=1, value=-20), StepSegment(duration_s=1, value=300), HoldSegment(duration_s=1)
-    )
+    samples = _sample(HoldSegment(duration_s=1, value=-20), StepSegment(duration_s=1, value=300), HoldSegment(duration_s=1))
     assert _at(samples, 0.5) == -20
     assert _at(samples, 1.0) == 300  # a boundary sample belongs to the next segment
     assert _at(samples, 2.5) == 300
@@ -112,9 +110,7 @@ def test_sine_with_explicit_offset():
     ],
 )
 def test_chirp_instantaneous_frequency_from_zero_crossings(sweep, frequency_hz):
-    samples = _sample(
-        ChirpSegment(duration_s=10, amplitude=2, start_hz=1, end_hz=21, sweep=sweep), period_s=1e-4
-    )
+    samples = _sample(ChirpSegment(duration_s=10, amplitude=2, start_hz=1, end_hz=21, sweep=sweep), period_s=1e-4)
     assert samples.reference[0] == 0  # starts at phase 0
     crossings_s = _rising_zero_crossings_s(samples.time_s, samples.reference)
     midpoints_s = (crossings_s[1:] + crossings_s[:-1]) / 2

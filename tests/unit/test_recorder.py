@@ -12,7 +12,9 @@ from tests.api.live import CHIRP_5S
 
 def test_the_response_is_given_at_the_frequencies_asked_for_and_one_outside_the_sweep_costs_only_the_response():
     bench, profile = load_bench(), Profile.model_validate(CHIRP_5S)
-    run = Run(profile_snapshot=profile.model_dump(mode="json"), bench_snapshot=bench.model_dump(mode="json"), period_s=bench.controller.period_s)
+    run = Run(
+        profile_snapshot=profile.model_dump(mode="json"), bench_snapshot=bench.model_dump(mode="json"), period_s=bench.controller.period_s
+    )
     record = predict(bench, profile)
     plain = run_record_metrics(run, record)
     assert "gain_db_at_hz" not in plain and plain["dual_ten_bandwidth_hz"] > 0

@@ -422,7 +422,6 @@ def test_downgrade_to_base_drops_everything(database_url: str) -> None:
         engine.dispose()
 
 
-
 def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_url: str) -> None:
     """0002 adds the plan tables, 0003 the runs' software version and 0004 their response
     frequencies beside existing data (a run stored before has none of either); their
@@ -479,9 +478,7 @@ def make_run_graph(session, run_id: str = "run-0001") -> Run:  # noqa: ANN001
     bench = Bench(name="METU 2014")
     session.add(bench)
     session.flush()
-    config = BenchConfigVersion(
-        bench_id=bench.id, version=1, config={"mass_kg": 8.0, "spring_n_per_mm": 1130}, created_by=admin.id
-    )
+    config = BenchConfigVersion(bench_id=bench.id, version=1, config={"mass_kg": 8.0, "spring_n_per_mm": 1130}, created_by=admin.id)
     profile = Profile(name="chirp", source="library", library_key="thesis/force-tracking-chirp", owner_id=None)
     session.add_all([config, profile])
     session.flush()
@@ -698,8 +695,20 @@ def test_wrong_password_is_a_masked_config_error(database_url: str) -> None:
 
 def test_plan_and_execution_rows_round_trip(migrated_engine: Engine) -> None:
     Session = session_factory(migrated_engine)
-    body = {"name": "acceptance", "steps": [{"name": "sweep", "profile_key": "thesis/force-tracking-chirp", "criteria": [{"metric": "rms_error_n", "upper": 50.0}]}]}
-    measurement = {"metric": "rms_error_n", "value": 62.1, "unit": "N", "lower": None, "upper": 50.0, "equals": None, "passed": False, "text": "x"}
+    body = {
+        "name": "acceptance",
+        "steps": [{"name": "sweep", "profile_key": "thesis/force-tracking-chirp", "criteria": [{"metric": "rms_error_n", "upper": 50.0}]}],
+    }
+    measurement = {
+        "metric": "rms_error_n",
+        "value": 62.1,
+        "unit": "N",
+        "lower": None,
+        "upper": 50.0,
+        "equals": None,
+        "passed": False,
+        "text": "x",
+    }
     with Session.begin() as session:
         run = make_run_graph(session)
         plan = Plan(name="acceptance", owner_id=run.operator_id, latest_version=1)
@@ -708,12 +717,23 @@ def test_plan_and_execution_rows_round_trip(migrated_engine: Engine) -> None:
         version = PlanVersion(plan_id=plan.id, version=1, body=body, created_by=run.operator_id)
         session.add(version)
         session.flush()
-        execution = Execution(plan_version_id=version.id, plan_name="acceptance", operator_id=run.operator_id, operator="ada", state="failed", verdict="fail")
+        execution = Execution(
+            plan_version_id=version.id, plan_name="acceptance", operator_id=run.operator_id, operator="ada", state="failed", verdict="fail"
+        )
         session.add(execution)
         session.flush()
         session.add_all(
             [
-                ExecutionStep(execution_id=execution.id, index=0, step_index=0, repeat_index=0, name="sweep", state="failed", run_id=run.id, measurements=[measurement]),
+                ExecutionStep(
+                    execution_id=execution.id,
+                    index=0,
+                    step_index=0,
+                    repeat_index=0,
+                    name="sweep",
+                    state="failed",
+                    run_id=run.id,
+                    measurements=[measurement],
+                ),
                 ExecutionStep(execution_id=execution.id, index=1, step_index=0, repeat_index=1, name="sweep", state="skipped"),
             ]
         )

@@ -136,8 +136,15 @@ def test_default_calibration_spans_the_sensor_ranges(bench):
 
 
 def test_gain_and_offset_both_ways():
-    cal = Calibration(force_n_per_v=-1990.0, force_offset_v=0.02, spool_v_per_v=1.05, spool_offset_v=-0.01,
-                      pressure_mpa_per_v=2.4, pressure_a_offset_v=0.05, pressure_b_offset_v=-0.03)
+    cal = Calibration(
+        force_n_per_v=-1990.0,
+        force_offset_v=0.02,
+        spool_v_per_v=1.05,
+        spool_offset_v=-0.01,
+        pressure_mpa_per_v=2.4,
+        pressure_a_offset_v=0.05,
+        pressure_b_offset_v=-0.03,
+    )
     assert cal.force_n(1.02) == pytest.approx(-1990.0)
     assert cal.force_n(cal.force_volts(12_345.0)) == pytest.approx(12_345.0)
     assert cal.spool_v(0.99) == pytest.approx(1.05)
@@ -172,7 +179,10 @@ def test_encoders_with_zero_and_sign():
 @pytest.mark.parametrize(
     ("override", "reason"),
     [
-        ("calibration.pressure_a_table=[[0,0],[5,12],[4,20]]", "pressure_a_table: volts must be strictly increasing (4 V after 5 V at row 2)"),
+        (
+            "calibration.pressure_a_table=[[0,0],[5,12],[4,20]]",
+            "pressure_a_table: volts must be strictly increasing (4 V after 5 V at row 2)",
+        ),
         ("calibration.pressure_b_table=[[0,0],[5,12],[6,12]]", "pressure_b_table: MPa must be strictly increasing"),
         ("calibration.pressure_a_table=[[1,2]]", "pressure_a_table needs at least two [volts, MPa] pairs"),
         ("calibration.pressure_a_table=[[1,2,3],[4,5]]", "calibration.pressure_a_table.0: Tuple should have at most 2 items"),

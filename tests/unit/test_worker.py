@@ -321,7 +321,11 @@ def test_tracking_error_trips_after_its_time(rig):
         {
             "name": "too fast",
             "preload_n": 1000.0,
-            "reference": [{"type": "hold", "duration_s": 0.1}, {"type": "ramp", "duration_s": 0.02, "to": 9000.0}, {"type": "hold", "duration_s": 1.0}],
+            "reference": [
+                {"type": "hold", "duration_s": 0.1},
+                {"type": "ramp", "duration_s": 0.02, "to": 9000.0},
+                {"type": "hold", "duration_s": 1.0},
+            ],
         }
     )
     rig.start(profile, limits={"tracking_error_n": 500.0, "tracking_time_s": 0.01})
@@ -344,7 +348,11 @@ def test_valve_saturated_trips_when_configured_to_unload(tmp_path):
     """With saturation_action unload and 5 ms, the 5th consecutive saturated command trips; then unload."""
     rig = Rig(bench_with("interlocks.saturation_action=unload", "interlocks.saturation_time_s=0.005"), tmp_path)
     profile = Profile.model_validate(
-        {"name": "step", "preload_n": 1000.0, "reference": [{"type": "hold", "duration_s": 0.1}, {"type": "step", "duration_s": 1.0, "value": 7000.0}]}
+        {
+            "name": "step",
+            "preload_n": 1000.0,
+            "reference": [{"type": "hold", "duration_s": 0.1}, {"type": "step", "duration_s": 1.0, "value": 7000.0}],
+        }
     )
     rig.start(profile)
     rig.tick_until(lambda: rig.worker.trip is not None, 1000)
@@ -363,7 +371,11 @@ def test_valve_saturated_trips_when_configured_to_unload(tmp_path):
 def test_saturation_only_warns_by_default(rig):
     """By default a saturated valve is recorded once as a warning and the run goes on to done."""
     profile = Profile.model_validate(
-        {"name": "step", "preload_n": 1000.0, "reference": [{"type": "hold", "duration_s": 0.05}, {"type": "step", "duration_s": 0.3, "value": 7000.0}]}
+        {
+            "name": "step",
+            "preload_n": 1000.0,
+            "reference": [{"type": "hold", "duration_s": 0.05}, {"type": "step", "duration_s": 0.3, "value": 7000.0}],
+        }
     )
     # a saturation of 1 s would be needed to warn; shorten it through the run's limits
     rig.start(profile, limits={"saturation_time_s": 0.003})

@@ -29,9 +29,19 @@ def worker_process(tmp_path):
     ring = f"loadsim-test-{int(time.time() * 1e6)}"
     process = subprocess.Popen(
         [
-            sys.executable, "-m", "loadsim.cli.main", "worker",
-            "--socket", str(socket_path), "--journal-dir", str(tmp_path / "journals"),
-            "--ring", ring, "--exit-when-orphaned", "--set", "interlocks.heartbeat_timeout_s=0.3",
+            sys.executable,
+            "-m",
+            "loadsim.cli.main",
+            "worker",
+            "--socket",
+            str(socket_path),
+            "--journal-dir",
+            str(tmp_path / "journals"),
+            "--ring",
+            ring,
+            "--exit-when-orphaned",
+            "--set",
+            "interlocks.heartbeat_timeout_s=0.3",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -55,7 +65,9 @@ def test_a_run_over_the_socket_streams_into_the_ring(worker_process):
     client = WorkerClient(socket_path)
     assert client.request("hello", supervisor=True)["state"] == "idle"
     profile = load_profile(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
-    short = profile.model_copy(update={"reference": [profile.reference[0].model_copy(update={"duration_s": 1.0})], "fade_in_s": 0.2, "fade_out_s": 0.2})
+    short = profile.model_copy(
+        update={"reference": [profile.reference[0].model_copy(update={"duration_s": 1.0})], "fade_in_s": 0.2, "fade_out_s": 0.2}
+    )
     started = client.request("start", run={"profile": short.model_dump(mode="json"), "run_id": "socket-run"})
     assert started == {"state": "running", "run_id": "socket-run"}
     with pytest.raises(ChannelError, match="cannot start while running"):

@@ -119,9 +119,7 @@ class FrequencyResponse:
             raise ConfigError(f"no frequency has coherence >= {min_coherence:g}: the measurement is too noisy")
         freq_hz = self.freq_hz[counted]
         response = self.response[counted]
-        magnitude_hz, magnitude_limited = _first_exceedance(
-            freq_hz, 20.0 * np.log10(np.abs(response)), GAIN_TOLERANCE_DB
-        )
+        magnitude_hz, magnitude_limited = _first_exceedance(freq_hz, 20.0 * np.log10(np.abs(response)), GAIN_TOLERANCE_DB)
         phase_hz, phase_limited = _first_exceedance(freq_hz, _phase_deg(response), PHASE_TOLERANCE_DEG)
         return DualTen(magnitude_hz, phase_hz, magnitude_limited, phase_limited)
 
@@ -212,14 +210,11 @@ def estimate_frf(
         low_hz, high_hz = band_hz
         nyquist_hz = 0.5 / period_s
         if not 0 < low_hz < high_hz < nyquist_hz:
-            raise ConfigError(
-                f"band_hz=({low_hz:g}, {high_hz:g}): the band must lie inside (0, {nyquist_hz:g}) Hz, low below high"
-            )
+            raise ConfigError(f"band_hz=({low_hz:g}, {high_hz:g}): the band must lie inside (0, {nyquist_hz:g}) Hz, low below high")
         keep = (freq_hz >= low_hz) & (freq_hz <= high_hz)
     if np.count_nonzero(keep) < 2:
         raise ConfigError(
-            f"fewer than two frequencies to estimate at a resolution of {1 / segment_s:.3g} Hz: "
-            "widen the band or lengthen the segment"
+            f"fewer than two frequencies to estimate at a resolution of {1 / segment_s:.3g} Hz: widen the band or lengthen the segment"
         )
     pxx, pyy, pxy = pxx[keep], pyy[keep], pxy[keep]
     tiny = np.finfo(np.float64).tiny

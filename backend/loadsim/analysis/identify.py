@@ -60,10 +60,7 @@ def identify_friction(record: Record, bench: BenchConfig) -> dict[str, float | i
         A pressure, position or velocity channel is all NaN (or the force, on a coupled bench);
         fewer than 200 usable rows; an RMS piston speed below 1 mm/s.
     """
-    channels = {
-        name: record.channel(name)
-        for name in ("pressure_a_mpa", "pressure_b_mpa", "load_position_mm", "load_velocity_mm_s")
-    }
+    channels = {name: record.channel(name) for name in ("pressure_a_mpa", "pressure_b_mpa", "load_position_mm", "load_velocity_mm_s")}
     for name, values in channels.items():
         if np.all(np.isnan(values)):
             raise ConfigError(
@@ -83,9 +80,7 @@ def identify_friction(record: Record, bench: BenchConfig) -> dict[str, float | i
         - force_n
         - bench.moving_mass_t * accel_mm_s2
     )
-    usable = np.isfinite(friction_n) & (
-        np.abs(channels["load_position_mm"]) <= bench.half_stroke_mm - END_STOP_MARGIN_MM
-    )
+    usable = np.isfinite(friction_n) & (np.abs(channels["load_position_mm"]) <= bench.half_stroke_mm - END_STOP_MARGIN_MM)
     samples = int(np.count_nonzero(usable))
     if samples < MIN_SAMPLES:
         raise ConfigError(

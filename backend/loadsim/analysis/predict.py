@@ -79,7 +79,18 @@ def run_loop(
     x = plant.initial_state(bench, 0.0 if open_loop else float(reference[0]), float(setpoint_mm[0]))
     out = np.empty((reference.shape[0], len(SIGNALS)), dtype=np.float32)
     sensors.seed(bench.simulation.seed)
-    _loop(x, control.new_state(), pp, design_controller(bench, open_loop), sensors.sensor_params(bench), reference, setpoint_mm, period_s, substeps, out)
+    _loop(
+        x,
+        control.new_state(),
+        pp,
+        design_controller(bench, open_loop),
+        sensors.sensor_params(bench),
+        reference,
+        setpoint_mm,
+        period_s,
+        substeps,
+        out,
+    )
     return Record(period_s, out, meta=dict(meta or {}, bench=bench.name, seed=bench.simulation.seed))
 
 

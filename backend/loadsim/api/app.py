@@ -98,7 +98,9 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
             state.recorder.close()
             await asyncio.to_thread(state.worker.close)
 
-    app = FastAPI(title="loadsim", version=__version__, lifespan=lifespan, description="Operator console for electro-hydraulic load simulators")
+    app = FastAPI(
+        title="loadsim", version=__version__, lifespan=lifespan, description="Operator console for electro-hydraulic load simulators"
+    )
 
     @app.exception_handler(ConfigError)
     async def config_error(_request: Request, exc: ConfigError):

@@ -55,7 +55,9 @@ def sync_library(session: Session) -> int:
             session.flush()
             session.add(ProfileVersion(profile_id=row.id, version=1, body=body))
         else:
-            latest = session.scalar(select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == row.latest_version))
+            latest = session.scalar(
+                select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == row.latest_version)
+            )
             if latest is None or latest.body != body:
                 row.latest_version += 1
                 row.name = profile.name

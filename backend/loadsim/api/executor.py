@@ -143,7 +143,10 @@ class Executor:
         state = self._state
         with self._lock:
             if self._active is not None:
-                raise HTTPException(status.HTTP_409_CONFLICT, f"execution {self._active.execution_id} is already {self._active.snapshot.get('state', 'running')}")
+                raise HTTPException(
+                    status.HTTP_409_CONFLICT,
+                    f"execution {self._active.execution_id} is already {self._active.snapshot.get('state', 'running')}",
+                )
             holder = state.lease.holder()
             if holder is not None and holder.user_id != user.id:
                 raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is controlled by {holder.username}")
@@ -151,13 +154,22 @@ class Executor:
             if bench not in ("idle", "armed"):
                 raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is {bench}")
             execution = Execution(
-                plan_version_id=version.id, plan_name=plan.name, operator_id=user.id, operator=user.username, state="running", started_at=_now()
+                plan_version_id=version.id,
+                plan_name=plan.name,
+                operator_id=user.id,
+                operator=user.username,
+                state="running",
+                started_at=_now(),
             )
             session.add(execution)
             session.flush()
             runs = [(i, r, step.name) for i, step in enumerate(plan.steps) for r in range(step.repeat)]
             for index, (step_index, repeat_index, name) in enumerate(runs):
-                session.add(ExecutionStep(execution_id=execution.id, index=index, step_index=step_index, repeat_index=repeat_index, name=name, state="pending"))
+                session.add(
+                    ExecutionStep(
+                        execution_id=execution.id, index=index, step_index=step_index, repeat_index=repeat_index, name=name, state="pending"
+                    )
+                )
             active = _Active(execution.id, plan.name, user.id, user.username, len(runs))
             if state.lease.take(user.id, user.username, active.purpose) is None:
                 raise HTTPException(status.HTTP_409_CONFLICT, "the bench's lease was just taken by someone else")
@@ -386,5 +398,7 @@ class Executor:
         measurements, passed = grade(step.criteria, run.metrics)
         failing = sum(not m["passed"] for m in measurements)
         outcome = "passed" if passed else "failed"
-        self._set_row(row_id, state=outcome, measurements=measurements, message="" if passed else f"{failing} of {len(measurements)} criteria failed")
+        self._set_row(
+            row_id, state=outcome, measurements=measurements, message="" if passed else f"{failing} of {len(measurements)} criteria failed"
+        )
         return outcome

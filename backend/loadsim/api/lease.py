@@ -60,4 +60,8 @@ class Lease:
         current = self.holder()
         if current is None:
             return None
-        return {"username": current.username, "purpose": current.purpose, "expires_in_s": round(current.expires_monotonic - time.monotonic(), 1)}
+        return {
+            "username": current.username,
+            "purpose": current.purpose,
+            "expires_in_s": round(current.expires_monotonic - time.monotonic(), 1),
+        }

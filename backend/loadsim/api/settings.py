@@ -45,4 +45,9 @@ class Settings:
         data_dir.mkdir(parents=True, exist_ok=True)
         url = database_url(given.pop("database_url", None), data_dir)
         bench = given.pop("bench_path", None) or os.environ.get("LOADSIM_BENCH")
-        return cls(data_dir=data_dir, database_url=url, bench_path=Path(bench) if bench else None, **{k: v for k, v in given.items() if v is not None})
+        return cls(
+            data_dir=data_dir,
+            database_url=url,
+            bench_path=Path(bench) if bench else None,
+            **{k: v for k, v in given.items() if v is not None},
+        )

@@ -11,6 +11,7 @@ missed since the last frame. A client subscribes by sending ``{"channels": ["for
 skips frames (it always gets the newest); one that stops reading for 10 s is dropped.
 Nothing here waits on a client, and nothing waits on the loop: the hub only reads the ring.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -28,7 +29,16 @@ from loadsim.runtime.ring import TraceRing
 __all__ = ["FrameHub", "router", "DEFAULT_CHANNELS", "STREAM_CHANNELS"]
 
 router = APIRouter(tags=["stream"])
-DEFAULT_CHANNELS = ("force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm", "test_velocity_est_mm_s", "pressure_a_mpa", "pressure_b_mpa")
+DEFAULT_CHANNELS = (
+    "force_ref_n",
+    "force_n",
+    "command_v",
+    "spool_v",
+    "test_position_mm",
+    "test_velocity_est_mm_s",
+    "pressure_a_mpa",
+    "pressure_b_mpa",
+)
 DROP_AFTER_S = 10.0
 #: The force error (reference - force, N), computed at the full rate before bucketing.
 FORCE_ERROR = "force_error_n"

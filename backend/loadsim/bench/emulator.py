@@ -286,9 +286,7 @@ class TargetEmulator:
                     stats.bad_frames += 1
                     continue
                 if not (
-                    math.isfinite(frame.valve_command_v)
-                    and math.isfinite(frame.setpoint_mm)
-                    and math.isfinite(frame.setpoint_speed_mm_s)
+                    math.isfinite(frame.valve_command_v) and math.isfinite(frame.setpoint_mm) and math.isfinite(frame.setpoint_speed_mm_s)
                 ):
                     stats.bad_frames += 1
                     continue
@@ -377,9 +375,7 @@ class TargetEmulator:
             # 4. One period of the plant.
             if self.applied is not None:
                 self.applied.append((sequence if console is not None else 0, command_v, setpoint_mm, speed_mm_s))
-            plant.step(
-                self.state, command_v, setpoint_mm, speed_mm_s, self._plant, period_s, self._substeps, self._work
-            )
+            plant.step(self.state, command_v, setpoint_mm, speed_mm_s, self._plant, period_s, self._substeps, self._work)
             setpoint_mm += speed_mm_s * period_s
             stats.ticks += 1
 

@@ -327,7 +327,12 @@ def _serve(args) -> tuple[dict, str]:
     from loadsim.api.settings import Settings
 
     settings = Settings.from_environment(
-        data_dir=args.data_dir, database_url=args.database_url, bench_path=args.bench, io=args.io, host=args.host, port=args.port,
+        data_dir=args.data_dir,
+        database_url=args.database_url,
+        bench_path=args.bench,
+        io=args.io,
+        host=args.host,
+        port=args.port,
         realtime=not args.no_realtime,
     )
     app = create_app(settings, announce=lambda line: print(f"loadsim: {line}", flush=True))

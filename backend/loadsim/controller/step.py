@@ -74,9 +74,7 @@ def step(s, p, force_ref, force_n, spool_v, test_position_mm):
         for i in range(5):
             s[GAIN_KP + i] += p.blend * (targets[i] - s[GAIN_KP + i])
 
-    s[REF_FILTERED] = p.reference_filter_pole * s[REF_FILTERED] + p.reference_filter_gain_1_s * (
-        force_ref - s[REF_PREVIOUS]
-    )
+    s[REF_FILTERED] = p.reference_filter_pole * s[REF_FILTERED] + p.reference_filter_gain_1_s * (force_ref - s[REF_PREVIOUS])
     s[REF_PREVIOUS] = force_ref
 
     if p.open_loop > 0.0:

@@ -48,7 +48,9 @@ def write_h5(engine: Engine, run: Run, path: Path) -> None:
     # Whole HDF5 chunks are written at once, so no chunk cache is needed (it would grow to tens of MB).
     with h5py.File(path, "w", rdcc_nbytes=0) as h5:
         h5.attrs.update(metadata)
-        options = dict(shape=(n,), maxshape=(None,), chunks=(H5_CHUNK_ROWS,), compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=True)
+        options = dict(
+            shape=(n,), maxshape=(None,), chunks=(H5_CHUNK_ROWS,), compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=True
+        )
         datasets = {"time_s": h5.create_dataset("time_s", dtype=np.float64, **options)}
         datasets.update({name: h5.create_dataset(name, dtype=np.float32, **options) for name in SIGNALS})
         for name, dataset in datasets.items():

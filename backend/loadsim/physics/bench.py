@@ -56,8 +56,7 @@ class Cylinder(BaseModel):
     def _rod_inside_piston(self) -> Cylinder:
         if self.rod_diameter_mm >= self.piston_diameter_mm:
             raise ValueError(
-                f"rod_diameter_mm ({self.rod_diameter_mm:g}) must be smaller than "
-                f"piston_diameter_mm ({self.piston_diameter_mm:g})"
+                f"rod_diameter_mm ({self.rod_diameter_mm:g}) must be smaller than piston_diameter_mm ({self.piston_diameter_mm:g})"
             )
         return self
 
@@ -140,9 +139,7 @@ class Kalman(BaseModel):
     model_config = _STRICT
     process_intensity_mm2_per_s5: float = Field(1e7, gt=0, description="q~ of the Wiener-process acceleration model")
     measurement_variance_mm2: float | None = Field(None, gt=0, description="R; default: encoder resolution squared")
-    process_covariance: tuple[
-        tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]
-    ] | None = Field(
+    process_covariance: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]] | None = Field(
         None,
         description="Q given as a matrix over (mm, mm/s, mm/s^2) instead of from q~ (e.g. thesis eq. 4.72)",
     )
@@ -157,9 +154,7 @@ class ControllerDefaults(BaseModel):
     reference_ff: ReferenceFeedforward = ReferenceFeedforward()
     disturbance_ff: DisturbanceFeedforward = DisturbanceFeedforward()
     kalman: Kalman = Kalman()
-    blend_time_s: float = Field(
-        0.05, gt=0, le=10, description="time constant with which a changed gain or switched path takes effect"
-    )
+    blend_time_s: float = Field(0.05, gt=0, le=10, description="time constant with which a changed gain or switched path takes effect")
 
 
 class Sensors(BaseModel):
@@ -339,9 +334,7 @@ class Simulation(BaseModel):
     """Numerics of the simulated plant."""
 
     model_config = _STRICT
-    substeps_per_period: int = Field(
-        10, ge=1, le=1000, description="fixed RK4 sub-steps per control period"
-    )
+    substeps_per_period: int = Field(10, ge=1, le=1000, description="fixed RK4 sub-steps per control period")
     seed: int = Field(1, ge=0, lt=2**32, description="seed of the simulated sensor noise")
 
 

@@ -214,9 +214,7 @@ def derivative(x, u_v, x_sp_mm, v_sp_mm_s, p, out):
     if p.compliant > 0.0:
         out[X_D] = v_d
         out[V_D] = (
-            p.article_stiffness_n_per_mm * (x_sp_mm - x_d)
-            + p.article_damping_n_s_per_mm * (v_sp_mm_s - v_d)
-            + spring_n
+            p.article_stiffness_n_per_mm * (x_sp_mm - x_d) + p.article_damping_n_s_per_mm * (v_sp_mm_s - v_d) + spring_n
         ) / p.article_mass_t
     else:
         out[X_D] = v_sp_mm_s

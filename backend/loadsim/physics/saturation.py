@@ -169,9 +169,7 @@ def check_locus(
     )
 
 
-def loaded_test_velocity_mm_s(
-    bench: BenchConfig, force_n: np.ndarray, setpoint_mm: np.ndarray, period_s: float
-) -> np.ndarray:
+def loaded_test_velocity_mm_s(bench: BenchConfig, force_n: np.ndarray, setpoint_mm: np.ndarray, period_s: float) -> np.ndarray:
     """Test-article speed under load: its set-point motion plus the yield the force causes.
 
     A compliant article is the servo ``m x'' = k (x_sp - x) + c (x_sp' - x') + F``; its linear

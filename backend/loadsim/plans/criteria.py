@@ -13,7 +13,18 @@ import re
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["METRICS", "AT_HZ_METRICS", "MAX_AT_HZ", "MAX_RESPONSE_FREQUENCIES", "MetricName", "parse_metric", "unit_of", "frequencies_hz", "evaluate", "grade"]
+__all__ = [
+    "METRICS",
+    "AT_HZ_METRICS",
+    "MAX_AT_HZ",
+    "MAX_RESPONSE_FREQUENCIES",
+    "MetricName",
+    "parse_metric",
+    "unit_of",
+    "frequencies_hz",
+    "evaluate",
+    "grade",
+]
 
 #: Scalar metrics of a run (see :func:`loadsim.analysis.metrics.run_metrics`).
 METRICS = (

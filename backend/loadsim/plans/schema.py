@@ -71,7 +71,9 @@ class Step(BaseModel):
     def _few_frequencies(cls, criteria: list[Criterion]) -> list[Criterion]:
         count = len(frequencies_hz(criteria))
         if count > MAX_RESPONSE_FREQUENCIES:
-            raise ValueError(f"the criteria ask for the response at {count} frequencies; a run reports it at {MAX_RESPONSE_FREQUENCIES} at most")
+            raise ValueError(
+                f"the criteria ask for the response at {count} frequencies; a run reports it at {MAX_RESPONSE_FREQUENCIES} at most"
+            )
         return criteria
 
     @model_validator(mode="after")
@@ -104,7 +106,9 @@ def load_plan(path: str | os.PathLike[str]) -> PlanBody:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read the file: {exc.strerror if isinstance(exc, OSError) else exc}") from None
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path.name}: invalid {'JSON' if path.suffix.lower() == '.json' else 'YAML'}: {str(exc).splitlines()[0]}") from None
+        raise ConfigError(
+            f"{path.name}: invalid {'JSON' if path.suffix.lower() == '.json' else 'YAML'}: {str(exc).splitlines()[0]}"
+        ) from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path.name}: expected a mapping of plan fields at the top level")
     try:

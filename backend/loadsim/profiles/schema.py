@@ -43,9 +43,7 @@ _UNIT_HELP = "in the channel unit (N for a force reference, V for a valve comman
 
 
 def _error(kind: str, loc: tuple[str | int, ...], message: str, value: Any) -> InitErrorDetails:
-    return InitErrorDetails(
-        type=PydanticCustomError(kind, "{message}", {"message": message}), loc=loc, input=value
-    )
+    return InitErrorDetails(type=PydanticCustomError(kind, "{message}", {"message": message}), loc=loc, input=value)
 
 
 def _raise(title: str, errors: list[InitErrorDetails]) -> None:
@@ -150,9 +148,7 @@ class ChirpSegment(_OscillationSegment):
     amplitude: float = Field(description=f"Amplitude {_UNIT_HELP}.")
     start_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Frequency at the segment start in Hz.")
     end_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Frequency at the segment end in Hz.")
-    sweep: Literal["linear", "logarithmic"] = Field(
-        "linear", description="Linear or logarithmic (exponential) frequency sweep."
-    )
+    sweep: Literal["linear", "logarithmic"] = Field("linear", description="Linear or logarithmic (exponential) frequency sweep.")
 
     def cycles(self, tau_s: float | np.ndarray) -> float | np.ndarray:
         """Phase in cycles at time ``tau_s`` from the segment start (integral of the frequency)."""
@@ -184,8 +180,7 @@ class MultisineSegment(_OscillationSegment):
 
     def end_value(self, start_level: float) -> float:
         return self.resolved_offset(start_level) + math.fsum(
-            c.amplitude * math.sin(2 * math.pi * c.freq_hz * self.duration_s + math.radians(c.phase_deg))
-            for c in self.components
+            c.amplitude * math.sin(2 * math.pi * c.freq_hz * self.duration_s + math.radians(c.phase_deg)) for c in self.components
         )
 
     def _amplitude_bound(self) -> tuple[str, float, str]:
@@ -196,9 +191,7 @@ class TableSegment(_Segment):
     """Linear interpolation between (time_s, value) points; the last value is held after the last point."""
 
     type: Literal["table"] = "table"
-    duration_s: float = Field(
-        gt=0, le=MAX_DURATION_S, description="Segment length in seconds; defaults to the last point's time."
-    )
+    duration_s: float = Field(gt=0, le=MAX_DURATION_S, description="Segment length in seconds; defaults to the last point's time.")
     points: list[tuple[float, float]] = Field(
         min_length=2,
         max_length=MAX_TABLE_POINTS,
@@ -222,8 +215,7 @@ class TableSegment(_Segment):
         for index in range(1, len(points)):
             if points[index][0] <= points[index - 1][0]:
                 raise ValueError(
-                    f"times must be strictly increasing: point {index} at {points[index][0]:g} s"
-                    f" is not after {points[index - 1][0]:g} s"
+                    f"times must be strictly increasing: point {index} at {points[index][0]:g} s is not after {points[index - 1][0]:g} s"
                 )
         return points
 
@@ -337,10 +329,7 @@ class Profile(_Model):
             message = f"total duration {duration_s:g} s exceeds the {MAX_DURATION_S:g} s limit"
             errors.append(_error("duration_exceeded", ("reference",), message, duration_s))
         if self.fade_in_s + self.fade_out_s > duration_s:
-            message = (
-                f"fade_in_s + fade_out_s = {self.fade_in_s + self.fade_out_s:g} s"
-                f" exceeds the profile duration {duration_s:g} s"
-            )
+            message = f"fade_in_s + fade_out_s = {self.fade_in_s + self.fade_out_s:g} s exceeds the profile duration {duration_s:g} s"
             errors.append(_error("fade_too_long", ("fade_out_s",), message, self.fade_out_s))
         if self.test_article:
             motion_s = math.fsum(segment.duration_s for segment in self.test_article)
@@ -356,9 +345,7 @@ class Profile(_Model):
         return self
 
 
-def _limit_errors(
-    channel: str, segments: Sequence[Segment], limit: float, unit: str, preload: float
-) -> list[InitErrorDetails]:
+def _limit_errors(channel: str, segments: Sequence[Segment], limit: float, unit: str, preload: float) -> list[InitErrorDetails]:
     errors = []
     for index, (segment, start_level) in enumerate(zip(segments, _start_levels(segments))):
         for loc, bound, terms in segment._peaks(start_level):

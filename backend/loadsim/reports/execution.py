@@ -15,7 +15,10 @@ __all__ = ["execution_sections"]
 def _measurements(step: dict) -> str:
     if not step["measurements"]:
         return paragraph("No criteria were graded.")
-    rows = [(m["metric"], m["value"], m["unit"], m["lower"], m["upper"], m["equals"], "PASS" if m["passed"] else "FAIL") for m in step["measurements"]]
+    rows = [
+        (m["metric"], m["value"], m["unit"], m["lower"], m["upper"], m["equals"], "PASS" if m["passed"] else "FAIL")
+        for m in step["measurements"]
+    ]
     return table(rows, header=("metric", "value", "unit", "lower", "upper", "equals", "result"))
 
 
@@ -32,7 +35,15 @@ def execution_sections(session: Session, execution: dict, plan_body: dict, max_p
         ("ended at", execution["ended_at"]),
     ]  # fmt: skip
     steps = [
-        (s["index"] + 1, s["name"], s["repeat_index"] + 1, s["state"], s["run_id"] or "none", s["message"], "\n".join(m["text"] for m in s["measurements"]))
+        (
+            s["index"] + 1,
+            s["name"],
+            s["repeat_index"] + 1,
+            s["state"],
+            s["run_id"] or "none",
+            s["message"],
+            "\n".join(m["text"] for m in s["measurements"]),
+        )
         for s in execution["steps"]
     ]
     sections = [

@@ -86,9 +86,7 @@ for (const spec of document.querySelectorAll("script[data-figure-for]")) {
 def render_page(title: str, fragments: list[Fragment], generated_at: datetime | None = None) -> str:
     """The whole page: the title, the fragments in order, plotly.js once, and the script that draws the figures."""
     generated_at = generated_at or datetime.now(timezone.utc)
-    sections = "\n".join(
-        f'<section><h{f.level}>{escape(f.title)}</h{f.level}>\n{f.html}\n</section>' for f in fragments
-    )
+    sections = "\n".join(f"<section><h{f.level}>{escape(f.title)}</h{f.level}>\n{f.html}\n</section>" for f in fragments)
     return f"""<!DOCTYPE html>
 <html lang="en">
 <head>

@@ -40,7 +40,15 @@ def decimated(ticks: np.ndarray, rows: np.ndarray, period_s: float, max_points: 
 
 def _line(x, y, name: str, meta: str, **extra) -> dict:
     """A line trace; ``meta`` names the channel (or derived quantity) it shows."""
-    return {"type": "scatter", "mode": "lines", "name": name, "meta": meta, "x": np.asarray(x).tolist(), "y": np.asarray(y).tolist(), **extra}
+    return {
+        "type": "scatter",
+        "mode": "lines",
+        "name": name,
+        "meta": meta,
+        "x": np.asarray(x).tolist(),
+        "y": np.asarray(y).tolist(),
+        **extra,
+    }
 
 
 def _layout(y_title: str, x_title: str = "time (s)", **extra) -> dict:
@@ -72,7 +80,10 @@ def _time_plots(run: Run, profile: Profile, bench: BenchConfig, time_s, channels
     force = [lines["force_n"]] if open_loop else [lines["force_ref_n"], lines["force_n"]]
     valve = [lines["command_v"], lines["spool_v"], *([lines["force_ref_n"]] if open_loop else [])]
     motion = [lines["test_position_mm"], {**lines["test_velocity_est_mm_s"], "yaxis": "y2"}]
-    second_axis = {"yaxis2": {"title": {"text": "estimated speed (mm/s)"}, "overlaying": "y", "side": "right"}, "margin": {"l": 70, "r": 70, "t": 20, "b": 50}}
+    second_axis = {
+        "yaxis2": {"title": {"text": "estimated speed (mm/s)"}, "overlaying": "y", "side": "right"},
+        "margin": {"l": 70, "r": 70, "t": 20, "b": 50},
+    }
     plots = [
         ("Force tracking", "force", force, _layout("force (N)")),
         ("Valve command and spool", "valve", valve, _layout("volts (V)", shapes=band, annotations=[{
@@ -107,7 +118,17 @@ def _frequency_response(run: Run, profile: Profile, rows: np.ndarray, band_hz: t
         summary = paragraph(f"No dual-ten bandwidth: {exc}")
     else:
         for freq_hz, axis in ((dual.magnitude_hz, "y"), (dual.phase_hz, "y2")):
-            shapes.append({"type": "line", "x0": freq_hz, "x1": freq_hz, "yref": f"{axis} domain", "y0": 0, "y1": 1, "line": {"dash": "dot", "color": "firebrick"}})
+            shapes.append(
+                {
+                    "type": "line",
+                    "x0": freq_hz,
+                    "x1": freq_hz,
+                    "yref": f"{axis} domain",
+                    "y0": 0,
+                    "y1": 1,
+                    "line": {"dash": "dot", "color": "firebrick"},
+                }
+            )
         summary = table([
             ("dual-ten magnitude (Hz)", dual.magnitude_hz, "limited by the band" if dual.magnitude_limited_by_band else ""),
             ("dual-ten phase (Hz)", dual.phase_hz, "limited by the band" if dual.phase_limited_by_band else ""),
@@ -129,7 +150,9 @@ def _load_locus(run: Run, bench: BenchConfig, channels: dict[str, np.ndarray], l
     traces = [
         _line(curves["force_n"], curves["extension_speed_mm_s"], "extension saturation", "extension_speed_mm_s"),
         _line(curves["force_n"], curves["retraction_speed_mm_s"], "retraction saturation", "retraction_speed_mm_s"),
-        _line(actuator_force_n(bench, channels), channels["load_velocity_mm_s"], "measured", "load_locus", mode="markers", marker={"size": 3}),
+        _line(
+            actuator_force_n(bench, channels), channels["load_velocity_mm_s"], "measured", "load_locus", mode="markers", marker={"size": 3}
+        ),
     ]
     note = paragraph(
         "Actuator force from the chamber pressures (p_A A_A - p_B A_B) against load-piston speed; the curves bound the speed"

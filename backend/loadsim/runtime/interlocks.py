@@ -87,7 +87,15 @@ class InterlockMonitor:
         self._force_range_n = sen.force_range_n
         self._pressure_range_mpa = sen.pressure_range_mpa
         # Only inputs that carry noise can be told stuck by not changing.
-        self._noisy = [i for i, std in ((s.FORCE, sen.force_noise_std_n), (s.PRESSURE_A, sen.pressure_noise_std_mpa), (s.PRESSURE_B, sen.pressure_noise_std_mpa)) if std > 0]
+        self._noisy = [
+            i
+            for i, std in (
+                (s.FORCE, sen.force_noise_std_n),
+                (s.PRESSURE_A, sen.pressure_noise_std_mpa),
+                (s.PRESSURE_B, sen.pressure_noise_std_mpa),
+            )
+            if std > 0
+        ]
         self._counts = {"saturation": 0, "tracking": 0, "late": 0}
         self._unchanged = np.zeros(s.READINGS, dtype=np.int64)
         self._previous = np.full(s.READINGS, np.nan)
@@ -120,30 +128,73 @@ class InterlockMonitor:
         elif abs(force) >= self._force_range_n:
             found.append(self._event("sensor_range", lim.sensor_action, tick, "force transducer at the end of its range", force_n=force))
         elif not (-1.0 < reading[s.PRESSURE_A] < self._pressure_range_mpa and -1.0 < reading[s.PRESSURE_B] < self._pressure_range_mpa):
-            found.append(self._event("sensor_range", lim.sensor_action, tick, "pressure transducer out of range", pressure_a_mpa=reading[s.PRESSURE_A], pressure_b_mpa=reading[s.PRESSURE_B]))
+            found.append(
+                self._event(
+                    "sensor_range",
+                    lim.sensor_action,
+                    tick,
+                    "pressure transducer out of range",
+                    pressure_a_mpa=reading[s.PRESSURE_A],
+                    pressure_b_mpa=reading[s.PRESSURE_B],
+                )
+            )
         if self._ticks["stuck"]:
             for i in self._noisy:
                 self._unchanged[i] = self._unchanged[i] + 1 if reading[i] == self._previous[i] else 0
                 if self._unchanged[i] >= self._ticks["stuck"]:
-                    found.append(self._event("sensor_stuck", lim.sensor_action, tick, "an analog input stopped changing", channel=i, value=reading[i]))
+                    found.append(
+                        self._event(
+                            "sensor_stuck", lim.sensor_action, tick, "an analog input stopped changing", channel=i, value=reading[i]
+                        )
+                    )
                     break
             self._previous[:] = reading
         if abs(force) > lim.force_limit_n:
             found.append(self._event("force_limit", lim.force_action, tick, f"|force| above {lim.force_limit_n:g} N", force_n=force))
         if abs(reading[s.LOAD_POSITION]) > lim.soft_stroke_mm:
-            found.append(self._event("stroke_limit", lim.stroke_action, tick, f"piston beyond ±{lim.soft_stroke_mm:g} mm", load_position_mm=reading[s.LOAD_POSITION]))
+            found.append(
+                self._event(
+                    "stroke_limit",
+                    lim.stroke_action,
+                    tick,
+                    f"piston beyond ±{lim.soft_stroke_mm:g} mm",
+                    load_position_mm=reading[s.LOAD_POSITION],
+                )
+            )
         high = max(reading[s.PRESSURE_A], reading[s.PRESSURE_B])
         if high > self._max_pressure_mpa:
-            found.append(self._event("pressure_limit", lim.pressure_action, tick, f"chamber above {self._max_pressure_mpa:g} MPa", pressure_mpa=high))
+            found.append(
+                self._event("pressure_limit", lim.pressure_action, tick, f"chamber above {self._max_pressure_mpa:g} MPa", pressure_mpa=high)
+            )
         self._counts["saturation"] = self._counts["saturation"] + 1 if abs(command_v) >= self._max_command_v else 0
         if self._counts["saturation"] >= self._ticks["saturation"]:
-            found.append(self._event("valve_saturated", lim.saturation_action, tick, f"valve saturated for {lim.saturation_time_s:g} s", command_v=command_v))
+            found.append(
+                self._event(
+                    "valve_saturated", lim.saturation_action, tick, f"valve saturated for {lim.saturation_time_s:g} s", command_v=command_v
+                )
+            )
         error = 0.0 if force_ref_n is None else force_ref_n - force
         self._counts["tracking"] = self._counts["tracking"] + 1 if abs(error) > lim.tracking_error_n else 0
         if self._counts["tracking"] >= self._ticks["tracking"]:
-            found.append(self._event("tracking_error", lim.tracking_action, tick, f"|error| above {lim.tracking_error_n:g} N for {lim.tracking_time_s:g} s", error_n=error))
+            found.append(
+                self._event(
+                    "tracking_error",
+                    lim.tracking_action,
+                    tick,
+                    f"|error| above {lim.tracking_error_n:g} N for {lim.tracking_time_s:g} s",
+                    error_n=error,
+                )
+            )
         if heartbeat_age_s is not None and heartbeat_age_s > lim.heartbeat_timeout_s:
-            found.append(self._event("lost_supervisor", lim.heartbeat_action, tick, f"no heartbeat for {heartbeat_age_s:.2f} s", heartbeat_age_s=heartbeat_age_s))
+            found.append(
+                self._event(
+                    "lost_supervisor",
+                    lim.heartbeat_action,
+                    tick,
+                    f"no heartbeat for {heartbeat_age_s:.2f} s",
+                    heartbeat_age_s=heartbeat_age_s,
+                )
+            )
         self._counts["late"] = self._counts["late"] + 1 if late else 0
         if self._counts["late"] >= lim.late_ticks:
             found.append(self._event("late_ticks", lim.late_action, tick, f"{lim.late_ticks} consecutive late ticks"))

@@ -45,6 +45,4 @@ def transition(state: BenchState, event: str) -> BenchState:
         return TRANSITIONS[(state, event)]
     except KeyError:
         allowed = sorted(e for (s, e) in TRANSITIONS if s == state)
-        raise TransitionError(
-            f"cannot {event} while {state}" + (f" (allowed: {', '.join(allowed)})" if allowed else "")
-        ) from None
+        raise TransitionError(f"cannot {event} while {state}" + (f" (allowed: {', '.join(allowed)})" if allowed else "")) from None

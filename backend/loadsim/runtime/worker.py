@@ -156,12 +156,7 @@ class Worker:
     def orphaned(self) -> bool:
         """Supervised, the supervisor gone quiet, and nothing left to unload."""
         age_s = (time.perf_counter_ns() - self.heartbeat_ns) / 1e9
-        return (
-            self.supervised
-            and age_s > self._monitor.limits.heartbeat_timeout_s
-            and self.run is None
-            and self._unload is None
-        )
+        return self.supervised and age_s > self._monitor.limits.heartbeat_timeout_s and self.run is None and self._unload is None
 
     def _cmd_heartbeat(self) -> dict:
         self.heartbeat_ns = time.perf_counter_ns()

@@ -43,7 +43,9 @@ def _throttled(state, key: tuple[str, str]) -> bool:
 
 
 @router.post("/token", response_model=TokenOut, summary="log in with a username and password")
-def login(request: Request, response: Response, form: Annotated[OAuth2PasswordRequestForm, Depends()], session: SessionDep, state: StateDep):
+def login(
+    request: Request, response: Response, form: Annotated[OAuth2PasswordRequestForm, Depends()], session: SessionDep, state: StateDep
+):
     key = (form.username, client_address(request))
     if _throttled(state, key):
         raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, "too many failed logins; wait a minute")
@@ -55,7 +57,15 @@ def login(request: Request, response: Response, form: Annotated[OAuth2PasswordRe
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong username or password", headers={"WWW-Authenticate": "Bearer"})
     token = new_token()
     lifetime = timedelta(hours=state.settings.session_hours)
-    session.add(ApiToken(user_id=user.id, name="session", kind="session", token_sha256=token_digest(token), expires_at=datetime.now(timezone.utc) + lifetime))
+    session.add(
+        ApiToken(
+            user_id=user.id,
+            name="session",
+            kind="session",
+            token_sha256=token_digest(token),
+            expires_at=datetime.now(timezone.utc) + lifetime,
+        )
+    )
     audit(session, request, user, "login")
     session.commit()
     response.set_cookie(

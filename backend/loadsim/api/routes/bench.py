@@ -133,7 +133,9 @@ def set_controller(body: ControllerIn, request: Request, state: StateDep, sessio
 
 @router.get("/config/versions", summary="every configuration version of this bench")
 def config_versions(state: StateDep, session: SessionDep, _user: CurrentUser):
-    rows = session.scalars(select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version))
+    rows = session.scalars(
+        select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version)
+    )
     return [{"id": r.id, "version": r.version, "comment": r.comment, "created_at": r.created_at, "config": r.config} for r in rows]
 
 
@@ -143,9 +145,15 @@ def new_config(body: BenchConfigIn, request: Request, state: StateDep, session: 
         config = BenchConfig.model_validate(body.config)
     except ValidationError as exc:
         raise unprocessable(["body", "config"], describe_validation_error(exc)) from None
-    latest = session.scalars(select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version.desc())).first()
+    latest = session.scalars(
+        select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version.desc())
+    ).first()
     row = BenchConfigVersion(
-        bench_id=state.bench_id, version=(latest.version + 1) if latest else 1, config=config.model_dump(mode="json"), comment=body.comment, created_by=user.id
+        bench_id=state.bench_id,
+        version=(latest.version + 1) if latest else 1,
+        config=config.model_dump(mode="json"),
+        comment=body.comment,
+        created_by=user.id,
     )
     session.add(row)
     audit(session, request, user, "bench_config_version", str(row.version), comment=body.comment)

@@ -80,7 +80,6 @@ class ExecutionOut(BaseModel):
     steps: list[ExecutionStepOut]
 
 
-
 def _validate_steps(state, session, body: PlanBody) -> None:
     """What the schema alone cannot know: the profiles exist, limits only tighten, the controller overrides apply."""
     for i, step in enumerate(body.steps):
@@ -103,7 +102,14 @@ def _load(session, plan_id: int, version: int | None = None) -> tuple[Plan, Plan
 
 
 def _plan_out(session, plan: Plan, version: PlanVersion) -> PlanOut:
-    return PlanOut(id=plan.id, name=plan.name, version=version.version, versions=version_numbers(session, PlanVersion.plan_id, plan.id), body=version.body, created_at=version.created_at)
+    return PlanOut(
+        id=plan.id,
+        name=plan.name,
+        version=version.version,
+        versions=version_numbers(session, PlanVersion.plan_id, plan.id),
+        body=version.body,
+        created_at=version.created_at,
+    )
 
 
 def execution_out(session, execution: Execution) -> ExecutionOut:
@@ -112,8 +118,15 @@ def execution_out(session, execution: Execution) -> ExecutionOut:
     run_states = dict(session.execute(select(Run.id, Run.state).where(Run.id.in_(run_ids))).all()) if run_ids else {}
     steps = [
         ExecutionStepOut(
-            index=r.index, step_index=r.step_index, repeat_index=r.repeat_index, name=r.name, state=r.state, run_id=r.run_id,
-            run_state=run_states.get(r.run_id), message=r.message, measurements=r.measurements,
+            index=r.index,
+            step_index=r.step_index,
+            repeat_index=r.repeat_index,
+            name=r.name,
+            state=r.state,
+            run_id=r.run_id,
+            run_state=run_states.get(r.run_id),
+            message=r.message,
+            measurements=r.measurements,
         )  # fmt: skip
         for r in rows
     ]
@@ -171,7 +184,9 @@ def update_plan(plan_id: Id, body: PlanBody, request: Request, state: StateDep, 
 # --- executions ------------------------------------------------------------------------
 
 
-@router.post("/plans/{plan_id}/executions", response_model=ExecutionOut, status_code=201, summary="run a plan unattended (operator; takes the lease)")
+@router.post(
+    "/plans/{plan_id}/executions", response_model=ExecutionOut, status_code=201, summary="run a plan unattended (operator; takes the lease)"
+)
 def start_execution(plan_id: Id, request: Request, state: StateDep, session: SessionDep, user: Operator, body: ExecutionIn | None = None):
     plan, version = _load(session, plan_id, (body or ExecutionIn()).version)
     document = PlanBody.model_validate(version.body)
@@ -194,15 +209,23 @@ def get_execution(execution_id: Id, session: SessionDep, _user: CurrentUser):
     return execution_out(session, _execution(session, execution_id))
 
 
-@router.get("/executions/{execution_id}/report", response_class=HTMLResponse, summary="self-contained HTML report of an execution (opens offline)")
-def execution_report(execution_id: Id, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=10, le=200_000)):
+@router.get(
+    "/executions/{execution_id}/report", response_class=HTMLResponse, summary="self-contained HTML report of an execution (opens offline)"
+)
+def execution_report(
+    execution_id: Id, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=10, le=200_000)
+):
     execution = _execution(session, execution_id)
     summary = execution_out(session, execution).model_dump(mode="json")
-    page = render_page(f"Test plan {execution.plan_name}: {execution.state}", execution_sections(session, summary, execution.plan_version.body, max_points))
+    page = render_page(
+        f"Test plan {execution.plan_name}: {execution.state}", execution_sections(session, summary, execution.plan_version.body, max_points)
+    )
     return HTMLResponse(page, headers={"Content-Disposition": f'inline; filename="execution-{execution.id}-report.html"'})
 
 
-@router.post("/executions/{execution_id}/abort", response_model=ExecutionOut, summary="abort (any operator): the run unloads, the rest is skipped")
+@router.post(
+    "/executions/{execution_id}/abort", response_model=ExecutionOut, summary="abort (any operator): the run unloads, the rest is skipped"
+)
 def abort_execution(execution_id: Id, request: Request, state: StateDep, session: SessionDep, user: Operator):
     execution = _execution(session, execution_id)
     if execution.state not in LIVE_EXECUTION_STATES:

@@ -47,7 +47,15 @@ class MarginIn(BaseModel):
 def _out(session, row: Profile, version: ProfileVersion | None = None) -> ProfileOut:
     version = version or load_version(session, row.id)[1]
     numbers = versions.version_numbers(session, ProfileVersion.profile_id, row.id)
-    return ProfileOut(id=row.id, name=row.name, source=row.source, library_key=row.library_key, version=version.version, versions=numbers, body=version.body)
+    return ProfileOut(
+        id=row.id,
+        name=row.name,
+        source=row.source,
+        library_key=row.library_key,
+        version=version.version,
+        versions=numbers,
+        body=version.body,
+    )
 
 
 def load_version(session, profile_id: int, version: int | None = None) -> tuple[Profile, ProfileVersion]:
@@ -94,7 +102,9 @@ def create(body: ProfileBody, request: Request, session: SessionDep, user: Opera
 
 
 @router.get("/{profile_id}", response_model=ProfileOut)
-def get_one(profile_id: ProfileId, session: SessionDep, _user: CurrentUser, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None):
+def get_one(
+    profile_id: ProfileId, session: SessionDep, _user: CurrentUser, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None
+):
     row, found = load_version(session, profile_id, version)
     return _out(session, row, found)
 
@@ -142,5 +152,8 @@ def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, 
     record = predict(state.bench, profile)
     metrics = run_metrics(record, state.bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
     index = decimate_minmax(record.channel("force_n"), PLOT_POINTS)
-    trace = {name: record.channel(name)[index].tolist() for name in ("time_s", "force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")}
+    trace = {
+        name: record.channel(name)[index].tolist()
+        for name in ("time_s", "force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")
+    }
     return {"metrics": metrics, "trace": trace}

@@ -83,11 +83,26 @@ class RunOut(BaseModel):
 
 def _out(run: Run) -> RunOut:
     return RunOut(
-        id=run.id, state=run.state, profile_name=run.profile_name, operator_id=run.operator_id, created_at=run.created_at,
-        started_at=run.started_at, ended_at=run.ended_at, duration_s=run.duration_s, samples=run.samples, period_s=run.period_s,
-        metrics=run.metrics, timing=run.timing, trip_cause=run.trip_cause, allow_saturation=run.allow_saturation,
-        controller=run.controller, limits=run.limits, profile=run.profile_snapshot, bench_config_version_id=run.bench_config_version_id,
-        software_version=run.software_version, response_at_hz=run.response_at_hz,
+        id=run.id,
+        state=run.state,
+        profile_name=run.profile_name,
+        operator_id=run.operator_id,
+        created_at=run.created_at,
+        started_at=run.started_at,
+        ended_at=run.ended_at,
+        duration_s=run.duration_s,
+        samples=run.samples,
+        period_s=run.period_s,
+        metrics=run.metrics,
+        timing=run.timing,
+        trip_cause=run.trip_cause,
+        allow_saturation=run.allow_saturation,
+        controller=run.controller,
+        limits=run.limits,
+        profile=run.profile_snapshot,
+        bench_config_version_id=run.bench_config_version_id,
+        software_version=run.software_version,
+        response_at_hz=run.response_at_hz,
     )
 
 
@@ -96,7 +111,6 @@ def run_or_404(session, run_id: str) -> Run:
     if run is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no run {run_id}")
     return run
-
 
 
 def start_run(state, session, user, body: RunIn, request: Request | None = None, **audit_details) -> Run:
@@ -123,17 +137,36 @@ def start_run(state, session, user, body: RunIn, request: Request | None = None,
             summary = check.summary()
             raise HTTPException(
                 422,
-                [{"loc": ["body", "profile"], "msg": "the profile saturates the valve; fix it or set allow_saturation", "type": "value_error.saturation", **summary}],
+                [
+                    {
+                        "loc": ["body", "profile"],
+                        "msg": "the profile saturates the valve; fix it or set allow_saturation",
+                        "type": "value_error.saturation",
+                        **summary,
+                    }
+                ],
             )
     busy = state.worker.status.get("state")
     if busy not in ("idle", "armed"):
         raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is {busy}")
     run = Run(
-        id=uuid.uuid4().hex, bench_id=state.bench_id, bench_config_version_id=state.config_version_id, profile_version_id=version_id,
-        operator_id=user.id, state="pending", profile_name=profile.name, bench_snapshot=state.bench.model_dump(mode="json"),
-        controller=settings.model_dump(mode="json"), profile_snapshot=profile.model_dump(mode="json"), limits=body.limits,
-        allow_saturation=body.allow_saturation, period_s=state.bench.controller.period_s, channels=list(CHANNELS),
-        journal_path=str(state.settings.journal_dir / "pending"), software_version=__version__, response_at_hz=body.response_at_hz,
+        id=uuid.uuid4().hex,
+        bench_id=state.bench_id,
+        bench_config_version_id=state.config_version_id,
+        profile_version_id=version_id,
+        operator_id=user.id,
+        state="pending",
+        profile_name=profile.name,
+        bench_snapshot=state.bench.model_dump(mode="json"),
+        controller=settings.model_dump(mode="json"),
+        profile_snapshot=profile.model_dump(mode="json"),
+        limits=body.limits,
+        allow_saturation=body.allow_saturation,
+        period_s=state.bench.controller.period_s,
+        channels=list(CHANNELS),
+        journal_path=str(state.settings.journal_dir / "pending"),
+        software_version=__version__,
+        response_at_hz=body.response_at_hz,
     )
     run.journal_path = str(state.settings.journal_dir / f"{run.id}.journal")
     session.add(run)
@@ -255,9 +288,7 @@ def data_csv(run_id: str, session: SessionDep, _user: CurrentUser):
 def events(run_id: str, session: SessionDep, _user: CurrentUser):
     run = run_or_404(session, run_id)
     rows = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id))
-    return [
-        {**e.body, "tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind} for e in rows
-    ]
+    return [{**e.body, "tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind} for e in rows]
 
 
 @router.get("/{run_id}/frf", summary="measured frequency response of a stored run")

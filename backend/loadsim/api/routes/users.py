@@ -21,7 +21,10 @@ class UserIn(BaseModel):
 
 @router.get("")
 def list_users(session: SessionDep, _admin: Admin):
-    return [{"id": u.id, "username": u.username, "role": u.role, "disabled": u.disabled} for u in session.scalars(select(User).order_by(User.id))]
+    return [
+        {"id": u.id, "username": u.username, "role": u.role, "disabled": u.disabled}
+        for u in session.scalars(select(User).order_by(User.id))
+    ]
 
 
 @router.post("", status_code=201)
