@@ -84,7 +84,7 @@ def run_migrations_online() -> None:
         engine = create_engine(url, poolclass=pool.NullPool, connect_args={"timeout": 60})
 
         @event.listens_for(engine, "connect")
-        def _sqlite_connect(dbapi_connection, _record):  # noqa: ANN001
+        def _sqlite_connect(dbapi_connection, _record):
             # A table rebuilt in batch mode is dropped and re-created: with foreign keys on,
             # the drop would cascade into the rows that refer to it.
             dbapi_connection.execute("PRAGMA foreign_keys=OFF")
@@ -92,7 +92,7 @@ def run_migrations_online() -> None:
             dbapi_connection.isolation_level = None
 
         @event.listens_for(engine, "begin")
-        def _sqlite_begin(connection):  # noqa: ANN001
+        def _sqlite_begin(connection):
             # ... and take the write lock at once: one upgrade at a time, each all or nothing.
             connection.exec_driver_sql("BEGIN IMMEDIATE")
     else:

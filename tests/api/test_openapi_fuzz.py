@@ -72,7 +72,7 @@ def test_fuzzing_every_operation_finds_no_server_error(fuzz_server, fuzz_token, 
 
     http = connect()
     try:
-        for round_ in range(EXAMPLES):
+        for _ in range(EXAMPLES):
             for method, path, op in ops:
                 spec = fuzzer.request(method, path, op)
                 body = spec.get("json", spec.get("content", spec.get("data")))
@@ -97,7 +97,7 @@ def test_fuzzing_every_operation_finds_no_server_error(fuzz_server, fuzz_token, 
         http.close()
     elapsed = time.monotonic() - started
     print(
-        f"\n[{fuzz_server.backend}] fuzz: {sum(counts.values())} requests in {elapsed:.1f} s (seed {SEED}, {round_ + 1} rounds): {dict(sorted(counts.items()))}"
+        f"\n[{fuzz_server.backend}] fuzz: {sum(counts.values())} requests in {elapsed:.1f} s (seed {SEED}, {EXAMPLES} rounds): {dict(sorted(counts.items()))}"
     )
     known = [f for f in findings if known_bug(f)]
     findings = [f for f in findings if not known_bug(f)]

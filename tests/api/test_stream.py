@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import time
 
-import pytest
 from websockets.sync.client import connect
 
 from tests.api.live import bearer, short_profile

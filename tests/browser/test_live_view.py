@@ -132,7 +132,7 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     assert page.evaluate("() => window.scrollY") > 0
     abort = page.locator("#hdr-abort")
     box = abort.bounding_box()
-    assert 0 <= box["y"] and box["y"] + box["height"] <= 1000, f"Abort is off screen when scrolled: {box}"
+    assert box["y"] >= 0 and box["y"] + box["height"] <= 1000, f"Abort is off screen when scrolled: {box}"
     for fx, fy in ((0.5, 0.5), (0.05, 0.1), (0.95, 0.1), (0.05, 0.9), (0.95, 0.9)):
         top = page.evaluate("([x, y]) => document.elementFromPoint(x, y).id", [box["x"] + fx * box["width"], box["y"] + fy * box["height"]])
         assert top == "hdr-abort", f"something covers Abort at {fx}, {fy}: #{top}"

@@ -11,7 +11,6 @@ import pytest
 
 from loadsim.physics.bench import load_bench
 from loadsim.reports.run import actuator_force_n
-
 from tests.api.live import wait_bench_state, wait_run_final
 
 #: A 9 s force chirp: long enough for a frequency response (8 s at least).
@@ -100,5 +99,5 @@ def test_the_report_opens_offline_and_plots_the_stored_data(browser, admin, fini
     )
     frf = {t["meta"]: t for t in figures[f"{run_id}-frf"]}
     stored = admin.get(f"/runs/{run_id}").json()["metrics"]
-    assert len(frf["gain_db"]["x"]) > 5 and 0.5 <= frf["gain_db"]["x"][0] and frf["gain_db"]["x"][-1] <= 10
+    assert len(frf["gain_db"]["x"]) > 5 and frf["gain_db"]["x"][0] >= 0.5 and frf["gain_db"]["x"][-1] <= 10
     assert stored["dual_ten_bandwidth_hz"] > 0

@@ -21,9 +21,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-
 
 # Imports are inside the functions: Linux keeps ru_maxrss across fork and exec, so the parent
 # stays small and the database is built in a subprocess of its own.
@@ -41,10 +40,10 @@ def build(url: str, duration_s: float) -> tuple[int, int, float]:
 
     from loadsim.analysis.predict import predict
     from loadsim.api.recorder import CHUNK_ROWS
+    from loadsim.channels import CHANNELS
     from loadsim.physics.bench import load_bench
     from loadsim.profiles import load_profile
     from loadsim.storage.chunks import encode_rows
-    from loadsim.channels import CHANNELS
     from loadsim.storage.db import make_engine, upgrade_to_head
     from loadsim.storage.models import Bench, BenchConfigVersion, Run, TraceChunk
 
@@ -61,7 +60,7 @@ def build(url: str, duration_s: float) -> tuple[int, int, float]:
         config = BenchConfigVersion(bench_id=hardware.id, version=1, config=bench.model_dump(mode="json"))
         session.add(config)
         session.flush()
-        now = datetime.now(timezone.utc)
+        now = datetime.now(UTC)
         session.add(Run(
             id=RUN_ID, bench_id=hardware.id, bench_config_version_id=config.id, state="done", profile_name=profile.name,
             started_at=now, ended_at=now, bench_snapshot=bench.model_dump(mode="json"), controller=bench.controller.model_dump(mode="json"),

@@ -14,10 +14,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from perfkit import median_s, print_table
 
 from loadsim.physics import linear, plant
 from loadsim.physics.bench import load_bench
-from perfkit import median_s, print_table
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCHES = ROOT / "profiles" / "benches"

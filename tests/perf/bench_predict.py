@@ -11,6 +11,7 @@ import statistics
 from pathlib import Path
 
 import numpy as np
+from perfkit import median_s, print_table
 
 from loadsim.analysis.predict import predict, run_loop
 from loadsim.channels import SIGNALS
@@ -18,7 +19,6 @@ from loadsim.controller import step as control
 from loadsim.controller.design import design_controller
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import load_profile, sample_profile
-from perfkit import median_s, print_table
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "profiles" / "benches" / "metu-2014.yaml"

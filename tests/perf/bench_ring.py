@@ -13,11 +13,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from perfkit import median_s, print_table
 
 from loadsim.channels import SIGNALS
 from loadsim.runtime.journal import JournalWriter, read_journal
 from loadsim.runtime.ring import TraceRing
-from perfkit import median_s, print_table
 
 COLUMNS = len(SIGNALS)
 PERIOD_US = 1000.0

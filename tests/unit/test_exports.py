@@ -10,7 +10,7 @@ import io
 import json
 import re
 import tempfile
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import h5py
@@ -34,7 +34,7 @@ from loadsim.reports.run import actuator_force_n, decimated
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Bench, BenchConfigVersion, Run, RunEvent, TraceChunk, User
 
-T0 = datetime(2026, 3, 1, 8, 0, 0, tzinfo=timezone.utc)
+T0 = datetime(2026, 3, 1, 8, 0, 0, tzinfo=UTC)
 PROFILE = {
     "name": "export chirp",
     "fade_in_s": 0.5,
@@ -263,7 +263,7 @@ def test_report_plots_equal_the_stored_data_decimated_as_the_data_route(stored):
     )
     assert min(locus["retraction_speed_mm_s"]["y"]) < 0 < max(locus["extension_speed_mm_s"]["y"])
     frf = {trace["meta"]: trace for trace in figures[f"{run.id}-frf"]["data"]}
-    assert 0.5 <= min(frf["gain_db"]["x"]) and max(frf["gain_db"]["x"]) <= 12
+    assert min(frf["gain_db"]["x"]) >= 0.5 and max(frf["gain_db"]["x"]) <= 12
 
 
 def test_report_escapes_text(migrated_engine, record):

@@ -130,7 +130,7 @@ def test_other_benches_follow_the_physics(overrides, hand):
         for key in ("dc_gain_n_per_v_s", "disturbance_ff_gain_v_per_mm_s", "reference_ff_gain_v_s_per_n"):
             assert got[d][key] == pytest.approx(expected[d][key], rel=1e-6), (d, key)
         assert got[d]["closed_loop"]["velocity_error_constant_1_s"] == pytest.approx(expected[d]["velocity_error_constant_1_s"], rel=1e-4)
-        mode = [p for p in got[d]["poles_rad_s"] if p[1] > 0][0]
+        mode = next(p for p in got[d]["poles_rad_s"] if p[1] > 0)
         assert mode[0] == pytest.approx(expected[d]["mode_real_rad_s"], rel=1e-6)
         assert mode[1] == pytest.approx(expected[d]["mode_imag_rad_s"], rel=1e-6)
     for d in ("extension", "retraction"):

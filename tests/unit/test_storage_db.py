@@ -10,7 +10,7 @@ import socket
 import subprocess
 import sys
 import threading
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
@@ -446,7 +446,7 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
                 samples=0, duration_s=0.0, journal_path="",
             ))  # fmt: skip
         command.upgrade(config, "0002")
-        assert current_revision(engine) == "0002" and PLAN_TABLES <= set(inspect(engine).get_table_names())
+        assert current_revision(engine) == "0002" and set(inspect(engine).get_table_names()) >= PLAN_TABLES
         assert "software_version" not in {c["name"] for c in inspect(engine).get_columns("runs")}
         command.upgrade(config, "0003")
         assert "response_at_hz" not in {c["name"] for c in inspect(engine).get_columns("runs")}
@@ -467,10 +467,10 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
 
 # --- rows -------------------------------------------------------------------------------------
 
-T0 = datetime(2024, 5, 17, 9, 30, 0, 123456, tzinfo=timezone.utc)
+T0 = datetime(2024, 5, 17, 9, 30, 0, 123456, tzinfo=UTC)
 
 
-def make_run_graph(session, run_id: str = "run-0001") -> Run:  # noqa: ANN001
+def make_run_graph(session, run_id: str = "run-0001") -> Run:
     admin = User(username="ada", password_hash="$argon2id$v=19$...", role="admin")
     session.add(admin)
     session.flush()
@@ -533,7 +533,7 @@ def test_every_table_round_trips(migrated_engine: Engine) -> None:
     with Session() as session:
         user = session.scalars(select(User)).one()
         assert (user.username, user.role, user.disabled) == ("ada", "admin", False)
-        assert abs(user.created_at - datetime.now(timezone.utc)) < timedelta(minutes=5)
+        assert abs(user.created_at - datetime.now(UTC)) < timedelta(minutes=5)
 
         token = session.scalars(select(ApiToken)).one()
         assert token.user.username == "ada"
@@ -626,7 +626,7 @@ def test_one_chunk_per_run_and_first_tick(migrated_engine: Engine) -> None:
     ],
     ids=["chunk", "event", "token", "config-version"],
 )
-def test_foreign_keys_are_enforced(migrated_engine: Engine, orphan) -> None:  # noqa: ANN001
+def test_foreign_keys_are_enforced(migrated_engine: Engine, orphan) -> None:
     with session_factory(migrated_engine)() as session:
         session.add(orphan())
         with pytest.raises(IntegrityError):
@@ -761,7 +761,7 @@ def test_moments_are_stored_in_utc_and_read_back_aware(database_url: str) -> Non
             session.add(Bench(name="zoned", created_at=datetime(2026, 1, 2, 15, 0, tzinfo=ankara)))
         with session_factory(engine)() as session:
             stored = session.scalars(select(Bench.created_at).where(Bench.name == "zoned")).one()
-        assert stored == datetime(2026, 1, 2, 12, 0, tzinfo=timezone.utc) and stored.utcoffset() == timedelta(0)
+        assert stored == datetime(2026, 1, 2, 12, 0, tzinfo=UTC) and stored.utcoffset() == timedelta(0)
         with pytest.raises(exc.StatementError, match="naive datetime"), session_factory(engine).begin() as session:
             session.add(Bench(name="naive", created_at=datetime(2026, 1, 2, 12, 0)))
     finally:

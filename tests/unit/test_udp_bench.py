@@ -109,12 +109,11 @@ def test_configure_without_a_target_fails_within_its_timeout(bench):
 def test_loopback_session_moves_like_the_simulated_bench(bench):
     commands = [1.0] * 200 + [0.0] * 300  # open loop: +1 V for 0.2 s, then null
     sequences = []
-    with emulated(bench, trace=True) as emulator:
-        with UdpBench(bench, emulator.url) as udp:
-            udp.configure(0.0, 0.0)
-            assert udp.inputs_ok
-            readings = run_ticks(udp, commands, sequences=sequences)
-            status = udp.status()
+    with emulated(bench, trace=True) as emulator, UdpBench(bench, emulator.url) as udp:
+        udp.configure(0.0, 0.0)
+        assert udp.inputs_ok
+        readings = run_ticks(udp, commands, sequences=sequences)
+        status = udp.status()
     x = readings[:, LOAD_POSITION]
     assert x[0] == pytest.approx(0.0, abs=0.002)
     assert x[200] > x[100] > x[10] + 1.0  # extends under +1 V
@@ -149,13 +148,12 @@ def test_loopback_session_moves_like_the_simulated_bench(bench):
 
 def test_lost_frames_are_counted_and_the_session_goes_on(bench):
     ticks = 2000
-    with emulated(bench, drop_fraction=0.01, seed=3) as emulator:
-        with UdpBench(bench, emulator.url) as udp:
-            udp.configure(0.0, 0.0)
-            write_times = []
-            readings = run_ticks(udp, [0.0] * ticks, write_times=write_times)
-            status = udp.status()
-            lost_while_running = emulator.stats.frames_dropped
+    with emulated(bench, drop_fraction=0.01, seed=3) as emulator, UdpBench(bench, emulator.url) as udp:
+        udp.configure(0.0, 0.0)
+        write_times = []
+        readings = run_ticks(udp, [0.0] * ticks, write_times=write_times)
+        status = udp.status()
+        lost_while_running = emulator.stats.frames_dropped
     assert np.isfinite(readings).all()
     assert 0.002 <= status["lost"] / status["received"] <= 0.03
     assert status["lost"] <= lost_while_running
@@ -171,23 +169,22 @@ def test_lost_frames_are_counted_and_the_session_goes_on(bench):
 
 
 def test_watchdog_nulls_the_valve_within_20_ms_of_the_last_command(bench):
-    with emulated(bench) as emulator:
-        with UdpBench(bench, emulator.url) as udp:
-            udp.configure(0.0, 0.0)
-            run_ticks(udp, [0.0] * 50)  # valve enabled, 0 V
+    with emulated(bench) as emulator, UdpBench(bench, emulator.url) as udp:
+        udp.configure(0.0, 0.0)
+        run_ticks(udp, [0.0] * 50)  # valve enabled, 0 V
+        udp.read()
+        assert udp.status()["valve_enabled"] and not udp.status()["watchdog_tripped"]
+        # The console stops commanding; the target keeps sampling.
+        for _ in range(60):
             udp.read()
-            assert udp.status()["valve_enabled"] and not udp.status()["watchdog_tripped"]
-            # The console stops commanding; the target keeps sampling.
-            for _ in range(60):
-                udp.read()
-                time.sleep(PERIOD_S)
-            status = udp.status()
-            assert status["watchdog_tripped"] and not status["valve_enabled"]
-            assert status["stale_reads"] == 0  # frames still arrive
-            events = list(emulator.stats.watchdog_events)
-            # A command with the valve enabled re-arms it.
-            run_ticks(udp, [0.0] * 10)
-            assert not udp.status()["watchdog_tripped"] and udp.status()["valve_enabled"]
+            time.sleep(PERIOD_S)
+        status = udp.status()
+        assert status["watchdog_tripped"] and not status["valve_enabled"]
+        assert status["stale_reads"] == 0  # frames still arrive
+        events = list(emulator.stats.watchdog_events)
+        # A command with the valve enabled re-arms it.
+        run_ticks(udp, [0.0] * 10)
+        assert not udp.status()["watchdog_tripped"] and udp.status()["valve_enabled"]
     assert len(events) == 1
     event = events[0]
     assert event.valve_was_enabled
@@ -198,36 +195,34 @@ def test_watchdog_nulls_the_valve_within_20_ms_of_the_last_command(bench):
 
 
 def test_safe_disables_the_valve_at_the_target(bench):
-    with emulated(bench) as emulator:
-        with UdpBench(bench, emulator.url) as udp:
-            udp.configure(0.0, 0.0)
-            run_ticks(udp, [0.5] * 20)
-            assert udp.status()["valve_enabled"]
-            udp.safe()
-            run_ticks(udp, [5.0] * 20)  # ignored until the next configure
-            assert not udp.status()["valve_enabled"] and udp.status()["supply_on"]
-            held = udp.read()[LOAD_POSITION]
-            run_ticks(udp, [5.0] * 20)
-            assert udp.read()[LOAD_POSITION] == pytest.approx(held, abs=0.005)
-            udp.configure(0.0, 0.0)
-            run_ticks(udp, [0.5] * 5)
-            assert udp.status()["valve_enabled"]
+    with emulated(bench) as emulator, UdpBench(bench, emulator.url) as udp:
+        udp.configure(0.0, 0.0)
+        run_ticks(udp, [0.5] * 20)
+        assert udp.status()["valve_enabled"]
+        udp.safe()
+        run_ticks(udp, [5.0] * 20)  # ignored until the next configure
+        assert not udp.status()["valve_enabled"] and udp.status()["supply_on"]
+        held = udp.read()[LOAD_POSITION]
+        run_ticks(udp, [5.0] * 20)
+        assert udp.read()[LOAD_POSITION] == pytest.approx(held, abs=0.005)
+        udp.configure(0.0, 0.0)
+        run_ticks(udp, [0.5] * 5)
+        assert udp.status()["valve_enabled"]
 
 
 def test_emergency_stop_opens_inputs_and_nulls_the_valve(bench):
-    with emulated(bench) as emulator:
-        with UdpBench(bench, emulator.url) as udp:
-            udp.configure(0.0, 0.0)
-            run_ticks(udp, [0.0] * 10)
-            assert udp.inputs_ok
-            emulator.estop_open.set()
-            run_ticks(udp, [1.0] * 10)
-            assert not udp.inputs_ok
-            status = udp.status()
-            assert not status["estop_ok"] and not status["valve_enabled"]
-            emulator.estop_open.clear()
-            run_ticks(udp, [0.0] * 10)
-            assert udp.inputs_ok
+    with emulated(bench) as emulator, UdpBench(bench, emulator.url) as udp:
+        udp.configure(0.0, 0.0)
+        run_ticks(udp, [0.0] * 10)
+        assert udp.inputs_ok
+        emulator.estop_open.set()
+        run_ticks(udp, [1.0] * 10)
+        assert not udp.inputs_ok
+        status = udp.status()
+        assert not status["estop_ok"] and not status["valve_enabled"]
+        emulator.estop_open.clear()
+        run_ticks(udp, [0.0] * 10)
+        assert udp.inputs_ok
 
 
 def test_calibration_round_trips_through_the_target():

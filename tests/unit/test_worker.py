@@ -11,6 +11,7 @@ from __future__ import annotations
 import gc
 import math
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -133,7 +134,7 @@ def spec(profile: Profile, run_id: str = "run", limits: dict | None = None, cont
 class Rig:
     """A connected worker on a FaultyBench, journals in a temporary directory."""
 
-    made: list[Rig] = []
+    made: ClassVar[list[Rig]] = []
 
     def __init__(self, bench: BenchConfig, journal_dir: Path, supervised: bool = False):
         Rig.made.append(self)

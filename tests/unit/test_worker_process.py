@@ -61,7 +61,7 @@ def worker_process(tmp_path):
 
 
 def test_a_run_over_the_socket_streams_into_the_ring(worker_process):
-    process, socket_path, ring_name, journals = worker_process
+    _process, socket_path, ring_name, journals = worker_process
     client = WorkerClient(socket_path)
     assert client.request("hello", supervisor=True)["state"] == "idle"
     profile = load_profile(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
@@ -75,7 +75,7 @@ def test_a_run_over_the_socket_streams_into_the_ring(worker_process):
     ring = TraceRing.attach(ring_name)
     try:
         seen = _wait(lambda: client.request("heartbeat") and ring.written > 200 and ring.written, 30, "rows in the ring")
-        ticks, rows, cursor, lost = ring.read_since(0)
+        ticks, _rows, _cursor, lost = ring.read_since(0)
         assert lost == 0 and len(ticks) >= seen and list(ticks[:3]) == [0, 1, 2]
         _wait(lambda: client.request("heartbeat")["state"] == "idle", 30, "the run to end")
     finally:

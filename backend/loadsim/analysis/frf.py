@@ -143,7 +143,7 @@ def _samples(values, name: str) -> np.ndarray:
 
 
 def estimate_frf(
-    input: np.ndarray,  # noqa: A002 - the name the callers use
+    input: np.ndarray,
     output: np.ndarray,
     period_s: float,
     band_hz: tuple[float, float] | None = None,

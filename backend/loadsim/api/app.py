@@ -104,7 +104,7 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
 
     @app.exception_handler(ConfigError)
     async def config_error(_request: Request, exc: ConfigError):
-        key, sep, reason = str(exc).partition(": ")
+        key, sep, _reason = str(exc).partition(": ")
         loc = ["body", *key.split(".")] if sep and " " not in key else ["body"]
         return JSONResponse(status_code=422, content={"detail": [{"loc": loc, "msg": str(exc), "type": "value_error"}]})
 

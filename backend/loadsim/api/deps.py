@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
@@ -46,9 +46,8 @@ def authenticate(session: Session, token: str | None) -> User | None:
     row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token)))
     if row is None or row.revoked:
         return None
-    if row.expires_at is not None:
-        if row.expires_at < datetime.now(timezone.utc):
-            return None
+    if row.expires_at is not None and row.expires_at < datetime.now(UTC):
+        return None
     user = session.get(User, row.user_id)
     return None if user is None or user.disabled else user
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from fastapi import HTTPException, status
 from sqlalchemy import select
@@ -49,7 +49,7 @@ class _BenchFault(Exception):
 
 
 def _now() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 def describe_detail(exc: HTTPException) -> str:
@@ -217,7 +217,7 @@ class Executor:
     def _main(self, active: _Active) -> None:
         try:
             self._execute(active)
-        except Exception as exc:  # noqa: BLE001 - never die silently: end in error, bench unloaded
+        except Exception as exc:
             self._unload()
             message = str(exc) if isinstance(exc, _BenchFault) else f"internal error: {type(exc).__name__}: {exc}"
             self._end(active, "error", "fail", message, "error")

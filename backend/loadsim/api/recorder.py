@@ -9,7 +9,7 @@ runs never reached an end in the database are imported and those runs marked
 from __future__ import annotations
 
 import threading
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +65,7 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     run.state = end_state or trailer.get("end_state", "interrupted")
     run.timing = trailer.get("timing")
     run.trip_cause = trailer.get("cause")
-    run.ended_at = run.ended_at or datetime.now(timezone.utc)
+    run.ended_at = run.ended_at or datetime.now(UTC)
     run.metrics = run_record_metrics(run, record, tuple(run.response_at_hz)) if record is not None else None
     for event in trailer.get("events", []):
         session.add(RunEvent(run_id=run.id, tick=event.get("run_tick"), kind=str(event.get("kind", "event")), body=event))
@@ -81,7 +81,7 @@ def import_orphans(sessions: sessionmaker, journal_dir: Path) -> list[str]:
                 store_journal(session, run, path, end_state="interrupted")
             else:
                 run.state = "interrupted"
-                run.ended_at = datetime.now(timezone.utc)
+                run.ended_at = datetime.now(UTC)
             imported.append(run.id)
         session.commit()
     return imported
@@ -125,7 +125,7 @@ class Recorder:
         while not self._stop.wait(self._poll_s):
             try:
                 self._drain()
-            except Exception:  # noqa: BLE001 - the recorder must go on; the journal is the backstop
+            except Exception:
                 pass
 
     def _drain(self) -> None:

@@ -41,7 +41,7 @@ class _Api:
         if data is not None:
             request.add_header("Content-Type", "application/json")
         try:
-            return urllib.request.urlopen(request, timeout=REQUEST_TIMEOUT_S)  # noqa: S310 - the user's server URL
+            return urllib.request.urlopen(request, timeout=REQUEST_TIMEOUT_S)
         except urllib.error.HTTPError as exc:
             raise ConfigError(f"{method} {path}: HTTP {exc.code}: {_detail(exc)}") from None
         except (urllib.error.URLError, OSError) as exc:

@@ -6,7 +6,7 @@ import json
 from collections.abc import Iterator
 from contextlib import closing
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import numpy as np
 from sqlalchemy import Engine, func, select
@@ -86,7 +86,7 @@ def row_count(engine: Engine, run_id: str) -> int:
 
 def utc_text(value: datetime | None) -> str:
     """ISO 8601 text of a stored time, in UTC ("" for None)."""
-    return "" if value is None else value.astimezone(timezone.utc).isoformat()
+    return "" if value is None else value.astimezone(UTC).isoformat()
 
 
 def _json(value) -> str:

@@ -233,6 +233,6 @@ def loading_limits(bench: BenchConfig, amplitudes_n: list[float], test_speed_mm_
         high = 1.0
         while _sine_min_margin(bench, amplitude, high, test_speed_mm_s) >= 0:
             high *= 2
-        freq = brentq(lambda f: _sine_min_margin(bench, amplitude, f, test_speed_mm_s), low, high, xtol=1e-6)
+        freq = brentq(lambda f, a=amplitude: _sine_min_margin(bench, a, f, test_speed_mm_s), low, high, xtol=1e-6)
         limits.append({"amplitude_n": amplitude, "max_frequency_hz": freq})
     return limits

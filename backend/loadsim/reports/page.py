@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from html import escape
 
 from plotly.offline import get_plotlyjs
@@ -85,7 +85,7 @@ for (const spec of document.querySelectorAll("script[data-figure-for]")) {
 
 def render_page(title: str, fragments: list[Fragment], generated_at: datetime | None = None) -> str:
     """The whole page: the title, the fragments in order, plotly.js once, and the script that draws the figures."""
-    generated_at = generated_at or datetime.now(timezone.utc)
+    generated_at = generated_at or datetime.now(UTC)
     sections = "\n".join(f"<section><h{f.level}>{escape(f.title)}</h{f.level}>\n{f.html}\n</section>" for f in fragments)
     return f"""<!DOCTYPE html>
 <html lang="en">

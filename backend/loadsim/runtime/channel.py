@@ -75,7 +75,7 @@ class CommandServer:
             request_id = request.get("id")
             result = handle(sock, str(request["command"]), dict(request.get("args") or {}))
             answer = {"id": request_id, "ok": True, "result": result}
-        except Exception as exc:  # noqa: BLE001 - every refusal goes back to the client
+        except Exception as exc:
             answer = {"id": request_id, "ok": False, "error": str(exc) or exc.__class__.__name__}
         try:
             sock.setblocking(True)

@@ -14,7 +14,6 @@ import numpy as np
 from pydantic import ValidationError
 
 from loadsim.errors import describe_validation_error
-
 from loadsim.physics import sensors as s
 from loadsim.physics.bench import BenchConfig, Interlocks
 

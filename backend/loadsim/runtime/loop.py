@@ -31,7 +31,7 @@ def run_paced(
         start_ns = time.perf_counter_ns()
         try:
             worker.tick(late)
-        except Exception:  # noqa: BLE001 - any failure of the loop must end in the safe state
+        except Exception:
             worker.fail(traceback.format_exc(limit=3).strip().splitlines()[-1])
         cost_s = (time.perf_counter_ns() - start_ns) / 1e9
         if worker.run is not None:

@@ -75,7 +75,7 @@ def mask_url(url: str | URL) -> str:
         return url.render_as_string(hide_password=True)
     try:
         return make_url(url).render_as_string(hide_password=True)
-    except Exception:  # noqa: BLE001 - an unparsable URL is still masked, by pattern
+    except Exception:
         return _CREDENTIALS.sub(r"\1***@", str(url))
 
 

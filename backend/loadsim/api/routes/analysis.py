@@ -7,8 +7,8 @@ import math
 import numpy as np
 from fastapi import APIRouter, Query
 
-from loadsim.api.schemas import unprocessable
 from loadsim.api.deps import CurrentUser, StateDep
+from loadsim.api.schemas import unprocessable
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.figures import bench_figures
 from loadsim.physics.linear import DIRECTIONS, linearise

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
@@ -63,7 +63,7 @@ def login(
             name="session",
             kind="session",
             token_sha256=token_digest(token),
-            expires_at=datetime.now(timezone.utc) + lifetime,
+            expires_at=datetime.now(UTC) + lifetime,
         )
     )
     audit(session, request, user, "login")

@@ -8,8 +8,8 @@ from fastapi import APIRouter, HTTPException, Request, status
 from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 
-from loadsim.api.schemas import unprocessable
 from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.schemas import unprocessable
 from loadsim.errors import describe_validation_error
 from loadsim.physics.bench import BenchConfig
 from loadsim.runtime.channel import ChannelError

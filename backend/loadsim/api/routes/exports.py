@@ -17,7 +17,7 @@ router = APIRouter(prefix="/runs", tags=["exports"])
 
 
 @router.get("/{run_id}/export", summary="every stored sample, full rate, as csv, mat (MATLAB v5) or h5 (HDF5); streamed")
-def export(run_id: str, session: SessionDep, _user: CurrentUser, format: Literal["csv", "mat", "h5"] = Query(...)):  # noqa: A002
+def export(run_id: str, session: SessionDep, _user: CurrentUser, format: Literal["csv", "mat", "h5"] = Query(...)):
     return export_response(session, run_or_404(session, run_id), format)
 
 

@@ -127,7 +127,7 @@ def execution_out(session, execution: Execution) -> ExecutionOut:
             run_state=run_states.get(r.run_id),
             message=r.message,
             measurements=r.measurements,
-        )  # fmt: skip
+        )
         for r in rows
     ]
     version = execution.plan_version

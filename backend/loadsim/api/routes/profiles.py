@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import numpy as np
 from typing import Annotated
 
+import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Request, status
 from pydantic import BaseModel, Field
 from sqlalchemy import select
@@ -15,7 +15,8 @@ from loadsim.api import versions
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.schemas import decimate_minmax
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
-from loadsim.profiles import Profile as ProfileBody, sample_profile
+from loadsim.profiles import Profile as ProfileBody
+from loadsim.profiles import sample_profile
 from loadsim.storage.models import Profile, ProfileVersion
 
 router = APIRouter(prefix="/profiles", tags=["profiles"])

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import uuid
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated, Any
 
 import numpy as np
@@ -178,11 +178,11 @@ def start_run(state, session, user, body: RunIn, request: Request | None = None,
         state.recorder.begin(run.id)
     except HTTPException:
         run.state = "failed"
-        run.ended_at = datetime.now(timezone.utc)
+        run.ended_at = datetime.now(UTC)
         session.commit()
         raise
     run.state = "running"
-    run.started_at = datetime.now(timezone.utc)
+    run.started_at = datetime.now(UTC)
     session.commit()
     return run
 
@@ -274,7 +274,7 @@ def data(
     return {
         "time_s": (ticks[index] * run.period_s).tolist(),
         "channels": {n: rows[index, SIGNALS.index(n)].astype(float).tolist() for n in names},
-        "samples": int(len(ticks)),
+        "samples": len(ticks),
         "decimated": bool(len(index) < len(ticks)),
     }
 
@@ -292,7 +292,7 @@ def events(run_id: str, session: SessionDep, _user: CurrentUser):
 
 
 @router.get("/{run_id}/frf", summary="measured frequency response of a stored run")
-def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query("force_ref_n"), output: str = Query("force_n")):  # noqa: A002
+def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query("force_ref_n"), output: str = Query("force_n")):
     run = run_or_404(session, run_id)
     for where, name in (("input", input), ("output", output)):
         if name not in SIGNALS:
