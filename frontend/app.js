@@ -1,7 +1,7 @@
 // The operator console: login, status header, bench, profiles, runs and design views.
 import { ApiError, get, post, put, del, request, API } from "./api.js";
 import { LiveView, TRACE_TYPE, baseLayout } from "./live.js";
-import { $, say, refusal, fmt, metricsTable } from "./ui.js";
+import { $, say, refusal, fmt, metricsTable, metricInfo } from "./ui.js";
 import { ProfileEditor } from "./editor.js";
 import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
@@ -281,7 +281,7 @@ async function predictProfile() {
   say("Predict: running…");
   try {
     const { metrics, trace } = await post(`/profiles/${p.id}/predict`);
-    metricsTable($("predict-metrics"), metrics);
+    metricsTable($("predict-metrics"), metrics, await metricInfo());
     const data = [
       { type: TRACE_TYPE, mode: "lines", name: "force reference", x: trace.time_s, y: trace.force_ref_n, line: { width: 1 } },
       { type: TRACE_TYPE, mode: "lines", name: "predicted force", x: trace.time_s, y: trace.force_n, line: { width: 1 } },

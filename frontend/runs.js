@@ -2,7 +2,7 @@
 // metrics, timing, events, the frequency response of sweeps, downloads.
 import { get, API } from "./api.js";
 import { TRACE_TYPE, baseLayout } from "./live.js";
-import { $, refusal, fmt, metricsTable, fillTable, el, PLOT_CONFIG } from "./ui.js";
+import { $, refusal, fmt, metricsTable, metricInfo, fillTable, el, PLOT_CONFIG } from "./ui.js";
 
 const MAX_POINTS = 2000;
 const CHANNELS = ["force_n", "force_ref_n", "command_v", "spool_v", "test_position_mm", "test_setpoint_mm"];
@@ -55,7 +55,7 @@ export async function openRun(id) {
     $("run-detail").hidden = false;
     $("run-title").textContent = `${run.profile_name}: ${run.state} (${id.slice(0, 8)})`;
     links(id);
-    metricsTable($("run-metrics"), run.metrics);
+    metricsTable($("run-metrics"), run.metrics, await metricInfo());
     metricsTable($("run-timing"), timingRows(run));
     fillTable($("run-events"), ["run time (s)", "kind", "details"], events.map(eventRow));
     await plotData(run);

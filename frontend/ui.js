@@ -1,5 +1,5 @@
 // Shared helpers of the console's views: the message line, refusals, number formatting, tables.
-import { ApiError } from "./api.js";
+import { ApiError, get } from "./api.js";
 
 export const $ = (id) => document.getElementById(id);
 
@@ -20,14 +20,24 @@ export function refusal(action, error) {
 
 export const fmt = (v, digits = 4) => (typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toPrecision(digits)) : v === null || v === undefined ? "–" : typeof v === "object" ? JSON.stringify(v) : String(v));
 
-// A two-column table of key/value rows (metrics, timing).
-export function metricsTable(table, metrics) {
+let metricRegistry;
+// The metric registry (GET /metrics), fetched once: name -> {unit, description, criterion, at_hz}.
+export function metricInfo() {
+  metricRegistry ??= get("/metrics").then((rows) => Object.fromEntries(rows.map((m) => [m.name, m])));
+  return metricRegistry;
+}
+
+// A two-column table of key/value rows (metrics, timing); with the registry's `info`, each key
+// shows its unit and, on hover, its description.
+export function metricsTable(table, metrics, info = {}) {
   table.replaceChildren();
   for (const [key, value] of Object.entries(metrics || {})) {
     const row = table.insertRow();
     const th = document.createElement("th");
     th.scope = "row";
-    th.textContent = key;
+    const entry = info[key];
+    th.textContent = entry && entry.unit ? `${key} (${entry.unit})` : key;
+    if (entry) th.title = entry.description;
     row.append(th);
     row.insertCell().textContent = fmt(value);
   }

@@ -1,22 +1,40 @@
-"""The record channels: one name and unit per signal, shared by every record, export and stream."""
+"""The record-channel registry: one name, unit and description per signal, shared by every record,
+journal, ring, stored chunk, export and stream.
 
-__all__ = ["CHANNELS", "UNITS", "SIGNALS", "column"]
+A feature that records a new signal adds a row to :data:`REGISTRY` (at the end, so the columns
+of what is already recorded keep their places); each run stores the channel names it was
+recorded with, so runs stored before a channel existed keep reading.
+"""
 
-#: Channel name -> unit, in record order. ``time_s`` is the tick times the period.
-UNITS: dict[str, str] = {
-    "time_s": "s",
-    "force_ref_n": "N",  # force reference (or valve command in V for open-loop profiles)
-    "force_n": "N",  # measured spring force, positive in compression of the test article
-    "command_v": "V",  # valve command after saturation
-    "spool_v": "V",  # measured spool position (LVDT)
-    "load_position_mm": "mm",  # load piston position, 0 at mid-stroke
-    "load_velocity_mm_s": "mm/s",
-    "test_position_mm": "mm",  # measured (encoder) test-article position
-    "test_velocity_est_mm_s": "mm/s",  # Kalman estimate of the test-article speed
-    "pressure_a_mpa": "MPa",  # piston-side chamber
-    "pressure_b_mpa": "MPa",  # rod-side chamber
-    "test_setpoint_mm": "mm",  # test-article set-point from the profile
-}
+from dataclasses import dataclass
+
+__all__ = ["CHANNELS", "REGISTRY", "SIGNALS", "UNITS", "Channel", "column"]
+
+
+@dataclass(frozen=True)
+class Channel:
+    name: str
+    unit: str
+    description: str
+
+
+#: Every channel, in record order. ``time_s`` is the tick times the period.
+REGISTRY: tuple[Channel, ...] = (
+    Channel("time_s", "s", "run time: the tick times the period"),
+    Channel("force_ref_n", "N", "force reference (the valve command in V for open-loop profiles)"),
+    Channel("force_n", "N", "measured spring force, positive in compression of the test article"),
+    Channel("command_v", "V", "valve command after saturation"),
+    Channel("spool_v", "V", "measured spool position (LVDT)"),
+    Channel("load_position_mm", "mm", "load piston position, 0 at mid-stroke"),
+    Channel("load_velocity_mm_s", "mm/s", "load piston speed"),
+    Channel("test_position_mm", "mm", "measured (encoder) test-article position"),
+    Channel("test_velocity_est_mm_s", "mm/s", "Kalman estimate of the test-article speed"),
+    Channel("pressure_a_mpa", "MPa", "piston-side chamber pressure"),
+    Channel("pressure_b_mpa", "MPa", "rod-side chamber pressure"),
+    Channel("test_setpoint_mm", "mm", "test-article set-point from the profile"),
+)
+#: Channel name -> unit, in record order.
+UNITS: dict[str, str] = {c.name: c.unit for c in REGISTRY}
 CHANNELS: tuple[str, ...] = tuple(UNITS)
 #: The stored columns: every channel but time, which follows from the tick.
 SIGNALS: tuple[str, ...] = CHANNELS[1:]

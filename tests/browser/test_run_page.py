@@ -60,7 +60,7 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
 
     # The run's page: stored data (decimated), metrics, timing, events.
     row.get_by_role("button").click()
-    page.get_by_role("table", name="Run metrics").get_by_text("rms_error_n").wait_for()
+    page.get_by_role("table", name="Run metrics").get_by_text("rms_error_n (N)", exact=True).wait_for()  # the unit from the metric registry
     page.wait_for_function("() => document.getElementById('plot-run').dataset.range === 'all'")
     assert page.evaluate("document.getElementById('plot-run').data.length") == 7
     assert page.get_by_role("table", name="Run timing").get_by_text("late ticks").is_visible()

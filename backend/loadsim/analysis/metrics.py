@@ -1,4 +1,7 @@
-"""Run metrics: the figures a record is graded by (tracking error, saturation, dual-ten)."""
+"""Run metrics: the figures a record is graded by (tracking error, saturation, dual-ten).
+
+Every key :func:`run_metrics` returns is a row of :mod:`loadsim.analysis.metric_registry`.
+"""
 
 from __future__ import annotations
 

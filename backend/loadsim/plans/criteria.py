@@ -1,8 +1,8 @@
 """Criteria on a run's metrics: metric names, their units, and grading a run against limits.
 
 A metric is a key of a run's ``metrics`` (``rms_error_n``, ``dual_ten_bandwidth_hz``, ...) or
-``gain_db_at_hz[F]`` / ``phase_deg_at_hz[F]``, the tracking response at F Hz. The unit follows
-from the name's suffix. Limits are inclusive; ``equals`` compares within a tolerance. A metric
+``gain_db_at_hz[F]`` / ``phase_deg_at_hz[F]``, the tracking response at F Hz; names, units and
+which ones a criterion may use come from the metric registry. Limits are inclusive; ``equals`` compares within a tolerance. A metric
 the run did not produce (None, or not finite) fails the criterion as "not measured".
 """
 
@@ -12,6 +12,9 @@ import math
 import re
 from dataclasses import dataclass
 from typing import Protocol
+
+from loadsim.analysis.metric_registry import METRICS as REGISTRY
+from loadsim.analysis.metric_registry import metric
 
 __all__ = [
     "METRICS",
@@ -26,26 +29,15 @@ __all__ = [
     "grade",
 ]
 
-#: Scalar metrics of a run (see :func:`loadsim.analysis.metrics.run_metrics`).
-METRICS = (
-    "rms_error_n",
-    "max_abs_error_n",
-    "saturated_fraction",
-    "peak_force_n",
-    "duration_s",
-    "samples",
-    "dual_ten_magnitude_hz",
-    "dual_ten_phase_hz",
-    "dual_ten_bandwidth_hz",
-)
+#: Scalar metrics a criterion may name (the registry's, :data:`loadsim.analysis.metric_registry.METRICS`).
+METRICS = tuple(m.name for m in REGISTRY if m.criterion and not m.at_hz)
 #: Metrics measured at a frequency, written ``name[F]`` with F in Hz.
-AT_HZ_METRICS = ("gain_db_at_hz", "phase_deg_at_hz")
+AT_HZ_METRICS = tuple(m.name for m in REGISTRY if m.criterion and m.at_hz)
 #: Response frequencies lie above 0 and below this, the loop's Nyquist frequency at 1 kHz.
 MAX_AT_HZ = 500.0
 #: The most frequencies a run reports its response at.
 MAX_RESPONSE_FREQUENCIES = 20
 _AT_HZ = re.compile(r"^(\w+)\[\s*([^\]]+?)\s*\]$")
-_UNITS = (("_n", "N"), ("_hz", "Hz"), ("_deg", "deg"), ("_db", "dB"), ("_s", "s"))
 
 
 class Limits(Protocol):
@@ -82,9 +74,8 @@ def parse_metric(name: str) -> MetricName:
 
 
 def unit_of(name: str) -> str:
-    """The unit of a metric, from its name's suffix ('' for fractions and counts)."""
-    key = parse_metric(name).key.removesuffix("_at_hz")
-    return next((unit for suffix, unit in _UNITS if key.endswith(suffix)), "")
+    """The unit of a metric, from the registry ('' for fractions and counts)."""
+    return metric(parse_metric(name).key).unit
 
 
 def frequencies_hz(criteria: list[Limits]) -> tuple[float, ...]:

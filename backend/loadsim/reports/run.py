@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 
 import loadsim
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
+from loadsim.analysis.metric_registry import METRICS
 from loadsim.analysis.metrics import excitation_band_hz
 from loadsim.api.schemas import decimate_minmax
 from loadsim.channels import SIGNALS, UNITS
@@ -166,13 +167,17 @@ def actuator_force_n(bench: BenchConfig, channels: dict[str, np.ndarray]) -> np.
     return channels["pressure_a_mpa"] * bench.area_a_mm2 - channels["pressure_b_mpa"] * bench.area_b_mm2
 
 
-def _flat(metrics: dict) -> list[tuple]:
+def _metric_rows(metrics: dict) -> list[tuple]:
+    """(metric, value, unit, description) rows in the registry's order; one row per frequency of an at-Hz metric."""
     rows = []
-    for name, value in metrics.items():
+    for entry in METRICS:
+        if entry.name not in metrics:
+            continue
+        value = metrics[entry.name]
         if isinstance(value, dict):
-            rows += [(f"{name}[{key}]", item) for key, item in value.items()]
+            rows += [(f"{entry.name}[{key}]", item, entry.unit, entry.description) for key, item in value.items()]
         else:
-            rows.append((name, value))
+            rows.append((entry.name, value, entry.unit, entry.description))
     return rows
 
 
@@ -211,7 +216,11 @@ def run_sections(session: Session, run: Run, max_points: int = DEFAULT_MAX_POINT
     ticks, rows = load_samples(session.get_bind(), run.id)
     sections = [
         _summary(session, run, profile, level),
-        Fragment("Metrics", table(_flat(run.metrics)) if run.metrics else paragraph("No metrics: too few samples."), level),
+        Fragment(
+            "Metrics",
+            table(_metric_rows(run.metrics), header=("metric", "value", "unit", "meaning")) if run.metrics else paragraph("No metrics: too few samples."),
+            level,
+        ),
         Fragment("Bench and controller", (
             "<h4>Controller</h4>" + table(sorted(run.controller.items())) + "<h4>Interlock limits (tightened)</h4>"
             + (table(sorted(run.limits.items())) if run.limits else paragraph("The bench's own."))

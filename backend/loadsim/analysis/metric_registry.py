@@ -1,0 +1,57 @@
+"""The metric registry: every figure a run's metrics can hold, with its unit and description.
+
+Criteria, reports, exports and the page read it (``GET /api/v1/metrics``); a feature that adds
+a metric adds a row here and computes it in :func:`loadsim.analysis.metrics.run_metrics`.
+Kept free of numerical imports so that reading it is cheap.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["METRICS", "Metric", "metric"]
+
+
+class Metric(BaseModel):
+    """One figure of a run's metrics."""
+
+    model_config = ConfigDict(frozen=True)
+
+    name: str = Field(description="the key in a run's metrics")
+    unit: str = Field(description="its unit ('' for fractions and counts)")
+    description: str
+    criterion: bool = Field(True, description="whether a plan criterion may grade a run by it")
+    at_hz: bool = Field(False, description="measured at frequencies: the value maps each frequency (Hz, as text) to a number")
+
+
+#: Every metric a run can have, in the order reports list them.
+METRICS: tuple[Metric, ...] = (
+    Metric(name="rms_error_n", unit="N", description="RMS of reference minus force (closed-loop runs)"),
+    Metric(name="max_abs_error_n", unit="N", description="largest |reference - force| (closed-loop runs)"),
+    Metric(name="saturated_fraction", unit="", description="fraction of ticks with the valve command at its limit"),
+    Metric(name="peak_force_n", unit="N", description="largest |force|"),
+    Metric(name="duration_s", unit="s", description="recorded duration"),
+    Metric(name="samples", unit="", description="recorded ticks"),
+    Metric(
+        name="dual_ten_magnitude_hz",
+        unit="Hz",
+        description="frequency, from the low end, where the tracking gain first leaves +-1 dB (sweeps)",
+    ),
+    Metric(
+        name="dual_ten_phase_hz",
+        unit="Hz",
+        description="frequency, from the low end, where the tracking phase first leaves +-10 deg (sweeps)",
+    ),
+    Metric(name="dual_ten_bandwidth_hz", unit="Hz", description="the lesser of the two dual-ten frequencies (sweeps)"),
+    Metric(name="gain_db_at_hz", unit="dB", description="tracking gain at the run's response frequencies (sweeps)", at_hz=True),
+    Metric(name="phase_deg_at_hz", unit="deg", description="tracking phase at the run's response frequencies (sweeps)", at_hz=True),
+)
+_BY_NAME = {m.name: m for m in METRICS}
+
+
+def metric(name: str) -> Metric:
+    """The registry's entry for a metrics key; KeyError naming the known ones."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"unknown metric {name!r}; metrics are {', '.join(_BY_NAME)}") from None
