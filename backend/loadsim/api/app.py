@@ -23,11 +23,15 @@ from loadsim.api.settings import Settings
 from loadsim.api.supervisor import WorkerLink
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig, load_bench
+from loadsim.server.errors import Conflict, Forbidden, NotFound, ServiceError
+from loadsim.server.jobs import JobService
 from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
 
 __all__ = ["AppState", "create_app", "API_PREFIX"]
 
 API_PREFIX = "/api/v1"
+#: The HTTP status of each domain exception of the services.
+_SERVICE_STATUS = {NotFound: 404, Conflict: 409, Forbidden: 403}
 
 
 @dataclass
@@ -42,6 +46,7 @@ class AppState:
     worker: WorkerLink
     recorder: Recorder
     lease: Lease
+    jobs: JobService
     login_failures: dict = field(default_factory=dict)
     admin_password: str | None = None
     executor: Executor = field(init=False)
@@ -75,7 +80,10 @@ def _start(settings: Settings, announce) -> AppState:
     )
     recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation)
     recorder.start()
-    return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), admin_password=password)
+    jobs = JobService(lambda: worker.status.get("state", "offline"))
+    return AppState(
+        settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), jobs, admin_password=password
+    )
 
 
 def create_app(settings: Settings, announce=print) -> FastAPI:
@@ -94,6 +102,7 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
             yield
         finally:
             await asyncio.to_thread(state.executor.shutdown)  # its run unloads while the recorder still records
+            await asyncio.to_thread(state.jobs.shutdown)
             task.cancel()
             state.recorder.close()
             await asyncio.to_thread(state.worker.close)
@@ -107,6 +116,10 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
         key, sep, _reason = str(exc).partition(": ")
         loc = ["body", *key.split(".")] if sep and " " not in key else ["body"]
         return JSONResponse(status_code=422, content={"detail": [{"loc": loc, "msg": str(exc), "type": "value_error"}]})
+
+    @app.exception_handler(ServiceError)
+    async def service_error(_request: Request, exc: ServiceError):
+        return JSONResponse(status_code=_SERVICE_STATUS.get(type(exc), 409), content={"detail": str(exc)})
 
     @app.exception_handler(DataError)
     async def data_error(_request: Request, _exc: DataError):

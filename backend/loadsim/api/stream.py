@@ -130,6 +130,7 @@ class FrameHub:
                 "bench": {k: status.get(k) for k in ("state", "valve_enabled", "trip", "run")} | {"lease": self.state.lease.describe()},
                 "timing": status.get("timing"),
                 "execution": self.state.executor.describe(),
+                "jobs": self.state.jobs.live(),
             }
             now = time.monotonic()
             for client in list(self.clients):

@@ -3,8 +3,8 @@
 from fastapi import APIRouter
 
 from loadsim.api import stream
-from loadsim.api.routes import analysis, auth, bench, catalog, exports, plans, profiles, runs, users
+from loadsim.api.routes import analysis, auth, bench, catalog, exports, jobs, plans, profiles, runs, users
 
 router = APIRouter()
-for module in (auth, bench, profiles, runs, exports, analysis, plans, users, catalog, stream):
+for module in (auth, bench, profiles, runs, exports, analysis, plans, users, catalog, jobs, stream):
     router.include_router(module.router)

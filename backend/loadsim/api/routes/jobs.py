@@ -1,0 +1,69 @@
+"""Background jobs: list, follow, cancel; and the jobs a user can start (identification from a run)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from fastapi import APIRouter, Request
+from pydantic import BaseModel, Field
+
+from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.server.identification import friction_work
+from loadsim.server.jobs import Job
+
+router = APIRouter(tags=["jobs"])
+
+
+class JobOut(BaseModel):
+    id: str
+    kind: str = Field(description="what the job does, e.g. identify_friction")
+    title: str
+    owner: str
+    state: str = Field(description="queued, running, cancelling, done, failed or cancelled")
+    progress: float = Field(description="0 to 1")
+    message: str = Field(description="what it is doing now")
+    heavy: bool = Field(description="needs both cores: refused while the bench is armed or running")
+    result: dict | None = Field(description="the job's result once done")
+    error: str | None = Field(description="why it failed")
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None
+
+
+def _out(job: Job) -> JobOut:
+    return JobOut(
+        id=job.id, kind=job.kind, title=job.title, owner=job.owner, state=job.state, progress=job.progress, message=job.message,
+        heavy=job.heavy, result=job.result, error=job.error, created_at=job.created_at, started_at=job.started_at, ended_at=job.ended_at,
+    )  # fmt: skip
+
+
+@router.get("/jobs", response_model=list[JobOut], summary="background jobs, newest first (the server keeps the latest 200 ended ones)")
+def list_jobs(state: StateDep, _user: CurrentUser):
+    return [_out(job) for job in state.jobs.list()]
+
+
+@router.get("/jobs/{job_id}", response_model=JobOut)
+def get_job(job_id: str, state: StateDep, _user: CurrentUser):
+    return _out(state.jobs.get(job_id))
+
+
+@router.post("/jobs/{job_id}/cancel", response_model=JobOut, summary="stop a job at its next progress report (its owner or an admin)")
+def cancel_job(job_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    job = state.jobs.cancel(job_id, user.id, admin=user.role == "admin")
+    audit(session, request, user, "job_cancelled", job_id)
+    session.commit()
+    return _out(job)
+
+
+@router.post(
+    "/runs/{run_id}/identify/friction",
+    response_model=JobOut,
+    status_code=202,
+    summary="fit the load piston's viscous friction to an ended run (thesis 3.2), as a background job",
+)
+def identify_friction(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    work = friction_work(state.sessions, run_id)
+    job = state.jobs.submit("identify_friction", f"viscous friction from run {run_id[:8]}", work, user.id, user.username)
+    audit(session, request, user, "job_started", job.id, kind=job.kind, run_id=run_id)
+    session.commit()
+    return _out(job)
