@@ -234,3 +234,20 @@ def test_refusals(make, match):
     x, y, kwargs = make(_chirp_n())
     with pytest.raises(ConfigError, match=match):
         estimate_frf(x, y, PERIOD_S, **kwargs)
+
+
+@pytest.mark.parametrize(("samples", "per_segment", "period_s"), [(60_000, 4000, 1e-3), (10_001, 333, 1e-3), (5000, 16, 4e-3)])
+def test_the_spectra_are_scipy_signals_welch_and_csd(samples, per_segment, period_s):
+    """The numpy Welch estimate (no scipy.signal import on the prediction path) equals scipy's to rounding."""
+    from loadsim.analysis.frf import _detrend, _welch
+
+    rng = np.random.default_rng(samples)
+    x = rng.normal(size=samples).cumsum() + np.linspace(0, 5, samples)
+    y = np.convolve(x, [0.5, 0.3, 0.2], "same") + rng.normal(size=samples)
+    overlap = int(round(0.75 * per_segment))
+    welch = dict(fs=1 / period_s, window="hann", nperseg=per_segment, noverlap=overlap, detrend="constant")
+    xd, yd = signal.detrend(x), signal.detrend(y)
+    np.testing.assert_allclose(_detrend(x), xd, rtol=0, atol=1e-9 * np.abs(x).max())
+    expected = (*signal.welch(xd, **welch), signal.welch(yd, **welch)[1], signal.csd(xd, yd, **welch)[1])
+    for got, want in zip(_welch(_detrend(x), _detrend(y), period_s, per_segment, overlap), expected):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
+from numpy.lib.stride_tricks import sliding_window_view
 
 from loadsim.errors import ConfigError
 
@@ -142,6 +142,36 @@ def _samples(values, name: str) -> np.ndarray:
     return array
 
 
+def _detrend(x: np.ndarray) -> np.ndarray:
+    """``x`` less its least-squares straight line."""
+    t = np.arange(x.size, dtype=np.float64) - 0.5 * (x.size - 1)
+    return x - x.mean() - t * (np.dot(t, x) / np.dot(t, t))
+
+
+def _welch(x: np.ndarray, y: np.ndarray, period_s: float, per_segment: int, overlap: int):
+    """Welch's averaged one-sided spectral densities of x, y and their cross density (conj(X) Y).
+
+    Periodic Hann segments of ``per_segment`` samples overlapping by ``overlap``, each less its
+    mean, scaled to a density; the same estimates as scipy.signal's welch and csd.
+    """
+    window = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(per_segment) / per_segment)
+    step = per_segment - overlap
+
+    def spectra(v: np.ndarray) -> np.ndarray:
+        segments = sliding_window_view(v, per_segment)[::step]
+        return np.fft.rfft((segments - segments.mean(axis=1, keepdims=True)) * window, axis=1)
+
+    fx, fy = spectra(x), spectra(y)
+    scale = np.full(per_segment // 2 + 1, 2.0 * period_s / np.dot(window, window))
+    scale[0] /= 2
+    if per_segment % 2 == 0:
+        scale[-1] /= 2
+    pxx = (np.abs(fx) ** 2).mean(axis=0) * scale
+    pyy = (np.abs(fy) ** 2).mean(axis=0) * scale
+    pxy = (np.conj(fx) * fy).mean(axis=0) * scale
+    return np.fft.rfftfreq(per_segment, period_s), pxx, pyy, pxy
+
+
 def estimate_frf(
     input: np.ndarray,
     output: np.ndarray,
@@ -190,18 +220,7 @@ def estimate_frf(
             f"half the record ({duration_s / 2:g} s)"
         )
     per_segment = int(round(segment_s / period_s))
-    welch = dict(
-        fs=1.0 / period_s,
-        window="hann",
-        nperseg=per_segment,
-        noverlap=int(round(OVERLAP * per_segment)),
-        detrend="constant",
-    )
-    x = signal.detrend(x)
-    y = signal.detrend(y)
-    freq_hz, pxx = signal.welch(x, **welch)
-    _, pyy = signal.welch(y, **welch)
-    _, pxy = signal.csd(x, y, **welch)
+    freq_hz, pxx, pyy, pxy = _welch(_detrend(x), _detrend(y), period_s, per_segment, int(round(OVERLAP * per_segment)))
 
     if band_hz is None:
         above_dc = freq_hz > 0

@@ -9,21 +9,27 @@ separately for extension and retraction, giving the transfer functions
     D(s)     = C m s^3 + (C b + K_c m) s^2 + (K_c b + A A_p + C k_s) s + K_c k_s
 
 with the leading minus of G_FXd that the thesis's own m-file dropped (see domain.md).
+
+The model's gains are plain arithmetic; python-control is imported only when a transfer
+function is asked for, so that the controller design (and so every prediction) does not pay
+for it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from functools import cached_property
+from typing import TYPE_CHECKING, Literal
 
-import control
 import numpy as np
-from scipy.optimize import brentq
 
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.plant import steady_pressures_mpa
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["Direction", "DIRECTIONS", "LinearModel", "linearise", "closed_loop_figures", "dual_ten_band_hz"]
 
@@ -45,8 +51,24 @@ class LinearModel:
     effective_area_mm2: float  # A = (1 + alpha^2 V_A/V_B) A_p
     dc_gain_n_per_v_s: float  # force integrator gain, K_q k_s A_p / (s-coefficient of D)
     disturbance_ff_gain_v_per_mm_s: float  # velocity term of -G_FXd/G_FU (eq. 4.43)
-    g_fu: control.TransferFunction  # N / V
-    g_fxd: control.TransferFunction  # N / mm
+    spool_time_constant_s: float  # T_a
+    fu_num: tuple[float, ...]  # of K_q k_s A_p / D(s), before the valve's lag
+    fxd_num: tuple[float, ...]
+    den: tuple[float, ...]  # D(s)
+
+    @cached_property
+    def g_fu(self) -> control.TransferFunction:
+        """F(s)/U(s), N / V."""
+        import control
+
+        return control.tf(list(self.fu_num), list(self.den)) * control.tf([1.0], [self.spool_time_constant_s, 1.0])
+
+    @cached_property
+    def g_fxd(self) -> control.TransferFunction:
+        """F(s)/X_d(s), N / mm."""
+        import control
+
+        return control.tf(list(self.fxd_num), list(self.den))
 
     @property
     def reference_ff_gain_v_s_per_n(self) -> float:
@@ -56,11 +78,15 @@ class LinearModel:
     @property
     def poles_rad_s(self) -> np.ndarray:
         """Poles of G_FU, sorted by real part then imaginary part."""
+        import control
+
         return _sorted(control.poles(self.g_fu))
 
     @property
     def disturbance_zeros_rad_s(self) -> np.ndarray:
         """Zeros of G_FXd after cancelling the common pole at the origin."""
+        import control
+
         return _sorted(control.zeros(control.minreal(self.g_fxd, verbose=False)))
 
 
@@ -110,10 +136,7 @@ def linearise(
     b = bench.cylinder.viscous_friction_n_s_per_mm
     ks = bench.spring_stiffness_n_per_mm
 
-    den = [c * m, c * b + kc * m, kc * b + area * ap + c * ks, kc * ks]
-    valve = control.tf([1.0], [bench.spool_time_constant_s, 1.0])
-    g_fu = control.tf([kq * ks * ap], den) * valve
-    g_fxd = control.tf([-ks * c * m, -ks * (c * b + kc * m), -ks * (kc * b + area * ap), 0.0], den)
+    den = (c * m, c * b + kc * m, kc * b + area * ap + c * ks, kc * ks)
     return LinearModel(
         direction=direction,
         flow_gain_mm3_s_v=kq,
@@ -122,8 +145,10 @@ def linearise(
         effective_area_mm2=area,
         dc_gain_n_per_v_s=kq * ks * ap / den[2],
         disturbance_ff_gain_v_per_mm_s=(kc * b + area * ap) / (kq * ap),
-        g_fu=g_fu,
-        g_fxd=g_fxd,
+        spool_time_constant_s=bench.spool_time_constant_s,
+        fu_num=(kq * ks * ap,),
+        fxd_num=(-ks * c * m, -ks * (c * b + kc * m), -ks * (kc * b + area * ap), 0.0),
+        den=den,
     )
 
 
@@ -140,6 +165,8 @@ def _first_crossing_hz(metric, w_rad_s: np.ndarray) -> float:
     i = outside[0]
     if i == 0:
         return w_rad_s[0] / (2 * math.pi)
+    from scipy.optimize import brentq
+
     w = brentq(lambda x: float(metric(np.array([x]))[0]), w_rad_s[i - 1], w_rad_s[i], xtol=1e-9, rtol=1e-12)
     return w / (2 * math.pi)
 
@@ -162,6 +189,8 @@ def dual_ten_band_hz(t_ref: control.TransferFunction) -> tuple[float, float]:
 
 def closed_loop_figures(model: LinearModel, kp_v_per_n: float) -> dict[str, float]:
     """Thesis Table 4-2 for proportional feedback ``kp_v_per_n`` (reference feedforward off)."""
+    import control
+
     loop = kp_v_per_n * model.g_fu
     closed = control.feedback(loop, 1)
 

@@ -18,8 +18,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
-from scipy.optimize import brentq
 
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
@@ -181,6 +179,8 @@ def loaded_test_velocity_mm_s(bench: BenchConfig, force_n: np.ndarray, setpoint_
     art = bench.test_article
     m, c, k = art.mass_kg * 1e-3, art.damping_n_s_per_mm, art.stiffness_n_per_mm
     den = [m, c, k]
+    from scipy import signal  # here, not at the top: checking a profile is on the prediction path
+
     speed = np.zeros_like(force_n)
     for num, drive in (([c, k, 0.0], setpoint_mm), ([1.0, 0.0], force_n)):
         b, a, _ = signal.cont2discrete((num, den), period_s, method="bilinear")
@@ -222,6 +222,8 @@ def loading_limits(bench: BenchConfig, amplitudes_n: list[float], test_speed_mm_
     """
     if not bench.spring.coupled:
         raise ConfigError("spring.coupled is false: a free piston has no loading limits")
+    from scipy.optimize import brentq
+
     limits = []
     for amplitude in amplitudes_n:
         if not (math.isfinite(amplitude) and amplitude > 0):
