@@ -1,6 +1,11 @@
 """Errors that reach users as one clear line, never as a traceback."""
 
-from pydantic import ValidationError
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the CLI's start stays free of pydantic until a command needs it
+    from pydantic import ValidationError
 
 __all__ = ["ConfigError", "describe_validation_error"]
 

@@ -13,8 +13,6 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from loadsim.errors import ConfigError
 from loadsim.jsonsafe import finite_or_none
 
@@ -224,6 +222,8 @@ def _frf(args) -> tuple[dict, str]:
         "dual_ten_limited_by_band": dual.magnitude_limited_by_band and dual.phase_limited_by_band,
     }
     if at_hz:
+        import numpy as np
+
         gain_db, phase_deg = response.at(np.asarray(at_hz))
         result["gain_db_at_hz"] = {f"{f:g}": float(g) for f, g in zip(at_hz, gain_db)}
         result["phase_deg_at_hz"] = {f"{f:g}": float(p) for f, p in zip(at_hz, phase_deg)}
