@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-__all__ = ["BenchState", "RunEnd", "TRANSITIONS", "TransitionError", "transition"]
+from loadsim.lifecycle import Lifecycle, TransitionError
+
+__all__ = ["BENCH", "TRANSITIONS", "BenchState", "RunEnd", "TransitionError", "transition"]
 
 BenchState = Literal["offline", "idle", "armed", "running", "unloading", "tripped"]
 #: How a run ends.
@@ -35,14 +37,10 @@ TRANSITIONS: dict[tuple[str, str], BenchState] = {
 }
 
 
-class TransitionError(ValueError):
-    """A command the bench cannot take in its present state."""
+#: The bench's lifecycle; refusals read "bench: cannot EVENT while STATE (allowed: ...)".
+BENCH = Lifecycle("bench", TRANSITIONS)
 
 
 def transition(state: BenchState, event: str) -> BenchState:
     """The state after ``event``, or TransitionError saying why not."""
-    try:
-        return TRANSITIONS[(state, event)]
-    except KeyError:
-        allowed = sorted(e for (s, e) in TRANSITIONS if s == state)
-        raise TransitionError(f"cannot {event} while {state}" + (f" (allowed: {', '.join(allowed)})" if allowed else "")) from None
+    return BENCH.next(state, event)
