@@ -28,6 +28,7 @@ __all__ = [
     "LiveServer",
     "bearer",
     "client",
+    "first_admin_login",
     "free_port",
     "login",
     "new_user",
@@ -259,8 +260,11 @@ class LiveServer:
         return client(self.base_url, token, **kwargs)
 
     def admin_token(self) -> str:
+        """A session token of ``admin``; on the first login, the generated password is changed first
+        (the server asks for that) and the new one kept in ``admin_password``."""
         assert self.admin_password, "no admin password known for this server"
-        return login(self.base_url, "admin", self.admin_password)
+        token, self.admin_password = first_admin_login(self.base_url, self.admin_password)
+        return token
 
 
 def bearer(token: str) -> dict[str, str]:
@@ -282,6 +286,18 @@ def login(base_url: str, username: str, password: str) -> str:
         response = http.post("/auth/token", data={"username": username, "password": password})
     assert response.status_code == 200, f"login {username}: {response.status_code} {response.text}"
     return response.json()["access_token"]
+
+
+def first_admin_login(base_url: str, password: str) -> tuple[str, str]:
+    """Log in as ``admin``: (session token, password now in force), changing a password that must be changed."""
+    token = login(base_url, "admin", password)
+    with client(base_url, token) as http:
+        if http.get("/auth/me").json()["must_change_password"]:
+            changed = f"first-{uuid.uuid4().hex}"
+            answer = http.post("/auth/password", json={"current_password": password, "new_password": changed})
+            assert answer.status_code == 204, f"changing the first admin's password: {answer.status_code} {answer.text}"
+            password = changed
+    return token, password
 
 
 def new_user(server: LiveServer, admin: httpx.Client, role: str, prefix: str | None = None) -> tuple[str, str, str]:

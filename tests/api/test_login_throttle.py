@@ -1,13 +1,13 @@
-"""Failed logins are throttled per username and address: the sixth try within a minute is 429."""
+"""Failed logins are throttled per username and address: the sixth try within a minute is 429;
+the throttle's table is bounded in keys and in time."""
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import httpx
 
-from loadsim.api.routes import auth
+from loadsim.api import throttle
 from loadsim.api.settings import Settings
+from loadsim.api.throttle import LoginThrottle
 from tests.api.live import API, login
 
 
@@ -38,16 +38,46 @@ def test_a_username_that_does_not_exist_is_throttled_the_same(server):
 
 def test_the_throttle_forgets_failures_older_than_its_window(monkeypatch):
     now = [500.0]
-    monkeypatch.setattr(auth.time, "monotonic", lambda: now[0])
-    state = SimpleNamespace(settings=Settings(data_dir=".", database_url="sqlite://"), login_failures={})
+    monkeypatch.setattr(throttle.time, "monotonic", lambda: now[0])
+    settings = Settings(data_dir=".", database_url="sqlite://")
+    assert (settings.login_failures, settings.login_window_s) == (5, 60.0)
+    table = LoginThrottle(settings.login_failures, settings.login_window_s)
     key = ("ann", "127.0.0.1")
-    assert (state.settings.login_failures, state.settings.login_window_s) == (5, 60.0)
     for _ in range(5):
-        assert not auth._throttled(state, key)
-        state.login_failures.setdefault(key, []).append(now[0])
+        assert not table.blocked(key)
+        table.failed(key)
         now[0] += 1.0
-    assert auth._throttled(state, key)
-    assert not auth._throttled(state, ("ann", "127.0.0.2"))  # another address: its own count
+    assert table.blocked(key)
+    assert not table.blocked(("ann", "127.0.0.2"))  # another address: its own count
     now[0] += 55.5  # 60.5 s after the first failure, 59.5 s after the second
-    assert not auth._throttled(state, key)
-    assert len(state.login_failures[key]) == 4
+    assert not table.blocked(key)
+    table.failed(key)
+    assert table.blocked(key)  # the last five are within the window again
+    now[0] += 60.0
+    assert not table.blocked(key) and len(table) == 0  # the key itself is forgotten
+
+
+def test_the_throttle_keeps_a_bounded_number_of_keys(monkeypatch):
+    now = [0.0]
+    monkeypatch.setattr(throttle.time, "monotonic", lambda: now[0])
+    table = LoginThrottle(max_failures=2, window_s=60.0, max_keys=100)
+    victim = ("ann", "10.0.0.1")
+    table.failed(victim)
+    table.failed(victim)
+    assert table.blocked(victim)
+    for n in range(1000):
+        table.failed((f"made-up-{n}", "10.0.0.2"))
+        assert len(table) <= 100
+    assert len(table) == 100 and not table.blocked(victim)  # least recently failed went first
+    table.failed(("made-up-999", "10.0.0.2"))
+    assert table.blocked(("made-up-999", "10.0.0.2"))
+
+
+def test_an_over_long_username_is_a_form_error_and_not_kept(server):
+    with httpx.Client(base_url=f"{server.base_url}{API}", timeout=30) as http:
+        for size in (101, 1_000_000):
+            answer = http.post("/auth/token", data={"username": "u" * size, "password": "whatever-password"})
+            assert answer.status_code == 422, answer.text[:200]
+            assert answer.json()["detail"][0]["loc"] == ["body", "username"]
+        at_limit = http.post("/auth/token", data={"username": "u" * 100, "password": "whatever-password"})
+        assert at_limit.status_code == 401

@@ -58,7 +58,7 @@ def scripted(server, tmp_path_factory):
         made = session_client.post("/auth/api-tokens", json={"name": "nightly plan"})
     assert made.status_code == 201, made.text
     token = made.json()["access_token"]
-    assert token != session_token and made.json()["expires_in_s"] is None
+    assert token != session_token and made.json()["expires_in_s"] == 90 * 86400  # the default lifetime
     seen["token_is_distinct"] = token != session_token
 
     api = server.client(token)  # from here on: the API token only

@@ -60,6 +60,9 @@ class Server:
         form = {"username": "admin", "password": self.password}
         self.token = httpx.post(self.base + "/api/v1/auth/token", data=form).json()["access_token"]
         self.headers = {"Authorization": f"Bearer {self.token}"}
+        # The first admin's generated password must be changed before anything else.
+        change = {"current_password": self.password, "new_password": f"bench-{self.token[-24:]}"}
+        httpx.post(self.base + "/api/v1/auth/password", json=change, headers=self.headers).raise_for_status()
 
     def run(self, duration_s: float) -> str:
         profile = {

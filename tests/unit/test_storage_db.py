@@ -68,7 +68,7 @@ BASE_TABLES = {
 }
 PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
 TABLES = BASE_TABLES | PLAN_TABLES
-HEAD = "0004"
+HEAD = "0006"
 SECRET = "s3cret-pa55"
 
 
@@ -362,12 +362,12 @@ def test_concurrent_upgrades_on_a_fresh_database(database_url: str, tmp_path: Pa
         engine.dispose()
 
 
-FAILING_MIGRATION = """
+FAILING_MIGRATION = f"""
 import sqlalchemy as sa
 from alembic import op
 
 revision = "0099"
-down_revision = "0004"
+down_revision = "{HEAD}"
 branch_labels = None
 depends_on = None
 
@@ -451,6 +451,7 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
         command.upgrade(config, "0003")
         assert "response_at_hz" not in {c["name"] for c in inspect(engine).get_columns("runs")}
         command.upgrade(config, "0004")
+        command.upgrade(config, "head")
         assert current_revision(engine) == HEAD and schema_diff(engine) == []
         with session_factory(engine)() as session:
             run = session.get(Run, "run-0001")
@@ -461,6 +462,41 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
         assert {"software_version", "response_at_hz"}.isdisjoint(c["name"] for c in inspect(engine).get_columns("runs"))
         with engine.connect() as connection:
             assert connection.execute(text("select id from runs")).scalars().all() == ["run-0001"]
+    finally:
+        engine.dispose()
+
+
+def test_0006_folds_usernames_keeping_the_oldest_and_renaming_clashes(database_url: str) -> None:
+    """Usernames become case-insensitive: the oldest of a clash keeps the name, later ones get
+    ``-<id>``; every user gets ``must_change_password`` false; old API tokens get an expiry."""
+    config = alembic_config(database_url)
+    command.upgrade(config, "0004")
+    engine = make_engine(database_url)
+    try:
+        names = ["Ann", "ann", "BOB", "ann-2", "carol"]
+        users_0004 = Table("users", MetaData(), autoload_with=engine)
+        tokens_0004 = Table("api_tokens", MetaData(), autoload_with=engine)
+        with engine.begin() as connection:
+            for name in names:
+                connection.execute(
+                    users_0004.insert().values(username=name, password_hash="x", role="viewer", disabled=False, created_at=T0)
+                )
+            connection.execute(tokens_0004.insert().values(
+                user_id=1, name="old script", token_sha256="cd" * 32, kind="api", created_at=T0, expires_at=None, revoked=False
+            ))  # fmt: skip
+        command.upgrade(config, "0006")
+        with engine.connect() as connection:
+            rows = connection.execute(text("select id, username, must_change_password from users order by id")).all()
+            expires_at = connection.execute(text("select expires_at from api_tokens")).scalar_one()
+        assert [(name, bool(flag)) for _, name, flag in rows] == [
+            ("ann", False), ("ann-2", False), ("bob", False), ("ann-2-4", False), ("carol", False)
+        ]  # fmt: skip
+        assert expires_at is not None
+        with session_factory(engine)() as session:
+            token = session.scalars(select(ApiToken)).one()
+            assert timedelta(days=364) < token.expires_at - datetime.now(UTC) <= timedelta(days=365)
+        command.downgrade(config, "0004")
+        assert "must_change_password" not in {c["name"] for c in inspect(engine).get_columns("users")}
     finally:
         engine.dispose()
 

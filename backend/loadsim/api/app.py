@@ -21,6 +21,7 @@ from loadsim.api.lease import Lease
 from loadsim.api.recorder import Recorder, import_orphans
 from loadsim.api.settings import Settings
 from loadsim.api.supervisor import WorkerLink
+from loadsim.api.throttle import LoginThrottle
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
@@ -42,12 +43,13 @@ class AppState:
     worker: WorkerLink
     recorder: Recorder
     lease: Lease
-    login_failures: dict = field(default_factory=dict)
     admin_password: str | None = None
     executor: Executor = field(init=False)
+    login_throttle: LoginThrottle = field(init=False)
 
     def __post_init__(self):
         self.executor = Executor(self)
+        self.login_throttle = LoginThrottle(self.settings.login_failures, self.settings.login_window_s)
 
 
 def _start(settings: Settings, announce) -> AppState:

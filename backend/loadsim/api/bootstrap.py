@@ -67,9 +67,10 @@ def sync_library(session: Session) -> int:
 
 
 def ensure_admin(session: Session) -> str | None:
-    """With no users at all, create ``admin`` with a random password and return it (once)."""
+    """With no users at all, create ``admin`` with a random password and return it (once);
+    it must be changed at the first login."""
     if session.scalar(select(func.count(User.id))):
         return None
     password = new_password()
-    session.add(User(username="admin", password_hash=hash_password(password), role="admin"))
+    session.add(User(username="admin", password_hash=hash_password(password), role="admin", must_change_password=True))
     return password

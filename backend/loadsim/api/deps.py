@@ -6,13 +6,26 @@ from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from loadsim.api.security import token_digest
 from loadsim.storage.models import ROLES, ApiToken, AuditEntry, User
 
-__all__ = ["SessionDep", "CurrentUser", "Operator", "Admin", "StateDep", "audit", "SESSION_COOKIE", "client_address"]
+__all__ = [
+    "SessionDep",
+    "SignedInUser",
+    "CurrentUser",
+    "Operator",
+    "Admin",
+    "StateDep",
+    "audit",
+    "revoke_tokens",
+    "authenticate",
+    "request_token",
+    "SESSION_COOKIE",
+    "client_address",
+]
 
 SESSION_COOKIE = "loadsim_session"
 
@@ -32,15 +45,16 @@ def get_session(request: Request):
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
-def _token_from(request: Request) -> str | None:
+def request_token(request: Request) -> str | None:
+    """The bearer token of a request, else its session cookie."""
     header = request.headers.get("authorization", "")
     if header.lower().startswith("bearer "):
         return header[7:].strip()
     return request.cookies.get(SESSION_COOKIE)
 
 
-def authenticate(session: Session, token: str | None) -> User | None:
-    """The user a bearer or session token belongs to, if it is valid."""
+def _token_user(session: Session, token: str | None) -> User | None:
+    """The enabled user a valid (unrevoked, unexpired) token belongs to."""
     if not token:
         return None
     row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token)))
@@ -52,10 +66,27 @@ def authenticate(session: Session, token: str | None) -> User | None:
     return None if user is None or user.disabled else user
 
 
-def get_user(request: Request, session: SessionDep) -> User:
-    user = authenticate(session, _token_from(request))
+def authenticate(session: Session, token: str | None) -> User | None:
+    """The user a bearer or session token belongs to, if it is valid and they may act
+    (not while they must change a generated password)."""
+    user = _token_user(session, token)
+    return None if user is None or user.must_change_password else user
+
+
+def get_signed_in(request: Request, session: SessionDep) -> User:
+    user = _token_user(session, request_token(request))
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not authenticated", headers={"WWW-Authenticate": "Bearer"})
+    return user
+
+
+#: Any signed-in user, even one who must change their password first (me, logout, password).
+SignedInUser = Annotated[User, Depends(get_signed_in)]
+
+
+def get_user(user: SignedInUser) -> User:
+    if user.must_change_password:
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "change your password first (POST /api/v1/auth/password)")
     return user
 
 
@@ -93,3 +124,11 @@ def audit(session: Session, request: Request | None, user: User | None, action: 
             remote_addr=client_address(request) if request else "",
         )
     )
+
+
+def revoke_tokens(session: Session, user_id: int, kinds: tuple[str, ...] = ("session", "api"), keep: str | None = None) -> None:
+    """Revoke a user's tokens of ``kinds``, except the one whose digest is ``keep``."""
+    query = update(ApiToken).where(ApiToken.user_id == user_id, ApiToken.kind.in_(kinds), ApiToken.revoked.is_(False))
+    if keep is not None:
+        query = query.where(ApiToken.token_sha256 != keep)
+    session.execute(query.values(revoked=True))

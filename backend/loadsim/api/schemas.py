@@ -1,11 +1,16 @@
-"""Shared helpers of the API's responses."""
+"""Shared helpers of the API's requests and responses."""
 
 from __future__ import annotations
 
-import numpy as np
-from fastapi import HTTPException
+from typing import Annotated
 
-__all__ = ["decimate_minmax", "unprocessable"]
+import numpy as np
+from fastapi import HTTPException, Path
+
+__all__ = ["RowId", "decimate_minmax", "unprocessable"]
+
+#: A database row's id in a path: what an INTEGER column holds on every back end.
+RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
 def decimate_minmax(values: np.ndarray, max_points: int) -> np.ndarray:

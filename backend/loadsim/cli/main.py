@@ -344,23 +344,28 @@ def _serve(args) -> tuple[dict, str]:
 def _users(args) -> tuple[dict, str]:
     from sqlalchemy import select
 
-    from loadsim.api.security import hash_password
+    from loadsim.api.security import fold_username, hash_password, password_problem, username_problem
     from loadsim.api.settings import Settings
     from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
     from loadsim.storage.models import ROLES, User
 
     if args.role not in ROLES:
         raise ConfigError(f"--role {args.role!r}: one of {', '.join(ROLES)}")
-    if len(args.password) < 8:
-        raise ConfigError("--password: at least 8 characters")
+    problem = username_problem(args.username)
+    if problem is not None:
+        raise ConfigError(f"--username: {problem}")
+    username = fold_username(args.username)
+    problem = password_problem(args.password, username)
+    if problem is not None:
+        raise ConfigError(f"--password: {problem}")
     settings = Settings.from_environment(data_dir=args.data_dir, database_url=args.database_url)
     upgrade_to_head(settings.database_url)
     with session_factory(make_engine(settings.database_url))() as session:
-        if session.scalar(select(User).where(User.username == args.username)):
-            raise ConfigError(f"user {args.username!r} exists")
-        session.add(User(username=args.username, password_hash=hash_password(args.password), role=args.role))
+        if session.scalar(select(User).where(User.username == username)):
+            raise ConfigError(f"user {username!r} exists")
+        session.add(User(username=username, password_hash=hash_password(args.password), role=args.role))
         session.commit()
-    return {"username": args.username, "role": args.role}, f"created {args.role} {args.username}"
+    return {"username": username, "role": args.role}, f"created {args.role} {username}"
 
 
 def _plan_run(args) -> tuple[dict, str, int]:

@@ -82,12 +82,16 @@ class Base(DeclarativeBase):
 
 
 class User(Base):
+    """A person or script owner; ``username`` is stored casefolded (see api/security.py ``fold_username``)."""
+
     __tablename__ = "users"
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
     password_hash: Mapped[str] = mapped_column(String(255))
     role: Mapped[str] = mapped_column(String(16))
     disabled: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: Set for a generated password (the first admin's, an admin's reset): nothing but a change is allowed until then.
+    must_change_password: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
 
 
