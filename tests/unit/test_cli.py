@@ -100,3 +100,19 @@ def test_errors_are_one_line_with_status_2(args, fragment):
     assert "Traceback" not in out.stderr
     assert out.stderr.count("\n") == 1, out.stderr
     assert fragment in out.stderr
+
+
+def test_users_create_applies_the_apis_rules_in_one_line(tmp_path):
+    base = ("users", "create", "--role", "operator", "--database-url", f"sqlite:///{tmp_path / 'loadsim.db'}", "--data-dir", str(tmp_path))
+    made = run(*base, "--username", "Ann.Smith", "--password", "correct horse battery", "--json")
+    assert made.returncode == 0, made.stderr
+    assert json.loads(made.stdout) == {"username": "ann.smith", "role": "operator"}
+    for username, password, message in (
+        ("ANN.SMITH", "correct horse battery", "loadsim users: user 'ann.smith' exists"),
+        ("ann smith", "correct horse battery", "loadsim users: --username: only letters, digits and _ . @ -"),
+        ("bob", "too short", "loadsim users: --password: at least 12 characters"),
+        ("bob", "qwertyuiop123", "loadsim users: --password: one of the most common passwords; choose another"),
+        ("roberta", "roberta-rules-ok", "loadsim users: --password: must not contain the username"),
+    ):
+        out = run(*base, "--username", username, "--password", password)
+        assert (out.returncode, out.stdout, out.stderr) == (2, "", message + "\n")
