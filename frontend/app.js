@@ -6,6 +6,7 @@ import { ProfileEditor } from "./editor.js";
 import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
 import { executionFrame, liveExecutionId, showPlans, wirePlans } from "./plans.js";
+import { loadUsers, wireUsers } from "./users.js";
 
 const LEASE_RENEW_MS = 10000;
 const POLL_MS = 2000;
@@ -18,6 +19,7 @@ const app = {
   timers: [],
   shownVersion: null,  // an older version of the selected profile, when one is picked
   editor: null,
+  passwordForced: false,  // the password form is shown because the password must be changed
 };
 window.loadsimConsole = app; // for tests and debugging
 
@@ -52,8 +54,10 @@ async function login(event) {
 async function enter() {
   app.me = await get("/auth/me");
   $("login-view").hidden = true;
+  if (app.me.must_change_password) return askPassword(true);
   $("console").hidden = false;
   $("hdr-user").textContent = `${app.me.username} (${app.me.role})`;
+  $("nav-users").hidden = app.me.role !== "admin";
   app.live = new LiveView({ onFrame: (frame) => { showBench(frame.bench); showTiming(frame.timing); executionFrame(frame.execution); $("frame-count").textContent = app.live.frames; } });
   app.live.render();
   app.live.start();
@@ -61,6 +65,46 @@ async function enter() {
   await loadProfiles();
   app.timers.push(setInterval(refreshBench, POLL_MS));
   app.timers.push(setInterval(renewLease, LEASE_RENEW_MS));
+}
+
+// --- one's own password ---------------------------------------------------------------
+
+function askPassword(forced) {
+  app.passwordForced = forced;
+  $("password-why").textContent = forced ? "Your password was generated for you: choose your own before you go on." : "";
+  $("password-cancel").hidden = forced;
+  $("password-form").reset();
+  $("password-error").textContent = "";
+  $("console").hidden = true;
+  $("password-view").hidden = false;
+  $("password-current").focus();
+}
+
+function leavePassword() {
+  $("password-view").hidden = true;
+  $("console").hidden = false;
+}
+
+async function changePassword(event) {
+  event.preventDefault();
+  $("password-error").textContent = "";
+  if ($("password-new").value !== $("password-repeat").value) {
+    $("password-error").textContent = "Not changed: the two new passwords differ";
+    return;
+  }
+  try {
+    await post("/auth/password", { current_password: $("password-current").value, new_password: $("password-new").value });
+  } catch (error) {
+    $("password-error").textContent = error instanceof ApiError ? `Not changed: ${error.detail}` : String(error);
+    return;
+  }
+  $("password-view").hidden = true;
+  if (app.passwordForced) {
+    await enter();
+  } else {
+    leavePassword();
+  }
+  say("Password changed");
 }
 
 async function logout() {
@@ -309,6 +353,7 @@ function show(view) {
   if (view === "design") loadDesign();
   if (view === "profiles") loadProfiles().then(showProfileDetail);
   if (view === "plans") showPlans();
+  if (view === "users") loadUsers();
   window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
 }
 
@@ -316,12 +361,16 @@ function show(view) {
 
 $("login-form").addEventListener("submit", login);
 $("logout").onclick = logout;
+$("change-password").onclick = () => askPassword(false);
+$("password-form").addEventListener("submit", changePassword);
+$("password-cancel").onclick = leavePassword;
 for (const button of document.querySelectorAll("nav [data-view]")) button.onclick = () => show(button.dataset.view);
 wireBench();
 wireProfiles();
 wireRuns();
 wireDesign();
 wirePlans({ openRun: (id) => { show("runs"); openRun(id); } });
+wireUsers();
 // Leaving the page lets go of the bench (the lease would expire anyway without renewals).
 window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });
 get("/auth/me").then(enter, () => $("login-username").focus());

@@ -12,8 +12,8 @@ FRAMES = "() => window.loadsimConsole.live ? window.loadsimConsole.live.frames :
 
 def log_in(page, username: str, password: str) -> None:
     page.goto("/")
-    page.get_by_label("Username").fill(username)
-    page.get_by_label("Password").fill(password)
+    page.get_by_label("Username", exact=True).fill(username)
+    page.get_by_label("Password", exact=True).fill(password)
     page.get_by_role("button", name="Log in").click()
     page.locator("#hdr-user").filter(has_text=username).wait_for()
 

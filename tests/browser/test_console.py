@@ -25,8 +25,8 @@ def test_root_redirects_to_the_console_and_plotly_is_served_locally(new_page, li
 def test_wrong_password_is_refused(new_page):
     page = new_page()
     page.goto("/")
-    page.get_by_label("Username").fill("admin")
-    page.get_by_label("Password").fill("not-the-password")
+    page.get_by_label("Username", exact=True).fill("admin")
+    page.get_by_label("Password", exact=True).fill("not-the-password")
     page.get_by_role("button", name="Log in").click()
     page.locator("#login-error").filter(has_text="Login failed").wait_for()
     assert page.locator("#console").is_hidden()
