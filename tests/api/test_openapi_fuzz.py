@@ -21,8 +21,9 @@ from tests.api.live import API, settle, short_profile, wait_bench_state, wait_ru
 
 EXAMPLES = int(os.environ.get("LOADSIM_FUZZ_EXAMPLES", "40"))
 SEED = int(os.environ.get("LOADSIM_FUZZ_SEED", "2014"))
-#: Taking the lease would let the fuzzer start runs and change the controller.
-EXCLUDED = {("POST", f"{API}/bench/lease"), ("DELETE", f"{API}/bench/lease")}
+#: Taking the lease would let the fuzzer start runs and change the controller; revoking
+#: tokens would revoke its own.
+EXCLUDED = {("POST", f"{API}/bench/lease"), ("DELETE", f"{API}/bench/lease"), ("DELETE", f"{API}/auth/tokens/{{token_id}}")}
 TIME_BUDGET_S = 300.0
 
 
