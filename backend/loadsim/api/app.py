@@ -21,6 +21,7 @@ from loadsim.api.lease import Lease
 from loadsim.api.recorder import Recorder, import_orphans
 from loadsim.api.settings import Settings
 from loadsim.api.supervisor import WorkerLink
+from loadsim.api.throttle import LoginThrottle
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.server.errors import Conflict, Forbidden, NotFound, ServiceError
@@ -47,12 +48,12 @@ class AppState:
     recorder: Recorder
     lease: Lease
     jobs: JobService
-    login_failures: dict = field(default_factory=dict)
-    admin_password: str | None = None
     executor: Executor = field(init=False)
+    login_throttle: LoginThrottle = field(init=False)
 
     def __post_init__(self):
         self.executor = Executor(self)
+        self.login_throttle = LoginThrottle(self.settings.login_failures, self.settings.login_window_s)
 
 
 def _start(settings: Settings, announce) -> AppState:
@@ -81,9 +82,7 @@ def _start(settings: Settings, announce) -> AppState:
     recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation)
     recorder.start()
     jobs = JobService(lambda: worker.status.get("state", "offline"))
-    return AppState(
-        settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), jobs, admin_password=password
-    )
+    return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), jobs)
 
 
 def create_app(settings: Settings, announce=print) -> FastAPI:
