@@ -5,7 +5,7 @@ import { $, say, refusal, fmt, metricsTable } from "./ui.js";
 import { ProfileEditor } from "./editor.js";
 import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
-import { executionFrame, liveExecutionId, showPlans, wirePlans } from "./plans.js";
+import { executionFrame, showPlans, wirePlans } from "./plans.js";
 
 const LEASE_RENEW_MS = 10000;
 const POLL_MS = 2000;
@@ -121,22 +121,10 @@ async function renewLease() {
   if (leaseMine()) await post("/bench/lease").catch(() => {});
 }
 
-// Abort, without asking. A plan that is executing is aborted as a whole (its executor aborts
-// the step's run: a controlled unload); otherwise, or if that fails, the run is aborted.
+// Abort, without asking, whatever has the valve on: a plan's execution as a whole, a run, or
+// an armed bench (the server unloads under control and closes the valve).
 function abort() {
-  return act("Abort", async () => {
-    const execution = liveExecutionId();
-    if (execution !== null) {
-      try {
-        return await post(`/executions/${execution}/abort`);
-      } catch (error) {
-        if (!currentRunId()) throw error;
-      }
-    }
-    const run = currentRunId();
-    if (!run) throw new Error("no run is in progress");
-    return post(`/runs/${run}/abort`);
-  });
+  return act("Abort", () => post("/bench/abort"));
 }
 
 // --- bench view ------------------------------------------------------------------------
@@ -145,6 +133,7 @@ function wireBench() {
   $("take-control").onclick = () => act("Take control", () => post("/bench/lease"));
   $("release-control").onclick = () => act("Release control", () => del("/bench/lease"));
   $("arm").onclick = () => act("Arm", () => post("/bench/arm"));
+  $("disarm").onclick = () => act("Disarm", () => post("/bench/disarm"));
   $("reset").onclick = () => act("Reset", () => post("/bench/reset"));
   $("start-run").onclick = () => act("Start run", async () => {
     const id = Number($("run-profile").value);

@@ -28,13 +28,6 @@ const plans = {
 
 const isLive = (execution) => !!execution && LIVE_STATES.includes(execution.state);
 
-/** The execution to abort with the header's Abort: the one running or paused, else null. */
-export function liveExecutionId() {
-  if (isLive(plans.framed)) return plans.framed.id;
-  if (isLive(plans.execution)) return plans.execution.id;
-  return null;
-}
-
 /** A frame's `execution` (or null): the header line, and a refresh of the view when it moved on. */
 export function executionFrame(execution) {
   const previous = plans.framed;

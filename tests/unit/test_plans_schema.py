@@ -84,10 +84,22 @@ def test_bad_criteria_name_the_field_and_reason(criterion, where, reason):
         ({"steps": [{**STEP, "repeat": 101}]}, ("steps", 0, "repeat")),
         ({"steps": [{**STEP, "limits": {"force_limit_n": float("nan")}}]}, ("steps", 0, "limits", "force_limit_n")),
         ({"steps": [{**STEP, "criteria": [{"metric": "rms_error_n", "upper": 1}] * 51}]}, ("steps", 0, "criteria")),
+        ({"description": "x" * 5001}, ("description",)),
+        ({"name": "a\x00b"}, ("name",)),
+        ({"description": "\x00"}, ("description",)),
+        ({"steps": [{**STEP, "name": "s\x00"}]}, ("steps", 0, "name")),
+        ({"steps": [{**STEP, "pause_message": "wait\x00"}]}, ("steps", 0, "pause_message")),
+        ({"steps": [{**STEP, "profile_key": "thesis/\x00"}]}, ("steps", 0, "profile_key")),
     ],
 )
 def test_bad_plans_name_the_field(changes, loc):
     assert errors(plan(**changes))[0][0] == loc
+
+
+def test_a_nul_character_is_refused_with_the_reason():
+    assert errors(plan(name="a\x00b")) == [
+        (("name",), "Value error, must not contain a NUL character (databases and HDF5 files cannot store it)")
+    ]
 
 
 def test_a_step_asks_for_the_response_at_20_frequencies_at_most():

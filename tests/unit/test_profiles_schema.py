@@ -7,7 +7,11 @@ from pydantic import ValidationError
 
 from loadsim.errors import describe_validation_error
 from loadsim.profiles import (
+    MAX_DESCRIPTION_CHARS,
     MAX_FORCE_N,
+    MAX_MULTISINE_COMPONENTS,
+    MAX_PROFILE_COMPONENTS,
+    MAX_SEGMENTS,
     MAX_TABLE_POINTS,
     ChirpSegment,
     HoldSegment,
@@ -106,6 +110,40 @@ def test_logarithmic_chirp_end_value():
         (
             _profile(reference=[{"type": "table", "points": [[t, 0] for t in range(MAX_TABLE_POINTS + 1)]}]),
             f"reference.0.points: List should have at most {MAX_TABLE_POINTS} items",
+        ),
+        (
+            _profile(reference=[{"type": "hold", "duration_s": 0.001}] * (MAX_SEGMENTS + 1)),
+            f"reference: List should have at most {MAX_SEGMENTS} items after validation, not {MAX_SEGMENTS + 1}",
+        ),
+        (
+            _profile(test_article=[{"type": "hold", "duration_s": 0.01}] * (MAX_SEGMENTS + 1)),
+            f"test_article: List should have at most {MAX_SEGMENTS} items after validation, not {MAX_SEGMENTS + 1}",
+        ),
+        (
+            _profile(reference=[{"type": "table", "points": [[t / 100, 0] for t in range(MAX_TABLE_POINTS // 2 + 1)]}] * 2),
+            f"reference: {2 * (MAX_TABLE_POINTS // 2 + 1)} table points in all exceed the {MAX_TABLE_POINTS} limit",
+        ),
+        (
+            _profile(
+                reference=[
+                    {"type": "multisine", "duration_s": 1, "components": [{"amplitude": 1, "freq_hz": 1}] * MAX_MULTISINE_COMPONENTS}
+                ]
+                * (MAX_PROFILE_COMPONENTS // MAX_MULTISINE_COMPONENTS + 1)
+            ),
+            f"reference: {MAX_PROFILE_COMPONENTS + MAX_MULTISINE_COMPONENTS} multisine components in all exceed the "
+            f"{MAX_PROFILE_COMPONENTS} limit",
+        ),
+        (
+            _profile(description="x" * (MAX_DESCRIPTION_CHARS + 1)),
+            f"description: String should have at most {MAX_DESCRIPTION_CHARS} characters",
+        ),
+        (
+            _profile(name="bad\x00name"),
+            "name: must not contain a NUL character (databases and HDF5 files cannot store it)",
+        ),
+        (
+            _profile(description="\x00"),
+            "description: must not contain a NUL character (databases and HDF5 files cannot store it)",
         ),
         (
             _profile(reference=[{"type": "hold", "duration_s": 1, "valu": 3}]),

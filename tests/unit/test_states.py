@@ -19,6 +19,8 @@ EXPECTED: dict[tuple[str, str], str] = {
     ("armed", "start"): "running",
     ("armed", "stop"): "unloading",
     ("armed", "abort"): "unloading",
+    ("armed", "disarm"): "idle",
+    ("armed", "unload"): "unloading",
     ("running", "finish"): "unloading",
     ("running", "stop"): "unloading",
     ("running", "abort"): "unloading",
@@ -30,7 +32,7 @@ EXPECTED: dict[tuple[str, str], str] = {
     **{(state, "trip"): "tripped" for state in ("offline", *ACTIVE)},
     **{(state, "fail"): "tripped" for state in ("offline", *ACTIVE)},
 }
-EVENTS = sorted({event for _, event in EXPECTED} | {"start", "reset", "connect", "bogus"})
+EVENTS = sorted({event for _, event in EXPECTED} | {"start", "reset", "connect", "disarm", "bogus"})
 
 
 def test_states_are_the_issues_six():

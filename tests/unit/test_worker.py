@@ -494,6 +494,46 @@ def test_stop_and_abort_end_in_a_controlled_unload(rig, command, end):
     assert_controlled_unload(rig, event_row, 2500.0)
 
 
+def test_stop_or_abort_of_a_named_run_is_refused_once_it_is_not_running(rig):
+    """A stop or abort naming a run acts only on that run; the worker, not the API's cached view, decides."""
+    rig.start(hold(2000.0, 1.0))
+    rig.ticks(10)
+    with pytest.raises(CommandError, match="run other is not running"):
+        rig.worker.command("abort", {"run_id": "other"})
+    assert rig.worker.state == "running"
+    assert rig.worker.command("abort", {"run_id": "run"})["state"] == "unloading"
+    assert rig.finish()["end_state"] == "aborted"
+    with pytest.raises(CommandError, match="run run is not running"):
+        rig.worker.command("stop", {"run_id": "run"})
+
+
+def test_disarm_closes_the_valve_of_an_armed_bench(rig):
+    """Armed with no force held, disarm goes straight to idle with the valve off."""
+    rig.worker.command("arm")
+    rig.ticks(20)
+    assert rig.worker.status()["valve_enabled"]
+    assert rig.worker.command("disarm")["state"] == "idle"
+    safe_from = len(rig.io.safe_ticks)
+    rig.ticks(1)
+    assert not rig.worker.status()["valve_enabled"] and safe_from >= 2  # connect, then disarm
+    assert rig.io.writes[-1][4] is False and rig.io.writes[-1][1] == 0.0
+    assert rig.worker.events[-1]["event"] == "disarm"
+    with pytest.raises(CommandError, match="cannot disarm while idle"):
+        rig.worker.command("disarm")
+
+
+def test_disarm_holding_a_force_ramps_it_down_first(rig):
+    """Armed holding a force, disarm unloads at the bounded rate before the valve closes."""
+    rig.worker.command("arm", {"force_n": 2000.0})
+    rig.ticks(300)
+    assert rig.worker.command("disarm")["state"] == "unloading"
+    ticks = rig.tick_until(lambda: rig.worker.state == "idle")
+    assert ticks >= 2000.0 / RATE / rig.worker.period_s - 1  # no faster than the unload rate
+    rig.ticks(1)
+    assert not rig.worker.status()["valve_enabled"] and rig.io.writes[-1][4] is False
+    assert [e["event"] for e in rig.worker.events if e["kind"] == "state"][-2:] == ["unload", "unloaded"]
+
+
 def test_completed_profile_ends_done(rig):
     """A profile played to its end finishes 'done': every profile sample recorded, then the unload, then idle."""
     profile = hold(2000.0, 0.5)

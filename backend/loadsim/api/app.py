@@ -73,9 +73,13 @@ def _start(settings: Settings, announce) -> AppState:
     worker = WorkerLink(
         bench_file, settings.io, settings.worker_socket, settings.journal_dir, ring, settings.heartbeat_s, settings.realtime, announce
     )
-    recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation)
+    recorder = Recorder(
+        sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation, worker.exit_cause
+    )
     recorder.start()
-    return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), admin_password=password)
+    lease = Lease(settings.lease_s, in_use=worker.in_use, on_end=lambda _holder: worker.disarm_if_armed())
+    lease.watch(worker.stopped)
+    return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, lease, admin_password=password)
 
 
 def create_app(settings: Settings, announce=print) -> FastAPI:

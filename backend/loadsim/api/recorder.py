@@ -50,8 +50,9 @@ def run_record_metrics(run: Run, record: Record, at_hz: tuple[float, ...] = ()) 
         return run_metrics(part, max_v, profile.mode == "open_loop")
 
 
-def store_journal(session: Session, run: Run, journal_path: Path, end_state: str | None = None) -> None:
-    """Replace the run's chunks with every row of its journal, and finish the run from it."""
+def store_journal(session: Session, run: Run, journal_path: Path, end_state: str | None = None, cause: dict | None = None) -> None:
+    """Replace the run's chunks with every row of its journal, and finish the run from it
+    (``end_state`` and ``cause`` override the journal's, which a killed worker never wrote)."""
     contents = read_journal(journal_path)
     record = contents.record(run.period_s) if len(contents.ticks) else None
     session.execute(delete(TraceChunk).where(TraceChunk.run_id == run.id))
@@ -64,7 +65,7 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     run.duration_s = run.samples * run.period_s
     run.state = end_state or trailer.get("end_state", "interrupted")
     run.timing = trailer.get("timing")
-    run.trip_cause = trailer.get("cause")
+    run.trip_cause = cause or trailer.get("cause")
     run.ended_at = run.ended_at or datetime.now(UTC)
     run.metrics = run_record_metrics(run, record, tuple(run.response_at_hz)) if record is not None else None
     for event in trailer.get("events", []):
@@ -90,7 +91,17 @@ def import_orphans(sessions: sessionmaker, journal_dir: Path) -> list[str]:
 class Recorder:
     """Drains the ring into chunks of the running run; finishes the run from its journal."""
 
-    def __init__(self, sessions: sessionmaker, ring_name: str, journal_dir: Path, status, alive, generation, poll_s: float = 0.1):
+    def __init__(
+        self,
+        sessions: sessionmaker,
+        ring_name: str,
+        journal_dir: Path,
+        status,
+        alive,
+        generation,
+        exit_cause=lambda: None,
+        poll_s: float = 0.1,
+    ):
         self._sessions = sessions
         self._ring_name = ring_name
         self._ring = TraceRing.attach(ring_name)
@@ -98,6 +109,7 @@ class Recorder:
         self._status = status  # callable returning the worker's latest status
         self._alive = alive  # callable: is the worker process running?
         self._generation = generation  # callable: which worker (a new one writes a new ring)
+        self._exit_cause = exit_cause  # callable: how the worker a run ran on exited (its trip cause)
         self._ring_generation = generation()
         self._poll_s = poll_s
         self._stop = threading.Event()
@@ -144,7 +156,7 @@ class Recorder:
             if sum(len(r) for r in self._pending) >= CHUNK_ROWS:
                 self._flush()
         if self._run_id is not None and not self._alive():
-            self._finish(self._run_id, end_state="failed")  # the worker died: keep what it journaled
+            self._finish(self._run_id, end_state="failed", cause=self._exit_cause())  # the worker died: keep what it journaled
             return
         status = self._status()
         last = status.get("last_run") or {}
@@ -154,7 +166,7 @@ class Recorder:
     def _attach_new_ring(self) -> None:
         """A new worker: a run the old one left open has failed (its journal holds what it ran)."""
         if self._run_id is not None:
-            self._finish(self._run_id, end_state="failed")
+            self._finish(self._run_id, end_state="failed", cause=self._exit_cause())
         generation = self._generation()
         ring = TraceRing.attach(self._ring_name)
         self._ring.close()
@@ -169,14 +181,14 @@ class Recorder:
             session.commit()
         self._pending = []
 
-    def _finish(self, run_id: str, end_state: str | None = None) -> None:
-        """The run ended: store every journaled row and its end (``end_state`` overrides the journal's)."""
+    def _finish(self, run_id: str, end_state: str | None = None, cause: dict | None = None) -> None:
+        """The run ended: store every journaled row and its end (``end_state`` and ``cause`` override the journal's)."""
         self._pending = []
         self._run_id = None
         with self._sessions() as session:
             run = session.get(Run, run_id)
             if run is not None and run.state in _OPEN_STATES:
-                store_journal(session, run, Path(run.journal_path), end_state=end_state)
+                store_journal(session, run, Path(run.journal_path), end_state, cause)
                 session.commit()
 
     def close(self) -> None:

@@ -1,6 +1,11 @@
 """The API's link to its worker: starts the worker process, supervises it with heartbeats,
 forwards commands, and starts a new worker when one exits.
 
+The heartbeats come from a small process of their own (:mod:`loadsim.runtime.heartbeat`),
+which this link's thread keeps alive by writing to its pipe every period: a request that
+holds this process's GIL for a while therefore cannot make the worker trip lost_supervisor,
+while a dead or hung API still does (the pipe closes, or stays silent beyond its stall bound).
+
 If the API dies, the worker's heartbeat interlock unloads the bench and the worker exits. If
 the worker exits while the API lives (a crash, or a heartbeat gap on a starved host that made
 it unload and leave), the API marks its run failed (see :mod:`loadsim.api.recorder`) and
@@ -10,6 +15,7 @@ counts the workers, so readers of the trace ring know to attach to the new one's
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import threading
@@ -18,7 +24,7 @@ from pathlib import Path
 
 from loadsim.runtime.channel import ChannelError, WorkerClient
 
-__all__ = ["WorkerLink", "WorkerGone", "RESTART_DELAYS_S"]
+__all__ = ["WorkerLink", "WorkerGone", "RESTART_DELAYS_S", "exit_cause"]
 
 #: Pauses before successive attempts to start a new worker (the last one repeats).
 RESTART_DELAYS_S = (1.0, 2.0, 5.0, 10.0)
@@ -27,6 +33,14 @@ _START_TIMEOUT_S = 120.0
 
 class WorkerGone(ChannelError):
     """The worker process is not running."""
+
+
+def exit_cause(returncode: int) -> dict:
+    """A run's trip cause when its worker exited: the exit code, or the signal that ended it."""
+    if returncode < 0:
+        name = signal.Signals(-returncode).name if -returncode in signal.valid_signals() else f"signal {-returncode}"
+        return {"cause": "worker_exited", "message": f"the worker process was killed by {name}", "signal": name, "exit_code": returncode}
+    return {"cause": "worker_exited", "message": f"the worker process exited with code {returncode}", "exit_code": returncode}
 
 
 class WorkerLink:
@@ -52,9 +66,16 @@ class WorkerLink:
         if not realtime:
             self._args.append("--no-realtime")
         self._client: WorkerClient | None = None
+        self.last_exit: dict | None = None  # how the previous worker ended
         self._spawn()
+        self._beats_args = [sys.executable, "-m", "loadsim.runtime.heartbeat", "--socket", str(socket_path), "--period-s", str(heartbeat_s)]
+        self._beats = self._start_beats()
         self._thread = threading.Thread(target=self._heartbeat, args=(heartbeat_s,), name="worker-heartbeat", daemon=True)
         self._thread.start()
+
+    def _start_beats(self) -> subprocess.Popen:
+        with self.log_path.open("ab") as log:
+            return subprocess.Popen(self._beats_args, stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT)
 
     def _spawn(self) -> None:
         """Start a worker and connect to it as its supervisor."""
@@ -80,6 +101,11 @@ class WorkerLink:
             previous.close()
 
     @property
+    def stopped(self) -> threading.Event:
+        """Set once :meth:`close` has begun."""
+        return self._stop
+
+    @property
     def alive(self) -> bool:
         return self.process.poll() is None
 
@@ -89,11 +115,44 @@ class WorkerLink:
         with self._lock:
             return self._client.request(command, **args)
 
+    def exit_cause(self) -> dict | None:
+        """Why the worker a run ran on is gone: the present one's exit, or the previous one's."""
+        code = self.process.poll()
+        return exit_cause(code) if code is not None else self.last_exit
+
+    def in_use(self) -> str | None:
+        """What the bench is doing that holds its lease (a run, or an unload), from the last status."""
+        status = self.status
+        if status.get("run"):
+            return f"run {status['run']['run_id']}"
+        if status.get("state") in ("running", "unloading"):
+            return f"the bench's {status['state']}"
+        return None
+
+    def disarm_if_armed(self) -> None:
+        """Close the valve of an armed bench (its lease has ended); a refusal is announced."""
+        try:
+            if self.request("status").get("state") == "armed":
+                self.request("disarm")
+                self._announce("the bench's lease ended while armed: disarmed")
+        except ChannelError as exc:
+            self._announce(f"could not disarm the bench: {exc}")
+
+    def _keep_beating(self) -> None:
+        """Tell the heartbeat process the API is alive; start a new one if it has gone."""
+        try:
+            self._beats.stdin.write(b".")
+            self._beats.stdin.flush()
+        except OSError:
+            self._beats.wait()
+            self._announce(f"the heartbeat process exited (code {self._beats.returncode}); starting a new one")
+            self._beats = self._start_beats()
+
     def _heartbeat(self, period_s: float) -> None:
         failures = 0
         while not self._stop.wait(period_s):
+            self._keep_beating()
             try:
-                self.request("heartbeat")
                 self.status = self.request("status")
             except ChannelError:
                 self.status = {"state": "offline", "error": "worker not answering"}
@@ -103,6 +162,7 @@ class WorkerLink:
     def _replace(self, failures: int) -> int:
         """Start a new worker after the pause due; the count of failed attempts so far is returned."""
         delay_s = RESTART_DELAYS_S[min(failures, len(RESTART_DELAYS_S) - 1)]
+        self.last_exit = exit_cause(self.process.returncode)
         self._announce(f"the worker exited (code {self.process.returncode}); starting a new one in {delay_s:g} s (log: {self.log_path})")
         if self._stop.wait(delay_s):
             return failures
@@ -125,3 +185,5 @@ class WorkerLink:
             except subprocess.TimeoutExpired:
                 self.process.kill()
         self._client.close()
+        self._beats.stdin.close()  # the end of its pipe: it exits
+        self._beats.wait(timeout=timeout_s)

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.plans.criteria import MAX_RESPONSE_FREQUENCIES, frequencies_hz, parse_metric
-from loadsim.profiles import Profile
+from loadsim.profiles import Profile, StoredText
 
 __all__ = ["Criterion", "Step", "PlanBody", "Policy", "load_plan"]
 
@@ -24,7 +24,9 @@ class Criterion(BaseModel):
     """A metric of the run and its limits: ``lower`` and/or ``upper`` (inclusive), or ``equals`` within ``tolerance``."""
 
     model_config = _STRICT
-    metric: str = Field(min_length=1, max_length=100, description="a metrics key, or gain_db_at_hz[F] / phase_deg_at_hz[F] with F in Hz")
+    metric: StoredText = Field(
+        min_length=1, max_length=100, description="a metrics key, or gain_db_at_hz[F] / phase_deg_at_hz[F] with F in Hz"
+    )
     lower: float | None = Field(None, description="inclusive lower limit, in the metric's unit")
     upper: float | None = Field(None, description="inclusive upper limit, in the metric's unit")
     equals: float | None = Field(None, description="the expected value (alone, without lower or upper)")
@@ -53,8 +55,10 @@ class Step(BaseModel):
     """One profile run (``repeat`` times), graded by its criteria."""
 
     model_config = _STRICT
-    name: str = Field(min_length=1, max_length=200)
-    profile_key: str | None = Field(None, min_length=1, max_length=300, description="a library profile's key, e.g. thesis/loading-3kn-5hz")
+    name: StoredText = Field(min_length=1, max_length=200)
+    profile_key: StoredText | None = Field(
+        None, min_length=1, max_length=300, description="a library profile's key, e.g. thesis/loading-3kn-5hz"
+    )
     profile_id: int | None = Field(None, ge=1, le=2**31 - 1, description="a stored profile (its latest version at run time)")
     profile: Profile | None = Field(None, description="an inline profile")
     controller: dict[str, Any] = Field(default_factory=dict, description="overrides of the bench's controller section")
@@ -62,7 +66,7 @@ class Step(BaseModel):
     allow_saturation: bool = False
     repeat: int = Field(1, ge=1, le=100, description="runs of this step, each graded")
     pause_before: bool = Field(False, description="wait for an operator's continue before this step")
-    pause_message: str = Field("", max_length=2000)
+    pause_message: StoredText = Field("", max_length=2000)
     on_failure: Policy | None = Field(None, description="null: the plan's policy")
     criteria: list[Criterion] = Field(default_factory=list, max_length=50)
 
@@ -88,8 +92,8 @@ class PlanBody(BaseModel):
     """An ordered list of steps and what a failed or errored step does to the rest."""
 
     model_config = _STRICT
-    name: str = Field(min_length=1, max_length=200)
-    description: str = Field("", max_length=5000)
+    name: StoredText = Field(min_length=1, max_length=200)
+    description: StoredText = Field("", max_length=5000)
     on_failure: Policy = Field("stop", description="stop: skip the remaining steps after a failed or errored one")
     steps: list[Step] = Field(min_length=1, max_length=100)
 

@@ -5,7 +5,7 @@ from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 __all__ = [
@@ -15,7 +15,10 @@ __all__ = [
     "MAX_FORCE_N",
     "MAX_FREQ_HZ",
     "MAX_MULTISINE_COMPONENTS",
+    "MAX_DESCRIPTION_CHARS",
     "MAX_POSITION_MM",
+    "MAX_PROFILE_COMPONENTS",
+    "MAX_SEGMENTS",
     "MAX_TABLE_POINTS",
     "ChirpSegment",
     "HoldSegment",
@@ -26,6 +29,7 @@ __all__ = [
     "SineComponent",
     "SineSegment",
     "StepSegment",
+    "StoredText",
     "TableSegment",
     "segment_end_values",
 ]
@@ -35,9 +39,25 @@ MAX_FREQ_HZ = 200.0
 MAX_FORCE_N = 50_000.0
 MAX_COMMAND_V = 10.0
 MAX_POSITION_MM = 500.0
-MAX_TABLE_POINTS = 100_000
-MAX_MULTISINE_COMPONENTS = 200
+#: Bounds on a profile's size: far above what a test programme needs (a block programme has
+#: tens of segments, a multisine tens of components, a measured drive file of 100 s at 1 kHz
+#: fits the table), low enough that validating, sampling or predicting one stays a bounded job.
+MAX_SEGMENTS = 1000  # per channel
+MAX_TABLE_POINTS = 100_000  # per table and over the whole profile
+MAX_MULTISINE_COMPONENTS = 200  # per multisine segment
+MAX_PROFILE_COMPONENTS = 1000  # multisine components over the whole profile
+MAX_DESCRIPTION_CHARS = 2000
 DURATION_TOLERANCE_S = 1e-3
+
+
+def _no_nul(text: str) -> str:
+    if "\x00" in text:
+        raise ValueError("must not contain a NUL character (databases and HDF5 files cannot store it)")
+    return text
+
+
+#: Text the console stores and exports: no NUL character.
+StoredText = Annotated[str, AfterValidator(_no_nul)]
 
 _UNIT_HELP = "in the channel unit (N for a force reference, V for a valve command, mm for test-article motion)"
 
@@ -176,7 +196,9 @@ class MultisineSegment(_OscillationSegment):
     """Sum of sines on an offset."""
 
     type: Literal["multisine"] = "multisine"
-    components: list[SineComponent] = Field(min_length=1, max_length=MAX_MULTISINE_COMPONENTS)
+    components: list[SineComponent] = Field(
+        min_length=1, max_length=MAX_MULTISINE_COMPONENTS, description=f"At most {MAX_MULTISINE_COMPONENTS} components per segment."
+    )
 
     def end_value(self, start_level: float) -> float:
         return self.resolved_offset(start_level) + math.fsum(
@@ -195,7 +217,8 @@ class TableSegment(_Segment):
     points: list[tuple[float, float]] = Field(
         min_length=2,
         max_length=MAX_TABLE_POINTS,
-        description=f"(time_s from the segment start, value {_UNIT_HELP}); strictly increasing times from 0.",
+        description=f"(time_s from the segment start, value {_UNIT_HELP}); strictly increasing times from 0; "
+        f"at most {MAX_TABLE_POINTS} points over all the profile's tables.",
     )
 
     @model_validator(mode="before")
@@ -279,8 +302,10 @@ def _without_union_tag(error: Any) -> InitErrorDetails:
 class Profile(_Model):
     """A programmed test: a reference and an optional set-point motion of the test article."""
 
-    name: str = Field(min_length=1, max_length=200)
-    description: str = ""
+    name: StoredText = Field(min_length=1, max_length=200)
+    description: StoredText = Field(
+        "", max_length=MAX_DESCRIPTION_CHARS, description=f"Free text, at most {MAX_DESCRIPTION_CHARS} characters."
+    )
     mode: Literal["force", "open_loop"] = Field(
         "force", description="force: reference in N, closed loop; open_loop: reference is a valve command in V."
     )
@@ -292,10 +317,13 @@ class Profile(_Model):
     )
     fade_in_s: float = Field(0.0, ge=0, description="Raised-cosine fade-in of the segment signals in seconds.")
     fade_out_s: float = Field(0.0, ge=0, description="Raised-cosine fade-out of the segment signals in seconds.")
-    reference: list[Segment] = Field(min_length=1, description="Force (N) or valve command (V) segments.")
+    reference: list[Segment] = Field(
+        min_length=1, max_length=MAX_SEGMENTS, description=f"Force (N) or valve command (V) segments, at most {MAX_SEGMENTS}."
+    )
     test_article: list[Segment] = Field(
         default_factory=list,
-        description="Set-point motion of the test article in mm; empty holds it still at 0.",
+        max_length=MAX_SEGMENTS,
+        description=f"Set-point motion of the test article in mm, at most {MAX_SEGMENTS} segments; empty holds it still at 0.",
     )
 
     @property
@@ -336,6 +364,7 @@ class Profile(_Model):
             if abs(motion_s - duration_s) > DURATION_TOLERANCE_S:
                 message = f"duration {motion_s:g} s differs from the reference duration {duration_s:g} s"
                 errors.append(_error("duration_mismatch", ("test_article",), message, motion_s))
+        errors += _size_errors(self)
         if self.mode == "force":
             errors += _limit_errors("reference", self.reference, MAX_FORCE_N, "N", self.preload_n)
         else:
@@ -343,6 +372,21 @@ class Profile(_Model):
         errors += _limit_errors("test_article", self.test_article, MAX_POSITION_MM, "mm", 0.0)
         _raise("Profile", errors)
         return self
+
+
+def _size_errors(profile: Profile) -> list[InitErrorDetails]:
+    """The whole profile's table points and multisine components within their bounds."""
+    segments = [*profile.reference, *profile.test_article]
+    errors = []
+    points = sum(len(s.points) for s in segments if isinstance(s, TableSegment))
+    if points > MAX_TABLE_POINTS:
+        message = f"{points} table points in all exceed the {MAX_TABLE_POINTS} limit"
+        errors.append(_error("too_many_points", ("reference",), message, points))
+    components = sum(len(s.components) for s in segments if isinstance(s, MultisineSegment))
+    if components > MAX_PROFILE_COMPONENTS:
+        message = f"{components} multisine components in all exceed the {MAX_PROFILE_COMPONENTS} limit"
+        errors.append(_error("too_many_components", ("reference",), message, components))
+    return errors
 
 
 def _limit_errors(channel: str, segments: Sequence[Segment], limit: float, unit: str, preload: float) -> list[InitErrorDetails]:

@@ -213,7 +213,11 @@ def run_sections(session: Session, run: Run, max_points: int = DEFAULT_MAX_POINT
         _summary(session, run, profile, level),
         Fragment("Metrics", table(_flat(run.metrics)) if run.metrics else paragraph("No metrics: too few samples."), level),
         Fragment("Bench and controller", (
-            "<h4>Controller</h4>" + table(sorted(run.controller.items())) + "<h4>Interlock limits (tightened)</h4>"
+            "<h4>Controller</h4>" + table(sorted(run.controller.items()))
+            + "<h4>Controller changes during the run</h4>"
+            + (table([(c["time_s"], c["user"], c["change"]) for c in run.settings_history], header=("time (s)", "user", "change"))
+               if run.settings_history else paragraph("None."))
+            + "<h4>Interlock limits (tightened)</h4>"
             + (table(sorted(run.limits.items())) if run.limits else paragraph("The bench's own."))
             + json_block(run.bench_snapshot, "Bench configuration (JSON)") + json_block(run.profile_snapshot, "Profile (JSON)")
         ), level),

@@ -23,6 +23,8 @@ TRANSITIONS: dict[tuple[str, str], BenchState] = {
     ("armed", "start"): "running",
     ("armed", "stop"): "unloading",
     ("armed", "abort"): "unloading",
+    ("armed", "disarm"): "idle",  # no force held: the valve closes at once
+    ("armed", "unload"): "unloading",  # a disarm holding a force ramps it down first
     ("running", "finish"): "unloading",
     ("running", "stop"): "unloading",
     ("running", "abort"): "unloading",

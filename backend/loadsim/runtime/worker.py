@@ -1,8 +1,8 @@
 """The real-time worker: owns one bench, runs the force loop, keeps the machine safe.
 
 Each tick: ``read -> controller.step -> interlocks -> write``, then the tick's row goes to
-the trace ring and the run's journal. Commands (arm, start, stop, abort, set controller,
-reset, status, heartbeat) are handled between ticks; a start from idle arms and starts
+the trace ring and the run's journal. Commands (arm, disarm, start, stop, abort, set
+controller, reset, status, heartbeat) are handled between ticks; a start from idle arms and starts
 before the next tick, so a run on the simulated bench reproduces the offline prediction.
 Every stop, abort, trip or lost supervisor ends in a controlled unload: the force ramps to
 zero at a bounded rate, the test article holds where it is, then the valve is nulled and
@@ -211,13 +211,28 @@ class Worker:
         gc.disable()
         return {"state": self.state, "run_id": spec.run_id}
 
-    def _cmd_stop(self) -> dict:
-        return self._end_early("stop", "stopped")
+    def _cmd_disarm(self) -> dict:
+        """Armed -> idle, valve closed: at once, or through the unload ramp if a force is held."""
+        transition(self.state, "disarm")
+        if self._hold_force_n:
+            self._begin_unload()
+            self._go("unload")
+        else:
+            self._valve_off = True
+            self.io.safe()
+            self._go("disarm")
+        return {"state": self.state}
 
-    def _cmd_abort(self) -> dict:
-        return self._end_early("abort", "aborted")
+    def _cmd_stop(self, run_id: str | None = None) -> dict:
+        return self._end_early("stop", "stopped", run_id)
 
-    def _end_early(self, event: str, end: str) -> dict:
+    def _cmd_abort(self, run_id: str | None = None) -> dict:
+        return self._end_early("abort", "aborted", run_id)
+
+    def _end_early(self, event: str, end: str, run_id: str | None) -> dict:
+        """Stop or abort; given a ``run_id``, only that run (refused once it is not this worker's)."""
+        if run_id is not None and (self.run is None or self.run.spec.run_id != run_id):
+            raise CommandError(f"run {run_id} is not running")
         transition(self.state, event)
         if self.run is not None and self.run.end is None:
             self.run.end = end
@@ -233,7 +248,12 @@ class Worker:
         self._params = design_controller(self.bench, open_loop, settings)
         self._settings = settings
         self._event({"kind": "controller", "settings": controller})
-        return {"controller": settings.model_dump(mode="json")}
+        run = self.run
+        return {
+            "controller": settings.model_dump(mode="json"),
+            "run_id": run.spec.run_id if run else None,
+            "time_s": run.rows * self.period_s if run else None,
+        }
 
     def _cmd_reset(self) -> dict:
         if self.state == "tripped" and (self._unload is not None or self.run is not None):

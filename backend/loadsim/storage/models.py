@@ -182,6 +182,7 @@ class Run(Base):
     journal_path: Mapped[str] = mapped_column(Text, default="")
     software_version: Mapped[str | None] = mapped_column(String(32), nullable=True)  # the loadsim that ran it
     response_at_hz: Mapped[list] = mapped_column(JSON, default=list)  # where its metrics give the swept response
+    settings_history: Mapped[list] = mapped_column(JSON, default=list)  # controller changes during it: time_s, user, change
 
 
 class TraceChunk(Base):

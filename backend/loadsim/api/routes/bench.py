@@ -1,4 +1,4 @@
-"""The bench: state, exclusive control, arming, controller settings, configuration versions."""
+"""The bench: state, exclusive control, arming and disarming, abort, controller settings, configuration versions."""
 
 from __future__ import annotations
 
@@ -12,8 +12,9 @@ from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep,
 from loadsim.api.schemas import unprocessable
 from loadsim.errors import describe_validation_error
 from loadsim.physics.bench import BenchConfig
+from loadsim.profiles import StoredText
 from loadsim.runtime.channel import ChannelError
-from loadsim.storage.models import BenchConfigVersion
+from loadsim.storage.models import BenchConfigVersion, Run
 
 router = APIRouter(prefix="/bench", tags=["bench"])
 
@@ -41,7 +42,7 @@ class ControllerIn(BaseModel):
 
 class BenchConfigIn(BaseModel):
     config: dict[str, Any] = Field(description="a whole bench configuration, as the YAML file holds")
-    comment: str = Field("", max_length=2000)
+    comment: StoredText = Field("", max_length=2000)
 
 
 def require_lease(state, user) -> None:
@@ -82,16 +83,21 @@ def take_lease(request: Request, state: StateDep, session: SessionDep, user: Ope
     renewing = holder is not None and holder.user_id == user.id
     # A renewal keeps the purpose: an execution's lease stays the execution's.
     if state.lease.take(user.id, user.username, holder.purpose if renewing else "operator") is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is controlled by {state.lease.describe()['username']}")
+        using = state.lease.in_use()
+        during = f" ({using} is in progress under its lease)" if using else ""
+        raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is controlled by {state.lease.describe()['username']}{during}")
     if not renewing:
         audit(session, request, user, "lease_taken")
         session.commit()
     return state.lease.describe()
 
 
-@router.delete("/lease", status_code=204, summary="release exclusive control")
+@router.delete("/lease", status_code=204, summary="release exclusive control (an armed bench is disarmed; not during a run)")
 def release_lease(request: Request, state: StateDep, session: SessionDep, user: Operator):
     state.executor.refuse_manual_control()
+    using = state.lease.in_use()
+    if using and state.lease.held_by(user.id):
+        raise HTTPException(status.HTTP_409_CONFLICT, f"{using} is in progress: the lease stays with it until it ends")
     if not state.lease.release(user.id):
         raise HTTPException(status.HTTP_409_CONFLICT, "you do not hold the lease")
     audit(session, request, user, "lease_released")
@@ -108,6 +114,30 @@ def arm(request: Request, state: StateDep, session: SessionDep, user: Operator):
     return result
 
 
+@router.post("/disarm", summary="close the valve of an armed bench, unloading a held force first (any operator)")
+def disarm(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    result = worker_call(state, "disarm")
+    audit(session, request, user, "disarm")
+    session.commit()
+    return result
+
+
+@router.post("/abort", summary="controlled unload of whatever is running or armed; a plan's execution is aborted too (any operator)")
+def abort(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    execution_id = state.executor.active_id()
+    if execution_id is not None:
+        state.executor.abort(execution_id, f"aborted by {user.username}", wait_s=0.0)  # its thread ends the execution
+    try:
+        result = state.worker.request("abort")
+    except ChannelError as exc:
+        if execution_id is None:
+            raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+        result = {"state": state.worker.status.get("state")}  # between steps: nothing was moving
+    audit(session, request, user, "bench_abort", "" if execution_id is None else f"execution {execution_id}")
+    session.commit()
+    return result
+
+
 @router.post("/reset", summary="clear a latched trip once its unload has finished (lease holder)")
 def reset(request: Request, state: StateDep, session: SessionDep, user: Operator):
     state.executor.refuse_manual_control()
@@ -118,7 +148,10 @@ def reset(request: Request, state: StateDep, session: SessionDep, user: Operator
     return result
 
 
-@router.put("/controller", summary="switch feedforward paths and change gains, bumplessly (lease holder)")
+@router.put(
+    "/controller",
+    summary="switch feedforward paths and change gains, bumplessly (lease holder; recorded in a running run's settings history)",
+)
 def set_controller(body: ControllerIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
     state.executor.refuse_manual_control()
     require_lease(state, user)
@@ -126,7 +159,11 @@ def set_controller(body: ControllerIn, request: Request, state: StateDep, sessio
 
     controller_settings(state.bench, body.controller)  # 422 with the field before the worker sees it
     result = worker_call(state, "set_controller", controller=body.controller)
-    audit(session, request, user, "controller_changed", details_controller=body.controller)
+    run = session.get(Run, result["run_id"]) if result.get("run_id") else None
+    if run is not None:
+        change = {"time_s": round(result["time_s"], 3), "user": user.username, "change": body.controller}
+        run.settings_history = [*run.settings_history, change]
+    audit(session, request, user, "controller_changed", run.id if run else "", details_controller=body.controller)
     session.commit()
     return result
 

@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.routes.bench import require_lease
 from loadsim.api.routes.profiles import library_profile
 from loadsim.api.schemas import unprocessable
 from loadsim.api.versions import add_version, load_version, version_numbers
@@ -238,9 +239,10 @@ def abort_execution(execution_id: Id, request: Request, state: StateDep, session
     return execution_out(session, _execution(session, execution_id))
 
 
-@router.post("/executions/{execution_id}/continue", response_model=ExecutionOut, summary="resume a paused execution (operator)")
+@router.post("/executions/{execution_id}/continue", response_model=ExecutionOut, summary="resume a paused execution (the lease holder)")
 def continue_execution(execution_id: Id, request: Request, state: StateDep, session: SessionDep, user: Operator):
     execution = _execution(session, execution_id)
+    require_lease(state, user)
     if execution.state != "paused" or not state.executor.proceed(execution_id):
         raise HTTPException(status.HTTP_409_CONFLICT, f"execution {execution_id} is not paused ({execution.state})")
     audit(session, request, user, "execution_continued", str(execution_id))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import uuid
 from datetime import UTC, datetime
 from typing import Annotated, Any
@@ -29,6 +30,8 @@ from loadsim.storage.chunks import decode_rows
 from loadsim.storage.models import Run, RunEvent, TraceChunk
 
 router = APIRouter(prefix="/runs", tags=["runs"])
+#: Held from the check of the bench's state to the worker's start, so concurrent starts queue.
+_STARTING = threading.Lock()
 
 ResponseHz = Annotated[float, Field(gt=0, lt=MAX_AT_HZ, allow_inf_nan=False)]
 RESPONSE_AT_HZ = (
@@ -79,6 +82,9 @@ class RunOut(BaseModel):
     bench_config_version_id: int
     software_version: str | None = Field(description="the loadsim version that ran it (null for runs stored before it was recorded)")
     response_at_hz: list[float] = Field(description=RESPONSE_AT_HZ)
+    settings_history: list[dict] = Field(
+        description="controller changes made during the run, in order: time_s into the run, user, and the change (controller overrides)"
+    )
 
 
 def _out(run: Run) -> RunOut:
@@ -103,6 +109,7 @@ def _out(run: Run) -> RunOut:
         bench_config_version_id=run.bench_config_version_id,
         software_version=run.software_version,
         response_at_hz=run.response_at_hz,
+        settings_history=run.settings_history,
     )
 
 
@@ -146,44 +153,44 @@ def start_run(state, session, user, body: RunIn, request: Request | None = None,
                     }
                 ],
             )
-    busy = state.worker.status.get("state")
-    if busy not in ("idle", "armed"):
-        raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is {busy}")
-    run = Run(
-        id=uuid.uuid4().hex,
-        bench_id=state.bench_id,
-        bench_config_version_id=state.config_version_id,
-        profile_version_id=version_id,
-        operator_id=user.id,
-        state="pending",
-        profile_name=profile.name,
-        bench_snapshot=state.bench.model_dump(mode="json"),
-        controller=settings.model_dump(mode="json"),
-        profile_snapshot=profile.model_dump(mode="json"),
-        limits=body.limits,
-        allow_saturation=body.allow_saturation,
-        period_s=state.bench.controller.period_s,
-        channels=list(CHANNELS),
-        journal_path=str(state.settings.journal_dir / "pending"),
-        software_version=__version__,
-        response_at_hz=body.response_at_hz,
-    )
-    run.journal_path = str(state.settings.journal_dir / f"{run.id}.journal")
-    session.add(run)
-    audit(session, request, user, "run_started", run.id, allow_saturation=body.allow_saturation, profile=profile.name, **audit_details)
-    session.commit()
-    spec = {"run_id": run.id, "profile": run.profile_snapshot, "controller": body.controller, "limits": body.limits}
-    try:
-        worker_call(state, "start", run=spec)
-        state.recorder.begin(run.id)
-    except HTTPException:
-        run.state = "failed"
-        run.ended_at = datetime.now(UTC)
+    with _STARTING:  # the bench's state, read from the worker, holds until its start: no phantom runs
+        busy = worker_call(state, "status").get("state")
+        if busy not in ("idle", "armed"):
+            raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is {busy}")
+        run_id = uuid.uuid4().hex
+        run = Run(
+            id=run_id,
+            bench_id=state.bench_id,
+            bench_config_version_id=state.config_version_id,
+            profile_version_id=version_id,
+            operator_id=user.id,
+            state="pending",
+            profile_name=profile.name,
+            bench_snapshot=state.bench.model_dump(mode="json"),
+            controller=settings.model_dump(mode="json"),
+            profile_snapshot=profile.model_dump(mode="json"),
+            limits=body.limits,
+            allow_saturation=body.allow_saturation,
+            period_s=state.bench.controller.period_s,
+            channels=list(CHANNELS),
+            journal_path=str(state.settings.journal_dir / f"{run_id}.journal"),
+            software_version=__version__,
+            response_at_hz=body.response_at_hz,
+        )
+        session.add(run)
         session.commit()
-        raise
-    run.state = "running"
-    run.started_at = datetime.now(UTC)
-    session.commit()
+        spec = {"run_id": run.id, "profile": run.profile_snapshot, "controller": body.controller, "limits": body.limits}
+        try:
+            worker_call(state, "start", run=spec)
+        except HTTPException:
+            session.delete(run)  # the worker refused it: no run took place
+            session.commit()
+            raise
+        state.recorder.begin(run.id)
+        run.state = "running"
+        run.started_at = datetime.now(UTC)
+        audit(session, request, user, "run_started", run.id, allow_saturation=body.allow_saturation, profile=profile.name, **audit_details)
+        session.commit()
     return run
 
 
@@ -216,11 +223,12 @@ def get_run(run_id: str, session: SessionDep, _user: CurrentUser):
 
 
 def _end(run_id: str, command: str, request: Request, state, session, user) -> dict:
+    """Stop or abort a stored running run; the worker decides whether it is still its run
+    (the server's view of the worker lags by up to a heartbeat period)."""
     run = run_or_404(session, run_id)
-    current = (state.worker.status.get("run") or {}).get("run_id")
-    if run.state != "running" or current != run_id:
+    if run.state != "running":
         raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} is not running")
-    result = worker_call(state, command)
+    result = worker_call(state, command, run_id=run_id)
     audit(session, request, user, f"run_{command}", run_id)
     session.commit()
     return result
