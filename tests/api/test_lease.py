@@ -69,6 +69,35 @@ def test_a_lease_may_be_taken_for_a_given_time(clock):
     assert lease.holder() is None
 
 
+def test_a_lease_in_use_does_not_expire_and_ends_by_telling(clock):
+    using: list[str] = []
+    ended = []
+    lease = Lease(30.0, in_use=lambda: using[0] if using else None, on_end=ended.append)
+    lease.take(1, "ann")
+    using.append("run r1")
+    clock.now += 60.0
+    assert lease.held_by(1) and lease.take(2, "bob") is None  # the run holds it past its time
+    assert lease.describe()["expires_in_s"] == 0.0 and ended == []
+    using.clear()
+    assert lease.take(2, "bob") is not None  # the run over, it has expired: bob may take it
+    assert [h.username for h in ended] == ["ann"]
+    assert lease.release(2) and [h.username for h in ended] == ["ann", "bob"]
+    assert not lease.release(2) and len(ended) == 2  # nothing more ended
+
+
+def test_a_watched_lease_ends_with_nobody_asking():
+    ended = threading.Event()
+    stop = threading.Event()
+    lease = Lease(0.05, on_end=lambda _holder: ended.set())
+    lease.take(1, "ann")
+    thread = lease.watch(stop, period_s=0.01)
+    try:
+        assert ended.wait(5.0), "the watcher did not notice the expiry"
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+
+
 def test_a_lease_expires_in_real_time():
     lease = Lease(0.05)
     lease.take(1, "ann")

@@ -211,6 +211,10 @@ def test_a_pause_waits_for_continue(server, make_user, idle_bench):
     time.sleep(1.0)  # it stays paused (the lease renewed meanwhile)
     assert http.get(f"/executions/{eid}").json()["state"] == "paused"
     assert viewer.post(f"/executions/{eid}/continue").status_code == 403
+    _, _, other = make_user("operator")
+    refused = other.post(f"/executions/{eid}/continue")  # the execution's lease is not theirs
+    assert refused.status_code == 409 and "lease" in refused.json()["detail"], refused.text
+    assert http.get(f"/executions/{eid}").json()["state"] == "paused"
     resumed = http.post(f"/executions/{eid}/continue")
     assert resumed.status_code == 200 and resumed.json()["state"] == "running", resumed.text
     ended = wait_ended(http, eid, timeout_s=60)

@@ -52,6 +52,9 @@ def replaced(tmp_path_factory):
 def test_the_run_of_a_dead_worker_fails_with_its_journaled_samples(replaced):
     run = replaced["killed_run"]
     assert run["state"] == "failed" and run["samples"] >= 900, run  # 1 s ran; the journal flushes every few ticks
+    cause = run["trip_cause"]
+    assert (cause["cause"], cause["signal"], cause["exit_code"]) == ("worker_exited", "SIGKILL", -9), cause
+    assert cause["message"] == "the worker process was killed by SIGKILL"
 
 
 def test_a_new_worker_comes_up_idle_with_the_valve_closed(replaced):
