@@ -99,6 +99,7 @@ def test_a_flood_of_the_heaviest_viewer_requests_does_not_stop_a_60_s_run(own_se
         for thread in threads:
             thread.start()
         time.sleep(40.0)  # most of the run under the flood
+        held = admin.get("/bench").json()["lease"]  # 40 s after it was taken, never renewed: the run holds it
         done.set()
         for thread in threads:
             thread.join(timeout=300)
@@ -114,4 +115,5 @@ def test_a_flood_of_the_heaviest_viewer_requests_does_not_stop_a_60_s_run(own_se
         assert len(took["sample"]) >= 2 and len(took["predict"]) >= 1
         assert run["state"] == "done", run["trip_cause"]
         assert bench["state"] == "idle"
-        assert admin.delete("/bench/lease").status_code == 204
+        assert held is not None and held["username"] == "admin", held
+        wait_until(lambda: admin.get("/bench").json()["lease"] is None, 10, what="the lease to expire once the run is over")

@@ -68,7 +68,7 @@ BASE_TABLES = {
 }
 PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
 TABLES = BASE_TABLES | PLAN_TABLES
-HEAD = "0004"
+HEAD = "0005"
 SECRET = "s3cret-pa55"
 
 
@@ -367,7 +367,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = "0099"
-down_revision = "0004"
+down_revision = "0005"
 branch_labels = None
 depends_on = None
 
@@ -423,9 +423,9 @@ def test_downgrade_to_base_drops_everything(database_url: str) -> None:
 
 
 def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_url: str) -> None:
-    """0002 adds the plan tables, 0003 the runs' software version and 0004 their response
-    frequencies beside existing data (a run stored before has none of either); their
-    downgrades remove only what they added."""
+    """0002 adds the plan tables, 0003 the runs' software version, 0004 their response
+    frequencies and 0005 their settings history beside existing data (a run stored before has
+    none of them); their downgrades remove only what they added."""
     config = alembic_config(database_url)
     command.upgrade(config, "0001")
     engine = make_engine(database_url)
@@ -451,14 +451,16 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
         command.upgrade(config, "0003")
         assert "response_at_hz" not in {c["name"] for c in inspect(engine).get_columns("runs")}
         command.upgrade(config, "0004")
+        assert "settings_history" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+        command.upgrade(config, "0005")
         assert current_revision(engine) == HEAD and schema_diff(engine) == []
         with session_factory(engine)() as session:
             run = session.get(Run, "run-0001")
-            assert (run.software_version, run.response_at_hz) == (None, [])
+            assert (run.software_version, run.response_at_hz, run.settings_history) == (None, [], [])
         command.downgrade(config, "0001")
         assert set(inspect(engine).get_table_names()) == BASE_TABLES | {"alembic_version"}
         assert current_revision(engine) == "0001"
-        assert {"software_version", "response_at_hz"}.isdisjoint(c["name"] for c in inspect(engine).get_columns("runs"))
+        assert {"software_version", "response_at_hz", "settings_history"}.isdisjoint(c["name"] for c in inspect(engine).get_columns("runs"))
         with engine.connect() as connection:
             assert connection.execute(text("select id from runs")).scalars().all() == ["run-0001"]
     finally:

@@ -13,6 +13,7 @@ from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.api import versions
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.heavy import heavy
 from loadsim.api.schemas import decimate_minmax
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
@@ -123,8 +124,10 @@ def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: 
 
 @router.post("/sample", summary="a profile sampled at the control period: reference and test-article motion, decimated")
 def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
-    samples = sample_profile(body, state.bench.controller.period_s)
-    index = np.union1d(decimate_minmax(samples.reference, PLOT_POINTS), decimate_minmax(samples.test_position_mm, PLOT_POINTS))
+    samples = heavy(sample_profile, body, state.bench.controller.period_s)
+    index = heavy(
+        lambda: np.union1d(decimate_minmax(samples.reference, PLOT_POINTS), decimate_minmax(samples.test_position_mm, PLOT_POINTS))
+    )
     return {
         "duration_s": body.duration_s,
         "reference_unit": body.reference_unit,
@@ -150,9 +153,9 @@ def check_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _u
 def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser):
     _, found = load_version(session, profile_id)
     profile = ProfileBody.model_validate(found.body)
-    record = predict(state.bench, profile)
-    metrics = run_metrics(record, state.bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
-    index = decimate_minmax(record.channel("force_n"), PLOT_POINTS)
+    record = heavy(predict, state.bench, profile)
+    metrics = heavy(run_metrics, record, state.bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
+    index = heavy(decimate_minmax, record.channel("force_n"), PLOT_POINTS)
     trace = {
         name: record.channel(name)[index].tolist()
         for name in ("time_s", "force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")
