@@ -79,10 +79,14 @@ def _start(settings: Settings, announce) -> AppState:
     worker = WorkerLink(
         bench_file, settings.io, settings.worker_socket, settings.journal_dir, ring, settings.heartbeat_s, settings.realtime, announce
     )
-    recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation)
+    recorder = Recorder(
+        sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation, worker.exit_cause
+    )
     recorder.start()
+    lease = Lease(settings.lease_s, in_use=worker.in_use, on_end=lambda _holder: worker.disarm_if_armed())
+    lease.watch(worker.stopped)
     jobs = JobService(lambda: worker.status.get("state", "offline"))
-    return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), jobs)
+    return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, lease, jobs)
 
 
 def create_app(settings: Settings, announce=print) -> FastAPI:
