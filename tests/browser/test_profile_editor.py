@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from loadsim.api.schemas import decimate_minmax
 from loadsim.profiles import Profile, sample_profile
+from loadsim.storage.traces import minmax_indices
 from tests.api.live import unique
 from tests.browser.journey import log_in
 
@@ -37,7 +37,7 @@ def test_sample_endpoint_is_the_server_sampling_and_names_bad_fields(admin):
     expected = sample_profile(Profile.model_validate(body), admin.get("/bench").json()["configuration"]["controller"]["period_s"])
     assert sampled["samples"] == expected.time_s.size == 5001
     assert sampled["duration_s"] == 5 and sampled["reference_unit"] == "N"
-    index = np.union1d(decimate_minmax(expected.reference, 2000), decimate_minmax(expected.test_position_mm, 2000))
+    index = minmax_indices(np.column_stack([expected.reference, expected.test_position_mm]), 2000)
     assert len(sampled["time_s"]) == index.size < expected.time_s.size  # decimated, peaks of both kept
     np.testing.assert_allclose(sampled["reference"], expected.reference[index])
     np.testing.assert_allclose(sampled["test_position_mm"], expected.test_position_mm[index])

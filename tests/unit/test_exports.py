@@ -26,13 +26,14 @@ from loadsim.api.recorder import CHUNK_ROWS
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
 from loadsim.exports import FORMATS, export_stream, h5file
 from loadsim.exports.matfile import MATLAB_NAME
-from loadsim.exports.trace import counted_chunks, run_metadata
+from loadsim.exports.metadata import run_metadata
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.reports import render_page, run_sections
-from loadsim.reports.run import actuator_force_n, decimated
+from loadsim.reports.run import actuator_force_n
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Bench, BenchConfigVersion, Run, RunEvent, TraceChunk, User
+from loadsim.storage.traces import counted_chunks, decimate
 
 T0 = datetime(2026, 3, 1, 8, 0, 0, tzinfo=UTC)
 PROFILE = {
@@ -245,8 +246,9 @@ def test_report_is_self_contained(stored):
 def test_report_plots_equal_the_stored_data_decimated_as_the_data_route(stored):
     engine, run, predicted = stored
     figures = _figures(_report(engine, run, max_points=500))
-    time_s, channels = decimated(np.arange(len(predicted)), predicted.samples, run.period_s, 500)
-    assert 400 <= len(time_s) <= 500
+    shown = decimate(np.arange(len(predicted)), predicted.samples, run.period_s, SIGNALS, 500)
+    time_s, channels = shown.time_s, shown.channels
+    assert 200 <= len(time_s) <= 500  # 22 buckets of the 11 signals: 2 x 11 x 22 = 484 at most
     force = {trace["meta"]: trace for trace in figures[f"{run.id}-force"]["data"]}
     assert force["force_n"]["x"] == time_s.tolist() and force["force_n"]["y"] == channels["force_n"].tolist()
     assert force["force_ref_n"]["y"] == channels["force_ref_n"].tolist()

@@ -2,27 +2,9 @@
 
 from __future__ import annotations
 
-import numpy as np
 from fastapi import HTTPException
 
-__all__ = ["decimate_minmax", "unprocessable"]
-
-
-def decimate_minmax(values: np.ndarray, max_points: int) -> np.ndarray:
-    """Indices that keep each bucket's minimum and maximum, in time order, so peaks survive."""
-    n = values.size
-    if n <= max_points:
-        return np.arange(n)
-    buckets = max(1, max_points // 2)
-    edges = np.linspace(0, n, buckets + 1).astype(np.int64)
-    keep = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        if hi <= lo:
-            continue
-        chunk = values[lo:hi]
-        a, b = lo + int(np.argmin(chunk)), lo + int(np.argmax(chunk))
-        keep.extend(sorted({a, b}))
-    return np.asarray(keep, dtype=np.int64)
+__all__ = ["unprocessable"]
 
 
 def unprocessable(loc: list, message: str) -> HTTPException:

@@ -1,6 +1,6 @@
 """Full-rate exports of a stored run: CSV, MATLAB ``.mat`` (v5) and HDF5.
 
-Each format is a writer over the run's chunks read in order (:mod:`loadsim.exports.trace`);
+Each format is a writer over the run's chunks read in order (:mod:`loadsim.storage.traces`);
 :func:`export_stream` gives the bytes of any format as a stream of blocks, so a one-hour run
 never sits in memory as text or doubles.
 """

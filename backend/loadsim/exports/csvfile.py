@@ -9,8 +9,8 @@ import numpy as np
 from sqlalchemy import Engine
 
 from loadsim.channels import CHANNELS, SIGNALS
-from loadsim.exports.trace import iter_chunks
 from loadsim.storage.models import Run
+from loadsim.storage.traces import iter_chunks
 
 __all__ = ["CSV_FORMATS", "csv_blocks"]
 

@@ -3,7 +3,7 @@
 Datasets ``/time_s`` (float64) and ``/<signal>`` for each of :data:`loadsim.channels.SIGNALS`
 (float32, the stored precision), one value per tick, chunked and gzip-compressed, each with a
 ``units`` attribute. The file's attributes are the run's metadata
-(:func:`loadsim.exports.trace.run_metadata`; settings as JSON text).
+(:func:`loadsim.exports.metadata.run_metadata`; settings as JSON text).
 """
 
 from __future__ import annotations
@@ -16,8 +16,9 @@ import numpy as np
 from sqlalchemy import Engine
 
 from loadsim.channels import SIGNALS, UNITS
-from loadsim.exports.trace import Chunk, counted_chunks, run_metadata
+from loadsim.exports.metadata import run_metadata
 from loadsim.storage.models import Run
+from loadsim.storage.traces import Chunk, counted_chunks
 
 __all__ = ["H5_CHUNK_ROWS", "write_h5"]
 

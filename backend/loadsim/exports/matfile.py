@@ -2,7 +2,7 @@
 
 Variables: ``time_s`` and one variable per signal of :data:`loadsim.channels.SIGNALS`, each a
 double column (samples x 1); ``units``, a struct of channel name -> unit text; ``run``, a
-struct of the run's metadata (:func:`loadsim.exports.trace.run_metadata`; settings as JSON
+struct of the run's metadata (:func:`loadsim.exports.metadata.run_metadata`; settings as JSON
 text). Variables are written one at a time, each zlib-compressed as MATLAB's ``-v7`` does.
 """
 
@@ -16,8 +16,9 @@ from scipy.io import savemat
 from sqlalchemy import Engine
 
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
-from loadsim.exports.trace import load_samples, run_metadata
+from loadsim.exports.metadata import run_metadata
 from loadsim.storage.models import Run
+from loadsim.storage.traces import load_samples
 
 __all__ = ["MATLAB_NAME", "write_mat"]
 

@@ -1,9 +1,10 @@
 """A run's report sections, from its stored row and samples: summary, metrics, settings, plots,
 frequency response, load locus, events and timing.
 
-The time plots show the samples decimated exactly as ``GET /runs/{id}/data`` does for every
-channel with the same ``max_points`` (the minimum and maximum of each bucket of the first
-signal), so a plot and that endpoint give the same numbers.
+The time plots show the samples decimated exactly as ``GET /runs/{id}/data`` with every
+channel and the same ``max_points`` (:func:`loadsim.storage.traces.decimate`: every signal
+keeps its own minimum and maximum of every bucket), so a plot and that endpoint give the same
+numbers.
 """
 
 from __future__ import annotations
@@ -15,27 +16,23 @@ from sqlalchemy.orm import Session
 import loadsim
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
 from loadsim.analysis.metrics import excitation_band_hz
-from loadsim.api.schemas import decimate_minmax
 from loadsim.channels import SIGNALS, UNITS
 from loadsim.errors import ConfigError
-from loadsim.exports.trace import load_samples, utc_text
+from loadsim.exports.metadata import utc_text
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import saturation_curves
 from loadsim.profiles import Profile, sample_count
 from loadsim.reports.page import Fragment, figure, json_block, paragraph, table
 from loadsim.storage.models import BenchConfigVersion, Run, RunEvent, User
+from loadsim.storage.traces import decimate, load_samples
 
-__all__ = ["DEFAULT_MAX_POINTS", "actuator_force_n", "decimated", "run_sections"]
+__all__ = ["DEFAULT_MAX_POINTS", "MIN_MAX_POINTS", "actuator_force_n", "run_sections"]
 
 #: Points per time plot: the default of ``GET /runs/{id}/data``.
 DEFAULT_MAX_POINTS = 2000
+#: The fewest points per time plot: a minimum and a maximum of every signal (one bucket).
+MIN_MAX_POINTS = 2 * len(SIGNALS)
 _NO_SAMPLES = "No samples were stored for this run."
-
-
-def decimated(ticks: np.ndarray, rows: np.ndarray, period_s: float, max_points: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Time and every signal (float64) decimated as ``GET /runs/{id}/data`` with all channels."""
-    index = decimate_minmax(rows[:, 0].astype(np.float64), max_points) if len(ticks) else np.arange(0)
-    return ticks[index] * period_s, {name: rows[index, i].astype(np.float64) for i, name in enumerate(SIGNALS)}
 
 
 def _line(x, y, name: str, meta: str, **extra) -> dict:
@@ -219,12 +216,12 @@ def run_sections(session: Session, run: Run, max_points: int = DEFAULT_MAX_POINT
         ), level),
     ]  # fmt: skip
     if len(ticks):
-        time_s, channels = decimated(ticks, rows, run.period_s, max_points)
-        sections += _time_plots(run, profile, bench, time_s, channels, level)
+        shown = decimate(ticks, rows, run.period_s, SIGNALS, max_points)
+        sections += _time_plots(run, profile, bench, shown.time_s, shown.channels, level)
         band_hz = excitation_band_hz(profile)
         if band_hz is not None:
             sections.append(_frequency_response(run, profile, rows, band_hz, level))
-        sections.append(_load_locus(run, bench, channels, level))
+        sections.append(_load_locus(run, bench, shown.channels, level))
     else:
         sections.append(Fragment("Plots", paragraph(_NO_SAMPLES), level))
     sections.append(_events(session, run, level))

@@ -11,7 +11,7 @@ from loadsim.api.deps import CurrentUser, SessionDep
 from loadsim.api.downloads import export_response
 from loadsim.api.routes.runs import run_or_404
 from loadsim.reports import render_page, run_sections
-from loadsim.reports.run import DEFAULT_MAX_POINTS
+from loadsim.reports.run import DEFAULT_MAX_POINTS, MIN_MAX_POINTS
 
 router = APIRouter(prefix="/runs", tags=["exports"])
 
@@ -22,7 +22,9 @@ def export(run_id: str, session: SessionDep, _user: CurrentUser, format: Literal
 
 
 @router.get("/{run_id}/report", response_class=HTMLResponse, summary="self-contained HTML report (opens offline)")
-def report(run_id: str, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=10, le=200_000)):
+def report(
+    run_id: str, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=MIN_MAX_POINTS, le=200_000)
+):
     run = run_or_404(session, run_id)
     page = render_page(f"Run {run.profile_name}", run_sections(session, run, max_points))
     return HTMLResponse(page, headers={"Content-Disposition": f'inline; filename="run-{run.id}-report.html"'})

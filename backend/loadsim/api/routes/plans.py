@@ -17,7 +17,7 @@ from loadsim.api.versions import add_version, load_version, version_numbers
 from loadsim.errors import ConfigError
 from loadsim.plans import PlanBody
 from loadsim.reports import execution_sections, render_page
-from loadsim.reports.run import DEFAULT_MAX_POINTS
+from loadsim.reports.run import DEFAULT_MAX_POINTS, MIN_MAX_POINTS
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, Plan, PlanVersion, Profile, Run
@@ -213,7 +213,7 @@ def get_execution(execution_id: Id, session: SessionDep, _user: CurrentUser):
     "/executions/{execution_id}/report", response_class=HTMLResponse, summary="self-contained HTML report of an execution (opens offline)"
 )
 def execution_report(
-    execution_id: Id, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=10, le=200_000)
+    execution_id: Id, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=MIN_MAX_POINTS, le=200_000)
 ):
     execution = _execution(session, execution_id)
     summary = execution_out(session, execution).model_dump(mode="json")

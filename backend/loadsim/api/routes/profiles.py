@@ -13,11 +13,11 @@ from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.api import versions
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.api.schemas import decimate_minmax
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.profiles import sample_profile
 from loadsim.storage.models import Profile, ProfileVersion
+from loadsim.storage.traces import minmax_indices
 
 router = APIRouter(prefix="/profiles", tags=["profiles"])
 
@@ -69,9 +69,9 @@ def library_profile(session, key: str) -> Profile | None:
 
 
 def feasibility(state, profile: ProfileBody, margin_fraction: float) -> dict:
-    """Violations, the load locus and both saturation curves, decimated for plotting."""
+    """Violations, the load locus and both saturation curves; the locus min/max decimated per series for plotting."""
     result = check_profile(state.bench, profile, margin_fraction)
-    index = decimate_minmax(np.abs(result.speed_mm_s), PLOT_POINTS)
+    index = minmax_indices(np.column_stack([result.force_n, result.speed_mm_s, result.margin]), PLOT_POINTS)
     return {
         **result.summary(),
         "locus": {
@@ -121,10 +121,15 @@ def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: 
     return _out(session, row, version)
 
 
-@router.post("/sample", summary="a profile sampled at the control period: reference and test-article motion, decimated")
+@router.post(
+    "/sample",
+    summary="a profile sampled at the control period: reference and test-article motion, decimated",
+    description=f"At most {PLOT_POINTS} samples, min/max decimated per series as GET /runs/{{id}}/data is: reference and "
+    "test_position_mm each keep their own minimum and maximum of every bucket.",
+)
 def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
     samples = sample_profile(body, state.bench.controller.period_s)
-    index = np.union1d(decimate_minmax(samples.reference, PLOT_POINTS), decimate_minmax(samples.test_position_mm, PLOT_POINTS))
+    index = minmax_indices(np.column_stack([samples.reference, samples.test_position_mm]), PLOT_POINTS)
     return {
         "duration_s": body.duration_s,
         "reference_unit": body.reference_unit,
@@ -152,9 +157,7 @@ def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, 
     profile = ProfileBody.model_validate(found.body)
     record = predict(state.bench, profile)
     metrics = run_metrics(record, state.bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
-    index = decimate_minmax(record.channel("force_n"), PLOT_POINTS)
-    trace = {
-        name: record.channel(name)[index].tolist()
-        for name in ("time_s", "force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")
-    }
+    signals = ("force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")
+    index = minmax_indices(np.column_stack([record.channel(name) for name in signals]), PLOT_POINTS)
+    trace = {name: record.channel(name)[index].tolist() for name in ("time_s", *signals)}
     return {"metrics": metrics, "trace": trace}

@@ -6,7 +6,6 @@ import uuid
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, status
 from pydantic import BaseModel, Field, field_validator, model_validator
 from sqlalchemy import select
@@ -17,16 +16,15 @@ from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.downloads import export_response
 from loadsim.api.routes.bench import require_lease, worker_call
 from loadsim.api.routes.profiles import load_version
-from loadsim.api.schemas import decimate_minmax, unprocessable
+from loadsim.api.schemas import unprocessable
 from loadsim.channels import CHANNELS, SIGNALS
-from loadsim.exports.trace import load_samples
 from loadsim.physics.saturation import check_profile
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
-from loadsim.storage.chunks import decode_rows
-from loadsim.storage.models import Run, RunEvent, TraceChunk
+from loadsim.storage.models import Run, RunEvent
+from loadsim.storage.traces import load_samples, read_decimated
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
@@ -236,46 +234,41 @@ def abort(run_id: str, request: Request, state: StateDep, session: SessionDep, u
     return _end(run_id, "abort", request, state, session, user)
 
 
-def _rows(session, run: Run, start_s: float | None = None, end_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Ticks and rows of a stored run within [start_s, end_s]."""
-    query = select(TraceChunk).where(TraceChunk.run_id == run.id).order_by(TraceChunk.first_tick)
-    ticks, rows = [], []
-    lo = -np.inf if start_s is None else start_s / run.period_s
-    hi = np.inf if end_s is None else end_s / run.period_s
-    for chunk in session.scalars(query):
-        if chunk.first_tick + chunk.rows < lo or chunk.first_tick > hi:
-            continue
-        t = np.arange(chunk.first_tick, chunk.first_tick + chunk.rows)
-        keep = (t >= lo) & (t <= hi)
-        ticks.append(t[keep])
-        rows.append(decode_rows(chunk.data)[keep])
-    if not rows:
-        return np.empty(0, dtype=np.int64), np.empty((0, len(SIGNALS)), dtype=np.float32)
-    return np.concatenate(ticks), np.concatenate(rows)
+DATA_DESCRIPTION = (
+    "The stored signals of a run within [start_s, end_s] (default: all of it), min/max decimated per channel: the range's "
+    "samples are cut into buckets = max_points // (2 x channels asked for) buckets, the same for every channel, and the "
+    "response holds the union, in time order, of the samples that are some channel's minimum or maximum in their bucket "
+    "(one shared time_s; every channel's value is its true sample at those times, so each channel keeps exactly every "
+    "bucket's minimum and maximum). At most max_points times; every sample when the range holds no more than max_points. "
+    "max_points must be at least 2 x the channels asked for."
+)
 
 
-@router.get("/{run_id}/data", summary="stored channels, decimated preserving min/max")
+@router.get("/{run_id}/data", summary="stored channels, each min/max decimated (its peaks kept)", description=DATA_DESCRIPTION)
 def data(
     run_id: str,
     session: SessionDep,
     _user: CurrentUser,
     channels: str | None = Query(None, description="comma-separated channel names (default: all)"),
-    start_s: float | None = Query(None, ge=0),
-    end_s: float | None = Query(None, ge=0),
-    max_points: int = Query(2000, ge=10, le=200_000),
+    start_s: float | None = Query(None, ge=0, allow_inf_nan=False),
+    end_s: float | None = Query(None, ge=0, allow_inf_nan=False),
+    max_points: int = Query(2000, ge=2, le=200_000, description="at most this many times (at least 2 per channel asked for)"),
 ):
     run = run_or_404(session, run_id)
-    names = [c.strip() for c in channels.split(",")] if channels else list(SIGNALS)
+    names = list(dict.fromkeys(c.strip() for c in channels.split(","))) if channels else list(SIGNALS)
     unknown = [n for n in names if n not in SIGNALS]
     if unknown:
         raise unprocessable(["query", "channels"], f"unknown channels {unknown}; channels are {list(SIGNALS)}")
-    ticks, rows = _rows(session, run, start_s, end_s)
-    index = decimate_minmax(rows[:, SIGNALS.index(names[0])].astype(np.float64), max_points) if len(ticks) else np.arange(0)
+    if max_points < 2 * len(names):
+        raise unprocessable(["query", "max_points"], f"at least 2 per channel asked for: {2 * len(names)} for {len(names)} channels")
+    if start_s is not None and end_s is not None and end_s < start_s:
+        raise unprocessable(["query", "end_s"], f"end_s {end_s:g} is before start_s {start_s:g}")
+    shown = read_decimated(session.get_bind(), run.id, run.period_s, names, max_points, start_s, end_s)
     return {
-        "time_s": (ticks[index] * run.period_s).tolist(),
-        "channels": {n: rows[index, SIGNALS.index(n)].astype(float).tolist() for n in names},
-        "samples": len(ticks),
-        "decimated": bool(len(index) < len(ticks)),
+        "time_s": shown.time_s.tolist(),
+        "channels": {name: values.tolist() for name, values in shown.channels.items()},
+        "samples": shown.samples,
+        "decimated": shown.decimated,
     }
 
 
