@@ -11,12 +11,18 @@ __all__ = ["assert_every_bucket_extreme"]
 
 
 def assert_every_bucket_extreme(
-    full_ticks: np.ndarray, full: Mapping[str, np.ndarray], ticks: np.ndarray, shown: Mapping[str, np.ndarray], max_points: int
+    full_ticks: np.ndarray,
+    full: Mapping[str, np.ndarray],
+    ticks: np.ndarray,
+    shown: Mapping[str, np.ndarray],
+    max_points: int,
+    channels: int | None = None,
 ) -> None:
     """``shown`` (values at ``ticks``) is ``full`` (values at every tick of ``full_ticks``)
     decimated to ``max_points``: true samples only, at most ``max_points`` of them, and for
     every channel and every bucket (``max_points // (2 * channels)`` buckets, bucket ``k``
     starting at sample ``k * n // buckets``) exactly that bucket's full-rate minimum and maximum.
+    ``channels``: how many were decimated together (default: those in ``shown``).
     """
     full_ticks, ticks = np.asarray(full_ticks), np.asarray(ticks)
     n = full_ticks.size
@@ -28,7 +34,7 @@ def assert_every_bucket_extreme(
     if n <= max_points:
         assert ticks.size == n, "a range within max_points comes back whole"
         return
-    buckets = max_points // (2 * len(shown))
+    buckets = max_points // (2 * (channels or len(shown)))
     starts = np.arange(buckets) * n // buckets
     bucket_of = np.searchsorted(starts, at, side="right") - 1
     for name, values in shown.items():

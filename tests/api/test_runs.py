@@ -1,8 +1,15 @@
-"""Runs on a real server: a swept run's metrics give its response at the frequencies asked for."""
+"""Runs on a real server: a swept run's metrics give its response at the frequencies asked for;
+its stored data, min/max decimated, keeps every channel's extremes."""
 
 from __future__ import annotations
 
-from tests.api.live import CHIRP_5S, wait_run_final
+import io
+
+import numpy as np
+
+from loadsim.channels import SIGNALS
+from tests.api.live import CHIRP_5S, short_profile, wait_run_final
+from tests.extremes import assert_every_bucket_extreme
 
 
 def test_a_swept_run_reports_its_response_at_the_frequencies_asked_for(idle_bench, make_user):
@@ -18,3 +25,48 @@ def test_a_swept_run_reports_its_response_at_the_frequencies_asked_for(idle_benc
     assert abs(metrics["gain_db_at_hz"]["2.5"]) < 1 and -10 < metrics["phase_deg_at_hz"]["2.5"] < 10  # it tracks a slow sweep
     assert metrics["dual_ten_bandwidth_hz"] > 0
     assert http.get("/runs", params={"limit": 1}).json()[0]["response_at_hz"] == [2.5, 5.0, 10.0]
+
+
+def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, make_user):
+    """/data, whole and over a range cutting chunks, at several max_points, against the run's full-rate data.csv."""
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    started = http.post("/runs", json={"profile": short_profile(3.0, amplitude=2000, name="api data extremes")})
+    assert started.status_code == 201, started.text
+    run = wait_run_final(http, started.json()["id"], 60)
+    assert run["state"] == "done"
+    period_s, path = run["period_s"], f"/runs/{run['id']}/data"
+    header, _, body = http.get(f"{path}.csv").text.partition("\n")
+    table = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+    full_ticks = np.rint(table[:, 0] / period_s).astype(np.int64)
+    full = {name: table[:, index] for index, name in enumerate(header.split(",")) if name in SIGNALS}
+    assert len(full_ticks) == run["samples"] > 3000
+    three = "command_v,force_n,spool_v"
+    for params in (
+        {"max_points": 100},
+        {"max_points": 2000},
+        {"max_points": 500, "channels": three},
+        {"max_points": 300, "channels": three, "start_s": 0.4567, "end_s": 2.3456},  # through chunks of 1000 rows
+        {"max_points": 22, "start_s": 1.5},
+    ):
+        response = http.get(path, params=params)
+        assert response.status_code == 200, (params, response.text)
+        data = response.json()
+        names = params.get("channels", ",".join(SIGNALS)).split(",")
+        assert list(data["channels"]) == names
+        lo, hi = params.get("start_s", 0) / period_s - 1e-6, params.get("end_s", np.inf) / period_s + 1e-6
+        inside = (full_ticks >= lo) & (full_ticks <= hi)
+        assert data["samples"] == inside.sum() and data["decimated"] == (inside.sum() > params["max_points"])
+        ticks = np.rint(np.asarray(data["time_s"]) / period_s).astype(np.int64)
+        shown = {name: np.array([float(f"{value:.7g}") for value in data["channels"][name]]) for name in names}  # as the CSV prints them
+        assert_every_bucket_extreme(full_ticks[inside], {name: full[name][inside] for name in names}, ticks, shown, params["max_points"])
+    for params, field in (
+        ({"max_points": 21}, "max_points"),  # below 2 per channel: 22 for the 11 signals
+        ({"max_points": 5, "channels": three}, "max_points"),
+        ({"start_s": 2, "end_s": 1}, "end_s"),
+        ({"start_s": "inf"}, "start_s"),
+        ({"channels": "force_n,nope"}, "channels"),
+    ):
+        response = http.get(path, params=params)
+        assert response.status_code == 422, (params, response.text)
+        assert [error["loc"] for error in response.json()["detail"]] == [["query", field]], response.text

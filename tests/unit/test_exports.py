@@ -34,6 +34,7 @@ from loadsim.reports.run import actuator_force_n
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Bench, BenchConfigVersion, Run, RunEvent, TraceChunk, User
 from loadsim.storage.traces import counted_chunks, decimate
+from tests.extremes import assert_every_bucket_extreme
 
 T0 = datetime(2026, 3, 1, 8, 0, 0, tzinfo=UTC)
 PROFILE = {
@@ -266,6 +267,42 @@ def test_report_plots_equal_the_stored_data_decimated_as_the_data_route(stored):
     assert min(locus["retraction_speed_mm_s"]["y"]) < 0 < max(locus["extension_speed_mm_s"]["y"])
     frf = {trace["meta"]: trace for trace in figures[f"{run.id}-frf"]["data"]}
     assert min(frf["gain_db"]["x"]) >= 0.5 and max(frf["gain_db"]["x"]) <= 12
+
+
+@pytest.mark.parametrize("max_points", [500, 2000])
+def test_report_plots_keep_every_signals_extremes_of_every_bucket(migrated_engine, record, max_points):
+    """Spikes in different signals at different times: each time plot holds, for every signal it
+    shows, exactly each bucket's full-rate minimum and maximum (the signals decimated together)."""
+    bench, predicted = record
+    samples = predicted.samples.copy()
+    for sample, name, value in (
+        (700, "command_v", 9.5),
+        (2500, "force_n", -8000),
+        (4100, "pressure_a_mpa", 30),
+        (6600, "test_position_mm", 3),
+    ):
+        samples[sample, SIGNALS.index(name)] = value
+    run = _store(migrated_engine, bench, samples, run_id="run-spikes")
+    shown, times = {}, set()
+    for key in ("force", "valve", "motion", "pressures"):
+        for trace in _figures(_report(migrated_engine, run, max_points))[f"{run.id}-{key}"]["data"]:
+            shown[trace["meta"]] = np.asarray(trace["y"])
+            times.add(tuple(trace["x"]))
+    (time_s,) = times  # one time axis for every plot
+    ticks = np.rint(np.asarray(time_s) / run.period_s).astype(np.int64)
+    assert set(shown) == {
+        "force_ref_n",
+        "force_n",
+        "command_v",
+        "spool_v",
+        "test_position_mm",
+        "test_velocity_est_mm_s",
+        "pressure_a_mpa",
+        "pressure_b_mpa",
+    }
+    full = {name: samples[:, SIGNALS.index(name)].astype(np.float64) for name in shown}
+    assert_every_bucket_extreme(np.arange(len(samples)), full, ticks, shown, max_points, channels=len(SIGNALS))
+    assert max(shown["command_v"]) == 9.5 and min(shown["force_n"]) == -8000 and max(shown["pressure_a_mpa"]) == 30
 
 
 def test_report_escapes_text(migrated_engine, record):
