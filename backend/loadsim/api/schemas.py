@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-from fastapi import HTTPException
+import orjson
+from fastapi import HTTPException, Response
 
-__all__ = ["unprocessable"]
+__all__ = ["arrays_response", "unprocessable"]
+
+
+def arrays_response(content: dict) -> Response:
+    """A JSON response of numbers and numpy arrays, encoded by orjson (NaN and infinities as
+    null): some 50x faster than FastAPI's encoder for the thousands of floats of a plot."""
+    return Response(orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
 
 
 def unprocessable(loc: list, message: str) -> HTTPException:

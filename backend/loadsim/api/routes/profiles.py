@@ -13,6 +13,7 @@ from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.api import versions
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.schemas import arrays_response
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.profiles import sample_profile
@@ -130,14 +131,14 @@ def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: 
 def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
     samples = sample_profile(body, state.bench.controller.period_s)
     index = minmax_indices(np.column_stack([samples.reference, samples.test_position_mm]), PLOT_POINTS)
-    return {
+    return arrays_response({
         "duration_s": body.duration_s,
         "reference_unit": body.reference_unit,
         "samples": int(samples.time_s.size),
-        "time_s": samples.time_s[index].tolist(),
-        "reference": samples.reference[index].tolist(),
-        "test_position_mm": samples.test_position_mm[index].tolist(),
-    }
+        "time_s": samples.time_s[index],
+        "reference": samples.reference[index],
+        "test_position_mm": samples.test_position_mm[index],
+    })  # fmt: skip
 
 
 @router.post("/check", summary="feasibility of a profile against the valve's saturation limits")

@@ -16,7 +16,7 @@ from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.downloads import export_response
 from loadsim.api.routes.bench import require_lease, worker_call
 from loadsim.api.routes.profiles import load_version
-from loadsim.api.schemas import unprocessable
+from loadsim.api.schemas import arrays_response, unprocessable
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.physics.saturation import check_profile
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
@@ -264,12 +264,7 @@ def data(
     if start_s is not None and end_s is not None and end_s < start_s:
         raise unprocessable(["query", "end_s"], f"end_s {end_s:g} is before start_s {start_s:g}")
     shown = read_decimated(session.get_bind(), run.id, run.period_s, names, max_points, start_s, end_s)
-    return {
-        "time_s": shown.time_s.tolist(),
-        "channels": {name: values.tolist() for name, values in shown.channels.items()},
-        "samples": shown.samples,
-        "decimated": shown.decimated,
-    }
+    return arrays_response({"time_s": shown.time_s, "channels": shown.channels, "samples": shown.samples, "decimated": shown.decimated})
 
 
 @router.get("/{run_id}/data.csv", summary="every stored sample, full rate, streamed")
