@@ -4,30 +4,19 @@ from __future__ import annotations
 
 from typing import Annotated
 
-import numpy as np
-from fastapi import HTTPException, Path
+import orjson
+from fastapi import HTTPException, Path, Response
 
-__all__ = ["RowId", "decimate_minmax", "unprocessable"]
+__all__ = ["RowId", "arrays_response", "unprocessable"]
 
 #: A database row's id in a path: what an INTEGER column holds on every back end.
 RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
-def decimate_minmax(values: np.ndarray, max_points: int) -> np.ndarray:
-    """Indices that keep each bucket's minimum and maximum, in time order, so peaks survive."""
-    n = values.size
-    if n <= max_points:
-        return np.arange(n)
-    buckets = max(1, max_points // 2)
-    edges = np.linspace(0, n, buckets + 1).astype(np.int64)
-    keep = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        if hi <= lo:
-            continue
-        chunk = values[lo:hi]
-        a, b = lo + int(np.argmin(chunk)), lo + int(np.argmax(chunk))
-        keep.extend(sorted({a, b}))
-    return np.asarray(keep, dtype=np.int64)
+def arrays_response(content: dict) -> Response:
+    """A JSON response of numbers and numpy arrays, encoded by orjson (NaN and infinities as
+    null): some 50x faster than FastAPI's encoder for the thousands of floats of a plot."""
+    return Response(orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
 
 
 def unprocessable(loc: list, message: str) -> HTTPException:

@@ -8,11 +8,11 @@ from sqlalchemy.orm import sessionmaker
 
 from loadsim.analysis.identify import identify_friction
 from loadsim.analysis.records import Record
-from loadsim.exports.trace import load_samples
 from loadsim.physics.bench import BenchConfig
 from loadsim.server.errors import Conflict, NotFound
 from loadsim.server.jobs import JobContext
 from loadsim.storage.models import Run
+from loadsim.storage.traces import load_samples
 
 __all__ = ["friction_work"]
 
