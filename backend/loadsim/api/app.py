@@ -4,30 +4,37 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import os
 from dataclasses import dataclass, field
 
 import yaml
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError
 from sqlalchemy.orm import sessionmaker
 
 from loadsim import __version__
 from loadsim.api.bootstrap import ensure_admin, ensure_bench, sync_library
+from loadsim.api.context import RequestContext
 from loadsim.api.executor import Executor, interrupt_orphans
+from loadsim.api.gate import Gate
 from loadsim.api.lease import Lease
 from loadsim.api.recorder import Recorder, import_orphans
 from loadsim.api.settings import Settings
 from loadsim.api.supervisor import WorkerLink
 from loadsim.errors import ConfigError
+from loadsim.logs import REQUEST_ID
 from loadsim.physics.bench import BenchConfig, load_bench
-from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
+from loadsim.runtime.channel import WorkerInternalError
+from loadsim.storage.db import make_engine, session_factory
 
 __all__ = ["AppState", "create_app", "API_PREFIX"]
 
 API_PREFIX = "/api/v1"
+log = logging.getLogger("loadsim.server")
 
 
 @dataclass
@@ -50,40 +57,42 @@ class AppState:
         self.executor = Executor(self)
 
 
-def _start(settings: Settings, announce) -> AppState:
-    upgrade_to_head(settings.database_url)
+def _start(settings: Settings) -> AppState:
+    """Bootstrap the (migrated) database, start the worker and the recorder."""
     engine = make_engine(settings.database_url)
     sessions = session_factory(engine)
     with sessions() as session:
-        bench, bench_id, version_id = ensure_bench(session, load_bench(settings.bench_path), explicit=settings.bench_path is not None)
+        bench, bench_id, version_id = ensure_bench(session, load_bench(settings.bench), explicit=settings.bench is not None)
         sync_library(session)
         password = ensure_admin(session)
         session.commit()
-    if password:
-        announce(f"first start: created user 'admin' with password {password} (shown once; change it)")
+    if password:  # on stdout only: a password has no place in a log file
+        print(f"loadsim: first start: created user 'admin' with password {password} (shown once; change it)", flush=True)
+        log.warning("first start: created user 'admin'; its password is printed on standard output, once")
     interrupted = import_orphans(sessions, settings.journal_dir)
     if interrupted:
-        announce(f"imported the journals of {len(interrupted)} interrupted run(s)")
+        log.warning("imported the journals of %d interrupted run(s)", len(interrupted))
     executions = interrupt_orphans(sessions)
     if executions:
-        announce(f"marked {len(executions)} execution(s) the last server left unfinished as interrupted")
+        log.warning("marked %d execution(s) the last server left unfinished as interrupted", len(executions))
     bench_file = settings.data_dir / "bench-active.yaml"
     bench_file.write_text(yaml.safe_dump(bench.model_dump(mode="json"), sort_keys=False))
     ring = f"loadsim-{os.getpid()}"
     worker = WorkerLink(
-        bench_file, settings.io, settings.worker_socket, settings.journal_dir, ring, settings.heartbeat_s, settings.realtime, announce
-    )
+        bench_file, settings.io, settings.worker_socket, settings.journal_dir, ring, settings.heartbeat_s, settings.realtime,
+        settings.log_level, settings.log_format,
+    )  # fmt: skip
     recorder = Recorder(sessions, ring, settings.journal_dir, lambda: worker.status, lambda: worker.alive, lambda: worker.generation)
     recorder.start()
     return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, Lease(settings.lease_s), admin_password=password)
 
 
-def create_app(settings: Settings, announce=print) -> FastAPI:
-    """The console's application; the worker starts with it and stops with it."""
+def create_app(settings: Settings) -> FastAPI:
+    """The console's application on a migrated database; the worker starts with it and stops with it."""
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
-        state = await asyncio.to_thread(_start, settings, announce)
+        state = await asyncio.to_thread(_start, settings)
         app.state.loadsim = state
         from loadsim.api.stream import FrameHub
 
@@ -117,6 +126,20 @@ def create_app(settings: Settings, announce=print) -> FastAPI:
     async def validation_error(_request: Request, exc: RequestValidationError):
         errors = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
         return JSONResponse(status_code=422, content={"detail": errors})
+
+    @app.exception_handler(WorkerInternalError)
+    async def worker_internal_error(_request: Request, exc: WorkerInternalError):
+        log.error("%s (the worker's log has the traceback)", exc)  # logged there, once, with its traceback
+        return JSONResponse(
+            status_code=500, content={"detail": f"{exc} (the worker's log has the details)", "request_id": REQUEST_ID.get()}
+        )
+
+    app.add_middleware(Gate, prefix=API_PREFIX, cors_origins=settings.cors_origins)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware, allow_origins=settings.cors_origins, allow_credentials=True, allow_methods=["*"], allow_headers=["*"]
+        )
+    app.add_middleware(RequestContext)  # outermost: every response has its request id and security headers
 
     from loadsim.api.routes import router
 

@@ -8,11 +8,25 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, status
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+from starlette.requests import HTTPConnection
 
 from loadsim.api.security import token_digest
 from loadsim.storage.models import ROLES, ApiToken, AuditEntry, User
 
-__all__ = ["SessionDep", "CurrentUser", "Operator", "Admin", "StateDep", "audit", "SESSION_COOKIE", "client_address"]
+__all__ = [
+    "SessionDep",
+    "CurrentUser",
+    "Operator",
+    "Admin",
+    "StateDep",
+    "audit",
+    "SESSION_COOKIE",
+    "client_address",
+    "bearer_token",
+    "token_from",
+    "authenticate",
+    "get_user",
+]
 
 SESSION_COOKIE = "loadsim_session"
 
@@ -32,11 +46,15 @@ def get_session(request: Request):
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
-def _token_from(request: Request) -> str | None:
-    header = request.headers.get("authorization", "")
-    if header.lower().startswith("bearer "):
-        return header[7:].strip()
-    return request.cookies.get(SESSION_COOKIE)
+def bearer_token(connection: HTTPConnection) -> str | None:
+    """The token of an ``Authorization: Bearer`` header, if there is one."""
+    header = connection.headers.get("authorization", "")
+    return header[7:].strip() if header.lower().startswith("bearer ") else None
+
+
+def token_from(connection: HTTPConnection) -> str | None:
+    """The bearer token, else the session cookie's (a request or a WebSocket)."""
+    return bearer_token(connection) or connection.cookies.get(SESSION_COOKIE)
 
 
 def authenticate(session: Session, token: str | None) -> User | None:
@@ -53,7 +71,7 @@ def authenticate(session: Session, token: str | None) -> User | None:
 
 
 def get_user(request: Request, session: SessionDep) -> User:
-    user = authenticate(session, _token_from(request))
+    user = authenticate(session, token_from(request))
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not authenticated", headers={"WWW-Authenticate": "Bearer"})
     return user

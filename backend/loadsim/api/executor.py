@@ -12,6 +12,7 @@ execution in ``error`` with the message and unloads the bench.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from dataclasses import dataclass, field
@@ -28,6 +29,8 @@ from loadsim.profiles import Profile as ProfileBody
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Run, User
 
 __all__ = ["Executor", "interrupt_orphans"]
+
+log = logging.getLogger("loadsim.executor")
 
 POLL_S = 0.2
 #: How long a run may take beyond its profile's duration before it is aborted.
@@ -218,6 +221,10 @@ class Executor:
         try:
             self._execute(active)
         except Exception as exc:
+            if isinstance(exc, _BenchFault):
+                log.warning("execution %s: %s", active.execution_id, exc)
+            else:
+                log.exception("execution %s: internal error; it ends in error", active.execution_id)
             self._unload()
             message = str(exc) if isinstance(exc, _BenchFault) else f"internal error: {type(exc).__name__}: {exc}"
             self._end(active, "error", "fail", message, "error")

@@ -8,6 +8,7 @@ runs never reached an end in the database are imported and those runs marked
 
 from __future__ import annotations
 
+import logging
 import threading
 from datetime import UTC, datetime
 from pathlib import Path
@@ -25,6 +26,8 @@ from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Run, RunEvent, TraceChunk
 
 __all__ = ["Recorder", "store_journal", "import_orphans", "run_record_metrics", "CHUNK_ROWS"]
+
+log = logging.getLogger("loadsim.recorder")
 
 #: Rows per stored chunk (1 s at 1 kHz).
 CHUNK_ROWS = 1000
@@ -106,6 +109,7 @@ class Recorder:
         self._pending: list[np.ndarray] = []
         self._pending_first = 0
         self.lost_rows = 0
+        self._failure: str | None = None  # the failure logged last, while it lasts
         self._lock = threading.Lock()  # begin, drain and finish from the API and the recorder's thread
         self._thread = threading.Thread(target=self._loop, name="recorder", daemon=True)
 
@@ -125,8 +129,15 @@ class Recorder:
         while not self._stop.wait(self._poll_s):
             try:
                 self._drain()
-            except Exception:
-                pass
+            except Exception as exc:
+                failure = f"{type(exc).__name__}: {exc}"
+                if failure != self._failure:  # once, not every poll while it lasts
+                    log.exception("recording failed; trying again every %g s", self._poll_s)
+                self._failure = failure
+            else:
+                if self._failure is not None:
+                    log.info("recording works again")
+                self._failure = None
 
     def _drain(self) -> None:
         with self._lock:
@@ -175,8 +186,18 @@ class Recorder:
         self._run_id = None
         with self._sessions() as session:
             run = session.get(Run, run_id)
-            if run is not None and run.state in _OPEN_STATES:
+            if run is None or run.state not in _OPEN_STATES:
+                return
+            try:
                 store_journal(session, run, Path(run.journal_path), end_state=end_state)
+                session.commit()
+            except Exception as exc:
+                log.exception("run %s: storing it from its journal failed; it is marked failed", run_id)
+                session.rollback()
+                message = f"the recorder could not store the run from its journal ({type(exc).__name__}: {exc}); the journal is kept"
+                run = session.get(Run, run_id)
+                run.state, run.ended_at = "failed", datetime.now(UTC)
+                run.trip_cause = {"cause": "recorder_error", "message": message}
                 session.commit()
 
     def close(self) -> None:

@@ -10,15 +10,18 @@ counts the workers, so readers of the trace ring know to attach to the new one's
 
 from __future__ import annotations
 
+import logging
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
-from loadsim.runtime.channel import ChannelError, WorkerClient
+from loadsim.runtime.channel import ChannelError, WorkerClient, WorkerInternalError
 
 __all__ = ["WorkerLink", "WorkerGone", "RESTART_DELAYS_S"]
+
+log = logging.getLogger("loadsim.supervisor")
 
 #: Pauses before successive attempts to start a new worker (the last one repeats).
 RESTART_DELAYS_S = (1.0, 2.0, 5.0, 10.0)
@@ -34,13 +37,12 @@ class WorkerLink:
 
     def __init__(
         self, bench_file: Path, io: str, socket_path: Path, journal_dir: Path, ring_name: str, heartbeat_s: float, realtime: bool,
-        announce=print,
+        log_level: str = "info", log_format: str = "plain",
     ):  # fmt: skip
         self.socket_path = socket_path
         self.ring_name = ring_name
         self.log_path = socket_path.with_name("worker.log")
         self.generation = 0
-        self._announce = announce
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.status: dict = {"state": "offline"}
@@ -48,6 +50,7 @@ class WorkerLink:
             sys.executable, "-m", "loadsim.cli.main", "worker",
             "--bench", str(bench_file), "--io", io, "--socket", str(socket_path),
             "--journal-dir", str(journal_dir), "--ring", ring_name, "--exit-when-orphaned",
+            "--log-level", log_level, "--log-format", log_format,
         ]  # fmt: skip
         if not realtime:
             self._args.append("--no-realtime")
@@ -59,8 +62,8 @@ class WorkerLink:
     def _spawn(self) -> None:
         """Start a worker and connect to it as its supervisor."""
         self.socket_path.unlink(missing_ok=True)
-        with self.log_path.open("ab") as log:  # the worker's output; never a pipe nobody reads
-            process = subprocess.Popen(self._args, stdout=log, stderr=subprocess.STDOUT)
+        with self.log_path.open("ab") as output:  # the worker's output; never a pipe nobody reads
+            process = subprocess.Popen(self._args, stdout=output, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + _START_TIMEOUT_S
         while not self.socket_path.exists():
             if process.poll() is not None or time.monotonic() > deadline:
@@ -78,6 +81,7 @@ class WorkerLink:
             self.generation += 1
         if previous is not None:
             previous.close()
+        log.info("worker %d started (pid %d, log %s)", self.generation, process.pid, self.log_path)
 
     @property
     def alive(self) -> bool:
@@ -95,6 +99,8 @@ class WorkerLink:
             try:
                 self.request("heartbeat")
                 self.status = self.request("status")
+            except WorkerInternalError as exc:
+                log.error("heartbeat: %s (the worker's log has the traceback)", exc)
             except ChannelError:
                 self.status = {"state": "offline", "error": "worker not answering"}
                 if not self.alive:
@@ -103,15 +109,14 @@ class WorkerLink:
     def _replace(self, failures: int) -> int:
         """Start a new worker after the pause due; the count of failed attempts so far is returned."""
         delay_s = RESTART_DELAYS_S[min(failures, len(RESTART_DELAYS_S) - 1)]
-        self._announce(f"the worker exited (code {self.process.returncode}); starting a new one in {delay_s:g} s (log: {self.log_path})")
+        log.warning("the worker exited (code %s); starting a new one in %g s (log: %s)", self.process.returncode, delay_s, self.log_path)
         if self._stop.wait(delay_s):
             return failures
         try:
             self._spawn()
         except (ChannelError, OSError) as exc:
-            self._announce(f"the new worker did not start: {exc}")
+            log.error("the new worker did not start: %s", exc)
             return failures + 1
-        self._announce(f"worker {self.generation} ready")
         return 0
 
     def close(self, timeout_s: float = 30.0) -> None:

@@ -304,8 +304,12 @@ def _run(args) -> tuple[dict, str, int]:
 
 
 def _worker(args) -> tuple[dict, str]:
+    import logging
+
+    from loadsim.logs import configure_logging
     from loadsim.runtime.process import serve_worker
 
+    configure_logging(args.log_level, args.log_format)  # stderr: the server sends it to data/worker.log
     bench = _bench(args)
     status = serve_worker(
         bench,
@@ -315,30 +319,52 @@ def _worker(args) -> tuple[dict, str]:
         ring_name=args.ring,
         realtime=not args.no_realtime,
         exit_when_orphaned=args.exit_when_orphaned,
-        announce=lambda line: print(line, flush=True),
+        announce=logging.getLogger("loadsim.worker").info,
     )
     return status, f"worker ended in state {status['state']}"
 
 
 def _serve(args) -> tuple[dict, str]:
+    import logging
+
     import uvicorn
+    from sqlalchemy.exc import SQLAlchemyError
 
     from loadsim.api.app import create_app
     from loadsim.api.settings import Settings
+    from loadsim.logs import configure_logging
+    from loadsim.storage.db import mask_url, upgrade_to_head
 
-    settings = Settings.from_environment(
-        data_dir=args.data_dir,
-        database_url=args.database_url,
-        bench_path=args.bench,
-        io=args.io,
-        host=args.host,
-        port=args.port,
-        realtime=not args.no_realtime,
-    )
-    app = create_app(settings, announce=lambda line: print(f"loadsim: {line}", flush=True))
-    print(f"loadsim: console on http://{settings.host}:{settings.port}/ (database {settings.database_url.split('@')[-1]})", flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+    settings = Settings.from_environment(**{name: getattr(args, name) for name in Settings.model_fields})
+    configure_logging(settings.log_level, settings.log_format, settings.log_file)
+    try:
+        upgrade_to_head(settings.database_url)
+    except SQLAlchemyError as exc:  # e.g. a file that is not a database
+        raise ConfigError(f"database {mask_url(settings.database_url)}: {str(exc.orig or exc).splitlines()[0]}") from None
+    app = create_app(settings)
+    url = f"http://{settings.host}:{settings.port}/"
+    print(f"loadsim: console on {url} (database {mask_url(settings.database_url)})", flush=True)
+    logging.getLogger("loadsim.server").info("console on %s, data in %s, log level %s", url, settings.data_dir, settings.log_level)
+    trusted = ",".join(settings.trusted_proxies)
+    uvicorn.run(
+        app, host=settings.host, port=settings.port, log_config=None, access_log=False,
+        proxy_headers=bool(trusted), forwarded_allow_ips=trusted or None,
+    )  # fmt: skip
     return {}, "loadsim: stopped"
+
+
+def _serve_flags(serve: argparse.ArgumentParser) -> None:
+    """One flag per setting (``--log-level`` for ``log_level``), ``None`` when not given."""
+    from loadsim.api.settings import ENV_PREFIX, Settings
+
+    for name, field in Settings.model_fields.items():
+        flag = f"--{name.replace('_', '-')}"
+        default = "" if field.default in ("", None, []) else f"; default {field.default}"
+        help_text = f"{field.description} (${ENV_PREFIX}{name.upper()}{default})".replace("%", "%%")
+        if field.annotation is bool:
+            serve.add_argument(flag, dest=name, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+        else:
+            serve.add_argument(flag, dest=name, default=None, metavar=name.upper(), help=help_text)
 
 
 def _users(args) -> tuple[dict, str]:
@@ -431,14 +457,13 @@ def _parser() -> argparse.ArgumentParser:
     worker.add_argument("--ring", help="name of the shared-memory trace ring (default: generated)")
     worker.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO, mlockall and a pinned core")
     worker.add_argument("--exit-when-orphaned", action="store_true", help="exit once a lost supervisor's unload is done")
-    serve = sub.add_parser("serve", help="the console: API, worker and browser GUI", description="the console: API, worker and browser GUI")
-    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: loopback only)")
-    serve.add_argument("--port", type=int, default=8000)
-    serve.add_argument("--io", default="sim", help="sim (the simulated bench) or udp://HOST:PORT (an I/O target)")
-    serve.add_argument("--bench", type=Path, help="bench configuration YAML (default: the shipped METU 2014 bench)")
-    serve.add_argument("--database-url", help="SQLAlchemy URL (default: LOADSIM_DATABASE_URL, else SQLite in the data directory)")
-    serve.add_argument("--data-dir", type=Path, help="data directory (default: LOADSIM_DATA_DIR, else ./data)")
-    serve.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO, mlockall and a pinned core")
+    worker.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info", help="lowest level logged")
+    worker.add_argument("--log-format", choices=("plain", "json"), default="plain", help="log lines as text or JSON")
+    serve = sub.add_parser(
+        "serve", help="the console: API, worker and browser GUI",
+        description="the console: API, worker and browser GUI; each flag wins over its environment variable",
+    )  # fmt: skip
+    _serve_flags(serve)
     serve.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     serve.set_defaults(handler=_serve)
     users = sub.add_parser("users", help="manage users", description="manage users")

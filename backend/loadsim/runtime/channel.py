@@ -1,8 +1,9 @@
 """The worker's local command channel: JSON lines over a Unix-domain socket.
 
 Request ``{"id": 1, "command": "start", "args": {...}}``; answer ``{"id": 1, "ok": true,
-"result": {...}}`` or ``{"id": 1, "ok": false, "error": "why"}``. The server side never
-blocks: it is polled between ticks.
+"result": {...}}``, ``{"id": 1, "ok": false, "error": "why"}`` for a refusal, or with
+``"internal": true`` added for a bug in the worker (its log has the traceback). The server
+side never blocks: it is polled between ticks.
 """
 
 from __future__ import annotations
@@ -14,13 +15,17 @@ import socket
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["CommandServer", "WorkerClient", "ChannelError"]
+__all__ = ["CommandServer", "WorkerClient", "ChannelError", "WorkerInternalError"]
 
 _MAX_LINE_BYTES = 4 * 1024 * 1024
 
 
 class ChannelError(RuntimeError):
     """The worker refused a command or could not be reached."""
+
+
+class WorkerInternalError(RuntimeError):
+    """A command failed on a bug in the worker, not on a refusal (the worker logged it)."""
 
 
 class CommandServer:
@@ -75,6 +80,8 @@ class CommandServer:
             request_id = request.get("id")
             result = handle(sock, str(request["command"]), dict(request.get("args") or {}))
             answer = {"id": request_id, "ok": True, "result": result}
+        except WorkerInternalError as exc:
+            answer = {"id": request_id, "ok": False, "error": str(exc), "internal": True}
         except Exception as exc:
             answer = {"id": request_id, "ok": False, "error": str(exc) or exc.__class__.__name__}
         try:
@@ -101,7 +108,8 @@ class CommandServer:
 
 
 class WorkerClient:
-    """A blocking client: ``request("status")``; raises ChannelError on a refusal."""
+    """A blocking client: ``request("status")``; raises ChannelError on a refusal,
+    WorkerInternalError on a bug in the worker."""
 
     def __init__(self, path: str | Path, timeout_s: float = 5.0):
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -125,6 +133,8 @@ class WorkerClient:
             raise ChannelError("the worker closed the channel")
         answer = json.loads(line)
         if not answer.get("ok"):
+            if answer.get("internal"):
+                raise WorkerInternalError(f"internal error in the worker: {answer.get('error')}")
             raise ChannelError(answer.get("error", "refused"))
         return answer["result"]
 

@@ -12,6 +12,8 @@ disabled (at once, if the sensors cannot be trusted).
 from __future__ import annotations
 
 import gc
+import inspect
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +31,7 @@ from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics import sensors
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import sample_profile
+from loadsim.runtime.channel import WorkerInternalError
 from loadsim.runtime.interlocks import InterlockEvent, InterlockMonitor, LimitError, tightened
 from loadsim.runtime.journal import JournalWriter
 from loadsim.runtime.runspec import RunSpec, controller_settings
@@ -36,6 +39,8 @@ from loadsim.runtime.states import BenchState, TransitionError, transition
 from loadsim.runtime.timing import TimingStats
 
 __all__ = ["Worker", "CommandError", "UNLOADED_FORCE_N"]
+
+log = logging.getLogger("loadsim.worker")
 
 #: An unload is complete once the reference is at zero and |force| stays below this ...
 UNLOADED_FORCE_N = 300.0
@@ -112,21 +117,29 @@ class Worker:
         self._go("connect")
 
     def command(self, name: str, args: dict[str, Any] | None = None) -> dict:
-        """Handle one command; refusals raise CommandError with the reason."""
+        """Handle one command; refusals raise CommandError with the reason. Any other exception
+        is a bug: logged here with its traceback, it raises WorkerInternalError."""
         args = args or {}
         handler = getattr(self, f"_cmd_{name}", None)
         if handler is None:
             raise CommandError(f"unknown command {name!r}")
         try:
-            return handler(**args) or {}
+            inspect.signature(handler).bind(**args)
         except TypeError as exc:
             raise CommandError(f"{name}: {exc}") from None
+        try:
+            return handler(**args) or {}
+        except CommandError:
+            raise
         except (TransitionError, ConfigError, LimitError) as exc:
             raise CommandError(str(exc)) from None
         except FileExistsError:
             raise CommandError(f"{name}: that run_id has a journal already; run ids are unique") from None
         except ValidationError as exc:
             raise CommandError(describe_validation_error(exc)) from None
+        except Exception as exc:
+            log.exception("command %s failed", name)
+            raise WorkerInternalError(f"{name}: {type(exc).__name__}: {exc}") from None
 
     def _go(self, event: str) -> None:
         old = self.state
