@@ -110,8 +110,11 @@ def wait_until(predicate, timeout_s: float, interval_s: float = 0.05, what: str 
 class LiveServer:
     """One ``loadsim serve`` subprocess on a free loopback port."""
 
-    def __init__(self, data_dir: Path, database_url: str, admin_password: str | None = None, log_path: Path | None = None):
+    def __init__(
+        self, data_dir: Path, database_url: str, admin_password: str | None = None, log_path: Path | None = None, env: dict | None = None
+    ):
         self.data_dir = Path(data_dir)
+        self.env = dict(env or {})  # LOADSIM_* settings for this server
         self.database_url = database_url
         self.admin_password = admin_password
         self.log_path = log_path or self.data_dir.parent / f"{self.data_dir.name}-server.log"
@@ -155,7 +158,7 @@ class LiveServer:
         self.lines = []
         self.process = subprocess.Popen(
             command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
         )  # fmt: skip
         self._reader = threading.Thread(target=self._read_output, name=f"server-{self.port}-output", daemon=True)
         self._reader.start()

@@ -22,7 +22,8 @@ import time
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from loadsim.api.deps import SESSION_COOKIE, authenticate
+from loadsim.api.deps import authenticate, bearer_token, token_from
+from loadsim.api.gate import origin_allowed
 from loadsim.channels import SIGNALS, column
 from loadsim.runtime.ring import TraceRing
 
@@ -142,16 +143,18 @@ class FrameHub:
 
 
 def _ws_user(websocket: WebSocket, state):
-    header = websocket.headers.get("authorization", "")
-    token = header[7:].strip() if header.lower().startswith("bearer ") else websocket.cookies.get(SESSION_COOKIE)
     with state.sessions() as session:
-        return authenticate(session, token)
+        return authenticate(session, token_from(websocket))
 
 
 @router.websocket("/stream")
 async def stream(websocket: WebSocket):
     state = websocket.app.state.loadsim
     hub: FrameHub = websocket.app.state.hub
+    by_cookie = bearer_token(websocket) is None
+    if by_cookie and not origin_allowed(websocket, state.settings.cors_origins):  # a page of another site, with our cookie
+        await websocket.close(code=1008, reason="cross-site connection refused")
+        return
     if await asyncio.to_thread(_ws_user, websocket, state) is None:
         await websocket.close(code=1008, reason="not authenticated")
         return

@@ -7,6 +7,7 @@ from typing import Literal
 from fastapi import APIRouter, Query
 from fastapi.responses import HTMLResponse
 
+from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, SessionDep
 from loadsim.api.downloads import export_response
 from loadsim.api.routes.runs import run_or_404
@@ -25,4 +26,6 @@ def export(run_id: str, session: SessionDep, _user: CurrentUser, format: Literal
 def report(run_id: str, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=10, le=200_000)):
     run = run_or_404(session, run_id)
     page = render_page(f"Run {run.profile_name}", run_sections(session, run, max_points))
-    return HTMLResponse(page, headers={"Content-Disposition": f'inline; filename="run-{run.id}-report.html"'})
+    return HTMLResponse(
+        page, headers={"Content-Security-Policy": REPORT_CSP, "Content-Disposition": f'inline; filename="run-{run.id}-report.html"'}
+    )

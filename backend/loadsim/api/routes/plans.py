@@ -10,6 +10,7 @@ from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
+from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
 from loadsim.api.routes.profiles import library_profile
 from loadsim.api.schemas import unprocessable
@@ -220,7 +221,10 @@ def execution_report(
     page = render_page(
         f"Test plan {execution.plan_name}: {execution.state}", execution_sections(session, summary, execution.plan_version.body, max_points)
     )
-    return HTMLResponse(page, headers={"Content-Disposition": f'inline; filename="execution-{execution.id}-report.html"'})
+    return HTMLResponse(
+        page,
+        headers={"Content-Security-Policy": REPORT_CSP, "Content-Disposition": f'inline; filename="execution-{execution.id}-report.html"'},
+    )
 
 
 @router.post(
