@@ -22,13 +22,18 @@ LOG_MAX_BYTES = 5 * 1024 * 1024
 LOG_BACKUPS = 3
 
 
-class _RequestId(logging.Filter):
-    """Puts the current request's id on every record (``record.request_id``)."""
+def _with_request_id(factory):
+    def make(*args, **kwargs) -> logging.LogRecord:
+        record = factory(*args, **kwargs)
+        record.request_id = REQUEST_ID.get()
+        return record
 
-    def filter(self, record: logging.LogRecord) -> bool:
-        if not hasattr(record, "request_id"):
-            record.request_id = REQUEST_ID.get()
-        return True
+    make.loadsim = True
+    return make
+
+
+if not getattr(logging.getLogRecordFactory(), "loadsim", False):  # every record, from any logger, carries ``request_id``
+    logging.setLogRecordFactory(_with_request_id(logging.getLogRecordFactory()))
 
 
 class PlainFormatter(logging.Formatter):
@@ -79,7 +84,6 @@ def configure_logging(level: str = "info", log_format: str = "plain", log_file: 
     for handler in handlers:
         handler.loadsim = True
         handler.setFormatter(formatter)
-        handler.addFilter(_RequestId())
         root.addHandler(handler)
     root.setLevel(level.upper())
     logging.getLogger("alembic.runtime.plugins").setLevel(max(root.level, logging.WARNING))  # one line per plugin at start-up

@@ -81,13 +81,16 @@ def test_a_step_s_run_asks_for_the_response_at_the_frequencies_its_criteria_name
     assert (missing.value.status_code, missing.value.detail) == (422, "no library profile 'thesis/no-such'")
 
 
-def test_an_unexpected_exception_ends_the_execution_in_error_and_unloads_the_bench(setup, monkeypatch):
+def test_an_unexpected_exception_ends_the_execution_in_error_and_unloads_the_bench(setup, monkeypatch, caplog):
     def broken(*_args, **_kwargs):
         raise ZeroDivisionError("a bug")
 
     monkeypatch.setattr(executor_module, "start_run", broken)
     executor, state, execution_id = start(setup, "armed")
     execution, rows = ended(setup, executor, execution_id)
+    logged = [r for r in caplog.records if r.exc_info]
+    assert [(r.name, r.exc_info[0]) for r in logged] == [("loadsim.executor", ZeroDivisionError)]  # once, with its traceback
+    assert f"execution {execution_id}: internal error" in logged[0].getMessage()
     assert (execution.state, execution.verdict, execution.message) == ("error", "fail", "internal error: ZeroDivisionError: a bug")
     assert [(r.state, r.message) for r in rows] == [("error", "internal error: ZeroDivisionError: a bug"), ("skipped", "")]
     assert execution.ended_at is not None and execution.current is None

@@ -1,13 +1,22 @@
-"""The metrics the recorder stores for a run, on the record a swept profile is predicted to give."""
+"""The recorder: the metrics it stores for a run (on the record a swept profile is predicted to
+give), and what it does when something fails."""
 
 from __future__ import annotations
 
+import logging
+import time
+
 from loadsim.analysis.predict import predict
-from loadsim.api.recorder import run_record_metrics
+from loadsim.api import recorder as recorder_module
+from loadsim.api.bootstrap import ensure_bench
+from loadsim.api.recorder import Recorder, run_record_metrics
+from loadsim.channels import SIGNALS
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
+from loadsim.runtime.ring import TraceRing
+from loadsim.storage.db import session_factory
 from loadsim.storage.models import Run
-from tests.api.live import CHIRP_5S
+from tests.api.live import CHIRP_5S, wait_until
 
 
 def test_the_response_is_given_at_the_frequencies_asked_for_and_one_outside_the_sweep_costs_only_the_response():
@@ -22,3 +31,50 @@ def test_the_response_is_given_at_the_frequencies_asked_for_and_one_outside_the_
     assert set(asked["gain_db_at_hz"]) == set(asked["phase_deg_at_hz"]) == {"2.5", "5"}
     assert {k: v for k, v in asked.items() if not k.endswith("_at_hz")} == plain
     assert run_record_metrics(run, record, (5.0, 40.0)) == plain  # 40 Hz is above the sweep: the dual-ten stands
+
+
+def test_a_recording_failure_is_logged_once_while_it_lasts_and_a_run_it_cannot_store_ends_failed_with_the_reason(
+    migrated_engine, tmp_path, monkeypatch, caplog
+):
+    caplog.set_level(logging.INFO, logger="loadsim.recorder")
+    sessions = session_factory(migrated_engine)
+    with sessions() as session:
+        _bench, bench_id, version_id = ensure_bench(session, load_bench(), explicit=False)
+        session.add(
+            Run(
+                id="stuck", bench_id=bench_id, bench_config_version_id=version_id, state="running", bench_snapshot={}, controller={},
+                profile_snapshot={}, limits={}, period_s=0.001, channels=[], journal_path=str(tmp_path / "stuck.journal"),
+            )
+        )  # fmt: skip
+        session.commit()
+    status: dict = {"broken": True}
+
+    def worker_status() -> dict:
+        if status["broken"]:
+            raise ConnectionError("the status is unreadable")
+        return {"run": None, "last_run": {"run_id": "stuck"}}  # the run has ended in the worker
+
+    def broken_store(*_args, **_kwargs):
+        raise ZeroDivisionError("a bug in storing")
+
+    monkeypatch.setattr(recorder_module, "store_journal", broken_store)
+    ring = TraceRing.create(None, 1000, len(SIGNALS))
+    recorder = Recorder(sessions, ring.name, tmp_path, worker_status, lambda: True, lambda: 1, poll_s=0.01)
+    try:
+        recorder.begin("stuck")
+        recorder.start()
+        wait_until(lambda: len(caplog.records) >= 1, 10, what="the first failure logged")
+        time.sleep(0.3)  # some 30 more polls fail the same way
+        status["broken"] = False
+        with sessions() as session:
+            wait_until(lambda: session.get(Run, "stuck", populate_existing=True).state == "failed", 10, what="the run marked failed")
+            run = session.get(Run, "stuck")
+            assert run.trip_cause["cause"] == "recorder_error"
+            assert "could not store the run from its journal (ZeroDivisionError: a bug in storing)" in run.trip_cause["message"]
+    finally:
+        recorder.close()
+        ring.close()
+        ring.unlink()
+    failures = [r for r in caplog.records if r.exc_info]
+    assert [r.exc_info[0] for r in failures] == [ConnectionError, ZeroDivisionError]  # each once, with its traceback
+    assert [r.getMessage() for r in caplog.records if not r.exc_info] == ["recording works again"]

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from loadsim.profiles import load_profile
-from loadsim.runtime.channel import ChannelError, WorkerClient
+from loadsim.runtime.channel import ChannelError, WorkerClient, WorkerInternalError
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.ring import TraceRing
 from tests.conftest import REPO
@@ -115,3 +115,18 @@ def test_any_supervisor_command_counts_as_a_heartbeat(worker_process):
     assert process.poll() is None
     _wait(lambda: process.poll() is not None, 10, "the orphaned worker to exit")
     client.close()
+
+
+def test_a_command_handler_that_raises_is_an_internal_error_logged_once_with_its_traceback(worker_process):
+    process, socket_path, _ring, _journals = worker_process
+    client = WorkerClient(socket_path)
+    with pytest.raises(ChannelError, match="unexpected keyword argument 'force'"):
+        client.request("arm", force=1.0)  # a wrong argument is the caller's mistake: a refusal
+    with pytest.raises(WorkerInternalError, match=r"internal error in the worker: arm: TypeError: float\(\) argument"):
+        client.request("arm", force_n=[1.0])  # float([1.0]) inside the handler: a bug, not a refusal
+    assert client.request("status")["state"] == "idle"  # the worker goes on, the bench untouched
+    client.close()
+    process.terminate()
+    _output, log = process.communicate(timeout=30)
+    assert log.count("Traceback (most recent call last)") == 1, log
+    assert "ERROR loadsim.worker: command arm failed" in log and "TypeError: float() argument" in log

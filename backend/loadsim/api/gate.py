@@ -77,17 +77,17 @@ class Gate:
         self.app = app
         self.prefix = prefix
         self.cors_origins = list(cors_origins)
-        self._routes: dict[APIRoute, tuple[int, bool]] = {}
+        self._routes: dict[int, tuple[int, bool]] = {}  # by id(route): routes are not hashable
 
     def _rules(self, scope) -> tuple[int, bool]:
         """The body limit of the endpoint the request is for, and whether it needs a user."""
         for route in scope["app"].router.routes:
             if isinstance(route, APIRoute) and route.matches(scope)[0] == Match.FULL:
-                if route not in self._routes:
+                if id(route) not in self._routes:
                     template = route.path.removeprefix(self.prefix)
                     limits = [MAX_BODY_BYTES.get((method, template), DEFAULT_MAX_BODY_BYTES) for method in route.methods]
-                    self._routes[route] = (max(limits), _needs_user(route.dependant))
-                return self._routes[route]
+                    self._routes[id(route)] = (max(limits), _needs_user(route.dependant))
+                return self._routes[id(route)]
         return DEFAULT_MAX_BODY_BYTES, False
 
     async def __call__(self, scope, receive, send):
