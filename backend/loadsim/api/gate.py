@@ -21,13 +21,12 @@ import json
 from urllib.parse import urlsplit
 
 import anyio
-from fastapi.routing import APIRoute
 from starlette.requests import HTTPConnection
-from starlette.routing import Match
+from starlette.routing import compile_path
 
-from loadsim.api.deps import SESSION_COOKIE, authenticate, bearer_token, get_user, token_from
+from loadsim.api.deps import SESSION_COOKIE, authenticate, bearer_token, token_from
 
-__all__ = ["Gate", "MAX_BODY_BYTES", "DEFAULT_MAX_BODY_BYTES", "origin_allowed", "STATE_CHANGING"]
+__all__ = ["Gate", "MAX_BODY_BYTES", "DEFAULT_MAX_BODY_BYTES", "PUBLIC", "origin_allowed", "STATE_CHANGING"]
 
 KIB, MIB = 1024, 1024 * 1024
 DEFAULT_MAX_BODY_BYTES = 1 * MIB
@@ -43,11 +42,9 @@ MAX_BODY_BYTES = {
     ("PUT", "/plans/{plan_id}"): 8 * MIB,
     ("POST", "/bench/config"): 2 * MIB,
 }
+#: The API's endpoints that need no user (every other one does; a unit test holds the two together).
+PUBLIC = frozenset({("POST", "/auth/token")})
 STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
-
-
-def _needs_user(dependant) -> bool:
-    return any(d.call is get_user or _needs_user(d) for d in dependant.dependencies)
 
 
 def origin_allowed(connection: HTTPConnection, extra_origins: list[str]) -> bool:
@@ -77,25 +74,21 @@ class Gate:
         self.app = app
         self.prefix = prefix
         self.cors_origins = list(cors_origins)
-        self._routes: dict[int, tuple[int, bool]] = {}  # by id(route): routes are not hashable
+        self._limits = [(method, compile_path(prefix + template)[0], max_bytes) for (method, template), max_bytes in MAX_BODY_BYTES.items()]
+        self._public = [(method, compile_path(prefix + template)[0]) for method, template in PUBLIC]
 
-    def _rules(self, scope) -> tuple[int, bool]:
-        """The body limit of the endpoint the request is for, and whether it needs a user."""
-        for route in scope["app"].router.routes:
-            if isinstance(route, APIRoute) and route.matches(scope)[0] == Match.FULL:
-                if id(route) not in self._routes:
-                    template = route.path.removeprefix(self.prefix)
-                    limits = [MAX_BODY_BYTES.get((method, template), DEFAULT_MAX_BODY_BYTES) for method in route.methods]
-                    self._routes[id(route)] = (max(limits), _needs_user(route.dependant))
-                return self._routes[id(route)]
-        return DEFAULT_MAX_BODY_BYTES, False
+    def _rules(self, method: str, path: str) -> tuple[int, bool]:
+        """The body limit of the endpoint at ``path``, and whether it needs a user."""
+        max_bytes = next((n for m, pattern, n in self._limits if m == method and pattern.match(path)), DEFAULT_MAX_BODY_BYTES)
+        public = not path.startswith(self.prefix + "/") or any(m == method and pattern.match(path) for m, pattern in self._public)
+        return max_bytes, not public
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         connection = HTTPConnection(scope)
-        max_bytes, needs_user = self._rules(scope)
+        max_bytes, needs_user = self._rules(scope["method"], scope["path"])
         length_text = connection.headers.get("content-length")
         try:
             length = int(length_text) if length_text is not None else None

@@ -5,6 +5,8 @@ from fastapi import APIRouter
 from loadsim.api import stream
 from loadsim.api.routes import analysis, auth, bench, exports, plans, profiles, runs, users
 
+#: The modules whose routers make up the API.
+MODULES = (auth, bench, profiles, runs, exports, analysis, plans, users, stream)
 router = APIRouter()
-for module in (auth, bench, profiles, runs, exports, analysis, plans, users, stream):
+for module in MODULES:
     router.include_router(module.router)
