@@ -42,7 +42,7 @@ def test_frames_arrive_at_the_display_rate_and_follow_a_subscription(server):
 
 def test_the_session_cookie_authenticates_the_stream(server):
     cookie = {"Cookie": f"loadsim_session={server.admin_token}"}
-    with connect(server.server.ws_url, additional_headers=cookie, open_timeout=10) as ws:
+    with connect(server.server.ws_url, additional_headers=cookie, origin=server.base_url, open_timeout=10) as ws:  # the console's page
         assert json.loads(ws.recv(timeout=5))["type"] == "frame"
 
 

@@ -102,8 +102,9 @@ class Gate:
         if needs_user and has_body and not await anyio.to_thread.run_sync(self._authenticated, scope, connection):
             await _answer(send, 401, "not authenticated", ((b"www-authenticate", b"Bearer"),))
             return
-        by_cookie = bearer_token(connection) is None and SESSION_COOKIE in connection.cookies
-        cross_site_checked = scope["method"] in STATE_CHANGING and (by_cookie or "origin" in connection.headers)
+        # Checked: what comes with the cookie, or from a page (a login form), unless it has a bearer token.
+        from_browser = SESSION_COOKIE in connection.cookies or "origin" in connection.headers
+        cross_site_checked = scope["method"] in STATE_CHANGING and from_browser and bearer_token(connection) is None
         if cross_site_checked and not origin_allowed(connection, self.cors_origins):
             seen = connection.headers.get("origin") or connection.headers.get("referer") or "none"
             await _answer(send, 403, f"cross-site request refused: origin {seen} is not this console's")
