@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, status
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
+from starlette.requests import HTTPConnection
 
 from loadsim.api.security import token_digest
 from loadsim.storage.models import ROLES, ApiToken, AuditEntry, User
@@ -21,10 +22,14 @@ __all__ = [
     "StateDep",
     "audit",
     "revoke_tokens",
-    "authenticate",
-    "request_token",
     "SESSION_COOKIE",
     "client_address",
+    "bearer_token",
+    "token_from",
+    "signed_in_user",
+    "authenticate",
+    "get_signed_in",
+    "get_user",
 ]
 
 SESSION_COOKIE = "loadsim_session"
@@ -45,15 +50,18 @@ def get_session(request: Request):
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
-def request_token(request: Request) -> str | None:
-    """The bearer token of a request, else its session cookie."""
-    header = request.headers.get("authorization", "")
-    if header.lower().startswith("bearer "):
-        return header[7:].strip()
-    return request.cookies.get(SESSION_COOKIE)
+def bearer_token(connection: HTTPConnection) -> str | None:
+    """The token of an ``Authorization: Bearer`` header, if there is one."""
+    header = connection.headers.get("authorization", "")
+    return header[7:].strip() if header.lower().startswith("bearer ") else None
 
 
-def _token_user(session: Session, token: str | None) -> User | None:
+def token_from(connection: HTTPConnection) -> str | None:
+    """The bearer token, else the session cookie's (a request or a WebSocket)."""
+    return bearer_token(connection) or connection.cookies.get(SESSION_COOKIE)
+
+
+def signed_in_user(session: Session, token: str | None) -> User | None:
     """The enabled user a valid (unrevoked, unexpired) token belongs to."""
     if not token:
         return None
@@ -69,12 +77,12 @@ def _token_user(session: Session, token: str | None) -> User | None:
 def authenticate(session: Session, token: str | None) -> User | None:
     """The user a bearer or session token belongs to, if it is valid and they may act
     (not while they must change a generated password)."""
-    user = _token_user(session, token)
+    user = signed_in_user(session, token)
     return None if user is None or user.must_change_password else user
 
 
 def get_signed_in(request: Request, session: SessionDep) -> User:
-    user = _token_user(session, request_token(request))
+    user = signed_in_user(session, token_from(request))
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not authenticated", headers={"WWW-Authenticate": "Bearer"})
     return user

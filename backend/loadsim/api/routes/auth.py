@@ -17,8 +17,8 @@ from loadsim.api.deps import (
     StateDep,
     audit,
     client_address,
-    request_token,
     revoke_tokens,
+    token_from,
 )
 from loadsim.api.schemas import RowId, unprocessable
 from loadsim.api.security import fold_username, hash_password, new_token, password_problem, token_digest, verify_password
@@ -111,7 +111,7 @@ def login(
 
 @router.post("/logout", status_code=204, summary="end this session (API tokens stay valid: revoke them with DELETE /auth/tokens/{id})")
 def logout(request: Request, response: Response, session: SessionDep, _user: SignedInUser):
-    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(request_token(request) or "")))
+    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token_from(request) or "")))
     if row is not None and row.kind == "session":
         row.revoked = True
     session.commit()
@@ -140,7 +140,7 @@ def change_password(body: PasswordIn, request: Request, session: SessionDep, sta
         raise unprocessable(["body", "new_password"], problem)
     user.password_hash = hash_password(body.new_password)
     user.must_change_password = False
-    revoke_tokens(session, user.id, kinds=("session",), keep=token_digest(request_token(request) or ""))
+    revoke_tokens(session, user.id, kinds=("session",), keep=token_digest(token_from(request) or ""))
     audit(session, request, user, "password_changed", user.username)
     session.commit()
 
