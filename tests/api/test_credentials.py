@@ -245,6 +245,7 @@ def _median_login_s(base_url: str, attempts: list[tuple[str, str]], expect: int)
             started = time.perf_counter()
             answer = http.post("/auth/token", data={"username": username, "password": password})
             times.append(time.perf_counter() - started)
+            http.cookies.clear()  # a script's next POST with the session cookie but no Origin would be refused as cross-site
             assert answer.status_code == expect, answer.text
     return statistics.median(times)
 

@@ -177,6 +177,7 @@ class WorkerLink:
         except (ChannelError, OSError) as exc:
             log.error("the new worker did not start: %s", exc)
             return failures + 1
+        log.warning("worker %d ready", self.generation)
         return 0
 
     def close(self, timeout_s: float = 30.0) -> None:
