@@ -12,8 +12,8 @@ import threading
 import pytest
 from sqlalchemy import select
 
-from loadsim.api import lease as lease_module
-from loadsim.api.lease import Lease
+from loadsim.server import lease as lease_module
+from loadsim.server.lease import Lease
 from loadsim.storage.db import make_engine, session_factory
 from loadsim.storage.models import AuditEntry
 from tests.api.live import short_profile, wait_bench_state, wait_run_final, wait_until

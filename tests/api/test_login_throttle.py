@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import httpx
 
-from loadsim.api import throttle
-from loadsim.api.settings import Settings
-from loadsim.api.throttle import LoginThrottle
+from loadsim.server import throttle
+from loadsim.server.settings import Settings
+from loadsim.server.throttle import LoginThrottle
 from tests.api.live import API, login
 
 

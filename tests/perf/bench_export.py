@@ -39,10 +39,10 @@ def build(url: str, duration_s: float) -> tuple[int, int, float]:
     from sqlalchemy.orm import Session
 
     from loadsim.analysis.predict import predict
-    from loadsim.api.recorder import CHUNK_ROWS
     from loadsim.channels import CHANNELS
     from loadsim.physics.bench import load_bench
     from loadsim.profiles import load_profile
+    from loadsim.server.recorder import CHUNK_ROWS
     from loadsim.storage.chunks import encode_rows
     from loadsim.storage.db import make_engine, upgrade_to_head
     from loadsim.storage.models import Bench, BenchConfigVersion, Run, TraceChunk

@@ -8,13 +8,13 @@ import threading
 from types import SimpleNamespace
 
 import pytest
-from fastapi import HTTPException
 from sqlalchemy import select
 
-from loadsim.api import executor as executor_module
-from loadsim.api.executor import Executor, interrupt_orphans
-from loadsim.api.lease import Lease
 from loadsim.plans import PlanBody, Step
+from loadsim.server import executor as executor_module
+from loadsim.server.errors import Conflict, Invalid
+from loadsim.server.executor import Executor, interrupt_orphans
+from loadsim.server.lease import Lease
 from loadsim.storage.db import session_factory
 from loadsim.storage.models import Execution, ExecutionStep, Plan, PlanVersion, Profile, User
 from tests.api.live import wait_until
@@ -76,9 +76,9 @@ def test_a_step_s_run_asks_for_the_response_at_the_frequencies_its_criteria_name
     with setup() as session:
         body = executor._run_in(session, step)
         assert (body.profile_id, body.response_at_hz) == (session.scalars(select(Profile.id)).one(), [2.5, 10.0])
-        with pytest.raises(HTTPException) as missing:
+        with pytest.raises(Invalid, match="no library profile 'thesis/no-such'") as missing:
             executor._run_in(session, step.model_copy(update={"profile_key": "thesis/no-such"}))
-    assert (missing.value.status_code, missing.value.detail) == (422, "no library profile 'thesis/no-such'")
+    assert missing.value.loc == ["steps", "profile_key"]
 
 
 def test_an_unexpected_exception_ends_the_execution_in_error_and_unloads_the_bench(setup, monkeypatch, caplog):
@@ -117,9 +117,8 @@ def test_a_second_execution_or_a_busy_bench_is_refused_with_nothing_written(setu
     with setup() as session:
         user = session.scalars(select(User)).one()
         version = session.scalars(select(PlanVersion)).one()
-        with pytest.raises(HTTPException) as refused:
+        with pytest.raises(Conflict, match="^the bench is running$"):
             executor.start(session, version, PlanBody.model_validate(version.body), user)
-        assert refused.value.status_code == 409 and refused.value.detail == "the bench is running"
         session.rollback()
         assert session.scalars(select(Execution)).all() == [] and state.lease.describe() is None
 

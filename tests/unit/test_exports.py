@@ -22,7 +22,6 @@ from sqlalchemy.orm import Session
 
 import loadsim
 from loadsim.analysis.predict import predict
-from loadsim.api.recorder import CHUNK_ROWS
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
 from loadsim.exports import FORMATS, export_stream, h5file
 from loadsim.exports.matfile import MATLAB_NAME
@@ -31,6 +30,7 @@ from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.reports import render_page, run_sections
 from loadsim.reports.run import actuator_force_n
+from loadsim.server.recorder import CHUNK_ROWS
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Bench, BenchConfigVersion, Run, RunEvent, TraceChunk, User
 from loadsim.storage.traces import counted_chunks, decimate

@@ -1,4 +1,5 @@
-"""Layers (docs/architecture.md): storage, reports and exports never import the API."""
+"""Layers (architecture.md): each package imports only the packages of the rows before its own,
+and the API's routers are adapters over the services, never over each other."""
 
 from __future__ import annotations
 
@@ -10,6 +11,24 @@ import pytest
 import loadsim
 
 PACKAGE = Path(loadsim.__file__).parent
+#: architecture.md's layer table, lowest first; a row's packages may import each other. Row 0
+#: holds the package's shared modules (errors, units of the record channels, lifecycles, logs).
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("__init__", "errors", "jsonsafe", "channels", "lifecycle", "logs"),
+    ("profiles",),
+    ("physics",),
+    ("controller",),
+    ("analysis",),
+    ("bench",),
+    ("runtime",),
+    ("storage",),
+    ("plans", "campaigns"),
+    ("reports", "exports"),
+    ("server",),
+    ("api",),
+    ("cli",),
+)
+RANK = {name: row for row, names in enumerate(LAYERS) for name in names}
 BELOW_API = ("storage", "reports", "exports")
 
 
@@ -39,6 +58,47 @@ def test_no_api_import_below_the_api(layer):
         f"{path.relative_to(PACKAGE)}:{line}: {module}" for path in files for line, module in imported_modules(path) if _is_api(module)
     ]
     assert wrong == [], "imports of loadsim.api below the API layer:\n" + "\n".join(wrong)
+
+
+def _top(path: Path) -> str:
+    """The layer a source file belongs to: its package under loadsim, or its module's name."""
+    parts = path.relative_to(PACKAGE).parts
+    return parts[0] if len(parts) > 1 else path.stem
+
+
+def _target(module: str) -> str | None:
+    """The layer an imported module belongs to, or None outside loadsim."""
+    if module != "loadsim" and not module.startswith("loadsim."):
+        return None
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def test_every_source_file_is_in_a_layer():
+    assert {_top(path) for path in PACKAGE.rglob("*.py")} <= set(RANK)
+
+
+def test_no_package_imports_a_higher_layer():
+    wrong = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        own = RANK[_top(path)]
+        for line, module in imported_modules(path):
+            target = _target(module)
+            if target is not None and target in RANK and RANK[target] > own:
+                wrong.append(f"{path.relative_to(PACKAGE)}:{line}: {module} ({target} is above {_top(path)})")
+    assert wrong == [], "imports of a higher layer:\n" + "\n".join(wrong)
+
+
+def test_routers_use_services_not_other_routers():
+    routes = PACKAGE / "api" / "routes"
+    wrong = [
+        f"{path.relative_to(PACKAGE)}:{line}: {module}"
+        for path in sorted(routes.glob("*.py"))
+        if path.name != "__init__.py"
+        for line, module in imported_modules(path)
+        if module.startswith("loadsim.api.routes") or module.startswith(("loadsim.runtime.worker", "loadsim.bench"))
+    ]
+    assert wrong == [], "routers importing other routers or the machine directly:\n" + "\n".join(wrong)
 
 
 def test_the_walk_sees_every_kind_of_import(tmp_path, monkeypatch):

@@ -7,13 +7,13 @@ import logging
 import time
 
 from loadsim.analysis.predict import predict
-from loadsim.api import recorder as recorder_module
-from loadsim.api.bootstrap import ensure_bench
-from loadsim.api.recorder import Recorder, run_record_metrics
 from loadsim.channels import SIGNALS
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.runtime.ring import TraceRing
+from loadsim.server import recorder as recorder_module
+from loadsim.server.bootstrap import ensure_bench
+from loadsim.server.recorder import Recorder, run_record_metrics
 from loadsim.storage.db import session_factory
 from loadsim.storage.models import Run
 from tests.api.live import CHIRP_5S, wait_until

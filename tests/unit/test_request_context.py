@@ -12,9 +12,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from loadsim.api.app import create_app
-from loadsim.api.settings import Settings
 from loadsim.logs import JsonFormatter, PlainFormatter
 from loadsim.runtime.channel import WorkerInternalError
+from loadsim.server.settings import Settings
 
 
 @pytest.fixture

@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 from sqlalchemy import select
 
-from loadsim.api.bootstrap import ensure_admin
-from loadsim.api.security import (
+from loadsim.server.bootstrap import ensure_admin
+from loadsim.server.security import (
     _common_passwords,
     fold_username,
     hash_password,

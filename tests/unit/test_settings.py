@@ -11,8 +11,8 @@ import sys
 
 import pytest
 
-from loadsim.api.settings import ENV_PREFIX, Settings
 from loadsim.errors import ConfigError
+from loadsim.server.settings import ENV_PREFIX, Settings
 from tests.conftest import REPO
 
 

@@ -17,21 +17,21 @@ from sqlalchemy.exc import DataError
 from sqlalchemy.orm import sessionmaker
 
 from loadsim import __version__
-from loadsim.api.bootstrap import ensure_admin, ensure_bench, sync_library
 from loadsim.api.context import RequestContext
-from loadsim.api.executor import Executor, interrupt_orphans
 from loadsim.api.gate import Gate
-from loadsim.api.lease import Lease
-from loadsim.api.recorder import Recorder, import_orphans
-from loadsim.api.settings import Settings
-from loadsim.api.supervisor import WorkerLink
-from loadsim.api.throttle import LoginThrottle
 from loadsim.errors import ConfigError
 from loadsim.logs import REQUEST_ID
 from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.runtime.channel import WorkerInternalError
-from loadsim.server.errors import Conflict, Forbidden, NotFound, ServiceError
+from loadsim.server.bootstrap import ensure_admin, ensure_bench, sync_library
+from loadsim.server.errors import Conflict, Forbidden, Invalid, NotFound, ServiceError
+from loadsim.server.executor import Executor, interrupt_orphans
 from loadsim.server.jobs import JobService
+from loadsim.server.lease import Lease
+from loadsim.server.recorder import Recorder, import_orphans
+from loadsim.server.settings import Settings
+from loadsim.server.supervisor import WorkerLink
+from loadsim.server.throttle import LoginThrottle
 from loadsim.storage.db import make_engine, session_factory
 
 __all__ = ["AppState", "create_app", "API_PREFIX"]
@@ -131,7 +131,9 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.exception_handler(ServiceError)
     async def service_error(_request: Request, exc: ServiceError):
-        return JSONResponse(status_code=_SERVICE_STATUS.get(type(exc), 409), content={"detail": str(exc)})
+        if isinstance(exc, Invalid):
+            return JSONResponse(status_code=422, content={"detail": exc.detail()})
+        return JSONResponse(status_code=_SERVICE_STATUS[type(exc)], content={"detail": str(exc)})
 
     @app.exception_handler(DataError)
     async def data_error(_request: Request, _exc: DataError):

@@ -10,8 +10,9 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 
-from loadsim.api.security import token_digest
-from loadsim.storage.models import ROLES, ApiToken, AuditEntry, User
+from loadsim.server import audit as server_audit
+from loadsim.server.security import token_digest
+from loadsim.storage.models import ROLES, ApiToken, User
 
 __all__ = [
     "SessionDep",
@@ -121,17 +122,8 @@ def client_address(request: Request) -> str:
 
 
 def audit(session: Session, request: Request | None, user: User | None, action: str, target: str = "", **details) -> None:
-    """Record an action on the machine (committed with the caller's transaction)."""
-    session.add(
-        AuditEntry(
-            user_id=user.id if user else None,
-            username=user.username if user else "",
-            action=action,
-            target=target[:200],
-            details=details,
-            remote_addr=client_address(request) if request else "",
-        )
-    )
+    """Record an action of a request in the audit log, with the request's address."""
+    server_audit.record(session, user, action, target, client_address(request) if request else "", **details)
 
 
 def revoke_tokens(session: Session, user_id: int, kinds: tuple[str, ...] = ("session", "api"), keep: str | None = None) -> None:

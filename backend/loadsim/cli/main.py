@@ -331,8 +331,8 @@ def _serve(args) -> tuple[dict, str]:
     from sqlalchemy.exc import SQLAlchemyError
 
     from loadsim.api.app import create_app
-    from loadsim.api.settings import Settings
     from loadsim.logs import configure_logging
+    from loadsim.server.settings import Settings
     from loadsim.storage.db import mask_url, upgrade_to_head
 
     settings = Settings.from_environment(**{name: getattr(args, name) for name in Settings.model_fields})
@@ -355,7 +355,7 @@ def _serve(args) -> tuple[dict, str]:
 
 def _serve_flags(serve: argparse.ArgumentParser) -> None:
     """One flag per setting (``--log-level`` for ``log_level``), ``None`` when not given."""
-    from loadsim.api.settings import ENV_PREFIX, Settings
+    from loadsim.server.settings import ENV_PREFIX, Settings
 
     for name, field in Settings.model_fields.items():
         flag = f"--{name.replace('_', '-')}"
@@ -370,8 +370,8 @@ def _serve_flags(serve: argparse.ArgumentParser) -> None:
 def _users(args) -> tuple[dict, str]:
     from sqlalchemy import select
 
-    from loadsim.api.security import fold_username, hash_password, password_problem, username_problem
-    from loadsim.api.settings import Settings
+    from loadsim.server.security import fold_username, hash_password, password_problem, username_problem
+    from loadsim.server.settings import Settings
     from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
     from loadsim.storage.models import ROLES, User
 

@@ -1,8 +1,8 @@
-"""Domain exceptions of the services; the API maps each class to one HTTP status."""
+"""Domain exceptions of the services; the API maps each class to one HTTP status, in one place."""
 
 from __future__ import annotations
 
-__all__ = ["Conflict", "NotFound", "Forbidden", "ServiceError"]
+__all__ = ["Conflict", "Forbidden", "Invalid", "NotFound", "ServiceError"]
 
 
 class ServiceError(Exception):
@@ -19,3 +19,15 @@ class Conflict(ServiceError):
 
 class Forbidden(ServiceError):
     """The user may not do this to this thing (403)."""
+
+
+class Invalid(ServiceError):
+    """A value the service cannot use (422), at ``loc`` (as FastAPI's own errors name fields),
+    with ``extra`` fields for the client (e.g. a saturation check's summary)."""
+
+    def __init__(self, loc: list, message: str, kind: str = "value_error", **extra):
+        super().__init__(message)
+        self.loc, self.kind, self.extra = loc, kind, extra
+
+    def detail(self) -> list[dict]:
+        return [{"loc": self.loc, "msg": str(self), "type": self.kind, **self.extra}]

@@ -21,7 +21,7 @@ from loadsim.api.deps import (
     token_from,
 )
 from loadsim.api.schemas import RowId, unprocessable
-from loadsim.api.security import fold_username, hash_password, new_token, password_problem, token_digest, verify_password
+from loadsim.server.security import fold_username, hash_password, new_token, password_problem, token_digest, verify_password
 from loadsim.storage.models import ApiToken, User
 
 router = APIRouter(prefix="/auth", tags=["auth"])

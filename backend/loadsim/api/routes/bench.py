@@ -14,6 +14,7 @@ from loadsim.errors import describe_validation_error
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import StoredText
 from loadsim.runtime.channel import ChannelError
+from loadsim.server.bench import require_lease, worker_call
 from loadsim.storage.models import BenchConfigVersion, Run
 
 router = APIRouter(prefix="/bench", tags=["bench"])
@@ -43,20 +44,6 @@ class ControllerIn(BaseModel):
 class BenchConfigIn(BaseModel):
     config: dict[str, Any] = Field(description="a whole bench configuration, as the YAML file holds")
     comment: StoredText = Field("", max_length=2000)
-
-
-def require_lease(state, user) -> None:
-    if not state.lease.held_by(user.id):
-        holder = state.lease.describe()
-        who = f"held by {holder['username']}" if holder else "not taken"
-        raise HTTPException(status.HTTP_409_CONFLICT, f"take the bench's lease first (it is {who})")
-
-
-def worker_call(state, command: str, **args) -> dict:
-    try:
-        return state.worker.request(command, **args)
-    except ChannelError as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
 
 
 @router.get("", response_model=BenchOut)

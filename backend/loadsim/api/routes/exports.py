@@ -10,23 +10,23 @@ from fastapi.responses import HTMLResponse
 from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, SessionDep
 from loadsim.api.downloads import export_response
-from loadsim.api.routes.runs import run_or_404
 from loadsim.reports import render_page, run_sections
 from loadsim.reports.run import DEFAULT_MAX_POINTS, MIN_MAX_POINTS
+from loadsim.server.runs import get_run
 
 router = APIRouter(prefix="/runs", tags=["exports"])
 
 
 @router.get("/{run_id}/export", summary="every stored sample, full rate, as csv, mat (MATLAB v5) or h5 (HDF5); streamed")
 def export(run_id: str, session: SessionDep, _user: CurrentUser, format: Literal["csv", "mat", "h5"] = Query(...)):
-    return export_response(session, run_or_404(session, run_id), format)
+    return export_response(session, get_run(session, run_id), format)
 
 
 @router.get("/{run_id}/report", response_class=HTMLResponse, summary="self-contained HTML report (opens offline)")
 def report(
     run_id: str, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=MIN_MAX_POINTS, le=200_000)
 ):
-    run = run_or_404(session, run_id)
+    run = get_run(session, run_id)
     page = render_page(f"Run {run.profile_name}", run_sections(session, run, max_points))
     return HTMLResponse(
         page, headers={"Content-Security-Policy": REPORT_CSP, "Content-Disposition": f'inline; filename="run-{run.id}-report.html"'}

@@ -12,16 +12,16 @@ from sqlalchemy import select
 
 from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.api.routes.bench import require_lease
-from loadsim.api.routes.profiles import library_profile
 from loadsim.api.schemas import unprocessable
-from loadsim.api.versions import add_version, load_version, version_numbers
 from loadsim.errors import ConfigError
 from loadsim.plans import PlanBody
 from loadsim.reports import execution_sections, render_page
 from loadsim.reports.run import DEFAULT_MAX_POINTS, MIN_MAX_POINTS
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
+from loadsim.server.bench import require_lease
+from loadsim.server.profiles import library_profile
+from loadsim.server.versions import add_version, load_version, version_numbers
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, Plan, PlanVersion, Profile, Run
 
 router = APIRouter(tags=["plans"])

@@ -11,13 +11,14 @@ from sqlalchemy import select
 
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
-from loadsim.api import versions
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.api.heavy import heavy
 from loadsim.api.schemas import arrays_response
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.profiles import sample_profile
+from loadsim.server import versions
+from loadsim.server.heavy import heavy
+from loadsim.server.profiles import load_version
 from loadsim.storage.models import Profile, ProfileVersion
 from loadsim.storage.traces import minmax_indices
 
@@ -59,15 +60,6 @@ def _out(session, row: Profile, version: ProfileVersion | None = None) -> Profil
         versions=numbers,
         body=version.body,
     )
-
-
-def load_version(session, profile_id: int, version: int | None = None) -> tuple[Profile, ProfileVersion]:
-    return versions.load_version(session, Profile, ProfileVersion.profile_id, profile_id, version, "profile")
-
-
-def library_profile(session, key: str) -> Profile | None:
-    """The stored row of the shipped library's profile ``key`` (e.g. thesis/loading-3kn-5hz), or None."""
-    return session.scalar(select(Profile).where(Profile.library_key == key))
 
 
 def feasibility(state, profile: ProfileBody, margin_fraction: float) -> dict:

@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 
 from loadsim.api.deps import Admin, SessionDep, StateDep, audit, revoke_tokens
 from loadsim.api.schemas import RowId, unprocessable
-from loadsim.api.security import (
+from loadsim.server.security import (
     PASSWORD_MAX_CHARS,
     USERNAME_MAX_CHARS,
     USERNAME_PATTERN,

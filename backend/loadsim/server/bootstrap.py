@@ -6,9 +6,9 @@ from __future__ import annotations
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from loadsim.api.security import hash_password, new_password
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import list_profiles
+from loadsim.server.security import hash_password, new_password
 from loadsim.storage.models import Bench, BenchConfigVersion, Profile, ProfileVersion, User
 
 __all__ = ["ensure_bench", "sync_library", "ensure_admin", "current_config"]

@@ -3,8 +3,9 @@ numbered versions, each pointing back at it through a foreign key column."""
 
 from __future__ import annotations
 
-from fastapi import HTTPException, status
 from sqlalchemy import select
+
+from loadsim.server.errors import NotFound
 
 __all__ = ["version_numbers", "load_version", "add_version"]
 
@@ -16,15 +17,15 @@ def version_numbers(session, back_reference, owner_id: int) -> list[int]:
 
 
 def load_version(session, owner_model, back_reference, owner_id: int, version: int | None, noun: str):
-    """The document and one of its versions (default the latest), or 404 naming what is missing."""
+    """The document and one of its versions (default the latest), or NotFound naming what is missing."""
     owner = session.get(owner_model, owner_id)
     if owner is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no {noun} {owner_id}")
+        raise NotFound(f"no {noun} {owner_id}")
     number = version or owner.latest_version
     model = back_reference.class_
     found = session.scalar(select(model).where(back_reference == owner.id, model.version == number))
     if found is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"{noun} {owner_id} has no version {number}")
+        raise NotFound(f"{noun} {owner_id} has no version {number}")
     return owner, found
 
 

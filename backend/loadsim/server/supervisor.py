@@ -8,7 +8,7 @@ while a dead or hung API still does (the pipe closes, or stays silent beyond its
 
 If the API dies, the worker's heartbeat interlock unloads the bench and the worker exits. If
 the worker exits while the API lives (a crash, or a heartbeat gap on a starved host that made
-it unload and leave), the API marks its run failed (see :mod:`loadsim.api.recorder`) and
+it unload and leave), the API marks its run failed (see :mod:`loadsim.server.recorder`) and
 starts a new worker, idle with the valve closed, after a growing pause; ``generation``
 counts the workers, so readers of the trace ring know to attach to the new one's.
 """

@@ -52,7 +52,7 @@ def username_problem(username: str) -> str | None:
 
 @functools.cache
 def _common_passwords() -> frozenset[str]:
-    text = files("loadsim.api").joinpath("common_passwords.txt").read_text(encoding="utf-8")
+    text = files("loadsim.server").joinpath("common_passwords.txt").read_text(encoding="utf-8")
     return frozenset(line.strip().casefold() for line in text.splitlines() if line.strip() and not line.startswith("#"))
 
 

@@ -2,7 +2,7 @@
 
 One execution at a time. It holds the bench lease for its operator (purpose ``plan <name>``)
 and renews it until the end; each step's run is started exactly as an operator's
-``POST /runs`` (:func:`loadsim.api.routes.runs.start_run`, with the response at the
+``POST /runs`` (:func:`loadsim.server.runs.start_run`, with the response at the
 frequencies its criteria name), awaited until the recorder has finished it in the database,
 and graded by the step's criteria on the metrics the recorder stored. A run that trips or
 ends other than ``done`` makes the step ``error`` (the cause in its message) and the bench
@@ -18,14 +18,14 @@ import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
-from fastapi import HTTPException, status
 from sqlalchemy import select
 
-from loadsim.api.routes.bench import worker_call
-from loadsim.api.routes.profiles import library_profile
-from loadsim.api.routes.runs import RunIn, start_run
 from loadsim.plans import PlanBody, Step, frequencies_hz, grade
 from loadsim.profiles import Profile as ProfileBody
+from loadsim.server.bench import worker_call
+from loadsim.server.errors import Conflict, Invalid, ServiceError
+from loadsim.server.profiles import library_profile
+from loadsim.server.runs import RunIn, start_run
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Run, User
 
 __all__ = ["Executor", "interrupt_orphans"]
@@ -53,13 +53,6 @@ class _BenchFault(Exception):
 
 def _now() -> datetime:
     return datetime.now(UTC)
-
-
-def describe_detail(exc: HTTPException) -> str:
-    """An HTTPException's detail as one line."""
-    if isinstance(exc.detail, list):
-        return "; ".join(str(d.get("msg", d)) if isinstance(d, dict) else str(d) for d in exc.detail)
-    return str(exc.detail)
 
 
 def _trip_text(run: Run) -> str:
@@ -131,31 +124,28 @@ class Executor:
         return dict(active.snapshot) if active else None
 
     def refuse_manual_control(self) -> None:
-        """409 naming the execution while one holds the bench."""
+        """Conflict naming the execution while one holds the bench."""
         active = self._active
         if active is not None:
-            raise HTTPException(
-                status.HTTP_409_CONFLICT, f"execution {active.execution_id} of plan {active.plan_name!r} controls the bench; abort it first"
-            )
+            raise Conflict(f"execution {active.execution_id} of plan {active.plan_name!r} controls the bench; abort it first")
 
     # --- commands ----------------------------------------------------------------------
 
     def start(self, session, version: PlanVersion, plan: PlanBody, user: User) -> Execution:
         """Create the execution of a plan version (one row per run of a step), take the lease
-        and start the thread; 409, with nothing written, if the bench is not free."""
+        and start the thread; Conflict, with nothing written, if the bench is not free."""
         state = self._state
         with self._lock:
             if self._active is not None:
-                raise HTTPException(
-                    status.HTTP_409_CONFLICT,
+                raise Conflict(
                     f"execution {self._active.execution_id} is already {self._active.snapshot.get('state', 'running')}",
                 )
             holder = state.lease.holder()
             if holder is not None and holder.user_id != user.id:
-                raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is controlled by {holder.username}")
+                raise Conflict(f"the bench is controlled by {holder.username}")
             bench = state.worker.status.get("state")
             if bench not in ("idle", "armed"):
-                raise HTTPException(status.HTTP_409_CONFLICT, f"the bench is {bench}")
+                raise Conflict(f"the bench is {bench}")
             execution = Execution(
                 plan_version_id=version.id,
                 plan_name=plan.name,
@@ -175,7 +165,7 @@ class Executor:
                 )
             active = _Active(execution.id, plan.name, user.id, user.username, len(runs))
             if state.lease.take(user.id, user.username, active.purpose) is None:
-                raise HTTPException(status.HTTP_409_CONFLICT, "the bench's lease was just taken by someone else")
+                raise Conflict("the bench's lease was just taken by someone else")
             try:
                 session.commit()
             except Exception:
@@ -333,7 +323,7 @@ class Executor:
             if bench == "tripped":
                 try:
                     worker_call(self._state, "reset")
-                except HTTPException:
+                except ServiceError:
                     pass  # its unload is still running: try again
             if time.monotonic() > deadline:
                 raise _BenchFault(f"the bench was {bench} for {BENCH_READY_S:g} s, not ready for the next step")
@@ -344,7 +334,7 @@ class Executor:
         if self._state.worker.status.get("state") in ("armed", "running"):
             try:
                 worker_call(self._state, "abort")
-            except HTTPException:
+            except ServiceError:
                 pass
 
     def _wait_run(self, active: _Active, run_id: str, duration_s: float) -> Run:
@@ -376,7 +366,7 @@ class Executor:
         if step.profile_key is not None:
             row = library_profile(session, step.profile_key)
             if row is None:
-                raise HTTPException(422, f"no library profile {step.profile_key!r}")
+                raise Invalid(["steps", "profile_key"], f"no library profile {step.profile_key!r}")
             return RunIn(profile_id=row.id, **settings)
         if step.profile_id is not None:
             return RunIn(profile_id=step.profile_id, **settings)
@@ -389,8 +379,8 @@ class Executor:
             user = session.get(User, active.user_id)
             try:
                 run = start_run(self._state, session, user, self._run_in(session, step), execution=active.execution_id)
-            except HTTPException as exc:
-                self._set_row(row_id, state="error", message=f"the run did not start: {describe_detail(exc)}")
+            except ServiceError as exc:
+                self._set_row(row_id, state="error", message=f"the run did not start: {exc}")
                 return "error"
             run_id = run.id
             duration_s = ProfileBody.model_validate(run.profile_snapshot).duration_s

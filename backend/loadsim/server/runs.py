@@ -1,0 +1,146 @@
+"""Runs as a service: the one way a run starts (for an operator and a plan step alike), its
+stop and abort, and reading a stored run."""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from datetime import UTC, datetime
+from typing import Annotated, Any
+
+from pydantic import BaseModel, Field, field_validator, model_validator
+
+from loadsim import __version__
+from loadsim.channels import CHANNELS
+from loadsim.physics.saturation import check_profile
+from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
+from loadsim.profiles import Profile as ProfileBody
+from loadsim.runtime.interlocks import LimitError, tightened
+from loadsim.runtime.runspec import controller_settings
+from loadsim.server import audit
+from loadsim.server.bench import require_lease, worker_call
+from loadsim.server.errors import Conflict, Invalid, NotFound, ServiceError
+from loadsim.server.profiles import load_version
+from loadsim.storage.models import Run
+
+__all__ = ["RESPONSE_AT_HZ", "RunIn", "end_run", "get_run", "start_run"]
+
+#: Held from the check of the bench's state to the worker's start, so concurrent starts queue.
+_STARTING = threading.Lock()
+
+ResponseHz = Annotated[float, Field(gt=0, lt=MAX_AT_HZ, allow_inf_nan=False)]
+RESPONSE_AT_HZ = (
+    f"the frequencies (Hz, above 0 and below {MAX_AT_HZ:g}, the 1 kHz loop's Nyquist frequency) at which a swept "
+    "(chirp or multisine) run's tracking response is reported as gain_db_at_hz / phase_deg_at_hz in its metrics; "
+    "sorted, each once (no response for a run that does not sweep, nor at any of them if one lies outside the band it estimates)"
+)
+
+
+class RunIn(BaseModel):
+    profile_id: int | None = Field(None, ge=1, le=2**31 - 1, description="a stored profile (its latest version)")
+    profile: ProfileBody | None = Field(None, description="or an inline profile")
+    controller: dict[str, Any] = Field(default_factory=dict, description="overrides of the bench's controller section")
+    limits: dict[str, float] = Field(default_factory=dict, description="interlock limits that only tighten the bench's")
+    allow_saturation: bool = Field(False, description="run even though the feasibility check flags saturation (audited)")
+    response_at_hz: list[ResponseHz] = Field(default_factory=list, max_length=MAX_RESPONSE_FREQUENCIES, description=RESPONSE_AT_HZ)
+
+    @field_validator("response_at_hz")
+    @classmethod
+    def _sorted_once(cls, freqs_hz: list[float]) -> list[float]:
+        return sorted(set(freqs_hz))
+
+    @model_validator(mode="after")
+    def _one_profile(self):
+        if (self.profile_id is None) == (self.profile is None):
+            raise ValueError("give exactly one of profile_id and profile")
+        return self
+
+
+def get_run(session, run_id: str) -> Run:
+    """The stored run, or NotFound."""
+    run = session.get(Run, run_id)
+    if run is None:
+        raise NotFound(f"no run {run_id}")
+    return run
+
+
+def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_details) -> Run:
+    """Start a run as ``user`` (who must hold the lease): feasibility, limits, audit, worker.
+
+    The one way a run starts, for an operator's request and for a plan's step alike; refusals
+    are Conflict (lease, bench), NotFound (profile) and Invalid (limits, controller, saturation).
+    """
+    require_lease(state, user)
+    version_id = None
+    if body.profile_id is not None:
+        _, version = load_version(session, body.profile_id)
+        profile, version_id = ProfileBody.model_validate(version.body), version.id
+    else:
+        profile = body.profile
+    try:
+        tightened(state.bench.interlocks, body.limits)
+    except LimitError as exc:
+        raise Invalid(["body", "limits"], str(exc)) from None
+    settings = controller_settings(state.bench, body.controller)
+    if profile.mode == "force":
+        check = check_profile(state.bench, profile)
+        if not check.feasible and not body.allow_saturation:
+            raise Invalid(
+                ["body", "profile"],
+                "the profile saturates the valve; fix it or set allow_saturation",
+                "value_error.saturation",
+                **check.summary(),
+            )
+    with _STARTING:  # the bench's state, read from the worker, holds until its start: no phantom runs
+        busy = worker_call(state, "status").get("state")
+        if busy not in ("idle", "armed"):
+            raise Conflict(f"the bench is {busy}")
+        run_id = uuid.uuid4().hex
+        run = Run(
+            id=run_id,
+            bench_id=state.bench_id,
+            bench_config_version_id=state.config_version_id,
+            profile_version_id=version_id,
+            operator_id=user.id,
+            state="pending",
+            profile_name=profile.name,
+            bench_snapshot=state.bench.model_dump(mode="json"),
+            controller=settings.model_dump(mode="json"),
+            profile_snapshot=profile.model_dump(mode="json"),
+            limits=body.limits,
+            allow_saturation=body.allow_saturation,
+            period_s=state.bench.controller.period_s,
+            channels=list(CHANNELS),
+            journal_path=str(state.settings.journal_dir / f"{run_id}.journal"),
+            software_version=__version__,
+            response_at_hz=body.response_at_hz,
+        )
+        session.add(run)
+        session.commit()
+        spec = {"run_id": run.id, "profile": run.profile_snapshot, "controller": body.controller, "limits": body.limits}
+        try:
+            worker_call(state, "start", run=spec)
+        except ServiceError:
+            session.delete(run)  # the worker refused it: no run took place
+            session.commit()
+            raise
+        state.recorder.begin(run.id)
+        run.state = "running"
+        run.started_at = datetime.now(UTC)
+        audit.record(
+            session, user, "run_started", run.id, remote_addr, allow_saturation=body.allow_saturation, profile=profile.name, **audit_details
+        )
+        session.commit()
+    return run
+
+
+def end_run(state, session, user, run_id: str, command: str, remote_addr: str = "") -> dict:
+    """Stop or abort (``command``) a stored running run; the worker decides whether it is still
+    its run (the server's view of the worker lags by up to a heartbeat period)."""
+    run = get_run(session, run_id)
+    if run.state != "running":
+        raise Conflict(f"run {run_id} is not running")
+    result = worker_call(state, command, run_id=run_id)
+    audit.record(session, user, f"run_{command}", run_id, remote_addr)
+    session.commit()
+    return result
