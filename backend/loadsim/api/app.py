@@ -60,6 +60,7 @@ class AppState:
 
     def __post_init__(self):
         self.executor = Executor(self)
+        self.recorder.on_run_end(self.executor.run_ended)
         self.login_throttle = LoginThrottle(self.settings.login_failures, self.settings.login_window_s)
 
 

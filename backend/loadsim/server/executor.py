@@ -3,7 +3,7 @@
 One execution at a time. It holds the bench lease for its operator (purpose ``plan <name>``)
 and renews it until the end; each step's run is started exactly as an operator's
 ``POST /runs`` (:func:`loadsim.server.runs.start_run`, with the response at the
-frequencies its criteria name), awaited until the recorder has finished it in the database,
+frequencies its criteria name), awaited until the recorder announces it stored as ended,
 and graded by the step's criteria on the metrics the recorder stored. A run that trips or
 ends other than ``done`` makes the step ``error`` (the cause in its message) and the bench
 is reset before the next step. Every wait is bounded; an unexpected exception ends the
@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
@@ -24,6 +25,7 @@ from loadsim.plans import PlanBody, Step, frequencies_hz, grade
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.server.bench import worker_call
 from loadsim.server.errors import Conflict, Invalid, ServiceError
+from loadsim.server.lifecycles import EXECUTIONS, STEPS, advance
 from loadsim.server.profiles import library_profile
 from loadsim.server.runs import RunIn, start_run
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Run, User
@@ -33,6 +35,8 @@ __all__ = ["Executor", "interrupt_orphans"]
 log = logging.getLogger("loadsim.executor")
 
 POLL_S = 0.2
+#: Ended runs remembered for a step that waits on one (a run may end before its wait begins).
+KEEP_ENDED_RUNS = 100
 #: How long a run may take beyond its profile's duration before it is aborted.
 RUN_OVERTIME_S = 60.0
 #: How long the bench may take to be ready for the next step (an unload, a trip's reset).
@@ -81,13 +85,15 @@ class _Active:
         return f"plan {self.plan_name}"[:200]
 
 
-def _close_rows(rows: list[ExecutionStep], open_state: str, message: str) -> None:
-    """An execution ends: its pending step runs are skipped, a running or paused one becomes ``open_state``."""
+def _close_rows(rows: list[ExecutionStep], open_event: str | None, message: str) -> None:
+    """An execution ends: its pending step runs are skipped, a running or paused one takes
+    ``open_event`` (abort, error); an execution that ends normally has none open."""
     for row in rows:
         if row.state == "pending":
-            row.state = "skipped"
+            advance(row, STEPS, "skip")
         elif row.state in ("running", "paused"):
-            row.state, row.message = open_state, row.message or message
+            advance(row, STEPS, open_event or "end")  # "end" is refused, naming the open step
+            row.message = row.message or message
 
 
 def interrupt_orphans(sessions) -> list[int]:
@@ -95,10 +101,11 @@ def interrupt_orphans(sessions) -> list[int]:
     ids = []
     with sessions() as session:
         for execution in session.scalars(select(Execution).where(Execution.state.in_(LIVE_EXECUTION_STATES))):
-            execution.state, execution.verdict, execution.current = "interrupted", None, None
+            advance(execution, EXECUTIONS, "interrupt")
+            execution.verdict, execution.current = None, None
             execution.message = "the server stopped during the execution"
             execution.ended_at = _now()
-            _close_rows(Executor._rows(session, execution.id), "aborted", "the server stopped")
+            _close_rows(Executor._rows(session, execution.id), "abort", "the server stopped")
             ids.append(execution.id)
         session.commit()
     return ids
@@ -111,6 +118,8 @@ class Executor:
         self._state = state
         self._lock = threading.Lock()
         self._active: _Active | None = None
+        self._run_end = threading.Condition()
+        self._ended: OrderedDict[str, str] = OrderedDict()  # run id -> end state, the latest KEEP_ENDED_RUNS
 
     # --- what the routes and the stream ask --------------------------------------------
 
@@ -217,7 +226,10 @@ class Executor:
                 log.exception("execution %s: internal error; it ends in error", active.execution_id)
             self._unload()
             message = str(exc) if isinstance(exc, _BenchFault) else f"internal error: {type(exc).__name__}: {exc}"
-            self._end(active, "error", "fail", message, "error")
+            try:
+                self._end(active, "error", "fail", message, "error")
+            except Exception:
+                log.exception("execution %s: could not be ended in error", active.execution_id)
         finally:
             self._state.lease.release(active.user_id)
             with self._lock:
@@ -234,7 +246,7 @@ class Executor:
             for row_id, step_index, repeat_index in rows:
                 step = plan.steps[step_index]
                 if stopped:
-                    self._set_row(row_id, state="skipped", message="skipped: an earlier step failed and the policy is stop")
+                    self._set_row(row_id, "skip", message="skipped: an earlier step failed and the policy is stop")
                     continue
                 if step.pause_before and repeat_index == 0:
                     self._pause(active, row_id, step)
@@ -243,36 +255,38 @@ class Executor:
                     failed = True
                     stopped = plan.policy(step) == "stop"
         except _Aborted:
-            self._end(active, "aborted", None, active.abort_reason or "aborted", "aborted")
+            self._end(active, "abort", None, active.abort_reason or "aborted", "abort")
             return
         with sessions() as session:
             rows_done = self._rows(session, active.execution_id)
             passed = sum(r.state == "passed" for r in rows_done)
         summary = f"{passed} of {len(rows_done)} step runs passed"
-        self._end(active, "failed" if failed else "passed", "fail" if failed else "pass", summary, "skipped")
+        self._end(active, "fail" if failed else "pass", "fail" if failed else "pass", summary, None)
 
     @staticmethod
     def _rows(session, execution_id: int) -> list[ExecutionStep]:
         return list(session.scalars(select(ExecutionStep).where(ExecutionStep.execution_id == execution_id).order_by(ExecutionStep.index)))
 
-    def _set_row(self, row_id: int, **values) -> None:
+    def _set_row(self, row_id: int, event: str | None = None, **values) -> None:
+        """A step run's values, and its state after ``event`` (through the step table)."""
         with self._state.sessions() as session:
             row = session.get(ExecutionStep, row_id)
+            if event is not None:
+                advance(row, STEPS, event)
             for key, value in values.items():
                 setattr(row, key, value)
             session.commit()
 
-    def _set_execution(self, active: _Active, row_id: int | None, state: str, message: str = "") -> None:
-        """The execution's state and current step, in the database and the stream's snapshot."""
+    def _set_execution(self, active: _Active, row_id: int, event: str, step_event: str, message: str = "") -> None:
+        """The execution's ``event`` and its current step run's ``step_event``, in the database and the stream's snapshot."""
         with self._state.sessions() as session:
             execution = session.get(Execution, active.execution_id)
-            row = session.get(ExecutionStep, row_id) if row_id is not None else None
-            execution.state, execution.message = state, message
-            execution.current = row.index if row is not None else None
-            if row is not None:
-                row.state = state
+            row = session.get(ExecutionStep, row_id)
+            advance(execution, EXECUTIONS, event)
+            advance(row, STEPS, step_event)
+            execution.message, execution.current = message, row.index
             session.commit()
-            active.snapshot = self._snapshot(active, state, row, execution.current, message)
+            active.snapshot = self._snapshot(active, execution.state, row, execution.current, message)
 
     @staticmethod
     def _snapshot(active: _Active, state: str, row: ExecutionStep | None, current: int | None, message: str) -> dict:
@@ -281,30 +295,33 @@ class Executor:
             "step_name": row.name if row is not None else None, "repeat_index": row.repeat_index if row is not None else None, "message": message,
         }  # fmt: skip
 
-    def _end(self, active: _Active, state: str, verdict: str | None, message: str, open_rows: str) -> None:
-        """Finish the execution; steps still open become ``open_rows`` (pending ones skipped)."""
+    def _end(self, active: _Active, event: str, verdict: str | None, message: str, open_event: str | None) -> None:
+        """Finish the execution by ``event``; step runs still open take ``open_event`` (pending ones are skipped)."""
         with self._state.sessions() as session:
             execution = session.get(Execution, active.execution_id)
-            execution.state, execution.verdict, execution.message, execution.current = state, verdict, message[:5000], None
+            advance(execution, EXECUTIONS, event)
+            execution.verdict, execution.message, execution.current = verdict, message[:5000], None
             execution.ended_at = _now()
-            _close_rows(self._rows(session, active.execution_id), open_rows, message[:5000])
+            _close_rows(self._rows(session, active.execution_id), open_event, message[:5000])
             session.commit()
+            state = execution.state
         active.snapshot = self._snapshot(active, state, None, None, message)
 
     # --- waiting -------------------------------------------------------------------------
 
-    def _tick(self, active: _Active, abortable: bool = True) -> None:
-        """One poll: renew the lease; raise _Aborted when aborted (or the lease is lost)."""
+    def _tick(self, active: _Active, abortable: bool = True, pause: bool = True) -> None:
+        """Between waits: renew the lease; raise _Aborted when aborted (or the lease is lost); then pause POLL_S."""
         if self._state.lease.take(active.user_id, active.username, active.purpose) is None:
             active.abort_reason = active.abort_reason or "the bench's lease was lost"
             active.abort.set()
         if abortable and active.abort.is_set():
             raise _Aborted
-        time.sleep(POLL_S)
+        if pause:
+            time.sleep(POLL_S)
 
     def _pause(self, active: _Active, row_id: int, step: Step) -> None:
         active.resume.clear()
-        self._set_execution(active, row_id, "paused", step.pause_message or f"paused before {step.name}")
+        self._set_execution(active, row_id, "pause", "pause", step.pause_message or f"paused before {step.name}")
         deadline = time.monotonic() + PAUSE_LIMIT_S
         while not active.resume.is_set():
             if time.monotonic() > deadline:
@@ -337,15 +354,24 @@ class Executor:
             except ServiceError:
                 pass
 
+    def run_ended(self, run_id: str, state: str) -> None:
+        """The recorder has stored run ``run_id`` as ended (its listener; any run, on the recorder's thread)."""
+        with self._run_end:
+            self._ended[run_id] = state
+            while len(self._ended) > KEEP_ENDED_RUNS:
+                self._ended.popitem(last=False)
+            self._run_end.notify_all()
+
     def _wait_run(self, active: _Active, run_id: str, duration_s: float) -> Run:
-        """The run, once the recorder has finished it; aborting it on an abort or overtime."""
+        """The run, once the recorder says it has stored it as ended; aborting it on an abort or overtime."""
         deadline = time.monotonic() + duration_s + RUN_OVERTIME_S
         aborting = False
         while True:
-            with self._state.sessions() as session:
-                run = session.get(Run, run_id)
-                if run.state not in ("pending", "running"):
-                    return run
+            with self._run_end:
+                ended = self._run_end.wait_for(lambda: run_id in self._ended, POLL_S)
+            if ended:
+                with self._state.sessions() as session:
+                    return session.get(Run, run_id)
             if not aborting and (active.abort.is_set() or time.monotonic() > deadline):
                 aborting = True
                 active.abort_reason = active.abort_reason or f"the run did not end within {duration_s + RUN_OVERTIME_S:g} s"
@@ -354,7 +380,7 @@ class Executor:
                 deadline = time.monotonic() + BENCH_READY_S
             elif aborting and time.monotonic() > deadline:
                 raise _BenchFault(f"run {run_id} did not end within {BENCH_READY_S:g} s of its abort")
-            self._tick(active, abortable=False)
+            self._tick(active, abortable=False, pause=False)  # the wait for the run's end was the pause
 
     # --- a step --------------------------------------------------------------------------
 
@@ -374,28 +400,29 @@ class Executor:
 
     def _run_step(self, active: _Active, row_id: int, step: Step) -> str:
         self._bench_ready(active)
-        self._set_execution(active, row_id, "running")
+        self._set_execution(active, row_id, "next", "start")
         with self._state.sessions() as session:
             user = session.get(User, active.user_id)
             try:
                 run = start_run(self._state, session, user, self._run_in(session, step), execution=active.execution_id)
             except ServiceError as exc:
-                self._set_row(row_id, state="error", message=f"the run did not start: {exc}")
+                self._set_row(row_id, "error", message=f"the run did not start: {exc}")
                 return "error"
             run_id = run.id
             duration_s = ProfileBody.model_validate(run.profile_snapshot).duration_s
         self._set_row(row_id, run_id=run_id)
         run = self._wait_run(active, run_id, duration_s)
         if active.abort.is_set():
-            self._set_row(row_id, state="aborted", message=active.abort_reason)
+            self._set_row(row_id, "abort", message=active.abort_reason)
             raise _Aborted
         if run.state != "done":
-            self._set_row(row_id, state="error", message=_trip_text(run))
+            self._set_row(row_id, "error", message=_trip_text(run))
             return "error"
         measurements, passed = grade(step.criteria, run.metrics)
         failing = sum(not m["passed"] for m in measurements)
         outcome = "passed" if passed else "failed"
         self._set_row(
-            row_id, state=outcome, measurements=measurements, message="" if passed else f"{failing} of {len(measurements)} criteria failed"
-        )
+            row_id, "pass" if passed else "fail", measurements=measurements,
+            message="" if passed else f"{failing} of {len(measurements)} criteria failed",
+        )  # fmt: skip
         return outcome

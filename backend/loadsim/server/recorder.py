@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from loadsim.analysis.records import Record
 from loadsim.profiles import Profile, sample_count
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.ring import TraceRing
+from loadsim.server.lifecycles import RUNS, advance, end_run_event
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Run, RunEvent, TraceChunk
 
@@ -66,7 +68,7 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     trailer = contents.trailer or {}
     run.samples = 0 if record is None else len(record)
     run.duration_s = run.samples * run.period_s
-    run.state = end_state or trailer.get("end_state", "interrupted")
+    advance(run, RUNS, end_run_event(end_state or trailer.get("end_state", "interrupted")))
     run.timing = trailer.get("timing")
     run.trip_cause = cause or trailer.get("cause")
     run.ended_at = run.ended_at or datetime.now(UTC)
@@ -84,7 +86,7 @@ def import_orphans(sessions: sessionmaker, journal_dir: Path) -> list[str]:
             if path.exists():
                 store_journal(session, run, path, end_state="interrupted")
             else:
-                run.state = "interrupted"
+                advance(run, RUNS, "interrupt")
                 run.ended_at = datetime.now(UTC)
             imported.append(run.id)
         session.commit()
@@ -123,6 +125,7 @@ class Recorder:
         self.lost_rows = 0
         self._failure: str | None = None  # the failure logged last, while it lasts
         self._lock = threading.Lock()  # begin, drain and finish from the API and the recorder's thread
+        self._listeners: list[Callable[[str, str], None]] = []
         self._thread = threading.Thread(target=self._loop, name="recorder", daemon=True)
 
     def start(self) -> None:
@@ -208,9 +211,20 @@ class Recorder:
                 session.rollback()
                 message = f"the recorder could not store the run from its journal ({type(exc).__name__}: {exc}); the journal is kept"
                 run = session.get(Run, run_id)
-                run.state, run.ended_at = "failed", datetime.now(UTC)
+                advance(run, RUNS, "fail")
+                run.ended_at = datetime.now(UTC)
                 run.trip_cause = {"cause": "recorder_error", "message": message}
                 session.commit()
+            ended = run.state
+        for listener in self._listeners:
+            try:
+                listener(run_id, ended)
+            except Exception:
+                log.exception("run %s: a listener of its end failed", run_id)
+
+    def on_run_end(self, listener: Callable[[str, str], None]) -> None:
+        """Call ``listener(run_id, state)`` each time a run has been stored as ended (on the recorder's thread)."""
+        self._listeners.append(listener)
 
     def close(self) -> None:
         self._stop.set()

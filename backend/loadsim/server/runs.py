@@ -20,6 +20,7 @@ from loadsim.runtime.runspec import controller_settings
 from loadsim.server import audit
 from loadsim.server.bench import require_lease, worker_call
 from loadsim.server.errors import Conflict, Invalid, NotFound, ServiceError
+from loadsim.server.lifecycles import RUNS, advance
 from loadsim.server.profiles import load_version
 from loadsim.storage.models import Run
 
@@ -124,13 +125,14 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
             session.delete(run)  # the worker refused it: no run took place
             session.commit()
             raise
-        state.recorder.begin(run.id)
-        run.state = "running"
+        advance(run, RUNS, "start")
         run.started_at = datetime.now(UTC)
         audit.record(
             session, user, "run_started", run.id, remote_addr, allow_saturation=body.allow_saturation, profile=profile.name, **audit_details
         )
         session.commit()
+        # Only now may the recorder finish it: a run shorter than a status poll cannot end before it is running.
+        state.recorder.begin(run.id)
     return run
 
 
