@@ -11,6 +11,7 @@ import pytest
 from sqlalchemy import select
 
 from loadsim.plans import PlanBody, Step
+from loadsim.runtime.status import WorkerStatus
 from loadsim.server import executor as executor_module
 from loadsim.server.errors import Conflict, Invalid
 from loadsim.server.executor import Executor, interrupt_orphans
@@ -24,14 +25,14 @@ BODY = {"name": "battery", "steps": [{"name": "sweep", "profile_key": "thesis/fo
 
 class FakeWorker:
     def __init__(self, state: str):
-        self.status = {"state": state}
+        self.status = WorkerStatus(state=state)
         self.commands: list[str] = []
         self.lock = threading.Lock()
 
     def request(self, command: str, **_args) -> dict:
         with self.lock:
             self.commands.append(command)
-        return {"state": self.status["state"]}
+        return {"state": self.status.state}
 
 
 @pytest.fixture
@@ -102,7 +103,7 @@ def test_a_bench_that_never_gets_ready_ends_the_execution_in_error(setup, monkey
     monkeypatch.setattr(executor_module, "BENCH_READY_S", 0.3)
     executor, state, execution_id = start(setup, "idle")
     assert executor.describe()["id"] == execution_id
-    state.worker.status = {"state": "offline"}  # the worker went away
+    state.worker.status = WorkerStatus.offline("worker not answering")  # the worker went away
     execution, rows = ended(setup, executor, execution_id)
     assert (execution.state, execution.verdict) == ("error", "fail")
     assert execution.message == "the bench was offline for 0.3 s, not ready for the next step"

@@ -11,6 +11,7 @@ from loadsim.channels import SIGNALS
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.runtime.ring import TraceRing
+from loadsim.runtime.status import LastRun, Timing, WorkerStatus
 from loadsim.server import recorder as recorder_module
 from loadsim.server.bootstrap import ensure_bench
 from loadsim.server.recorder import Recorder, run_record_metrics
@@ -49,10 +50,15 @@ def test_a_recording_failure_is_logged_once_while_it_lasts_and_a_run_it_cannot_s
         session.commit()
     status: dict = {"broken": True}
 
-    def worker_status() -> dict:
+    timing = Timing(ticks=0, late_ticks=0, period_jitter_us=None, tick_cost_us=None)
+    ended = LastRun(
+        run_id="stuck", end_state="done", cause=None, rows=0, profile_samples=0, duration_s=0.0, timing=timing, io={}, realtime={}
+    )
+
+    def worker_status() -> WorkerStatus:
         if status["broken"]:
             raise ConnectionError("the status is unreadable")
-        return {"run": None, "last_run": {"run_id": "stuck"}}  # the run has ended in the worker
+        return WorkerStatus(state="idle", last_run=ended)  # the run has ended in the worker
 
     def broken_store(*_args, **_kwargs):
         raise ZeroDivisionError("a bug in storing")

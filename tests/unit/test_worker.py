@@ -213,7 +213,7 @@ def assert_controlled_unload(rig: Rig, event_row: int, from_n: float, rate: floa
     during = [w for w in rig.io.writes if event_tick < w[0] < rig.start_tick + len(record)]
     assert during and all(w[4] for w in during)
     # ... and is nulled and disabled afterwards, the piston holding
-    assert rig.worker.status()["valve_enabled"] is False
+    assert rig.worker.status().valve_enabled is False
     rig.ticks(300)
     after = rig.io.writes[-300:]
     assert all(w[1] == 0.0 and not w[4] for w in after)
@@ -229,7 +229,7 @@ def assert_valve_off_at(rig: Rig, tick: int) -> None:
     assert all(w[1] == 0.0 and w[4] is False for w in writes)
     assert tick in rig.io.safe_ticks
     assert rig.io.writes_from(tick - 1)[0][4] is True  # it was enabled until then
-    assert rig.worker.status()["valve_enabled"] is False
+    assert rig.worker.status().valve_enabled is False
 
 
 def assert_tripped(rig: Rig, cause: str, tick: int) -> dict:
@@ -238,7 +238,7 @@ def assert_tripped(rig: Rig, cause: str, tick: int) -> dict:
     assert w.state == "tripped"
     assert w.trip is not None and (w.trip.cause, w.trip.tick) == (cause, tick)
     status = w.status()
-    assert status["state"] == "tripped" and status["trip"]["cause"] == cause and status["trip"]["tick"] == tick
+    assert status.state == "tripped" and status.trip.cause == cause and status.trip.tick == tick
     summary = rig.finish()
     assert summary["end_state"] == "tripped"
     assert summary["cause"]["cause"] == cause and summary["cause"]["tick"] == tick
@@ -330,7 +330,7 @@ def test_tracking_error_trips_after_its_time(rig):
         }
     )
     rig.start(profile, limits={"tracking_error_n": 500.0, "tracking_time_s": 0.01})
-    assert rig.worker.status()["limits"]["tracking_error_n"] == 500.0
+    assert rig.worker.status().limits.tracking_error_n == 500.0
     rig.tick_until(lambda: rig.worker.trip is not None, 2000)
     reference = sample_profile(profile, rig.bench.controller.period_s).reference
     count, expected = 0, None
@@ -485,7 +485,7 @@ def test_stop_and_abort_end_in_a_controlled_unload(rig, command, end):
     rig.ticks(300)
     assert rig.worker.command(command)["state"] == "unloading"
     event_row = rig.row(rig.worker.tick_count - 1)
-    assert rig.worker.status()["run"]["end_state"] == end
+    assert rig.worker.status().run.end_state == end
     summary = rig.finish()
     assert summary["end_state"] == end and summary["cause"] is None
     assert rig.worker.state == "idle" and rig.worker.trip is None
@@ -511,11 +511,11 @@ def test_disarm_closes_the_valve_of_an_armed_bench(rig):
     """Armed with no force held, disarm goes straight to idle with the valve off."""
     rig.worker.command("arm")
     rig.ticks(20)
-    assert rig.worker.status()["valve_enabled"]
+    assert rig.worker.status().valve_enabled
     assert rig.worker.command("disarm")["state"] == "idle"
     safe_from = len(rig.io.safe_ticks)
     rig.ticks(1)
-    assert not rig.worker.status()["valve_enabled"] and safe_from >= 2  # connect, then disarm
+    assert not rig.worker.status().valve_enabled and safe_from >= 2  # connect, then disarm
     assert rig.io.writes[-1][4] is False and rig.io.writes[-1][1] == 0.0
     assert rig.worker.events[-1]["event"] == "disarm"
     with pytest.raises(CommandError, match="cannot disarm while idle"):
@@ -530,7 +530,7 @@ def test_disarm_holding_a_force_ramps_it_down_first(rig):
     ticks = rig.tick_until(lambda: rig.worker.state == "idle")
     assert ticks >= 2000.0 / RATE / rig.worker.period_s - 1  # no faster than the unload rate
     rig.ticks(1)
-    assert not rig.worker.status()["valve_enabled"] and rig.io.writes[-1][4] is False
+    assert not rig.worker.status().valve_enabled and rig.io.writes[-1][4] is False
     assert [e["event"] for e in rig.worker.events if e["kind"] == "state"][-2:] == ["unload", "unloaded"]
 
 
@@ -542,7 +542,7 @@ def test_completed_profile_ends_done(rig):
     summary = rig.finish()
     assert summary["end_state"] == "done" and summary["profile_samples"] == samples
     assert summary["rows"] > samples
-    assert rig.worker.state == "idle" and not rig.worker.status()["valve_enabled"]
+    assert rig.worker.state == "idle" and not rig.worker.status().valve_enabled
     contents, record = rig.journal()
     assert contents.trailer["end_state"] == "done" and len(record) == summary["rows"]
     assert_controlled_unload(rig, samples - 1, 2000.0)
@@ -567,7 +567,7 @@ def test_reset_only_after_the_trip_unload_finished(rig):
     rig.ticks(50)
     assert rig.worker.state == "tripped"  # still latched: nothing but reset leaves it
     assert rig.worker.command("reset") == {"state": "idle"}
-    assert rig.worker.status()["trip"] is None and rig.worker.state == "idle"
+    assert rig.worker.status().trip is None and rig.worker.state == "idle"
     rig.start(hold(1000.0, 0.2), run_id="after-reset")  # the bench can run again
     assert rig.finish()["end_state"] == "done"
 
@@ -593,13 +593,13 @@ def test_trip_during_a_stop_unload_latches_and_keeps_ramping(rig):
     rig.ticks(20)
     tick = rig.io.inject("set", s.LOAD_POSITION, 96.0, ticks=1)
     rig.ticks(1)
-    assert rig.worker.state == "tripped" and rig.worker.status()["trip"]["cause"] == "stroke_limit"
-    assert rig.worker.status()["trip"]["tick"] == tick
+    assert rig.worker.state == "tripped" and rig.worker.status().trip.cause == "stroke_limit"
+    assert rig.worker.status().trip.tick == tick
     rig.finish()
     _, record = rig.journal()
     ref = record.channel("force_ref_n")[200:]
     assert np.all(np.diff(ref) <= 0.0) and ref[-1] == 0.0
-    assert rig.worker.state == "tripped" and not rig.worker.status()["valve_enabled"]
+    assert rig.worker.state == "tripped" and not rig.worker.status().valve_enabled
 
 
 def test_start_while_running_is_refused(rig):
@@ -625,12 +625,12 @@ def test_start_while_running_is_refused(rig):
 def test_start_with_looser_limits_changes_nothing(rig, limits, match):
     """A run whose limits would loosen the bench's is refused before anything happens: still idle,
     valve disabled, the bench's limits in force, no journal written, nothing configured."""
-    before = rig.worker.status()["limits"]
+    before = rig.worker.status().limits
     with pytest.raises(CommandError, match=match):
         rig.start(hold(), run_id="loose", limits=limits)
     assert rig.worker.state == "idle" and rig.worker.run is None
-    assert rig.worker.status()["valve_enabled"] is False
-    assert rig.worker.status()["limits"] == before
+    assert rig.worker.status().valve_enabled is False
+    assert rig.worker.status().limits == before
     assert list(rig.dir.iterdir()) == []
     assert rig.io.configures == []
     rig.ticks(10)
@@ -686,7 +686,7 @@ def test_worker_error_in_the_paced_loop_fails_the_run_valve_off(rig):
     assert summary is not None and summary["end_state"] == "failed"
     assert summary["cause"]["cause"] == "worker_error" and "injected" in summary["cause"]["message"]
     assert summary["rows"] == rig.row(failing)  # the failing tick recorded nothing
-    assert rig.worker.state == "tripped" and rig.worker.status()["valve_enabled"] is False
+    assert rig.worker.state == "tripped" and rig.worker.status().valve_enabled is False
     # the failing tick made the bench safe and wrote nothing; every later write is 0 V, disabled
     assert failing in rig.io.safe_ticks
     assert all(w[0] != failing for w in rig.io.writes)
@@ -756,10 +756,10 @@ def test_invalid_controller_change_refused(rig):
     """A controller change that does not validate is refused with the reason and changes nothing."""
     rig.start(hold(2000.0, 0.3))
     rig.ticks(10)
-    before = rig.worker.status()["controller"]
+    before = rig.worker.status().controller
     with pytest.raises(CommandError, match="kp_v_per_n"):
         rig.worker.command("set_controller", {"controller": {"kp_v_per_n": -1}})
-    assert rig.worker.status()["controller"] == before
+    assert rig.worker.status().controller == before
     assert rig.finish()["end_state"] == "done"
 
 

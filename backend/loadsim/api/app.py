@@ -94,7 +94,7 @@ def _start(settings: Settings) -> AppState:
     recorder.start()
     lease = Lease(settings.lease_s, in_use=worker.in_use, on_end=lambda _holder: worker.disarm_if_armed())
     lease.watch(worker.stopped)
-    jobs = JobService(lambda: worker.status.get("state", "offline"))
+    jobs = JobService(lambda: worker.status.state)
     return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, lease, jobs)
 
 

@@ -6,11 +6,20 @@ from typing import Annotated
 
 import orjson
 from fastapi import HTTPException, Path, Response
+from pydantic import BaseModel, Field
 
-__all__ = ["RowId", "arrays_response", "unprocessable"]
+from loadsim.runtime.states import BenchState
+
+__all__ = ["RowId", "BenchStateOut", "arrays_response", "unprocessable"]
 
 #: A database row's id in a path: what an INTEGER column holds on every back end.
 RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+
+
+class BenchStateOut(BaseModel):
+    """The bench's state once the worker has taken a command."""
+
+    state: BenchState = Field(description="offline, idle, armed, running, unloading or tripped")
 
 
 def arrays_response(content: dict) -> Response:

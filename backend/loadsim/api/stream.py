@@ -41,6 +41,8 @@ DEFAULT_CHANNELS = (
     "pressure_b_mpa",
 )
 DROP_AFTER_S = 10.0
+#: The worker status fields every frame carries.
+_FRAME_BENCH = {"state", "valve_enabled", "trip", "run"}
 #: The force error (reference - force, N), computed at the full rate before bucketing.
 FORCE_ERROR = "force_error_n"
 #: What a client may subscribe to: the record's signals and the force error.
@@ -128,8 +130,8 @@ class FrameHub:
                 "type": "frame",
                 "seq": self.seq,
                 "period_s": self.state.bench.controller.period_s,
-                "bench": {k: status.get(k) for k in ("state", "valve_enabled", "trip", "run")} | {"lease": self.state.lease.describe()},
-                "timing": status.get("timing"),
+                "bench": status.model_dump(mode="json", include=_FRAME_BENCH) | {"lease": self.state.lease.describe()},
+                "timing": None if status.timing is None else status.timing.model_dump(mode="json"),
                 "execution": self.state.executor.describe(),
                 "jobs": self.state.jobs.live(),
             }

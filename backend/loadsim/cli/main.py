@@ -321,7 +321,7 @@ def _worker(args) -> tuple[dict, str]:
         exit_when_orphaned=args.exit_when_orphaned,
         announce=logging.getLogger("loadsim.worker").info,
     )
-    return status, f"worker ended in state {status['state']}"
+    return status.model_dump(mode="json"), f"worker ended in state {status.state}"
 
 
 def _serve(args) -> tuple[dict, str]:

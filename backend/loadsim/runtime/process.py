@@ -13,6 +13,7 @@ from loadsim.physics.bench import BenchConfig
 from loadsim.runtime.channel import CommandServer
 from loadsim.runtime.loop import run_paced
 from loadsim.runtime.ring import TraceRing
+from loadsim.runtime.status import WorkerStatus
 from loadsim.runtime.timing import request_realtime
 from loadsim.runtime.worker import Worker
 
@@ -31,7 +32,7 @@ def serve_worker(
     realtime: bool = True,
     exit_when_orphaned: bool = False,
     announce=print,
-) -> dict:
+) -> WorkerStatus:
     """Own the bench until SIGTERM/SIGINT (a run in progress is aborted and unloaded first)
     or, with ``exit_when_orphaned``, until a lost supervisor's unload has finished."""
     ring = TraceRing.create(ring_name, round(RING_SECONDS / bench.controller.period_s), len(SIGNALS))

@@ -36,6 +36,7 @@ from loadsim.runtime.interlocks import InterlockEvent, InterlockMonitor, LimitEr
 from loadsim.runtime.journal import JournalWriter
 from loadsim.runtime.runspec import RunSpec, controller_settings
 from loadsim.runtime.states import BenchState, TransitionError, transition
+from loadsim.runtime.status import LastRun, RunProgress, Timing, Trip, WorkerStatus
 from loadsim.runtime.timing import TimingStats
 
 __all__ = ["Worker", "CommandError", "UNLOADED_FORCE_N"]
@@ -156,7 +157,7 @@ class Worker:
             self.run.events.append(event)
 
     def _cmd_status(self) -> dict:
-        return self.status()
+        return self.status().model_dump(mode="json")
 
     def _cmd_hello(self, supervisor: bool = False) -> dict:
         """A client introduces itself; a supervisor must then send heartbeats."""
@@ -416,26 +417,27 @@ class Worker:
         self._unload = None
         if self.run is not None and self.run.end is None:
             self.run.end = "failed"
-            self.run.cause = {"cause": "worker_error", "message": reason}
+            self.run.cause = self.trip.as_dict()
         if self.state != "offline":
             self._go("fail")
         self._end_run()
 
-    def status(self) -> dict:
+    def status(self) -> WorkerStatus:
         run = self.run
-        return {
-            "state": self.state,
-            "tick": self.tick_count,
-            "valve_enabled": not self._valve_off,
-            "trip": self.trip.as_dict() if self.trip else None,
-            "run": None
+        last = self.last_run
+        return WorkerStatus(
+            state=self.state,
+            tick=self.tick_count,
+            valve_enabled=not self._valve_off,
+            trip=None if self.trip is None else Trip(**self.trip.as_dict()),
+            run=None
             if run is None
-            else {"run_id": run.spec.run_id, "rows": run.rows, "profile_samples": int(run.reference.size), "end_state": run.end},
-            "last_run": None if self.last_run is None else {k: v for k, v in self.last_run.items() if k != "events"},
-            "controller": self._settings.model_dump(mode="json"),
-            "limits": self._monitor.limits.model_dump(mode="json"),
-            "timing": self.timing.summary(),
-            "io": self.io.status(),
-            "realtime": self.realtime,
-            "events": self.events[-20:],
-        }
+            else RunProgress(run_id=run.spec.run_id, rows=run.rows, profile_samples=int(run.reference.size), end_state=run.end),
+            last_run=None if last is None else LastRun.model_validate({k: v for k, v in last.items() if k != "events"}),
+            controller=self._settings,
+            limits=self._monitor.limits,
+            timing=Timing.model_validate(self.timing.summary()),
+            io=self.io.status(),
+            realtime=self.realtime,
+            events=self.events[-20:],
+        )

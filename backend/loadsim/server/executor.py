@@ -143,7 +143,7 @@ class Executor:
             holder = state.lease.holder()
             if holder is not None and holder.user_id != user.id:
                 raise Conflict(f"the bench is controlled by {holder.username}")
-            bench = state.worker.status.get("state")
+            bench = state.worker.status.state
             if bench not in ("idle", "armed"):
                 raise Conflict(f"the bench is {bench}")
             execution = Execution(
@@ -317,7 +317,7 @@ class Executor:
         a bench that is not ready after the bound ends the execution (_BenchFault)."""
         deadline = time.monotonic() + BENCH_READY_S
         while True:
-            bench = self._state.worker.status.get("state")
+            bench = self._state.worker.status.state
             if bench in ("idle", "armed"):
                 return
             if bench == "tripped":
@@ -331,7 +331,7 @@ class Executor:
 
     def _unload(self) -> None:
         """Controlled unload of whatever the bench is doing (errors ignored: best effort)."""
-        if self._state.worker.status.get("state") in ("armed", "running"):
+        if self._state.worker.status.state in ("armed", "running"):
             try:
                 worker_call(self._state, "abort")
             except ServiceError:

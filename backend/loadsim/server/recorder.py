@@ -170,8 +170,8 @@ class Recorder:
             self._finish(self._run_id, end_state="failed", cause=self._exit_cause())  # the worker died: keep what it journaled
             return
         status = self._status()
-        last = status.get("last_run") or {}
-        if self._run_id is not None and status.get("run") is None and last.get("run_id") == self._run_id:
+        last = status.last_run
+        if self._run_id is not None and status.run is None and last is not None and last.run_id == self._run_id:
             self._finish(self._run_id)
 
     def _attach_new_ring(self) -> None:

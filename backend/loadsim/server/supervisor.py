@@ -23,7 +23,10 @@ import threading
 import time
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from loadsim.runtime.channel import ChannelError, WorkerClient, WorkerInternalError
+from loadsim.runtime.status import WorkerStatus
 
 __all__ = ["WorkerLink", "WorkerGone", "RESTART_DELAYS_S", "exit_cause"]
 
@@ -59,7 +62,7 @@ class WorkerLink:
         self.generation = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self.status: dict = {"state": "offline"}
+        self.status = WorkerStatus.offline()  # the latest, validated once on receipt
         self._args = [
             sys.executable, "-m", "loadsim.cli.main", "worker",
             "--bench", str(bench_file), "--io", io, "--socket", str(socket_path),
@@ -95,7 +98,7 @@ class WorkerLink:
             time.sleep(0.05)
         client = WorkerClient(self.socket_path)
         hello = client.request("hello", supervisor=True)
-        status = client.request("status")
+        status = WorkerStatus.model_validate(client.request("status"))
         with self._lock:
             previous, self._client, self.process = self._client, client, process
             self.hello, self.status = hello, status
@@ -119,6 +122,10 @@ class WorkerLink:
         with self._lock:
             return self._client.request(command, **args)
 
+    def request_status(self) -> WorkerStatus:
+        """The worker's status now (not the last heartbeat's)."""
+        return WorkerStatus.model_validate(self.request("status"))
+
     def exit_cause(self) -> dict | None:
         """Why the worker a run ran on is gone: the present one's exit, or the previous one's."""
         code = self.process.poll()
@@ -127,16 +134,16 @@ class WorkerLink:
     def in_use(self) -> str | None:
         """What the bench is doing that holds its lease (a run, or an unload), from the last status."""
         status = self.status
-        if status.get("run"):
-            return f"run {status['run']['run_id']}"
-        if status.get("state") in ("running", "unloading"):
-            return f"the bench's {status['state']}"
+        if status.run is not None:
+            return f"run {status.run.run_id}"
+        if status.state in ("running", "unloading"):
+            return f"the bench's {status.state}"
         return None
 
     def disarm_if_armed(self) -> None:
         """Close the valve of an armed bench (its lease has ended); a refusal is logged."""
         try:
-            if self.request("status").get("state") == "armed":
+            if self.request_status().state == "armed":
                 self.request("disarm")
                 log.warning("the bench's lease ended while armed: disarmed")
         except ChannelError as exc:
@@ -157,11 +164,13 @@ class WorkerLink:
         while not self._stop.wait(period_s):
             self._keep_beating()
             try:
-                self.status = self.request("status")
+                self.status = self.request_status()
             except WorkerInternalError as exc:
                 log.error("heartbeat: %s (the worker's log has the traceback)", exc)
+            except ValidationError as exc:  # a bug: worker and server share the model
+                log.error("heartbeat: the worker's status does not match WorkerStatus: %s", exc)
             except ChannelError:
-                self.status = {"state": "offline", "error": "worker not answering"}
+                self.status = WorkerStatus.offline("worker not answering")
                 if not self.alive:
                     failures = self._replace(failures)
 

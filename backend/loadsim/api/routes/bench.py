@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request, status
@@ -9,29 +10,56 @@ from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 
 from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.api.schemas import unprocessable
+from loadsim.api.schemas import BenchStateOut, unprocessable
 from loadsim.errors import describe_validation_error
-from loadsim.physics.bench import BenchConfig
+from loadsim.physics.bench import BenchConfig, ControllerDefaults, Interlocks
 from loadsim.profiles import StoredText
 from loadsim.runtime.channel import ChannelError
+from loadsim.runtime.states import BenchState
+from loadsim.runtime.status import RunProgress, Timing, Trip
 from loadsim.server.bench import require_lease, worker_call
 from loadsim.storage.models import BenchConfigVersion, Run
 
 router = APIRouter(prefix="/bench", tags=["bench"])
 
 
+class LeaseOut(BaseModel):
+    """Who holds the bench's exclusive control, what for, and for how long more."""
+
+    username: str
+    purpose: str = Field(description="operator, or the plan whose execution holds it")
+    expires_in_s: float = Field(description="time left unless renewed")
+
+
 class BenchOut(BaseModel):
-    state: str = Field(description="offline, idle, armed, running, unloading or tripped")
+    state: BenchState = Field(description="offline, idle, armed, running, unloading or tripped")
     valve_enabled: bool
-    trip: dict | None = Field(description="the latched interlock: cause, action, tick, values")
-    run: dict | None
-    lease: dict | None = Field(description="who holds exclusive control, and for how long more (s)")
-    controller: dict | None = Field(description="the controller settings in force (gains in V/N, V s/N, V/(mm/s))")
-    limits: dict | None = Field(description="interlock limits in force")
-    timing: dict | None = Field(description="period jitter and tick cost (us) of the current run")
-    events: list[dict]
-    configuration: dict = Field(description="the bench configuration, units in key names")
+    trip: Trip | None = Field(description="the latched interlock: cause, action, tick, values")
+    run: RunProgress | None
+    lease: LeaseOut | None
+    controller: ControllerDefaults | None = Field(description="the controller settings in force (gains in V/N, V s/N, V/(mm/s))")
+    limits: Interlocks | None = Field(description="interlock limits in force")
+    timing: Timing | None = Field(description="period jitter and tick cost (us) of the current run")
+    events: list[dict[str, Any]] = Field(description="the newest events (state changes, interlocks, controller changes)")
+    configuration: dict[str, Any] = Field(description="the bench configuration, units in key names")
     config_version_id: int
+
+
+class ControllerChangeOut(BaseModel):
+    controller: ControllerDefaults = Field(description="the controller settings now in force")
+    run_id: str | None = Field(description="the run it changed, if one is running")
+    time_s: float | None = Field(description="when, in the run's time")
+
+
+class ConfigVersionRef(BaseModel):
+    id: int
+    version: int
+
+
+class ConfigVersionOut(ConfigVersionRef):
+    comment: str
+    created_at: datetime
+    config: dict[str, Any] = Field(description="the bench configuration, units in key names")
 
 
 class ControllerIn(BaseModel):
@@ -50,21 +78,21 @@ class BenchConfigIn(BaseModel):
 def get_bench(state: StateDep, _user: CurrentUser):
     s = state.worker.status
     return BenchOut(
-        state=s.get("state", "offline"),
-        valve_enabled=bool(s.get("valve_enabled")),
-        trip=s.get("trip"),
-        run=s.get("run"),
+        state=s.state,
+        valve_enabled=s.valve_enabled,
+        trip=s.trip,
+        run=s.run,
         lease=state.lease.describe(),
-        controller=s.get("controller"),
-        limits=s.get("limits"),
-        timing=s.get("timing"),
-        events=s.get("events", []),
+        controller=s.controller,
+        limits=s.limits,
+        timing=s.timing,
+        events=s.events,
         configuration=state.bench.model_dump(mode="json"),
         config_version_id=state.config_version_id,
     )
 
 
-@router.post("/lease", summary="take or renew exclusive control (expires unless renewed)")
+@router.post("/lease", response_model=LeaseOut, summary="take or renew exclusive control (expires unless renewed)")
 def take_lease(request: Request, state: StateDep, session: SessionDep, user: Operator):
     holder = state.lease.holder()
     renewing = holder is not None and holder.user_id == user.id
@@ -91,7 +119,7 @@ def release_lease(request: Request, state: StateDep, session: SessionDep, user: 
     session.commit()
 
 
-@router.post("/arm", summary="enable the valve and hold zero force (lease holder)")
+@router.post("/arm", response_model=BenchStateOut, summary="enable the valve and hold zero force (lease holder)")
 def arm(request: Request, state: StateDep, session: SessionDep, user: Operator):
     state.executor.refuse_manual_control()
     require_lease(state, user)
@@ -101,7 +129,9 @@ def arm(request: Request, state: StateDep, session: SessionDep, user: Operator):
     return result
 
 
-@router.post("/disarm", summary="close the valve of an armed bench, unloading a held force first (any operator)")
+@router.post(
+    "/disarm", response_model=BenchStateOut, summary="close the valve of an armed bench, unloading a held force first (any operator)"
+)
 def disarm(request: Request, state: StateDep, session: SessionDep, user: Operator):
     result = worker_call(state, "disarm")
     audit(session, request, user, "disarm")
@@ -109,7 +139,11 @@ def disarm(request: Request, state: StateDep, session: SessionDep, user: Operato
     return result
 
 
-@router.post("/abort", summary="controlled unload of whatever is running or armed; a plan's execution is aborted too (any operator)")
+@router.post(
+    "/abort",
+    response_model=BenchStateOut,
+    summary="controlled unload of whatever is running or armed; a plan's execution is aborted too (any operator)",
+)
 def abort(request: Request, state: StateDep, session: SessionDep, user: Operator):
     execution_id = state.executor.active_id()
     if execution_id is not None:
@@ -119,13 +153,13 @@ def abort(request: Request, state: StateDep, session: SessionDep, user: Operator
     except ChannelError as exc:
         if execution_id is None:
             raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
-        result = {"state": state.worker.status.get("state")}  # between steps: nothing was moving
+        result = {"state": state.worker.status.state}  # between steps: nothing was moving
     audit(session, request, user, "bench_abort", "" if execution_id is None else f"execution {execution_id}")
     session.commit()
     return result
 
 
-@router.post("/reset", summary="clear a latched trip once its unload has finished (lease holder)")
+@router.post("/reset", response_model=BenchStateOut, summary="clear a latched trip once its unload has finished (lease holder)")
 def reset(request: Request, state: StateDep, session: SessionDep, user: Operator):
     state.executor.refuse_manual_control()
     require_lease(state, user)
@@ -137,6 +171,7 @@ def reset(request: Request, state: StateDep, session: SessionDep, user: Operator
 
 @router.put(
     "/controller",
+    response_model=ControllerChangeOut,
     summary="switch feedforward paths and change gains, bumplessly (lease holder; recorded in a running run's settings history)",
 )
 def set_controller(body: ControllerIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
@@ -155,7 +190,7 @@ def set_controller(body: ControllerIn, request: Request, state: StateDep, sessio
     return result
 
 
-@router.get("/config/versions", summary="every configuration version of this bench")
+@router.get("/config/versions", response_model=list[ConfigVersionOut], summary="every configuration version of this bench")
 def config_versions(state: StateDep, session: SessionDep, _user: CurrentUser):
     rows = session.scalars(
         select(BenchConfigVersion).where(BenchConfigVersion.bench_id == state.bench_id).order_by(BenchConfigVersion.version)
@@ -163,7 +198,9 @@ def config_versions(state: StateDep, session: SessionDep, _user: CurrentUser):
     return [{"id": r.id, "version": r.version, "comment": r.comment, "created_at": r.created_at, "config": r.config} for r in rows]
 
 
-@router.post("/config", status_code=201, summary="a new configuration version (admin; in force from the next start)")
+@router.post(
+    "/config", response_model=ConfigVersionRef, status_code=201, summary="a new configuration version (admin; in force from the next start)"
+)
 def new_config(body: BenchConfigIn, request: Request, state: StateDep, session: SessionDep, user: Admin):
     try:
         config = BenchConfig.model_validate(body.config)
