@@ -6,6 +6,8 @@ from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security.utils import get_authorization_scheme_param
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
@@ -35,6 +37,12 @@ __all__ = [
 
 SESSION_COOKIE = "loadsim_session"
 
+#: The two ways to authenticate, as the OpenAPI schema declares them; a bearer token is read first.
+_bearer = HTTPBearer(scheme_name="bearer", description="an API token (POST /api/v1/auth/token) or a session's", auto_error=False)
+_session_cookie = APIKeyCookie(
+    name=SESSION_COOKIE, scheme_name="session_cookie", description="the browser's session, set by signing in", auto_error=False
+)
+
 
 def get_state(request: Request):
     return request.app.state.loadsim
@@ -53,8 +61,8 @@ SessionDep = Annotated[Session, Depends(get_session)]
 
 def bearer_token(connection: HTTPConnection) -> str | None:
     """The token of an ``Authorization: Bearer`` header, if there is one."""
-    header = connection.headers.get("authorization", "")
-    return header[7:].strip() if header.lower().startswith("bearer ") else None
+    scheme, token = get_authorization_scheme_param(connection.headers.get("authorization"))  # as HTTPBearer reads it
+    return token if scheme.lower() == "bearer" and token else None
 
 
 def token_from(connection: HTTPConnection) -> str | None:
@@ -82,8 +90,13 @@ def authenticate(session: Session, token: str | None) -> User | None:
     return None if user is None or user.must_change_password else user
 
 
-def get_signed_in(request: Request, session: SessionDep) -> User:
-    user = signed_in_user(session, token_from(request))
+def get_signed_in(
+    session: SessionDep,
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    cookie: Annotated[str | None, Depends(_session_cookie)],
+) -> User:
+    """The user of the bearer token, else of the session cookie; 401 without a valid one."""
+    user = signed_in_user(session, (bearer.credentials if bearer else None) or cookie)
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not authenticated", headers={"WWW-Authenticate": "Bearer"})
     return user

@@ -8,7 +8,13 @@ from sqlalchemy.orm import Session
 from loadsim.exports import MEDIA_TYPES, export_stream
 from loadsim.storage.models import Run
 
-__all__ = ["export_response"]
+__all__ = ["export_response", "file_responses"]
+
+
+def file_responses(*formats: str) -> dict:
+    """The ``responses`` of an endpoint streaming a run as one of ``formats``: their media types, for the OpenAPI schema."""
+    content = {MEDIA_TYPES[fmt]: {"schema": {"type": "string", "format": "binary"}} for fmt in formats}
+    return {200: {"description": f"the run's samples as {' or '.join(formats)}, as an attachment", "content": content}}
 
 
 def export_response(session: Session, run: Run, fmt: str) -> StreamingResponse:

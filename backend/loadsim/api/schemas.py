@@ -10,7 +10,7 @@ from pydantic import BaseModel, Field
 
 from loadsim.runtime.states import BenchState
 
-__all__ = ["RowId", "BenchStateOut", "arrays_response", "unprocessable"]
+__all__ = ["RowId", "BenchStateOut", "SaturationCurves", "arrays_response", "unprocessable"]
 
 #: A database row's id in a path: what an INTEGER column holds on every back end.
 RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
@@ -20,6 +20,14 @@ class BenchStateOut(BaseModel):
     """The bench's state once the worker has taken a command."""
 
     state: BenchState = Field(description="offline, idle, armed, running, unloading or tripped")
+
+
+class SaturationCurves(BaseModel):
+    """The valve's speed limits over the actuator's static force range (friction and inertia not included)."""
+
+    force_n: list[float] = Field(description="actuator force")
+    extension_speed_mm_s: list[float] = Field(description="the highest extension speed at that force")
+    retraction_speed_mm_s: list[float] = Field(description="the highest retraction speed at that force (negative)")
 
 
 def arrays_response(content: dict) -> Response:

@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 from fastapi import APIRouter, Query
+from pydantic import BaseModel, Field
 
 from loadsim.api.deps import CurrentUser, StateDep
-from loadsim.api.schemas import unprocessable
+from loadsim.api.schemas import SaturationCurves, unprocessable
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.figures import bench_figures
 from loadsim.physics.linear import DIRECTIONS, linearise
@@ -17,12 +18,79 @@ from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, loading_li
 router = APIRouter(prefix="/analysis", tags=["analysis"])
 
 
-@router.get("/linear", summary="what `loadsim analyze --json` prints, for the current bench")
+class ClosedLoopFigures(BaseModel):
+    """Thesis Table 4-2 for proportional feedback (reference feedforward off); null where infinite."""
+
+    bandwidth_hz: float | None = Field(description="-3 dB bandwidth of the closed loop")
+    phase_margin_deg: float | None
+    gain_margin_db: float | None
+    dual_ten_magnitude_hz: float | None
+    dual_ten_phase_hz: float | None
+    velocity_error_constant_1_s: float | None
+
+
+class DirectionFigures(BaseModel):
+    """The linear model of one direction of motion (thesis eqs. 4.38-4.53, Table 4-1)."""
+
+    dc_gain_n_per_v_s: float | None
+    flow_gain_mm3_s_v: float | None
+    poles_rad_s: list[list[float | None]] = Field(description="[real, imaginary] pairs")
+    disturbance_zeros_rad_s: list[list[float | None]] = Field(description="[real, imaginary] pairs")
+    disturbance_ff_gain_v_per_mm_s: float | None
+    reference_ff_gain_v_s_per_n: float | None
+    closed_loop: ClosedLoopFigures
+
+
+class MaxSpeeds(BaseModel):
+    """No-load maximum speeds (actuator force zero)."""
+
+    extension: float
+    retraction: float
+
+
+class BenchFiguresOut(BaseModel):
+    bench: str = Field(description="the bench's name")
+    kp_v_per_n: float
+    extension: DirectionFigures
+    retraction: DirectionFigures
+    max_speed_mm_s: MaxSpeeds
+
+
+class LoadingLimit(BaseModel):
+    amplitude_n: float
+    max_frequency_hz: float = Field(description="the highest sine frequency the valve follows; 0: not even a slow sine")
+
+
+class LoadingLimitsOut(BaseModel):
+    test_speed_mm_s: float
+    friction_and_inertia_included: bool
+    limits: list[LoadingLimit]
+
+
+class GainPhase(BaseModel):
+    gain_db: list[float | None]
+    phase_deg: list[float | None]
+
+
+class BodeOut(BaseModel):
+    freq_hz: list[float]
+    kp_v_per_n: float
+    extension_open_loop: GainPhase
+    extension_closed_loop: GainPhase
+    retraction_open_loop: GainPhase
+    retraction_closed_loop: GainPhase
+
+
+class SaturationCurvesOut(SaturationCurves):
+    friction_and_inertia_included: bool
+
+
+@router.get("/linear", response_model=BenchFiguresOut, summary="what `loadsim analyze --json` prints, for the current bench")
 def linear_figures(state: StateDep, _user: CurrentUser):
     return finite_or_none(bench_figures(state.bench))
 
 
-@router.get("/limits", summary="loading-limit table: highest sine frequency per force amplitude")
+@router.get("/limits", response_model=LoadingLimitsOut, summary="loading-limit table: highest sine frequency per force amplitude")
 def limits(
     state: StateDep,
     _user: CurrentUser,
@@ -42,7 +110,7 @@ def limits(
     }
 
 
-@router.get("/bode", summary="open- and closed-loop frequency responses, extension and retraction")
+@router.get("/bode", response_model=BodeOut, summary="open- and closed-loop frequency responses, extension and retraction")
 def bode(state: StateDep, _user: CurrentUser, points: int = Query(300, ge=10, le=2000)):
     import control
 
@@ -63,6 +131,6 @@ def bode(state: StateDep, _user: CurrentUser, points: int = Query(300, ge=10, le
     return out
 
 
-@router.get("/saturation-curves", summary="the valve's speed limits over the actuator's force range")
+@router.get("/saturation-curves", response_model=SaturationCurvesOut, summary="the valve's speed limits over the actuator's force range")
 def curves(state: StateDep, _user: CurrentUser):
     return {**saturation_curves(state.bench), "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED}

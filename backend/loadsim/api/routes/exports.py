@@ -5,11 +5,12 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter, Query
-from fastapi.responses import HTMLResponse
+from fastapi.responses import HTMLResponse, StreamingResponse
 
 from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, SessionDep
-from loadsim.api.downloads import export_response
+from loadsim.api.downloads import export_response, file_responses
+from loadsim.exports import FORMATS
 from loadsim.reports import render_page, run_sections
 from loadsim.reports.run import DEFAULT_MAX_POINTS, MIN_MAX_POINTS
 from loadsim.server.runs import get_run
@@ -17,7 +18,12 @@ from loadsim.server.runs import get_run
 router = APIRouter(prefix="/runs", tags=["exports"])
 
 
-@router.get("/{run_id}/export", summary="every stored sample, full rate, as csv, mat (MATLAB v5) or h5 (HDF5); streamed")
+@router.get(
+    "/{run_id}/export",
+    response_class=StreamingResponse,
+    responses=file_responses(*FORMATS),
+    summary="every stored sample, full rate, as csv, mat (MATLAB v5) or h5 (HDF5); streamed",
+)
 def export(run_id: str, session: SessionDep, _user: CurrentUser, format: Literal["csv", "mat", "h5"] = Query(...)):
     return export_response(session, get_run(session, run_id), format)
 

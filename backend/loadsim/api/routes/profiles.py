@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Request, status
@@ -12,7 +12,7 @@ from sqlalchemy import select
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.api.schemas import arrays_response
+from loadsim.api.schemas import SaturationCurves, arrays_response
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.profiles import sample_profile
@@ -46,6 +46,61 @@ class CheckIn(BaseModel):
 
 class MarginIn(BaseModel):
     margin_fraction: float = Field(0.0, ge=0, lt=1)
+
+
+class SampledOut(BaseModel):
+    duration_s: float
+    reference_unit: str = Field(description="N for a force profile, V for an open-loop command")
+    samples: int = Field(description="samples of the whole profile, one per control period")
+    time_s: list[float]
+    reference: list[float]
+    test_position_mm: list[float] = Field(description="the test article's set-point")
+
+
+class ViolationOut(BaseModel):
+    """One interval where the profile asks for more speed than the valve gives."""
+
+    start_s: float
+    end_s: float
+    worst_force_n: float
+    required_speed_mm_s: float
+    limit_speed_mm_s: float = Field(description="signed like the required speed")
+    direction: str = Field(description="extension or retraction")
+
+
+class LocusOut(BaseModel):
+    """The load locus, min/max decimated per series."""
+
+    time_s: list[float]
+    force_n: list[float]
+    speed_mm_s: list[float]
+    margin: list[float] = Field(description="1 - |speed| / limit speed (below 0: beyond the valve)")
+
+
+class FeasibilityOut(BaseModel):
+    feasible: bool
+    min_margin: float = Field(description="the smallest margin over the profile")
+    margin_fraction: float = Field(description="the headroom asked for")
+    friction_and_inertia_included: bool
+    violations: list[ViolationOut]
+    locus: LocusOut
+    saturation_curves: SaturationCurves
+
+
+class PredictedTrace(BaseModel):
+    """The predicted run, min/max decimated per series."""
+
+    time_s: list[float]
+    force_ref_n: list[float]
+    force_n: list[float]
+    command_v: list[float]
+    spool_v: list[float]
+    test_position_mm: list[float]
+
+
+class PredictionOut(BaseModel):
+    metrics: dict[str, Any] = Field(description="the metrics a run of it would be graded by, as GET /runs/{id} gives")
+    trace: PredictedTrace
 
 
 def _out(session, row: Profile, version: ProfileVersion | None = None) -> ProfileOut:
@@ -117,6 +172,7 @@ def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: 
 
 @router.post(
     "/sample",
+    responses={200: {"model": SampledOut}},
     summary="a profile sampled at the control period: reference and test-article motion, decimated",
     description=f"At most {PLOT_POINTS} samples, min/max decimated per series as GET /runs/{{id}}/data is: reference and "
     "test_position_mm each keep their own minimum and maximum of every bucket.",
@@ -134,18 +190,18 @@ def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
     })  # fmt: skip
 
 
-@router.post("/check", summary="feasibility of a profile against the valve's saturation limits")
+@router.post("/check", response_model=FeasibilityOut, summary="feasibility of a profile against the valve's saturation limits")
 def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
     return feasibility(state, body.profile, body.margin_fraction)
 
 
-@router.post("/{profile_id}/check", summary="feasibility of a stored profile")
+@router.post("/{profile_id}/check", response_model=FeasibilityOut, summary="feasibility of a stored profile")
 def check_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser, body: MarginIn | None = None):
     _, found = load_version(session, profile_id)
     return feasibility(state, ProfileBody.model_validate(found.body), (body or MarginIn()).margin_fraction)
 
 
-@router.post("/{profile_id}/predict", summary="offline prediction: metrics and a decimated predicted trace")
+@router.post("/{profile_id}/predict", response_model=PredictionOut, summary="offline prediction: metrics and a decimated predicted trace")
 def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser):
     _, found = load_version(session, profile_id)
     profile = ProfileBody.model_validate(found.body)

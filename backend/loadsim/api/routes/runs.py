@@ -5,13 +5,14 @@ from __future__ import annotations
 from datetime import datetime
 
 from fastapi import APIRouter, Query, Request
-from pydantic import BaseModel, Field
+from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
-from loadsim.api.downloads import export_response
-from loadsim.api.schemas import arrays_response, unprocessable
+from loadsim.api.downloads import export_response, file_responses
+from loadsim.api.schemas import BenchStateOut, arrays_response, unprocessable
 from loadsim.channels import SIGNALS
 from loadsim.server.runs import RESPONSE_AT_HZ, RunIn, end_run, get_run, start_run
 from loadsim.storage.models import Run, RunEvent
@@ -44,6 +45,36 @@ class RunOut(BaseModel):
     settings_history: list[dict] = Field(
         description="controller changes made during the run, in order: time_s into the run, user, and the change (controller overrides)"
     )
+
+
+class RunDataOut(BaseModel):
+    time_s: list[float] = Field(description="the times kept, shared by every channel")
+    channels: dict[str, list[float | None]] = Field(description="each channel asked for, its true sample at every time (null: NaN)")
+    samples: int = Field(description="how many samples the range held")
+    decimated: bool = Field(description="whether fewer times than samples are given")
+
+
+class RunEventOut(BaseModel):
+    """One event of a run, with the fields of its kind (from, to, event for a state change; cause,
+    action, message, values for an interlock; settings for a controller change)."""
+
+    model_config = ConfigDict(extra="allow")
+    kind: str = Field(description="state, interlock, controller, ...")
+    tick: int | None = Field(description="the run's tick")
+    time_s: float | None = Field(description="the run's time")
+
+
+class FrfOut(BaseModel):
+    input: str
+    output: str
+    freq_hz: list[float]
+    gain_db: list[float]
+    phase_deg: list[float]
+    coherence: list[float]
+    dual_ten_magnitude_hz: float = Field(description="the first frequency where |gain| exceeds gain_tolerance_db")
+    dual_ten_phase_hz: float = Field(description="the first frequency where |phase| exceeds phase_tolerance_deg")
+    gain_tolerance_db: float
+    phase_tolerance_deg: float
 
 
 def _out(run: Run) -> RunOut:
@@ -100,12 +131,12 @@ def one_run(run_id: str, session: SessionDep, _user: CurrentUser):
     return _out(get_run(session, run_id))
 
 
-@router.post("/{run_id}/stop", summary="controlled unload (any operator: safety first)")
+@router.post("/{run_id}/stop", response_model=BenchStateOut, summary="controlled unload (any operator: safety first)")
 def stop(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     return end_run(state, session, user, run_id, "stop", client_address(request))
 
 
-@router.post("/{run_id}/abort", summary="immediate controlled unload (any operator)")
+@router.post("/{run_id}/abort", response_model=BenchStateOut, summary="immediate controlled unload (any operator)")
 def abort(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     return end_run(state, session, user, run_id, "abort", client_address(request))
 
@@ -120,7 +151,12 @@ DATA_DESCRIPTION = (
 )
 
 
-@router.get("/{run_id}/data", summary="stored channels, each min/max decimated (its peaks kept)", description=DATA_DESCRIPTION)
+@router.get(
+    "/{run_id}/data",
+    responses={200: {"model": RunDataOut}},
+    summary="stored channels, each min/max decimated (its peaks kept)",
+    description=DATA_DESCRIPTION,
+)
 def data(
     run_id: str,
     session: SessionDep,
@@ -143,19 +179,24 @@ def data(
     return arrays_response({"time_s": shown.time_s, "channels": shown.channels, "samples": shown.samples, "decimated": shown.decimated})
 
 
-@router.get("/{run_id}/data.csv", summary="every stored sample, full rate, streamed")
+@router.get(
+    "/{run_id}/data.csv",
+    response_class=StreamingResponse,
+    responses=file_responses("csv"),
+    summary="every stored sample, full rate, streamed",
+)
 def data_csv(run_id: str, session: SessionDep, _user: CurrentUser):
     return export_response(session, get_run(session, run_id), "csv")
 
 
-@router.get("/{run_id}/events", summary="state changes, interlock events and operator actions")
+@router.get("/{run_id}/events", response_model=list[RunEventOut], summary="state changes, interlock events and operator actions")
 def events(run_id: str, session: SessionDep, _user: CurrentUser):
     run = get_run(session, run_id)
     rows = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id))
     return [{**e.body, "tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind} for e in rows]
 
 
-@router.get("/{run_id}/frf", summary="measured frequency response of a stored run")
+@router.get("/{run_id}/frf", response_model=FrfOut, summary="measured frequency response of a stored run")
 def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query("force_ref_n"), output: str = Query("force_n")):
     run = get_run(session, run_id)
     for where, name in (("input", input), ("output", output)):
