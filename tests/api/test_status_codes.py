@@ -75,6 +75,42 @@ def test_every_protected_endpoint_needs_credentials(server):
     assert not wrong, wrong
 
 
+def test_the_schema_declares_both_ways_to_authenticate_and_every_operation_but_login_needs_one(server):
+    schema = httpx.get(f"{server.base_url}/openapi.json", timeout=30).json()
+    assert schema["components"]["securitySchemes"] == {
+        "bearer": {"type": "http", "scheme": "bearer", "description": "an API token (POST /api/v1/auth/token) or a session's"},
+        "session_cookie": {
+            "type": "apiKey", "in": "cookie", "name": "loadsim_session", "description": "the browser's session, set by signing in",
+        },
+    }  # fmt: skip
+    unsecured = {
+        (method.upper(), path)
+        for path, operations in schema["paths"].items()
+        for method, operation in operations.items()
+        if operation.get("security") != [{"bearer": []}, {"session_cookie": []}]
+    }
+    assert unsecured == {("POST", f"{API}/auth/token")}
+    docs = httpx.get(f"{server.base_url}/docs", timeout=30)
+    assert docs.status_code == 200 and "swagger-ui" in docs.text and "/openapi.json" in docs.text
+
+
+def test_a_bearer_token_is_read_before_the_session_cookie(server):
+    good, bad = server.admin_token, "lsim_not-a-token"
+    with httpx.Client(base_url=f"{server.base_url}{API}", timeout=30) as anonymous:
+        for headers, expected in (
+            ({"Cookie": f"loadsim_session={good}"}, 200),
+            ({**bearer(good), "Cookie": f"loadsim_session={bad}"}, 200),
+            ({**bearer(bad), "Cookie": f"loadsim_session={good}"}, 401),  # a bearer given is the one that counts
+            ({"Authorization": "Basic YWRtaW46YWRtaW4=", "Cookie": f"loadsim_session={good}"}, 200),  # not a bearer: the cookie
+        ):
+            response = anonymous.get("/auth/me", headers=headers)
+            assert response.status_code == expected, (headers, response.text)
+            if expected == 401:
+                assert response.headers["www-authenticate"] == "Bearer"
+            else:
+                assert response.json()["username"] == "admin"
+
+
 def test_the_stream_refuses_a_client_without_credentials(server):
     for headers in ({}, bearer("lsim_not-a-token")):
         with pytest.raises(InvalidStatus) as refused, connect(server.server.ws_url, additional_headers=headers, open_timeout=10):
