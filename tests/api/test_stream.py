@@ -7,7 +7,7 @@ import time
 
 from websockets.sync.client import connect
 
-from tests.api.live import bearer, short_profile
+from tests.api.live import bearer, short_profile, wait_run_final
 
 
 def _frames(ws, count: int) -> list[dict]:
@@ -78,4 +78,6 @@ def test_the_force_error_is_streamed_from_every_sample(server, admin, idle_bench
                 )
                 largest_n = max(largest_n, abs(error["min"][b]), abs(error["max"][b]))
             buckets += frame["buckets"]
+    wait_run_final(admin, started.json()["id"])
+    assert admin.delete("/bench/lease").status_code == 204  # the next test's operator takes it
     assert buckets >= 200 and largest_n > 1.0, (buckets, largest_n)

@@ -10,6 +10,7 @@ from loadsim.profiles import load_profile
 from loadsim.runtime.channel import ChannelError, WorkerClient, WorkerInternalError
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.ring import TraceRing
+from loadsim.runtime.status import WorkerStatus
 from tests.conftest import REPO
 
 
@@ -80,8 +81,10 @@ def test_a_run_over_the_socket_streams_into_the_ring(worker_process):
         _wait(lambda: client.request("heartbeat")["state"] == "idle", 30, "the run to end")
     finally:
         ring.close()
-    status = client.request("status")
-    assert status["last_run"]["end_state"] == "done"
+    status = WorkerStatus.model_validate(client.request("status"))  # the contract, over the real channel
+    assert status.state == "idle" and status.run is None and status.valve_enabled is False
+    assert status.last_run.run_id == "socket-run" and status.last_run.end_state == "done" and status.last_run.cause is None
+    assert status.last_run.rows > status.last_run.profile_samples and status.last_run.timing.ticks > 0
     contents = read_journal(journals / "socket-run.journal")
     assert contents.trailer["end_state"] == "done" and contents.contiguous
     client.close()
