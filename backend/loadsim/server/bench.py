@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from loadsim.runtime.channel import ChannelError
+from loadsim.runtime.status import WorkerStatus
 from loadsim.server.errors import Conflict
 
-__all__ = ["require_lease", "worker_call"]
+__all__ = ["require_lease", "worker_call", "worker_status"]
 
 
 def require_lease(state, user) -> None:
@@ -21,5 +22,13 @@ def worker_call(state, command: str, **args) -> dict:
     worker (WorkerInternalError) is not a refusal and goes on to the caller."""
     try:
         return state.worker.request(command, **args)
+    except ChannelError as exc:
+        raise Conflict(str(exc)) from None
+
+
+def worker_status(state) -> WorkerStatus:
+    """The worker's status now, asked of it (not the last heartbeat's); Conflict if it does not answer."""
+    try:
+        return state.worker.request_status()
     except ChannelError as exc:
         raise Conflict(str(exc)) from None

@@ -18,7 +18,7 @@ from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
 from loadsim.server import audit
-from loadsim.server.bench import require_lease, worker_call
+from loadsim.server.bench import require_lease, worker_call, worker_status
 from loadsim.server.errors import Conflict, Invalid, NotFound, ServiceError
 from loadsim.server.lifecycles import RUNS, advance
 from loadsim.server.profiles import load_version
@@ -93,7 +93,7 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
                 **check.summary(),
             )
     with _STARTING:  # the bench's state, read from the worker, holds until its start: no phantom runs
-        busy = worker_call(state, "status").get("state")
+        busy = worker_status(state).state
         if busy not in ("idle", "armed"):
             raise Conflict(f"the bench is {busy}")
         run_id = uuid.uuid4().hex
