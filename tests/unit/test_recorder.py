@@ -6,6 +6,9 @@ from __future__ import annotations
 import logging
 import time
 
+import numpy as np
+from sqlalchemy import select
+
 from loadsim.analysis.predict import predict
 from loadsim.api import recorder as recorder_module
 from loadsim.api.bootstrap import ensure_bench
@@ -14,8 +17,9 @@ from loadsim.channels import SIGNALS
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.runtime.ring import TraceRing
+from loadsim.storage.chunks import decode_rows
 from loadsim.storage.db import session_factory
-from loadsim.storage.models import Run
+from loadsim.storage.models import Run, TraceChunk
 from tests.api.live import CHIRP_5S, wait_until
 
 
@@ -78,3 +82,49 @@ def test_a_recording_failure_is_logged_once_while_it_lasts_and_a_run_it_cannot_s
     failures = [r for r in caplog.records if r.exc_info]
     assert [r.exc_info[0] for r in failures] == [ConnectionError, ZeroDivisionError]  # each once, with its traceback
     assert [r.getMessage() for r in caplog.records if not r.exc_info] == ["recording works again"]
+
+
+def test_only_the_runs_rows_are_stored_never_the_idle_benchs_around_them(migrated_engine, tmp_path):
+    """The ring holds idle rows before and after the run (worker ticks); the recorder stores
+    run rows only, at run-relative ticks, and none beyond what the worker's status vouches for."""
+    sessions = session_factory(migrated_engine)
+    with sessions() as session:
+        _bench, bench_id, version_id = ensure_bench(session, load_bench(), explicit=False)
+        session.add(
+            Run(
+                id="ringed", bench_id=bench_id, bench_config_version_id=version_id, state="running", bench_snapshot={}, controller={},
+                profile_snapshot={}, limits={}, period_s=0.001, channels=[], journal_path=str(tmp_path / "ringed.journal"),
+            )
+        )  # fmt: skip
+        session.commit()
+    first_tick, run_rows = 400, 2500
+    ring = TraceRing.create(None, 10_000, len(SIGNALS))
+    status = {"run": {"run_id": "ringed", "first_tick": first_tick, "rows": 1200}, "last_run": None}  # a status that lags
+    recorder = Recorder(sessions, ring.name, tmp_path, lambda: status, lambda: True, lambda: 1, poll_s=0.01)
+    ring.write_many(0, np.full((first_tick, len(SIGNALS)), -1.0))  # the idle bench
+    run = np.arange(run_rows, dtype=np.float32)[:, None] * np.ones(len(SIGNALS), dtype=np.float32)
+    ring.write_many(first_tick, run)
+    ring.write_many(first_tick + run_rows, np.full((600, len(SIGNALS)), -1.0))  # idle again
+
+    def chunks() -> list[tuple[int, np.ndarray]]:
+        with sessions() as session:
+            stored = session.scalars(select(TraceChunk).where(TraceChunk.run_id == "ringed").order_by(TraceChunk.first_tick))
+            return [(c.first_tick, decode_rows(c.data, columns=len(SIGNALS))) for c in stored]
+
+    try:
+        recorder.begin("ringed")
+        recorder.start()
+        wait_until(lambda: len(chunks()) == 1, 10, what="the first chunk")
+        time.sleep(0.1)
+        assert [tick for tick, _ in chunks()] == [0], "rows beyond the status's count were stored"
+        status["run"] = dict(status["run"], rows=run_rows)
+        wait_until(lambda: len(chunks()) == 2, 10, what="the second chunk")
+        time.sleep(0.1)
+        stored = chunks()
+    finally:
+        recorder.close()
+        ring.close()
+        ring.unlink()
+    assert [(tick, len(rows)) for tick, rows in stored] == [(0, 1200), (1200, 1300)]  # a chunk takes what is pending
+    np.testing.assert_array_equal(np.concatenate([rows for _, rows in stored]), run)
+    assert recorder.lost_rows == 0

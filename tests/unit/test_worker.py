@@ -18,6 +18,7 @@ import pytest
 
 from loadsim.bench.base import BenchIO
 from loadsim.bench.simulated import SimulatedBench
+from loadsim.channels import SIGNALS, column
 from loadsim.physics import sensors as s
 from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.physics.plant import X_D, X_P
@@ -25,6 +26,7 @@ from loadsim.profiles import Profile, sample_profile
 from loadsim.runtime import worker as worker_module
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.loop import run_paced
+from loadsim.runtime.ring import TraceRing
 from loadsim.runtime.worker import UNLOADED_FORCE_N, CommandError, Worker
 from tests.conftest import BENCHES
 
@@ -546,6 +548,36 @@ def test_completed_profile_ends_done(rig):
     contents, record = rig.journal()
     assert contents.trailer["end_state"] == "done" and len(record) == summary["rows"]
     assert_controlled_unload(rig, samples - 1, 2000.0)
+
+
+def test_the_ring_gets_every_tick_under_the_workers_tick_and_a_run_at_its_first_tick(rigid_bench, tmp_path):
+    """Idle rows go to the ring (a live view shows the bench before arming) but never to a
+    journal; the run's rows are in the ring at worker ticks first_tick + row, equal to the journal's."""
+    ring = TraceRing.create(None, 20_000, len(SIGNALS))
+    try:
+        worker = Worker(rigid_bench, SimulatedBench(rigid_bench), tmp_path, ring=ring)
+        worker.connect()
+        for _ in range(300):
+            worker.tick()
+        assert ring.written == 300 and list(tmp_path.iterdir()) == []
+        worker.command("start", {"run": spec(hold(2000.0, 0.3), "ringed")})
+        first_tick = worker.status()["run"]["first_tick"]
+        assert first_tick == 300
+        while worker.run is not None:
+            worker.tick()
+        summary = worker.last_run
+        for _ in range(200):
+            worker.tick()
+        ticks, rows, _, lost = ring.read_since(0)
+        assert lost == 0 and list(ticks) == list(range(worker.tick_count))
+        record = read_journal(tmp_path / "ringed.journal").record()
+        assert summary["first_tick"] == first_tick and len(record) == summary["rows"]
+        np.testing.assert_array_equal(rows[first_tick : first_tick + summary["rows"]], record.samples)
+        pressure = rows[:first_tick, column("pressure_a_mpa")]
+        assert np.all(np.isfinite(pressure)) and np.all(pressure > 0)  # the idle bench's signals are live
+    finally:
+        ring.close()
+        ring.unlink()
 
 
 def test_reset_only_after_the_trip_unload_finished(rig):

@@ -1,6 +1,9 @@
 """The recorder: drains the worker's trace ring into the database while a run goes on, and
 makes the stored run equal to its journal when it ends.
 
+The ring carries the worker's own tick numbers and rows of the idle bench too; a run's rows
+are the ticks from its ``first_tick`` on, as many as the worker's status says it has.
+
 It reads the ring on its own thread, never touching the loop. At start-up, journals whose
 runs never reached an end in the database are imported and those runs marked
 ``interrupted``; no journaled sample is lost.
@@ -158,21 +161,34 @@ class Recorder:
     def _drain_locked(self) -> None:
         if self._generation() != self._ring_generation:
             self._attach_new_ring()
-        ticks, rows, self._cursor, lost = self._ring.read_since(self._cursor)
-        self.lost_rows += lost
-        if self._run_id is not None and len(rows):
-            if not self._pending:
-                self._pending_first = int(ticks[0])
-            self._pending.append(rows)
-            if sum(len(r) for r in self._pending) >= CHUNK_ROWS:
-                self._flush()
-        if self._run_id is not None and not self._alive():
+        if self._run_id is None:
+            self._cursor = self._ring.written  # the worker writes rows while idle too: they are no run's
+            return
+        if not self._alive():
             self._finish(self._run_id, end_state="failed", cause=self._exit_cause())  # the worker died: keep what it journaled
             return
         status = self._status()
-        last = status.get("last_run") or {}
-        if self._run_id is not None and status.get("run") is None and last.get("run_id") == self._run_id:
+        run, last = status.get("run") or {}, status.get("last_run") or {}
+        if run.get("run_id") == self._run_id:
+            self._take(run["first_tick"], run["first_tick"] + run["rows"])
+        elif last.get("run_id") == self._run_id:
             self._finish(self._run_id)
+        # else: a status from before the start; the run's rows wait in the ring
+
+    def _take(self, first_tick: int, end_tick: int) -> None:
+        """Pend the ring's rows of the run: worker ticks ``first_tick`` up to ``end_tick``, the
+        rows the worker's status says the run has so far. Rows after those may be the run's or
+        the idle bench's after it: they stay in the ring until a later status tells."""
+        ticks, rows, cursor, lost = self._ring.read_since(self._cursor)
+        self.lost_rows += lost
+        begin, end = np.searchsorted(ticks, (first_tick, end_tick))
+        self._cursor = cursor - (len(ticks) - int(end))
+        if end > begin:
+            if not self._pending:
+                self._pending_first = int(ticks[begin]) - first_tick  # stored chunks count the run's rows
+            self._pending.append(rows[begin:end])
+            if sum(len(r) for r in self._pending) >= CHUNK_ROWS:
+                self._flush()
 
     def _attach_new_ring(self) -> None:
         """A new worker: a run the old one left open has failed (its journal holds what it ran)."""

@@ -1,7 +1,8 @@
 """The real-time worker: owns one bench, runs the force loop, keeps the machine safe.
 
 Each tick: ``read -> controller.step -> interlocks -> write``, then the tick's row goes to
-the trace ring and the run's journal. Commands (arm, disarm, start, stop, abort, set
+the trace ring (every tick, run or not, under the worker's own tick number, so a live view
+shows the bench before it is armed) and, during a run, to the run's journal. Commands (arm, disarm, start, stop, abort, set
 controller, reset, status, heartbeat) are handled between ticks; a start from idle arms and starts
 before the next tick, so a run on the simulated bench reproduces the offline prediction.
 Every stop, abort, trip or lost supervisor ends in a controlled unload: the force ramps to
@@ -64,6 +65,7 @@ class _Run:
     setpoint_mm: np.ndarray
     open_loop: bool
     journal: JournalWriter
+    first_tick: int  # the worker tick of the run's first row (its ring tick; the journal's is 0)
     index: int = 0  # next profile sample
     rows: int = 0  # rows recorded (profile and unload)
     end: str | None = None
@@ -210,7 +212,7 @@ class Worker:
                 "realtime": self.realtime,
             },
         )
-        self.run = _Run(spec, np.array(samples.reference), np.array(samples.test_position_mm), open_loop, journal)
+        self.run = _Run(spec, np.array(samples.reference), np.array(samples.test_position_mm), open_loop, journal, self.tick_count)
         self._settings = settings
         self._params = design_controller(self.bench, open_loop, settings)
         if self.state == "idle":
@@ -323,12 +325,12 @@ class Worker:
         if self.state != "running":
             speed_mm_s = 0.0  # the test article holds where it is
         self.io.write(command_v, setpoint_mm, speed_mm_s, not self._valve_off)
-        if self.run is not None:
+        if self.run is not None or self.ring is not None:
             record_row(self._row, reference, command_v, reading, self._cstate, setpoint_mm)
-            tick = self.run.rows
-            self.run.journal.append(tick, self._row)
-            if self.ring is not None:
-                self.ring.write(tick, self._row)
+        if self.ring is not None:
+            self.ring.write(self.tick_count, self._row)
+        if self.run is not None:
+            self.run.journal.append(self.run.rows, self._row)
             self.run.rows += 1
             self.run.journal.flush_if_due(time.monotonic())
         self._advance(reading)
@@ -393,6 +395,7 @@ class Worker:
         gc.unfreeze()
         summary = {
             "run_id": run.spec.run_id,
+            "first_tick": run.first_tick,
             "end_state": run.end or "failed",
             "cause": run.cause,
             "rows": run.rows,
@@ -430,7 +433,13 @@ class Worker:
             "trip": self.trip.as_dict() if self.trip else None,
             "run": None
             if run is None
-            else {"run_id": run.spec.run_id, "rows": run.rows, "profile_samples": int(run.reference.size), "end_state": run.end},
+            else {
+                "run_id": run.spec.run_id,
+                "first_tick": run.first_tick,
+                "rows": run.rows,
+                "profile_samples": int(run.reference.size),
+                "end_state": run.end,
+            },
             "last_run": None if self.last_run is None else {k: v for k, v in self.last_run.items() if k != "events"},
             "controller": self._settings.model_dump(mode="json"),
             "limits": self._monitor.limits.model_dump(mode="json"),
