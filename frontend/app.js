@@ -1,27 +1,24 @@
-// The operator console: login, status header, bench, profiles, runs and design views.
+// The operator console: login, the status header, the bench view and the views' addresses.
+// The bench, its run and the plan execution come from the stream's frames (store.js); REST
+// is used to act and to load what the stream does not carry.
 import { ApiError, get, post, put, del, request, API } from "./api.js";
-import { LiveView, TRACE_TYPE, baseLayout } from "./live.js";
-import { $, say, refusal, fmt, metricsTable, metricInfo } from "./ui.js";
-import { ProfileEditor } from "./editor.js";
+import { LiveView } from "./live.js";
+import { $, say, refusal, headerLink } from "./ui.js";
 import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
-import { executionFrame, showPlans, wirePlans } from "./plans.js";
+import { showPlans, wirePlans } from "./plans.js";
+import { loadProfiles, showProfiles, wireProfiles } from "./profiles.js";
 import { loadUsers, wireUsers } from "./users.js";
+import { current, fromFrame, markStale, subscribe } from "./store.js";
+import { go, href, parse } from "./router.js";
 
 const LEASE_RENEW_MS = 10000;
-const POLL_MS = 2000;
 
 const app = {
   me: null,
-  bench: null,        // last GET /bench or frame.bench
-  profiles: [],
   live: null,
-  timers: [],
-  shownVersion: null,  // an older version of the selected profile, when one is picked
-  editor: null,
   passwordForced: false,  // the password form is shown because the password must be changed
 };
-window.loadsimConsole = app; // for tests and debugging
 
 // --- actions -------------------------------------------------------------------------
 
@@ -29,8 +26,7 @@ async function act(action, fn) {
   say(`${action}…`);
   try {
     const result = await fn();
-    say(`${action}: done`);
-    refreshBench();
+    say(`${action}: done`);  // the frames that follow show what it changed
     return result;
   } catch (error) {
     refusal(action, error);
@@ -58,13 +54,27 @@ async function enter() {
   $("console").hidden = false;
   $("hdr-user").textContent = `${app.me.username} (${app.me.role})`;
   $("nav-users").hidden = app.me.role !== "admin";
-  app.live = new LiveView({ onFrame: (frame) => { showBench(frame.bench); showTiming(frame.timing); executionFrame(frame.execution); $("frame-count").textContent = app.live.frames; } });
-  app.live.render();
-  app.live.start();
-  await refreshBench();
-  await loadProfiles();
-  app.timers.push(setInterval(refreshBench, POLL_MS));
-  app.timers.push(setInterval(renewLease, LEASE_RENEW_MS));
+  if (!app.live) {
+    app.live = new LiveView({
+      onFrame: (frame) => { fromFrame(frame); $("frame-count").textContent = app.live.frames; },
+      onDown: streamDown,
+    });
+    subscribe(showBench);
+    app.live.render();
+    app.live.start();
+    setInterval(renewLease, LEASE_RENEW_MS);
+    window.addEventListener("hashchange", route);
+  }
+  route();  // the address the page was opened with, login or not
+  // The bench's configuration (the valve's saturation band) is not in the frames: read once.
+  get("/bench").then((bench) => { app.live.saturationV = bench.configuration.valve.max_command_v; }, () => {});
+  await loadProfiles().catch((error) => refusal("Profiles", error));
+}
+
+// The stream dropped: the header is stale until the next frame; an ended session shows the login.
+function streamDown() {
+  markStale();
+  get("/auth/me").catch((error) => { if (error instanceof ApiError && error.status === 401) location.reload(); });
 }
 
 // --- one's own password ---------------------------------------------------------------
@@ -116,32 +126,43 @@ async function logout() {
 // --- header and bench state ------------------------------------------------------------
 
 function leaseMine() {
-  return !!(app.me && app.bench && app.bench.lease && app.bench.lease.username === app.me.username);
+  const bench = current().bench;
+  return !!(app.me && bench && bench.lease && bench.lease.username === app.me.username);
 }
 
 function currentRunId() {
-  return app.bench && app.bench.run ? app.bench.run.run_id : null;
+  const bench = current().bench;
+  return bench && bench.run ? bench.run.run_id : null;
 }
 
-function showBench(bench) {
-  if (!bench) return;
-  app.bench = { ...(app.bench || {}), ...bench };
-  const state = bench.state || "offline";
-  $("hdr-state").textContent = state + (bench.valve_enabled ? " (valve on)" : "");
-  $("hdr-state").dataset.state = state;
+const tripText = (trip) => `${trip.cause || "tripped"}${trip.message ? `: ${trip.message}` : ""}`;
+
+function showBench(state, previous) {
+  const bench = state.bench || {};
+  const name = bench.state || "offline";
+  $("status-bar").dataset.stale = state.stale ? "yes" : "no";
+  $("hdr-state").textContent = name + (bench.valve_enabled ? " (valve on)" : "") + (state.stale ? " (stale: no live data)" : "");
+  $("hdr-state").dataset.state = name;
   const lease = bench.lease;
   $("hdr-lease").textContent = lease ? `${lease.username}${leaseMine() ? " (you)" : ""}` : "free";
   const trip = bench.trip;
-  $("hdr-trip").textContent = trip ? `TRIPPED: ${trip.cause || JSON.stringify(trip)}` : "ok";
+  $("hdr-trip").textContent = trip ? `TRIPPED: ${tripText(trip)}` : "ok";
   $("hdr-trip").dataset.tripped = trip ? "yes" : "no";
-  $("hdr-run").textContent = bench.run ? bench.run.run_id.slice(0, 8) : "none";
-  const controller = app.bench.controller;
+  announceTrip(trip, previous.bench && previous.bench.trip);
+  headerLink("hdr-run", bench.run ? bench.run.run_id.slice(0, 8) : "", bench.run ? href("runs", bench.run.run_id) : "");
+  const controller = bench.controller;
   if (controller) {
     if (document.activeElement !== $("ff-reference")) $("ff-reference").checked = !!(controller.reference_ff && controller.reference_ff.enabled);
     if (document.activeElement !== $("ff-disturbance")) $("ff-disturbance").checked = !!(controller.disturbance_ff && controller.disturbance_ff.enabled);
   }
-  const sat = app.bench.configuration && app.bench.configuration.valve && app.bench.configuration.valve.max_command_v;
-  if (sat && app.live) app.live.saturationV = sat;
+  showTiming(state.timing);
+}
+
+// Screen readers hear a trip at once (an assertive live region), once per trip.
+function announceTrip(trip, before) {
+  const same = trip && before && trip.cause === before.cause && trip.tick === before.tick;
+  if (same) return;
+  $("trip-alert").textContent = trip ? `Bench tripped: ${tripText(trip)}` : "";
 }
 
 function showTiming(timing) {
@@ -149,16 +170,6 @@ function showTiming(timing) {
   const p99 = timing.period_jitter_us && timing.period_jitter_us.p99;
   $("timing-p99").textContent = typeof p99 === "number" ? p99.toFixed(1) : "–";
   $("timing-late").textContent = timing.late_ticks ?? "–";
-}
-
-async function refreshBench() {
-  try {
-    const bench = await get("/bench");
-    showBench(bench);
-    showTiming(bench.timing);
-  } catch (error) {
-    if (error instanceof ApiError && error.status === 401) location.reload();
-  }
 }
 
 async function renewLease() {
@@ -182,9 +193,7 @@ function wireBench() {
   $("start-run").onclick = () => act("Start run", async () => {
     const id = Number($("run-profile").value);
     if (!id) throw new Error("pick a profile first");
-    const run = await post("/runs", { profile_id: id, allow_saturation: $("allow-saturation").checked });
-    app.live.clear();
-    return run;
+    return post("/runs", { profile_id: id, allow_saturation: $("allow-saturation").checked });
   });
   const end = (label, command) => act(label, () => {
     const id = currentRunId();
@@ -203,145 +212,24 @@ function wireBench() {
   }
 }
 
-// --- profiles view ---------------------------------------------------------------------
+// --- views and their addresses ----------------------------------------------------------
 
-async function loadProfiles() {
-  app.profiles = await get("/profiles");
-  const groups = [["library", "Library (read-only)"], ["user", "User profiles"]];
-  for (const select of [$("run-profile"), $("profile-list")]) {
-    const keep = select.value;
-    select.replaceChildren(...groups.map(([source, label]) => {
-      const group = document.createElement("optgroup");
-      group.label = label;
-      group.append(...app.profiles.filter((p) => p.source === source).map((p) => new Option(p.name, p.id)));
-      return group;
-    }).filter((group) => group.children.length));
-    if (keep) select.value = keep;
-  }
-}
-
-// The selected profile at the version chosen in "Version" (the latest unless another is picked).
-function selectedProfile() {
-  const id = Number($("profile-list").value);
-  const p = app.profiles.find((q) => q.id === id) || null;
-  return p && app.shownVersion && app.shownVersion.id === p.id ? app.shownVersion : p;
-}
-
-function showProfileDetail() {
-  const listed = app.profiles.find((q) => q.id === Number($("profile-list").value));
-  if (!listed) return;
-  if (!app.shownVersion || app.shownVersion.id !== listed.id) {
-    app.shownVersion = null;
-    $("profile-version").replaceChildren(...listed.versions.map((v) => new Option(`${v}${v === listed.version ? " (latest)" : ""}`, v)));
-    $("profile-version").value = String(listed.version);
-  }
-  const p = selectedProfile();
-  const latest = p.version === listed.version;
-  $("profile-detail").textContent = `${p.name} — ${p.source}, version ${p.version} of ${listed.versions.length}${latest ? "" : ` (latest: ${listed.version})`}, mode ${p.body.mode || "force"}` + (p.body.description ? `: ${p.body.description}` : "");
-  $("profile-detail").dataset.version = String(p.version);
-  $("edit-profile").hidden = p.source === "library";
-  $("predict-profile").disabled = !latest; // prediction runs on the stored latest version
-  $("run-profile").value = String(p.id);
-}
-
-async function showVersion() {
-  const listed = app.profiles.find((q) => q.id === Number($("profile-list").value));
-  if (!listed) return;
-  const version = Number($("profile-version").value);
-  try {
-    app.shownVersion = version === listed.version ? null : await get(`/profiles/${listed.id}?version=${version}`);
-    showProfileDetail();
-  } catch (error) {
-    refusal("Version", error);
-  }
-}
-
-async function profileSaved(stored) {
-  app.shownVersion = null;
-  await loadProfiles();
-  $("profile-list").value = String(stored.id);
-  showProfileDetail();
-}
-
-function wireProfiles() {
-  const editor = new ProfileEditor({ saved: profileSaved });
-  app.editor = editor;
-  const withProfile = (action, fn) => () => {
-    const p = selectedProfile();
-    if (!p) return say(`${action}: select a profile first`, "error");
-    fn(p);
-  };
-  $("new-profile").onclick = () => editor.create();
-  $("edit-profile").onclick = withProfile("Edit profile", (p) => editor.edit(p));
-  $("copy-profile").onclick = withProfile("Copy to my profiles", (p) => editor.copy(p));
-  $("profile-list").onchange = showProfileDetail;
-  $("profile-version").onchange = showVersion;
-  $("check-profile").onclick = checkProfile;
-  $("predict-profile").onclick = predictProfile;
-}
-
-async function checkProfile() {
-  const p = selectedProfile();
-  if (!p) return say("Check feasibility: select a profile first", "error");
-  try {
-    const result = await post("/profiles/check", { profile: p.body });
-    plotLocus(result);
-    const worst = result.violations.length ? `; ${result.violations.length} violating interval(s)` : "";
-    $("check-summary").textContent = `${result.feasible ? "Feasible" : "NOT feasible: the valve saturates"}; minimum margin ${fmt(result.min_margin, 3)}${worst}`;
-    $("check-summary").dataset.feasible = String(result.feasible);
-    say("Check feasibility: done");
-  } catch (error) {
-    refusal("Check feasibility", error);
-  }
-}
-
-function plotLocus(result) {
-  const { locus, saturation_curves: curves } = result;
-  const bad = locus.margin.map((m) => m < result.margin_fraction);
-  const pick = (arr) => arr.filter((_, i) => bad[i]);
-  const data = [
-    { type: "scatter", mode: "lines", name: "extension limit", x: curves.force_n, y: curves.extension_speed_mm_s, line: { color: "#2c3e50" } },
-    { type: "scatter", mode: "lines", name: "retraction limit", x: curves.force_n, y: curves.retraction_speed_mm_s, line: { color: "#7f8c8d" } },
-    { type: TRACE_TYPE, mode: "lines", name: "load locus", x: locus.force_n, y: locus.speed_mm_s, line: { color: "#2980b9", width: 1 } },
-    { type: TRACE_TYPE, mode: "markers", name: "violations", x: pick(locus.force_n), y: pick(locus.speed_mm_s), marker: { color: "#c0392b", size: 5 } },
-  ];
-  Plotly.react($("plot-locus"), data, baseLayout("Load locus against saturation", "force (N)", "speed (mm/s)"), { displaylogo: false, responsive: true });
-}
-
-async function predictProfile() {
-  const p = selectedProfile();
-  if (!p) return say("Predict: select a profile first", "error");
-  say("Predict: running…");
-  try {
-    const { metrics, trace } = await post(`/profiles/${p.id}/predict`);
-    metricsTable($("predict-metrics"), metrics, await metricInfo());
-    const data = [
-      { type: TRACE_TYPE, mode: "lines", name: "force reference", x: trace.time_s, y: trace.force_ref_n, line: { width: 1 } },
-      { type: TRACE_TYPE, mode: "lines", name: "predicted force", x: trace.time_s, y: trace.force_n, line: { width: 1 } },
-      { type: TRACE_TYPE, mode: "lines", name: "predicted command", x: trace.time_s, y: trace.command_v, yaxis: "y2", line: { width: 1 } },
-    ];
-    const layout = baseLayout("Prediction", "time (s)", "force (N)");
-    layout.yaxis2 = { title: { text: "command (V)" }, overlaying: "y", side: "right" };
-    layout.margin.r = 60;
-    Plotly.react($("plot-predict"), data, layout, { displaylogo: false, responsive: true });
-    say("Predict: done");
-  } catch (error) {
-    refusal("Predict", error);
-  }
-}
-
-// --- navigation ----------------------------------------------------------------------
-
-function show(view) {
+// Show the view and object the address names (#/runs/<id>, ...; see router.js).
+function route() {
+  const { view, kind, id } = parse(location.hash);
   for (const button of document.querySelectorAll("nav [data-view]")) {
     if (button.dataset.view === view) button.setAttribute("aria-current", "page");
     else button.removeAttribute("aria-current");
   }
   for (const section of document.querySelectorAll(".view")) section.hidden = section.id !== `view-${view}`;
-  if (view === "runs") loadRuns();
+  if (view === "runs") {
+    loadRuns();
+    if (kind === "runs") openRun(id);
+    else $("run-detail").hidden = true;
+  }
   if (view === "design") loadDesign();
-  if (view === "profiles") loadProfiles().then(showProfileDetail);
-  if (view === "plans") showPlans();
+  if (view === "profiles") showProfiles(kind === "profiles" ? id : null);
+  if (view === "plans") showPlans(kind, id);
   if (view === "users") loadUsers();
   window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
 }
@@ -353,12 +241,12 @@ $("logout").onclick = logout;
 $("change-password").onclick = () => askPassword(false);
 $("password-form").addEventListener("submit", changePassword);
 $("password-cancel").onclick = leavePassword;
-for (const button of document.querySelectorAll("nav [data-view]")) button.onclick = () => show(button.dataset.view);
+for (const button of document.querySelectorAll("nav [data-view]")) button.onclick = () => { if (!go(button.dataset.view)) route(); };
 wireBench();
 wireProfiles();
 wireRuns();
 wireDesign();
-wirePlans({ openRun: (id) => { show("runs"); openRun(id); } });
+wirePlans();
 wireUsers();
 // Leaving the page lets go of the bench (the lease would expire anyway without renewals).
 window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });

@@ -304,9 +304,7 @@ export class ProfileEditor {
     layout.yaxis2 = { title: { text: "position (mm)" }, overlaying: "y", side: "right" };
     layout.margin.r = 60;
     layout.uirevision = undefined;
-    const target = $("plot-editor");
-    Plotly.react(target, data, layout, PLOT_CONFIG);
-    target.dataset.duration = String(sampled.duration_s);
+    Plotly.react($("plot-editor"), data, layout, PLOT_CONFIG);
   }
 
   // The server's field errors next to their fields (the nearest enclosing one), listed below.

@@ -17,7 +17,6 @@ const MAX_POINTS = 1200;               // points per trace given to Plotly (min/
 const RECONNECT_MIN_MS = 500;          // first retry after the stream drops; doubles up to
 const RECONNECT_MAX_MS = 8000;
 const SILENT_MS = 5000;                // an open stream without frames this long is reconnected
-const SAMPLES = 8192;                  // timing samples kept for the benchmark between drains
 
 export class Ring {
   constructor(capacity) {
@@ -101,20 +100,6 @@ function extent(traces) {
   return [lo, hi];
 }
 
-// Durations (ms) of one kind of work, kept in a fixed buffer until drained (no growth).
-class Samples {
-  constructor(capacity = SAMPLES) { this.values = new Float64Array(capacity); this.count = 0; this.dropped = 0; }
-  add(ms) {
-    if (this.count < this.values.length) this.values[this.count++] = ms;
-    else this.dropped++;
-  }
-  drain() {
-    const out = { ms: Array.from(this.values.subarray(0, this.count)), dropped: this.dropped };
-    this.count = 0; this.dropped = 0;
-    return out;
-  }
-}
-
 // scattergl for long windows on a real GPU; under a software renderer (SwiftShader,
 // llvmpipe: headless test browsers, remote desktops) WebGL costs more CPU than SVG of the
 // already decimated points, and the CPU is the simulated bench's. ?gl=1 / ?gl=0 force it.
@@ -157,9 +142,12 @@ export function baseLayout(title, xTitle, yTitle) {
 
 const $ = (id) => document.getElementById(id);
 
+// The stream's rows are the worker's ticks, idle or not, so the plots show the bench before
+// it is armed and run on through a run's start and end; the run time is shown beside them.
 export class LiveView {
-  constructor({ onFrame, buckets = 5 }) {
-    this.onFrame = onFrame;
+  constructor({ onFrame, onDown, buckets = 5 }) {
+    this.onFrame = onFrame;   // every frame, after its rows are taken in
+    this.onDown = onDown;     // the stream dropped
     this.buckets = buckets;
     // Enough for the longest window at the nominal frame rate, a min and a max per bucket, with room for bursts.
     const capacity = Math.ceil(Math.max(...WINDOWS_S) * NOMINAL_FRAME_HZ * buckets * 2 * 1.5);
@@ -169,15 +157,12 @@ export class LiveView {
     this.origin = {};                      // per plot: the run time at x = 0 (held while zoomed)
     this.zooms = Object.fromEntries(LIVE_PLOTS.map((p) => [p.id, 0]));  // per plot: zooms ended
     this.yRanges = {};                     // per plot and y axis: the steady range last drawn
-    this.tEnd = 0;                         // run time of the latest sample drawn (s)
+    this.tEnd = 0;                         // bench time of the latest sample drawn (s)
+    this.runStartS = null;                 // bench time of the run's first sample, while one goes on
     this.paused = false;
-    this.runId = undefined;
     this.lastTick = -1;
     this.dirty = false;
     this.frames = 0;
-    this.skipped = 0;                      // frames the server sent that never arrived (seq gaps)
-    this.lastSeq = null;
-    this.renders = 0;
     this.saturationV = 10;
     this.socket = null;
     this.connected = false;
@@ -185,9 +170,7 @@ export class LiveView {
     this.retryMs = RECONNECT_MIN_MS;
     this.lastFrameAt = 0;
     this.stopped = false;
-    this.drawn = false;
     this.lastRender = 0;
-    this.samples = { ingest: new Samples(), render: new Samples() };
   }
 
   start() {
@@ -295,9 +278,7 @@ export class LiveView {
       if (frame.type !== "frame") return;
       this.lastFrameAt = performance.now();
       if (this.down) this.streamUp();
-      const began = performance.now();
       this.ingest(frame);
-      this.samples.ingest.add(performance.now() - began);
     };
     socket.onclose = () => {
       if (this.socket !== socket || this.stopped) return;
@@ -310,6 +291,7 @@ export class LiveView {
   }
 
   streamDown(delayMs) {
+    if (!this.down && this.onDown) this.onDown();
     this.down = true;
     const banner = $("stream-banner");
     if (!banner) return;
@@ -335,11 +317,8 @@ export class LiveView {
 
   ingest(frame) {
     this.frames++;
-    if (this.lastSeq !== null && frame.seq > this.lastSeq + 1) this.skipped += frame.seq - this.lastSeq - 1;
-    this.lastSeq = frame.seq;
-    const runId = frame.bench && frame.bench.run ? frame.bench.run.run_id : null;
-    if (runId && runId !== this.runId) this.clear();        // a new run: start a new window
-    if (runId) this.runId = runId;
+    const run = frame.bench && frame.bench.run;
+    this.runStartS = run ? run.first_tick * frame.period_s : null;
     if (frame.buckets > 0 && frame.first_tick !== null) {
       if (frame.first_tick < this.lastTick) this.clear();   // ticks restarted
       const span = frame.last_tick - frame.first_tick + 1;
@@ -361,7 +340,6 @@ export class LiveView {
   }
 
   render() {
-    const began = performance.now();
     this.tEnd = Math.max(0, ...Object.values(this.rings).map((r) => r.last()));
     for (const plot of LIVE_PLOTS) {
       const el = $(plot.id);
@@ -390,10 +368,7 @@ export class LiveView {
       this.watchZoom(el, plot.id);
     }
     const time = $("live-time");
-    if (time) time.textContent = this.tEnd.toFixed(1);
-    this.drawn = true;
-    this.renders++;
-    this.samples.render.add(performance.now() - began);
+    if (time) time.textContent = this.runStartS === null ? "–" : Math.max(0, this.tEnd - this.runStartS).toFixed(1);
   }
 
   // A plot's y range: the user's while zoomed, the saturation band's for the valve, else steady.

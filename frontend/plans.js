@@ -1,10 +1,12 @@
 // The Plans view: test plans (list, a JSON editor, save, start) and the execution view that
-// follows a plan's progress (GET /executions/{id} every second while it is live, and at once
-// when a frame's `execution` changes); the header shows the execution a frame carries.
+// follows a plan's progress: its steps are fetched (GET /executions/{id}) when the stream's
+// `execution` moves on (state, step) or the bench's run changes, never on a timer; the
+// header links to the execution the frames carry.
 import { ApiError, API, get, post, put } from "./api.js";
-import { $, say, refusal } from "./ui.js";
+import { $, say, refusal, el, headerLink } from "./ui.js";
+import { subscribe } from "./store.js";
+import { go, href, record } from "./router.js";
 
-const POLL_MS = 1000;
 const LIVE_STATES = ["running", "paused"];
 const NEW_PLAN = {
   name: "New plan",
@@ -21,26 +23,26 @@ const plans = {
   list: [],
   planId: null,        // the plan in the editor (null: a new plan)
   execution: null,     // the execution shown (ExecutionOut)
-  framed: null,        // the last frame's `execution`
-  timer: null,
-  openRun: null,       // opens a run in the Runs view (from the console)
 };
 
 const isLive = (execution) => !!execution && LIVE_STATES.includes(execution.state);
 
-/** A frame's `execution` (or null): the header line, and a refresh of the view when it moved on. */
-export function executionFrame(execution) {
-  const previous = plans.framed;
-  plans.framed = execution || null;
+// The stream's `execution` (null when none is going on) and the bench's run: the header's
+// link, and the shown execution fetched again when it moved on or ended.
+function followStream(state, previous) {
+  const e = state.execution, before = previous.execution;
   const header = $("hdr-plan");
-  if (header) {
-    header.textContent = execution ? describeFramed(execution) : "none";
-    header.dataset.state = execution ? execution.state : "none";
-  }
-  if (!execution) return;
-  const moved = !previous || previous.id !== execution.id || previous.state !== execution.state || previous.current !== execution.current;
+  headerLink("hdr-plan", e ? describeFramed(e) : "", e ? href("executions", e.id) : "");
+  header.dataset.state = e ? e.state : "none";
   const shown = plans.execution;
-  if (moved && (!shown || shown.id === execution.id || (isLive(execution) && !isLive(shown)))) loadExecution(execution.id);
+  const runId = (bench) => (bench && bench.run ? bench.run.run_id : null);
+  if (before && (!e || e.id !== before.id)) {  // it ended: its verdict, and the list's
+    if (shown && shown.id === before.id) loadExecution(before.id);
+    if (!$("view-plans").hidden) loadExecutions();
+  }
+  if (!e) return;
+  const moved = !before || before.id !== e.id || before.state !== e.state || before.current !== e.current || runId(state.bench) !== runId(previous.bench);
+  if (moved && (!shown || shown.id === e.id || (isLive(e) && !isLive(shown)))) loadExecution(e.id);
 }
 
 function describeFramed(e) {
@@ -48,19 +50,22 @@ function describeFramed(e) {
   return `${e.plan_name}${step}, ${e.state}${e.state === "paused" && e.message ? ` — ${e.message}` : ""}`;
 }
 
-export function wirePlans({ openRun }) {
-  plans.openRun = openRun;
-  $("plan-list").onchange = () => selectPlan(Number($("plan-list").value));
-  $("plan-new").onclick = () => edit(null, NEW_PLAN);
+export function wirePlans() {
+  $("plan-list").onchange = () => go("plans", $("plan-list").value);
+  $("plan-new").onclick = () => { record("plans"); edit(null, NEW_PLAN); };
   $("plan-save").onclick = savePlan;
   $("plan-start").onclick = startPlan;
   $("execution-continue").onclick = () => command("continue", "Continue");
   $("execution-abort").onclick = () => command("abort", "Abort plan");
   $("refresh-executions").onclick = loadExecutions;
+  subscribe(followStream);
 }
 
-export async function showPlans() {
+/** The Plans view; `kind` and `id` from the address: a plan in the editor, or an execution. */
+export async function showPlans(kind = null, id = null) {
   await Promise.all([loadPlans(), loadExecutions()]);
+  if (kind === "plans" && Number(id) !== plans.planId) selectPlan(Number(id));
+  else if (kind === "executions") loadExecution(Number(id));
   if (plans.planId === null && !$("plan-editor").value) {
     if (plans.list.length) selectPlan(plans.list[0].id);
     else edit(null, NEW_PLAN);
@@ -82,6 +87,7 @@ async function loadPlans() {
 function selectPlan(id) {
   const plan = plans.list.find((p) => p.id === id);
   if (plan) edit(plan, plan.body);
+  else say(`Plan ${id}: not found`, "error");
 }
 
 function edit(plan, body) {
@@ -119,6 +125,7 @@ async function savePlan() {
     plans.planId = saved.id;
     await loadPlans();
     edit(saved, saved.body);
+    record("plans", saved.id);
     say(`Save plan: ${saved.name} version ${saved.version} saved`);
   } catch (error) {
     if (error instanceof ApiError && error.status === 422) showErrors(unprocessable(error));
@@ -132,6 +139,7 @@ async function startPlan() {
     const execution = await post(`/plans/${plans.planId}/executions`, { version: null });
     say(`Start plan: ${execution.plan_name} started`);
     showExecution(execution);
+    record("executions", execution.id);
     loadExecutions();
   } catch (error) {
     refusal("Start plan", error);
@@ -148,10 +156,7 @@ async function loadExecutions() {
     for (const e of executions) {
       const row = body.insertRow();
       row.dataset.state = e.state;
-      const open = Object.assign(document.createElement("button"), { type: "button", className: "link", textContent: `${e.plan_name} #${e.id}` });
-      open.setAttribute("aria-label", `Open execution ${e.id} of ${e.plan_name}`);
-      open.onclick = () => showExecution(e);
-      row.insertCell().append(open);
+      row.insertCell().append(el("a", { href: href("executions", e.id), "aria-label": `Open execution ${e.id} of ${e.plan_name}` }, `${e.plan_name} #${e.id}`));
       row.insertCell().textContent = e.state;
       row.insertCell().textContent = e.verdict || "–";
       row.insertCell().textContent = e.started_at ? new Date(e.started_at).toLocaleString() : "–";
@@ -181,19 +186,8 @@ async function command(verb, label) {
   }
 }
 
-function follow(execution) {
-  const live = isLive(execution);
-  if (live && plans.timer === null) plans.timer = setInterval(() => plans.execution && loadExecution(plans.execution.id), POLL_MS);
-  if (!live && plans.timer !== null) {
-    clearInterval(plans.timer);
-    plans.timer = null;
-    loadExecutions();  // the list shows the ended state and verdict
-  }
-}
-
 function showExecution(e) {
   plans.execution = e;
-  follow(e);
   $("execution").hidden = false;
   $("execution").dataset.state = e.state;
   $("execution-title").textContent = `${e.plan_name} (version ${e.plan_version}), execution #${e.id} by ${e.operator}`;
@@ -216,9 +210,7 @@ function showExecution(e) {
     row.insertCell().textContent = step.state;
     const run = row.insertCell();
     if (step.run_id) {
-      const open = Object.assign(document.createElement("button"), { type: "button", className: "link", textContent: step.run_id.slice(0, 8) });
-      open.setAttribute("aria-label", `Open run ${step.run_id.slice(0, 8)} of step ${step.index + 1}`);
-      open.onclick = () => plans.openRun(step.run_id);
+      const open = el("a", { href: href("runs", step.run_id), "aria-label": `Open run ${step.run_id.slice(0, 8)} of step ${step.index + 1}` }, step.run_id.slice(0, 8));
       run.append(open, step.run_state ? ` ${step.run_state}` : "");
     } else {
       run.textContent = "–";

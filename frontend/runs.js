@@ -3,6 +3,7 @@
 import { get, API } from "./api.js";
 import { TRACE_TYPE, baseLayout } from "./live.js";
 import { $, refusal, fmt, metricsTable, metricInfo, fillTable, el, PLOT_CONFIG } from "./ui.js";
+import { href } from "./router.js";
 
 const MAX_POINTS = 2000;
 const CHANNELS = ["force_n", "force_ref_n", "command_v", "spool_v", "test_position_mm", "test_setpoint_mm"];
@@ -22,10 +23,9 @@ export async function loadRuns() {
     body.replaceChildren();
     for (const run of runs) {
       const row = body.insertRow();
-      row.dataset.runId = run.id;
       row.dataset.state = run.state;
       row.insertCell().textContent = run.started_at ? new Date(run.started_at).toLocaleString() : "–";
-      const open = el("button", { type: "button", class: "link", "aria-label": `Open run ${run.profile_name} ${run.id.slice(0, 8)}`, onclick: () => openRun(run.id) }, run.profile_name);
+      const open = el("a", { href: href("runs", run.id), "aria-label": `Open run ${run.profile_name} ${run.id.slice(0, 8)}` }, run.profile_name);
       row.insertCell().append(open);
       row.insertCell().textContent = run.state;
       row.insertCell().textContent = fmt(run.duration_s, 4);
@@ -48,6 +48,7 @@ export function wireRuns() {
 
 const sweeps = (run) => (run.profile.reference || []).some((segment) => SWEEPS.has(segment.type));
 
+/** A run's page (#/runs/<id>). */
 export async function openRun(id) {
   try {
     const [run, events] = await Promise.all([get(`/runs/${id}`), get(`/runs/${id}/events`)]);
@@ -124,8 +125,6 @@ async function plotData(run, range = null) {
   if (range) layout.xaxis.range = range;
   const plot = $("plot-run");
   await Plotly.react(plot, data, layout, PLOT_CONFIG);
-  plot.dataset.points = String(t.length);
-  plot.dataset.range = range ? range.join(",") : "all";
   if (!plot.dataset.zoomable) {
     plot.dataset.zoomable = "yes";
     plot.on("plotly_relayout", (change) => {
@@ -158,6 +157,4 @@ async function plotFrf(run) {
   layout.uirevision = run.id;
   const plot = $("plot-frf");
   await Plotly.react(plot, data, layout, PLOT_CONFIG);
-  plot.dataset.dualTenMagnitudeHz = String(frf.dual_ten_magnitude_hz);
-  plot.dataset.dualTenPhaseHz = String(frf.dual_ten_phase_hz);
 }

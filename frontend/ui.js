@@ -74,3 +74,13 @@ export function el(tag, attributes = {}, ...children) {
 }
 
 export const PLOT_CONFIG = { displaylogo: false, responsive: true };
+
+// A link to `target` in the header's field `field` (or the text `empty`), rebuilt only when it
+// changes (frames come 25 times a second).
+const headerLinks = new Map();
+export function headerLink(field, text, target, empty = "none") {
+  const key = `${text}|${target}`;
+  if (headerLinks.get(field) === key) return;
+  headerLinks.set(field, key);
+  $(field).replaceChildren(text ? el("a", { href: target }, text) : empty);
+}

@@ -7,7 +7,7 @@ import warnings
 
 PROFILE = "Loading 3 kN at 5 Hz"
 FORCE_POINTS = "() => { const d = document.getElementById('plot-force').data; return d && d[1] ? d[1].x.length : 0; }"
-FRAMES = "() => window.loadsimConsole.live ? window.loadsimConsole.live.frames : 0"
+FRAMES = "() => Number(document.getElementById('frame-count').textContent)"  # the frames shown beside the loop timing
 
 
 def log_in(page, username: str, password: str) -> None:

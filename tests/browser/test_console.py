@@ -54,7 +54,7 @@ def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, scr
     switch.click()
     page.locator("#message").filter(has_text="Reference feedforward: done").wait_for()
     assert not switch.is_checked()
-    page.wait_for_timeout(2500)  # the next GET /bench poll shows the worker's new setting
+    page.wait_for_timeout(2500)  # the frames since show the worker's new setting
     assert not switch.is_checked()
     switch.click()
     page.locator("#message").filter(has_text="Reference feedforward: done").wait_for()
@@ -108,7 +108,7 @@ def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, scr
     row = page.locator("#runs-table tbody tr").filter(has_text=PROFILE).first
     row.wait_for()
     assert row.get_attribute("data-state") == "done", row.inner_text()
-    row.get_by_role("button").click()
+    row.get_by_role("link").click()
     page.get_by_role("table", name="Run metrics").get_by_text("rms_error_n").wait_for()
     page.wait_for_function("() => { const d = document.getElementById('plot-run').data; return d && d[1].x.length > 100; }")
     samples = int(row.locator("td").nth(4).inner_text())

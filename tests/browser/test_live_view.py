@@ -7,12 +7,12 @@ import pytest
 
 from tests.api.live import short_profile, unique, wait_run_final
 from tests.browser.journey import FRAMES, log_in, settle_idle, start_run
+from tests.browser.probe import PROBE, RENDERS
 
-RENDERS = "() => window.loadsimConsole.live.renders"
 X_RANGE = "(id) => document.getElementById(id).layout.xaxis.range"
 Y_RANGE = "(id) => document.getElementById(id).layout.yaxis.range"
-T_END = "() => window.loadsimConsole.live.tEnd"  # run time of the latest sample drawn (x = 0)
-ORIGIN = "(id) => window.loadsimConsole.live.origin[id]"
+T_END = "() => Number(document.getElementById('live-time').textContent)"  # run time of the latest sample drawn (x = 0)
+FORCE_X = "(id) => Array.from(document.getElementById(id).data.at(-1).x)"  # the last trace of a plot
 
 
 @pytest.fixture
@@ -37,6 +37,7 @@ def wait_renders(page, count: int = 2) -> None:
 def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admin, screenshots):
     username, password = make_user("operator")
     page = new_page()
+    page.add_init_script(PROBE)
     dialogs = []
     page.on("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.dismiss()))
     log_in(page, username, password)
@@ -45,8 +46,7 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     page.locator("#hdr-lease").filter(has_text=username).wait_for()
     page.get_by_label("Profile", exact=True).select_option(label=long_profile)
     start_run(page)
-    page.wait_for_function(f"() => ({T_END})() > 3", timeout=15_000)
-    assert float(page.locator("#live-time").text_content()) >= 2.9, "the run time at x = 0 is shown (to 0.1 s)"
+    page.wait_for_function(f"() => ({T_END})() > 3", timeout=15_000)  # the run time at x = 0 is shown (to 0.1 s)
 
     # Every plot keeps its accessible name; the error and estimated-speed traces have data.
     for name in (
@@ -113,18 +113,19 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     page.mouse.up()
     page.get_by_role("button", name="Follow").wait_for(state="attached")
     page.wait_for_function("() => !document.getElementById('live-follow').disabled")
-    zoomed, origin = page.evaluate(X_RANGE, "plot-force"), page.evaluate(ORIGIN, "plot-force")
+    zoomed, held = page.evaluate(X_RANGE, "plot-force"), page.evaluate(FORCE_X, "plot-force")
+    following = page.evaluate(FORCE_X, "plot-error")
     assert zoomed[1] - zoomed[0] == pytest.approx(15 * 0.2, rel=0.15), zoomed
     assert -15 < zoomed[0] < zoomed[1] < 0, zoomed
     wait_renders(page, 3)
     assert page.evaluate(X_RANGE, "plot-force") == pytest.approx(zoomed), "a frame reset the user's zoom"
-    assert page.evaluate(ORIGIN, "plot-force") == origin, "the zoomed plot's data moved under the zoom"
-    assert page.evaluate(ORIGIN, "plot-error") > origin, "the other plots keep following"
+    assert page.evaluate(FORCE_X, "plot-force") == held, "the zoomed plot's data moved under the zoom"
+    assert page.evaluate(FORCE_X, "plot-error") != following, "the other plots keep following"
     assert page.evaluate(X_RANGE, "plot-error") == [-15, 0]
     page.get_by_role("button", name="Follow").click()
     wait_renders(page)
     assert page.evaluate(X_RANGE, "plot-force") == [-15, 0]
-    assert page.evaluate(ORIGIN, "plot-force") > origin
+    assert page.evaluate(FORCE_X, "plot-force") != held
     page.screenshot(path=str(screenshots / "bench-live.png"))
 
     # Abort: reachable with the page scrolled to the bottom, and it asks nothing.
@@ -136,7 +137,7 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     for fx, fy in ((0.5, 0.5), (0.05, 0.1), (0.95, 0.1), (0.05, 0.9), (0.95, 0.9)):
         top = page.evaluate("([x, y]) => document.elementFromPoint(x, y).id", [box["x"] + fx * box["width"], box["y"] + fy * box["height"]])
         assert top == "hdr-abort", f"something covers Abort at {fx}, {fy}: #{top}"
-    run_id = page.evaluate("() => window.loadsimConsole.bench.run.run_id")
+    run_id = page.locator("#hdr-run a").get_attribute("href").removeprefix("#/runs/")  # the header links to the run
     page.get_by_role("button", name="Abort", exact=True).first.click()
     settle_idle(page)  # a trip a starved host left behind is reset first
     assert wait_run_final(admin, run_id)["state"] == "aborted"

@@ -112,13 +112,13 @@ def test_a_plan_from_the_editor_to_its_verdict(new_page, make_user, admin, scree
     assert "Verdict" in reader.locator("h2").all_inner_texts() and "fail" in reader.locator("section").first.inner_text()
     for run in (step["run_id"] for step in stored["steps"]):
         assert reader.locator(f"[id='{run}-force'] .scatterlayer .trace").count() == 2
-    page.get_by_role("table", name="Plan executions").get_by_role("button", name=f"Open execution {execution_id} of {name}").wait_for()
+    page.get_by_role("table", name="Plan executions").get_by_role("link", name=f"Open execution {execution_id} of {name}").wait_for()
     assert page.locator("#hdr-plan").get_attribute("data-state") in ("failed", "none")
     page.screenshot(path=str(screenshots / "plans.png"), full_page=True)
 
     # A step's run opens in the Runs view.
     run_id = stored["steps"][0]["run_id"]
-    rows.nth(0).get_by_role("button", name=f"Open run {run_id[:8]} of step 1").click()
+    rows.nth(0).get_by_role("link", name=f"Open run {run_id[:8]} of step 1").click()
     page.locator("#run-title").filter(has_text=run_id[:8]).wait_for()
 
 

@@ -19,7 +19,7 @@ def _wait_preview(page, condition: str) -> dict:
     """Wait until the preview plot satisfies ``condition`` (JS over d = duration_s, t, ref, pos); its traces."""
     page.wait_for_function(
         "() => { const p = document.getElementById('plot-editor'); if (!p || !p.data) return false;"
-        " const d = Number(p.dataset.duration), t = p.data[0].x, ref = p.data[0].y, pos = p.data[1].y;"
+        " const d = Number(p.layout.title.text.match(/^Preview: ([0-9.e+-]+) s/)[1]), t = p.data[0].x, ref = p.data[0].y, pos = p.data[1].y;"
         f" return {condition}; }}"
     )
     return page.evaluate(PREVIEW)
@@ -130,7 +130,8 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
     assert editor.is_hidden()
     library = page.get_by_label("Profile library")
     assert library.input_value() and library.locator("option:checked").inner_text() == name
-    assert page.locator("#profile-detail").get_attribute("data-version") == "1"
+    assert page.get_by_label("Version", exact=True).input_value() == "1"
+    assert page.url.endswith(f"#/profiles/{library.input_value()}")
 
     # Edit: a new version; the first stays readable.
     page.get_by_role("button", name="Edit profile").click()
@@ -139,7 +140,7 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
     editor.get_by_label("Reference segment 1 end level (N)", exact=True).fill("2500")
     editor.get_by_role("button", name="Save profile").click()
     page.locator("#message").filter(has_text=f"saved “{name}” version 2").wait_for()
-    assert page.locator("#profile-detail").get_attribute("data-version") == "2"
+    assert page.get_by_label("Version", exact=True).input_value() == "2"
     versions = page.get_by_label("Version", exact=True)
     assert versions.locator("option").all_inner_texts() == ["1", "2 (latest)"]
     versions.select_option("1")

@@ -16,6 +16,8 @@ from tests.api.live import unique
 from tests.browser.journey import log_in, settle_idle, start_run, wait_state
 
 ROWS = "() => document.querySelectorAll('#runs-table tbody tr').length"
+RUN_TITLE = "() => { const p = document.getElementById('plot-run'); return p.layout && p.layout.title ? p.layout.title.text : ''; }"
+WHOLE_RUN = f"() => ({RUN_TITLE})().startsWith('Stored data (') && !({RUN_TITLE})().includes(' in ')"  # the whole run, not a zoomed range
 RUN_POINTS = "([lo, hi]) => document.getElementById('plot-run').data[0].x.filter((t) => t >= lo && t <= hi).length"
 
 
@@ -53,15 +55,16 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
     runs = admin.get("/runs", params={"profile_name": name}).json()
     run = next(r for r in runs if r["state"] == "done")
     page.get_by_label("State", exact=True).select_option("tripped")
-    page.wait_for_function(f"() => !document.querySelector('#runs-table tbody tr[data-run-id=\"{run['id']}\"]')")
+    page.wait_for_function(f"() => !document.querySelector('#runs-table a[href=\"#/runs/{run['id']}\"]')")
     page.get_by_label("State", exact=True).select_option("done")
-    row = page.locator(f"#runs-table tbody tr[data-run-id='{run['id']}']")
-    row.wait_for()
+    link = page.locator(f"#runs-table a[href='#/runs/{run['id']}']")
+    link.wait_for()
 
     # The run's page: stored data (decimated), metrics, timing, events.
-    row.get_by_role("button").click()
+    link.click()
+    assert page.url.endswith(f"#/runs/{run['id']}")
     page.get_by_role("table", name="Run metrics").get_by_text("rms_error_n (N)", exact=True).wait_for()  # the unit from the metric registry
-    page.wait_for_function("() => document.getElementById('plot-run').dataset.range === 'all'")
+    page.wait_for_function(WHOLE_RUN)
     assert page.evaluate("document.getElementById('plot-run').data.length") == 7
     assert page.get_by_role("table", name="Run timing").get_by_text("late ticks").is_visible()
     events = admin.get(f"/runs/{run['id']}/events").json()
@@ -73,12 +76,12 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
     # Zoom: the range comes back at full detail (every stored sample in it).
     overview = page.evaluate(RUN_POINTS, [1.0, 2.0])
     page.evaluate("Plotly.relayout('plot-run', {'xaxis.range[0]': 1.0, 'xaxis.range[1]': 2.0})")
-    page.wait_for_function("() => document.getElementById('plot-run').dataset.range === '1,2'")
+    page.wait_for_function(f"() => ({RUN_TITLE})().includes(' in 1..2 s')")
     zoomed = page.evaluate(RUN_POINTS, [1.0, 2.0])
     full = admin.get(f"/runs/{run['id']}/data", params={"channels": "force_n", "start_s": 1, "end_s": 2, "max_points": 200_000}).json()
     assert zoomed == len(full["time_s"]) == full["samples"] > overview, (overview, zoomed, full["samples"])
     page.evaluate("Plotly.relayout('plot-run', {'xaxis.autorange': true})")
-    page.wait_for_function("() => document.getElementById('plot-run').dataset.range === 'all'")
+    page.wait_for_function(WHOLE_RUN)
 
     # Frequency response of the chirp, with the dual-ten band and frequencies marked.
     frf = admin.get(f"/runs/{run['id']}/frf").json()

@@ -1,6 +1,6 @@
 """Live traces over WebSocket: one batched, min/max-decimated frame per display tick.
 
-Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, lease);
+Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, controller, lease);
 ``timing``; ``execution`` (null, or the plan execution going on: ``id``, ``plan_name``,
 ``state``, ``current``, ``total``, ``step_name``, ``repeat_index``, ``message``);
 ``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers (the worker's
@@ -129,7 +129,8 @@ class FrameHub:
                 "type": "frame",
                 "seq": self.seq,
                 "period_s": self.state.bench.controller.period_s,
-                "bench": {k: status.get(k) for k in ("state", "valve_enabled", "trip", "run")} | {"lease": self.state.lease.describe()},
+                "bench": {k: status.get(k) for k in ("state", "valve_enabled", "trip", "run", "controller")}
+                | {"lease": self.state.lease.describe()},
                 "timing": status.get("timing"),
                 "execution": self.state.executor.describe(),
                 "jobs": self.state.jobs.live(),

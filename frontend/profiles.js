@@ -1,0 +1,175 @@
+// The Profiles view: the library and the users' profiles with their versions, the editor,
+// the feasibility check (load locus against the saturation curves) and the prediction; and
+// the bench view's profile choice, which starts on a profile the feasibility check accepts.
+import { get, post } from "./api.js";
+import { TRACE_TYPE, baseLayout } from "./live.js";
+import { $, say, refusal, fmt, metricsTable, metricInfo, PLOT_CONFIG } from "./ui.js";
+import { ProfileEditor } from "./editor.js";
+import { go, record } from "./router.js";
+
+const profiles = {
+  list: [],
+  shownVersion: null,  // an older version of the selected profile, when one is picked
+  verdicts: new Map(),  // "id:version" -> promise of the check's `feasible` (null: no force locus to check)
+  chosen: false,        // the operator picked the bench's profile: no preselection any more
+};
+
+const GROUPS = [["library", "Library (read-only)"], ["user", "User profiles"]];
+
+/** Fetch the profiles into both lists (the Profiles view's and the bench view's), keeping the selections. */
+export async function loadProfiles() {
+  profiles.list = await get("/profiles");
+  for (const select of [$("run-profile"), $("profile-list")]) {
+    const keep = select.value;
+    select.replaceChildren(...GROUPS.map(([source, label]) => {
+      const group = document.createElement("optgroup");
+      group.label = label;
+      group.append(...profiles.list.filter((p) => p.source === source).map((p) => new Option(p.name, p.id)));
+      return group;
+    }).filter((group) => group.children.length));
+    select.value = keep;  // none ("") until chosen
+  }
+  if (!profiles.chosen && !$("run-profile").value) preselectFeasible();
+}
+
+// The check's verdict on a profile's latest version, asked once (POST /profiles/{id}/check).
+function verdict(p) {
+  const key = `${p.id}:${p.version}`;
+  if (!profiles.verdicts.has(key)) {
+    profiles.verdicts.set(key, post(`/profiles/${p.id}/check`).then((r) => r.feasible, () => null));
+  }
+  return profiles.verdicts.get(key);
+}
+
+// The bench view offers the first profile in the list that the feasibility check accepts.
+async function preselectFeasible() {
+  for (const p of profiles.list) {
+    if (p.body.mode === "open_loop") continue;  // no force locus: nothing to check
+    if ((await verdict(p)) !== true) continue;
+    if (!profiles.chosen && !$("run-profile").value) $("run-profile").value = String(p.id);
+    return;
+  }
+}
+
+// The selected profile at the version chosen in "Version" (the latest unless another is picked).
+function selectedProfile() {
+  const id = Number($("profile-list").value);
+  const p = profiles.list.find((q) => q.id === id) || null;
+  return p && profiles.shownVersion && profiles.shownVersion.id === p.id ? profiles.shownVersion : p;
+}
+
+function showProfileDetail() {
+  const listed = profiles.list.find((q) => q.id === Number($("profile-list").value));
+  if (!listed) return;
+  if (!profiles.shownVersion || profiles.shownVersion.id !== listed.id) {
+    profiles.shownVersion = null;
+    $("profile-version").replaceChildren(...listed.versions.map((v) => new Option(`${v}${v === listed.version ? " (latest)" : ""}`, v)));
+    $("profile-version").value = String(listed.version);
+  }
+  const p = selectedProfile();
+  const latest = p.version === listed.version;
+  $("profile-detail").textContent = `${p.name} — ${p.source}, version ${p.version} of ${listed.versions.length}${latest ? "" : ` (latest: ${listed.version})`}, mode ${p.body.mode || "force"}` + (p.body.description ? `: ${p.body.description}` : "");
+  $("edit-profile").hidden = p.source === "library";
+  $("predict-profile").disabled = !latest; // prediction runs on the stored latest version
+  $("run-profile").value = String(p.id);
+  profiles.chosen = true;
+}
+
+async function showVersion() {
+  const listed = profiles.list.find((q) => q.id === Number($("profile-list").value));
+  if (!listed) return;
+  const version = Number($("profile-version").value);
+  try {
+    profiles.shownVersion = version === listed.version ? null : await get(`/profiles/${listed.id}?version=${version}`);
+    showProfileDetail();
+  } catch (error) {
+    refusal("Version", error);
+  }
+}
+
+/** The Profiles view, at the profile `id` (#/profiles/<id>) or at the one selected before. */
+export async function showProfiles(id = null) {
+  try {
+    await loadProfiles();
+  } catch (error) {
+    return refusal("Profiles", error);
+  }
+  if (id !== null) {
+    if (!profiles.list.some((p) => p.id === Number(id))) return say(`Profile ${id}: not found`, "error");
+    $("profile-list").value = String(id);
+  }
+  showProfileDetail();
+}
+
+async function profileSaved(stored) {
+  profiles.shownVersion = null;
+  record("profiles", stored.id);
+  await showProfiles(stored.id);
+}
+
+export function wireProfiles() {
+  const editor = new ProfileEditor({ saved: profileSaved });
+  const withProfile = (action, fn) => () => {
+    const p = selectedProfile();
+    if (!p) return say(`${action}: select a profile first`, "error");
+    fn(p);
+  };
+  $("new-profile").onclick = () => editor.create();
+  $("edit-profile").onclick = withProfile("Edit profile", (p) => editor.edit(p));
+  $("copy-profile").onclick = withProfile("Copy to my profiles", (p) => editor.copy(p));
+  $("profile-list").onchange = () => go("profiles", $("profile-list").value);
+  $("profile-version").onchange = showVersion;
+  $("check-profile").onclick = checkProfile;
+  $("predict-profile").onclick = predictProfile;
+  $("run-profile").addEventListener("change", () => { profiles.chosen = true; });
+}
+
+async function checkProfile() {
+  const p = selectedProfile();
+  if (!p) return say("Check feasibility: select a profile first", "error");
+  try {
+    const result = await post("/profiles/check", { profile: p.body });
+    plotLocus(result);
+    const worst = result.violations.length ? `; ${result.violations.length} violating interval(s)` : "";
+    $("check-summary").textContent = `${result.feasible ? "Feasible" : "NOT feasible: the valve saturates"}; minimum margin ${fmt(result.min_margin, 3)}${worst}`;
+    $("check-summary").dataset.feasible = String(result.feasible);
+    say("Check feasibility: done");
+  } catch (error) {
+    refusal("Check feasibility", error);
+  }
+}
+
+function plotLocus(result) {
+  const { locus, saturation_curves: curves } = result;
+  const bad = locus.margin.map((m) => m < result.margin_fraction);
+  const pick = (arr) => arr.filter((_, i) => bad[i]);
+  const data = [
+    { type: "scatter", mode: "lines", name: "extension limit", x: curves.force_n, y: curves.extension_speed_mm_s, line: { color: "#2c3e50" } },
+    { type: "scatter", mode: "lines", name: "retraction limit", x: curves.force_n, y: curves.retraction_speed_mm_s, line: { color: "#7f8c8d" } },
+    { type: TRACE_TYPE, mode: "lines", name: "load locus", x: locus.force_n, y: locus.speed_mm_s, line: { color: "#2980b9", width: 1 } },
+    { type: TRACE_TYPE, mode: "markers", name: "violations", x: pick(locus.force_n), y: pick(locus.speed_mm_s), marker: { color: "#c0392b", size: 5 } },
+  ];
+  Plotly.react($("plot-locus"), data, baseLayout("Load locus against saturation", "force (N)", "speed (mm/s)"), PLOT_CONFIG);
+}
+
+async function predictProfile() {
+  const p = selectedProfile();
+  if (!p) return say("Predict: select a profile first", "error");
+  say("Predict: running…");
+  try {
+    const { metrics, trace } = await post(`/profiles/${p.id}/predict`);
+    metricsTable($("predict-metrics"), metrics, await metricInfo());
+    const data = [
+      { type: TRACE_TYPE, mode: "lines", name: "force reference", x: trace.time_s, y: trace.force_ref_n, line: { width: 1 } },
+      { type: TRACE_TYPE, mode: "lines", name: "predicted force", x: trace.time_s, y: trace.force_n, line: { width: 1 } },
+      { type: TRACE_TYPE, mode: "lines", name: "predicted command", x: trace.time_s, y: trace.command_v, yaxis: "y2", line: { width: 1 } },
+    ];
+    const layout = baseLayout("Prediction", "time (s)", "force (N)");
+    layout.yaxis2 = { title: { text: "command (V)" }, overlaying: "y", side: "right" };
+    layout.margin.r = 60;
+    Plotly.react($("plot-predict"), data, layout, PLOT_CONFIG);
+    say("Predict: done");
+  } catch (error) {
+    refusal("Predict", error);
+  }
+}
