@@ -12,6 +12,8 @@ from tests.browser.journey import log_in, wait_state
 
 BENCH_GET = "/api/v1/bench"
 POINTS = "(id) => { const p = document.getElementById(id); return p.data ? p.data.map((t) => t.x.length) : []; }"
+FILLED = f"(id) => {{ const n = ({POINTS})(id); return n.length > 0 && n.every((k) => k > 20); }}"  # every trace has samples
+LATEST_X = "(id) => Array.from(document.getElementById(id).data[0].x)"  # times before the latest sample
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +91,7 @@ def test_deep_links_open_after_login_and_survive_a_reload(new_page, make_user, e
 
 def test_the_header_follows_the_bench_from_frames_alone_and_the_idle_bench_is_live(new_page, make_user, admin):
     settle(admin)
-    profile = admin.post("/profiles", json=short_profile(1.0, name=unique("frames alone")))
+    profile = admin.post("/profiles", json=short_profile(2.0, name=unique("frames alone")))
     assert profile.status_code == 201, profile.text
     username, password = make_user("operator")
     page = new_page()
@@ -101,11 +103,12 @@ def test_the_header_follows_the_bench_from_frames_alone_and_the_idle_bench_is_li
     wait_state(page, ("idle",), 30)
 
     # Idle, no run: the live plots get the bench's signals all the same, and keep getting them.
-    page.wait_for_function(f"() => ({POINTS})('plot-pressure').every((n) => n > 20)", timeout=15_000)
-    before = page.evaluate(POINTS, "plot-pressure") + page.evaluate(POINTS, "plot-force")
-    page.wait_for_timeout(2000)
-    after = page.evaluate(POINTS, "plot-pressure") + page.evaluate(POINTS, "plot-force")
-    assert all(b > a for a, b in zip(before, after)), (before, after)
+    page.wait_for_function(f"() => ({FILLED})('plot-pressure')", timeout=15_000)
+    page.wait_for_function(f"() => ({FILLED})('plot-force')", timeout=5_000)
+    before = {plot: page.evaluate(LATEST_X, plot) for plot in ("plot-pressure", "plot-force")}
+    page.wait_for_timeout(2000)  # the window (min/max decimated to a bounded length) moves on with new samples
+    after = {plot: page.evaluate(LATEST_X, plot) for plot in ("plot-pressure", "plot-force")}
+    assert all(after[plot] != before[plot] for plot in before), "the idle signals stopped"
     pressure = page.evaluate("() => Array.from(document.getElementById('plot-pressure').data[0].y)")
     assert min(pressure) > 0, "chamber A's pressure of the idle bench"
     assert page.locator("#live-time").inner_text() == "–", "no run: no run time"
@@ -125,8 +128,8 @@ def test_the_header_follows_the_bench_from_frames_alone_and_the_idle_bench_is_li
     page.get_by_label("Profile", exact=True).select_option(label=profile.json()["name"])
     page.get_by_role("button", name="Start run").click()
     wait_state(page, ("running",), 10)
-    page.locator("#hdr-run a").wait_for()
-    run_id = page.locator("#hdr-run a").get_attribute("href").removeprefix("#/runs/")
+    run_link = page.wait_for_function("() => { const a = document.querySelector('#hdr-run a'); return a && a.getAttribute('href'); }")
+    run_id = run_link.json_value().removeprefix("#/runs/")  # the header links to the run
     wait_state(page, ("idle",), 30)
     page.locator("#hdr-run").filter(has_text="none").wait_for()
     page.get_by_role("button", name="Release control").click()
