@@ -46,6 +46,7 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     page.locator("#hdr-lease").filter(has_text=username).wait_for()
     page.get_by_label("Profile", exact=True).select_option(label=long_profile)
     start_run(page)
+    run_id = page.locator("#hdr-run a").get_attribute("href").removeprefix("#/runs/")  # the header links to the run
     page.wait_for_function(f"() => ({T_END})() > 3", timeout=15_000)  # the run time at x = 0 is shown (to 0.1 s)
 
     # Every plot keeps its accessible name; the error and estimated-speed traces have data.
@@ -137,7 +138,6 @@ def test_live_view_controls_during_a_run(new_page, make_user, long_profile, admi
     for fx, fy in ((0.5, 0.5), (0.05, 0.1), (0.95, 0.1), (0.05, 0.9), (0.95, 0.9)):
         top = page.evaluate("([x, y]) => document.elementFromPoint(x, y).id", [box["x"] + fx * box["width"], box["y"] + fy * box["height"]])
         assert top == "hdr-abort", f"something covers Abort at {fx}, {fy}: #{top}"
-    run_id = page.locator("#hdr-run a").get_attribute("href").removeprefix("#/runs/")  # the header links to the run
     page.get_by_role("button", name="Abort", exact=True).first.click()
     settle_idle(page)  # a trip a starved host left behind is reset first
     assert wait_run_final(admin, run_id)["state"] == "aborted"
