@@ -34,14 +34,13 @@ from playwright.sync_api import sync_playwright
 from tests.api.live import LiveServer, client, new_user, wait_bench_state
 from tests.browser.conftest import CHROMIUM, LAUNCH_ARGS
 from tests.browser.journey import log_in
+from tests.browser.probe import PROBE
 
 FRAME_HZ = 25.0  # the server's frame rate (settings.frame_hz)
 WARMUP_S = 60.0  # the first heap reading (minute 1); timings are taken from here on
-DRAIN_S = 20.0  # the page keeps 8192 samples per kind: drain well before that fills
-STATE = (
-    "() => { const l = window.loadsimConsole.live; return { frames: l.frames, seq: l.lastSeq, skipped: l.skipped, renders: l.renders }; }"
-)
-DRAIN = "() => { const s = window.loadsimConsole.live.samples; return { ingest: s.ingest.drain(), render: s.render.drain() }; }"
+DRAIN_S = 20.0  # the probe's timings are handed over this often
+STATE = "() => { const p = window.__probe; return { frames: p.frames, seq: p.seq, skipped: p.skipped, renders: p.renders }; }"
+DRAIN = "() => window.__probe.drain()"
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -157,17 +156,17 @@ def bench(server: LiveServer, args) -> int:
             browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=LAUNCH_ARGS)
             context = browser.new_context(base_url=server.base_url, viewport={"width": 1400, "height": 1000})
             page = context.new_page()
+            page.add_init_script(PROBE)  # frames, redraws and their timings, measured from outside the console
             errors: list[str] = []
             page.on("pageerror", lambda error: errors.append(str(error)))
             log_in(page, username, password)  # the same operator: the page renews the lease
-            page.wait_for_function("() => window.loadsimConsole.live && window.loadsimConsole.live.renders > 10", timeout=60_000)
+            page.wait_for_function("() => window.__probe.renders > 10", timeout=60_000)
             cdp = context.new_cdp_session(page)
             opened = time.monotonic()
 
             heaps: list[tuple[float, float, float, float]] = []  # (s, JS heap, DOM, V8 used)
             ingest: list[float] = []
             render: list[float] = []
-            dropped = 0
             start_state = None
             next_drain = next_heap = opened + WARMUP_S
             end = opened + args.duration_s
@@ -176,9 +175,8 @@ def bench(server: LiveServer, args) -> int:
                 if now >= next_drain or now >= end:
                     drained = page.evaluate(DRAIN)
                     if start_state is not None:  # samples before minute 1 are the warm-up
-                        ingest += drained["ingest"]["ms"]
-                        render += drained["render"]["ms"]
-                        dropped += drained["ingest"]["dropped"] + drained["render"]["dropped"]
+                        ingest += drained["ingest"]
+                        render += drained["render"]
                     next_drain = now + DRAIN_S
                 if now >= next_heap or now >= end:
                     heaps.append((now - opened, *retained_mib(cdp), heap_after_gc(cdp)))
@@ -242,7 +240,7 @@ def bench(server: LiveServer, args) -> int:
         ("ingest p50", f"{statistics.median(ingest):.3f}", "ms", f"{len(ingest)} frames"),
         ("ingest p99", f"{percentile(ingest, 99):.3f}", "ms", ""),
         ("render p50", f"{statistics.median(render):.2f}", "ms", f"{len(render)} redraws of the 5 plots"),
-        ("render p99", f"{percentile(render, 99):.2f}", "ms", f"samples lost to a full buffer: {dropped}"),
+        ("render p99", f"{percentile(render, 99):.2f}", "ms", "the animation frames that redrew"),
         ("JS heap retained, minute 1", f"{heap1:.2f}", "MiB", "heap snapshot: every V8 object reachable"),
         (f"JS heap retained, at {heaps[-1][0]:.0f} s", f"{heap_end:.2f}", "MiB", ""),
         ("JS heap ratio end / minute 1", f"{heap_end / heap1:.3f}", "", "goal <= 1.1"),
