@@ -6,7 +6,10 @@ import time
 import warnings
 
 PROFILE = "Loading 3 kN at 5 Hz"
-FORCE_POINTS = "() => { const d = document.getElementById('plot-force').data; return d && d[1] ? d[1].x.length : 0; }"
+#: The largest force (N) the live force trace shows (its window runs on through idle and runs alike).
+FORCE_PEAK = (
+    "() => { const d = document.getElementById('plot-force').data; return d && d[1] ? Math.max(0, ...Array.from(d[1].y, Math.abs)) : 0; }"
+)
 FRAMES = "() => Number(document.getElementById('frame-count').textContent)"  # the frames shown beside the loop timing
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import re
 
-from tests.browser.journey import FORCE_POINTS, FRAMES, PROFILE, bench_state, log_in, settle_idle, start_run, wait_state
+from tests.browser.journey import FORCE_PEAK, FRAMES, PROFILE, bench_state, log_in, settle_idle, start_run, wait_state
 
 
 def test_root_redirects_to_the_console_and_plotly_is_served_locally(new_page, live, screenshots):
@@ -82,17 +82,12 @@ def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, scr
     page.get_by_role("button", name="Bench", exact=True).click()
     page.get_by_label("Profile", exact=True).select_option(label=PROFILE)
     start_run(page)
-    page.wait_for_function(f"() => ({FORCE_POINTS})() > 0", timeout=10_000)
-    first = page.evaluate(FORCE_POINTS)
-    page.wait_for_timeout(2000)
-    second = page.evaluate(FORCE_POINTS)
-    assert second > first, f"the live force trace did not grow: {first} -> {second} points"
+    page.wait_for_function(f"() => ({FORCE_PEAK})() > 2000", timeout=10_000)  # the 3 kN sine, live
     assert bench_state(page) == "running", page.locator("#hdr-trip").inner_text()
 
     # The viewer sees the same run live, and its request for control is refused.
     assert bench_state(watcher) == "running", watcher.locator("#hdr-trip").inner_text()
-    seen = watcher.evaluate(FORCE_POINTS)
-    watcher.wait_for_function(f"() => ({FORCE_POINTS})() > {seen}", timeout=5_000)
+    watcher.wait_for_function(f"() => ({FORCE_PEAK})() > 2000", timeout=5_000)
     watcher.get_by_role("button", name="Take control").click()
     watcher.locator("#message").filter(has_text="403").wait_for()
     assert "Take control" in watcher.locator("#message").inner_text()
