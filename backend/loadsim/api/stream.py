@@ -1,10 +1,11 @@
 """Live traces over WebSocket: one batched, min/max-decimated frame per display tick.
 
-Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, lease);
+Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, controller, lease);
 ``timing``; ``execution`` (null, or the plan execution going on: ``id``, ``plan_name``,
 ``state``, ``current``, ``total``, ``step_name``, ``repeat_index``, ``message``);
-``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers (run-relative
-ticks: time = tick * period_s); ``buckets`` (how many time buckets); ``channels``: for every
+``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers (the worker's
+ticks, idle or not: time = tick * period_s; a run's row k is tick ``bench.run.first_tick + k``,
+and a frame may hold rows from before or after the run); ``buckets`` (how many time buckets); ``channels``: for every
 subscribed channel ``{"min": [...], "max": [...]}`` per bucket; ``lost``: rows the hub
 missed since the last frame. A client subscribes by sending ``{"channels": ["force_n", ...],
 "buckets": 20}``; the channels are the record's signals and ``force_error_n``. A slow client
@@ -42,7 +43,7 @@ DEFAULT_CHANNELS = (
 )
 DROP_AFTER_S = 10.0
 #: The worker status fields every frame carries.
-_FRAME_BENCH = {"state", "valve_enabled", "trip", "run"}
+_FRAME_BENCH = {"state", "valve_enabled", "trip", "run", "controller"}
 #: The force error (reference - force, N), computed at the full rate before bucketing.
 FORCE_ERROR = "force_error_n"
 #: What a client may subscribe to: the record's signals and the force error.

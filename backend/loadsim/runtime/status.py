@@ -35,6 +35,7 @@ class RunProgress(BaseModel):
 
     model_config = _CONTRACT
     run_id: str
+    first_tick: int = Field(description="the worker tick of the run's first row (its row k is worker tick first_tick + k)")
     rows: int = Field(description="samples recorded so far, the unload's included")
     profile_samples: int = Field(description="samples of the profile, one per control period")
     end_state: RunEnd | None = Field(description="how it ends, once decided (the unload may still be running)")
@@ -66,6 +67,7 @@ class LastRun(BaseModel):
     run_id: str
     end_state: RunEnd
     cause: Trip | None = Field(description="what ended it, for a tripped or failed run")
+    first_tick: int = Field(description="the worker tick of the run's first row")
     rows: int
     profile_samples: int
     duration_s: float = Field(description="recorded duration, the unload included")
