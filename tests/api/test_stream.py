@@ -81,3 +81,50 @@ def test_the_force_error_is_streamed_from_every_sample(server, admin, idle_bench
     wait_run_final(admin, started.json()["id"])
     assert admin.delete("/bench/lease").status_code == 204  # the next test's operator takes it
     assert buckets >= 200 and largest_n > 1.0, (buckets, largest_n)
+
+
+VIEWERS = 200
+
+
+async def _watch_with_a_crowd(url: str, headers: dict, seconds: float) -> tuple[list[float], int]:
+    """Frame arrival times of one reader among VIEWERS idle viewers that also read their frames."""
+    import asyncio
+
+    from websockets.asyncio.client import connect as connect_async
+
+    crowd = [await connect_async(url, additional_headers=headers, open_timeout=30) for _ in range(VIEWERS)]
+    stop = asyncio.Event()
+
+    async def drain(ws):
+        while not stop.is_set():
+            try:
+                await asyncio.wait_for(ws.recv(), 1.0)
+            except TimeoutError:
+                continue
+
+    drainers = [asyncio.create_task(drain(ws)) for ws in crowd]
+    arrivals = []
+    try:
+        async with connect_async(url, additional_headers=headers, open_timeout=30) as reader:
+            deadline = time.monotonic() + seconds
+            while time.monotonic() < deadline:
+                await asyncio.wait_for(reader.recv(), 5.0)
+                arrivals.append(time.monotonic())
+    finally:
+        stop.set()
+        await asyncio.gather(*drainers, return_exceptions=True)
+        await asyncio.gather(*(ws.close() for ws in crowd), return_exceptions=True)
+    return arrivals, len(crowd)
+
+
+def test_two_hundred_viewers_do_not_starve_the_stream(server):
+    """Each frame is encoded once per subscription, not once per viewer: with 200 viewers a reader
+    still gets frames at the display rate (a 3.9 s gap was seen when every viewer had its own)."""
+    import asyncio
+
+    arrivals, crowd = asyncio.run(_watch_with_a_crowd(server.server.ws_url, bearer(server.admin_token), 5.0))
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    print(f"\n{crowd} viewers: {len(arrivals)} frames in 5 s, largest gap {max(gaps) * 1e3:.0f} ms")
+    assert crowd == VIEWERS
+    assert len(arrivals) >= 50, f"{len(arrivals)} frames in 5 s (25 Hz expected)"
+    assert max(gaps) < 1.0, f"a {max(gaps):.2f} s gap between frames"

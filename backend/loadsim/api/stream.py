@@ -21,6 +21,7 @@ import json
 import time
 
 import numpy as np
+import orjson
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from loadsim.api.deps import authenticate, bearer_token, token_from
@@ -66,10 +67,10 @@ class _Client:
         self.queue.put_nowait(frame)
 
 
-def _edges(rows: int, count: int) -> list[tuple[int, int]]:
-    """Bounds of ``count`` (or fewer, never empty) buckets of consecutive rows."""
-    edges = np.linspace(0, rows, min(count, rows) + 1).astype(int)
-    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+def _starts(rows: int, count: int) -> np.ndarray:
+    """First rows of ``count`` (or fewer, never empty) buckets of consecutive rows."""
+    edges = np.unique(np.linspace(0, rows, min(count, rows) + 1).astype(np.int64))
+    return edges[:-1]
 
 
 def _series(rows: np.ndarray, name: str) -> np.ndarray:
@@ -90,16 +91,19 @@ class FrameHub:
         self.cursor = self.ring.written
         self.seq = 0
 
-    def frame_for(self, client: _Client, ticks: np.ndarray, rows: np.ndarray, lost: int, header: dict) -> str:
+    @staticmethod
+    def frame(names: tuple[str, ...], buckets: int, ticks: np.ndarray, rows: np.ndarray, lost: int, header: dict) -> str:
+        """One frame for a subscription: min and max of each bucket of each channel (NaN as null)."""
+        starts = _starts(len(rows), buckets)
         channels = {}
-        edges = _edges(len(rows), client.buckets)
-        for name in client.channels:
+        for name in names:
             series = _series(rows, name)
-            channels[name] = {"min": [float(series[a:b].min()) for a, b in edges], "max": [float(series[a:b].max()) for a, b in edges]}
-        body = dict(header, buckets=len(edges), channels=channels, lost=lost)
+            low, high = (np.minimum.reduceat(series, starts), np.maximum.reduceat(series, starts)) if len(starts) else ([], [])
+            channels[name] = {"min": low, "max": high}
+        body = dict(header, buckets=len(starts), channels=channels, lost=lost)
         body["first_tick"] = int(ticks[0]) if len(ticks) else None
         body["last_tick"] = int(ticks[-1]) if len(ticks) else None
-        return json.dumps(body)
+        return orjson.dumps(body, option=orjson.OPT_SERIALIZE_NUMPY).decode()
 
     def _attach_new_ring(self) -> None:
         """A new worker writes a new ring: read that one from now on."""
@@ -137,13 +141,17 @@ class FrameHub:
                 "jobs": self.state.jobs.live(),
             }
             now = time.monotonic()
+            frames: dict[tuple, str] = {}  # one encoding per subscription, however many viewers share it
             for client in list(self.clients):
                 if now - client.last_sent > DROP_AFTER_S:
                     self.clients.discard(client)
                     with contextlib.suppress(Exception):
                         await client.websocket.close(code=1008, reason="too slow")
                     continue
-                client.offer(self.frame_for(client, ticks, rows, lost, header))
+                key = (tuple(client.channels), client.buckets)
+                if key not in frames:
+                    frames[key] = self.frame(*key, ticks, rows, lost, header)
+                client.offer(frames[key])
 
 
 def _ws_user(websocket: WebSocket, state):
