@@ -136,3 +136,23 @@ def test_tick_range_bounds():
     assert tick_range(PERIOD_S, 0.0005, 0.0015) == (1, 1)
     first, last = tick_range(PERIOD_S, 1e300, 1e300)  # far beyond any run: still a BIGINT
     assert first == last == 2**62
+
+
+def test_a_run_reads_by_the_channels_it_was_recorded_with(migrated_engine):
+    """A run stored before a channel existed reads NaN in it, its other channels in their places;
+    a channel the registry no longer has is left out (the registry may grow without migrations)."""
+    older = [name for name in SIGNALS if name != "test_setpoint_mm"]  # recorded before the set-point was
+    recorded = ["time_s", "retired_probe_v", *reversed(older)]  # another order, and a channel since retired
+    rows = np.arange(30 * (len(recorded) - 1), dtype=np.float32).reshape(30, len(recorded) - 1)
+    with Session(migrated_engine) as session:
+        run = make_run_graph(session)
+        run.channels = recorded
+        session.add(TraceChunk(run_id=run.id, first_tick=0, rows=len(rows), data=encode_rows(rows)))
+        session.commit()
+        run_id = run.id
+    ticks, got = load_samples(migrated_engine, run_id)
+    assert got.shape == (30, len(SIGNALS)) and list(ticks) == list(range(30))
+    assert np.isnan(got[:, SIGNALS.index("test_setpoint_mm")]).all()
+    for index, name in enumerate(recorded[1:]):
+        if name in SIGNALS:
+            np.testing.assert_array_equal(got[:, SIGNALS.index(name)], rows[:, index])

@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session
 
 from loadsim.channels import SIGNALS
 from loadsim.storage.chunks import decode_rows
-from loadsim.storage.models import TraceChunk
+from loadsim.storage.models import Run, TraceChunk
 
 __all__ = [
     "Chunk",
@@ -90,9 +90,27 @@ def iter_chunks(engine: Engine, run_id: str, first_tick: int | None = None, last
     """
     query = _overlapping(select(TraceChunk.first_tick, TraceChunk.data), run_id, first_tick, last_tick)
     with Session(engine) as reader:
+        recorded = _recorded_signals(reader.scalar(select(Run.channels).where(Run.id == run_id)))
         result = reader.execute(query.order_by(TraceChunk.first_tick).execution_options(yield_per=_FETCH_CHUNKS))
         for first, data in result:
-            yield Chunk(first, decode_rows(data, columns=len(SIGNALS)))
+            yield Chunk(first, _as_registry(decode_rows(data, columns=len(recorded)), recorded))
+
+
+def _recorded_signals(channels: list[str] | None) -> tuple[str, ...]:
+    """The stored columns of a run recorded with ``channels`` (none stored: the registry's)."""
+    return tuple(c for c in channels if c != "time_s") if channels else SIGNALS
+
+
+def _as_registry(rows: np.ndarray, recorded: tuple[str, ...]) -> np.ndarray:
+    """Rows in the registry's columns: a run recorded before a channel existed reads NaN in it,
+    and a channel the registry no longer has is left out."""
+    if recorded == SIGNALS:
+        return rows
+    out = np.full((len(rows), len(SIGNALS)), np.nan, dtype=np.float32)
+    for index, name in enumerate(recorded):
+        if name in SIGNALS:
+            out[:, SIGNALS.index(name)] = rows[:, index]
+    return out
 
 
 def row_count(engine: Engine, run_id: str, first_tick: int | None = None, last_tick: int | None = None) -> int:
