@@ -14,7 +14,7 @@ PACKAGE = Path(loadsim.__file__).parent
 #: architecture.md's layer table, lowest first; a row's packages may import each other. Row 0
 #: holds the package's shared modules (errors, units of the record channels, lifecycles, logs).
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("__init__", "errors", "jsonsafe", "channels", "lifecycle", "logs"),
+    ("__init__", "errors", "jsonsafe", "channels", "lifecycle", "logs", "compiled"),
     ("profiles",),
     ("physics",),
     ("controller",),
@@ -112,3 +112,15 @@ def test_the_walk_sees_every_kind_of_import(tmp_path, monkeypatch):
     )
     monkeypatch.setattr(f"{__name__}.PACKAGE", tmp_path / "loadsim")
     assert sorted({line for line, module in imported_modules(source) if _is_api(module)}) == [1, 2, 3, 5]
+
+
+def test_numba_is_imported_only_through_the_compiled_module():
+    """loadsim.compiled sets numba's cache directory before numba loads; no module goes round it."""
+    wrong = [
+        f"{path.relative_to(PACKAGE)}:{line}"
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if path.name != "compiled.py"
+        for line, module in imported_modules(path)
+        if module == "numba" or module.startswith("numba.")
+    ]
+    assert wrong == [], "numba imported directly: " + ", ".join(wrong)

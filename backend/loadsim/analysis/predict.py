@@ -4,10 +4,10 @@ fast as the machine allows, with the very functions the real-time worker calls p
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS, column
+from loadsim.compiled import njit
 from loadsim.controller import step as control
 from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError

@@ -7,7 +7,8 @@ encoder position (thesis 4.54-4.72). The filter is one compiled update per tick.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from loadsim.compiled import njit
 
 __all__ = ["transition_matrix", "process_covariance", "initial_covariance", "kalman_update"]
 

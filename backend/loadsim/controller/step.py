@@ -12,8 +12,8 @@ real-time worker call the very same function.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from loadsim.compiled import njit
 from loadsim.controller.kalman import kalman_update
 
 __all__ = ["STATE_SIZE", "new_state", "step", "TEST_SPEED_EST", "STARTED"]

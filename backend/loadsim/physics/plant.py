@@ -15,8 +15,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from loadsim.compiled import njit
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from loadsim.compiled import njit
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.plant import P_A, P_B, V_P, X_D, X_P, X_V
 
