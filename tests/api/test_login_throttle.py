@@ -75,9 +75,10 @@ def test_the_throttle_keeps_a_bounded_number_of_keys(monkeypatch):
 
 def test_an_over_long_username_is_a_form_error_and_not_kept(server):
     with httpx.Client(base_url=f"{server.base_url}{API}", timeout=30) as http:
-        for size in (101, 1_000_000):
-            answer = http.post("/auth/token", data={"username": "u" * size, "password": "whatever-password"})
-            assert answer.status_code == 422, answer.text[:200]
-            assert answer.json()["detail"][0]["loc"] == ["body", "username"]
+        answer = http.post("/auth/token", data={"username": "u" * 101, "password": "whatever-password"})
+        assert answer.status_code == 422, answer.text[:200]
+        assert answer.json()["detail"][0]["loc"] == ["body", "username"]
+        huge = http.post("/auth/token", data={"username": "u" * 1_000_000, "password": "whatever-password"})
+        assert huge.status_code == 413 and "at most 16384" in huge.json()["detail"]  # the login's body cap, before it is read
         at_limit = http.post("/auth/token", data={"username": "u" * 100, "password": "whatever-password"})
         assert at_limit.status_code == 401
