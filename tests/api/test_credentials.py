@@ -34,7 +34,8 @@ def _audit(server, action: str, target: str) -> list[AuditEntry]:
     engine = make_engine(server.server.database_url)
     try:
         with session_factory(engine)() as session:
-            return list(session.scalars(select(AuditEntry).where(AuditEntry.action == action, AuditEntry.target == target)))
+            query = select(AuditEntry).where(AuditEntry.action == action, AuditEntry.target == target).order_by(AuditEntry.id)
+            return list(session.scalars(query))
     finally:
         engine.dispose()
 

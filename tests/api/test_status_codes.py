@@ -43,7 +43,9 @@ def _audit(server, action: str, target: str) -> list[AuditEntry]:
     engine = make_engine(server.server.database_url)
     try:
         with session_factory(engine)() as session:
-            return list(session.scalars(select(AuditEntry).where(AuditEntry.action == action, AuditEntry.target == target)))
+            return list(
+                session.scalars(select(AuditEntry).where(AuditEntry.action == action, AuditEntry.target == target).order_by(AuditEntry.id))
+            )
     finally:
         engine.dispose()
 
