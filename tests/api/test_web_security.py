@@ -4,6 +4,8 @@ and forwarded headers ignored unless a trusted proxy sends them."""
 
 from __future__ import annotations
 
+import json
+
 import httpx
 import pytest
 from sqlalchemy import select
@@ -73,9 +75,9 @@ def test_the_stream_refuses_a_cookie_connection_from_a_foreign_origin(server):
             pass
         assert refused.value.response.status_code == 403
     with connect(server.server.ws_url, additional_headers=cookie, origin=server.base_url, open_timeout=10) as ws:
-        assert '"type": "frame"' in ws.recv(timeout=5)
+        assert json.loads(ws.recv(timeout=5))["type"] == "frame"
     with connect(server.server.ws_url, additional_headers=bearer(server.admin_token), origin="http://127.0.0.1:1", open_timeout=10) as ws:
-        assert '"type": "frame"' in ws.recv(timeout=5)  # a script with a token
+        assert json.loads(ws.recv(timeout=5))["type"] == "frame"  # a script with a token
 
 
 def test_x_forwarded_for_from_an_untrusted_peer_changes_neither_the_audit_nor_the_throttle(server):
