@@ -36,8 +36,13 @@ class Lifecycle:
 
     @property
     def states(self) -> frozenset[str]:
-        return frozenset(s for pair in self.table for s in pair[:1]) | frozenset(self.table.values())
+        return frozenset(s for s, _ in self.table) | frozenset(self.table.values())
+
+    @property
+    def live(self) -> frozenset[str]:
+        """The states some event leaves (the others are final)."""
+        return frozenset(s for s, _ in self.table)
 
     def final(self, state: str) -> bool:
         """Whether no event leaves ``state``."""
-        return not any(s == state for (s, _) in self.table)
+        return state not in self.live

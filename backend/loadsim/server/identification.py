@@ -11,13 +11,11 @@ from loadsim.analysis.records import Record
 from loadsim.physics.bench import BenchConfig
 from loadsim.server.errors import Conflict, NotFound
 from loadsim.server.jobs import JobContext
+from loadsim.server.lifecycles import RUNS
 from loadsim.storage.models import Run
 from loadsim.storage.traces import load_samples
 
 __all__ = ["friction_work"]
-
-#: Run states whose samples are complete.
-ENDED_STATES = frozenset({"done", "stopped", "aborted", "tripped", "failed", "interrupted"})
 
 
 def friction_work(sessions: sessionmaker, run_id: str) -> Callable[[JobContext], dict]:
@@ -27,7 +25,7 @@ def friction_work(sessions: sessionmaker, run_id: str) -> Callable[[JobContext],
         run = session.get(Run, run_id)
         if run is None:
             raise NotFound(f"no run {run_id}")
-        if run.state not in ENDED_STATES:
+        if not RUNS.final(run.state):
             raise Conflict(f"run {run_id} is {run.state}: identify from a run that has ended")
         bench = BenchConfig.model_validate(run.bench_snapshot)
         period_s = run.period_s

@@ -41,7 +41,7 @@ JOBS = Lifecycle(
         ("cancelling", "cancelled"): "cancelled",
     },
 )
-LIVE_JOB_STATES = frozenset({"queued", "running", "cancelling"})
+LIVE_JOB_STATES = JOBS.live
 #: Bench states in which a heavy job is refused.
 BUSY_BENCH_STATES = frozenset({"armed", "running", "unloading"})
 #: Finished jobs kept for reading back (the oldest are forgotten first).

@@ -36,7 +36,7 @@ log = logging.getLogger("loadsim.recorder")
 
 #: Rows per stored chunk (1 s at 1 kHz).
 CHUNK_ROWS = 1000
-_OPEN_STATES = ("pending", "running")
+_OPEN_STATES = tuple(sorted(RUNS.live))  # pending, running: the runs the recorder may still finish
 
 
 def run_record_metrics(run: Run, record: Record, at_hz: tuple[float, ...] = ()) -> dict | None:
