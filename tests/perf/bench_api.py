@@ -43,14 +43,18 @@ class Server:
         self.port = _free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         args = [sys.executable, "-m", "loadsim.cli.main", "serve", "--port", str(self.port), "--data-dir", str(folder)]
-        self.process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # Output to a file, not a pipe: the server logs every request, and a pipe nobody reads fills and stalls it.
+        log = folder / "server-output.log"
+        with log.open("w") as output:
+            self.process = subprocess.Popen(args, stdout=output, stderr=subprocess.STDOUT, text=True)
         self.password = None
         deadline = time.monotonic() + 180
         while self.password is None and time.monotonic() < deadline:
-            line = self.process.stdout.readline()
-            found = re.search(r"password (\S+)", line)
+            found = re.search(r"password (\S+)", log.read_text())
             if found:
                 self.password = found.group(1)
+            else:
+                time.sleep(0.2)
         while time.monotonic() < deadline:
             try:
                 if httpx.get(self.base + "/docs", timeout=1).status_code == 200:
