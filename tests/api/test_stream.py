@@ -92,7 +92,6 @@ async def _watch_with_a_crowd(url: str, headers: dict, seconds: float) -> tuple[
 
     from websockets.asyncio.client import connect as connect_async
 
-    crowd = [await connect_async(url, additional_headers=headers, open_timeout=30) for _ in range(VIEWERS)]
     stop = asyncio.Event()
 
     async def drain(ws):
@@ -102,7 +101,12 @@ async def _watch_with_a_crowd(url: str, headers: dict, seconds: float) -> tuple[
             except TimeoutError:
                 continue
 
-    drainers = [asyncio.create_task(drain(ws)) for ws in crowd]
+    # Each viewer reads from the moment it connects: frames left to pile up in 200 client buffers
+    # while the rest connect would arrive as one burst the reader's own event loop must first get through.
+    crowd, drainers = [], []
+    for _ in range(VIEWERS):
+        crowd.append(await connect_async(url, additional_headers=headers, open_timeout=30))
+        drainers.append(asyncio.create_task(drain(crowd[-1])))
     arrivals = []
     try:
         async with connect_async(url, additional_headers=headers, open_timeout=30) as reader:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import csv
 import re
 
+from playwright.sync_api import expect
+
 from tests.browser.journey import FORCE_PEAK, FRAMES, PROFILE, bench_state, log_in, settle_idle, start_run, wait_state
 
 
@@ -29,7 +31,7 @@ def test_wrong_password_is_refused(new_page):
     page.get_by_label("Password", exact=True).fill("not-the-password")
     page.get_by_role("button", name="Log in").click()
     page.locator("#login-error").filter(has_text="Login failed").wait_for()
-    assert page.locator("#console").is_hidden()
+    expect(page.locator("#console")).to_be_hidden()
 
 
 def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, screenshots, tmp_path):
@@ -38,10 +40,10 @@ def test_operator_runs_a_profile_while_a_viewer_watches(new_page, make_user, scr
     page = new_page()
     log_in(page, operator, operator_pw)
     for label in ("Take control", "Release control", "Arm", "Start run", "Stop", "Reset"):
-        assert page.get_by_role("button", name=label, exact=True).is_visible()
+        expect(page.get_by_role("button", name=label, exact=True)).to_be_visible()
     assert page.get_by_role("button", name="Abort", exact=True).count() == 2  # header and bench view
-    assert page.get_by_role("switch", name="Reference feedforward").is_visible()
-    assert page.get_by_role("switch", name="Disturbance feedforward").is_visible()
+    expect(page.get_by_role("switch", name="Reference feedforward")).to_be_visible()
+    expect(page.get_by_role("switch", name="Disturbance feedforward")).to_be_visible()
     settle_idle(page)  # a trip a starved host left behind is reset first
 
     # Take control: the header names the lease holder.

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import re
 
+from playwright.sync_api import expect
+
 from tests.api.live import login
 from tests.browser.journey import log_in
 
@@ -26,7 +28,8 @@ def test_a_reset_password_is_replaced_before_the_console_opens(new_page, admin, 
     page.get_by_label("Password", exact=True).fill(generated)
     page.get_by_role("button", name="Log in").click()
     page.locator("#password-why").filter(has_text="generated for you").wait_for()
-    assert page.locator("#console").is_hidden() and page.locator("#password-cancel").is_hidden()
+    expect(page.locator("#console")).to_be_hidden()
+    expect(page.locator("#password-cancel")).to_be_hidden()
 
     _submit_password(page, generated, "my new passphrase", "my new passphrase, mistyped")
     page.locator("#password-error").filter(has_text="the two new passwords differ").wait_for()
@@ -35,8 +38,9 @@ def test_a_reset_password_is_replaced_before_the_console_opens(new_page, admin, 
     page.screenshot(path=str(screenshots / "change-password.png"))
     _submit_password(page, generated, "my new passphrase")
     page.locator("#hdr-user").filter(has_text=username).wait_for()
-    assert page.locator("#password-view").is_hidden() and page.locator("#console").is_visible()
-    assert page.locator("#nav-users").is_hidden()  # an operator has no users view
+    expect(page.locator("#password-view")).to_be_hidden()
+    expect(page.locator("#console")).to_be_visible()
+    expect(page.locator("#nav-users")).to_be_hidden()  # an operator has no users view
     assert login(live.base_url, username, "my new passphrase")
 
 
@@ -45,15 +49,16 @@ def test_a_password_is_changed_from_the_menu(new_page, make_user, live):
     page = new_page()
     log_in(page, username, password)
     page.get_by_role("button", name="Change password").click()
-    assert page.locator("#console").is_hidden() and page.locator("#password-cancel").is_visible()
+    expect(page.locator("#console")).to_be_hidden()
+    expect(page.locator("#password-cancel")).to_be_visible()
     page.get_by_role("button", name="Cancel").click()
-    assert page.locator("#console").is_visible()
+    expect(page.locator("#console")).to_be_visible()
     page.get_by_role("button", name="Change password").click()
     _submit_password(page, "not my password", "a fresh good passphrase")
     page.locator("#password-error").filter(has_text="not your current password").wait_for()
     _submit_password(page, password, "a fresh good passphrase")
     page.locator("#message").filter(has_text="Password changed").wait_for()
-    assert page.locator("#console").is_visible()
+    expect(page.locator("#console")).to_be_visible()
     assert login(live.base_url, username, "a fresh good passphrase")
 
 

@@ -4,6 +4,7 @@ error and estimated-speed traces, the reconnect banner, and Abort at any scroll 
 from __future__ import annotations
 
 import pytest
+from playwright.sync_api import expect
 
 from tests.api.live import short_profile, unique, wait_run_final
 from tests.browser.journey import FRAMES, log_in, settle_idle, start_run
@@ -162,7 +163,7 @@ def test_reconnect_banner_while_the_stream_is_down(new_page, make_user):
     log_in(page, username, password)
     page.wait_for_function(f"() => ({FRAMES})() > 5")
     banner = page.locator("#stream-banner")
-    assert banner.is_hidden()
+    expect(banner).to_be_hidden()
 
     # The server side drops the socket and refuses the reconnections for a while.
     blocked.append(True)

@@ -6,6 +6,7 @@ and a preselected profile the feasibility check accepts."""
 from __future__ import annotations
 
 import pytest
+from playwright.sync_api import expect
 
 from tests.api.live import settle, short_profile, unique, wait_run_final, wait_until
 from tests.browser.journey import log_in, wait_state
@@ -53,16 +54,17 @@ def test_deep_links_open_after_login_and_survive_a_reload(new_page, make_user, e
     page.get_by_role("button", name="Log in").click()
     title = page.locator("#run-title")
     title.filter(has_text=run["id"][:8]).wait_for()
-    assert page.get_by_role("region", name="Runs").is_visible() and page.get_by_role("region", name="Bench").is_hidden()
+    expect(page.get_by_role("region", name="Runs")).to_be_visible()
+    expect(page.get_by_role("region", name="Bench")).to_be_hidden()
     assert page.locator("nav [aria-current='page']").inner_text() == "Runs"
     page.reload()
     title.filter(has_text=run["id"][:8]).wait_for()
-    assert page.get_by_role("region", name="Run detail").is_visible()
+    expect(page.get_by_role("region", name="Run detail")).to_be_visible()
 
     # An execution: its steps, verdict and report link; its step links to the run's page.
     page.goto(f"/console/#/executions/{execution['id']}")
     page.locator("#execution-title").filter(has_text=f"execution #{execution['id']}").wait_for()
-    assert page.get_by_role("region", name="Plans").is_visible()
+    expect(page.get_by_role("region", name="Plans")).to_be_visible()
     verdict = page.locator("#execution-verdict")
     assert verdict.inner_text() == f"Verdict: {execution['verdict'].upper()}"
     assert page.get_by_role("link", name="Download report").get_attribute("href") == f"/api/v1/executions/{execution['id']}/report"
@@ -77,10 +79,12 @@ def test_deep_links_open_after_login_and_survive_a_reload(new_page, make_user, e
     page.get_by_role("region", name="Design").wait_for()
     page.go_back()
     title.filter(has_text=run["id"][:8]).wait_for()
-    assert page.get_by_role("region", name="Runs").is_visible() and page.get_by_role("region", name="Design").is_hidden()
+    expect(page.get_by_role("region", name="Runs")).to_be_visible()
+    expect(page.get_by_role("region", name="Design")).to_be_hidden()
     page.go_back()
     page.locator("#execution-title").filter(has_text=f"execution #{execution['id']}").wait_for()
-    assert page.get_by_role("region", name="Plans").is_visible() and page.get_by_role("region", name="Runs").is_hidden()
+    expect(page.get_by_role("region", name="Plans")).to_be_visible()
+    expect(page.get_by_role("region", name="Runs")).to_be_hidden()
     page.go_forward()
     assert page.url.endswith(f"#/runs/{run['id']}")
     page.get_by_role("region", name="Runs").wait_for()

@@ -6,6 +6,7 @@ Drives Debian's chromium against a real ``loadsim serve``; saves docs/screenshot
 from __future__ import annotations
 
 import numpy as np
+from playwright.sync_api import expect
 
 from loadsim.profiles import Profile, sample_profile
 from loadsim.storage.traces import minmax_indices
@@ -59,8 +60,8 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
 
     # A shipped profile is read-only: it can be copied, not edited.
     page.get_by_label("Profile library").select_option(label="Loading 3 kN at 5 Hz")
-    assert page.get_by_role("button", name="Copy to my profiles").is_visible()
-    assert page.get_by_role("button", name="Edit profile").is_hidden()
+    expect(page.get_by_role("button", name="Copy to my profiles")).to_be_visible()
+    expect(page.get_by_role("button", name="Edit profile")).to_be_hidden()
 
     page.get_by_role("button", name="New profile").click()
     editor = page.get_by_role("region", name="Profile editor")
@@ -127,7 +128,7 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
     # Save: version 1 in the library.
     editor.get_by_role("button", name="Save profile").click()
     page.locator("#message").filter(has_text=f"saved “{name}” version 1").wait_for()
-    assert editor.is_hidden()
+    expect(editor).to_be_hidden()
     library = page.get_by_label("Profile library")
     assert library.input_value() and library.locator("option:checked").inner_text() == name
     assert page.get_by_label("Version", exact=True).input_value() == "1"

@@ -11,6 +11,7 @@ import csv
 import h5py
 import numpy as np
 import scipy.io
+from playwright.sync_api import expect
 
 from tests.api.live import unique
 from tests.browser.journey import log_in, settle_idle, start_run, wait_state
@@ -66,7 +67,7 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
     page.get_by_role("table", name="Run metrics").get_by_text("rms_error_n (N)", exact=True).wait_for()  # the unit from the metric registry
     page.wait_for_function(WHOLE_RUN)
     assert page.evaluate("document.getElementById('plot-run').data.length") == 7
-    assert page.get_by_role("table", name="Run timing").get_by_text("late ticks").is_visible()
+    expect(page.get_by_role("table", name="Run timing").get_by_text("late ticks")).to_be_visible()
     events = admin.get(f"/runs/{run['id']}/events").json()
     assert events, "a finished run has events"
     event_rows = page.get_by_role("table", name="Run events").locator("tbody tr")
@@ -85,7 +86,7 @@ def test_run_page_filters_zoom_events_frequency_response_and_downloads(new_page,
 
     # Frequency response of the chirp, with the dual-ten band and frequencies marked.
     frf = admin.get(f"/runs/{run['id']}/frf").json()
-    assert page.get_by_role("region", name="Frequency response").is_visible()
+    expect(page.get_by_role("region", name="Frequency response")).to_be_visible()
     page.wait_for_function("() => { const p = document.getElementById('plot-frf'); return p.data && p.data[0].x.length > 5; }")
     plot = page.evaluate(
         "(() => { const p = document.getElementById('plot-frf'); return {n: p.data[0].x.length, shapes: p.layout.shapes, type: p.layout.xaxis.type}; })()"
