@@ -3,8 +3,9 @@ clients during a run, with the loop's jitter measured alongside and without that
 
 Run from the repository root: ``.venv/bin/python tests/perf/bench_api.py [--duration-s 20]``.
 Starts its own ``loadsim serve`` on a free loopback port with a fresh SQLite database.
-Goals (measured, not asserted): REST p99 <= 50 ms, frame latency <= 100 ms, loop p99
-jitter not worse by more than 10 %.
+Then ``/bench`` reads alone at 200 requests/s (four clients at 50/s). Goals (measured, not
+asserted): REST p99 <= 50 ms, frame interval p99 <= 100 ms, loop jitter p99 <= 50 us and at most
+0.01 % late ticks under load, 200 ``/bench`` reads/s sustained.
 """
 
 from __future__ import annotations
@@ -96,8 +97,10 @@ class Server:
         self.process.wait(timeout=60)
 
 
-def _rest_load(server: Server, stop: threading.Event, rate_hz: float, latencies: list[float]) -> None:
-    paths = ["/api/v1/bench", "/api/v1/runs?limit=10", "/api/v1/profiles", "/api/v1/auth/me"]
+MIXED = ("/api/v1/bench", "/api/v1/runs?limit=10", "/api/v1/profiles", "/api/v1/auth/me")
+
+
+def _rest_load(server: Server, stop: threading.Event, rate_hz: float, latencies: list[float], paths=MIXED) -> None:
     with httpx.Client(base_url=server.base, headers=server.headers, timeout=10) as client:
         next_at, i = time.monotonic(), 0
         while not stop.is_set():
@@ -129,7 +132,28 @@ def _ws_client(server: Server, stop: threading.Event, gaps: list[float], frames:
 
 def _jitter(run: dict) -> dict:
     timing = run["timing"] or {}
-    return {"p99_us": (timing.get("period_jitter_us") or {}).get("p99"), "late": timing.get("late_ticks")}
+    late = timing.get("late_ticks")
+    ticks = timing.get("ticks") or run.get("rows") or 0
+    return {
+        "p99_us": (timing.get("period_jitter_us") or {}).get("p99"),
+        "late": late,
+        "late_pct": 100 * late / ticks if ticks and late is not None else float("nan"),
+    }
+
+
+def _bench_reads(server: Server, duration_s: float) -> tuple[list[float], float]:
+    """Latencies of ``/bench`` reads offered at 200/s by four clients, and the rate achieved."""
+    stop = threading.Event()
+    latencies: list[float] = []
+    threads = [threading.Thread(target=_rest_load, args=(server, stop, 50.0, latencies, ("/api/v1/bench",))) for _ in range(4)]
+    start = time.monotonic()
+    for t in threads:
+        t.start()
+    time.sleep(duration_s)
+    stop.set()
+    for t in threads:
+        t.join(timeout=10)
+    return latencies, len(latencies) / (time.monotonic() - start)
 
 
 def main() -> None:
@@ -153,6 +177,7 @@ def main() -> None:
             stop.set()
             for t in threads:
                 t.join(timeout=10)
+            reads, read_rate = _bench_reads(server, args.duration_s)
         finally:
             server.close()
     quiet_j, loaded_j = _jitter(quiet), _jitter(loaded)
@@ -164,8 +189,12 @@ def main() -> None:
     print(f"{'REST latency p99':44} {1000 * _percentile(latencies, 99):>8.1f}ms  goal <= 50 ms")
     print(f"{'frame interval p50 (25 Hz = 40 ms)':44} {1000 * statistics.median(gaps):>8.1f}ms  {sum(frames)} frames over 20 clients")
     print(f"{'frame interval p99':44} {1000 * _percentile(gaps, 99):>8.1f}ms  goal: frame latency <= 100 ms")
-    print(f"{'loop jitter p99 without load':44} {quiet_j['p99_us']:>8.1f}us  late ticks {quiet_j['late']}")
-    print(f"{'loop jitter p99 with load':44} {loaded_j['p99_us']:>8.1f}us  late ticks {loaded_j['late']}; ratio {ratio:.2f} (goal <= 1.10)")
+    print(f"{'loop jitter p99 without load':44} {quiet_j['p99_us']:>8.1f}us  late ticks {quiet_j['late']} ({quiet_j['late_pct']:.3f} %)")
+    print(f"{'loop jitter p99 with load':44} {loaded_j['p99_us']:>8.1f}us  goal <= 50 us; ratio to quiet {ratio:.2f}")
+    print(f"{'late ticks with load':44} {loaded_j['late_pct']:>9.3f}%  {loaded_j['late']} ticks; goal <= 0.01 %")
+    print(
+        f"{'/bench reads alone, offered 200/s':44} {read_rate:>8.1f}/s  p50 {1000 * statistics.median(reads):.1f} ms, p99 {1000 * _percentile(reads, 99):.1f} ms; goal 200/s"
+    )
 
 
 if __name__ == "__main__":
