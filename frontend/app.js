@@ -7,7 +7,7 @@ import { $, say, refusal, headerLink } from "./ui.js";
 import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
 import { showPlans, wirePlans } from "./plans.js";
-import { loadProfiles, showProfiles, wireProfiles } from "./profiles.js";
+import { loadProfiles, setBench, showProfiles, wireProfiles } from "./profiles.js";
 import { loadUsers, wireUsers } from "./users.js";
 import { current, fromFrame, markStale, subscribe } from "./store.js";
 import { go, href, parse } from "./router.js";
@@ -67,7 +67,10 @@ async function enter() {
   }
   route();  // the address the page was opened with, login or not
   // The bench's configuration (the valve's saturation band) is not in the frames: read once.
-  get("/bench").then((bench) => { app.live.saturationV = bench.configuration.valve.max_command_v; }, () => {});
+  get("/bench").then((bench) => {
+    app.live.saturationV = bench.configuration.valve.max_command_v;
+    setBench(bench.configuration.name);
+  }, () => {});
   await loadProfiles().catch((error) => refusal("Profiles", error));
 }
 

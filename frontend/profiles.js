@@ -12,7 +12,21 @@ const profiles = {
   shownVersion: null,  // an older version of the selected profile, when one is picked
   verdicts: new Map(),  // "id:version" -> promise of the check's `feasible` (null: no force locus to check)
   chosen: false,        // the operator picked the bench's profile: no preselection any more
+  benchName: null,      // the console's bench configuration, once read
 };
+
+/** The console's bench: a profile meant for another says so in its detail. */
+export function setBench(name) {
+  profiles.benchName = name;
+  if ($("profile-list").value) showProfileDetail();
+}
+
+// "Meant for the bench X" and whether that is another bench than the console's.
+function benchNote(body) {
+  if (!body.bench) return "";
+  const other = profiles.benchName && body.bench !== profiles.benchName ? ` — not this console's bench (${profiles.benchName})` : "";
+  return `. Meant for the bench “${body.bench}”${other}`;
+}
 
 const GROUPS = [["library", "Library (read-only)"], ["user", "User profiles"]];
 
@@ -68,7 +82,7 @@ function showProfileDetail() {
   }
   const p = selectedProfile();
   const latest = p.version === listed.version;
-  $("profile-detail").textContent = `${p.name} — ${p.source}, version ${p.version} of ${listed.versions.length}${latest ? "" : ` (latest: ${listed.version})`}, mode ${p.body.mode || "force"}` + (p.body.description ? `: ${p.body.description}` : "");
+  $("profile-detail").textContent = `${p.name} — ${p.source}, version ${p.version} of ${listed.versions.length}${latest ? "" : ` (latest: ${listed.version})`}, mode ${p.body.mode || "force"}` + (p.body.description ? `: ${p.body.description}` : "") + benchNote(p.body);
   $("edit-profile").hidden = p.source === "library";
   $("predict-profile").disabled = !latest; // prediction runs on the stored latest version
   $("run-profile").value = String(p.id);

@@ -62,6 +62,11 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
     page.get_by_label("Profile library").select_option(label="Loading 3 kN at 5 Hz")
     expect(page.get_by_role("button", name="Copy to my profiles")).to_be_visible()
     expect(page.get_by_role("button", name="Edit profile")).to_be_hidden()
+    # A profile meant for another bench says so.
+    page.get_by_label("Profile library").select_option(label="Identification: open-loop valve chirp, free piston")
+    expect(page.locator("#profile-detail")).to_contain_text(
+        "Meant for the bench “METU load simulator (2014), free piston” — not this console's bench (METU electro-hydraulic load simulator (2014))"
+    )
 
     page.get_by_role("button", name="New profile").click()
     editor = page.get_by_role("region", name="Profile editor")

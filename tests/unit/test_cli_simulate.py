@@ -15,7 +15,7 @@ from tests.conftest import BENCHES, REPO
 THESIS = REPO / "profiles" / "thesis"
 CHIRP = THESIS / "force-tracking-chirp.yaml"
 FREE_PISTON = BENCHES / "metu-2014-free-piston.yaml"
-RUN_KEYS = {"rms_error_n", "max_abs_error_n", "saturated_fraction", "peak_force_n", "duration_s", "samples"}
+RUN_KEYS = {"rms_error_n", "max_abs_error_n", "saturated_fraction", "peak_force_n", "duration_s", "samples", "warnings"}
 
 
 def run(*args) -> subprocess.CompletedProcess:

@@ -122,8 +122,10 @@ def _check(args) -> tuple[dict, str, int]:
     profile = load_profile(args.profile)
     bench = _bench(args)
     result = check_profile(bench, profile, args.margin_fraction).summary()
+    result["warnings"] = profile.bench_warnings(bench.name)
     verdict = "feasible" if result["feasible"] else "NOT feasible: the valve saturates"
     lines = [
+        *(f"warning: {text}" for text in result["warnings"]),
         f"{profile.name} on {bench.name}: {verdict}",
         f"minimum margin {result['min_margin']:.3f} of the limit speed (asked: {args.margin_fraction:g}); "
         f"friction and inertia {'included' if FRICTION_AND_INERTIA_INCLUDED else 'neglected'}; "
@@ -190,10 +192,11 @@ def _simulate(args) -> tuple[dict, str]:
             raise ConfigError("--at-hz needs a chirp or multisine force reference; use `loadsim frf` on the record")
         record = predict(bench, profile)
         result = run_metrics(record, bench.valve.max_command_v, profile.mode == "open_loop", band, at_hz)
-        title = f"{profile.name} on {bench.name}"
+        result["warnings"] = profile.bench_warnings(bench.name)
+        title = "\n".join([*(f"warning: {text}" for text in result["warnings"]), f"{profile.name} on {bench.name}"])
     if args.out:
         record.write(args.out)
-    lines = [title, ""] + _metric_lines({k: v for k, v in result.items() if k != "residuals"})
+    lines = [title, ""] + _metric_lines({k: v for k, v in result.items() if k not in ("residuals", "warnings")})
     for channel, res in result.get("residuals", {}).items():
         lines.append(f"residual {channel:19} rms {_fmt(res['rms'])}, max {_fmt(res['max_abs'])}")
     if args.out:

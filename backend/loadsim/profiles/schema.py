@@ -5,7 +5,7 @@ from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 __all__ = [
@@ -47,6 +47,7 @@ MAX_TABLE_POINTS = 100_000  # per table and over the whole profile
 MAX_MULTISINE_COMPONENTS = 200  # per multisine segment
 MAX_PROFILE_COMPONENTS = 1000  # multisine components over the whole profile
 MAX_DESCRIPTION_CHARS = 2000
+MAX_INFORMED_KEYS = 20
 DURATION_TOLERANCE_S = 1e-3
 
 
@@ -58,6 +59,9 @@ def _no_nul(text: str) -> str:
 
 #: Text the console stores and exports: no NUL character.
 StoredText = Annotated[str, AfterValidator(_no_nul)]
+
+#: A bench parameter as ``--set`` names it: ``section.key`` (or deeper), lower case.
+BenchKey = Annotated[str, StringConstraints(pattern=r"^[a-z][a-z0-9_]*(\.[a-z][a-z0-9_]*)+$", max_length=100)]
 
 _UNIT_HELP = "in the channel unit (N for a force reference, V for a valve command, mm for test-article motion)"
 
@@ -309,6 +313,17 @@ class Profile(_Model):
     mode: Literal["force", "open_loop"] = Field(
         "force", description="force: reference in N, closed loop; open_loop: reference is a valve command in V."
     )
+    bench: StoredText | None = Field(
+        None,
+        min_length=1,
+        max_length=200,
+        description="The name of the bench configuration the profile is meant for; simulate, check and run warn on another.",
+    )
+    informs: list[BenchKey] = Field(
+        default_factory=list,
+        max_length=MAX_INFORMED_KEYS,
+        description="The bench parameters an identification experiment informs, as dotted keys (e.g. valve.bandwidth_hz).",
+    )
     preload_n: float = Field(
         0.0,
         ge=-MAX_FORCE_N,
@@ -330,6 +345,12 @@ class Profile(_Model):
     def duration_s(self) -> float:
         """Total duration in seconds (sum of the reference segment durations)."""
         return math.fsum(segment.duration_s for segment in self.reference)
+
+    def bench_warnings(self, bench_name: str) -> list[str]:
+        """What to tell a user who runs the profile on bench ``bench_name``: that it names another."""
+        if self.bench is None or self.bench == bench_name:
+            return []
+        return [f"“{self.name}” is meant for the bench “{self.bench}”, not “{bench_name}”"]
 
     @property
     def reference_unit(self) -> str:
