@@ -248,6 +248,33 @@ def _identify(args) -> tuple[dict, str]:
     return result, "\n".join(lines + _metric_lines(result))
 
 
+def _validate(args) -> tuple[dict, str, int]:
+    from loadsim.analysis.records import read_record
+    from loadsim.analysis.validation import validate
+
+    bench = _bench(args)
+    mode = "open" if args.open_loop else "closed"
+    validations = [validate(bench, read_record(path), path.name, mode) for path in args.records]
+    passed = all(v.passed for v in validations)
+    result = {"bench": bench.name, "passed": passed, "records": [v.as_dict() for v in validations]}
+    lines = [f"validation of {bench.name} ({mode} loop): {'PASS' if passed else 'FAIL'}", ""]
+    for v in validations:
+        lines.append(f"{v.name}: {'PASS' if v.passed else 'FAIL'}")
+        lines += [
+            f"  {c.band.channel:18} {c.band.statistic:7} {_fmt(c.value):>9} {c.band.unit:4} limit {_fmt(c.band.limit):>9}  {'ok' if c.passed else 'FAIL'}"
+            for c in v.checks
+        ]
+    if args.out:
+        from loadsim.reports import render_page, validation_sections
+
+        try:
+            args.out.write_text(render_page(f"Model validation: {bench.name}", validation_sections(bench, validations)), encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"--out {args.out}: {exc.strerror}") from None
+        lines.append(f"report written to {args.out}")
+    return result, "\n".join(lines), 0 if passed else 1
+
+
 def _io(bench, spec: str):
     if spec == "sim":
         from loadsim.bench.simulated import SimulatedBench
@@ -500,6 +527,12 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
+    validation = command(
+        "validate", _validate, "replay records through the bench model and hold the residuals against bands; exit 1 if any fails"
+    )
+    validation.add_argument("records", type=Path, nargs="+", metavar="RECORD", help="records (.csv or .npz) the fit did not use")
+    validation.add_argument("--open-loop", action="store_true", help="replay the records' valve command (default: their force reference)")
+    validation.add_argument("--out", type=Path, help="write the HTML validation report here")
     return parser
 
 
