@@ -22,10 +22,9 @@ import numpy as np
 from loadsim.analysis.frf import FrequencyResponse, estimate_frf
 from loadsim.analysis.predict import replay
 from loadsim.analysis.records import Record
-from loadsim.controller.design import design_controller
+from loadsim.analysis.tracking import linear_tracking
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.linear import linearise
 from loadsim.physics.sensors import sensor_params
 
 __all__ = [
@@ -201,20 +200,6 @@ def _frf(record: Record, channels: tuple[str, str]) -> FrequencyResponse | None:
         return None  # nothing excited: no band to estimate
 
 
-def _linear_tracking(bench: BenchConfig, freq_hz: np.ndarray) -> FrequencyResponse | None:
-    """The linear model's force over reference with the bench's designed controller (extension,
-    at the critical point, continuous time); None for a free piston, which has no force loop."""
-    if not bench.spring.coupled:
-        return None
-    model = linearise(bench, "extension")
-    params = design_controller(bench, False)
-    s = 2j * np.pi * freq_hz
-    plant = np.polyval(model.fu_num, s) / np.polyval(model.den, s) / (model.spool_time_constant_s * s + 1.0)
-    feedforward = params.reference_gain_extension_v_s_per_n * s / (bench.controller.reference_ff.filter_time_s * s + 1.0)
-    response = (params.kp_v_per_n + feedforward) * plant / (1.0 + params.kp_v_per_n * plant)
-    return FrequencyResponse(freq_hz, response, np.ones_like(freq_hz))
-
-
 def validate(bench: BenchConfig, record: Record, name: str, mode: Mode = "closed", bands: list[Band] | None = None) -> Validation:
     """Replay ``record`` through ``bench`` (noise-free) and hold its residuals against ``bands``
     (default: :func:`default_bands`). Raises ConfigError for a record of another period, or one
@@ -233,5 +218,7 @@ def validate(bench: BenchConfig, record: Record, name: str, mode: Mode = "closed
         checks.append(Check(band, value))
     channels = _frf_channels(record, mode)
     measured = _frf(record, channels)
-    linear = _linear_tracking(bench, measured.freq_hz) if measured is not None and channels[0] == "force_ref_n" else None
+    linear = None
+    if measured is not None and channels[0] == "force_ref_n" and bench.spring.coupled:
+        linear = FrequencyResponse(measured.freq_hz, linear_tracking(bench, measured.freq_hz), np.ones_like(measured.freq_hz))
     return Validation(name, mode, tuple(checks), record, model, channels, measured, _frf(model, channels), linear)

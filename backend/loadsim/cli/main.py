@@ -248,6 +248,48 @@ def _identify(args) -> tuple[dict, str]:
     return result, "\n".join(lines + _metric_lines(result))
 
 
+def _compensate(args) -> tuple[dict, str]:
+    from loadsim.analysis.drive_iteration import iterate_drive
+    from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
+    from loadsim.profiles import load_profile
+
+    profile = load_profile(args.profile)
+    bench = _bench(args)
+    if args.iterations < 1 or args.iterations > 50:
+        raise ConfigError(f"--iterations {args.iterations}: give 1 to 50")
+    result = iterate_drive(bench, profile, args.iterations, args.target_rms_n or 0.0, model_only=args.model_only)
+    freq_hz = sine_frequency_hz(profile)
+    period_s = bench.controller.period_s
+
+    def harmonic(record) -> float | None:
+        return None if freq_hz is None else harmonic_error_pct(result.target_n, record.channel("force_n"), period_s, freq_hz)
+
+    rows = [dict(i.as_dict(), harmonic_error_pct=harmonic(i.record)) for i in result.iterations]
+    first, last = result.iterations[0], result.kept[-1]
+    final = {
+        "rms_error_n": last.rms_error_n,
+        "max_abs_error_n": last.max_abs_error_n,
+        "harmonic_error_pct": harmonic(last.record),
+        "reduction": first.rms_error_n / last.rms_error_n if last.rms_error_n > 0 else None,
+        "iterations_kept": len(result.kept) - 1,
+        "noise_floor_n": 0.0 if args.model_only else bench.sensors.force_noise_std_n,
+    }
+    saturated = bool(abs(result.record.channel("command_v")).max() >= bench.valve.max_command_v)
+    out = {"method": args.method, "model_only": args.model_only, "iterations": rows, "final": final, "saturated": saturated}
+    where = "the model alone (noise-free)" if args.model_only else "the simulated bench (sensor noise, reseeded per repeat)"
+    lines = [
+        f"drive iteration of {profile.name} on {bench.name}, {where}",
+        "",
+        f"{'#':>3} {'rms error N':>12} {'max error N':>12} {'gain':>6}  result",
+    ]
+    lines += [
+        f"{r['index']:>3} {r['rms_error_n']:>12.2f} {r['max_abs_error_n']:>12.1f} {r['gain']:>6.3g}  {'kept' if r['accepted'] else 'refused: ' + r['reason']}"
+        for r in rows
+    ]
+    lines += ["", f"rms error {first.rms_error_n:.1f} N -> {last.rms_error_n:.2f} N ({_fmt(final['reduction'], 3)}x)"]
+    return out, "\n".join(lines)
+
+
 def _validate(args) -> tuple[dict, str, int]:
     from loadsim.analysis.records import read_record
     from loadsim.analysis.validation import validate
@@ -527,6 +569,14 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
+    compensate = command("compensate", _compensate, "learn a drive that makes the force follow a repeated profile (drive iteration)")
+    compensate.add_argument("profile", type=Path, help="force profile YAML or JSON")
+    compensate.add_argument("--method", choices=("drive",), default="drive", help="drive: iterate the whole drive between repeats")
+    compensate.add_argument("--iterations", type=int, default=5, help="repeats after the uncompensated one (default 5)")
+    compensate.add_argument("--target-rms-n", type=float, help="stop once the rms error is at most this (N)")
+    compensate.add_argument(
+        "--model-only", action="store_true", help="iterate on the noise-free model alone (default: the simulated bench, with noise)"
+    )
     validation = command(
         "validate", _validate, "replay records through the bench model and hold the residuals against bands; exit 1 if any fails"
     )

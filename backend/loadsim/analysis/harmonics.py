@@ -1,0 +1,33 @@
+"""The first harmonic of a signal at a known frequency, and the tracking error it gives for a sine."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from loadsim.profiles import Profile, SineSegment
+
+__all__ = ["first_harmonic", "harmonic_error_pct", "sine_frequency_hz"]
+
+
+def first_harmonic(values: np.ndarray, period_s: float, freq_hz: float) -> complex:
+    """Complex amplitude of ``values`` at ``freq_hz`` over the whole periods the record holds (the tail dropped)."""
+    per_cycle = 1.0 / (freq_hz * period_s)
+    n = int(math.floor(values.size / per_cycle) * per_cycle)
+    if n < per_cycle:
+        raise ValueError(f"the record is shorter than one period of {freq_hz:g} Hz")
+    t = np.arange(n) * period_s
+    return complex(2.0 / n * np.sum(values[:n] * np.exp(-2j * np.pi * freq_hz * t)))
+
+
+def sine_frequency_hz(profile: Profile) -> float | None:
+    """The frequency of a force profile whose dynamic segments are all sines of one frequency, else None."""
+    freqs = {s.freq_hz for s in profile.reference if isinstance(s, SineSegment)}
+    dynamic = [s for s in profile.reference if s.type not in ("hold", "ramp", "step")]
+    return freqs.pop() if profile.mode == "force" and len(freqs) == 1 and all(isinstance(s, SineSegment) for s in dynamic) else None
+
+
+def harmonic_error_pct(reference: np.ndarray, force: np.ndarray, period_s: float, freq_hz: float) -> float:
+    """|first harmonic of (reference - force)| over |first harmonic of the reference|, in %."""
+    return 100.0 * abs(first_harmonic(reference - force, period_s, freq_hz)) / abs(first_harmonic(reference, period_s, freq_hz))
