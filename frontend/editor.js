@@ -15,6 +15,7 @@ const SEGMENT_FIELDS = {
   sine: [["duration_s", "duration (s)", "number", true], ["amplitude", "amplitude", "level", true], ["freq_hz", "frequency (Hz)", "number", true], ["phase_deg", "phase (deg)", "number", false], ["offset", "offset", "level", false]],
   chirp: [["duration_s", "duration (s)", "number", true], ["amplitude", "amplitude", "level", true], ["start_hz", "start frequency (Hz)", "number", true], ["end_hz", "end frequency (Hz)", "number", true], ["sweep", "sweep", "sweep", true], ["offset", "offset", "level", false]],
   multisine: [["duration_s", "duration (s)", "number", true], ["offset", "offset", "level", false], ["components", "components", "components", true]],
+  random: [["duration_s", "duration (s)", "number", true], ["rms", "rms level", "level", true], ["low_hz", "lowest frequency (Hz)", "number", true], ["high_hz", "highest frequency (Hz)", "number", true], ["seed", "seed", "number", true], ["offset", "offset", "level", false]],
   table: [["duration_s", "duration (s)", "number", false], ["points", "points", "points", true]],
 };
 const OPTIONAL_HINT = { value: "empty: the previous end value", start: "empty: the previous end value", offset: "empty: the previous end value", phase_deg: "empty: 0", duration_s: "empty: the last point's time" };
@@ -25,6 +26,7 @@ const NEW_SEGMENT = {
   sine: { type: "sine", duration_s: 2, amplitude: 1000, freq_hz: 1 },
   chirp: { type: "chirp", duration_s: 10, amplitude: 1000, start_hz: 0.5, end_hz: 10, sweep: "linear" },
   multisine: { type: "multisine", duration_s: 5, components: [{ amplitude: 500, freq_hz: 1 }, { amplitude: 300, freq_hz: 3 }] },
+  random: { type: "random", duration_s: 10, rms: 300, low_hz: 0.5, high_hz: 10, seed: 1 },
   table: { type: "table", points: [[0, 0], [1, 1000]] },
 };
 const CHANNELS = { reference: "Reference", test_article: "Test-article" };

@@ -62,6 +62,13 @@ def test_the_thesis_chirp_error_falls_tenfold_within_five_repeats(chirp):
     assert _rms(samples.reference - replayed.channel("force_n")) == pytest.approx(chirp.kept[-1].rms_error_n, rel=1e-6)
 
 
+def test_a_random_load_of_500_n_rms_error_falls_tenfold_in_one_repeat():
+    random = load_profile(REPO / "profiles" / "compensation" / "random-500n-0p5-20hz.yaml")
+    result = iterate_drive(BENCH, random, iterations=1)
+    first, last = result.iterations[0], result.kept[-1]
+    assert first.rms_error_n > 100 and last.index == 1 and last.rms_error_n <= first.rms_error_n / 10
+
+
 def test_a_nominal_drive_keeps_five_times_less_error_on_a_bench_that_differs(chirp):
     """Supply -10 %, valve bandwidth -20 %, spring +10 %, the controller frozen at the nominal design."""
     gains = designed_gains(BENCH)

@@ -130,7 +130,7 @@ def test_logarithmic_chirp_end_value():
                 ]
                 * (MAX_PROFILE_COMPONENTS // MAX_MULTISINE_COMPONENTS + 1)
             ),
-            f"reference: {MAX_PROFILE_COMPONENTS + MAX_MULTISINE_COMPONENTS} multisine components in all exceed the "
+            f"reference: {MAX_PROFILE_COMPONENTS + MAX_MULTISINE_COMPONENTS} multisine and random components in all exceed the "
             f"{MAX_PROFILE_COMPONENTS} limit",
         ),
         (

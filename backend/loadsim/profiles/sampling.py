@@ -13,6 +13,7 @@ from loadsim.profiles.schema import (
     MultisineSegment,
     Profile,
     RampSegment,
+    RandomSegment,
     Segment,
     SineSegment,
     StepSegment,
@@ -137,6 +138,8 @@ def _evaluate(segment: Segment, tau_s: np.ndarray, start_level: float) -> np.nda
                 phase_rad = 2 * np.pi * component.freq_hz * tau_s + np.radians(component.phase_deg)
                 values += component.amplitude * np.sin(phase_rad)
             return values
+        case RandomSegment():
+            return segment.resolved_offset(start_level) + segment.values(tau_s)
         case TableSegment():
             times_s, levels = np.asarray(segment.points).T
             return np.interp(tau_s, times_s, levels)

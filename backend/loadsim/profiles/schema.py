@@ -28,6 +28,7 @@ __all__ = [
     "Segment",
     "SineComponent",
     "SineSegment",
+    "RandomSegment",
     "StepSegment",
     "StoredText",
     "TableSegment",
@@ -45,7 +46,9 @@ MAX_POSITION_MM = 500.0
 MAX_SEGMENTS = 1000  # per channel
 MAX_TABLE_POINTS = 100_000  # per table and over the whole profile
 MAX_MULTISINE_COMPONENTS = 200  # per multisine segment
-MAX_PROFILE_COMPONENTS = 1000  # multisine components over the whole profile
+MAX_PROFILE_COMPONENTS = 1000  # multisine and random components over the whole profile
+MAX_RANDOM_COMPONENTS = 1000  # per random segment (its band's resolution)
+_RANDOM_BLOCK = 1024  # samples per block of a random segment's evaluation
 MAX_DESCRIPTION_CHARS = 2000
 MAX_INFORMED_KEYS = 20
 DURATION_TOLERANCE_S = 1e-3
@@ -213,6 +216,67 @@ class MultisineSegment(_OscillationSegment):
         return "components", math.fsum(abs(c.amplitude) for c in self.components), "sum of |amplitude|"
 
 
+class RandomSegment(_OscillationSegment):
+    """Band-limited Gaussian noise on an offset: a random-phase multisine of equal components
+    spaced ``max(1 / duration_s, (high_hz - low_hz) / MAX_RANDOM_COMPONENTS)`` apart over the
+    band, phases drawn from ``seed``, scaled to ``rms``; it repeats every 1 / spacing seconds."""
+
+    type: Literal["random"] = "random"
+    rms: float = Field(gt=0, description=f"RMS level {_UNIT_HELP}.")
+    low_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Lowest frequency of the band in Hz.")
+    high_hz: float = Field(gt=0, le=MAX_FREQ_HZ, description="Highest frequency of the band in Hz.")
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of the phases: the same seed gives the same signal.")
+
+    @model_validator(mode="after")
+    def _band(self) -> "RandomSegment":
+        if self.low_hz >= self.high_hz:
+            _raise("RandomSegment", [_error("empty_band", ("high_hz",), f"must be above low_hz ({self.low_hz:g} Hz)", self.high_hz)])
+        return self
+
+    def components(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Frequencies (Hz), phases (rad) and the common amplitude of the components."""
+        spacing_hz = max(1.0 / self.duration_s, (self.high_hz - self.low_hz) / MAX_RANDOM_COMPONENTS)
+        freq_hz = np.arange(math.ceil(self.low_hz / spacing_hz), math.floor(self.high_hz / spacing_hz) + 1) * spacing_hz
+        if freq_hz.size == 0:
+            freq_hz = np.array([0.5 * (self.low_hz + self.high_hz)])  # a band narrower than the spacing: its centre
+        phase_rad = np.random.default_rng(self.seed).uniform(0.0, 2 * np.pi, freq_hz.size)
+        return freq_hz, phase_rad, self.rms * math.sqrt(2.0 / freq_hz.size)
+
+    def values(self, tau_s: np.ndarray) -> np.ndarray:
+        """The noise (offset excluded) at times ``tau_s`` from the segment start. Times on a uniform
+        grid (all but the last, as sampling gives them) are evaluated in blocks as one complex matrix
+        product, sin(w (t_b + j h) + phi) = Im(e^{i (w t_b + phi)} e^{i w j h}); any others directly."""
+        freq_hz, phase_rad, amplitude = self.components()
+        omega = 2 * np.pi * freq_hz
+        tau = np.asarray(tau_s, dtype=np.float64)
+        out = np.empty(tau.size)
+        steps = np.diff(tau)
+        uneven = np.flatnonzero(np.abs(steps - steps[0]) > 1e-6 * abs(steps[0])) if tau.size > 2 else np.array([0])
+        n = tau.size if uneven.size == 0 else int(uneven[0]) + 1 if tau.size > 2 else 0
+        if n > 2:
+            h, block = steps[0], min(_RANDOM_BLOCK, n)
+            within = np.empty((omega.size, block), dtype=np.complex128)  # e^{i w j h}, as powers of e^{i w h}
+            within[:, 0] = 1.0
+            within[:, 1:] = np.exp(1j * omega * h)[:, None]
+            np.cumprod(within, axis=1, out=within)
+            starts = np.exp(1j * (np.outer(tau[0] + np.arange(0, n, block) * h, omega) + phase_rad))
+            out[:n] = amplitude * (starts @ within).imag.ravel()[:n]
+        else:
+            n = 0
+        out[n:] = amplitude * np.sin(np.outer(tau[n:], omega) + phase_rad).sum(axis=1)
+        return out
+
+    def end_value(self, start_level: float) -> float:
+        return self.resolved_offset(start_level) + float(self.values(np.array([self.duration_s]))[0])
+
+    def _amplitude_bound(self) -> tuple[str, float, str]:
+        """The largest |value| over one repetition on a grid of 1 / (20 high_hz), plus 2 % for the grid."""
+        freq_hz, _, _ = self.components()
+        repeat_s = min(self.duration_s, 1.0 / freq_hz[0] if freq_hz.size == 1 else 1.0 / (freq_hz[1] - freq_hz[0]))
+        grid_s = np.arange(0.0, repeat_s, 1.0 / (20 * self.high_hz))
+        return "rms", 1.02 * float(np.max(np.abs(self.values(grid_s)))), "peak of the noise"
+
+
 class TableSegment(_Segment):
     """Linear interpolation between (time_s, value) points; the last value is held after the last point."""
 
@@ -263,12 +327,12 @@ class TableSegment(_Segment):
 
 
 Segment = Annotated[
-    HoldSegment | RampSegment | StepSegment | SineSegment | ChirpSegment | MultisineSegment | TableSegment,
+    HoldSegment | RampSegment | StepSegment | SineSegment | ChirpSegment | MultisineSegment | RandomSegment | TableSegment,
     Field(discriminator="type"),
 ]
 _SEGMENT_TYPES = frozenset(
     model.model_fields["type"].default
-    for model in (HoldSegment, RampSegment, StepSegment, SineSegment, ChirpSegment, MultisineSegment, TableSegment)
+    for model in (HoldSegment, RampSegment, StepSegment, SineSegment, ChirpSegment, MultisineSegment, RandomSegment, TableSegment)
 )
 
 
@@ -404,8 +468,9 @@ def _size_errors(profile: Profile) -> list[InitErrorDetails]:
         message = f"{points} table points in all exceed the {MAX_TABLE_POINTS} limit"
         errors.append(_error("too_many_points", ("reference",), message, points))
     components = sum(len(s.components) for s in segments if isinstance(s, MultisineSegment))
+    components += sum(s.components()[0].size for s in segments if isinstance(s, RandomSegment))
     if components > MAX_PROFILE_COMPONENTS:
-        message = f"{components} multisine components in all exceed the {MAX_PROFILE_COMPONENTS} limit"
+        message = f"{components} multisine and random components in all exceed the {MAX_PROFILE_COMPONENTS} limit"
         errors.append(_error("too_many_components", ("reference",), message, components))
     return errors
 
