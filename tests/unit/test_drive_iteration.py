@@ -38,14 +38,6 @@ def chirp():
     return iterate_drive(BENCH, CHIRP, iterations=5)
 
 
-def _quiet(bench: BenchConfig) -> BenchConfig:
-    return bench.model_copy(
-        update={
-            "sensors": bench.sensors.model_copy(update={"force_noise_std_n": 0.0, "pressure_noise_std_mpa": 0.0, "spool_noise_std_v": 0.0})
-        }
-    )
-
-
 def _rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(values**2)))
 
@@ -58,7 +50,7 @@ def test_the_thesis_chirp_error_falls_tenfold_within_five_repeats(chirp):
     assert all(b.rms_error_n < a.rms_error_n for a, b in zip(chirp.kept, chirp.kept[1:]))  # every kept drive improves
     # The drive is what the loop followed; replaying it gives the kept record's error again.
     samples = sample_profile(CHIRP, BENCH.controller.period_s)
-    replayed = run_loop(_quiet(BENCH), chirp.drive_n, samples.test_position_mm)
+    replayed = run_loop(BENCH.without_sensor_noise(), chirp.drive_n, samples.test_position_mm)
     assert _rms(samples.reference - replayed.channel("force_n")) == pytest.approx(chirp.kept[-1].rms_error_n, rel=1e-6)
 
 
@@ -89,7 +81,7 @@ def test_a_nominal_drive_keeps_five_times_less_error_on_a_bench_that_differs(chi
     }
     other = BenchConfig.model_validate(merge(BENCH.model_dump(mode="json"), frozen))
     samples = sample_profile(CHIRP, BENCH.controller.period_s)
-    alone = _rms(samples.reference - run_loop(_quiet(other), samples.reference, samples.test_position_mm).channel("force_n"))
+    alone = _rms(samples.reference - run_loop(other.without_sensor_noise(), samples.reference, samples.test_position_mm).channel("force_n"))
     further = iterate_drive(other, CHIRP, iterations=2, drive_n=chirp.drive_n)
     assert further.iterations[0].rms_error_n <= alone / 5  # the nominal drive, played as it is
     assert further.kept[-1].rms_error_n <= alone / 10
@@ -110,9 +102,9 @@ def test_with_noise_each_repeat_is_reseeded_and_the_error_falls_to_the_noise_flo
     result = iterate_drive(BENCH, sine, iterations=2, model_only=False)
     records = [i.record for i in result.iterations]
     assert [r.meta["seed"] for r in records] == [BENCH.simulation.seed + i for i in range(3)]
-    noise = records[0].channel("force_n") - run_loop(_quiet(BENCH), result.target_n, records[0].channel("test_setpoint_mm")).channel(
-        "force_n"
-    )
+    noise = records[0].channel("force_n") - run_loop(
+        BENCH.without_sensor_noise(), result.target_n, records[0].channel("test_setpoint_mm")
+    ).channel("force_n")
     assert _rms(noise) > 20  # the bench's 33 N noise is in the record
     freq_hz = sine_frequency_hz(sine)
     before = harmonic_error_pct(result.target_n, records[0].channel("force_n"), 0.001, freq_hz)

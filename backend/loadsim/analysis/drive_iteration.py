@@ -119,11 +119,6 @@ def _correction(error_n: np.ndarray, response: np.ndarray, q: np.ndarray, size: 
     return np.fft.irfft(q * spectrum / response, size)[: error_n.size]
 
 
-def _noise_free(bench: BenchConfig) -> BenchConfig:
-    quiet = bench.sensors.model_copy(update={"force_noise_std_n": 0.0, "pressure_noise_std_mpa": 0.0, "spool_noise_std_v": 0.0})
-    return bench.model_copy(update={"sensors": quiet})
-
-
 def iterate_drive(
     bench: BenchConfig,
     profile: Profile,
@@ -161,7 +156,7 @@ def iterate_drive(
     q = _low_pass(freq_hz, pass_hz)
     limit_v = bench.valve.max_command_v
 
-    quiet = _noise_free(bench)
+    quiet = bench.without_sensor_noise()
     seed = bench.simulation.seed
 
     def attempt(drive: np.ndarray, index: int) -> tuple[Record, np.ndarray]:

@@ -179,11 +179,6 @@ def _statistic(error: np.ndarray, statistic: Statistic) -> float:
     return float(np.sqrt(np.nanmean(error**2)) if statistic == "rms" else np.nanmax(np.abs(error)))
 
 
-def _noise_free(bench: BenchConfig) -> BenchConfig:
-    quiet = bench.sensors.model_copy(update={"force_noise_std_n": 0.0, "pressure_noise_std_mpa": 0.0, "spool_noise_std_v": 0.0})
-    return bench.model_copy(update={"sensors": quiet})
-
-
 def _frf_channels(record: Record, mode: Mode) -> tuple[str, str]:
     """What the frequency response is of: piston speed over valve command (open loop); force over
     its reference, or over the test article's motion where the reference does not move (closed)."""
@@ -209,7 +204,7 @@ def validate(bench: BenchConfig, record: Record, name: str, mode: Mode = "closed
             f"{name}: recorded every {record.period_s * 1e3:g} ms, the bench runs every {bench.controller.period_s * 1e3:g} ms"
         )
     bands = default_bands(bench, record, mode) if bands is None else bands
-    model, _ = replay(_noise_free(bench), record, open_loop=mode == "open")
+    model, _ = replay(bench.without_sensor_noise(), record, open_loop=mode == "open")
     checks = []
     for band in bands:
         value = _statistic(_channel(record, bench, band.channel) - _channel(model, bench, band.channel), band.statistic)

@@ -421,6 +421,11 @@ class BenchConfig(BaseModel):
         """k_s acting between piston and test article; 0 for a free piston."""
         return self.spring.stiffness_n_per_mm if self.spring.coupled else 0.0
 
+    def without_sensor_noise(self) -> BenchConfig:
+        """The same bench with noise-free sensors (their resolution kept): the model's own view."""
+        quiet = self.sensors.model_copy(update={"force_noise_std_n": 0.0, "pressure_noise_std_mpa": 0.0, "spool_noise_std_v": 0.0})
+        return self.model_copy(update={"sensors": quiet})
+
 
 def default_bench_path() -> Path:
     """The shipped thesis bench, ``profiles/benches/metu-2014.yaml``."""
