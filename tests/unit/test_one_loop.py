@@ -11,10 +11,11 @@ import pytest
 
 from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
+from loadsim.physics.bench import load_bench
 from loadsim.profiles import load_profile
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import Worker
-from tests.conftest import REPO
+from tests.conftest import BENCHES, REPO
 
 THESIS = REPO / "profiles" / "thesis"
 
@@ -23,9 +24,18 @@ def _cli(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "loadsim.cli.main", *args], capture_output=True, text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("name", ["loading-3kn-5hz", "disturbance-rejection"])
-def test_worker_record_equals_the_prediction(bench, tmp_path, name):
-    """Ticked by the worker, the simulated bench gives the offline record sample for sample."""
+@pytest.mark.parametrize(
+    ("name", "overrides"),
+    [
+        ("loading-3kn-5hz", []),
+        ("disturbance-rejection", []),
+        ("loading-3kn-5hz", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=3"]),
+    ],
+)
+def test_worker_record_equals_the_prediction(tmp_path, name, overrides):
+    """Ticked by the worker, the simulated bench gives the offline record sample for sample,
+    with the I/O delays too."""
+    bench = load_bench(BENCHES / "metu-2014.yaml", overrides)
     profile = load_profile(THESIS / f"{name}.yaml")
     expected = predict(bench, profile)
     worker = Worker(bench, SimulatedBench(bench), tmp_path)

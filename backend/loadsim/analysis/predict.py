@@ -1,5 +1,11 @@
 """Offline prediction: the closed loop (simulated sensors, controller step, plant) run as
-fast as the machine allows, with the very functions the real-time worker calls per tick."""
+fast as the machine allows, with the very functions the real-time worker calls per tick.
+
+The bench's I/O delays (``io.command_delay_ticks``, ``io.measurement_delay_ticks``) sit
+between them as on the simulated bench. A record row holds the readings the controller
+used (delayed by the measurement delay) and the command it computed (before the command
+delay), as the worker records them.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,7 @@ from loadsim.compiled import njit
 from loadsim.controller import step as control
 from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError
-from loadsim.physics import plant, sensors
+from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import Profile, sample_profile
 
@@ -50,16 +56,23 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm):
 
 
 @njit(cache=True, nogil=True)
-def _loop(x, cstate, pp, cp, sp, reference, setpoint_mm, period_s, substeps, out):
+def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, period_s, substeps, out):
     work = np.empty((5, x.shape[0]))
     reading = np.empty(sensors.READINGS)
+    applied = np.zeros(1)
+    delay.fill(command_line, applied)  # the valve at rest before the first tick
     n = reference.shape[0]
     for k in range(n):
         sensors.measure(x, sp, reading)
+        if k == 0:
+            delay.fill(measurement_line, reading)  # the plant at rest before the first tick
+        delay.shift(measurement_line, reading)
         u = control.step(cstate, cp, reference[k], reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION])
         record_row(out[k], reference[k], u, reading, cstate, setpoint_mm[k])
+        applied[0] = u
+        delay.shift(command_line, applied)
         speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
-        plant.step(x, u, setpoint_mm[k], speed, pp, period_s, substeps, work)
+        plant.step(x, applied[0], setpoint_mm[k], speed, pp, period_s, substeps, work)
 
 
 def run_loop(
@@ -85,6 +98,8 @@ def run_loop(
         pp,
         design_controller(bench, open_loop),
         sensors.sensor_params(bench),
+        delay.new_line(bench.io.command_delay_ticks, 1),
+        delay.new_line(bench.io.measurement_delay_ticks, sensors.READINGS),
         reference,
         setpoint_mm,
         period_s,

@@ -31,6 +31,8 @@ __all__ = [
     "Calibration",
     "TestArticle",
     "Simulation",
+    "Io",
+    "MAX_IO_DELAY_TICKS",
     "default_bench_path",
     "load_bench",
     "parse_overrides",
@@ -338,6 +340,26 @@ class Simulation(BaseModel):
     seed: int = Field(1, ge=0, lt=2**32, description="seed of the simulated sensor noise")
 
 
+#: The longest I/O delay a bench may declare, per direction: 50 periods is 50 ms at 1 kHz,
+#: far beyond any usable force loop.
+MAX_IO_DELAY_TICKS = 50
+
+
+class Io(BaseModel):
+    """How many whole control periods the I/O path delays the loop.
+
+    The valve command the controller computes at tick k reaches the plant at tick
+    k + ``command_delay_ticks``; the controller at tick k sees the readings taken at tick
+    k - ``measurement_delay_ticks``. Prediction, the simulated bench, the linear analysis
+    (as e^(-sT), T = their sum times the period) and the I/O target emulator all apply them.
+    ``loadsim probe-target`` measures what a target needs.
+    """
+
+    model_config = _STRICT
+    command_delay_ticks: int = Field(0, ge=0, le=MAX_IO_DELAY_TICKS, description="periods from the controller's command to the valve")
+    measurement_delay_ticks: int = Field(0, ge=0, le=MAX_IO_DELAY_TICKS, description="periods from sampling to the controller")
+
+
 class BenchConfig(BaseModel):
     """One load simulator bench, validated; derived quantities are properties in working units."""
 
@@ -354,6 +376,7 @@ class BenchConfig(BaseModel):
     interlocks: Interlocks = Interlocks()
     calibration: Calibration = Calibration()
     simulation: Simulation = Simulation()
+    io: Io = Io()
 
     @model_validator(mode="after")
     def _soft_stroke_inside_the_stroke(self) -> BenchConfig:
@@ -363,6 +386,11 @@ class BenchConfig(BaseModel):
                 f"(below half of cylinder.stroke_mm, {self.cylinder.stroke_mm / 2:g})"
             )
         return self
+
+    @property
+    def io_delay_s(self) -> float:
+        """T: the I/O path's whole delay around the loop, command plus measurement."""
+        return (self.io.command_delay_ticks + self.io.measurement_delay_ticks) * self.controller.period_s
 
     @property
     def area_a_mm2(self) -> float:
