@@ -50,6 +50,7 @@ const FIGURES = [
   ["bandwidth_hz", "-3 dB bandwidth (Hz)"],
   ["phase_margin_deg", "phase margin (deg)"],
   ["gain_margin_db", "gain margin (dB)"],
+  ["gain_crossover_hz", "gain crossover (Hz)"],
   ["dual_ten_magnitude_hz", "dual-ten bandwidth, 1 dB (Hz)"],
   ["dual_ten_phase_hz", "dual-ten bandwidth, 10° (Hz)"],
   ["velocity_error_constant_1_s", "velocity error constant Kv (1/s)"],
@@ -58,7 +59,7 @@ const FIGURES = [
 function showFigures(linear) {
   const rows = FIGURES.map(([key, label]) => [label, linear.extension.closed_loop[key], linear.retraction.closed_loop[key]]);
   rows.push(["no-load maximum speed (mm/s)", linear.max_speed_mm_s.extension, linear.max_speed_mm_s.retraction]);
-  fillTable($("design-figures"), [`closed loop, Kp = ${linear.kp_v_per_n} V/N`, "extension", "retraction"], rows);
+  fillTable($("design-figures"), [`closed loop, Kp = ${linear.kp_v_per_n} V/N, I/O delay ${fmt(linear.io_delay_s * 1e3)} ms`, "extension", "retraction"], rows);
 }
 
 function showLimits(limits) {
@@ -78,7 +79,7 @@ function plotBode(bode) {
       data.push({ type: "scatter", mode: "lines", name: `${name} phase`, legendgroup: name, showlegend: false, x: bode.freq_hz, y: response.phase_deg, yaxis: "y2", line });
     }
   }
-  const layout = baseLayout(`Bode plots of the linear model, Kp = ${bode.kp_v_per_n} V/N`, "frequency (Hz)", "gain (dB)");
+  const layout = baseLayout(`Bode plots of the linear model, Kp = ${bode.kp_v_per_n} V/N, I/O delay ${fmt(bode.io_delay_s * 1e3)} ms`, "frequency (Hz)", "gain (dB)");
   layout.xaxis = { ...layout.xaxis, type: "log", anchor: "y2" };
   layout.yaxis.domain = [0.53, 1];
   layout.yaxis2 = { title: { text: "phase (deg)" }, domain: [0, 0.47], anchor: "x" };

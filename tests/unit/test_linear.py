@@ -8,7 +8,7 @@ import pytest
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
 from loadsim.physics.figures import bench_figures
-from loadsim.physics.linear import closed_loop_figures, dual_ten_band_hz, linearise
+from loadsim.physics.linear import DIRECTIONS, closed_loop_figures, dual_ten_band_hz, linearise
 from tests.conftest import BENCHES
 
 # Thesis Table 4-2 (K_p = 0.0065 V/N): extension, retraction.
@@ -152,7 +152,8 @@ def test_dual_ten_of_a_first_order_lag_by_hand():
     import control
 
     tau = 0.01
-    mag_hz, phase_hz = dual_ten_band_hz(control.tf([1], [tau, 1]))
+    lag = control.tf([1], [tau, 1])
+    mag_hz, phase_hz = dual_ten_band_hz(lambda w: lag(1j * w))
     assert mag_hz == pytest.approx(math.sqrt(10**0.1 - 1) / tau / (2 * math.pi), rel=1e-6)
     assert phase_hz == pytest.approx(math.tan(math.radians(10)) / tau / (2 * math.pi), rel=1e-6)
 
@@ -169,3 +170,38 @@ def test_operating_point_away_from_null_adds_damping(bench):
 def test_free_piston_has_no_force_loop(free_piston):
     with pytest.raises(ConfigError, match="free piston"):
         linearise(free_piston, "extension")
+
+
+@pytest.mark.parametrize("direction", DIRECTIONS)
+@pytest.mark.parametrize("ticks", [1, 2, 5])
+def test_an_io_delay_takes_omega_c_t_of_phase_margin_at_the_same_crossover(bench, direction, ticks):
+    """e^(-sT) has unit gain and phase -wT: the crossover stays, the phase margin falls by
+    360 f_c T degrees, and the gain margin falls too (the -180 deg crossing comes earlier)."""
+    model = linearise(bench, direction)
+    kp = bench.controller.kp_v_per_n
+    plain = closed_loop_figures(model, kp)
+    delay_s = ticks * bench.controller.period_s
+    delayed = bench_figures(load_bench(BENCHES / "metu-2014.yaml", [f"io.command_delay_ticks={ticks}"]))[direction]["closed_loop"]
+    f_c = plain["gain_crossover_hz"]
+    assert 20 < f_c < 30  # K_p = 0.0065 V/N on the thesis bench
+    assert delayed["gain_crossover_hz"] == pytest.approx(f_c, rel=1e-9)
+    assert delayed["phase_margin_deg"] == pytest.approx(plain["phase_margin_deg"] - 360 * f_c * delay_s, abs=1e-3)
+    assert delayed["gain_margin_db"] < plain["gain_margin_db"] - 3 * ticks
+    assert delayed["velocity_error_constant_1_s"] == pytest.approx(plain["velocity_error_constant_1_s"], rel=1e-9)
+    # Split between command and measurement, the same loop delay gives the same figures.
+    split = load_bench(BENCHES / "metu-2014.yaml", [f"io.measurement_delay_ticks={ticks}"])
+    assert bench_figures(split)[direction]["closed_loop"] == delayed
+
+
+def test_the_exact_delay_agrees_with_a_high_order_pade_approximation(bench):
+    """An independent check: python-control's margins of K_p G_FU with a 10th-order Padé
+    approximation of 5 ms agree with the exact figures."""
+    import control
+
+    model = linearise(bench, "extension")
+    kp = bench.controller.kp_v_per_n
+    exact = closed_loop_figures(model, kp, 0.005)
+    gm, pm, _, _ = control.margin(kp * model.g_fu * control.tf(*control.pade(0.005, 10)))
+    assert exact["phase_margin_deg"] == pytest.approx(pm, abs=0.05)
+    assert exact["gain_margin_db"] == pytest.approx(20 * math.log10(gm), abs=0.05)
+    assert 20 < exact["phase_margin_deg"] < 35  # 71.5 deg without the delay, 45 deg less at 25 Hz

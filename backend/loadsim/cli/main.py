@@ -66,13 +66,15 @@ def _analyze(args) -> tuple[dict, str]:
         ("-3 dB bandwidth", "Hz", "bandwidth_hz"),
         ("phase margin", "deg", "phase_margin_deg"),
         ("gain margin", "dB", "gain_margin_db"),
+        ("gain crossover", "Hz", "gain_crossover_hz"),
         ("dual-ten bandwidth, 1 dB", "Hz", "dual_ten_magnitude_hz"),
         ("dual-ten bandwidth, 10 deg", "Hz", "dual_ten_phase_hz"),
         ("velocity error constant", "1/s", "velocity_error_constant_1_s"),
     ]
     rows += [(name, unit, ext["closed_loop"][key], ret["closed_loop"][key]) for name, unit, key in cl_rows]
     rows.append(("no-load maximum speed", "mm/s", fig["max_speed_mm_s"]["extension"], fig["max_speed_mm_s"]["retraction"]))
-    lines = [fig["bench"], f"closed loop with K_p = {fig['kp_v_per_n']:g} V/N, linearised at x_v = 0, p_L = 0", ""]
+    delay = f", I/O delay {fig['io_delay_s'] * 1e3:g} ms" if fig["io_delay_s"] else ""
+    lines = [fig["bench"], f"closed loop with K_p = {fig['kp_v_per_n']:g} V/N{delay}, linearised at x_v = 0, p_L = 0", ""]
     lines.append(f"{'':36} {'unit':>9} {'extension':>12} {'retraction':>12}")
     lines += [f"{name:36} {unit:>9} {_fmt(e):>12} {_fmt(r):>12}" for name, unit, e, r in rows]
     lines.append(f"{'poles of G_FU':36} {'rad/s':>9}  ext: {_roots(ext['poles_rad_s'])}")

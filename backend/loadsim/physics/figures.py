@@ -14,10 +14,10 @@ def _pairs(values) -> list[list[float]]:
 
 
 def bench_figures(bench: BenchConfig) -> dict:
-    """Linear-model figures per direction (thesis eqs. 4.38-4.53, Table 4-1, Table 4-2) and
-    the no-load maximum speeds (actuator force zero)."""
+    """Linear-model figures per direction (thesis eqs. 4.38-4.53, Table 4-1, Table 4-2, the
+    closed loop with the bench's I/O delay) and the no-load maximum speeds (actuator force zero)."""
     kp = bench.controller.kp_v_per_n
-    figures: dict = {"bench": bench.name, "kp_v_per_n": kp}
+    figures: dict = {"bench": bench.name, "kp_v_per_n": kp, "io_delay_s": bench.io_delay_s}
     for direction in DIRECTIONS:
         model = linearise(bench, direction)
         figures[direction] = {
@@ -27,7 +27,7 @@ def bench_figures(bench: BenchConfig) -> dict:
             "disturbance_zeros_rad_s": _pairs(model.disturbance_zeros_rad_s),
             "disturbance_ff_gain_v_per_mm_s": model.disturbance_ff_gain_v_per_mm_s,
             "reference_ff_gain_v_s_per_n": model.reference_ff_gain_v_s_per_n,
-            "closed_loop": closed_loop_figures(model, kp),
+            "closed_loop": closed_loop_figures(model, kp, bench.io_delay_s),
         }
     extension, retraction = speed_limits_mm_s(bench, 0.0)
     figures["max_speed_mm_s"] = {"extension": float(extension), "retraction": float(retraction)}

@@ -31,7 +31,18 @@ from loadsim.physics.plant import steady_pressures_mpa
 if TYPE_CHECKING:
     import control
 
-__all__ = ["Direction", "DIRECTIONS", "LinearModel", "linearise", "closed_loop_figures", "dual_ten_band_hz"]
+__all__ = [
+    "Direction",
+    "DIRECTIONS",
+    "LinearModel",
+    "linearise",
+    "loop_response",
+    "closed_response",
+    "margins",
+    "gain_crossover_hz",
+    "closed_loop_figures",
+    "dual_ten_band_hz",
+]
 
 Direction = Literal["extension", "retraction"]
 DIRECTIONS: tuple[Direction, Direction] = ("extension", "retraction")
@@ -152,8 +163,17 @@ def linearise(
     )
 
 
-def _response(sys: control.TransferFunction, w_rad_s: np.ndarray) -> np.ndarray:
-    return np.asarray(sys(1j * np.asarray(w_rad_s))).reshape(-1)
+def loop_response(model: LinearModel, kp_v_per_n: float, w_rad_s: np.ndarray, delay_s: float = 0.0) -> np.ndarray:
+    """L(jw) = K_p G_FU(jw) e^(-jwT): the open force loop with the I/O path's pure delay T,
+    evaluated exactly at the frequencies ``w_rad_s``."""
+    s = 1j * np.asarray(w_rad_s, dtype=float)
+    plant = np.polyval(model.fu_num, s) / np.polyval(model.den, s) / (model.spool_time_constant_s * s + 1.0)
+    return kp_v_per_n * plant * np.exp(-s * delay_s)
+
+
+def closed_response(open_loop: np.ndarray) -> np.ndarray:
+    """L / (1 + L): the force reference to the force, unity feedback."""
+    return open_loop / (1.0 + open_loop)
 
 
 def _first_crossing_hz(metric, w_rad_s: np.ndarray) -> float:
@@ -165,46 +185,87 @@ def _first_crossing_hz(metric, w_rad_s: np.ndarray) -> float:
     i = outside[0]
     if i == 0:
         return w_rad_s[0] / (2 * math.pi)
+    return _root(metric, w_rad_s[i - 1], w_rad_s[i]) / (2 * math.pi)
+
+
+def _root(metric, w0: float, w1: float) -> float:
     from scipy.optimize import brentq
 
-    w = brentq(lambda x: float(metric(np.array([x]))[0]), w_rad_s[i - 1], w_rad_s[i], xtol=1e-9, rtol=1e-12)
-    return w / (2 * math.pi)
+    return brentq(lambda x: float(metric(np.array([x]))[0]), w0, w1, xtol=1e-9, rtol=1e-12)
 
 
-def dual_ten_band_hz(t_ref: control.TransferFunction) -> tuple[float, float]:
-    """Dual-ten bandwidths of a reference-to-output transfer function.
+def _crossings(metric, w_rad_s: np.ndarray) -> np.ndarray:
+    """Every frequency of the grid's span where ``metric`` changes sign, refined."""
+    values = metric(w_rad_s)
+    where = np.flatnonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)
+    return np.array([_root(metric, w_rad_s[i], w_rad_s[i + 1]) for i in where])
+
+
+def margins(loop) -> tuple[float, float]:
+    """Gain margin (a factor) and phase margin (deg) of the open loop ``loop(w) -> L(jw)``.
+
+    As python-control's ``margin`` reports them: over every crossing of the negative real
+    axis the gain margin nearest to 1 (in log), over every gain crossover the phase margin
+    nearest to 0, each infinite without a crossing; found on a grid up to 10^5 rad/s and
+    refined, so a pure delay's endless phase is exact rather than approximated.
+    """
+    w180 = _crossings(lambda w: loop(w).imag, _GRID_RAD_S)
+    w180 = w180[loop(w180).real < 0] if w180.size else w180
+    gm = math.inf
+    if w180.size:
+        factors = 1.0 / np.abs(loop(w180))
+        gm = float(factors[np.argmin(np.abs(np.log(factors)))])
+    wc = _crossings(lambda w: np.abs(loop(w)) - 1.0, _GRID_RAD_S)
+    pm = math.inf
+    if wc.size:
+        phases = np.remainder(np.degrees(np.angle(loop(wc))), 360.0) - 180.0
+        pm = float(phases[np.argmin(np.abs(phases))])
+    return gm, pm
+
+
+def gain_crossover_hz(loop) -> float:
+    """The first frequency where |L| falls through 1 (the loop's bandwidth as a feedback loop)."""
+    return _first_crossing_hz(lambda w: 1.0 - np.abs(loop(w)), _GRID_RAD_S)
+
+
+def dual_ten_band_hz(response) -> tuple[float, float]:
+    """Dual-ten bandwidths of a reference-to-output response ``response(w) -> T(jw)``.
 
     Returns the first frequency where |gain| leaves +-1 dB and the first where |phase|
     exceeds 10 degrees.
     """
 
     def magnitude(w):
-        return np.abs(20 * np.log10(np.abs(_response(t_ref, w)))) - 1.0
+        return np.abs(20 * np.log10(np.abs(response(w)))) - 1.0
 
     def phase(w):
-        return np.abs(np.degrees(np.angle(_response(t_ref, w)))) - 10.0
+        return np.abs(np.degrees(np.angle(response(w)))) - 10.0
 
     return _first_crossing_hz(magnitude, _GRID_RAD_S), _first_crossing_hz(phase, _GRID_RAD_S)
 
 
-def closed_loop_figures(model: LinearModel, kp_v_per_n: float) -> dict[str, float]:
-    """Thesis Table 4-2 for proportional feedback ``kp_v_per_n`` (reference feedforward off)."""
-    import control
+def closed_loop_figures(model: LinearModel, kp_v_per_n: float, delay_s: float = 0.0) -> dict[str, float]:
+    """Thesis Table 4-2 for proportional feedback ``kp_v_per_n`` (reference feedforward off),
+    with the I/O path's pure delay ``delay_s`` in the loop (exact, e^(-sT))."""
 
-    loop = kp_v_per_n * model.g_fu
-    closed = control.feedback(loop, 1)
+    def loop(w):
+        return loop_response(model, kp_v_per_n, w, delay_s)
+
+    def closed(w):
+        return closed_response(loop(w))
 
     def below_3db(w):
-        return -3.0 - 20 * np.log10(np.abs(_response(closed, w)))
+        return -3.0 - 20 * np.log10(np.abs(closed(w)))
 
-    gm, pm, _, _ = control.margin(loop)
+    gm, pm = margins(loop)
     dual_mag_hz, dual_phase_hz = dual_ten_band_hz(closed)
-    s = 1e-9j  # velocity error constant: lim s->0 of s L(s)
+    w0 = 1e-9  # velocity error constant: lim s->0 of s L(s)
     return {
         "bandwidth_hz": _first_crossing_hz(below_3db, _GRID_RAD_S),
-        "phase_margin_deg": float(pm),
+        "phase_margin_deg": pm,
         "gain_margin_db": float(20 * math.log10(gm)) if np.isfinite(gm) else math.inf,
+        "gain_crossover_hz": gain_crossover_hz(loop),
         "dual_ten_magnitude_hz": dual_mag_hz,
         "dual_ten_phase_hz": dual_phase_hz,
-        "velocity_error_constant_1_s": float(abs(s * _response(loop, np.array([s.imag]))[0])),
+        "velocity_error_constant_1_s": float(abs(w0 * loop(np.array([w0]))[0])),
     }

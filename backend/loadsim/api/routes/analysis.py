@@ -12,18 +12,20 @@ from loadsim.api.deps import CurrentUser, StateDep
 from loadsim.api.schemas import SaturationCurves, unprocessable
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.figures import bench_figures
-from loadsim.physics.linear import DIRECTIONS, linearise
+from loadsim.physics.linear import DIRECTIONS, closed_response, linearise, loop_response
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, loading_limits, saturation_curves
 
 router = APIRouter(prefix="/analysis", tags=["analysis"])
 
 
 class ClosedLoopFigures(BaseModel):
-    """Thesis Table 4-2 for proportional feedback (reference feedforward off); null where infinite."""
+    """Thesis Table 4-2 for proportional feedback (reference feedforward off), the bench's I/O
+    delay in the loop; null where infinite."""
 
     bandwidth_hz: float | None = Field(description="-3 dB bandwidth of the closed loop")
     phase_margin_deg: float | None
     gain_margin_db: float | None
+    gain_crossover_hz: float | None = Field(description="where the open loop's gain falls through 0 dB")
     dual_ten_magnitude_hz: float | None
     dual_ten_phase_hz: float | None
     velocity_error_constant_1_s: float | None
@@ -51,6 +53,7 @@ class MaxSpeeds(BaseModel):
 class BenchFiguresOut(BaseModel):
     bench: str = Field(description="the bench's name")
     kp_v_per_n: float
+    io_delay_s: float = Field(description="the I/O path's delay in the loop, (command + measurement delay ticks) x period")
     extension: DirectionFigures
     retraction: DirectionFigures
     max_speed_mm_s: MaxSpeeds
@@ -75,6 +78,7 @@ class GainPhase(BaseModel):
 class BodeOut(BaseModel):
     freq_hz: list[float]
     kp_v_per_n: float
+    io_delay_s: float = Field(description="the I/O path's delay, in both loops as e^(-sT)")
     extension_open_loop: GainPhase
     extension_closed_loop: GainPhase
     retraction_open_loop: GainPhase
@@ -112,18 +116,14 @@ def limits(
 
 @router.get("/bode", response_model=BodeOut, summary="open- and closed-loop frequency responses, extension and retraction")
 def bode(state: StateDep, _user: CurrentUser, points: int = Query(300, ge=10, le=2000)):
-    import control
-
     freq_hz = np.logspace(-1, math.log10(500), points)
     w = 2 * np.pi * freq_hz
-    kp = state.bench.controller.kp_v_per_n
-    out = {"freq_hz": freq_hz.tolist(), "kp_v_per_n": kp}
+    bench = state.bench
+    kp = bench.controller.kp_v_per_n
+    out = {"freq_hz": freq_hz.tolist(), "kp_v_per_n": kp, "io_delay_s": bench.io_delay_s}
     for direction in DIRECTIONS:
-        model = linearise(state.bench, direction)
-        loop = kp * model.g_fu
-        closed = control.feedback(loop, 1)
-        for name, sys in (("open_loop", loop), ("closed_loop", closed)):
-            response = np.asarray(sys(1j * w)).reshape(-1)
+        loop = loop_response(linearise(bench, direction), kp, w, bench.io_delay_s)
+        for name, response in (("open_loop", loop), ("closed_loop", closed_response(loop))):
             out[f"{direction}_{name}"] = {
                 "gain_db": (20 * np.log10(np.abs(response))).tolist(),
                 "phase_deg": np.degrees(np.unwrap(np.angle(response))).tolist(),
