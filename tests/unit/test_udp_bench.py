@@ -14,7 +14,7 @@ import pytest
 
 from loadsim.bench.emulator import TargetEmulator, main_emulate, run_target
 from loadsim.bench.simulated import SimulatedBench
-from loadsim.bench.udp import BenchIOError, UdpBench, parse_target
+from loadsim.bench.udp import BenchIOError, UdpBench, parse_target, probe_target
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
 from loadsim.physics.sensors import FORCE, LOAD_POSITION, LOAD_VELOCITY, PRESSURE_A, PRESSURE_B, SPOOL, TEST_POSITION
@@ -298,3 +298,82 @@ def test_emulate_target_refuses_bad_options_in_one_line(capsys, argv, reason):
     assert main_emulate(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("loadsim emulate-target: ") and err.count("\n") == 1 and reason in err
+
+
+def _delayed(command_ticks: int, measurement_ticks: int):
+    return load_bench(
+        BENCHES / "metu-2014.yaml", [f"io.command_delay_ticks={command_ticks}", f"io.measurement_delay_ticks={measurement_ticks}"]
+    )
+
+
+@pytest.mark.parametrize(("command_ticks", "measurement_ticks", "loop_ticks"), [(0, 0, 1), (1, 0, 1), (3, 2, 5)])
+def test_the_probe_measures_the_emulated_loop_delay(command_ticks, measurement_ticks, loop_ticks):
+    """The contract's one tick is the least; the emulator pads the command to the configured
+    delay and ages the readings; the probe counts the sum in target ticks."""
+    with emulated(_delayed(command_ticks, measurement_ticks)) as emulator:
+        assert (emulator.command_delay_ticks, emulator.measurement_delay_ticks) == (max(command_ticks, 1), measurement_ticks)
+        result = probe_target(_delayed(0, 0), emulator.url, commands=500)
+    assert result["acknowledged"] > 400
+    # The least is structural; the median too, unless the host held the probe up for most ticks.
+    assert result["loop_delay_ticks"]["min"] == loop_ticks
+    assert result["loop_delay_ticks"]["median"] == loop_ticks
+    assert result["round_trip_ms"]["p50"] == pytest.approx(loop_ticks * PERIOD_S * 1e3, abs=0.9)
+    stats = emulator.stats
+    assert stats.answers > 400 and stats.answer_latency_us["p50"] < PERIOD_S * 1e6
+    assert stats.late_answers < 0.25 * stats.answers
+
+
+def test_the_emulator_delays_the_valve_command_and_ages_the_readings_exactly(bench):
+    """Command delay 3, measurement delay 2, through loopback: every switch of the valve
+    command reaches the plant 3 target ticks after the frame it answered (never sooner), and
+    the readings in frame j are those of tick j - 2 of the very model the target runs."""
+    commands = ([0.3] * 25 + [-0.3] * 25) * 8
+    sequences = []
+    with emulated(_delayed(3, 2), trace=True) as emulator, UdpBench(bench, emulator.url) as udp:
+        udp.configure(0.0, 0.0)
+        readings = run_ticks(udp, commands, sequences=sequences)
+        status = udp.status()
+    assert status["loop_delay_ticks"] == 5
+    applied = {sequence: command_v for sequence, command_v, _, _ in emulator.applied if sequence}
+    lags = []
+    for k in range(1, len(commands)):
+        if commands[k] != commands[k - 1]:
+            first = next(s for s in sorted(applied) if s > sequences[k] and abs(applied[s] - commands[k]) < 1e-6)  # f32 on the wire
+            lags.append(first - sequences[k])
+    assert min(lags) == 3 and float(np.median(lags)) == 3.0, lags
+    # Replaying what was applied through the undelayed model gives the readings of each tick.
+    replay = SimulatedBench(bench)
+    replay.configure(0.0, 0.0)
+    at_tick = {}
+    for sequence, command_v, setpoint_mm, speed_mm_s in emulator.applied:
+        reading = replay.read()
+        if sequence:
+            at_tick[sequence] = reading.copy()
+        replay.write(command_v, setpoint_mm, speed_mm_s, True)
+    aged = np.array([at_tick[s - 2] for s in sequences])
+    assert np.all(np.abs(readings[:, [LOAD_POSITION, TEST_POSITION]] - aged[:, [LOAD_POSITION, TEST_POSITION]]) <= 1e-9)
+    assert np.ptp(readings[:, LOAD_POSITION]) > 0.1  # the valve moved the piston (0.35 mm seen)
+
+
+def test_probe_target_command_line(capsys):
+    with emulated(_delayed(2, 1)) as emulator:
+        from loadsim.cli.main import main
+
+        assert main(["probe-target", emulator.url.removeprefix("udp://"), "--commands", "300", "--set", "io.command_delay_ticks=3"]) == 0
+    out = capsys.readouterr().out
+    assert "loop delay (command + measurement): 3 ticks = 3 ms" in out
+    assert "--set io.command_delay_ticks=3 --set io.measurement_delay_ticks=0" in out
+    assert "The bench now says 3 + 0 = 3 ticks: it matches." in out
+
+
+def test_probe_target_without_a_target_is_one_line(capsys):
+    from loadsim.cli.main import main
+
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    try:
+        assert main(["probe-target", f"udp://127.0.0.1:{silent.getsockname()[1]}"]) == 2
+    finally:
+        silent.close()
+    err = capsys.readouterr().err
+    assert err.startswith("loadsim probe-target: I/O target") and "did not answer" in err and err.count("\n") == 1

@@ -13,6 +13,17 @@ It stands in for a lab's real-time target. Each tick (absolute deadlines from
    counts with the inverse of ``bench.calibration`` and sends the sensor frame,
 4. steps the plant one control period with the applied valve command and set-point.
 
+A command received at tick k answers the sensor frame of tick k - 1 (the timing contract's one
+period of transport delay): that is the least command delay a target can have, and the one
+the loopback path gives. The emulator pads it to the bench's ``io.command_delay_ticks``
+(``command_delay_ticks - 1`` more ticks of the valve command) and sends readings
+``io.measurement_delay_ticks`` old, each frame acknowledging the command that was applied
+when its readings were taken; so a console's prediction with the same bench keys sees the
+same loop. It measures the loopback latency, from sending a sensor frame to the arrival of
+the console's answer (kernel receive time stamps), and counts answers that came later than
+one period (each cost a tick more than the contract's one; a frame unanswered for
+``RESYNC_PERIODS`` periods counts as lost, not late).
+
 Between commands the test-article set-point moves on at the last commanded speed (as a
 drive interpolating set-points would). ``drop_fraction`` drops that fraction of frames in
 both directions (seeded) to exercise loss counting; ``estop_open`` (an Event) opens the
@@ -28,6 +39,7 @@ import math
 import random
 import signal
 import socket
+import struct
 import sys
 import threading
 import time
@@ -55,9 +67,9 @@ from loadsim.bench.frames import (
     unpack_command_frame,
 )
 from loadsim.errors import ConfigError
-from loadsim.physics import plant, sensors
+from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.sensors import FORCE, LOAD_POSITION, PRESSURE_A, PRESSURE_B, SPOOL, TEST_POSITION
+from loadsim.physics.sensors import FORCE, LOAD_POSITION, PRESSURE_A, PRESSURE_B, READINGS, SPOOL, TEST_POSITION
 
 __all__ = [
     "WATCHDOG_S",
@@ -76,6 +88,11 @@ WATCHDOG_S = 0.020
 SPIN_S = 150e-6
 #: Later than this many periods, the emulator skips the missed deadlines instead of catching up.
 RESYNC_PERIODS = 10
+#: Linux's SO_TIMESTAMPNS (kernel receive time stamps, CLOCK_REALTIME), where Python lacks the name.
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_TIMESPEC = struct.Struct("qq")
+#: Answer latencies are kept for the last this many sensor frames.
+_LATENCY_RING = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -109,6 +126,9 @@ class TargetStats:
     valve_nulled_s: float | None = None
     watchdog_trips: int = 0
     watchdog_events: list[WatchdogEvent] = field(default_factory=list)
+    answers: int = 0
+    late_answers: int = 0  # answers later than one period after their sensor frame
+    answer_latency_us: dict[str, float] | None = None  # p50, p99, max of the last answers, at the end
     elapsed_s: float = 0.0
 
     def as_dict(self) -> dict:
@@ -130,7 +150,20 @@ def _bind(host: str, port: int) -> socket.socket:
         sock.close()
         raise BenchIOError(f"cannot listen on udp://{host}:{port} ({exc.strerror or exc})") from None
     sock.setblocking(False)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:  # no kernel time stamps: answer latencies are not measured
+        pass
     return sock
+
+
+def _receive_ns(ancillary) -> int | None:
+    """The kernel's receive time (ns, CLOCK_REALTIME) from a datagram's ancillary data."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+            seconds, nanoseconds = _TIMESPEC.unpack_from(data)
+            return seconds * 1_000_000_000 + nanoseconds
+    return None
 
 
 def _format_address(address) -> str:
@@ -146,6 +179,7 @@ class TargetEmulator:
     The plant starts at rest in the equilibrium holding ``force_n`` with the test article
     at ``test_position_mm``. ``trace`` keeps what was applied at every tick in :attr:`applied`
     (a test's replay through :class:`~loadsim.bench.simulated.SimulatedBench`).
+    :attr:`command_delay_ticks` and :attr:`measurement_delay_ticks` are the delays it emulates.
     """
 
     def __init__(
@@ -180,7 +214,15 @@ class TargetEmulator:
         self._plant = plant.plant_params(bench)
         self._sensors = sensors.sensor_params(bench)
         self._work = plant.new_workspace()
-        self._reading = np.zeros(sensors.READINGS)
+        self._reading = np.zeros(READINGS + 1)  # the readings and the command applied when taken
+        io = bench.io
+        #: The contract's one period of transport delay is the least a target has.
+        self.command_delay_ticks = max(io.command_delay_ticks, 1)
+        self.measurement_delay_ticks = io.measurement_delay_ticks
+        self._command = np.zeros(2)  # valve command V, its sequence
+        self._command_line = delay.new_line(self.command_delay_ticks - 1, 2)
+        self._measurement_line = delay.new_line(self.measurement_delay_ticks, READINGS + 1)
+        self._latency_ns = np.zeros(_LATENCY_RING, dtype=np.int64)
         self.state = plant.initial_state(bench, force_n, test_position_mm)
         self._setpoint_mm = float(test_position_mm)
         self._sock = _bind(host, port)
@@ -192,6 +234,8 @@ class TargetEmulator:
         scratch = self.state.copy()
         plant.step(scratch, 0.0, self._setpoint_mm, 0.0, self._plant, self._period_s, self._substeps, self._work)
         sensors.measure(scratch, self._sensors, self._reading)
+        delay.shift(self._command_line, self._command)
+        delay.fill(self._command_line, self._command)
         sensors.seed(bench.simulation.seed)
 
     @property
@@ -235,6 +279,8 @@ class TargetEmulator:
         rng = self._rng
         drop = self.drop_fraction
         reading = self._reading
+        command_out = self._command
+        latency_ns = self._latency_ns
         log = self._log
 
         sensors.seed(self.bench.simulation.seed)  # the noise stream of this thread
@@ -246,6 +292,7 @@ class TargetEmulator:
         setpoint_mm = self._setpoint_mm
         speed_mm_s = 0.0
         sequence = 0
+        frame_sent_ns = None  # wall time of the oldest sensor frame not yet answered
 
         start_ns = time.perf_counter_ns()
         end_ns = start_ns + round(duration_s * 1e9) if duration_s is not None else None
@@ -275,7 +322,7 @@ class TargetEmulator:
             fresh = None
             while True:
                 try:
-                    data, sender = sock.recvfrom(256)
+                    data, ancillary, _, sender = sock.recvmsg(256, 64)
                 except (BlockingIOError, InterruptedError):
                     break
                 except ConnectionError:
@@ -294,6 +341,14 @@ class TargetEmulator:
                     stats.commands_dropped += 1
                     continue
                 stats.commands_received += 1
+                received_ns = _receive_ns(ancillary)
+                if frame_sent_ns is not None and received_ns is not None:
+                    answer_ns = received_ns - frame_sent_ns
+                    latency_ns[stats.answers % _LATENCY_RING] = answer_ns
+                    stats.answers += 1
+                    if answer_ns > period_ns:
+                        stats.late_answers += 1
+                    frame_sent_ns = None
                 if sender != console:
                     console = sender
                     stats.console = _format_address(sender)
@@ -335,11 +390,19 @@ class TargetEmulator:
             supply = estop_ok and bool(enables & EN_SUPPLY)
             valve = supply and bool(enables & EN_VALVE) and not tripped
             drive = bool(enables & EN_DRIVE)
-            command_v = command.valve_command_v if valve else 0.0
             if not drive:
                 speed_mm_s = 0.0
-
+            # The valve command through the added command delay, the readings through the
+            # measurement delay together with the sequence of the command then applied.
+            command_out[0] = command.valve_command_v if command is not None and command.enables & EN_VALVE else 0.0
+            command_out[1] = command.sequence if command is not None else 0
+            delay.shift(self._command_line, command_out)
+            command_v = command_out[0] if valve else 0.0
             sensors.measure(self.state, self._sensors, reading)
+            reading[READINGS] = command_out[1]
+            if stats.ticks == 0:
+                delay.fill(self._measurement_line, reading)
+            delay.shift(self._measurement_line, reading)
             if console is not None:
                 sequence = (sequence + 1) % SEQUENCE_MODULUS
                 digital = (
@@ -360,7 +423,7 @@ class TargetEmulator:
                         cal.load_counts(reading[LOAD_POSITION]),
                         cal.test_counts(reading[TEST_POSITION]),
                         digital,
-                        command.sequence,
+                        int(reading[READINGS]),
                     )
                 )
                 if drop and rng.random() < drop:
@@ -368,6 +431,9 @@ class TargetEmulator:
                 else:
                     try:
                         sock.sendto(out, console)
+                        sent_ns = time.time_ns()
+                        if frame_sent_ns is None or sent_ns - frame_sent_ns > RESYNC_PERIODS * period_ns:
+                            frame_sent_ns = sent_ns  # (an older one unanswered this long: its answer was lost)
                         stats.frames_sent += 1
                     except OSError:
                         stats.send_errors += 1
@@ -386,6 +452,9 @@ class TargetEmulator:
                 deadline += skipped * period_ns
                 stats.skipped_periods += skipped
         stats.elapsed_s = (time.perf_counter_ns() - start_ns) * 1e-9
+        if stats.answers:
+            kept = latency_ns[: min(stats.answers, _LATENCY_RING)] * 1e-3
+            stats.answer_latency_us = {"p50": float(np.median(kept)), "p99": float(np.percentile(kept, 99)), "max": float(kept.max())}
 
 
 def run_target(
@@ -447,8 +516,15 @@ def emulate_from_args(args: argparse.Namespace) -> int:
         _say(
             f"emulate-target: listening on {emulator.url} for bench {bench.name!r}: period "
             f"{bench.controller.period_s * 1e3:g} ms, watchdog {emulator.watchdog_s * 1e3:g} ms, "
-            f"drop fraction {emulator.drop_fraction:g}"
+            f"drop fraction {emulator.drop_fraction:g}, command delay {_ticks(emulator.command_delay_ticks)} "
+            f"(1 by the frame contract{f', {emulator.command_delay_ticks - 1} added' if emulator.command_delay_ticks > 1 else ''}), "
+            f"measurement delay {_ticks(emulator.measurement_delay_ticks)}"
         )
+        if bench.io.command_delay_ticks < emulator.command_delay_ticks:
+            _say(
+                f"emulate-target: io.command_delay_ticks is {bench.io.command_delay_ticks}, but a target answers a frame "
+                f"at the next tick at the earliest: set io.command_delay_ticks=1 for the console's model to match"
+            )
         stats = emulator.run(args.duration_s, stop)
     finally:
         for sig, handler in previous.items():
@@ -460,7 +536,18 @@ def emulate_from_args(args: argparse.Namespace) -> int:
         f"{stats.late_ticks} late ticks (max {stats.max_lateness_ms:.2f} ms), "
         f"{stats.skipped_periods} skipped periods, {stats.watchdog_trips} watchdog trips"
     )
+    latency = stats.answer_latency_us
+    if latency is not None:
+        _say(
+            f"emulate-target: loopback latency, sensor frame to the console's answer: p50/p99/max "
+            f"{latency['p50']:.0f}/{latency['p99']:.0f}/{latency['max']:.0f} us; {stats.late_answers} of "
+            f"{stats.answers} answers later than one period (a tick more of command delay each)"
+        )
     return 0
+
+
+def _ticks(count: int) -> str:
+    return f"{count} tick{'' if count == 1 else 's'}"
 
 
 class _Parser(argparse.ArgumentParser):

@@ -11,6 +11,12 @@ the valve 20 ms after the last command whatever the console does.
 Counters: ``lost`` counts sensor frames the target sent that never arrived (sequence gaps),
 ``timeouts`` counts reads that found no new frame within the read timeout, ``superseded``
 counts frames that arrived but were replaced by a newer one before a read took them.
+
+The loop delay is counted in the target's own ticks: a command written after reading sensor
+frame k is acknowledged first (``last_command_sequence``) by frame k + n; n is what the
+bench's ``io.command_delay_ticks`` and ``io.measurement_delay_ticks`` add up to (a target
+that follows the timing contract has n >= 1). :meth:`UdpBench.probe` measures it without
+moving anything (``loadsim probe-target``).
 """
 
 from __future__ import annotations
@@ -55,7 +61,7 @@ from loadsim.physics.sensors import (
     TEST_POSITION,
 )
 
-__all__ = ["UdpBench", "BenchIOError", "parse_target"]
+__all__ = ["UdpBench", "BenchIOError", "parse_target", "probe_target"]
 
 #: Round trips are measured for the last this many commands (a power of two).
 _RING = 256
@@ -93,6 +99,12 @@ def parse_target(url: str) -> tuple[str, int]:
     if not 1 <= port <= 65535:
         raise ConfigError(f"{where}: the port must be 1-65535")
     return host, port
+
+
+def probe_target(bench: BenchConfig, target: str, commands: int = 1000) -> dict:
+    """:meth:`UdpBench.probe` of the target at ``udp://HOST:PORT``, the socket closed afterwards."""
+    with UdpBench(bench, target) as udp:
+        return udp.probe(commands)
 
 
 def _resolve(url: str, host: str, port: int) -> tuple[int, tuple]:
@@ -158,11 +170,15 @@ class UdpBench(BenchIO):
         self._closed = False
         self._configured = False
         self._safe = True
+        self._idle_enables = EN_DRIVE  # what safe() and close() leave on: the drive, holding
         self._setpoint_mm = 0.0
         self._reading = np.zeros(READINGS)
         # commands
         self._seq = 0
         self._sent_ns = [0] * _RING
+        self._answered = [-1] * _RING  # per command: the sensor frame it answered (-1: none)
+        self._loop_delays = np.zeros(_RING, dtype=np.int64)  # ticks, the last acknowledgements
+        self.acknowledged = 0
         self.sent = 0
         self.send_errors = 0
         # sensor frames
@@ -197,6 +213,14 @@ class UdpBench(BenchIO):
         return self._stale
 
     @property
+    def loop_delay_ticks(self) -> int | None:
+        """Median over the last acknowledged commands of the ticks from the sensor frame a
+        command answered to the first frame acknowledging it (None before any)."""
+        if self.acknowledged == 0:
+            return None
+        return int(np.median(self._loop_delays[: min(self.acknowledged, _RING)]))
+
+    @property
     def local_address(self) -> tuple:
         """The console socket's own (host, port)."""
         return self._sock.getsockname()
@@ -219,6 +243,49 @@ class UdpBench(BenchIO):
         self._setpoint_mm = float(test_position_mm)
         self._configured = True
         self._safe = False
+        try:
+            self._handshake(EN_SUPPLY | EN_DRIVE)
+        except BenchIOError:
+            self._configured = False
+            self._safe = True
+            raise
+
+    def probe(self, commands: int = 1000) -> dict:
+        """Measure the loop delay without moving anything: answer ``commands`` sensor frames
+        with commands that switch every output off (valve, supply, test-article drive), as a
+        worker answers them; the delays in ticks (min, median, max of the acknowledgements)
+        and the round trip in ms. Run it on an idle bench; the outputs stay off."""
+        if not (isinstance(commands, int) and 10 <= commands <= 1_000_000):
+            raise ConfigError(f"commands: {commands!r} is not a count of 10 to 1000000")
+        self._check_open()
+        self._configured = False
+        self._safe = True
+        self._idle_enables = 0
+        self._handshake(0)
+        delays, round_trips_ms = [], []
+        for _ in range(commands):
+            seen = self.acknowledged
+            self.read()
+            if self.acknowledged > seen:
+                delays += [int(self._loop_delays[i % _RING]) for i in range(seen, self.acknowledged)]
+                round_trips_ms.append(self.round_trip_ms)
+            self._send(0.0, self._setpoint_mm, 0.0, 0, answering=self._used.sequence)
+        if not delays:
+            raise BenchIOError(f"I/O target {self.target} acknowledged none of {commands} commands")
+        delays.sort()
+        return {
+            "target": self.target,
+            "period_s": self._period_s,
+            "commands": commands,
+            "acknowledged": len(delays),
+            "lost": self.lost,
+            "loop_delay_ticks": {"min": delays[0], "median": int(np.median(delays)), "max": delays[-1]},
+            "round_trip_ms": {"p50": float(np.median(round_trips_ms)), "max": float(np.max(round_trips_ms))},
+        }
+
+    def _handshake(self, enables: int) -> None:
+        """Send a first command (valve off, ``enables``) and wait, at most ``connect_timeout_s``,
+        for a sensor frame that acknowledges it; BenchIOError if none comes."""
         first = None
         deadline = time.perf_counter() + self._connect_timeout_s
         next_send = 0.0
@@ -227,7 +294,7 @@ class UdpBench(BenchIO):
             if now >= deadline:
                 break
             if now >= next_send:
-                self._send(0.0, self._setpoint_mm, 0.0, EN_SUPPLY | EN_DRIVE)
+                self._send(0.0, self._setpoint_mm, 0.0, enables)
                 first = self._seq if first is None else first
                 next_send = now + _CONFIGURE_RESEND_S
             self._wait(min(deadline, next_send) - now)
@@ -237,8 +304,6 @@ class UdpBench(BenchIO):
                 self._prev_load_mm = None
                 self._consume(frame)
                 return
-        self._configured = False
-        self._safe = True
         raise BenchIOError(
             f"I/O target {self.target} did not answer within {self._connect_timeout_s:g} s "
             f"({self.sent} command frames sent, {self.received} sensor frames received)"
@@ -275,14 +340,15 @@ class UdpBench(BenchIO):
         valve = bool(valve_enabled) and not self._safe
         enables = EN_DRIVE | (EN_SUPPLY if self._configured else 0) | (EN_VALVE if valve else 0)
         self._setpoint_mm = setpoint_mm
-        self._send(command_v if valve else 0.0, setpoint_mm, setpoint_speed_mm_s, enables)
+        answering = self._used.sequence if self._used is not None else -1
+        self._send(command_v if valve else 0.0, setpoint_mm, setpoint_speed_mm_s, enables, answering)
 
     def safe(self) -> None:
         """Send valve 0 V with the valve disabled and the test article held at its last
         set-point; later writes keep the valve off until the next configure."""
         self._safe = True
         if not self._closed:
-            self._send(0.0, self._setpoint_mm, 0.0, EN_DRIVE | (EN_SUPPLY if self._configured else 0))
+            self._send(0.0, self._setpoint_mm, 0.0, self._idle_enables | (EN_SUPPLY if self._configured else 0))
 
     def close(self) -> None:
         """Make safe, switch the supply request off and release the socket (idempotent)."""
@@ -290,7 +356,7 @@ class UdpBench(BenchIO):
             return
         self.safe()
         self._configured = False
-        self._send(0.0, self._setpoint_mm, 0.0, EN_DRIVE)
+        self._send(0.0, self._setpoint_mm, 0.0, self._idle_enables)
         self._closed = True
         self._sock.close()
 
@@ -320,6 +386,7 @@ class UdpBench(BenchIO):
             "max_stale_reads": self.max_stale,
             "round_trip_ms": self.round_trip_ms,
             "round_trip_max_ms": self.round_trip_max_ms,
+            "loop_delay_ticks": self.loop_delay_ticks,
             "last_sequence": frame.sequence if frame is not None else None,
             "target_time_s": frame.target_time_s if frame is not None else None,
             "estop_ok": bool(di & DI_ESTOP_OK),
@@ -340,10 +407,12 @@ class UdpBench(BenchIO):
         if self._closed:
             raise BenchIOError(f"I/O target {self.target}: the bench is closed")
 
-    def _send(self, command_v: float, setpoint_mm: float, speed_mm_s: float, enables: int) -> None:
+    def _send(self, command_v: float, setpoint_mm: float, speed_mm_s: float, enables: int, answering: int = -1) -> None:
+        """One command frame; ``answering``: the sequence of the sensor frame it answers."""
         seq = (self._seq + 1) % SEQUENCE_MODULUS
         data = pack_command_frame(CommandFrame(seq, command_v, setpoint_mm, speed_mm_s, enables))
         self._seq = seq
+        self._answered[seq & (_RING - 1)] = answering
         self._sent_ns[seq & (_RING - 1)] = time.perf_counter_ns()
         try:
             self._sock.send(data)
@@ -401,6 +470,10 @@ class UdpBench(BenchIO):
                 self.round_trip_ms = rtt_ms
                 if self.round_trip_max_ms is None or rtt_ms > self.round_trip_max_ms:
                     self.round_trip_max_ms = rtt_ms
+                answered = self._answered[ack & (_RING - 1)]
+                if answered >= 0:
+                    self._loop_delays[self.acknowledged % _RING] = sequence_delta(frame.sequence, answered)
+                    self.acknowledged += 1
 
     def _consume(self, frame: SensorFrame) -> None:
         cal = self._cal

@@ -259,6 +259,37 @@ def _io(bench, spec: str):
     raise ConfigError(f"--io {spec!r}: expected sim or udp://HOST:PORT")
 
 
+def _probe(args) -> tuple[dict, str]:
+    from loadsim.bench.udp import BenchIOError, probe_target
+
+    bench = _bench(args)
+    target = args.target if "://" in args.target else f"udp://{args.target}"
+    try:
+        result = probe_target(bench, target, args.commands)
+    except BenchIOError as exc:
+        raise ConfigError(str(exc)) from None
+    ticks = result["loop_delay_ticks"]
+    trip = result["round_trip_ms"]
+    period_ms = bench.controller.period_s * 1e3
+    n = ticks["median"]
+    configured = bench.io.command_delay_ticks + bench.io.measurement_delay_ticks
+    result["bench_loop_delay_ticks"] = configured
+    lines = [
+        f"{target}: {result['commands']} commands, {result['acknowledged']} acknowledged, {result['lost']} sensor frames lost",
+        f"loop delay (command + measurement): {n} ticks = {n * period_ms:g} ms at {period_ms:g} ms a period "
+        f"(min {ticks['min']}, max {ticks['max']})",
+        f"round trip, command sent to its acknowledgement received: p50 {trip['p50']:.2f} ms, max {trip['max']:.2f} ms",
+        "",
+        "The frames tell the sum of the two delays, not how it splits (a constant measurement delay",
+        "looks like a clock offset); put the sensors' own delay, if known, into the measurement delay:",
+        f"  --set io.command_delay_ticks={n} --set io.measurement_delay_ticks=0",
+        f"  bench YAML:  io: {{command_delay_ticks: {n}, measurement_delay_ticks: 0}}",
+        f"The bench now says {bench.io.command_delay_ticks} + {bench.io.measurement_delay_ticks} = {configured} "
+        + ("ticks: it matches." if configured == n else f"ticks: its model of the loop is {n - configured:+d} ticks off."),
+    ]
+    return result, "\n".join(lines)
+
+
 def _run(args) -> tuple[dict, str, int]:
     import tempfile
 
@@ -497,6 +528,9 @@ def _parser() -> argparse.ArgumentParser:
     plan_run.add_argument("--json", action="store_true", help="print the ended execution as one JSON object")
     plan_run.set_defaults(handler=_plan_run)
     sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
+    probe = command("probe-target", _probe, "measure an I/O target's loop delay in ticks, all its outputs switched off")
+    probe.add_argument("target", help="udp://HOST:PORT (or HOST:PORT) of the target; no console may drive it meanwhile")
+    probe.add_argument("--commands", type=int, default=1000, help="commands to send, one per sensor frame (default 1000)")
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
     return parser
