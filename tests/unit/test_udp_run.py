@@ -1,6 +1,7 @@
 """A run through the networked I/O path: `loadsim run --io udp://…` against `loadsim emulate-target`."""
 
 import json
+import os
 import re
 import signal
 import socket
@@ -13,10 +14,21 @@ import pytest
 from tests.conftest import REPO
 
 PROFILE = str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
+CHIRP = str(REPO / "profiles" / "thesis" / "force-tracking-chirp.yaml")
 #: Console and target share this 2-core machine with the test runner: the late-tick and
 #: lost-I/O interlocks (tested on their own elsewhere) are relaxed so that a host stall of
 #: a few tens of milliseconds does not end the run.
 LENIENT = ("--set", "interlocks.late_ticks=500", "--set", "interlocks.io_stale_reads=50")
+
+
+def _as_a_target() -> None:
+    """In the emulator's process: its own core (0; the console pins itself to 1) at SCHED_FIFO
+    where permitted, as a lab's real-time target has; left as it is otherwise."""
+    try:
+        os.sched_setaffinity(0, {0})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))
+    except (OSError, AttributeError):
+        pass
 
 
 def _free_udp_port() -> int:
@@ -35,6 +47,7 @@ def target(request):
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        preexec_fn=_as_a_target,
     )
     assert "listening" in process.stdout.readline()
     yield f"udp://127.0.0.1:{port}", process
@@ -45,9 +58,9 @@ def target(request):
         process.kill()
 
 
-def _run(url: str, tmp_path, *extra):
+def _run(url: str, tmp_path, *extra, profile: str = PROFILE):
     return subprocess.run(
-        [sys.executable, "-m", "loadsim.cli.main", "run", PROFILE, "--io", url, "--json", "--journal-dir", str(tmp_path), *LENIENT, *extra],
+        [sys.executable, "-m", "loadsim.cli.main", "run", profile, "--io", url, "--json", "--journal-dir", str(tmp_path), *LENIENT, *extra],
         capture_output=True,
         text=True,
         timeout=180,
@@ -78,6 +91,29 @@ def test_with_one_percent_of_frames_dropped_the_run_completes_and_counts_them(ta
     assert out.returncode == 0
     lost_fraction = result["io"]["lost"] / result["io"]["received"]
     assert 0.002 < lost_fraction < 0.03
+
+
+DELAYS = ("--set", "io.command_delay_ticks=2", "--set", "io.measurement_delay_ticks=1")
+
+
+@pytest.mark.parametrize("target", [[*DELAYS, "--duration-s", "200"]], indirect=True)
+def test_the_thesis_chirp_through_a_delayed_target_gives_the_predicted_rms_error(target, tmp_path):
+    """Issue 15: the whole 60 s chirp through an emulated target that delays the valve command
+    2 ticks and the readings 1 (3 ms around the loop), with the same bench keys on the console,
+    tracks with the RMS force error its prediction says, within 5 %. (Without the delay in the
+    model the prediction is 114 N against about 178 N.)"""
+    url, _ = target
+    simulated = subprocess.run(
+        [sys.executable, "-m", "loadsim.cli.main", "simulate", CHIRP, "--json", *DELAYS], capture_output=True, text=True, timeout=180
+    )
+    assert simulated.returncode == 0, simulated.stderr
+    predicted_n = json.loads(simulated.stdout)["rms_error_n"]
+    out = _run(url, tmp_path, *DELAYS, profile=CHIRP)
+    result = json.loads(out.stdout)
+    assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
+    assert result["io"]["loop_delay_ticks"] == 3
+    # Host stalls on this shared machine (a console held up for 20 ms was seen) add error, never remove it.
+    assert result["rms_error_n"] == pytest.approx(predicted_n, rel=0.05), (result["rms_error_n"], predicted_n, result["timing"])
 
 
 def test_the_target_nulls_the_valve_within_20_ms_when_the_console_is_killed(target, tmp_path):

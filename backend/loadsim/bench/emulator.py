@@ -429,9 +429,9 @@ class TargetEmulator:
                 if drop and rng.random() < drop:
                     stats.frames_dropped += 1
                 else:
+                    sent_ns = time.time_ns()  # before: the console may answer before sendto returns
                     try:
                         sock.sendto(out, console)
-                        sent_ns = time.time_ns()
                         if frame_sent_ns is None or sent_ns - frame_sent_ns > RESYNC_PERIODS * period_ns:
                             frame_sent_ns = sent_ns  # (an older one unanswered this long: its answer was lost)
                         stats.frames_sent += 1
