@@ -27,3 +27,6 @@ test_article:
   stiffness_n_per_mm: 170
   damping_n_s_per_mm: 29
   mass_kg: 20
+io:                            # whole control periods the I/O path delays the loop (loadsim probe-target measures them)
+  command_delay_ticks: 0       # controller's command to the valve; a UDP target answers a frame at its next tick: >= 1
+  measurement_delay_ticks: 0   # sampling to the controller

@@ -91,7 +91,7 @@ RESYNC_PERIODS = 10
 #: Linux's SO_TIMESTAMPNS (kernel receive time stamps, CLOCK_REALTIME), where Python lacks the name.
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 _TIMESPEC = struct.Struct("qq")
-#: Answer latencies are kept for the last this many sensor frames.
+#: Answer latencies are kept for the last this many answers.
 _LATENCY_RING = 1 << 16
 
 
