@@ -41,9 +41,14 @@ def test_design_view_shows_the_current_benchs_figures(new_page, make_user, admin
         ("phase margin (deg)", "phase_margin_deg"),
         ("-3 dB bandwidth (Hz)", "bandwidth_hz"),
         ("velocity error constant Kv (1/s)", "velocity_error_constant_1_s"),
+        ("gain crossover (Hz)", "gain_crossover_hz"),
     ):
         for shown, direction in zip(rows[label], ("extension", "retraction")):
             assert float(shown) == pytest.approx(linear[direction]["closed_loop"][key], rel=1e-3), (label, direction)
+    assert (
+        figures.locator("th").first.inner_text()
+        == f"closed loop, Kp = {linear['kp_v_per_n']:g} V/N, I/O delay {linear['io_delay_s'] * 1e3:g} ms"
+    )
     assert float(rows["dual-ten bandwidth, 1 dB (Hz)"][0]) == pytest.approx(
         linear["extension"]["closed_loop"]["dual_ten_magnitude_hz"], rel=1e-3
     )
