@@ -9,8 +9,10 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
+from loadsim.analysis.records import read_record
 from tests.conftest import REPO
 
 PROFILE = str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
@@ -96,24 +98,49 @@ def test_with_one_percent_of_frames_dropped_the_run_completes_and_counts_them(ta
 DELAYS = ("--set", "io.command_delay_ticks=2", "--set", "io.measurement_delay_ticks=1")
 
 
+def _window_rms_n(record, samples: int, window: int = 1000) -> np.ndarray:
+    """RMS force error of each whole window of ``window`` samples in the first ``samples``."""
+    error = (record.channel("force_ref_n") - record.channel("force_n"))[: samples // window * window]
+    return np.sqrt(np.mean(error.reshape(-1, window) ** 2, axis=1))
+
+
 @pytest.mark.parametrize("target", [[*DELAYS, "--duration-s", "200"]], indirect=True)
 def test_the_thesis_chirp_through_a_delayed_target_gives_the_predicted_rms_error(target, tmp_path):
     """Issue 15: the whole 60 s chirp through an emulated target that delays the valve command
     2 ticks and the readings 1 (3 ms around the loop), with the same bench keys on the console,
-    tracks with the RMS force error its prediction says, within 5 %. (Without the delay in the
-    model the prediction is 114 N against about 178 N.)"""
-    url, _ = target
+    tracks with the RMS force error its prediction says, within 5 % (178 N; the prediction
+    without the delay says 114 N).
+
+    A host stall of the console (20 ms to 0.7 s were seen on this shared VM, SCHED_FIFO or
+    not) lets the target's watchdog null the valve, which is no part of the model and only adds
+    error. So: second by second the RMS errors agree (the median of their ratios within 5 %),
+    and the whole run's RMS error is within 5 % when no stall tripped the watchdog (else it
+    may only be higher)."""
+    url, emulator = target
+    predicted_path, run_path = tmp_path / "predicted.npz", tmp_path / "run.npz"
     simulated = subprocess.run(
-        [sys.executable, "-m", "loadsim.cli.main", "simulate", CHIRP, "--json", *DELAYS], capture_output=True, text=True, timeout=180
+        [sys.executable, "-m", "loadsim.cli.main", "simulate", CHIRP, "--json", "--out", str(predicted_path), *DELAYS],
+        capture_output=True,
+        text=True,
+        timeout=180,
     )
     assert simulated.returncode == 0, simulated.stderr
     predicted_n = json.loads(simulated.stdout)["rms_error_n"]
-    out = _run(url, tmp_path, *DELAYS, profile=CHIRP)
+    out = _run(url, tmp_path, *DELAYS, "--out", str(run_path), profile=CHIRP)
     result = json.loads(out.stdout)
     assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
     assert result["io"]["loop_delay_ticks"] == 3
-    # Host stalls on this shared machine (a console held up for 20 ms was seen) add error, never remove it.
-    assert result["rms_error_n"] == pytest.approx(predicted_n, rel=0.05), (result["rms_error_n"], predicted_n, result["timing"])
+    emulator.send_signal(signal.SIGINT)
+    log = emulator.communicate(timeout=30)[0]
+    stalls = [line for line in log.splitlines() if "watchdog tripped" in line and "was disabled" not in line]
+
+    predicted, measured = read_record(predicted_path), read_record(run_path)
+    ratios = _window_rms_n(measured, len(predicted)) / _window_rms_n(predicted, len(predicted))
+    assert float(np.median(ratios)) == pytest.approx(1.0, abs=0.05), (ratios.round(3).tolist(), stalls)
+    if stalls:
+        assert result["rms_error_n"] > 0.95 * predicted_n, (result["rms_error_n"], predicted_n, stalls)
+    else:
+        assert result["rms_error_n"] == pytest.approx(predicted_n, rel=0.05), (result["rms_error_n"], predicted_n, result["timing"])
 
 
 def test_the_target_nulls_the_valve_within_20_ms_when_the_console_is_killed(target, tmp_path):
