@@ -46,11 +46,11 @@ def test_bad_delays_are_refused_naming_the_key(override, reason):
 
 def test_a_line_returns_what_went_in_its_length_ago():
     line = delay.new_line(3, 2)
-    delay.fill(line, np.array([-1.0, -2.0]))
+    delay.fill(*line, np.array([-1.0, -2.0]))
     out = []
     for k in range(6):
         values = np.array([k, 10.0 * k])
-        delay.shift(line, values)
+        delay.shift(*line, values)
         out.append(values.tolist())
     assert out == [[-1, -2], [-1, -2], [-1, -2], [0, 0], [1, 10], [2, 20]]
 
@@ -58,7 +58,7 @@ def test_a_line_returns_what_went_in_its_length_ago():
 def test_a_line_of_no_ticks_passes_values_through():
     line = delay.new_line(0, 1)
     values = np.array([4.0])
-    delay.shift(line, values)
+    delay.shift(*line, values)
     assert values[0] == 4.0
 
 

@@ -333,7 +333,7 @@ def test_the_emulator_delays_the_valve_command_and_ages_the_readings_exactly(ben
         udp.configure(0.0, 0.0)
         readings = run_ticks(udp, commands, sequences=sequences)
         status = udp.status()
-    assert status["loop_delay_ticks"] == 5
+    assert status["loop_delay_ticks"] == 5 and status["model_loop_delay_ticks"] == 0  # the console's bench says none
     applied = {sequence: command_v for sequence, command_v, _, _ in emulator.applied if sequence}
     lags = []
     for k in range(1, len(commands)):

@@ -60,17 +60,17 @@ def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setp
     work = np.empty((5, x.shape[0]))
     reading = np.empty(sensors.READINGS)
     applied = np.zeros(1)
-    delay.fill(command_line, applied)  # the valve at rest before the first tick
+    delay.fill(command_line.ring, command_line.head, applied)  # the valve at rest before the first tick
     n = reference.shape[0]
     for k in range(n):
         sensors.measure(x, sp, reading)
         if k == 0:
-            delay.fill(measurement_line, reading)  # the plant at rest before the first tick
-        delay.shift(measurement_line, reading)
+            delay.fill(measurement_line.ring, measurement_line.head, reading)  # the plant at rest before the first tick
+        delay.shift(measurement_line.ring, measurement_line.head, reading)
         u = control.step(cstate, cp, reference[k], reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION])
         record_row(out[k], reference[k], u, reading, cstate, setpoint_mm[k])
         applied[0] = u
-        delay.shift(command_line, applied)
+        delay.shift(command_line.ring, command_line.head, applied)
         speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
         plant.step(x, applied[0], setpoint_mm[k], speed, pp, period_s, substeps, work)
 

@@ -234,8 +234,8 @@ class TargetEmulator:
         scratch = self.state.copy()
         plant.step(scratch, 0.0, self._setpoint_mm, 0.0, self._plant, self._period_s, self._substeps, self._work)
         sensors.measure(scratch, self._sensors, self._reading)
-        delay.shift(self._command_line, self._command)
-        delay.fill(self._command_line, self._command)
+        delay.shift(*self._command_line, self._command)
+        delay.fill(*self._command_line, self._command)
         sensors.seed(bench.simulation.seed)
 
     @property
@@ -396,13 +396,13 @@ class TargetEmulator:
             # measurement delay together with the sequence of the command then applied.
             command_out[0] = command.valve_command_v if command is not None and command.enables & EN_VALVE else 0.0
             command_out[1] = command.sequence if command is not None else 0
-            delay.shift(self._command_line, command_out)
+            delay.shift(*self._command_line, command_out)
             command_v = command_out[0] if valve else 0.0
             sensors.measure(self.state, self._sensors, reading)
             reading[READINGS] = command_out[1]
             if stats.ticks == 0:
-                delay.fill(self._measurement_line, reading)
-            delay.shift(self._measurement_line, reading)
+                delay.fill(*self._measurement_line, reading)
+            delay.shift(*self._measurement_line, reading)
             if console is not None:
                 sequence = (sequence + 1) % SEQUENCE_MODULUS
                 digital = (

@@ -38,14 +38,14 @@ class SimulatedBench(BenchIO):
         # Load the compiled kernels now rather than in the first tick.
         sensors.measure(self.state, self._sensors, self._reading)
         plant.step(self.state.copy(), 0.0, 0.0, 0.0, self._plant, self._period_s, self._substeps, self._work)
-        delay.shift(self._command_line, self._command)
+        delay.shift(*self._command_line, self._command)
         self._rest()
         sensors.seed(bench.simulation.seed)
 
     def _rest(self) -> None:
         """The delay lines as after a long rest: valve command 0, readings those of the next read."""
         self._command[0] = 0.0
-        delay.fill(self._command_line, self._command)
+        delay.fill(*self._command_line, self._command)
         self._primed = False
 
     def configure(self, force_n: float, test_position_mm: float) -> None:
@@ -59,14 +59,14 @@ class SimulatedBench(BenchIO):
     def read(self) -> np.ndarray:
         sensors.measure(self.state, self._sensors, self._reading)
         if not self._primed:
-            delay.fill(self._measurement_line, self._reading)
+            delay.fill(*self._measurement_line, self._reading)
             self._primed = True
-        delay.shift(self._measurement_line, self._reading)
+        delay.shift(*self._measurement_line, self._reading)
         return self._reading
 
     def write(self, command_v: float, setpoint_mm: float, setpoint_speed_mm_s: float, valve_enabled: bool) -> None:
         self._command[0] = command_v if valve_enabled else 0.0
-        delay.shift(self._command_line, self._command)
+        delay.shift(*self._command_line, self._command)
         plant.step(
             self.state,
             0.0 if self._safe else self._command[0],

@@ -387,6 +387,7 @@ class UdpBench(BenchIO):
             "round_trip_ms": self.round_trip_ms,
             "round_trip_max_ms": self.round_trip_max_ms,
             "loop_delay_ticks": self.loop_delay_ticks,
+            "model_loop_delay_ticks": self.bench.io.command_delay_ticks + self.bench.io.measurement_delay_ticks,
             "last_sequence": frame.sequence if frame is not None else None,
             "target_time_s": frame.target_time_s if frame is not None else None,
             "estop_ok": bool(di & DI_ESTOP_OK),

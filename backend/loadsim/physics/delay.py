@@ -5,9 +5,13 @@ whole periods (``io.command_delay_ticks``, ``io.measurement_delay_ticks``). Pred
 simulated bench and the I/O target emulator all pass their signals through this one line.
 
 >>> line = new_line(2, 1)
->>> value = np.array([1.0])
->>> shift(line, value); value[0]   # what went in 2 shifts ago: the primed rest value, 0
-0.0
+>>> seen = []
+>>> for k in range(4):
+...     value = np.array([float(k)])
+...     shift(*line, value)
+...     seen.append(float(value[0]))
+>>> seen  # what went in 2 shifts before: at first the zeros the line was filled with
+[0.0, 0.0, 0.0, 1.0]
 """
 
 from __future__ import annotations
@@ -22,7 +26,11 @@ __all__ = ["DelayLine", "new_line", "fill", "shift"]
 
 
 class DelayLine(NamedTuple):
-    """``ticks`` rows of ``width`` values in a ring, and the ring's next row in ``head[0]``."""
+    """``ticks`` rows of ``width`` values in a ring, and the ring's next row in ``head[0]``.
+
+    The compiled functions take the two arrays (``shift(*line, values)``): from Python, plain
+    arrays cost about a microsecond a call, a named tuple of them about eight.
+    """
 
     ring: np.ndarray  # (ticks, width) float64
     head: np.ndarray  # (1,) int64
@@ -36,26 +44,24 @@ def new_line(ticks: int, width: int) -> DelayLine:
 
 
 @njit(cache=True)
-def fill(line, values):
+def fill(ring, head, values):
     """Every slot holds ``values``: the line as if they had stood still for its whole length."""
-    ring = line.ring
     for i in range(ring.shape[0]):
         for j in range(ring.shape[1]):
             ring[i, j] = values[j]
-    line.head[0] = 0
+    head[0] = 0
 
 
 @njit(cache=True)
-def shift(line, values):
+def shift(ring, head, values):
     """Put ``values`` in and replace them, in place, by those put in ``ticks`` shifts ago
     (unchanged for a line of 0 ticks)."""
-    ring = line.ring
     n = ring.shape[0]
     if n == 0:
         return
-    h = line.head[0]
+    h = head[0]
     for j in range(ring.shape[1]):
         older = ring[h, j]
         ring[h, j] = values[j]
         values[j] = older
-    line.head[0] = h + 1 if h + 1 < n else 0
+    head[0] = h + 1 if h + 1 < n else 0
