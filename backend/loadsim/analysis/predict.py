@@ -9,7 +9,7 @@ from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS, column
 from loadsim.compiled import njit
 from loadsim.controller import step as control
-from loadsim.controller.design import design_controller
+from loadsim.controller.design import ControllerParams, design_controller
 from loadsim.errors import ConfigError
 from loadsim.physics import plant, sensors
 from loadsim.physics.bench import BenchConfig
@@ -68,9 +68,12 @@ def run_loop(
     setpoint_mm: np.ndarray,
     open_loop: bool = False,
     meta: dict | None = None,
+    controller: ControllerParams | None = None,
 ) -> Record:
     """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
-    set-point, from the equilibrium that holds the first reference, sensor noise seeded."""
+    set-point, from the equilibrium that holds the first reference, sensor noise seeded.
+
+    ``controller``: the parameters a record ran with (default: designed from this bench)."""
     reference = np.ascontiguousarray(reference, dtype=np.float64)
     setpoint_mm = np.ascontiguousarray(setpoint_mm, dtype=np.float64)
     period_s = bench.controller.period_s
@@ -83,7 +86,7 @@ def run_loop(
         x,
         control.new_state(),
         pp,
-        design_controller(bench, open_loop),
+        design_controller(bench, open_loop) if controller is None else controller,
         sensors.sensor_params(bench),
         reference,
         setpoint_mm,
@@ -106,17 +109,22 @@ def predict(bench: BenchConfig, profile: Profile) -> Record:
     )
 
 
-def replay(bench: BenchConfig, record: Record, open_loop: bool = False) -> tuple[Record, dict[str, dict[str, float]]]:
+def replay(
+    bench: BenchConfig, record: Record, open_loop: bool = False, controller: ControllerParams | None = None
+) -> tuple[Record, dict[str, dict[str, float]]]:
     """Drive the model with a record's measured test-article motion and its reference
     (closed loop, thesis 5.3) or its valve command (open loop, thesis 3.2); return the
-    simulated record and the residuals (recorded minus simulated) per channel."""
+    simulated record and the residuals (recorded minus simulated) per channel.
+
+    ``controller``: the parameters the record ran with (default: designed from this bench)."""
     rigid = bench.model_copy(update={"test_article": bench.test_article.model_copy(update={"model": "rigid"})})
     drive = record.channel("command_v" if open_loop else "force_ref_n")
     motion = record.channel("test_position_mm")
     if np.isnan(drive).any():
         raise ConfigError(f"the record has no complete {'command_v' if open_loop else 'force_ref_n'} channel to replay")
     motion = np.nan_to_num(motion, nan=0.0)
-    simulated = run_loop(rigid, drive, motion, open_loop=open_loop, meta={"replay_of": record.meta.get("profile", "")})
+    meta = {"replay_of": record.meta.get("profile", "")}
+    simulated = run_loop(rigid, drive, motion, open_loop=open_loop, meta=meta, controller=controller)
     residuals = {}
     for name in RESIDUAL_CHANNELS:
         error = record.channel(name) - simulated.channel(name)

@@ -1,0 +1,377 @@
+"""Bench parameters fitted to records: nonlinear least squares of the one-loop replay (issue 14).
+
+Each record is replayed through :func:`loadsim.analysis.predict.replay` (its reference in
+closed loop, its valve command in open loop, its measured test-article motion) with the
+controller it ran with, designed once from the starting bench and its stored settings, never
+redesigned per candidate. The model's sensors are noise-free and fine-grained, so a replay
+gives the model's own outputs. The residual of each output channel (recorded minus simulated)
+is divided by the channel's noise level, from the bench's sensor section or from a rest
+record. The fit runs in log-ratios to the starting values, within a factor :data:`BOUND_RATIO`
+either side.
+
+Confidence intervals: closed-loop residuals are coloured (the loop filters the sensor noise it
+feeds back), so the plain Jacobian interval is too narrow. Each parameter's variance is the
+Jacobian (sandwich) one with the long-run covariance of the per-tick scores ``J_t^T r_t``
+(Bartlett kernel, Newey-West, bandwidth where the scores' autocorrelation has died out):
+the plain interval inflated by the scores' effective sample size, never deflated below it.
+Correlations come from the Jacobian, with the bounds as a weak prior (so a pair that only a
+combination of pins shows as a correlation near +-1 rather than a singular matrix).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import ValidationError
+from scipy.optimize import least_squares
+
+from loadsim.analysis.predict import replay, run_loop
+from loadsim.analysis.records import Record
+from loadsim.controller.design import ControllerParams, design_controller
+from loadsim.errors import ConfigError, describe_validation_error
+from loadsim.physics.bench import BenchConfig, ControllerDefaults, merge
+
+__all__ = [
+    "BOUND_RATIO",
+    "FIT_CHANNELS",
+    "FIT_KEYS",
+    "FitRecord",
+    "estimate",
+    "looks_open_loop",
+    "noise_levels",
+    "parse_fit_keys",
+]
+
+#: The plant parameters a fit may move (dotted bench keys as ``--set`` takes them), each with the
+#: channels that inform it most directly (a record set without any of them draws a warning).
+FIT_KEYS: dict[str, tuple[str, ...]] = {
+    "valve.rated_flow_l_min": ("force_n", "load_velocity_mm_s"),
+    "valve.rated_drop_mpa": ("force_n", "load_velocity_mm_s"),
+    "valve.bandwidth_hz": ("spool_v",),
+    "supply.pressure_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
+    "fluid.bulk_modulus_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
+    "spring.stiffness_n_per_mm": ("force_n",),
+    "cylinder.viscous_friction_n_s_per_mm": ("pressure_a_mpa", "pressure_b_mpa"),
+    "cylinder.moving_mass_kg": ("pressure_a_mpa", "pressure_b_mpa"),
+    "cylinder.dead_length_mm": ("pressure_a_mpa", "pressure_b_mpa"),
+}
+#: Output channels compared with the replay. The valve command is left out: in open loop it is
+#: the input, in closed loop the controller's function of the recorded force (no news).
+FIT_CHANNELS = ("force_n", "spool_v", "load_position_mm", "load_velocity_mm_s", "pressure_a_mpa", "pressure_b_mpa")
+#: Pairs whose product or ratio is what the data pins, and the experiment that separates them.
+_COMBINATIONS = {
+    frozenset({"valve.rated_flow_l_min", "supply.pressure_mpa"}): (
+        "flow gain x sqrt(supply) in the force response; the chamber-pressure levels (pressure_a_mpa, pressure_b_mpa) separate them"
+    ),
+    frozenset({"valve.rated_flow_l_min", "valve.rated_drop_mpa"}): "the flow gain rated flow / sqrt(rated drop); fix one of them",
+}
+#: A fit moves each parameter at most this factor away from its starting value.
+BOUND_RATIO = 3.0
+#: Finite-difference step of the Jacobian, in log-ratio (the replay's outputs are float32).
+DIFF_STEP = 1e-3
+CORRELATION_WARNING = 0.95
+MIN_ROWS = 500
+#: Length of the simulated rest that gives the noise levels when no rest record is given.
+REST_S = 2.0
+Z95 = 1.959964
+#: The model's sensors in a replay: no noise, 24-bit analog inputs, micrometre encoders.
+_EXACT_SENSORS = {
+    "force_noise_std_n": 0.0, "pressure_noise_std_mpa": 0.0, "spool_noise_std_v": 0.0,
+    "adc_bits": 24, "load_encoder_resolution_mm": 1e-6, "test_encoder_resolution_mm": 1e-6,
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FitRecord:
+    """A record to fit, with what it ran with: ``controller`` its settings (default: the
+    bench's) and ``bench`` the bench it was recorded on, when known (checked against the fit's)."""
+
+    record: Record
+    name: str
+    open_loop: bool
+    controller: ControllerDefaults | None = None
+    bench: BenchConfig | None = None
+
+
+def parse_fit_keys(text: str | Sequence[str], bench: BenchConfig) -> list[str]:
+    """The keys of a fit (comma-separated text or a list), checked: known, once each, positive at the start."""
+    keys = [key.strip() for key in text.split(",")] if isinstance(text, str) else [str(key).strip() for key in text]
+    if not keys or not all(keys):
+        raise ConfigError("fit: give one or more bench keys separated by commas, e.g. valve.bandwidth_hz")
+    for key in keys:
+        if key not in FIT_KEYS:
+            raise ConfigError(f"fit: {key!r} is not a bench parameter a fit can move; one of {', '.join(FIT_KEYS)}")
+        if keys.count(key) > 1:
+            raise ConfigError(f"fit: {key} is given twice")
+        if bench.spring.coupled is False and key == "spring.stiffness_n_per_mm":
+            raise ConfigError(f"fit: {key}: the bench's spring is uncoupled (a free piston), its records hold no spring")
+        if not _value(bench, key) > 0:
+            raise ConfigError(f"fit: {key} starts at {_value(bench, key)!r}; a fit needs a positive starting value (--set it)")
+    return keys
+
+
+def _value(bench: BenchConfig, key: str) -> float:
+    section, name = key.split(".")
+    return getattr(getattr(bench, section), name)
+
+
+def looks_open_loop(record: Record, max_command_v: float) -> bool:
+    """True when the record's reference is its valve command (an open-loop run records it so)."""
+    reference, command = record.channel("force_ref_n"), record.channel("command_v")
+    rows = np.isfinite(reference) & np.isfinite(command)
+    if not rows.any():
+        return False
+    return bool(np.allclose(np.clip(reference[rows], -max_command_v, max_command_v), command[rows], atol=1e-3))
+
+
+def _quantisation(bench: BenchConfig) -> dict[str, float]:
+    """Each fitted channel's quantisation noise (1 sigma) from the sensor section; the speed as
+    differenced encoder counts."""
+    s = bench.sensors
+    sigma = 2.0 / 2.0**s.adc_bits / math.sqrt(12)  # one code of a +-range input, per unit range
+    return {
+        "force_n": sigma * s.force_range_n,
+        "spool_v": sigma * bench.valve.max_command_v * 1.1,
+        "load_position_mm": s.load_encoder_resolution_mm / math.sqrt(12),
+        "load_velocity_mm_s": s.load_encoder_resolution_mm / bench.controller.period_s / math.sqrt(6),
+        "pressure_a_mpa": sigma * s.pressure_range_mpa,
+        "pressure_b_mpa": sigma * s.pressure_range_mpa,
+    }
+
+
+def noise_levels(bench: BenchConfig, open_loop: bool = False, rest: Record | None = None) -> dict[str, float]:
+    """Noise level (1 sigma) of each fitted channel: its spread about its mean in a rest record,
+    never below the quantisation of the sensor section.
+
+    Without a measured ``rest`` record, a rest of :data:`REST_S` is simulated on ``bench`` with
+    its sensor noise (held at zero force, or at a null valve command when ``open_loop``): in a
+    closed loop the fed-back force noise moves the spool, the piston and the pressures, and
+    these spreads are what a replay without noise cannot follow.
+    """
+    if rest is None:
+        ticks = int(round(REST_S / bench.controller.period_s))
+        rest = run_loop(bench, np.zeros(ticks), np.zeros(ticks), open_loop=open_loop)
+    elif len(rest) < MIN_ROWS:
+        raise ConfigError(f"the rest record has {len(rest)} samples; noise levels need at least {MIN_ROWS}")
+    levels = _quantisation(bench)
+    for name in FIT_CHANNELS:
+        values = rest.channel(name)
+        if np.isfinite(values).sum() >= MIN_ROWS:
+            levels[name] = max(float(np.nanstd(values)), levels[name])
+    return levels
+
+
+def _candidate(start: dict, keys: list[str], values: np.ndarray) -> BenchConfig:
+    overrides: dict = {}
+    for key, value in zip(keys, values):
+        section, name = key.split(".")
+        overrides.setdefault(section, {})[name] = float(value)
+    try:
+        return BenchConfig.model_validate(merge(start, overrides))
+    except ValidationError as exc:
+        raise ConfigError(f"the fit reached a bench that is not valid: {describe_validation_error(exc)}") from None
+
+
+@dataclass
+class _Prepared:
+    item: FitRecord
+    controller: ControllerParams
+    channels: list[str]
+    recorded: np.ndarray  # (rows, channels), NaN where missing
+    scale: np.ndarray  # 1 / noise level per channel
+
+
+def _check(bench: BenchConfig, items: Sequence[FitRecord], warnings: list[str]) -> None:
+    if not items:
+        raise ConfigError("give at least one record to fit")
+    plant = ("cylinder", "valve", "supply", "fluid", "spring")
+    for item in items:
+        record = item.record
+        if not math.isclose(record.period_s, bench.controller.period_s, rel_tol=1e-6):
+            raise ConfigError(
+                f"{item.name}: sampled every {record.period_s * 1e3:g} ms, the bench's control period is "
+                f"{bench.controller.period_s * 1e3:g} ms; a replay needs the period the record ran at"
+            )
+        if len(record) < MIN_ROWS:
+            raise ConfigError(f"{item.name}: {len(record)} samples; a fit needs at least {MIN_ROWS} per record")
+        drive = "command_v" if item.open_loop else "force_ref_n"
+        if not np.isfinite(record.channel(drive)).all():
+            raise ConfigError(f"{item.name}: no complete {drive} channel to replay ({'open' if item.open_loop else 'closed'} loop)")
+        if item.bench is not None:
+            differs = [s for s in plant if getattr(item.bench, s) != getattr(bench, s)]
+            if item.bench.name != bench.name or differs:
+                what = f"with other {', '.join(differs)} values" if differs else f"named {item.bench.name!r}"
+                warnings.append(f"{item.name} was recorded on another bench ({what}); it is replayed on {bench.name!r}")
+
+
+def _prepare(bench: BenchConfig, items: Sequence[FitRecord], keys: list[str], rest: Record | None, warnings: list[str]) -> list[_Prepared]:
+    prepared = []
+    noise = {loop: noise_levels(bench, loop, rest) for loop in {item.open_loop for item in items}}
+    for item in items:
+        channels = []
+        for name in FIT_CHANNELS:
+            if np.isfinite(item.record.channel(name)).any():
+                channels.append(name)
+            else:
+                warnings.append(f"{item.name} has no {name}: left out of its residuals")
+        if not channels:
+            raise ConfigError(f"{item.name}: none of the channels {', '.join(FIT_CHANNELS)} to compare with the model")
+        recorded = np.column_stack([item.record.channel(name) for name in channels])
+        prepared.append(
+            _Prepared(
+                item, design_controller(bench, item.open_loop, item.controller), channels, recorded,
+                np.array([1.0 / noise[item.open_loop][name] for name in channels]),
+            )
+        )  # fmt: skip
+    for key in keys:
+        if not any(name in p.channels for p in prepared for name in FIT_KEYS[key]):
+            warnings.append(f"{key}: no record has {' or '.join(FIT_KEYS[key])}, which inform it most directly")
+    return prepared
+
+
+def _long_run_covariance(scores: np.ndarray) -> np.ndarray:
+    """Bartlett-kernel long-run covariance of one record's per-tick scores (rows: ticks).
+
+    The bandwidth is the first lag at which every score's autocorrelation has fallen below
+    0.05, doubled, and at most a quarter of the record."""
+    n = scores.shape[0]
+    size = 1 << int(math.ceil(math.log2(2 * n)))
+    spectrum = np.fft.rfft(scores, size, axis=0)
+    auto = np.fft.irfft(np.abs(spectrum) ** 2, size, axis=0)[:n]
+    rho = auto / np.where(auto[0] > 0, auto[0], 1.0)
+    low = np.all(np.abs(rho) < 0.05, axis=1)
+    first = int(np.argmax(low)) if low.any() else n
+    bandwidth = int(min(max(2 * first, 1), n // 4))
+    cov = scores.T @ scores
+    for lag in range(1, bandwidth + 1):
+        gamma = scores[lag:].T @ scores[:-lag]
+        cov += (1 - lag / (bandwidth + 1)) * (gamma + gamma.T)
+    return cov
+
+
+def estimate(
+    bench: BenchConfig,
+    records: Sequence[FitRecord],
+    keys: Sequence[str],
+    rest: Record | None = None,
+    max_iterations: int = 40,
+    progress: Callable[[int, float], None] | None = None,
+) -> dict:
+    """Fit ``keys`` of ``bench`` to ``records`` by nonlinear least squares of their replays.
+
+    ``progress(iteration, cost)`` is called after each iteration (an exception it raises stops
+    the fit). Returns ``{"parameters": {key: {"value", "ci95": [lo, hi], "initial"}},
+    "correlations": {key: {key: r}}, "residual_rms": {channel: value}, "warnings": [...]}``;
+    raises ConfigError for keys, records or a rest record that cannot be fitted.
+    """
+    keys = parse_fit_keys(list(keys), bench)
+    warnings: list[str] = []
+    _check(bench, records, warnings)
+    if rest is not None and not math.isclose(rest.period_s, bench.controller.period_s, rel_tol=1e-6):
+        raise ConfigError(
+            f"the rest record is sampled every {rest.period_s * 1e3:g} ms, the bench's period is {bench.controller.period_s * 1e3:g} ms"
+        )
+    prepared = _prepare(bench, records, keys, rest, warnings)
+    start = bench.model_dump()
+    start["sensors"] = {**start["sensors"], **_EXACT_SENSORS}
+    initial = np.array([_value(bench, key) for key in keys])
+
+    def simulate(theta: np.ndarray) -> list[tuple[_Prepared, np.ndarray]]:
+        candidate = _candidate(start, keys, initial * np.exp(theta))
+        out = []
+        for p in prepared:
+            simulated, _ = replay(candidate, p.item.record, p.item.open_loop, controller=p.controller)
+            error = p.recorded - np.column_stack([simulated.channel(name) for name in p.channels])
+            out.append((p, error))
+        return out
+
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.nan_to_num(error * p.scale).ravel() for p, error in simulate(theta)])
+
+    def callback(intermediate_result) -> None:  # the name scipy looks for
+        if progress is not None:
+            progress(int(intermediate_result.nit), float(intermediate_result.cost))
+
+    bound = math.log(BOUND_RATIO)
+    fit = least_squares(
+        residuals, np.zeros(len(keys)), bounds=(-bound, bound), diff_step=DIFF_STEP, x_scale=1.0,
+        max_nfev=max_iterations, callback=callback,
+    )  # fmt: skip
+    if fit.status <= 0:
+        warnings.append(f"the fit did not converge in {max_iterations} iterations ({fit.message}); the estimates are where it stopped")
+    values = initial * np.exp(fit.x)
+    variance, correlation = _uncertainty(fit.jac, fit.fun, [p.recorded.shape for p in prepared], bound)
+    half = Z95 * np.sqrt(variance)
+    result = {
+        "parameters": {
+            key: {
+                "value": float(values[i]),
+                "ci95": [float(values[i] * math.exp(-half[i])), float(values[i] * math.exp(half[i]))],
+                "initial": float(initial[i]),
+            }
+            for i, key in enumerate(keys)
+        },
+        "correlations": {a: {b: float(correlation[i, j]) for j, b in enumerate(keys)} for i, a in enumerate(keys)},
+        "residual_rms": _residual_rms(simulate(fit.x)),
+        "warnings": warnings,
+    }
+    _judge(result, fit.x, bound, warnings)
+    return result
+
+
+def _uncertainty(jac: np.ndarray, fun: np.ndarray, shapes: list[tuple[int, int]], bound: float) -> tuple[np.ndarray, np.ndarray]:
+    """Variances (log-ratio) inflated for coloured residuals, and correlations (see the module's
+    docstring); ``shapes`` gives each record's (ticks, channels) in the residual vector."""
+    dof = max(fun.size - jac.shape[1], 1)
+    sigma2 = float(fun @ fun) / dof
+    information = jac.T @ jac + sigma2 / bound**2 * np.eye(jac.shape[1])  # the bounds as a weak prior
+    inverse = np.linalg.inv(information)
+    plain = sigma2 * np.diag(inverse)
+    long_run = np.zeros_like(information)
+    at = 0
+    for ticks, channels in shapes:
+        rows = slice(at, at + ticks * channels)
+        at += ticks * channels
+        # one score per tick: a tick's channels are consecutive entries of the residual vector
+        scores = (jac[rows] * fun[rows, None]).reshape(ticks, channels, jac.shape[1]).sum(axis=1)
+        long_run += _long_run_covariance(scores)
+    sandwich = np.diag(inverse @ long_run @ inverse)
+    variance = plain * np.maximum(1.0, sandwich / plain)
+    scale = np.sqrt(np.diag(inverse))
+    return variance, inverse / np.outer(scale, scale)
+
+
+def _residual_rms(errors: list[tuple[_Prepared, np.ndarray]]) -> dict[str, float]:
+    sums: dict[str, list[float]] = {}
+    for p, error in errors:
+        for j, name in enumerate(p.channels):
+            column = error[:, j]
+            finite = column[np.isfinite(column)]
+            total = sums.setdefault(name, [0.0, 0])
+            total[0] += float(finite @ finite)
+            total[1] += finite.size
+    return {name: math.sqrt(s / n) for name, (s, n) in sums.items() if n}
+
+
+def _judge(result: dict, theta: np.ndarray, bound: float, warnings: list[str]) -> None:
+    """Warnings for what the data cannot pin: a bound reached, a correlated pair, a wide interval."""
+    keys = list(result["parameters"])
+    for i, key in enumerate(keys):
+        estimate = result["parameters"][key]
+        if abs(theta[i]) >= bound * (1 - 1e-3):
+            side = "upper" if theta[i] > 0 else "lower"
+            warnings.append(
+                f"{key} stopped at its {side} bound ({BOUND_RATIO:g} times its start either way): the records do not pin it, or the start is far off"
+            )
+        lo, hi = estimate["ci95"]
+        if hi - lo > abs(estimate["value"]):
+            warnings.append(f"{key}: the 95 % interval [{lo:.4g}, {hi:.4g}] is wider than the value itself; these records barely inform it")
+    for i, a in enumerate(keys):
+        for b in keys[i + 1 :]:
+            r = result["correlations"][a][b]
+            if abs(r) > CORRELATION_WARNING:
+                what = _COMBINATIONS.get(frozenset({a, b}), "a combination of them")
+                warnings.append(f"{a} and {b} are correlated (r = {r:.3f}): only {what} is identifiable from these records")
