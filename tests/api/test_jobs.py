@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import httpx
+import pytest
 
 from loadsim.physics.bench import load_bench
 from tests.api.live import CHIRP_5S, wait_run_final, wait_until
@@ -48,3 +49,69 @@ def test_friction_is_identified_from_a_stored_run_as_a_job(idle_bench, make_user
     assert http.post("/runs/nope/identify/friction").status_code == 404
     assert http.get("/jobs/nope").status_code == 404
     assert server.client().get("/jobs").status_code == 401
+
+
+def _run_done(http: httpx.Client) -> str:
+    started = http.post("/runs", json={"profile": CHIRP_5S})
+    assert started.status_code == 201, started.text
+    assert wait_run_final(http, started.json()["id"], 60)["state"] == "done"
+    return started.json()["id"]
+
+
+def test_bench_parameters_are_fitted_to_stored_runs_as_a_heavy_job(idle_bench, make_user, server):
+    """POST /identify fits chosen keys to ended runs in a heavy job: refused while the bench runs,
+    progress per iteration, the issue's JSON as result, cancel honoured, bad input a 422 naming the field."""
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    first = _run_done(http)
+    keys = ["valve.bandwidth_hz", "spring.stiffness_n_per_mm"]
+    started = http.post("/runs", json={"profile": CHIRP_5S})
+    assert started.status_code == 201, started.text
+    refused = http.post("/identify", json={"run_ids": [first], "fit": keys})
+    assert refused.status_code == 409 and "needs both cores" in refused.json()["detail"], refused.text
+    assert wait_run_final(http, started.json()["id"], 60)["state"] == "done"
+    second = started.json()["id"]
+    http.delete("/bench/lease")
+
+    submitted = http.post("/identify", json={"run_ids": [first, second], "fit": keys})
+    assert submitted.status_code == 202, submitted.text
+    assert submitted.json()["kind"] == "identify" and submitted.json()["heavy"] is True
+    messages = set()
+
+    def ended() -> dict | bool:
+        job = http.get(f"/jobs/{submitted.json()['id']}").json()
+        messages.add(job["message"])
+        return job["state"] in ("done", "failed", "cancelled") and job
+
+    job = wait_until(ended, 180, what="the fit to end")
+    assert job["state"] == "done", job
+    assert any(message.startswith("iteration ") for message in messages), messages
+    result = job["result"]
+    assert set(result) == {"parameters", "correlations", "residual_rms", "warnings"}
+    bench = load_bench()  # the server's bench, which simulated the runs: the fit finds its own values
+    for key, value in (("valve.bandwidth_hz", bench.valve.bandwidth_hz), ("spring.stiffness_n_per_mm", bench.spring.stiffness_n_per_mm)):
+        estimate = result["parameters"][key]
+        print(f"\n{key}: {estimate['value']:.4g} [{estimate['ci95'][0]:.4g}, {estimate['ci95'][1]:.4g}] (bench {value:g})")
+        assert estimate["initial"] == value
+        assert estimate["value"] == pytest.approx(value, rel=0.03)
+        assert estimate["ci95"][0] <= value <= estimate["ci95"][1]
+    assert result["warnings"] == [], result["warnings"]
+
+    cancelled = http.post("/identify", json={"run_ids": [first], "fit": keys, "max_iterations": 200})
+    assert cancelled.status_code == 202, cancelled.text
+    assert http.post(f"/jobs/{cancelled.json()['id']}/cancel").status_code == 200
+    assert _finished_job(http, cancelled.json()["id"])["state"] == "cancelled"
+
+    for body, loc, fragment in (
+        ({"run_ids": [first], "fit": ["valve.bandwith_hz"]}, ["body", "fit"], "'valve.bandwith_hz' is not a bench parameter"),
+        ({"run_ids": [first, first], "fit": keys}, ["body", "run_ids"], "a run is given twice"),
+        ({"run_ids": [], "fit": keys}, ["body", "run_ids"], "at least 1 item"),
+        ({"run_ids": [first], "fit": keys, "max_iterations": 0}, ["body", "max_iterations"], "greater than or equal to 1"),
+    ):
+        response = http.post("/identify", json=body)
+        assert response.status_code == 422, response.text
+        detail = response.json()["detail"][0]
+        assert detail["loc"] == loc and fragment in detail["msg"], detail
+    assert http.post("/identify", json={"run_ids": ["nope"], "fit": keys}).status_code == 404
+    _, _, viewer = make_user("viewer")
+    assert viewer.post("/identify", json={"run_ids": [first], "fit": keys}).status_code == 403

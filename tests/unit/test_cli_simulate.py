@@ -132,6 +132,56 @@ def test_open_loop_replay_has_tiny_residuals(open_loop_record):
     assert residuals["load_velocity_mm_s"]["rms"] < 1e-3
 
 
+@pytest.fixture(scope="module")
+def short_chirp_record(tmp_path_factory):
+    """Four seconds of a 1 kN chirp (0.5 to 20 Hz) simulated on the shipped bench, sensor noise on, as NPZ."""
+    folder = tmp_path_factory.mktemp("fit")
+    profile = folder / "chirp.yaml"
+    profile.write_text(
+        "name: short chirp\nmode: force\nfade_in_s: 0.5\nfade_out_s: 0.5\nreference:\n"
+        "  - {type: chirp, duration_s: 4, amplitude: 1000, start_hz: 0.5, end_hz: 20, sweep: linear}\n"
+    )
+    path = folder / "chirp.npz"
+    run_json("simulate", profile, "--out", path)
+    return path
+
+
+def test_identify_fit_json_contract(short_chirp_record):
+    """identify --fit replays the record and returns the issue's JSON; the shipped values come back within 3 %."""
+    keys = {"valve.bandwidth_hz": 80.0, "spring.stiffness_n_per_mm": 1130.0}
+    data = run_json("identify", short_chirp_record, "--fit", ",".join(keys))
+    assert set(data) == {"parameters", "correlations", "residual_rms", "warnings"}
+    for key, value in keys.items():
+        estimate = data["parameters"][key]
+        assert set(estimate) == {"value", "ci95", "initial"}
+        assert estimate["initial"] == value
+        assert estimate["value"] == pytest.approx(value, rel=0.03)
+        assert estimate["ci95"][0] <= value <= estimate["ci95"][1]
+    assert set(data["correlations"]) == set(keys) and set(data["correlations"]["valve.bandwidth_hz"]) == set(keys)
+    assert data["residual_rms"]["force_n"] == pytest.approx(33.0, rel=0.15)
+    assert data["warnings"] == []
+    text = run("identify", short_chirp_record, "--fit", "spring.stiffness_n_per_mm", "--max-iterations", "5")
+    assert text.returncode == 0 and "closed loop" in text.stdout and "spring.stiffness_n_per_mm" in text.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (("--fit", "valve.bandwith_hz"), "'valve.bandwith_hz' is not a bench parameter a fit can move"),
+        (("--fit", "valve.bandwidth_hz", "--max-iterations", "0"), "--max-iterations must be at least 1"),
+        (("--fit", "valve.bandwidth_hz", "--rest", "/nonexistent/rest.npz"), "cannot read the record"),
+        (("--fit", "valve.bandwidth_hz", "--set", "controller.period_s=0.002"), "sampled every 1 ms, the bench's control period is 2 ms"),
+        (("--rest", "/nonexistent/rest.npz"), "without --fit"),
+    ],
+)
+def test_identify_fit_errors_are_one_line(short_chirp_record, args, fragment):
+    """Bad keys, options and records: one line on stderr naming the problem, exit status 2."""
+    out = run("identify", short_chirp_record, *args)
+    assert out.returncode == 2, out.stderr
+    assert "Traceback" not in out.stderr and out.stderr.count("\n") == 1, out.stderr
+    assert fragment in out.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "fragment"),
     [
@@ -143,6 +193,7 @@ def test_open_loop_replay_has_tiny_residuals(open_loop_record):
         (("frf", CHIRP.with_suffix(".npz"), "--input", "force_ref_n", "--output", "force_n"), "cannot read the record"),
         (("simulate", "--replay", "/nonexistent/record.npz"), "cannot read the record"),
         (("identify", "/nonexistent/record.csv"), "cannot read the record"),
+        (("identify", "a.npz", "b.npz"), "without --fit"),
     ],
 )
 def test_errors_are_one_line_with_status_2(args, fragment):

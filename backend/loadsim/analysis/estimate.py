@@ -73,9 +73,11 @@ BOUND_RATIO = 3.0
 #: Finite-difference step of the Jacobian, in log-ratio (the replay's outputs are float32).
 DIFF_STEP = 1e-3
 CORRELATION_WARNING = 0.95
+#: Share of a closed-loop record's samples at the command limit above which a bias is warned of.
+SATURATED_WARNING = 0.001
 MIN_ROWS = 500
-#: Length of the simulated rest that gives the noise levels when no rest record is given.
-REST_S = 2.0
+#: The simulated rest that gives the noise levels when no rest record is given: this long, after as long to settle.
+REST_S = 1.5
 Z95 = 1.959964
 #: The model's sensors in a replay: no noise, 24-bit analog inputs, micrometre encoders.
 _EXACT_SENSORS = {
@@ -143,24 +145,29 @@ def _quantisation(bench: BenchConfig) -> dict[str, float]:
 
 
 def noise_levels(bench: BenchConfig, open_loop: bool = False, rest: Record | None = None) -> dict[str, float]:
-    """Noise level (1 sigma) of each fitted channel: its spread about its mean in a rest record,
-    never below the quantisation of the sensor section.
+    """Noise level (1 sigma) of each fitted channel: its spread about a straight line through a
+    rest record, never below the quantisation of the sensor section.
 
-    Without a measured ``rest`` record, a rest of :data:`REST_S` is simulated on ``bench`` with
-    its sensor noise (held at zero force, or at a null valve command when ``open_loop``): in a
-    closed loop the fed-back force noise moves the spool, the piston and the pressures, and
-    these spreads are what a replay without noise cannot follow.
+    Without a measured ``rest`` record, a rest is simulated on ``bench`` with its sensor noise
+    (held at zero force, or at a null valve command when ``open_loop``) and its last
+    :data:`REST_S` used, once the chamber pressures have settled: in a closed loop the fed-back
+    force noise moves the spool, the piston and the pressures, and these spreads are what a
+    replay without noise cannot follow.
     """
     if rest is None:
         ticks = int(round(REST_S / bench.controller.period_s))
-        rest = run_loop(bench, np.zeros(ticks), np.zeros(ticks), open_loop=open_loop)
+        rest = run_loop(bench, np.zeros(2 * ticks), np.zeros(2 * ticks), open_loop=open_loop)
+        rest = Record(rest.period_s, rest.samples[ticks:])
     elif len(rest) < MIN_ROWS:
         raise ConfigError(f"the rest record has {len(rest)} samples; noise levels need at least {MIN_ROWS}")
     levels = _quantisation(bench)
+    ticks = np.arange(len(rest), dtype=np.float64)
     for name in FIT_CHANNELS:
         values = rest.channel(name)
-        if np.isfinite(values).sum() >= MIN_ROWS:
-            levels[name] = max(float(np.nanstd(values)), levels[name])
+        finite = np.isfinite(values)
+        if finite.sum() >= MIN_ROWS:
+            line = np.polyval(np.polyfit(ticks[finite], values[finite], 1), ticks[finite])
+            levels[name] = max(float(np.std(values[finite] - line)), levels[name])
     return levels
 
 
@@ -200,6 +207,13 @@ def _check(bench: BenchConfig, items: Sequence[FitRecord], warnings: list[str]) 
         drive = "command_v" if item.open_loop else "force_ref_n"
         if not np.isfinite(record.channel(drive)).all():
             raise ConfigError(f"{item.name}: no complete {drive} channel to replay ({'open' if item.open_loop else 'closed'} loop)")
+        command_v = record.channel("command_v")
+        saturated = np.count_nonzero(np.abs(command_v) >= bench.valve.max_command_v * (1 - 1e-6)) / len(record)
+        if not item.open_loop and saturated > SATURATED_WARNING:
+            warnings.append(
+                f"{item.name}: the valve command is at its limit in {saturated:.1%} of the samples; the noise-free "
+                "replay clips no noise there, so expect a bias"
+            )
         if item.bench is not None:
             differs = [s for s in plant if getattr(item.bench, s) != getattr(bench, s)]
             if item.bench.name != bench.name or differs:

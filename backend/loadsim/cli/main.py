@@ -236,13 +236,36 @@ def _frf(args) -> tuple[dict, str]:
 
 
 def _identify(args) -> tuple[dict, str]:
-    from loadsim.analysis.identify import identify_friction
     from loadsim.analysis.records import read_record
 
     bench = _bench(args)
-    result = identify_friction(read_record(args.record), bench)
-    lines = [f"viscous friction from {args.record.name} (thesis 3.2, least squares through the origin)", ""]
-    return result, "\n".join(lines + _metric_lines(result))
+    if args.fit is None:
+        from loadsim.analysis.identify import identify_friction
+
+        if len(args.record) > 1 or args.rest is not None:
+            raise ConfigError("without --fit, identify fits the viscous friction to one open-loop record; give --fit KEY,... for more")
+        result = identify_friction(read_record(args.record[0]), bench)
+        lines = [f"viscous friction from {args.record[0].name} (thesis 3.2, least squares through the origin)", ""]
+        return result, "\n".join(lines + _metric_lines(result))
+    from loadsim.analysis.estimate import FitRecord, estimate, looks_open_loop
+
+    if args.max_iterations < 1:
+        raise ConfigError("--max-iterations must be at least 1")
+    items = []
+    for path in args.record:
+        record = read_record(path)
+        items.append(FitRecord(record, path.name, looks_open_loop(record, bench.valve.max_command_v)))
+    rest = read_record(args.rest) if args.rest is not None else None
+    result = estimate(bench, items, args.fit.split(","), rest=rest, max_iterations=args.max_iterations)
+    loops = ", ".join(f"{item.name} ({'open' if item.open_loop else 'closed'} loop)" for item in items)
+    lines = [f"fit of {bench.name} to {loops}", "", f"{'parameter':40} {'value':>10} {'95 % interval':>23} {'initial':>10}"]
+    for key, p in result["parameters"].items():
+        lo, hi = p["ci95"]
+        lines.append(f"{key:40} {_fmt(p['value']):>10} {'[' + _fmt(lo) + ', ' + _fmt(hi) + ']':>23} {_fmt(p['initial']):>10}")
+    lines.append("")
+    lines += [f"residual rms {channel:22} {_fmt(value)}" for channel, value in result["residual_rms"].items()]
+    lines += [f"warning: {text}" for text in result["warnings"]]
+    return result, "\n".join(lines)
 
 
 def _io(bench, spec: str):
@@ -495,8 +518,15 @@ def _parser() -> argparse.ArgumentParser:
     plan_run.add_argument("--json", action="store_true", help="print the ended execution as one JSON object")
     plan_run.set_defaults(handler=_plan_run)
     sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
-    identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
-    identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")
+    identify = command("identify", _identify, "bench parameters fitted to records (default: the viscous friction from an open-loop record)")
+    identify.add_argument(
+        "record", type=Path, nargs="+", help="records (.csv or .npz); a record whose reference is its valve command is open loop"
+    )
+    identify.add_argument(
+        "--fit", metavar="KEY,KEY,...", help="bench keys to fit by replaying the records, e.g. valve.bandwidth_hz,supply.pressure_mpa"
+    )
+    identify.add_argument("--rest", type=Path, metavar="RECORD", help="a rest record whose spread gives each channel's noise level")
+    identify.add_argument("--max-iterations", type=int, default=40, help="iterations of the fit at most (default 40)")
     return parser
 
 

@@ -1,4 +1,4 @@
-"""Background jobs: list, follow, cancel; and the jobs a user can start (identification from a run)."""
+"""Background jobs: list, follow, cancel; and the jobs a user can start (identification from runs)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ from datetime import datetime
 from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
+from loadsim.analysis.estimate import FIT_KEYS
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
-from loadsim.server.identification import friction_work
+from loadsim.server.identification import fit_work, friction_work
 from loadsim.server.jobs import Job
 
 router = APIRouter(tags=["jobs"])
@@ -28,6 +29,14 @@ class JobOut(BaseModel):
     created_at: datetime
     started_at: datetime | None
     ended_at: datetime | None
+
+
+class IdentifyIn(BaseModel):
+    model_config = {"extra": "forbid"}
+    run_ids: list[str] = Field(min_length=1, max_length=20, description="ended runs to fit; the first one's bench is the start")
+    fit: list[str] = Field(min_length=1, max_length=len(FIT_KEYS), description=f"bench keys to fit, of {', '.join(FIT_KEYS)}")
+    rest_run_id: str | None = Field(None, description="an ended run at rest whose spread gives each channel's noise level")
+    max_iterations: int = Field(40, ge=1, le=200, description="iterations of the fit at most")
 
 
 def _out(job: Job) -> JobOut:
@@ -65,5 +74,21 @@ def identify_friction(run_id: str, request: Request, state: StateDep, session: S
     work = friction_work(state.sessions, run_id)
     job = state.jobs.submit("identify_friction", f"viscous friction from run {run_id[:8]}", work, user.id, user.username)
     audit(session, request, user, "job_started", job.id, kind=job.kind, run_id=run_id)
+    session.commit()
+    return _out(job)
+
+
+@router.post(
+    "/identify",
+    response_model=JobOut,
+    status_code=202,
+    summary="fit bench parameters to ended runs by replaying them (a heavy background job: refused while the bench is armed or running)",
+    description="The job's result: parameters (value, ci95, initial), correlations, residual_rms per channel and warnings.",
+)
+def identify(body: IdentifyIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    work = fit_work(state.sessions, body.run_ids, body.fit, body.rest_run_id, body.max_iterations)
+    title = f"fit of {', '.join(body.fit)} to {len(body.run_ids)} run(s)"
+    job = state.jobs.submit("identify", title, work, user.id, user.username, heavy=True)
+    audit(session, request, user, "job_started", job.id, kind=job.kind, run_ids=body.run_ids, fit=body.fit)
     session.commit()
     return _out(job)

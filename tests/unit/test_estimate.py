@@ -1,0 +1,245 @@
+"""Checks of the estimator (issue 14, item 3) on records simulated with sensor noise on.
+
+A record is made the way a lab makes one: the "true" bench differs from the shipped one (the
+console's catalogue values), and the controller is designed from the shipped bench, since the
+console designed it from what it knew. The fit starts from the shipped bench.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from loadsim.analysis.estimate import FIT_CHANNELS, FIT_KEYS, FitRecord, estimate, noise_levels
+from loadsim.analysis.predict import run_loop
+from loadsim.analysis.records import Record
+from loadsim.channels import SIGNALS, column
+from loadsim.controller.design import design_controller
+from loadsim.errors import ConfigError
+from loadsim.physics.bench import BenchConfig, load_bench
+from loadsim.profiles import Profile, sample_profile
+from tests.conftest import BENCHES
+
+#: The truth: every fitted parameter 10-20 % off the shipped bench's value.
+TRUTH = {
+    "valve.bandwidth_hz": 92.0,  # 80
+    "valve.rated_flow_l_min": 28.0,  # 25
+    "supply.pressure_mpa": 10.5,  # 12
+    "spring.stiffness_n_per_mm": 1300.0,  # 1130
+    "cylinder.viscous_friction_n_s_per_mm": 5.5,  # 6.5
+}
+#: A few seconds of the force-tracking chirp, swept faster, and of the disturbance rejection.
+CHIRP = Profile.model_validate({
+    "name": "short chirp", "mode": "force", "fade_in_s": 0.5, "fade_out_s": 0.5,
+    "reference": [{"type": "chirp", "duration_s": 4, "amplitude": 1000, "start_hz": 0.5, "end_hz": 20, "sweep": "linear"}],
+})  # fmt: skip
+
+
+def _disturbance(end_hz: float) -> Profile:
+    return Profile.model_validate({
+        "name": "short disturbance rejection", "mode": "force", "fade_in_s": 0.5, "fade_out_s": 0.5,
+        "reference": [{"type": "hold", "duration_s": 4, "value": 0}],
+        "test_article": [{"type": "chirp", "duration_s": 4, "amplitude": 5, "start_hz": 1, "end_hz": end_hz, "sweep": "linear"}],
+    })  # fmt: skip
+
+
+#: Up to 5 Hz the valve stays off its limit (at 7 Hz, 5 mm takes more flow than it has).
+DISTURBANCE = _disturbance(5.0)
+VALVE_CHIRP = Profile.model_validate({
+    "name": "open-loop valve chirp", "mode": "open_loop",
+    "reference": [{"type": "chirp", "duration_s": 3, "amplitude": 1.5, "start_hz": 2, "end_hz": 40, "sweep": "linear"}],
+})  # fmt: skip
+
+
+def _bench(overrides: dict, path=None, seed: int = 1) -> BenchConfig:
+    return load_bench(path, [f"{key}={value}" for key, value in overrides.items()] + [f"simulation.seed={seed}"])
+
+
+def _record(truth: BenchConfig, start: BenchConfig, profile: Profile) -> Record:
+    """The record ``profile`` gives on the true bench under the controller designed from ``start``."""
+    samples = sample_profile(profile, truth.controller.period_s)
+    open_loop = profile.mode == "open_loop"
+    return run_loop(truth, samples.reference, samples.test_position_mm, open_loop, controller=design_controller(start, open_loop))
+
+
+def _with(record: Record, **channels) -> Record:
+    samples = record.samples.copy()
+    for name, values in channels.items():
+        samples[:, column(name)] = values
+    return Record(record.period_s, samples)
+
+
+@pytest.fixture(scope="module")
+def start() -> BenchConfig:
+    return load_bench()
+
+
+@pytest.fixture(scope="module")
+def records(start):
+    """The chirp and the disturbance rejection on the true bench, two noise seeds."""
+    return [
+        FitRecord(_record(_bench(TRUTH, seed=seed), start, profile), profile.name, False)
+        for seed, profile in ((1, CHIRP), (2, DISTURBANCE))
+    ]
+
+
+@pytest.fixture(scope="module")
+def fitted(start, records) -> dict:
+    return estimate(start, records, list(TRUTH))
+
+
+def test_identifies_each_parameter_within_3_percent(fitted, start):
+    """From the shipped bench as the start, each of the five parameters comes back within 3 % of the truth."""
+    for key, truth in TRUTH.items():
+        estimate_ = fitted["parameters"][key]
+        assert estimate_["initial"] == pytest.approx(start.model_dump()[key.split(".")[0]][key.split(".")[1]])
+        assert estimate_["value"] == pytest.approx(truth, rel=0.03), key
+
+
+def test_intervals_cover_the_truth(fitted):
+    """Each 95 % interval holds the truth and the estimate, and is narrower than 10 % of the value."""
+    for key, truth in TRUTH.items():
+        lo, hi = fitted["parameters"][key]["ci95"]
+        assert lo <= truth <= hi, (key, lo, hi)
+        assert lo < fitted["parameters"][key]["value"] < hi
+        assert hi - lo < 0.1 * truth, key
+
+
+def test_result_shape_and_residuals(fitted, start):
+    """The JSON shape of the issue; correlations symmetric with a unit diagonal; the residuals are the noise."""
+    assert set(fitted) == {"parameters", "correlations", "residual_rms", "warnings"}
+    assert list(fitted["parameters"]) == list(TRUTH)
+    for estimate_ in fitted["parameters"].values():
+        assert set(estimate_) == {"value", "ci95", "initial"} and len(estimate_["ci95"]) == 2
+    for a in TRUTH:
+        assert fitted["correlations"][a][a] == pytest.approx(1.0)
+        for b in TRUTH:
+            assert fitted["correlations"][a][b] == pytest.approx(fitted["correlations"][b][a])
+            assert abs(fitted["correlations"][a][b]) <= 1.0 + 1e-9
+    assert set(fitted["residual_rms"]) == set(FIT_CHANNELS)
+    # the fitted model leaves the force transducer's noise, 33 N, and little else
+    assert fitted["residual_rms"]["force_n"] == pytest.approx(start.sensors.force_noise_std_n, rel=0.15)
+    assert fitted["warnings"] == []
+
+
+def test_open_loop_free_piston(free_piston):
+    """An open-loop valve chirp on the free piston gives bandwidth, rated flow and friction within 3 %."""
+    truth = {"valve.bandwidth_hz": 70.0, "valve.rated_flow_l_min": 29.0, "cylinder.viscous_friction_n_s_per_mm": 7.5}
+    record = _record(_bench(truth, BENCHES / "metu-2014-free-piston.yaml"), free_piston, VALVE_CHIRP)
+    result = estimate(free_piston, [FitRecord(record, "valve chirp", True)], list(truth))
+    for key, value in truth.items():
+        estimate_ = result["parameters"][key]
+        assert estimate_["value"] == pytest.approx(value, rel=0.03), key
+        assert estimate_["ci95"][0] <= value <= estimate_["ci95"][1], key
+    assert result["warnings"] == []
+
+
+def test_flow_and_supply_without_pressures_are_one_product(start, records):
+    """Without the chamber pressures, rated flow and supply show only as flow gain x sqrt(supply): warned."""
+    chirp = records[0]
+    blind = FitRecord(_with(chirp.record, pressure_a_mpa=np.nan, pressure_b_mpa=np.nan), "chirp without pressures", False)
+    result = estimate(start, [blind], ["valve.rated_flow_l_min", "supply.pressure_mpa"], max_iterations=15)
+    warnings = "\n".join(result["warnings"])
+    assert "chirp without pressures has no pressure_a_mpa" in warnings
+    assert "supply.pressure_mpa: no record has pressure_a_mpa or pressure_b_mpa" in warnings
+    assert "valve.rated_flow_l_min and supply.pressure_mpa are correlated" in warnings
+    assert "flow gain x sqrt(supply)" in warnings
+    assert abs(result["correlations"]["valve.rated_flow_l_min"]["supply.pressure_mpa"]) > 0.95
+
+
+def test_warnings_name_what_the_fit_could_not_do(start, records):
+    """A start far off stops at its bound; one iteration does not converge; a record of another bench is named."""
+    chirp = FitRecord(records[0].record, "chirp", False, bench=_bench(TRUTH))
+    far = _bench({"valve.bandwidth_hz": 20.0})
+    result = estimate(far, [chirp], ["valve.bandwidth_hz"], max_iterations=1)
+    warnings = "\n".join(result["warnings"])
+    assert "did not converge in 1 iterations" in warnings
+    assert "chirp was recorded on another bench (with other cylinder, valve, supply, spring values)" in warnings
+    result = estimate(far, [chirp], ["valve.bandwidth_hz"])
+    assert result["parameters"]["valve.bandwidth_hz"]["value"] == pytest.approx(60.0)
+    assert "valve.bandwidth_hz stopped at its upper bound" in "\n".join(result["warnings"])
+
+
+def test_saturated_records_are_warned_of(start):
+    """A closed-loop record with the valve at its limit warns of the bias of a noise-free replay."""
+    record = _record(start, start, _disturbance(9.0))
+    result = estimate(start, [FitRecord(record, "fast sweep", False)], ["valve.bandwidth_hz"], max_iterations=3)
+    assert any("fast sweep: the valve command is at its limit" in text for text in result["warnings"])
+
+
+def test_the_controller_is_the_records(start):
+    """A record run without the reference feedforward is fitted with its own settings, not the bench's."""
+    settings = start.controller.model_copy(update={"reference_ff": start.controller.reference_ff.model_copy(update={"enabled": False})})
+    truth = _bench({"spring.stiffness_n_per_mm": 1250.0})
+    samples = sample_profile(CHIRP, start.controller.period_s)
+    record = run_loop(truth, samples.reference, samples.test_position_mm, controller=design_controller(start, settings=settings))
+    keys = ["spring.stiffness_n_per_mm"]
+    own = estimate(start, [FitRecord(record, "chirp", False, controller=settings)], keys, max_iterations=10)
+    assert own["parameters"]["spring.stiffness_n_per_mm"]["value"] == pytest.approx(1250.0, rel=0.01)
+    wrong = estimate(start, [FitRecord(record, "chirp", False)], keys, max_iterations=10)
+    assert wrong["residual_rms"]["force_n"] > 2 * own["residual_rms"]["force_n"]
+
+
+def test_noise_levels_from_a_rest_record(start):
+    """A rest record's spread about a line sets the levels; a still channel falls back to its quantisation."""
+    rng = np.random.default_rng(3)
+    rows = 2000
+    samples = np.zeros((rows, len(SIGNALS)), dtype=np.float32)
+    samples[:, column("force_n")] = 500 + 0.01 * np.arange(rows) + rng.normal(0, 20.0, rows)  # drift + noise
+    samples[:, column("pressure_a_mpa")] = rng.normal(4.0, 0.05, rows)
+    levels = noise_levels(start, rest=Record(0.001, samples))
+    assert levels["force_n"] == pytest.approx(20.0, rel=0.05)
+    assert levels["pressure_a_mpa"] == pytest.approx(0.05, rel=0.05)
+    assert levels["load_position_mm"] == pytest.approx(start.sensors.load_encoder_resolution_mm / np.sqrt(12))
+    simulated = noise_levels(start)  # a simulated rest in closed loop: the loop moves the spool with the force noise
+    assert simulated["force_n"] == pytest.approx(start.sensors.force_noise_std_n, rel=0.1)
+    assert simulated["spool_v"] > 10 * start.sensors.spool_noise_std_v
+    assert noise_levels(start, open_loop=True)["spool_v"] == pytest.approx(start.sensors.spool_noise_std_v, rel=0.1)
+
+
+@pytest.mark.parametrize(
+    ("keys", "change", "match"),
+    [
+        (["valve.bandwith_hz"], None, "'valve.bandwith_hz' is not a bench parameter a fit can move"),
+        (["valve.bandwidth_hz", "valve.bandwidth_hz"], None, "valve.bandwidth_hz is given twice"),
+        ([""], None, "give one or more bench keys"),
+        (["controller.kp_v_per_n"], None, "not a bench parameter"),
+        (["cylinder.viscous_friction_n_s_per_mm"], "friction 0", "needs a positive starting value"),
+        (["valve.bandwidth_hz"], "period", "sampled every 2 ms, the bench's control period is 1 ms"),
+        (["valve.bandwidth_hz"], "short", "a fit needs at least 500 per record"),
+        (["valve.bandwidth_hz"], "no reference", "no complete force_ref_n channel to replay"),
+        (["valve.bandwidth_hz"], "no outputs", "none of the channels"),
+        (["valve.bandwidth_hz"], "no records", "give at least one record"),
+        (["valve.bandwidth_hz"], "short rest", "the rest record has 100 samples"),
+    ],
+)
+def test_refusals(start, records, keys, change, match):
+    """Keys, records and rest records that cannot be fitted raise ConfigError with a one-line reason."""
+    record, bench, rest = records[0].record, start, None
+    items = None
+    if change == "friction 0":
+        bench = _bench({"cylinder.viscous_friction_n_s_per_mm": 0})
+    elif change == "period":
+        record = Record(0.002, record.samples)
+    elif change == "short":
+        record = Record(record.period_s, record.samples[:400])
+    elif change == "no reference":
+        record = _with(record, force_ref_n=np.nan)
+    elif change == "no outputs":
+        record = _with(record, **{name: np.nan for name in FIT_CHANNELS})
+    elif change == "no records":
+        items = []
+    elif change == "short rest":
+        rest = Record(record.period_s, record.samples[:100])
+    items = [FitRecord(record, "chirp", False)] if items is None else items
+    with pytest.raises(ConfigError, match=match) as error:
+        estimate(bench, items, keys, rest=rest, max_iterations=1)
+    assert "\n" not in str(error.value)
+
+
+def test_every_fit_key_is_a_bench_key(start):
+    """The keys a fit may move are real, positive fields of the shipped bench."""
+    dump = start.model_dump()
+    for key in FIT_KEYS:
+        section, name = key.split(".")
+        assert dump[section][name] > 0, key
