@@ -98,9 +98,9 @@ class FitRecord:
     bench: BenchConfig | None = None
 
 
-def parse_fit_keys(text: str | Sequence[str], bench: BenchConfig) -> list[str]:
-    """The keys of a fit (comma-separated text or a list), checked: known, once each, positive at the start."""
-    keys = [key.strip() for key in text.split(",")] if isinstance(text, str) else [str(key).strip() for key in text]
+def parse_fit_keys(given: Sequence[str], bench: BenchConfig) -> list[str]:
+    """The keys of a fit, stripped and checked: known, once each, positive at the start."""
+    keys = [str(key).strip() for key in given]
     if not keys or not all(keys):
         raise ConfigError("fit: give one or more bench keys separated by commas, e.g. valve.bandwidth_hz")
     for key in keys:
@@ -281,7 +281,7 @@ def estimate(
     "correlations": {key: {key: r}}, "residual_rms": {channel: value}, "warnings": [...]}``;
     raises ConfigError for keys, records or a rest record that cannot be fitted.
     """
-    keys = parse_fit_keys(list(keys), bench)
+    keys = parse_fit_keys(keys, bench)
     warnings: list[str] = []
     _check(bench, records, warnings)
     if rest is not None and not math.isclose(rest.period_s, bench.controller.period_s, rel_tol=1e-6):
@@ -302,18 +302,35 @@ def estimate(
             out.append((p, error))
         return out
 
+    last: list = [None, None]  # the latest (theta, residuals): the Jacobian starts from them
+
     def residuals(theta: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.nan_to_num(error * p.scale).ravel() for p, error in simulate(theta)])
+        if last[0] is None or not np.array_equal(last[0], theta):
+            last[:] = theta.copy(), np.concatenate([np.nan_to_num(error * p.scale).ravel() for p, error in simulate(theta)])
+        return last[1]
+
+    bound = math.log(BOUND_RATIO)
+
+    def jacobian(theta: np.ndarray) -> np.ndarray:
+        """Forward differences of DIFF_STEP in log-ratio, backward at the upper bound (scipy's own
+        steps are relative to theta, which starts at 0)."""
+        base = residuals(theta)
+        columns = []
+        for i in range(theta.size):
+            step = DIFF_STEP if theta[i] + DIFF_STEP <= bound else -DIFF_STEP
+            moved = theta.copy()
+            moved[i] += step
+            columns.append((residuals(moved) - base) / step)
+        residuals(theta)  # leave the base as the latest
+        return np.column_stack(columns)
 
     def callback(intermediate_result) -> None:  # the name scipy looks for
         if progress is not None:
             progress(int(intermediate_result.nit), float(intermediate_result.cost))
 
-    bound = math.log(BOUND_RATIO)
     fit = least_squares(
-        residuals, np.zeros(len(keys)), bounds=(-bound, bound), diff_step=DIFF_STEP, x_scale=1.0,
-        max_nfev=max_iterations, callback=callback,
-    )  # fmt: skip
+        residuals, np.zeros(len(keys)), jac=jacobian, bounds=(-bound, bound), x_scale=1.0, max_nfev=max_iterations, callback=callback
+    )
     if fit.status <= 0:
         warnings.append(f"the fit did not converge in {max_iterations} iterations ({fit.message}); the estimates are where it stopped")
     values = initial * np.exp(fit.x)
