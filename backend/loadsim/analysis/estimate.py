@@ -302,7 +302,7 @@ def estimate(
             out.append((p, error))
         return out
 
-    last: list = [None, None]  # the latest (theta, residuals): the Jacobian starts from them
+    last: list = [None, None]  # the latest (theta, residuals): scipy asks the Jacobian where it last evaluated
 
     def residuals(theta: np.ndarray) -> np.ndarray:
         if last[0] is None or not np.array_equal(last[0], theta):
@@ -321,7 +321,6 @@ def estimate(
             moved = theta.copy()
             moved[i] += step
             columns.append((residuals(moved) - base) / step)
-        residuals(theta)  # leave the base as the latest
         return np.column_stack(columns)
 
     def callback(intermediate_result) -> None:  # the name scipy looks for
