@@ -156,7 +156,7 @@ def test_identify_fit_json_contract(short_chirp_record):
         assert set(estimate) == {"value", "ci95", "initial"}
         assert estimate["initial"] == value
         assert estimate["value"] == pytest.approx(value, rel=0.03)
-        assert estimate["ci95"][0] <= value <= estimate["ci95"][1]
+        assert estimate["ci95"][0] < estimate["value"] < estimate["ci95"][1] < 1.1 * value  # coverage: test_estimate.py
     assert set(data["correlations"]) == set(keys) and set(data["correlations"]["valve.bandwidth_hz"]) == set(keys)
     assert data["residual_rms"]["force_n"] == pytest.approx(33.0, rel=0.15)
     assert data["warnings"] == []
