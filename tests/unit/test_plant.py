@@ -155,10 +155,10 @@ def _force_errors(bench: BenchConfig, command_v: np.ndarray, substeps: list[int]
 
 @pytest.fixture(scope="module")
 def sine_errors():
-    """Relative max force error against 80 sub-steps, 2 V 20 Hz sine for 0.5 s on the shipped bench."""
+    """Relative max force error against 160 sub-steps, 2 V 20 Hz sine for 0.5 s on the shipped bench."""
     bench = _bench(SHIPPED)
     t_s = np.arange(500) * bench.controller.period_s
-    return _force_errors(bench, 2.0 * np.sin(2 * np.pi * 20 * t_s), [10, 20, 40, 80], reference=160)
+    return _force_errors(bench, 2.0 * np.sin(2 * np.pi * 20 * t_s), [3, 10, 20, 40, 80], reference=160)
 
 
 def test_sub_steps_converge(sine_errors):
@@ -172,9 +172,67 @@ def test_sub_steps_converge(sine_errors):
 
 
 def test_default_sub_steps_accurate(sine_errors):
-    """The default 10 sub-steps per 1 ms are within 1e-3 of the converged force."""
-    assert _bench(SHIPPED).simulation.substeps_per_period == 10
-    assert sine_errors[10] < 1e-3, sine_errors
+    """The default sub-steps, the fewest for the 425 Hz hydraulic mode (3 per 1 ms), are within
+    1e-3 of the converged force."""
+    assert _bench(SHIPPED).simulation.substeps_per_period == 3
+    assert sine_errors[3] < 1e-3, sine_errors
+
+
+@pytest.mark.parametrize(
+    ("path", "overrides", "substeps"),
+    [
+        (SHIPPED, [], 3),
+        (FREE_PISTON, [], 5),  # 3 kg: a 694 Hz hydraulic mode
+        (SHIPPED, ["controller.period_s=0.002"], 6),
+    ],
+    ids=["shipped", "free-piston", "500-hz"],
+)
+def test_default_sub_steps_are_the_fewest_the_bench_allows(path, overrides, substeps):
+    """Unless configured, a bench gets the fewest sub-steps with omega h <= 1 on its hydraulic
+    mode: accepted, and one fewer refused."""
+    bench = _bench(path, overrides)
+    assert bench.simulation.substeps_per_period == substeps
+    plant.plant_params(bench)
+    with pytest.raises(ConfigError, match=rf"use at least {substeps}$"):
+        plant.plant_params(bench, substeps - 1)
+
+
+def test_sub_steps_follow_the_configuration_and_the_period():
+    """Configured sub-steps are kept; at 4 kHz one sub-step per period resolves the shipped bench."""
+    assert _bench(SHIPPED, ["simulation.substeps_per_period=12"]).simulation.substeps_per_period == 12
+    assert _bench(SHIPPED, ["controller.period_s=0.00025"]).simulation.substeps_per_period == 1
+
+
+def test_laminar_band_is_a_property_of_the_model_not_of_the_sub_step():
+    """The default band puts the stiffest chamber pole at 20 000 1/s whatever the sub-steps."""
+    bench = _bench(SHIPPED)
+    band_mpa = plant.laminar_drop_mpa(bench)
+    assert band_mpa == pytest.approx(0.2071, abs=1e-4)
+    assert plant.laminar_drop_mpa(_bench(SHIPPED, ["simulation.substeps_per_period=40"])) == band_mpa
+    assert plant.plant_params(bench, 4).laminar_drop_mpa == plant.plant_params(bench, 40).laminar_drop_mpa
+
+
+def test_stiff_chambers_and_end_stops_split_their_sub_step():
+    """Mid-stroke a sub-step is one RK4 step; a wide-open valve into the dead volume, or the
+    end-stop contact, splits it."""
+    bench = _bench(SHIPPED)
+    params = plant.plant_params(bench)
+    work = plant.new_workspace()
+    period_s, substeps = bench.controller.period_s, bench.simulation.substeps_per_period
+    x = plant.initial_state(bench)
+    plant.step(x, 10.0, 0.0, 0.0, params, period_s, substeps, work)
+    assert work[0] == 1
+    x = plant.initial_state(bench)
+    x[plant.X_P] = bench.half_stroke_mm - 1.0
+    x[plant.X_V] = -10.0
+    plant.step(x, -10.0, 0.0, 0.0, params, period_s, substeps, work)
+    # pole ~19 000 1/s near the rod-side dead volume: 19 000 x 333 us / 2 -> 4 micro-steps
+    assert work[0] == 4
+    x = plant.initial_state(bench)
+    x[plant.X_P] = bench.half_stroke_mm + 0.1
+    plant.step(x, 0.0, 0.0, 0.0, params, period_s, substeps, work)
+    # 3535 rad/s on the contact: 3535 x 333 us -> 2 micro-steps
+    assert work[0] == 2
 
 
 def test_too_few_sub_steps_are_refused():
@@ -183,7 +241,7 @@ def test_too_few_sub_steps_are_refused():
     with pytest.raises(ConfigError, match=r"simulation.substeps_per_period: 1 sub-steps .* use at least \d+"):
         plant.simulate_open_loop(bench, np.zeros(10), substeps=1)
     with pytest.raises(ConfigError, match="substeps_per_period"):
-        plant.plant_params(_bench(SHIPPED, ["simulation.substeps_per_period=3"]))
+        plant.plant_params(_bench(SHIPPED, ["simulation.substeps_per_period=2"]))
 
 
 def test_fourth_order_away_from_valve_null():

@@ -73,7 +73,8 @@ class Valve(BaseModel):
         None,
         gt=0,
         description="drop below which the orifice law turns smoothly linear, a regularisation of the "
-        "root law near zero drop; default: the narrowest band the plant's sub-step integrates stably",
+        "root law near zero drop; default: the band that puts the stiffest chamber pole (valve fully open "
+        "into the dead volume) at 20 000 1/s",
     )
 
 
@@ -334,7 +335,13 @@ class Simulation(BaseModel):
     """Numerics of the simulated plant."""
 
     model_config = _STRICT
-    substeps_per_period: int = Field(10, ge=1, le=1000, description="fixed RK4 sub-steps per control period")
+    substeps_per_period: int | None = Field(
+        None,
+        ge=1,
+        le=1000,
+        description="fixed RK4 sub-steps per control period; default: the fewest that resolve the bench's "
+        "fastest oscillation (hydraulic mode or end-stop contact, omega h <= 1)",
+    )
     seed: int = Field(1, ge=0, lt=2**32, description="seed of the simulated sensor noise")
 
 
@@ -354,6 +361,15 @@ class BenchConfig(BaseModel):
     interlocks: Interlocks = Interlocks()
     calibration: Calibration = Calibration()
     simulation: Simulation = Simulation()
+
+    @model_validator(mode="after")
+    def _default_substeps(self) -> BenchConfig:
+        if self.simulation.substeps_per_period is None:
+            from loadsim.physics.numerics import fewest_substeps
+
+            simulation = self.simulation.model_copy(update={"substeps_per_period": fewest_substeps(self)})
+            return self.model_copy(update={"simulation": simulation})
+        return self
 
     @model_validator(mode="after")
     def _soft_stroke_inside_the_stroke(self) -> BenchConfig:

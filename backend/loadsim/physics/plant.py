@@ -1,8 +1,12 @@
 """The nonlinear plant: valve, chambers, piston, spring pack and test article, compiled.
 
 One pure derivative function over a frozen parameter tuple, and a fixed-step RK4 integrator
-that advances it by one control period in sub-steps. The offline simulator and the real-time
-worker both call :func:`step`; both are compiled with numba so one step costs microseconds.
+that advances it by one control period in sub-steps. The spool's first-order lag under the
+held command is integrated exactly. The sub-step is sized by the hydraulic mode alone
+(:mod:`loadsim.physics.numerics`); where the piston meets an end stop or a wide-open valve
+feeds a small chamber (a stiff real pole), a sub-step splits itself into as many equal RK4
+micro-steps as that needs. The offline simulator and the real-time worker both call :func:`step`; it is compiled with numba
+and one 1 ms step costs well under a microsecond.
 
 State vector (working units mm, N, MPa, s, t), indices as module constants:
 ``X_V`` spool [V], ``P_A``/``P_B`` chamber pressures [MPa], ``X_P``/``V_P`` piston position and
@@ -19,6 +23,13 @@ import numpy as np
 from loadsim.compiled import njit
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
+from loadsim.physics.numerics import (
+    END_STOP_STIFFNESS_N_PER_MM,
+    MAX_MODE_OMEGA_H,
+    end_stop_rad_s,
+    fewest_substeps,
+    hydraulic_mode_rad_s,
+)
 
 __all__ = [
     "PlantParams",
@@ -43,17 +54,16 @@ __all__ = [
 X_V, P_A, P_B, X_P, V_P, X_D, V_D = range(7)
 STATE_SIZE = 7
 
-#: End stops are a stiff, well-damped contact beyond the stroke (penalty method).
-END_STOP_STIFFNESS_N_PER_MM = 1e5
 END_STOP_DAMPING_RATIO = 0.7
 #: Chamber volumes never shrink below this fraction of their mid-stroke value (numerics).
 MIN_VOLUME_FRACTION = 0.01
-#: Largest |lambda h| allowed for the stiffest chamber (RK4 is stable up to 2.78 on the real axis).
+#: Largest |lambda h| of a micro-step for the stiffest chamber (RK4 is stable to 2.78 on the real axis).
 STIFF_CHAMBER_LAMBDA_H = 2.0
+#: The default laminar band puts the stiffest chamber pole (fully open, dead volume) at this rate:
+#: a 50 us time constant, far above the loop's dynamics.
+STIFFEST_CHAMBER_1_S = 2.0e4
 #: The laminar band is never narrower than this.
 MIN_LAMINAR_DROP_MPA = 0.05
-#: Largest omega h allowed for the fastest oscillation (hydraulic mode, end-stop contact).
-MAX_MODE_OMEGA_H = 1.0
 
 
 class PlantParams(NamedTuple):
@@ -70,16 +80,18 @@ class PlantParams(NamedTuple):
     tank_mpa: float
     laminar_drop_mpa: float
     bulk_modulus_mpa: float
-    mass_t: float
+    inverse_mass_1_t: float
     friction_n_s_per_mm: float
     spring_n_per_mm: float  # 0 for a free piston
     half_stroke_mm: float
     stop_stiffness_n_per_mm: float
     stop_damping_n_s_per_mm: float
+    stop_rate_rad_s: float  # the moving mass on the end-stop contact
     compliant: float  # 1.0 compliant test article, 0.0 rigid
     article_stiffness_n_per_mm: float
     article_damping_n_s_per_mm: float
-    article_mass_t: float
+    inverse_article_mass_1_t: float
+    chamber_rate_mm3_per_s_v: float  # beta K_v / sqrt(dp_l): a chamber pole's bound is this |x_v| / V
 
 
 def _smallest_chamber_mm3(bench: BenchConfig) -> float:
@@ -90,43 +102,28 @@ def _smallest_chamber_mm3(bench: BenchConfig) -> float:
 
 
 def laminar_drop_mpa(bench: BenchConfig) -> float:
-    """The orifice's laminar band: as configured, or the narrowest the bench's sub-step allows.
+    """The orifice's laminar band: as configured, or the one that puts the stiffest chamber
+    pole at :data:`STIFFEST_CHAMBER_1_S` (never below :data:`MIN_LAMINAR_DROP_MPA`).
 
     Inside the band a fully open orifice acts as the conductance g/sqrt(dp_l); feeding the
     smallest chamber (its dead volume, at the end of the stroke) it is a real pole at
-    -beta g / (V sqrt(dp_l)) that RK4 must keep inside its stability region.
+    -beta g / (V sqrt(dp_l)). It is a property of the model, not of the integrator: the
+    sub-step splits itself where that pole needs it (:func:`step`).
     """
     if bench.valve.laminar_drop_mpa is not None:
         return bench.valve.laminar_drop_mpa
-    h = bench.controller.period_s / bench.simulation.substeps_per_period
     rate = bench.fluid.bulk_modulus_mpa * bench.full_open_conductance_mm3_s_sqrt_mpa / _smallest_chamber_mm3(bench)
-    return max(MIN_LAMINAR_DROP_MPA, (rate * h / STIFF_CHAMBER_LAMBDA_H) ** 2)
+    return max(MIN_LAMINAR_DROP_MPA, (rate / STIFFEST_CHAMBER_1_S) ** 2)
 
 
 def _check_substeps(bench: BenchConfig, substeps: int) -> None:
-    """Refuse sub-steps too long for the bench's fastest dynamics: the fastest oscillation
-    (hydraulic mode or end-stop contact) needs omega h <= 1 and the stiffest chamber pole
-    must stay inside RK4's stability region."""
-    ap = bench.area_a_mm2
-    a = bench.area_ratio
-    c = bench.volume_a0_mm3 / bench.fluid.bulk_modulus_mpa
-    area = (1 + a**2 * bench.volume_a0_mm3 / bench.volume_b0_mm3) * ap
-    mode_rad_s = math.sqrt((area * ap + c * bench.spring_stiffness_n_per_mm) / (c * bench.moving_mass_t))
-    stop_rad_s = math.sqrt(END_STOP_STIFFNESS_N_PER_MM / bench.moving_mass_t)
-    chamber_1_s = (
-        bench.fluid.bulk_modulus_mpa
-        * bench.full_open_conductance_mm3_s_sqrt_mpa
-        / (_smallest_chamber_mm3(bench) * math.sqrt(laminar_drop_mpa(bench)))
-    )
-    needed = max(
-        max(mode_rad_s, stop_rad_s) * bench.controller.period_s / MAX_MODE_OMEGA_H,
-        chamber_1_s * bench.controller.period_s / STIFF_CHAMBER_LAMBDA_H,
-    )
-    if substeps < needed * (1 - 1e-9):
+    """Refuse sub-steps too long for the bench's hydraulic mode, which needs omega h <= 1 (the
+    end-stop contact and stiff chambers split a sub-step themselves where they act)."""
+    needed = fewest_substeps(bench)
+    if substeps < needed:
         raise ConfigError(
             f"simulation.substeps_per_period: {substeps} sub-steps per period cannot resolve this bench's "
-            f"fastest dynamics (hydraulic mode {mode_rad_s / (2 * math.pi):.0f} Hz, stiffest chamber "
-            f"{chamber_1_s:.0f} 1/s); use at least {math.ceil(needed * (1 - 1e-9))}"
+            f"hydraulic mode ({hydraulic_mode_rad_s(bench) / (2 * math.pi):.0f} Hz); use at least {needed}"
         )
 
 
@@ -150,50 +147,46 @@ def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams
         tank_mpa=bench.supply.tank_pressure_mpa,
         laminar_drop_mpa=laminar_drop_mpa(bench),
         bulk_modulus_mpa=bench.fluid.bulk_modulus_mpa,
-        mass_t=mass_t,
+        inverse_mass_1_t=1 / mass_t,
         friction_n_s_per_mm=bench.cylinder.viscous_friction_n_s_per_mm,
         spring_n_per_mm=bench.spring_stiffness_n_per_mm,
         half_stroke_mm=bench.half_stroke_mm,
         stop_stiffness_n_per_mm=END_STOP_STIFFNESS_N_PER_MM,
         stop_damping_n_s_per_mm=2 * END_STOP_DAMPING_RATIO * math.sqrt(END_STOP_STIFFNESS_N_PER_MM * mass_t),
+        stop_rate_rad_s=end_stop_rad_s(bench),
         compliant=1.0 if article.model == "compliant" else 0.0,
         article_stiffness_n_per_mm=article.stiffness_n_per_mm,
         article_damping_n_s_per_mm=article.damping_n_s_per_mm,
-        article_mass_t=article.mass_kg * 1e-3,
+        inverse_article_mass_1_t=1 / (article.mass_kg * 1e-3),
+        chamber_rate_mm3_per_s_v=bench.fluid.bulk_modulus_mpa * bench.flow_gain_mm3_s_v_sqrt_mpa / math.sqrt(laminar_drop_mpa(bench)),
     )
 
 
 @njit(cache=True, inline="always")
-def _root(drop_mpa, laminar_mpa):
-    """Signed square root of a pressure drop, smoothly linear within the laminar band."""
-    return drop_mpa / math.sqrt(math.sqrt(drop_mpa * drop_mpa + laminar_mpa * laminar_mpa))
+def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
+    """d/dt of (p_A, p_B, x_p, v_p, x_d, v_d) at spool position ``x_v``: the plant's physics.
 
-
-@njit(cache=True)
-def derivative(x, u_v, x_sp_mm, v_sp_mm_s, p, out):
-    """Write dx/dt into ``out`` for state ``x``, valve command ``u_v`` and test-article set-point."""
-    u = min(max(u_v, -p.max_command_v), p.max_command_v)
-    x_v = x[X_V]
-    p_a = x[P_A]
-    p_b = x[P_B]
-    x_p = x[X_P]
-    v_p = x[V_P]
-    x_d = x[X_D]
-    v_d = x[V_D]
-
-    gain = p.flow_gain * x_v
-    lam = p.laminar_drop_mpa
+    Written for the divider: the two orifices share one division, the two chambers another.
+    """
+    lam2 = p.laminar_drop_mpa * p.laminar_drop_mpa
     if x_v >= 0.0:
-        q_a = gain * _root(p.supply_mpa - p_a, lam)
-        q_b = gain * _root(p_b - p.tank_mpa, lam)
+        drop_a = p.supply_mpa - p_a
+        drop_b = p_b - p.tank_mpa
     else:
-        q_a = gain * _root(p_a - p.tank_mpa, lam)
-        q_b = gain * _root(p.supply_mpa - p_b, lam)
+        drop_a = p_a - p.tank_mpa
+        drop_b = p.supply_mpa - p_b
+    # q = K_v x_v drop / (drop^2 + dp_l^2)^(1/4): the signed root law, linear within the laminar band
+    root4_a = math.sqrt(math.sqrt(drop_a * drop_a + lam2))
+    root4_b = math.sqrt(math.sqrt(drop_b * drop_b + lam2))
+    gain = p.flow_gain * x_v / (root4_a * root4_b)
+    q_a = gain * drop_a * root4_b
+    q_b = gain * drop_b * root4_a
 
     v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
     v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
-    dp_a = p.bulk_modulus_mpa / v_a * (q_a - p.area_a_mm2 * v_p)
-    dp_b = p.bulk_modulus_mpa / v_b * (p.area_b_mm2 * v_p - q_b)
+    stiffness = p.bulk_modulus_mpa / (v_a * v_b)
+    dp_a = stiffness * v_b * (q_a - p.area_a_mm2 * v_p)
+    dp_b = stiffness * v_a * (p.area_b_mm2 * v_p - q_b)
     # A chamber at zero pressure cavitates rather than going into tension.
     if p_a <= 0.0 and dp_a < 0.0:
         dp_a = 0.0
@@ -205,60 +198,98 @@ def derivative(x, u_v, x_sp_mm, v_sp_mm_s, p, out):
     stop_n = 0.0
     if overtravel > 0.0:
         stop_n = -math.copysign(p.stop_stiffness_n_per_mm * overtravel, x_p) - p.stop_damping_n_s_per_mm * v_p
-
-    out[X_V] = (u - x_v) / p.spool_time_constant_s
-    out[P_A] = dp_a
-    out[P_B] = dp_b
-    out[X_P] = v_p
-    out[V_P] = (p.area_a_mm2 * p_a - p.area_b_mm2 * p_b - p.friction_n_s_per_mm * v_p - spring_n + stop_n) / p.mass_t
+    a_p = (p.area_a_mm2 * p_a - p.area_b_mm2 * p_b - p.friction_n_s_per_mm * v_p - spring_n + stop_n) * p.inverse_mass_1_t
     if p.compliant > 0.0:
-        out[X_D] = v_d
-        out[V_D] = (
+        a_d = (
             p.article_stiffness_n_per_mm * (x_sp_mm - x_d) + p.article_damping_n_s_per_mm * (v_sp_mm_s - v_d) + spring_n
-        ) / p.article_mass_t
-    else:
-        out[X_D] = v_sp_mm_s
-        out[V_D] = 0.0
+        ) * p.inverse_article_mass_1_t
+        return dp_a, dp_b, v_p, a_p, v_d, a_d
+    return dp_a, dp_b, v_p, a_p, v_sp_mm_s, 0.0
+
+
+@njit(cache=True)
+def derivative(x, u_v, x_sp_mm, v_sp_mm_s, p, out):
+    """Write dx/dt into ``out`` for state ``x``, valve command ``u_v`` and test-article set-point."""
+    u = min(max(u_v, -p.max_command_v), p.max_command_v)
+    out[X_V] = (u - x[X_V]) / p.spool_time_constant_s
+    out[P_A], out[P_B], out[X_P], out[V_P], out[X_D], out[V_D] = _rates(
+        x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x_sp_mm, v_sp_mm_s, p
+    )
 
 
 def new_workspace() -> np.ndarray:
-    """Scratch memory for :func:`step`, allocated once per simulation."""
-    return np.empty((5, STATE_SIZE))
+    """What :func:`step` reports into: ``[0]`` the most micro-steps a sub-step of the last call took."""
+    return np.zeros(1)
+
+
+@njit(cache=True, inline="always")
+def _micro_steps(x_v, u, x_p, v_p, p, h):
+    """RK4 micro-steps a sub-step of ``h`` needs: the stiffest chamber pole within
+    :data:`STIFF_CHAMBER_LAMBDA_H` (it is at most beta K_v |x_v| / (V sqrt(dp_l)), the spool
+    moving monotonically toward the held command ``u``), and omega h <= 1 on the end-stop
+    contact if the piston may reach it within the sub-step."""
+    v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
+    v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
+    pole_1_s = p.chamber_rate_mm3_per_s_v * max(abs(x_v), abs(u)) / min(v_a, v_b)
+    rate = pole_1_s / STIFF_CHAMBER_LAMBDA_H
+    if abs(x_p) + abs(v_p) * h > p.half_stroke_mm:
+        rate = max(rate, p.stop_rate_rad_s / MAX_MODE_OMEGA_H)
+    return max(1, math.ceil(rate * h))
 
 
 @njit(cache=True)
 def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
-    """Advance state ``x`` in place by one period with ``substeps`` RK4 sub-steps.
+    """Advance state ``x`` in place by one period in ``substeps`` RK4 sub-steps.
 
-    The command is held over the period (zero-order hold); the test-article set-point moves
-    from ``x_sp_mm`` at ``v_sp_mm_s``. A rigid test article is put on its set-point.
+    The command is held over the period (zero-order hold), so the spool follows its lag
+    exactly; a sub-step on the end stop or with a stiff chamber is split into equal
+    micro-steps (their largest count goes to ``work[0]``). The test-article set-point moves from
+    ``x_sp_mm`` at ``v_sp_mm_s``; a rigid test article is put on its set-point.
     """
     if p.compliant == 0.0:
         x[X_D] = x_sp_mm
         x[V_D] = v_sp_mm_s
-    h = period_s / substeps
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    tmp = work[4]
-    n = x.shape[0]
-    for i in range(substeps):
-        t = i * h
-        derivative(x, u_v, x_sp_mm + v_sp_mm_s * t, v_sp_mm_s, p, k1)
-        for j in range(n):
-            tmp[j] = x[j] + 0.5 * h * k1[j]
-        derivative(tmp, u_v, x_sp_mm + v_sp_mm_s * (t + 0.5 * h), v_sp_mm_s, p, k2)
-        for j in range(n):
-            tmp[j] = x[j] + 0.5 * h * k2[j]
-        derivative(tmp, u_v, x_sp_mm + v_sp_mm_s * (t + 0.5 * h), v_sp_mm_s, p, k3)
-        for j in range(n):
-            tmp[j] = x[j] + h * k3[j]
-        derivative(tmp, u_v, x_sp_mm + v_sp_mm_s * (t + h), v_sp_mm_s, p, k4)
-        for j in range(n):
-            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        x[P_A] = max(x[P_A], 0.0)
-        x[P_B] = max(x[P_B], 0.0)
+    u = min(max(u_v, -p.max_command_v), p.max_command_v)
+    x_v, p_a, p_b, x_p, v_p, x_d, v_d = x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D]
+    h_sub = period_s / substeps
+    m_sub = 1
+    half_decay = math.exp(-0.5 * h_sub / p.spool_time_constant_s)  # spool lag over half a micro-step
+    most = 1
+    t = 0.0
+    for _ in range(substeps):
+        m = _micro_steps(x_v, u, x_p, v_p, p, h_sub)
+        if m != m_sub:
+            m_sub = m
+            half_decay = math.exp(-0.5 * h_sub / m / p.spool_time_constant_s)
+            most = max(most, m)
+        h = h_sub / m
+        hh = 0.5 * h
+        for _ in range(m):
+            x_v2 = u + (x_v - u) * half_decay
+            x_v4 = u + (x_v2 - u) * half_decay
+            s1 = x_sp_mm + v_sp_mm_s * t
+            s2 = s1 + v_sp_mm_s * hh
+            a1, b1, c1, d1, e1, f1 = _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, s1, v_sp_mm_s, p)
+            a2, b2, c2, d2, e2, f2 = _rates(
+                x_v2, p_a + hh * a1, p_b + hh * b1, x_p + hh * c1, v_p + hh * d1, x_d + hh * e1, v_d + hh * f1, s2, v_sp_mm_s, p
+            )
+            a3, b3, c3, d3, e3, f3 = _rates(
+                x_v2, p_a + hh * a2, p_b + hh * b2, x_p + hh * c2, v_p + hh * d2, x_d + hh * e2, v_d + hh * f2, s2, v_sp_mm_s, p
+            )
+            a4, b4, c4, d4, e4, f4 = _rates(
+                x_v4, p_a + h * a3, p_b + h * b3, x_p + h * c3, v_p + h * d3, x_d + h * e3, v_d + h * f3, s1 + v_sp_mm_s * h, v_sp_mm_s, p
+            )
+            w = h / 6.0
+            p_a = max(p_a + w * (a1 + 2.0 * (a2 + a3) + a4), 0.0)
+            p_b = max(p_b + w * (b1 + 2.0 * (b2 + b3) + b4), 0.0)
+            x_p += w * (c1 + 2.0 * (c2 + c3) + c4)
+            v_p += w * (d1 + 2.0 * (d2 + d3) + d4)
+            x_d += w * (e1 + 2.0 * (e2 + e3) + e4)
+            v_d += w * (f1 + 2.0 * (f2 + f3) + f4)
+            x_v = x_v4
+            t += h
+    x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D] = x_v, p_a, p_b, x_p, v_p, x_d, v_d
+    work[0] = most
 
 
 def steady_pressures_mpa(bench: BenchConfig, load_pressure_mpa: float, extending: bool = True) -> tuple[float, float]:

@@ -1,0 +1,40 @@
+"""The plant integrator's sub-step rule, without numba: the bench's fastest oscillations and
+the fewest RK4 sub-steps per control period that resolve the hydraulic mode (omega h <= 1).
+
+The end-stop contact and stiff chambers act only in some states; there the plant splits a
+sub-step into micro-steps itself (:func:`loadsim.physics.plant.step`)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from loadsim.physics.bench import BenchConfig
+
+__all__ = ["END_STOP_STIFFNESS_N_PER_MM", "MAX_MODE_OMEGA_H", "hydraulic_mode_rad_s", "end_stop_rad_s", "fewest_substeps"]
+
+#: End stops are a stiff, well-damped contact beyond the stroke (penalty method).
+END_STOP_STIFFNESS_N_PER_MM = 1e5
+#: Largest omega h of a sub-step on the hydraulic mode, and of a micro-step on the end-stop contact.
+MAX_MODE_OMEGA_H = 1.0
+
+
+def hydraulic_mode_rad_s(bench: BenchConfig) -> float:
+    """The oil columns on the moving mass (with the spring), at mid-stroke."""
+    ap = bench.area_a_mm2
+    a = bench.area_ratio
+    c = bench.volume_a0_mm3 / bench.fluid.bulk_modulus_mpa
+    area = (1 + a**2 * bench.volume_a0_mm3 / bench.volume_b0_mm3) * ap
+    return math.sqrt((area * ap + c * bench.spring_stiffness_n_per_mm) / (c * bench.moving_mass_t))
+
+
+def end_stop_rad_s(bench: BenchConfig) -> float:
+    """The moving mass on the end-stop contact."""
+    return math.sqrt(END_STOP_STIFFNESS_N_PER_MM / bench.moving_mass_t)
+
+
+def fewest_substeps(bench: BenchConfig) -> int:
+    """The fewest sub-steps per control period with omega h <= 1 on the hydraulic mode."""
+    needed = hydraulic_mode_rad_s(bench) * bench.controller.period_s / MAX_MODE_OMEGA_H
+    return max(1, math.ceil(needed * (1 - 1e-9)))
