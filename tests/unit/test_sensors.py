@@ -1,9 +1,12 @@
 """Simulated sensors: encoder quantisation, transducer noise, ADC clipping and seeded reproducibility."""
 
+import math
+
 import numpy as np
 import pytest
 
 from loadsim.analysis.predict import predict
+from loadsim.compiled import njit
 from loadsim.physics import plant, sensors
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
@@ -118,3 +121,23 @@ def test_predict_is_reproducible_and_seeded(bench):
     # the same noise statistics, only another draw: the tracking stays comparable
     rms = [np.sqrt(np.mean((r.channel("force_ref_n") - r.channel("force_n")) ** 2)) for r in (first, reseeded)]
     assert rms[1] == pytest.approx(rms[0], rel=0.2)
+
+
+@njit
+def _draw(out):
+    for k in range(out.shape[0]):
+        out[k] = sensors.standard_normal()
+
+
+def test_noise_generator_is_standard_normal():
+    """The ziggurat's samples: mean 0, variance 1, the normal's mass in every band out to the tail."""
+    sensors.seed(11)
+    samples = np.empty(400_000)
+    _draw(samples)
+    assert abs(samples.mean()) < 0.005
+    assert samples.std() == pytest.approx(1.0, abs=0.005)
+    edges = np.array([0.0, 0.5, 1.0, 2.0, 3.0, 3.442619855899, np.inf])  # the last band is the tail
+    counts = np.histogram(np.abs(samples), bins=edges)[0] / samples.size
+    expected = np.diff([math.erf(e / math.sqrt(2)) if np.isfinite(e) else 1.0 for e in edges])
+    np.testing.assert_allclose(counts, expected, rtol=0.1)
+    assert (samples > 3.5).any() and (samples < -3.5).any()
