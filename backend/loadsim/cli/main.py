@@ -407,7 +407,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"loadsim: {message}\n")
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
+    """The command line; ``serve_flags=False`` leaves out the flags of ``serve``, which come from
+    the console's settings model (building it costs pydantic-settings' import)."""
     parser = _Parser(prog="loadsim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -468,7 +470,8 @@ def _parser() -> argparse.ArgumentParser:
         "serve", help="the console: API, worker and browser GUI",
         description="the console: API, worker and browser GUI; each flag wins over its environment variable",
     )  # fmt: skip
-    _serve_flags(serve)
+    if serve_flags:
+        _serve_flags(serve)
     serve.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     serve.set_defaults(handler=_serve)
     users = sub.add_parser("users", help="manage users", description="manage users")
@@ -506,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
         from loadsim.bench.emulator import main_emulate
 
         return main_emulate(argv[1:])
-    args = _parser().parse_args(argv)
+    args = _parser(serve_flags=argv[:1] == ["serve"]).parse_args(argv)
     try:
         result, text, *status = args.handler(args)
     except ConfigError as exc:
