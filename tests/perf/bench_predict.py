@@ -24,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "profiles" / "benches" / "metu-2014.yaml"
 THESIS = ROOT / "profiles" / "thesis"
 PROFILES = ("force-tracking-chirp", "disturbance-rejection")
-#: Goal: 60 s of closed loop in at most 0.12 s.
-REAL_TIME_GOAL = 500.0
+#: Goals: 1000x real time in-process at 1 kHz, i.e. at most 1.0 us a tick (sensors, controller, plant).
+REAL_TIME_GOAL = 1000.0
+TICK_GOAL_US = 1.0
 HOUR_S = 3600.0
 
 
@@ -87,12 +88,14 @@ def main(argv: list[str] | None = None) -> None:
         )
         loop_us.append(loop_s / ticks * 1e6)
     tick_us = statistics.median(loop_us)
+    verdict = "meets" if tick_us <= TICK_GOAL_US else "MISSES"
     rows.append(
         (
             "closed-loop tick, inside compiled loop",
             f"{tick_us:.2f}",
             "us",
-            f"{tick_us / period_us:.2%} of the 1 ms tick (sensors + controller + plant, run_loop / ticks)",
+            f"{verdict} the {TICK_GOAL_US:.1f} us goal; {period_us / tick_us:.0f}x real time "
+            f"(sensors + controller + plant, run_loop / ticks, {bench.simulation.substeps_per_period} sub-steps)",
         )
     )
     step_us = python_step_us(bench, r)
