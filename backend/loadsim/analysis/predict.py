@@ -51,7 +51,7 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm):
 
 @njit(cache=True, nogil=True)
 def _loop(x, cstate, pp, cp, sp, reference, setpoint_mm, period_s, substeps, out):
-    work = np.empty((5, x.shape[0]))
+    work = np.zeros(1)  # what plant.new_workspace() makes
     reading = np.empty(sensors.READINGS)
     n = reference.shape[0]
     for k in range(n):

@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from loadsim.errors import ConfigError, describe_validation_error
+from loadsim.physics.numerics import fewest_substeps
 
 __all__ = [
     "BenchConfig",
@@ -365,8 +366,6 @@ class BenchConfig(BaseModel):
     @model_validator(mode="after")
     def _default_substeps(self) -> BenchConfig:
         if self.simulation.substeps_per_period is None:
-            from loadsim.physics.numerics import fewest_substeps
-
             simulation = self.simulation.model_copy(update={"substeps_per_period": fewest_substeps(self)})
             return self.model_copy(update={"simulation": simulation})
         return self

@@ -54,6 +54,7 @@ __all__ = [
 X_V, P_A, P_B, X_P, V_P, X_D, V_D = range(7)
 STATE_SIZE = 7
 
+#: Damping ratio of the end-stop contact (its stiffness: numerics.END_STOP_STIFFNESS_N_PER_MM).
 END_STOP_DAMPING_RATIO = 0.7
 #: Chamber volumes never shrink below this fraction of their mid-stroke value (numerics).
 MIN_VOLUME_FRACTION = 0.01
