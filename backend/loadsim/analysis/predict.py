@@ -57,7 +57,7 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm):
 
 @njit(cache=True, nogil=True)
 def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, period_s, substeps, out):
-    work = np.empty((5, x.shape[0]))
+    work = np.zeros(1)  # what plant.new_workspace() makes
     reading = np.empty(sensors.READINGS)
     applied = np.zeros(1)
     delay.fill(command_line.ring, command_line.head, applied)  # the valve at rest before the first tick

@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from loadsim.errors import ConfigError, describe_validation_error
+from loadsim.physics.numerics import fewest_substeps
 
 __all__ = [
     "BenchConfig",
@@ -75,7 +76,8 @@ class Valve(BaseModel):
         None,
         gt=0,
         description="drop below which the orifice law turns smoothly linear, a regularisation of the "
-        "root law near zero drop; default: the narrowest band the plant's sub-step integrates stably",
+        "root law near zero drop; default: the band that puts the stiffest chamber pole (valve fully open "
+        "into the dead volume) at 20 000 1/s",
     )
 
 
@@ -336,7 +338,13 @@ class Simulation(BaseModel):
     """Numerics of the simulated plant."""
 
     model_config = _STRICT
-    substeps_per_period: int = Field(10, ge=1, le=1000, description="fixed RK4 sub-steps per control period")
+    substeps_per_period: int | None = Field(
+        None,
+        ge=1,
+        le=1000,
+        description="fixed RK4 sub-steps per control period; default: the fewest that resolve the bench's "
+        "fastest oscillation (hydraulic mode or end-stop contact, omega h <= 1)",
+    )
     seed: int = Field(1, ge=0, lt=2**32, description="seed of the simulated sensor noise")
 
 
@@ -377,6 +385,13 @@ class BenchConfig(BaseModel):
     calibration: Calibration = Calibration()
     simulation: Simulation = Simulation()
     io: Io = Io()
+
+    @model_validator(mode="after")
+    def _default_substeps(self) -> BenchConfig:
+        if self.simulation.substeps_per_period is None:
+            simulation = self.simulation.model_copy(update={"substeps_per_period": fewest_substeps(self)})
+            return self.model_copy(update={"simulation": simulation})
+        return self
 
     @model_validator(mode="after")
     def _soft_stroke_inside_the_stroke(self) -> BenchConfig:
