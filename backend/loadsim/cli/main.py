@@ -408,6 +408,7 @@ def _run(args) -> tuple[dict, str, int]:
     metrics = run_metrics(profile_part, bench.valve.max_command_v, open_loop, band if n == summary["profile_samples"] else None, at_hz)
     result = dict(
         metrics,
+        warnings=profile.bench_warnings(bench.name),
         recorded_s=summary["duration_s"],
         end_state=summary["end_state"],
         cause=summary["cause"],
@@ -418,7 +419,12 @@ def _run(args) -> tuple[dict, str, int]:
         journal=str(Path(journal_dir) / f"{summary['run_id']}.journal"),
     )
     timing = summary["timing"]
-    lines = [f"{profile.name} on {bench.name} ({args.io}): {summary['end_state']}", ""] + _metric_lines(metrics)
+    lines = [
+        *(f"warning: {text}" for text in result["warnings"]),
+        f"{profile.name} on {bench.name} ({args.io}): {summary['end_state']}",
+        "",
+    ]
+    lines += _metric_lines(metrics)
     if summary["cause"]:
         lines.append(f"{'cause':28} {summary['cause'].get('message', summary['cause'])}")
     if timing.get("period_jitter_us"):
