@@ -24,7 +24,7 @@ from loadsim.logs import REQUEST_ID
 from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.runtime.channel import WorkerInternalError
 from loadsim.server.bootstrap import ensure_admin, ensure_bench, sync_library
-from loadsim.server.errors import Conflict, Forbidden, Invalid, NotFound, ServiceError
+from loadsim.server.errors import Conflict, Forbidden, Invalid, NotFound, ServiceError, Throttled, Unauthenticated
 from loadsim.server.executor import Executor, interrupt_orphans
 from loadsim.server.jobs import JobService
 from loadsim.server.lease import Lease
@@ -38,7 +38,7 @@ __all__ = ["AppState", "create_app", "API_PREFIX"]
 
 API_PREFIX = "/api/v1"
 #: The HTTP status of each domain exception of the services.
-_SERVICE_STATUS = {NotFound: 404, Conflict: 409, Forbidden: 403}
+_SERVICE_STATUS = {NotFound: 404, Conflict: 409, Forbidden: 403, Unauthenticated: 401, Throttled: 429}
 log = logging.getLogger("loadsim.server")
 
 
@@ -134,7 +134,8 @@ def create_app(settings: Settings) -> FastAPI:
     async def service_error(_request: Request, exc: ServiceError):
         if isinstance(exc, Invalid):
             return JSONResponse(status_code=422, content={"detail": exc.detail()})
-        return JSONResponse(status_code=_SERVICE_STATUS[type(exc)], content={"detail": str(exc)})
+        headers = {"WWW-Authenticate": "Bearer"} if isinstance(exc, Unauthenticated) else None
+        return JSONResponse(status_code=_SERVICE_STATUS[type(exc)], content={"detail": str(exc)}, headers=headers)
 
     @app.exception_handler(DataError)
     async def data_error(_request: Request, _exc: DataError):

@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.security.utils import get_authorization_scheme_param
-from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 
 from loadsim.server import audit as server_audit
-from loadsim.server.security import token_digest
-from loadsim.storage.models import ROLES, ApiToken, User
+from loadsim.server.accounts import token_user
+from loadsim.storage.models import ROLES, User
 
 __all__ = [
     "SessionDep",
@@ -24,12 +22,10 @@ __all__ = [
     "Admin",
     "StateDep",
     "audit",
-    "revoke_tokens",
     "SESSION_COOKIE",
     "client_address",
     "bearer_token",
     "token_from",
-    "signed_in_user",
     "authenticate",
     "get_signed_in",
     "get_user",
@@ -70,23 +66,10 @@ def token_from(connection: HTTPConnection) -> str | None:
     return bearer_token(connection) or connection.cookies.get(SESSION_COOKIE)
 
 
-def signed_in_user(session: Session, token: str | None) -> User | None:
-    """The enabled user a valid (unrevoked, unexpired) token belongs to."""
-    if not token:
-        return None
-    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token)))
-    if row is None or row.revoked:
-        return None
-    if row.expires_at is not None and row.expires_at < datetime.now(UTC):
-        return None
-    user = session.get(User, row.user_id)
-    return None if user is None or user.disabled else user
-
-
 def authenticate(session: Session, token: str | None) -> User | None:
     """The user a bearer or session token belongs to, if it is valid and they may act
     (not while they must change a generated password)."""
-    user = signed_in_user(session, token)
+    user = token_user(session, token)
     return None if user is None or user.must_change_password else user
 
 
@@ -96,7 +79,7 @@ def get_signed_in(
     cookie: Annotated[str | None, Depends(_session_cookie)],
 ) -> User:
     """The user of the bearer token, else of the session cookie; 401 without a valid one."""
-    user = signed_in_user(session, (bearer.credentials if bearer else None) or cookie)
+    user = token_user(session, (bearer.credentials if bearer else None) or cookie)
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not authenticated", headers={"WWW-Authenticate": "Bearer"})
     return user
@@ -134,14 +117,6 @@ def client_address(request: Request) -> str:
     return request.client.host if request.client else ""
 
 
-def audit(session: Session, request: Request | None, user: User | None, action: str, target: str = "", **details) -> None:
-    """Record an action of a request in the audit log, with the request's address."""
-    server_audit.record(session, user, action, target, client_address(request) if request else "", **details)
-
-
-def revoke_tokens(session: Session, user_id: int, kinds: tuple[str, ...] = ("session", "api"), keep: str | None = None) -> None:
-    """Revoke a user's tokens of ``kinds``, except the one whose digest is ``keep``."""
-    query = update(ApiToken).where(ApiToken.user_id == user_id, ApiToken.kind.in_(kinds), ApiToken.revoked.is_(False))
-    if keep is not None:
-        query = query.where(ApiToken.token_sha256 != keep)
-    session.execute(query.values(revoked=True))
+def audit(session: Session, request: Request, user: User | None, action: str, target: str = "", **details) -> None:
+    """Record an action of a request in the audit log, with the request's address (committed now)."""
+    server_audit.log(session, user, action, target, client_address(request), **details)

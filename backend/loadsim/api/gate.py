@@ -24,7 +24,8 @@ import anyio
 from starlette.requests import HTTPConnection
 from starlette.routing import compile_path
 
-from loadsim.api.deps import SESSION_COOKIE, bearer_token, signed_in_user, token_from
+from loadsim.api.deps import SESSION_COOKIE, bearer_token, token_from
+from loadsim.server.accounts import token_user
 
 __all__ = ["Gate", "MAX_BODY_BYTES", "DEFAULT_MAX_BODY_BYTES", "PUBLIC", "origin_allowed", "STATE_CHANGING"]
 
@@ -114,7 +115,7 @@ class Gate:
     @staticmethod
     def _authenticated(scope, connection: HTTPConnection) -> bool:
         with scope["app"].state.loadsim.sessions() as session:
-            return signed_in_user(session, token_from(connection)) is not None  # a password change has a body too
+            return token_user(session, token_from(connection)) is not None  # a password change has a body too
 
     async def _capped(self, scope, receive, send, max_bytes: int) -> None:
         """Run the app on a body cut at ``max_bytes``: past it, 413, and the app sees a disconnect."""

@@ -6,7 +6,7 @@ from sqlalchemy.orm import Session
 
 from loadsim.storage.models import AuditEntry, User
 
-__all__ = ["record"]
+__all__ = ["log", "record"]
 
 
 def record(session: Session, user: User | None, action: str, target: str = "", remote_addr: str = "", **details) -> None:
@@ -21,3 +21,9 @@ def record(session: Session, user: User | None, action: str, target: str = "", r
             remote_addr=remote_addr,
         )
     )
+
+
+def log(session: Session, user: User | None, action: str, target: str = "", remote_addr: str = "", **details) -> None:
+    """Record an action that changed nothing stored (e.g. a command to the worker), committed now."""
+    record(session, user, action, target, remote_addr, **details)
+    session.commit()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["Conflict", "Forbidden", "Invalid", "NotFound", "ServiceError"]
+__all__ = ["Conflict", "Forbidden", "Invalid", "NotFound", "ServiceError", "Throttled", "Unauthenticated"]
 
 
 class ServiceError(Exception):
@@ -19,6 +19,14 @@ class Conflict(ServiceError):
 
 class Forbidden(ServiceError):
     """The user may not do this to this thing (403)."""
+
+
+class Unauthenticated(ServiceError):
+    """Wrong or missing credentials (401)."""
+
+
+class Throttled(ServiceError):
+    """Too many failed attempts from one address for one name; try again later (429)."""
 
 
 class Invalid(ServiceError):

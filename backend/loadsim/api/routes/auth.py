@@ -2,27 +2,15 @@
 
 from __future__ import annotations
 
-from datetime import UTC, datetime, timedelta
+from datetime import datetime, timedelta
 from typing import Annotated
 
-from fastapi import APIRouter, Form, HTTPException, Request, Response, status
+from fastapi import APIRouter, Form, Request, Response
 from pydantic import BaseModel, Field
-from sqlalchemy import select
 
-from loadsim.api.deps import (
-    SESSION_COOKIE,
-    CurrentUser,
-    SessionDep,
-    SignedInUser,
-    StateDep,
-    audit,
-    client_address,
-    revoke_tokens,
-    token_from,
-)
-from loadsim.api.schemas import RowId, unprocessable
-from loadsim.server.security import fold_username, hash_password, new_token, password_problem, token_digest, verify_password
-from loadsim.storage.models import ApiToken, User
+from loadsim.api.deps import SESSION_COOKIE, CurrentUser, SessionDep, SignedInUser, StateDep, client_address, token_from
+from loadsim.api.schemas import RowId
+from loadsim.server import accounts
 
 router = APIRouter(prefix="/auth", tags=["auth"])
 
@@ -69,12 +57,8 @@ class ApiTokenCreated(ApiTokenOut, TokenOut):
     """A new API token: the only time its secret is shown."""
 
 
-def _token_out(row: ApiToken) -> ApiTokenOut:
+def _token_out(row) -> ApiTokenOut:
     return ApiTokenOut(id=row.id, name=row.name, username=row.user.username, created_at=row.created_at, expires_at=row.expires_at)
-
-
-def _throttle_key(request: Request, username: str) -> tuple[str, str]:
-    return fold_username(username), client_address(request)
 
 
 @router.post("/token", response_model=TokenOut, summary="log in with a username and password")
@@ -86,23 +70,8 @@ def login(
     session: SessionDep,
     state: StateDep,
 ):
-    key = _throttle_key(request, username)
-    if state.login_throttle.blocked(key):
-        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, "too many failed logins; wait a minute")
-    user = session.scalar(select(User).where(User.username == key[0]))
-    # An unknown user's password is checked against a dummy hash: the answer takes as long.
-    if not verify_password(user.password_hash if user else None, password) or user.disabled:
-        state.login_throttle.failed(key)
-        audit(session, request, None, "login_failed", key[0])
-        session.commit()
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong username or password", headers={"WWW-Authenticate": "Bearer"})
-    token = new_token()
     lifetime = timedelta(hours=state.settings.session_hours)
-    session.add(
-        ApiToken(user_id=user.id, name="session", kind="session", token_sha256=token_digest(token), expires_at=datetime.now(UTC) + lifetime)
-    )
-    audit(session, request, user, "login")
-    session.commit()
+    token = accounts.log_in(session, state.login_throttle, username, password, lifetime, client_address(request))
     response.set_cookie(
         SESSION_COOKIE, token, httponly=True, samesite="strict", secure=state.settings.secure_cookies, max_age=int(lifetime.total_seconds())
     )
@@ -111,10 +80,7 @@ def login(
 
 @router.post("/logout", status_code=204, summary="end this session (API tokens stay valid: revoke them with DELETE /auth/tokens/{id})")
 def logout(request: Request, response: Response, session: SessionDep, _user: SignedInUser):
-    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token_from(request) or "")))
-    if row is not None and row.kind == "session":
-        row.revoked = True
-    session.commit()
+    accounts.log_out(session, token_from(request))
     response.delete_cookie(SESSION_COOKIE)
 
 
@@ -125,55 +91,24 @@ def me(user: SignedInUser):
 
 @router.post("/password", status_code=204, summary="change one's own password (ends one's other sessions)")
 def change_password(body: PasswordIn, request: Request, session: SessionDep, state: StateDep, user: SignedInUser):
-    key = _throttle_key(request, user.username)
-    if state.login_throttle.blocked(key):
-        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, "too many wrong passwords; wait a minute")
-    if not verify_password(user.password_hash, body.current_password):
-        state.login_throttle.failed(key)
-        audit(session, request, user, "password_change_failed", user.username)
-        session.commit()
-        raise unprocessable(["body", "current_password"], "not your current password")
-    problem = password_problem(body.new_password, user.username)
-    if problem is None and body.new_password == body.current_password:
-        problem = "must differ from the current password"
-    if problem is not None:
-        raise unprocessable(["body", "new_password"], problem)
-    user.password_hash = hash_password(body.new_password)
-    user.must_change_password = False
-    revoke_tokens(session, user.id, kinds=("session",), keep=token_digest(token_from(request) or ""))
-    audit(session, request, user, "password_changed", user.username)
-    session.commit()
+    accounts.change_password(
+        session, state.login_throttle, user, body.current_password, body.new_password, token_from(request), client_address(request)
+    )
 
 
 @router.post("/api-tokens", response_model=ApiTokenCreated, status_code=201, summary="a bearer token for automation (shown once)")
 def create_api_token(body: ApiTokenIn, request: Request, session: SessionDep, user: CurrentUser):
     """The token acts as its user, with the user's role at the time of each request: a viewer's token only reads."""
-    token = new_token()
-    lifetime = timedelta(days=body.expires_in_days)
-    row = ApiToken(user_id=user.id, name=body.name, kind="api", token_sha256=token_digest(token), expires_at=datetime.now(UTC) + lifetime)
-    session.add(row)
-    audit(session, request, user, "api_token_created", body.name, expires_in_days=body.expires_in_days)
-    session.commit()
-    return ApiTokenCreated(access_token=token, expires_in_s=lifetime.total_seconds(), **_token_out(row).model_dump())
-
-
-def _live_api_tokens(user: User):
-    query = select(ApiToken).where(ApiToken.kind == "api", ApiToken.revoked.is_(False))
-    return query if user.role == "admin" else query.where(ApiToken.user_id == user.id)
+    row, token = accounts.create_api_token(session, user, body.name, body.expires_in_days, client_address(request))
+    expires_in_s = timedelta(days=body.expires_in_days).total_seconds()
+    return ApiTokenCreated(access_token=token, expires_in_s=expires_in_s, **_token_out(row).model_dump())
 
 
 @router.get("/tokens", response_model=list[ApiTokenOut], summary="API tokens not revoked nor expired: one's own; an admin's: everyone's")
 def list_api_tokens(session: SessionDep, user: CurrentUser):
-    now = datetime.now(UTC)
-    rows = session.scalars(_live_api_tokens(user).order_by(ApiToken.id))
-    return [_token_out(row) for row in rows if row.expires_at is None or row.expires_at > now]
+    return [_token_out(row) for row in accounts.live_api_tokens(session, user)]
 
 
 @router.delete("/tokens/{token_id}", status_code=204, summary="revoke an API token (one's own; an admin: anyone's)")
 def revoke_api_token(token_id: RowId, request: Request, session: SessionDep, user: CurrentUser):
-    row = session.scalar(_live_api_tokens(user).where(ApiToken.id == token_id))
-    if row is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no API token {token_id}")
-    row.revoked = True
-    audit(session, request, user, "api_token_revoked", row.name, token_id=row.id, owner=row.user.username)
-    session.commit()
+    accounts.revoke_api_token(session, user, token_id, client_address(request))
