@@ -11,8 +11,7 @@ from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, SessionDep
 from loadsim.api.downloads import export_response, file_responses
 from loadsim.exports import FORMATS
-from loadsim.reports import render_page, run_sections
-from loadsim.reports.run import DEFAULT_MAX_POINTS, MIN_MAX_POINTS
+from loadsim.server.reports import DEFAULT_MAX_POINTS, MIN_MAX_POINTS, run_report
 from loadsim.server.runs import get_run
 
 router = APIRouter(prefix="/runs", tags=["exports"])
@@ -32,8 +31,5 @@ def export(run_id: str, session: SessionDep, _user: CurrentUser, format: Literal
 def report(
     run_id: str, session: SessionDep, _user: CurrentUser, max_points: int = Query(DEFAULT_MAX_POINTS, ge=MIN_MAX_POINTS, le=200_000)
 ):
-    run = get_run(session, run_id)
-    page = render_page(f"Run {run.profile_name}", run_sections(session, run, max_points))
-    return HTMLResponse(
-        page, headers={"Content-Security-Policy": REPORT_CSP, "Content-Disposition": f'inline; filename="run-{run.id}-report.html"'}
-    )
+    filename, page = run_report(session, run_id, max_points)
+    return HTMLResponse(page, headers={"Content-Security-Policy": REPORT_CSP, "Content-Disposition": f'inline; filename="{filename}"'})
