@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 import orjson
 from fastapi import HTTPException, Path, Response
 from pydantic import BaseModel, Field
 
+from loadsim.physics.bench import ControllerDefaults, Interlocks
 from loadsim.runtime.states import BenchState
+from loadsim.runtime.status import RunProgress, Timing, Trip
 
-__all__ = ["RowId", "BenchStateOut", "SaturationCurves", "arrays_response", "unprocessable"]
+__all__ = ["RowId", "BenchOut", "BenchStateOut", "LeaseOut", "SaturationCurves", "arrays_response", "unprocessable"]
 
 #: A database row's id in a path: what an INTEGER column holds on every back end.
 RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
@@ -20,6 +22,28 @@ class BenchStateOut(BaseModel):
     """The bench's state once the worker has taken a command."""
 
     state: BenchState = Field(description="offline, idle, armed, running, unloading or tripped")
+
+
+class LeaseOut(BaseModel):
+    """Who holds the bench's exclusive control, what for, and for how long more."""
+
+    username: str
+    purpose: str = Field(description="operator, or the plan whose execution holds it")
+    expires_in_s: float = Field(description="time left unless renewed")
+
+
+class BenchOut(BaseModel):
+    state: BenchState = Field(description="offline, idle, armed, running, unloading or tripped")
+    valve_enabled: bool
+    trip: Trip | None = Field(description="the latched interlock: cause, action, tick, values")
+    run: RunProgress | None
+    lease: LeaseOut | None
+    controller: ControllerDefaults | None = Field(description="the controller settings in force (gains in V/N, V s/N, V/(mm/s))")
+    limits: Interlocks | None = Field(description="interlock limits in force")
+    timing: Timing | None = Field(description="period jitter and tick cost (us) of the current run")
+    events: list[dict[str, Any]] = Field(description="the newest events (state changes, interlocks, controller changes)")
+    configuration: dict[str, Any] = Field(description="the bench configuration, units in key names")
+    config_version_id: int
 
 
 class SaturationCurves(BaseModel):

@@ -1,12 +1,26 @@
-"""The bench as the services see it: the worker's commands and the lease's rule."""
+"""The bench as the services see it: the worker's commands, the lease and its rule, the controller in force."""
 
 from __future__ import annotations
 
-from loadsim.runtime.channel import ChannelError
-from loadsim.runtime.status import WorkerStatus
-from loadsim.server.errors import Conflict
+from sqlalchemy.orm import Session
 
-__all__ = ["require_lease", "worker_call", "worker_status"]
+from loadsim.runtime.channel import ChannelError
+from loadsim.runtime.runspec import controller_settings
+from loadsim.runtime.status import WorkerStatus
+from loadsim.server import audit
+from loadsim.server.errors import Conflict
+from loadsim.storage.models import Run, User
+
+__all__ = [
+    "abort",
+    "change_controller",
+    "command",
+    "release_lease",
+    "require_lease",
+    "take_lease",
+    "worker_call",
+    "worker_status",
+]
 
 
 def require_lease(state, user) -> None:
@@ -32,3 +46,70 @@ def worker_status(state) -> WorkerStatus:
         return state.worker.request_status()
     except ChannelError as exc:
         raise Conflict(str(exc)) from None
+
+
+def take_lease(state, session: Session, user: User, remote_addr: str) -> dict:
+    """Take or renew the bench's exclusive control; the lease as it now is. A renewal keeps the
+    purpose (an execution's lease stays the execution's) and is not audited."""
+    holder = state.lease.holder()
+    renewing = holder is not None and holder.user_id == user.id
+    if state.lease.take(user.id, user.username, holder.purpose if renewing else "operator") is None:
+        using = state.lease.in_use()
+        during = f" ({using} is in progress under its lease)" if using else ""
+        raise Conflict(f"the bench is controlled by {state.lease.describe()['username']}{during}")
+    if not renewing:
+        audit.log(session, user, "lease_taken", "", remote_addr)
+    return state.lease.describe()
+
+
+def release_lease(state, session: Session, user: User, remote_addr: str) -> None:
+    """Give up the lease (an armed bench is disarmed); refused during a run and to anyone not holding it."""
+    state.executor.refuse_manual_control()
+    using = state.lease.in_use()
+    if using and state.lease.held_by(user.id):
+        raise Conflict(f"{using} is in progress: the lease stays with it until it ends")
+    if not state.lease.release(user.id):
+        raise Conflict("you do not hold the lease")
+    audit.log(session, user, "lease_released", "", remote_addr)
+
+
+def command(state, session: Session, user: User, name: str, remote_addr: str, lease_holder: bool = True) -> dict:
+    """An audited command to the worker (arm, disarm, reset); with ``lease_holder``, only the
+    lease's holder may give it and never while an execution controls the bench."""
+    if lease_holder:
+        state.executor.refuse_manual_control()
+        require_lease(state, user)
+    result = worker_call(state, name)
+    audit.log(session, user, name, "", remote_addr)
+    return result
+
+
+def abort(state, session: Session, user: User, remote_addr: str) -> dict:
+    """Controlled unload of whatever runs or is armed (any operator); a plan's execution is aborted too."""
+    execution_id = state.executor.active_id()
+    if execution_id is not None:
+        state.executor.abort(execution_id, f"aborted by {user.username}", wait_s=0.0)  # its thread ends the execution
+    try:
+        result = state.worker.request("abort")
+    except ChannelError as exc:
+        if execution_id is None:
+            raise Conflict(str(exc)) from None
+        result = {"state": state.worker.status.state}  # between steps: nothing was moving
+    audit.log(session, user, "bench_abort", "" if execution_id is None else f"execution {execution_id}", remote_addr)
+    return result
+
+
+def change_controller(state, session: Session, user: User, overrides: dict, remote_addr: str) -> dict:
+    """Switch feedforward paths and change gains bumplessly (lease holder); recorded in a running
+    run's settings history. The worker's answer: the controller in force, the run and its time."""
+    state.executor.refuse_manual_control()
+    require_lease(state, user)
+    controller_settings(state.bench, overrides)  # ConfigError naming the field before the worker sees it
+    result = worker_call(state, "set_controller", controller=overrides)
+    run = session.get(Run, result["run_id"]) if result.get("run_id") else None
+    if run is not None:
+        change = {"time_s": round(result["time_s"], 3), "user": user.username, "change": overrides}
+        run.settings_history = [*run.settings_history, change]
+    audit.record(session, user, "controller_changed", run.id if run else "", remote_addr, details_controller=overrides)
+    session.commit()
+    return result

@@ -8,16 +8,13 @@ from sqlalchemy.orm import Session
 
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import list_profiles
+from loadsim.server import versions
+from loadsim.server.bench_versions import add_version, latest_version
+from loadsim.server.profiles import library_profile
 from loadsim.server.security import hash_password, new_password
-from loadsim.storage.models import Bench, BenchConfigVersion, Profile, ProfileVersion, User
+from loadsim.storage.models import Bench, Profile, ProfileVersion, User
 
-__all__ = ["ensure_bench", "sync_library", "ensure_admin", "current_config"]
-
-
-def current_config(session: Session, bench: Bench) -> BenchConfigVersion:
-    return session.scalars(
-        select(BenchConfigVersion).where(BenchConfigVersion.bench_id == bench.id).order_by(BenchConfigVersion.version.desc())
-    ).first()
+__all__ = ["ensure_bench", "sync_library", "ensure_admin"]
 
 
 def ensure_bench(session: Session, config: BenchConfig, explicit: bool) -> tuple[BenchConfig, int, int]:
@@ -32,14 +29,9 @@ def ensure_bench(session: Session, config: BenchConfig, explicit: bool) -> tuple
         bench = Bench(name=config.name)
         session.add(bench)
         session.flush()
-    latest = current_config(session, bench)
-    body = config.model_dump(mode="json")
-    if latest is None or (explicit and latest.config != body):
-        latest = BenchConfigVersion(
-            bench_id=bench.id, version=(latest.version + 1) if latest else 1, config=body, comment="from the bench file at start-up"
-        )
-        session.add(latest)
-        session.flush()
+    latest = latest_version(session, bench.id)
+    if latest is None or (explicit and latest.config != config.model_dump(mode="json")):
+        latest = add_version(session, bench.id, config, "from the bench file at start-up")
     return BenchConfig.model_validate(latest.config), bench.id, latest.id
 
 
@@ -47,21 +39,16 @@ def sync_library(session: Session) -> int:
     """Shipped profiles appear read-only; a changed file becomes a new version."""
     count = 0
     for key, profile in list_profiles():
-        row = session.scalar(select(Profile).where(Profile.library_key == key))
+        row = library_profile(session, key)
         body = profile.model_dump(mode="json")
         if row is None:
-            row = Profile(name=profile.name, source="library", library_key=key, latest_version=1)
-            session.add(row)
-            session.flush()
-            session.add(ProfileVersion(profile_id=row.id, version=1, body=body))
+            versions.create(session, Profile(name=profile.name, source="library", library_key=key), ProfileVersion.profile_id, body, None)
         else:
             latest = session.scalar(
                 select(ProfileVersion).where(ProfileVersion.profile_id == row.id, ProfileVersion.version == row.latest_version)
             )
             if latest is None or latest.body != body:
-                row.latest_version += 1
-                row.name = profile.name
-                session.add(ProfileVersion(profile_id=row.id, version=row.latest_version, body=body))
+                versions.add_version(session, row, ProfileVersion.profile_id, profile.name, body, None)
         count += 1
     return count
 

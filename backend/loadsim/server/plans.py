@@ -69,11 +69,8 @@ def list_plans(session: Session) -> list[tuple[Plan, PlanVersion]]:
 
 def create_plan(state, session: Session, user: User, body: PlanBody, remote_addr: str) -> tuple[Plan, PlanVersion]:
     _validate_steps(state, session, body)
-    plan = Plan(name=body.name, owner_id=user.id, latest_version=1)
-    session.add(plan)
-    session.flush()
-    version = PlanVersion(plan_id=plan.id, version=1, body=body.model_dump(mode="json"), created_by=user.id)
-    session.add(version)
+    plan = Plan(name=body.name, owner_id=user.id)
+    version = versions.create(session, plan, PlanVersion.plan_id, body.model_dump(mode="json"), user.id)
     audit.record(session, user, "plan_created", str(plan.id), remote_addr, name=body.name)
     session.commit()
     return plan, version

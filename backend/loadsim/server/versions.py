@@ -7,7 +7,7 @@ from sqlalchemy import select
 
 from loadsim.server.errors import NotFound
 
-__all__ = ["version_numbers", "load_version", "add_version"]
+__all__ = ["version_numbers", "load_version", "create", "add_version"]
 
 
 def version_numbers(session, back_reference, owner_id: int) -> list[int]:
@@ -29,7 +29,17 @@ def load_version(session, owner_model, back_reference, owner_id: int, version: i
     return owner, found
 
 
-def add_version(session, owner, back_reference, name: str, body: dict, user_id: int):
+def create(session, owner, back_reference, body: dict, user_id: int | None):
+    """A new document ``owner`` (a row not yet added) with ``body`` as its version 1, both added to the session."""
+    owner.latest_version = 1
+    session.add(owner)
+    session.flush()
+    version = back_reference.class_(version=1, body=body, created_by=user_id, **{back_reference.key: owner.id})
+    session.add(version)
+    return version
+
+
+def add_version(session, owner, back_reference, name: str, body: dict, user_id: int | None):
     """A new latest version of ``owner`` (renamed ``name``), added to the session."""
     owner.latest_version += 1
     owner.name = name
