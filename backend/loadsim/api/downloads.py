@@ -5,10 +5,10 @@ from __future__ import annotations
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
-from loadsim.exports import MEDIA_TYPES, export_stream
+from loadsim.exports import FORMATS, MEDIA_TYPES, export_stream
 from loadsim.storage.models import Run
 
-__all__ = ["export_response", "file_responses"]
+__all__ = ["FORMATS", "export_response", "file_responses"]
 
 
 def file_responses(*formats: str) -> dict:

@@ -1,20 +1,114 @@
-"""The profile library as the services read it: stored profiles, their versions, the shipped ones by key."""
+"""The profile library as the services give it: stored profiles and their versions (the shipped
+ones read-only), and what is computed of a profile for the page: its samples, its feasibility,
+a prediction of its run, each min/max decimated per series for plotting."""
 
 from __future__ import annotations
 
+import numpy as np
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
-from loadsim.server import versions
-from loadsim.storage.models import Profile, ProfileVersion
+from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+from loadsim.analysis.predict import predict
+from loadsim.physics.bench import BenchConfig
+from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
+from loadsim.profiles import Profile as ProfileBody
+from loadsim.profiles import sample_profile
+from loadsim.server import audit, versions
+from loadsim.server.errors import Forbidden
+from loadsim.server.heavy import heavy
+from loadsim.storage.models import Profile, ProfileVersion, User
+from loadsim.storage.traces import minmax_indices
 
-__all__ = ["library_profile", "load_version"]
+__all__ = [
+    "PLOT_POINTS",
+    "create_profile",
+    "feasibility",
+    "library_profile",
+    "list_profiles",
+    "load_version",
+    "prediction",
+    "profile_versions",
+    "sampled",
+    "update_profile",
+]
+
+#: The most samples of a series given for plotting.
+PLOT_POINTS = 2000
+#: The channels of a predicted run given for plotting (and its time).
+PREDICTED = ("force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")
 
 
-def load_version(session, profile_id: int, version: int | None = None) -> tuple[Profile, ProfileVersion]:
+def load_version(session: Session, profile_id: int, version: int | None = None) -> tuple[Profile, ProfileVersion]:
     """A stored profile and one of its versions (default the latest); NotFound naming what is missing."""
     return versions.load_version(session, Profile, ProfileVersion.profile_id, profile_id, version, "profile")
 
 
-def library_profile(session, key: str) -> Profile | None:
+def profile_versions(session: Session, profile_id: int) -> list[int]:
+    return versions.version_numbers(session, ProfileVersion.profile_id, profile_id)
+
+
+def library_profile(session: Session, key: str) -> Profile | None:
     """The stored row of the shipped library's profile ``key`` (e.g. thesis/loading-3kn-5hz), or None."""
     return session.scalar(select(Profile).where(Profile.library_key == key))
+
+
+def list_profiles(session: Session) -> list[tuple[Profile, ProfileVersion]]:
+    """Every stored profile with its latest version, the library's first."""
+    return [load_version(session, row.id) for row in session.scalars(select(Profile).order_by(Profile.source, Profile.name))]
+
+
+def create_profile(session: Session, user: User, body: ProfileBody, remote_addr: str) -> tuple[Profile, ProfileVersion]:
+    row = Profile(name=body.name, source="user", owner_id=user.id)
+    version = versions.create(session, row, ProfileVersion.profile_id, body.model_dump(mode="json"), user.id)
+    audit.record(session, user, "profile_created", str(row.id), remote_addr)
+    session.commit()
+    return row, version
+
+
+def update_profile(session: Session, user: User, profile_id: int, body: ProfileBody, remote_addr: str) -> tuple[Profile, ProfileVersion]:
+    """A new version of a user's profile (versions are never changed); Forbidden for a shipped one."""
+    row, _ = load_version(session, profile_id)
+    if row.source == "library":
+        raise Forbidden("shipped profiles are read-only; create your own copy")
+    version = versions.add_version(session, row, ProfileVersion.profile_id, body.name, body.model_dump(mode="json"), user.id)
+    audit.record(session, user, "profile_version", str(row.id), remote_addr, version=row.latest_version)
+    session.commit()
+    return row, version
+
+
+def _plotted(series: dict[str, np.ndarray], keep: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """``series`` at the samples where any of the ``keep`` series has a bucket's minimum or maximum."""
+    index = minmax_indices(np.column_stack([series[name] for name in keep]), PLOT_POINTS)
+    return {name: values[index] for name, values in series.items()}
+
+
+def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float) -> dict:
+    """Violations, the load locus (min/max decimated per series) and both saturation curves."""
+    result = check_profile(bench, profile, margin_fraction)
+    series = {"time_s": result.time_s, "force_n": result.force_n, "speed_mm_s": result.speed_mm_s, "margin": result.margin}
+    locus = _plotted(series, ("force_n", "speed_mm_s", "margin"))
+    return {
+        **result.summary(),
+        "locus": {name: values.tolist() for name, values in locus.items()},
+        "saturation_curves": saturation_curves(bench),
+        "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
+    }
+
+
+def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:
+    """The profile sampled at the control period (on a low-priority thread): its reference and the
+    test article's set-point, min/max decimated per series, and how many samples the whole profile has."""
+    samples = heavy(sample_profile, profile, bench.controller.period_s)
+    series = {"time_s": samples.time_s, "reference": samples.reference, "test_position_mm": samples.test_position_mm}
+    shown = heavy(_plotted, series, ("reference", "test_position_mm"))
+    return {"duration_s": profile.duration_s, "reference_unit": profile.reference_unit, "samples": int(samples.time_s.size), **shown}
+
+
+def prediction(bench: BenchConfig, profile: ProfileBody) -> dict:
+    """The offline prediction of a run of ``profile`` (on a low-priority thread): the metrics it would
+    be graded by and its trace, min/max decimated per channel."""
+    record = heavy(predict, bench, profile)
+    metrics = heavy(run_metrics, record, bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
+    trace = heavy(_plotted, {name: record.channel(name) for name in ("time_s", *PREDICTED)}, PREDICTED)
+    return {"metrics": metrics, "trace": {name: values.tolist() for name, values in trace.items()}}

@@ -9,9 +9,12 @@ from datetime import UTC, datetime
 from typing import Annotated, Any
 
 from pydantic import BaseModel, Field, field_validator, model_validator
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from loadsim import __version__
-from loadsim.channels import CHANNELS
+from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
+from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.physics.saturation import check_profile
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
 from loadsim.profiles import Profile as ProfileBody
@@ -22,9 +25,10 @@ from loadsim.server.bench import require_lease, worker_call, worker_status
 from loadsim.server.errors import Conflict, Invalid, NotFound, ServiceError
 from loadsim.server.lifecycles import RUNS, advance
 from loadsim.server.profiles import load_version
-from loadsim.storage.models import Run
+from loadsim.storage.models import Run, RunEvent
+from loadsim.storage.traces import Decimated, load_samples, read_decimated
 
-__all__ = ["RESPONSE_AT_HZ", "RunIn", "end_run", "get_run", "start_run"]
+__all__ = ["RESPONSE_AT_HZ", "RunIn", "end_run", "get_run", "list_runs", "run_data", "run_events", "run_frf", "start_run"]
 
 #: Held from the check of the bench's state to the worker's start, so concurrent starts queue.
 _STARTING = threading.Lock()
@@ -63,6 +67,56 @@ def get_run(session, run_id: str) -> Run:
     if run is None:
         raise NotFound(f"no run {run_id}")
     return run
+
+
+def list_runs(session: Session, state: str | None, profile_name: str | None, limit: int, offset: int) -> list[Run]:
+    """Stored runs, newest first; only those in ``state``, only those whose profile's name contains ``profile_name``."""
+    query = select(Run).order_by(Run.created_at.desc())
+    if state:
+        query = query.where(Run.state == state)
+    if profile_name:
+        query = query.where(Run.profile_name.contains(profile_name))
+    return list(session.scalars(query.limit(limit).offset(offset)))
+
+
+def run_data(
+    session: Session, run_id: str, names: list[str] | None, max_points: int, start_s: float | None, end_s: float | None
+) -> Decimated:
+    """A stored run's channels ``names`` (None: all) within [start_s, end_s], min/max decimated per
+    channel to at most ``max_points`` times (see :func:`loadsim.storage.traces.read_decimated`)."""
+    run = get_run(session, run_id)
+    names = names or list(SIGNALS)
+    unknown = [n for n in names if n not in SIGNALS]
+    if unknown:
+        raise Invalid(["query", "channels"], f"unknown channels {unknown}; channels are {list(SIGNALS)}")
+    if max_points < 2 * len(names):
+        raise Invalid(["query", "max_points"], f"at least 2 per channel asked for: {2 * len(names)} for {len(names)} channels")
+    if start_s is not None and end_s is not None and end_s < start_s:
+        raise Invalid(["query", "end_s"], f"end_s {end_s:g} is before start_s {start_s:g}")
+    return read_decimated(session.get_bind(), run.id, run.period_s, names, max_points, start_s, end_s)
+
+
+def run_events(session: Session, run_id: str) -> list[dict]:
+    """A stored run's events in order, each its body with its kind, tick and time in the run."""
+    run = get_run(session, run_id)
+    rows = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id))
+    return [{**e.body, "tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind} for e in rows]
+
+
+def run_frf(session: Session, run_id: str, input: str, output: str) -> dict:
+    """The measured frequency response from channel ``input`` to ``output`` of a stored run, with its dual-ten frequencies."""
+    run = get_run(session, run_id)
+    for where, name in (("input", input), ("output", output)):
+        if name not in SIGNALS:
+            raise Invalid(["query", where], f"unknown channel {name!r}")
+    _, rows = load_samples(session.get_bind(), run.id)
+    response = estimate_frf(rows[:, SIGNALS.index(input)], rows[:, SIGNALS.index(output)], run.period_s)
+    dual = response.dual_ten_hz()
+    return {
+        "input": input, "output": output, **response.as_dict(),
+        "dual_ten_magnitude_hz": dual.magnitude_hz, "dual_ten_phase_hz": dual.phase_hz,
+        "gain_tolerance_db": GAIN_TOLERANCE_DB, "phase_tolerance_deg": PHASE_TOLERANCE_DEG,
+    }  # fmt: skip
 
 
 def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_details) -> Run:

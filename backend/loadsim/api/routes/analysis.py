@@ -4,16 +4,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
 
 from loadsim.api.deps import CurrentUser, StateDep
 from loadsim.api.schemas import SaturationCurves, unprocessable
-from loadsim.jsonsafe import finite_or_none
-from loadsim.physics.figures import bench_figures
-from loadsim.physics.linear import DIRECTIONS, linearise
-from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, loading_limits, saturation_curves
+from loadsim.server import design
 
 router = APIRouter(prefix="/analysis", tags=["analysis"])
 
@@ -87,7 +83,7 @@ class SaturationCurvesOut(SaturationCurves):
 
 @router.get("/linear", response_model=BenchFiguresOut, summary="what `loadsim analyze --json` prints, for the current bench")
 def linear_figures(state: StateDep, _user: CurrentUser):
-    return finite_or_none(bench_figures(state.bench))
+    return design.linear_figures(state.bench)
 
 
 @router.get("/limits", response_model=LoadingLimitsOut, summary="loading-limit table: highest sine frequency per force amplitude")
@@ -103,34 +99,14 @@ def limits(
         amplitudes = []
     if not amplitudes or len(amplitudes) > 50 or not all(math.isfinite(a) and 0 < a <= 1e6 for a in amplitudes):
         raise unprocessable(["query", "amplitudes_n"], "1 to 50 positive amplitudes in N, comma separated")
-    return {
-        "test_speed_mm_s": test_speed_mm_s,
-        "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
-        "limits": loading_limits(state.bench, amplitudes, test_speed_mm_s),
-    }
+    return design.loading_limit_table(state.bench, amplitudes, test_speed_mm_s)
 
 
 @router.get("/bode", response_model=BodeOut, summary="open- and closed-loop frequency responses, extension and retraction")
 def bode(state: StateDep, _user: CurrentUser, points: int = Query(300, ge=10, le=2000)):
-    import control
-
-    freq_hz = np.logspace(-1, math.log10(500), points)
-    w = 2 * np.pi * freq_hz
-    kp = state.bench.controller.kp_v_per_n
-    out = {"freq_hz": freq_hz.tolist(), "kp_v_per_n": kp}
-    for direction in DIRECTIONS:
-        model = linearise(state.bench, direction)
-        loop = kp * model.g_fu
-        closed = control.feedback(loop, 1)
-        for name, sys in (("open_loop", loop), ("closed_loop", closed)):
-            response = np.asarray(sys(1j * w)).reshape(-1)
-            out[f"{direction}_{name}"] = {
-                "gain_db": (20 * np.log10(np.abs(response))).tolist(),
-                "phase_deg": np.degrees(np.unwrap(np.angle(response))).tolist(),
-            }
-    return out
+    return design.bode(state.bench, points)
 
 
 @router.get("/saturation-curves", response_model=SaturationCurvesOut, summary="the valve's speed limits over the actuator's force range")
 def curves(state: StateDep, _user: CurrentUser):
-    return {**saturation_curves(state.bench), "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED}
+    return design.speed_limits(state.bench)

@@ -9,8 +9,7 @@ from fastapi.responses import HTMLResponse, StreamingResponse
 
 from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, SessionDep
-from loadsim.api.downloads import export_response, file_responses
-from loadsim.exports import FORMATS
+from loadsim.api.downloads import FORMATS, export_response, file_responses
 from loadsim.server.reports import DEFAULT_MAX_POINTS, MIN_MAX_POINTS, run_report
 from loadsim.server.runs import get_run
 

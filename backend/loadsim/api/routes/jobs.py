@@ -51,7 +51,6 @@ def get_job(job_id: str, state: StateDep, _user: CurrentUser):
 def cancel_job(job_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     job = state.jobs.cancel(job_id, user.id, admin=user.role == "admin")
     audit(session, request, user, "job_cancelled", job_id)
-    session.commit()
     return _out(job)
 
 
@@ -65,5 +64,4 @@ def identify_friction(run_id: str, request: Request, state: StateDep, session: S
     work = friction_work(state.sessions, run_id)
     job = state.jobs.submit("identify_friction", f"viscous friction from run {run_id[:8]}", work, user.id, user.username)
     audit(session, request, user, "job_started", job.id, kind=job.kind, run_id=run_id)
-    session.commit()
     return _out(job)

@@ -4,27 +4,17 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import numpy as np
-from fastapi import APIRouter, HTTPException, Path, Query, Request, status
+from fastapi import APIRouter, Path, Query, Request
 from pydantic import BaseModel, Field
-from sqlalchemy import select
 
-from loadsim.analysis.metrics import excitation_band_hz, run_metrics
-from loadsim.analysis.predict import predict
-from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
 from loadsim.api.schemas import SaturationCurves, arrays_response
-from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.profiles import sample_profile
-from loadsim.server import versions
-from loadsim.server.heavy import heavy
-from loadsim.server.profiles import load_version
-from loadsim.storage.models import Profile, ProfileVersion
-from loadsim.storage.traces import minmax_indices
+from loadsim.server import profiles
+from loadsim.server.profiles import PLOT_POINTS
 
 router = APIRouter(prefix="/profiles", tags=["profiles"])
 
-PLOT_POINTS = 2000
 #: Database ids are 32-bit on every backend.
 ProfileId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
@@ -103,71 +93,38 @@ class PredictionOut(BaseModel):
     trace: PredictedTrace
 
 
-def _out(session, row: Profile, version: ProfileVersion | None = None) -> ProfileOut:
-    version = version or load_version(session, row.id)[1]
-    numbers = versions.version_numbers(session, ProfileVersion.profile_id, row.id)
+def _out(session, row, version) -> ProfileOut:
     return ProfileOut(
         id=row.id,
         name=row.name,
         source=row.source,
         library_key=row.library_key,
         version=version.version,
-        versions=numbers,
+        versions=profiles.profile_versions(session, row.id),
         body=version.body,
     )
 
 
-def feasibility(state, profile: ProfileBody, margin_fraction: float) -> dict:
-    """Violations, the load locus and both saturation curves; the locus min/max decimated per series for plotting."""
-    result = check_profile(state.bench, profile, margin_fraction)
-    index = minmax_indices(np.column_stack([result.force_n, result.speed_mm_s, result.margin]), PLOT_POINTS)
-    return {
-        **result.summary(),
-        "locus": {
-            "time_s": result.time_s[index].tolist(),
-            "force_n": result.force_n[index].tolist(),
-            "speed_mm_s": result.speed_mm_s[index].tolist(),
-            "margin": result.margin[index].tolist(),
-        },
-        "saturation_curves": saturation_curves(state.bench),
-        "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
-    }
-
-
 @router.get("", response_model=list[ProfileOut])
 def list_all(session: SessionDep, _user: CurrentUser):
-    return [_out(session, row) for row in session.scalars(select(Profile).order_by(Profile.source, Profile.name))]
+    return [_out(session, row, version) for row, version in profiles.list_profiles(session)]
 
 
 @router.post("", response_model=ProfileOut, status_code=201)
 def create(body: ProfileBody, request: Request, session: SessionDep, user: Operator):
-    row = Profile(name=body.name, source="user", owner_id=user.id, latest_version=1)
-    session.add(row)
-    session.flush()
-    version = ProfileVersion(profile_id=row.id, version=1, body=body.model_dump(mode="json"), created_by=user.id)
-    session.add(version)
-    audit(session, request, user, "profile_created", str(row.id))
-    session.commit()
-    return _out(session, row, version)
+    return _out(session, *profiles.create_profile(session, user, body, client_address(request)))
 
 
 @router.get("/{profile_id}", response_model=ProfileOut)
 def get_one(
     profile_id: ProfileId, session: SessionDep, _user: CurrentUser, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None
 ):
-    row, found = load_version(session, profile_id, version)
-    return _out(session, row, found)
+    return _out(session, *profiles.load_version(session, profile_id, version))
 
 
 @router.put("/{profile_id}", response_model=ProfileOut, summary="a new version (versions are never changed)")
 def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: SessionDep, user: Operator):
-    row, _ = load_version(session, profile_id)
-    if row.source == "library":
-        raise HTTPException(status.HTTP_403_FORBIDDEN, "shipped profiles are read-only; create your own copy")
-    version = versions.add_version(session, row, ProfileVersion.profile_id, body.name, body.model_dump(mode="json"), user.id)
-    audit(session, request, user, "profile_version", str(row.id), version=row.latest_version)
-    session.commit()
-    return _out(session, row, version)
+    return _out(session, *profiles.update_profile(session, user, profile_id, body, client_address(request)))
 
 
 @router.post(
@@ -178,36 +135,21 @@ def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: 
     "test_position_mm each keep their own minimum and maximum of every bucket.",
 )
 def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
-    samples = heavy(sample_profile, body, state.bench.controller.period_s)
-    index = heavy(lambda: minmax_indices(np.column_stack([samples.reference, samples.test_position_mm]), PLOT_POINTS))
-    return arrays_response({
-        "duration_s": body.duration_s,
-        "reference_unit": body.reference_unit,
-        "samples": int(samples.time_s.size),
-        "time_s": samples.time_s[index],
-        "reference": samples.reference[index],
-        "test_position_mm": samples.test_position_mm[index],
-    })  # fmt: skip
+    return arrays_response(profiles.sampled(state.bench, body))
 
 
 @router.post("/check", response_model=FeasibilityOut, summary="feasibility of a profile against the valve's saturation limits")
 def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
-    return feasibility(state, body.profile, body.margin_fraction)
+    return profiles.feasibility(state.bench, body.profile, body.margin_fraction)
 
 
 @router.post("/{profile_id}/check", response_model=FeasibilityOut, summary="feasibility of a stored profile")
 def check_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser, body: MarginIn | None = None):
-    _, found = load_version(session, profile_id)
-    return feasibility(state, ProfileBody.model_validate(found.body), (body or MarginIn()).margin_fraction)
+    _, found = profiles.load_version(session, profile_id)
+    return profiles.feasibility(state.bench, ProfileBody.model_validate(found.body), (body or MarginIn()).margin_fraction)
 
 
 @router.post("/{profile_id}/predict", response_model=PredictionOut, summary="offline prediction: metrics and a decimated predicted trace")
 def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser):
-    _, found = load_version(session, profile_id)
-    profile = ProfileBody.model_validate(found.body)
-    record = heavy(predict, state.bench, profile)
-    metrics = heavy(run_metrics, record, state.bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
-    signals = ("force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")
-    index = heavy(lambda: minmax_indices(np.column_stack([record.channel(name) for name in signals]), PLOT_POINTS))
-    trace = {name: record.channel(name)[index].tolist() for name in ("time_s", *signals)}
-    return {"metrics": metrics, "trace": trace}
+    _, found = profiles.load_version(session, profile_id)
+    return profiles.prediction(state.bench, ProfileBody.model_validate(found.body))

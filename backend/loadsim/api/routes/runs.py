@@ -7,16 +7,11 @@ from datetime import datetime
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
-from sqlalchemy import select
 
-from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
 from loadsim.api.downloads import export_response, file_responses
-from loadsim.api.schemas import BenchStateOut, arrays_response, unprocessable
-from loadsim.channels import SIGNALS
-from loadsim.server.runs import RESPONSE_AT_HZ, RunIn, end_run, get_run, start_run
-from loadsim.storage.models import Run, RunEvent
-from loadsim.storage.traces import load_samples, read_decimated
+from loadsim.api.schemas import BenchStateOut, arrays_response
+from loadsim.server import runs
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
@@ -41,7 +36,7 @@ class RunOut(BaseModel):
     profile: dict
     bench_config_version_id: int
     software_version: str | None = Field(description="the loadsim version that ran it (null for runs stored before it was recorded)")
-    response_at_hz: list[float] = Field(description=RESPONSE_AT_HZ)
+    response_at_hz: list[float] = Field(description=runs.RESPONSE_AT_HZ)
     settings_history: list[dict] = Field(
         description="controller changes made during the run, in order: time_s into the run, user, and the change (controller overrides)"
     )
@@ -77,7 +72,7 @@ class FrfOut(BaseModel):
     phase_tolerance_deg: float
 
 
-def _out(run: Run) -> RunOut:
+def _out(run) -> RunOut:
     return RunOut(
         id=run.id,
         state=run.state,
@@ -104,9 +99,9 @@ def _out(run: Run) -> RunOut:
 
 
 @router.post("", response_model=RunOut, status_code=201, summary="start a run (lease holder; from idle it arms first)")
-def start(body: RunIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+def start(body: runs.RunIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
     state.executor.refuse_manual_control()
-    return _out(start_run(state, session, user, body, client_address(request)))
+    return _out(runs.start_run(state, session, user, body, client_address(request)))
 
 
 @router.get("", response_model=list[RunOut])
@@ -118,27 +113,22 @@ def list_runs(
     limit: int = Query(50, ge=1, le=500),
     offset: int = Query(0, ge=0, le=2**31 - 1),
 ):
-    query = select(Run).order_by(Run.created_at.desc())
-    if state:
-        query = query.where(Run.state == state)
-    if profile_name:
-        query = query.where(Run.profile_name.contains(profile_name))
-    return [_out(r) for r in session.scalars(query.limit(limit).offset(offset))]
+    return [_out(r) for r in runs.list_runs(session, state, profile_name, limit, offset)]
 
 
 @router.get("/{run_id}", response_model=RunOut)
 def one_run(run_id: str, session: SessionDep, _user: CurrentUser):
-    return _out(get_run(session, run_id))
+    return _out(runs.get_run(session, run_id))
 
 
 @router.post("/{run_id}/stop", response_model=BenchStateOut, summary="controlled unload (any operator: safety first)")
 def stop(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
-    return end_run(state, session, user, run_id, "stop", client_address(request))
+    return runs.end_run(state, session, user, run_id, "stop", client_address(request))
 
 
 @router.post("/{run_id}/abort", response_model=BenchStateOut, summary="immediate controlled unload (any operator)")
 def abort(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
-    return end_run(state, session, user, run_id, "abort", client_address(request))
+    return runs.end_run(state, session, user, run_id, "abort", client_address(request))
 
 
 DATA_DESCRIPTION = (
@@ -166,16 +156,8 @@ def data(
     end_s: float | None = Query(None, ge=0, allow_inf_nan=False),
     max_points: int = Query(2000, ge=2, le=200_000, description="at most this many times (at least 2 per channel asked for)"),
 ):
-    run = get_run(session, run_id)
-    names = list(dict.fromkeys(c.strip() for c in channels.split(","))) if channels else list(SIGNALS)
-    unknown = [n for n in names if n not in SIGNALS]
-    if unknown:
-        raise unprocessable(["query", "channels"], f"unknown channels {unknown}; channels are {list(SIGNALS)}")
-    if max_points < 2 * len(names):
-        raise unprocessable(["query", "max_points"], f"at least 2 per channel asked for: {2 * len(names)} for {len(names)} channels")
-    if start_s is not None and end_s is not None and end_s < start_s:
-        raise unprocessable(["query", "end_s"], f"end_s {end_s:g} is before start_s {start_s:g}")
-    shown = read_decimated(session.get_bind(), run.id, run.period_s, names, max_points, start_s, end_s)
+    names = list(dict.fromkeys(c.strip() for c in channels.split(","))) if channels else None
+    shown = runs.run_data(session, run_id, names, max_points, start_s, end_s)
     return arrays_response({"time_s": shown.time_s, "channels": shown.channels, "samples": shown.samples, "decimated": shown.decimated})
 
 
@@ -186,27 +168,14 @@ def data(
     summary="every stored sample, full rate, streamed",
 )
 def data_csv(run_id: str, session: SessionDep, _user: CurrentUser):
-    return export_response(session, get_run(session, run_id), "csv")
+    return export_response(session, runs.get_run(session, run_id), "csv")
 
 
 @router.get("/{run_id}/events", response_model=list[RunEventOut], summary="state changes, interlock events and operator actions")
 def events(run_id: str, session: SessionDep, _user: CurrentUser):
-    run = get_run(session, run_id)
-    rows = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id))
-    return [{**e.body, "tick": e.tick, "time_s": None if e.tick is None else e.tick * run.period_s, "kind": e.kind} for e in rows]
+    return runs.run_events(session, run_id)
 
 
 @router.get("/{run_id}/frf", response_model=FrfOut, summary="measured frequency response of a stored run")
 def frf(run_id: str, session: SessionDep, _user: CurrentUser, input: str = Query("force_ref_n"), output: str = Query("force_n")):
-    run = get_run(session, run_id)
-    for where, name in (("input", input), ("output", output)):
-        if name not in SIGNALS:
-            raise unprocessable(["query", where], f"unknown channel {name!r}")
-    _, rows = load_samples(session.get_bind(), run.id)
-    response = estimate_frf(rows[:, SIGNALS.index(input)], rows[:, SIGNALS.index(output)], run.period_s)
-    dual = response.dual_ten_hz()
-    return {
-        "input": input, "output": output, **response.as_dict(),
-        "dual_ten_magnitude_hz": dual.magnitude_hz, "dual_ten_phase_hz": dual.phase_hz,
-        "gain_tolerance_db": GAIN_TOLERANCE_DB, "phase_tolerance_deg": PHASE_TOLERANCE_DEG,
-    }  # fmt: skip
+    return runs.run_frf(session, run_id, input, output)
