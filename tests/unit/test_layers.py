@@ -192,7 +192,7 @@ def test_the_walk_sees_every_kind_of_import(tmp_path, monkeypatch):
     source = layer / "probe.py"
     source.write_text(
         "import loadsim.api.app\nfrom loadsim import api\nfrom ..api.schemas import unprocessable\n"
-        "def late():\n    from loadsim.api.deps import audit\n"
+        "def late():\n    from loadsim.api.deps import client_address\n"
     )
     monkeypatch.setattr(f"{__name__}.PACKAGE", tmp_path / "loadsim")
     assert sorted({line for line, module in imported_modules(source) if _is_api(module)}) == [1, 2, 3, 5]

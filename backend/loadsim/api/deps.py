@@ -1,4 +1,4 @@
-"""Request dependencies: database session, the authenticated user, roles, the app's state."""
+"""Request dependencies: database session, the authenticated user, roles, the app's state, the client's address."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ from fastapi.security.utils import get_authorization_scheme_param
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 
-from loadsim.server import audit as server_audit
 from loadsim.server.accounts import token_user
 from loadsim.storage.models import ROLES, User
 
@@ -21,7 +20,6 @@ __all__ = [
     "Operator",
     "Admin",
     "StateDep",
-    "audit",
     "SESSION_COOKIE",
     "client_address",
     "bearer_token",
@@ -115,8 +113,3 @@ Admin = Annotated[User, Depends(_role("admin"))]
 
 def client_address(request: Request) -> str:
     return request.client.host if request.client else ""
-
-
-def audit(session: Session, request: Request, user: User | None, action: str, target: str = "", **details) -> None:
-    """Record an action of a request in the audit log, with the request's address (committed now)."""
-    server_audit.log(session, user, action, target, client_address(request), **details)

@@ -7,7 +7,8 @@ from datetime import datetime
 from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
-from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
+from loadsim.server import audit
 from loadsim.server.identification import friction_work
 from loadsim.server.jobs import Job
 
@@ -50,7 +51,7 @@ def get_job(job_id: str, state: StateDep, _user: CurrentUser):
 @router.post("/jobs/{job_id}/cancel", response_model=JobOut, summary="stop a job at its next progress report (its owner or an admin)")
 def cancel_job(job_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     job = state.jobs.cancel(job_id, user.id, admin=user.role == "admin")
-    audit(session, request, user, "job_cancelled", job_id)
+    audit.log(session, user, "job_cancelled", job_id, client_address(request))
     return _out(job)
 
 
@@ -63,5 +64,5 @@ def cancel_job(job_id: str, request: Request, state: StateDep, session: SessionD
 def identify_friction(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     work = friction_work(state.sessions, run_id)
     job = state.jobs.submit("identify_friction", f"viscous friction from run {run_id[:8]}", work, user.id, user.username)
-    audit(session, request, user, "job_started", job.id, kind=job.kind, run_id=run_id)
+    audit.log(session, user, "job_started", job.id, client_address(request), kind=job.kind, run_id=run_id)
     return _out(job)
