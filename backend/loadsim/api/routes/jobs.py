@@ -8,7 +8,8 @@ from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
 from loadsim.analysis.estimate import FIT_KEYS
-from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, audit
+from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
+from loadsim.server import audit
 from loadsim.server.identification import fit_work, friction_work
 from loadsim.server.jobs import Job
 
@@ -59,8 +60,7 @@ def get_job(job_id: str, state: StateDep, _user: CurrentUser):
 @router.post("/jobs/{job_id}/cancel", response_model=JobOut, summary="stop a job at its next progress report (its owner or an admin)")
 def cancel_job(job_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     job = state.jobs.cancel(job_id, user.id, admin=user.role == "admin")
-    audit(session, request, user, "job_cancelled", job_id)
-    session.commit()
+    audit.log(session, user, "job_cancelled", job_id, client_address(request))
     return _out(job)
 
 
@@ -73,8 +73,7 @@ def cancel_job(job_id: str, request: Request, state: StateDep, session: SessionD
 def identify_friction(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     work = friction_work(state.sessions, run_id)
     job = state.jobs.submit("identify_friction", f"viscous friction from run {run_id[:8]}", work, user.id, user.username)
-    audit(session, request, user, "job_started", job.id, kind=job.kind, run_id=run_id)
-    session.commit()
+    audit.log(session, user, "job_started", job.id, client_address(request), kind=job.kind, run_id=run_id)
     return _out(job)
 
 
@@ -89,6 +88,5 @@ def identify(body: IdentifyIn, request: Request, state: StateDep, session: Sessi
     work = fit_work(state.sessions, body.run_ids, body.fit, body.rest_run_id, body.max_iterations)
     title = f"fit of {', '.join(body.fit)} to {len(body.run_ids)} run(s)"
     job = state.jobs.submit("identify", title, work, user.id, user.username, heavy=True)
-    audit(session, request, user, "job_started", job.id, kind=job.kind, run_ids=body.run_ids, fit=body.fit)
-    session.commit()
+    audit.log(session, user, "job_started", job.id, client_address(request), kind=job.kind, run_ids=body.run_ids, fit=body.fit)
     return _out(job)
