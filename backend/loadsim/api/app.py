@@ -22,7 +22,7 @@ from loadsim.api.gate import Gate
 from loadsim.errors import ConfigError
 from loadsim.logs import REQUEST_ID
 from loadsim.physics.bench import BenchConfig, load_bench
-from loadsim.runtime.channel import WorkerInternalError
+from loadsim.runtime.channel import ChannelError, WorkerInternalError
 from loadsim.server.bootstrap import ensure_admin, ensure_bench, sync_library
 from loadsim.server.errors import Conflict, Forbidden, Invalid, NotFound, ServiceError, Throttled, Unauthenticated
 from loadsim.server.executor import Executor, interrupt_orphans
@@ -95,8 +95,17 @@ def _start(settings: Settings) -> AppState:
     recorder.start()
     lease = Lease(settings.lease_s, in_use=worker.in_use, on_end=lambda _holder: worker.disarm_if_armed())
     lease.watch(worker.stopped)
-    jobs = JobService(lambda: worker.status.state)
+    jobs = JobService(lambda: _bench_state(worker))
     return AppState(settings, sessions, bench, bench_id, version_id, worker, recorder, lease, jobs)
+
+
+def _bench_state(worker: WorkerLink) -> str:
+    """The bench's state asked of the worker (a run just started is already running), or the last
+    one it reported when it does not answer."""
+    try:
+        return worker.request_status().state
+    except ChannelError:
+        return worker.status.state
 
 
 def create_app(settings: Settings) -> FastAPI:
