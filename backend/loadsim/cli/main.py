@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from loadsim.cli import campaign as campaign_cli
 from loadsim.errors import ConfigError
 from loadsim.jsonsafe import finite_or_none
 
@@ -497,6 +498,7 @@ def _parser() -> argparse.ArgumentParser:
     plan_run.add_argument("--timeout-s", type=float, help="abort the execution if it has no verdict after this long")
     plan_run.add_argument("--json", action="store_true", help="print the ended execution as one JSON object")
     plan_run.set_defaults(handler=_plan_run)
+    campaign_cli.register(sub, _Parser)
     sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
     identify = command("identify", _identify, "viscous friction of the load piston from an open-loop record")
     identify.add_argument("record", type=Path, help="record (.csv or .npz) of an open-loop run")

@@ -17,7 +17,7 @@ __all__ = ["PROFILES_DIR_ENV", "PROFILE_SUFFIXES", "list_profiles", "load_profil
 PROFILES_DIR_ENV = "LOADSIM_PROFILES_DIR"
 PROFILE_SUFFIXES = (".yaml", ".yml", ".json")
 #: Folders of the library that hold other documents than profiles.
-_NOT_PROFILES = ("benches", "plans")
+_NOT_PROFILES = ("benches", "plans", "campaigns")
 _CHANNELS = ("reference", "test_article")
 
 
@@ -60,7 +60,7 @@ def load_profile(path: str | os.PathLike[str]) -> Profile:
 
 
 def list_profiles(directory: str | os.PathLike[str] | None = None) -> list[tuple[str, Profile]]:
-    """Load every profile under a directory, recursively, skipping its ``benches/`` and ``plans/`` folders.
+    """Load every profile under a directory, recursively, skipping its ``benches/``, ``plans/`` and ``campaigns/`` folders.
 
     Parameters
     ----------

@@ -1,0 +1,278 @@
+"""Running a campaign: one sample is a bench built from its parameter values, the feasibility
+check and the closed-loop prediction of every profile, their metrics and a verdict; batches
+of samples are Dask tasks, on a local cluster of processes by default or on an existing
+scheduler.
+
+A sample's metrics are named ``PROFILE:METRIC`` (``thesis/loading-3kn-5hz:rms_error_n``):
+the scalar run metrics, ``feasibility_margin`` (the check's minimum margin, a fraction of the
+limit speed) and any ``gain_db_at_hz[F]`` / ``phase_deg_at_hz[F]`` the criteria ask for. A
+sample passes when every profile meets every criterion. The simulated sensor noise keeps the
+base bench's seed, so samples differ by their parameters alone.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from distributed.diagnostics.plugin import WorkerPlugin
+from pydantic import ValidationError
+
+from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+from loadsim.analysis.predict import predict
+from loadsim.campaigns.sampling import sample_parameters
+from loadsim.campaigns.spec import Campaign
+from loadsim.errors import ConfigError, describe_validation_error
+from loadsim.physics.bench import BenchConfig, merge, parse_overrides
+from loadsim.physics.saturation import check_profile
+from loadsim.plans import frequencies_hz, grade
+from loadsim.profiles import Profile
+
+__all__ = [
+    "SCHEDULER_ENV",
+    "CampaignRun",
+    "SampleResult",
+    "WarmUp",
+    "run_batch",
+    "run_campaign",
+    "run_sample",
+    "sample_bench",
+    "warm_up",
+]
+
+log = logging.getLogger(__name__)
+
+#: An existing Dask scheduler's address (``tcp://HOST:PORT``), used when none is given.
+SCHEDULER_ENV = "LOADSIM_DASK_SCHEDULER"
+#: Run metrics that are the same for every sample of a profile, left out of the summaries.
+_CONSTANT_METRICS = ("duration_s", "samples")
+#: How often the collecting loop looks at the cancel callback and the wall-time budget.
+_POLL_S = 0.05
+#: Batches per worker thread the default batch size aims at (load balance against overhead).
+_BATCHES_PER_THREAD = 4
+_MAX_BATCH = 25
+_CONNECT_TIMEOUT_S = 10.0
+
+SampleStatus = Literal["ok", "invalid", "failed"]
+StopReason = Literal["done", "cancelled", "budget"]
+
+
+@dataclass(frozen=True)
+class SampleResult:
+    """One sample: its index and parameter values; ``ok`` with metrics and verdicts, ``invalid``
+    (the values make no bench, or a profile cannot be checked on it) or ``failed`` (its task
+    failed twice), each with the reason."""
+
+    index: int
+    parameters: dict[str, float]
+    status: SampleStatus
+    reason: str = ""
+    metrics: dict[str, float | None] = field(default_factory=dict)
+    profile_passed: dict[str, bool] = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "ok" and all(self.profile_passed.values())
+
+
+@dataclass(frozen=True)
+class CampaignRun:
+    """What a campaign ran: the finished samples in index order, why it stopped, and where
+    its wall time went: ``compile_s`` (the prediction loaded, or compiled on a cold cache, in
+    this process before a local cluster starts), ``cluster_start_s``, ``warm_up_s`` (every
+    worker's warm-up), ``run_s`` (the samples) and ``wall_s`` (all of it)."""
+
+    campaign: Campaign
+    samples: list[SampleResult]
+    stopped: StopReason
+    workers: int
+    batch_size: int
+    timings_s: dict[str, float]
+
+
+def sample_bench(campaign: Campaign, values: dict[str, float]) -> BenchConfig:
+    """The base bench with a sample's values; ConfigError naming the key when they make no bench."""
+    overrides = parse_overrides([f"{key}={value!r}" for key, value in values.items()])
+    try:
+        return BenchConfig.model_validate(merge(campaign.base, overrides))
+    except ValidationError as exc:
+        raise ConfigError(describe_validation_error(exc)) from None
+
+
+def _profile_metrics(bench: BenchConfig, profile: Profile, at_hz: tuple[float, ...]) -> dict[str, Any]:
+    """The run metrics of the profile's prediction on the bench, and the feasibility margin."""
+    margin = check_profile(bench, profile).min_margin
+    band = excitation_band_hz(profile)
+    metrics = run_metrics(predict(bench, profile), bench.valve.max_command_v, band_hz=band, at_hz=at_hz if band else ())
+    metrics["feasibility_margin"] = margin
+    return metrics
+
+
+def _flat(metrics: dict[str, Any]) -> dict[str, float | None]:
+    """Scalar metrics as they are, ``name[F]`` for those measured at frequencies; constants left out."""
+    flat: dict[str, float | None] = {}
+    for key, value in metrics.items():
+        if isinstance(value, dict):
+            flat.update({f"{key}[{freq}]": v for freq, v in value.items()})
+        elif key not in _CONSTANT_METRICS:
+            flat[key] = None if value is None or not math.isfinite(value) else float(value)
+    return flat
+
+
+def run_sample(campaign: Campaign, index: int) -> SampleResult:
+    """Sample ``index``: build its bench, check and predict every profile, grade by the criteria."""
+    values = sample_parameters(campaign, index)
+    criteria = campaign.spec.criteria
+    at_hz = frequencies_hz(criteria)
+    metrics: dict[str, float | None] = {}
+    passed: dict[str, bool] = {}
+    try:
+        bench = sample_bench(campaign, values)
+        for label, profile in campaign.profiles:
+            raw = _profile_metrics(bench, profile, at_hz)
+            passed[label] = grade(criteria, raw)[1]
+            metrics.update({f"{label}:{name}": value for name, value in _flat(raw).items()})
+    except ConfigError as exc:
+        return SampleResult(index, values, "invalid", str(exc))
+    return SampleResult(index, values, "ok", metrics=metrics, profile_passed=passed)
+
+
+def run_batch(campaign: Campaign, indices: list[int]) -> list[SampleResult]:
+    """One Dask task: the samples of a batch, one after another."""
+    return [run_sample(campaign, index) for index in indices]
+
+
+def warm_up() -> float:
+    """Load (or compile, on a cold cache) the compiled prediction and check; seconds taken."""
+    start = time.perf_counter()
+    from loadsim.physics.bench import load_bench
+
+    bench = load_bench()
+    profile = Profile(name="warm-up", reference=[{"type": "sine", "duration_s": 0.02, "amplitude": 100.0, "freq_hz": 50.0}])
+    check_profile(bench, profile)
+    predict(bench, profile)
+    return time.perf_counter() - start
+
+
+class WarmUp(WorkerPlugin):
+    """Warms each worker once, as it joins (numba's cache loaded, not recompiled per task)."""
+
+    name = "loadsim-warm-up"
+
+    def setup(self, worker) -> None:
+        seconds = warm_up()
+        log.info("worker %s warmed up in %.2f s", worker.address, seconds)
+
+
+def _batches(samples: int, batch_size: int) -> list[list[int]]:
+    return [list(range(start, min(start + batch_size, samples))) for start in range(0, samples, batch_size)]
+
+
+def _connect(scheduler: str | None, workers: int | None):
+    """A Dask client on ``scheduler`` (or $LOADSIM_DASK_SCHEDULER), else on a new local cluster."""
+    from distributed import Client, LocalCluster
+
+    scheduler = scheduler or os.environ.get(SCHEDULER_ENV) or None
+    if scheduler is not None:
+        if workers is not None:
+            raise ConfigError("--workers sizes the local cluster; an existing scheduler has its own workers")
+        try:
+            return Client(scheduler, timeout=_CONNECT_TIMEOUT_S), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    count = workers if workers is not None else os.cpu_count() or 1
+    if count < 1:
+        raise ConfigError(f"--workers {count}: must be at least 1")
+    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _failed(batch: list[int], campaign: Campaign, exc: BaseException) -> list[SampleResult]:
+    reason = f"task failed twice: {type(exc).__name__}: {exc}"
+    return [SampleResult(index, sample_parameters(campaign, index), "failed", reason) for index in batch]
+
+
+def run_campaign(
+    campaign: Campaign,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    batch_size: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+) -> CampaignRun:
+    """Run every sample of the campaign on Dask and collect them.
+
+    ``progress(done, total)`` is called as batches finish; ``cancelled()`` is asked between
+    batches, and a true answer (or the budget's wall time running out) cancels the batches
+    not yet finished and keeps those that did. A failed task is retried once, then its samples
+    are recorded as ``failed``.
+    """
+    from distributed import as_completed
+
+    start = time.perf_counter()
+    total = campaign.spec.samples
+    if batch_size is not None and batch_size < 1:
+        raise ConfigError(f"batch size {batch_size}: must be at least 1")
+    local = scheduler is None and not os.environ.get(SCHEDULER_ENV)
+    compile_s = warm_up() if local else 0.0  # a cold cache compiles once here; the local workers load it
+    client, cluster = _connect(scheduler, workers)
+    try:
+        cluster_start_s = time.perf_counter() - start - compile_s
+        client.register_plugin(WarmUp(), name=WarmUp.name)
+        warm_up_s = time.perf_counter() - start - compile_s - cluster_start_s
+        threads = sum(client.nthreads().values())
+        if threads == 0:
+            raise ConfigError("the Dask scheduler has no workers")
+        size = batch_size or max(1, min(_MAX_BATCH, math.ceil(total / (threads * _BATCHES_PER_THREAD))))
+        shared = client.scatter(campaign, broadcast=True, hash=False)
+        run_id = uuid.uuid4().hex[:8]
+        futures = {
+            client.submit(run_batch, shared, batch, retries=1, pure=False, key=f"loadsim-campaign-{run_id}-{i}"): batch
+            for i, batch in enumerate(_batches(total, size))
+        }
+        results: list[SampleResult] = []
+        stopped: StopReason = "done"
+        deadline = None if campaign.spec.budget.max_wall_s is None else start + campaign.spec.budget.max_wall_s
+        finished = as_completed(futures)
+        while not finished.is_empty():
+            if cancelled is not None and cancelled():
+                stopped = "cancelled"
+            elif deadline is not None and time.perf_counter() > deadline:
+                stopped = "budget"
+            if stopped != "done":
+                client.cancel([f for f in futures if not f.done()])
+                break
+            if not finished.has_ready():
+                time.sleep(_POLL_S)
+                continue
+            for future in finished.next_batch(block=False):
+                batch = futures[future]
+                if future.status == "finished":
+                    results += future.result()
+                else:
+                    exc = future.exception()
+                    log.warning("campaign batch %s failed twice", future.key, exc_info=exc)
+                    results += _failed(batch, campaign, exc)
+                if progress is not None:
+                    progress(len(results), total)
+        run_s = time.perf_counter() - start - compile_s - cluster_start_s - warm_up_s
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    results.sort(key=lambda r: r.index)
+    timings = {
+        "compile_s": compile_s,
+        "cluster_start_s": cluster_start_s,
+        "warm_up_s": warm_up_s,
+        "run_s": run_s,
+        "wall_s": time.perf_counter() - start,
+    }
+    return CampaignRun(campaign, results, stopped, threads, size, timings)

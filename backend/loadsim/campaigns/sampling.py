@@ -1,0 +1,24 @@
+"""Each sample's parameter values, drawn reproducibly: sample i's generator is the numpy
+SeedSequence of the campaign's seed with spawn key (i,), the i-th child that
+``SeedSequence(seed).spawn`` would give, so its values do not depend on the worker count,
+the batch size or which samples ran before it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from loadsim.campaigns.spec import Campaign
+
+__all__ = ["sample_generator", "sample_parameters"]
+
+
+def sample_generator(seed: int, index: int) -> np.random.Generator:
+    """The generator of sample ``index`` of a campaign seeded with ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
+
+
+def sample_parameters(campaign: Campaign, index: int) -> dict[str, float]:
+    """Sample ``index``'s value of every parameter: one uniform draw per parameter, in the
+    specification's order, through the parameter's inverse CDF."""
+    fractions = sample_generator(campaign.spec.seed, index).random(len(campaign.spec.parameters))
+    return {key: dist.quantile(float(u), campaign.nominals[key]) for (key, dist), u in zip(campaign.spec.parameters.items(), fractions)}

@@ -1,0 +1,81 @@
+"""Summaries of a campaign's samples: the pass probability with its 95 % Wilson interval, the
+5th, 50th and 95th percentiles of each metric, and each metric's sensitivity to each
+parameter as a Spearman rank correlation (-1 .. 1; None where a metric or parameter does not
+vary). Only ``ok`` samples count: an invalid bench is no plausible bench, and a failed task
+measured nothing."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.stats import rankdata
+
+from loadsim.campaigns.execute import CampaignRun, SampleResult
+
+__all__ = ["Z_95", "percentiles", "profile_pass", "spearman", "summarize", "wilson_interval"]
+
+#: The standard normal's two-sided 95 % quantile.
+Z_95 = 1.959963984540054
+#: The fewest samples a percentile or a rank correlation is given for.
+MIN_SAMPLES = 3
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float | None, float | None]:
+    """The Wilson score interval of a binomial proportion; (None, None) without trials."""
+    if trials == 0:
+        return None, None
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z / (1 + z * z / trials) * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def percentiles(values: np.ndarray) -> dict[str, float | None]:
+    """p5, p50 and p95 of the finite values (linear interpolation)."""
+    values = values[np.isfinite(values)]
+    if values.size < MIN_SAMPLES:
+        return {"p5": None, "p50": None, "p95": None}
+    p5, p50, p95 = np.percentile(values, [5, 50, 95])
+    return {"p5": float(p5), "p50": float(p50), "p95": float(p95)}
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float | None:
+    """Spearman's rank correlation over the pairs where both are finite (ties share their mean rank)."""
+    keep = np.isfinite(x) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    if x.size < MIN_SAMPLES or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    return float(np.corrcoef(rankdata(x), rankdata(y))[0, 1])
+
+
+def _column(samples: list[SampleResult], get) -> np.ndarray:
+    return np.array([np.nan if (v := get(s)) is None else v for s in samples], dtype=float)
+
+
+def _proportion(passed: int, trials: int) -> dict:
+    lo, hi = wilson_interval(passed, trials)
+    return {"passed": passed, "pass_probability": passed / trials if trials else None, "pass_probability_ci95": [lo, hi]}
+
+
+def summarize(run: CampaignRun) -> dict:
+    """The JSON contract of ``loadsim campaign run``."""
+    ok = [s for s in run.samples if s.status == "ok"]
+    names = list(dict.fromkeys(name for s in ok for name in s.metrics))
+    params = run.campaign.parameter_names
+    columns = {name: _column(ok, lambda s, n=name: s.metrics.get(n)) for name in names}
+    values = {key: _column(ok, lambda s, k=key: s.parameters[k]) for key in params}
+    return {
+        "samples": len(run.samples),
+        "valid": len(ok),
+        **_proportion(sum(s.passed for s in ok), len(ok)),
+        "metrics": {name: percentiles(column) for name, column in columns.items()},
+        "sensitivity": {name: {key: spearman(values[key], column) for key in params} for name, column in columns.items()},
+        "wall_s": run.timings_s["wall_s"],
+    }
+
+
+def profile_pass(run: CampaignRun) -> dict[str, dict]:
+    """Per profile: samples that passed it, its pass probability and the interval."""
+    ok = [s for s in run.samples if s.status == "ok"]
+    return {label: _proportion(sum(s.profile_passed[label] for s in ok), len(ok)) for label, _ in run.campaign.profiles}

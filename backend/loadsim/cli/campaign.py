@@ -1,0 +1,75 @@
+"""``loadsim campaign run SPEC``: a Monte Carlo campaign on Dask, summarised as a table (progress
+on stderr) or as one JSON object. Dask is imported only when the command runs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
+    """Add ``campaign run`` to the ``loadsim`` sub-commands."""
+    campaign = sub.add_parser("campaign", help="campaigns: many predictions at once, on Dask", description="campaigns on Dask")
+    campaign_sub = campaign.add_subparsers(dest="campaign_command", required=True, parser_class=parser_class)
+    run = campaign_sub.add_parser(
+        "run",
+        help="run a Monte Carlo campaign: pass probability, percentiles and sensitivities",
+        description="run every sample of a campaign specification on a local Dask cluster (or an existing scheduler) and summarise",
+    )
+    run.add_argument("spec", type=Path, help="campaign specification, YAML or JSON")
+    run.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask scheduler (default: $LOADSIM_DASK_SCHEDULER, else a local cluster)"
+    )
+    run.add_argument("--workers", type=int, help="processes of the local cluster (default: one per core)")
+    run.add_argument("--samples", type=int, help="override the specification's sample count")
+    run.add_argument("--json", action="store_true", help="print one JSON object")
+    run.set_defaults(handler=run_command)
+
+
+def _fmt(value: float | None, spec: str = ".4g") -> str:
+    return "none" if value is None else format(value, spec)
+
+
+def _interval(entry: dict) -> str:
+    lo, hi = entry["pass_probability_ci95"]
+    return f"{_fmt(entry['pass_probability'], '.3f')} (95 % CI {_fmt(lo, '.3f')} .. {_fmt(hi, '.3f')}), {entry['passed']} passed"
+
+
+def _table(run, summary: dict, per_profile: dict[str, dict]) -> str:
+    counts = {status: sum(s.status == status for s in run.samples) for status in ("invalid", "failed")}
+    stopped = {"done": "", "cancelled": ", cancelled", "budget": ", stopped by budget.max_wall_s"}[run.stopped]
+    lines = [
+        f"{run.campaign.spec.name}: {summary['samples']} of {run.campaign.spec.samples} samples{stopped} in {summary['wall_s']:.1f} s "
+        f"on {run.workers} workers ({summary['valid']} valid, {counts['invalid']} invalid, {counts['failed']} failed)",
+        f"pass probability {_interval(summary)}",
+        *(f"  {label}: {_interval(entry)}" for label, entry in per_profile.items()),
+    ]
+    params = list(run.campaign.parameter_names)
+    width = max([len("metric"), *(len(name) for name in summary["metrics"])])
+    lines += ["", f"{'metric':<{width}} {'p5':>10} {'p50':>10} {'p95':>10}  rank correlation with " + ", ".join(params)]
+    for name, pct in summary["metrics"].items():
+        rho = "  ".join(f"{_fmt(summary['sensitivity'][name][key], '+.2f'):>6}" for key in params)
+        lines.append(f"{name:<{width}} {_fmt(pct['p5']):>10} {_fmt(pct['p50']):>10} {_fmt(pct['p95']):>10}  {rho}")
+    invalid = [s for s in run.samples if s.status != "ok"][:5]
+    lines += [f"sample {s.index} {s.status}: {s.reason}" for s in invalid]
+    return "\n".join(lines)
+
+
+def _progress(done: int, total: int) -> None:
+    print(f"\r{done}/{total} samples", end="" if done < total else "\n", file=sys.stderr, flush=True)
+
+
+def run_command(args) -> tuple[dict, str]:
+    from loadsim.campaigns import load_campaign
+    from loadsim.campaigns.execute import run_campaign
+    from loadsim.campaigns.summary import profile_pass, summarize
+
+    campaign = load_campaign(args.spec)
+    if args.samples is not None:
+        campaign = campaign.with_samples(args.samples)
+    run = run_campaign(campaign, scheduler=args.scheduler, workers=args.workers, progress=None if args.json else _progress)
+    summary = summarize(run)
+    return summary, _table(run, summary, profile_pass(run))

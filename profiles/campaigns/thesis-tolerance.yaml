@@ -1,0 +1,27 @@
+# Monte Carlo tolerance study of the thesis bench (issue 17's first "Done when" line):
+# supply pressure within ±5 %, the valve's rated flow (its flow gain) within ±10 % and the
+# spring pack within ±10 %, each uniform over its tolerance band (all that a data sheet's
+# "±x %" says), against a profile near the valve's edge and one well inside it.
+#
+# The criterion is the closed-loop prediction's own: the valve command never reaches its
+# limit. At nominal values the 6 kN profile passes the feasibility check by +0.4 % but its
+# prediction already touches the limit for 0.2 % of the ticks (the controller's transients
+# ask a little more than the steady locus), so a bench needs about 1 % more speed than
+# nominal to pass: its pass probability lies well inside (0, 1). The 3 kN 5 Hz profile
+# (margin about +24 %) passes on every plausible bench.
+name: thesis tolerance study
+description: supply ±5 %, flow gain ±10 %, spring ±10 % on the METU 2014 bench; 6 kN 1 Hz beside 3 kN 5 Hz
+parameters:
+  supply.pressure_mpa: {distribution: uniform, tolerance: ±5 %}
+  valve.rated_flow_l_min: {distribution: uniform, tolerance: ±10 %}
+  spring.stiffness_n_per_mm: {distribution: uniform, tolerance: ±10 %}
+seed: 2014
+samples: 1000
+profiles:
+  - thesis/loading-6kn-1hz
+  - thesis/loading-3kn-5hz
+criteria:
+  - {metric: saturated_fraction, upper: 0.0}
+budget:
+  max_samples: 100000
+  max_wall_s: 3600
