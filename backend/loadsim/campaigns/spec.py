@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 from scipy.special import ndtr, ndtri
 
 from loadsim.errors import ConfigError, describe_validation_error
@@ -245,17 +245,19 @@ class CampaignSpec(BaseModel):
     description: StoredText = Field("", max_length=5000)
     bench: StoredText | None = Field(None, description="a bench file, relative to the specification (default: the shipped bench)")
     parameters: dict[BenchKey, Distribution] = Field(min_length=1, max_length=50)
-    seed: int = Field(ge=0, lt=2**63, description="each sample's generator is spawned from it and the sample's index")
-    samples: int = Field(ge=1, le=MAX_SAMPLES)
     profiles: list[StoredText] = Field(min_length=1, max_length=20, description="library keys or profile files")
     criteria: list[Criterion] = Field(min_length=1, max_length=50, description="graded on every profile's metrics")
     budget: Budget = Budget()
+    seed: int = Field(ge=0, lt=2**63, description="each sample's generator is spawned from it and the sample's index")
+    samples: int = Field(ge=1, le=MAX_SAMPLES)
 
-    @model_validator(mode="after")
-    def _within_budget(self):
-        if self.samples > self.budget.max_samples:
-            raise ValueError(f"samples ({self.samples}) exceed budget.max_samples ({self.budget.max_samples})")
-        return self
+    @field_validator("samples")
+    @classmethod
+    def _within_budget(cls, samples: int, info: ValidationInfo) -> int:
+        budget = info.data.get("budget")
+        if budget is not None and samples > budget.max_samples:
+            raise ValueError(f"samples ({samples}) exceed budget.max_samples ({budget.max_samples})")
+        return samples
 
 
 @dataclass(frozen=True)

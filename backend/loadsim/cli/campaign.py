@@ -1,9 +1,11 @@
 """``loadsim campaign run SPEC``: a Monte Carlo campaign on Dask, summarised as a table (progress
-on stderr) or as one JSON object. Dask is imported only when the command runs."""
+on stderr) or as one JSON object. Ctrl-C cancels the batches not yet finished and summarises
+those that did. Dask is imported only when the command runs."""
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -70,6 +72,17 @@ def run_command(args) -> tuple[dict, str]:
     campaign = load_campaign(args.spec)
     if args.samples is not None:
         campaign = campaign.with_samples(args.samples)
-    run = run_campaign(campaign, scheduler=args.scheduler, workers=args.workers, progress=None if args.json else _progress)
+    interrupted: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
+    try:
+        run = run_campaign(
+            campaign,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=None if args.json else _progress,
+            cancelled=lambda: bool(interrupted),
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
     summary = summarize(run)
     return summary, _table(run, summary, profile_pass(run))

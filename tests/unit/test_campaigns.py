@@ -1,0 +1,279 @@
+"""Campaigns: the specification's errors, reproducible draws, execution on local and separately
+started Dask clusters against a brute-force loop, the summaries and ``loadsim campaign run``."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from loadsim.analysis.metrics import run_metrics
+from loadsim.analysis.predict import predict
+from loadsim.campaigns import load_campaign, sample_parameters
+from loadsim.campaigns.execute import run_campaign
+from loadsim.campaigns.summary import spearman, summarize, wilson_interval
+from loadsim.cli.main import main
+from loadsim.errors import ConfigError
+from loadsim.physics.bench import load_bench
+from loadsim.physics.saturation import check_profile
+from tests.conftest import REPO
+
+DASK = Path(sys.executable).with_name("dask")
+#: A 6 kN 1 Hz sine as the shipped one, shortened so that tens of samples take seconds.
+SHORT_6KN = {
+    "name": "6 kN 1 Hz, short",
+    "mode": "force",
+    "fade_in_s": 0.5,
+    "fade_out_s": 0.5,
+    "reference": [{"type": "sine", "duration_s": 2, "amplitude": 6000, "freq_hz": 1}],
+}
+SMALL = {
+    "name": "small study",
+    "parameters": {
+        "supply.pressure_mpa": {"distribution": "uniform", "tolerance": "±5 %"},
+        "valve.rated_flow_l_min": {"distribution": "normal", "std": "5 %", "lower": 21, "upper": 29},
+        "spring.stiffness_n_per_mm": {"distribution": "triangular", "tolerance": 113},
+        # a rod up to 64 mm in a 60 mm bore: some samples make no bench
+        "cylinder.rod_diameter_mm": {"distribution": "uniform", "low": 20, "high": 64},
+    },
+    "seed": 7,
+    "samples": 40,
+    "profiles": ["short-6kn.yaml", "thesis/loading-3kn-5hz"],
+    "criteria": [{"metric": "saturated_fraction", "upper": 0.0}, {"metric": "rms_error_n", "upper": 160}],
+}
+
+
+def write_spec(folder: Path, spec: dict, name: str = "spec.yaml") -> Path:
+    (folder / "short-6kn.yaml").write_text(yaml.safe_dump(SHORT_6KN), encoding="utf-8")
+    path = folder / name
+    path.write_text(json.dumps(spec) if name.endswith(".json") else yaml.safe_dump(spec, allow_unicode=True), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    return load_campaign(write_spec(tmp_path_factory.mktemp("campaign"), SMALL))
+
+
+@pytest.fixture(scope="module")
+def on_two(small):
+    """The small study on a local cluster of two processes (default batch size)."""
+    return run_campaign(small, workers=2)
+
+
+def _with(**changes) -> dict:
+    spec = json.loads(json.dumps(SMALL))
+    for dotted, value in changes.items():
+        *path, last = dotted.split("/")
+        target = spec
+        for part in path:
+            target = target[int(part) if isinstance(target, list) else part]
+        key = int(last) if isinstance(target, list) else last
+        if value is None:
+            del target[key]
+        else:
+            target[key] = value
+    return spec
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"parameters/valve.rated_flw_l_min": {"distribution": "uniform", "tolerance": "1 %"}}, "parameters.valve.rated_flw_l_min"),
+        ({"parameters/supply.pressure_mpa/tolerance": "five %"}, "parameters.supply.pressure_mpa.uniform.tolerance"),
+        ({"parameters/supply.pressure_mpa/low": 11}, "parameters.supply.pressure_mpa.uniform"),
+        ({"parameters/supply.pressure_mpa/distribution": "lognormal"}, "parameters.supply.pressure_mpa"),
+        ({"parameters/spring.stiffness_n_per_mm/mode": 2000}, "parameters.spring.stiffness_n_per_mm: mode (2000)"),
+        (
+            {"parameters/valve.rated_flow_l_min/lower": 40, "parameters/valve.rated_flow_l_min/upper": 50},
+            "parameters.valve.rated_flow_l_min: lower .. upper leave no probability",
+        ),
+        ({"parameters/valve.rated_flow_l_min/lower": 30}, "parameters.valve.rated_flow_l_min.normal: lower (30) must be below upper"),
+        ({"parameters/controller": {"distribution": "uniform", "low": 1, "high": 2}}, "parameters.controller"),
+        ({"criteria/0/metric": "saturation"}, "criteria.0.metric"),
+        ({"samples": 0}, "samples"),
+        ({"budget": {"max_samples": 10}}, "samples: samples (40) exceed budget.max_samples (10)"),
+        ({"seed": None}, "seed: Field required"),
+        ({"profiles": ["thesis/no-such-profile"]}, "profiles.0: no library profile"),
+        ({"profiles": ["thesis/open-loop-validation"]}, "profiles.0: thesis/open-loop-validation is an open-loop profile"),
+        ({"bench": "missing.yaml"}, "bench: "),
+    ],
+)
+def test_spec_errors_name_the_field(tmp_path, changes, field):
+    with pytest.raises(ConfigError) as caught:
+        load_campaign(write_spec(tmp_path, _with(**changes)))
+    message = str(caught.value)
+    assert message.startswith("spec.yaml: ") and field in message, message
+    assert "\n" not in message
+
+
+def test_json_spec_and_the_shipped_study_load(tmp_path):
+    assert load_campaign(write_spec(tmp_path, SMALL, "spec.json")).parameter_names == tuple(SMALL["parameters"])
+    shipped = load_campaign(REPO / "profiles" / "campaigns" / "thesis-tolerance.yaml")
+    assert [label for label, _ in shipped.profiles] == ["thesis/loading-6kn-1hz", "thesis/loading-3kn-5hz"]
+    assert shipped.nominals == {"supply.pressure_mpa": 12.0, "valve.rated_flow_l_min": 25.0, "spring.stiffness_n_per_mm": 1130.0}
+    nominal = check_profile(load_bench(), shipped.profiles[0][1]).min_margin
+    assert 0.002 < nominal < 0.006  # "about +0.4 %", the edge the study is about
+
+
+def test_draws_are_per_sample_and_follow_their_distributions(small, tmp_path):
+    draws = [sample_parameters(small, i) for i in range(2000)]
+    assert sample_parameters(small, 1234) == draws[1234]  # whatever ran before it
+    supply = np.array([d["supply.pressure_mpa"] for d in draws])
+    flow = np.array([d["valve.rated_flow_l_min"] for d in draws])
+    spring = np.array([d["spring.stiffness_n_per_mm"] for d in draws])
+    assert supply.min() >= 11.4 and supply.max() <= 12.6 and abs(supply.mean() - 12) < 0.03
+    assert flow.min() >= 21 and flow.max() <= 29 and abs(flow.std() - 1.25) < 0.1
+    assert spring.min() >= 1017 and spring.max() <= 1243 and abs(np.median(spring) - 1130) < 5
+    other = load_campaign(write_spec(tmp_path, _with(seed=8)))
+    assert sample_parameters(other, 0) != draws[0]
+
+
+def test_wilson_interval_and_rank_correlation():
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(0, 0) == (None, None)
+    x = np.arange(20.0)
+    assert spearman(x, np.exp(x)) == pytest.approx(1.0)
+    assert spearman(x, -(x**3)) == pytest.approx(-1.0)
+    assert spearman(x, np.ones_like(x)) is None
+
+
+def test_same_seed_gives_identical_results_on_one_and_two_workers(small, on_two):
+    on_one = run_campaign(small, workers=1, batch_size=7)
+    assert on_one.workers == 1 and on_two.workers == 2 and on_one.batch_size != on_two.batch_size
+    assert on_one.samples == on_two.samples
+    assert {k: v for k, v in summarize(on_one).items() if k != "wall_s"} == {k: v for k, v in summarize(on_two).items() if k != "wall_s"}
+
+
+def test_campaign_metrics_equal_a_brute_force_loop(small, on_two):
+    """Each sample against its own bench built with ``--set`` overrides, checked and predicted here."""
+    assert [s.index for s in on_two.samples] == list(range(40))
+    compared = 0
+    for sample in on_two.samples:
+        try:
+            bench = load_bench(None, [f"{key}={value!r}" for key, value in sample.parameters.items()])
+        except ConfigError as exc:
+            assert sample.status == "invalid" and "rod_diameter_mm" in str(exc) and "rod_diameter_mm" in sample.reason
+            continue
+        assert sample.status == "ok", sample.reason
+        for label, profile in small.profiles:
+            metrics = run_metrics(predict(bench, profile), bench.valve.max_command_v)
+            expected = {k: metrics[k] for k in ("rms_error_n", "max_abs_error_n", "saturated_fraction", "peak_force_n")}
+            expected["feasibility_margin"] = check_profile(bench, profile).min_margin
+            got = {name.split(":", 1)[1]: v for name, v in sample.metrics.items() if name.startswith(f"{label}:")}
+            assert got == expected
+            assert sample.profile_passed[label] == (expected["saturated_fraction"] <= 0 and expected["rms_error_n"] <= 160)
+        compared += 1
+    assert 20 <= compared < 40  # some samples were invalid benches, most were not
+
+
+def test_an_invalid_combination_is_recorded_not_a_crash(on_two):
+    invalid = [s for s in on_two.samples if s.status == "invalid"]
+    assert invalid and all("rod_diameter_mm" in s.reason and "piston_diameter_mm" in s.reason for s in invalid)
+    assert all(s.parameters["cylinder.rod_diameter_mm"] >= 60 for s in invalid)
+    summary = summarize(on_two)
+    assert summary["samples"] == 40 and summary["valid"] == 40 - len(invalid)
+    assert 0 <= summary["passed"] <= summary["valid"]
+    lo, hi = summary["pass_probability_ci95"]
+    assert lo <= summary["pass_probability"] <= hi
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start(*args: str, log: Path) -> subprocess.Popen:
+    return subprocess.Popen([str(DASK), *args], stdout=log.open("wb"), stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGTERM)
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=10)
+
+
+def test_a_separately_started_scheduler_and_worker(small, on_two, tmp_path):
+    from distributed import Client
+
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    scheduler = _start("scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard", log=tmp_path / "s.log")
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", int(address.rsplit(":", 1)[1])), timeout=1).close()
+                break
+            except OSError:
+                assert scheduler.poll() is None and time.monotonic() < deadline, (tmp_path / "s.log").read_text()
+                time.sleep(0.2)
+        worker = _start("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "w.log")
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(1, timeout=120)
+        with pytest.raises(ConfigError, match="--workers sizes the local cluster"):
+            run_campaign(small, scheduler=address, workers=2)
+        remote = run_campaign(small.with_samples(12), scheduler=address)
+        assert remote.stopped == "done" and remote.samples == on_two.samples[:12]
+        seen = []
+        cancelled = run_campaign(
+            small.with_samples(12), scheduler=address, batch_size=1, progress=lambda d, t: seen.append(d), cancelled=lambda: bool(seen)
+        )
+        assert cancelled.stopped == "cancelled" and 1 <= len(cancelled.samples) < 12
+        assert all(s == on_two.samples[s.index] for s in cancelled.samples)  # what finished is kept, whole
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                _stop(process)
+
+
+def test_an_unreachable_scheduler_is_one_line(small):
+    with pytest.raises(ConfigError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:"):
+        run_campaign(small, scheduler=f"tcp://127.0.0.1:{_free_port()}")
+
+
+def test_cli_bad_spec_is_one_line(tmp_path, capsys):
+    assert main(["campaign", "run", str(write_spec(tmp_path, _with(**{"criteria/0/metric": "saturation"})))]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("loadsim campaign: spec.yaml: criteria.0.metric: ") and err.count("\n") == 1
+    assert main(["campaign", "run", str(REPO / "profiles" / "campaigns" / "thesis-tolerance.yaml"), "--samples", "0"]) == 2
+    assert "--samples 0" in capsys.readouterr().err
+
+
+def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring():
+    """200 samples of the shipped study: the JSON contract, and for the 6 kN profile a parameter
+    of the valve's speed (flow gain or supply) drives its margin and saturation more than the spring."""
+    spec = REPO / "profiles" / "campaigns" / "thesis-tolerance.yaml"
+    out = subprocess.run(
+        [sys.executable, "-m", "loadsim.cli.main", "campaign", "run", str(spec), "--samples", "200", "--workers", "2", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert list(data) == ["samples", "valid", "passed", "pass_probability", "pass_probability_ci95", "metrics", "sensitivity", "wall_s"]
+    assert data["samples"] == data["valid"] == 200 and data["wall_s"] > 0
+    lo, hi = data["pass_probability_ci95"]
+    assert 0 < lo <= data["pass_probability"] <= hi < 1  # the edge profile passes on some benches, not all
+    assert all(set(p) == {"p5", "p50", "p95"} and p["p5"] <= p["p50"] <= p["p95"] for p in data["metrics"].values())
+    assert data["metrics"]["thesis/loading-3kn-5hz:saturated_fraction"]["p95"] == 0.0
+    for metric in ("feasibility_margin", "saturated_fraction"):
+        rho = data["sensitivity"][f"thesis/loading-6kn-1hz:{metric}"]
+        assert set(rho) == {"supply.pressure_mpa", "valve.rated_flow_l_min", "spring.stiffness_n_per_mm"}
+        assert max(abs(rho["valve.rated_flow_l_min"]), abs(rho["supply.pressure_mpa"])) > abs(rho["spring.stiffness_n_per_mm"])
