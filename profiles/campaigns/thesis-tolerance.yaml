@@ -6,9 +6,10 @@
 # The criterion is the closed-loop prediction's own: the valve command never reaches its
 # limit. At nominal values the 6 kN profile passes the feasibility check by +0.4 % but its
 # prediction already touches the limit for 0.2 % of the ticks (the controller's transients
-# ask a little more than the steady locus), so a bench needs about 1 % more speed than
-# nominal to pass: its pass probability lies well inside (0, 1). The 3 kN 5 Hz profile
-# (margin about +24 %) passes on every plausible bench.
+# ask a little more than the steady locus), so only benches somewhat faster than nominal
+# pass: 1000 samples gave a pass probability of 0.29 (95 % CI 0.26 .. 0.32), well inside
+# (0, 1), where the feasibility verdict alone (margin >= 0) holds on about half of them.
+# The 3 kN 5 Hz profile (margin about +24 %) passed on every sample.
 name: thesis tolerance study
 description: supply ±5 %, flow gain ±10 %, spring ±10 % on the METU 2014 bench; 6 kN 1 Hz beside 3 kN 5 Hz
 parameters:

@@ -3,6 +3,7 @@ started Dask clusters against a brute-force loop, the summaries and ``loadsim ca
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -101,7 +102,7 @@ def _with(**changes) -> dict:
         ({"parameters/controller": {"distribution": "uniform", "low": 1, "high": 2}}, "parameters.controller"),
         ({"criteria/0/metric": "saturation"}, "criteria.0.metric"),
         ({"samples": 0}, "samples"),
-        ({"budget": {"max_samples": 10}}, "samples: samples (40) exceed budget.max_samples (10)"),
+        ({"budget": {"max_samples": 10}}, "samples: 40 is above budget.max_samples (10)"),
         ({"seed": None}, "seed: Field required"),
         ({"profiles": ["thesis/no-such-profile"]}, "profiles.0: no library profile"),
         ({"profiles": ["thesis/open-loop-validation"]}, "profiles.0: thesis/open-loop-validation is an open-loop profile"),
@@ -208,12 +209,14 @@ def _stop(process: subprocess.Popen) -> None:
             process.wait(timeout=10)
 
 
-def test_a_separately_started_scheduler_and_worker(small, on_two, tmp_path):
+def test_a_separately_started_scheduler_and_workers(small, on_two, tmp_path):
+    """On loopback: results equal the local cluster's, a killed worker loses no sample, cancel
+    keeps what finished, and a task that fails twice records its samples as failed."""
     from distributed import Client
 
     address = f"tcp://127.0.0.1:{_free_port()}"
     scheduler = _start("scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard", log=tmp_path / "s.log")
-    worker = None
+    worker = doomed = None
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -224,20 +227,34 @@ def test_a_separately_started_scheduler_and_worker(small, on_two, tmp_path):
                 assert scheduler.poll() is None and time.monotonic() < deadline, (tmp_path / "s.log").read_text()
                 time.sleep(0.2)
         worker = _start("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "w.log")
+        doomed = _start("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "w2.log")
         with Client(address, timeout=30) as client:
-            client.wait_for_workers(1, timeout=120)
+            client.wait_for_workers(2, timeout=120)
         with pytest.raises(ConfigError, match="--workers sizes the local cluster"):
             run_campaign(small, scheduler=address, workers=2)
-        remote = run_campaign(small.with_samples(12), scheduler=address)
-        assert remote.stopped == "done" and remote.samples == on_two.samples[:12]
+        kills = []
+
+        def kill_one_worker(done: int, total: int) -> None:
+            if not kills:
+                kills.append(done)
+                os.killpg(doomed.pid, signal.SIGKILL)
+
+        remote = run_campaign(small.with_samples(24), scheduler=address, batch_size=2, progress=kill_one_worker)
+        assert kills and doomed.wait(timeout=10) == -signal.SIGKILL
+        assert remote.stopped == "done" and remote.samples == on_two.samples[:24]  # the lost worker's batch ran again
         seen = []
         cancelled = run_campaign(
             small.with_samples(12), scheduler=address, batch_size=1, progress=lambda d, t: seen.append(d), cancelled=lambda: bool(seen)
         )
         assert cancelled.stopped == "cancelled" and 1 <= len(cancelled.samples) < 12
         assert all(s == on_two.samples[s.index] for s in cancelled.samples)  # what finished is kept, whole
+        broken = dataclasses.replace(small.with_samples(3), profiles=(("broken", None),))  # every task raises
+        failed = run_campaign(broken, scheduler=address, batch_size=2)
+        assert [s.status for s in failed.samples] == ["failed"] * 3
+        assert all(s.reason.startswith("task failed twice: AttributeError") for s in failed.samples)
+        assert [s.parameters for s in failed.samples] == [s.parameters for s in on_two.samples[:3]]
     finally:
-        for process in (worker, scheduler):
+        for process in (doomed, worker, scheduler):
             if process is not None:
                 _stop(process)
 

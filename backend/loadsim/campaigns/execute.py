@@ -29,7 +29,7 @@ from loadsim.analysis.predict import predict
 from loadsim.campaigns.sampling import sample_parameters
 from loadsim.campaigns.spec import Campaign
 from loadsim.errors import ConfigError, describe_validation_error
-from loadsim.physics.bench import BenchConfig, merge, parse_overrides
+from loadsim.physics.bench import BenchConfig, merge
 from loadsim.physics.saturation import check_profile
 from loadsim.plans import frequencies_hz, grade
 from loadsim.profiles import Profile
@@ -96,11 +96,22 @@ class CampaignRun:
     timings_s: dict[str, float]
 
 
+def _nested(values: dict[str, float]) -> dict[str, Any]:
+    """``{"supply.pressure_mpa": 12.1}`` as ``{"supply": {"pressure_mpa": 12.1}}``."""
+    nested: dict[str, Any] = {}
+    for key, value in values.items():
+        *sections, last = key.split(".")
+        target = nested
+        for section in sections:
+            target = target.setdefault(section, {})
+        target[last] = value
+    return nested
+
+
 def sample_bench(campaign: Campaign, values: dict[str, float]) -> BenchConfig:
     """The base bench with a sample's values; ConfigError naming the key when they make no bench."""
-    overrides = parse_overrides([f"{key}={value!r}" for key, value in values.items()])
     try:
-        return BenchConfig.model_validate(merge(campaign.base, overrides))
+        return BenchConfig.model_validate(merge(campaign.base, _nested(values)))
     except ValidationError as exc:
         raise ConfigError(describe_validation_error(exc)) from None
 
@@ -187,8 +198,6 @@ def _connect(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     count = workers if workers is not None else os.cpu_count() or 1
-    if count < 1:
-        raise ConfigError(f"--workers {count}: must be at least 1")
     cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
@@ -220,6 +229,8 @@ def run_campaign(
     total = campaign.spec.samples
     if batch_size is not None and batch_size < 1:
         raise ConfigError(f"batch size {batch_size}: must be at least 1")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers {workers}: must be at least 1")
     local = scheduler is None and not os.environ.get(SCHEDULER_ENV)
     compile_s = warm_up() if local else 0.0  # a cold cache compiles once here; the local workers load it
     client, cluster = _connect(scheduler, workers)

@@ -256,7 +256,7 @@ class CampaignSpec(BaseModel):
     def _within_budget(cls, samples: int, info: ValidationInfo) -> int:
         budget = info.data.get("budget")
         if budget is not None and samples > budget.max_samples:
-            raise ValueError(f"samples ({samples}) exceed budget.max_samples ({budget.max_samples})")
+            raise ValueError(f"{samples} is above budget.max_samples ({budget.max_samples})")
         return samples
 
 
