@@ -1,13 +1,15 @@
 """Campaign throughput on local Dask clusters: samples per second on 1 and 2 worker processes,
-the scaling between them (goal >= 1.8x), and the scheduling overhead per sample against the
-cost of the sample's predictions in this process (goal <= 5 %). Cluster start and the
-workers' warm-up (numba's cache loaded, or compiled on a cold cache) are reported apart.
+the scaling between them (goal >= 1.8x), and the scheduling overhead per sample (goal <= 5 %
+of a sample's own work). Cluster start and the workers' warm-up (numba's cache loaded, or
+compiled on a cold cache) are reported apart, never in the throughput.
 
-On a shared machine the other processes take cores from the workers; the same samples run on
-1 and 2 bare processes (a process pool, no Dask) under the same load give the scaling the
-machine allowed, to read the Dask figure against.
+The overhead is measured inside the run: the workers' busy time (worker count x the run's
+wall time) less the samples' own work, timed in the workers, per sample. On a shared machine
+the other processes take cores from the workers, so the rounds interleave the Dask runs with
+the same samples on 1 and 2 bare processes (a process pool, no Dask): their scaling is what
+the machine's load allowed, to read the Dask figure against. Medians over the rounds.
 
-Usage: PYTHONPATH=. .venv/bin/python tests/perf/bench_campaign.py [--samples 40] [--spec FILE]
+Usage: PYTHONPATH=. .venv/bin/python tests/perf/bench_campaign.py [--samples 40] [--rounds 3] [--spec FILE]
 """
 
 from __future__ import annotations
@@ -39,45 +41,57 @@ def _bare_run_s(campaign, processes: int) -> float:
         return time.perf_counter() - start
 
 
+def _round(campaign) -> dict[str, float]:
+    figures: dict[str, float] = {}
+    for workers in (1, 2):
+        run = run_campaign(campaign, workers=workers)
+        t = run.timings_s
+        work_s = sum(s.compute_s for s in run.samples)
+        figures |= {
+            f"start_{workers}": t["cluster_start_s"],
+            f"warm_{workers}": t["warm_up_s"],
+            f"run_{workers}": t["run_s"],
+            f"overhead_{workers}": (t["run_s"] * run.workers - work_s) / work_s,
+            f"sample_{workers}": work_s / len(run.samples),
+            f"batch_{workers}": run.batch_size,
+        }
+        figures[f"bare_{workers}"] = _bare_run_s(campaign, workers)
+    return figures
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=40, help="samples per cluster run")
+    parser.add_argument("--samples", type=int, default=40, help="samples per run")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of Dask and bare runs")
     parser.add_argument("--spec", type=Path, default=SHIPPED, help="campaign specification (default: the shipped tolerance study)")
     args = parser.parse_args()
     campaign = load_campaign(args.spec).with_samples(args.samples)
-    compile_s = warm_up()
-    per_sample = []
-    for index in range(min(10, args.samples)):
-        start = time.perf_counter()
-        run_sample(campaign, index)
-        per_sample.append(time.perf_counter() - start)
-    sample_s = statistics.median(per_sample)
     load_before = os.getloadavg()[0]
-    runs = {workers: run_campaign(campaign, workers=workers) for workers in (1, 2)}
-    one, two = runs[1], runs[2]
-    scaling = one.timings_s["run_s"] / two.timings_s["run_s"]
-    bare = {processes: _bare_run_s(campaign, processes) for processes in (1, 2)}
-    bare_scaling = bare[1] / bare[2]
-    overhead = (one.timings_s["run_s"] / args.samples - sample_s) / sample_s
-    rows = [
-        (
-            "one sample in this process (median of 10)",
-            f"{sample_s * 1e3:.1f}",
-            "ms",
-            f"{len(campaign.profiles)} profiles checked and predicted",
-        ),
-        ("warm-up in this process (first call)", f"{compile_s:.2f}", "s", "numba cache loaded (compiled if cold)"),
-    ]
-    for workers, run in runs.items():
-        t = run.timings_s
+    compile_s = warm_up()
+    rounds = [_round(campaign) for _ in range(args.rounds)]
+
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in rounds)
+
+    scaling = statistics.median(r["run_1"] / r["run_2"] for r in rounds)
+    bare_scaling = statistics.median(r["bare_1"] / r["bare_2"] for r in rounds)
+    overhead = med("overhead_1")
+    rows = [("warm-up in this process (first call)", f"{compile_s:.2f}", "s", "numba cache loaded (compiled if cold)")]
+    for workers in (1, 2):
         rows += [
-            (f"{workers} worker(s): cluster start", f"{t['cluster_start_s']:.2f}", "s", "excluded from throughput"),
-            (f"{workers} worker(s): workers' warm-up", f"{t['warm_up_s']:.2f}", "s", "excluded from throughput"),
+            (f"{workers} worker(s): cluster start", f"{med(f'start_{workers}'):.2f}", "s", "excluded from throughput"),
+            (f"{workers} worker(s): workers' warm-up", f"{med(f'warm_{workers}'):.2f}", "s", "excluded from throughput"),
+            (
+                f"{workers} worker(s): one sample's work",
+                f"{med(f'sample_{workers}') * 1e3:.0f}",
+                "ms",
+                f"{len(campaign.profiles)} profiles checked and predicted",
+            ),
             (
                 f"{workers} worker(s): throughput",
-                f"{args.samples / t['run_s']:.2f}",
+                f"{args.samples / med(f'run_{workers}'):.2f}",
                 "samples/s",
-                f"{args.samples} samples, batches of {run.batch_size}",
+                f"{args.samples} samples, batches of {int(med(f'batch_{workers}'))}",
             ),
         ]
     rows += [
@@ -88,10 +102,14 @@ def main() -> None:
             "scheduling overhead per sample (1 worker)",
             f"{overhead * 100:.1f}",
             "%",
-            f"of a sample's predictions; goal <= {OVERHEAD_GOAL * 100:.0f} %: {'met' if overhead <= OVERHEAD_GOAL else 'NOT met'}",
+            f"of a sample's own work; goal <= {OVERHEAD_GOAL * 100:.0f} %: {'met' if overhead <= OVERHEAD_GOAL else 'NOT met'}",
         ),
+        ("scheduling overhead per sample (2 workers)", f"{med('overhead_2') * 100:.1f}", "%", "idle worker time included"),
     ]
-    title = f"campaign on local Dask clusters ({os.cpu_count()} cores; 1-min load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after)"
+    title = (
+        f"campaign on local Dask clusters, median of {args.rounds} rounds ({os.cpu_count()} cores; "
+        f"1-min load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after)"
+    )
     print_table(title, rows)
 
 

@@ -21,6 +21,7 @@ from loadsim.analysis.metrics import run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.campaigns import load_campaign, sample_parameters
 from loadsim.campaigns.execute import run_campaign
+from loadsim.campaigns.spec import Budget
 from loadsim.campaigns.summary import spearman, summarize, wilson_interval
 from loadsim.cli.main import main
 from loadsim.errors import ConfigError
@@ -248,6 +249,9 @@ def test_a_separately_started_scheduler_and_workers(small, on_two, tmp_path):
         )
         assert cancelled.stopped == "cancelled" and 1 <= len(cancelled.samples) < 12
         assert all(s == on_two.samples[s.index] for s in cancelled.samples)  # what finished is kept, whole
+        hurried = dataclasses.replace(small, spec=small.spec.model_copy(update={"budget": Budget(max_wall_s=0.001)}))
+        out_of_time = run_campaign(hurried, scheduler=address, batch_size=1)
+        assert out_of_time.stopped == "budget" and len(out_of_time.samples) < 40
         broken = dataclasses.replace(small.with_samples(3), profiles=(("broken", None),))  # every task raises
         failed = run_campaign(broken, scheduler=address, batch_size=2)
         assert [s.status for s in failed.samples] == ["failed"] * 3

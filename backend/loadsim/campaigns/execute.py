@@ -29,7 +29,7 @@ from loadsim.analysis.predict import predict
 from loadsim.campaigns.sampling import sample_parameters
 from loadsim.campaigns.spec import Campaign
 from loadsim.errors import ConfigError, describe_validation_error
-from loadsim.physics.bench import BenchConfig, merge
+from loadsim.physics.bench import BenchConfig, load_bench, merge
 from loadsim.physics.saturation import check_profile
 from loadsim.plans import frequencies_hz, grade
 from loadsim.profiles import Profile
@@ -75,6 +75,7 @@ class SampleResult:
     reason: str = ""
     metrics: dict[str, float | None] = field(default_factory=dict)
     profile_passed: dict[str, bool] = field(default_factory=dict)
+    compute_s: float = field(default=0.0, compare=False)  # wall time of the sample's own work
 
     @property
     def passed(self) -> bool:
@@ -138,6 +139,7 @@ def _flat(metrics: dict[str, Any]) -> dict[str, float | None]:
 
 def run_sample(campaign: Campaign, index: int) -> SampleResult:
     """Sample ``index``: build its bench, check and predict every profile, grade by the criteria."""
+    start = time.perf_counter()
     values = sample_parameters(campaign, index)
     criteria = campaign.spec.criteria
     at_hz = frequencies_hz(criteria)
@@ -150,8 +152,8 @@ def run_sample(campaign: Campaign, index: int) -> SampleResult:
             passed[label] = grade(criteria, raw)[1]
             metrics.update({f"{label}:{name}": value for name, value in _flat(raw).items()})
     except ConfigError as exc:
-        return SampleResult(index, values, "invalid", str(exc))
-    return SampleResult(index, values, "ok", metrics=metrics, profile_passed=passed)
+        return SampleResult(index, values, "invalid", str(exc), compute_s=time.perf_counter() - start)
+    return SampleResult(index, values, "ok", metrics=metrics, profile_passed=passed, compute_s=time.perf_counter() - start)
 
 
 def run_batch(campaign: Campaign, indices: list[int]) -> list[SampleResult]:
@@ -162,8 +164,6 @@ def run_batch(campaign: Campaign, indices: list[int]) -> list[SampleResult]:
 def warm_up() -> float:
     """Load (or compile, on a cold cache) the compiled prediction and check; seconds taken."""
     start = time.perf_counter()
-    from loadsim.physics.bench import load_bench
-
     bench = load_bench()
     profile = Profile(name="warm-up", reference=[{"type": "sine", "duration_s": 0.02, "amplitude": 100.0, "freq_hz": 50.0}])
     check_profile(bench, profile)

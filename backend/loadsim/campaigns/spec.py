@@ -234,7 +234,9 @@ class Budget(BaseModel):
 
     model_config = _STRICT
     max_samples: int = Field(100_000, ge=1, le=MAX_SAMPLES)
-    max_wall_s: float | None = Field(None, gt=0, description="no new batch starts after this long; what finished is kept")
+    max_wall_s: float | None = Field(
+        None, gt=0, description="the batches not finished this long after the start are cancelled; what finished is kept"
+    )
 
 
 class CampaignSpec(BaseModel):
