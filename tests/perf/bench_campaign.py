@@ -1,0 +1,117 @@
+"""Campaign throughput on local Dask clusters: samples per second on 1 and 2 worker processes,
+the scaling between them (goal >= 1.8x), and the scheduling overhead per sample (goal <= 5 %
+of a sample's own work). Cluster start and the workers' warm-up (numba's cache loaded, or
+compiled on a cold cache) are reported apart, never in the throughput.
+
+The overhead is measured inside the run: the workers' busy time (worker count x the run's
+wall time) less the samples' own work, timed in the workers, per sample. On a shared machine
+the other processes take cores from the workers, so the rounds interleave the Dask runs with
+the same samples on 1 and 2 bare processes (a process pool, no Dask): their scaling is what
+the machine's load allowed, to read the Dask figure against. Medians over the rounds.
+
+Usage: PYTHONPATH=. .venv/bin/python tests/perf/bench_campaign.py [--samples 40] [--rounds 3] [--spec FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import statistics
+import time
+from concurrent.futures import ProcessPoolExecutor
+from functools import partial
+from pathlib import Path
+
+from loadsim.campaigns import load_campaign
+from loadsim.campaigns.execute import run_campaign, run_sample, warm_up
+from tests.perf.perfkit import print_table
+
+SHIPPED = Path(__file__).resolve().parents[2] / "profiles" / "campaigns" / "thesis-tolerance.yaml"
+SCALING_GOAL = 1.8
+OVERHEAD_GOAL = 0.05
+
+
+def _bare_run_s(campaign, processes: int) -> float:
+    """Wall time of the campaign's samples on a pool of warmed processes, without Dask."""
+    with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"), initializer=warm_up) as pool:
+        list(pool.map(time.sleep, [0.5] * processes))  # every process started and warmed
+        start = time.perf_counter()
+        list(pool.map(partial(run_sample, campaign), range(campaign.spec.samples)))
+        return time.perf_counter() - start
+
+
+def _round(campaign) -> dict[str, float]:
+    figures: dict[str, float] = {}
+    for workers in (1, 2):
+        run = run_campaign(campaign, workers=workers)
+        t = run.timings_s
+        work_s = sum(s.compute_s for s in run.samples)
+        figures |= {
+            f"start_{workers}": t["cluster_start_s"],
+            f"warm_{workers}": t["warm_up_s"],
+            f"run_{workers}": t["run_s"],
+            f"overhead_{workers}": (t["run_s"] * run.workers - work_s) / work_s,
+            f"sample_{workers}": work_s / len(run.samples),
+            f"batch_{workers}": run.batch_size,
+        }
+        figures[f"bare_{workers}"] = _bare_run_s(campaign, workers)
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=40, help="samples per run")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of Dask and bare runs")
+    parser.add_argument("--spec", type=Path, default=SHIPPED, help="campaign specification (default: the shipped tolerance study)")
+    args = parser.parse_args()
+    campaign = load_campaign(args.spec).with_samples(args.samples)
+    load_before = os.getloadavg()[0]
+    compile_s = warm_up()
+    rounds = [_round(campaign) for _ in range(args.rounds)]
+
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in rounds)
+
+    scaling = statistics.median(r["run_1"] / r["run_2"] for r in rounds)
+    bare_scaling = statistics.median(r["bare_1"] / r["bare_2"] for r in rounds)
+    overhead = med("overhead_1")
+    rows = [("warm-up in this process (first call)", f"{compile_s:.2f}", "s", "numba cache loaded (compiled if cold)")]
+    for workers in (1, 2):
+        rows += [
+            (f"{workers} worker(s): cluster start", f"{med(f'start_{workers}'):.2f}", "s", "excluded from throughput"),
+            (f"{workers} worker(s): workers' warm-up", f"{med(f'warm_{workers}'):.2f}", "s", "excluded from throughput"),
+            (
+                f"{workers} worker(s): one sample's work",
+                f"{med(f'sample_{workers}') * 1e3:.0f}",
+                "ms",
+                f"{len(campaign.profiles)} profiles checked and predicted",
+            ),
+            (
+                f"{workers} worker(s): throughput",
+                f"{args.samples / med(f'run_{workers}'):.2f}",
+                "samples/s",
+                f"{args.samples} samples, batches of {int(med(f'batch_{workers}'))}",
+            ),
+        ]
+    rows += [
+        ("scaling 1 -> 2 workers", f"{scaling:.2f}", "x", f"goal >= {SCALING_GOAL}: {'met' if scaling >= SCALING_GOAL else 'NOT met'}"),
+        ("bare processes, no Dask: 1 -> 2", f"{bare_scaling:.2f}", "x", "what the machine's load allowed"),
+        ("Dask scaling / bare scaling", f"{scaling / bare_scaling:.2f}", "", "1.0: Dask loses nothing against bare processes"),
+        (
+            "scheduling overhead per sample (1 worker)",
+            f"{overhead * 100:.1f}",
+            "%",
+            f"of a sample's own work; goal <= {OVERHEAD_GOAL * 100:.0f} %: {'met' if overhead <= OVERHEAD_GOAL else 'NOT met'}",
+        ),
+        ("scheduling overhead per sample (2 workers)", f"{med('overhead_2') * 100:.1f}", "%", "idle worker time included"),
+    ]
+    title = (
+        f"campaign on local Dask clusters, median of {args.rounds} rounds ({os.cpu_count()} cores; "
+        f"1-min load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after)"
+    )
+    print_table(title, rows)
+
+
+if __name__ == "__main__":
+    main()
