@@ -4,13 +4,16 @@ numba invalidates a cached function only when its own file changes, not when a f
 calls in another module does; keying the whole cache on every source file of the package keeps
 an edited or upgraded installation from running stale machine code. Commands that compile
 nothing (``loadsim --help``, the API's routes) never pay for hashing the sources.
+
+:func:`store_release` is the one memory-ordering primitive compiled code needs: a writer
+publishing rows to readers in other processes (the trace ring's counter).
 """
 
 import hashlib
 import os
 from pathlib import Path
 
-__all__ = ["njit"]
+__all__ = ["njit", "store_release"]
 
 
 def _compiled_cache_dir() -> Path:
@@ -23,4 +26,28 @@ def _compiled_cache_dir() -> Path:
 
 os.environ["NUMBA_CACHE_DIR"] = str(_compiled_cache_dir())
 
-from numba import njit  # noqa: E402  (after the cache directory is set)
+from numba import njit, types  # noqa: E402  (after the cache directory is set)
+from numba.core import cgutils  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
+
+
+@intrinsic
+def store_release(typingctx, array, index, value):
+    """``array[index] = value`` as an atomic store with release ordering (compiled code only).
+
+    Every load and store before it, in program order, becomes visible to another thread or
+    process before this value does: neither the compiler nor the processor (x86-64 or
+    ARM64) may move them after it. A reader that sees the value therefore sees them too.
+    """
+    if not isinstance(array, types.Array) or not isinstance(index, types.Integer) or array.ndim != 1:
+        return None
+    sig = types.void(array, index, value)
+
+    def codegen(context, builder, signature, args):
+        array_type, _, value_type = signature.args
+        ary = context.make_array(array_type)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, array_type, ary, [args[1]], wraparound=False)
+        item = context.cast(builder, args[2], value_type, array_type.dtype)
+        builder.store_atomic(item, ptr, "release", align=array_type.dtype.bitwidth // 8)
+
+    return sig, codegen

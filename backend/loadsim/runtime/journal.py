@@ -13,8 +13,9 @@ import numpy as np
 
 from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS
+from loadsim.compiled import njit
 
-__all__ = ["JournalWriter", "JournalContents", "JournalFormatError", "read_journal"]
+__all__ = ["JournalWriter", "JournalContents", "JournalFormatError", "append_row", "read_journal"]
 
 MAGIC = b"LSJOURNL"
 VERSION = 1
@@ -25,6 +26,10 @@ END_MAGIC = b"LSJE"
 #: Frame header: magic, payload length u32, first tick u64, row count u32, CRC32 u32.
 _FRAME = struct.Struct("<4sIQII")
 _ROW_DTYPE = np.dtype("<f4")
+# Layout of a writer's fill counters (int64).
+_BUFFERED = 0  # rows in the buffer
+_FIRST = 1  # tick of the first buffered row
+_NEXT = 2  # tick after the newest appended row
 
 
 class JournalFormatError(ValueError):
@@ -44,7 +49,8 @@ def _write_all(fd: int, data: memoryview) -> None:
 class JournalWriter:
     """Append rows of one run to a new journal file; nothing in the hot path allocates or syncs.
 
-    Rows collect in a preallocated buffer; :meth:`flush` hands them to the kernel as one
+    Rows collect in a preallocated buffer (compiled code appends with :func:`append_row`
+    over :attr:`buffer`, then flushes between ticks once :attr:`full`); :meth:`flush` hands them to the kernel as one
     frame with a single ``os.write`` on an ``O_APPEND`` descriptor. Once ``write`` returns
     the bytes are in the page cache, which belongs to the kernel, not to the process: a
     SIGKILL, a crash or an exit without :meth:`close` loses only the rows not yet flushed.
@@ -103,37 +109,39 @@ class JournalWriter:
         self._frame = bytearray(_FRAME.size + buffer_rows * self._row_bytes)
         self._view = memoryview(self._frame)
         self._rows = np.ndarray((buffer_rows, columns), _ROW_DTYPE, self._frame, _FRAME.size)
-        self._n = 0
-        self._first_tick = 0
-        self._next_tick = 0  # tick after the newest appended row
+        self._fill = np.zeros(3, dtype=np.int64)
         self._due_s = float("-inf")
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
         _write_all(self._fd, memoryview(_HEAD.pack(MAGIC, VERSION, columns, len(text), zlib.crc32(text)) + text))
 
+    @property
+    def buffer(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(fill, rows)``: the arguments of :func:`append_row` for this journal."""
+        return self._fill, self._rows
+
+    @property
+    def full(self) -> bool:
+        """The buffer holds no more rows: flush before the next append."""
+        return int(self._fill[_BUFFERED]) == self._capacity
+
     def append(self, tick: int, row: np.ndarray) -> None:
         """Buffer one row; a tick that does not follow the previous one starts a new frame."""
-        n = self._n
-        if n and tick != self._next_tick:
+        if not append_row(self._fill, self._rows, tick, np.asarray(row, dtype=_ROW_DTYPE)):
             self.flush()
-            n = 0
-        if n == 0:
-            self._first_tick = tick
-        self._rows[n] = row
-        self._n = n + 1
-        self._next_tick = tick + 1
-        if n + 1 == self._capacity:
+            append_row(self._fill, self._rows, tick, np.asarray(row, dtype=_ROW_DTYPE))
+        if self.full:
             self.flush()
 
     def flush(self) -> None:
         """Write the buffered rows as one frame (nothing when the buffer is empty)."""
-        n = self._n
+        n = int(self._fill[_BUFFERED])
         if n == 0:
             return
         length = n * self._row_bytes
-        _FRAME.pack_into(self._frame, 0, ROWS_MAGIC, length, self._first_tick, n, 0)
+        _FRAME.pack_into(self._frame, 0, ROWS_MAGIC, length, int(self._fill[_FIRST]), n, 0)
         struct.pack_into("<I", self._frame, 20, _crc(self._view, length))
         _write_all(self._fd, self._view[: _FRAME.size + length])
-        self._n = 0
+        self._fill[_BUFFERED] = 0
 
     def flush_if_due(self, now_s: float, interval_s: float = 0.05) -> bool:
         """Flush when ``interval_s`` has passed since the last due flush; True if it was due."""
@@ -148,13 +156,28 @@ class JournalWriter:
         self.flush()
         text = json.dumps(end).encode("utf-8")
         frame = bytearray(_FRAME.size + len(text))
-        _FRAME.pack_into(frame, 0, END_MAGIC, len(text), self._next_tick, 0, 0)
+        _FRAME.pack_into(frame, 0, END_MAGIC, len(text), int(self._fill[_NEXT]), 0, 0)
         frame[_FRAME.size :] = text
         struct.pack_into("<I", frame, 20, _crc(memoryview(frame), len(text)))
         _write_all(self._fd, memoryview(frame))
         os.fsync(self._fd)
         os.close(self._fd)
         self._fd = -1
+
+
+@njit(cache=True)
+def append_row(fill, rows, tick, row):
+    """Buffer ``row`` at ``tick`` (see :attr:`JournalWriter.buffer`); False, and nothing
+    buffered, when the buffer is full or ``tick`` does not follow the newest row."""
+    n = fill[_BUFFERED]
+    if n == rows.shape[0] or (n > 0 and tick != fill[_NEXT]):
+        return False
+    if n == 0:
+        fill[_FIRST] = tick
+    rows[n, :] = row
+    fill[_BUFFERED] = n + 1
+    fill[_NEXT] = tick + 1
+    return True
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,7 +10,9 @@ from multiprocessing.shared_memory import SharedMemory
 
 import numpy as np
 
-__all__ = ["TraceRing", "RingFormatError"]
+from loadsim.compiled import njit, store_release
+
+__all__ = ["TraceRing", "RingFormatError", "write_row"]
 
 MAGIC = b"LSRG"
 VERSION = 1
@@ -60,16 +62,15 @@ class TraceRing:
     ====== ==================== ============================================================
 
     Publication and memory ordering: the writer stores a row's tick and values, then
-    ``written`` with one aligned 8-byte store (a numpy item assignment, so no reader sees
-    half a counter); a reader loads ``written``, copies the rows below it, then loads the
-    counters again and drops the rows the writer may have refilled meanwhile (row ``k`` is
-    unsafe once the writer may be filling row ``k + capacity``). Each of these steps is a
-    separate call into numpy that the C compiler cannot reorder across, so what remains is
-    the hardware: the writer's stores must become visible in program order and the
-    reader's loads must not be satisfied out of order. x86-64 guarantees both (TSO).
-    ARM64 does not, and Python has no barrier to issue; there the two stores are a few
-    hundred nanoseconds of interpreter work apart, which makes a reader seeing the counter
-    before the row unlikely but not impossible. Such a stale row can reach only a live view
+    ``written`` with one aligned 8-byte store; a reader loads ``written``, copies the rows
+    below it, then loads the counters again and drops the rows the writer may have refilled
+    meanwhile (row ``k`` is unsafe once the writer may be filling row ``k + capacity``).
+    :func:`write_row` (compiled, what :meth:`write` and the worker's tick call) publishes
+    with a release store, so on any processor the row is visible before the counter. The
+    reader's steps are separate calls into numpy that the C compiler cannot reorder
+    across, so what remains is the hardware's load order: x86-64 keeps it (TSO). ARM64
+    does not, and Python has no barrier to issue; there a reader seeing the counter before
+    the row is unlikely but not impossible. Such a stale row can reach only a live view
     or the recorder's copy; the run's journal is written from the worker's own buffer.
     """
 
@@ -91,7 +92,6 @@ class TraceRing:
         if not owner:
             for view in (self._counters, self._ticks, self._values):
                 view.flags.writeable = False
-        self._next = 0  # rows this writer has published (unused by readers)
 
     @classmethod
     def create(cls, name: str | None, capacity_rows: int, columns: int) -> TraceRing:
@@ -137,20 +137,24 @@ class TraceRing:
         """Rows ever written (the cursor just after the newest row)."""
         return int(self._counters[0])
 
+    @property
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The writer's views ``(counters, ticks, values)``, the arguments of :func:`write_row`."""
+        if not self._owner:
+            raise ValueError("only the writer writes to a trace ring")
+        return self._counters, self._ticks, self._values
+
     def write(self, tick: int, row: np.ndarray) -> None:
         """Publish one row of ``columns`` values (writer only; a scalar fills the row)."""
-        k = self._next
-        slot = k % self.capacity
-        self._ticks[slot] = tick
-        self._values[slot] = row
-        self._next = k + 1
-        self._counters[0] = k + 1
+        counters, ticks, values = self.arrays
+        row = np.asarray(row, dtype=np.float32)
+        write_row(counters, ticks, values, tick, np.full(self.columns, row) if row.ndim == 0 else row)
 
     def write_many(self, first_tick: int, rows: np.ndarray) -> None:
         """Publish rows with ticks ``first_tick, first_tick + 1, ...`` (writer only)."""
         rows = np.asarray(rows, dtype=np.float32).reshape(-1, self.columns)
         n = rows.shape[0]
-        k, cap = self._next, self.capacity
+        k, cap = self.written, self.capacity
         skip = max(0, n - cap)  # rows a full lap overwrites anyway
         self._counters[1] = k + n  # before any slot is touched: readers treat rows up to here as in flight
         ticks = np.arange(first_tick + skip, first_tick + n, dtype=np.uint64)
@@ -160,7 +164,6 @@ class TraceRing:
         self._values[start : start + head] = rows[skip : skip + head]
         self._ticks[: n - skip - head] = ticks[head:]
         self._values[: n - skip - head] = rows[skip + head :]
-        self._next = k + n
         self._counters[0] = k + n
 
     def read_since(self, cursor: int, max_rows: int | None = None) -> tuple[np.ndarray, np.ndarray, int, int]:
@@ -219,3 +222,13 @@ class TraceRing:
         if not self._owner:
             raise ValueError("only the writer unlinks a trace ring")
         self._shm.unlink()
+
+
+@njit(cache=True)
+def write_row(counters, ticks, values, tick, row):
+    """Publish one row at ``tick`` into a ring's writer views (see :attr:`TraceRing.arrays`)."""
+    k = np.int64(counters[0])
+    slot = k % ticks.shape[0]
+    ticks[slot] = tick
+    values[slot, :] = row
+    store_release(counters, 0, k + 1)
