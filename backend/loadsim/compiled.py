@@ -6,14 +6,16 @@ an edited or upgraded installation from running stale machine code. Commands tha
 nothing (``loadsim --help``, the API's routes) never pay for hashing the sources.
 
 :func:`store_release` is the one memory-ordering primitive compiled code needs: a writer
-publishing rows to readers in other processes (the trace ring's counter).
+publishing rows to readers in other processes (the trace ring's counter). :func:`entry`
+calls a compiled function without numba's per-call type dispatch, which costs more than
+the real-time tick's whole computation when the arguments include parameter tuples.
 """
 
 import hashlib
 import os
 from pathlib import Path
 
-__all__ = ["njit", "store_release"]
+__all__ = ["entry", "njit", "store_release"]
 
 
 def _compiled_cache_dir() -> Path:
@@ -51,3 +53,15 @@ def store_release(typingctx, array, index, value):
         builder.store_atomic(item, ptr, "release", align=array_type.dtype.bitwidth // 8)
 
     return sig, codegen
+
+
+def entry(function, *args):
+    """The machine code of ``function`` (an ``@njit`` dispatcher) for the types of ``args``.
+
+    It is compiled, or loaded from the cache, here (``args`` are only typed, not passed);
+    calling the entry skips the type resolution of every call and only converts the
+    arguments. The caller must pass arguments of exactly these types on every call: the
+    same arrays (or arrays of the same dtype, layout and dimensions), tuples of the same
+    types, and Python ``bool``, ``int`` or ``float`` scalars where ``args`` had them.
+    """
+    return function.compile(tuple(function.typeof_pyval(arg) for arg in args))

@@ -20,21 +20,31 @@ def run_paced(
 ) -> None:
     """Tick ``worker`` every period until ``should_stop()``; ``between_ticks`` handles commands.
 
+    A tick's cost is its deadline work (:meth:`Worker.control_tick`: read to record); the
+    worker's own work between ticks (:meth:`Worker.after_tick`) and its journal flushes are
+    timed apart.
+
     An exception in a tick makes the bench safe and ends the run as failed; the loop goes
     on in the safe state, so the worker still answers.
     """
     external = bool(getattr(worker.io, "self_paced", False))
     pacer = pacer or Pacer(worker.period_s, late_s=worker.bench.interlocks.late_tick_s, external=external)
     pacer.restart()
+    clock = time.perf_counter_ns
     while not should_stop():
         period_s, late = pacer.wait()
-        start_ns = time.perf_counter_ns()
+        start_ns = clock()
         try:
-            worker.tick(late)
+            worker.control_tick(late)
+            written_ns = clock()
+            flush_s = worker.after_tick()
+            done_ns = clock()
         except Exception:
             worker.fail(traceback.format_exc(limit=3).strip().splitlines()[-1])
-        cost_s = (time.perf_counter_ns() - start_ns) / 1e9
-        if worker.run is not None:
-            worker.timing.add(period_s, cost_s, late)
+        else:
+            if worker.run is not None:
+                worker.timing.add(
+                    period_s, (written_ns - start_ns) / 1e9, late, worker.kernel_ns / 1e9, (done_ns - written_ns) / 1e9 - flush_s, flush_s
+                )
         if between_ticks is not None:
             between_ticks()

@@ -58,6 +58,10 @@ class Timing(BaseModel):
     late_ticks: int = Field(description="ticks woken later than the late-tick bound")
     period_jitter_us: Percentiles | None = Field(description="|measured period - nominal period| (us); null before the first tick")
     tick_cost_us: Percentiles | None = Field(description="time to compute one tick (us); null before the first tick")
+    breakdown_us: dict[str, Percentiles | None] | None = Field(
+        None,
+        description="kernel: the tick's compiled part; between: the worker's Python between ticks; flush: journal flushes (us)",
+    )
 
 
 class LastRun(BaseModel):

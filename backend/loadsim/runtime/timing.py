@@ -41,40 +41,62 @@ def request_realtime(cpu: int | None = None, priority: int = 50) -> dict[str, st
 
 
 class TimingStats:
-    """Period jitter, lateness and tick cost of a run, kept in preallocated arrays."""
+    """Period jitter, lateness and tick cost of a run, kept in preallocated arrays.
+
+    A tick's cost is broken down into its compiled part (``kernel``), and apart from it the
+    worker's Python between ticks (``between``) and its journal flushes (``flush``, counted
+    only on the ticks that flushed).
+    """
 
     def __init__(self, period_s: float, capacity: int = 4_000_000):
         self.period_s = period_s
         self._jitter_us = np.empty(capacity, dtype=np.float32)
         self._cost_us = np.empty(capacity, dtype=np.float32)
+        self._kernel_us = np.empty(capacity, dtype=np.float32)
+        self._between_us = np.empty(capacity, dtype=np.float32)
+        self._flush_us = np.empty(capacity // 10, dtype=np.float32)
         self.count = 0
+        self.flushes = 0
         self.late_ticks = 0
 
-    def add(self, period_s: float, cost_s: float, late: bool) -> None:
+    def add(self, period_s: float, cost_s: float, late: bool, kernel_s: float = 0.0, between_s: float = 0.0, flush_s: float = 0.0) -> None:
         i = self.count
         if i < self._jitter_us.size:
             self._jitter_us[i] = (period_s - self.period_s) * 1e6
             self._cost_us[i] = cost_s * 1e6
+            self._kernel_us[i] = kernel_s * 1e6
+            self._between_us[i] = between_s * 1e6
             self.count = i + 1
+        if flush_s and self.flushes < self._flush_us.size:
+            self._flush_us[self.flushes] = flush_s * 1e6
+            self.flushes += 1
         self.late_ticks += late
 
     def summary(self) -> dict:
-        """``period_jitter_us`` (|period - nominal|: p50, p99, max), late ticks, ``tick_cost_us``."""
+        """``period_jitter_us`` (|period - nominal|: p50, p99, max), late ticks, ``tick_cost_us``
+        and its ``breakdown_us`` (kernel, between, flush: p50, p99, max)."""
         n = self.count
         if n == 0:
             return {"ticks": 0, "late_ticks": 0, "period_jitter_us": None, "tick_cost_us": None}
-        jitter = np.abs(self._jitter_us[:n])
-        cost = self._cost_us[:n]
         return {
             "ticks": n,
             "late_ticks": int(self.late_ticks),
-            "period_jitter_us": {
-                "p50": float(np.percentile(jitter, 50)),
-                "p99": float(np.percentile(jitter, 99)),
-                "max": float(jitter.max()),
+            "period_jitter_us": _percentiles(np.abs(self._jitter_us[:n])),
+            "tick_cost_us": {k: v for k, v in _percentiles(self._cost_us[:n]).items() if k != "max"},
+            "breakdown_us": {
+                "kernel": _percentiles(self._kernel_us[:n]),
+                "between": _percentiles(self._between_us[:n]),
+                "flush": _percentiles(self._flush_us[: self.flushes]) if self.flushes else None,
             },
-            "tick_cost_us": {"p50": float(np.percentile(cost, 50)), "p99": float(np.percentile(cost, 99))},
         }
+
+
+def _percentiles(values_us: np.ndarray) -> dict[str, float]:
+    return {
+        "p50": float(np.percentile(values_us, 50)),
+        "p99": float(np.percentile(values_us, 99)),
+        "max": float(values_us.max()),
+    }
 
 
 class Pacer:

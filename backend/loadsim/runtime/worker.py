@@ -2,8 +2,11 @@
 
 Each tick: ``read -> controller.step -> interlocks -> write``, then the tick's row goes to
 the trace ring (every tick, run or not, under the worker's own tick number, so a live view
-shows the bench before it is armed) and, during a run, to the run's journal. Commands (arm, disarm, start, stop, abort, set
-controller, reset, status, heartbeat) are handled between ticks; a start from idle arms and starts
+shows the bench before it is armed) and, during a run, to the run's journal. The tick is
+compiled (:mod:`loadsim.runtime.tick`): one call per period on the simulated bench, Python
+only for the I/O of any other bench. Commands (arm, disarm, start, stop, abort, set
+controller, reset, status, heartbeat), journal flushes and the state changes the tick
+reports are handled between ticks; a start from idle arms and starts
 before the next tick, so a run on the simulated bench reproduces the offline prediction.
 Every stop, abort, trip or lost supervisor ends in a controlled unload: the force ramps to
 zero at a bounded rate, the test article holds where it is, then the valve is nulled and
@@ -15,6 +18,7 @@ from __future__ import annotations
 import gc
 import inspect
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,17 +27,19 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from loadsim.analysis.predict import record_row
 from loadsim.bench.base import BenchIO
+from loadsim.bench.simulated import SimulatedBench
 from loadsim.channels import CHANNELS, SIGNALS
+from loadsim.compiled import entry
 from loadsim.controller import step as control
 from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics import sensors
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import sample_profile
+from loadsim.runtime import tick as kernel
 from loadsim.runtime.channel import WorkerInternalError
-from loadsim.runtime.interlocks import InterlockEvent, InterlockMonitor, LimitError, tightened
+from loadsim.runtime.interlocks import CAUSES, InterlockEvent, InterlockMonitor, LimitError, tightened
 from loadsim.runtime.journal import JournalWriter
 from loadsim.runtime.runspec import RunSpec, controller_settings
 from loadsim.runtime.states import BenchState, TransitionError, transition
@@ -44,13 +50,26 @@ __all__ = ["Worker", "CommandError", "UNLOADED_FORCE_N"]
 
 log = logging.getLogger("loadsim.worker")
 
-#: An unload is complete once the reference is at zero and |force| stays below this ...
-UNLOADED_FORCE_N = 300.0
-#: ... for this long, or when this much time beyond the ramp has passed.
-UNLOADED_HOLD_S = 0.05
-UNLOAD_GRACE_S = 2.0
+UNLOADED_FORCE_N = kernel.UNLOADED_FORCE_N
 #: Causes after which the sensors cannot be trusted to close a force loop.
 _UNTRUSTED = {"sensor_invalid", "sensor_range", "sensor_stuck", "io_lost", "inputs"}
+#: Scratch arrays the compiled tick takes in place of a ring or a journal it does not have.
+_NO_RING = (np.zeros(1, np.uint64), np.zeros(2, np.uint64), np.zeros((2, len(SIGNALS)), np.float32))
+_NO_JOURNAL = (np.zeros(3, np.int64), np.zeros((1, len(SIGNALS)), np.float32))
+_NO_SAMPLES = np.zeros(1)
+
+
+class _Field:
+    """A worker attribute kept in the compiled tick's state record (a Python value when read)."""
+
+    def __init__(self, key: str):
+        self.key = key
+
+    def __get__(self, worker: Worker, owner=None):
+        return worker._k[0][self.key].item()
+
+    def __set__(self, worker: Worker, value) -> None:
+        worker._k[0][self.key] = value
 
 
 class CommandError(ValueError):
@@ -59,7 +78,7 @@ class CommandError(ValueError):
 
 @dataclass
 class _Run:
-    """The run in progress: its samples, journal, and how far it got."""
+    """The run in progress: its samples, journal, and how it ends (its progress is the tick's)."""
 
     spec: RunSpec
     reference: np.ndarray
@@ -67,8 +86,6 @@ class _Run:
     open_loop: bool
     journal: JournalWriter
     first_tick: int  # the worker tick of the run's first row (its ring tick; the journal's is 0)
-    index: int = 0  # next profile sample
-    rows: int = 0  # rows recorded (profile and unload)
     end: str | None = None
     cause: dict | None = None
     events: list[dict] = field(default_factory=list)
@@ -77,6 +94,13 @@ class _Run:
 class Worker:
     """The bench's owner. Drive it with :meth:`tick` (once per period) and :meth:`command`."""
 
+    tick_count = _Field("tick")
+    _valve_off = _Field("valve_off")
+    _hold_force_n = _Field("hold_force_n")
+    _hold_mm = _Field("hold_mm")
+    _unloading = _Field("unloading")
+    _reported = _Field("reported")  # mask of CAUSES recorded in this episode
+
     def __init__(self, bench: BenchConfig, io: BenchIO, journal_dir: Path, ring=None, supervised: bool = False):
         self.bench = bench
         self.io = io
@@ -84,8 +108,12 @@ class Worker:
         self.journal_dir.mkdir(parents=True, exist_ok=True)
         self.ring = ring
         self.period_s = bench.controller.period_s
+        self._k = kernel.new_tick_state(self.period_s)
+        self._k[0]["ring"] = ring is not None
+        self._tick = self._k["tick"]  # a view: the cheapest way to count from Python
+        self._outcome = 0  # of the tick just run, for after_tick
+        self.kernel_ns = 0  # time spent in compiled code in the tick just run
         self.state: BenchState = "offline"
-        self.tick_count = 0
         self.run: _Run | None = None
         self.last_run: dict | None = None
         self.trip: InterlockEvent | None = None
@@ -99,18 +127,51 @@ class Worker:
         self._cstate = control.new_state()
         self._monitor = InterlockMonitor(bench)
         self._row = np.empty(len(SIGNALS), dtype=np.float32)
-        self._hold_force_n = 0.0
-        self._hold_mm = 0.0
-        self._unload: dict[str, float] | None = None
-        self._valve_off = True
-        self._reported: set[str] = set()  # interlock causes recorded in this episode
-        self._warm_up()
+        self._reading = np.zeros(sensors.READINGS)
+        self._simulated = isinstance(io, SimulatedBench)
+        self._bind()
 
-    def _warm_up(self) -> None:
-        """Load the compiled kernels now, not in the first tick of a run."""
-        scratch = np.zeros(sensors.READINGS)
-        control.step(control.new_state(), self._params, 0.0, 0.0, 0.0, 0.0)
-        record_row(self._row, 0.0, 0.0, scratch, control.new_state(), 0.0)
+    def _bind(self) -> None:
+        """Point the compiled tick at the current controller, limits, run, ring and journal.
+
+        Called after anything that changes them (every command, a run's end); it also
+        compiles the tick for these argument types, or loads it, if not done yet.
+        """
+        run, k = self.run, self._k[0]
+        k["mode"] = kernel.MODES.get(self.state, 0)
+        k["has_run"] = run is not None
+        k["open_loop"] = run is not None and run.open_loop
+        k["samples"] = 0 if run is None else run.reference.size
+        k["unload_rate_n_per_s"] = self._monitor.limits.unload_rate_n_per_s
+        ring = _NO_RING if self.ring is None else self.ring.arrays
+        journal = _NO_JOURNAL if run is None else run.journal.buffer
+        samples = (_NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.setpoint_mm)
+        m = self._monitor
+        scalars = (False, math.nan)  # late, heartbeat_age_s: given each tick
+        if self._simulated:
+            io = self.io.io
+            self._tick_args = (
+                self._k,
+                io,
+                self._reading,
+                self._cstate,
+                self._params,
+                m.state,
+                m.params,
+                *samples,
+                self._row,
+                *ring,
+                *journal,
+            )
+            self._resume_args = (self._k, io, self._reading, self._cstate, self._row, *ring, *journal)
+            self._simulated_tick = entry(kernel.simulated_tick, *self._tick_args, *scalars)
+            self._simulated_resume = entry(kernel.simulated_resume, *self._resume_args)
+        else:
+            self._prepare_args = (self._k, self._reading, self._cstate, self._params, m.state, m.params, *samples)
+            self._record_args = (self._k, self._reading, self._cstate, self._row, *ring, *journal)
+            self._prepare = entry(kernel.prepare, *self._prepare_args, True, *scalars, False)
+            self._settle = entry(kernel.settle, self._k)
+            self._record = entry(kernel.record, *self._record_args)
 
     # --- commands -------------------------------------------------------------------
 
@@ -118,6 +179,7 @@ class Worker:
         """Take the bench: offline -> idle, valve off."""
         self.io.safe()
         self._go("connect")
+        self._bind()
 
     def command(self, name: str, args: dict[str, Any] | None = None) -> dict:
         """Handle one command; refusals raise CommandError with the reason. Any other exception
@@ -143,16 +205,24 @@ class Worker:
         except Exception as exc:
             log.exception("command %s failed", name)
             raise WorkerInternalError(f"{name}: {type(exc).__name__}: {exc}") from None
+        finally:
+            self._bind()
 
     def _go(self, event: str) -> None:
         old = self.state
         self.state = transition(self.state, event)
+        self._k[0]["mode"] = kernel.MODES.get(self.state, 0)
         self._event({"kind": "state", "from": old, "to": self.state, "event": event})
+
+    @property
+    def run_rows(self) -> int:
+        """Rows the run in progress has recorded (profile and unload); 0 without a run."""
+        return int(self._k[0]["rows"]) if self.run is not None else 0
 
     def _event(self, event: dict) -> None:
         event = {"tick": self.tick_count, **event}
         if self.run is not None:
-            event["run_tick"] = self.run.rows
+            event["run_tick"] = self.run_rows
         self.events.append(event)
         del self.events[:-200]
         if self.run is not None:
@@ -172,7 +242,7 @@ class Worker:
     def orphaned(self) -> bool:
         """Supervised, the supervisor gone quiet, and nothing left to unload."""
         age_s = (time.perf_counter_ns() - self.heartbeat_ns) / 1e9
-        return self.supervised and age_s > self._monitor.limits.heartbeat_timeout_s and self.run is None and self._unload is None
+        return self.supervised and age_s > self._monitor.limits.heartbeat_timeout_s and self.run is None and not self._unloading
 
     def _cmd_heartbeat(self) -> dict:
         self.heartbeat_ns = time.perf_counter_ns()
@@ -187,7 +257,7 @@ class Worker:
         self.io.configure(force_n, position_mm)
         self._hold_force_n, self._hold_mm = force_n, position_mm
         self._cstate = control.new_state()
-        self._reported.clear()
+        self._reported = 0
         self._monitor = InterlockMonitor(self.bench, self._monitor.limits if self.run else self.bench.interlocks)
         self._valve_off = False
         self._go("arm")
@@ -213,13 +283,17 @@ class Worker:
                 "realtime": self.realtime,
             },
         )
-        self.run = _Run(spec, np.array(samples.reference), np.array(samples.test_position_mm), open_loop, journal, self.tick_count)
+        reference = np.ascontiguousarray(samples.reference, dtype=np.float64)
+        setpoint_mm = np.ascontiguousarray(samples.test_position_mm, dtype=np.float64)
+        self.run = _Run(spec, reference, setpoint_mm, open_loop, journal, self.tick_count)
+        self._k[0]["index"] = 0
+        self._k[0]["rows"] = 0
         self._settings = settings
         self._params = design_controller(self.bench, open_loop, settings)
         if self.state == "idle":
             self._arm(0.0 if open_loop else float(samples.reference[0]), float(samples.test_position_mm[0]))
         self._monitor = InterlockMonitor(self.bench, limits)
-        self._reported.clear()
+        self._reported = 0
         self.timing = TimingStats(self.period_s)
         self._go("start")
         gc.collect()
@@ -252,7 +326,7 @@ class Worker:
         transition(self.state, event)
         if self.run is not None and self.run.end is None:
             self.run.end = end
-        if self._unload is None:
+        if not self._unloading:
             self._begin_unload()
         self._go(event)
         return {"state": self.state}
@@ -268,15 +342,15 @@ class Worker:
         return {
             "controller": settings.model_dump(mode="json"),
             "run_id": run.spec.run_id if run else None,
-            "time_s": run.rows * self.period_s if run else None,
+            "time_s": self.run_rows * self.period_s if run else None,
         }
 
     def _cmd_reset(self) -> dict:
-        if self.state == "tripped" and (self._unload is not None or self.run is not None):
+        if self.state == "tripped" and (self._unloading or self.run is not None):
             raise CommandError("cannot reset while the trip's unload is still running")
         transition(self.state, "reset")
         self.trip = None
-        self._reported.clear()
+        self._reported = 0
         self._go("reset")
         return {"state": self.state}
 
@@ -284,68 +358,83 @@ class Worker:
 
     def _begin_unload(self) -> None:
         """Ramp from the reference last applied; the test article holds where it is."""
-        self._unload = {"from_n": self._hold_force_n, "elapsed_s": 0.0, "quiet_s": 0.0}
-
-    def _targets(self) -> tuple[float, float, float]:
-        """Reference, test-article set-point and its speed for this tick."""
-        run = self.run
-        if self.state == "running" and run is not None:
-            k = run.index
-            nxt = run.setpoint_mm[k + 1] if k + 1 < run.setpoint_mm.size else run.setpoint_mm[k]
-            self._hold_mm = float(run.setpoint_mm[k])
-            self._hold_force_n = float(run.reference[k])
-            return float(run.reference[k]), float(run.setpoint_mm[k]), float((nxt - run.setpoint_mm[k]) / self.period_s)
-        if self._unload is not None:
-            rate = self._monitor.limits.unload_rate_n_per_s
-            start = self._unload["from_n"]
-            left = max(abs(start) - rate * self._unload["elapsed_s"], 0.0)
-            self._hold_force_n = float(np.copysign(left, start))
-            return self._hold_force_n, self._hold_mm, 0.0
-        return self._hold_force_n, self._hold_mm, 0.0
+        kernel.begin_unload(self._k)
 
     def tick(self, late: bool = False) -> None:
-        """One control period: read, control, check, write, record."""
+        """One control period: :meth:`control_tick`, then :meth:`after_tick`."""
+        self.control_tick(late)
+        self.after_tick()
+
+    def control_tick(self, late: bool = False) -> None:
+        """The period's deadline work: read, control, check, write, record.
+
+        On the simulated bench this is one compiled call; an interlock that fired is acted
+        on before the write (it may turn the valve off in this very tick).
+        """
+        clock = time.perf_counter_ns
+        heartbeat_age_s = (clock() - self.heartbeat_ns) / 1e9 if self.supervised else math.nan
+        late = bool(late)
+        if self._simulated:
+            start_ns = clock()
+            outcome = self._simulated_tick(*self._tick_args, late, heartbeat_age_s)
+            self.kernel_ns = clock() - start_ns
+            if outcome >> kernel.PENDING_SHIFT:
+                self._interlocks(outcome >> kernel.PENDING_SHIFT)
+                outcome = self._simulated_resume(*self._resume_args)
+            self._outcome = outcome
+            return
         reading = self.io.read()
-        reference, setpoint_mm, speed_mm_s = self._targets()
-        open_loop = self.run is not None and self.run.open_loop
-        if open_loop and self._unload is not None:
-            reference = 0.0  # an open-loop unload nulls the command
-        controlling = not self._valve_off and self.state != "idle"
-        command_v = 0.0
-        if controlling:
-            command_v = control.step(
-                self._cstate, self._params, reference, reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION]
-            )
-        heartbeat_age_s = (time.perf_counter_ns() - self.heartbeat_ns) / 1e9 if self.supervised else None
+        self._reading[:] = reading
         io_lost = bool(getattr(self.io, "stale", False))
-        force_ref = reference if controlling and not open_loop else None
-        for event in self._monitor.check(self.tick_count, reading, command_v, force_ref, self.io.inputs_ok, late, heartbeat_age_s, io_lost):
+        start_ns = clock()
+        pending = self._prepare(*self._prepare_args, bool(self.io.inputs_ok), late, heartbeat_age_s, io_lost)
+        self.kernel_ns = clock() - start_ns
+        if pending:
+            self._interlocks(pending)
+        self._settle(self._k)
+        k = self._k[0]
+        self.io.write(float(k["command_v"]), float(k["setpoint_mm"]), float(k["speed_mm_s"]), not k["valve_off"])
+        start_ns = clock()
+        self._outcome = self._record(*self._record_args)
+        self.kernel_ns += clock() - start_ns
+
+    def after_tick(self) -> float:
+        """Between ticks: the state changes the tick reported, the journal flush (its time in
+        seconds is returned: 0.0 when none was due), the tick count."""
+        outcome = self._outcome
+        if outcome & kernel.FINISHED:
+            self.run.end = "done"
+            self._go("finish")
+        if outcome & kernel.UNLOADED:
+            self._finish_unload()
+        elif outcome & kernel.CLOSE_RUN:
+            self._end_run()
+        run = self.run
+        flush_s = 0.0
+        if run is not None:
+            start_ns = time.perf_counter_ns()
+            if outcome & kernel.FLUSH:
+                run.journal.flush()
+                flushed = True
+            else:
+                flushed = run.journal.flush_if_due(time.monotonic())
+            if flushed:
+                flush_s = (time.perf_counter_ns() - start_ns) / 1e9
+        self._tick[0] += 1
+        return flush_s
+
+    def _interlocks(self, fired: int) -> None:
+        for event in self._monitor.events(fired, self.tick_count):
             self._interlock(event)
-        if self._valve_off or not np.isfinite(command_v):
-            command_v = 0.0
-        if self.state != "running":
-            speed_mm_s = 0.0  # the test article holds where it is
-        self.io.write(command_v, setpoint_mm, speed_mm_s, not self._valve_off)
-        if self.run is not None or self.ring is not None:
-            record_row(self._row, reference, command_v, reading, self._cstate, setpoint_mm)
-        if self.ring is not None:
-            self.ring.write(self.tick_count, self._row)
-        if self.run is not None:
-            self.run.journal.append(self.run.rows, self._row)
-            self.run.rows += 1
-            self.run.journal.flush_if_due(time.monotonic())
-        self._advance(reading)
-        self.tick_count += 1
 
     def _interlock(self, event: InterlockEvent) -> None:
-        """Record an event once per episode; a trip latches its first cause and unloads, and
-        any later event that distrusts the sensors turns the valve off at once."""
-        if event.trips and event.cause in self._reported:
-            return
+        """Record an event (a trip once per episode: the tick reports only causes not yet
+        recorded); a trip latches its first cause and unloads, and any later event that
+        distrusts the sensors turns the valve off at once."""
         self._event({"kind": "interlock", **event.as_dict()})
         if not event.trips:
             return
-        self._reported.add(event.cause)
+        self._reported |= 1 << CAUSES.index(event.cause)
         if self.trip is None:
             self.trip = event
         if self.run is not None and self.run.end in (None, "done", "stopped", "aborted") and self.run.cause is None:
@@ -354,33 +443,14 @@ class Worker:
         if event.action == "valve_off" or event.cause in _UNTRUSTED or self.state in ("idle", "offline"):
             self._valve_off = True
             self.io.safe()
-            self._unload = None
-        elif self._unload is None and not self._valve_off:
+            self._unloading = False
+        elif not self._unloading and not self._valve_off:
             self._begin_unload()
         if self.state != "tripped":
             self._go("trip")
 
-    def _advance(self, reading: np.ndarray) -> None:
-        run = self.run
-        if self.state == "running" and run is not None:
-            run.index += 1
-            if run.index >= run.reference.size:
-                run.end = "done"
-                self._begin_unload()
-                self._go("finish")
-        if self._unload is not None:
-            u = self._unload
-            u["elapsed_s"] += self.period_s
-            ramp_s = abs(u["from_n"]) / self._monitor.limits.unload_rate_n_per_s
-            quiet = abs(reading[sensors.FORCE]) < UNLOADED_FORCE_N or (run is not None and run.open_loop)
-            u["quiet_s"] = u["quiet_s"] + self.period_s if quiet and u["elapsed_s"] >= ramp_s else 0.0
-            if u["quiet_s"] >= UNLOADED_HOLD_S or u["elapsed_s"] > ramp_s + UNLOAD_GRACE_S:
-                self._finish_unload()
-        elif self._valve_off and run is not None and self.state == "tripped":
-            self._end_run()
-
     def _finish_unload(self) -> None:
-        self._unload = None
+        self._unloading = False
         self._valve_off = True
         self.io.safe()
         self._hold_force_n = 0.0
@@ -399,9 +469,9 @@ class Worker:
             "first_tick": run.first_tick,
             "end_state": run.end or "failed",
             "cause": run.cause,
-            "rows": run.rows,
+            "rows": self.run_rows,
             "profile_samples": int(run.reference.size),
-            "duration_s": run.rows * self.period_s,
+            "duration_s": self.run_rows * self.period_s,
             "timing": self.timing.summary(),
             "io": self.io.status(),
             "realtime": self.realtime,
@@ -411,19 +481,21 @@ class Worker:
         self.last_run = summary
         self.run = None
         self._params = design_controller(self.bench, False, self._settings)
+        self._bind()
 
     def fail(self, reason: str) -> None:
         """A worker error: make the bench safe at once and end the run as failed."""
         self.trip = InterlockEvent("worker_error", "valve_off", self.tick_count, reason)
         self._valve_off = True
         self.io.safe()
-        self._unload = None
+        self._unloading = False
         if self.run is not None and self.run.end is None:
             self.run.end = "failed"
             self.run.cause = self.trip.as_dict()
         if self.state != "offline":
             self._go("fail")
         self._end_run()
+        self._bind()
 
     def status(self) -> WorkerStatus:
         run = self.run
@@ -438,7 +510,7 @@ class Worker:
             else RunProgress(
                 run_id=run.spec.run_id,
                 first_tick=run.first_tick,
-                rows=run.rows,
+                rows=self.run_rows,
                 profile_samples=int(run.reference.size),
                 end_state=run.end,
             ),

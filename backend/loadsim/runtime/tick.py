@@ -1,0 +1,229 @@
+"""The worker's compiled tick: from the readings to the recorded row in one call per period.
+
+:func:`prepare` sets the tick's targets (the run's profile sample, the unload ramp, or the
+force and position held), steps the controller and checks every interlock; :func:`settle`
+decides what goes to the valve; :func:`record` fills the record row, publishes it to the
+trace ring, appends it to the run's journal buffer and advances the run and the unload.
+On the simulated bench :func:`simulated_tick` does all of that around the bench's own
+compiled read and write; any other bench is read and written by Python around them.
+
+The worker's state for the tick lives in one record (:data:`TICK_STATE`), so nothing on
+the tick path allocates. Whatever needs Python is reported, not done: an interlock that
+fired and has not been handled in this episode stops the tick before the write (the
+worker builds the events, takes their actions, then finishes the tick with
+:func:`simulated_resume` or :func:`settle` and :func:`record`); a run that finished, an
+unload that completed and a run to close after a valve-off trip are bits of ``outcome``,
+handled between ticks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from loadsim.analysis.predict import record_row
+from loadsim.bench import simulated
+from loadsim.compiled import njit
+from loadsim.controller import step as control
+from loadsim.physics import sensors
+from loadsim.runtime import interlocks
+from loadsim.runtime.journal import append_row
+from loadsim.runtime.ring import write_row
+
+__all__ = [
+    "TICK_STATE",
+    "MODES",
+    "FINISHED",
+    "UNLOADED",
+    "CLOSE_RUN",
+    "FLUSH",
+    "PENDING_SHIFT",
+    "UNLOADED_FORCE_N",
+    "UNLOADED_HOLD_S",
+    "UNLOAD_GRACE_S",
+    "new_tick_state",
+    "prepare",
+    "settle",
+    "record",
+    "simulated_tick",
+    "simulated_resume",
+]
+
+#: An unload is complete once the reference is at zero and |force| stays below this ...
+UNLOADED_FORCE_N = 300.0
+#: ... for this long, or when this much time beyond the ramp has passed.
+UNLOADED_HOLD_S = 0.05
+UNLOAD_GRACE_S = 2.0
+
+#: Bench states the tick tells apart (any other state is 0).
+MODES = {"idle": 1, "running": 2, "tripped": 3}
+_IDLE, _RUNNING, _TRIPPED = MODES["idle"], MODES["running"], MODES["tripped"]
+
+# Bits of ``outcome``: what the worker does between ticks.
+FINISHED = 1  # the profile's last sample was applied: the run is done, its unload has begun
+UNLOADED = 2  # the unload has completed: valve off, run closed
+CLOSE_RUN = 4  # the valve is off after a trip: close the run
+FLUSH = 8  # the journal buffer is full: flush it before the next tick
+#: :func:`simulated_tick` returns the causes to handle before the write shifted by this.
+PENDING_SHIFT = 8
+
+TICK_STATE = np.dtype(
+    [
+        ("tick", np.int64),  # the worker's tick number
+        ("mode", np.int64),  # MODES of the bench state
+        ("valve_off", np.bool_),
+        ("ring", np.bool_),  # rows go to a trace ring
+        ("has_run", np.bool_),
+        ("open_loop", np.bool_),  # the run's reference is the valve command
+        ("samples", np.int64),  # the run's profile samples
+        ("index", np.int64),  # the run's next profile sample
+        ("rows", np.int64),  # the run's rows recorded (profile and unload)
+        ("hold_force_n", np.float64),  # reference last applied (held between runs)
+        ("hold_mm", np.float64),  # test-article set-point last applied
+        ("unloading", np.bool_),
+        ("unload_from_n", np.float64),
+        ("unload_elapsed_s", np.float64),
+        ("unload_quiet_s", np.float64),
+        ("reported", np.int64),  # mask of tripping causes handled in this episode
+        ("period_s", np.float64),
+        ("unload_rate_n_per_s", np.float64),
+        # this tick's targets and command, kept for the write and the record
+        ("reference", np.float64),
+        ("setpoint_mm", np.float64),
+        ("speed_mm_s", np.float64),
+        ("command_v", np.float64),
+        ("outcome", np.int64),
+    ]
+)
+
+
+def new_tick_state(period_s: float) -> np.ndarray:
+    """A (1,) record of TICK_STATE: tick 0, valve off, nothing running."""
+    state = np.zeros(1, dtype=TICK_STATE)
+    state[0]["valve_off"] = True
+    state[0]["period_s"] = period_s
+    return state
+
+
+@njit(cache=True)
+def prepare(k, reading, cstate, cparams, istate, iparams, reference, setpoint_mm, inputs_ok, late, heartbeat_age_s, io_lost):
+    """Targets, control step and interlock checks; the mask of causes Python must handle (0: none)."""
+    st = k[0]
+    st.outcome = 0
+    if st.mode == _RUNNING and st.has_run:
+        i = st.index
+        following = setpoint_mm[i + 1] if i + 1 < setpoint_mm.shape[0] else setpoint_mm[i]
+        st.hold_mm = setpoint_mm[i]
+        st.hold_force_n = reference[i]
+        st.speed_mm_s = (following - setpoint_mm[i]) / st.period_s
+    else:
+        if st.unloading:
+            left = max(abs(st.unload_from_n) - st.unload_rate_n_per_s * st.unload_elapsed_s, 0.0)
+            st.hold_force_n = math.copysign(left, st.unload_from_n)
+        st.speed_mm_s = 0.0
+    st.reference = st.hold_force_n
+    st.setpoint_mm = st.hold_mm
+    open_loop = st.has_run and st.open_loop
+    if open_loop and st.unloading:
+        st.reference = 0.0  # an open-loop unload nulls the command
+    controlling = not st.valve_off and st.mode != _IDLE
+    st.command_v = 0.0
+    if controlling:
+        st.command_v = control.step(
+            cstate, cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION]
+        )
+    fired = interlocks.check(
+        istate, iparams, reading, st.command_v, st.reference, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
+    )
+    return fired & ~st.reported
+
+
+@njit(cache=True)
+def settle(k):
+    """What the valve and the test article are told: nothing while the valve is off or the
+    command not finite; the test article holds where it is unless a run is running."""
+    st = k[0]
+    if st.valve_off or not math.isfinite(st.command_v):
+        st.command_v = 0.0
+    if st.mode != _RUNNING:
+        st.speed_mm_s = 0.0
+
+
+@njit(cache=True)
+def record(k, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows):
+    """Record the tick's row (ring, journal buffer) and advance run and unload; the outcome bits."""
+    st = k[0]
+    if st.has_run or st.ring:
+        record_row(row, st.reference, st.command_v, reading, cstate, st.setpoint_mm)
+    if st.ring:
+        write_row(ring_counters, ring_ticks, ring_values, st.tick, row)
+    if st.has_run:
+        append_row(journal_fill, journal_rows, st.rows, row)  # never full: the worker flushes on FLUSH
+        st.rows += 1
+        if journal_fill[0] == journal_rows.shape[0]:
+            st.outcome |= FLUSH
+    if st.mode == _RUNNING and st.has_run:
+        st.index += 1
+        if st.index >= st.samples:
+            st.outcome |= FINISHED
+            begin_unload(k)
+    if st.unloading:
+        st.unload_elapsed_s += st.period_s
+        ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
+        quiet = abs(reading[sensors.FORCE]) < UNLOADED_FORCE_N or (st.has_run and st.open_loop)
+        st.unload_quiet_s = st.unload_quiet_s + st.period_s if quiet and st.unload_elapsed_s >= ramp_s else 0.0
+        if st.unload_quiet_s >= UNLOADED_HOLD_S or st.unload_elapsed_s > ramp_s + UNLOAD_GRACE_S:
+            st.outcome |= UNLOADED
+    elif st.valve_off and st.has_run and st.mode == _TRIPPED:
+        st.outcome |= CLOSE_RUN
+    return st.outcome
+
+
+@njit(cache=True)
+def begin_unload(k):
+    """Ramp from the reference last applied; the test article holds where it is."""
+    st = k[0]
+    st.unloading = True
+    st.unload_from_n = st.hold_force_n
+    st.unload_elapsed_s = 0.0
+    st.unload_quiet_s = 0.0
+
+
+@njit(cache=True)
+def simulated_tick(
+    k,
+    io,
+    reading,
+    cstate,
+    cparams,
+    istate,
+    iparams,
+    reference,
+    setpoint_mm,
+    row,
+    ring_counters,
+    ring_ticks,
+    ring_values,
+    journal_fill,
+    journal_rows,
+    late,
+    heartbeat_age_s,
+):
+    """One whole period on the simulated bench: its outcome bits, or, when an interlock fired
+    that Python must handle first, that mask shifted by PENDING_SHIFT (the tick then stopped
+    before the write: finish it with :func:`simulated_resume`)."""
+    simulated.read(io, reading)
+    pending = prepare(k, reading, cstate, cparams, istate, iparams, reference, setpoint_mm, True, late, heartbeat_age_s, False)
+    if pending:
+        return pending << PENDING_SHIFT
+    return simulated_resume(k, io, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows)
+
+
+@njit(cache=True)
+def simulated_resume(k, io, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows):
+    """The rest of a simulated tick after :func:`prepare`: settle, write, record; the outcome bits."""
+    settle(k)
+    st = k[0]
+    simulated.write(io, st.command_v, st.setpoint_mm, st.speed_mm_s, not st.valve_off)
+    return record(k, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows)
