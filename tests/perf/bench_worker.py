@@ -2,7 +2,9 @@
 
 Run from the repository root: ``.venv/bin/python tests/perf/bench_worker.py [--duration-s 60]``.
 Prints period jitter, late ticks and tick cost with real-time privileges requested (as
-``loadsim run`` does) and without them, measured in one run of each.
+``loadsim run`` does) and without them, measured in one run of each, then each run's tick
+cost broken down by part: the compiled kernel (inside the tick), the worker's Python
+between ticks and its journal flushes (both after the tick's write, off its deadline).
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-GOALS = "goals: p99 jitter <= 100 us, <= 0.1 % of ticks late by > 0.5 ms, tick cost p99 <= 100 us"
+GOALS = "goals: p99 jitter <= 100 us, <= 0.1 % of ticks late by > 0.5 ms, tick cost p99 <= 20 us"
+TICK_COST_GOAL_US = 20.0
 
 
 def _profile(duration_s: float, folder: Path) -> Path:
@@ -59,6 +62,24 @@ def main() -> None:
             f"{label:10} {result['end_state']:6} {t['ticks']:>7} {jitter['p50']:>6.1f}us {jitter['p99']:>6.1f}us "
             f"{jitter['max']:>7.0f}us {t['late_ticks']:>6} {late_pct:>6.3f}% {cost['p50']:>7.1f}us {cost['p99']:>7.1f}us  {granted}"
         )
+    print()
+    print(f"tick cost by part (us, p50 / p99 / max; goal: tick cost p99 <= {TICK_COST_GOAL_US:g} us)")
+    header = f"{'mode':10} {'tick cost':>18} {'kernel (in tick)':>22} {'between ticks':>22} {'flush (per flush)':>22}  goal"
+    print(header)
+    print("-" * len(header))
+    for label, result in results.items():
+        t = result["timing"]
+        cost, parts = t["tick_cost_us"], t["breakdown_us"]
+        flushes = "-" if parts["flush"] is None else f"{_triple(parts['flush'])}"
+        met = "met" if cost["p99"] <= TICK_COST_GOAL_US else "missed"
+        print(
+            f"{label:10} {cost['p50']:>8.1f} / {cost['p99']:>7.1f} {_triple(parts['kernel']):>22} {_triple(parts['between']):>22} "
+            f"{flushes:>22}  {met}"
+        )
+
+
+def _triple(p: dict) -> str:
+    return f"{p['p50']:.1f} / {p['p99']:.1f} / {p['max']:.0f}"
 
 
 if __name__ == "__main__":
