@@ -15,7 +15,7 @@ import hashlib
 import os
 from pathlib import Path
 
-__all__ = ["entry", "njit", "store_release"]
+__all__ = ["entry", "njit", "store_release", "structref", "types"]
 
 
 def _compiled_cache_dir() -> Path:
@@ -30,6 +30,7 @@ os.environ["NUMBA_CACHE_DIR"] = str(_compiled_cache_dir())
 
 from numba import njit, types  # noqa: E402  (after the cache directory is set)
 from numba.core import cgutils  # noqa: E402
+from numba.experimental import structref  # noqa: E402
 from numba.extending import intrinsic  # noqa: E402
 
 

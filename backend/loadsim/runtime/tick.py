@@ -8,7 +8,9 @@ On the simulated bench :func:`simulated_tick` does all of that around the bench'
 compiled read and write; any other bench is read and written by Python around them.
 
 The worker's state for the tick lives in one record (:data:`TICK_STATE`), so nothing on
-the tick path allocates. Whatever needs Python is reported, not done: an interlock that
+the tick path allocates. The worker calls the tick with its arguments bound once in a
+:class:`TickArgs` (:func:`bind`): one object to convert per call instead of some twenty
+arrays and parameter tuples, which cost more than the tick's computation. Whatever needs Python is reported, not done: an interlock that
 fired and has not been handled in this episode stops the tick before the write (the
 worker builds the events, takes their actions, then finishes the tick with
 :func:`simulated_resume` or :func:`settle` and :func:`record`); a run that finished, an
@@ -24,7 +26,7 @@ import numpy as np
 
 from loadsim.analysis.predict import record_row
 from loadsim.bench import simulated
-from loadsim.compiled import njit
+from loadsim.compiled import njit, structref, types
 from loadsim.controller import step as control
 from loadsim.physics import sensors
 from loadsim.runtime import interlocks
@@ -43,6 +45,13 @@ __all__ = [
     "UNLOADED_HOLD_S",
     "UNLOAD_GRACE_S",
     "new_tick_state",
+    "TickArgs",
+    "bind",
+    "tick_simulated",
+    "resume_simulated",
+    "prepare_bound",
+    "settle_bound",
+    "record_bound",
     "prepare",
     "settle",
     "record",
@@ -227,3 +236,124 @@ def simulated_resume(k, io, reading, cstate, row, ring_counters, ring_ticks, rin
     st = k[0]
     simulated.write(io, st.command_v, st.setpoint_mm, st.speed_mm_s, not st.valve_off)
     return record(k, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows)
+
+
+@structref.register
+class TickArgsType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class TickArgs(structref.StructRefProxy):
+    """The arrays and parameters one tick works on, bound once (see :func:`bind`)."""
+
+
+_ARGS = (
+    "k",
+    "io",
+    "reading",
+    "cstate",
+    "cparams",
+    "istate",
+    "iparams",
+    "reference",
+    "setpoint_mm",
+    "row",
+    "ring_counters",
+    "ring_ticks",
+    "ring_values",
+    "journal_fill",
+    "journal_rows",
+)
+structref.define_proxy(TickArgs, TickArgsType, list(_ARGS))
+
+
+@njit(cache=True)
+def bind(
+    k,
+    io,
+    reading,
+    cstate,
+    cparams,
+    istate,
+    iparams,
+    reference,
+    setpoint_mm,
+    row,
+    ring_counters,
+    ring_ticks,
+    ring_values,
+    journal_fill,
+    journal_rows,
+):
+    """The :class:`TickArgs` of these (the arrays are shared, not copied); ``io`` is the
+    simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`, or 0 for any other bench."""
+    return TickArgs(
+        k,
+        io,
+        reading,
+        cstate,
+        cparams,
+        istate,
+        iparams,
+        reference,
+        setpoint_mm,
+        row,
+        ring_counters,
+        ring_ticks,
+        ring_values,
+        journal_fill,
+        journal_rows,
+    )
+
+
+@njit(cache=True)
+def tick_simulated(a, late, heartbeat_age_s):
+    """:func:`simulated_tick` over bound arguments."""
+    return simulated_tick(
+        a.k,
+        a.io,
+        a.reading,
+        a.cstate,
+        a.cparams,
+        a.istate,
+        a.iparams,
+        a.reference,
+        a.setpoint_mm,
+        a.row,
+        a.ring_counters,
+        a.ring_ticks,
+        a.ring_values,
+        a.journal_fill,
+        a.journal_rows,
+        late,
+        heartbeat_age_s,
+    )
+
+
+@njit(cache=True)
+def resume_simulated(a):
+    """:func:`simulated_resume` over bound arguments."""
+    return simulated_resume(
+        a.k, a.io, a.reading, a.cstate, a.row, a.ring_counters, a.ring_ticks, a.ring_values, a.journal_fill, a.journal_rows
+    )
+
+
+@njit(cache=True)
+def prepare_bound(a, inputs_ok, late, heartbeat_age_s, io_lost):
+    """:func:`prepare` over bound arguments."""
+    return prepare(
+        a.k, a.reading, a.cstate, a.cparams, a.istate, a.iparams, a.reference, a.setpoint_mm, inputs_ok, late, heartbeat_age_s, io_lost
+    )
+
+
+@njit(cache=True)
+def settle_bound(a):
+    """:func:`settle` over bound arguments."""
+    settle(a.k)
+
+
+@njit(cache=True)
+def record_bound(a):
+    """:func:`record` over bound arguments."""
+    return record(a.k, a.reading, a.cstate, a.row, a.ring_counters, a.ring_ticks, a.ring_values, a.journal_fill, a.journal_rows)

@@ -147,31 +147,17 @@ class Worker:
         journal = _NO_JOURNAL if run is None else run.journal.buffer
         samples = (_NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.setpoint_mm)
         m = self._monitor
-        scalars = (False, math.nan)  # late, heartbeat_age_s: given each tick
+        io = self.io.io if self._simulated else 0
+        self._args = kernel.bind(
+            self._k, io, self._reading, self._cstate, self._params, m.state, m.params, *samples, self._row, *ring, *journal
+        )
         if self._simulated:
-            io = self.io.io
-            self._tick_args = (
-                self._k,
-                io,
-                self._reading,
-                self._cstate,
-                self._params,
-                m.state,
-                m.params,
-                *samples,
-                self._row,
-                *ring,
-                *journal,
-            )
-            self._resume_args = (self._k, io, self._reading, self._cstate, self._row, *ring, *journal)
-            self._simulated_tick = entry(kernel.simulated_tick, *self._tick_args, *scalars)
-            self._simulated_resume = entry(kernel.simulated_resume, *self._resume_args)
+            self._simulated_tick = entry(kernel.tick_simulated, self._args, False, math.nan)
+            self._simulated_resume = entry(kernel.resume_simulated, self._args)
         else:
-            self._prepare_args = (self._k, self._reading, self._cstate, self._params, m.state, m.params, *samples)
-            self._record_args = (self._k, self._reading, self._cstate, self._row, *ring, *journal)
-            self._prepare = entry(kernel.prepare, *self._prepare_args, True, *scalars, False)
-            self._settle = entry(kernel.settle, self._k)
-            self._record = entry(kernel.record, *self._record_args)
+            self._prepare = entry(kernel.prepare_bound, self._args, True, False, math.nan, False)
+            self._settle = entry(kernel.settle_bound, self._args)
+            self._record = entry(kernel.record_bound, self._args)
 
     # --- commands -------------------------------------------------------------------
 
@@ -376,26 +362,26 @@ class Worker:
         late = bool(late)
         if self._simulated:
             start_ns = clock()
-            outcome = self._simulated_tick(*self._tick_args, late, heartbeat_age_s)
+            outcome = self._simulated_tick(self._args, late, heartbeat_age_s)
             self.kernel_ns = clock() - start_ns
             if outcome >> kernel.PENDING_SHIFT:
                 self._interlocks(outcome >> kernel.PENDING_SHIFT)
-                outcome = self._simulated_resume(*self._resume_args)
+                outcome = self._simulated_resume(self._args)
             self._outcome = outcome
             return
         reading = self.io.read()
         self._reading[:] = reading
         io_lost = bool(getattr(self.io, "stale", False))
         start_ns = clock()
-        pending = self._prepare(*self._prepare_args, bool(self.io.inputs_ok), late, heartbeat_age_s, io_lost)
+        pending = self._prepare(self._args, bool(self.io.inputs_ok), late, heartbeat_age_s, io_lost)
         self.kernel_ns = clock() - start_ns
         if pending:
             self._interlocks(pending)
-        self._settle(self._k)
+        self._settle(self._args)
         k = self._k[0]
         self.io.write(float(k["command_v"]), float(k["setpoint_mm"]), float(k["speed_mm_s"]), not k["valve_off"])
         start_ns = clock()
-        self._outcome = self._record(*self._record_args)
+        self._outcome = self._record(self._args)
         self.kernel_ns += clock() - start_ns
 
     def after_tick(self) -> float:
