@@ -8,9 +8,9 @@ On the simulated bench :func:`simulated_tick` does all of that around the bench'
 compiled read and write; any other bench is read and written by Python around them.
 
 The worker's state for the tick lives in one record (:data:`TICK_STATE`), so nothing on
-the tick path allocates. The worker calls the tick with its arguments bound once in a
-:class:`TickArgs` (:func:`bind`): one object to convert per call instead of some twenty
-arrays and parameter tuples, which cost more than the tick's computation. Whatever needs Python is reported, not done: an interlock that
+the tick path allocates. Every function here takes the tick's arrays and parameters bound
+once in a :class:`TickArgs` (:func:`bind`): one object to convert per call instead of some
+twenty arrays and parameter tuples, which cost more than the tick's computation. Whatever needs Python is reported, not done: an interlock that
 fired and has not been handled in this episode stops the tick before the write (the
 worker builds the events, takes their actions, then finishes the tick with
 :func:`simulated_resume` or :func:`settle` and :func:`record`); a run that finished, an
@@ -47,11 +47,7 @@ __all__ = [
     "new_tick_state",
     "TickArgs",
     "bind",
-    "tick_simulated",
-    "resume_simulated",
-    "prepare_bound",
-    "settle_bound",
-    "record_bound",
+    "begin_unload",
     "prepare",
     "settle",
     "record",
@@ -115,129 +111,6 @@ def new_tick_state(period_s: float) -> np.ndarray:
     return state
 
 
-@njit(cache=True)
-def prepare(k, reading, cstate, cparams, istate, iparams, reference, setpoint_mm, inputs_ok, late, heartbeat_age_s, io_lost):
-    """Targets, control step and interlock checks; the mask of causes Python must handle (0: none)."""
-    st = k[0]
-    st.outcome = 0
-    if st.mode == _RUNNING and st.has_run:
-        i = st.index
-        following = setpoint_mm[i + 1] if i + 1 < setpoint_mm.shape[0] else setpoint_mm[i]
-        st.hold_mm = setpoint_mm[i]
-        st.hold_force_n = reference[i]
-        st.speed_mm_s = (following - setpoint_mm[i]) / st.period_s
-    else:
-        if st.unloading:
-            left = max(abs(st.unload_from_n) - st.unload_rate_n_per_s * st.unload_elapsed_s, 0.0)
-            st.hold_force_n = math.copysign(left, st.unload_from_n)
-        st.speed_mm_s = 0.0
-    st.reference = st.hold_force_n
-    st.setpoint_mm = st.hold_mm
-    open_loop = st.has_run and st.open_loop
-    if open_loop and st.unloading:
-        st.reference = 0.0  # an open-loop unload nulls the command
-    controlling = not st.valve_off and st.mode != _IDLE
-    st.command_v = 0.0
-    if controlling:
-        st.command_v = control.step(
-            cstate, cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION]
-        )
-    fired = interlocks.check(
-        istate, iparams, reading, st.command_v, st.reference, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
-    )
-    return fired & ~st.reported
-
-
-@njit(cache=True)
-def settle(k):
-    """What the valve and the test article are told: nothing while the valve is off or the
-    command not finite; the test article holds where it is unless a run is running."""
-    st = k[0]
-    if st.valve_off or not math.isfinite(st.command_v):
-        st.command_v = 0.0
-    if st.mode != _RUNNING:
-        st.speed_mm_s = 0.0
-
-
-@njit(cache=True)
-def record(k, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows):
-    """Record the tick's row (ring, journal buffer) and advance run and unload; the outcome bits."""
-    st = k[0]
-    if st.has_run or st.ring:
-        record_row(row, st.reference, st.command_v, reading, cstate, st.setpoint_mm)
-    if st.ring:
-        write_row(ring_counters, ring_ticks, ring_values, st.tick, row)
-    if st.has_run:
-        append_row(journal_fill, journal_rows, st.rows, row)  # never full: the worker flushes on FLUSH
-        st.rows += 1
-        if journal_fill[0] == journal_rows.shape[0]:
-            st.outcome |= FLUSH
-    if st.mode == _RUNNING and st.has_run:
-        st.index += 1
-        if st.index >= st.samples:
-            st.outcome |= FINISHED
-            begin_unload(k)
-    if st.unloading:
-        st.unload_elapsed_s += st.period_s
-        ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
-        quiet = abs(reading[sensors.FORCE]) < UNLOADED_FORCE_N or (st.has_run and st.open_loop)
-        st.unload_quiet_s = st.unload_quiet_s + st.period_s if quiet and st.unload_elapsed_s >= ramp_s else 0.0
-        if st.unload_quiet_s >= UNLOADED_HOLD_S or st.unload_elapsed_s > ramp_s + UNLOAD_GRACE_S:
-            st.outcome |= UNLOADED
-    elif st.valve_off and st.has_run and st.mode == _TRIPPED:
-        st.outcome |= CLOSE_RUN
-    return st.outcome
-
-
-@njit(cache=True)
-def begin_unload(k):
-    """Ramp from the reference last applied; the test article holds where it is."""
-    st = k[0]
-    st.unloading = True
-    st.unload_from_n = st.hold_force_n
-    st.unload_elapsed_s = 0.0
-    st.unload_quiet_s = 0.0
-
-
-@njit(cache=True)
-def simulated_tick(
-    k,
-    io,
-    reading,
-    cstate,
-    cparams,
-    istate,
-    iparams,
-    reference,
-    setpoint_mm,
-    row,
-    ring_counters,
-    ring_ticks,
-    ring_values,
-    journal_fill,
-    journal_rows,
-    late,
-    heartbeat_age_s,
-):
-    """One whole period on the simulated bench: its outcome bits, or, when an interlock fired
-    that Python must handle first, that mask shifted by PENDING_SHIFT (the tick then stopped
-    before the write: finish it with :func:`simulated_resume`)."""
-    simulated.read(io, reading)
-    pending = prepare(k, reading, cstate, cparams, istate, iparams, reference, setpoint_mm, True, late, heartbeat_age_s, False)
-    if pending:
-        return pending << PENDING_SHIFT
-    return simulated_resume(k, io, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows)
-
-
-@njit(cache=True)
-def simulated_resume(k, io, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows):
-    """The rest of a simulated tick after :func:`prepare`: settle, write, record; the outcome bits."""
-    settle(k)
-    st = k[0]
-    simulated.write(io, st.command_v, st.setpoint_mm, st.speed_mm_s, not st.valve_off)
-    return record(k, reading, cstate, row, ring_counters, ring_ticks, ring_values, journal_fill, journal_rows)
-
-
 @structref.register
 class TickArgsType(types.StructRef):
     def preprocess_fields(self, fields):
@@ -248,24 +121,27 @@ class TickArgs(structref.StructRefProxy):
     """The arrays and parameters one tick works on, bound once (see :func:`bind`)."""
 
 
-_ARGS = (
-    "k",
-    "io",
-    "reading",
-    "cstate",
-    "cparams",
-    "istate",
-    "iparams",
-    "reference",
-    "setpoint_mm",
-    "row",
-    "ring_counters",
-    "ring_ticks",
-    "ring_values",
-    "journal_fill",
-    "journal_rows",
+structref.define_proxy(
+    TickArgs,
+    TickArgsType,
+    [
+        "k",  # the TICK_STATE record
+        "io",  # the simulated bench's SimulatedIO, or 0 for any other bench
+        "reading",
+        "cstate",
+        "cparams",
+        "istate",
+        "iparams",
+        "reference",
+        "setpoint_mm",
+        "row",
+        "ring_counters",
+        "ring_ticks",
+        "ring_values",
+        "journal_fill",
+        "journal_rows",
+    ],
 )
-structref.define_proxy(TickArgs, TickArgsType, list(_ARGS))
 
 
 @njit(cache=True)
@@ -286,8 +162,11 @@ def bind(
     journal_fill,
     journal_rows,
 ):
-    """The :class:`TickArgs` of these (the arrays are shared, not copied); ``io`` is the
-    simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`, or 0 for any other bench."""
+    """The :class:`TickArgs` of these (the arrays are shared, not copied): the tick state, the
+    bench I/O (``io``: the simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`,
+    or 0), the reading buffer, controller state and parameters, interlock state and
+    parameters, the run's samples, the record row, the ring's writer views and the
+    journal's buffer (scratch arrays when there is no run or ring)."""
     return TickArgs(
         k,
         io,
@@ -308,52 +187,108 @@ def bind(
 
 
 @njit(cache=True)
-def tick_simulated(a, late, heartbeat_age_s):
-    """:func:`simulated_tick` over bound arguments."""
-    return simulated_tick(
-        a.k,
-        a.io,
-        a.reading,
-        a.cstate,
-        a.cparams,
-        a.istate,
-        a.iparams,
-        a.reference,
-        a.setpoint_mm,
-        a.row,
-        a.ring_counters,
-        a.ring_ticks,
-        a.ring_values,
-        a.journal_fill,
-        a.journal_rows,
-        late,
-        heartbeat_age_s,
+def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
+    """Targets, control step and interlock checks; the mask of causes Python must handle (0: none)."""
+    st = a.k[0]
+    st.outcome = 0
+    if st.mode == _RUNNING and st.has_run:
+        i = st.index
+        setpoint_mm = a.setpoint_mm
+        following = setpoint_mm[i + 1] if i + 1 < setpoint_mm.shape[0] else setpoint_mm[i]
+        st.hold_mm = setpoint_mm[i]
+        st.hold_force_n = a.reference[i]
+        st.speed_mm_s = (following - setpoint_mm[i]) / st.period_s
+    else:
+        if st.unloading:
+            left = max(abs(st.unload_from_n) - st.unload_rate_n_per_s * st.unload_elapsed_s, 0.0)
+            st.hold_force_n = math.copysign(left, st.unload_from_n)
+        st.speed_mm_s = 0.0
+    st.reference = st.hold_force_n
+    st.setpoint_mm = st.hold_mm
+    open_loop = st.has_run and st.open_loop
+    if open_loop and st.unloading:
+        st.reference = 0.0  # an open-loop unload nulls the command
+    controlling = not st.valve_off and st.mode != _IDLE
+    reading = a.reading
+    st.command_v = 0.0
+    if controlling:
+        st.command_v = control.step(
+            a.cstate, a.cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION]
+        )
+    fired = interlocks.check(
+        a.istate, a.iparams, reading, st.command_v, st.reference, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
     )
+    return fired & ~st.reported
 
 
 @njit(cache=True)
-def resume_simulated(a):
-    """:func:`simulated_resume` over bound arguments."""
-    return simulated_resume(
-        a.k, a.io, a.reading, a.cstate, a.row, a.ring_counters, a.ring_ticks, a.ring_values, a.journal_fill, a.journal_rows
-    )
+def settle(a):
+    """What the valve and the test article are told: nothing while the valve is off or the
+    command not finite; the test article holds where it is unless a run is running."""
+    st = a.k[0]
+    if st.valve_off or not math.isfinite(st.command_v):
+        st.command_v = 0.0
+    if st.mode != _RUNNING:
+        st.speed_mm_s = 0.0
 
 
 @njit(cache=True)
-def prepare_bound(a, inputs_ok, late, heartbeat_age_s, io_lost):
-    """:func:`prepare` over bound arguments."""
-    return prepare(
-        a.k, a.reading, a.cstate, a.cparams, a.istate, a.iparams, a.reference, a.setpoint_mm, inputs_ok, late, heartbeat_age_s, io_lost
-    )
+def record(a):
+    """Record the tick's row (ring, journal buffer) and advance run and unload; the outcome bits."""
+    st = a.k[0]
+    row = a.row
+    if st.has_run or st.ring:
+        record_row(row, st.reference, st.command_v, a.reading, a.cstate, st.setpoint_mm)
+    if st.ring:
+        write_row(a.ring_counters, a.ring_ticks, a.ring_values, st.tick, row)
+    if st.has_run:
+        append_row(a.journal_fill, a.journal_rows, st.rows, row)  # never full: the worker flushes on FLUSH
+        st.rows += 1
+        if a.journal_fill[0] == a.journal_rows.shape[0]:
+            st.outcome |= FLUSH
+    if st.mode == _RUNNING and st.has_run:
+        st.index += 1
+        if st.index >= st.samples:
+            st.outcome |= FINISHED
+            begin_unload(a.k)
+    if st.unloading:
+        st.unload_elapsed_s += st.period_s
+        ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
+        quiet = abs(a.reading[sensors.FORCE]) < UNLOADED_FORCE_N or (st.has_run and st.open_loop)
+        st.unload_quiet_s = st.unload_quiet_s + st.period_s if quiet and st.unload_elapsed_s >= ramp_s else 0.0
+        if st.unload_quiet_s >= UNLOADED_HOLD_S or st.unload_elapsed_s > ramp_s + UNLOAD_GRACE_S:
+            st.outcome |= UNLOADED
+    elif st.valve_off and st.has_run and st.mode == _TRIPPED:
+        st.outcome |= CLOSE_RUN
+    return st.outcome
 
 
 @njit(cache=True)
-def settle_bound(a):
-    """:func:`settle` over bound arguments."""
-    settle(a.k)
+def begin_unload(k):
+    """Ramp from the reference last applied (in the TICK_STATE record ``k``); the test article holds where it is."""
+    st = k[0]
+    st.unloading = True
+    st.unload_from_n = st.hold_force_n
+    st.unload_elapsed_s = 0.0
+    st.unload_quiet_s = 0.0
 
 
 @njit(cache=True)
-def record_bound(a):
-    """:func:`record` over bound arguments."""
-    return record(a.k, a.reading, a.cstate, a.row, a.ring_counters, a.ring_ticks, a.ring_values, a.journal_fill, a.journal_rows)
+def simulated_tick(a, late, heartbeat_age_s):
+    """One whole period on the simulated bench: its outcome bits, or, when an interlock fired
+    that Python must handle first, that mask shifted by PENDING_SHIFT (the tick then stopped
+    before the write: finish it with :func:`simulated_resume`)."""
+    simulated.read(a.io, a.reading)
+    pending = prepare(a, True, late, heartbeat_age_s, False)
+    if pending:
+        return pending << PENDING_SHIFT
+    return simulated_resume(a)
+
+
+@njit(cache=True)
+def simulated_resume(a):
+    """The rest of a simulated tick after :func:`prepare`: settle, write, record; the outcome bits."""
+    settle(a)
+    st = a.k[0]
+    simulated.write(a.io, st.command_v, st.setpoint_mm, st.speed_mm_s, not st.valve_off)
+    return record(a)

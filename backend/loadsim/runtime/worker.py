@@ -138,7 +138,6 @@ class Worker:
         compiles the tick for these argument types, or loads it, if not done yet.
         """
         run, k = self.run, self._k[0]
-        k["mode"] = kernel.MODES.get(self.state, 0)
         k["has_run"] = run is not None
         k["open_loop"] = run is not None and run.open_loop
         k["samples"] = 0 if run is None else run.reference.size
@@ -152,12 +151,12 @@ class Worker:
             self._k, io, self._reading, self._cstate, self._params, m.state, m.params, *samples, self._row, *ring, *journal
         )
         if self._simulated:
-            self._simulated_tick = entry(kernel.tick_simulated, self._args, False, math.nan)
-            self._simulated_resume = entry(kernel.resume_simulated, self._args)
+            self._simulated_tick = entry(kernel.simulated_tick, self._args, False, math.nan)
+            self._simulated_resume = entry(kernel.simulated_resume, self._args)
         else:
-            self._prepare = entry(kernel.prepare_bound, self._args, True, False, math.nan, False)
-            self._settle = entry(kernel.settle_bound, self._args)
-            self._record = entry(kernel.record_bound, self._args)
+            self._prepare = entry(kernel.prepare, self._args, True, False, math.nan, False)
+            self._settle = entry(kernel.settle, self._args)
+            self._record = entry(kernel.record, self._args)
 
     # --- commands -------------------------------------------------------------------
 
