@@ -365,7 +365,9 @@ class Worker:
             self.kernel_ns = clock() - start_ns
             if outcome >> kernel.PENDING_SHIFT:
                 self._interlocks(outcome >> kernel.PENDING_SHIFT)
+                start_ns = clock()
                 outcome = self._simulated_resume(self._args)
+                self.kernel_ns += clock() - start_ns
             self._outcome = outcome
             return
         reading = self.io.read()
