@@ -11,6 +11,11 @@ BLAS (about half a second, numpy.f2py included) and its typing imports cffi (wit
 loadsim's compiled code uses neither, so the target is loaded here with both hidden: numba
 then uses its own inner product in ``np.convolve``/``np.correlate`` and types no cffi
 functions; its linear algebra, typed later, still imports the BLAS it needs.
+
+:func:`store_release` is the one memory-ordering primitive compiled code needs: a writer
+publishing rows to readers in other processes (the trace ring's counter). :func:`entry`
+calls a compiled function without numba's per-call type dispatch, which costs more than
+the real-time tick's whole computation when the arguments include parameter tuples.
 """
 
 import hashlib
@@ -18,7 +23,7 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["njit"]
+__all__ = ["entry", "njit", "store_release", "structref", "types"]
 
 
 def _compiled_cache_dir() -> Path:
@@ -46,4 +51,41 @@ def _load_cpu_target() -> None:
 os.environ["NUMBA_CACHE_DIR"] = str(_compiled_cache_dir())
 _load_cpu_target()
 
-from numba import njit  # noqa: E402  (after the cache directory is set)
+from numba import njit, types  # noqa: E402  (after the cache directory is set)
+from numba.core import cgutils  # noqa: E402
+from numba.experimental import structref  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
+
+
+@intrinsic
+def store_release(typingctx, array, index, value):
+    """``array[index] = value`` as an atomic store with release ordering (compiled code only).
+
+    Every load and store before it, in program order, becomes visible to another thread or
+    process before this value does: neither the compiler nor the processor (x86-64 or
+    ARM64) may move them after it. A reader that sees the value therefore sees them too.
+    """
+    if not isinstance(array, types.Array) or not isinstance(index, types.Integer) or array.ndim != 1:
+        return None
+    sig = types.void(array, index, value)
+
+    def codegen(context, builder, signature, args):
+        array_type, _, value_type = signature.args
+        ary = context.make_array(array_type)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, array_type, ary, [args[1]], wraparound=False)
+        item = context.cast(builder, args[2], value_type, array_type.dtype)
+        builder.store_atomic(item, ptr, "release", align=array_type.dtype.bitwidth // 8)
+
+    return sig, codegen
+
+
+def entry(function, *args):
+    """The machine code of ``function`` (an ``@njit`` dispatcher) for the types of ``args``.
+
+    It is compiled, or loaded from the cache, here (``args`` are only typed, not passed);
+    calling the entry skips the type resolution of every call and only converts the
+    arguments. The caller must pass arguments of exactly these types on every call: the
+    same arrays (or arrays of the same dtype, layout and dimensions), tuples of the same
+    types, and Python ``bool``, ``int`` or ``float`` scalars where ``args`` had them.
+    """
+    return function.compile(tuple(function.typeof_pyval(arg) for arg in args))

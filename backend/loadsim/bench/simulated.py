@@ -4,18 +4,61 @@ Each ``write`` advances the plant by exactly one nominal control period, whateve
 pacing did, so a real-time run on it reproduces the offline prediction sample for sample.
 The bench's I/O delays apply as in the prediction: ``read`` returns the readings of
 ``io.measurement_delay_ticks`` periods ago, and a command written reaches the plant
-``io.command_delay_ticks`` writes later (``safe`` nulls the valve at once).
+``io.command_delay_ticks`` writes later (``safe`` nulls the valve at once). Read and write are
+compiled functions over the bench's :class:`SimulatedIO`, so the worker's compiled tick calls
+them directly (:mod:`loadsim.runtime.tick`).
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from loadsim.bench.base import BenchIO
+from loadsim.compiled import njit
 from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
 
-__all__ = ["SimulatedBench"]
+__all__ = ["SimulatedBench", "SimulatedIO", "read", "write"]
+
+
+class SimulatedIO(NamedTuple):
+    """What the compiled read and write work on; the arrays are the bench's own."""
+
+    state: np.ndarray  # the plant state (see loadsim.physics.plant)
+    sensors: sensors.SensorParams
+    plant: plant.PlantParams
+    work: np.ndarray  # the integrator's workspace
+    safe: np.ndarray  # (1,) bool: the valve is nulled until the next configure
+    period_s: float
+    substeps: int
+    command: np.ndarray  # (1,): the command on its way through the command delay line
+    command_ring: np.ndarray  # the command delay line (loadsim.physics.delay)
+    command_head: np.ndarray
+    measurement_ring: np.ndarray  # the measurement delay line
+    measurement_head: np.ndarray
+    primed: np.ndarray  # (1,) bool: the measurement line holds readings (since the last configure)
+
+
+@njit(cache=True)
+def read(io, reading):
+    """The sensors as the controller sees them, ``io.measurement_delay_ticks`` periods old, into ``reading``."""
+    sensors.measure(io.state, io.sensors, reading)
+    if not io.primed[0]:
+        delay.fill(io.measurement_ring, io.measurement_head, reading)  # as if the plant had stood still
+        io.primed[0] = True
+    delay.shift(io.measurement_ring, io.measurement_head, reading)
+
+
+@njit(cache=True)
+def write(io, command_v, setpoint_mm, setpoint_speed_mm_s, valve_enabled):
+    """Advance the plant one period under the command written ``io.command_delay_ticks`` writes
+    ago (0 V while the valve is off; at once 0 V while it is safe)."""
+    io.command[0] = command_v if valve_enabled else 0.0
+    delay.shift(io.command_ring, io.command_head, io.command)
+    applied = 0.0 if io.safe[0] else io.command[0]
+    plant.step(io.state, applied, setpoint_mm, setpoint_speed_mm_s, io.plant, io.period_s, io.substeps, io.work)
 
 
 class SimulatedBench(BenchIO):
@@ -23,61 +66,50 @@ class SimulatedBench(BenchIO):
 
     def __init__(self, bench: BenchConfig):
         self.bench = bench
-        self._plant = plant.plant_params(bench)
-        self._sensors = sensors.sensor_params(bench)
-        self._work = plant.new_workspace()
-        self._reading = np.empty(sensors.READINGS)
-        self._command = np.zeros(1)
-        self._command_line = delay.new_line(bench.io.command_delay_ticks, 1)
-        self._measurement_line = delay.new_line(bench.io.measurement_delay_ticks, sensors.READINGS)
-        self._primed = False
-        self._period_s = bench.controller.period_s
-        self._substeps = bench.simulation.substeps_per_period
         self.state = plant.initial_state(bench)
-        self._safe = True
+        self._reading = np.empty(sensors.READINGS)
+        command_line = delay.new_line(bench.io.command_delay_ticks, 1)
+        measurement_line = delay.new_line(bench.io.measurement_delay_ticks, sensors.READINGS)
+        self.io = SimulatedIO(
+            self.state,
+            sensors.sensor_params(bench),
+            plant.plant_params(bench),
+            plant.new_workspace(),
+            np.ones(1, dtype=np.bool_),
+            bench.controller.period_s,
+            bench.simulation.substeps_per_period,
+            np.zeros(1),
+            *command_line,
+            *measurement_line,
+            np.zeros(1, dtype=np.bool_),
+        )
         # Load the compiled kernels now rather than in the first tick.
-        sensors.measure(self.state, self._sensors, self._reading)
-        plant.step(self.state.copy(), 0.0, 0.0, 0.0, self._plant, self._period_s, self._substeps, self._work)
-        delay.shift(*self._command_line, self._command)
+        read(self.io, self._reading)
+        write(self.io._replace(state=self.state.copy()), 0.0, 0.0, 0.0, False)
         self._rest()
         sensors.seed(bench.simulation.seed)
 
     def _rest(self) -> None:
         """The delay lines as after a long rest: valve command 0, readings those of the next read."""
-        self._command[0] = 0.0
-        delay.fill(*self._command_line, self._command)
-        self._primed = False
+        self.io.command[0] = 0.0
+        delay.fill(self.io.command_ring, self.io.command_head, self.io.command)
+        self.io.primed[0] = False
 
     def configure(self, force_n: float, test_position_mm: float) -> None:
         """Start from the equilibrium that holds ``force_n``, noise reseeded: the same
         initial conditions as an offline prediction."""
-        self.state = plant.initial_state(self.bench, force_n, test_position_mm)
-        self._safe = False
+        self.state[:] = plant.initial_state(self.bench, force_n, test_position_mm)
+        self.io.safe[0] = False
         self._rest()
         sensors.seed(self.bench.simulation.seed)
 
     def read(self) -> np.ndarray:
-        sensors.measure(self.state, self._sensors, self._reading)
-        if not self._primed:
-            delay.fill(*self._measurement_line, self._reading)
-            self._primed = True
-        delay.shift(*self._measurement_line, self._reading)
+        read(self.io, self._reading)
         return self._reading
 
     def write(self, command_v: float, setpoint_mm: float, setpoint_speed_mm_s: float, valve_enabled: bool) -> None:
-        self._command[0] = command_v if valve_enabled else 0.0
-        delay.shift(*self._command_line, self._command)
-        plant.step(
-            self.state,
-            0.0 if self._safe else self._command[0],
-            setpoint_mm,
-            setpoint_speed_mm_s,
-            self._plant,
-            self._period_s,
-            self._substeps,
-            self._work,
-        )
+        write(self.io, float(command_v), float(setpoint_mm), float(setpoint_speed_mm_s), bool(valve_enabled))
 
     def safe(self) -> None:
         """Null the model's valve until the next ``configure``."""
-        self._safe = True
+        self.io.safe[0] = True
