@@ -13,7 +13,6 @@ relative to the nominal when written with a percent sign (``tolerance: ±10 %``,
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -22,13 +21,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 from scipy.special import ndtr, ndtri
 
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.bench import BenchConfig, default_bench_path, load_bench
 from loadsim.plans import Criterion
+from loadsim.plans.schema import read_document
 from loadsim.profiles import PROFILE_SUFFIXES, Profile, StoredText, load_profile, profiles_dir
 from loadsim.profiles.schema import BenchKey
 
@@ -283,20 +282,6 @@ class Campaign:
         return Campaign(self.spec.model_copy(update={"samples": samples}), self.base, self.nominals, self.profiles)
 
 
-def _read(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8")
-        data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the file: {exc.strerror if isinstance(exc, OSError) else exc}") from None
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        kind = "JSON" if path.suffix.lower() == ".json" else "YAML"
-        raise ConfigError(f"{path.name}: invalid {kind}: {str(exc).splitlines()[0]}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path.name}: expected a mapping of campaign fields at the top level")
-    return data
-
-
 def _lookup(data: dict[str, Any], key: str) -> Any:
     value: Any = data
     for part in key.split("."):
@@ -339,7 +324,7 @@ def load_campaign(path: str | os.PathLike[str]) -> Campaign:
     """Read and validate a campaign file (``.yaml``, ``.yml`` or ``.json``); ConfigError in one
     line naming the file and the field."""
     path = Path(path)
-    data = _read(path)
+    data = read_document(path, "campaign")
     try:
         spec = CampaignSpec.model_validate(data)
     except ValidationError as exc:

@@ -14,7 +14,7 @@ from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.plans.criteria import MAX_RESPONSE_FREQUENCIES, frequencies_hz, parse_metric
 from loadsim.profiles import Profile, StoredText
 
-__all__ = ["Criterion", "Step", "PlanBody", "Policy", "load_plan"]
+__all__ = ["Criterion", "Step", "PlanBody", "Policy", "load_plan", "read_document"]
 
 Policy = Literal["stop", "continue"]
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -101,20 +101,26 @@ class PlanBody(BaseModel):
         return step.on_failure or self.on_failure
 
 
-def load_plan(path: str | os.PathLike[str]) -> PlanBody:
-    """Read and validate a plan file (``.yaml``, ``.yml`` or ``.json``); ConfigError in one line."""
-    path = Path(path)
+def read_document(path: Path, what: str) -> dict[str, Any]:
+    """The mapping a ``.yaml``, ``.yml`` or ``.json`` file holds (``what``: whose fields, for the
+    message); ConfigError in one line naming the file."""
     try:
         text = path.read_text(encoding="utf-8")
         data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read the file: {exc.strerror if isinstance(exc, OSError) else exc}") from None
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(
-            f"{path.name}: invalid {'JSON' if path.suffix.lower() == '.json' else 'YAML'}: {str(exc).splitlines()[0]}"
-        ) from None
+        kind = "JSON" if path.suffix.lower() == ".json" else "YAML"
+        raise ConfigError(f"{path.name}: invalid {kind}: {str(exc).splitlines()[0]}") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"{path.name}: expected a mapping of plan fields at the top level")
+        raise ConfigError(f"{path.name}: expected a mapping of {what} fields at the top level")
+    return data
+
+
+def load_plan(path: str | os.PathLike[str]) -> PlanBody:
+    """Read and validate a plan file (``.yaml``, ``.yml`` or ``.json``); ConfigError in one line."""
+    path = Path(path)
+    data = read_document(path, "plan")
     try:
         return PlanBody.model_validate(data)
     except ValidationError as exc:
