@@ -107,6 +107,23 @@ def test_the_compiled_tick_equals_the_tick_through_python_io(tmp_path, action, l
             assert command[0] != 0.0 and np.any(command[1:] != 0.0)  # still under control: the unload ramp
 
 
+def test_a_run_starts_without_compiling_the_tick_again(tmp_path):
+    """The tick is compiled (or loaded) once, when the worker connects: a run's arrays have the types
+    the idle tick's have, so a start command never compiles inside it (a cold compile outlasts the
+    server's command timeout)."""
+    from loadsim.runtime import tick as kernel
+
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    compiled = len(kernel.simulated_tick.signatures)
+    worker.command("start", {"run": {"profile": ramp().model_dump(mode="json"), "run_id": "run"}})
+    for _ in range(10):
+        worker.tick()
+    worker.command("abort", {"run_id": "run"})
+    assert len(kernel.simulated_tick.signatures) == compiled
+
+
 def test_the_tick_allocates_nothing(tmp_path):
     """A thousand ticks of a run with a ring and a journal, flushes included, make no
     allocation of compiled memory (numba's runtime counts every one)."""

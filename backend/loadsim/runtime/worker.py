@@ -268,8 +268,10 @@ class Worker:
                 "realtime": self.realtime,
             },
         )
-        reference = np.ascontiguousarray(samples.reference, dtype=np.float64)
-        setpoint_mm = np.ascontiguousarray(samples.test_position_mm, dtype=np.float64)
+        # Writable copies: the compiled tick was compiled for writable arrays, and a read-only one
+        # (as sampling gives them) is another type that would compile again inside this command.
+        reference = np.array(samples.reference, dtype=np.float64)
+        setpoint_mm = np.array(samples.test_position_mm, dtype=np.float64)
         self.run = _Run(spec, reference, setpoint_mm, open_loop, journal, self.tick_count)
         self._k[0]["index"] = 0
         self._k[0]["rows"] = 0
