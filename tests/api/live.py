@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 API = "/api/v1"
-READY_TIMEOUT_S = 120.0
+READY_TIMEOUT_S = 300.0
 STOP_TIMEOUT_S = 30.0
 WORKER_EXIT_TIMEOUT_S = 30.0
 ADMIN_LINE = re.compile(r"created user 'admin' with password (\S+)")
@@ -195,6 +195,15 @@ class LiveServer:
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"loadsim serve not ready after {READY_TIMEOUT_S:g} s:\n{self.output[-4000:]}")
                 time.sleep(0.2)
+        # The worker compiles its tick before it reports ready (minutes on a cold cache, as in a
+        # fresh CI): tests begin once it has, not while their first command would wait for it.
+        worker_log = self.data_dir / "worker.log"
+        wait_until(
+            lambda: worker_log.exists() and "worker ready" in worker_log.read_text(errors="replace"),
+            max(deadline - time.monotonic(), 10.0),
+            interval_s=0.2,
+            what="the worker to be ready",
+        )
         if self.admin_password is None:
             # Printed during start-up, before uvicorn serves: give the reader thread a moment.
             match = wait_until(lambda: ADMIN_LINE.search(self.output), 10.0, what="the first admin's password line")
