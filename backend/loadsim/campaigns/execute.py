@@ -54,6 +54,8 @@ SCHEDULER_ENV = "LOADSIM_DASK_SCHEDULER"
 _CONSTANT_METRICS = ("duration_s", "samples")
 #: How often the collecting loop looks at the cancel callback and the wall-time budget.
 _POLL_S = 0.05
+#: A batch lost with a dying worker (not failed by its own code) runs again up to this many times.
+_MAX_LOST = 3
 #: Batches per worker thread the default batch size aims at (load balance against overhead).
 _BATCHES_PER_THREAD = 4
 _MAX_BATCH = 25
@@ -252,6 +254,7 @@ def run_campaign(
         stopped: StopReason = "done"
         deadline = None if campaign.spec.budget.max_wall_s is None else start + campaign.spec.budget.max_wall_s
         finished = as_completed(futures)
+        lost: dict[str, int] = {}  # key -> times its batch was lost with a worker
         while not finished.is_empty():
             if cancelled is not None and cancelled():
                 stopped = "cancelled"
@@ -267,10 +270,21 @@ def run_campaign(
                 batch = futures[future]
                 if future.status == "finished":
                     results += future.result()
-                else:
+                elif future.status == "error":
                     exc = future.exception()
                     log.warning("campaign batch %s failed twice", future.key, exc_info=exc)
                     results += _failed(batch, campaign, exc)
+                elif (tries := lost.get(future.key, 0) + 1) <= _MAX_LOST:
+                    # Lost with a worker that died (its result, or its run): not failed by it, so it runs again.
+                    again = client.submit(run_batch, shared, batch, retries=1, pure=False, key=f"{future.key}-again")
+                    futures[again], lost[again.key] = batch, tries
+                    finished.add(again)
+                    continue
+                else:
+                    results += [
+                        SampleResult(i, sample_parameters(campaign, i), "failed", f"lost with a worker {_MAX_LOST + 1} times")
+                        for i in batch
+                    ]
                 if progress is not None:
                     progress(len(results), total)
         run_s = time.perf_counter() - start - compile_s - cluster_start_s - warm_up_s
