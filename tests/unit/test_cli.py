@@ -1,6 +1,7 @@
 """The ``loadsim`` command: JSON contracts, exit statuses and one-line errors, run as a user would."""
 
 import json
+import shlex
 import subprocess
 import sys
 
@@ -116,3 +117,14 @@ def test_users_create_applies_the_apis_rules_in_one_line(tmp_path):
     ):
         out = run(*base, "--username", username, "--password", password)
         assert (out.returncode, out.stdout, out.stderr) == (2, "", message + "\n")
+
+
+def test_a_reader_that_stops_early_gets_no_traceback():
+    """`loadsim limits ... --json | head -c 20`: the pipe closes long before the 170 kB are written."""
+    amplitudes = ",".join(str(100 + i) for i in range(2000))
+    done = subprocess.run(
+        f"{shlex.quote(sys.executable)} -m loadsim.cli.main limits --amplitudes-n {amplitudes} --json | head -c 20",
+        shell=True, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.stdout.startswith("{") and len(done.stdout) == 20
+    assert "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr, done.stderr

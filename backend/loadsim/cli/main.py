@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -676,7 +677,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"loadsim {args.command}: {exc}", file=sys.stderr)
         return 2
     if args.json or text:
-        print(json.dumps(finite_or_none(result), indent=2) if args.json else text)
+        try:
+            print(json.dumps(finite_or_none(result), indent=2) if args.json else text, flush=True)
+        except BrokenPipeError:  # the reader (`| head`) has gone: the rest is not wanted
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return status[0] if status else 0
 
 
