@@ -176,7 +176,7 @@ function showTiming(timing) {
 }
 
 async function renewLease() {
-  if (leaseMine()) await post("/bench/lease").catch(() => {});
+  if (leaseMine()) await post("/bench/lease/renew").catch(() => {});
 }
 
 // Abort, without asking, whatever has the valve on: a plan's execution as a whole, a run, or

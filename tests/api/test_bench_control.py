@@ -78,6 +78,20 @@ def test_releasing_the_lease_of_an_armed_bench_disarms_it(idle_bench, make_user)
     assert any(e.get("event") == "disarm" for e in bench["events"]), bench["events"]
 
 
+def test_a_renewal_renews_the_lease_it_holds_and_never_takes_one(idle_bench, make_user):
+    _, _, ann = make_user("operator", "ann")
+    _, _, bob = make_user("operator", "bob")
+    refused = ann.post("/bench/lease/renew")  # a renewal that arrives after its release
+    assert refused.status_code == 409 and "do not hold" in refused.json()["detail"], refused.text
+    assert ann.get("/bench").json()["lease"] is None
+    assert ann.post("/bench/lease").status_code == 200
+    assert bob.post("/bench/lease/renew").status_code == 409  # not bob's to renew
+    renewed = ann.post("/bench/lease/renew")
+    assert renewed.status_code == 200 and renewed.json()["purpose"] == "operator", renewed.text
+    assert ann.delete("/bench/lease").status_code == 204
+    assert ann.post("/bench/lease/renew").status_code == 409 and ann.get("/bench").json()["lease"] is None
+
+
 def test_a_run_holds_its_bench_and_records_the_holders_controller_changes(idle_bench, make_user):
     ann_name, _, ann = make_user("operator", "ann")
     _, _, bob = make_user("operator", "bob")

@@ -62,6 +62,15 @@ def take_lease(state, session: Session, user: User, remote_addr: str) -> dict:
     return state.lease.describe()
 
 
+def renew_lease(state, user: User) -> dict:
+    """Renew the lease this user holds; never takes one (a renewal crossing a release, or sent
+    after it from a page that has not seen it yet, must not take the bench back)."""
+    holder = state.lease.holder()
+    if holder is None or holder.user_id != user.id or state.lease.take(user.id, user.username, holder.purpose) is None:
+        raise Conflict("you do not hold the lease")
+    return state.lease.describe()
+
+
 def release_lease(state, session: Session, user: User, remote_addr: str) -> None:
     """Give up the lease (an armed bench is disarmed); refused during a run and to anyone not holding it."""
     state.executor.refuse_manual_control()

@@ -69,6 +69,11 @@ def take_lease(request: Request, state: StateDep, session: SessionDep, user: Ope
     return bench.take_lease(state, session, user, client_address(request))
 
 
+@router.post("/lease/renew", response_model=LeaseOut, summary="renew the exclusive control you hold (never takes it)")
+def renew_lease(state: StateDep, user: Operator):
+    return bench.renew_lease(state, user)
+
+
 @router.delete("/lease", status_code=204, summary="release exclusive control (an armed bench is disarmed; not during a run)")
 def release_lease(request: Request, state: StateDep, session: SessionDep, user: Operator):
     bench.release_lease(state, session, user, client_address(request))
