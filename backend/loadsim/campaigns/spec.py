@@ -141,54 +141,59 @@ class Normal(_Distribution):
         return mean, self.std.about(nominal)
 
 
-class Uniform(_Distribution):
+class _Ranged(_Distribution):
+    """A distribution over ``low`` .. ``high``, or over the nominal ± ``tolerance``."""
+
+    low: float | None = None
+    high: float | None = None
+    tolerance: SpreadField = None
+
+    @field_validator("tolerance")
+    @classmethod
+    def _tolerance(cls, raw: Any) -> Spread | None:
+        return None if raw is None else _spread(raw)
+
+    @model_validator(mode="after")
+    def _one_range(self):
+        if self.tolerance is not None and (self.low is not None or self.high is not None):
+            raise ValueError("give low and high, or tolerance, not both")
+        if self.tolerance is None and (self.low is None or self.high is None):
+            raise ValueError("give low and high, or tolerance")
+        if self.low is not None and self.high is not None and self.low >= self.high:
+            raise ValueError(f"low ({self.low:g}) must be below high ({self.high:g})")
+        return self
+
+    def _range(self, nominal: float) -> tuple[float, float]:
+        if self.tolerance is None:
+            return self.low, self.high
+        half = self.tolerance.about(nominal)
+        if half == 0:
+            raise ConfigError("tolerance must be above 0")
+        return nominal - half, nominal + half
+
+
+class Uniform(_Ranged):
     """A uniform distribution over ``low`` .. ``high``, or over the nominal ± ``tolerance``."""
 
     distribution: Literal["uniform"]
-    low: float | None = None
-    high: float | None = None
-    tolerance: SpreadField = None
-
-    @field_validator("tolerance")
-    @classmethod
-    def _tolerance(cls, raw: Any) -> Spread | None:
-        return None if raw is None else _spread(raw)
-
-    @model_validator(mode="after")
-    def _one_range(self):
-        _one_range(self.low, self.high, self.tolerance)
-        return self
 
     def _cdf(self, x: float, nominal: float) -> float:
-        low, high = _range(self, nominal)
+        low, high = self._range(nominal)
         return min(max((x - low) / (high - low), 0.0), 1.0)
 
     def _ppf(self, p: float, nominal: float) -> float:
-        low, high = _range(self, nominal)
+        low, high = self._range(nominal)
         return low + p * (high - low)
 
 
-class Triangular(_Distribution):
+class Triangular(_Ranged):
     """A triangular distribution: ``low`` .. ``high`` (or the nominal ± ``tolerance``), peak at ``mode`` (default: the nominal)."""
 
     distribution: Literal["triangular"]
-    low: float | None = None
-    high: float | None = None
     mode: float | None = Field(None, description="default: the nominal")
-    tolerance: SpreadField = None
-
-    @field_validator("tolerance")
-    @classmethod
-    def _tolerance(cls, raw: Any) -> Spread | None:
-        return None if raw is None else _spread(raw)
-
-    @model_validator(mode="after")
-    def _one_range(self):
-        _one_range(self.low, self.high, self.tolerance)
-        return self
 
     def _peak(self, nominal: float) -> tuple[float, float, float]:
-        low, high = _range(self, nominal)
+        low, high = self._range(nominal)
         mode = nominal if self.mode is None else self.mode
         if not low <= mode <= high:
             raise ConfigError(f"mode ({mode:g}) must lie in low .. high ({low:g} .. {high:g})")
@@ -205,24 +210,6 @@ class Triangular(_Distribution):
         if p < (c - a) / (b - a):
             return a + math.sqrt(p * (b - a) * (c - a))
         return b - math.sqrt((1 - p) * (b - a) * (b - c))
-
-
-def _range(dist: Uniform | Triangular, nominal: float) -> tuple[float, float]:
-    if dist.tolerance is None:
-        return dist.low, dist.high
-    half = dist.tolerance.about(nominal)
-    if half == 0:
-        raise ConfigError("tolerance must be above 0")
-    return nominal - half, nominal + half
-
-
-def _one_range(low: float | None, high: float | None, tolerance: Spread | None) -> None:
-    if tolerance is not None and (low is not None or high is not None):
-        raise ValueError("give low and high, or tolerance, not both")
-    if tolerance is None and (low is None or high is None):
-        raise ValueError("give low and high, or tolerance")
-    if low is not None and high is not None and low >= high:
-        raise ValueError(f"low ({low:g}) must be below high ({high:g})")
 
 
 Distribution = Annotated[Normal | Uniform | Triangular, Field(discriminator="distribution")]

@@ -47,6 +47,13 @@ def _out(job: Job) -> JobOut:
     )  # fmt: skip
 
 
+def start_job(state, session, user, request: Request, kind: str, title: str, work, heavy: bool = False, **details) -> JobOut:
+    """Submit ``work`` as the user's job and audit its start with ``details``."""
+    job = state.jobs.submit(kind, title, work, user.id, user.username, heavy=heavy)
+    audit.log(session, user, "job_started", job.id, client_address(request), kind=job.kind, **details)
+    return _out(job)
+
+
 @router.get("/jobs", response_model=list[JobOut], summary="background jobs, newest first (the server keeps the latest 200 ended ones)")
 def list_jobs(state: StateDep, _user: CurrentUser):
     return [_out(job) for job in state.jobs.list()]
@@ -72,9 +79,7 @@ def cancel_job(job_id: str, request: Request, state: StateDep, session: SessionD
 )
 def identify_friction(run_id: str, request: Request, state: StateDep, session: SessionDep, user: Operator):
     work = friction_work(state.sessions, run_id)
-    job = state.jobs.submit("identify_friction", f"viscous friction from run {run_id[:8]}", work, user.id, user.username)
-    audit.log(session, user, "job_started", job.id, client_address(request), kind=job.kind, run_id=run_id)
-    return _out(job)
+    return start_job(state, session, user, request, "identify_friction", f"viscous friction from run {run_id[:8]}", work, run_id=run_id)
 
 
 @router.post(
@@ -87,6 +92,4 @@ def identify_friction(run_id: str, request: Request, state: StateDep, session: S
 def identify(body: IdentifyIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
     work = fit_work(state.sessions, body.run_ids, body.fit, body.rest_run_id, body.max_iterations)
     title = f"fit of {', '.join(body.fit)} to {len(body.run_ids)} run(s)"
-    job = state.jobs.submit("identify", title, work, user.id, user.username, heavy=True)
-    audit.log(session, user, "job_started", job.id, client_address(request), kind=job.kind, run_ids=body.run_ids, fit=body.fit)
-    return _out(job)
+    return start_job(state, session, user, request, "identify", title, work, heavy=True, run_ids=body.run_ids, fit=body.fit)
