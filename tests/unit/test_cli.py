@@ -109,7 +109,7 @@ def test_users_create_applies_the_apis_rules_in_one_line(tmp_path):
     assert made.returncode == 0, made.stderr
     assert json.loads(made.stdout) == {"username": "ann.smith", "role": "operator"}
     for username, password, message in (
-        ("ANN.SMITH", "correct horse battery", "loadsim users: user 'ann.smith' exists"),
+        ("ANN.SMITH", "correct horse battery", "loadsim users: user ann.smith exists"),
         ("ann smith", "correct horse battery", "loadsim users: --username: only letters, digits and _ . @ -"),
         ("bob", "too short", "loadsim users: --password: at least 12 characters"),
         ("bob", "qwertyuiop123", "loadsim users: --password: one of the most common passwords; choose another"),

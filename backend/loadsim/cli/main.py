@@ -504,30 +504,28 @@ def _serve_flags(serve: argparse.ArgumentParser) -> None:
 
 
 def _users(args) -> tuple[dict, str]:
-    from sqlalchemy import select
-
-    from loadsim.server.security import fold_username, hash_password, password_problem, username_problem
+    from loadsim.server.accounts import create_user
+    from loadsim.server.errors import Conflict, Invalid
+    from loadsim.server.security import username_problem
     from loadsim.server.settings import Settings
     from loadsim.storage.db import make_engine, session_factory, upgrade_to_head
-    from loadsim.storage.models import ROLES, User
+    from loadsim.storage.models import ROLES
 
     if args.role not in ROLES:
         raise ConfigError(f"--role {args.role!r}: one of {', '.join(ROLES)}")
     problem = username_problem(args.username)
     if problem is not None:
         raise ConfigError(f"--username: {problem}")
-    username = fold_username(args.username)
-    problem = password_problem(args.password, username)
-    if problem is not None:
-        raise ConfigError(f"--password: {problem}")
     settings = Settings.from_environment(data_dir=args.data_dir, database_url=args.database_url)
     upgrade_to_head(settings.database_url)
     with session_factory(make_engine(settings.database_url))() as session:
-        if session.scalar(select(User).where(User.username == username)):
-            raise ConfigError(f"user {username!r} exists")
-        session.add(User(username=username, password_hash=hash_password(args.password), role=args.role))
-        session.commit()
-    return {"username": username, "role": args.role}, f"created {args.role} {username}"
+        try:
+            user = create_user(session, None, args.username, args.password, args.role, "command line")
+        except Invalid as exc:
+            raise ConfigError(f"--password: {exc}") from None
+        except Conflict as exc:
+            raise ConfigError(str(exc)) from None
+        return {"username": user.username, "role": user.role}, f"created {user.role} {user.username}"
 
 
 def _plan_run(args) -> tuple[dict, str, int]:

@@ -169,8 +169,9 @@ def _lock_out(session: Session, lease, user: User) -> None:
     lease.release(user.id)
 
 
-def create_user(session: Session, admin: User, username: str, password: str, role: str, remote_addr: str) -> User:
-    """A new user (their name folded to lower case); Invalid for a weak password, Conflict if the name is taken."""
+def create_user(session: Session, admin: User | None, username: str, password: str, role: str, remote_addr: str) -> User:
+    """A new user (their name folded to lower case), created by ``admin`` (None: the command line);
+    Invalid for a weak password, Conflict if the name is taken."""
     username = fold_username(username)
     problem = password_problem(password, username)
     if problem is not None:
