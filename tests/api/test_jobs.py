@@ -58,9 +58,10 @@ def _run_done(http: httpx.Client) -> str:
     return started.json()["id"]
 
 
-def test_bench_parameters_are_fitted_to_stored_runs_as_a_heavy_job(idle_bench, make_user, server):
+def test_bench_parameters_are_fitted_to_stored_runs_as_a_heavy_job(idle_bench, make_user, server, admin):
     """POST /identify fits chosen keys to ended runs in a heavy job: refused while the bench runs,
-    progress per iteration, the issue's JSON as result, cancel honoured, bad input a 422 naming the field."""
+    progress per iteration, the issue's JSON as result, cancel honoured, bad input a 422 naming the field;
+    the fit validated on a run it did not use, and accepted (admin) as the bench's next version with its provenance."""
     _, _, http = make_user("operator")
     assert http.post("/bench/lease").status_code == 200
     first = _run_done(http)
@@ -71,6 +72,7 @@ def test_bench_parameters_are_fitted_to_stored_runs_as_a_heavy_job(idle_bench, m
     assert refused.status_code == 409 and "needs both cores" in refused.json()["detail"], refused.text
     assert wait_run_final(http, started.json()["id"], 60)["state"] == "done"
     second = started.json()["id"]
+    unused = _run_done(http)
     http.delete("/bench/lease")
 
     submitted = http.post("/identify", json={"run_ids": [first, second], "fit": keys})
@@ -87,7 +89,8 @@ def test_bench_parameters_are_fitted_to_stored_runs_as_a_heavy_job(idle_bench, m
     assert job["state"] == "done", job
     assert any(message.startswith("iteration ") for message in messages), messages
     result = job["result"]
-    assert set(result) == {"parameters", "correlations", "residual_rms", "warnings"}
+    assert set(result) == {"parameters", "correlations", "residual_rms", "warnings", "run_ids", "rest_run_id"}
+    assert result["run_ids"] == [first, second] and result["rest_run_id"] is None
     bench = load_bench()  # the server's bench, which simulated the runs: the fit finds its own values
     for key, value in (("valve.bandwidth_hz", bench.valve.bandwidth_hz), ("spring.stiffness_n_per_mm", bench.spring.stiffness_n_per_mm)):
         estimate = result["parameters"][key]
@@ -98,10 +101,37 @@ def test_bench_parameters_are_fitted_to_stored_runs_as_a_heavy_job(idle_bench, m
         assert abs(estimate["value"] - value) <= hi - lo  # within twice the half-width (one seed, see test_estimate)
     assert result["warnings"] == [], result["warnings"]
 
+    validated = http.get(f"/jobs/{job['id']}/validation", params={"run_id": unused})
+    assert validated.status_code == 200 and validated.headers["content-type"].startswith("text/html"), validated.text
+    assert validated.headers["x-validation-passed"] == "true" and "Model validation" in validated.text
+    used = http.get(f"/jobs/{job['id']}/validation", params={"run_id": first})
+    assert used.status_code == 422 and used.json()["detail"][0]["loc"] == ["query", "run_id"], used.text
+
+    before = http.get("/bench/config/versions").json()[-1]
+    assert http.post(f"/jobs/{job['id']}/accept", json={}).status_code == 403  # an admin's decision
+    accepted = admin.post(f"/jobs/{job['id']}/accept", json={"comment": "fitted to two chirps"})
+    assert accepted.status_code == 201, accepted.text
+    body = accepted.json()
+    assert body["version"] == before["version"] + 1
+    provenance = body["provenance"]
+    assert (
+        provenance["job_id"] == job["id"] and provenance["run_ids"] == [first, second] and provenance["from_version"] == before["version"]
+    )
+    for key in keys:
+        section, name = key.split(".")
+        assert provenance["diff"][key]["before"] == before["config"][section][name]
+        assert provenance["diff"][key]["after"] == result["parameters"][key]["value"]
+    assert body["figures_before"].keys() == body["figures_after"].keys() and body["figures_after"] != body["figures_before"]
+    stored = http.get("/bench/config/versions").json()[-1]
+    assert stored["version"] == body["version"] and stored["provenance"] == provenance and stored["comment"] == "fitted to two chirps"
+    assert stored["config"]["valve"]["bandwidth_hz"] == result["parameters"]["valve.bandwidth_hz"]["value"]
+
     cancelled = http.post("/identify", json={"run_ids": [first], "fit": keys, "max_iterations": 200})
     assert cancelled.status_code == 202, cancelled.text
     assert http.post(f"/jobs/{cancelled.json()['id']}/cancel").status_code == 200
     assert _finished_job(http, cancelled.json()["id"])["state"] == "cancelled"
+    refused = admin.post(f"/jobs/{cancelled.json()['id']}/accept", json={})
+    assert refused.status_code == 409 and "only a finished fit" in refused.json()["detail"], refused.text
 
     for body, loc, fragment in (
         ({"run_ids": [first], "fit": ["valve.bandwith_hz"]}, ["body", "fit"], "'valve.bandwith_hz' is not a bench parameter"),

@@ -68,7 +68,7 @@ BASE_TABLES = {
 }
 PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
 TABLES = BASE_TABLES | PLAN_TABLES
-HEAD = "0006"
+HEAD = "0007"
 SECRET = "s3cret-pa55"
 
 

@@ -36,6 +36,7 @@ from loadsim.physics.bench import BenchConfig, ControllerDefaults, merge
 
 __all__ = [
     "BOUND_RATIO",
+    "bench_with",
     "FIT_CHANNELS",
     "FIT_KEYS",
     "FitRecord",
@@ -171,7 +172,8 @@ def noise_levels(bench: BenchConfig, open_loop: bool = False, rest: Record | Non
     return levels
 
 
-def _candidate(start: dict, keys: list[str], values: np.ndarray) -> BenchConfig:
+def bench_with(start: dict, keys: list[str], values) -> BenchConfig:
+    """The bench ``start`` (a configuration dict) with each dotted key of ``keys`` set to its value in ``values``."""
     overrides: dict = {}
     for key, value in zip(keys, values):
         section, name = key.split(".")
@@ -294,7 +296,7 @@ def estimate(
     initial = np.array([_value(bench, key) for key in keys])
 
     def simulate(theta: np.ndarray) -> list[tuple[_Prepared, np.ndarray]]:
-        candidate = _candidate(start, keys, initial * np.exp(theta))
+        candidate = bench_with(start, keys, initial * np.exp(theta))
         out = []
         for p in prepared:
             simulated, _ = replay(candidate, p.item.record, p.item.open_loop, controller=p.controller)

@@ -129,6 +129,8 @@ class BenchConfigVersion(Base):
     comment: Mapped[str] = mapped_column(Text, default="")
     created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id"), nullable=True)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+    #: where it came from when not written by hand: an accepted identification's job, runs, fit and diff
+    provenance: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
 
 class Profile(Base):

@@ -32,6 +32,7 @@ class ConfigVersionOut(ConfigVersionRef):
     comment: str
     created_at: datetime
     config: dict[str, Any] = Field(description="the bench configuration, units in key names")
+    provenance: dict | None = Field(description="where it came from when not written by hand (an accepted identification)")
 
 
 class ControllerIn(BaseModel):
@@ -117,7 +118,10 @@ def set_controller(body: ControllerIn, request: Request, state: StateDep, sessio
 @router.get("/config/versions", response_model=list[ConfigVersionOut], summary="every configuration version of this bench")
 def config_versions(state: StateDep, session: SessionDep, _user: CurrentUser):
     rows = bench_versions.config_versions(session, state.bench_id)
-    return [{"id": r.id, "version": r.version, "comment": r.comment, "created_at": r.created_at, "config": r.config} for r in rows]
+    return [
+        {"id": r.id, "version": r.version, "comment": r.comment, "created_at": r.created_at, "config": r.config, "provenance": r.provenance}
+        for r in rows
+    ]
 
 
 @router.post(

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Annotated
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, Field
 
 from loadsim.analysis.estimate import FIT_KEYS
-from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
+from loadsim.api.context import REPORT_CSP
+from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep, client_address
+from loadsim.profiles import StoredText
 from loadsim.server import audit
-from loadsim.server.identification import fit_work, friction_work
+from loadsim.server.identification import accept_fit, fit_work, friction_work, validation_report
 from loadsim.server.jobs import Job
 
 router = APIRouter(tags=["jobs"])
@@ -38,6 +42,21 @@ class IdentifyIn(BaseModel):
     fit: list[str] = Field(min_length=1, max_length=len(FIT_KEYS), description=f"bench keys to fit, of {', '.join(FIT_KEYS)}")
     rest_run_id: str | None = Field(None, description="an ended run at rest whose spread gives each channel's noise level")
     max_iterations: int = Field(40, ge=1, le=200, description="iterations of the fit at most")
+
+
+class AcceptIn(BaseModel):
+    model_config = {"extra": "forbid"}
+    comment: StoredText = Field("", max_length=2000, description="the version's comment (default: which job identified it)")
+
+
+class AcceptedOut(BaseModel):
+    id: int
+    version: int = Field(description="the bench's new configuration version, in force from the next start")
+    provenance: dict = Field(
+        description="job_id, run_ids, rest_run_id, from_version, diff (key: before, after, ci95), correlations, residual_rms, warnings"
+    )
+    figures_before: dict = Field(description="the linear design figures of the version it came from")
+    figures_after: dict = Field(description="the same of the identified bench")
 
 
 def _out(job: Job) -> JobOut:
@@ -93,3 +112,34 @@ def identify(body: IdentifyIn, request: Request, state: StateDep, session: Sessi
     work = fit_work(state.sessions, body.run_ids, body.fit, body.rest_run_id, body.max_iterations)
     title = f"fit of {', '.join(body.fit)} to {len(body.run_ids)} run(s)"
     return start_job(state, session, user, request, "identify", title, work, heavy=True, run_ids=body.run_ids, fit=body.fit)
+
+
+@router.post(
+    "/jobs/{job_id}/accept",
+    response_model=AcceptedOut,
+    status_code=201,
+    summary="accept a finished fit as the bench's next configuration version (admin), with its provenance and the design figures before and after",
+)
+def accept(job_id: str, body: AcceptIn, request: Request, state: StateDep, session: SessionDep, user: Admin):
+    return accept_fit(session, state.jobs, state.bench_id, user, job_id, body.comment, client_address(request))
+
+
+@router.get(
+    "/jobs/{job_id}/validation",
+    response_class=HTMLResponse,
+    summary="model-validation report of a finished fit: runs it did not use replayed through the identified bench (opens offline)",
+)
+def validation(
+    job_id: str,
+    state: StateDep,
+    session: SessionDep,
+    _user: CurrentUser,
+    run_id: Annotated[list[str], Query(max_length=20, description="an ended run the fit did not use; repeat for more")],
+):
+    filename, page, passed = validation_report(session, state.jobs, state.bench_id, job_id, run_id)
+    headers = {
+        "Content-Security-Policy": REPORT_CSP,
+        "Content-Disposition": f'inline; filename="{filename}"',
+        "X-Validation-Passed": str(passed).lower(),
+    }
+    return HTMLResponse(page, headers=headers)
