@@ -6,6 +6,7 @@ import { LiveView } from "./live.js";
 import { $, say, refusal, headerLink } from "./ui.js";
 import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
+import { loadIdentify, wireIdentify } from "./identify.js";
 import { showPlans, wirePlans } from "./plans.js";
 import { loadProfiles, setBench, showProfiles, wireProfiles } from "./profiles.js";
 import { loadUsers, wireUsers } from "./users.js";
@@ -233,6 +234,7 @@ function route() {
   if (view === "design") loadDesign();
   if (view === "profiles") showProfiles(kind === "profiles" ? id : null);
   if (view === "plans") showPlans(kind, id);
+  if (view === "identify") loadIdentify(app.me);
   if (view === "users") loadUsers();
   window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
 }
@@ -251,6 +253,7 @@ wireRuns();
 wireDesign();
 wirePlans();
 wireUsers();
+wireIdentify();
 // Leaving the page lets go of the bench (the lease would expire anyway without renewals).
 window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });
 get("/auth/me").then(enter, () => $("login-username").focus());

@@ -1,8 +1,8 @@
-// The page's addresses: a view (#/bench, #/profiles, #/runs, #/plans, #/design, #/users) or an
+// The page's addresses: a view (#/bench, #/profiles, #/runs, #/plans, #/design, #/identify, #/users) or an
 // object in one (#/runs/<id>, #/plans/<id>, #/executions/<id>, #/profiles/<id>), in the URL's
 // hash so that a reload, a bookmark and back/forward keep them.
 
-export const VIEWS = ["bench", "profiles", "runs", "design", "plans", "users"];
+export const VIEWS = ["bench", "profiles", "runs", "design", "plans", "identify", "users"];
 // The view an object kind opens in (an execution is shown beside the plans).
 const KINDS = { profiles: "profiles", runs: "runs", plans: "plans", executions: "plans" };
 
