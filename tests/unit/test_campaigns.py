@@ -104,7 +104,11 @@ def _with(**changes) -> dict:
         ({"criteria/0/metric": "saturation"}, "criteria.0.metric"),
         ({"samples": 0}, "samples"),
         ({"budget": {"max_samples": 10}}, "samples: 40 is above budget.max_samples (10)"),
-        ({"seed": None}, "seed: Field required"),
+        ({"seed": None}, "a Monte Carlo study needs seed (or give sizing for a sizing study)"),
+        (
+            {"sizing": {"grid": {"supply.pressure_mpa": [12, 16]}, "cost": {"power_price_per_kw": 1}}},
+            "a sizing study sweeps its candidates",
+        ),
         ({"profiles": ["thesis/no-such-profile"]}, "profiles.0: no library profile"),
         ({"profiles": ["thesis/open-loop-validation"]}, "profiles.0: thesis/open-loop-validation is an open-loop profile"),
         ({"bench": "missing.yaml"}, "bench: "),
@@ -298,3 +302,85 @@ def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring():
         rho = data["sensitivity"][f"thesis/loading-6kn-1hz:{metric}"]
         assert set(rho) == {"supply.pressure_mpa", "valve.rated_flow_l_min", "spring.stiffness_n_per_mm"}
         assert max(abs(rho["valve.rated_flow_l_min"]), abs(rho["supply.pressure_mpa"])) > abs(rho["spring.stiffness_n_per_mm"])
+
+
+SIZING = {
+    "name": "sizing",
+    "bench": str(REPO / "profiles" / "benches" / "metu-2014-rigid-article.yaml"),
+    "sizing": {
+        "valves": "valves.yaml",
+        "cylinders": [{"piston_diameter_mm": 60, "rod_diameter_mm": 30}, {"piston_diameter_mm": 50, "rod_diameter_mm": 52}],
+        "grid": {"supply.pressure_mpa": [12, 21]},
+        "cost": {"power_price_per_kw": 100},
+    },
+    "profiles": ["thesis/requirement-5kn-6hz-vd100"],
+    "criteria": [{"metric": "feasibility_margin", "lower": 0.0}],
+}
+VALVES = {"valves": [{"name": "small", "rated_flow_l_min": 25, "rated_drop_mpa": 3.5, "bandwidth_hz": 80, "price": 1000},
+                     {"name": "large", "rated_flow_l_min": 40, "rated_drop_mpa": 3.5, "bandwidth_hz": 65, "price": 2000}]}  # fmt: skip
+
+
+def _sizing(folder: Path, valves=VALVES, **changes) -> Path:
+    (folder / "valves.yaml").write_text(yaml.safe_dump(valves), encoding="utf-8")
+    spec = json.loads(json.dumps(SIZING))
+    spec["sizing"].update(changes)
+    return write_spec(folder, spec)
+
+
+def test_a_sizing_study_sweeps_every_combination_with_its_cost(tmp_path):
+    campaign = load_campaign(_sizing(tmp_path))
+    assert campaign.sizing and campaign.samples == 2 * 2 * 2
+    last = campaign.design(7)  # valves vary slowest, the last grid key fastest
+    assert last.label == "large, 50/52 mm, supply.pressure_mpa=21"
+    base = load_bench(SIZING["bench"])
+    assert last.values["valve.rated_flow_l_min"] == 40 and last.values["supply.pressure_mpa"] == 21
+    assert last.values["cylinder.moving_mass_kg"] == pytest.approx(base.cylinder.moving_mass_kg * (50 / 60) ** 2)
+    power_kw = 21 * 40 * np.sqrt(21 / 2 / 3.5) / 60
+    assert last.cost == pytest.approx(2000 + 100 * power_kw)
+    assert sample_parameters(campaign, 7) == last.values
+    with pytest.raises(ConfigError, match="--samples: a sizing study runs every combination"):
+        campaign.with_samples(3)
+    for folder, valves, changes, field in (
+        ("a", {"valves": [{"name": "x", "rated_flow_l_min": -1, "rated_drop_mpa": 3.5, "bandwidth_hz": 80, "price": 1}]}, {},
+         "sizing.valves: valves.yaml: rated_flow_l_min: Input should be greater than 0"),
+        ("b", {"others": []}, {}, "sizing.valves: valves.yaml must hold a non-empty list under valves"),
+        ("c", VALVES, {"grid": {"supply.pressure": [12]}}, "sizing.grid.supply.pressure: not a bench value"),
+        ("d", VALVES, {"grid": {"supply.pressure_mpa": []}}, "sizing.grid: supply.pressure_mpa: give 1 to 100 values"),
+    ):  # fmt: skip
+        (tmp_path / folder).mkdir()
+        with pytest.raises(ConfigError) as caught:
+            load_campaign(_sizing(tmp_path / folder, valves, **changes))
+        assert field in str(caught.value), str(caught.value)
+
+
+def test_the_shipped_sizing_study_finds_the_designs_that_meet_table_2_2():
+    """The thesis's design (25 l/min, 60/30 mm, 12 MPa) fails 5 kN at 6 Hz with the article at
+    100 mm/s (about 267 mm/s needed, about 221 available); a larger valve or supply passes; the
+    Pareto front runs from the cheapest design to the widest margin."""
+    spec = REPO / "profiles" / "campaigns" / "thesis-sizing.yaml"
+    campaign = load_campaign(spec)
+    thesis = next(i for i in range(campaign.samples) if campaign.design(i).label.startswith("25 l/min") and "60/30 mm" in campaign.design(i).label
+                  and campaign.design(i).values["supply.pressure_mpa"] == 12)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "loadsim.cli.main", "campaign", "run", str(spec), "--workers", "2", "--json"],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["samples"] == data["valid"] == 27 and len(data["designs"]) == 27
+    rows = {row["index"]: row for row in data["designs"]}
+    assert not rows[thesis]["passed"] and "thesis/requirement-5kn-6hz-vd100" in rows[thesis]["failed_profiles"]
+    assert "thesis/requirement-1kn-10hz-vd100" not in rows[thesis]["failed_profiles"]
+    requirement = dict(campaign.profiles)["thesis/requirement-5kn-6hz-vd100"]
+    check = check_profile(load_bench(REPO / "profiles" / "benches" / "metu-2014-rigid-article.yaml"), requirement)
+    worst = max((v for v in check.violations if v.direction == "extension"), key=lambda v: v.required_speed_mm_s)
+    assert 260 < worst.required_speed_mm_s < 275 and 215 < worst.limit_speed_mm_s < 230, worst
+    same_cylinder = [row for row in data["designs"] if "60/30 mm" in row["design"] and row["passed"]]
+    assert same_cylinder and all(row["margin"] >= 0 for row in same_cylinder)
+    assert any(not row["design"].startswith("25 l/min") for row in same_cylinder)  # a larger valve passes
+    costs = [row["cost"] for row in data["designs"]]
+    assert costs == sorted(costs)
+    front = [rows[i] for i in data["pareto"]]
+    assert front[0]["index"] == data["designs"][0]["index"]
+    assert all(a["cost"] <= b["cost"] and a["margin"] < b["margin"] for a, b in zip(front, front[1:]))
+    assert any(row["passed"] for row in front)

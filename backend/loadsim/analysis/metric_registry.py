@@ -45,6 +45,11 @@ METRICS: tuple[Metric, ...] = (
     Metric(name="dual_ten_bandwidth_hz", unit="Hz", description="the lesser of the two dual-ten frequencies (sweeps)"),
     Metric(name="gain_db_at_hz", unit="dB", description="tracking gain at the run's response frequencies (sweeps)", at_hz=True),
     Metric(name="phase_deg_at_hz", unit="deg", description="tracking phase at the run's response frequencies (sweeps)", at_hz=True),
+    Metric(
+        name="feasibility_margin",
+        unit="",
+        description="least margin of the profile's feasibility check, a fraction of the valve's limit speed (campaigns' predictions)",
+    ),
 )
 _BY_NAME = {m.name: m for m in METRICS}
 

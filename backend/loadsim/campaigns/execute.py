@@ -78,6 +78,16 @@ class SampleResult:
     metrics: dict[str, float | None] = field(default_factory=dict)
     profile_passed: dict[str, bool] = field(default_factory=dict)
     compute_s: float = field(default=0.0, compare=False)  # wall time of the sample's own work
+    design: str = ""  # a sizing study's combination, named
+    cost: float | None = None  # and its cost proxy
+
+    @classmethod
+    def of(cls, campaign: Campaign, index: int, status: SampleStatus, **fields) -> SampleResult:
+        """Sample ``index`` of the campaign with its parameter values (and design) filled in."""
+        if campaign.sizing:
+            design = campaign.design(index)
+            return cls(index, design.values, status, design=design.label, cost=design.cost, **fields)
+        return cls(index, sample_parameters(campaign, index), status, **fields)
 
     @property
     def passed(self) -> bool:
@@ -154,8 +164,8 @@ def run_sample(campaign: Campaign, index: int) -> SampleResult:
             passed[label] = grade(criteria, raw)[1]
             metrics.update({f"{label}:{name}": value for name, value in _flat(raw).items()})
     except ConfigError as exc:
-        return SampleResult(index, values, "invalid", str(exc), compute_s=time.perf_counter() - start)
-    return SampleResult(index, values, "ok", metrics=metrics, profile_passed=passed, compute_s=time.perf_counter() - start)
+        return SampleResult.of(campaign, index, "invalid", reason=str(exc), compute_s=time.perf_counter() - start)
+    return SampleResult.of(campaign, index, "ok", metrics=metrics, profile_passed=passed, compute_s=time.perf_counter() - start)
 
 
 def run_batch(campaign: Campaign, indices: list[int]) -> list[SampleResult]:
@@ -206,7 +216,7 @@ def _connect(scheduler: str | None, workers: int | None):
 
 def _failed(batch: list[int], campaign: Campaign, exc: BaseException) -> list[SampleResult]:
     reason = f"task failed twice: {type(exc).__name__}: {exc}"
-    return [SampleResult(index, sample_parameters(campaign, index), "failed", reason) for index in batch]
+    return [SampleResult.of(campaign, index, "failed", reason=reason) for index in batch]
 
 
 def run_campaign(
@@ -228,7 +238,7 @@ def run_campaign(
     from distributed import as_completed
 
     start = time.perf_counter()
-    total = campaign.spec.samples
+    total = campaign.samples
     if batch_size is not None and batch_size < 1:
         raise ConfigError(f"batch size {batch_size}: must be at least 1")
     if workers is not None and workers < 1:
@@ -281,10 +291,7 @@ def run_campaign(
                     finished.add(again)
                     continue
                 else:
-                    results += [
-                        SampleResult(i, sample_parameters(campaign, i), "failed", f"lost with a worker {_MAX_LOST + 1} times")
-                        for i in batch
-                    ]
+                    results += [SampleResult.of(campaign, i, "failed", reason=f"lost with a worker {_MAX_LOST + 1} times") for i in batch]
                 if progress is not None:
                     progress(len(results), total)
         run_s = time.perf_counter() - start - compile_s - cluster_start_s - warm_up_s

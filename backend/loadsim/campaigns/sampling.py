@@ -1,4 +1,4 @@
-"""Each sample's parameter values, drawn reproducibly: sample i's generator is the numpy
+"""Each sample's parameter values, drawn reproducibly (a sizing study's are its combinations): sample i's generator is the numpy
 SeedSequence of the campaign's seed with spawn key (i,), the i-th child that
 ``SeedSequence(seed).spawn`` would give, so its values do not depend on the worker count,
 the batch size or which samples ran before it."""
@@ -19,6 +19,9 @@ def sample_generator(seed: int, index: int) -> np.random.Generator:
 
 def sample_parameters(campaign: Campaign, index: int) -> dict[str, float]:
     """Sample ``index``'s value of every parameter: one uniform draw per parameter, in the
-    specification's order, through the parameter's inverse CDF."""
+    specification's order, through the parameter's inverse CDF; for a sizing study, its
+    combination's values."""
+    if campaign.sizing:
+        return campaign.design(index).values
     fractions = sample_generator(campaign.spec.seed, index).random(len(campaign.spec.parameters))
     return {key: dist.quantile(float(u), campaign.nominals[key]) for (key, dist), u in zip(campaign.spec.parameters.items(), fractions)}

@@ -9,6 +9,21 @@ relative to the nominal when written with a percent sign (``tolerance: ±10 %``,
       supply.pressure_mpa: {distribution: uniform, tolerance: ±5 %}
       spring.stiffness_n_per_mm: {distribution: normal, std: 3 %, lower: 1017, upper: 1243}
       valve.rated_flow_l_min: {distribution: triangular, low: 22, high: 27}
+
+A sizing study instead sweeps candidate components, every combination once: valves from a
+catalogue (inline or a file beside the specification), cylinders (bore and rod; the moving mass
+scales with the piston area from the base bench's, the dead volumes follow the area by
+themselves as a dead length), and grids of any other bench values::
+
+    sizing:
+      valves: valves.yaml            # a file whose ``valves`` key lists them
+      cylinders: [{piston_diameter_mm: 50, rod_diameter_mm: 28}, {piston_diameter_mm: 60, rod_diameter_mm: 30}]
+      grid: {supply.pressure_mpa: [12, 16, 21]}
+      cost: {power_price_per_kw: 400}
+
+Its cost proxy is the catalogue prices plus ``power_price_per_kw`` times the hydraulic power at
+the supply: supply pressure times the valve's flow fully open with half the supply across each
+metering edge.
 """
 
 from __future__ import annotations
@@ -35,6 +50,10 @@ __all__ = [
     "Budget",
     "Campaign",
     "CampaignSpec",
+    "CylinderCandidate",
+    "Design",
+    "Sizing",
+    "ValveCandidate",
     "Distribution",
     "MAX_SAMPLES",
     "Normal",
@@ -225,27 +244,97 @@ class Budget(BaseModel):
     )
 
 
+class ValveCandidate(BaseModel):
+    """A valve of the catalogue: its rating and its price (in the cost proxy's unit)."""
+
+    model_config = _STRICT
+    name: StoredText = Field(min_length=1, max_length=200)
+    rated_flow_l_min: float = Field(gt=0)
+    rated_drop_mpa: float = Field(gt=0, description="pressure drop per metering edge at rated flow")
+    bandwidth_hz: float = Field(gt=0)
+    price: float = Field(ge=0)
+
+
+class CylinderCandidate(BaseModel):
+    """A cylinder: bore and rod (a rod not inside its bore makes an invalid design, recorded as such)."""
+
+    model_config = _STRICT
+    piston_diameter_mm: float = Field(gt=0)
+    rod_diameter_mm: float = Field(gt=0)
+    price: float = Field(0.0, ge=0)
+
+
+class Cost(BaseModel):
+    """The cost proxy: catalogue prices plus the hydraulic power at the supply at this price."""
+
+    model_config = _STRICT
+    power_price_per_kw: float = Field(ge=0)
+
+
+class Sizing(BaseModel):
+    """Candidate components, every combination once; an empty list keeps the base bench's."""
+
+    model_config = _STRICT
+    valves: list[ValveCandidate] | StoredText = Field(
+        default_factory=list, description="the valve catalogue, or a catalogue file beside the specification (its list under valves)"
+    )
+    cylinders: list[CylinderCandidate] = Field(default_factory=list, max_length=100)
+    grid: dict[BenchKey, list[float]] = Field(default_factory=dict, max_length=20, description="values of other bench keys")
+    cost: Cost
+
+    @field_validator("grid")
+    @classmethod
+    def _values(cls, grid: dict[str, list[float]]) -> dict[str, list[float]]:
+        for key, values in grid.items():
+            if not 1 <= len(values) <= 100:
+                raise ValueError(f"{key}: give 1 to 100 values")
+        return grid
+
+
 class CampaignSpec(BaseModel):
-    """A Monte Carlo study: sample the parameters, predict every profile on each sampled bench, grade by the criteria."""
+    """A Monte Carlo study (``parameters``, ``seed``, ``samples``: sample the parameters) or a
+    sizing study (``sizing``: every combination of candidates); either way every profile is
+    checked and predicted on each bench and graded by the criteria."""
 
     model_config = _STRICT
     name: StoredText = Field(min_length=1, max_length=200)
     description: StoredText = Field("", max_length=5000)
     bench: StoredText | None = Field(None, description="a bench file, relative to the specification (default: the shipped bench)")
-    parameters: dict[BenchKey, Distribution] = Field(min_length=1, max_length=50)
+    parameters: dict[BenchKey, Distribution] = Field(default_factory=dict, max_length=50)
+    sizing: Sizing | None = None
     profiles: list[StoredText] = Field(min_length=1, max_length=20, description="library keys or profile files")
     criteria: list[Criterion] = Field(min_length=1, max_length=50, description="graded on every profile's metrics")
     budget: Budget = Budget()
-    seed: int = Field(ge=0, lt=2**63, description="each sample's generator is spawned from it and the sample's index")
-    samples: int = Field(ge=1, le=MAX_SAMPLES)
+    seed: int | None = Field(None, ge=0, lt=2**63, description="each sample's generator is spawned from it and the sample's index")
+    samples: int | None = Field(None, ge=1, le=MAX_SAMPLES)
 
     @field_validator("samples")
     @classmethod
-    def _within_budget(cls, samples: int, info: ValidationInfo) -> int:
+    def _within_budget(cls, samples: int | None, info: ValidationInfo) -> int | None:
         budget = info.data.get("budget")
-        if budget is not None and samples > budget.max_samples:
+        if samples is not None and budget is not None and samples > budget.max_samples:
             raise ValueError(f"{samples} is above budget.max_samples ({budget.max_samples})")
         return samples
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if self.sizing is None:
+            given = {"parameters": self.parameters or None, "seed": self.seed, "samples": self.samples}
+            missing = [name for name, value in given.items() if value is None]
+            if missing:
+                raise ValueError(f"a Monte Carlo study needs {', '.join(missing)} (or give sizing for a sizing study)")
+        elif self.parameters or self.seed is not None or self.samples is not None:
+            raise ValueError("a sizing study sweeps its candidates: give parameters, seed and samples only to a Monte Carlo study")
+        return self
+
+
+@dataclass(frozen=True)
+class Design:
+    """One combination of a sizing study: its bench values, its name and its cost proxy."""
+
+    values: dict[str, float]
+    label: str
+    cost: float
 
 
 @dataclass(frozen=True)
@@ -257,16 +346,69 @@ class Campaign:
     base: dict[str, Any]
     nominals: dict[str, float]
     profiles: tuple[tuple[str, Profile], ...]
+    valves: tuple[ValveCandidate, ...] = ()  # a sizing study's catalogue, read
+
+    @property
+    def sizing(self) -> bool:
+        return self.spec.sizing is not None
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        return tuple(self.spec.parameters)
+        """The bench keys that vary between samples."""
+        if not self.sizing:
+            return tuple(self.spec.parameters)
+        names = [f"valve.{k}" for k in ("rated_flow_l_min", "rated_drop_mpa", "bandwidth_hz")] if self.valves else []
+        if self.spec.sizing.cylinders:
+            names += ["cylinder.piston_diameter_mm", "cylinder.rod_diameter_mm", "cylinder.moving_mass_kg"]
+        return (*names, *self.spec.sizing.grid)
+
+    @property
+    def samples(self) -> int:
+        """Samples to run: the specification's count, or every combination of a sizing study."""
+        if not self.sizing:
+            return self.spec.samples
+        sizing = self.spec.sizing
+        return math.prod([max(len(self.valves), 1), max(len(sizing.cylinders), 1), *(len(v) for v in sizing.grid.values())])
 
     def with_samples(self, samples: int) -> Campaign:
         """The same campaign with another sample count (``--samples``), within the budget."""
+        if self.sizing:
+            raise ConfigError("--samples: a sizing study runs every combination of its candidates once")
         if not 1 <= samples <= self.spec.budget.max_samples:
             raise ConfigError(f"--samples {samples}: must lie in 1 .. budget.max_samples ({self.spec.budget.max_samples})")
         return Campaign(self.spec.model_copy(update={"samples": samples}), self.base, self.nominals, self.profiles)
+
+    def design(self, index: int) -> Design:
+        """Combination ``index`` of a sizing study (valves vary slowest, the last grid key fastest)."""
+        sizing = self.spec.sizing
+        axes = [self.valves or (None,), sizing.cylinders or [None], *sizing.grid.values()]
+        picks = []
+        for axis in reversed(axes):
+            index, at = divmod(index, len(axis))
+            picks.append(axis[at])
+        valve, cylinder, *grid = reversed(picks)
+        values: dict[str, float] = {}
+        parts, cost = [], 0.0
+        if valve is not None:
+            values.update({f"valve.{k}": getattr(valve, k) for k in ("rated_flow_l_min", "rated_drop_mpa", "bandwidth_hz")})
+            parts.append(valve.name)
+            cost += valve.price
+        if cylinder is not None:
+            bore = self.base["cylinder"]["piston_diameter_mm"]
+            values["cylinder.piston_diameter_mm"] = cylinder.piston_diameter_mm
+            values["cylinder.rod_diameter_mm"] = cylinder.rod_diameter_mm
+            values["cylinder.moving_mass_kg"] = self.base["cylinder"]["moving_mass_kg"] * (cylinder.piston_diameter_mm / bore) ** 2
+            parts.append(f"{cylinder.piston_diameter_mm:g}/{cylinder.rod_diameter_mm:g} mm")
+            cost += cylinder.price
+        for key, value in zip(sizing.grid, grid):
+            values[key] = value
+            parts.append(f"{key}={value:g}")
+        supply_mpa = values.get("supply.pressure_mpa", self.base["supply"]["pressure_mpa"])
+        flow_l_min = values.get("valve.rated_flow_l_min", self.base["valve"]["rated_flow_l_min"])
+        drop_mpa = values.get("valve.rated_drop_mpa", self.base["valve"]["rated_drop_mpa"])
+        power_kw = supply_mpa * flow_l_min * math.sqrt(supply_mpa / 2 / drop_mpa) / 60  # MPa x l/min / 60 = kW
+        cost += sizing.cost.power_price_per_kw * power_kw
+        return Design(values, ", ".join(parts) or "the base bench", cost)
 
 
 def _lookup(data: dict[str, Any], key: str) -> Any:
@@ -278,14 +420,30 @@ def _lookup(data: dict[str, Any], key: str) -> Any:
     return value
 
 
-def _nominal(key: str, distribution: Normal | Uniform | Triangular, bench: BenchConfig) -> float:
-    if distribution.nominal is not None:
-        return distribution.nominal
+def _bench_number(key: str, bench: BenchConfig, field: str) -> float:
     value = _lookup(bench.model_dump(), key)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         what = "not a bench value" if value is None else "not a number"
-        raise ConfigError(f"parameters.{key}: {what} on {bench.name} (give nominal, or a numeric key such as supply.pressure_mpa)")
+        raise ConfigError(f"{field}.{key}: {what} on {bench.name} (a numeric key such as supply.pressure_mpa)")
     return float(value)
+
+
+def _nominal(key: str, distribution: Normal | Uniform | Triangular, bench: BenchConfig) -> float:
+    return distribution.nominal if distribution.nominal is not None else _bench_number(key, bench, "parameters")
+
+
+def _valves(sizing: Sizing, base_dir: Path) -> tuple[ValveCandidate, ...]:
+    """The sizing study's valve catalogue, inline or read from its file."""
+    if not isinstance(sizing.valves, str):
+        return tuple(sizing.valves)
+    path = base_dir / sizing.valves
+    entries = read_document(path, "valve catalogue").get("valves")
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(f"sizing.valves: {path.name} must hold a non-empty list under valves")
+    try:
+        return tuple(ValveCandidate.model_validate(entry) for entry in entries)
+    except ValidationError as exc:
+        raise ConfigError(f"sizing.valves: {path.name}: {describe_validation_error(exc)}") from None
 
 
 def _profile(entry: str, base_dir: Path, index: int) -> tuple[str, Profile]:
@@ -329,9 +487,17 @@ def load_campaign(path: str | os.PathLike[str]) -> Campaign:
             except ConfigError as exc:
                 raise ConfigError(f"parameters.{key}: {exc}") from None
         profiles = tuple(_profile(entry, path.parent, i) for i, entry in enumerate(spec.profiles))
+        valves = ()
+        if spec.sizing is not None:
+            valves = _valves(spec.sizing, path.parent)
+            for key in spec.sizing.grid:
+                _bench_number(key, bench, "sizing.grid")
     except ConfigError as exc:
         raise ConfigError(f"{path.name}: {exc}") from None
     labels = [label for label, _ in profiles]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"{path.name}: profiles: two entries share the name {next(x for x in labels if labels.count(x) > 1)!r}")
-    return Campaign(spec, bench.model_dump(mode="json"), nominals, profiles)
+    campaign = Campaign(spec, bench.model_dump(mode="json"), nominals, profiles, valves)
+    if campaign.samples > spec.budget.max_samples:
+        raise ConfigError(f"{path.name}: sizing: {campaign.samples} combinations are above budget.max_samples ({spec.budget.max_samples})")
+    return campaign

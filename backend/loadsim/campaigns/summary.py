@@ -2,7 +2,12 @@
 5th, 50th and 95th percentiles of each metric, and each metric's sensitivity to each
 parameter as a Spearman rank correlation (-1 .. 1; None where a metric or parameter does not
 vary). Only ``ok`` samples count: an invalid bench is no plausible bench, and a failed task
-measured nothing."""
+measured nothing.
+
+A sizing study's summary adds its designs, cheapest first, each with its cost proxy, its
+margin (the least feasibility margin over the profiles, a fraction of the valve's limit speed)
+and the profiles it fails, and the Pareto front of margin against cost: the designs no other
+design matches in margin at a lower cost or beats in margin at no higher cost."""
 
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ from scipy.stats import rankdata
 
 from loadsim.campaigns.execute import CampaignRun, SampleResult
 
-__all__ = ["Z_95", "percentiles", "profile_pass", "spearman", "summarize", "wilson_interval"]
+__all__ = ["Z_95", "designs", "pareto", "percentiles", "profile_pass", "spearman", "summarize", "wilson_interval"]
 
 #: The standard normal's two-sided 95 % quantile.
 Z_95 = 1.959963984540054
@@ -59,13 +64,13 @@ def _proportion(passed: int, trials: int) -> dict:
 
 
 def summarize(run: CampaignRun) -> dict:
-    """The JSON contract of ``loadsim campaign run``."""
+    """The JSON contract of ``loadsim campaign run`` (a sizing study's adds ``designs`` and ``pareto``)."""
     ok = [s for s in run.samples if s.status == "ok"]
     names = list(dict.fromkeys(name for s in ok for name in s.metrics))
     params = run.campaign.parameter_names
     columns = {name: _column(ok, lambda s, n=name: s.metrics.get(n)) for name in names}
     values = {key: _column(ok, lambda s, k=key: s.parameters[k]) for key in params}
-    return {
+    summary = {
         "samples": len(run.samples),
         "valid": len(ok),
         **_proportion(sum(s.passed for s in ok), len(ok)),
@@ -73,6 +78,37 @@ def summarize(run: CampaignRun) -> dict:
         "sensitivity": {name: {key: spearman(values[key], column) for key in params} for name, column in columns.items()},
         "wall_s": run.timings_s["wall_s"],
     }
+    if run.campaign.sizing:
+        table = designs(run)
+        summary["designs"] = table
+        summary["pareto"] = pareto(table)
+    return summary
+
+
+def designs(run: CampaignRun) -> list[dict]:
+    """A sizing study's valid designs, cheapest first: index, design, cost, margin, passed, failed profiles."""
+    rows = []
+    for s in run.samples:
+        if s.status != "ok":
+            continue
+        margins = [s.metrics.get(f"{label}:feasibility_margin") for label, _ in run.campaign.profiles]
+        finite = [m for m in margins if m is not None]
+        rows.append({
+            "index": s.index, "design": s.design, "cost": s.cost, "margin": min(finite) if finite else None, "passed": s.passed,
+            "failed_profiles": [label for label, passed in s.profile_passed.items() if not passed],
+        })  # fmt: skip
+    return sorted(rows, key=lambda row: (row["cost"], row["index"]))
+
+
+def pareto(rows: list[dict]) -> list[int]:
+    """Indices of the designs on the front of margin (higher is better) against cost (lower is better)."""
+    front, best = [], -math.inf
+    ranked = sorted((row for row in rows if row["margin"] is not None), key=lambda row: (row["cost"], -row["margin"]))
+    for row in ranked:  # cheapest (then widest margin) first: on the front when it beats every cheaper one's margin
+        if row["margin"] > best:
+            front.append(row["index"])
+            best = row["margin"]
+    return front
 
 
 def profile_pass(run: CampaignRun) -> dict[str, dict]:

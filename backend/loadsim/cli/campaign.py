@@ -1,4 +1,4 @@
-"""``loadsim campaign run SPEC``: a Monte Carlo campaign on Dask, summarised as a table (progress
+"""``loadsim campaign run SPEC``: a Monte Carlo or sizing campaign on Dask, summarised as a table (progress
 on stderr) or as one JSON object. Ctrl-C cancels the batches not yet finished and summarises
 those that did. Dask is imported only when the command runs."""
 
@@ -18,7 +18,7 @@ def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
     campaign_sub = campaign.add_subparsers(dest="campaign_command", required=True, parser_class=parser_class)
     run = campaign_sub.add_parser(
         "run",
-        help="run a Monte Carlo campaign: pass probability, percentiles and sensitivities",
+        help="run a campaign: pass probability, percentiles and sensitivities (a sizing study: its designs and Pareto front)",
         description="run every sample of a campaign specification on a local Dask cluster (or an existing scheduler) and summarise",
     )
     run.add_argument("spec", type=Path, help="campaign specification, YAML or JSON")
@@ -44,7 +44,7 @@ def _table(run, summary: dict, per_profile: dict[str, dict]) -> str:
     counts = {status: sum(s.status == status for s in run.samples) for status in ("invalid", "failed")}
     stopped = {"done": "", "cancelled": ", cancelled", "budget": ", stopped by budget.max_wall_s"}[run.stopped]
     lines = [
-        f"{run.campaign.spec.name}: {summary['samples']} of {run.campaign.spec.samples} samples{stopped} in {summary['wall_s']:.1f} s "
+        f"{run.campaign.spec.name}: {summary['samples']} of {run.campaign.samples} samples{stopped} in {summary['wall_s']:.1f} s "
         f"on {run.workers} workers ({summary['valid']} valid, {counts['invalid']} invalid, {counts['failed']} failed)",
         f"pass probability {_interval(summary)}",
         *(f"  {label}: {_interval(entry)}" for label, entry in per_profile.items()),
@@ -55,6 +55,14 @@ def _table(run, summary: dict, per_profile: dict[str, dict]) -> str:
     for name, pct in summary["metrics"].items():
         rho = "  ".join(f"{_fmt(summary['sensitivity'][name][key], '+.2f'):>6}" for key in params)
         lines.append(f"{name:<{width}} {_fmt(pct['p5']):>10} {_fmt(pct['p50']):>10} {_fmt(pct['p95']):>10}  {rho}")
+    if "designs" in summary:
+        front = set(summary["pareto"])
+        width = max(len(row["design"]) for row in summary["designs"]) if summary["designs"] else 6
+        lines += ["", f" {'design':<{width}} {'cost':>9} {'margin':>7}  verdict (* on the Pareto front of margin against cost)"]
+        for row in summary["designs"]:
+            verdict = "pass" if row["passed"] else "fails " + ", ".join(row["failed_profiles"])
+            mark = "*" if row["index"] in front else " "
+            lines.append(f"{mark}{row['design']:<{width}} {row['cost']:>9.0f} {_fmt(row['margin'], '+.3f'):>7}  {verdict}")
     invalid = [s for s in run.samples if s.status != "ok"][:5]
     lines += [f"sample {s.index} {s.status}: {s.reason}" for s in invalid]
     return "\n".join(lines)
