@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from loadsim.errors import ConfigError
 from loadsim.physics import sensors as s
 from loadsim.physics.bench import Interlocks, load_bench
 from loadsim.runtime.interlocks import RUN_LIMIT_KEYS, InterlockMonitor, LimitError, tightened
@@ -249,10 +250,58 @@ def test_late_ticks_fire_on_the_nth_consecutive(bench):
     assert (event.cause, event.action, event.tick) == ("late_ticks", "unload", 39)
 
 
-def test_late_ticks_count_is_configurable():
-    """late_ticks 3 trips on the third late tick."""
-    feed = Feed(InterlockMonitor(bench_with("interlocks.late_ticks=3")))
+def test_late_time_is_configurable():
+    """late_time_s 3 ms at 1 kHz trips on the third late tick."""
+    feed = Feed(InterlockMonitor(bench_with("interlocks.late_time_s=0.003")))
     assert first_ticks(feed.run(3, late=True), "late_ticks") == [2]
+
+
+# --- the same times at every rate ----------------------------------------------------------
+
+FAULTS = {
+    # cause: (one tick of the fault, which holds from tick ``start`` on; the bench's time for it in s)
+    "late_ticks": (lambda feed, start: feed.step(late=True), 0.02),
+    "tracking_error": (lambda feed, start: feed.step(force_ref_n=7000.0), 0.5),
+    "valve_saturated": (lambda feed, start: feed.step(command_v=10.0), 1.0),
+    "sensor_stuck": (lambda feed, start: feed.step(Feed.reading(start - 1)), 0.25),  # the value read before
+}
+
+
+@pytest.mark.parametrize("cause", FAULTS)
+def test_a_fault_trips_at_the_same_time_in_seconds_at_1_and_4_khz(cause):
+    """The same fault, held from 0.1 s on, fires once it has held the bench's time for it, in
+    seconds, at 1, 2 and 4 kHz (1, 2 and 4 times the ticks): times convert with the run's period."""
+    fault, time_s = FAULTS[cause]
+    fired_s = {}
+    for period_s in (0.001, 0.0005, 0.00025):
+        feed = Feed(InterlockMonitor(bench_with(f"controller.period_s={period_s}")))
+        start = round(0.1 / period_s)
+        assert feed.run(start) == []
+        while not any(e.cause == cause for e in fault(feed, start)):
+            assert feed.tick < start + 2 * time_s / period_s, f"{cause} never fired at {period_s} s"
+        fired_s[period_s] = (feed.tick - start) * period_s  # the ticks it held, the firing one included
+    assert fired_s == pytest.approx(dict.fromkeys(fired_s, time_s), abs=1e-9), fired_s
+
+
+def test_bench_files_counting_ticks_are_converted_with_their_own_period():
+    """Old keys in ticks (late_ticks, io_stale_reads) become the times they meant at the file's period."""
+    old = bench_with("interlocks.late_ticks=8", "interlocks.io_stale_reads=4", "controller.period_s=0.00025")
+    assert (old.interlocks.late_time_s, old.interlocks.io_stale_s) == pytest.approx((0.002, 0.001))
+    assert InterlockMonitor(old).params.late_ticks == 8 and old.ticks_in(old.interlocks.io_stale_s) == 4
+    assert "late_ticks" not in old.interlocks.model_dump()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (("interlocks.late_ticks=3", "interlocks.late_time_s=0.01"), "late_ticks is the old form of interlocks.late_time_s"),
+        (("interlocks.io_stale_reads=0",), "io_stale_reads: a whole number of ticks >= 1"),
+        (("interlocks.late_ticks=2.5",), "late_ticks: a whole number of ticks >= 1"),
+    ],
+)
+def test_old_tick_keys_that_cannot_be_converted_are_refused(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        bench_with(*overrides)
 
 
 # --- stuck sensors -----------------------------------------------------------------------
@@ -373,7 +422,7 @@ def test_tightened_refuses_looser_limits(bench, key):
         tightened(bench.interlocks, {key: bench_value * 1.01 + 0.001})
 
 
-@pytest.mark.parametrize("key", ["unload_rate_n_per_s", "heartbeat_timeout_s", "late_ticks", "sensor_stuck_s", "force_action", "bogus"])
+@pytest.mark.parametrize("key", ["unload_rate_n_per_s", "heartbeat_timeout_s", "late_time_s", "sensor_stuck_s", "force_action", "bogus"])
 def test_tightened_refuses_keys_a_run_cannot_set(bench, key):
     """A run cannot change keys outside the run-limit list (e.g. a faster unload or a longer timeout)."""
     with pytest.raises(LimitError, match=rf"limits\.{key}: not a run limit"):

@@ -20,7 +20,7 @@ CHIRP = str(REPO / "profiles" / "thesis" / "force-tracking-chirp.yaml")
 #: Console and target share this 2-core machine with the test runner: the late-tick and
 #: lost-I/O interlocks (tested on their own elsewhere) are relaxed so that a host stall of
 #: a few tens of milliseconds does not end the run.
-LENIENT = ("--set", "interlocks.late_ticks=500", "--set", "interlocks.io_stale_reads=50")
+LENIENT = ("--set", "interlocks.late_time_s=0.5", "--set", "interlocks.io_stale_s=0.05")
 
 
 def _as_a_target() -> None:

@@ -123,8 +123,9 @@ class UdpBench(BenchIO):
     sensor frame; ``connect_timeout_s`` bounds :meth:`configure`'s wait for the target's first
     answer. ``local_address`` (host, port) binds the console's socket; by default the system
     chooses the interface and an ephemeral port. :attr:`stale` turns True after
-    ``stale_limit`` reads in a row without a new frame (default 5: up to about 10 ms, half the
-    target's watchdog time). The raw channels are converted with ``bench.calibration``.
+    ``stale_limit`` reads in a row without a new frame (default: the reads, one a control
+    period, in ``interlocks.io_stale_s``; 5 ms is up to about 10 ms with the read timeout,
+    half the target's watchdog time). The raw channels are converted with ``bench.calibration``.
     """
 
     #: :meth:`read` waits for the target's next sample: the target is the loop's clock, and a
@@ -139,7 +140,7 @@ class UdpBench(BenchIO):
         read_timeout_s: float | None = None,
         connect_timeout_s: float = 1.0,
         local_address: tuple[str, int] | None = None,
-        stale_limit: int = 5,
+        stale_limit: int | None = None,
     ):
         host, port = parse_target(target)
         self.bench = bench
@@ -151,6 +152,8 @@ class UdpBench(BenchIO):
             raise ConfigError(f"read_timeout_s: {timeout!r} is not a time between 0 and 1 s")
         if not (math.isfinite(connect_timeout_s) and connect_timeout_s > 0):
             raise ConfigError(f"connect_timeout_s: {connect_timeout_s!r} is not a positive time")
+        if stale_limit is None:
+            stale_limit = bench.ticks_in(bench.interlocks.io_stale_s)
         if not (isinstance(stale_limit, int) and stale_limit >= 1):
             raise ConfigError(f"stale_limit: {stale_limit!r} is not a count of at least 1")
         self.stale_limit = stale_limit

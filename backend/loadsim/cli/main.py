@@ -352,7 +352,7 @@ def _io(bench, spec: str):
     if spec.startswith("udp://"):
         from loadsim.bench.udp import UdpBench
 
-        return UdpBench(bench, spec, stale_limit=bench.interlocks.io_stale_reads)
+        return UdpBench(bench, spec)
     raise ConfigError(f"--io {spec!r}: expected sim or udp://HOST:PORT")
 
 

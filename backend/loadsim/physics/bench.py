@@ -42,6 +42,7 @@ __all__ = [
 
 _STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 _Positive = Field(gt=0)
+_DEFAULT_PERIOD_S = 0.001
 
 
 class Cylinder(BaseModel):
@@ -153,7 +154,7 @@ class ControllerDefaults(BaseModel):
     """The bench's controller defaults (gains left out are designed from the bench)."""
 
     model_config = _STRICT
-    period_s: float = Field(0.001, gt=0, le=0.01, description="control period")
+    period_s: float = Field(_DEFAULT_PERIOD_S, gt=0, le=0.01, description="control period")
     kp_v_per_n: float = Field(gt=0, le=1, description="proportional force feedback gain")
     reference_ff: ReferenceFeedforward = ReferenceFeedforward()
     disturbance_ff: DisturbanceFeedforward = DisturbanceFeedforward()
@@ -194,7 +195,8 @@ class Interlocks(BaseModel):
 
     ``unload`` ramps the force to zero under control, then nulls and disables the valve;
     ``valve_off`` nulls and disables the valve at once; ``warn`` only records the event.
-    A time of 0 s trips on the first violating tick.
+    A time of 0 s trips on the first violating tick. Every time is in seconds and becomes a
+    count of ticks of the run's control period once, when a run's checks are built.
     """
 
     model_config = _STRICT
@@ -213,11 +215,15 @@ class Interlocks(BaseModel):
     tracking_action: InterlockAction = "unload"
     heartbeat_timeout_s: float = Field(1.0, gt=0, description="no supervisor heartbeat this long")
     heartbeat_action: InterlockAction = "unload"
-    late_ticks: int = Field(20, ge=1, description="consecutive ticks late by more than late_tick_s")
-    late_tick_s: float = Field(0.0005, gt=0)
+    late_time_s: float = Field(
+        0.02, gt=0, le=10, description="ticks late by more than late_tick_s in a row for this long trip (at least one)"
+    )
+    late_tick_s: float = Field(0.0005, gt=0, description="a tick woken this much after its deadline is late, at any rate")
     late_action: InterlockAction = "unload"
     inputs_action: InterlockAction = "valve_off"  # the emergency-stop chain opened
-    io_stale_reads: int = Field(5, ge=1, le=1000, description="reads in a row without a new frame from the I/O target (sensor_action)")
+    io_stale_s: float = Field(
+        0.005, gt=0, le=1, description="reads without a new frame from the I/O target for this long (at least one) (sensor_action)"
+    )
     unload_rate_n_per_s: float = Field(20_000.0, gt=0, description="force ramp rate of a controlled unload")
 
 
@@ -354,7 +360,8 @@ MAX_IO_DELAY_TICKS = 50
 
 
 class Io(BaseModel):
-    """How many whole control periods the I/O path delays the loop.
+    """How many whole control periods the I/O path delays the loop (ticks of the bench's
+    ``controller.period_s``: the same count is a shorter time at a faster rate).
 
     The valve command the controller computes at tick k reaches the plant at tick
     k + ``command_delay_ticks``; the controller at tick k sees the readings taken at tick
@@ -366,6 +373,10 @@ class Io(BaseModel):
     model_config = _STRICT
     command_delay_ticks: int = Field(0, ge=0, le=MAX_IO_DELAY_TICKS, description="periods from the controller's command to the valve")
     measurement_delay_ticks: int = Field(0, ge=0, le=MAX_IO_DELAY_TICKS, description="periods from sampling to the controller")
+
+
+#: Interlock keys that counted ticks (old bench files), and the keys in seconds that replace them.
+_TICK_COUNT_KEYS = {"late_ticks": "late_time_s", "io_stale_reads": "io_stale_s"}
 
 
 class BenchConfig(BaseModel):
@@ -386,6 +397,28 @@ class BenchConfig(BaseModel):
     simulation: Simulation = Simulation()
     io: Io = Io()
 
+    @model_validator(mode="before")
+    @classmethod
+    def _times_from_tick_counts(cls, data: Any) -> Any:
+        """Bench files written before the interlock times were in seconds counted some in
+        ticks: convert them with the file's own control period (what they meant)."""
+        if not isinstance(data, dict) or not isinstance(data.get("interlocks"), dict):
+            return data
+        interlocks = dict(data["interlocks"])
+        controller = data.get("controller")
+        period_s = controller.get("period_s", _DEFAULT_PERIOD_S) if isinstance(controller, dict) else _DEFAULT_PERIOD_S
+        for old, new in _TICK_COUNT_KEYS.items():
+            if old not in interlocks:
+                continue
+            if new in interlocks:
+                raise ValueError(f"interlocks.{old} is the old form of interlocks.{new} (ticks, not seconds): give only {new}")
+            ticks = interlocks.pop(old)
+            if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
+                raise ValueError(f"interlocks.{old}: a whole number of ticks >= 1 (better: interlocks.{new} in seconds)")
+            if isinstance(period_s, (int, float)) and not isinstance(period_s, bool) and period_s > 0:
+                interlocks[new] = ticks * period_s
+        return {**data, "interlocks": interlocks}
+
     @model_validator(mode="after")
     def _default_substeps(self) -> BenchConfig:
         if self.simulation.substeps_per_period is None:
@@ -401,6 +434,10 @@ class BenchConfig(BaseModel):
                 f"(below half of cylinder.stroke_mm, {self.cylinder.stroke_mm / 2:g})"
             )
         return self
+
+    def ticks_in(self, time_s: float) -> int:
+        """The whole control periods nearest ``time_s``, at least one: how a time counts on the tick."""
+        return max(1, round(time_s / self.controller.period_s))
 
     @property
     def io_delay_s(self) -> float:

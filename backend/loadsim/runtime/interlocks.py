@@ -166,7 +166,7 @@ class InterlockParams(NamedTuple):
 
 
 def interlock_params(bench: BenchConfig, limits: Interlocks) -> InterlockParams:
-    """The compiled check's parameters for ``limits`` on ``bench`` (times in ticks of its period)."""
+    """The compiled check's parameters for ``limits`` on ``bench``: its times (s) as counts of ticks of its period."""
     period_s = bench.controller.period_s
     sen = bench.sensors
     warn_mask = sum(1 << i for i, key in enumerate(_ACTION_KEYS) if getattr(limits, key) == "warn")
@@ -181,11 +181,11 @@ def interlock_params(bench: BenchConfig, limits: Interlocks) -> InterlockParams:
         soft_stroke_mm=limits.soft_stroke_mm,
         max_pressure_mpa=bench.supply.pressure_mpa + limits.pressure_margin_mpa,
         max_command_v=bench.valve.max_command_v,
-        saturation_ticks=max(1, round(limits.saturation_time_s / period_s)),
+        saturation_ticks=bench.ticks_in(limits.saturation_time_s),
         tracking_error_n=limits.tracking_error_n,
-        tracking_ticks=max(1, round(limits.tracking_time_s / period_s)),
+        tracking_ticks=bench.ticks_in(limits.tracking_time_s),
         heartbeat_timeout_s=limits.heartbeat_timeout_s,
-        late_ticks=limits.late_ticks,
+        late_ticks=bench.ticks_in(limits.late_time_s),
         warn_mask=warn_mask,
     )
 
@@ -356,4 +356,4 @@ def _describe(i: int, lim: Interlocks, p: InterlockParams, a: float, b: float, c
         return f"|error| above {lim.tracking_error_n:g} N for {lim.tracking_time_s:g} s", {"error_n": a}
     if bit == SUPERVISOR:
         return f"no heartbeat for {a:.2f} s", {"heartbeat_age_s": a}
-    return f"{lim.late_ticks} consecutive late ticks", {}
+    return f"{p.late_ticks} consecutive late ticks ({lim.late_time_s:g} s)", {}
