@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import itertools
+import math
 import os
 import time
 
-import numpy as np
-
-__all__ = ["Pacer", "TimingStats", "request_realtime"]
+__all__ = ["Histogram", "Pacer", "TimingStats", "request_realtime"]
 
 
 def request_realtime(cpu: int | None = None, priority: int = 50) -> dict[str, str]:
@@ -40,76 +40,116 @@ def request_realtime(cpu: int | None = None, priority: int = 50) -> dict[str, st
     return granted
 
 
+#: Histogram bins of the timing statistics: bin 0 holds values up to ``_LOW_US``, bin i >= 1
+#: values in [_LOW_US r^(i-1), _LOW_US r^i) with r = 1 + ``_RESOLUTION``, the top one all
+#: from 1 s up. A percentile is its bin's geometric middle: within 0.5 % of the value.
+_LOW_US = 0.01
+_RESOLUTION = 0.01
+_PER_LOG = 1 / math.log1p(_RESOLUTION)
+_BINS = int(math.log(1e6 / _LOW_US) * _PER_LOG) + 2
+
+
+class Histogram:
+    """Counts of non-negative values (us) in log-spaced bins, and their exact maximum.
+
+    Bounded whatever the run's length or rate (a few kB), where an array of every tick's
+    value grows with both (4 M ticks are 1000 s at 4 kHz).
+    """
+
+    __slots__ = ("count", "counts", "max")
+
+    def __init__(self):
+        self.counts = [0] * _BINS
+        self.count = 0
+        self.max = 0.0
+
+    def add(self, value_us: float) -> None:
+        if value_us > _LOW_US:
+            self.counts[min(int(math.log(value_us / _LOW_US) * _PER_LOG) + 1, _BINS - 1)] += 1
+            if value_us > self.max:
+                self.max = value_us
+        else:
+            self.counts[0] += 1
+        self.count += 1
+
+    def quantile(self, q: float) -> float:
+        """The value below which a fraction ``q`` of the values lie (nearest rank), within 0.5 %."""
+        rank = max(1, math.ceil(q * self.count))
+        for i, seen in enumerate(itertools.accumulate(self.counts)):
+            if seen >= rank:
+                return 0.0 if i == 0 else min(_LOW_US * math.exp((i - 0.5) / _PER_LOG), self.max)
+        return self.max
+
+    def percentiles(self) -> dict[str, float] | None:
+        """p50, p99 and max; None without a value."""
+        if not self.count:
+            return None
+        return {"p50": self.quantile(0.5), "p99": self.quantile(0.99), "max": self.max}
+
+
 class TimingStats:
-    """Period jitter, lateness and tick cost of a run, kept in preallocated arrays.
+    """Period jitter, lateness and tick cost of a run, kept in bounded histograms.
 
     A tick's cost is broken down into its compiled part (``kernel``), and apart from it the
     worker's Python between ticks (``between``) and its journal flushes (``flush``, counted
     only on the ticks that flushed).
     """
 
-    def __init__(self, period_s: float, capacity: int = 4_000_000):
+    def __init__(self, period_s: float):
         self.period_s = period_s
-        self._jitter_us = np.empty(capacity, dtype=np.float32)
-        self._cost_us = np.empty(capacity, dtype=np.float32)
-        self._kernel_us = np.empty(capacity, dtype=np.float32)
-        self._between_us = np.empty(capacity, dtype=np.float32)
-        self._flush_us = np.empty(capacity // 10, dtype=np.float32)
-        self.count = 0
-        self.flushes = 0
+        self._jitter_us = Histogram()
+        self._cost_us = Histogram()
+        self._kernel_us = Histogram()
+        self._between_us = Histogram()
+        self._flush_us = Histogram()
         self.late_ticks = 0
 
+    @property
+    def count(self) -> int:
+        """Ticks measured."""
+        return self._jitter_us.count
+
     def add(self, period_s: float, cost_s: float, late: bool, kernel_s: float = 0.0, between_s: float = 0.0, flush_s: float = 0.0) -> None:
-        i = self.count
-        if i < self._jitter_us.size:
-            self._jitter_us[i] = (period_s - self.period_s) * 1e6
-            self._cost_us[i] = cost_s * 1e6
-            self._kernel_us[i] = kernel_s * 1e6
-            self._between_us[i] = between_s * 1e6
-            self.count = i + 1
-        if flush_s and self.flushes < self._flush_us.size:
-            self._flush_us[self.flushes] = flush_s * 1e6
-            self.flushes += 1
+        self._jitter_us.add(abs(period_s - self.period_s) * 1e6)
+        self._cost_us.add(cost_s * 1e6)
+        self._kernel_us.add(kernel_s * 1e6)
+        self._between_us.add(between_s * 1e6)
+        if flush_s:
+            self._flush_us.add(flush_s * 1e6)
         self.late_ticks += late
 
     def summary(self) -> dict:
         """``period_jitter_us`` (|period - nominal|: p50, p99, max), late ticks, ``tick_cost_us``
-        and its ``breakdown_us`` (kernel, between, flush: p50, p99, max)."""
+        and its ``breakdown_us`` (kernel, between, flush: p50, p99, max), each within 0.5 %."""
         n = self.count
         if n == 0:
             return {"ticks": 0, "late_ticks": 0, "period_jitter_us": None, "tick_cost_us": None}
         return {
             "ticks": n,
             "late_ticks": int(self.late_ticks),
-            "period_jitter_us": _percentiles(np.abs(self._jitter_us[:n])),
-            "tick_cost_us": {k: v for k, v in _percentiles(self._cost_us[:n]).items() if k != "max"},
+            "period_jitter_us": self._jitter_us.percentiles(),
+            "tick_cost_us": {k: v for k, v in self._cost_us.percentiles().items() if k != "max"},
             "breakdown_us": {
-                "kernel": _percentiles(self._kernel_us[:n]),
-                "between": _percentiles(self._between_us[:n]),
-                "flush": _percentiles(self._flush_us[: self.flushes]) if self.flushes else None,
+                "kernel": self._kernel_us.percentiles(),
+                "between": self._between_us.percentiles(),
+                "flush": self._flush_us.percentiles(),
             },
         }
-
-
-def _percentiles(values_us: np.ndarray) -> dict[str, float]:
-    return {
-        "p50": float(np.percentile(values_us, 50)),
-        "p99": float(np.percentile(values_us, 99)),
-        "max": float(values_us.max()),
-    }
 
 
 class Pacer:
     """Absolute deadlines every ``period_s``: sleep, then spin the last ``spin_s``.
 
     With ``external`` the bench paces the loop (an I/O target whose frames arrive at its own
-    1 kHz, waited for in ``read``): the pacer does not sleep, it only measures.
+    rate, waited for in ``read``): the pacer does not sleep, it only measures. ``late_s`` is
+    the lateness that counts a tick late, in seconds at any rate (0.5 ms is two periods at
+    4 kHz); a spin longer than the period is cut to the period.
     """
 
     def __init__(self, period_s: float, spin_s: float = 150e-6, late_s: float = 0.0005, external: bool = False):
         self.external = external
         self.period_ns = round(period_s * 1e9)
-        self.spin_ns = round(spin_s * 1e9)
+        self.spin_ns = round(min(spin_s, period_s) * 1e9)
         self.late_ns = round(late_s * 1e9)
         self.deadline_ns = time.perf_counter_ns()
         self.last_wake_ns = self.deadline_ns

@@ -1,0 +1,52 @@
+"""The loop's timing statistics: bounded histograms whose percentiles stay within 0.5 %."""
+
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from loadsim.runtime.timing import Histogram, TimingStats
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_histogram_percentiles_are_within_half_a_percent_and_the_max_exact(seed):
+    """On a long-tailed sample (jitter-like: mostly sub-microsecond, a few ms stalls) p50 and
+    p99 are within 0.5 % of the nearest-rank values, the maximum exact."""
+    rng = np.random.default_rng(seed)
+    values = np.concatenate([rng.lognormal(-1.5, 1.0, 200_000), rng.uniform(50, 5000, 300)])
+    histogram = Histogram()
+    for value in values:
+        histogram.add(float(value))
+    ordered = np.sort(values)
+    for q in (0.5, 0.99):
+        exact = ordered[int(np.ceil(q * values.size)) - 1]
+        assert histogram.quantile(q) == pytest.approx(exact, rel=0.005)
+    assert histogram.max == values.max() and histogram.count == values.size
+
+
+def test_histogram_of_zeros_and_of_nothing():
+    histogram = Histogram()
+    assert histogram.percentiles() is None
+    for _ in range(10):
+        histogram.add(0.0)
+    assert histogram.percentiles() == {"p50": 0.0, "p99": 0.0, "max": 0.0}
+
+
+def test_timing_stats_stay_small_and_count_every_tick_at_4_khz():
+    """Whatever the run's length and rate the statistics take a few kB (4 M ticks of float32
+    arrays were 64 MB and 1000 s at 4 kHz); every tick is counted and summarised."""
+    tracemalloc.start()
+    try:
+        stats = TimingStats(0.00025)
+        for i in range(100_000):
+            stats.add(0.00025 + (i % 5) * 1e-6, 20e-6, i % 1000 == 0, 2e-6, 5e-6, 40e-6 if i % 100 == 0 else 0.0)
+        _, peak_bytes = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak_bytes < 1_000_000
+    summary = stats.summary()
+    assert summary["ticks"] == 100_000 and summary["late_ticks"] == 100
+    assert summary["period_jitter_us"]["max"] == pytest.approx(4.0, rel=1e-6)
+    assert summary["period_jitter_us"]["p50"] == pytest.approx(2.0, rel=0.005)
+    assert summary["tick_cost_us"]["p99"] == pytest.approx(20.0, rel=0.005)
+    assert summary["breakdown_us"]["flush"]["p50"] == pytest.approx(40.0, rel=0.005)
