@@ -1,6 +1,6 @@
-"""Benchmark of the real-time loop: 60 s paced at 1 kHz through the worker on the simulated bench.
+"""Benchmark of the real-time loop: 60 s paced at 1 kHz (or ``--period-s``) through the worker on the simulated bench.
 
-Run from the repository root: ``.venv/bin/python tests/perf/bench_worker.py [--duration-s 60]``.
+Run from the repository root: ``.venv/bin/python tests/perf/bench_worker.py [--duration-s 60] [--period-s 0.00025]``.
 Prints period jitter, late ticks and tick cost with real-time privileges requested (as
 ``loadsim run`` does) and without them, measured in one run of each, then each run's tick
 cost broken down by part: the compiled kernel (inside the tick), the worker's Python
@@ -31,8 +31,9 @@ def _profile(duration_s: float, folder: Path) -> Path:
     return path
 
 
-def _run(profile: Path, realtime: bool, folder: Path) -> dict:
+def _run(profile: Path, realtime: bool, folder: Path, period_s: float) -> dict:
     args = [sys.executable, "-m", "loadsim.cli.main", "run", str(profile), "--json", "--journal-dir", str(folder)]
+    args += ["--set", f"controller.period_s={period_s!r}"]
     if not realtime:
         args.append("--no-realtime")
     out = subprocess.run(args, capture_output=True, text=True, timeout=3600)
@@ -44,12 +45,14 @@ def _run(profile: Path, realtime: bool, folder: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0)
+    parser.add_argument("--period-s", type=float, default=0.001, help="control period (default 0.001: 1 kHz; 0.00025: 4 kHz)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         profile = _profile(args.duration_s, folder)
-        results = {label: _run(profile, realtime, folder) for label, realtime in (("realtime", True), ("plain", False))}
-    print(f"bench_worker: {args.duration_s:g} s chirp paced at 1 kHz on the simulated bench; {GOALS}")
+        results = {label: _run(profile, realtime, folder, args.period_s) for label, realtime in (("realtime", True), ("plain", False))}
+    rate = f"{1 / args.period_s / 1000:g} kHz (period {args.period_s * 1e6:g} us)"
+    print(f"bench_worker: {args.duration_s:g} s chirp paced at {rate} on the simulated bench; {GOALS}")
     header = f"{'mode':10} {'end':6} {'ticks':>7} {'jit p50':>8} {'jit p99':>8} {'jit max':>9} {'late':>6} {'late %':>7} {'cost p50':>9} {'cost p99':>9}  privileges"
     print(header)
     print("-" * len(header))

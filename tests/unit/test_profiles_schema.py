@@ -1,14 +1,18 @@
 """Tests of the profile schema: defaults, continuity of levels and refusals with field and reason."""
 
+import json
 import math
 
+import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from loadsim.api.gate import MAX_BODY_BYTES
 from loadsim.errors import describe_validation_error
 from loadsim.profiles import (
     MAX_DESCRIPTION_CHARS,
     MAX_FORCE_N,
+    MAX_LOOP_RATE_HZ,
     MAX_MULTISINE_COMPONENTS,
     MAX_PROFILE_COMPONENTS,
     MAX_SEGMENTS,
@@ -19,8 +23,11 @@ from loadsim.profiles import (
     RampSegment,
     SineSegment,
     TableSegment,
+    sample_profile,
     segment_end_values,
 )
+from loadsim.runtime.channel import MAX_LINE_BYTES
+from loadsim.runtime.runspec import RunSpec
 
 
 def _profile(**fields):
@@ -241,3 +248,23 @@ def test_several_problems_are_reported_together():
 def test_json_schema_is_available():
     schema = Profile.model_json_schema()
     assert set(schema["properties"]) >= {"name", "mode", "preload_n", "reference", "test_article"}
+
+
+def test_a_60_s_drive_table_recorded_at_4_khz_is_accepted_and_fits_the_api_and_the_worker_channel():
+    """A measured drive file of 60 s at the fastest loop rate (240 001 points) is a valid
+    profile, samples to one value per 0.25 ms period, and as JSON fits the largest body the
+    API takes for a run and the worker's command line."""
+    period_s = 1 / MAX_LOOP_RATE_HZ
+    n = 60 * MAX_LOOP_RATE_HZ + 1
+    points = [
+        [round(i * period_s, 5), round(3000.0 * math.sin(2 * math.pi * 5.0 * i * period_s) + 0.123456 * (i % 9), 6)] for i in range(n)
+    ]
+    body = {"name": "drive file at 4 kHz", "fade_in_s": 0, "fade_out_s": 0, "reference": [{"type": "table", "points": points}]}
+    profile = Profile.model_validate(body)
+    assert profile.duration_s == 60.0 and n <= MAX_TABLE_POINTS
+    samples = sample_profile(profile, period_s)
+    assert samples.reference.size == n
+    np.testing.assert_allclose(samples.reference, [value for _, value in points], atol=1e-6)
+    run = RunSpec(profile=profile).model_dump(mode="json")
+    assert len(json.dumps(run)) < MAX_BODY_BYTES[("POST", "/runs")]
+    assert len(json.dumps({"id": 1, "command": "start", "args": {"run": run}})) < MAX_LINE_BYTES

@@ -34,13 +34,13 @@ DEFAULT_MAX_BODY_BYTES = 1 * MIB
 #: Larger (or smaller) bodies by method and path template under the API prefix.
 MAX_BODY_BYTES = {
     ("POST", "/auth/token"): 16 * KIB,
-    ("POST", "/profiles"): 8 * MIB,  # a table profile of 100 000 points is about 3 MB of JSON
-    ("PUT", "/profiles/{profile_id}"): 8 * MIB,
-    ("POST", "/profiles/sample"): 8 * MIB,
-    ("POST", "/profiles/check"): 8 * MIB,
-    ("POST", "/runs"): 8 * MIB,
-    ("POST", "/plans"): 8 * MIB,
-    ("PUT", "/plans/{plan_id}"): 8 * MIB,
+    ("POST", "/profiles"): 16 * MIB,  # a table profile of 240 001 points (60 s at 4 kHz) is about 8 MB of JSON
+    ("PUT", "/profiles/{profile_id}"): 16 * MIB,
+    ("POST", "/profiles/sample"): 16 * MIB,
+    ("POST", "/profiles/check"): 16 * MIB,
+    ("POST", "/runs"): 16 * MIB,
+    ("POST", "/plans"): 16 * MIB,
+    ("PUT", "/plans/{plan_id}"): 16 * MIB,
     ("POST", "/bench/config"): 2 * MIB,
 }
 #: The API's endpoints that need no user (every other one does; a unit test holds the two together).

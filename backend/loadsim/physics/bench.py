@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.numerics import fewest_substeps
+from loadsim.profiles.schema import MAX_LOOP_RATE_HZ
 
 __all__ = [
     "BenchConfig",
@@ -154,7 +155,9 @@ class ControllerDefaults(BaseModel):
     """The bench's controller defaults (gains left out are designed from the bench)."""
 
     model_config = _STRICT
-    period_s: float = Field(_DEFAULT_PERIOD_S, gt=0, le=0.01, description="control period")
+    period_s: float = Field(
+        _DEFAULT_PERIOD_S, ge=1 / MAX_LOOP_RATE_HZ, le=0.01, description="control period: 1 ms (1 kHz) down to 0.25 ms (4 kHz)"
+    )
     kp_v_per_n: float = Field(gt=0, le=1, description="proportional force feedback gain")
     reference_ff: ReferenceFeedforward = ReferenceFeedforward()
     disturbance_ff: DisturbanceFeedforward = DisturbanceFeedforward()

@@ -14,6 +14,7 @@ __all__ = [
     "MAX_DURATION_S",
     "MAX_FORCE_N",
     "MAX_FREQ_HZ",
+    "MAX_LOOP_RATE_HZ",
     "MAX_MULTISINE_COMPONENTS",
     "MAX_DESCRIPTION_CHARS",
     "MAX_POSITION_MM",
@@ -40,11 +41,15 @@ MAX_FREQ_HZ = 200.0
 MAX_FORCE_N = 50_000.0
 MAX_COMMAND_V = 10.0
 MAX_POSITION_MM = 500.0
+#: The fastest control loop a bench runs (period 0.25 ms): tables recorded at the loop rate scale with it.
+MAX_LOOP_RATE_HZ = 4000
 #: Bounds on a profile's size: far above what a test programme needs (a block programme has
-#: tens of segments, a multisine tens of components, a measured drive file of 100 s at 1 kHz
-#: fits the table), low enough that validating, sampling or predicting one stays a bounded job.
+#: tens of segments, a multisine tens of components, a measured drive file of 60 s at the
+#: fastest loop rate fits the table), low enough that validating, sampling or predicting one
+#: stays a bounded job. The profile's length is bounded in seconds (MAX_DURATION_S) at any rate.
 MAX_SEGMENTS = 1000  # per channel
-MAX_TABLE_POINTS = 100_000  # per table and over the whole profile
+MAX_TABLE_DRIVE_S = 60
+MAX_TABLE_POINTS = MAX_TABLE_DRIVE_S * MAX_LOOP_RATE_HZ + 1  # per table and over the whole profile
 MAX_MULTISINE_COMPONENTS = 200  # per multisine segment
 MAX_PROFILE_COMPONENTS = 1000  # multisine and random components over the whole profile
 MAX_RANDOM_COMPONENTS = 1000  # per random segment (its band's resolution)

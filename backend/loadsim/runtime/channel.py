@@ -15,9 +15,10 @@ import socket
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["CommandServer", "WorkerClient", "ChannelError", "WorkerInternalError"]
+__all__ = ["CommandServer", "WorkerClient", "ChannelError", "WorkerInternalError", "MAX_LINE_BYTES"]
 
-_MAX_LINE_BYTES = 4 * 1024 * 1024
+#: The longest command line (a run whose profile holds the largest table fits).
+MAX_LINE_BYTES = 16 * 1024 * 1024
 
 
 class ChannelError(RuntimeError):
@@ -65,7 +66,7 @@ class CommandServer:
                 continue
             buffer = self._buffers[sock]
             buffer += data
-            if len(buffer) > _MAX_LINE_BYTES:
+            if len(buffer) > MAX_LINE_BYTES:
                 self._drop(sock, on_close)
                 continue
             while b"\n" in buffer:
