@@ -40,10 +40,11 @@ def request_realtime(cpu: int | None = None, priority: int = 50) -> dict[str, st
     return granted
 
 
-#: Histogram bins of the timing statistics: bin 0 holds values up to ``_LOW_US``, bin i >= 1
-#: values in [_LOW_US r^(i-1), _LOW_US r^i) with r = 1 + ``_RESOLUTION``, the top one all
-#: from 1 s up. A percentile is its bin's geometric middle: within 0.5 % of the value.
-_LOW_US = 0.01
+#: Histogram bins of the timing statistics: bin 0 holds values up to ``_LOW_US`` (1 ns, the
+#: clock's resolution: in practice exact zeros), bin i >= 1 values in [_LOW_US r^(i-1),
+#: _LOW_US r^i) with r = 1 + ``_RESOLUTION``, the top one all from 1 s up. A percentile is
+#: its bin's geometric middle: within 0.5 % of the value.
+_LOW_US = 0.001
 _RESOLUTION = 0.01
 _PER_LOG = 1 / math.log1p(_RESOLUTION)
 _BINS = int(math.log(1e6 / _LOW_US) * _PER_LOG) + 2
