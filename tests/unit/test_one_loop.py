@@ -30,18 +30,20 @@ def _cli(*args, timeout=300):
         ("loading-3kn-5hz", []),
         ("disturbance-rejection", []),
         ("loading-3kn-5hz", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=3"]),
+        ("loading-3kn-5hz", ["controller.period_s=0.0005"]),
+        ("disturbance-rejection", ["controller.period_s=0.00025", "io.command_delay_ticks=4"]),
     ],
 )
 def test_worker_record_equals_the_prediction(tmp_path, name, overrides):
     """Ticked by the worker, the simulated bench gives the offline record sample for sample,
-    with the I/O delays too."""
+    with the I/O delays too, and at 2 and 4 kHz."""
     bench = load_bench(BENCHES / "metu-2014.yaml", overrides)
     profile = load_profile(THESIS / f"{name}.yaml")
     expected = predict(bench, profile)
     worker = Worker(bench, SimulatedBench(bench), tmp_path)
     worker.connect()
     run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})["run_id"]
-    for _ in range(len(expected) + 5000):
+    for _ in range(len(expected) + 20_000):
         if worker.run is None:
             break
         worker.tick()
