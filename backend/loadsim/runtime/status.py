@@ -51,7 +51,7 @@ class Percentiles(BaseModel):
 
 
 class Timing(BaseModel):
-    """The loop's timing since the current (or last) run started."""
+    """The loop's timing since the current (or last) run started (percentiles within 0.5 %, maxima exact)."""
 
     model_config = _CONTRACT
     ticks: int
