@@ -1,0 +1,327 @@
+"""Virtual loads before anything moves: the impedance the bench renders, its dual-ten band, and
+the margins of the loop the load closes through the test article.
+
+The load law is F_ref = F_profile + F_load with F_load = k x + c v + m a (k N/mm, c N s/mm,
+m kg): x the test article's measured position, v and a its Kalman estimates. A positive k
+*resists* the article's displacement (a restoring spring, the air load on a stable surface):
+in the bench's coordinates of domain.md (x_d along the load actuator's extension, F positive
+in compression pushing the article toward +x) the force commanded is -(k x_d + c v_d + m a_d),
+and the impedance is the restoring one, -F/X_d. A negative k is then the negative-slope region
+of a hinge-moment table.
+
+The loop, in extension at the critical point, in the frequency domain (numpy alone):
+
+    F = G H e^{-sT} u + G_FXd X_d                      the linearised bench (physics.linear)
+    u = K_p (F_ref - F) + ff + g_d v_est               the controller (controller.step)
+    F_ref = -Z_est X_d,  Z_est = k + c E_v + m E_a     the load law on the measured motion
+    m_t s^2 X_d = (k_t + c_t s)(X_sp - X_d) + F        the test article's servo (bench.test_article)
+
+G = G_FU, H = (1 - e^{-s T_s}) / (s T_s) the zero-order hold of the sampled command, T the
+I/O path's delay (exact), ff the reference feedforward K* g_u s/(T_LP s + 1) F_ref (or, load
+aware, K* g_u (k v_est + c a_est): s F_load from the model and the estimated motion, jerk
+left out), g_d the disturbance feedforward. The sampled controller is taken at its discrete
+frequency response, z = e^{s T_s}: the Kalman estimates are its actual steady-state filter
+E(z) from the measured position (the a-posteriori estimate of the same tick, as the step uses
+it), the reference filter its Tustin form. Aliasing is neglected (an emulation model, good
+well below the 500 Hz Nyquist frequency of a 1 kHz loop). With N = K_p Z_est + ff and
+B = G H e^{-sT} g_d E_v + G_FXd:
+
+    rendered impedance  Z_r = -F/X_d = (G H e^{-sT} N - B) / (1 + K_p G H e^{-sT})
+    load loop           L = P_a G H e^{-sT} N / (1 + K_p G H e^{-sT} - P_a B),
+                        P_a = 1 / (m_t s^2 + c_t s + k_t)
+
+L is the return ratio at the load law's output: the loop the virtual load closes through
+the force loop, the article's own servo and the I/O delay (L = 0 without a load, so its
+margins are the load's alone; the bench without a load is assumed stable, as ``analyze``
+reports). A delay of the load's own path (a model computed elsewhere) multiplies L by
+e^{-s T_load} and leaves Z_r's other terms alone. Stability is judged from the Nyquist plot's
+encirclements of -1 (the open loop being stable), so a static divergence (L(0) = k/k_t below
+-1) is caught where no crossing of the negative real axis exists.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from loadsim.analysis.frf import FrequencyResponse
+from loadsim.controller.design import design_controller
+from loadsim.errors import ConfigError
+from loadsim.physics.bench import BenchConfig
+from loadsim.physics.linear import gain_crossover_hz, linearise, margins
+
+__all__ = [
+    "MIN_GAIN_MARGIN_DB",
+    "MIN_PHASE_MARGIN_DEG",
+    "RenderedImpedance",
+    "RenderedDualTen",
+    "MarginShortfall",
+    "VirtualLoadMargins",
+    "kalman_steady_gain",
+    "rendered_impedance",
+    "rendered_dual_ten_hz",
+    "virtual_load_margins",
+]
+
+#: A load whose loop has less margin than these is refused before arming.
+MIN_GAIN_MARGIN_DB = 6.0
+MIN_PHASE_MARGIN_DEG = 45.0
+
+#: Frequencies over which the dual-ten band is searched (up to a 1 kHz loop's Nyquist frequency).
+_BAND_GRID_HZ = np.logspace(-2, math.log10(500.0), 4000)
+#: Frequencies over which the load loop's encirclements of -1 are counted.
+_NYQUIST_GRID_RAD_S = np.logspace(-4, 5, 40000)
+_KG_TO_T = 1e-3
+
+
+class RenderedImpedance(NamedTuple):
+    """The restoring impedance the bench renders and the one commanded, N/mm, at ``freq_hz``."""
+
+    freq_hz: np.ndarray
+    rendered_n_per_mm: np.ndarray  # complex
+    commanded_n_per_mm: np.ndarray  # complex: k + c jw + m (jw)^2
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """Rendered over commanded: 1 where the bench renders the load exactly."""
+        return self.rendered_n_per_mm / self.commanded_n_per_mm
+
+
+@dataclass(frozen=True)
+class RenderedDualTen:
+    """Highest frequency up to which the rendered impedance stays within 1 dB (gain), within 10
+    degrees (phase) and within both (combined) of the commanded one; Hz."""
+
+    gain_hz: float
+    phase_hz: float
+
+    @property
+    def combined_hz(self) -> float:
+        return min(self.gain_hz, self.phase_hz)
+
+    def as_dict(self) -> dict[str, float]:
+        return {"gain_hz": self.gain_hz, "phase_hz": self.phase_hz, "combined_hz": self.combined_hz}
+
+
+@dataclass(frozen=True)
+class MarginShortfall:
+    """One margin under its refusal threshold: ``value`` against ``limit``, short by ``by``."""
+
+    name: str  # "gain_margin_db" or "phase_margin_deg"
+    value: float
+    limit: float
+
+    @property
+    def by(self) -> float:
+        return self.limit - self.value
+
+    def __str__(self) -> str:
+        return f"{self.name} {self.value:.3g} is {self.by:.3g} under the {self.limit:g} required"
+
+
+@dataclass(frozen=True)
+class VirtualLoadMargins:
+    """Margins of the loop a virtual load closes, and the verdict against the refusal thresholds.
+
+    ``gain_margin_db`` is negative (and ``stable`` false) when the loop's gain must fall for
+    stability, as for a negative stiffness beyond the article's own; infinite without a
+    crossing of the negative real axis. ``phase_margin_deg`` is infinite without a gain crossover.
+    """
+
+    gain_margin_db: float
+    phase_margin_deg: float
+    gain_crossover_hz: float  # where |L| falls through 1 (NaN without one)
+    static_loop_gain: float  # L(0) = k / k_article
+    stable: bool
+    shortfalls: tuple[MarginShortfall, ...]
+
+    @property
+    def accepted(self) -> bool:
+        """Stable with at least 6 dB and 45 degrees of margin."""
+        return self.stable and not self.shortfalls
+
+    @property
+    def reason(self) -> str:
+        """Why the load is refused ('' when accepted)."""
+        parts = [] if self.stable else ["the loop is unstable"]
+        return "; ".join(parts + [str(s) for s in self.shortfalls])
+
+    def as_dict(self) -> dict:
+        return {
+            "gain_margin_db": self.gain_margin_db,
+            "phase_margin_deg": self.phase_margin_deg,
+            "gain_crossover_hz": self.gain_crossover_hz,
+            "static_loop_gain": self.static_loop_gain,
+            "stable": self.stable,
+            "accepted": self.accepted,
+            "reason": self.reason,
+            "shortfalls": [{"name": s.name, "value": s.value, "limit": s.limit, "by": s.by} for s in self.shortfalls],
+        }
+
+
+def kalman_steady_gain(bench: BenchConfig) -> np.ndarray:
+    """The Kalman filter's steady-state gain (position, speed, acceleration) for the bench's Q and R."""
+    from scipy.linalg import solve_discrete_are
+
+    params = design_controller(bench)
+    h = np.array([[1.0, 0.0, 0.0]])
+    predicted = solve_discrete_are(params.kalman_phi.T, h.T, params.kalman_q, np.array([[params.kalman_r_mm2]]))
+    return (predicted @ h.T / (predicted[0, 0] + params.kalman_r_mm2)).ravel()
+
+
+class _LoadLoop:
+    """The module docstring's loop for one bench, load and choice of paths, built once and
+    then evaluated cheaply at any frequencies (the margin search calls it many times)."""
+
+    def __init__(self, bench, k, c, m_kg, reference_ff, disturbance_ff, load_aware_ff):
+        for name, value in (("stiffness_n_per_mm", k), ("damping_n_s_per_mm", c), ("mass_kg", m_kg)):
+            if not math.isfinite(value):
+                raise ConfigError(f"{name}={value}: the virtual load's parameters must be finite numbers")
+        if not bench.spring.coupled:
+            raise ConfigError("spring.coupled is false: a free piston renders no load")
+        if bench.test_article.model != "compliant":
+            raise ConfigError("test_article.model is rigid: a rigid article does not yield, so no loop closes through it")
+        paths = {"reference_ff": {"enabled": reference_ff}, "disturbance_ff": {"enabled": disturbance_ff}}
+        settings = bench.controller.model_copy(
+            update={name: getattr(bench.controller, name).model_copy(update=value) for name, value in paths.items()}
+        )
+        self.params = design_controller(bench, False, settings)
+        self.model = linearise(bench, "extension")
+        self.bench = bench
+        self.k, self.c, self.m = k, c, m_kg * _KG_TO_T
+        self.load_aware_ff = load_aware_ff
+        gain = kalman_steady_gain(bench)
+        self.kalman_gain = gain.astype(complex)
+        self.kalman_closed = (np.eye(3) - np.outer(gain, [1.0, 0.0, 0.0])) @ self.params.kalman_phi
+
+    def estimators(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """E_v(z), E_a(z): speed and acceleration estimates per measured position (1/s, 1/s^2).
+
+        The steady filter x_k = (I - K H) Phi x_(k-1) + K z_k, so X(z) = (I - (I - K H) Phi z^-1)^-1 K.
+        """
+        systems = np.eye(3) - self.kalman_closed[None, :, :] / z[:, None, None]
+        rhs = np.broadcast_to(self.kalman_gain, (z.size, 3))[..., None]
+        estimates = np.linalg.solve(systems, rhs)[..., 0]
+        return estimates[:, 1], estimates[:, 2]
+
+    def paths(self, w_rad_s):
+        """(N, B, G H e^{-sT}, P_a, commanded impedance) at ``w_rad_s``."""
+        p, model, bench = self.params, self.model, self.bench
+        period_s = bench.controller.period_s
+        s = 1j * np.atleast_1d(np.asarray(w_rad_s, dtype=float))
+        z = np.exp(s * period_s)
+        e_v, e_a = self.estimators(z)
+        hold = (1.0 - 1.0 / z) / (s * period_s)
+        plant = np.polyval(model.fu_num, s) / np.polyval(model.den, s) / (model.spool_time_constant_s * s + 1.0)
+        forward = plant * hold * np.exp(-s * bench.io_delay_s)
+        z_est = self.k + self.c * e_v + self.m * e_a
+        if self.load_aware_ff:
+            ff = p.reference_gain_extension_v_s_per_n * (self.k * e_v + self.c * e_a)
+        else:
+            tustin = p.reference_filter_gain_1_s * (1.0 - 1.0 / z) / (1.0 - p.reference_filter_pole / z)
+            ff = p.reference_gain_extension_v_s_per_n * tustin * z_est
+        n = p.kp_v_per_n * z_est + ff
+        b = forward * p.disturbance_gain_extension_v_per_mm_s * e_v + np.polyval(model.fxd_num, s) / np.polyval(model.den, s)
+        article = bench.test_article
+        p_a = 1.0 / (article.mass_kg * _KG_TO_T * s**2 + article.damping_n_s_per_mm * s + article.stiffness_n_per_mm)
+        return n, b, forward, p_a, self.k + self.c * s + self.m * s**2
+
+    def rendered(self, w_rad_s) -> np.ndarray:
+        """Z_r = (G H e^{-sT} N - B) / (1 + K_p G H e^{-sT})."""
+        n, b, forward, _, _ = self.paths(w_rad_s)
+        return (forward * n - b) / (1.0 + self.params.kp_v_per_n * forward)
+
+    def loop(self, w_rad_s) -> np.ndarray:
+        """L = P_a G H e^{-sT} N / (1 + K_p G H e^{-sT} - P_a B)."""
+        n, b, forward, p_a, _ = self.paths(w_rad_s)
+        return p_a * forward * n / (1.0 + self.params.kp_v_per_n * forward - p_a * b)
+
+
+def rendered_impedance(
+    bench: BenchConfig,
+    stiffness_n_per_mm: float,
+    damping_n_s_per_mm: float,
+    mass_kg: float,
+    freq_hz: np.ndarray,
+    reference_ff: bool = True,
+    disturbance_ff: bool = True,
+    load_aware_ff: bool = False,
+) -> RenderedImpedance:
+    """The restoring impedance -F/X_d the closed loop renders against the commanded k + c s + m s^2.
+
+    ``reference_ff`` / ``disturbance_ff`` switch the controller's feedforward paths;
+    ``load_aware_ff`` feeds the reference feedforward K* g_u (k v_est + c a_est) instead of
+    differentiating the reference. ConfigError for a free piston or a rigid test article.
+    """
+    freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+    if freq_hz.size == 0 or not np.all(freq_hz > 0):
+        raise ConfigError("freq_hz: give positive frequencies")
+    loop = _LoadLoop(bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff)
+    w = 2 * np.pi * freq_hz
+    return RenderedImpedance(freq_hz, loop.rendered(w), loop.paths(w)[-1])
+
+
+def rendered_dual_ten_hz(
+    bench: BenchConfig,
+    stiffness_n_per_mm: float,
+    damping_n_s_per_mm: float = 0.0,
+    mass_kg: float = 0.0,
+    reference_ff: bool = True,
+    disturbance_ff: bool = True,
+    load_aware_ff: bool = False,
+) -> RenderedDualTen:
+    """Dual-ten band of the rendered impedance over the commanded one, by frf.py's definition
+    (from the low end; the top of a 1 kHz loop's band, 500 Hz, when it never leaves)."""
+    if stiffness_n_per_mm == 0 and damping_n_s_per_mm == 0 and mass_kg == 0:
+        raise ConfigError("the virtual load is zero: there is no impedance to render")
+    rendered = rendered_impedance(
+        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, _BAND_GRID_HZ, reference_ff, disturbance_ff, load_aware_ff
+    )
+    ratio = FrequencyResponse(rendered.freq_hz, rendered.ratio, np.ones(rendered.freq_hz.size))
+    band = ratio.dual_ten_hz()
+    return RenderedDualTen(band.magnitude_hz, band.phase_hz)
+
+
+def virtual_load_margins(
+    bench: BenchConfig,
+    stiffness_n_per_mm: float,
+    damping_n_s_per_mm: float = 0.0,
+    mass_kg: float = 0.0,
+    reference_ff: bool = True,
+    disturbance_ff: bool = True,
+    load_aware_ff: bool = False,
+    load_delay_s: float = 0.0,
+) -> VirtualLoadMargins:
+    """Gain and phase margins of the loop the virtual load closes, and the refusal verdict.
+
+    ``load_delay_s``: a delay of the load's own path on top of the bench's I/O delay (a model
+    evaluated elsewhere, a stream), e^{-s T_load} on the loop.
+    """
+    if not (math.isfinite(load_delay_s) and load_delay_s >= 0):
+        raise ConfigError(f"load_delay_s={load_delay_s}: give a delay of zero or more seconds")
+    model = _LoadLoop(bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff)
+
+    def loop(w):
+        return model.loop(w) * np.exp(-1j * np.asarray(w) * load_delay_s)
+
+    static = stiffness_n_per_mm / bench.test_article.stiffness_n_per_mm
+    gm, pm = margins(loop)
+    if static < 0 and (not math.isfinite(gm) or abs(math.log(-static)) < abs(math.log(gm))):
+        gm = 1 / -static  # the loop sits on the negative real axis at 0 Hz
+    gain_margin_db = 20 * math.log10(gm) if math.isfinite(gm) else math.inf
+    crossover_hz = gain_crossover_hz(loop) if abs(loop(_NYQUIST_GRID_RAD_S[:1])[0]) > 1 else math.nan
+    shortfalls = []
+    if gain_margin_db < MIN_GAIN_MARGIN_DB:
+        shortfalls.append(MarginShortfall("gain_margin_db", gain_margin_db, MIN_GAIN_MARGIN_DB))
+    if pm < MIN_PHASE_MARGIN_DEG:
+        shortfalls.append(MarginShortfall("phase_margin_deg", pm, MIN_PHASE_MARGIN_DEG))
+    return VirtualLoadMargins(gain_margin_db, pm, crossover_hz, static, _encirclements(loop) == 0, tuple(shortfalls))
+
+
+def _encirclements(loop) -> int:
+    """Net encirclements of -1 by L(jw) over all w (twice the half plot's, by symmetry)."""
+    angle = np.unwrap(np.angle(1.0 + loop(_NYQUIST_GRID_RAD_S)))
+    return int(round((angle[-1] - angle[0]) / np.pi))
