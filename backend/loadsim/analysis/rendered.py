@@ -51,7 +51,7 @@ from loadsim.analysis.frf import FrequencyResponse
 from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.linear import gain_crossover_hz, linearise, margins
+from loadsim.physics.linear import linearise, margins
 
 __all__ = [
     "MIN_GAIN_MARGIN_DB",
@@ -133,7 +133,7 @@ class VirtualLoadMargins:
 
     gain_margin_db: float
     phase_margin_deg: float
-    gain_crossover_hz: float  # where |L| falls through 1 (NaN without one)
+    gain_crossover_hz: float  # the highest frequency where |L| crosses 1 (NaN without one)
     static_loop_gain: float  # L(0) = k / k_article
     stable: bool
     shortfalls: tuple[MarginShortfall, ...]
@@ -312,7 +312,7 @@ def virtual_load_margins(
     if static < 0 and (not math.isfinite(gm) or abs(math.log(-static)) < abs(math.log(gm))):
         gm = 1 / -static  # the loop sits on the negative real axis at 0 Hz
     gain_margin_db = 20 * math.log10(gm) if math.isfinite(gm) else math.inf
-    crossover_hz = gain_crossover_hz(loop) if abs(loop(_NYQUIST_GRID_RAD_S[:1])[0]) > 1 else math.nan
+    crossover_hz = _last_crossover_hz(loop)
     shortfalls = []
     if gain_margin_db < MIN_GAIN_MARGIN_DB:
         shortfalls.append(MarginShortfall("gain_margin_db", gain_margin_db, MIN_GAIN_MARGIN_DB))
@@ -325,3 +325,15 @@ def _encirclements(loop) -> int:
     """Net encirclements of -1 by L(jw) over all w (twice the half plot's, by symmetry)."""
     angle = np.unwrap(np.angle(1.0 + loop(_NYQUIST_GRID_RAD_S)))
     return int(round((angle[-1] - angle[0]) / np.pi))
+
+
+def _last_crossover_hz(loop) -> float:
+    """The highest frequency where |L| crosses 1, interpolated in log between grid points (NaN without one)."""
+    log_gain = np.log(np.abs(loop(_NYQUIST_GRID_RAD_S)))
+    above = np.flatnonzero(log_gain >= 0)
+    if above.size == 0 or above[-1] == log_gain.size - 1:
+        return math.nan
+    i = above[-1]
+    log_w = np.log(_NYQUIST_GRID_RAD_S[i : i + 2])
+    fraction = log_gain[i] / (log_gain[i] - log_gain[i + 1])
+    return float(np.exp(log_w[0] + fraction * (log_w[1] - log_w[0])) / (2 * math.pi))

@@ -1,0 +1,189 @@
+"""analysis/rendered.py: the rendered impedance of a virtual load, its dual-ten band, and the
+margins of the loop it closes through the compliant test article (the shipped bench)."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from loadsim.analysis.harmonics import first_harmonic
+from loadsim.analysis.rendered import (
+    MIN_GAIN_MARGIN_DB,
+    kalman_steady_gain,
+    rendered_dual_ten_hz,
+    rendered_impedance,
+    virtual_load_margins,
+)
+from loadsim.controller import step as control
+from loadsim.controller.design import design_controller
+from loadsim.errors import ConfigError
+from loadsim.physics import plant, sensors
+from loadsim.physics.bench import load_bench
+from tests.conftest import BENCHES
+
+#: A bench near the ideal limit: a 10 kHz loop, a fast valve and stiff oil, a fast estimator.
+IDEAL = [
+    "controller.period_s=0.0001",
+    "valve.bandwidth_hz=2000",
+    "valve.rated_flow_l_min=250",
+    "fluid.bulk_modulus_mpa=20000",
+    "controller.kalman.process_intensity_mm2_per_s5=1e12",
+]
+
+
+def test_kalman_steady_gain_is_the_thesis_filter():
+    """domain.md: the steady-state gain is about [0.419, 113 1/s, 1.52e4 1/s^2]."""
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    assert kalman_steady_gain(bench) == pytest.approx([0.419, 113, 1.52e4], rel=0.01)
+
+
+def test_an_ideal_bench_renders_the_commanded_impedance():
+    nominal = load_bench(BENCHES / "metu-2014.yaml")
+    ideal = load_bench(BENCHES / "metu-2014.yaml", IDEAL)
+    freq_hz = np.array([1.0, 5.0, 10.0])
+    ratio = rendered_impedance(ideal, 300, 2, 5, freq_hz).ratio
+    assert np.abs(ratio) == pytest.approx(1.0, abs=0.005)
+    assert np.all(np.abs(np.degrees(np.angle(ratio))) < 0.5)
+    assert np.abs(rendered_impedance(nominal, 300, 2, 5, freq_hz).ratio[-1] - 1) > 0.1  # the real bench does not
+    assert rendered_dual_ten_hz(ideal, 300, 2, 5).combined_hz > 4 * rendered_dual_ten_hz(nominal, 300, 2, 5).combined_hz
+
+
+def test_commanded_impedance_and_static_stiffness():
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    impedance = rendered_impedance(bench, 300, 2, 5, [0.01, 10.0])
+    w = 2 * np.pi * 10.0
+    assert impedance.commanded_n_per_mm[1] == pytest.approx(300 + 2j * w - 5e-3 * w**2)
+    assert impedance.rendered_n_per_mm[0] == pytest.approx(300, rel=1e-3)  # the integrating loop holds k at rest
+
+
+def test_todays_paths_reach_the_issues_simulated_band():
+    """Issue 12: today's paths reach about 6.9 Hz (1 dB) and 9.8 Hz (10 deg) at 300 N/mm in simulation."""
+    band = rendered_dual_ten_hz(load_bench(BENCHES / "metu-2014.yaml"), 300)
+    assert band.gain_hz == pytest.approx(6.9, rel=0.1)
+    assert band.phase_hz == pytest.approx(9.8, rel=0.1)
+    assert band.combined_hz == band.gain_hz
+
+
+def _simulated_impedance(bench, stiffness_n_per_mm: float, freq_hz: float, amplitude_mm: float = 1.0) -> complex:
+    """-F/x_d at ``freq_hz`` from the nonlinear plant and the compiled controller step, the
+    reference -k x computed every tick from the measured position (a virtual spring, emulated
+    here tick by tick in Python; the second half of 12 cycles)."""
+    period_s = bench.controller.period_s
+    n = int(round(12 / freq_hz / period_s))
+    setpoint = amplitude_mm * np.sin(2 * np.pi * freq_hz * period_s * np.arange(n + 1))
+    pp, cp, sp = plant.plant_params(bench), design_controller(bench), sensors.sensor_params(bench)
+    x, state, work, reading = plant.initial_state(bench), control.new_state(), np.zeros(1), np.empty(sensors.READINGS)
+    force, position = np.empty(n), np.empty(n)
+    sensors.seed(bench.simulation.seed)
+    for i in range(n):
+        sensors.measure(x, sp, reading)
+        position[i], force[i] = reading[sensors.TEST_POSITION], reading[sensors.FORCE]
+        u = control.step(state, cp, -stiffness_n_per_mm * position[i], force[i], reading[sensors.SPOOL], position[i])
+        plant.step(x, u, setpoint[i], (setpoint[i + 1] - setpoint[i]) / period_s, pp, period_s, bench.simulation.substeps_per_period, work)
+    tail = slice(n // 2, None)
+    return -first_harmonic(force[tail], period_s, freq_hz) / first_harmonic(position[tail], period_s, freq_hz)
+
+
+@pytest.mark.parametrize("freq_hz", [2.0, 5.0, 8.0])
+def test_the_linear_prediction_matches_the_nonlinear_loop(freq_hz):
+    bench = load_bench(BENCHES / "metu-2014.yaml").without_sensor_noise()
+    simulated = _simulated_impedance(bench, 300, freq_hz)
+    predicted = rendered_impedance(bench, 300, 0, 0, [freq_hz]).rendered_n_per_mm[0]
+    assert abs(simulated) == pytest.approx(abs(predicted), rel=0.015)
+    assert math.degrees(np.angle(simulated / predicted)) == pytest.approx(0, abs=1.5)
+
+
+def test_a_300_n_per_mm_spring_on_the_compliant_article_has_a_large_margin():
+    verdict = virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml"), 300)
+    assert verdict.stable and verdict.accepted and verdict.reason == ""
+    assert 25 < verdict.gain_margin_db < 45
+    assert verdict.phase_margin_deg > 90
+    assert verdict.static_loop_gain == pytest.approx(300 / 170)
+
+
+def test_negative_stiffness_beyond_the_articles_is_refused_with_the_margin_named():
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    verdict = virtual_load_margins(bench, -250)
+    assert not verdict.stable and not verdict.accepted
+    gain = next(s for s in verdict.shortfalls if s.name == "gain_margin_db")
+    assert gain.value == pytest.approx(20 * math.log10(170 / 250), abs=0.01)  # the static loop gain k/k_article
+    assert gain.by == pytest.approx(MIN_GAIN_MARGIN_DB - gain.value)
+    assert "gain_margin_db" in verdict.reason and "unstable" in verdict.reason
+    # within the article's stiffness it is stable, yet short of 6 dB until |k| < k_article / 2
+    mild = virtual_load_margins(bench, -100)
+    assert mild.stable and [s.name for s in mild.shortfalls] == ["gain_margin_db"]
+    assert virtual_load_margins(bench, -60).accepted
+
+
+def test_a_delay_of_the_loads_path_lowers_the_phase_margin_by_w_t():
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    prompt = virtual_load_margins(bench, 3000)
+    late = virtual_load_margins(bench, 3000, load_delay_s=0.002)
+    assert late.gain_crossover_hz == pytest.approx(prompt.gain_crossover_hz)
+    w_t_deg = math.degrees(2 * math.pi * prompt.gain_crossover_hz * 0.002)
+    assert prompt.phase_margin_deg - late.phase_margin_deg == pytest.approx(w_t_deg, abs=0.01)
+
+
+def test_a_stiff_spring_with_an_added_io_delay_is_refused():
+    prompt = virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml"), 3000)
+    assert prompt.accepted
+    delayed_bench = load_bench(BENCHES / "metu-2014.yaml", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=1"])
+    delayed = virtual_load_margins(delayed_bench, 3000)
+    assert not delayed.accepted and {s.name for s in delayed.shortfalls} >= {"gain_margin_db", "phase_margin_deg"}
+    # the bench's delay sits in the force loop too, so the crossover moves: the loss is near, not at, w T
+    w_t_deg = math.degrees(2 * math.pi * prompt.gain_crossover_hz * delayed_bench.io_delay_s)
+    assert prompt.phase_margin_deg - delayed.phase_margin_deg == pytest.approx(w_t_deg, rel=0.5)
+
+
+def test_virtual_mass_large_enough_is_refused():
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    assert virtual_load_margins(bench, 0, 0, 5).accepted
+    assert virtual_load_margins(bench, 0, 0, 100).accepted
+    heavy = virtual_load_margins(bench, 0, 0, 200)  # still stable, too little margin
+    assert heavy.stable and not heavy.accepted and heavy.shortfalls[0].name == "gain_margin_db"
+    assert heavy.gain_crossover_hz > 10  # the mass loop's gain grows with frequency
+    assert not virtual_load_margins(bench, 0, 0, 400).stable
+
+
+def test_bad_inputs_are_config_errors():
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    with pytest.raises(ConfigError, match="stiffness_n_per_mm"):
+        virtual_load_margins(bench, math.nan)
+    with pytest.raises(ConfigError, match="zero"):
+        rendered_dual_ten_hz(bench, 0)
+    with pytest.raises(ConfigError, match="rigid"):
+        virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml", ["test_article.model=rigid"]), 300)
+    with pytest.raises(ConfigError, match="load_delay_s"):
+        virtual_load_margins(bench, 300, load_delay_s=-1)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "loadsim.cli.main", "analyze", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_cli_json_keys():
+    out = _cli("--virtual-load-k", "300", "--virtual-load-c", "0.5", "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert set(data["rendered_dual_ten_hz"]) == {"gain_hz", "phase_hz", "combined_hz"}
+    assert data["virtual_load_stable"] is True
+    assert set(data["virtual_load_margins"]) >= {"gain_margin_db", "phase_margin_deg", "accepted", "reason", "shortfalls"}
+    assert data["virtual_load"] == {"stiffness_n_per_mm": 300.0, "damping_n_s_per_mm": 0.5, "mass_kg": 0.0, "load_aware_ff": False}
+    assert "extension" in data  # the bench's own figures stay
+
+
+def test_cli_refusal_and_bad_arguments():
+    refused = json.loads(_cli("--virtual-load-k", "-300", "--json").stdout)
+    assert refused["virtual_load_stable"] is False
+    assert refused["virtual_load_margins"]["shortfalls"][0]["name"] == "gain_margin_db"
+    for args, fragment in [
+        (("--virtual-load-m", "3"), "need --virtual-load-k"),
+        (("--virtual-load-k", "inf"), "--virtual-load-k inf: give a finite number"),
+        (("--virtual-load-k", "ten"), "invalid float value"),
+    ]:
+        out = _cli(*args)
+        assert out.returncode == 2
+        assert fragment in out.stderr and len(out.stderr.strip().splitlines()) == 1
