@@ -207,3 +207,9 @@ def test_cli_refusal_and_bad_arguments():
         out = _cli(*args)
         assert out.returncode == 2
         assert fragment in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_paths_default_to_the_benchs_controller_section():
+    off = load_bench(BENCHES / "metu-2014.yaml", ["controller.reference_ff.enabled=false"])
+    assert rendered_dual_ten_hz(off, 300) == rendered_dual_ten_hz(load_bench(BENCHES / "metu-2014.yaml"), 300, reference_ff=False)
+    assert rendered_dual_ten_hz(off, 300, reference_ff=True).phase_hz == pytest.approx(9.72, abs=0.01)

@@ -9,7 +9,8 @@ in compression pushing the article toward +x) the force commanded is -(k x_d + c
 and the impedance is the restoring one, -F/X_d. A negative k is then the negative-slope region
 of a hinge-moment table.
 
-The loop, in extension at the critical point, in the frequency domain (numpy alone):
+The loop, in extension at the critical point, in the frequency domain (numpy; scipy solves the
+Kalman filter's Riccati equation):
 
     F = G H e^{-sT} u + G_FXd X_d                      the linearised bench (physics.linear)
     u = K_p (F_ref - F) + ff + g_d v_est               the controller (controller.step)
@@ -32,8 +33,8 @@ B = G H e^{-sT} g_d E_v + G_FXd:
 
 L is the return ratio at the load law's output: the loop the virtual load closes through
 the force loop, the article's own servo and the I/O delay (L = 0 without a load, so its
-margins are the load's alone; the bench without a load is assumed stable, as ``analyze``
-reports). A delay of the load's own path (a model computed elsewhere) multiplies L by
+margins are the load's alone; the bench without a load, its force loop and the article's
+passive coupling, is assumed stable: ``analyze`` reports the force loop's own margins). A delay of the load's own path (a model computed elsewhere) multiplies L by
 e^{-s T_load} and leaves Z_r's other terms alone. Stability is judged from the Nyquist plot's
 encirclements of -1 (the open loop being stable), so a static divergence (L(0) = k/k_t below
 -1) is caught where no crossing of the negative real axis exists.
@@ -184,7 +185,10 @@ class _LoadLoop:
             raise ConfigError("spring.coupled is false: a free piston renders no load")
         if bench.test_article.model != "compliant":
             raise ConfigError("test_article.model is rigid: a rigid article does not yield, so no loop closes through it")
-        paths = {"reference_ff": {"enabled": reference_ff}, "disturbance_ff": {"enabled": disturbance_ff}}
+        paths = {
+            name: {"enabled": getattr(bench.controller, name).enabled if on is None else on}
+            for name, on in (("reference_ff", reference_ff), ("disturbance_ff", disturbance_ff))
+        }
         settings = bench.controller.model_copy(
             update={name: getattr(bench.controller, name).model_copy(update=value) for name, value in paths.items()}
         )
@@ -246,13 +250,14 @@ def rendered_impedance(
     damping_n_s_per_mm: float,
     mass_kg: float,
     freq_hz: np.ndarray,
-    reference_ff: bool = True,
-    disturbance_ff: bool = True,
+    reference_ff: bool | None = None,
+    disturbance_ff: bool | None = None,
     load_aware_ff: bool = False,
 ) -> RenderedImpedance:
     """The restoring impedance -F/X_d the closed loop renders against the commanded k + c s + m s^2.
 
-    ``reference_ff`` / ``disturbance_ff`` switch the controller's feedforward paths;
+    ``reference_ff`` / ``disturbance_ff`` switch the controller's feedforward paths (None: as
+    the bench's controller section sets them);
     ``load_aware_ff`` feeds the reference feedforward K* g_u (k v_est + c a_est) instead of
     differentiating the reference. ConfigError for a free piston or a rigid test article.
     """
@@ -269,8 +274,8 @@ def rendered_dual_ten_hz(
     stiffness_n_per_mm: float,
     damping_n_s_per_mm: float = 0.0,
     mass_kg: float = 0.0,
-    reference_ff: bool = True,
-    disturbance_ff: bool = True,
+    reference_ff: bool | None = None,
+    disturbance_ff: bool | None = None,
     load_aware_ff: bool = False,
 ) -> RenderedDualTen:
     """Dual-ten band of the rendered impedance over the commanded one, by frf.py's definition
@@ -290,8 +295,8 @@ def virtual_load_margins(
     stiffness_n_per_mm: float,
     damping_n_s_per_mm: float = 0.0,
     mass_kg: float = 0.0,
-    reference_ff: bool = True,
-    disturbance_ff: bool = True,
+    reference_ff: bool | None = None,
+    disturbance_ff: bool | None = None,
     load_aware_ff: bool = False,
     load_delay_s: float = 0.0,
 ) -> VirtualLoadMargins:
