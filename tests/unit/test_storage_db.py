@@ -67,8 +67,9 @@ BASE_TABLES = {
     "audit_log",
 }
 PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
-TABLES = BASE_TABLES | PLAN_TABLES
-HEAD = "0006"
+CAMPAIGN_TABLES = {"campaigns", "campaign_samples"}
+TABLES = BASE_TABLES | PLAN_TABLES | CAMPAIGN_TABLES
+HEAD = "0007"
 SECRET = "s3cret-pa55"
 
 
@@ -424,8 +425,8 @@ def test_downgrade_to_base_drops_everything(database_url: str) -> None:
 
 def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_url: str) -> None:
     """0002 adds the plan tables, 0003 the runs' software version, 0004 their response
-    frequencies and 0005 their settings history beside existing data (a run stored before has
-    none of them); their downgrades remove only what they added."""
+    frequencies, 0005 their settings history beside existing data (a run stored before has
+    none of them) and 0007 the campaign tables; their downgrades remove only what they added."""
     config = alembic_config(database_url)
     command.upgrade(config, "0001")
     engine = make_engine(database_url)
@@ -455,7 +456,10 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
         command.upgrade(config, "0005")
         assert "must_change_password" not in {c["name"] for c in inspect(engine).get_columns("users")}
         command.upgrade(config, "0006")
+        assert CAMPAIGN_TABLES.isdisjoint(inspect(engine).get_table_names())
+        command.upgrade(config, "0007")
         assert current_revision(engine) == HEAD and schema_diff(engine) == []
+        assert set(inspect(engine).get_table_names()) >= CAMPAIGN_TABLES
         with session_factory(engine)() as session:
             run = session.get(Run, "run-0001")
             assert (run.software_version, run.response_at_hz, run.settings_history) == (None, [], [])

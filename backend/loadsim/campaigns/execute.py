@@ -217,13 +217,17 @@ def run_campaign(
     batch_size: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
+    collect: Callable[[list[SampleResult]], None] | None = None,
+    processes: Callable[[], int | None] | None = None,
 ) -> CampaignRun:
     """Run every sample of the campaign on Dask and collect them.
 
-    ``progress(done, total)`` is called as batches finish; ``cancelled()`` is asked between
-    batches, and a true answer (or the budget's wall time running out) cancels the batches
-    not yet finished and keeps those that did. A failed task is retried once, then its samples
-    are recorded as ``failed``.
+    ``collect(samples)`` receives each finished batch's samples, then ``progress(done, total)``
+    is called; ``cancelled()`` is asked between batches, and a true answer (or the budget's wall
+    time running out) cancels the batches not yet finished and keeps those that did. A failed
+    task is retried once, then its samples are recorded as ``failed``. On a local cluster,
+    ``processes()`` may cap its worker processes (None: no cap): the cluster is scaled down to it,
+    the batches of a retired worker run again on the others, and it grows back once the cap is lifted.
     """
     from distributed import as_completed
 
@@ -255,7 +259,14 @@ def run_campaign(
         deadline = None if campaign.spec.budget.max_wall_s is None else start + campaign.spec.budget.max_wall_s
         finished = as_completed(futures)
         lost: dict[str, int] = {}  # key -> times its batch was lost with a worker
+        full = size_now = len(cluster.worker_spec) if cluster is not None else 0
         while not finished.is_empty():
+            if cluster is not None and processes is not None:
+                cap = processes()
+                if (wanted := full if cap is None else max(1, min(full, cap))) != size_now:
+                    log.info("campaign: the local cluster goes from %d to %d worker processes", size_now, wanted)
+                    cluster.scale(wanted)
+                    size_now = wanted
             if cancelled is not None and cancelled():
                 stopped = "cancelled"
             elif deadline is not None and time.perf_counter() > deadline:
@@ -269,11 +280,13 @@ def run_campaign(
             for future in finished.next_batch(block=False):
                 batch = futures[future]
                 if future.status == "finished":
-                    results += future.result()
+                    done = future.result()
+                    results += done
                 elif future.status == "error":
                     exc = future.exception()
                     log.warning("campaign batch %s failed twice", future.key, exc_info=exc)
-                    results += _failed(batch, campaign, exc)
+                    done = _failed(batch, campaign, exc)
+                    results += done
                 elif (tries := lost.get(future.key, 0) + 1) <= _MAX_LOST:
                     # Lost with a worker that died (its result, or its run): not failed by it, so it runs again.
                     again = client.submit(run_batch, shared, batch, retries=1, pure=False, key=f"{future.key}-again")
@@ -281,10 +294,13 @@ def run_campaign(
                     finished.add(again)
                     continue
                 else:
-                    results += [
+                    done = [
                         SampleResult(i, sample_parameters(campaign, i), "failed", f"lost with a worker {_MAX_LOST + 1} times")
                         for i in batch
                     ]
+                    results += done
+                if collect is not None:
+                    collect(done)
                 if progress is not None:
                     progress(len(results), total)
         run_s = time.perf_counter() - start - compile_s - cluster_start_s - warm_up_s

@@ -42,6 +42,7 @@ __all__ = [
     "Triangular",
     "Uniform",
     "load_campaign",
+    "resolve_campaign",
 ]
 
 #: The most samples one campaign may ask for.
@@ -301,10 +302,15 @@ def _nominal(key: str, distribution: Normal | Uniform | Triangular, bench: Bench
     return float(value)
 
 
-def _profile(entry: str, base_dir: Path, index: int) -> tuple[str, Profile]:
-    """A library key (``thesis/loading-3kn-5hz``) or a profile file relative to the specification."""
+def _profile(entry: str, base_dir: Path | None, index: int) -> tuple[str, Profile]:
+    """A library key (``thesis/loading-3kn-5hz``) or a profile file relative to the specification
+    (refused without ``base_dir``: a specification sent to the console names library keys)."""
     path = Path(entry)
     if path.suffix.lower() in PROFILE_SUFFIXES:
+        if base_dir is None:
+            raise ConfigError(
+                f"profiles.{index}: give a library key such as thesis/loading-3kn-5hz (profile files are read by the CLI only)"
+            )
         label, path = path.stem, base_dir / path
     else:
         label = entry
@@ -318,6 +324,23 @@ def _profile(entry: str, base_dir: Path, index: int) -> tuple[str, Profile]:
     if profile.mode != "force":
         raise ConfigError(f"profiles.{index}: {label} is an open-loop profile; a campaign checks and predicts force profiles")
     return label, profile
+
+
+def resolve_campaign(spec: CampaignSpec, bench: BenchConfig, base_dir: Path | None = None) -> Campaign:
+    """A validated specification on its base bench, with its nominals and profiles resolved;
+    ConfigError naming the field (``parameters.KEY: ...``, ``profiles.N: ...``)."""
+    nominals = {key: _nominal(key, dist, bench) for key, dist in spec.parameters.items()}
+    for key, dist in spec.parameters.items():
+        try:
+            dist.quantile(0.5, nominals[key])
+        except ConfigError as exc:
+            raise ConfigError(f"parameters.{key}: {exc}") from None
+    profiles = tuple(_profile(entry, base_dir, i) for i, entry in enumerate(spec.profiles))
+    labels = [label for label, _ in profiles]
+    if len(set(labels)) != len(labels):
+        twice = next(x for x in labels if labels.count(x) > 1)
+        raise ConfigError(f"profiles.{labels.index(twice, labels.index(twice) + 1)}: two entries share the name {twice!r}")
+    return Campaign(spec, bench.model_dump(mode="json"), nominals, profiles)
 
 
 def load_campaign(path: str | os.PathLike[str]) -> Campaign:
@@ -335,16 +358,6 @@ def load_campaign(path: str | os.PathLike[str]) -> Campaign:
             bench = load_bench(bench_path)
         except ConfigError as exc:
             raise ConfigError(f"bench: {exc}") from None
-        nominals = {key: _nominal(key, dist, bench) for key, dist in spec.parameters.items()}
-        for key, dist in spec.parameters.items():
-            try:
-                dist.quantile(0.5, nominals[key])
-            except ConfigError as exc:
-                raise ConfigError(f"parameters.{key}: {exc}") from None
-        profiles = tuple(_profile(entry, path.parent, i) for i, entry in enumerate(spec.profiles))
+        return resolve_campaign(spec, bench, path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path.name}: {exc}") from None
-    labels = [label for label, _ in profiles]
-    if len(set(labels)) != len(labels):
-        raise ConfigError(f"{path.name}: profiles: two entries share the name {next(x for x in labels if labels.count(x) > 1)!r}")
-    return Campaign(spec, bench.model_dump(mode="json"), nominals, profiles)

@@ -37,11 +37,16 @@ __all__ = [
     "PlanVersion",
     "Execution",
     "ExecutionStep",
+    "CampaignRow",
+    "CampaignSample",
     "ROLES",
     "RUN_STATES",
     "EXECUTION_STATES",
     "LIVE_EXECUTION_STATES",
     "STEP_STATES",
+    "CAMPAIGN_STATES",
+    "LIVE_CAMPAIGN_STATES",
+    "SAMPLE_VERDICTS",
 ]
 
 ROLES = ("viewer", "operator", "admin")
@@ -52,6 +57,11 @@ EXECUTION_STATES = ("running", "paused", "passed", "failed", "aborted", "error",
 LIVE_EXECUTION_STATES = EXECUTION_STATES[:2]
 #: One run of a plan's step.
 STEP_STATES = ("pending", "running", "paused", "passed", "failed", "error", "skipped", "aborted")
+#: A campaign: queued or running while it goes on, then how it ended (interrupted: the server stopped under it).
+CAMPAIGN_STATES = ("queued", "running", "done", "cancelled", "failed", "interrupted")
+LIVE_CAMPAIGN_STATES = CAMPAIGN_STATES[:2]
+#: A campaign sample's verdict: graded pass or fail, an invalid bench, or an error (its task failed).
+SAMPLE_VERDICTS = ("pass", "fail", "invalid", "error")
 
 
 def utcnow() -> datetime:
@@ -285,3 +295,40 @@ class ExecutionStep(Base):
     run_id: Mapped[str | None] = mapped_column(ForeignKey("runs.id"), nullable=True)
     measurements: Mapped[list] = mapped_column(JSON, default=list)
     message: Mapped[str] = mapped_column(Text, default="")
+
+
+class CampaignRow(Base):
+    """A campaign started from the console: its specification, where it is, and its summary."""
+
+    __tablename__ = "campaigns"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    kind: Mapped[str] = mapped_column(String(16))  # monte_carlo
+    spec: Mapped[dict] = mapped_column(JSON)
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    job_id: Mapped[str] = mapped_column(String(32), default="")  # the background job that runs it
+    created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id"), nullable=True)
+    created_by_name: Mapped[str] = mapped_column(String(64), default="")
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow, index=True)
+    started_at: Mapped[datetime | None] = mapped_column(UtcDateTime, nullable=True)
+    ended_at: Mapped[datetime | None] = mapped_column(UtcDateTime, nullable=True)
+    samples_total: Mapped[int] = mapped_column(Integer)
+    samples_done: Mapped[int] = mapped_column(Integer, default=0)
+    summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    error: Mapped[str] = mapped_column(Text, default="")
+
+
+class CampaignSample(Base):
+    """One finished sample of a campaign: its parameter values, metrics and verdict."""
+
+    __tablename__ = "campaign_samples"
+    __table_args__ = (UniqueConstraint("campaign_id", "index"),)
+    id: Mapped[int] = mapped_column(BigInteger().with_variant(Integer, "sqlite"), primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    seed: Mapped[int] = mapped_column(BigInteger)  # the sample's own seed, derived from the campaign's and the index
+    parameters: Mapped[dict] = mapped_column(JSON)
+    verdict: Mapped[str] = mapped_column(String(8))
+    reason: Mapped[str] = mapped_column(Text, default="")
+    metrics: Mapped[dict] = mapped_column(JSON)  # PROFILE:METRIC -> value (None: not finite)
+    profile_passed: Mapped[dict] = mapped_column(JSON)  # PROFILE -> passed every criterion
