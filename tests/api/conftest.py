@@ -63,10 +63,10 @@ class Deployment:
 
 
 @contextlib.contextmanager
-def deployment(backend: str, folder: Path, purpose: str, registry: dict | None = None) -> Iterator[Deployment]:
-    """A started server on a fresh data directory and database, stopped afterwards."""
+def deployment(backend: str, folder: Path, purpose: str, registry: dict | None = None, env: dict | None = None) -> Iterator[Deployment]:
+    """A started server on a fresh data directory and database (``env``: its LOADSIM_* settings), stopped afterwards."""
     with database_for(backend, folder, purpose) as url:
-        live = LiveServer(folder / "data", url)
+        live = LiveServer(folder / "data", url, env=env)
         if registry is not None:
             registry[backend] = live
         try:

@@ -9,12 +9,18 @@ import numpy as np
 
 from loadsim.campaigns.spec import Campaign
 
-__all__ = ["sample_generator", "sample_parameters"]
+__all__ = ["sample_generator", "sample_parameters", "sample_seed"]
 
 
 def sample_generator(seed: int, index: int) -> np.random.Generator:
     """The generator of sample ``index`` of a campaign seeded with ``seed``."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
+
+
+def sample_seed(seed: int, index: int) -> int:
+    """Sample ``index``'s own seed as stored with it: 63 bits of its SeedSequence's state (it
+    names the sample's stream; the stream itself is :func:`sample_generator` of the campaign's seed and the index)."""
+    return int(np.random.SeedSequence(seed, spawn_key=(index,)).generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
 def sample_parameters(campaign: Campaign, index: int) -> dict[str, float]:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationError, ValidationInfo, field_validator, model_validator
 from scipy.special import ndtr, ndtri
 
 from loadsim.errors import ConfigError, describe_validation_error
@@ -78,7 +78,16 @@ def _spread(raw: Any) -> Spread:
     return Spread(value, relative)
 
 
-SpreadField = Annotated[Any, Field(description="a number in the parameter's unit, or a percentage of the nominal: '±5 %'")]
+def _spread_json(spread: Spread) -> float | str:
+    """A spread as it is written (``'5 %'`` or a number), so a dumped specification validates again."""
+    return f"{round(spread.value * 100, 12):g} %" if spread.relative else spread.value
+
+
+SpreadField = Annotated[
+    Any,
+    Field(description="a number in the parameter's unit, or a percentage of the nominal: '±5 %'"),
+    PlainSerializer(_spread_json),
+]
 
 
 class _Distribution(BaseModel, ABC):

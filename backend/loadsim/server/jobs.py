@@ -93,6 +93,11 @@ class JobContext:
         """Report progress (0..1); raises JobCancelled if a cancel was asked."""
         self._service._progress(self._job, fraction, message)
 
+    @property
+    def cancel_asked(self) -> bool:
+        """Whether a cancel was asked (for work that stops on its own terms rather than at a progress report)."""
+        return self._job.state == "cancelling"
+
 
 class JobService:
     """Starts, follows and cancels background jobs; ``bench_state()`` tells whether the bench is busy."""
@@ -103,9 +108,14 @@ class JobService:
         self._lock = threading.Lock()
         self._jobs: OrderedDict[str, Job] = OrderedDict()
 
+    def busy_bench(self) -> str | None:
+        """The bench's state when it is armed or running (a heavy job waits), else None."""
+        bench = self._bench_state()
+        return bench if bench in BUSY_BENCH_STATES else None
+
     def submit(self, kind: str, title: str, work: Callable[[JobContext], dict], owner_id: int, owner: str, heavy: bool = False) -> Job:
         """Queue ``work``; Conflict if it is heavy and the bench is armed or running."""
-        if heavy and (bench := self._bench_state()) in BUSY_BENCH_STATES:
+        if heavy and (bench := self.busy_bench()) is not None:
             raise Conflict(f"the bench is {bench}: a {kind} job needs both cores and waits until the bench is idle")
         job = Job(uuid.uuid4().hex, kind, title[:200], owner_id, owner, heavy)
         with self._lock:

@@ -44,6 +44,11 @@ class Settings(BaseSettings):
     trusted_proxies: CommaList = Field(
         [], description="addresses of proxies whose X-Forwarded-For/-Proto are believed, comma separated ('*': any)"
     )
+    dask_scheduler: str | None = Field(
+        None,
+        description="an existing Dask scheduler (tcp://HOST:PORT) for campaigns; unset: a local cluster, held to one process while the bench is busy",
+    )
+    campaign_workers: int | None = Field(None, ge=1, le=256, description="processes of a campaign's local cluster (default: one per core)")
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="lowest level logged")
     log_format: Literal["plain", "json"] = Field("plain", description="log lines as text or as one JSON object each")
 

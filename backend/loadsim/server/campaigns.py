@@ -1,0 +1,248 @@
+"""Campaigns from the console: a specification resolved on the console's bench, run on Dask as a
+background job, its samples stored batch by batch as they finish, its summary stored at the end.
+
+On the console's own machine (no ``dask_scheduler`` setting) a campaign is a heavy job: it is
+refused while the bench is armed or running, and should the bench arm while it runs, its local
+cluster is held to one process until the bench is idle again, so the 1 kHz worker keeps a core
+(the campaign goes on, more slowly). On an external Dask cluster neither applies. A cancel stops
+the batches not yet finished; the finished samples stay, with the summary of those.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+from collections.abc import Callable, Iterator
+from datetime import UTC, datetime
+from typing import TYPE_CHECKING
+
+from sqlalchemy import update
+from sqlalchemy.orm import Session, sessionmaker
+
+from loadsim.campaigns import CampaignSpec
+from loadsim.campaigns.sampling import sample_seed
+from loadsim.campaigns.spec import Campaign, resolve_campaign
+from loadsim.errors import ConfigError
+from loadsim.exports.campaigncsv import campaign_csv_blocks
+from loadsim.server import audit
+from loadsim.server.errors import Conflict, Invalid, NotFound
+from loadsim.server.jobs import Job, JobCancelled, JobContext, JobService
+from loadsim.server.settings import Settings
+from loadsim.storage.campaigns import add_samples, count_samples, interrupt_live_campaigns, list_campaigns, sample_page
+from loadsim.storage.models import CampaignRow, CampaignSample, User
+
+if TYPE_CHECKING:  # Dask is imported only when a campaign runs
+    from loadsim.campaigns.execute import CampaignRun, SampleResult
+
+__all__ = [
+    "CampaignSpec",
+    "HOLD_PROCESSES",
+    "JOB_KIND",
+    "KIND",
+    "cancel_campaign",
+    "get_campaign",
+    "interrupt_orphans",
+    "job_of",
+    "list_all",
+    "samples",
+    "samples_csv",
+    "start_campaign",
+    "verdict",
+]
+
+log = logging.getLogger(__name__)
+
+KIND = "monte_carlo"
+JOB_KIND = "campaign"
+#: Worker processes a local campaign is held to while the bench is armed or running.
+HOLD_PROCESSES = 1
+#: How often a running local campaign asks whether the bench is busy.
+HOLD_CHECK_S = 0.5
+_PROFILE_ERROR = re.compile(r"^profiles\.(\d+): ")
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _invalid(spec: CampaignSpec, exc: ConfigError) -> Invalid:
+    """A resolution error as a 422 naming the field: ``parameters.KEY: ...`` or ``profiles.N: ...``."""
+    text = str(exc)
+    for key in spec.parameters:
+        if text.startswith(prefix := f"parameters.{key}: "):
+            return Invalid(["body", "parameters", key], text.removeprefix(prefix))
+    if match := _PROFILE_ERROR.match(text):
+        return Invalid(["body", "profiles", int(match.group(1))], text[match.end() :])
+    return Invalid(["body"], text)
+
+
+def verdict(sample: SampleResult) -> str:
+    """pass or fail for a graded sample, invalid for no bench, error for a failed task."""
+    if sample.status == "ok":
+        return "pass" if sample.passed else "fail"
+    return "invalid" if sample.status == "invalid" else "error"
+
+
+def _row(seed: int, sample: SampleResult) -> dict:
+    return {
+        "index": sample.index, "seed": sample_seed(seed, sample.index), "parameters": sample.parameters, "verdict": verdict(sample),
+        "reason": sample.reason, "metrics": sample.metrics, "profile_passed": sample.profile_passed,
+    }  # fmt: skip
+
+
+def _summary(run: CampaignRun) -> dict:
+    """The CLI's JSON summary, with the pass of each profile, why it stopped and its timings."""
+    from loadsim.campaigns.summary import profile_pass, summarize
+
+    return {
+        **summarize(run), "profiles": profile_pass(run), "stopped": run.stopped, "workers": run.workers,
+        "batch_size": run.batch_size, "timings_s": run.timings_s,
+    }  # fmt: skip
+
+
+class _Hold:
+    """``processes()`` of a local campaign: one while the bench is armed or running (asked every
+    ``HOLD_CHECK_S``), else no cap; ``busy`` is the bench state that holds it."""
+
+    def __init__(self, busy_bench: Callable[[], str | None]):
+        self._busy_bench, self._asked, self.busy = busy_bench, -HOLD_CHECK_S, None
+
+    def __call__(self) -> int | None:
+        if (now := time.monotonic()) - self._asked >= HOLD_CHECK_S:
+            self._asked, self.busy = now, self._busy_bench()
+        return HOLD_PROCESSES if self.busy else None
+
+
+def _set(sessions: sessionmaker, campaign_id: int, **values) -> None:
+    with sessions.begin() as session:
+        session.execute(update(CampaignRow).where(CampaignRow.id == campaign_id).values(**values))
+
+
+def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings: Settings, jobs: JobService):
+    local = settings.dask_scheduler is None
+    seed = campaign.spec.seed
+
+    def work(job: JobContext) -> dict:
+        from loadsim.campaigns.execute import run_campaign
+
+        hold = _Hold(jobs.busy_bench) if local else None
+        _set(sessions, campaign_id, state="running", started_at=_now())
+
+        def collect(batch: list[SampleResult]) -> None:
+            with sessions.begin() as session:
+                add_samples(session, campaign_id, [_row(seed, sample) for sample in batch])
+
+        def progress(done: int, total: int) -> None:
+            held = f", held to {HOLD_PROCESSES} process while the bench is {hold.busy}" if hold is not None and hold.busy else ""
+            try:
+                job.progress(done / total, f"{done}/{total} samples{held}")
+            except JobCancelled:
+                pass  # run_campaign sees the cancel before its next batch and keeps what finished
+
+        job.progress(0.0, "starting the Dask cluster" if local else f"connecting to {settings.dask_scheduler}")
+        try:
+            run = run_campaign(
+                campaign,
+                scheduler=settings.dask_scheduler,
+                workers=settings.campaign_workers if local else None,
+                progress=progress,
+                cancelled=lambda: job.cancel_asked,
+                collect=collect,
+                processes=hold,
+            )
+        except Exception as exc:
+            _set(sessions, campaign_id, state="failed", ended_at=_now(), error=str(exc) or type(exc).__name__)
+            raise
+        summary = _summary(run)
+        cancelled = run.stopped == "cancelled"
+        _set(sessions, campaign_id, state="cancelled" if cancelled else "done", ended_at=_now(), summary=summary)
+        log.info("campaign %d %s: %d of %d samples", campaign_id, run.stopped, len(run.samples), campaign.spec.samples)
+        if cancelled:
+            raise JobCancelled
+        return {"campaign_id": campaign_id, **summary}
+
+    return work
+
+
+def start_campaign(state, session: Session, user: User, spec: CampaignSpec, remote_addr: str) -> CampaignRow:
+    """Resolve ``spec`` on the console's bench and start it as a background job (audited).
+
+    Invalid (422) naming the field; Conflict (409) when it would run on this machine while the bench is armed or running.
+    """
+    if spec.bench is not None:
+        raise Invalid(["body", "bench"], "a console's campaign runs on the console's bench: leave bench out")
+    try:
+        campaign = resolve_campaign(spec, state.bench)
+    except ConfigError as exc:
+        raise _invalid(spec, exc) from None
+    settings: Settings = state.settings
+    local = settings.dask_scheduler is None
+    row = CampaignRow(
+        name=spec.name, kind=KIND, spec=spec.model_dump(mode="json", exclude_none=True), state="queued", created_by=user.id,
+        created_by_name=user.username, samples_total=spec.samples,
+    )  # fmt: skip
+    session.add(row)
+    session.commit()
+    try:
+        job = state.jobs.submit(JOB_KIND, f"campaign {spec.name}", _work(state.sessions, row.id, campaign, settings, state.jobs),
+                                user.id, user.username, heavy=local)  # fmt: skip
+    except Conflict:
+        session.delete(row)
+        session.commit()
+        raise
+    row.job_id = job.id
+    audit.record(session, user, "campaign_started", str(row.id), remote_addr, job_id=job.id, samples=spec.samples, local=local)
+    session.commit()
+    return row
+
+
+def get_campaign(session: Session, campaign_id: int) -> CampaignRow:
+    row = session.get(CampaignRow, campaign_id)
+    if row is None:
+        raise NotFound(f"no campaign {campaign_id}")
+    return row
+
+
+def job_of(jobs: JobService, row: CampaignRow) -> Job | None:
+    """The background job running the campaign, while the server still keeps it."""
+    try:
+        return jobs.get(row.job_id) if row.job_id else None
+    except NotFound:
+        return None
+
+
+def list_all(session: Session, limit: int, offset: int) -> list[CampaignRow]:
+    return list_campaigns(session, limit, offset)
+
+
+def samples(session: Session, campaign_id: int, offset: int, limit: int) -> tuple[int, list[CampaignSample]]:
+    """The campaign's stored samples: how many there are, and a page of them in index order."""
+    get_campaign(session, campaign_id)
+    return count_samples(session, campaign_id), sample_page(session, campaign_id, offset, limit)
+
+
+def samples_csv(session: Session, campaign_id: int) -> tuple[str, Iterator[bytes]]:
+    """The file name and CSV blocks of the campaign's stored samples (read with sessions of their own)."""
+    row = get_campaign(session, campaign_id)
+    return f"campaign-{row.id}-samples.csv", campaign_csv_blocks(session.get_bind(), row)
+
+
+def cancel_campaign(state, session: Session, user: User, campaign_id: int, remote_addr: str) -> CampaignRow:
+    """Stop a live campaign (its starter or an admin); what finished is kept. Conflict once it has ended."""
+    row = get_campaign(session, campaign_id)
+    job = job_of(state.jobs, row)
+    if row.state not in ("queued", "running") or job is None:
+        raise Conflict(f"campaign {campaign_id} is {row.state}: only a queued or running campaign can be cancelled")
+    job = state.jobs.cancel(job.id, user.id, admin=user.role == "admin")
+    if job.state == "cancelled":  # still queued: its work never runs
+        row.state, row.ended_at = "cancelled", _now()
+    audit.record(session, user, "campaign_cancelled", str(campaign_id), remote_addr, job_id=job.id)
+    session.commit()
+    return row
+
+
+def interrupt_orphans(sessions: sessionmaker) -> list[int]:
+    """At start-up: campaigns the last server left queued or running marked ``interrupted`` (their finished samples stay)."""
+    with sessions.begin() as session:
+        return interrupt_live_campaigns(session)

@@ -1,0 +1,219 @@
+"""Campaigns on a real server: started as background jobs on a local Dask cluster, followed,
+stored sample by sample, paged, exported as CSV, cancelled keeping what finished; refused
+while the bench is armed, held to one process if the bench arms during one; 422 naming the field."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from loadsim.campaigns import sample_parameters
+from loadsim.campaigns.sampling import sample_seed
+from loadsim.campaigns.spec import CampaignSpec, resolve_campaign
+from loadsim.physics.bench import load_bench
+from tests.api.conftest import Deployment, deployment
+from tests.api.live import settle, wait_bench_state, wait_until
+from tests.db import BACKENDS
+
+#: The local cluster's processes on the module's server (two, whatever the machine's core count).
+PROCESSES = 2
+PROFILE = "thesis/loading-3kn-5hz"
+SPEC = {
+    "name": "api campaign",
+    "parameters": {
+        "supply.pressure_mpa": {"distribution": "uniform", "tolerance": "±5 %"},
+        "valve.rated_flow_l_min": {"distribution": "normal", "std": "5 %", "lower": 21, "upper": 29},
+        # a rod up to 64 mm in a 60 mm bore: some samples make no bench
+        "cylinder.rod_diameter_mm": {"distribution": "uniform", "low": 20, "high": 64},
+    },
+    "seed": 11,
+    "samples": 10,
+    "profiles": [PROFILE],
+    "criteria": [{"metric": "saturated_fraction", "upper": 0.0}, {"metric": "rms_error_n", "upper": 160}],
+}
+ENDED = ("done", "cancelled", "failed", "interrupted")
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
+    """A server of this module's own whose campaigns run on a local cluster of two processes."""
+    with deployment(
+        request.param, tmp_path_factory.mktemp(f"campaigns-{request.param}"), "campaigns", env={"LOADSIM_CAMPAIGN_WORKERS": str(PROCESSES)}
+    ) as deployed:
+        yield deployed
+
+
+def spec(**changes) -> dict:
+    return {**SPEC, **changes}
+
+
+def wait_campaign(http: httpx.Client, campaign_id: int, predicate, timeout_s: float = 180.0, what: str = "") -> dict:
+    return wait_until(
+        lambda: (body := http.get(f"/campaigns/{campaign_id}").json()) and predicate(body) and body,
+        timeout_s,
+        interval_s=0.2,
+        what=what or f"campaign {campaign_id}",
+    )
+
+
+def cluster_processes(server: Deployment) -> int:
+    """The server's local Dask worker processes (its children started by multiprocessing's spawn)."""
+    parent = str(server.server.process.pid).encode()
+    count = 0
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_bytes()
+            argv = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        fields = stat.rsplit(b")", 1)[1].split()
+        # a worker's parent is the server: its nanny runs there
+        if b"spawn_main" in argv and fields[0] not in (b"Z", b"X") and fields[1] == parent:
+            count += 1
+    return count
+
+
+def test_a_campaign_runs_to_its_summary_and_rows_that_viewers_read_and_export(idle_bench, make_user, server):
+    _, _, http = make_user("operator")
+    started = http.post("/campaigns", json=SPEC)
+    assert started.status_code == 202, started.text
+    body = started.json()
+    assert body["state"] in ("queued", "running") and (body["samples_total"], body["kind"], body["spec"]["seed"]) == (10, "monte_carlo", 11)
+    campaign_id = body["id"]
+    job = http.get(f"/jobs/{body['job_id']}").json()
+    assert job["kind"] == "campaign" and job["heavy"] is True
+
+    done = wait_campaign(http, campaign_id, lambda c: c["state"] in ENDED, what="the campaign to end")
+    assert done["state"] == "done", done
+    assert (done["samples_done"], done["progress"]) == (10, 1.0)
+    summary = done["summary"]
+    assert summary["samples"] == 10 and summary["stopped"] == "done" and summary["workers"] == PROCESSES
+    assert 0 < summary["valid"] < 10  # the rods of some samples do not fit their bore
+    assert set(summary["metrics"]) >= {f"{PROFILE}:rms_error_n", f"{PROFILE}:feasibility_margin"}
+    assert set(summary["sensitivity"][f"{PROFILE}:rms_error_n"]) == set(SPEC["parameters"])
+    assert summary["profiles"][PROFILE]["passed"] == summary["passed"]
+    assert http.get("/jobs").json()[0]["result"]["campaign_id"] == campaign_id
+
+    # The rows: the draws the campaign's seed gives each index, verdicts that add up to the summary.
+    campaign = resolve_campaign(CampaignSpec.model_validate(SPEC), load_bench())
+    _, _, viewer = make_user("viewer")
+    page = viewer.get(f"/campaigns/{campaign_id}/samples", params={"offset": 0, "limit": 4}).json()
+    assert page["total"] == 10 and [s["index"] for s in page["samples"]] == [0, 1, 2, 3]
+    tail = viewer.get(f"/campaigns/{campaign_id}/samples", params={"offset": 8, "limit": 4}).json()["samples"]
+    assert [s["index"] for s in tail] == [8, 9]
+    rows = viewer.get(f"/campaigns/{campaign_id}/samples", params={"limit": 1000}).json()["samples"]
+    for row in rows:
+        assert row["parameters"] == pytest.approx(sample_parameters(campaign, row["index"]), rel=1e-12)
+        assert row["seed"] == sample_seed(11, row["index"])
+    verdicts = [row["verdict"] for row in rows]
+    assert verdicts.count("pass") == summary["passed"] and verdicts.count("invalid") == 10 - summary["valid"]
+    invalid = next(row for row in rows if row["verdict"] == "invalid")
+    assert "rod" in invalid["reason"] and invalid["metrics"] == {}
+
+    exported = viewer.get(f"/campaigns/{campaign_id}/samples.csv")
+    assert exported.status_code == 200 and exported.headers["content-type"].startswith("text/csv")
+    assert f'filename="campaign-{campaign_id}-samples.csv"' in exported.headers["content-disposition"]
+    table = list(csv.reader(io.StringIO(exported.text)))
+    graded = next(row for row in rows if row["verdict"] in ("pass", "fail"))
+    assert table[0] == ["index", "seed", "verdict", "reason", *SPEC["parameters"], *graded["metrics"], f"passed:{PROFILE}"]
+    assert len(table) == 11 and [int(line[0]) for line in table[1:]] == list(range(10))
+    for line, row in zip(table[1:], rows, strict=True):
+        assert line[2] == row["verdict"] and float(line[4]) == row["parameters"]["supply.pressure_mpa"]
+        rms = row["metrics"].get(f"{PROFILE}:rms_error_n")
+        assert line[table[0].index(f"{PROFILE}:rms_error_n")] == ("" if rms is None else repr(rms))
+
+    # Viewers read; only operators start and cancel.
+    assert viewer.get(f"/campaigns/{campaign_id}").json()["summary"] == summary
+    assert viewer.get("/campaigns").json()[0]["id"] == campaign_id
+    assert viewer.post("/campaigns", json=SPEC).status_code == 403
+    assert viewer.post(f"/campaigns/{campaign_id}/cancel").status_code == 403
+    refused = http.post(f"/campaigns/{campaign_id}/cancel")
+    assert refused.status_code == 409 and "is done" in refused.json()["detail"]
+    assert http.get("/campaigns/999999").status_code == 404
+    assert http.get("/campaigns/999999/samples").status_code == 404
+    assert server.client().get("/campaigns").status_code == 401
+
+
+def test_cancel_keeps_the_finished_samples_and_their_summary(idle_bench, make_user, server):
+    _, _, http = make_user("operator")
+    started = http.post("/campaigns", json=spec(name="api campaign, cancelled", samples=600))
+    assert started.status_code == 202, started.text
+    campaign_id = started.json()["id"]
+    wait_campaign(http, campaign_id, lambda c: c["samples_done"] > 0 or c["state"] in ENDED, what="its first batch")
+    cancelled = http.post(f"/campaigns/{campaign_id}/cancel")
+    assert cancelled.status_code == 200, cancelled.text
+    ended = wait_campaign(http, campaign_id, lambda c: c["state"] in ENDED, what="the campaign to stop")
+    assert ended["state"] == "cancelled", ended
+    kept = ended["samples_done"]
+    assert 0 < kept < 600
+    assert ended["summary"]["stopped"] == "cancelled" and ended["summary"]["samples"] == kept
+    page = http.get(f"/campaigns/{campaign_id}/samples", params={"limit": 1000}).json()
+    assert page["total"] == kept == len(page["samples"])
+    assert http.get(f"/jobs/{ended['job_id']}").json()["state"] == "cancelled"
+
+
+@pytest.mark.parametrize(
+    ("changes", "loc", "words"),
+    [
+        ({"parameters": {"valve.no_such_key": {"distribution": "uniform", "tolerance": "5 %"}}}, ["body", "parameters", "valve.no_such_key"], "not a bench value"),
+        ({"profiles": ["thesis/no-such-profile"]}, ["body", "profiles", 0], "no library profile"),
+        ({"profiles": [PROFILE, "mine.yaml"]}, ["body", "profiles", 1], "library key"),
+        ({"bench": "other.yaml"}, ["body", "bench"], "the console's bench"),
+        ({"samples": 0}, ["body", "samples"], "greater than or equal to 1"),
+        ({"criteria": [{"metric": "no_such_metric", "upper": 1}]}, ["body", "criteria", 0, "metric"], ""),
+        ({"parameters": {"supply.pressure_mpa": {"distribution": "uniform", "low": 13, "high": 12}}}, ["body", "parameters", "supply.pressure_mpa"], "below high"),
+    ],
+)  # fmt: skip
+def test_a_bad_specification_is_a_422_naming_the_field(make_user, server, changes, loc, words):
+    _, _, http = make_user("operator")
+    before = len(http.get("/campaigns", params={"limit": 500}).json())
+    refused = http.post("/campaigns", json=spec(**changes))
+    assert refused.status_code == 422, refused.text
+    error = refused.json()["detail"][0]
+    assert error["loc"][: len(loc)] == loc and words in error["msg"], error
+    assert len(http.get("/campaigns", params={"limit": 500}).json()) == before  # nothing stored
+
+
+def test_refused_while_the_bench_is_armed_and_held_to_one_process_if_it_arms_during_one(idle_bench, make_user, server):
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    try:
+        assert http.post("/bench/arm").status_code == 200
+        before = len(http.get("/campaigns").json())
+        refused = http.post("/campaigns", json=SPEC)
+        assert refused.status_code == 409 and "the bench is armed" in refused.json()["detail"], refused.text
+        assert len(http.get("/campaigns").json()) == before  # nothing stored
+        assert http.post("/bench/disarm").status_code == 200
+        wait_bench_state(http, "idle")
+
+        started = http.post("/campaigns", json=spec(name="api campaign, held", samples=500))
+        assert started.status_code == 202, started.text
+        campaign_id = started.json()["id"]
+        wait_campaign(http, campaign_id, lambda c: c["samples_done"] > 0, what="its first batch")
+        assert cluster_processes(server) == PROCESSES
+        assert http.post("/bench/arm").status_code == 200
+        held = wait_campaign(
+            http, campaign_id, lambda c: "held to 1 process while the bench is armed" in c["message"] or c["state"] in ENDED
+        )
+        assert held["state"] == "running", held
+        wait_until(lambda: cluster_processes(server) == 1, 30, what="the local cluster to shrink to one process")
+        assert http.post("/bench/disarm").status_code == 200
+        wait_until(lambda: cluster_processes(server) == PROCESSES, 60, what="the local cluster to grow back")
+        done = wait_campaign(http, campaign_id, lambda c: c["state"] in ENDED, what="the campaign to end")
+        assert done["state"] == "done" and done["samples_done"] == 500, done
+        indices = [s["index"] for s in http.get(f"/campaigns/{campaign_id}/samples", params={"limit": 1000}).json()["samples"]]
+        assert indices == list(range(500))  # the batches of the retired process ran again elsewhere, none twice
+    finally:
+        settle(http)
+        http.delete("/bench/lease")
+
+
+def test_no_cluster_process_outlives_its_campaign(server):
+    wait_until(lambda: cluster_processes(server) == 0, 30, what="no cluster process left")
