@@ -18,6 +18,7 @@ from loadsim.campaigns.spec import CampaignSpec, resolve_campaign
 from loadsim.physics.bench import load_bench
 from tests.api.conftest import Deployment, deployment
 from tests.api.live import settle, wait_bench_state, wait_until
+from tests.dask_loopback import start_dask, start_scheduler, stop_dask
 from tests.db import BACKENDS
 
 #: The local cluster's processes on the module's server (two, whatever the machine's core count).
@@ -217,3 +218,34 @@ def test_refused_while_the_bench_is_armed_and_held_to_one_process_if_it_arms_dur
 
 def test_no_cluster_process_outlives_its_campaign(server):
     wait_until(lambda: cluster_processes(server) == 0, 30, what="no cluster process left")
+
+
+def test_on_an_external_cluster_a_campaign_runs_while_the_bench_is_armed(tmp_path):
+    """With LOADSIM_DASK_SCHEDULER the samples are computed elsewhere: an armed bench refuses nothing."""
+    from distributed import Client
+
+    address, scheduler = start_scheduler(tmp_path)
+    worker = None
+    try:
+        worker = start_dask("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "worker.log")
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(1, timeout=120)
+        with deployment("sqlite", tmp_path, "external", env={"LOADSIM_DASK_SCHEDULER": address}) as deployed:
+            with deployed.client(deployed.admin_token) as http:
+                assert http.post("/bench/lease").status_code == 200
+                try:
+                    assert http.post("/bench/arm").status_code == 200
+                    started = http.post("/campaigns", json=spec(name="api campaign, external", samples=6))
+                    assert started.status_code == 202, started.text
+                    assert http.get(f"/jobs/{started.json()['job_id']}").json()["heavy"] is False
+                    done = wait_campaign(http, started.json()["id"], lambda c: c["state"] in ENDED, what="the campaign to end")
+                    assert done["state"] == "done" and done["samples_done"] == 6 and done["summary"]["workers"] == 1, done
+                    assert http.get("/bench").json()["state"] == "armed"
+                    assert cluster_processes(deployed) == 0  # no local cluster was started
+                finally:
+                    settle(http)
+                    http.delete("/bench/lease")
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                stop_dask(process)

@@ -10,7 +10,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +27,8 @@ from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
 from loadsim.physics.saturation import check_profile
 from tests.conftest import REPO
+from tests.dask_loopback import start_dask, start_scheduler, stop_dask
 
-DASK = Path(sys.executable).with_name("dask")
 #: A 6 kN 1 Hz sine as the shipped one, shortened so that tens of samples take seconds.
 SHORT_6KN = {
     "name": "6 kN 1 Hz, short",
@@ -196,39 +195,16 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _start(*args: str, log: Path) -> subprocess.Popen:
-    return subprocess.Popen([str(DASK), *args], stdout=log.open("wb"), stderr=subprocess.STDOUT, start_new_session=True)
-
-
-def _stop(process: subprocess.Popen) -> None:
-    if process.poll() is None:
-        os.killpg(process.pid, signal.SIGTERM)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(timeout=10)
-
-
 def test_a_separately_started_scheduler_and_workers(small, on_two, tmp_path):
     """On loopback: results equal the local cluster's, a killed worker loses no sample, cancel
     keeps what finished, and a task that fails twice records its samples as failed."""
     from distributed import Client
 
-    address = f"tcp://127.0.0.1:{_free_port()}"
-    scheduler = _start("scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard", log=tmp_path / "s.log")
+    address, scheduler = start_scheduler(tmp_path)
     worker = doomed = None
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", int(address.rsplit(":", 1)[1])), timeout=1).close()
-                break
-            except OSError:
-                assert scheduler.poll() is None and time.monotonic() < deadline, (tmp_path / "s.log").read_text()
-                time.sleep(0.2)
-        worker = _start("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "w.log")
-        doomed = _start("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "w2.log")
+        worker = start_dask("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "w.log")
+        doomed = start_dask("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", log=tmp_path / "w2.log")
         with Client(address, timeout=30) as client:
             client.wait_for_workers(2, timeout=120)
         with pytest.raises(ConfigError, match="--workers sizes the local cluster"):
@@ -260,7 +236,7 @@ def test_a_separately_started_scheduler_and_workers(small, on_two, tmp_path):
     finally:
         for process in (doomed, worker, scheduler):
             if process is not None:
-                _stop(process)
+                stop_dask(process)
 
 
 def test_an_unreachable_scheduler_is_one_line(small):
