@@ -6,18 +6,20 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
+from websockets.sync.client import connect
 
 from loadsim.campaigns import sample_parameters
 from loadsim.campaigns.sampling import sample_seed
 from loadsim.campaigns.spec import CampaignSpec, resolve_campaign
 from loadsim.physics.bench import load_bench
 from tests.api.conftest import Deployment, deployment
-from tests.api.live import settle, wait_bench_state, wait_until
+from tests.api.live import bearer, settle, wait_bench_state, wait_until
 from tests.dask_loopback import start_dask, start_scheduler, stop_dask
 from tests.db import BACKENDS
 
@@ -146,8 +148,15 @@ def test_cancel_keeps_the_finished_samples_and_their_summary(idle_bench, make_us
     _, _, http = make_user("operator")
     started = http.post("/campaigns", json=spec(name="api campaign, cancelled", samples=600))
     assert started.status_code == 202, started.text
-    campaign_id = started.json()["id"]
+    campaign_id, job_id = started.json()["id"], started.json()["job_id"]
     wait_campaign(http, campaign_id, lambda c: c["samples_done"] > 0 or c["state"] in ENDED, what="its first batch")
+    with connect(server.server.ws_url, additional_headers=bearer(server.admin_token), open_timeout=10) as ws:  # progress over the stream
+        streamed = wait_until(
+            lambda: next((j for j in json.loads(ws.recv(timeout=5))["jobs"] if j["id"] == job_id and j["progress"] > 0), None),
+            10,
+            what="the campaign's progress in a frame",
+        )
+    assert streamed["kind"] == "campaign" and streamed["message"].endswith("/600 samples"), streamed
     cancelled = http.post(f"/campaigns/{campaign_id}/cancel")
     assert cancelled.status_code == 200, cancelled.text
     ended = wait_campaign(http, campaign_id, lambda c: c["state"] in ENDED, what="the campaign to stop")
