@@ -20,12 +20,17 @@ import uuid
 from pathlib import Path
 
 import httpx
+from sqlalchemy import select
+
+from loadsim.storage.db import make_engine, session_factory
+from loadsim.storage.models import AuditEntry
 
 __all__ = [
     "API",
     "CHIRP_5S",
     "PROFILE_10S",
     "LiveServer",
+    "audit_entries",
     "bearer",
     "client",
     "first_admin_login",
@@ -355,3 +360,14 @@ def settle(admin: httpx.Client, timeout_s: float = 60.0) -> dict:
                 admin.delete("/bench/lease")
         bench = wait_bench_state(admin, "idle", timeout_s)
     return bench
+
+
+def audit_entries(server: LiveServer, action: str, target: str) -> list[AuditEntry]:
+    """The server's audit entries of ``action`` on ``target``, oldest first, read from its database."""
+    engine = make_engine(server.database_url)
+    try:
+        with session_factory(engine)() as session:
+            query = select(AuditEntry).where(AuditEntry.action == action, AuditEntry.target == target).order_by(AuditEntry.id)
+            return list(session.scalars(query))
+    finally:
+        engine.dispose()

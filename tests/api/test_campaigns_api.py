@@ -19,7 +19,7 @@ from loadsim.campaigns.sampling import sample_seed
 from loadsim.campaigns.spec import CampaignSpec, resolve_campaign
 from loadsim.physics.bench import load_bench
 from tests.api.conftest import Deployment, deployment
-from tests.api.live import bearer, settle, wait_bench_state, wait_until
+from tests.api.live import audit_entries, bearer, settle, wait_bench_state, wait_until
 from tests.dask_loopback import start_dask, start_scheduler, stop_dask
 from tests.db import BACKENDS
 
@@ -145,7 +145,7 @@ def test_a_campaign_runs_to_its_summary_and_rows_that_viewers_read_and_export(id
 
 
 def test_cancel_keeps_the_finished_samples_and_their_summary(idle_bench, make_user, server):
-    _, _, http = make_user("operator")
+    username, _, http = make_user("operator")
     started = http.post("/campaigns", json=spec(name="api campaign, cancelled", samples=600))
     assert started.status_code == 202, started.text
     campaign_id, job_id = started.json()["id"], started.json()["job_id"]
@@ -167,6 +167,9 @@ def test_cancel_keeps_the_finished_samples_and_their_summary(idle_bench, make_us
     page = http.get(f"/campaigns/{campaign_id}/samples", params={"limit": 1000}).json()
     assert page["total"] == kept == len(page["samples"])
     assert http.get(f"/jobs/{ended['job_id']}").json()["state"] == "cancelled"
+    for action in ("campaign_started", "campaign_cancelled"):
+        (entry,) = audit_entries(server.server, action, str(campaign_id))
+        assert entry.username == username and entry.details["job_id"] == job_id, action
 
 
 @pytest.mark.parametrize(

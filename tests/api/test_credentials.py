@@ -9,13 +9,10 @@ import time
 
 import httpx
 import pytest
-from sqlalchemy import select
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
-from loadsim.storage.db import make_engine, session_factory
-from loadsim.storage.models import AuditEntry
-from tests.api.live import API, bearer, login, unique
+from tests.api.live import API, audit_entries, bearer, login, unique
 
 CHANGE_FIRST = "change your password first"
 
@@ -28,16 +25,6 @@ def _token(http: httpx.Client, name: str = "script", **body) -> dict:
 
 def _user_id(admin: httpx.Client, username: str) -> int:
     return next(u["id"] for u in admin.get("/users").json() if u["username"] == username)
-
-
-def _audit(server, action: str, target: str) -> list[AuditEntry]:
-    engine = make_engine(server.server.database_url)
-    try:
-        with session_factory(engine)() as session:
-            query = select(AuditEntry).where(AuditEntry.action == action, AuditEntry.target == target).order_by(AuditEntry.id)
-            return list(session.scalars(query))
-    finally:
-        engine.dispose()
 
 
 def _detail(answer: httpx.Response) -> tuple[list, str]:
@@ -65,7 +52,7 @@ def test_changing_ones_password_ends_the_other_sessions(server, make_user):
     with httpx.Client(base_url=f"{server.base_url}{API}", timeout=30) as anonymous:
         assert anonymous.post("/auth/token", data={"username": username, "password": password}).status_code == 401
     assert login(server.base_url, username, new)
-    assert [e.username for e in _audit(server, "password_changed", username)] == [username]
+    assert [e.username for e in audit_entries(server.server, "password_changed", username)] == [username]
 
 
 @pytest.mark.parametrize(
@@ -136,7 +123,7 @@ def test_disabling_a_user_ends_their_sessions_and_tokens_until_enabled(server, a
     assert login(server.base_url, username, password)
     with server.client(api_token) as script:
         assert script.get("/auth/me").status_code == 401  # what was revoked stays revoked
-    assert [e.details for e in _audit(server, "user_updated", username)] == [{"disabled": True}, {"disabled": False}]
+    assert [e.details for e in audit_entries(server.server, "user_updated", username)] == [{"disabled": True}, {"disabled": False}]
 
 
 def test_an_admin_cannot_disable_themselves_nor_reset_their_own_password(server, admin):
@@ -175,7 +162,7 @@ def test_a_reset_password_must_be_changed_before_anything_else(server, admin, ma
         assert changed.status_code == 204, changed.text
         assert pending.get("/auth/me").json()["must_change_password"] is False
         assert pending.get("/bench").status_code == 200
-    assert [e.username for e in _audit(server, "password_reset", username)] == ["admin"]
+    assert [e.username for e in audit_entries(server.server, "password_reset", username)] == ["admin"]
 
 
 def test_a_token_never_acts_above_its_users_role(server, admin, make_user):
@@ -225,7 +212,7 @@ def test_tokens_are_listed_and_revoked_by_their_owner_or_an_admin(server, admin,
         with server.client(token["access_token"]) as script:
             assert script.get("/auth/me").status_code == 401
     assert ann_http.get("/auth/tokens").json() == []
-    assert {e.details["owner"] for e in _audit(server, "api_token_revoked", "bob's")} == {bob}
+    assert {e.details["owner"] for e in audit_entries(server.server, "api_token_revoked", "bob's")} == {bob}
 
 
 def test_logging_out_with_an_api_token_leaves_it_valid(server, make_user):
