@@ -233,7 +233,8 @@ def test_no_cluster_process_outlives_its_campaign(server):
 
 
 def test_on_an_external_cluster_a_campaign_runs_while_the_bench_is_armed(tmp_path):
-    """With LOADSIM_DASK_SCHEDULER the samples are computed elsewhere: an armed bench refuses nothing."""
+    """With LOADSIM_DASK_SCHEDULER the samples are computed elsewhere: an armed bench refuses nothing;
+    a scheduler that has gone fails the campaign with the reason."""
     from distributed import Client
 
     address, scheduler = start_scheduler(tmp_path)
@@ -254,6 +255,16 @@ def test_on_an_external_cluster_a_campaign_runs_while_the_bench_is_armed(tmp_pat
                     assert done["state"] == "done" and done["samples_done"] == 6 and done["summary"]["workers"] == 1, done
                     assert http.get("/bench").json()["state"] == "armed"
                     assert cluster_processes(deployed) == 0  # no local cluster was started
+                    for process in (worker, scheduler):
+                        stop_dask(process)
+                    lost = http.post("/campaigns", json=spec(name="api campaign, no scheduler", samples=6))
+                    assert lost.status_code == 202, lost.text
+                    failed = wait_campaign(http, lost.json()["id"], lambda c: c["state"] in ENDED, what="the campaign to fail")
+                    assert failed["state"] == "failed" and failed["error"].startswith(f"cannot reach the Dask scheduler at {address}"), (
+                        failed
+                    )
+                    assert failed["samples_done"] == 0 and failed["summary"] is None
+                    assert http.get(f"/jobs/{failed['job_id']}").json()["state"] == "failed"
                 finally:
                     settle(http)
                     http.delete("/bench/lease")

@@ -25,6 +25,7 @@ from loadsim.campaigns.sampling import sample_seed
 from loadsim.campaigns.spec import Campaign, resolve_campaign
 from loadsim.errors import ConfigError
 from loadsim.exports.campaigncsv import campaign_csv_blocks
+from loadsim.jsonsafe import finite_or_none
 from loadsim.server import audit
 from loadsim.server.errors import Conflict, Invalid, NotFound
 from loadsim.server.jobs import Job, JobCancelled, JobContext, JobService
@@ -87,7 +88,7 @@ def verdict(sample: SampleResult) -> str:
 def _row(seed: int, sample: SampleResult) -> dict:
     return {
         "index": sample.index, "seed": sample_seed(seed, sample.index), "parameters": sample.parameters, "verdict": verdict(sample),
-        "reason": sample.reason, "metrics": sample.metrics, "profile_passed": sample.profile_passed,
+        "reason": sample.reason, "metrics": finite_or_none(sample.metrics), "profile_passed": sample.profile_passed,
     }  # fmt: skip
 
 
@@ -95,10 +96,10 @@ def _summary(run: CampaignRun) -> dict:
     """The CLI's JSON summary, with the pass of each profile, why it stopped and its timings."""
     from loadsim.campaigns.summary import profile_pass, summarize
 
-    return {
+    return finite_or_none({
         **summarize(run), "profiles": profile_pass(run), "stopped": run.stopped, "workers": run.workers,
         "batch_size": run.batch_size, "timings_s": run.timings_s,
-    }  # fmt: skip
+    })  # fmt: skip
 
 
 class _Hold:
@@ -140,8 +141,8 @@ def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings
             except JobCancelled:
                 pass  # run_campaign sees the cancel before its next batch and keeps what finished
 
-        job.progress(0.0, "starting the Dask cluster" if local else f"connecting to {settings.dask_scheduler}")
         try:
+            job.progress(0.0, "starting the Dask cluster" if local else f"connecting to {settings.dask_scheduler}")
             run = run_campaign(
                 campaign,
                 scheduler=settings.dask_scheduler,
@@ -151,6 +152,9 @@ def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings
                 collect=collect,
                 processes=hold,
             )
+        except JobCancelled:  # asked before the cluster was up: nothing ran
+            _set(sessions, campaign_id, state="cancelled", ended_at=_now())
+            raise
         except Exception as exc:
             _set(sessions, campaign_id, state="failed", ended_at=_now(), error=str(exc) or type(exc).__name__)
             raise
