@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationError, ValidationInfo, field_validator, model_validator
 from scipy.special import ndtr, ndtri
 
 from loadsim.errors import ConfigError, describe_validation_error
@@ -61,6 +61,7 @@ __all__ = [
     "Triangular",
     "Uniform",
     "load_campaign",
+    "resolve_campaign",
 ]
 
 #: The most samples one campaign may ask for.
@@ -96,7 +97,16 @@ def _spread(raw: Any) -> Spread:
     return Spread(value, relative)
 
 
-SpreadField = Annotated[Any, Field(description="a number in the parameter's unit, or a percentage of the nominal: '±5 %'")]
+def _spread_json(spread: Spread) -> float | str:
+    """A spread as it is written (``'5 %'`` or a number), so a dumped specification validates again."""
+    return f"{round(spread.value * 100, 12):g} %" if spread.relative else spread.value
+
+
+SpreadField = Annotated[
+    Any,
+    Field(description="a number in the parameter's unit, or a percentage of the nominal: '±5 %'"),
+    PlainSerializer(_spread_json),
+]
 
 
 class _Distribution(BaseModel, ABC):
@@ -432,10 +442,13 @@ def _nominal(key: str, distribution: Normal | Uniform | Triangular, bench: Bench
     return distribution.nominal if distribution.nominal is not None else _bench_number(key, bench, "parameters")
 
 
-def _valves(sizing: Sizing, base_dir: Path) -> tuple[ValveCandidate, ...]:
-    """The sizing study's valve catalogue, inline or read from its file."""
+def _valves(sizing: Sizing, base_dir: Path | None) -> tuple[ValveCandidate, ...]:
+    """The sizing study's valve catalogue, inline or read from its file (refused without
+    ``base_dir``: a specification sent to the console names no files)."""
     if not isinstance(sizing.valves, str):
         return tuple(sizing.valves)
+    if base_dir is None:
+        raise ConfigError("sizing.valves: give the catalogue inline (a specification sent to the console names no files)")
     path = base_dir / sizing.valves
     entries = read_document(path, "valve catalogue").get("valves")
     if not isinstance(entries, list) or not entries:
@@ -446,10 +459,15 @@ def _valves(sizing: Sizing, base_dir: Path) -> tuple[ValveCandidate, ...]:
         raise ConfigError(f"sizing.valves: {path.name}: {describe_validation_error(exc)}") from None
 
 
-def _profile(entry: str, base_dir: Path, index: int) -> tuple[str, Profile]:
-    """A library key (``thesis/loading-3kn-5hz``) or a profile file relative to the specification."""
+def _profile(entry: str, base_dir: Path | None, index: int) -> tuple[str, Profile]:
+    """A library key (``thesis/loading-3kn-5hz``) or a profile file relative to the specification
+    (refused without ``base_dir``: a specification sent to the console names library keys)."""
     path = Path(entry)
     if path.suffix.lower() in PROFILE_SUFFIXES:
+        if base_dir is None:
+            raise ConfigError(
+                f"profiles.{index}: give a library key such as thesis/loading-3kn-5hz (profile files are read by the CLI only)"
+            )
         label, path = path.stem, base_dir / path
     else:
         label = entry
@@ -463,6 +481,31 @@ def _profile(entry: str, base_dir: Path, index: int) -> tuple[str, Profile]:
     if profile.mode != "force":
         raise ConfigError(f"profiles.{index}: {label} is an open-loop profile; a campaign checks and predicts force profiles")
     return label, profile
+
+
+def resolve_campaign(spec: CampaignSpec, bench: BenchConfig, base_dir: Path | None = None) -> Campaign:
+    """A validated specification on its base bench, with its nominals and profiles resolved;
+    ConfigError naming the field (``parameters.KEY: ...``, ``profiles.N: ...``)."""
+    nominals = {key: _nominal(key, dist, bench) for key, dist in spec.parameters.items()}
+    for key, dist in spec.parameters.items():
+        try:
+            dist.quantile(0.5, nominals[key])
+        except ConfigError as exc:
+            raise ConfigError(f"parameters.{key}: {exc}") from None
+    profiles = tuple(_profile(entry, base_dir, i) for i, entry in enumerate(spec.profiles))
+    labels = [label for label, _ in profiles]
+    if len(set(labels)) != len(labels):
+        twice = next(x for x in labels if labels.count(x) > 1)
+        raise ConfigError(f"profiles.{labels.index(twice, labels.index(twice) + 1)}: two entries share the name {twice!r}")
+    valves = ()
+    if spec.sizing is not None:
+        valves = _valves(spec.sizing, base_dir)
+        for key in spec.sizing.grid:
+            _bench_number(key, bench, "sizing.grid")
+    campaign = Campaign(spec, bench.model_dump(mode="json"), nominals, profiles, valves)
+    if campaign.samples > spec.budget.max_samples:
+        raise ConfigError(f"sizing: {campaign.samples} combinations are above budget.max_samples ({spec.budget.max_samples})")
+    return campaign
 
 
 def load_campaign(path: str | os.PathLike[str]) -> Campaign:
@@ -480,24 +523,6 @@ def load_campaign(path: str | os.PathLike[str]) -> Campaign:
             bench = load_bench(bench_path)
         except ConfigError as exc:
             raise ConfigError(f"bench: {exc}") from None
-        nominals = {key: _nominal(key, dist, bench) for key, dist in spec.parameters.items()}
-        for key, dist in spec.parameters.items():
-            try:
-                dist.quantile(0.5, nominals[key])
-            except ConfigError as exc:
-                raise ConfigError(f"parameters.{key}: {exc}") from None
-        profiles = tuple(_profile(entry, path.parent, i) for i, entry in enumerate(spec.profiles))
-        valves = ()
-        if spec.sizing is not None:
-            valves = _valves(spec.sizing, path.parent)
-            for key in spec.sizing.grid:
-                _bench_number(key, bench, "sizing.grid")
+        return resolve_campaign(spec, bench, path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path.name}: {exc}") from None
-    labels = [label for label, _ in profiles]
-    if len(set(labels)) != len(labels):
-        raise ConfigError(f"{path.name}: profiles: two entries share the name {next(x for x in labels if labels.count(x) > 1)!r}")
-    campaign = Campaign(spec, bench.model_dump(mode="json"), nominals, profiles, valves)
-    if campaign.samples > spec.budget.max_samples:
-        raise ConfigError(f"{path.name}: sizing: {campaign.samples} combinations are above budget.max_samples ({spec.budget.max_samples})")
-    return campaign
