@@ -458,6 +458,9 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
         command.upgrade(config, "0006")
         assert CAMPAIGN_TABLES.isdisjoint(inspect(engine).get_table_names())
         command.upgrade(config, "0007")
+        assert "provenance" in {c["name"] for c in inspect(engine).get_columns("bench_config_versions")}
+        assert CAMPAIGN_TABLES.isdisjoint(inspect(engine).get_table_names())
+        command.upgrade(config, "0008")
         assert current_revision(engine) == HEAD and schema_diff(engine) == []
         assert set(inspect(engine).get_table_names()) >= CAMPAIGN_TABLES
         with session_factory(engine)() as session:
