@@ -27,6 +27,7 @@ from loadsim.analysis.metrics import excitation_band_hz
 from loadsim.analysis.predict import run_loop
 from loadsim.analysis.records import Record
 from loadsim.analysis.tracking import linear_tracking
+from loadsim.controller.virtual_load import planned_force_n
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import check_profile
@@ -137,7 +138,7 @@ def iterate_drive(
     drive of another length."""
     if profile.mode != "force":
         raise ConfigError("drive iteration compensates a force profile; this one commands the valve (open_loop)")
-    if not check_profile(bench, profile).feasible:
+    if not check_profile(bench, profile, load_n=planned_force_n(profile, bench.controller.period_s)).feasible:
         raise ConfigError(f"“{profile.name}” saturates the valve on {bench.name}: no drive can make the force follow it")
     if not (0.0 < gain <= 1.0):
         raise ConfigError(f"gain {gain:g}: must lie in (0, 1]")

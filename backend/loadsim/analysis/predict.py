@@ -15,11 +15,12 @@ from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS, column
 from loadsim.compiled import njit
 from loadsim.controller import step as control
+from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import ControllerParams, design_controller
 from loadsim.errors import ConfigError
 from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
-from loadsim.profiles import Profile, sample_profile
+from loadsim.profiles import Profile, VirtualLoad, sample_profile
 
 __all__ = ["predict", "run_loop", "replay", "RESIDUAL_CHANNELS"]
 
@@ -34,14 +35,16 @@ _TEST_VEL = column("test_velocity_est_mm_s")
 _PA = column("pressure_a_mpa")
 _PB = column("pressure_b_mpa")
 _SETPOINT = column("test_setpoint_mm")
+_LOAD = column("virtual_load_n")
 
 #: Channels compared between a record and its replay through the model.
 RESIDUAL_CHANNELS = ("force_n", "command_v", "spool_v", "load_position_mm", "load_velocity_mm_s", "pressure_a_mpa", "pressure_b_mpa")
 
 
 @njit(cache=True)
-def record_row(row, reference, command_v, reading, cstate, setpoint_mm):
-    """Fill one record row from what a tick read, commanded and estimated."""
+def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n):
+    """Fill one record row from what a tick read, commanded and estimated (``reference`` the
+    total, ``load_n`` the virtual load's part of it)."""
     row[_REF] = reference
     row[_FORCE] = reading[sensors.FORCE]
     row[_COMMAND] = command_v
@@ -53,10 +56,12 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm):
     row[_PA] = reading[sensors.PRESSURE_A]
     row[_PB] = reading[sensors.PRESSURE_B]
     row[_SETPOINT] = setpoint_mm
+    row[_LOAD] = load_n
 
 
 @njit(cache=True, nogil=True)
-def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, period_s, substeps, out):
+def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, load, period_s, substeps, out):
+    load_params, load_table, load_state = load
     work = np.zeros(1)  # what plant.new_workspace() makes
     reading = np.empty(sensors.READINGS)
     applied = np.zeros(1)
@@ -67,8 +72,14 @@ def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setp
         if k == 0:
             delay.fill(measurement_line.ring, measurement_line.head, reading)  # the plant at rest before the first tick
         delay.shift(measurement_line.ring, measurement_line.head, reading)
-        u = control.step(cstate, cp, reference[k], reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION])
-        record_row(out[k], reference[k], u, reading, cstate, setpoint_mm[k])
+        position_mm = reading[sensors.TEST_POSITION]
+        first = control.observe(cstate, cp, position_mm)
+        load_n = vload.force(
+            load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
+        )
+        force_ref = reference[k] + load_n
+        u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first)
+        record_row(out[k], force_ref, u, reading, cstate, setpoint_mm[k], load_n)
         applied[0] = u
         delay.shift(command_line.ring, command_line.head, applied)
         speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
@@ -82,11 +93,13 @@ def run_loop(
     open_loop: bool = False,
     meta: dict | None = None,
     controller: ControllerParams | None = None,
+    virtual_load: VirtualLoad | None = None,
 ) -> Record:
     """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
     set-point, from the equilibrium that holds the first reference, sensor noise seeded.
 
-    ``controller``: the parameters a record ran with (default: designed from this bench)."""
+    ``controller``: the parameters a record ran with (default: designed from this bench);
+    ``virtual_load``: a load whose force is added to the reference every tick."""
     reference = np.ascontiguousarray(reference, dtype=np.float64)
     setpoint_mm = np.ascontiguousarray(setpoint_mm, dtype=np.float64)
     period_s = bench.controller.period_s
@@ -105,6 +118,7 @@ def run_loop(
         delay.new_line(bench.io.measurement_delay_ticks, sensors.READINGS),
         reference,
         setpoint_mm,
+        vload.pack(virtual_load),
         period_s,
         substeps,
         out,
@@ -121,6 +135,7 @@ def predict(bench: BenchConfig, profile: Profile) -> Record:
         samples.test_position_mm,
         open_loop=profile.mode == "open_loop",
         meta={"profile": profile.name},
+        virtual_load=profile.virtual_load,
     )
 
 

@@ -28,6 +28,7 @@ from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.campaigns.sampling import sample_parameters
 from loadsim.campaigns.spec import Campaign
+from loadsim.controller.virtual_load import planned_force_n
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.bench import BenchConfig, load_bench, merge
 from loadsim.physics.saturation import check_profile
@@ -121,7 +122,7 @@ def sample_bench(campaign: Campaign, values: dict[str, float]) -> BenchConfig:
 
 def _profile_metrics(bench: BenchConfig, profile: Profile, at_hz: tuple[float, ...]) -> dict[str, Any]:
     """The run metrics of the profile's prediction on the bench, and the feasibility margin."""
-    margin = check_profile(bench, profile).min_margin
+    margin = check_profile(bench, profile, load_n=planned_force_n(profile, bench.controller.period_s)).min_margin
     band = excitation_band_hz(profile)
     metrics = run_metrics(predict(bench, profile), bench.valve.max_command_v, band_hz=band, at_hz=at_hz if band else ())
     metrics["feasibility_margin"] = margin
@@ -168,7 +169,7 @@ def warm_up() -> float:
     start = time.perf_counter()
     bench = load_bench()
     profile = Profile(name="warm-up", reference=[{"type": "sine", "duration_s": 0.02, "amplitude": 100.0, "freq_hz": 50.0}])
-    check_profile(bench, profile)
+    check_profile(bench, profile, load_n=planned_force_n(profile, bench.controller.period_s))
     predict(bench, profile)
     return time.perf_counter() - start
 

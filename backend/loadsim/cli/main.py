@@ -120,12 +120,14 @@ def _limits(args) -> tuple[dict, str]:
 
 
 def _check(args) -> tuple[dict, str, int]:
+    from loadsim.controller.virtual_load import planned_force_n
     from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile
     from loadsim.profiles import load_profile
 
     profile = load_profile(args.profile)
     bench = _bench(args)
-    result = check_profile(bench, profile, args.margin_fraction).summary()
+    load_n = planned_force_n(profile, bench.controller.period_s)
+    result = check_profile(bench, profile, args.margin_fraction, load_n).summary()
     result["warnings"] = profile.bench_warnings(bench.name)
     verdict = "feasible" if result["feasible"] else "NOT feasible: the valve saturates"
     lines = [

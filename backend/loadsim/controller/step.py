@@ -1,4 +1,5 @@
-"""The one control step: ``step(state, params, reference, sensors) -> command``.
+"""The one control step: ``step(state, params, reference, sensors) -> command``, in two halves
+(:func:`observe`, :func:`command`) for a reference that needs this tick's estimates.
 
     u = K_p (F_ref - F) + K* g_u s/(T_LP s + 1) F_ref + g_d v_d_est,   |u| <= u_max
 
@@ -16,13 +17,14 @@ import numpy as np
 from loadsim.compiled import njit
 from loadsim.controller.kalman import kalman_update
 
-__all__ = ["STATE_SIZE", "new_state", "step", "TEST_SPEED_EST", "STARTED"]
+__all__ = ["STATE_SIZE", "new_state", "observe", "command", "step", "TEST_SPEED_EST", "TEST_ACCEL_EST", "STARTED"]
 
 # Controller state layout.
 REF_PREVIOUS = 0
 REF_FILTERED = 1
 KF_X = 2  # 3 values: test-article position, speed, acceleration estimates
 TEST_SPEED_EST = KF_X + 1
+TEST_ACCEL_EST = KF_X + 2
 KF_P = 5  # 9 values: covariance, row-major
 GAIN_KP = 14
 GAIN_REF_EXT = 15
@@ -50,12 +52,9 @@ def _targets(p):
 
 
 @njit(cache=True)
-def step(s, p, force_ref, force_n, spool_v, test_position_mm):
-    """Advance controller state ``s`` by one tick and return the valve command in V.
-
-    ``force_ref`` is the force reference in N, or the valve command in V when
-    ``p.open_loop``; the sensors are the measured force, spool position and encoder position.
-    """
+def observe(s, p, test_position_mm):
+    """The first half of :func:`step`: the Kalman update from the encoder position and the gain
+    blend; True on the controller's first tick (which initialises them instead)."""
     x = s[KF_X : KF_X + 3]
     cov = s[KF_P : KF_P + 9].reshape((3, 3))
     targets = _targets(p)
@@ -64,16 +63,23 @@ def step(s, p, force_ref, force_n, spool_v, test_position_mm):
         x[1] = 0.0
         x[2] = 0.0
         cov[:, :] = p.kalman_p0
-        s[REF_PREVIOUS] = force_ref
-        s[REF_FILTERED] = 0.0
         for i in range(5):
             s[GAIN_KP + i] = targets[i]
         s[STARTED] = 1.0
-    else:
-        kalman_update(x, cov, test_position_mm, p.kalman_phi, p.kalman_q, p.kalman_r_mm2)
-        for i in range(5):
-            s[GAIN_KP + i] += p.blend * (targets[i] - s[GAIN_KP + i])
+        return True
+    kalman_update(x, cov, test_position_mm, p.kalman_phi, p.kalman_q, p.kalman_r_mm2)
+    for i in range(5):
+        s[GAIN_KP + i] += p.blend * (targets[i] - s[GAIN_KP + i])
+    return False
 
+
+@njit(cache=True)
+def command(s, p, force_ref, force_n, spool_v, first):
+    """The second half of :func:`step`: the reference filter and the valve command in V
+    (``first``: what :func:`observe` returned in this tick)."""
+    if first:
+        s[REF_PREVIOUS] = force_ref
+        s[REF_FILTERED] = 0.0
     s[REF_FILTERED] = p.reference_filter_pole * s[REF_FILTERED] + p.reference_filter_gain_1_s * (force_ref - s[REF_PREVIOUS])
     s[REF_PREVIOUS] = force_ref
 
@@ -83,5 +89,18 @@ def step(s, p, force_ref, force_n, spool_v, test_position_mm):
         extending = spool_v >= 0.0
         ref_gain = s[GAIN_REF_EXT] if extending else s[GAIN_REF_RET]
         dist_gain = s[GAIN_DIST_EXT] if extending else s[GAIN_DIST_RET]
-        u = s[GAIN_KP] * (force_ref - force_n) + ref_gain * s[REF_FILTERED] + dist_gain * x[1]
+        u = s[GAIN_KP] * (force_ref - force_n) + ref_gain * s[REF_FILTERED] + dist_gain * s[TEST_SPEED_EST]
     return min(max(u, -p.max_command_v), p.max_command_v)
+
+
+@njit(cache=True)
+def step(s, p, force_ref, force_n, spool_v, test_position_mm):
+    """Advance controller state ``s`` by one tick and return the valve command in V:
+    :func:`observe`, then :func:`command` (a reference that depends on this tick's estimates,
+    as a virtual load's does, goes between the two).
+
+    ``force_ref`` is the force reference in N, or the valve command in V when
+    ``p.open_loop``; the sensors are the measured force, spool position and encoder position.
+    """
+    first = observe(s, p, test_position_mm)
+    return command(s, p, force_ref, force_n, spool_v, first)

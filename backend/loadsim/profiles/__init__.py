@@ -28,6 +28,7 @@ from loadsim.profiles.schema import (
     TableSegment,
     segment_end_values,
 )
+from loadsim.profiles.virtual_load import MAX_LOAD_TABLE_CELLS, HingeTable, SpringDamperMass, VirtualLoad
 
 __all__ = [
     "DURATION_TOLERANCE_S",
@@ -39,11 +40,13 @@ __all__ = [
     "MAX_DESCRIPTION_CHARS",
     "MAX_POSITION_MM",
     "MAX_PROFILE_COMPONENTS",
+    "MAX_LOAD_TABLE_CELLS",
     "MAX_SEGMENTS",
     "MAX_TABLE_POINTS",
     "PROFILES_DIR_ENV",
     "PROFILE_SUFFIXES",
     "ChirpSegment",
+    "HingeTable",
     "HoldSegment",
     "MultisineSegment",
     "Profile",
@@ -53,9 +56,11 @@ __all__ = [
     "Segment",
     "SineComponent",
     "SineSegment",
+    "SpringDamperMass",
     "StepSegment",
     "StoredText",
     "TableSegment",
+    "VirtualLoad",
     "list_profiles",
     "load_profile",
     "profiles_dir",

@@ -8,6 +8,8 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
+from loadsim.profiles.virtual_load import LOAD_MODELS, VirtualLoad
+
 __all__ = [
     "DURATION_TOLERANCE_S",
     "MAX_COMMAND_V",
@@ -363,7 +365,9 @@ def _start_levels(segments: Sequence[Segment]) -> list[float]:
 def _without_union_tag(error: Any) -> InitErrorDetails:
     loc = error["loc"]
     if len(loc) > 1 and loc[1] in _SEGMENT_TYPES:
-        loc = (loc[0], *loc[2:])
+        loc = (loc[0], *loc[2:])  # a segment's: (index, type, ...)
+    elif loc and loc[0] in LOAD_MODELS:
+        loc = loc[1:]  # the virtual load's: (model, ...)
     return _error(error["type"], loc, error["msg"], error["input"])
 
 
@@ -404,6 +408,9 @@ class Profile(_Model):
         max_length=MAX_SEGMENTS,
         description=f"Set-point motion of the test article in mm, at most {MAX_SEGMENTS} segments; empty holds it still at 0.",
     )
+    virtual_load: VirtualLoad | None = Field(
+        None, description="A load model whose force is added to the reference every tick (force mode only)."
+    )
 
     @property
     def duration_s(self) -> float:
@@ -421,10 +428,11 @@ class Profile(_Model):
         """Unit of the reference channel: ``"N"`` or ``"V"``."""
         return "N" if self.mode == "force" else "V"
 
-    @field_validator("reference", "test_article", mode="wrap")
+    @field_validator("reference", "test_article", "virtual_load", mode="wrap")
     @classmethod
     def _name_fields_without_tag(cls, value: Any, handler: Any) -> Any:
-        """Report ``reference.0.freq_hz`` rather than pydantic's ``reference.0.sine.freq_hz``."""
+        """Report ``reference.0.freq_hz`` rather than pydantic's ``reference.0.sine.freq_hz`` (and
+        ``virtual_load.mass_kg`` rather than ``virtual_load.spring_damper_mass.mass_kg``)."""
         try:
             return handler(value)
         except ValidationError as exc:
@@ -438,6 +446,9 @@ class Profile(_Model):
         if self.mode == "open_loop" and self.preload_n != 0:
             message = f"must be 0 in open_loop mode, not {self.preload_n:g} N"
             errors.append(_error("preload_in_open_loop", ("preload_n",), message, self.preload_n))
+        if self.mode == "open_loop" and self.virtual_load is not None:
+            message = "a virtual load needs force mode: an open_loop reference is a valve command"
+            errors.append(_error("load_in_open_loop", ("virtual_load",), message, self.virtual_load.model))
         if duration_s > MAX_DURATION_S:
             message = f"total duration {duration_s:g} s exceeds the {MAX_DURATION_S:g} s limit"
             errors.append(_error("duration_exceeded", ("reference",), message, duration_s))

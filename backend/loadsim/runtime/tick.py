@@ -1,7 +1,7 @@
 """The worker's compiled tick: from the readings to the recorded row in one call per period.
 
-:func:`prepare` sets the tick's targets (the run's profile sample, the unload ramp, or the
-force and position held), steps the controller and checks every interlock; :func:`settle`
+:func:`prepare` sets the tick's targets (the run's profile sample plus its virtual load's force,
+the unload ramp, or the force and position held), steps the controller and checks every interlock; :func:`settle`
 decides what goes to the valve; :func:`record` fills the record row, publishes it to the
 trace ring, appends it to the run's journal buffer and advances the run and the unload.
 On the simulated bench :func:`simulated_tick` does all of that around the bench's own
@@ -28,6 +28,7 @@ from loadsim.analysis.predict import record_row
 from loadsim.bench import simulated
 from loadsim.compiled import njit, structref, types
 from loadsim.controller import step as control
+from loadsim.controller import virtual_load as vload
 from loadsim.physics import sensors
 from loadsim.runtime import interlocks
 from loadsim.runtime.journal import append_row
@@ -98,6 +99,7 @@ TICK_STATE = np.dtype(
         ("setpoint_mm", np.float64),
         ("speed_mm_s", np.float64),
         ("command_v", np.float64),
+        ("load_n", np.float64),  # the virtual load's force in the reference
         ("outcome", np.int64),
     ]
 )
@@ -140,6 +142,9 @@ structref.define_proxy(
         "ring_values",
         "journal_fill",
         "journal_rows",
+        "load_params",
+        "load_table",
+        "load_state",
     ],
 )
 
@@ -161,12 +166,16 @@ def bind(
     ring_values,
     journal_fill,
     journal_rows,
+    load_params,
+    load_table,
+    load_state,
 ):
     """The :class:`TickArgs` of these (the arrays are shared, not copied): the tick state, the
     bench I/O (``io``: the simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`,
     or 0), the reading buffer, controller state and parameters, interlock state and
-    parameters, the run's samples, the record row, the ring's writer views and the
-    journal's buffer (scratch arrays when there is no run or ring)."""
+    parameters, the run's samples, the record row, the ring's writer views, the
+    journal's buffer (scratch arrays when there is no run or ring) and the run's virtual
+    load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)."""
     return TickArgs(
         k,
         io,
@@ -183,6 +192,9 @@ def bind(
         ring_values,
         journal_fill,
         journal_rows,
+        load_params,
+        load_table,
+        load_state,
     )
 
 
@@ -211,10 +223,22 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
     controlling = not st.valve_off and st.mode != _IDLE
     reading = a.reading
     st.command_v = 0.0
+    st.load_n = 0.0
     if controlling:
-        st.command_v = control.step(
-            a.cstate, a.cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], reading[sensors.TEST_POSITION]
-        )
+        first = control.observe(a.cstate, a.cparams, reading[sensors.TEST_POSITION])
+        if st.mode == _RUNNING and st.has_run:  # the load acts while the profile runs, not in its unload
+            st.load_n = vload.force(
+                a.load_params,
+                a.load_table,
+                a.load_state,
+                reading[sensors.TEST_POSITION],
+                a.cstate[control.TEST_SPEED_EST],
+                a.cstate[control.TEST_ACCEL_EST],
+                st.index * st.period_s,
+            )
+            st.reference += st.load_n
+            st.hold_force_n = st.reference  # an unload ramps from the total
+        st.command_v = control.command(a.cstate, a.cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], first)
     fired = interlocks.check(
         a.istate, a.iparams, reading, st.command_v, st.reference, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
     )
@@ -238,7 +262,7 @@ def record(a):
     st = a.k[0]
     row = a.row
     if st.has_run or st.ring:
-        record_row(row, st.reference, st.command_v, a.reading, a.cstate, st.setpoint_mm)
+        record_row(row, st.reference, st.command_v, a.reading, a.cstate, st.setpoint_mm, st.load_n)
     if st.ring:
         write_row(a.ring_counters, a.ring_ticks, a.ring_values, st.tick, row)
     if st.has_run:

@@ -32,10 +32,12 @@ from loadsim.bench.simulated import SimulatedBench
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.compiled import entry
 from loadsim.controller import step as control
+from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics import sensors
 from loadsim.physics.bench import BenchConfig
+from loadsim.physics.saturation import check_load_clamp
 from loadsim.profiles import sample_profile
 from loadsim.runtime import tick as kernel
 from loadsim.runtime.channel import WorkerInternalError
@@ -57,6 +59,7 @@ _UNTRUSTED = {"sensor_invalid", "sensor_range", "sensor_stuck", "io_lost", "inpu
 _NO_RING = (np.zeros(1, np.uint64), np.zeros(2, np.uint64), np.zeros((2, len(SIGNALS)), np.float32))
 _NO_JOURNAL = (np.zeros(3, np.int64), np.zeros((1, len(SIGNALS)), np.float32))
 _NO_SAMPLES = np.zeros(1)
+_NO_LOAD = vload.no_load()  # never written: force() returns at once for no load
 
 
 class _Field:
@@ -86,6 +89,7 @@ class _Run:
     open_loop: bool
     journal: JournalWriter
     first_tick: int  # the worker tick of the run's first row (its ring tick; the journal's is 0)
+    load: tuple[np.ndarray, np.ndarray, np.ndarray]  # the virtual load, packed (vload.pack)
     end: str | None = None
     cause: dict | None = None
     events: list[dict] = field(default_factory=list)
@@ -145,10 +149,11 @@ class Worker:
         ring = _NO_RING if self.ring is None else self.ring.arrays
         journal = _NO_JOURNAL if run is None else run.journal.buffer
         samples = (_NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.setpoint_mm)
+        load = _NO_LOAD if run is None else run.load
         m = self._monitor
         io = self.io.io if self._simulated else 0
         self._args = kernel.bind(
-            self._k, io, self._reading, self._cstate, self._params, m.state, m.params, *samples, self._row, *ring, *journal
+            self._k, io, self._reading, self._cstate, self._params, m.state, m.params, *samples, self._row, *ring, *journal, *load
         )
         if self._simulated:
             self._simulated_tick = entry(kernel.simulated_tick, self._args, False, math.nan)
@@ -252,6 +257,7 @@ class Worker:
             transition(self.state, "start")
         spec = RunSpec.model_validate(run)
         limits = tightened(self.bench.interlocks, spec.limits)
+        check_load_clamp(spec.profile, limits.force_limit_n)
         settings = controller_settings(self.bench, spec.controller)
         samples = sample_profile(spec.profile, self.period_s)
         open_loop = spec.profile.mode == "open_loop"
@@ -272,7 +278,7 @@ class Worker:
         # (as sampling gives them) is another type that would compile again inside this command.
         reference = np.array(samples.reference, dtype=np.float64)
         setpoint_mm = np.array(samples.test_position_mm, dtype=np.float64)
-        self.run = _Run(spec, reference, setpoint_mm, open_loop, journal, self.tick_count)
+        self.run = _Run(spec, reference, setpoint_mm, open_loop, journal, self.tick_count, vload.pack(spec.profile.virtual_load))
         self._k[0]["index"] = 0
         self._k[0]["rows"] = 0
         self._settings = settings

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 from loadsim import __version__
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
 from loadsim.channels import CHANNELS, SIGNALS
+from loadsim.controller.virtual_load import planned_force_n
 from loadsim.physics.saturation import check_profile
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
 from loadsim.profiles import Profile as ProfileBody
@@ -138,7 +139,7 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
     if profile.mode == "force":
-        check = check_profile(state.bench, profile)
+        check = check_profile(state.bench, profile, load_n=planned_force_n(profile, state.bench.controller.period_s))
         if not check.feasible and not body.allow_saturation:
             raise Invalid(
                 ["body", "profile"],

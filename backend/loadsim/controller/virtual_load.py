@@ -1,0 +1,173 @@
+"""The virtual load models, compiled: one allocation-free ``force`` for every model kind.
+
+A profile's :data:`~loadsim.profiles.virtual_load.VirtualLoad` is packed once (:func:`pack`)
+into a parameter header, a table (a hinge table's axes and forces, flattened) and a state
+(the start position and the backlash's spring end), so the tick passes three float64 arrays
+whatever the model. Kind 0 is no load: :func:`force` returns 0.0 at once. The motion and
+sign conventions are those of :mod:`loadsim.profiles.virtual_load`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from loadsim.compiled import njit
+from loadsim.profiles import HingeTable, Profile, SpringDamperMass, VirtualLoad, sample_profile
+
+__all__ = [
+    "NONE",
+    "SPRING_DAMPER_MASS",
+    "HINGE_TABLE",
+    "HEADER_SIZE",
+    "STATE_SIZE",
+    "no_load",
+    "pack",
+    "force",
+    "evaluate",
+    "on_motion",
+    "planned_force_n",
+]
+
+# Model kinds.
+NONE, SPRING_DAMPER_MASS, HINGE_TABLE = 0, 1, 2
+# Header layout.
+KIND = 0
+MAX_FORCE = 1
+PRELOAD = 2
+STIFFNESS = 3
+DAMPING = 4  # a spring's damping, a table's rate term
+MASS = 5
+DEAD_BAND = 6
+BACKLASH = 7
+POSITIONS = 8  # a table's position points
+ROWS = 9  # a table's schedule rows
+HEADER_SIZE = 10
+# State layout.
+STARTED = 0
+X_START = 1
+SPRING_END = 2
+STATE_SIZE = 3
+
+
+def no_load() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (params, table, state) of no load: :func:`force` returns 0.0."""
+    return np.zeros(HEADER_SIZE), np.zeros(1), np.zeros(STATE_SIZE)
+
+
+def pack(load: VirtualLoad | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (params, table, state) arrays :func:`force` takes for ``load`` (a fresh state)."""
+    params, table, state = no_load()
+    if load is None:
+        return params, table, state
+    params[MAX_FORCE] = load.max_force_n
+    if isinstance(load, SpringDamperMass):
+        params[KIND] = SPRING_DAMPER_MASS
+        params[PRELOAD] = load.preload_n
+        params[STIFFNESS] = load.stiffness_n_per_mm
+        params[DAMPING] = load.damping_n_s_per_mm
+        params[MASS] = load.mass_kg
+        params[DEAD_BAND] = load.dead_band_mm
+        params[BACKLASH] = load.backlash_mm
+    elif isinstance(load, HingeTable):
+        params[KIND] = HINGE_TABLE
+        params[DAMPING] = load.rate_n_s_per_mm
+        params[POSITIONS] = len(load.position_mm)
+        params[ROWS] = len(load.force_n)
+        schedule_s = load.schedule_time_s or [0.0]
+        table = np.concatenate([load.position_mm, schedule_s, np.ravel(load.force_n)]).astype(np.float64)
+    else:
+        raise TypeError(f"unknown virtual load {type(load).__name__}")
+    return params, table, state
+
+
+@njit(cache=True)
+def _segment(axis, start, n, value):
+    """(i, w): ``value`` lies at ``(1 - w) axis[start + i] + w axis[start + i + 1]``, clamped to the axis's ends."""
+    if n < 2 or value <= axis[start]:
+        return 0, 0.0
+    if value >= axis[start + n - 1]:
+        return n - 2, 1.0
+    lo, hi = 0, n - 1  # axis[lo] < value < axis[hi]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if axis[start + mid] <= value:
+            lo = mid
+        else:
+            hi = mid
+    return lo, (value - axis[start + lo]) / (axis[start + lo + 1] - axis[start + lo])
+
+
+@njit(cache=True)
+def _table(params, table, x, t_s):
+    n = int(params[POSITIONS])
+    rows = int(params[ROWS])
+    i, w = _segment(table, 0, n, x)
+    r, u = _segment(table, n, rows, t_s)
+    base = n + rows + r * n
+    lower = (1.0 - w) * table[base + i] + w * table[base + i + 1]
+    if rows < 2:
+        return lower
+    upper = (1.0 - w) * table[base + n + i] + w * table[base + n + i + 1]
+    return (1.0 - u) * lower + u * upper
+
+
+@njit(cache=True)
+def force(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
+    """The load's force in N for the measured test-article position ``x_mm``, its speed and
+    acceleration estimates and the run time ``t_s``; the first call takes ``x_mm`` as the start."""
+    kind = params[KIND]
+    if kind == NONE:
+        return 0.0
+    if state[STARTED] == 0.0:
+        state[X_START] = x_mm
+        state[SPRING_END] = 0.0
+        state[STARTED] = 1.0
+    x = state[X_START] - x_mm  # toward the load actuator
+    v = -v_mm_s
+    if kind == SPRING_DAMPER_MASS:
+        half_band = 0.5 * params[DEAD_BAND]
+        if x > half_band:
+            x -= half_band
+        elif x < -half_band:
+            x += half_band
+        else:
+            x = 0.0
+        half_play = 0.5 * params[BACKLASH]
+        end = state[SPRING_END]
+        if x - end > half_play:
+            end = x - half_play
+        elif x - end < -half_play:
+            end = x + half_play
+        state[SPRING_END] = end
+        f = params[PRELOAD] + params[STIFFNESS] * end + params[DAMPING] * v - 1e-3 * params[MASS] * a_mm_s2
+    else:
+        f = _table(params, table, x, t_s) + params[DAMPING] * v
+    limit = params[MAX_FORCE]
+    return min(max(f, -limit), limit)
+
+
+@njit(cache=True)
+def evaluate(params, table, x_mm, v_mm_s, a_mm_s2, t_s):
+    """:func:`force` over a whole motion (fresh state, the first sample the start)."""
+    state = np.zeros(STATE_SIZE)
+    out = np.empty(x_mm.shape[0])
+    for k in range(x_mm.shape[0]):
+        out[k] = force(params, table, state, x_mm[k], v_mm_s[k], a_mm_s2[k], t_s[k])
+    return out
+
+
+def on_motion(load: VirtualLoad, position_mm: np.ndarray, period_s: float) -> np.ndarray:
+    """The load's force in N along a sampled test-article motion (its speed and acceleration by
+    central differences), from run time 0: the model evaluated on a planned or recorded motion."""
+    position_mm = np.ascontiguousarray(position_mm, dtype=np.float64)
+    speed_mm_s = np.gradient(position_mm, period_s)
+    accel_mm_s2 = np.gradient(speed_mm_s, period_s)
+    params, table, _ = pack(load)
+    return evaluate(params, table, position_mm, speed_mm_s, accel_mm_s2, np.arange(position_mm.size) * period_s)
+
+
+def planned_force_n(profile: Profile, period_s: float) -> np.ndarray | None:
+    """A profile's virtual-load force along its planned (set-point) motion, or None without a load."""
+    if profile.virtual_load is None:
+        return None
+    return on_motion(profile.virtual_load, sample_profile(profile, period_s).test_position_mm, period_s)

@@ -1,0 +1,16 @@
+name: Virtual spring 300 N/mm, 5 mm at 5 Hz
+description: >-
+  A 300 N/mm virtual spring against a 5 mm, 5 Hz sine of the test article:
+  the force answers the article's measured motion every tick (hardware-in-the-loop
+  loading, issue 12). The fades start and end the motion, and so the load, smoothly.
+mode: force
+fade_in_s: 1
+fade_out_s: 1
+reference:
+  - {type: hold, duration_s: 10, value: 0}
+test_article:
+  - {type: sine, duration_s: 10, amplitude: 5, freq_hz: 5}
+virtual_load:
+  model: spring_damper_mass
+  stiffness_n_per_mm: 300
+  max_force_n: 5000
