@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-from loadsim.profiles import Profile, SineSegment
+from loadsim.profiles import Profile, Segment, SineSegment
 
-__all__ = ["first_harmonic", "harmonic_error_pct", "sine_frequency_hz"]
+__all__ = ["first_harmonic", "harmonic_error_pct", "motion_frequency_hz", "sine_frequency_hz"]
 
 
 def first_harmonic(values: np.ndarray, period_s: float, freq_hz: float) -> complex:
@@ -21,11 +22,21 @@ def first_harmonic(values: np.ndarray, period_s: float, freq_hz: float) -> compl
     return complex(2.0 / n * np.sum(values[:n] * np.exp(-2j * np.pi * freq_hz * t)))
 
 
+def _single_sine_hz(segments: Sequence[Segment]) -> float | None:
+    """The frequency of segments whose dynamic ones are all sines of one frequency, else None."""
+    freqs = {s.freq_hz for s in segments if isinstance(s, SineSegment)}
+    dynamic = [s for s in segments if s.type not in ("hold", "ramp", "step")]
+    return freqs.pop() if len(freqs) == 1 and all(isinstance(s, SineSegment) for s in dynamic) else None
+
+
 def sine_frequency_hz(profile: Profile) -> float | None:
     """The frequency of a force profile whose dynamic segments are all sines of one frequency, else None."""
-    freqs = {s.freq_hz for s in profile.reference if isinstance(s, SineSegment)}
-    dynamic = [s for s in profile.reference if s.type not in ("hold", "ramp", "step")]
-    return freqs.pop() if profile.mode == "force" and len(freqs) == 1 and all(isinstance(s, SineSegment) for s in dynamic) else None
+    return _single_sine_hz(profile.reference) if profile.mode == "force" else None
+
+
+def motion_frequency_hz(profile: Profile) -> float | None:
+    """The frequency of a test-article motion whose dynamic segments are all sines of one frequency, else None."""
+    return _single_sine_hz(profile.test_article)
 
 
 def harmonic_error_pct(reference: np.ndarray, force: np.ndarray, period_s: float, freq_hz: float) -> float:

@@ -45,6 +45,22 @@ METRICS: tuple[Metric, ...] = (
     Metric(name="dual_ten_bandwidth_hz", unit="Hz", description="the lesser of the two dual-ten frequencies (sweeps)"),
     Metric(name="gain_db_at_hz", unit="dB", description="tracking gain at the run's response frequencies (sweeps)", at_hz=True),
     Metric(name="phase_deg_at_hz", unit="deg", description="tracking phase at the run's response frequencies (sweeps)", at_hz=True),
+    Metric(
+        name="rendered_stiffness_n_per_mm",
+        unit="N/mm",
+        description="magnitude of the rendered dynamic stiffness: first harmonic of force over the test article's "
+        "displacement toward the load actuator at its motion's frequency (virtual loads, single-frequency motion)",
+    ),
+    Metric(
+        name="rendered_phase_deg",
+        unit="deg",
+        description="phase of the rendered dynamic stiffness (virtual loads, single-frequency motion)",
+    ),
+    Metric(
+        name="virtual_load_error_rms_n",
+        unit="N",
+        description="RMS of force minus the reference with the load model evaluated on the measured motion, steady part (virtual loads)",
+    ),
 )
 _BY_NAME = {m.name: m for m in METRICS}
 

@@ -1,4 +1,4 @@
-"""Run metrics: the figures a record is graded by (tracking error, saturation, dual-ten).
+"""Run metrics: the figures a record is graded by (tracking error, saturation, dual-ten, virtual load).
 
 Every key :func:`run_metrics` returns is a row of :mod:`loadsim.analysis.metric_registry`.
 """
@@ -8,10 +8,11 @@ from __future__ import annotations
 import numpy as np
 
 from loadsim.analysis.frf import estimate_frf
+from loadsim.analysis.harmonics import first_harmonic, motion_frequency_hz
 from loadsim.analysis.records import Record
-from loadsim.profiles import ChirpSegment, MultisineSegment, Profile
+from loadsim.profiles import ChirpSegment, MultisineSegment, Profile, sample_profile
 
-__all__ = ["excitation_band_hz", "run_metrics"]
+__all__ = ["excitation_band_hz", "run_metrics", "steady_part", "virtual_load_error_n", "virtual_load_metrics"]
 
 
 def excitation_band_hz(profile: Profile) -> tuple[float, float] | None:
@@ -66,4 +67,49 @@ def run_metrics(
             gain_db, phase_deg = response.at(np.asarray(at_hz))
             metrics["gain_db_at_hz"] = {_key(f): float(g) for f, g in zip(at_hz, gain_db)}
             metrics["phase_deg_at_hz"] = {_key(f): float(p) for f, p in zip(at_hz, phase_deg)}
+    return metrics
+
+
+def steady_part(profile: Profile, period_s: float, samples: int) -> slice:
+    """The samples of a record of ``profile`` between its fade-in and its fade-out."""
+    start = round(profile.fade_in_s / period_s)
+    stop = min(samples, round((profile.duration_s - profile.fade_out_s) / period_s) + 1)
+    return slice(start, max(start, stop))
+
+
+def virtual_load_error_n(record: Record, profile: Profile) -> np.ndarray:
+    """force_n minus the reference the profile asks for on the measured motion: its own
+    reference plus its virtual load evaluated on the recorded test_position_mm (not the
+    recorded virtual_load_n, which the loop computed from its estimates)."""
+    from loadsim.controller.virtual_load import on_motion  # compiled: imported when a load is evaluated
+
+    n = len(record)
+    planned = sample_profile(profile, record.period_s).reference[:n]
+    load_n = on_motion(profile.virtual_load, record.channel("test_position_mm"), record.period_s)
+    return record.channel("force_n") - (planned + load_n)
+
+
+def virtual_load_metrics(record: Record, profile: Profile) -> dict:
+    """The metrics of a virtual-load run of ``profile`` over its steady part (none without a load).
+
+    ``virtual_load_error_rms_n`` is the RMS of :func:`virtual_load_error_n`. For a test-article
+    motion whose dynamic segments are all sines of one frequency (:func:`motion_frequency_hz`)
+    the rendered dynamic stiffness at that frequency is the first harmonic of force_n over the
+    first harmonic of the article's displacement toward the load actuator (minus
+    test_position_mm, the virtual load's convention): its magnitude ``rendered_stiffness_n_per_mm``
+    and its phase ``rendered_phase_deg`` (0 for a pure spring, positive for a damper's lead).
+    Any other motion has no single frequency to render at, and these two keys are absent.
+    """
+    if profile.virtual_load is None or len(record) < 2:
+        return {}
+    steady = steady_part(profile, record.period_s, len(record))
+    error = virtual_load_error_n(record, profile)[steady]
+    metrics = {"virtual_load_error_rms_n": float(np.sqrt(np.mean(error**2))) if error.size else None}
+    freq_hz = motion_frequency_hz(profile)
+    if freq_hz is not None:
+        force = first_harmonic(record.channel("force_n")[steady], record.period_s, freq_hz)
+        motion = first_harmonic(-record.channel("test_position_mm")[steady], record.period_s, freq_hz)
+        rendered = force / motion
+        metrics["rendered_stiffness_n_per_mm"] = abs(rendered)
+        metrics["rendered_phase_deg"] = float(np.degrees(np.angle(rendered)))
     return metrics

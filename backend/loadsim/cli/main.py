@@ -171,7 +171,7 @@ def _metric_lines(metrics: dict) -> list[str]:
 
 
 def _simulate(args) -> tuple[dict, str]:
-    from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+    from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
     from loadsim.analysis.predict import predict, replay
     from loadsim.analysis.records import read_record
 
@@ -198,6 +198,7 @@ def _simulate(args) -> tuple[dict, str]:
             raise ConfigError("--at-hz needs a chirp or multisine force reference; use `loadsim frf` on the record")
         record = predict(bench, profile)
         result = run_metrics(record, bench.valve.max_command_v, profile.mode == "open_loop", band, at_hz)
+        result.update(virtual_load_metrics(record, profile))
         result["warnings"] = profile.bench_warnings(bench.name)
         title = "\n".join([*(f"warning: {text}" for text in result["warnings"]), f"{profile.name} on {bench.name}"])
     if args.out:
@@ -392,7 +393,7 @@ def _probe(args) -> tuple[dict, str]:
 def _run(args) -> tuple[dict, str, int]:
     import tempfile
 
-    from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+    from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
     from loadsim.analysis.records import Record
     from loadsim.profiles import load_profile
     from loadsim.runtime.oneshot import run_once
@@ -410,6 +411,7 @@ def _run(args) -> tuple[dict, str, int]:
     band = excitation_band_hz(profile)
     at_hz = _frequencies(args.at_hz, "--at-hz")
     metrics = run_metrics(profile_part, bench.valve.max_command_v, open_loop, band if n == summary["profile_samples"] else None, at_hz)
+    metrics.update(virtual_load_metrics(profile_part, profile))
     result = dict(
         metrics,
         warnings=profile.bench_warnings(bench.name),

@@ -21,7 +21,7 @@ import numpy as np
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.records import Record
 from loadsim.profiles import Profile, sample_count
 from loadsim.runtime.journal import read_journal
@@ -51,11 +51,16 @@ def run_record_metrics(run: Run, record: Record, at_hz: tuple[float, ...] = ()) 
     max_v = run.bench_snapshot["valve"]["max_command_v"]
     band = excitation_band_hz(profile) if n == full else None
     try:
-        return run_metrics(part, max_v, profile.mode == "open_loop", band, at_hz if band else ())
+        metrics = run_metrics(part, max_v, profile.mode == "open_loop", band, at_hz if band else ())
     except ValueError:  # a frequency outside the estimated band, or too short for a frequency response
         if band and at_hz:
             return run_record_metrics(run, record)  # the dual-ten stands
-        return run_metrics(part, max_v, profile.mode == "open_loop")
+        metrics = run_metrics(part, max_v, profile.mode == "open_loop")
+    try:
+        metrics.update(virtual_load_metrics(part, profile))
+    except ValueError:  # a run stopped within its motion's first period
+        pass
+    return metrics
 
 
 def store_journal(session: Session, run: Run, journal_path: Path, end_state: str | None = None, cause: dict | None = None) -> None:
