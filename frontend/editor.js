@@ -111,12 +111,22 @@ export class ProfileEditor {
         this.input(["fade_out_s"], "Fade-out (s)", d.fade_out_s, { type: "number", min: "0" })),
       this.segmentList("reference"),
       this.segmentList("test_article"),
+      this.virtualLoad(),
       el("ul", { id: "editor-errors", class: "error", role: "alert", "aria-label": "Profile errors" }),
       el("div", { class: "group" },
         el("button", { type: "submit", id: "editor-save" }, "Save profile"),
         el("button", { type: "button", onclick: () => this.close() }, "Close editor")));
     const preview = this.root.querySelector("#plot-editor") || el("div", { id: "plot-editor", class: "plot", role: "img", "aria-label": "Preview of the reference and the test-article motion" });
     this.root.replaceChildren(el("h2", { id: "editor-title" }, title), preview, form);
+  }
+
+  // A profile's virtual load is kept as it is when saving (its editor comes later); its errors show here.
+  virtualLoad() {
+    const load = this.draft.virtual_load;
+    if (!load) return "";
+    return el("div", { class: "group", id: "editor-virtual_load" },
+      el("p", {}, `Virtual load: ${load.model.replaceAll("_", " ")}, clamped at ${load.max_force_n} N (kept as it is; edit it in the profile's YAML or JSON)`),
+      el("span", { class: "field-error", id: "editor-virtual_load-error" }));
   }
 
   // A labelled field bound to the draft at `path`; its id follows the path, so the server's
