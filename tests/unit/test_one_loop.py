@@ -27,16 +27,18 @@ def _cli(*args, timeout=300):
 @pytest.mark.parametrize(
     ("name", "overrides"),
     [
-        ("loading-3kn-5hz", []),
-        ("disturbance-rejection", []),
-        ("loading-3kn-5hz", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=3"]),
+        ("thesis/loading-3kn-5hz", []),
+        ("thesis/disturbance-rejection", []),
+        ("thesis/loading-3kn-5hz", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=3"]),
+        ("hil/spring-300n-per-mm-2hz", []),
+        ("hil/hinge-table-manoeuvre", ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"]),
     ],
 )
 def test_worker_record_equals_the_prediction(tmp_path, name, overrides):
     """Ticked by the worker, the simulated bench gives the offline record sample for sample,
-    with the I/O delays too."""
+    with the I/O delays too, and with a virtual load (whose force is recorded)."""
     bench = load_bench(BENCHES / "metu-2014.yaml", overrides)
-    profile = load_profile(THESIS / f"{name}.yaml")
+    profile = load_profile(REPO / "profiles" / f"{name}.yaml")
     expected = predict(bench, profile)
     worker = Worker(bench, SimulatedBench(bench), tmp_path)
     worker.connect()
@@ -49,6 +51,7 @@ def test_worker_record_equals_the_prediction(tmp_path, name, overrides):
     record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
     assert len(record) > len(expected)  # the unload is recorded too
     np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
+    assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
 
 
 def test_real_time_run_gives_the_metrics_of_simulate(tmp_path):
