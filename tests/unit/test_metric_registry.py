@@ -3,7 +3,7 @@
 import pytest
 
 from loadsim.analysis.metric_registry import METRICS, metric
-from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
 from loadsim.physics.bench import load_bench
 from loadsim.plans import unit_of
@@ -21,16 +21,24 @@ def sweep_metrics():
     return run_metrics(predict(bench, profile), bench.valve.max_command_v, band_hz=excitation_band_hz(profile), at_hz=(2.5, 10.0))
 
 
-def test_every_metric_a_sweep_produces_is_registered_and_every_registered_one_is_produced(sweep_metrics):
-    assert set(sweep_metrics) == {m.name for m in METRICS}
+@pytest.fixture(scope="module")
+def load_metrics():
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    profile = load_profile(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml")
+    return virtual_load_metrics(predict(bench, profile), profile)
+
+
+def test_every_metric_a_sweep_or_a_virtual_load_produces_is_registered_and_every_registered_one_is_produced(sweep_metrics, load_metrics):
+    produced = {**sweep_metrics, **load_metrics}
+    assert set(produced) == {m.name for m in METRICS}
     for entry in METRICS:
-        assert isinstance(sweep_metrics[entry.name], dict) == entry.at_hz, entry.name
+        assert isinstance(produced[entry.name], dict) == entry.at_hz, entry.name
 
 
 def test_names_are_unique_and_units_follow_the_names():
     names = [m.name for m in METRICS]
     assert len(names) == len(set(names))
-    suffix_units = {"_n": "N", "_hz": "Hz", "_s": "s"}
+    suffix_units = {"_n": "N", "_hz": "Hz", "_s": "s", "_n_per_mm": "N/mm", "_deg": "deg"}
     for entry in METRICS:
         if entry.at_hz:
             assert entry.name.endswith("_at_hz") and entry.unit in ("dB", "deg")
