@@ -8,7 +8,9 @@ import io
 import numpy as np
 
 from loadsim.channels import SIGNALS
+from loadsim.profiles import load_profile
 from tests.api.live import CHIRP_5S, short_profile, wait_run_final
+from tests.conftest import REPO
 from tests.extremes import assert_every_bucket_extreme
 
 
@@ -70,3 +72,29 @@ def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, m
         response = http.get(path, params=params)
         assert response.status_code == 422, (params, response.text)
         assert [error["loc"] for error in response.json()["detail"]] == [["query", field]], response.text
+
+
+def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rendered_stiffness(idle_bench, make_user):
+    """A load clamped at the force interlock's limit is refused naming the field (check and run);
+    the shipped 300 N/mm spring runs, records its force and gets the virtual-load metrics."""
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    profile = load_profile(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml").model_dump(mode="json")
+    too_strong = {**profile, "virtual_load": {**profile["virtual_load"], "max_force_n": 17_000}}
+    for path, body in (("/profiles/check", {"profile": too_strong}), ("/runs", {"profile": too_strong})):
+        refused = http.post(path, json=body)
+        assert refused.status_code == 422, (path, refused.text)
+        (error,) = refused.json()["detail"]
+        assert error["loc"] == ["body", "profile", "virtual_load", "max_force_n"] and "force interlock limit" in error["msg"]
+    check = http.post("/profiles/check", json={"profile": profile}).json()
+    assert check["feasible"] is True and max(map(abs, check["locus"]["force_n"])) > 1000  # the load's force is checked
+    started = http.post("/runs", json={"profile": profile})
+    assert started.status_code == 201, started.text
+    run = wait_run_final(http, started.json()["id"], 60)
+    assert run["state"] == "done"
+    metrics = run["metrics"]
+    assert abs(metrics["rendered_stiffness_n_per_mm"] - 300) < 15 and -10 < metrics["rendered_phase_deg"] < 0
+    assert metrics["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / np.sqrt(2)
+    data = http.get(f"/runs/{run['id']}/data", params={"channels": "virtual_load_n,force_ref_n", "max_points": 20000}).json()
+    load_n = np.asarray(data["channels"]["virtual_load_n"])
+    assert np.abs(load_n).max() > 800 and np.abs(load_n).max() < 1500

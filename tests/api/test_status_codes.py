@@ -370,6 +370,35 @@ BAD_PROFILES = {
         ["body", "reference", 0, "points"],
         "strictly increasing",
     ),
+    "virtual load with a negative mass": (
+        {**PROFILE_10S, "virtual_load": {"model": "spring_damper_mass", "stiffness_n_per_mm": 300, "mass_kg": -2, "max_force_n": 5000}},
+        ["body", "virtual_load", "mass_kg"],
+        "greater than or equal to 0",
+    ),
+    "ragged hinge table": (
+        {
+            **PROFILE_10S,
+            "virtual_load": {
+                "model": "hinge_table",
+                "position_mm": [-1, 0, 1],
+                "force_n": [[-100, 0, 100], [-200, 0]],
+                "schedule_time_s": [0, 5],
+                "max_force_n": 5000,
+            },
+        },
+        ["body", "virtual_load", "force_n"],
+        "row 1 has 2 values",
+    ),
+    "virtual load in open loop": (
+        {
+            **PROFILE_10S,
+            "mode": "open_loop",
+            "reference": [{"type": "hold", "duration_s": 10, "value": 0}],
+            "virtual_load": {"model": "spring_damper_mass", "stiffness_n_per_mm": 300, "max_force_n": 5000},
+        },
+        ["body", "virtual_load"],
+        "force mode",
+    ),
 }
 
 
