@@ -158,3 +158,27 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
     page.get_by_role("button", name="Check feasibility").click()
     page.locator("#check-summary").filter(has_text="Feasible").wait_for()
     assert page.locator("#check-summary").get_attribute("data-feasible") == "true"
+
+
+def test_a_virtual_load_profile_is_copied_and_saved_with_its_load(new_page, make_user, admin):
+    """The editor shows a profile's virtual load and keeps it when saving (its own editor comes later)."""
+    username, password = make_user("operator")
+    page = new_page()
+    log_in(page, username, password)
+    page.get_by_role("button", name="Profiles", exact=True).click()
+    page.get_by_label("Profile library").select_option(label="Virtual spring 300 N/mm, 5 mm at 2 Hz")
+    page.get_by_role("button", name="Copy to my profiles").click()
+    editor = page.get_by_role("region", name="Profile editor")
+    expect(editor.locator("#editor-virtual_load")).to_contain_text("Virtual load: spring damper mass, clamped at 5000 N")
+    name = unique("virtual spring copy")
+    editor.get_by_label("Name", exact=True).fill(name)
+    editor.get_by_label("Fade-in (s)", exact=True).fill("2")
+    _wait_preview(page, "d === 10")
+    editor.get_by_role("button", name="Save profile").click()
+    page.locator("#message").filter(has_text=f"saved “{name}” version 1").wait_for()
+    (stored,) = [p for p in admin.get("/profiles").json() if p["name"] == name]
+    shipped = Profile.model_validate(
+        next(p for p in admin.get("/profiles").json() if p["name"] == "Virtual spring 300 N/mm, 5 mm at 2 Hz")["body"]
+    )
+    saved = Profile.model_validate(stored["body"])
+    assert saved.virtual_load == shipped.virtual_load and saved.fade_in_s == 2
