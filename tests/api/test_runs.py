@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 
 from loadsim.channels import SIGNALS
 from loadsim.profiles import load_profile
@@ -95,6 +96,10 @@ def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rende
     metrics = run["metrics"]
     assert abs(metrics["rendered_stiffness_n_per_mm"] - 300) < 15 and -10 < metrics["rendered_phase_deg"] < 0
     assert metrics["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / np.sqrt(2)
+    shipped = next(p for p in http.get("/profiles").json() if p["name"] == profile["name"])
+    predicted = http.post(f"/profiles/{shipped['id']}/predict").json()["metrics"]
+    for key in ("rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n"):
+        assert predicted[key] == pytest.approx(metrics[key], rel=0.02), key
     data = http.get(f"/runs/{run['id']}/data", params={"channels": "virtual_load_n,force_ref_n", "max_points": 20000}).json()
     load_n = np.asarray(data["channels"]["virtual_load_n"])
     assert np.abs(load_n).max() > 800 and np.abs(load_n).max() < 1500

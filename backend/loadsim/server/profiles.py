@@ -8,7 +8,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from loadsim.analysis.metrics import excitation_band_hz, run_metrics
+from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
 from loadsim.controller.virtual_load import planned_force_n
 from loadsim.physics.bench import BenchConfig
@@ -111,5 +111,6 @@ def prediction(bench: BenchConfig, profile: ProfileBody) -> dict:
     be graded by and its trace, min/max decimated per channel."""
     record = heavy(predict, bench, profile)
     metrics = heavy(run_metrics, record, bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
+    metrics.update(heavy(virtual_load_metrics, record, profile))
     trace = heavy(_plotted, {name: record.channel(name) for name in ("time_s", *PREDICTED)}, PREDICTED)
     return {"metrics": metrics, "trace": {name: values.tolist() for name, values in trace.items()}}
