@@ -264,3 +264,15 @@ def test_simulate_json_gives_the_virtual_load_metrics():
     assert result["rendered_stiffness_n_per_mm"] == pytest.approx(300, rel=0.05)
     assert -10 < result["rendered_phase_deg"] < 0  # the loop's lag
     assert 0 < result["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / math.sqrt(2)
+
+
+@pytest.mark.parametrize("path", sorted(HIL.glob("*.yaml")), ids=lambda p: p.stem)
+def test_the_shipped_virtual_load_profiles_are_feasible_with_their_load(bench, path):
+    profile = load_profile(path)
+    load_n = vload.planned_force_n(profile, bench.controller.period_s)
+    check = check_profile(bench, profile, load_n=load_n)
+    assert check.feasible and check.min_margin > 0
+    np.testing.assert_allclose(check.force_n, sample_profile(profile, bench.controller.period_s).reference + load_n)
+    assert np.max(np.abs(check.force_n)) > 400  # the load's force is what is checked
+    with pytest.raises(ValueError, match="load_n"):
+        check_profile(bench, profile)
