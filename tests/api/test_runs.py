@@ -50,7 +50,7 @@ def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, m
         {"max_points": 2000},
         {"max_points": 500, "channels": three},
         {"max_points": 300, "channels": three, "start_s": 0.4567, "end_s": 2.3456},  # through chunks of 1000 rows
-        {"max_points": 22, "start_s": 1.5},
+        {"max_points": 2 * len(SIGNALS), "start_s": 1.5},
     ):
         response = http.get(path, params=params)
         assert response.status_code == 200, (params, response.text)
@@ -64,7 +64,7 @@ def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, m
         shown = {name: np.array([float(f"{value:.7g}") for value in data["channels"][name]]) for name in names}  # as the CSV prints them
         assert_every_bucket_extreme(full_ticks[inside], {name: full[name][inside] for name in names}, ticks, shown, params["max_points"])
     for params, field in (
-        ({"max_points": 21}, "max_points"),  # below 2 per channel: 22 for the 11 signals
+        ({"max_points": 2 * len(SIGNALS) - 1}, "max_points"),  # below 2 per channel
         ({"max_points": 5, "channels": three}, "max_points"),
         ({"start_s": 2, "end_s": 1}, "end_s"),
         ({"start_s": "inf"}, "start_s"),

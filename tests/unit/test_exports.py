@@ -249,7 +249,7 @@ def test_report_plots_equal_the_stored_data_decimated_as_the_data_route(stored):
     figures = _figures(_report(engine, run, max_points=500))
     shown = decimate(np.arange(len(predicted)), predicted.samples, run.period_s, SIGNALS, 500)
     time_s, channels = shown.time_s, shown.channels
-    assert 200 <= len(time_s) <= 500  # 22 buckets of the 11 signals: 2 x 11 x 22 = 484 at most
+    assert 200 <= len(time_s) <= 500  # 20 buckets of the 12 signals: 2 x 12 x 20 = 480 at most
     force = {trace["meta"]: trace for trace in figures[f"{run.id}-force"]["data"]}
     assert force["force_n"]["x"] == time_s.tolist() and force["force_n"]["y"] == channels["force_n"].tolist()
     assert force["force_ref_n"]["y"] == channels["force_ref_n"].tolist()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from loadsim.analysis.predict import predict
+from loadsim.channels import SIGNALS
 from loadsim.compiled import njit
 from loadsim.physics import plant, sensors
 from loadsim.physics.bench import load_bench
@@ -112,7 +113,7 @@ def test_predict_is_reproducible_and_seeded(bench):
     """predict twice on the same bench and profile gives identical records; simulation.seed=2 differs."""
     profile = _short_profile()
     first, again = predict(bench, profile), predict(bench, profile)
-    assert first.samples.shape == (2001, 11)
+    assert first.samples.shape == (2001, len(SIGNALS))
     np.testing.assert_array_equal(first.samples, again.samples)
     assert first.meta["seed"] == 1
     reseeded = predict(load_bench(SHIPPED, ["simulation.seed=2"]), profile)

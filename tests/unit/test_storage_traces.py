@@ -26,7 +26,7 @@ SPIKES = (
     (4321, "spool_v", -80.0),
     (6000, "pressure_b_mpa", 61.0),
 )
-MAX_POINTS = (22, 100, 999, 2000, 6000)
+MAX_POINTS = (2 * len(SIGNALS), 100, 999, 2000, 6000)  # the least: one bucket per channel
 
 
 def _samples() -> np.ndarray:
