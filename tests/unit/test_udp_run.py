@@ -84,6 +84,17 @@ def test_a_run_through_the_emulated_target_completes(target, tmp_path):
     assert result["rms_error_n"] < 0.15 * 3000, result["rms_error_n"]
 
 
+def test_a_virtual_load_runs_through_the_emulated_target(target, tmp_path):
+    """The 300 N/mm virtual spring on an I/O target (the tick read and written by Python): the
+    load answers the measured motion through the network."""
+    url, _ = target
+    out = _run(url, tmp_path, profile=str(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml"))
+    result = json.loads(out.stdout)
+    assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
+    assert abs(result["rendered_stiffness_n_per_mm"] - 300) < 30 and -15 < result["rendered_phase_deg"] < 5
+    assert result["virtual_load_error_rms_n"] < 0.15 * 300 * 5 / 2**0.5
+
+
 @pytest.mark.parametrize("target", [["--drop-fraction", "0.01"]], indirect=True)
 def test_with_one_percent_of_frames_dropped_the_run_completes_and_counts_them(target, tmp_path):
     url, _ = target
