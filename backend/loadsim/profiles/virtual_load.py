@@ -105,4 +105,4 @@ def _increasing(axis: list[float]) -> list[float]:
 
 #: A profile's virtual load, told apart by ``model``.
 VirtualLoad = Annotated[SpringDamperMass | HingeTable, Field(discriminator="model")]
-LOAD_MODELS = frozenset(("spring_damper_mass", "hinge_table"))
+LOAD_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable))
