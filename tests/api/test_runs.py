@@ -6,9 +6,12 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 
 from loadsim.channels import SIGNALS
+from loadsim.profiles import load_profile
 from tests.api.live import CHIRP_5S, short_profile, wait_run_final
+from tests.conftest import REPO
 from tests.extremes import assert_every_bucket_extreme
 
 
@@ -47,7 +50,7 @@ def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, m
         {"max_points": 2000},
         {"max_points": 500, "channels": three},
         {"max_points": 300, "channels": three, "start_s": 0.4567, "end_s": 2.3456},  # through chunks of 1000 rows
-        {"max_points": 22, "start_s": 1.5},
+        {"max_points": 2 * len(SIGNALS), "start_s": 1.5},
     ):
         response = http.get(path, params=params)
         assert response.status_code == 200, (params, response.text)
@@ -61,7 +64,7 @@ def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, m
         shown = {name: np.array([float(f"{value:.7g}") for value in data["channels"][name]]) for name in names}  # as the CSV prints them
         assert_every_bucket_extreme(full_ticks[inside], {name: full[name][inside] for name in names}, ticks, shown, params["max_points"])
     for params, field in (
-        ({"max_points": 21}, "max_points"),  # below 2 per channel: 22 for the 11 signals
+        ({"max_points": 2 * len(SIGNALS) - 1}, "max_points"),  # below 2 per channel
         ({"max_points": 5, "channels": three}, "max_points"),
         ({"start_s": 2, "end_s": 1}, "end_s"),
         ({"start_s": "inf"}, "start_s"),
@@ -70,3 +73,33 @@ def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, m
         response = http.get(path, params=params)
         assert response.status_code == 422, (params, response.text)
         assert [error["loc"] for error in response.json()["detail"]] == [["query", field]], response.text
+
+
+def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rendered_stiffness(idle_bench, make_user):
+    """A load clamped at the force interlock's limit is refused naming the field (check and run);
+    the shipped 300 N/mm spring runs, records its force and gets the virtual-load metrics."""
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    profile = load_profile(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml").model_dump(mode="json")
+    too_strong = {**profile, "virtual_load": {**profile["virtual_load"], "max_force_n": 17_000}}
+    for path, body in (("/profiles/check", {"profile": too_strong}), ("/runs", {"profile": too_strong})):
+        refused = http.post(path, json=body)
+        assert refused.status_code == 422, (path, refused.text)
+        (error,) = refused.json()["detail"]
+        assert error["loc"] == ["body", "profile", "virtual_load", "max_force_n"] and "force interlock limit" in error["msg"]
+    check = http.post("/profiles/check", json={"profile": profile}).json()
+    assert check["feasible"] is True and max(map(abs, check["locus"]["force_n"])) > 1000  # the load's force is checked
+    started = http.post("/runs", json={"profile": profile})
+    assert started.status_code == 201, started.text
+    run = wait_run_final(http, started.json()["id"], 60)
+    assert run["state"] == "done"
+    metrics = run["metrics"]
+    assert abs(metrics["rendered_stiffness_n_per_mm"] - 300) < 15 and -10 < metrics["rendered_phase_deg"] < 0
+    assert metrics["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / np.sqrt(2)
+    shipped = next(p for p in http.get("/profiles").json() if p["name"] == profile["name"])
+    predicted = http.post(f"/profiles/{shipped['id']}/predict").json()["metrics"]
+    for key in ("rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n"):
+        assert predicted[key] == pytest.approx(metrics[key], rel=0.02), key
+    data = http.get(f"/runs/{run['id']}/data", params={"channels": "virtual_load_n,force_ref_n", "max_points": 20000}).json()
+    load_n = np.asarray(data["channels"]["virtual_load_n"])
+    assert np.abs(load_n).max() > 800 and np.abs(load_n).max() < 1500
