@@ -76,8 +76,9 @@ def test_stored_data_keeps_every_channels_extremes_of_every_bucket(idle_bench, m
 
 
 def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rendered_stiffness(idle_bench, make_user):
-    """A load clamped at the force interlock's limit is refused naming the field (check and run);
-    the shipped 300 N/mm spring runs, records its force and gets the virtual-load metrics."""
+    """A load clamped at the force interlock's limit is refused naming the field (check and run), and
+    one whose loop with the bench diverges is refused at the start with its margin named (the check
+    reports the margins); the shipped 300 N/mm spring runs, records its force and gets the virtual-load metrics."""
     _, _, http = make_user("operator")
     assert http.post("/bench/lease").status_code == 200
     profile = load_profile(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml").model_dump(mode="json")
@@ -89,6 +90,14 @@ def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rende
         assert error["loc"] == ["body", "profile", "virtual_load", "max_force_n"] and "force interlock limit" in error["msg"]
     check = http.post("/profiles/check", json={"profile": profile}).json()
     assert check["feasible"] is True and max(map(abs, check["locus"]["force_n"])) > 1000  # the load's force is checked
+    assert check["virtual_load"]["margins"]["accepted"] is True and check["virtual_load"]["rendered_dual_ten_hz"]["gain_hz"] > 5
+    diverging = {**profile, "virtual_load": {**profile["virtual_load"], "stiffness_n_per_mm": -400}}  # softer than the article's -170
+    assessed = http.post("/profiles/check", json={"profile": diverging}).json()["virtual_load"]["margins"]
+    assert assessed["stable"] is False and assessed["shortfalls"][0]["name"] == "gain_margin_db"
+    refused = http.post("/runs", json={"profile": diverging})
+    assert refused.status_code == 422, refused.text
+    (error,) = refused.json()["detail"]
+    assert error["loc"] == ["body", "profile", "virtual_load"] and "gain_margin_db" in error["msg"], error
     started = http.post("/runs", json={"profile": profile})
     assert started.status_code == 201, started.text
     run = wait_run_final(http, started.json()["id"], 60)

@@ -5,6 +5,7 @@ import pytest
 from loadsim.analysis.metric_registry import METRICS, metric
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
+from loadsim.campaigns.execute import profile_metrics
 from loadsim.physics.bench import load_bench
 from loadsim.plans import unit_of
 from loadsim.plans.criteria import AT_HZ_METRICS
@@ -28,8 +29,16 @@ def load_metrics():
     return virtual_load_metrics(predict(bench, profile), profile)
 
 
-def test_every_metric_a_sweep_or_a_virtual_load_produces_is_registered_and_every_registered_one_is_produced(sweep_metrics, load_metrics):
-    produced = {**sweep_metrics, **load_metrics}
+@pytest.fixture(scope="module")
+def campaign_metrics():
+    """What a campaign's sample measures of a profile: its run metrics and its feasibility margin."""
+    return profile_metrics(load_bench(BENCHES / "metu-2014.yaml"), load_profile(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml"), ())
+
+
+def test_every_metric_a_sweep_a_virtual_load_or_a_campaign_produces_is_registered_and_every_registered_one_is_produced(
+    sweep_metrics, load_metrics, campaign_metrics
+):
+    produced = {**campaign_metrics, **sweep_metrics, **load_metrics}
     assert set(produced) == {m.name for m in METRICS}
     for entry in METRICS:
         assert isinstance(produced[entry.name], dict) == entry.at_hz, entry.name

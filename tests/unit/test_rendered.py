@@ -8,12 +8,15 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 
 from loadsim.analysis.frf import estimate_frf
 from loadsim.analysis.harmonics import first_harmonic
+from loadsim.analysis.predict import predict
 from loadsim.analysis.rendered import (
     MIN_GAIN_MARGIN_DB,
     kalman_steady_gain,
+    profile_load_analysis,
     rendered_dual_ten_hz,
     rendered_impedance,
     virtual_load_margins,
@@ -23,11 +26,14 @@ from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError
 from loadsim.physics import plant, sensors
 from loadsim.physics.bench import load_bench
-from tests.conftest import BENCHES
+from loadsim.profiles import load_profile
+from tests.conftest import BENCHES, REPO
+
+HIL = REPO / "profiles" / "hil"
 
 #: A bench near the ideal limit: a 10 kHz loop, a fast valve and stiff oil, a fast estimator.
 IDEAL = [
-    "controller.period_s=0.0001",
+    "controller.period_s=0.00025",
     "valve.bandwidth_hz=2000",
     "valve.rated_flow_l_min=250",
     "fluid.bulk_modulus_mpa=20000",
@@ -184,32 +190,73 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "loadsim.cli.main", "analyze", *args], capture_output=True, text=True, timeout=120)
 
 
-def test_cli_json_keys():
-    out = _cli("--virtual-load-k", "300", "--virtual-load-c", "0.5", "--json")
+def test_cli_json_keys_of_the_shipped_spring():
+    out = _cli("--virtual-load", str(HIL / "spring-300n-per-mm-2hz.yaml"), "--json")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert set(data["rendered_dual_ten_hz"]) == {"gain_hz", "phase_hz", "combined_hz"}
-    assert data["virtual_load_stable"] is True
+    assert data["rendered_dual_ten_hz"]["gain_hz"] == pytest.approx(7.07, abs=0.05)
+    assert data["virtual_load_stable"] is True and data["virtual_load_margins"]["accepted"] is True
     assert set(data["virtual_load_margins"]) >= {"gain_margin_db", "phase_margin_deg", "accepted", "reason", "shortfalls"}
-    assert data["virtual_load"] == {"stiffness_n_per_mm": 300.0, "damping_n_s_per_mm": 0.5, "mass_kg": 0.0, "load_aware_ff": False}
+    assert data["virtual_load"]["stiffness_n_per_mm"] == 300 and data["virtual_load"]["load_aware_ff"] is False
     assert "extension" in data  # the bench's own figures stay
 
 
-def test_cli_refusal_and_bad_arguments():
-    refused = json.loads(_cli("--virtual-load-k", "-300", "--json").stdout)
+def test_cli_a_table_steeper_than_the_article_is_refused_and_bad_arguments(tmp_path):
+    table = yaml.safe_load((HIL / "hinge-table-manoeuvre.yaml").read_text(encoding="utf-8"))
+    shipped = json.loads(_cli("--virtual-load", str(HIL / "hinge-table-manoeuvre.yaml"), "--json").stdout)
+    assert shipped["virtual_load_margins"]["accepted"] is True  # its negative slope stays well inside the article's stiffness
+    load = table["virtual_load"]
+    load["force_n"] = [[-300.0 * x for x in load["position_mm"]] for _ in load["force_n"]]  # -300 N/mm: beyond the article's 170
+    steep = tmp_path / "steep.yaml"
+    steep.write_text(yaml.safe_dump(table), encoding="utf-8")
+    refused = json.loads(_cli("--virtual-load", str(steep), "--json").stdout)
     assert refused["virtual_load_stable"] is False
     assert refused["virtual_load_margins"]["shortfalls"][0]["name"] == "gain_margin_db"
+    plain = tmp_path / "plain.yaml"
+    plain.write_text(yaml.safe_dump({k: v for k, v in table.items() if k != "virtual_load"}), encoding="utf-8")
     for args, fragment in [
-        (("--virtual-load-m", "3"), "need --virtual-load-k"),
-        (("--virtual-load-k", "inf"), "--virtual-load-k inf: give a finite number"),
-        (("--virtual-load-k", "ten"), "invalid float value"),
+        (("--virtual-load", str(plain)), "plain.yaml: the profile has no virtual_load section"),
+        (("--load-aware-ff",), "--load-aware-ff goes with --virtual-load PROFILE"),
+        (("--virtual-load", str(tmp_path / "none.yaml")), "none.yaml"),
     ]:
         out = _cli(*args)
-        assert out.returncode == 2
-        assert fragment in out.stderr and len(out.stderr.strip().splitlines()) == 1
+        assert out.returncode == 2, out.stderr
+        assert fragment in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
 
 
 def test_paths_default_to_the_benchs_controller_section():
     off = load_bench(BENCHES / "metu-2014.yaml", ["controller.reference_ff.enabled=false"])
     assert rendered_dual_ten_hz(off, 300) == rendered_dual_ten_hz(load_bench(BENCHES / "metu-2014.yaml"), 300, reference_ff=False)
     assert rendered_dual_ten_hz(off, 300, reference_ff=True).phase_hz == pytest.approx(9.72, abs=0.01)
+
+
+def _spring(k: float):
+    base = load_profile(HIL / "spring-300n-per-mm-2hz.yaml")
+    return base.model_copy(update={"virtual_load": base.virtual_load.model_copy(update={"stiffness_n_per_mm": k})})
+
+
+def test_refused_loads_forced_through_in_simulation_diverge_or_oscillate():
+    """The refusals are right: a spring softer than minus the article's stiffness runs the force
+    to its clamp (a static divergence), a stiff spring through 3 + 3 ticks of I/O delay
+    oscillates; the same loads accepted (no delay, or positive) stay bounded and smooth."""
+    bench = load_bench(BENCHES / "metu-2014.yaml").without_sensor_noise()
+    delayed = load_bench(BENCHES / "metu-2014.yaml", ["io.command_delay_ticks=3", "io.measurement_delay_ticks=3"]).without_sensor_noise()
+
+    def forced(on, k):
+        profile = _spring(k)
+        verdict, _ = profile_load_analysis(on, profile.virtual_load)
+        record = predict(on, profile)
+        force = record.channel("force_n")
+        middle = force[force.size // 4 : 3 * force.size // 4]
+        return verdict, float(np.abs(force).max()), float(np.std(np.diff(middle))), profile.virtual_load.max_force_n
+
+    verdict, peak, _, clamp = forced(bench, -400)
+    assert not verdict.accepted and peak >= 0.99 * clamp  # runs to the clamp
+    verdict, peak, _, clamp = forced(bench, 300)
+    assert verdict.accepted and peak < 0.3 * clamp
+    verdict, _, smooth, _ = forced(bench, 3000)
+    assert verdict.accepted
+    verdict, _, rough, _ = forced(delayed, 3000)
+    assert not verdict.accepted and not verdict.stable
+    assert rough > 5 * smooth  # a tick-to-tick oscillation of the force

@@ -62,6 +62,8 @@ __all__ = [
     "MarginShortfall",
     "VirtualLoadMargins",
     "kalman_steady_gain",
+    "load_laws",
+    "profile_load_analysis",
     "rendered_impedance",
     "rendered_dual_ten_hz",
     "virtual_load_margins",
@@ -342,3 +344,26 @@ def _last_crossover_hz(loop) -> float:
     log_w = np.log(_NYQUIST_GRID_RAD_S[i : i + 2])
     fraction = log_gain[i] / (log_gain[i] - log_gain[i + 1])
     return float(np.exp(log_w[0] + fraction * (log_w[1] - log_w[0])) / (2 * math.pi))
+
+
+def load_laws(load) -> list[tuple[float, float, float]]:
+    """The linear laws (k N/mm, c N s/mm, m kg) a profile's virtual load acts as: a
+    spring-damper-mass its own; a hinge table its softest and its stiffest local slope over
+    every row, each with the rate term as damping."""
+    if load.model == "spring_damper_mass":
+        return [(load.stiffness_n_per_mm, load.damping_n_s_per_mm, load.mass_kg)]
+    position = np.asarray(load.position_mm)
+    slopes = np.diff(np.asarray(load.force_n), axis=1) / np.diff(position)
+    return list(dict.fromkeys((float(k), load.rate_n_s_per_mm, 0.0) for k in (slopes.min(), slopes.max())))
+
+
+def profile_load_analysis(bench: BenchConfig, load, load_aware_ff: bool = False) -> tuple[VirtualLoadMargins, RenderedDualTen | None]:
+    """A profile's virtual load before it runs: the margins of its least stable linear law (a
+    refused one first, else the smallest gain margin) and the rendered dual-ten band of its
+    stiffest (None for a load that renders no impedance)."""
+    laws = load_laws(load)
+    assessed = [virtual_load_margins(bench, *law, load_aware_ff=load_aware_ff) for law in laws]
+    worst = min(assessed, key=lambda m: (m.accepted, m.gain_margin_db))
+    stiffest = max(laws, key=lambda law: law[0])
+    band = None if not any(stiffest) else rendered_dual_ten_hz(bench, *stiffest, load_aware_ff=load_aware_ff)
+    return worst, band

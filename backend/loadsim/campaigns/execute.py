@@ -42,6 +42,7 @@ __all__ = [
     "WarmUp",
     "run_batch",
     "run_campaign",
+    "profile_metrics",
     "run_sample",
     "sample_bench",
     "warm_up",
@@ -130,7 +131,7 @@ def sample_bench(campaign: Campaign, values: dict[str, float]) -> BenchConfig:
         raise ConfigError(describe_validation_error(exc)) from None
 
 
-def _profile_metrics(bench: BenchConfig, profile: Profile, at_hz: tuple[float, ...]) -> dict[str, Any]:
+def profile_metrics(bench: BenchConfig, profile: Profile, at_hz: tuple[float, ...]) -> dict[str, Any]:
     """The run metrics of the profile's prediction on the bench, and the feasibility margin."""
     margin = check_profile(bench, profile, load_n=planned_force_n(profile, bench.controller.period_s)).min_margin
     band = excitation_band_hz(profile)
@@ -161,7 +162,7 @@ def run_sample(campaign: Campaign, index: int) -> SampleResult:
     try:
         bench = sample_bench(campaign, values)
         for label, profile in campaign.profiles:
-            raw = _profile_metrics(bench, profile, at_hz)
+            raw = profile_metrics(bench, profile, at_hz)
             passed[label] = grade(criteria, raw)[1]
             metrics.update({f"{label}:{name}": value for name, value in _flat(raw).items()})
     except ConfigError as exc:

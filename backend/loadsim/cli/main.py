@@ -82,43 +82,39 @@ def _analyze(args) -> tuple[dict, str]:
     lines.append(f"{'poles of G_FU':36} {'rad/s':>9}  ext: {_roots(ext['poles_rad_s'])}")
     lines.append(f"{'':36} {'':>9}  ret: {_roots(ret['poles_rad_s'])}")
     lines.append(f"{'zeros of G_FXd':36} {'rad/s':>9}  {_roots(ext['disturbance_zeros_rad_s'])}")
-    if args.virtual_load_k is not None:
+    if args.virtual_load is not None:
         lines += ["", _analyze_virtual_load(args, fig)]
-    elif args.virtual_load_c is not None or args.virtual_load_m is not None:
-        raise ConfigError("--virtual-load-c and --virtual-load-m need --virtual-load-k (give 0 for none)")
+    elif args.load_aware_ff:
+        raise ConfigError("--load-aware-ff goes with --virtual-load PROFILE")
     return fig, "\n".join(lines)
 
 
 def _analyze_virtual_load(args, fig: dict) -> str:
-    """Add the virtual load's rendered dual-ten band and margins to ``fig``; return their lines."""
-    from loadsim.analysis.rendered import rendered_dual_ten_hz, virtual_load_margins
+    """Add the profile's virtual load, its rendered dual-ten band and its loop's margins to ``fig``; return their lines."""
+    from loadsim.analysis.rendered import profile_load_analysis
+    from loadsim.profiles import load_profile
 
-    load = {
-        "stiffness_n_per_mm": args.virtual_load_k,
-        "damping_n_s_per_mm": 0.0 if args.virtual_load_c is None else args.virtual_load_c,
-        "mass_kg": 0.0 if args.virtual_load_m is None else args.virtual_load_m,
-    }
-    for option, value in zip(("--virtual-load-k", "--virtual-load-c", "--virtual-load-m"), load.values(), strict=True):
-        if not math.isfinite(value):
-            raise ConfigError(f"{option} {value}: give a finite number")
-    bench = _bench(args)
-    paths = {"load_aware_ff": args.load_aware_ff}
-    band = rendered_dual_ten_hz(bench, *load.values(), **paths)
-    verdict = virtual_load_margins(bench, *load.values(), **paths)
-    fig["virtual_load"] = dict(load, **paths)
-    fig["rendered_dual_ten_hz"] = band.as_dict()
+    profile = load_profile(args.virtual_load)
+    if profile.virtual_load is None:
+        raise ConfigError(f"--virtual-load {args.virtual_load.name}: the profile has no virtual_load section")
+    verdict, band = profile_load_analysis(_bench(args), profile.virtual_load, args.load_aware_ff)
+    fig["virtual_load"] = dict(profile.virtual_load.model_dump(mode="json"), load_aware_ff=args.load_aware_ff)
+    fig["rendered_dual_ten_hz"] = None if band is None else band.as_dict()
     fig["virtual_load_stable"] = verdict.stable
     fig["virtual_load_margins"] = verdict.as_dict()
-    law = ", ".join(f"{key} {value:g}" for key, value in load.items())
     status = "accepted" if verdict.accepted else f"REFUSED: {verdict.reason}"
-    return "\n".join(
-        [
-            f"virtual load ({law}{', load-aware reference ff' if args.load_aware_ff else ''}): {status}",
-            f"rendered dual-ten band: {_fmt(band.gain_hz)} Hz (1 dB), {_fmt(band.phase_hz)} Hz (10 deg), {_fmt(band.combined_hz)} Hz (both)",
-            f"load loop: gain margin {_fmt(verdict.gain_margin_db)} dB, phase margin {_fmt(verdict.phase_margin_deg)} deg, "
-            f"crossover {_fmt(verdict.gain_crossover_hz)} Hz, {'stable' if verdict.stable else 'UNSTABLE'}",
-        ]
+    lines = [
+        f"virtual load {profile.virtual_load.model} of {profile.name}{', load-aware reference ff' if args.load_aware_ff else ''}: {status}"
+    ]
+    if band is not None:
+        lines.append(
+            f"rendered dual-ten band: {_fmt(band.gain_hz)} Hz (1 dB), {_fmt(band.phase_hz)} Hz (10 deg), {_fmt(band.combined_hz)} Hz (both)"
+        )
+    lines.append(
+        f"load loop: gain margin {_fmt(verdict.gain_margin_db)} dB, phase margin {_fmt(verdict.phase_margin_deg)} deg, "
+        f"crossover {_fmt(verdict.gain_crossover_hz)} Hz, {'stable' if verdict.stable else 'UNSTABLE'}"
     )
+    return "\n".join(lines)
 
 
 def _float_list(text: str) -> list[float]:
@@ -596,9 +592,9 @@ def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
         return p
 
     analyze = command("analyze", _analyze, "linear analysis: transfer functions, feedforward gains, closed-loop figures")
-    analyze.add_argument("--virtual-load-k", type=float, metavar="N_PER_MM", help="a virtual spring to analyse (restoring when positive)")
-    analyze.add_argument("--virtual-load-c", type=float, metavar="N_S_PER_MM", help="its damping (default 0)")
-    analyze.add_argument("--virtual-load-m", type=float, metavar="KG", help="its mass (default 0)")
+    analyze.add_argument(
+        "--virtual-load", type=Path, metavar="PROFILE", help="a profile whose virtual load to analyse: rendered band, load loop margins"
+    )
     analyze.add_argument("--load-aware-ff", action="store_true", help="reference feedforward from the load model and the estimated motion")
     limits = command("limits", _limits, "loading-limit table: highest sine frequency per force amplitude")
     limits.add_argument("--amplitudes-n", required=True, help="force amplitudes in N, comma separated")

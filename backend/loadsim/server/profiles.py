@@ -10,7 +10,9 @@ from sqlalchemy.orm import Session
 
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
+from loadsim.analysis.rendered import profile_load_analysis
 from loadsim.controller.virtual_load import planned_force_n
+from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
@@ -89,12 +91,18 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
     result = check_profile(bench, profile, margin_fraction, planned_force_n(profile, bench.controller.period_s))
     series = {"time_s": result.time_s, "force_n": result.force_n, "speed_mm_s": result.speed_mm_s, "margin": result.margin}
     locus = _plotted(series, ("force_n", "speed_mm_s", "margin"))
-    return {
+    checked = {
         **result.summary(),
         "locus": {name: values.tolist() for name, values in locus.items()},
         "saturation_curves": saturation_curves(bench),
         "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
     }
+    if profile.virtual_load is not None:
+        verdict, band = profile_load_analysis(bench, profile.virtual_load)
+        checked["virtual_load"] = finite_or_none(
+            {"margins": verdict.as_dict(), "rendered_dual_ten_hz": None if band is None else band.as_dict()}
+        )
+    return checked
 
 
 def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:

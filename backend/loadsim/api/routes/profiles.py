@@ -75,6 +75,12 @@ class FeasibilityOut(BaseModel):
     violations: list[ViolationOut]
     locus: LocusOut
     saturation_curves: SaturationCurves
+    virtual_load: dict | None = Field(
+        None,
+        description="a virtual load's analysis: margins (gain_margin_db, phase_margin_deg, stable, accepted, reason, shortfalls) "
+        "of the loop it closes with the bench, and its rendered_dual_ten_hz (gain_hz, phase_hz, combined_hz); a run refuses "
+        "a load that is not accepted",
+    )
 
 
 class PredictedTrace(BaseModel):
