@@ -25,8 +25,11 @@ def sweep_metrics():
 @pytest.fixture(scope="module")
 def load_metrics():
     bench = load_bench(BENCHES / "metu-2014.yaml")
-    profile = load_profile(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml")
-    return virtual_load_metrics(predict(bench, profile), profile)
+    metrics = {}
+    for name in ("spring-300n-per-mm-2hz", "sweep-2mm-0p5-15hz-spring-300n-per-mm"):
+        profile = load_profile(REPO / "profiles" / "hil" / f"{name}.yaml")
+        metrics.update(virtual_load_metrics(predict(bench, profile), profile))
+    return metrics
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from loadsim.analysis.frf import estimate_frf
-from loadsim.analysis.harmonics import first_harmonic
+from loadsim.analysis.metrics import virtual_load_metrics
 from loadsim.analysis.predict import predict
 from loadsim.analysis.rendered import (
     MIN_GAIN_MARGIN_DB,
@@ -21,10 +20,7 @@ from loadsim.analysis.rendered import (
     rendered_impedance,
     virtual_load_margins,
 )
-from loadsim.controller import step as control
-from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError
-from loadsim.physics import plant, sensors
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import load_profile
 from tests.conftest import BENCHES, REPO
@@ -74,52 +70,30 @@ def test_todays_paths_reach_the_issues_simulated_band():
     assert band.combined_hz == band.gain_hz
 
 
-def _run_spring(bench, stiffness_n_per_mm: float, setpoint_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(force_n, test_position_mm) read by the controller while the nonlinear plant and the
-    compiled controller step render a virtual spring: the reference -k x computed every tick
-    from the measured position (emulated here tick by tick in Python, as the tick will do it)."""
-    period_s = bench.controller.period_s
-    n = setpoint_mm.size - 1
-    pp, cp, sp = plant.plant_params(bench), design_controller(bench), sensors.sensor_params(bench)
-    x, state, work, reading = plant.initial_state(bench), control.new_state(), np.zeros(1), np.empty(sensors.READINGS)
-    force, position = np.empty(n), np.empty(n)
-    sensors.seed(bench.simulation.seed)
-    for i in range(n):
-        sensors.measure(x, sp, reading)
-        position[i], force[i] = reading[sensors.TEST_POSITION], reading[sensors.FORCE]
-        u = control.step(state, cp, -stiffness_n_per_mm * position[i], force[i], reading[sensors.SPOOL], position[i])
-        speed = (setpoint_mm[i + 1] - setpoint_mm[i]) / period_s
-        plant.step(x, u, setpoint_mm[i], speed, pp, period_s, bench.simulation.substeps_per_period, work)
-    return force, position
-
-
-@pytest.mark.parametrize("freq_hz", [2.0, 5.0, 8.0])
-def test_the_linear_prediction_matches_the_nonlinear_loop(freq_hz):
-    """A 1 mm set-point sine; -F/x_d's first harmonic over the second half of 12 cycles."""
+@pytest.mark.parametrize(
+    ("freq_hz", "name"),
+    [(2.0, "spring-300n-per-mm-2hz"), (5.0, "spring-300n-per-mm-5hz"), (8.0, "spring-300n-per-mm-8hz-2p5mm")],
+)
+def test_the_linear_prediction_matches_the_shipped_springs_in_the_one_loop(freq_hz, name):
+    """The shipped 300 N/mm springs predicted through the one control path (noise-free): their
+    rendered stiffness and phase (first harmonics, the run metrics) as the analysis says."""
     bench = load_bench(BENCHES / "metu-2014.yaml").without_sensor_noise()
-    period_s = bench.controller.period_s
-    n = int(round(12 / freq_hz / period_s))
-    force, position = _run_spring(bench, 300, np.sin(2 * np.pi * freq_hz * period_s * np.arange(n + 1)))
-    tail = slice(n // 2, None)
-    simulated = -first_harmonic(force[tail], period_s, freq_hz) / first_harmonic(position[tail], period_s, freq_hz)
+    profile = load_profile(HIL / f"{name}.yaml")
+    metrics = virtual_load_metrics(predict(bench, profile), profile)
     predicted = rendered_impedance(bench, 300, 0, 0, [freq_hz]).rendered_n_per_mm[0]
-    assert abs(simulated) == pytest.approx(abs(predicted), rel=0.015)
-    assert math.degrees(np.angle(simulated / predicted)) == pytest.approx(0, abs=1.5)
+    assert metrics["rendered_stiffness_n_per_mm"] == pytest.approx(abs(predicted), rel=0.015)
+    assert metrics["rendered_phase_deg"] == pytest.approx(math.degrees(np.angle(predicted)), abs=1.0)
 
 
-def test_the_dual_ten_band_matches_a_simulated_sweep():
-    """Issue 12's done-when: a 2 mm test-article sweep from 0.5 to 15 Hz against a 300 N/mm
-    spring, with sensor noise; the measured band within 10 % of the analysis's."""
+def test_the_dual_ten_band_matches_the_shipped_sweep():
+    """Issue 12's done-when: the shipped 2 mm test-article sweep from 0.5 to 15 Hz against a
+    300 N/mm spring, with sensor noise; the band measured from its record within 10 % of the analysis's."""
     bench = load_bench(BENCHES / "metu-2014.yaml")
-    period_s, duration_s, low_hz, high_hz = bench.controller.period_s, 60.0, 0.5, 15.0
-    t = period_s * np.arange(int(duration_s / period_s) + 1)
-    rate = math.log(high_hz / low_hz) / duration_s
-    force, position = _run_spring(bench, 300, 2.0 * np.sin(2 * np.pi * low_hz / rate * np.expm1(rate * t)))
-    measured = estimate_frf(position, -force / 300, period_s, band_hz=(low_hz, high_hz)).dual_ten_hz()
+    profile = load_profile(HIL / "sweep-2mm-0p5-15hz-spring-300n-per-mm.yaml")
+    measured = virtual_load_metrics(predict(bench, profile), profile)
     predicted = rendered_dual_ten_hz(bench, 300)
-    assert not measured.magnitude_limited_by_band and not measured.phase_limited_by_band
-    assert measured.magnitude_hz == pytest.approx(predicted.gain_hz, rel=0.1)
-    assert measured.phase_hz == pytest.approx(predicted.phase_hz, rel=0.1)
+    assert measured["rendered_dual_ten_gain_hz"] == pytest.approx(predicted.gain_hz, rel=0.1)
+    assert measured["rendered_dual_ten_phase_hz"] == pytest.approx(predicted.phase_hz, rel=0.1)
 
 
 def test_a_300_n_per_mm_spring_on_the_compliant_article_has_a_large_margin():

@@ -245,13 +245,16 @@ def test_rendered_stiffness_and_phase_of_a_spring_damper():
     assert softer["virtual_load_error_rms_n"] == pytest.approx(50 * 4 / math.sqrt(2), rel=0.02)  # 50 N/mm short on 4 mm
 
 
-def test_no_rendered_stiffness_without_a_single_frequency_motion():
+def test_a_swept_motion_has_a_rendered_band_and_no_single_frequency_stiffness():
     profile = Profile.model_validate(
         {**_BASE, "reference": [{"type": "hold", "duration_s": 4, "value": 0}],
          "test_article": [{"type": "chirp", "duration_s": 4, "amplitude": 2, "start_hz": 1, "end_hz": 5}], "virtual_load": _SPRING}
     )  # fmt: skip
     metrics = virtual_load_metrics(_synthetic(profile, 300, 0), profile)
-    assert set(metrics) == {"virtual_load_error_rms_n"} and metrics["virtual_load_error_rms_n"] < 0.01
+    assert set(metrics) == {"virtual_load_error_rms_n", "rendered_dual_ten_gain_hz", "rendered_dual_ten_phase_hz"}
+    assert metrics["virtual_load_error_rms_n"] < 0.01
+    # a perfect spring against the sweep: the rendered impedance never leaves the commanded one within the band
+    assert metrics["rendered_dual_ten_gain_hz"] == metrics["rendered_dual_ten_phase_hz"] == pytest.approx(5, rel=0.05)
     assert virtual_load_metrics(_synthetic(profile, 300, 0), profile.model_copy(update={"virtual_load": None})) == {}
 
 

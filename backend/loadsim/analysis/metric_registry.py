@@ -62,6 +62,18 @@ METRICS: tuple[Metric, ...] = (
         description="phase of the rendered dynamic stiffness (virtual loads, single-frequency motion)",
     ),
     Metric(
+        name="rendered_dual_ten_gain_hz",
+        unit="Hz",
+        description="frequency, from the low end, where the rendered impedance first leaves +-1 dB of the commanded one "
+        "(a virtual spring-damper-mass against a sweep of the test article)",
+    ),
+    Metric(
+        name="rendered_dual_ten_phase_hz",
+        unit="Hz",
+        description="frequency, from the low end, where the rendered impedance's phase first leaves +-10 deg of the commanded one "
+        "(a virtual spring-damper-mass against a sweep of the test article)",
+    ),
+    Metric(
         name="virtual_load_error_rms_n",
         unit="N",
         description="RMS of force minus the reference with the load model evaluated on the measured motion, steady part (virtual loads)",

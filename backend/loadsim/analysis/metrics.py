@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from loadsim.analysis.frf import estimate_frf
+from loadsim.analysis.frf import FrequencyResponse, estimate_frf
 from loadsim.analysis.harmonics import first_harmonic, motion_frequency_hz
 from loadsim.analysis.records import Record
+from loadsim.errors import ConfigError
 from loadsim.profiles import ChirpSegment, MultisineSegment, Profile, sample_profile
 
 __all__ = ["excitation_band_hz", "run_metrics", "steady_part", "virtual_load_error_n", "virtual_load_metrics"]
@@ -17,10 +18,13 @@ __all__ = ["excitation_band_hz", "run_metrics", "steady_part", "virtual_load_err
 
 def excitation_band_hz(profile: Profile) -> tuple[float, float] | None:
     """The frequency band a chirp or multisine force reference sweeps, or None."""
-    if profile.mode != "force":
-        return None
+    return _swept_band_hz(profile.reference) if profile.mode == "force" else None
+
+
+def _swept_band_hz(segments) -> tuple[float, float] | None:
+    """The band the chirp and multisine segments of a channel sweep, or None."""
     freqs: list[float] = []
-    for segment in profile.reference:
+    for segment in segments:
         if isinstance(segment, ChirpSegment):
             freqs += [segment.start_hz, segment.end_hz]
         elif isinstance(segment, MultisineSegment):
@@ -98,7 +102,10 @@ def virtual_load_metrics(record: Record, profile: Profile) -> dict:
     first harmonic of the article's displacement toward the load actuator (minus
     test_position_mm, the virtual load's convention): its magnitude ``rendered_stiffness_n_per_mm``
     and its phase ``rendered_phase_deg`` (0 for a pure spring, positive for a damper's lead).
-    Any other motion has no single frequency to render at, and these two keys are absent.
+    Any other motion has no single frequency to render at, and these two keys are absent. A
+    spring-damper-mass against a swept motion (chirp or multisine) gets the dual-ten band of its
+    rendered impedance measured from the sweep: ``rendered_dual_ten_gain_hz`` (within 1 dB of the
+    commanded) and ``rendered_dual_ten_phase_hz`` (within 10 degrees), from the low end.
     """
     if profile.virtual_load is None or len(record) < 2:
         return {}
@@ -112,4 +119,22 @@ def virtual_load_metrics(record: Record, profile: Profile) -> dict:
         rendered = force / motion
         metrics["rendered_stiffness_n_per_mm"] = abs(rendered)
         metrics["rendered_phase_deg"] = float(np.degrees(np.angle(rendered)))
+    band = _swept_band_hz(profile.test_article)
+    if band is not None and profile.virtual_load.model == "spring_damper_mass":
+        metrics.update(_rendered_band(record, profile, steady, band))
     return metrics
+
+
+def _rendered_band(record: Record, profile: Profile, steady: slice, band_hz: tuple[float, float]) -> dict:
+    """The dual-ten band of the rendered impedance measured from a sweep of the test article: the
+    frequency response of force_n over the article's displacement toward the load actuator,
+    divided by the commanded k + c jw + m (jw)^2, from the low end."""
+    load = profile.virtual_load
+    response = estimate_frf(-record.channel("test_position_mm")[steady], record.channel("force_n")[steady], record.period_s, band_hz)
+    jw = 2j * np.pi * response.freq_hz
+    commanded = load.stiffness_n_per_mm + load.damping_n_s_per_mm * jw + load.mass_kg * 1e-3 * jw**2
+    try:
+        band = FrequencyResponse(response.freq_hz, response.response / commanded, response.coherence).dual_ten_hz()
+    except ConfigError:  # no coherent bin: nothing measured
+        return {"rendered_dual_ten_gain_hz": None, "rendered_dual_ten_phase_hz": None}
+    return {"rendered_dual_ten_gain_hz": band.magnitude_hz, "rendered_dual_ten_phase_hz": band.phase_hz}
