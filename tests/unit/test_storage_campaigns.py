@@ -8,13 +8,14 @@ import csv
 import io
 
 from loadsim.exports.campaigncsv import campaign_csv_blocks
+from loadsim.server.campaigns import interrupt_orphans
 from loadsim.storage.campaigns import (
     STREAM_ROWS,
     add_samples,
     count_samples,
-    interrupt_live_campaigns,
     iter_samples,
     list_campaigns,
+    live_campaigns,
     sample_page,
 )
 from loadsim.storage.db import session_factory
@@ -73,7 +74,8 @@ def test_campaigns_left_live_are_interrupted_and_keep_their_samples(migrated_eng
         queued, running, _done = (_campaign(session, state, state) for state in ("queued", "running", "done"))
         add_samples(session, running.id, [_sample(0), _sample(1)])
     with sessions.begin() as session:
-        assert sorted(interrupt_live_campaigns(session)) == sorted([queued.id, running.id])
+        assert [row.id for row in live_campaigns(session)] == [queued.id, running.id]
+    assert sorted(interrupt_orphans(sessions)) == sorted([queued.id, running.id])
     with sessions() as session:
         states = {row.name: (row.state, row.ended_at is not None) for row in list_campaigns(session, 10)}
         assert states == {"queued": ("interrupted", True), "running": ("interrupted", True), "done": ("done", False)}

@@ -17,7 +17,6 @@ from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING
 
-from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
 
 from loadsim.campaigns import CampaignSpec
@@ -29,8 +28,9 @@ from loadsim.jsonsafe import finite_or_none
 from loadsim.server import audit
 from loadsim.server.errors import Conflict, Invalid, NotFound
 from loadsim.server.jobs import Job, JobCancelled, JobContext, JobService
+from loadsim.server.lifecycles import CAMPAIGNS, advance
 from loadsim.server.settings import Settings
-from loadsim.storage.campaigns import add_samples, count_samples, interrupt_live_campaigns, list_campaigns, sample_page
+from loadsim.storage.campaigns import add_samples, count_samples, list_campaigns, live_campaigns, sample_page
 from loadsim.storage.models import CampaignRow, CampaignSample, User
 
 if TYPE_CHECKING:  # Dask is imported only when a campaign runs
@@ -115,9 +115,13 @@ class _Hold:
         return HOLD_PROCESSES if self.busy else None
 
 
-def _set(sessions: sessionmaker, campaign_id: int, **values) -> None:
+def _advance(sessions: sessionmaker, campaign_id: int, event: str, **values) -> None:
+    """Take the stored campaign through ``event`` (its lifecycle's table) and set ``values``."""
     with sessions.begin() as session:
-        session.execute(update(CampaignRow).where(CampaignRow.id == campaign_id).values(**values))
+        row = session.get(CampaignRow, campaign_id)
+        advance(row, CAMPAIGNS, event)
+        for name, value in values.items():
+            setattr(row, name, value)
 
 
 def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings: Settings, jobs: JobService):
@@ -128,7 +132,7 @@ def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings
         from loadsim.campaigns.execute import run_campaign
 
         hold = _Hold(jobs.busy_bench) if local else None
-        _set(sessions, campaign_id, state="running", started_at=_now())
+        _advance(sessions, campaign_id, "start", started_at=_now())
 
         def collect(batch: list[SampleResult]) -> None:
             with sessions.begin() as session:
@@ -153,14 +157,14 @@ def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings
                 processes=hold,
             )
         except JobCancelled:  # asked before the cluster was up: nothing ran
-            _set(sessions, campaign_id, state="cancelled", ended_at=_now())
+            _advance(sessions, campaign_id, "cancel", ended_at=_now())
             raise
         except Exception as exc:
-            _set(sessions, campaign_id, state="failed", ended_at=_now(), error=str(exc) or type(exc).__name__)
+            _advance(sessions, campaign_id, "fail", ended_at=_now(), error=str(exc) or type(exc).__name__)
             raise
         summary = _summary(run)
         cancelled = run.stopped == "cancelled"
-        _set(sessions, campaign_id, state="cancelled" if cancelled else "done", ended_at=_now(), summary=summary)
+        _advance(sessions, campaign_id, "cancel" if cancelled else "finish", ended_at=_now(), summary=summary)
         log.info("campaign %d %s: %d of %d samples", campaign_id, run.stopped, len(run.samples), campaign.samples)
         if cancelled:
             raise JobCancelled
@@ -236,11 +240,12 @@ def cancel_campaign(state, session: Session, user: User, campaign_id: int, remot
     """Stop a live campaign (its starter or an admin); what finished is kept. Conflict once it has ended."""
     row = get_campaign(session, campaign_id)
     job = job_of(state.jobs, row)
-    if row.state not in ("queued", "running") or job is None:
+    if CAMPAIGNS.final(row.state) or job is None:
         raise Conflict(f"campaign {campaign_id} is {row.state}: only a queued or running campaign can be cancelled")
     job = state.jobs.cancel(job.id, user.id, admin=user.role == "admin")
     if job.state == "cancelled":  # still queued: its work never runs
-        row.state, row.ended_at = "cancelled", _now()
+        advance(row, CAMPAIGNS, "cancel")
+        row.ended_at = _now()
     audit.record(session, user, "campaign_cancelled", str(campaign_id), remote_addr, job_id=job.id)
     session.commit()
     return row
@@ -249,4 +254,8 @@ def cancel_campaign(state, session: Session, user: User, campaign_id: int, remot
 def interrupt_orphans(sessions: sessionmaker) -> list[int]:
     """At start-up: campaigns the last server left queued or running marked ``interrupted`` (their finished samples stay)."""
     with sessions.begin() as session:
-        return interrupt_live_campaigns(session)
+        rows = live_campaigns(session)
+        for row in rows:
+            advance(row, CAMPAIGNS, "interrupt")
+            row.ended_at = _now()
+        return [row.id for row in rows]

@@ -51,6 +51,18 @@ STEPS = Lifecycle(
 )
 
 
+CAMPAIGNS = Lifecycle(
+    "campaign",
+    {
+        ("queued", "start"): "running",
+        **{(state, "cancel"): "cancelled" for state in ("queued", "running")},
+        **{(state, "fail"): "failed" for state in ("queued", "running")},
+        ("running", "finish"): "done",
+        **{(state, "interrupt"): "interrupted" for state in ("queued", "running")},  # the server stopped under it
+    },
+)
+
+
 def advance(row, lifecycle: Lifecycle, event: str) -> str:
     """Set ``row.state`` to the state after ``event``; TransitionError (naming both) if refused."""
     row.state = lifecycle.next(row.state, event)

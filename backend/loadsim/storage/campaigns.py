@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping
-from datetime import UTC, datetime
 
 from sqlalchemy import Engine, func, select, update
 from sqlalchemy.orm import Session
@@ -15,7 +14,7 @@ __all__ = [
     "add_samples",
     "count_samples",
     "first_graded",
-    "interrupt_live_campaigns",
+    "live_campaigns",
     "iter_samples",
     "list_campaigns",
     "sample_page",
@@ -75,9 +74,6 @@ def iter_samples(engine: Engine, campaign_id: int) -> Iterator[CampaignSample]:
         after = rows[-1].index
 
 
-def interrupt_live_campaigns(session: Session) -> list[int]:
-    """Campaigns a server left queued or running (it stopped under them) marked ``interrupted``; their ids."""
-    ids = list(session.scalars(select(CampaignRow.id).where(CampaignRow.state.in_(LIVE_CAMPAIGN_STATES))))
-    if ids:
-        session.execute(update(CampaignRow).where(CampaignRow.id.in_(ids)).values(state="interrupted", ended_at=datetime.now(UTC)))
-    return ids
+def live_campaigns(session: Session) -> list[CampaignRow]:
+    """Campaigns queued or running, oldest first."""
+    return list(session.scalars(select(CampaignRow).where(CampaignRow.state.in_(LIVE_CAMPAIGN_STATES)).order_by(CampaignRow.id)))
