@@ -56,6 +56,8 @@ class Cylinder(BaseModel):
     dead_length_mm: float = Field(ge=0, description="dead volume of each chamber as a length of its area")
     moving_mass_kg: float = _Positive
     viscous_friction_n_s_per_mm: float = Field(ge=0)
+    coulomb_friction_n: float = Field(0.0, ge=0, description="F_c of the friction F_c tanh(v / v_s), v_s the plant's COULOMB_SPEED_MM_S")
+    leakage_mm3_s_per_mpa: float = Field(0.0, ge=0, description="internal leakage across the piston, q = C (p_A - p_B)")
 
     @model_validator(mode="after")
     def _rod_inside_piston(self) -> Cylinder:
@@ -81,6 +83,12 @@ class Valve(BaseModel):
         "root law near zero drop; default: the band that puts the stiffest chamber pole (valve fully open "
         "into the dead volume) at 20 000 1/s",
     )
+    flow_ratio_extension: float = Field(1.0, gt=0, description="flow gain with the spool at or above null, a ratio to the rated flow")
+    flow_ratio_retraction: float = Field(1.0, gt=0, description="flow gain with the spool below null, a ratio to the rated flow")
+
+    def flow_ratio(self, extending: bool) -> float:
+        """The flow gain of one spool direction as a ratio to the rated flow."""
+        return self.flow_ratio_extension if extending else self.flow_ratio_retraction
 
 
 class Supply(BaseModel):

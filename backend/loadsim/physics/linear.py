@@ -10,6 +10,13 @@ separately for extension and retraction, giving the transfer functions
 
 with the leading minus of G_FXd that the thesis's own m-file dropped (see domain.md).
 
+The valve's flow ratio of the direction scales K_v. Internal leakage across the piston,
+q = C_l (p_A - p_B), adds to K_c the leakage coefficient (1 + alpha V_A/V_B) C_l
+(1 + alpha^2)/(1 + alpha^3): p_A - p_B moves by that share of p_L along the steady pressures;
+the constant leakage flow at the operating point is a bias the loop absorbs, left out. The
+Coulomb friction is taken as zero: at the critical point the smoothed tanh's slope is the
+regularisation's, not the bench's, and away from standstill it is a constant force.
+
 The model's gains are plain arithmetic; python-control is imported only when a transfer
 function is asked for, so that the controller design (and so every prediction) does not pay
 for it.
@@ -63,6 +70,7 @@ class LinearModel:
     dc_gain_n_per_v_s: float  # force integrator gain, K_q k_s A_p / (s-coefficient of D)
     disturbance_ff_gain_v_per_mm_s: float  # velocity term of -G_FXd/G_FU (eq. 4.43)
     spool_time_constant_s: float  # T_a
+    leakage_coefficient_mm3_s_mpa: float  # the internal leakage's share of K_c
     fu_num: tuple[float, ...]  # of K_q k_s A_p / D(s), before the valve's lag
     fxd_num: tuple[float, ...]
     den: tuple[float, ...]  # D(s)
@@ -123,7 +131,7 @@ def linearise(
         raise ValueError(f"spool_v={spool_v} does not belong to {direction}")
     a = bench.area_ratio
     ps, pt = bench.supply.pressure_mpa, bench.supply.tank_pressure_mpa
-    kv = bench.flow_gain_mm3_s_v_sqrt_mpa
+    kv = bench.flow_gain_mm3_s_v_sqrt_mpa * bench.valve.flow_ratio(extending)
     p_a, p_b = steady_pressures_mpa(bench, load_pressure_mpa, extending)
     # Drops across the two open metering edges (eqs. 4.18-4.21): supply->A, B->tank when
     # extending; A->tank, supply->B when retracting.
@@ -139,7 +147,8 @@ def linearise(
     v_a, v_b = bench.volume_a0_mm3, bench.volume_b0_mm3
     r = v_a / v_b
     kq = kq_a + a * r * kq_b
-    kc = (kc_a - a**3 * r * kc_b) / (1 + a**3)
+    leakage = (1 + a * r) * bench.cylinder.leakage_mm3_s_per_mpa * (1 + a**2) / (1 + a**3)
+    kc = (kc_a - a**3 * r * kc_b) / (1 + a**3) + leakage
     c = v_a / bench.fluid.bulk_modulus_mpa
     ap = bench.area_a_mm2
     area = (1 + a**2 * r) * ap
@@ -157,6 +166,7 @@ def linearise(
         dc_gain_n_per_v_s=kq * ks * ap / den[2],
         disturbance_ff_gain_v_per_mm_s=(kc * b + area * ap) / (kq * ap),
         spool_time_constant_s=bench.spool_time_constant_s,
+        leakage_coefficient_mm3_s_mpa=leakage,
         fu_num=(kq * ks * ap,),
         fxd_num=(-ks * c * m, -ks * (c * b + kc * m), -ks * (kc * b + area * ap), 0.0),
         den=den,

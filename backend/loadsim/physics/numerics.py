@@ -12,10 +12,22 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from loadsim.physics.bench import BenchConfig
 
-__all__ = ["END_STOP_STIFFNESS_N_PER_MM", "MAX_MODE_OMEGA_H", "hydraulic_mode_rad_s", "end_stop_rad_s", "fewest_substeps"]
+__all__ = [
+    "COULOMB_SPEED_MM_S",
+    "END_STOP_STIFFNESS_N_PER_MM",
+    "MAX_MODE_OMEGA_H",
+    "hydraulic_mode_rad_s",
+    "end_stop_rad_s",
+    "fewest_substeps",
+]
 
 #: End stops are a stiff, well-damped contact beyond the stroke (penalty method).
 END_STOP_STIFFNESS_N_PER_MM = 1e5
+#: v_s of the Coulomb friction F_c tanh(v / v_s), a regularisation of its sign: 1 mm/s is one
+#: micrometre load-encoder count per 1 ms tick, the slowest motion the bench can tell from
+#: standstill, so the smoothing hides nothing a record shows, while the friction pole
+#: F_c / (v_s m) stays finite (the plant splits a sub-step for it).
+COULOMB_SPEED_MM_S = 1.0
 #: Largest omega h of a sub-step on the hydraulic mode, and of a micro-step on the end-stop contact.
 MAX_MODE_OMEGA_H = 1.0
 

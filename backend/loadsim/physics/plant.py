@@ -24,6 +24,7 @@ from loadsim.compiled import njit
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.numerics import (
+    COULOMB_SPEED_MM_S,
     END_STOP_STIFFNESS_N_PER_MM,
     MAX_MODE_OMEGA_H,
     end_stop_rad_s,
@@ -75,6 +76,8 @@ class PlantParams(NamedTuple):
     volume_a0_mm3: float
     volume_b0_mm3: float
     flow_gain: float  # K_v [mm^3/(s V sqrt(MPa))]
+    flow_ratio_extension: float  # K_v's factor with the spool at or above null
+    flow_ratio_retraction: float  # ... and below null
     spool_time_constant_s: float
     max_command_v: float
     supply_mpa: float
@@ -83,6 +86,8 @@ class PlantParams(NamedTuple):
     bulk_modulus_mpa: float
     inverse_mass_1_t: float
     friction_n_s_per_mm: float
+    coulomb_friction_n: float
+    leakage_mm3_s_per_mpa: float  # across the piston
     spring_n_per_mm: float  # 0 for a free piston
     half_stroke_mm: float
     stop_stiffness_n_per_mm: float
@@ -92,7 +97,9 @@ class PlantParams(NamedTuple):
     article_stiffness_n_per_mm: float
     article_damping_n_s_per_mm: float
     inverse_article_mass_1_t: float
-    chamber_rate_mm3_per_s_v: float  # beta K_v / sqrt(dp_l): a chamber pole's bound is this |x_v| / V
+    chamber_rate_mm3_per_s_v: float  # beta K_v r_max / sqrt(dp_l): a chamber pole's bound is this |x_v| / V ...
+    leakage_rate_mm3_per_s: float  # ... plus beta C / V
+    friction_pole_1_s: float  # F_c / (v_s m): the Coulomb friction's stiffest pole, at standstill
 
 
 def _smallest_chamber_mm3(bench: BenchConfig) -> float:
@@ -100,6 +107,11 @@ def _smallest_chamber_mm3(bench: BenchConfig) -> float:
         min(bench.area_a_mm2, bench.area_b_mm2) * bench.cylinder.dead_length_mm,
         MIN_VOLUME_FRACTION * min(bench.volume_a0_mm3, bench.volume_b0_mm3),
     )
+
+
+def _widest_ratio(bench: BenchConfig) -> float:
+    """The larger of the valve's two flow ratios: the direction of the stiffest chamber pole."""
+    return max(bench.valve.flow_ratio_extension, bench.valve.flow_ratio_retraction)
 
 
 def laminar_drop_mpa(bench: BenchConfig) -> float:
@@ -113,7 +125,7 @@ def laminar_drop_mpa(bench: BenchConfig) -> float:
     """
     if bench.valve.laminar_drop_mpa is not None:
         return bench.valve.laminar_drop_mpa
-    rate = bench.fluid.bulk_modulus_mpa * bench.full_open_conductance_mm3_s_sqrt_mpa / _smallest_chamber_mm3(bench)
+    rate = bench.fluid.bulk_modulus_mpa * bench.full_open_conductance_mm3_s_sqrt_mpa * _widest_ratio(bench) / _smallest_chamber_mm3(bench)
     return max(MIN_LAMINAR_DROP_MPA, (rate / STIFFEST_CHAMBER_1_S) ** 2)
 
 
@@ -136,20 +148,27 @@ def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams
     _check_substeps(bench, substeps or bench.simulation.substeps_per_period)
     mass_t = bench.moving_mass_t
     article = bench.test_article
+    valve, cylinder = bench.valve, bench.cylinder
+    beta = bench.fluid.bulk_modulus_mpa
+    laminar = laminar_drop_mpa(bench)
     return PlantParams(
         area_a_mm2=bench.area_a_mm2,
         area_b_mm2=bench.area_b_mm2,
         volume_a0_mm3=bench.volume_a0_mm3,
         volume_b0_mm3=bench.volume_b0_mm3,
         flow_gain=bench.flow_gain_mm3_s_v_sqrt_mpa,
+        flow_ratio_extension=valve.flow_ratio_extension,
+        flow_ratio_retraction=valve.flow_ratio_retraction,
         spool_time_constant_s=bench.spool_time_constant_s,
         max_command_v=bench.valve.max_command_v,
         supply_mpa=bench.supply.pressure_mpa,
         tank_mpa=bench.supply.tank_pressure_mpa,
-        laminar_drop_mpa=laminar_drop_mpa(bench),
+        laminar_drop_mpa=laminar,
         bulk_modulus_mpa=bench.fluid.bulk_modulus_mpa,
         inverse_mass_1_t=1 / mass_t,
-        friction_n_s_per_mm=bench.cylinder.viscous_friction_n_s_per_mm,
+        friction_n_s_per_mm=cylinder.viscous_friction_n_s_per_mm,
+        coulomb_friction_n=cylinder.coulomb_friction_n,
+        leakage_mm3_s_per_mpa=cylinder.leakage_mm3_s_per_mpa,
         spring_n_per_mm=bench.spring_stiffness_n_per_mm,
         half_stroke_mm=bench.half_stroke_mm,
         stop_stiffness_n_per_mm=END_STOP_STIFFNESS_N_PER_MM,
@@ -159,7 +178,9 @@ def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams
         article_stiffness_n_per_mm=article.stiffness_n_per_mm,
         article_damping_n_s_per_mm=article.damping_n_s_per_mm,
         inverse_article_mass_1_t=1 / (article.mass_kg * 1e-3),
-        chamber_rate_mm3_per_s_v=bench.fluid.bulk_modulus_mpa * bench.flow_gain_mm3_s_v_sqrt_mpa / math.sqrt(laminar_drop_mpa(bench)),
+        chamber_rate_mm3_per_s_v=beta * bench.flow_gain_mm3_s_v_sqrt_mpa * _widest_ratio(bench) / math.sqrt(laminar),
+        leakage_rate_mm3_per_s=beta * cylinder.leakage_mm3_s_per_mpa,
+        friction_pole_1_s=cylinder.coulomb_friction_n / (COULOMB_SPEED_MM_S * mass_t),
     )
 
 
@@ -173,21 +194,24 @@ def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
     if x_v >= 0.0:
         drop_a = p.supply_mpa - p_a
         drop_b = p_b - p.tank_mpa
+        ratio = p.flow_ratio_extension
     else:
         drop_a = p_a - p.tank_mpa
         drop_b = p.supply_mpa - p_b
+        ratio = p.flow_ratio_retraction
     # q = K_v x_v drop / (drop^2 + dp_l^2)^(1/4): the signed root law, linear within the laminar band
     root4_a = math.sqrt(math.sqrt(drop_a * drop_a + lam2))
     root4_b = math.sqrt(math.sqrt(drop_b * drop_b + lam2))
-    gain = p.flow_gain * x_v / (root4_a * root4_b)
+    gain = p.flow_gain * ratio * x_v / (root4_a * root4_b)
     q_a = gain * drop_a * root4_b
     q_b = gain * drop_b * root4_a
+    leak = p.leakage_mm3_s_per_mpa * (p_a - p_b)  # across the piston, A to B
 
     v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
     v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
     stiffness = p.bulk_modulus_mpa / (v_a * v_b)
-    dp_a = stiffness * v_b * (q_a - p.area_a_mm2 * v_p)
-    dp_b = stiffness * v_a * (p.area_b_mm2 * v_p - q_b)
+    dp_a = stiffness * v_b * (q_a - leak - p.area_a_mm2 * v_p)
+    dp_b = stiffness * v_a * (p.area_b_mm2 * v_p - (q_b - leak))
     # A chamber at zero pressure cavitates rather than going into tension.
     if p_a <= 0.0 and dp_a < 0.0:
         dp_a = 0.0
@@ -199,7 +223,10 @@ def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
     stop_n = 0.0
     if overtravel > 0.0:
         stop_n = -math.copysign(p.stop_stiffness_n_per_mm * overtravel, x_p) - p.stop_damping_n_s_per_mm * v_p
-    a_p = (p.area_a_mm2 * p_a - p.area_b_mm2 * p_b - p.friction_n_s_per_mm * v_p - spring_n + stop_n) * p.inverse_mass_1_t
+    friction_n = p.friction_n_s_per_mm * v_p
+    if p.coulomb_friction_n > 0.0:
+        friction_n += p.coulomb_friction_n * math.tanh(v_p / COULOMB_SPEED_MM_S)
+    a_p = (p.area_a_mm2 * p_a - p.area_b_mm2 * p_b - friction_n - spring_n + stop_n) * p.inverse_mass_1_t
     if p.compliant > 0.0:
         a_d = (
             p.article_stiffness_n_per_mm * (x_sp_mm - x_d) + p.article_damping_n_s_per_mm * (v_sp_mm_s - v_d) + spring_n
@@ -225,14 +252,15 @@ def new_workspace() -> np.ndarray:
 
 @njit(cache=True, inline="always")
 def _micro_steps(x_v, u, x_p, v_p, p, h):
-    """RK4 micro-steps a sub-step of ``h`` needs: the stiffest chamber pole within
-    :data:`STIFF_CHAMBER_LAMBDA_H` (it is at most beta K_v |x_v| / (V sqrt(dp_l)), the spool
-    moving monotonically toward the held command ``u``), and omega h <= 1 on the end-stop
-    contact if the piston may reach it within the sub-step."""
+    """RK4 micro-steps a sub-step of ``h`` needs: the stiffest real pole within
+    :data:`STIFF_CHAMBER_LAMBDA_H`, a chamber's (at most beta (r K_v |x_v| / sqrt(dp_l) + C) / V,
+    the spool moving monotonically toward the held command ``u``) or the Coulomb friction's
+    (at most F_c / (v_s m), at standstill), and omega h <= 1 on the end-stop contact if the
+    piston may reach it within the sub-step."""
     v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
     v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
-    pole_1_s = p.chamber_rate_mm3_per_s_v * max(abs(x_v), abs(u)) / min(v_a, v_b)
-    rate = pole_1_s / STIFF_CHAMBER_LAMBDA_H
+    pole_1_s = (p.chamber_rate_mm3_per_s_v * max(abs(x_v), abs(u)) + p.leakage_rate_mm3_per_s) / min(v_a, v_b)
+    rate = max(pole_1_s, p.friction_pole_1_s) / STIFF_CHAMBER_LAMBDA_H
     if abs(x_p) + abs(v_p) * h > p.half_stroke_mm:
         rate = max(rate, p.stop_rate_rad_s / MAX_MODE_OMEGA_H)
     return max(1, math.ceil(rate * h))

@@ -7,9 +7,10 @@ open edges; derived here, with the erratum of eqs. 2.2-2.3 corrected and the tan
     extension:  v <= g / (A_A sqrt(1 + a^3)) * sqrt(p_s - a p_t - F_a / A_A)
     retraction: |v| <= g / (A_A sqrt(1 + a^3)) * sqrt(a p_s - p_t + F_a / A_A)
 
-with ``g = K_v * max command`` and ``a = A_B / A_A``. The check includes friction and inertia:
-the actuator must deliver ``F_a = F + b_p v_p + m_p a_p`` where F is the spring force the
-profile asks for and ``v_p = dF/dt / k_s + v_d`` (eqs. 2.4-2.7).
+with ``g = K_v * max command`` (times the valve's flow ratio of the direction) and
+``a = A_B / A_A``. The check includes friction and inertia: the actuator must deliver
+``F_a = F + b_p v_p + F_c tanh(v_p / v_s) + m_p a_p`` where F is the spring force the profile
+asks for and ``v_p = dF/dt / k_s + v_d`` (eqs. 2.4-2.7, with the plant's Coulomb friction).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
+from loadsim.physics.numerics import COULOMB_SPEED_MM_S
 from loadsim.profiles import Profile, sample_profile
 
 __all__ = [
@@ -53,8 +55,8 @@ def speed_limits_mm_s(bench: BenchConfig, actuator_force_n) -> tuple[np.ndarray,
     ps, pt = bench.supply.pressure_mpa, bench.supply.tank_pressure_mpa
     load_mpa = np.asarray(actuator_force_n, dtype=float) / bench.area_a_mm2
     scale = _speed_scale_mm_s(bench)
-    extension = scale * np.sqrt(np.clip(ps - a * pt - load_mpa, 0.0, None))
-    retraction = scale * np.sqrt(np.clip(a * ps - pt + load_mpa, 0.0, None))
+    extension = scale * bench.valve.flow_ratio_extension * np.sqrt(np.clip(ps - a * pt - load_mpa, 0.0, None))
+    retraction = scale * bench.valve.flow_ratio_retraction * np.sqrt(np.clip(a * ps - pt + load_mpa, 0.0, None))
     return extension, retraction
 
 
@@ -119,9 +121,18 @@ def _margins(bench: BenchConfig, speed_mm_s: np.ndarray, actuator_force_n: np.nd
     return np.maximum(margin, MIN_REPORTED_MARGIN), limit
 
 
+def _friction_n(bench: BenchConfig, speed_mm_s: np.ndarray) -> np.ndarray:
+    """The piston's friction at ``speed_mm_s``, viscous and Coulomb, as the plant has it."""
+    c = bench.cylinder
+    friction = c.viscous_friction_n_s_per_mm * speed_mm_s
+    if c.coulomb_friction_n > 0:
+        friction = friction + c.coulomb_friction_n * np.tanh(speed_mm_s / COULOMB_SPEED_MM_S)
+    return friction
+
+
 def _actuator_force_n(bench: BenchConfig, force_n: np.ndarray, speed_mm_s: np.ndarray, period_s: float) -> np.ndarray:
     accel = np.gradient(speed_mm_s, period_s) if speed_mm_s.size > 1 else np.zeros_like(speed_mm_s)
-    return force_n + bench.cylinder.viscous_friction_n_s_per_mm * speed_mm_s + bench.moving_mass_t * accel
+    return force_n + _friction_n(bench, speed_mm_s) + bench.moving_mass_t * accel
 
 
 def check_locus(
@@ -208,7 +219,7 @@ def _sine_min_margin(bench: BenchConfig, amplitude_n: float, freq_hz: float, tes
     worst = math.inf
     for v_d in (test_speed_mm_s, -test_speed_mm_s):
         speed = amplitude_n * w * np.cos(theta) / ks + v_d
-        actuator = force + bench.cylinder.viscous_friction_n_s_per_mm * speed + bench.moving_mass_t * accel
+        actuator = force + _friction_n(bench, speed) + bench.moving_mass_t * accel
         worst = min(worst, float(_margins(bench, speed, actuator)[0].min()))
     return worst
 
