@@ -241,9 +241,13 @@ def test_refusals(start, records, keys, change, match):
     assert "\n" not in str(error.value)
 
 
+#: Fit keys whose default is 0 (off): a fit of them starts from a value given with --set.
+OFF_BY_DEFAULT = {"cylinder.coulomb_friction_n", "cylinder.leakage_mm3_s_per_mpa"}
+
+
 def test_every_fit_key_is_a_bench_key(start):
-    """The keys a fit may move are real, positive fields of the shipped bench."""
+    """The keys a fit may move are real fields of the shipped bench, positive unless off by default."""
     dump = start.model_dump()
     for key in FIT_KEYS:
         section, name = key.split(".")
-        assert dump[section][name] > 0, key
+        assert dump[section][name] == 0 if key in OFF_BY_DEFAULT else dump[section][name] > 0, key

@@ -47,15 +47,20 @@ __all__ = [
 ]
 
 #: The plant parameters a fit may move (dotted bench keys as ``--set`` takes them), each with the
-#: channels that inform it most directly (a record set without any of them draws a warning).
+#: channels that inform it most directly (a record set without any of them draws a warning). A key
+#: whose default is 0 (Coulomb friction, leakage) is fitted from a positive start given with --set.
 FIT_KEYS: dict[str, tuple[str, ...]] = {
     "valve.rated_flow_l_min": ("force_n", "load_velocity_mm_s"),
+    "valve.flow_ratio_extension": ("force_n", "load_velocity_mm_s"),
+    "valve.flow_ratio_retraction": ("force_n", "load_velocity_mm_s"),
     "valve.rated_drop_mpa": ("force_n", "load_velocity_mm_s"),
     "valve.bandwidth_hz": ("spool_v",),
     "supply.pressure_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
     "fluid.bulk_modulus_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
     "spring.stiffness_n_per_mm": ("force_n",),
     "cylinder.viscous_friction_n_s_per_mm": ("pressure_a_mpa", "pressure_b_mpa"),
+    "cylinder.coulomb_friction_n": ("pressure_a_mpa", "pressure_b_mpa"),
+    "cylinder.leakage_mm3_s_per_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
     "cylinder.moving_mass_kg": ("pressure_a_mpa", "pressure_b_mpa"),
     "cylinder.dead_length_mm": ("pressure_a_mpa", "pressure_b_mpa"),
 }
@@ -68,6 +73,12 @@ _COMBINATIONS = {
         "flow gain x sqrt(supply) in the force response; the chamber-pressure levels (pressure_a_mpa, pressure_b_mpa) separate them"
     ),
     frozenset({"valve.rated_flow_l_min", "valve.rated_drop_mpa"}): "the flow gain rated flow / sqrt(rated drop); fix one of them",
+    frozenset({"valve.rated_flow_l_min", "valve.flow_ratio_extension"}): (
+        "the flow gain per direction, rated flow x flow ratio; fit the rated flow or both flow ratios, not all three"
+    ),
+    frozenset({"valve.rated_flow_l_min", "valve.flow_ratio_retraction"}): (
+        "the flow gain per direction, rated flow x flow ratio; fit the rated flow or both flow ratios, not all three"
+    ),
 }
 #: A fit moves each parameter at most this factor away from its starting value.
 BOUND_RATIO = 3.0
