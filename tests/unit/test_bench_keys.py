@@ -1,5 +1,5 @@
-"""The bench keys of issue 14 item 2: the valve's flow ratio per direction, Coulomb friction and
-internal leakage, in the plant, the linear model, the speed limits and the fit.
+"""The bench keys of issue 14 item 2: the valve's flow ratio per direction, its order and damping,
+Coulomb friction and internal leakage, in the plant, the linear model, the speed limits and the fit.
 
 Working units mm, N, MPa, s, tonne.
 """
@@ -19,6 +19,7 @@ from loadsim.physics import linear, plant
 from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.physics.numerics import COULOMB_SPEED_MM_S
 from loadsim.physics.saturation import check_locus, check_profile, speed_limits_mm_s
+from loadsim.profiles import Profile
 from loadsim.profiles.library import load_profile, profiles_dir
 from tests.conftest import BENCHES
 
@@ -29,6 +30,8 @@ DEFAULTS = [
     "valve.flow_ratio_retraction=1.0",
     "cylinder.coulomb_friction_n=0",
     "cylinder.leakage_mm3_s_per_mpa=0",
+    "valve.order=1",
+    "valve.damping_ratio=0.7",
 ]
 RATIOS = ["valve.flow_ratio_extension=0.9", "valve.flow_ratio_retraction=1.1"]
 
@@ -62,6 +65,8 @@ def test_defaults_written_out_change_nothing(path):
         ("valve.flow_ratio_retraction=-1", "flow_ratio_retraction"),
         ("cylinder.coulomb_friction_n=-5", "coulomb_friction_n"),
         ("cylinder.leakage_mm3_s_per_mpa=-0.1", "leakage_mm3_s_per_mpa"),
+        ("valve.order=3", "order"),
+        ("valve.damping_ratio=0", "damping_ratio"),
     ],
 )
 def test_bad_values_are_refused(setting, match):
@@ -255,3 +260,75 @@ def test_a_fit_of_coulomb_friction_needs_a_positive_start():
     for key in ("cylinder.coulomb_friction_n", "cylinder.leakage_mm3_s_per_mpa"):
         with pytest.raises(ConfigError, match=f"{key} starts at 0.0; a fit needs a positive starting value"):
             estimate(load_bench(FREE_PISTON), [FitRecord(record, "valve chirp", True)], [key], max_iterations=1)
+
+
+def _second_order_step_v(t_s: np.ndarray, zeta: float, w_n: float) -> np.ndarray:
+    """The unit step response of w_n^2 / (s^2 + 2 zeta w_n s + w_n^2), 0 < zeta < 1."""
+    w_d = w_n * math.sqrt(1 - zeta**2)
+    phi = math.acos(zeta)
+    return 1 - np.exp(-zeta * w_n * t_s) * np.sin(w_d * t_s + phi) / math.sqrt(1 - zeta**2)
+
+
+@pytest.mark.parametrize("zeta", [0.4, 0.7])
+def test_a_second_order_spool_follows_its_mode(zeta):
+    """valve.order 2: the spool's step response is the second-order one at w_n = 2 pi bandwidth_hz
+    (with its overshoot), and the spool speed is a state."""
+    bench = load_bench(FREE_PISTON, ["valve.order=2", f"valve.damping_ratio={zeta}"])
+    command_v = 2.0
+    states = plant.simulate_open_loop(bench, np.full(40, command_v))
+    t_s = np.arange(41) * bench.controller.period_s
+    expected = command_v * _second_order_step_v(t_s, zeta, 2 * math.pi * bench.valve.bandwidth_hz)
+    np.testing.assert_allclose(states[:, plant.X_V], expected, atol=2e-4)
+    assert states[:, plant.X_V].max() > command_v * 1.01  # the overshoot a first-order lag has not
+    w_n = 2 * math.pi * bench.valve.bandwidth_hz
+    speed = command_v * w_n / math.sqrt(1 - zeta**2) * np.exp(-zeta * w_n * t_s) * np.sin(w_n * math.sqrt(1 - zeta**2) * t_s)
+    np.testing.assert_allclose(states[:, plant.V_V], speed, atol=0.2)
+    first = plant.simulate_open_loop(load_bench(FREE_PISTON), np.full(40, command_v))
+    assert (first[:, plant.V_V] == 0).all() and first[:, plant.X_V].max() <= command_v
+
+
+def test_a_fast_second_order_spool_splits_its_sub_steps():
+    """A 2 kHz second-order spool (omega_n h = 2.5 on a sub-step) is split into micro-steps: it matches
+    a run with eight times the sub-steps."""
+    bench = load_bench(FREE_PISTON, ["valve.order=2", "valve.bandwidth_hz=2000", "valve.damping_ratio=0.5"])
+    t = np.arange(300) * bench.controller.period_s
+    command = 1.5 * np.sign(np.sin(2 * math.pi * 10 * t))
+    coarse = plant.simulate_open_loop(bench, command)
+    fine = plant.simulate_open_loop(bench, command, substeps=8 * bench.simulation.substeps_per_period)
+    assert np.isfinite(coarse).all()
+    np.testing.assert_allclose(coarse[:, plant.X_V], fine[:, plant.X_V], atol=1e-3)
+    np.testing.assert_allclose(coarse[:, plant.V_P], fine[:, plant.V_P], atol=0.05)
+
+
+def test_the_linear_model_takes_the_second_order_spool():
+    """G_FU's spool poles are -zeta w_n +- j w_n sqrt(1 - zeta^2) in place of the lag's -1/T_a."""
+    zeta = 0.6
+    bench = load_bench(None, ["test_article.model=rigid", "valve.order=2", f"valve.damping_ratio={zeta}"])
+    model = linear.linearise(bench, "extension")
+    w_n = 2 * math.pi * bench.valve.bandwidth_hz
+    spool = complex(-zeta * w_n, w_n * math.sqrt(1 - zeta**2))
+    assert min(abs(pole - spool) for pole in model.poles_rad_s) < 1e-6 * w_n
+    assert len(model.poles_rad_s) == 5
+    s = 1j * np.array([10.0, 300.0, 3000.0])
+    np.testing.assert_allclose(model.g_fu_at(s), [complex(model.g_fu(x)) for x in s], rtol=1e-9)
+
+
+def test_damping_ratio_is_fitted_only_on_a_second_order_spool():
+    record = predict(load_bench(FREE_PISTON), load_profile(profiles_dir() / "identification" / "valve-chirp-free-piston.yaml"))
+    with pytest.raises(ConfigError, match="valve.damping_ratio: the bench's spool is first order"):
+        estimate(load_bench(FREE_PISTON), [FitRecord(record, "valve chirp", True)], ["valve.damping_ratio"], max_iterations=1)
+
+
+def test_a_second_order_spool_is_fitted_from_the_spool_channel():
+    """On a second-order spool, bandwidth and damping come back from a short open-loop valve chirp."""
+    truth = {"valve.bandwidth_hz": 90.0, "valve.damping_ratio": 0.5}
+    profile = Profile.model_validate({
+        "name": "open-loop valve chirp", "mode": "open_loop",
+        "reference": [{"type": "chirp", "duration_s": 3, "amplitude": 1.5, "start_hz": 2, "end_hz": 120, "sweep": "linear"}],
+    })  # fmt: skip
+    record = predict(load_bench(FREE_PISTON, ["valve.order=2"] + [f"{key}={value}" for key, value in truth.items()]), profile)
+    result = estimate(load_bench(FREE_PISTON, ["valve.order=2"]), [FitRecord(record, "valve chirp", True)], list(truth))
+    for key, value in truth.items():
+        assert result["parameters"][key]["value"] == pytest.approx(value, rel=0.01), key
+        lo, hi = result["parameters"][key]["ci95"]
+        assert lo <= value <= hi, key

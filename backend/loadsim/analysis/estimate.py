@@ -55,6 +55,7 @@ FIT_KEYS: dict[str, tuple[str, ...]] = {
     "valve.flow_ratio_retraction": ("force_n", "load_velocity_mm_s"),
     "valve.rated_drop_mpa": ("force_n", "load_velocity_mm_s"),
     "valve.bandwidth_hz": ("spool_v",),
+    "valve.damping_ratio": ("spool_v",),
     "supply.pressure_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
     "fluid.bulk_modulus_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
     "spring.stiffness_n_per_mm": ("force_n",),
@@ -122,6 +123,8 @@ def parse_fit_keys(given: Sequence[str], bench: BenchConfig) -> list[str]:
             raise ConfigError(f"fit: {key} is given twice")
         if bench.spring.coupled is False and key == "spring.stiffness_n_per_mm":
             raise ConfigError(f"fit: {key}: the bench's spring is uncoupled (a free piston), its records hold no spring")
+        if key == "valve.damping_ratio" and bench.valve.order == 1:
+            raise ConfigError(f"fit: {key}: the bench's spool is first order (valve.order 1), which has no damping ratio")
         if not _value(bench, key) > 0:
             raise ConfigError(f"fit: {key} starts at {_value(bench, key)!r}; a fit needs a positive starting value (--set it)")
     return keys

@@ -219,7 +219,7 @@ class _LoadLoop:
         z = np.exp(s * period_s)
         e_v, e_a = self.estimators(z)
         hold = (1.0 - 1.0 / z) / (s * period_s)
-        plant = np.polyval(model.fu_num, s) / np.polyval(model.den, s) / (model.spool_time_constant_s * s + 1.0)
+        plant = model.g_fu_at(s)
         forward = plant * hold * np.exp(-s * bench.io_delay_s)
         z_est = self.k + self.c * e_v + self.m * e_a
         if self.load_aware_ff:

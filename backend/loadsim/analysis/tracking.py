@@ -27,6 +27,6 @@ def linear_tracking(bench: BenchConfig, freq_hz: np.ndarray) -> np.ndarray:
     params = design_controller(bench, False)
     freq_hz = np.asarray(freq_hz, dtype=np.float64)
     s = 2j * np.pi * np.where(freq_hz == 0.0, 1.0, freq_hz)
-    plant = np.polyval(model.fu_num, s) / np.polyval(model.den, s) / (model.spool_time_constant_s * s + 1.0) * np.exp(-s * bench.io_delay_s)
+    plant = model.g_fu_at(s) * np.exp(-s * bench.io_delay_s)
     feedforward = params.reference_gain_extension_v_s_per_n * s / (bench.controller.reference_ff.filter_time_s * s + 1.0)
     return np.where(freq_hz == 0.0, 1.0, (params.kp_v_per_n + feedforward) * plant / (1.0 + params.kp_v_per_n * plant))

@@ -75,7 +75,9 @@ class Valve(BaseModel):
     rated_flow_l_min: float = _Positive
     rated_drop_mpa: float = Field(gt=0, description="pressure drop per metering edge at rated flow")
     max_command_v: float = _Positive
-    bandwidth_hz: float = Field(gt=0, description="-3 dB frequency of the first-order spool lag")
+    bandwidth_hz: float = Field(gt=0, description="-3 dB frequency of a first-order spool, the natural frequency of a second-order one")
+    order: Literal[1, 2] = Field(1, description="the spool's dynamics: a first-order lag or a second-order mode")
+    damping_ratio: float = Field(0.7, gt=0, le=5, description="damping ratio of a second-order spool")
     laminar_drop_mpa: float | None = Field(
         None,
         gt=0,
@@ -501,6 +503,15 @@ class BenchConfig(BaseModel):
     def spool_time_constant_s(self) -> float:
         """T_a of the first-order spool lag."""
         return 1 / (2 * math.pi * self.valve.bandwidth_hz)
+
+    @property
+    def spool_den(self) -> tuple[float, ...]:
+        """Denominator of the spool's transfer function (numerator 1): T_a s + 1, or
+        s^2 / w_n^2 + 2 zeta s / w_n + 1 for a second-order spool."""
+        if self.valve.order == 1:
+            return (self.spool_time_constant_s, 1.0)
+        w_n = 2 * math.pi * self.valve.bandwidth_hz
+        return (1 / w_n**2, 2 * self.valve.damping_ratio / w_n, 1.0)
 
     @property
     def moving_mass_t(self) -> float:

@@ -4,11 +4,12 @@ The valve's orifice equations are linearised about an operating point (by defaul
 critical point x_v = 0, p_L = 0, where the flow gain is largest and the damping least),
 separately for extension and retraction, giving the transfer functions
 
-    G_FU(s)  = F(s)/U(s)   = K_q k_s A_p / ((T_a s + 1) D(s))
+    G_FU(s)  = F(s)/U(s)   = K_q k_s A_p / (S(s) D(s)),  S(s) = T_a s + 1 (the spool's lag)
     G_FXd(s) = F(s)/X_d(s) = -k_s (C m s^3 + (C b + K_c m) s^2 + (K_c b + A A_p) s) / D(s)
     D(s)     = C m s^3 + (C b + K_c m) s^2 + (K_c b + A A_p + C k_s) s + K_c k_s
 
-with the leading minus of G_FXd that the thesis's own m-file dropped (see domain.md).
+with the leading minus of G_FXd that the thesis's own m-file dropped (see domain.md). A
+second-order spool has S(s) = s^2/w_n^2 + 2 zeta s/w_n + 1 instead.
 
 The valve's flow ratio of the direction scales K_v. Internal leakage across the piston,
 q = C_l (p_A - p_B), adds to K_c the leakage coefficient (1 + alpha V_A/V_B) C_l
@@ -69,7 +70,7 @@ class LinearModel:
     effective_area_mm2: float  # A = (1 + alpha^2 V_A/V_B) A_p
     dc_gain_n_per_v_s: float  # force integrator gain, K_q k_s A_p / (s-coefficient of D)
     disturbance_ff_gain_v_per_mm_s: float  # velocity term of -G_FXd/G_FU (eq. 4.43)
-    spool_time_constant_s: float  # T_a
+    spool_den: tuple[float, ...]  # S(s), the spool's transfer function 1 / S(s)
     leakage_coefficient_mm3_s_mpa: float  # the internal leakage's share of K_c
     fu_num: tuple[float, ...]  # of K_q k_s A_p / D(s), before the valve's lag
     fxd_num: tuple[float, ...]
@@ -80,7 +81,11 @@ class LinearModel:
         """F(s)/U(s), N / V."""
         import control
 
-        return control.tf(list(self.fu_num), list(self.den)) * control.tf([1.0], [self.spool_time_constant_s, 1.0])
+        return control.tf(list(self.fu_num), list(self.den)) * control.tf([1.0], list(self.spool_den))
+
+    def g_fu_at(self, s: np.ndarray) -> np.ndarray:
+        """G_FU evaluated at the complex frequencies ``s``, without python-control."""
+        return np.polyval(self.fu_num, s) / np.polyval(self.den, s) / np.polyval(self.spool_den, s)
 
     @cached_property
     def g_fxd(self) -> control.TransferFunction:
@@ -165,7 +170,7 @@ def linearise(
         effective_area_mm2=area,
         dc_gain_n_per_v_s=kq * ks * ap / den[2],
         disturbance_ff_gain_v_per_mm_s=(kc * b + area * ap) / (kq * ap),
-        spool_time_constant_s=bench.spool_time_constant_s,
+        spool_den=bench.spool_den,
         leakage_coefficient_mm3_s_mpa=leakage,
         fu_num=(kq * ks * ap,),
         fxd_num=(-ks * c * m, -ks * (c * b + kc * m), -ks * (kc * b + area * ap), 0.0),
@@ -177,8 +182,7 @@ def loop_response(model: LinearModel, kp_v_per_n: float, w_rad_s: np.ndarray, de
     """L(jw) = K_p G_FU(jw) e^(-jwT): the open force loop with the I/O path's pure delay T,
     evaluated exactly at the frequencies ``w_rad_s``."""
     s = 1j * np.asarray(w_rad_s, dtype=float)
-    plant = np.polyval(model.fu_num, s) / np.polyval(model.den, s) / (model.spool_time_constant_s * s + 1.0)
-    return kp_v_per_n * plant * np.exp(-s * delay_s)
+    return kp_v_per_n * model.g_fu_at(s) * np.exp(-s * delay_s)
 
 
 def closed_response(open_loop: np.ndarray) -> np.ndarray:

@@ -1,8 +1,9 @@
 """The nonlinear plant: valve, chambers, piston, spring pack and test article, compiled.
 
 One pure derivative function over a frozen parameter tuple, and a fixed-step RK4 integrator
-that advances it by one control period in sub-steps. The spool's first-order lag under the
-held command is integrated exactly. The sub-step is sized by the hydraulic mode alone
+that advances it by one control period in sub-steps. A first-order spool lag under the
+held command is integrated exactly; a second-order spool (``valve.order`` 2) by RK4 beside
+the rest, with omega_n h <= 1. The sub-step is sized by the hydraulic mode alone
 (:mod:`loadsim.physics.numerics`); where the piston meets an end stop or a wide-open valve
 feeds a small chamber (a stiff real pole), a sub-step splits itself into as many equal RK4
 micro-steps as that needs. The offline simulator and the real-time worker both call :func:`step`; it is compiled with numba
@@ -10,7 +11,8 @@ and one 1 ms step costs well under a microsecond.
 
 State vector (working units mm, N, MPa, s, t), indices as module constants:
 ``X_V`` spool [V], ``P_A``/``P_B`` chamber pressures [MPa], ``X_P``/``V_P`` piston position and
-speed [mm, mm/s] (x_p = 0 at mid-stroke), ``X_D``/``V_D`` test-article position and speed.
+speed [mm, mm/s] (x_p = 0 at mid-stroke), ``X_D``/``V_D`` test-article position and speed,
+``V_V`` the spool's speed [V/s] (0 for a first-order spool).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ __all__ = [
     "V_P",
     "X_D",
     "V_D",
+    "V_V",
     "derivative",
     "step",
     "new_workspace",
@@ -52,8 +55,8 @@ __all__ = [
     "simulate_open_loop",
 ]
 
-X_V, P_A, P_B, X_P, V_P, X_D, V_D = range(7)
-STATE_SIZE = 7
+X_V, P_A, P_B, X_P, V_P, X_D, V_D, V_V = range(8)
+STATE_SIZE = 8
 
 #: Damping ratio of the end-stop contact (its stiffness: numerics.END_STOP_STIFFNESS_N_PER_MM).
 END_STOP_DAMPING_RATIO = 0.7
@@ -79,6 +82,9 @@ class PlantParams(NamedTuple):
     flow_ratio_extension: float  # K_v's factor with the spool at or above null
     flow_ratio_retraction: float  # ... and below null
     spool_time_constant_s: float
+    spool_order: int  # 1 first-order lag, 2 second-order mode
+    spool_omega_rad_s: float  # w_n of a second-order spool
+    spool_damping_ratio: float
     max_command_v: float
     supply_mpa: float
     tank_mpa: float
@@ -160,6 +166,9 @@ def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams
         flow_ratio_extension=valve.flow_ratio_extension,
         flow_ratio_retraction=valve.flow_ratio_retraction,
         spool_time_constant_s=bench.spool_time_constant_s,
+        spool_order=valve.order,
+        spool_omega_rad_s=2 * math.pi * valve.bandwidth_hz,
+        spool_damping_ratio=valve.damping_ratio,
         max_command_v=bench.valve.max_command_v,
         supply_mpa=bench.supply.pressure_mpa,
         tank_mpa=bench.supply.tank_pressure_mpa,
@@ -235,11 +244,23 @@ def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
     return dp_a, dp_b, v_p, a_p, v_sp_mm_s, 0.0
 
 
+@njit(cache=True, inline="always")
+def _spool_acceleration(offset_v, speed_v_s, p):
+    """A second-order spool's acceleration at ``offset_v`` from the held command."""
+    w = p.spool_omega_rad_s
+    return -w * w * offset_v - 2.0 * p.spool_damping_ratio * w * speed_v_s
+
+
 @njit(cache=True)
 def derivative(x, u_v, x_sp_mm, v_sp_mm_s, p, out):
     """Write dx/dt into ``out`` for state ``x``, valve command ``u_v`` and test-article set-point."""
     u = min(max(u_v, -p.max_command_v), p.max_command_v)
-    out[X_V] = (u - x[X_V]) / p.spool_time_constant_s
+    if p.spool_order == 2:
+        out[X_V] = x[V_V]
+        out[V_V] = _spool_acceleration(x[X_V] - u, x[V_V], p)
+    else:
+        out[X_V] = (u - x[X_V]) / p.spool_time_constant_s
+        out[V_V] = 0.0
     out[P_A], out[P_B], out[X_P], out[V_P], out[X_D], out[V_D] = _rates(
         x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x_sp_mm, v_sp_mm_s, p
     )
@@ -256,11 +277,13 @@ def _micro_steps(x_v, u, x_p, v_p, p, h):
     :data:`STIFF_CHAMBER_LAMBDA_H`, a chamber's (at most beta (r K_v |x_v| / sqrt(dp_l) + C) / V,
     the spool moving monotonically toward the held command ``u``) or the Coulomb friction's
     (at most F_c / (v_s m), at standstill), and omega h <= 1 on the end-stop contact if the
-    piston may reach it within the sub-step."""
+    piston may reach it within the sub-step; omega_n h <= 1 on a second-order spool."""
     v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
     v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
     pole_1_s = (p.chamber_rate_mm3_per_s_v * max(abs(x_v), abs(u)) + p.leakage_rate_mm3_per_s) / min(v_a, v_b)
     rate = max(pole_1_s, p.friction_pole_1_s) / STIFF_CHAMBER_LAMBDA_H
+    if p.spool_order == 2:
+        rate = max(rate, p.spool_omega_rad_s / MAX_MODE_OMEGA_H)
     if abs(x_p) + abs(v_p) * h > p.half_stroke_mm:
         rate = max(rate, p.stop_rate_rad_s / MAX_MODE_OMEGA_H)
     return max(1, math.ceil(rate * h))
@@ -270,8 +293,8 @@ def _micro_steps(x_v, u, x_p, v_p, p, h):
 def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
     """Advance state ``x`` in place by one period in ``substeps`` RK4 sub-steps.
 
-    The command is held over the period (zero-order hold), so the spool follows its lag
-    exactly; a sub-step on the end stop or with a stiff chamber is split into equal
+    The command is held over the period (zero-order hold), so a first-order spool follows its
+    lag exactly (a second-order one is integrated by RK4, apart from the hydraulics it drives); a sub-step on the end stop or with a stiff chamber is split into equal
     micro-steps (their largest count goes to ``work[0]``). The test-article set-point moves from
     ``x_sp_mm`` at ``v_sp_mm_s``; a rigid test article is put on its set-point.
     """
@@ -279,7 +302,8 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
         x[X_D] = x_sp_mm
         x[V_D] = v_sp_mm_s
     u = min(max(u_v, -p.max_command_v), p.max_command_v)
-    x_v, p_a, p_b, x_p, v_p, x_d, v_d = x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D]
+    x_v, p_a, p_b, x_p, v_p, x_d, v_d, v_v = x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x[V_V]
+    second = p.spool_order == 2
     h_sub = period_s / substeps
     m_sub = 1
     half_decay = math.exp(-0.5 * h_sub / p.spool_time_constant_s)  # spool lag over half a micro-step
@@ -294,8 +318,24 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
         h = h_sub / m
         hh = 0.5 * h
         for _ in range(m):
-            x_v2 = u + (x_v - u) * half_decay
-            x_v4 = u + (x_v2 - u) * half_decay
+            if second:
+                # the spool's own RK4 stages (its motion does not depend on the hydraulics)
+                o1 = x_v - u
+                g1 = _spool_acceleration(o1, v_v, p)
+                o2, vv2 = o1 + hh * v_v, v_v + hh * g1
+                g2 = _spool_acceleration(o2, vv2, p)
+                o3, vv3 = o1 + hh * vv2, v_v + hh * g2
+                g3 = _spool_acceleration(o3, vv3, p)
+                o4, vv4 = o1 + h * vv3, v_v + h * g3
+                g4 = _spool_acceleration(o4, vv4, p)
+                x_v2, x_v3, x_v4 = u + o2, u + o3, u + o4
+                x_v_next = x_v + h / 6.0 * (v_v + 2.0 * (vv2 + vv3) + vv4)
+                v_v += h / 6.0 * (g1 + 2.0 * (g2 + g3) + g4)
+            else:
+                x_v2 = u + (x_v - u) * half_decay
+                x_v3 = x_v2
+                x_v4 = u + (x_v2 - u) * half_decay
+                x_v_next = x_v4
             s1 = x_sp_mm + v_sp_mm_s * t
             s2 = s1 + v_sp_mm_s * hh
             a1, b1, c1, d1, e1, f1 = _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, s1, v_sp_mm_s, p)
@@ -303,7 +343,7 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
                 x_v2, p_a + hh * a1, p_b + hh * b1, x_p + hh * c1, v_p + hh * d1, x_d + hh * e1, v_d + hh * f1, s2, v_sp_mm_s, p
             )
             a3, b3, c3, d3, e3, f3 = _rates(
-                x_v2, p_a + hh * a2, p_b + hh * b2, x_p + hh * c2, v_p + hh * d2, x_d + hh * e2, v_d + hh * f2, s2, v_sp_mm_s, p
+                x_v3, p_a + hh * a2, p_b + hh * b2, x_p + hh * c2, v_p + hh * d2, x_d + hh * e2, v_d + hh * f2, s2, v_sp_mm_s, p
             )
             a4, b4, c4, d4, e4, f4 = _rates(
                 x_v4, p_a + h * a3, p_b + h * b3, x_p + h * c3, v_p + h * d3, x_d + h * e3, v_d + h * f3, s1 + v_sp_mm_s * h, v_sp_mm_s, p
@@ -315,9 +355,9 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
             v_p += w * (d1 + 2.0 * (d2 + d3) + d4)
             x_d += w * (e1 + 2.0 * (e2 + e3) + e4)
             v_d += w * (f1 + 2.0 * (f2 + f3) + f4)
-            x_v = x_v4
+            x_v = x_v_next
             t += h
-    x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D] = x_v, p_a, p_b, x_p, v_p, x_d, v_d
+    x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x[V_V] = x_v, p_a, p_b, x_p, v_p, x_d, v_d, v_v
     work[0] = most
 
 
@@ -357,7 +397,7 @@ def initial_state(bench: BenchConfig, force_n: float = 0.0, test_position_mm: fl
 
 
 def spring_force_n(states: np.ndarray, bench: BenchConfig) -> np.ndarray:
-    """F = k_s (x_p - x_d), positive in compression of the test article, for states (..., 7)."""
+    """F = k_s (x_p - x_d), positive in compression of the test article, for states (..., STATE_SIZE)."""
     return bench.spring_stiffness_n_per_mm * (states[..., X_P] - states[..., X_D])
 
 
@@ -383,7 +423,7 @@ def simulate_open_loop(
     """States at every control period for a valve command held over each period.
 
     ``command_v[k]`` acts over period k; ``test_position_mm`` (same length + 1, default
-    still) is the test-article set-point at the period boundaries. Returns ``(n + 1, 7)``.
+    still) is the test-article set-point at the period boundaries. Returns ``(n + 1, STATE_SIZE)``.
     """
     command_v = np.ascontiguousarray(command_v, dtype=np.float64)
     n = command_v.shape[0]
