@@ -1,8 +1,9 @@
 """The nonlinear plant: valve, chambers, piston, spring pack and test article, compiled.
 
 One pure derivative function over a frozen parameter tuple, and a fixed-step RK4 integrator
-that advances it by one control period in sub-steps. The spool's first-order lag under the
-held command is integrated exactly. The sub-step is sized by the hydraulic mode alone
+that advances it by one control period in sub-steps. A first-order spool lag under the
+held command is integrated exactly; a second-order spool (``valve.order`` 2) by RK4 beside
+the rest, with omega_n h <= 1. The sub-step is sized by the hydraulic mode alone
 (:mod:`loadsim.physics.numerics`); where the piston meets an end stop or a wide-open valve
 feeds a small chamber (a stiff real pole), a sub-step splits itself into as many equal RK4
 micro-steps as that needs. The offline simulator and the real-time worker both call :func:`step`; it is compiled with numba
@@ -10,7 +11,8 @@ and one 1 ms step costs well under a microsecond.
 
 State vector (working units mm, N, MPa, s, t), indices as module constants:
 ``X_V`` spool [V], ``P_A``/``P_B`` chamber pressures [MPa], ``X_P``/``V_P`` piston position and
-speed [mm, mm/s] (x_p = 0 at mid-stroke), ``X_D``/``V_D`` test-article position and speed.
+speed [mm, mm/s] (x_p = 0 at mid-stroke), ``X_D``/``V_D`` test-article position and speed,
+``V_V`` the spool's speed [V/s] (0 for a first-order spool).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from loadsim.compiled import njit
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.numerics import (
+    COULOMB_SPEED_MM_S,
     END_STOP_STIFFNESS_N_PER_MM,
     MAX_MODE_OMEGA_H,
     end_stop_rad_s,
@@ -43,6 +46,7 @@ __all__ = [
     "V_P",
     "X_D",
     "V_D",
+    "V_V",
     "derivative",
     "step",
     "new_workspace",
@@ -51,8 +55,8 @@ __all__ = [
     "simulate_open_loop",
 ]
 
-X_V, P_A, P_B, X_P, V_P, X_D, V_D = range(7)
-STATE_SIZE = 7
+X_V, P_A, P_B, X_P, V_P, X_D, V_D, V_V = range(8)
+STATE_SIZE = 8
 
 #: Damping ratio of the end-stop contact (its stiffness: numerics.END_STOP_STIFFNESS_N_PER_MM).
 END_STOP_DAMPING_RATIO = 0.7
@@ -75,7 +79,12 @@ class PlantParams(NamedTuple):
     volume_a0_mm3: float
     volume_b0_mm3: float
     flow_gain: float  # K_v [mm^3/(s V sqrt(MPa))]
+    flow_ratio_extension: float  # K_v's factor with the spool at or above null
+    flow_ratio_retraction: float  # ... and below null
     spool_time_constant_s: float
+    spool_order: int  # 1 first-order lag, 2 second-order mode
+    spool_omega_rad_s: float  # w_n of a second-order spool
+    spool_damping_ratio: float
     max_command_v: float
     supply_mpa: float
     tank_mpa: float
@@ -83,6 +92,8 @@ class PlantParams(NamedTuple):
     bulk_modulus_mpa: float
     inverse_mass_1_t: float
     friction_n_s_per_mm: float
+    coulomb_friction_n: float
+    leakage_mm3_s_per_mpa: float  # across the piston
     spring_n_per_mm: float  # 0 for a free piston
     half_stroke_mm: float
     stop_stiffness_n_per_mm: float
@@ -92,7 +103,9 @@ class PlantParams(NamedTuple):
     article_stiffness_n_per_mm: float
     article_damping_n_s_per_mm: float
     inverse_article_mass_1_t: float
-    chamber_rate_mm3_per_s_v: float  # beta K_v / sqrt(dp_l): a chamber pole's bound is this |x_v| / V
+    chamber_rate_mm3_per_s_v: float  # beta K_v r_max / sqrt(dp_l): a chamber pole's bound is this |x_v| / V ...
+    leakage_rate_mm3_per_s: float  # ... plus beta C / V
+    friction_pole_1_s: float  # F_c / (v_s m): the Coulomb friction's stiffest pole, at standstill
 
 
 def _smallest_chamber_mm3(bench: BenchConfig) -> float:
@@ -100,6 +113,11 @@ def _smallest_chamber_mm3(bench: BenchConfig) -> float:
         min(bench.area_a_mm2, bench.area_b_mm2) * bench.cylinder.dead_length_mm,
         MIN_VOLUME_FRACTION * min(bench.volume_a0_mm3, bench.volume_b0_mm3),
     )
+
+
+def _widest_ratio(bench: BenchConfig) -> float:
+    """The larger of the valve's two flow ratios: the direction of the stiffest chamber pole."""
+    return max(bench.valve.flow_ratio_extension, bench.valve.flow_ratio_retraction)
 
 
 def laminar_drop_mpa(bench: BenchConfig) -> float:
@@ -113,7 +131,7 @@ def laminar_drop_mpa(bench: BenchConfig) -> float:
     """
     if bench.valve.laminar_drop_mpa is not None:
         return bench.valve.laminar_drop_mpa
-    rate = bench.fluid.bulk_modulus_mpa * bench.full_open_conductance_mm3_s_sqrt_mpa / _smallest_chamber_mm3(bench)
+    rate = bench.fluid.bulk_modulus_mpa * bench.full_open_conductance_mm3_s_sqrt_mpa * _widest_ratio(bench) / _smallest_chamber_mm3(bench)
     return max(MIN_LAMINAR_DROP_MPA, (rate / STIFFEST_CHAMBER_1_S) ** 2)
 
 
@@ -136,20 +154,30 @@ def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams
     _check_substeps(bench, substeps or bench.simulation.substeps_per_period)
     mass_t = bench.moving_mass_t
     article = bench.test_article
+    valve, cylinder = bench.valve, bench.cylinder
+    beta = bench.fluid.bulk_modulus_mpa
+    laminar = laminar_drop_mpa(bench)
     return PlantParams(
         area_a_mm2=bench.area_a_mm2,
         area_b_mm2=bench.area_b_mm2,
         volume_a0_mm3=bench.volume_a0_mm3,
         volume_b0_mm3=bench.volume_b0_mm3,
         flow_gain=bench.flow_gain_mm3_s_v_sqrt_mpa,
+        flow_ratio_extension=valve.flow_ratio_extension,
+        flow_ratio_retraction=valve.flow_ratio_retraction,
         spool_time_constant_s=bench.spool_time_constant_s,
+        spool_order=valve.order,
+        spool_omega_rad_s=2 * math.pi * valve.bandwidth_hz,
+        spool_damping_ratio=valve.damping_ratio,
         max_command_v=bench.valve.max_command_v,
         supply_mpa=bench.supply.pressure_mpa,
         tank_mpa=bench.supply.tank_pressure_mpa,
-        laminar_drop_mpa=laminar_drop_mpa(bench),
+        laminar_drop_mpa=laminar,
         bulk_modulus_mpa=bench.fluid.bulk_modulus_mpa,
         inverse_mass_1_t=1 / mass_t,
-        friction_n_s_per_mm=bench.cylinder.viscous_friction_n_s_per_mm,
+        friction_n_s_per_mm=cylinder.viscous_friction_n_s_per_mm,
+        coulomb_friction_n=cylinder.coulomb_friction_n,
+        leakage_mm3_s_per_mpa=cylinder.leakage_mm3_s_per_mpa,
         spring_n_per_mm=bench.spring_stiffness_n_per_mm,
         half_stroke_mm=bench.half_stroke_mm,
         stop_stiffness_n_per_mm=END_STOP_STIFFNESS_N_PER_MM,
@@ -159,7 +187,9 @@ def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams
         article_stiffness_n_per_mm=article.stiffness_n_per_mm,
         article_damping_n_s_per_mm=article.damping_n_s_per_mm,
         inverse_article_mass_1_t=1 / (article.mass_kg * 1e-3),
-        chamber_rate_mm3_per_s_v=bench.fluid.bulk_modulus_mpa * bench.flow_gain_mm3_s_v_sqrt_mpa / math.sqrt(laminar_drop_mpa(bench)),
+        chamber_rate_mm3_per_s_v=beta * bench.flow_gain_mm3_s_v_sqrt_mpa * _widest_ratio(bench) / math.sqrt(laminar),
+        leakage_rate_mm3_per_s=beta * cylinder.leakage_mm3_s_per_mpa,
+        friction_pole_1_s=cylinder.coulomb_friction_n / (COULOMB_SPEED_MM_S * mass_t),
     )
 
 
@@ -173,21 +203,24 @@ def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
     if x_v >= 0.0:
         drop_a = p.supply_mpa - p_a
         drop_b = p_b - p.tank_mpa
+        ratio = p.flow_ratio_extension
     else:
         drop_a = p_a - p.tank_mpa
         drop_b = p.supply_mpa - p_b
+        ratio = p.flow_ratio_retraction
     # q = K_v x_v drop / (drop^2 + dp_l^2)^(1/4): the signed root law, linear within the laminar band
     root4_a = math.sqrt(math.sqrt(drop_a * drop_a + lam2))
     root4_b = math.sqrt(math.sqrt(drop_b * drop_b + lam2))
-    gain = p.flow_gain * x_v / (root4_a * root4_b)
+    gain = p.flow_gain * ratio * x_v / (root4_a * root4_b)
     q_a = gain * drop_a * root4_b
     q_b = gain * drop_b * root4_a
+    leak = p.leakage_mm3_s_per_mpa * (p_a - p_b)  # across the piston, A to B
 
     v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
     v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
     stiffness = p.bulk_modulus_mpa / (v_a * v_b)
-    dp_a = stiffness * v_b * (q_a - p.area_a_mm2 * v_p)
-    dp_b = stiffness * v_a * (p.area_b_mm2 * v_p - q_b)
+    dp_a = stiffness * v_b * (q_a - leak - p.area_a_mm2 * v_p)
+    dp_b = stiffness * v_a * (p.area_b_mm2 * v_p - (q_b - leak))
     # A chamber at zero pressure cavitates rather than going into tension.
     if p_a <= 0.0 and dp_a < 0.0:
         dp_a = 0.0
@@ -199,7 +232,10 @@ def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
     stop_n = 0.0
     if overtravel > 0.0:
         stop_n = -math.copysign(p.stop_stiffness_n_per_mm * overtravel, x_p) - p.stop_damping_n_s_per_mm * v_p
-    a_p = (p.area_a_mm2 * p_a - p.area_b_mm2 * p_b - p.friction_n_s_per_mm * v_p - spring_n + stop_n) * p.inverse_mass_1_t
+    friction_n = p.friction_n_s_per_mm * v_p
+    if p.coulomb_friction_n > 0.0:
+        friction_n += p.coulomb_friction_n * math.tanh(v_p / COULOMB_SPEED_MM_S)
+    a_p = (p.area_a_mm2 * p_a - p.area_b_mm2 * p_b - friction_n - spring_n + stop_n) * p.inverse_mass_1_t
     if p.compliant > 0.0:
         a_d = (
             p.article_stiffness_n_per_mm * (x_sp_mm - x_d) + p.article_damping_n_s_per_mm * (v_sp_mm_s - v_d) + spring_n
@@ -208,11 +244,23 @@ def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
     return dp_a, dp_b, v_p, a_p, v_sp_mm_s, 0.0
 
 
+@njit(cache=True, inline="always")
+def _spool_acceleration(offset_v, speed_v_s, p):
+    """A second-order spool's acceleration at ``offset_v`` from the held command."""
+    w = p.spool_omega_rad_s
+    return -w * w * offset_v - 2.0 * p.spool_damping_ratio * w * speed_v_s
+
+
 @njit(cache=True)
 def derivative(x, u_v, x_sp_mm, v_sp_mm_s, p, out):
     """Write dx/dt into ``out`` for state ``x``, valve command ``u_v`` and test-article set-point."""
     u = min(max(u_v, -p.max_command_v), p.max_command_v)
-    out[X_V] = (u - x[X_V]) / p.spool_time_constant_s
+    if p.spool_order == 2:
+        out[X_V] = x[V_V]
+        out[V_V] = _spool_acceleration(x[X_V] - u, x[V_V], p)
+    else:
+        out[X_V] = (u - x[X_V]) / p.spool_time_constant_s
+        out[V_V] = 0.0
     out[P_A], out[P_B], out[X_P], out[V_P], out[X_D], out[V_D] = _rates(
         x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x_sp_mm, v_sp_mm_s, p
     )
@@ -225,14 +273,17 @@ def new_workspace() -> np.ndarray:
 
 @njit(cache=True, inline="always")
 def _micro_steps(x_v, u, x_p, v_p, p, h):
-    """RK4 micro-steps a sub-step of ``h`` needs: the stiffest chamber pole within
-    :data:`STIFF_CHAMBER_LAMBDA_H` (it is at most beta K_v |x_v| / (V sqrt(dp_l)), the spool
-    moving monotonically toward the held command ``u``), and omega h <= 1 on the end-stop
-    contact if the piston may reach it within the sub-step."""
+    """RK4 micro-steps a sub-step of ``h`` needs: the stiffest real pole within
+    :data:`STIFF_CHAMBER_LAMBDA_H`, a chamber's (at most beta (r K_v |x_v| / sqrt(dp_l) + C) / V,
+    the spool moving monotonically toward the held command ``u``) or the Coulomb friction's
+    (at most F_c / (v_s m), at standstill), and omega h <= 1 on the end-stop contact if the
+    piston may reach it within the sub-step; omega_n h <= 1 on a second-order spool."""
     v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
     v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
-    pole_1_s = p.chamber_rate_mm3_per_s_v * max(abs(x_v), abs(u)) / min(v_a, v_b)
-    rate = pole_1_s / STIFF_CHAMBER_LAMBDA_H
+    pole_1_s = (p.chamber_rate_mm3_per_s_v * max(abs(x_v), abs(u)) + p.leakage_rate_mm3_per_s) / min(v_a, v_b)
+    rate = max(pole_1_s, p.friction_pole_1_s) / STIFF_CHAMBER_LAMBDA_H
+    if p.spool_order == 2:
+        rate = max(rate, p.spool_omega_rad_s / MAX_MODE_OMEGA_H)
     if abs(x_p) + abs(v_p) * h > p.half_stroke_mm:
         rate = max(rate, p.stop_rate_rad_s / MAX_MODE_OMEGA_H)
     return max(1, math.ceil(rate * h))
@@ -242,8 +293,8 @@ def _micro_steps(x_v, u, x_p, v_p, p, h):
 def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
     """Advance state ``x`` in place by one period in ``substeps`` RK4 sub-steps.
 
-    The command is held over the period (zero-order hold), so the spool follows its lag
-    exactly; a sub-step on the end stop or with a stiff chamber is split into equal
+    The command is held over the period (zero-order hold), so a first-order spool follows its
+    lag exactly (a second-order one is integrated by RK4, apart from the hydraulics it drives); a sub-step on the end stop or with a stiff chamber is split into equal
     micro-steps (their largest count goes to ``work[0]``). The test-article set-point moves from
     ``x_sp_mm`` at ``v_sp_mm_s``; a rigid test article is put on its set-point.
     """
@@ -251,7 +302,8 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
         x[X_D] = x_sp_mm
         x[V_D] = v_sp_mm_s
     u = min(max(u_v, -p.max_command_v), p.max_command_v)
-    x_v, p_a, p_b, x_p, v_p, x_d, v_d = x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D]
+    x_v, p_a, p_b, x_p, v_p, x_d, v_d, v_v = x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x[V_V]
+    second = p.spool_order == 2
     h_sub = period_s / substeps
     m_sub = 1
     half_decay = math.exp(-0.5 * h_sub / p.spool_time_constant_s)  # spool lag over half a micro-step
@@ -266,8 +318,24 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
         h = h_sub / m
         hh = 0.5 * h
         for _ in range(m):
-            x_v2 = u + (x_v - u) * half_decay
-            x_v4 = u + (x_v2 - u) * half_decay
+            if second:
+                # the spool's own RK4 stages (its motion does not depend on the hydraulics)
+                o1 = x_v - u
+                g1 = _spool_acceleration(o1, v_v, p)
+                o2, vv2 = o1 + hh * v_v, v_v + hh * g1
+                g2 = _spool_acceleration(o2, vv2, p)
+                o3, vv3 = o1 + hh * vv2, v_v + hh * g2
+                g3 = _spool_acceleration(o3, vv3, p)
+                o4, vv4 = o1 + h * vv3, v_v + h * g3
+                g4 = _spool_acceleration(o4, vv4, p)
+                x_v2, x_v3, x_v4 = u + o2, u + o3, u + o4
+                x_v_next = x_v + h / 6.0 * (v_v + 2.0 * (vv2 + vv3) + vv4)
+                v_v += h / 6.0 * (g1 + 2.0 * (g2 + g3) + g4)
+            else:
+                x_v2 = u + (x_v - u) * half_decay
+                x_v3 = x_v2
+                x_v4 = u + (x_v2 - u) * half_decay
+                x_v_next = x_v4
             s1 = x_sp_mm + v_sp_mm_s * t
             s2 = s1 + v_sp_mm_s * hh
             a1, b1, c1, d1, e1, f1 = _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, s1, v_sp_mm_s, p)
@@ -275,7 +343,7 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
                 x_v2, p_a + hh * a1, p_b + hh * b1, x_p + hh * c1, v_p + hh * d1, x_d + hh * e1, v_d + hh * f1, s2, v_sp_mm_s, p
             )
             a3, b3, c3, d3, e3, f3 = _rates(
-                x_v2, p_a + hh * a2, p_b + hh * b2, x_p + hh * c2, v_p + hh * d2, x_d + hh * e2, v_d + hh * f2, s2, v_sp_mm_s, p
+                x_v3, p_a + hh * a2, p_b + hh * b2, x_p + hh * c2, v_p + hh * d2, x_d + hh * e2, v_d + hh * f2, s2, v_sp_mm_s, p
             )
             a4, b4, c4, d4, e4, f4 = _rates(
                 x_v4, p_a + h * a3, p_b + h * b3, x_p + h * c3, v_p + h * d3, x_d + h * e3, v_d + h * f3, s1 + v_sp_mm_s * h, v_sp_mm_s, p
@@ -287,9 +355,9 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
             v_p += w * (d1 + 2.0 * (d2 + d3) + d4)
             x_d += w * (e1 + 2.0 * (e2 + e3) + e4)
             v_d += w * (f1 + 2.0 * (f2 + f3) + f4)
-            x_v = x_v4
+            x_v = x_v_next
             t += h
-    x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D] = x_v, p_a, p_b, x_p, v_p, x_d, v_d
+    x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x[V_V] = x_v, p_a, p_b, x_p, v_p, x_d, v_d, v_v
     work[0] = most
 
 
@@ -329,7 +397,7 @@ def initial_state(bench: BenchConfig, force_n: float = 0.0, test_position_mm: fl
 
 
 def spring_force_n(states: np.ndarray, bench: BenchConfig) -> np.ndarray:
-    """F = k_s (x_p - x_d), positive in compression of the test article, for states (..., 7)."""
+    """F = k_s (x_p - x_d), positive in compression of the test article, for states (..., STATE_SIZE)."""
     return bench.spring_stiffness_n_per_mm * (states[..., X_P] - states[..., X_D])
 
 
@@ -355,7 +423,7 @@ def simulate_open_loop(
     """States at every control period for a valve command held over each period.
 
     ``command_v[k]`` acts over period k; ``test_position_mm`` (same length + 1, default
-    still) is the test-article set-point at the period boundaries. Returns ``(n + 1, 7)``.
+    still) is the test-article set-point at the period boundaries. Returns ``(n + 1, STATE_SIZE)``.
     """
     command_v = np.ascontiguousarray(command_v, dtype=np.float64)
     n = command_v.shape[0]
