@@ -3,7 +3,7 @@
 // `execution` moves on (state, step) or the bench's run changes, never on a timer; the
 // header links to the execution the frames carry.
 import { ApiError, API, get, post, put } from "./api.js";
-import { $, say, refusal, el, headerLink } from "./ui.js";
+import { $, say, refusal, el, fieldErrors, headerLink } from "./ui.js";
 import { subscribe } from "./store.js";
 import { go, href, record } from "./router.js";
 
@@ -106,12 +106,6 @@ function showErrors(items) {
   $("plan-editor").setAttribute("aria-invalid", String(items.length > 0));
 }
 
-function unprocessable(error) {
-  const detail = Array.isArray(error.raw) ? error.raw : null;
-  if (!detail) return [error.detail];
-  return detail.map((d) => `${(d.loc || []).filter((part) => part !== "body").join(" → ") || "plan"}: ${d.msg}`);
-}
-
 async function savePlan() {
   let body;
   try {
@@ -128,7 +122,7 @@ async function savePlan() {
     record("plans", saved.id);
     say(`Save plan: ${saved.name} version ${saved.version} saved`);
   } catch (error) {
-    if (error instanceof ApiError && error.status === 422) showErrors(unprocessable(error));
+    if (error instanceof ApiError && error.status === 422) showErrors(fieldErrors(error, "plan"));
     refusal("Save plan", error);
   }
 }

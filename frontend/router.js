@@ -1,10 +1,10 @@
-// The page's addresses: a view (#/bench, #/profiles, #/runs, #/plans, #/design, #/identify, #/users) or an
-// object in one (#/runs/<id>, #/plans/<id>, #/executions/<id>, #/profiles/<id>), in the URL's
+// The page's addresses: a view (#/bench, #/profiles, #/runs, #/plans, #/design, #/identify, #/campaigns, #/users)
+// or an object in one (#/runs/<id>, #/plans/<id>, #/executions/<id>, #/profiles/<id>, #/campaigns/<id>), in the URL's
 // hash so that a reload, a bookmark and back/forward keep them.
 
-export const VIEWS = ["bench", "profiles", "runs", "design", "plans", "identify", "users"];
+export const VIEWS = ["bench", "profiles", "runs", "design", "plans", "identify", "campaigns", "users"];
 // The view an object kind opens in (an execution is shown beside the plans).
-const KINDS = { profiles: "profiles", runs: "runs", plans: "plans", executions: "plans" };
+const KINDS = { profiles: "profiles", runs: "runs", plans: "plans", executions: "plans", campaigns: "campaigns" };
 
 /** The address of a view, or of an object of `kind` in its view. */
 export function href(kind, id) {

@@ -18,6 +18,14 @@ export function refusal(action, error) {
   }
 }
 
+// A 422's problems, each with where it is ("parameters → supply.pressure_mpa: ..."; `whole`
+// names the body itself); any other error as its one text.
+export function fieldErrors(error, whole) {
+  const detail = Array.isArray(error.raw) ? error.raw : null;
+  if (!detail) return [error.detail];
+  return detail.map((d) => `${(d.loc || []).filter((part) => part !== "body").join(" → ") || whole}: ${d.msg}`);
+}
+
 export const fmt = (v, digits = 4) => (typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toPrecision(digits)) : v === null || v === undefined ? "–" : typeof v === "object" ? JSON.stringify(v) : String(v));
 
 let metricRegistry;

@@ -1,9 +1,11 @@
 """Self-contained HTML reports: a page of titled fragments (:mod:`.page`), a run's sections
-(:mod:`.run`), an execution's (:mod:`.execution`) and a model validation's (:mod:`.validation`)."""
+(:mod:`.run`), an execution's (:mod:`.execution`), a model validation's (:mod:`.validation`)
+and a campaign's (:mod:`.campaign`)."""
 
+from loadsim.reports.campaign import campaign_sections
 from loadsim.reports.execution import execution_sections
 from loadsim.reports.page import Fragment, render_page
 from loadsim.reports.run import run_sections
 from loadsim.reports.validation import validation_sections
 
-__all__ = ["Fragment", "execution_sections", "render_page", "run_sections", "validation_sections"]
+__all__ = ["Fragment", "campaign_sections", "execution_sections", "render_page", "run_sections", "validation_sections"]

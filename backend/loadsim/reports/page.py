@@ -35,11 +35,13 @@ def _script_json(value) -> str:
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
-def figure(figure_id: str, traces: list[dict], layout: dict) -> str:
-    """A plot: a placeholder ``<div>`` and its plotly figure (``traces``, ``layout``) as JSON; NaN become gaps."""
+def figure(figure_id: str, traces: list[dict], layout: dict, height_px: int | None = None) -> str:
+    """A plot: a placeholder ``<div>`` (``height_px`` tall, else the page's default) and its plotly
+    figure (``traces``, ``layout``) as JSON; NaN become gaps."""
     spec = _script_json({"data": traces, "layout": layout})
     name = escape(figure_id)
-    return f'<div class="figure" id="{name}"></div>\n<script type="application/json" data-figure-for="{name}">{spec}</script>'
+    style = "" if height_px is None else f' style="height: {int(height_px)}px"'
+    return f'<div class="figure" id="{name}"{style}></div>\n<script type="application/json" data-figure-for="{name}">{spec}</script>'
 
 
 def paragraph(text: str) -> str:

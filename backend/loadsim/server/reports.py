@@ -1,16 +1,18 @@
-"""Reports as the services give them: a stored run's or an execution's self-contained HTML page."""
+"""Reports as the services give them: a stored run's, an execution's or a campaign's self-contained HTML page."""
 
 from __future__ import annotations
 
 from pydantic_core import to_jsonable_python
 from sqlalchemy.orm import Session
 
-from loadsim.reports import execution_sections, render_page, run_sections
+from loadsim.reports import campaign_sections, execution_sections, render_page, run_sections
 from loadsim.reports.run import DEFAULT_MAX_POINTS, MIN_MAX_POINTS
+from loadsim.server.campaigns import get_campaign
 from loadsim.server.plans import execution_summary, get_execution
 from loadsim.server.runs import get_run
+from loadsim.storage.campaigns import iter_samples
 
-__all__ = ["DEFAULT_MAX_POINTS", "MIN_MAX_POINTS", "execution_report", "run_report"]
+__all__ = ["DEFAULT_MAX_POINTS", "MIN_MAX_POINTS", "campaign_report", "execution_report", "run_report"]
 
 
 def run_report(session: Session, run_id: str, max_points: int) -> tuple[str, str]:
@@ -25,3 +27,10 @@ def execution_report(session: Session, execution_id: int, max_points: int) -> tu
     summary = to_jsonable_python(execution_summary(session, execution))
     sections = execution_sections(session, summary, execution.plan_version.body, max_points)
     return f"execution-{execution.id}-report.html", render_page(f"Test plan {execution.plan_name}: {execution.state}", sections)
+
+
+def campaign_report(session: Session, campaign_id: int) -> tuple[str, str]:
+    """The report of a campaign, its stored samples read a page at a time: its file name and its page."""
+    row = get_campaign(session, campaign_id)
+    sections = campaign_sections(row, iter_samples(session.get_bind(), row.id))
+    return f"campaign-{row.id}-report.html", render_page(f"Campaign {row.name}: {row.state}", sections)

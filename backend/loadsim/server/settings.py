@@ -52,6 +52,11 @@ class Settings(BaseSettings):
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="lowest level logged")
     log_format: Literal["plain", "json"] = Field("plain", description="log lines as text or as one JSON object each")
 
+    @field_validator("dask_scheduler")
+    @classmethod
+    def _scheduler(cls, value: str | None) -> str | None:
+        return value or None  # empty, as docker-compose passes an unset variable: a local cluster
+
     @field_validator("data_dir")
     @classmethod
     def _made(cls, value: Path) -> Path:

@@ -1,16 +1,18 @@
-"""Campaigns: start (operators), follow, read their samples and summary, export, cancel."""
+"""Campaigns: start (operators), follow, read their samples and summary, export, report, cancel."""
 
 from __future__ import annotations
 
 from datetime import datetime
 
 from fastapi import APIRouter, Query, Request
-from fastapi.responses import StreamingResponse
+from fastapi.responses import HTMLResponse, StreamingResponse
 from pydantic import BaseModel, Field
 
+from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
 from loadsim.api.schemas import RowId
 from loadsim.server import campaigns
+from loadsim.server.reports import campaign_report
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"])
 
@@ -119,6 +121,17 @@ def samples(
 def samples_csv(campaign_id: RowId, session: SessionDep, _user: CurrentUser):
     filename, blocks = campaigns.samples_csv(session, campaign_id)
     return StreamingResponse(blocks, media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
+@router.get(
+    "/{campaign_id}/report",
+    response_class=HTMLResponse,
+    summary="self-contained HTML report (opens offline): specification, summary tables, histograms, sensitivities, "
+    "the scatter matrix and, for a sizing study, the designs and their Pareto front",
+)
+def report(campaign_id: RowId, session: SessionDep, _user: CurrentUser):
+    filename, page = campaign_report(session, campaign_id)
+    return HTMLResponse(page, headers={"Content-Security-Policy": REPORT_CSP, "Content-Disposition": f'inline; filename="{filename}"'})
 
 
 @router.post(
