@@ -41,7 +41,7 @@ def _plot(page, plot_id: str) -> list[dict]:
 
 
 def _start(page, spec: dict) -> None:
-    page.get_by_label("Specification (JSON; profiles by library key)").fill(json.dumps(spec, ensure_ascii=False))
+    page.get_by_label("Specification (JSON; profiles by library key)").fill(json.dumps(spec, ensure_ascii=False, indent=2))
     page.get_by_role("button", name="Start campaign").click()
 
 
@@ -103,6 +103,8 @@ def test_a_monte_carlo_study_runs_from_the_page_and_reports(new_page, make_user,
     assert sorted(graded_metrics) == sorted(criteria)
     metric = page.get_by_label("Metric", exact=True)
     assert metric.input_value() == graded_metrics[0]  # the first metric a criterion grades
+    page.wait_for_function("() => (document.getElementById('campaign-scatter').data || []).length > 0")
+    page.screenshot(path=str(screenshots / "campaigns.png"), full_page=True)
     chosen = graded_metrics[1]
     metric.select_option(chosen)
     page.wait_for_function(f"() => document.getElementById('campaign-histogram').layout.xaxis.title.text === '{chosen}'")
@@ -121,7 +123,6 @@ def test_a_monte_carlo_study_runs_from_the_page_and_reports(new_page, make_user,
     assert profiles.locator("tbody tr").count() == 2  # all profiles, then each one
     assert page.get_by_role("link", name="Samples (CSV)").get_attribute("href") == f"/api/v1/campaigns/{campaign_id}/samples.csv"
     assert page.get_by_role("link", name="Report (HTML)").get_attribute("href") == f"/api/v1/campaigns/{campaign_id}/report"
-    page.screenshot(path=str(screenshots / "campaigns.png"), full_page=True)
 
     # The report: served with the report CSP, the specification and the plots with the stored data.
     response = admin.get(f"/campaigns/{campaign_id}/report")

@@ -23,7 +23,7 @@ MAX_PAGE = 1000
 class CampaignOut(BaseModel):
     id: int
     name: str
-    kind: str = Field(description="monte_carlo")
+    kind: str = Field(description="monte_carlo or sizing")
     state: str = Field(description="queued, running, done, cancelled, failed or interrupted (the server stopped under it)")
     samples_total: int = Field(description="the samples asked for")
     samples_done: int = Field(description="the samples finished and stored")
