@@ -161,9 +161,14 @@ function plotDesigns(summary) {
 }
 
 // The stream's live jobs carry each running campaign's progress; a job that leaves them has ended.
+const listed = new Set();  // campaign jobs seen in the stream: one started elsewhere reloads the list once
 subscribe((state, previous) => {
-  if (!campaigns.length) return;
+  if ($("view-campaigns").hidden) return;
   const live = new Map(state.jobs.filter((j) => j.kind === "campaign").map((j) => [j.id, j]));
+  const known = new Set(campaigns.map((c) => c.job_id));
+  const unknown = [...live.keys()].filter((id) => !known.has(id) && !listed.has(id));
+  for (const id of unknown) listed.add(id);
+  if (unknown.length) loadList().catch((error) => refusal("Campaigns", error));
   const before = new Set((previous.jobs || []).map((j) => j.id));
   let changed = false;
   for (const [i, c] of campaigns.entries()) {

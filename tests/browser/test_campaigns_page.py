@@ -1,6 +1,7 @@
 """The campaigns view against a real ``loadsim serve``: a small Monte Carlo study started from the
 page, followed from the stream, read (histogram, sensitivity bars, parameters against the metric,
-pass probability per profile); a small sizing study's designs table and Pareto plot; a bad
+pass probability per profile); a small sizing study started over REST, which a viewer's page
+learns of from the stream, with its designs table and Pareto plot; a bad
 specification's 422 naming the field; the campaign report (CSP, its plots drawn offline).
 
 Each study starts a local Dask cluster of its own (several seconds). Saves docs/screenshots/campaigns.png.
@@ -140,14 +141,19 @@ def test_a_monte_carlo_study_runs_from_the_page_and_reports(new_page, make_user,
     assert admin.get("/campaigns/999999/report").status_code == 404
 
 
-def test_a_sizing_study_shows_its_designs_and_pareto_front(new_page, make_user, admin, browser, tmp_path):
-    username, password = make_user("operator")
+def test_a_sizing_study_started_elsewhere_shows_its_designs_and_pareto_front(new_page, make_user, admin, browser, tmp_path):
+    username, password = make_user("viewer")
     page = new_page()
     log_in(page, username, password)
     page.goto("/#/campaigns")
-    _start(page, SIZING)
+    page.get_by_role("table", name="Campaigns").wait_for()
+    started = admin.post("/campaigns", json=SIZING)  # over REST: the page learns of it from the stream
+    assert started.status_code == 202, started.text
+    campaign_id = started.json()["id"]
+    page.get_by_role("link", name=f"{campaign_id} {SIZING['name']}").click()
     assert _wait_ended(page).startswith("done: 4/4 samples")
-    summary = admin.get(f"/campaigns/{int(page.url.rsplit('/', 1)[1])}").json()["summary"]
+    assert page.url.endswith(f"#/campaigns/{campaign_id}")
+    summary = admin.get(f"/campaigns/{campaign_id}").json()["summary"]
     designs = page.get_by_role("table", name="Designs")
     designs.wait_for()
     cells = [row.locator("td").all_inner_texts() for row in designs.locator("tbody tr").all()]
@@ -159,7 +165,7 @@ def test_a_sizing_study_shows_its_designs_and_pareto_front(new_page, make_user, 
     assert everything["x"] == [d["cost"] for d in summary["designs"]] and everything["y"] == [d["margin"] for d in summary["designs"]]
     assert len(pareto["x"]) == len(front) >= 1 and pareto["name"] == "Pareto front"
 
-    report = admin.get(f"/campaigns/{int(page.url.rsplit('/', 1)[1])}/report")
+    report = admin.get(f"/campaigns/{campaign_id}/report")
     figures, drawn, errors = _report_figures(browser, report.content, tmp_path)
     assert errors == [] and drawn == len(figures)
     assert [len(t["x"]) for t in figures["campaign-pareto"]] == [4, len(front)]
