@@ -187,3 +187,21 @@ def test_a_bad_specification_shows_the_field_the_server_names(new_page, make_use
     _start(page, {**SIZING, "criteria": []})
     errors.filter(has_text="criteria: List should have at least 1 item").wait_for()
     assert page.get_by_label("Specification (JSON; profiles by library key)").get_attribute("aria-invalid") == "true"
+
+
+def test_a_campaign_is_cancelled_from_its_page_keeping_what_finished(new_page, make_user, admin):
+    username, password = make_user("operator")
+    page = new_page()
+    log_in(page, username, password)
+    page.goto("/#/campaigns")
+    page.wait_for_function("() => document.getElementById('campaign-spec').value !== ''")  # the example
+    spec = json.loads(page.get_by_label("Specification (JSON; profiles by library key)").input_value())
+    _start(page, {**spec, "name": "browser cancelled", "samples": 2000})
+    page.locator("#campaign-status").filter(has_text=re.compile(r"^(queued|running): ")).wait_for()
+    page.get_by_role("button", name="Cancel campaign").click()
+    page.locator("#message").filter(has_text="Cancel asked").wait_for()
+    page.locator("#campaign-status").filter(has_text=re.compile(r"^cancelled: \d+/2000 samples")).wait_for(timeout=STUDY_TIMEOUT_MS)
+    assert page.get_by_role("button", name="Cancel campaign").is_disabled()
+    campaign = admin.get(f"/campaigns/{int(page.url.rsplit('/', 1)[1])}").json()
+    assert campaign["state"] == "cancelled" and campaign["samples_done"] < 2000
+    assert page.locator("#campaign-status").inner_text().startswith(f"cancelled: {campaign['samples_done']}/2000")
