@@ -8,7 +8,9 @@ import io
 import numpy as np
 import pytest
 
+from loadsim.analysis.rendered import rendered_impedance
 from loadsim.channels import SIGNALS
+from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import load_profile
 from tests.api.live import CHIRP_5S, short_profile, wait_run_final
 from tests.conftest import REPO
@@ -91,9 +93,20 @@ def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rende
     check = http.post("/profiles/check", json={"profile": profile}).json()
     assert check["feasible"] is True and max(map(abs, check["locus"]["force_n"])) > 1000  # the load's force is checked
     assert check["virtual_load"]["margins"]["accepted"] is True and check["virtual_load"]["rendered_dual_ten_hz"]["gain_hz"] > 5
+    bode = check["virtual_load"]["bode"]  # the rendered impedance beside the commanded 300 N/mm, as the analysis gives it
+    bench = BenchConfig.model_validate(http.get("/bench").json()["configuration"])
+    expected = rendered_impedance(bench, 300, 0, 0, np.asarray(bode["freq_hz"]))
+    np.testing.assert_allclose(bode["rendered_gain_db"], 20 * np.log10(np.abs(expected.rendered_n_per_mm)))
+    np.testing.assert_allclose(bode["commanded_gain_db"], 20 * np.log10(300))
+    assert bode["commanded_phase_deg"] == [0] * len(bode["freq_hz"]) and bode["stiffness_n_per_mm"] == 300
+    band_hz = check["virtual_load"]["rendered_dual_ten_hz"]["gain_hz"]
+    inside = np.asarray(bode["freq_hz"]) < band_hz
+    assert np.all(np.abs(np.asarray(bode["rendered_gain_db"])[inside] - 20 * np.log10(300)) <= 1)
+    assert np.abs(np.asarray(bode["rendered_gain_db"])[~inside] - 20 * np.log10(300)).max() > 1
     diverging = {**profile, "virtual_load": {**profile["virtual_load"], "stiffness_n_per_mm": -400}}  # softer than the article's -170
-    assessed = http.post("/profiles/check", json={"profile": diverging}).json()["virtual_load"]["margins"]
-    assert assessed["stable"] is False and assessed["shortfalls"][0]["name"] == "gain_margin_db"
+    assessed = http.post("/profiles/check", json={"profile": diverging}).json()["virtual_load"]
+    assert assessed["margins"]["stable"] is False and assessed["margins"]["shortfalls"][0]["name"] == "gain_margin_db"
+    assert assessed["bode"]["commanded_phase_deg"][0] == pytest.approx(180)  # a negative stiffness pushes along the motion
     refused = http.post("/runs", json={"profile": diverging})
     assert refused.status_code == 422, refused.text
     (error,) = refused.json()["detail"]

@@ -78,8 +78,10 @@ class FeasibilityOut(BaseModel):
     virtual_load: dict | None = Field(
         None,
         description="a virtual load's analysis: margins (gain_margin_db, phase_margin_deg, stable, accepted, reason, shortfalls) "
-        "of the loop it closes with the bench, and its rendered_dual_ten_hz (gain_hz, phase_hz, combined_hz); a run refuses "
-        "a load that is not accepted",
+        "of the loop it closes with the bench, its rendered_dual_ten_hz (gain_hz, phase_hz, combined_hz), and its bode: "
+        "the rendered and the commanded impedance (freq_hz, rendered_gain_db, rendered_phase_deg, commanded_gain_db, "
+        "commanded_phase_deg; dB of N/mm) of its stiffest linear law (stiffness_n_per_mm, damping_n_s_per_mm, mass_kg; a hinge "
+        "table at its stiffest slope), null for a zero load; a run refuses a load that is not accepted",
     )
 
 
