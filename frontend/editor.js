@@ -30,6 +30,37 @@ const NEW_SEGMENT = {
   table: { type: "table", points: [[0, 0], [1, 1000]] },
 };
 const CHANNELS = { reference: "Reference", test_article: "Test-article" };
+const LOAD_MODELS = { "": "none", spring_damper_mass: "spring-damper-mass", hinge_table: "hinge table" };
+const NEW_LOAD = {
+  spring_damper_mass: { model: "spring_damper_mass", stiffness_n_per_mm: 300, max_force_n: 5000 },
+  hinge_table: { model: "hinge_table", position_mm: [-5, 0, 5], force_n: [[-1500, 0, 1500]], max_force_n: 5000 },
+};
+// Each load model's number fields (virtual_load.py): [name, label with its unit].
+const LOAD_FIELDS = {
+  spring_damper_mass: [["stiffness_n_per_mm", "stiffness k (N/mm)"], ["damping_n_s_per_mm", "damping c (N·s/mm)"], ["mass_kg", "mass m (kg)"], ["preload_n", "preload (N)"], ["dead_band_mm", "dead band (mm)"], ["backlash_mm", "backlash (mm)"], ["max_force_n", "max force (N)"]],
+  hinge_table: [["rate_n_s_per_mm", "rate term (N·s/mm)"], ["max_force_n", "max force (N)"]],
+};
+
+// "1, 2.5, 4" (commas, semicolons, tabs or spaces) -> numbers.
+export function parseRow(text) {
+  const cells = text.trim().split(/\s*[,;\t ]\s*/).filter((c) => c !== "");
+  const numbers = cells.map(Number);
+  const bad = cells.find((c, i) => !Number.isFinite(numbers[i]));
+  if (bad !== undefined) throw new Error(`"${bad.slice(0, 30)}" is not a number`);
+  if (!numbers.length) throw new Error("give at least one number");
+  return numbers;
+}
+
+// One row of numbers per non-empty line.
+export function parseRows(text) {
+  return text.split(/\r?\n/).filter((line) => line.trim()).map((line, i) => {
+    try {
+      return parseRow(line);
+    } catch (e) {
+      throw new Error(`line ${i + 1}: ${e.message}`);
+    }
+  });
+}
 
 // "time_s,value" lines (a header line is allowed first; commas, semicolons or tabs) -> points.
 export function parseTableCsv(text) {
@@ -120,13 +151,45 @@ export class ProfileEditor {
     this.root.replaceChildren(el("h2", { id: "editor-title" }, title), preview, form);
   }
 
-  // A profile's virtual load is kept as it is when saving (its editor comes later); its errors show here.
+  // The virtual load (profiles/virtual_load.py): none, a spring-damper-mass or a hinge table.
   virtualLoad() {
     const load = this.draft.virtual_load;
-    if (!load) return "";
-    return el("div", { class: "group", id: "editor-virtual_load" },
-      el("p", {}, `Virtual load: ${load.model.replaceAll("_", " ")}, clamped at ${load.max_force_n} N (kept as it is; edit it in the profile's YAML or JSON)`),
-      el("span", { class: "field-error", id: "editor-virtual_load-error" }));
+    const model = el("select", {}, ...Object.entries(LOAD_MODELS).map(([value, text]) => new Option(text, value)));
+    model.value = load ? load.model : "";
+    model.addEventListener("change", () => {
+      if (model.value) this.draft.virtual_load = clone(NEW_LOAD[model.value]);
+      else delete this.draft.virtual_load;
+      this.changed();
+    });
+    const box = el("fieldset", { id: "editor-virtual_load", class: "segments" },
+      el("legend", {}, "Virtual load (the force answers the test article's measured motion)"),
+      el("span", { class: "field-error", id: "editor-virtual_load-error" }),
+      el("div", { class: "editor-grid" }, this.field(["virtual_load", "model"], "model", model)));
+    if (!load) return box;
+    const fields = el("div", { class: "editor-grid" });
+    for (const [name, text] of LOAD_FIELDS[load.model]) fields.append(this.input(["virtual_load", name], text, load[name], { required: name === "stiffness_n_per_mm" || name === "max_force_n" }));
+    box.append(fields);
+    if (load.model === "hinge_table") {
+      box.append(el("div", { class: "editor-grid" },
+        this.numbers(["virtual_load", "position_mm"], "positions (mm, comma-separated, increasing)", load.position_mm, 2, parseRow, (v) => v.join(", ")),
+        this.numbers(["virtual_load", "schedule_time_s"], "schedule times (s, one per force row; empty for a single row)", load.schedule_time_s || [], 2, (t) => (t.trim() ? parseRow(t) : []), (v) => v.join(", ")),
+        this.numbers(["virtual_load", "force_n"], "force rows (N: one line per schedule time, one value per position)", load.force_n, 5, parseRows, (rows) => rows.map((r) => r.join(", ")).join("\n"))));
+    }
+    return box;
+  }
+
+  // A text area of numbers bound to the draft at `path`: parsed on input, a parse error shown beside it.
+  numbers(path, labelText, value, rows, parse, format) {
+    const text = el("textarea", { rows, spellcheck: "false" });
+    text.value = format(value);
+    text.addEventListener("input", () => {
+      try {
+        this.set(path, parse(text.value));
+      } catch (e) {
+        this.showErrors([{ loc: ["body", ...path], msg: e.message }]);
+      }
+    });
+    return this.field(path, labelText, text);
   }
 
   // A labelled field bound to the draft at `path`; its id follows the path, so the server's
@@ -143,6 +206,7 @@ export class ProfileEditor {
 
   // "Reference segment 2 " (the hidden start of a nested field's accessible name).
   context(path) {
+    if (path[0] === "virtual_load") return "Virtual load ";
     let text = `${CHANNELS[path[0]]} segment ${path[1] + 1} `;
     if (path[2] === "components" && path.length > 3) text += `component ${path[3] + 1} `;
     return text;

@@ -12,6 +12,7 @@
 export const WINDOWS_S = [5, 15, 60];  // window lengths the operator can choose
 export const DEFAULT_WINDOW_S = 15;
 export const MAX_RENDER_HZ = 10;       // redraws per second at most (never more than the frame rate)
+const LOCUS_WINDOW_S = 2;             // the force-against-position plot's window
 const NOMINAL_FRAME_HZ = 25;           // the server's frame rate (settings.frame_hz)
 const MAX_POINTS = 1200;               // points per trace given to Plotly (min/max decimated: 2 per pixel)
 const RECONNECT_MIN_MS = 500;          // first retry after the stream drops; doubles up to
@@ -158,6 +159,9 @@ export class LiveView {
     this.zooms = Object.fromEntries(LIVE_PLOTS.map((p) => [p.id, 0]));  // per plot: zooms ended
     this.yRanges = {};                     // per plot and y axis: the steady range last drawn
     this.tEnd = 0;                         // bench time of the latest sample drawn (s)
+    // Force against position: each bucket's mid-range of both, paired (one point per bucket).
+    const locusCapacity = Math.ceil(LOCUS_WINDOW_S * NOMINAL_FRAME_HZ * buckets * 1.5);
+    this.locus = { position: new Ring(locusCapacity), force: new Ring(locusCapacity) };
     this.runStartS = null;                 // bench time of the run's first sample, while one goes on
     this.paused = false;
     this.lastTick = -1;
@@ -309,7 +313,7 @@ export class LiveView {
   // --- frames in, plots out ---------------------------------------------------------
 
   clear() {
-    for (const ring of Object.values(this.rings)) ring.clear();
+    for (const ring of [...Object.values(this.rings), ...Object.values(this.locus)]) ring.clear();
     this.lastTick = -1;
     this.origin = {};
     this.dirty = true;
@@ -330,17 +334,37 @@ export class LiveView {
           this.rings[name].push(t, c.min[b]);
           if (c.max[b] !== c.min[b]) this.rings[name].push(t, c.max[b]);
         }
+        this.pushLocus(t, frame.channels.test_position_mm, frame.channels.force_n, b);
       }
       this.lastTick = frame.last_tick;
       const tMin = frame.last_tick * frame.period_s - Math.max(...WINDOWS_S);
-      for (const ring of Object.values(this.rings)) ring.dropBefore(tMin);
+      for (const ring of [...Object.values(this.rings), ...Object.values(this.locus)]) ring.dropBefore(tMin);
       this.dirty = true;
     }
     if (this.onFrame) this.onFrame(frame);
   }
 
+  pushLocus(t, position, force, b) {
+    if (!position || !force) return;
+    this.locus.position.push(t, (position.min[b] + position.max[b]) / 2);
+    this.locus.force.push(t, (force.min[b] + force.max[b]) / 2);
+  }
+
+  // The last LOCUS_WINDOW_S of force against the test article's position (a virtual load's loop).
+  renderLocus() {
+    const el = $("plot-live-load");
+    if (!el) return;
+    const { position, force } = this.locus;
+    const i0 = position.lowerBound(this.tEnd - LOCUS_WINDOW_S);
+    const x = [], y = [];
+    for (let i = i0; i < position.length; i++) { x.push(position.v[position.at(i)]); y.push(force.v[force.at(i)]); }
+    const layout = baseLayout(`Force against position (last ${LOCUS_WINDOW_S} s)`, "test-article position (mm)", "force (N)");
+    Plotly.react(el, [{ type: TRACE_TYPE, mode: "lines", name: "force", x, y, line: { width: 1 } }], layout, { displaylogo: false, responsive: true });
+  }
+
   render() {
     this.tEnd = Math.max(0, ...Object.values(this.rings).map((r) => r.last()));
+    this.renderLocus();
     for (const plot of LIVE_PLOTS) {
       const el = $(plot.id);
       if (!el) continue;

@@ -147,10 +147,36 @@ async function checkProfile() {
     const worst = result.violations.length ? `; ${result.violations.length} violating interval(s)` : "";
     $("check-summary").textContent = `${result.feasible ? "Feasible" : "NOT feasible: the valve saturates"}; minimum margin ${fmt(result.min_margin, 3)}${worst}`;
     $("check-summary").dataset.feasible = String(result.feasible);
+    showLoadVerdict(result.virtual_load);
     say("Check feasibility: done");
   } catch (error) {
     refusal("Check feasibility", error);
   }
+}
+
+// A virtual load's verdict (accepted, or refused with the reason), its margins and rendered
+// dual-ten band, and the Bode plot of the rendered impedance beside the commanded one.
+function showLoadVerdict(load) {
+  $("check-load").hidden = $("plot-impedance").hidden = !load;
+  if (!load) return;
+  const { margins: m, rendered_dual_ten_hz: band, bode } = load;
+  const verdict = m.accepted ? "Virtual load accepted" : `Virtual load REFUSED: ${m.reason}`;
+  const bandText = band ? `; rendered dual-ten band: gain ${fmt(band.gain_hz, 3)} Hz, phase ${fmt(band.phase_hz, 3)} Hz, both ${fmt(band.combined_hz, 3)} Hz` : "";
+  $("check-load").textContent = `${verdict}; gain margin ${fmt(m.gain_margin_db, 3)} dB, phase margin ${fmt(m.phase_margin_deg, 3)}° (at least 6 dB and 45° required)${bandText}`;
+  $("check-load").dataset.accepted = String(m.accepted);
+  if (!bode) return Plotly.purge($("plot-impedance"));
+  const trace = (name, y, axis, dash) => ({ type: "scatter", mode: "lines", name, x: bode.freq_hz, y, yaxis: axis, line: { width: 1.5, dash } });
+  const data = [
+    trace("rendered gain", bode.rendered_gain_db, "y"), trace("commanded gain", bode.commanded_gain_db, "y", "dash"),
+    trace("rendered phase", bode.rendered_phase_deg, "y2"), trace("commanded phase", bode.commanded_phase_deg, "y2", "dash"),
+  ];
+  const law = `k ${fmt(bode.stiffness_n_per_mm)} N/mm, c ${fmt(bode.damping_n_s_per_mm)} N·s/mm, m ${fmt(bode.mass_kg)} kg`;
+  const layout = baseLayout(`Rendered impedance against the commanded one (${law})`, "frequency (Hz)", "gain (dB of N/mm)");
+  layout.xaxis = { ...layout.xaxis, type: "log", anchor: "y2" };
+  layout.yaxis.domain = [0.53, 1];
+  layout.yaxis2 = { title: { text: "phase (deg)" }, domain: [0, 0.47], anchor: "x" };
+  if (band) layout.shapes = [{ type: "line", xref: "x", x0: band.combined_hz, x1: band.combined_hz, yref: "paper", y0: 0, y1: 1, line: { color: "#c0392b", dash: "dot", width: 1.5 } }];
+  Plotly.react($("plot-impedance"), data, layout, PLOT_CONFIG);
 }
 
 function plotLocus(result) {

@@ -7,6 +7,8 @@ import { href } from "./router.js";
 
 const MAX_POINTS = 2000;
 const CHANNELS = ["force_n", "force_ref_n", "command_v", "spool_v", "test_position_mm", "test_setpoint_mm"];
+const LOAD_CHANNELS = ["test_position_mm", "force_n", "virtual_load_n"];
+const LOAD_METRICS = ["rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n", "rendered_dual_ten_gain_hz", "rendered_dual_ten_phase_hz"];
 const SWEEPS = new Set(["chirp", "multisine"]);
 const FILTER_DELAY_MS = 300;
 
@@ -60,6 +62,8 @@ export async function openRun(id) {
     metricsTable($("run-timing"), timingRows(run));
     fillTable($("run-events"), ["run time (s)", "kind", "details"], events.map(eventRow));
     await plotData(run);
+    $("run-load").hidden = !run.profile.virtual_load;
+    if (run.profile.virtual_load) await plotLoad(run, await metricInfo());
     $("run-frf").hidden = !sweeps(run);
     $("run-frf-note").textContent = "";
     if (sweeps(run)) await plotFrf(run).catch((error) => { $("run-frf-note").textContent = `No frequency response: ${error.detail || error}`; });
@@ -90,6 +94,22 @@ function eventRow(event) {
   const { kind, time_s: timeS, tick, ...rest } = event;
   delete rest.run_tick;
   return [timeS, kind, Object.entries(rest).map(([k, v]) => `${k}: ${fmt(v)}`).join(", ")];
+}
+
+// --- a virtual-load run: force against the test article's position, and its metrics ----
+
+async function plotLoad(run, info) {
+  const query = new URLSearchParams({ channels: LOAD_CHANNELS.join(","), max_points: String(MAX_POINTS) });
+  const stored = await get(`/runs/${run.id}/data?${query}`);
+  if (shown !== run) return;
+  const c = stored.channels;
+  const trace = (name, y) => ({ type: TRACE_TYPE, mode: "lines", name, x: c.test_position_mm, y, line: { width: 1 } });
+  const data = [trace("measured force (N)", c.force_n), trace("model's force virtual_load_n (N)", c.virtual_load_n)];
+  const layout = baseLayout(`Force against the test article's position (${stored.samples} samples)`, "test-article position (mm)", "force (N)");
+  layout.uirevision = run.id;
+  await Plotly.react($("plot-load"), data, layout, PLOT_CONFIG);
+  const metrics = Object.fromEntries(LOAD_METRICS.filter((key) => key in (run.metrics || {})).map((key) => [key, run.metrics[key]]));
+  metricsTable($("run-load-metrics"), metrics, info);
 }
 
 // --- stored data: four stacked plots on one time axis; zooming refetches the range -------
