@@ -160,25 +160,36 @@ def test_operator_writes_a_profile_with_preview_csv_table_errors_and_versions(ne
     assert page.locator("#check-summary").get_attribute("data-feasible") == "true"
 
 
-def test_a_virtual_load_profile_is_copied_and_saved_with_its_load(new_page, make_user, admin):
-    """The editor shows a profile's virtual load and keeps it when saving (its own editor comes later)."""
+def test_a_hinge_table_load_is_copied_edited_and_saved_in_its_table(new_page, make_user, admin):
+    """The editor shows a profile's hinge table in its fields and rows, names a bad row beside its
+    field, and saves the edited table with the profile."""
+    shipped_name = "Hinge-moment table under a manoeuvre"
     username, password = make_user("operator")
     page = new_page()
     log_in(page, username, password)
     page.get_by_role("button", name="Profiles", exact=True).click()
-    page.get_by_label("Profile library").select_option(label="Virtual spring 300 N/mm, 5 mm at 2 Hz")
+    page.get_by_label("Profile library").select_option(label=shipped_name)
     page.get_by_role("button", name="Copy to my profiles").click()
     editor = page.get_by_role("region", name="Profile editor")
-    expect(editor.locator("#editor-virtual_load")).to_contain_text("Virtual load: spring damper mass, clamped at 5000 N")
-    name = unique("virtual spring copy")
+    rows = editor.get_by_label("Virtual load force rows (N: one line per schedule time, one value per position)")
+    assert editor.get_by_label("Virtual load model", exact=True).input_value() == "hinge_table"
+    expect(editor.get_by_label("Virtual load positions (mm, comma-separated, increasing)")).to_have_value("-8, -5, -2, 0, 2, 5, 8")
+    expect(editor.get_by_label("Virtual load schedule times (s, one per force row; empty for a single row)")).to_have_value("0, 6, 12")
+    expect(rows).to_have_value("-210, -84, -120, 0, 120, 84, 210\n-700, -280, -400, 0, 400, 280, 700\n-420, -168, -240, 0, 240, 168, 420")
+    assert editor.get_by_label("Virtual load rate term (N·s/mm)", exact=True).input_value() == "2"
+    # A row one value short is named by the server beside the table; a word is named at once.
+    rows.fill("-210, -84, -120, 0, 120, 84, 210\n-700, -280, -400, 0, 400, 280\n-420, -168, -240, 0, 240, 168, 420")
+    page.locator("#editor-virtual_load-force_n-error").filter(has_text="row 1 has 6 values; position_mm has 7").wait_for()
+    rows.fill("-210, -84, -120, 0, 120, 84, abc")
+    page.locator("#editor-virtual_load-force_n-error").filter(has_text='line 1: "abc" is not a number').wait_for()
+    rows.fill("-210, -84, -120, 0, 120, 84, 210\n-700, -280, -400, 0, 400, 280, 700\n-420, -168, -240, 0, 240, 168, 500")
+    page.wait_for_function("() => document.getElementById('editor-virtual_load-force_n-error').textContent === ''")
+    name = unique("hinge table copy")
     editor.get_by_label("Name", exact=True).fill(name)
-    editor.get_by_label("Fade-in (s)", exact=True).fill("2")
-    _wait_preview(page, "d === 10")
     editor.get_by_role("button", name="Save profile").click()
     page.locator("#message").filter(has_text=f"saved “{name}” version 1").wait_for()
     (stored,) = [p for p in admin.get("/profiles").json() if p["name"] == name]
-    shipped = Profile.model_validate(
-        next(p for p in admin.get("/profiles").json() if p["name"] == "Virtual spring 300 N/mm, 5 mm at 2 Hz")["body"]
-    )
+    shipped = Profile.model_validate(next(p for p in admin.get("/profiles").json() if p["name"] == shipped_name)["body"])
     saved = Profile.model_validate(stored["body"])
-    assert saved.virtual_load == shipped.virtual_load and saved.fade_in_s == 2
+    edited = [*shipped.virtual_load.force_n[:2], [*shipped.virtual_load.force_n[2][:-1], 500]]
+    assert saved.virtual_load == shipped.virtual_load.model_copy(update={"force_n": edited})

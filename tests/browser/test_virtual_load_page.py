@@ -1,7 +1,8 @@
 """A virtual-load test in the browser: set up a spring in the profile editor, check it (the verdict,
 the rendered dual-ten band, the Bode plot of the rendered impedance beside the commanded one), see
 a negative stiffness refused with its margin named, run the accepted one and review its run page
-(force against the test article's position, the virtual-load metrics).
+(force against the test article's position, the virtual-load metrics); the live view draws force
+against position during the run.
 
 Drives Debian's chromium against a real ``loadsim serve``; saves docs/screenshots/virtual-load.png.
 """
@@ -15,6 +16,11 @@ from tests.browser.journey import log_in, settle_idle, start_run, wait_state
 
 SPRING = "Virtual spring 300 N/mm, 5 mm at 2 Hz"
 BODE = "() => { const p = document.getElementById('plot-impedance'); return p.data ? p.data.map((t) => [t.name, t.y.length]) : []; }"
+LIVE_LOAD = (
+    "() => { const p = document.getElementById('plot-live-load'); if (!p || !p.data) return [0, 0, 0];"
+    " const x = Array.from(p.data[0].x), y = Array.from(p.data[0].y);"
+    " return [x.length, Math.max(...x) - Math.min(...x), Math.max(...y) - Math.min(...y)]; }"
+)
 LOAD_PLOT = "() => { const p = document.getElementById('plot-load'); return p.data ? p.data.map((t) => [t.name, t.x.length]) : []; }"
 
 
@@ -90,6 +96,8 @@ def test_operator_sets_up_checks_runs_and_reviews_a_virtual_spring(new_page, mak
     page.locator("#hdr-lease").filter(has_text=username).wait_for()
     page.get_by_label("Profile", exact=True).select_option(label=name)
     start_run(page)
+    # The live view draws force against position as the run goes: the spring's line, some mm and kN long.
+    page.wait_for_function(f"() => {{ const [n, dx, dy] = ({LIVE_LOAD})(); return n > 50 && dx > 3 && dy > 1000; }}", timeout=20_000)
     wait_state(page, ("idle",), 60)
     page.get_by_role("button", name="Release control").click()
 
