@@ -4,7 +4,8 @@ a negative stiffness refused with its margin named, run the accepted one and rev
 (force against the test article's position, the virtual-load metrics); the live view draws force
 against position during the run.
 
-Drives Debian's chromium against a real ``loadsim serve``; saves docs/screenshots/virtual-load.png.
+Drives Debian's chromium against a real ``loadsim serve``; saves docs/screenshots/virtual-load.png (the check) and
+virtual-load-run.png (the run's force against position).
 """
 
 from __future__ import annotations
@@ -112,7 +113,7 @@ def test_operator_sets_up_checks_runs_and_reviews_a_virtual_spring(new_page, mak
     force_span = page.evaluate(
         "() => { const y = document.getElementById('plot-load').data[0].y; return Math.max(...y) - Math.min(...y); }"
     )
-    assert force_span > 2000  # 300 N/mm over the article's motion of about +-5 mm
+    assert force_span > 1500  # 300 N/mm over the article's motion of about +-3.5 mm (it yields under the load)
     metrics = page.get_by_role("table", name="Virtual-load metrics")
     metrics.get_by_text("rendered_stiffness_n_per_mm", exact=False).first.wait_for()
     row = metrics.locator("tr").filter(has_text="rendered_stiffness_n_per_mm")
@@ -120,3 +121,4 @@ def test_operator_sets_up_checks_runs_and_reviews_a_virtual_spring(new_page, mak
         run["metrics"]["rendered_stiffness_n_per_mm"]
     )
     expect(metrics.locator("tr").filter(has_text="virtual_load_error_rms_n")).to_have_count(1)
+    page.get_by_role("region", name="Virtual load").screenshot(path=str(screenshots / "virtual-load-run.png"))
