@@ -105,7 +105,7 @@ async function plotLoad(run, info) {
   const c = stored.channels;
   const trace = (name, y) => ({ type: TRACE_TYPE, mode: "lines", name, x: c.test_position_mm, y, line: { width: 1 } });
   const data = [trace("measured force (N)", c.force_n), trace("model's force virtual_load_n (N)", c.virtual_load_n)];
-  const layout = baseLayout(`Force against the test article's position (${stored.samples} samples)`, "test-article position (mm)", "force (N)");
+  const layout = baseLayout(`Force against the test article's position (${stored.samples} samples${stored.decimated ? ", min/max decimated" : ""})`, "test-article position (mm)", "force (N)");
   layout.uirevision = run.id;
   await Plotly.react($("plot-load"), data, layout, PLOT_CONFIG);
   const metrics = Object.fromEntries(LOAD_METRICS.filter((key) => key in (run.metrics || {})).map((key) => [key, run.metrics[key]]));
