@@ -74,11 +74,11 @@ def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setp
         delay.shift(measurement_line.ring, measurement_line.head, reading)
         position_mm = reading[sensors.TEST_POSITION]
         first = control.observe(cstate, cp, position_mm)
-        load_n = vload.force(
+        load_n, known_n, known_rate_n_s = vload.force_and_rate(
             load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
         )
         force_ref = reference[k] + load_n
-        u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first)
+        u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
         record_row(out[k], force_ref, u, reading, cstate, setpoint_mm[k], load_n)
         applied[0] = u
         delay.shift(command_line.ring, command_line.head, applied)

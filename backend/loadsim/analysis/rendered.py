@@ -357,10 +357,12 @@ def load_laws(load) -> list[tuple[float, float, float]]:
     return list(dict.fromkeys((float(k), load.rate_n_s_per_mm, 0.0) for k in (slopes.min(), slopes.max())))
 
 
-def profile_load_analysis(bench: BenchConfig, load, load_aware_ff: bool = False) -> tuple[VirtualLoadMargins, RenderedDualTen | None]:
+def profile_load_analysis(bench: BenchConfig, load) -> tuple[VirtualLoadMargins, RenderedDualTen | None]:
     """A profile's virtual load before it runs: the margins of its least stable linear law (a
     refused one first, else the smallest gain margin) and the rendered dual-ten band of its
-    stiffest (None for a load that renders no impedance)."""
+    stiffest (None for a load that renders no impedance), with the reference feedforward the
+    load's ``load_aware_ff`` sets."""
+    load_aware_ff = load.load_aware_ff
     laws = load_laws(load)
     assessed = [virtual_load_margins(bench, *law, load_aware_ff=load_aware_ff) for law in laws]
     worst = min(assessed, key=lambda m: (m.accepted, m.gain_margin_db))

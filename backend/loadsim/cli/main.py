@@ -97,14 +97,15 @@ def _analyze_virtual_load(args, fig: dict) -> str:
     profile = load_profile(args.virtual_load)
     if profile.virtual_load is None:
         raise ConfigError(f"--virtual-load {args.virtual_load.name}: the profile has no virtual_load section")
-    verdict, band = profile_load_analysis(_bench(args), profile.virtual_load, args.load_aware_ff)
-    fig["virtual_load"] = dict(profile.virtual_load.model_dump(mode="json"), load_aware_ff=args.load_aware_ff)
+    load = profile.virtual_load.model_copy(update={"load_aware_ff": True}) if args.load_aware_ff else profile.virtual_load
+    verdict, band = profile_load_analysis(_bench(args), load)
+    fig["virtual_load"] = load.model_dump(mode="json")
     fig["rendered_dual_ten_hz"] = None if band is None else band.as_dict()
     fig["virtual_load_stable"] = verdict.stable
     fig["virtual_load_margins"] = verdict.as_dict()
     status = "accepted" if verdict.accepted else f"REFUSED: {verdict.reason}"
     lines = [
-        f"virtual load {profile.virtual_load.model} of {profile.name}{', load-aware reference ff' if args.load_aware_ff else ''}: {status}"
+        f"virtual load {load.model} of {profile.name}{', load-aware reference ff' if load.load_aware_ff else ''}: {status}"
     ]
     if band is not None:
         lines.append(
@@ -595,7 +596,7 @@ def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
     analyze.add_argument(
         "--virtual-load", type=Path, metavar="PROFILE", help="a profile whose virtual load to analyse: rendered band, load loop margins"
     )
-    analyze.add_argument("--load-aware-ff", action="store_true", help="reference feedforward from the load model and the estimated motion")
+    analyze.add_argument("--load-aware-ff", action="store_true", help="reference feedforward from the load model and the estimated motion (as the load's load_aware_ff: true)")
     limits = command("limits", _limits, "loading-limit table: highest sine frequency per force amplitude")
     limits.add_argument("--amplitudes-n", required=True, help="force amplitudes in N, comma separated")
     limits.add_argument("--test-speed-mm-s", type=float, default=0.0, help="constant test-article speed, mm/s")

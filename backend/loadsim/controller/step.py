@@ -3,6 +3,9 @@
 
     u = K_p (F_ref - F) + K* g_u s/(T_LP s + 1) F_ref + g_d v_d_est,   |u| <= u_max
 
+(with a part of F_ref whose rate is known, a load-aware virtual load's, the filter
+differentiates the rest and that rate is added in its place).
+
 The feedforward gains switch with the sign of the measured spool position (extension at or
 above null), as in the thesis; K_p does not. Every gain acts through an effective value
 that approaches its target with the blend time constant, so a switched path or a changed
@@ -74,14 +77,19 @@ def observe(s, p, test_position_mm):
 
 
 @njit(cache=True)
-def command(s, p, force_ref, force_n, spool_v, first):
+def command(s, p, force_ref, force_n, spool_v, first, known_n, known_rate_n_s):
     """The second half of :func:`step`: the reference filter and the valve command in V
-    (``first``: what :func:`observe` returned in this tick)."""
+    (``first``: what :func:`observe` returned in this tick).
+
+    ``known_n`` is a part of ``force_ref`` whose rate ``known_rate_n_s`` is known (a load-aware
+    virtual load's, :func:`loadsim.controller.virtual_load.force_and_rate`): the reference
+    filter differentiates the rest and the feedforward adds that rate; 0.0 and 0.0 for none."""
+    differentiated = force_ref - known_n
     if first:
-        s[REF_PREVIOUS] = force_ref
+        s[REF_PREVIOUS] = differentiated
         s[REF_FILTERED] = 0.0
-    s[REF_FILTERED] = p.reference_filter_pole * s[REF_FILTERED] + p.reference_filter_gain_1_s * (force_ref - s[REF_PREVIOUS])
-    s[REF_PREVIOUS] = force_ref
+    s[REF_FILTERED] = p.reference_filter_pole * s[REF_FILTERED] + p.reference_filter_gain_1_s * (differentiated - s[REF_PREVIOUS])
+    s[REF_PREVIOUS] = differentiated
 
     if p.open_loop > 0.0:
         u = force_ref
@@ -89,7 +97,7 @@ def command(s, p, force_ref, force_n, spool_v, first):
         extending = spool_v >= 0.0
         ref_gain = s[GAIN_REF_EXT] if extending else s[GAIN_REF_RET]
         dist_gain = s[GAIN_DIST_EXT] if extending else s[GAIN_DIST_RET]
-        u = s[GAIN_KP] * (force_ref - force_n) + ref_gain * s[REF_FILTERED] + dist_gain * s[TEST_SPEED_EST]
+        u = s[GAIN_KP] * (force_ref - force_n) + ref_gain * (s[REF_FILTERED] + known_rate_n_s) + dist_gain * s[TEST_SPEED_EST]
     return min(max(u, -p.max_command_v), p.max_command_v)
 
 
@@ -103,4 +111,4 @@ def step(s, p, force_ref, force_n, spool_v, test_position_mm):
     ``p.open_loop``; the sensors are the measured force, spool position and encoder position.
     """
     first = observe(s, p, test_position_mm)
-    return command(s, p, force_ref, force_n, spool_v, first)
+    return command(s, p, force_ref, force_n, spool_v, first, 0.0, 0.0)

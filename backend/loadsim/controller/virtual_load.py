@@ -22,6 +22,7 @@ __all__ = [
     "STATE_SIZE",
     "no_load",
     "pack",
+    "force_and_rate",
     "force",
     "evaluate",
     "on_motion",
@@ -41,7 +42,8 @@ DEAD_BAND = 6
 BACKLASH = 7
 POSITIONS = 8  # a table's position points
 ROWS = 9  # a table's schedule rows
-HEADER_SIZE = 10
+LOAD_AWARE = 10  # 1.0: the reference feedforward takes the load's rate from the model
+HEADER_SIZE = 11
 # State layout.
 STARTED = 0
 X_START = 1
@@ -60,6 +62,7 @@ def pack(load: VirtualLoad | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if load is None:
         return params, table, state
     params[MAX_FORCE] = load.max_force_n
+    params[LOAD_AWARE] = float(load.load_aware_ff)
     if isinstance(load, SpringDamperMass):
         params[KIND] = SPRING_DAMPER_MASS
         params[PRELOAD] = load.preload_n
@@ -98,52 +101,86 @@ def _segment(axis, start, n, value):
 
 
 @njit(cache=True)
+def _inside(axis, start, n, value):
+    return n >= 2 and axis[start] < value < axis[start + n - 1]
+
+
+@njit(cache=True)
 def _table(params, table, x, t_s):
+    """(force, dF/dx, dF/dt at fixed x): bilinear in x and the schedule, flat beyond the table's ends."""
     n = int(params[POSITIONS])
     rows = int(params[ROWS])
     i, w = _segment(table, 0, n, x)
     r, u = _segment(table, n, rows, t_s)
     base = n + rows + r * n
+    width_mm = table[i + 1] - table[i]
     lower = (1.0 - w) * table[base + i] + w * table[base + i + 1]
+    lower_slope = (table[base + i + 1] - table[base + i]) / width_mm
     if rows < 2:
-        return lower
+        return lower, lower_slope if _inside(table, 0, n, x) else 0.0, 0.0
     upper = (1.0 - w) * table[base + n + i] + w * table[base + n + i + 1]
-    return (1.0 - u) * lower + u * upper
+    upper_slope = (table[base + n + i + 1] - table[base + n + i]) / width_mm
+    slope = (1.0 - u) * lower_slope + u * upper_slope if _inside(table, 0, n, x) else 0.0
+    schedule_rate = (upper - lower) / (table[n + r + 1] - table[n + r]) if _inside(table, n, rows, t_s) else 0.0
+    return (1.0 - u) * lower + u * upper, slope, schedule_rate
 
 
 @njit(cache=True)
-def force(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
-    """The load's force in N for the measured test-article position ``x_mm``, its speed and
-    acceleration estimates and the run time ``t_s``; the first call takes ``x_mm`` as the start."""
+def force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
+    """(force N, known part N, its rate N/s): the load's force for the measured test-article
+    position ``x_mm``, its speed and acceleration estimates and the run time ``t_s`` (the first
+    call takes ``x_mm`` as the start); for a load-aware load the force again and its rate along
+    the estimated motion (local slope times v, damping or rate term times a, a table's
+    schedule rate; the mass's jerk left out; 0 while clamped), else 0.0 and 0.0: what
+    :func:`loadsim.controller.step.command` takes as ``known_n`` and ``known_rate_n_s``."""
     kind = params[KIND]
     if kind == NONE:
-        return 0.0
+        return 0.0, 0.0, 0.0
     if state[STARTED] == 0.0:
         state[X_START] = x_mm
         state[SPRING_END] = 0.0
         state[STARTED] = 1.0
     x = state[X_START] - x_mm  # toward the load actuator
     v = -v_mm_s
+    a = -a_mm_s2
     if kind == SPRING_DAMPER_MASS:
         half_band = 0.5 * params[DEAD_BAND]
+        engaged = True
         if x > half_band:
             x -= half_band
         elif x < -half_band:
             x += half_band
         else:
             x = 0.0
+            engaged = False
         half_play = 0.5 * params[BACKLASH]
         end = state[SPRING_END]
         if x - end > half_play:
             end = x - half_play
         elif x - end < -half_play:
             end = x + half_play
+        else:
+            engaged = engaged and half_play == 0.0  # within the play the spring's end holds
         state[SPRING_END] = end
-        f = params[PRELOAD] + params[STIFFNESS] * end + params[DAMPING] * v - 1e-3 * params[MASS] * a_mm_s2
+        f = params[PRELOAD] + params[STIFFNESS] * end + params[DAMPING] * v + 1e-3 * params[MASS] * a
+        rate = (params[STIFFNESS] * v if engaged else 0.0) + params[DAMPING] * a
     else:
-        f = _table(params, table, x, t_s) + params[DAMPING] * v
+        f, slope, schedule_rate = _table(params, table, x, t_s)
+        f += params[DAMPING] * v
+        rate = slope * v + schedule_rate + params[DAMPING] * a
     limit = params[MAX_FORCE]
-    return min(max(f, -limit), limit)
+    clamped = min(max(f, -limit), limit)
+    if clamped != f:
+        f, rate = clamped, 0.0
+    if params[LOAD_AWARE] == 0.0:
+        return f, 0.0, 0.0
+    return f, f, rate
+
+
+@njit(cache=True)
+def force(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
+    """The load's force alone (:func:`force_and_rate`)."""
+    return force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s)[0]
 
 
 @njit(cache=True)

@@ -7,6 +7,11 @@ model measures the motion as the test article's displacement *toward the load ac
 the run's first tick, and ``v``, ``a`` its speed and acceleration in that direction (the
 Kalman estimates, negated). ``t`` is the run time in s. The model's output is clamped to
 ``+-max_force_n``, which must lie below the bench's force interlock limit.
+
+With ``load_aware_ff`` the controller's reference feedforward differentiates only the profile's
+part of the reference and takes the load's rate from the model and the estimated motion
+(dF/dx v + c a, and a table's schedule rate; the mass's jerk left out) instead of
+differentiating the noisy measured position through the load (docs/virtual-loads.md).
 """
 
 from __future__ import annotations
@@ -28,6 +33,9 @@ class _Load(BaseModel):
 
     max_force_n: float = Field(
         gt=0, le=_MAX_LOAD_FORCE_N, description="Clamp of the model's force in N; must be below the bench's force interlock limit."
+    )
+    load_aware_ff: bool = Field(
+        False, description="Reference feedforward of the load's rate from the model and the estimated motion, not differentiated."
     )
 
 

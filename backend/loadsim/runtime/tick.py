@@ -86,6 +86,7 @@ TICK_STATE = np.dtype(
         ("index", np.int64),  # the run's next profile sample
         ("rows", np.int64),  # the run's rows recorded (profile and unload)
         ("hold_force_n", np.float64),  # reference last applied (held between runs)
+        ("hold_known_n", np.float64),  # its part whose rate the controller was given (a load-aware load's)
         ("hold_mm", np.float64),  # test-article set-point last applied
         ("unloading", np.bool_),
         ("unload_from_n", np.float64),
@@ -203,17 +204,23 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
     """Targets, control step and interlock checks; the mask of causes Python must handle (0: none)."""
     st = a.k[0]
     st.outcome = 0
+    known_n = 0.0  # the reference's part whose rate is known, and that rate (a load-aware load's)
+    known_rate_n_s = 0.0
     if st.mode == _RUNNING and st.has_run:
         i = st.index
         setpoint_mm = a.setpoint_mm
         following = setpoint_mm[i + 1] if i + 1 < setpoint_mm.shape[0] else setpoint_mm[i]
         st.hold_mm = setpoint_mm[i]
         st.hold_force_n = a.reference[i]
+        st.hold_known_n = 0.0
         st.speed_mm_s = (following - setpoint_mm[i]) / st.period_s
     else:
         if st.unloading:
             left = max(abs(st.unload_from_n) - st.unload_rate_n_per_s * st.unload_elapsed_s, 0.0)
             st.hold_force_n = math.copysign(left, st.unload_from_n)
+            if st.hold_known_n != 0.0 and st.unload_from_n != 0.0:  # the known part ramps with the rest: no step to differentiate
+                known_n = st.hold_known_n * left / abs(st.unload_from_n)
+                known_rate_n_s = -st.hold_known_n * st.unload_rate_n_per_s / abs(st.unload_from_n) if left > 0.0 else 0.0
         st.speed_mm_s = 0.0
     st.reference = st.hold_force_n
     st.setpoint_mm = st.hold_mm
@@ -227,7 +234,7 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
     if controlling:
         first = control.observe(a.cstate, a.cparams, reading[sensors.TEST_POSITION])
         if st.mode == _RUNNING and st.has_run:  # the load acts while the profile runs, not in its unload
-            st.load_n = vload.force(
+            st.load_n, known_n, known_rate_n_s = vload.force_and_rate(
                 a.load_params,
                 a.load_table,
                 a.load_state,
@@ -238,7 +245,10 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
             )
             st.reference += st.load_n
             st.hold_force_n = st.reference  # an unload ramps from the total
-        st.command_v = control.command(a.cstate, a.cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], first)
+            st.hold_known_n = known_n
+        st.command_v = control.command(
+            a.cstate, a.cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s
+        )
     fired = interlocks.check(
         a.istate, a.iparams, reading, st.command_v, st.reference, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
     )
