@@ -1,4 +1,5 @@
-"""Benchmark of a virtual load's cost in the real-time tick: no load, a spring, a hinge table.
+"""Benchmark of a virtual load's cost in the real-time tick: no load, a spring, a hinge table,
+each also with the load-aware reference feedforward (``load_aware_ff``: the model's rate too).
 
 Run from the repository root: ``PYTHONPATH=. .venv/bin/python tests/perf/bench_virtual_load.py [--repeat 11]``.
 A worker on the simulated bench starts a run of each kind; the tick's compiled ``prepare``
@@ -36,6 +37,7 @@ LOADS = {
               "force_n": [[(1 + 0.1 * r) * 120 * (-8 + 0.25 * i) for i in range(65)] for r in range(11)], "rate_n_s_per_mm": 2,
               "max_force_n": 5000},
 }  # fmt: skip
+LOADS |= {f"{label}+ff": dict(load, load_aware_ff=True) for label, load in list(LOADS.items()) if load is not None}
 
 
 @njit
@@ -50,7 +52,8 @@ def _prepare_many(a, calls):
 def _force_many(params, table, state, calls):
     total = 0.0
     for k in range(calls):
-        total += vload.force(params, table, state, 1e-4 * (k % 1000), 3.0, 0.5, 1e-3 * k)
+        force_n, _, rate_n_s = vload.force_and_rate(params, table, state, 1e-4 * (k % 1000), 3.0, 0.5, 1e-3 * k)
+        total += force_n + rate_n_s
     return total
 
 
@@ -97,13 +100,13 @@ def main() -> None:
     medians = {label: (statistics.median(tick), statistics.median(model)) for label, (tick, model) in samples.items()}
     base_ns = medians["none"][0]
     print(f"bench_virtual_load: the tick's compiled prepare with each load kind, median of {args.repeat} interleaved x {CALLS} calls")
-    header = f"{'load':8} {'prepare ns':>11} {'added ns':>9} {'model ns':>9}  goal (added <= {GOAL_ADDED_NS:g} ns)"
+    header = f"{'load':10} {'prepare ns':>11} {'added ns':>9} {'model ns':>9}  goal (added <= {GOAL_ADDED_NS:g} ns)"
     print(header)
     print("-" * len(header))
     for label, (tick_ns, model_ns) in medians.items():
         added = tick_ns - base_ns
         met = "-" if label == "none" else "met" if added <= GOAL_ADDED_NS else "missed"
-        print(f"{label:8} {tick_ns:>11.1f} {added:>9.1f} {model_ns:>9.1f}  {met}")
+        print(f"{label:10} {tick_ns:>11.1f} {added:>9.1f} {model_ns:>9.1f}  {met}")
 
 
 if __name__ == "__main__":

@@ -152,7 +152,7 @@ def force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
             x += half_band
         else:
             x = 0.0
-            engaged = False
+            engaged = half_band == 0.0  # inside a dead band the slope is 0
         half_play = 0.5 * params[BACKLASH]
         end = state[SPRING_END]
         if x - end > half_play:

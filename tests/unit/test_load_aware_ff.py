@@ -1,0 +1,103 @@
+"""The load-aware reference feedforward (``virtual_load.load_aware_ff``): the compiled models'
+rate of the load along the estimated motion, and what it gains in the one control path."""
+
+import numpy as np
+import pytest
+
+from loadsim.analysis.metrics import virtual_load_metrics
+from loadsim.analysis.predict import predict, run_loop
+from loadsim.controller import virtual_load as vload
+from loadsim.controller.design import design_controller
+from loadsim.physics.bench import load_bench
+from loadsim.profiles import HingeTable, SpringDamperMass, load_profile, sample_profile
+from tests.conftest import BENCHES, REPO
+
+SPRING_2HZ = REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml"
+PERIOD_S = 0.001
+
+
+def _motion():
+    t = np.arange(4000) * PERIOD_S
+    x = 3.0 + 4.0 * np.sin(2 * np.pi * 1.3 * t) * np.exp(-0.3 * t)  # starts at 3 mm, reverses, shrinks
+    v = np.gradient(x, PERIOD_S)
+    return t, x, v, np.gradient(v, PERIOD_S)
+
+
+def _along(load, aware: bool):
+    """(force, known part, its rate) of ``load`` tick by tick along the motion."""
+    t, x, v, a = _motion()
+    params, table, state = vload.pack(load.model_copy(update={"load_aware_ff": aware}))
+    return np.array([vload.force_and_rate(params, table, state, *sample) for sample in zip(x, v, a, t)]).T
+
+
+@pytest.mark.parametrize(
+    "load",
+    [
+        SpringDamperMass(stiffness_n_per_mm=300, damping_n_s_per_mm=2, preload_n=150, max_force_n=5000),
+        SpringDamperMass(stiffness_n_per_mm=250, dead_band_mm=1.0, backlash_mm=3.0, max_force_n=5000),
+        SpringDamperMass(stiffness_n_per_mm=600, max_force_n=900),  # the clamp acts
+        HingeTable(position_mm=[-8, -2, 0, 2, 5, 8], force_n=[[-900, -400, 0, 400, 280, 700]], rate_n_s_per_mm=2, max_force_n=5000),
+        HingeTable(
+            position_mm=[-6, 0, 3, 6],
+            force_n=[[-300, 0, 200, 100], [-900, 0, 600, 300], [-450, 0, 300, 150]],
+            schedule_time_s=[0.5, 2.0, 3.5],
+            max_force_n=5000,
+        ),
+        HingeTable(position_mm=[-1, 1], force_n=[[-2000, 2000]], max_force_n=1200),  # flat beyond the table and clamped
+    ],
+)
+def test_the_known_rate_is_the_derivative_of_the_force_along_the_motion(load):
+    """Local slope times v, the damping or rate term times a, a table's schedule rate: the
+    force's own time derivative wherever it has one (all but the few ticks at a kink)."""
+    force_n, known_n, rate_n_s = _along(load, True)
+    np.testing.assert_array_equal(known_n, force_n)
+    np.testing.assert_array_equal(force_n, vload.evaluate(*vload.pack(load)[:2], *_motion()[1:], _motion()[0]))
+    derivative = np.gradient(force_n, PERIOD_S)
+    off = np.abs(rate_n_s - derivative) > 0.01 * np.abs(derivative).max() + 1.0
+    assert off.mean() < 0.01, np.flatnonzero(off)[:20]
+    assert np.abs(rate_n_s).max() > 100  # the motion does move the load
+    plain = _along(load, False)
+    np.testing.assert_array_equal(plain[0], force_n)
+    assert not plain[1].any() and not plain[2].any()  # without the flag the reference is differentiated whole
+
+
+def test_no_load_has_no_known_part():
+    params, table, state = vload.no_load()
+    assert vload.force_and_rate(params, table, state, 1.0, 2.0, 3.0, 0.1) == (0.0, 0.0, 0.0)
+
+
+def _rms(values):
+    return float(np.sqrt(np.mean(np.square(values))))
+
+
+def test_the_flag_lowers_the_encoders_noise_at_the_valve_and_keeps_the_rendered_spring():
+    """The shipped 300 N/mm, 2 Hz spring: the valve command's part caused by the encoder's 5 um
+    steps (the command against a run with a 1 nm encoder, same controller, sensor noise on or
+    off) falls by half with the flag; the force transducer's noise through K_p stays what it is;
+    the rendered stiffness and the force error do not change."""
+    noisy = load_bench(BENCHES / "metu-2014.yaml")
+    quantised = noisy.without_sensor_noise()
+    fine = load_bench(BENCHES / "metu-2014.yaml", ["sensors.test_encoder_resolution_mm=1e-9"]).without_sensor_noise()
+    fine_noisy = load_bench(BENCHES / "metu-2014.yaml", ["sensors.test_encoder_resolution_mm=1e-9"])
+    controller = design_controller(noisy)
+    profile = load_profile(SPRING_2HZ)
+    samples = sample_profile(profile, PERIOD_S)
+    steady = slice(samples.time_s.size // 5, 4 * samples.time_s.size // 5)
+
+    def command_v(bench, aware):
+        load = profile.virtual_load.model_copy(update={"load_aware_ff": aware})
+        record = run_loop(bench, samples.reference, samples.test_position_mm, controller=controller, virtual_load=load)
+        return record.channel("command_v").astype(float)[steady]
+
+    encoder_noise_v = {aware: _rms(command_v(quantised, aware) - command_v(fine, aware)) for aware in (False, True)}
+    assert encoder_noise_v[True] < encoder_noise_v[False] / 1.6, encoder_noise_v
+    with_noise_v = {aware: _rms(command_v(noisy, aware) - command_v(fine_noisy, aware)) for aware in (False, True)}
+    assert with_noise_v[True] < with_noise_v[False] / 1.6, with_noise_v  # the same seeded transducer noise in both
+    total_v = {aware: _rms(command_v(noisy, aware) - command_v(fine, aware)) for aware in (False, True)}
+    assert total_v[True] == pytest.approx(total_v[False], rel=0.02)  # dominated by K_p times the force noise
+
+    aware = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"load_aware_ff": True})})
+    plain_metrics, aware_metrics = (virtual_load_metrics(predict(quantised, p), p) for p in (profile, aware))
+    assert aware_metrics["rendered_stiffness_n_per_mm"] == pytest.approx(plain_metrics["rendered_stiffness_n_per_mm"], rel=0.005)
+    assert aware_metrics["rendered_phase_deg"] == pytest.approx(plain_metrics["rendered_phase_deg"], abs=0.2)
+    assert aware_metrics["virtual_load_error_rms_n"] == pytest.approx(plain_metrics["virtual_load_error_rms_n"], rel=0.05)
