@@ -98,6 +98,14 @@ def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rende
     assert refused.status_code == 422, refused.text
     (error,) = refused.json()["detail"]
     assert error["loc"] == ["body", "profile", "virtual_load"] and "gain_margin_db" in error["msg"], error
+    stiff = {**profile, "virtual_load": {**profile["virtual_load"], "stiffness_n_per_mm": 3000}}
+    assert http.post("/profiles/check", json={"profile": stiff}).json()["virtual_load"]["margins"]["accepted"] is True
+    stiff_aware = {**stiff, "virtual_load": {**stiff["virtual_load"], "load_aware_ff": True}}  # costs 7 dB of margin
+    assert http.post("/profiles/check", json={"profile": stiff_aware}).json()["virtual_load"]["margins"]["accepted"] is False
+    refused = http.post("/runs", json={"profile": stiff_aware})
+    assert refused.status_code == 422, refused.text
+    (error,) = refused.json()["detail"]
+    assert error["loc"] == ["body", "profile", "virtual_load"] and "gain_margin_db" in error["msg"], error
     started = http.post("/runs", json={"profile": profile})
     assert started.status_code == 201, started.text
     run = wait_run_final(http, started.json()["id"], 60)

@@ -25,22 +25,27 @@ def _cli(*args, timeout=300):
 
 
 @pytest.mark.parametrize(
-    ("name", "overrides"),
+    ("name", "overrides", "load_aware_ff"),
     [
-        ("thesis/loading-3kn-5hz", []),
-        ("thesis/disturbance-rejection", []),
-        ("thesis/loading-3kn-5hz", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=3"]),
-        ("thesis/loading-3kn-5hz", ["controller.period_s=0.0005"]),
-        ("thesis/disturbance-rejection", ["controller.period_s=0.00025", "io.command_delay_ticks=4"]),
-        ("hil/spring-300n-per-mm-2hz", []),
-        ("hil/hinge-table-manoeuvre", ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"]),
+        ("thesis/loading-3kn-5hz", [], None),
+        ("thesis/disturbance-rejection", [], None),
+        ("thesis/loading-3kn-5hz", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=3"], None),
+        ("thesis/loading-3kn-5hz", ["controller.period_s=0.0005"], None),
+        ("thesis/disturbance-rejection", ["controller.period_s=0.00025", "io.command_delay_ticks=4"], None),
+        ("hil/spring-300n-per-mm-2hz", [], None),
+        ("hil/hinge-table-manoeuvre", ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"], None),
+        ("hil/spring-300n-per-mm-2hz", [], True),
+        ("hil/hinge-table-manoeuvre", ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"], True),
     ],
 )
-def test_worker_record_equals_the_prediction(tmp_path, name, overrides):
+def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_aware_ff):
     """Ticked by the worker, the simulated bench gives the offline record sample for sample,
-    with the I/O delays too, at 2 and 4 kHz, and with a virtual load (whose force is recorded)."""
+    with the I/O delays too, at 2 and 4 kHz, and with a virtual load (whose force is recorded),
+    also with the load-aware reference feedforward (``load_aware_ff``: set on the profile's load)."""
     bench = load_bench(BENCHES / "metu-2014.yaml", overrides)
     profile = load_profile(REPO / "profiles" / f"{name}.yaml")
+    if load_aware_ff is not None:
+        profile = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"load_aware_ff": load_aware_ff})})
     expected = predict(bench, profile)
     worker = Worker(bench, SimulatedBench(bench), tmp_path)
     worker.connect()

@@ -85,13 +85,16 @@ def test_the_linear_prediction_matches_the_shipped_springs_in_the_one_loop(freq_
     assert metrics["rendered_phase_deg"] == pytest.approx(math.degrees(np.angle(predicted)), abs=1.0)
 
 
-def test_the_dual_ten_band_matches_the_shipped_sweep():
+@pytest.mark.parametrize("load_aware_ff", [False, True])
+def test_the_dual_ten_band_matches_the_shipped_sweep(load_aware_ff):
     """Issue 12's done-when: the shipped 2 mm test-article sweep from 0.5 to 15 Hz against a
-    300 N/mm spring, with sensor noise; the band measured from its record within 10 % of the analysis's."""
+    300 N/mm spring, with sensor noise; the band measured from its record within 10 % of the
+    analysis's, also with the load-aware reference feedforward (set on the profile's load)."""
     bench = load_bench(BENCHES / "metu-2014.yaml")
     profile = load_profile(HIL / "sweep-2mm-0p5-15hz-spring-300n-per-mm.yaml")
+    profile = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"load_aware_ff": load_aware_ff})})
     measured = virtual_load_metrics(predict(bench, profile), profile)
-    predicted = rendered_dual_ten_hz(bench, 300)
+    predicted = rendered_dual_ten_hz(bench, 300, load_aware_ff=load_aware_ff)
     assert measured["rendered_dual_ten_gain_hz"] == pytest.approx(predicted.gain_hz, rel=0.1)
     assert measured["rendered_dual_ten_phase_hz"] == pytest.approx(predicted.phase_hz, rel=0.1)
 
@@ -197,6 +200,33 @@ def test_cli_a_table_steeper_than_the_article_is_refused_and_bad_arguments(tmp_p
         out = _cli(*args)
         assert out.returncode == 2, out.stderr
         assert fragment in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_the_analysis_before_a_run_reads_the_flag_from_the_load():
+    """profile_load_analysis (the check, the run's start, analyze) with the load's load_aware_ff:
+    at 3000 N/mm it costs the margin that refuses the load (13.0 dB without it, 5.8 with it)."""
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    plain = _spring(3000).virtual_load
+    aware = plain.model_copy(update={"load_aware_ff": True})
+    (verdict, band), (aware_verdict, aware_band) = profile_load_analysis(bench, plain), profile_load_analysis(bench, aware)
+    assert verdict.accepted and verdict == virtual_load_margins(bench, 3000)
+    assert not aware_verdict.accepted and aware_verdict == virtual_load_margins(bench, 3000, load_aware_ff=True)
+    assert aware_verdict.shortfalls[0].name == "gain_margin_db"
+    assert (band, aware_band) == (rendered_dual_ten_hz(bench, 3000), rendered_dual_ten_hz(bench, 3000, load_aware_ff=True))
+
+
+def test_cli_load_aware_ff_is_the_profiles_flag(tmp_path):
+    """`analyze --virtual-load P --load-aware-ff` gives what the profile's own load_aware_ff: true gives."""
+    data = yaml.safe_load((HIL / "spring-300n-per-mm-2hz.yaml").read_text(encoding="utf-8"))
+    data["virtual_load"]["load_aware_ff"] = True
+    flagged = tmp_path / "aware.yaml"
+    flagged.write_text(yaml.safe_dump(data), encoding="utf-8")
+    by_option = json.loads(_cli("--virtual-load", str(HIL / "spring-300n-per-mm-2hz.yaml"), "--load-aware-ff", "--json").stdout)
+    by_profile = json.loads(_cli("--virtual-load", str(flagged), "--json").stdout)
+    for data in (by_option, by_profile):
+        assert data["virtual_load"]["load_aware_ff"] is True
+        assert data["rendered_dual_ten_hz"]["phase_hz"] == pytest.approx(11.06, abs=0.05)
+    assert by_option["virtual_load_margins"] == by_profile["virtual_load_margins"]
 
 
 def test_paths_default_to_the_benchs_controller_section():

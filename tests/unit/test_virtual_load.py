@@ -52,6 +52,7 @@ def _errors(data: dict) -> list[tuple[tuple, str]]:
         ({**_TABLE, "position_mm": list(range(101)), "force_n": [list(range(101))] * 100, "schedule_time_s": list(range(100))},
          ("virtual_load", "force_n"), "exceed the 10000 limit"),
         ({"model": "fmu", "max_force_n": 1}, ("virtual_load",), "does not match any of the expected tags"),
+        ({**_SPRING, "load_aware_ff": "maybe"}, ("virtual_load", "load_aware_ff"), "valid boolean"),
     ],
 )  # fmt: skip
 def test_bad_parameters_name_the_field(load, loc, words):

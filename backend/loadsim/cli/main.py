@@ -104,9 +104,7 @@ def _analyze_virtual_load(args, fig: dict) -> str:
     fig["virtual_load_stable"] = verdict.stable
     fig["virtual_load_margins"] = verdict.as_dict()
     status = "accepted" if verdict.accepted else f"REFUSED: {verdict.reason}"
-    lines = [
-        f"virtual load {load.model} of {profile.name}{', load-aware reference ff' if load.load_aware_ff else ''}: {status}"
-    ]
+    lines = [f"virtual load {load.model} of {profile.name}{', load-aware reference ff' if load.load_aware_ff else ''}: {status}"]
     if band is not None:
         lines.append(
             f"rendered dual-ten band: {_fmt(band.gain_hz)} Hz (1 dB), {_fmt(band.phase_hz)} Hz (10 deg), {_fmt(band.combined_hz)} Hz (both)"
@@ -596,7 +594,11 @@ def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
     analyze.add_argument(
         "--virtual-load", type=Path, metavar="PROFILE", help="a profile whose virtual load to analyse: rendered band, load loop margins"
     )
-    analyze.add_argument("--load-aware-ff", action="store_true", help="reference feedforward from the load model and the estimated motion (as the load's load_aware_ff: true)")
+    analyze.add_argument(
+        "--load-aware-ff",
+        action="store_true",
+        help="reference feedforward from the load model and the estimated motion (as the load's load_aware_ff: true)",
+    )
     limits = command("limits", _limits, "loading-limit table: highest sine frequency per force amplitude")
     limits.add_argument("--amplitudes-n", required=True, help="force amplitudes in N, comma separated")
     limits.add_argument("--test-speed-mm-s", type=float, default=0.0, help="constant test-article speed, mm/s")
