@@ -6,10 +6,14 @@ import pytest
 
 from loadsim.analysis.metrics import virtual_load_metrics
 from loadsim.analysis.predict import predict, run_loop
+from loadsim.bench.simulated import SimulatedBench
+from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import design_controller
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import HingeTable, SpringDamperMass, load_profile, sample_profile
+from loadsim.runtime.journal import read_journal
+from loadsim.runtime.worker import Worker
 from tests.conftest import BENCHES, REPO
 
 SPRING_2HZ = REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml"
@@ -101,3 +105,25 @@ def test_the_flag_lowers_the_encoders_noise_at_the_valve_and_keeps_the_rendered_
     assert aware_metrics["rendered_stiffness_n_per_mm"] == pytest.approx(plain_metrics["rendered_stiffness_n_per_mm"], rel=0.005)
     assert aware_metrics["rendered_phase_deg"] == pytest.approx(plain_metrics["rendered_phase_deg"], abs=0.2)
     assert aware_metrics["virtual_load_error_rms_n"] == pytest.approx(plain_metrics["virtual_load_error_rms_n"], rel=0.05)
+
+
+def test_an_unload_ramps_the_known_part_with_the_rest(tmp_path):
+    """The shipped spring (its profile part 0 N) with the flag, stopped with the load near its
+    peak: the unload ramps from the total, and the part the reference filter differentiates
+    stays 0 through it, so the filter sees no step of the load's last force (about 6e5 N/s)."""
+    bench = load_bench(BENCHES / "metu-2014.yaml").without_sensor_noise()
+    profile = load_profile(SPRING_2HZ)
+    profile = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"load_aware_ff": True})})
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})["run_id"]
+    for _ in range(2125):  # 2.125 s: the load near its peak
+        worker.tick()
+    worker.command("stop")
+    filtered = []
+    while worker.run is not None and len(filtered) < 10_000:
+        worker.tick()
+        filtered.append(worker._cstate[control.REF_FILTERED])
+    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    assert abs(record.channel("force_ref_n")[2124]) > 500 and record.channel("force_ref_n")[-1] == 0.0
+    assert np.abs(filtered).max() < 1e-6
