@@ -37,8 +37,8 @@ const NEW_LOAD = {
 };
 // Each load model's number fields (virtual_load.py): [name, label with its unit].
 const LOAD_FIELDS = {
-  spring_damper_mass: [["stiffness_n_per_mm", "stiffness k (N/mm)"], ["damping_n_s_per_mm", "damping c (N·s/mm)"], ["mass_kg", "mass m (kg)"], ["preload_n", "preload (N)"], ["dead_band_mm", "dead band (mm)"], ["backlash_mm", "backlash (mm)"], ["max_force_n", "max force (N)"]],
-  hinge_table: [["rate_n_s_per_mm", "rate term (N·s/mm)"], ["max_force_n", "max force (N)"]],
+  spring_damper_mass: [["stiffness_n_per_mm", "stiffness k (N/mm)"], ["damping_n_s_per_mm", "damping c (N·s/mm)"], ["mass_kg", "mass m (kg)"], ["preload_n", "preload (N)"], ["dead_band_mm", "dead band (mm)"], ["backlash_mm", "backlash (mm)"], ["max_force_n", "max force (N)"], ["inertia_compensation_kg", "bench inertia compensated (kg)"]],
+  hinge_table: [["rate_n_s_per_mm", "rate term (N·s/mm)"], ["max_force_n", "max force (N)"], ["inertia_compensation_kg", "bench inertia compensated (kg)"]],
 };
 
 // "1, 2.5, 4" (commas, semicolons, tabs or spaces) -> numbers.

@@ -99,6 +99,22 @@ def test_the_dual_ten_band_matches_the_shipped_sweep(load_aware_ff):
     assert measured["rendered_dual_ten_phase_hz"] == pytest.approx(predicted.phase_hz, rel=0.1)
 
 
+def test_the_compensated_bench_inertia_widens_the_band_past_8_hz():
+    """Issue 12's goal of a rendered dual-ten band of 8 Hz at 300 N/mm: the shipped sweep with
+    12 kg of the bench's residual inertia cancelled, measured in the one control path, within
+    10 % of the analysis; the band is judged against the spring alone."""
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    profile = load_profile(HIL / "sweep-2mm-0p5-15hz-spring-300n-per-mm-compensated.yaml")
+    measured = virtual_load_metrics(predict(bench, profile), profile)
+    predicted = rendered_dual_ten_hz(bench, 300, inertia_compensation_kg=12)
+    assert min(measured["rendered_dual_ten_gain_hz"], measured["rendered_dual_ten_phase_hz"]) >= 8.0
+    assert measured["rendered_dual_ten_gain_hz"] == pytest.approx(predicted.gain_hz, rel=0.1)
+    assert measured["rendered_dual_ten_phase_hz"] == pytest.approx(predicted.phase_hz, rel=0.1)
+    assert predicted.combined_hz > rendered_dual_ten_hz(bench, 300).combined_hz + 1
+    verdict, band = profile_load_analysis(bench, profile.virtual_load)
+    assert verdict.accepted and band == predicted
+
+
 def test_a_300_n_per_mm_spring_on_the_compliant_article_has_a_large_margin():
     verdict = virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml"), 300)
     assert verdict.stable and verdict.accepted and verdict.reason == ""

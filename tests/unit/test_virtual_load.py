@@ -53,6 +53,7 @@ def _errors(data: dict) -> list[tuple[tuple, str]]:
          ("virtual_load", "force_n"), "exceed the 10000 limit"),
         ({"model": "fmu", "max_force_n": 1}, ("virtual_load",), "does not match any of the expected tags"),
         ({**_SPRING, "load_aware_ff": "maybe"}, ("virtual_load", "load_aware_ff"), "valid boolean"),
+        ({**_TABLE, "inertia_compensation_kg": -5}, ("virtual_load", "inertia_compensation_kg"), "greater than or equal to 0"),
     ],
 )  # fmt: skip
 def test_bad_parameters_name_the_field(load, loc, words):
@@ -127,6 +128,18 @@ def test_compiled_spring_damper_mass_equals_plain_python(load):
     np.testing.assert_allclose(got, _spring_python(load, x, v, a), rtol=1e-12, atol=1e-9)
     if load.max_force_n < 1000:
         assert np.max(np.abs(got)) == load.max_force_n
+
+
+@pytest.mark.parametrize(
+    "load", [SpringDamperMass(stiffness_n_per_mm=300, mass_kg=2, max_force_n=5000), HingeTable(**{**_TABLE, "max_force_n": 5000})]
+)
+def test_the_inertia_compensation_takes_its_mass_times_the_acceleration_off_the_law_not_off_the_load(load):
+    t, x, v, a = _motion()
+    plain = vload.evaluate(*vload.pack(load)[:2], x, v, a, t)
+    compensated = load.model_copy(update={"inertia_compensation_kg": 12.0})
+    law = vload.evaluate(*vload.pack(compensated)[:2], x, v, a, t)
+    np.testing.assert_allclose(law - plain, 1e-3 * 12.0 * a, rtol=1e-12, atol=1e-9)  # a toward the load is -a of the test position
+    np.testing.assert_allclose(vload.on_motion(compensated, x, 0.001), vload.on_motion(load, x, 0.001), rtol=0, atol=0)
 
 
 def test_dead_band_and_backlash_act_as_documented():

@@ -179,8 +179,13 @@ class _LoadLoop:
     """The module docstring's loop for one bench, load and choice of paths, built once and
     then evaluated cheaply at any frequencies (the margin search calls it many times)."""
 
-    def __init__(self, bench, k, c, m_kg, reference_ff, disturbance_ff, load_aware_ff):
-        for name, value in (("stiffness_n_per_mm", k), ("damping_n_s_per_mm", c), ("mass_kg", m_kg)):
+    def __init__(self, bench, k, c, m_kg, reference_ff, disturbance_ff, load_aware_ff, compensation_kg=0.0):
+        for name, value in (
+            ("stiffness_n_per_mm", k),
+            ("damping_n_s_per_mm", c),
+            ("mass_kg", m_kg),
+            ("inertia_compensation_kg", compensation_kg),
+        ):
             if not math.isfinite(value):
                 raise ConfigError(f"{name}={value}: the virtual load's parameters must be finite numbers")
         if not bench.spring.coupled:
@@ -198,6 +203,7 @@ class _LoadLoop:
         self.model = linearise(bench, "extension")
         self.bench = bench
         self.k, self.c, self.m = k, c, m_kg * _KG_TO_T
+        self.m_law = (m_kg - compensation_kg) * _KG_TO_T  # the law's mass: the load's less the bench's compensated inertia
         self.load_aware_ff = load_aware_ff
         gain = kalman_steady_gain(bench)
         self.kalman_gain = gain.astype(complex)
@@ -223,7 +229,7 @@ class _LoadLoop:
         hold = (1.0 - 1.0 / z) / (s * period_s)
         plant = model.g_fu_at(s)
         forward = plant * hold * np.exp(-s * bench.io_delay_s)
-        z_est = self.k + self.c * e_v + self.m * e_a
+        z_est = self.k + self.c * e_v + self.m_law * e_a
         if self.load_aware_ff:
             ff = p.reference_gain_extension_v_s_per_n * (self.k * e_v + self.c * e_a)
         else:
@@ -255,18 +261,23 @@ def rendered_impedance(
     reference_ff: bool | None = None,
     disturbance_ff: bool | None = None,
     load_aware_ff: bool = False,
+    inertia_compensation_kg: float = 0.0,
 ) -> RenderedImpedance:
     """The restoring impedance -F/X_d the closed loop renders against the commanded k + c s + m s^2.
 
     ``reference_ff`` / ``disturbance_ff`` switch the controller's feedforward paths (None: as
     the bench's controller section sets them);
     ``load_aware_ff`` feeds the reference feedforward K* g_u (k v_est + c a_est) instead of
-    differentiating the reference. ConfigError for a free piston or a rigid test article.
+    differentiating the reference; ``inertia_compensation_kg`` takes that mass off the law's
+    (the bench's residual inertia cancelled), not off the commanded impedance. ConfigError for
+    a free piston or a rigid test article.
     """
     freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=float))
     if freq_hz.size == 0 or not np.all(freq_hz > 0):
         raise ConfigError("freq_hz: give positive frequencies")
-    loop = _LoadLoop(bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff)
+    loop = _LoadLoop(
+        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff, inertia_compensation_kg
+    )
     w = 2 * np.pi * freq_hz
     return RenderedImpedance(freq_hz, loop.rendered(w), loop.paths(w)[-1])
 
@@ -279,14 +290,16 @@ def rendered_dual_ten_hz(
     reference_ff: bool | None = None,
     disturbance_ff: bool | None = None,
     load_aware_ff: bool = False,
+    inertia_compensation_kg: float = 0.0,
 ) -> RenderedDualTen:
     """Dual-ten band of the rendered impedance over the commanded one, by frf.py's definition
     (from the low end; the top of a 1 kHz loop's band, 500 Hz, when it never leaves)."""
     if stiffness_n_per_mm == 0 and damping_n_s_per_mm == 0 and mass_kg == 0:
         raise ConfigError("the virtual load is zero: there is no impedance to render")
     rendered = rendered_impedance(
-        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, _BAND_GRID_HZ, reference_ff, disturbance_ff, load_aware_ff
-    )
+        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, _BAND_GRID_HZ, reference_ff, disturbance_ff, load_aware_ff,
+        inertia_compensation_kg,
+    )  # fmt: skip
     ratio = FrequencyResponse(rendered.freq_hz, rendered.ratio, np.ones(rendered.freq_hz.size))
     band = ratio.dual_ten_hz()
     return RenderedDualTen(band.magnitude_hz, band.phase_hz)
@@ -301,6 +314,7 @@ def virtual_load_margins(
     disturbance_ff: bool | None = None,
     load_aware_ff: bool = False,
     load_delay_s: float = 0.0,
+    inertia_compensation_kg: float = 0.0,
 ) -> VirtualLoadMargins:
     """Gain and phase margins of the loop the virtual load closes, and the refusal verdict.
 
@@ -309,7 +323,9 @@ def virtual_load_margins(
     """
     if not (math.isfinite(load_delay_s) and load_delay_s >= 0):
         raise ConfigError(f"load_delay_s={load_delay_s}: give a delay of zero or more seconds")
-    model = _LoadLoop(bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff)
+    model = _LoadLoop(
+        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff, inertia_compensation_kg
+    )
 
     def loop(w):
         return model.loop(w) * np.exp(-1j * np.asarray(w) * load_delay_s)
@@ -361,11 +377,11 @@ def profile_load_analysis(bench: BenchConfig, load) -> tuple[VirtualLoadMargins,
     """A profile's virtual load before it runs: the margins of its least stable linear law (a
     refused one first, else the smallest gain margin) and the rendered dual-ten band of its
     stiffest (None for a load that renders no impedance), with the reference feedforward the
-    load's ``load_aware_ff`` sets."""
-    load_aware_ff = load.load_aware_ff
+    load's ``load_aware_ff`` sets and its ``inertia_compensation_kg``."""
+    paths = {"load_aware_ff": load.load_aware_ff, "inertia_compensation_kg": load.inertia_compensation_kg}
     laws = load_laws(load)
-    assessed = [virtual_load_margins(bench, *law, load_aware_ff=load_aware_ff) for law in laws]
+    assessed = [virtual_load_margins(bench, *law, **paths) for law in laws]
     worst = min(assessed, key=lambda m: (m.accepted, m.gain_margin_db))
     stiffest = max(laws, key=lambda law: law[0])
-    band = None if not any(stiffest) else rendered_dual_ten_hz(bench, *stiffest, load_aware_ff=load_aware_ff)
+    band = None if not any(stiffest) else rendered_dual_ten_hz(bench, *stiffest, **paths)
     return worst, band

@@ -43,7 +43,8 @@ BACKLASH = 7
 POSITIONS = 8  # a table's position points
 ROWS = 9  # a table's schedule rows
 LOAD_AWARE = 10  # 1.0: the reference feedforward takes the load's rate from the model
-HEADER_SIZE = 11
+COMPENSATION = 11  # the bench inertia in kg the law cancels (0 for the load model alone)
+HEADER_SIZE = 12
 # State layout.
 STARTED = 0
 X_START = 1
@@ -56,13 +57,15 @@ def no_load() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros(HEADER_SIZE), np.zeros(1), np.zeros(STATE_SIZE)
 
 
-def pack(load: VirtualLoad | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The (params, table, state) arrays :func:`force` takes for ``load`` (a fresh state)."""
+def pack(load: VirtualLoad | None, compensated: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (params, table, state) arrays :func:`force` takes for ``load`` (a fresh state); with
+    ``compensated`` false, the load model alone, without the law's inertia compensation."""
     params, table, state = no_load()
     if load is None:
         return params, table, state
     params[MAX_FORCE] = load.max_force_n
     params[LOAD_AWARE] = float(load.load_aware_ff)
+    params[COMPENSATION] = load.inertia_compensation_kg if compensated else 0.0
     if isinstance(load, SpringDamperMass):
         params[KIND] = SPRING_DAMPER_MASS
         params[PRELOAD] = load.preload_n
@@ -168,6 +171,7 @@ def force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
         f, slope, schedule_rate = _table(params, table, x, t_s)
         f += params[DAMPING] * v
         rate = slope * v + schedule_rate + params[DAMPING] * a
+    f -= 1e-3 * params[COMPENSATION] * a  # the bench's residual inertia cancelled (its jerk left out of the rate)
     limit = params[MAX_FORCE]
     clamped = min(max(f, -limit), limit)
     if clamped != f:
@@ -195,11 +199,12 @@ def evaluate(params, table, x_mm, v_mm_s, a_mm_s2, t_s):
 
 def on_motion(load: VirtualLoad, position_mm: np.ndarray, period_s: float) -> np.ndarray:
     """The load's force in N along a sampled test-article motion (its speed and acceleration by
-    central differences), from run time 0: the model evaluated on a planned or recorded motion."""
+    central differences), from run time 0: the load model evaluated on a planned or recorded
+    motion (without the law's inertia compensation, which cancels the bench's, not the load's)."""
     position_mm = np.ascontiguousarray(position_mm, dtype=np.float64)
     speed_mm_s = np.gradient(position_mm, period_s)
     accel_mm_s2 = np.gradient(speed_mm_s, period_s)
-    params, table, _ = pack(load)
+    params, table, _ = pack(load, compensated=False)
     return evaluate(params, table, position_mm, speed_mm_s, accel_mm_s2, np.arange(position_mm.size) * period_s)
 
 

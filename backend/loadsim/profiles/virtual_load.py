@@ -25,6 +25,8 @@ __all__ = ["LOAD_MODELS", "MAX_LOAD_TABLE_CELLS", "HingeTable", "SpringDamperMas
 #: Bound on a hinge table's size (positions times schedule rows): far above a real hinge-moment
 #: table, low enough that the compiled tick's interpolation stays a bounded lookup.
 MAX_LOAD_TABLE_CELLS = 10_000
+#: Bound on the bench inertia a law may cancel: far above the shipped bench's residual (about 20 kg).
+MAX_INERTIA_COMPENSATION_KG = 200.0
 _MAX_LOAD_FORCE_N = 50_000.0  # the profile schema's MAX_FORCE_N (not imported: schema imports this module)
 
 
@@ -36,6 +38,13 @@ class _Load(BaseModel):
     )
     load_aware_ff: bool = Field(
         False, description="Reference feedforward of the load's rate from the model and the estimated motion, not differentiated."
+    )
+    inertia_compensation_kg: float = Field(
+        0.0,
+        ge=0,
+        le=MAX_INERTIA_COMPENSATION_KG,
+        description="The bench's residual inertia in kg cancelled by the law (its mass times the estimated acceleration taken "
+        "off the commanded force); not part of the load, whose impedance is judged without it.",
     )
 
 
