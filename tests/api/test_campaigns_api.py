@@ -20,12 +20,12 @@ from loadsim.campaigns.spec import CampaignSpec, resolve_campaign
 from loadsim.physics.bench import load_bench
 from tests.api.conftest import Deployment, deployment
 from tests.api.live import audit_entries, bearer, settle, wait_bench_state, wait_until
+from tests.campaign_specs import PROFILE, small_sizing
 from tests.dask_loopback import start_dask, start_scheduler, stop_dask
 from tests.db import BACKENDS
 
 #: The local cluster's processes on the module's server (two, whatever the machine's core count).
 PROCESSES = 2
-PROFILE = "thesis/loading-3kn-5hz"
 SPEC = {
     "name": "api campaign",
     "parameters": {
@@ -144,19 +144,7 @@ def test_a_campaign_runs_to_its_summary_and_rows_that_viewers_read_and_export(id
     assert server.client().get("/campaigns").status_code == 401
 
 
-SIZING = {
-    "name": "api sizing",
-    "sizing": {
-        "valves": [
-            {"name": "small", "rated_flow_l_min": 25, "rated_drop_mpa": 3.5, "bandwidth_hz": 80, "price": 1000},
-            {"name": "large", "rated_flow_l_min": 40, "rated_drop_mpa": 3.5, "bandwidth_hz": 65, "price": 2000},
-        ],
-        "grid": {"supply.pressure_mpa": [12, 21]},
-        "cost": {"power_price_per_kw": 100},
-    },
-    "profiles": [PROFILE],
-    "criteria": [{"metric": "feasibility_margin", "lower": 0.0}],
-}
+SIZING = small_sizing("api sizing")
 
 
 def test_a_sizing_study_stores_its_designs_with_their_cost(idle_bench, make_user, server):

@@ -16,22 +16,10 @@ import pytest
 
 from loadsim.api.context import REPORT_CSP
 from tests.browser.journey import log_in
+from tests.campaign_specs import PROFILE, small_sizing
 
-PROFILE = "thesis/loading-3kn-5hz"
 SAMPLES = 8
-SIZING = {
-    "name": "browser sizing",
-    "sizing": {
-        "valves": [
-            {"name": "small", "rated_flow_l_min": 25, "rated_drop_mpa": 3.5, "bandwidth_hz": 80, "price": 1000},
-            {"name": "large", "rated_flow_l_min": 40, "rated_drop_mpa": 3.5, "bandwidth_hz": 65, "price": 2000},
-        ],
-        "grid": {"supply.pressure_mpa": [12, 21]},
-        "cost": {"power_price_per_kw": 100},
-    },
-    "profiles": [PROFILE],
-    "criteria": [{"metric": "feasibility_margin", "lower": 0.0}],
-}
+SIZING = small_sizing("browser sizing")
 ENDED = re.compile(r"^(done|cancelled|failed|interrupted): ")
 STUDY_TIMEOUT_MS = 180_000
 

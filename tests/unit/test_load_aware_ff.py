@@ -11,25 +11,19 @@ from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import design_controller
 from loadsim.physics.bench import load_bench
-from loadsim.profiles import HingeTable, SpringDamperMass, load_profile, sample_profile
+from loadsim.profiles import SpringDamperMass, load_profile, sample_profile
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import Worker
 from tests.conftest import BENCHES, REPO
+from tests.virtual_loads import TABLES, motion
 
 SPRING_2HZ = REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml"
 PERIOD_S = 0.001
 
 
-def _motion():
-    t = np.arange(4000) * PERIOD_S
-    x = 3.0 + 4.0 * np.sin(2 * np.pi * 1.3 * t) * np.exp(-0.3 * t)  # starts at 3 mm, reverses, shrinks
-    v = np.gradient(x, PERIOD_S)
-    return t, x, v, np.gradient(v, PERIOD_S)
-
-
 def _along(load, aware: bool):
     """(force, known part, its rate) of ``load`` tick by tick along the motion."""
-    t, x, v, a = _motion()
+    t, x, v, a = motion()
     params, table, state = vload.pack(load.model_copy(update={"load_aware_ff": aware}))
     return np.array([vload.force_and_rate(params, table, state, *sample) for sample in zip(x, v, a, t)]).T
 
@@ -40,14 +34,7 @@ def _along(load, aware: bool):
         SpringDamperMass(stiffness_n_per_mm=300, damping_n_s_per_mm=2, preload_n=150, max_force_n=5000),
         SpringDamperMass(stiffness_n_per_mm=250, dead_band_mm=1.0, backlash_mm=3.0, max_force_n=5000),
         SpringDamperMass(stiffness_n_per_mm=600, max_force_n=900),  # the clamp acts
-        HingeTable(position_mm=[-8, -2, 0, 2, 5, 8], force_n=[[-900, -400, 0, 400, 280, 700]], rate_n_s_per_mm=2, max_force_n=5000),
-        HingeTable(
-            position_mm=[-6, 0, 3, 6],
-            force_n=[[-300, 0, 200, 100], [-900, 0, 600, 300], [-450, 0, 300, 150]],
-            schedule_time_s=[0.5, 2.0, 3.5],
-            max_force_n=5000,
-        ),
-        HingeTable(position_mm=[-1, 1], force_n=[[-2000, 2000]], max_force_n=1200),  # flat beyond the table and clamped
+        *TABLES,
     ],
 )
 def test_the_known_rate_is_the_derivative_of_the_force_along_the_motion(load):
@@ -55,7 +42,7 @@ def test_the_known_rate_is_the_derivative_of_the_force_along_the_motion(load):
     force's own time derivative wherever it has one (all but the few ticks at a kink)."""
     force_n, known_n, rate_n_s = _along(load, True)
     np.testing.assert_array_equal(known_n, force_n)
-    np.testing.assert_array_equal(force_n, vload.evaluate(*vload.pack(load)[:2], *_motion()[1:], _motion()[0]))
+    np.testing.assert_array_equal(force_n, vload.evaluate(*vload.pack(load)[:2], *motion()[1:], motion()[0]))
     derivative = np.gradient(force_n, PERIOD_S)
     off = np.abs(rate_n_s - derivative) > 0.01 * np.abs(derivative).max() + 1.0
     assert off.mean() < 0.01, np.flatnonzero(off)[:20]

@@ -22,6 +22,7 @@ from loadsim.profiles import HingeTable, Profile, SpringDamperMass, load_profile
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import CommandError, Worker
 from tests.conftest import REPO
+from tests.virtual_loads import TABLES, motion
 
 HIL = REPO / "profiles" / "hil"
 SPRING_2HZ = HIL / "spring-300n-per-mm-2hz.yaml"
@@ -104,12 +105,6 @@ def _table_python(load: HingeTable, x_mm, v_mm_s, t_s):
     return np.array(out)
 
 
-def _motion():
-    t = np.arange(4000) * 0.001
-    x = 3.0 + 4.0 * np.sin(2 * np.pi * 1.3 * t) * np.exp(-0.3 * t)  # starts at 3 mm, reverses, shrinks
-    return t, x, np.gradient(x, 0.001), np.gradient(np.gradient(x, 0.001), 0.001)
-
-
 @pytest.mark.parametrize(
     "load",
     [
@@ -122,7 +117,7 @@ def _motion():
     ],
 )
 def test_compiled_spring_damper_mass_equals_plain_python(load):
-    t, x, v, a = _motion()
+    t, x, v, a = motion()
     params, table, _ = vload.pack(load)
     got = vload.evaluate(params, table, x, v, a, t)
     np.testing.assert_allclose(got, _spring_python(load, x, v, a), rtol=1e-12, atol=1e-9)
@@ -134,7 +129,7 @@ def test_compiled_spring_damper_mass_equals_plain_python(load):
     "load", [SpringDamperMass(stiffness_n_per_mm=300, mass_kg=2, max_force_n=5000), HingeTable(**{**_TABLE, "max_force_n": 5000})]
 )
 def test_the_inertia_compensation_takes_its_mass_times_the_acceleration_off_the_law_not_off_the_load(load):
-    t, x, v, a = _motion()
+    t, x, v, a = motion()
     plain = vload.evaluate(*vload.pack(load)[:2], x, v, a, t)
     compensated = load.model_copy(update={"inertia_compensation_kg": 12.0})
     law = vload.evaluate(*vload.pack(compensated)[:2], x, v, a, t)
@@ -154,18 +149,11 @@ def test_dead_band_and_backlash_act_as_documented():
 @pytest.mark.parametrize(
     "load",
     [
-        HingeTable(position_mm=[-8, -2, 0, 2, 5, 8], force_n=[[-900, -400, 0, 400, 280, 700]], rate_n_s_per_mm=2, max_force_n=5000),
-        HingeTable(
-            position_mm=[-6, 0, 3, 6],
-            force_n=[[-300, 0, 200, 100], [-900, 0, 600, 300], [-450, 0, 300, 150]],
-            schedule_time_s=[0.5, 2.0, 3.5],
-            max_force_n=5000,
-        ),
-        HingeTable(position_mm=[-1, 1], force_n=[[-2000, 2000]], max_force_n=1200),  # clamped at the table's ends and by the clamp
+        *TABLES,
     ],
 )
 def test_compiled_hinge_table_equals_plain_python(load):
-    t, x, v, _ = _motion()
+    t, x, v, _ = motion()
     params, table, _ = vload.pack(load)
     got = vload.evaluate(params, table, x, v, np.zeros_like(x), t)
     np.testing.assert_allclose(got, _table_python(load, x, v, t), rtol=1e-12, atol=1e-9)

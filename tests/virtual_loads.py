@@ -1,0 +1,30 @@
+"""Inputs the virtual-load tests share: a test-article motion and hinge tables that exercise
+interpolation, a schedule, the table's ends and the clamp."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from loadsim.profiles import HingeTable
+
+PERIOD_S = 0.001
+
+#: Three hinge tables: one row with a negative slope, a schedule of three rows, flat beyond its ends and clamped.
+TABLES = (
+    HingeTable(position_mm=[-8, -2, 0, 2, 5, 8], force_n=[[-900, -400, 0, 400, 280, 700]], rate_n_s_per_mm=2, max_force_n=5000),
+    HingeTable(
+        position_mm=[-6, 0, 3, 6],
+        force_n=[[-300, 0, 200, 100], [-900, 0, 600, 300], [-450, 0, 300, 150]],
+        schedule_time_s=[0.5, 2.0, 3.5],
+        max_force_n=5000,
+    ),
+    HingeTable(position_mm=[-1, 1], force_n=[[-2000, 2000]], max_force_n=1200),
+)
+
+
+def motion() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, x, v, a) over 4 s: a test-article position starting at 3 mm that reverses and shrinks."""
+    t = np.arange(4000) * PERIOD_S
+    x = 3.0 + 4.0 * np.sin(2 * np.pi * 1.3 * t) * np.exp(-0.3 * t)
+    v = np.gradient(x, PERIOD_S)
+    return t, x, v, np.gradient(v, PERIOD_S)
