@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 
+from loadsim.channels import CHANNELS
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import UNLOADED_FORCE_N
 from tests.api.conftest import database_for
@@ -113,7 +114,7 @@ def test_after_a_restart_the_run_is_interrupted_with_every_journaled_sample(cras
     assert run["samples"] == len(record) and abs(run["duration_s"] - len(record) * PERIOD_S) < 1e-9
     assert run["trip_cause"]["cause"] == "lost_supervisor"
     values = crash["csv"]
-    assert values.shape == (len(record), 12)
+    assert values.shape == (len(record), len(CHANNELS))  # time and every signal
     np.testing.assert_allclose(values[:, 1:], record.samples.astype(np.float64), rtol=1e-6, atol=0)
     assert crash["bench"]["state"] == "idle" and crash["bench"]["lease"] is None and crash["bench"]["run"] is None
 

@@ -15,6 +15,7 @@ from sqlalchemy import select
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
+from loadsim.profiles import MAX_TABLE_POINTS
 from loadsim.storage.db import make_engine, session_factory
 from loadsim.storage.models import AuditEntry
 from tests.api.live import API, PROFILE_10S, bearer, login, short_profile, wait_bench_state, wait_run_final, wait_until
@@ -360,10 +361,10 @@ BAD_PROFILES = {
     "fades longer than the profile": ({**PROFILE_10S, "fade_in_s": 6, "fade_out_s": 6}, ["body", "fade_out_s"], "exceeds"),
     "no segments": ({**PROFILE_10S, "reference": []}, ["body", "reference"], "at least 1"),
     "empty name": ({**PROFILE_10S, "name": ""}, ["body", "name"], "at least 1"),
-    "table of 100001 points": (
-        {**PROFILE_10S, "reference": [{"type": "table", "points": [[i * 0.001, 0.0] for i in range(100_001)]}]},
+    "table of one point too many": (
+        {**PROFILE_10S, "reference": [{"type": "table", "points": [[i * 0.00025, 0.0] for i in range(MAX_TABLE_POINTS + 1)]}]},
         ["body", "reference", 0, "points"],
-        "at most 100000",
+        f"at most {MAX_TABLE_POINTS}",
     ),
     "table times not increasing": (
         {**PROFILE_10S, "reference": [{"type": "table", "points": [[0, 0], [1, 5], [1, 6]]}]},
