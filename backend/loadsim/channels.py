@@ -4,6 +4,10 @@ journal, ring, stored chunk, export and stream.
 A feature that records a new signal adds a row to :data:`REGISTRY` (at the end, so the columns
 of what is already recorded keep their places); each run stores the channel names it was
 recorded with, so runs stored before a channel existed keep reading.
+
+The ``*_true_*`` channels are the simulated plant's own values at the instant of the readings
+beside them, so that estimators and metrics can be judged against the truth. A real bench has
+no truth: its records carry the columns as NaN (a record file without them reads the same).
 """
 
 from dataclasses import dataclass
@@ -33,6 +37,9 @@ REGISTRY: tuple[Channel, ...] = (
     Channel("pressure_b_mpa", "MPa", "rod-side chamber pressure"),
     Channel("test_setpoint_mm", "mm", "test-article set-point from the profile"),
     Channel("virtual_load_n", "N", "the virtual load's force, included in force_ref_n (0 without a load)"),
+    Channel("force_true_n", "N", "the simulated plant's noise-free spring force (NaN from a real bench)"),
+    Channel("test_position_true_mm", "mm", "the simulated test article's position, unquantised (NaN from a real bench)"),
+    Channel("test_velocity_true_mm_s", "mm/s", "the simulated test article's speed (NaN from a real bench)"),
 )
 #: Channel name -> unit, in record order.
 UNITS: dict[str, str] = {c.name: c.unit for c in REGISTRY}

@@ -173,7 +173,7 @@ def test_campaign_metrics_equal_a_brute_force_loop(small, on_two):
         assert sample.status == "ok", sample.reason
         for label, profile in small.profiles:
             metrics = run_metrics(predict(bench, profile), bench.valve.max_command_v)
-            expected = {k: metrics[k] for k in ("rms_error_n", "max_abs_error_n", "saturated_fraction", "peak_force_n")}
+            expected = {k: metrics[k] for k in ("rms_error_n", "max_abs_error_n", "rms_error_true_n", "saturated_fraction", "peak_force_n")}
             expected["feasibility_margin"] = check_profile(bench, profile).min_margin
             got = {name.split(":", 1)[1]: v for name, v in sample.metrics.items() if name.startswith(f"{label}:")}
             assert got == expected

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from loadsim.analysis.records import read_record
+from loadsim.runtime.journal import read_journal
 from tests.conftest import REPO
 
 PROFILE = str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
@@ -82,6 +83,11 @@ def test_a_run_through_the_emulated_target_completes(target, tmp_path):
     # under load; a loop that does not track gives about 2 kN).
     assert result["peak_force_n"] > 0.75 * 3000
     assert result["rms_error_n"] < 0.15 * 3000, result["rms_error_n"]
+    # a real bench has no noise-free truth: the record's truth channels are NaN, and no error is judged on them
+    assert result["rms_error_true_n"] is None
+    (journal,) = tmp_path.glob("*.journal")
+    record = read_journal(journal).record(0.001)
+    assert np.isnan(record.channel("force_true_n")).all() and np.isfinite(record.channel("force_n")).all()
 
 
 def test_a_virtual_load_runs_through_the_emulated_target(target, tmp_path):

@@ -28,6 +28,11 @@ class Metric(BaseModel):
 METRICS: tuple[Metric, ...] = (
     Metric(name="rms_error_n", unit="N", description="RMS of reference minus force (closed-loop runs)"),
     Metric(name="max_abs_error_n", unit="N", description="largest |reference - force| (closed-loop runs)"),
+    Metric(
+        name="rms_error_true_n",
+        unit="N",
+        description="RMS of reference minus the noise-free force (closed-loop runs on the simulated bench, whose records carry it)",
+    ),
     Metric(name="saturated_fraction", unit="", description="fraction of ticks with the valve command at its limit"),
     Metric(name="peak_force_n", unit="N", description="largest |force|"),
     Metric(name="duration_s", unit="s", description="recorded duration"),

@@ -45,13 +45,15 @@ def run_metrics(
 ) -> dict:
     """Metrics of a record; with ``band_hz`` (a swept reference) also its tracking response.
 
-    Force-error metrics are None for open-loop records, whose reference is a command in V.
+    Force-error metrics are None for open-loop records, whose reference is a command in V;
+    ``rms_error_true_n`` is None too for a record without the noise-free force (a real bench's).
     """
     force = record.channel("force_n")
     command = record.channel("command_v")
     metrics: dict = {
         "rms_error_n": None,
         "max_abs_error_n": None,
+        "rms_error_true_n": None,
         "saturated_fraction": float(np.mean(np.abs(command) >= max_command_v * (1 - 1e-6))),
         "peak_force_n": float(np.max(np.abs(force))),
         "duration_s": record.duration_s,
@@ -61,6 +63,9 @@ def run_metrics(
         error = record.channel("force_ref_n") - force
         metrics["rms_error_n"] = float(np.sqrt(np.mean(error**2)))
         metrics["max_abs_error_n"] = float(np.max(np.abs(error)))
+        true_force = record.channel("force_true_n")
+        if np.isfinite(true_force).all():
+            metrics["rms_error_true_n"] = float(np.sqrt(np.mean((record.channel("force_ref_n") - true_force) ** 2)))
     if band_hz is not None and not open_loop:
         response = estimate_frf(record.channel("force_ref_n"), force, record.period_s, band_hz=band_hz)
         dual = response.dual_ten_hz()

@@ -36,6 +36,9 @@ _PA = column("pressure_a_mpa")
 _PB = column("pressure_b_mpa")
 _SETPOINT = column("test_setpoint_mm")
 _LOAD = column("virtual_load_n")
+_FORCE_TRUE = column("force_true_n")
+_TEST_POS_TRUE = column("test_position_true_mm")
+_TEST_VEL_TRUE = column("test_velocity_true_mm_s")
 
 #: Channels compared between a record and its replay through the model.
 RESIDUAL_CHANNELS = ("force_n", "command_v", "spool_v", "load_position_mm", "load_velocity_mm_s", "pressure_a_mpa", "pressure_b_mpa")
@@ -43,8 +46,8 @@ RESIDUAL_CHANNELS = ("force_n", "command_v", "spool_v", "load_position_mm", "loa
 
 @njit(cache=True)
 def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n):
-    """Fill one record row from what a tick read, commanded and estimated (``reference`` the
-    total, ``load_n`` the virtual load's part of it)."""
+    """Fill one record row from what a tick read (the plant's truth included), commanded and
+    estimated (``reference`` the total, ``load_n`` the virtual load's part of it)."""
     row[_REF] = reference
     row[_FORCE] = reading[sensors.FORCE]
     row[_COMMAND] = command_v
@@ -57,18 +60,22 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n):
     row[_PB] = reading[sensors.PRESSURE_B]
     row[_SETPOINT] = setpoint_mm
     row[_LOAD] = load_n
+    row[_FORCE_TRUE] = reading[sensors.FORCE_TRUE]
+    row[_TEST_POS_TRUE] = reading[sensors.TEST_POSITION_TRUE]
+    row[_TEST_VEL_TRUE] = reading[sensors.TEST_VELOCITY_TRUE]
 
 
 @njit(cache=True, nogil=True)
 def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, load, period_s, substeps, out):
     load_params, load_table, load_state = load
     work = np.zeros(1)  # what plant.new_workspace() makes
-    reading = np.empty(sensors.READINGS)
+    reading = np.empty(sensors.READING_SIZE)
     applied = np.zeros(1)
     delay.fill(command_line.ring, command_line.head, applied)  # the valve at rest before the first tick
     n = reference.shape[0]
     for k in range(n):
         sensors.measure(x, sp, reading)
+        sensors.measure_truth(x, sp, reading)
         if k == 0:
             delay.fill(measurement_line.ring, measurement_line.head, reading)  # the plant at rest before the first tick
         delay.shift(measurement_line.ring, measurement_line.head, reading)
@@ -115,7 +122,7 @@ def run_loop(
         design_controller(bench, open_loop) if controller is None else controller,
         sensors.sensor_params(bench),
         delay.new_line(bench.io.command_delay_ticks, 1),
-        delay.new_line(bench.io.measurement_delay_ticks, sensors.READINGS),
+        delay.new_line(bench.io.measurement_delay_ticks, sensors.READING_SIZE),
         reference,
         setpoint_mm,
         vload.pack(virtual_load),
@@ -140,23 +147,33 @@ def predict(bench: BenchConfig, profile: Profile) -> Record:
 
 
 def replay(
-    bench: BenchConfig, record: Record, open_loop: bool = False, controller: ControllerParams | None = None
+    bench: BenchConfig,
+    record: Record,
+    open_loop: bool = False,
+    controller: ControllerParams | None = None,
+    through_article: bool = False,
 ) -> tuple[Record, dict[str, dict[str, float]]]:
     """Drive the model with a record's measured test-article motion and its reference
     (closed loop, thesis 5.3) or its valve command (open loop, thesis 3.2); return the
     simulated record and the residuals (recorded minus simulated) per channel.
 
-    ``controller``: the parameters the record ran with (default: designed from this bench)."""
-    rigid = bench.model_copy(update={"test_article": bench.test_article.model_copy(update={"model": "rigid"})})
+    ``controller``: the parameters the record ran with (default: designed from this bench);
+    ``through_article``: drive the bench's own test-article model with the record's set-point
+    instead, so that its motion is simulated too (and compared, as ``test_position_mm``)."""
     drive = record.channel("command_v" if open_loop else "force_ref_n")
-    motion = record.channel("test_position_mm")
     if np.isnan(drive).any():
         raise ConfigError(f"the record has no complete {'command_v' if open_loop else 'force_ref_n'} channel to replay")
-    motion = np.nan_to_num(motion, nan=0.0)
+    if through_article:
+        model, motion = bench, record.channel("test_setpoint_mm")
+        if np.isnan(motion).any():
+            raise ConfigError("the record has no complete test_setpoint_mm channel to drive the test-article model with")
+    else:
+        model = bench.model_copy(update={"test_article": bench.test_article.model_copy(update={"model": "rigid"})})
+        motion = np.nan_to_num(record.channel("test_position_mm"), nan=0.0)
     meta = {"replay_of": record.meta.get("profile", "")}
-    simulated = run_loop(rigid, drive, motion, open_loop=open_loop, meta=meta, controller=controller)
+    simulated = run_loop(model, drive, motion, open_loop=open_loop, meta=meta, controller=controller)
     residuals = {}
-    for name in RESIDUAL_CHANNELS:
+    for name in RESIDUAL_CHANNELS + (("test_position_mm",) if through_article else ()):
         error = record.channel(name) - simulated.channel(name)
         if np.isnan(error).all():
             continue

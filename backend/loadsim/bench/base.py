@@ -18,8 +18,8 @@ class BenchIO(ABC):
     """One bench's sensors and actuators.
 
     ``read`` returns a reading vector in the layout of :mod:`loadsim.physics.sensors`
-    (FORCE, SPOOL, LOAD_POSITION, LOAD_VELOCITY, TEST_POSITION, PRESSURE_A, PRESSURE_B) in
-    working units; ``inputs_ok`` is False while a digital safety input (the emergency-stop
+    (FORCE, SPOOL, LOAD_POSITION, LOAD_VELOCITY, TEST_POSITION, PRESSURE_A, PRESSURE_B, then
+    the plant's truth, NaN but on the simulated bench: READING_SIZE values) in working units; ``inputs_ok`` is False while a digital safety input (the emergency-stop
     chain) is open.
     """
 

@@ -43,8 +43,10 @@ class SimulatedIO(NamedTuple):
 
 @njit(cache=True)
 def read(io, reading):
-    """The sensors as the controller sees them, ``io.measurement_delay_ticks`` periods old, into ``reading``."""
+    """The sensors as the controller sees them, ``io.measurement_delay_ticks`` periods old, into
+    ``reading``, with the plant's truth of the same instant."""
     sensors.measure(io.state, io.sensors, reading)
+    sensors.measure_truth(io.state, io.sensors, reading)
     if not io.primed[0]:
         delay.fill(io.measurement_ring, io.measurement_head, reading)  # as if the plant had stood still
         io.primed[0] = True
@@ -67,9 +69,9 @@ class SimulatedBench(BenchIO):
     def __init__(self, bench: BenchConfig):
         self.bench = bench
         self.state = plant.initial_state(bench)
-        self._reading = np.empty(sensors.READINGS)
+        self._reading = np.empty(sensors.READING_SIZE)
         command_line = delay.new_line(bench.io.command_delay_ticks, 1)
-        measurement_line = delay.new_line(bench.io.measurement_delay_ticks, sensors.READINGS)
+        measurement_line = delay.new_line(bench.io.measurement_delay_ticks, sensors.READING_SIZE)
         self.io = SimulatedIO(
             self.state,
             sensors.sensor_params(bench),

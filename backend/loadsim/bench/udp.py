@@ -56,6 +56,7 @@ from loadsim.physics.sensors import (
     LOAD_VELOCITY,
     PRESSURE_A,
     PRESSURE_B,
+    READING_SIZE,
     READINGS,
     SPOOL,
     TEST_POSITION,
@@ -175,7 +176,8 @@ class UdpBench(BenchIO):
         self._safe = True
         self._idle_enables = EN_DRIVE  # what safe() and close() leave on: the drive, holding
         self._setpoint_mm = 0.0
-        self._reading = np.zeros(READINGS)
+        self._reading = np.zeros(READING_SIZE)
+        self._reading[READINGS:] = np.nan  # a real bench has no noise-free truth
         # commands
         self._seq = 0
         self._sent_ns = [0] * _RING

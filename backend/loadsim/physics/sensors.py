@@ -2,7 +2,9 @@
 
 Force transducer and pressure transducers with Gaussian noise and ADC resolution, the
 spool's LVDT with noise, quantised encoders on the load piston and the test article.
-Compiled, seeded through :func:`seed` for reproducible records. The noise is drawn by a
+Compiled, seeded through :func:`seed` for reproducible records. A reading vector holds the
+:data:`READINGS` sensor values, then the plant's noise-free truth (:func:`measure_truth`; NaN
+from a real bench), :data:`READING_SIZE` values in all. The noise is drawn by a
 ziggurat (Marsaglia and Tsang 2000, 128 layers) over numba's seeded uniform generator: one
 uniform per sample almost always, a quarter of the cost of numba's own normal generator.
 """
@@ -16,7 +18,7 @@ import numpy as np
 
 from loadsim.compiled import njit
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.plant import P_A, P_B, V_P, X_D, X_P, X_V
+from loadsim.physics.plant import P_A, P_B, V_D, V_P, X_D, X_P, X_V
 
 __all__ = [
     "SensorParams",
@@ -24,7 +26,12 @@ __all__ = [
     "seed",
     "standard_normal",
     "measure",
+    "measure_truth",
     "READINGS",
+    "READING_SIZE",
+    "FORCE_TRUE",
+    "TEST_POSITION_TRUE",
+    "TEST_VELOCITY_TRUE",
     "FORCE",
     "SPOOL",
     "LOAD_POSITION",
@@ -34,9 +41,12 @@ __all__ = [
     "PRESSURE_B",
 ]
 
-# Layout of a reading vector.
+# Layout of a reading vector: the sensors ...
 FORCE, SPOOL, LOAD_POSITION, LOAD_VELOCITY, TEST_POSITION, PRESSURE_A, PRESSURE_B = range(7)
 READINGS = 7
+# ... then the simulated plant's truth at the same instant.
+FORCE_TRUE, TEST_POSITION_TRUE, TEST_VELOCITY_TRUE = range(READINGS, READINGS + 3)
+READING_SIZE = READINGS + 3
 
 
 class SensorParams(NamedTuple):
@@ -145,3 +155,12 @@ def measure(x, sp, out):
     out[TEST_POSITION] = np.round(x[X_D] / sp.test_lsb_mm) * sp.test_lsb_mm
     out[PRESSURE_A] = _adc(x[P_A], sp.pressure_noise_std_mpa, sp.pressure_lsb_mpa, sp.pressure_range_mpa)
     out[PRESSURE_B] = _adc(x[P_B], sp.pressure_noise_std_mpa, sp.pressure_lsb_mpa, sp.pressure_range_mpa)
+
+
+@njit(cache=True)
+def measure_truth(x, sp, out):
+    """Write plant state ``x``'s noise-free force, test-article position and speed into ``out``
+    (FORCE_TRUE ... TEST_VELOCITY_TRUE)."""
+    out[FORCE_TRUE] = sp.spring_n_per_mm * (x[X_P] - x[X_D])
+    out[TEST_POSITION_TRUE] = x[X_D]
+    out[TEST_VELOCITY_TRUE] = x[V_D]

@@ -248,7 +248,7 @@ def check(st, p, reading, command_v, force_ref_n, controlled, inputs_ok, late, h
             found |= SENSOR_STUCK
             v[4 * _SLOTS] = stuck
             v[4 * _SLOTS + 1] = reading[stuck]
-        st[PREVIOUS : PREVIOUS + s.READINGS] = reading
+        st[PREVIOUS : PREVIOUS + s.READINGS] = reading[: s.READINGS]
     if abs(force) > p.force_limit_n:
         found |= FORCE_LIMIT
         v[5 * _SLOTS] = force

@@ -131,7 +131,7 @@ class Worker:
         self._cstate = control.new_state()
         self._monitor = InterlockMonitor(bench)
         self._row = np.empty(len(SIGNALS), dtype=np.float32)
-        self._reading = np.zeros(sensors.READINGS)
+        self._reading = np.zeros(sensors.READING_SIZE)
         self._simulated = isinstance(io, SimulatedBench)
         self._bind()
 
