@@ -12,6 +12,7 @@ informs:
   - valve.rated_flow_l_min
   - supply.pressure_mpa
   - fluid.bulk_modulus_mpa
+  - cylinder.leakage_mm3_s_per_mpa
 mode: force
 preload_n: 2000
 fade_in_s: 1

@@ -9,6 +9,9 @@ informs:
   - valve.bandwidth_hz
   - valve.rated_flow_l_min
   - cylinder.viscous_friction_n_s_per_mm
+  - valve.flow_ratio_extension
+  - valve.flow_ratio_retraction
+  - cylinder.coulomb_friction_n
 mode: open_loop
 fade_in_s: 0.5
 fade_out_s: 0.5

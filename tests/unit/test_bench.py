@@ -47,7 +47,7 @@ def test_override_values_parse_as_yaml_scalars():
         ("valve.colour=red", "valve.colour", "Extra inputs are not permitted"),
         ("supply.pressure_mpa=high", "supply.pressure_mpa", "valid number"),
         ("spring.coupled=maybe", "spring.coupled", "valid boolean"),
-        ("test_article.model=elastic", "test_article.model", "'rigid' or 'compliant'"),
+        ("test_article.model=elastic", "test_article.model", "'rigid', 'compliant' or 'active'"),
         ("interlocks.soft_stroke_mm=100", "interlocks.soft_stroke_mm", "must lie inside the stroke"),
         ("interlocks.force_action=ignore", "interlocks.force_action", "'warn', 'unload' or 'valve_off'"),
     ],

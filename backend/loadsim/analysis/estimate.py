@@ -1,8 +1,8 @@
 """Bench parameters fitted to records: nonlinear least squares of the one-loop replay (issue 14).
 
 Each record is replayed through :func:`loadsim.analysis.predict.replay` (its reference in
-closed loop, its valve command in open loop, its measured test-article motion) with the
-controller it ran with, designed once from the starting bench and its stored settings, never
+closed loop, its valve command in open loop, its measured test-article motion; for a fit of
+a test-article key its set-point through the article's model instead) with the controller it ran with, designed once from the starting bench and its stored settings, never
 redesigned per candidate. The model's sensors are noise-free and fine-grained, so a replay
 gives the model's own outputs. The residual of each output channel (recorded minus simulated)
 is divided by the channel's noise level, from the bench's sensor section or from a rest
@@ -35,6 +35,7 @@ from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.bench import BenchConfig, ControllerDefaults, merge
 
 __all__ = [
+    "ARTICLE_CHANNEL",
     "BOUND_RATIO",
     "bench_with",
     "FIT_CHANNELS",
@@ -46,6 +47,9 @@ __all__ = [
     "parse_fit_keys",
 ]
 
+#: The test article's measured motion: compared with the model's when a fit moves a test-article
+#: key (the replay then drives the article's model with the recorded set-point, not the motion).
+ARTICLE_CHANNEL = "test_position_mm"
 #: The plant parameters a fit may move (dotted bench keys as ``--set`` takes them), each with the
 #: channels that inform it most directly (a record set without any of them draws a warning). A key
 #: whose default is 0 (Coulomb friction, leakage) is fitted from a positive start given with --set.
@@ -64,6 +68,23 @@ FIT_KEYS: dict[str, tuple[str, ...]] = {
     "cylinder.leakage_mm3_s_per_mpa": ("pressure_a_mpa", "pressure_b_mpa"),
     "cylinder.moving_mass_kg": ("pressure_a_mpa", "pressure_b_mpa"),
     "cylinder.dead_length_mm": ("pressure_a_mpa", "pressure_b_mpa"),
+    "test_article.stiffness_n_per_mm": (ARTICLE_CHANNEL,),
+    "test_article.damping_n_s_per_mm": (ARTICLE_CHANNEL,),
+    "test_article.mass_kg": (ARTICLE_CHANNEL,),
+    "test_article.position_gain_1_s": (ARTICLE_CHANNEL,),
+    "test_article.velocity_feedforward": (ARTICLE_CHANNEL,),
+    "test_article.rate_limit_mm_s": (ARTICLE_CHANNEL,),
+    "test_article.compliance_mm_per_kn": (ARTICLE_CHANNEL,),
+}
+#: The test-article model each of its keys belongs to.
+_ARTICLE_MODEL = {
+    "test_article.stiffness_n_per_mm": "compliant",
+    "test_article.damping_n_s_per_mm": "compliant",
+    "test_article.mass_kg": "compliant",
+    "test_article.position_gain_1_s": "active",
+    "test_article.velocity_feedforward": "active",
+    "test_article.rate_limit_mm_s": "active",
+    "test_article.compliance_mm_per_kn": "active",
 }
 #: Output channels compared with the replay. The valve command is left out: in open loop it is
 #: the input, in closed loop the controller's function of the recorded force (no news).
@@ -125,6 +146,11 @@ def parse_fit_keys(given: Sequence[str], bench: BenchConfig) -> list[str]:
             raise ConfigError(f"fit: {key}: the bench's spring is uncoupled (a free piston), its records hold no spring")
         if key == "valve.damping_ratio" and bench.valve.order == 1:
             raise ConfigError(f"fit: {key}: the bench's spool is first order (valve.order 1), which has no damping ratio")
+        model = _ARTICLE_MODEL.get(key)
+        if model is not None and bench.test_article.model != model:
+            raise ConfigError(
+                f"fit: {key} belongs to the {model} test article; the bench's is {bench.test_article.model} (test_article.model)"
+            )
         if not _value(bench, key) > 0:
             raise ConfigError(f"fit: {key} starts at {_value(bench, key)!r}; a fit needs a positive starting value (--set it)")
     return keys
@@ -156,6 +182,7 @@ def _quantisation(bench: BenchConfig) -> dict[str, float]:
         "load_velocity_mm_s": s.load_encoder_resolution_mm / bench.controller.period_s / math.sqrt(6),
         "pressure_a_mpa": sigma * s.pressure_range_mpa,
         "pressure_b_mpa": sigma * s.pressure_range_mpa,
+        ARTICLE_CHANNEL: s.test_encoder_resolution_mm / math.sqrt(12),
     }
 
 
@@ -177,7 +204,7 @@ def noise_levels(bench: BenchConfig, open_loop: bool = False, rest: Record | Non
         raise ConfigError(f"the rest record has {len(rest)} samples; noise levels need at least {MIN_ROWS}")
     levels = _quantisation(bench)
     ticks = np.arange(len(rest), dtype=np.float64)
-    for name in FIT_CHANNELS:
+    for name in levels:
         values = rest.channel(name)
         finite = np.isfinite(values)
         if finite.sum() >= MIN_ROWS:
@@ -237,18 +264,24 @@ def _check(bench: BenchConfig, items: Sequence[FitRecord], warnings: list[str]) 
                 warnings.append(f"{item.name} was recorded on another bench ({what}); it is replayed on {bench.name!r}")
 
 
+def _through_article(keys: Sequence[str]) -> bool:
+    """Whether the replays drive the test-article model (a fit of one of its keys)."""
+    return any(key in _ARTICLE_MODEL for key in keys)
+
+
 def _prepare(bench: BenchConfig, items: Sequence[FitRecord], keys: list[str], rest: Record | None, warnings: list[str]) -> list[_Prepared]:
     prepared = []
     noise = {loop: noise_levels(bench, loop, rest) for loop in {item.open_loop for item in items}}
+    compared = FIT_CHANNELS + ((ARTICLE_CHANNEL,) if _through_article(keys) else ())
     for item in items:
         channels = []
-        for name in FIT_CHANNELS:
+        for name in compared:
             if np.isfinite(item.record.channel(name)).any():
                 channels.append(name)
             else:
                 warnings.append(f"{item.name} has no {name}: left out of its residuals")
         if not channels:
-            raise ConfigError(f"{item.name}: none of the channels {', '.join(FIT_CHANNELS)} to compare with the model")
+            raise ConfigError(f"{item.name}: none of the channels {', '.join(compared)} to compare with the model")
         recorded = np.column_stack([item.record.channel(name) for name in channels])
         prepared.append(
             _Prepared(
@@ -308,12 +341,13 @@ def estimate(
     start = bench.model_dump()
     start["sensors"] = {**start["sensors"], **_EXACT_SENSORS}
     initial = np.array([_value(bench, key) for key in keys])
+    through_article = _through_article(keys)
 
     def simulate(theta: np.ndarray) -> list[tuple[_Prepared, np.ndarray]]:
         candidate = bench_with(start, keys, initial * np.exp(theta))
         out = []
         for p in prepared:
-            simulated, _ = replay(candidate, p.item.record, p.item.open_loop, controller=p.controller)
+            simulated, _ = replay(candidate, p.item.record, p.item.open_loop, controller=p.controller, through_article=through_article)
             error = p.recorded - np.column_stack([simulated.channel(name) for name in p.channels])
             out.append((p, error))
         return out

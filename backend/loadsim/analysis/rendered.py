@@ -29,7 +29,7 @@ B = G H e^{-sT} g_d E_v + G_FXd:
 
     rendered impedance  Z_r = -F/X_d = (G H e^{-sT} N - B) / (1 + K_p G H e^{-sT})
     load loop           L = P_a G H e^{-sT} N / (1 + K_p G H e^{-sT} - P_a B),
-                        P_a = 1 / (m_t s^2 + c_t s + k_t)
+                        P_a = 1 / (m_t s^2 + c_t s + k_t)  (an active article's K C / (s + K))
 
 L is the return ratio at the load law's output: the loop the virtual load closes through
 the force loop, the article's own servo and the I/O delay (L = 0 without a load, so its
@@ -52,7 +52,7 @@ from loadsim.analysis.frf import FrequencyResponse
 from loadsim.controller.design import design_controller
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.linear import linearise, margins
+from loadsim.physics.linear import article_compliance_mm_per_n, linearise, margins
 
 __all__ = [
     "MIN_GAIN_MARGIN_DB",
@@ -190,7 +190,7 @@ class _LoadLoop:
                 raise ConfigError(f"{name}={value}: the virtual load's parameters must be finite numbers")
         if not bench.spring.coupled:
             raise ConfigError("spring.coupled is false: a free piston renders no load")
-        if bench.test_article.model != "compliant":
+        if bench.test_article.model == "rigid":
             raise ConfigError("test_article.model is rigid: a rigid article does not yield, so no loop closes through it")
         paths = {
             name: {"enabled": getattr(bench.controller, name).enabled if on is None else on}
@@ -237,8 +237,7 @@ class _LoadLoop:
             ff = p.reference_gain_extension_v_s_per_n * tustin * z_est
         n = p.kp_v_per_n * z_est + ff
         b = forward * p.disturbance_gain_extension_v_per_mm_s * e_v + np.polyval(model.fxd_num, s) / np.polyval(model.den, s)
-        article = bench.test_article
-        p_a = 1.0 / (article.mass_kg * _KG_TO_T * s**2 + article.damping_n_s_per_mm * s + article.stiffness_n_per_mm)
+        p_a = article_compliance_mm_per_n(bench, s)
         return n, b, forward, p_a, self.k + self.c * s + self.m * s**2
 
     def rendered(self, w_rad_s) -> np.ndarray:

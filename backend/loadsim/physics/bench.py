@@ -190,14 +190,19 @@ class Sensors(BaseModel):
 
 
 class TestArticle(BaseModel):
-    """The actuator under test: rigid (follows its set-point) or a compliant position servo."""
+    """The actuator under test: rigid (follows its set-point), compliant (a spring-damper-mass
+    about its set-point) or active (a position loop with a rate limit, :mod:`loadsim.physics.article`)."""
 
     __test__ = False  # not a pytest test class
     model_config = _STRICT
-    model: Literal["rigid", "compliant"] = "rigid"
-    stiffness_n_per_mm: float = Field(170.0, gt=0, description="servo stiffness about its set-point")
-    damping_n_s_per_mm: float = Field(29.0, ge=0)
-    mass_kg: float = Field(20.0, gt=0)
+    model: Literal["rigid", "compliant", "active"] = "rigid"
+    stiffness_n_per_mm: float = Field(170.0, gt=0, description="compliant: servo stiffness about its set-point")
+    damping_n_s_per_mm: float = Field(29.0, ge=0, description="compliant: servo damping about its set-point")
+    mass_kg: float = Field(20.0, gt=0, description="compliant: moving mass")
+    position_gain_1_s: float = Field(100.0, gt=0, le=5000, description="active: position-loop gain K, speed per mm of error")
+    velocity_feedforward: float = Field(1.0, ge=0, le=2, description="active: share f of the set-point's speed fed forward")
+    rate_limit_mm_s: float = Field(250.0, gt=0, description="active: the speed its saturated valve gives")
+    compliance_mm_per_kn: float = Field(0.5, ge=0, le=100, description="active: yield C per kN of load force held")
 
 
 InterlockAction = Literal["warn", "unload", "valve_off"]

@@ -50,6 +50,7 @@ __all__ = [
     "gain_crossover_hz",
     "closed_loop_figures",
     "dual_ten_band_hz",
+    "article_compliance_mm_per_n",
 ]
 
 Direction = Literal["extension", "retraction"]
@@ -176,6 +177,23 @@ def linearise(
         fxd_num=(-ks * c * m, -ks * (c * b + kc * m), -ks * (kc * b + area * ap), 0.0),
         den=den,
     )
+
+
+def article_compliance_mm_per_n(bench: BenchConfig, s: np.ndarray) -> np.ndarray:
+    """X_d(s)/F(s): how the test article yields to the load force, the inverse of its dynamic
+    stiffness as the load sees it, at the complex frequencies ``s`` (set-point held).
+
+    Compliant: 1 / (m s^2 + c s + k). Active, inside its rate limit: K C / (s + K), a static
+    stiffness 1/C rising above its loop's corner K (:mod:`loadsim.physics.article`). Rigid: 0.
+    """
+    s = np.asarray(s, dtype=complex)
+    art = bench.test_article
+    if art.model == "compliant":
+        return 1.0 / (art.mass_kg * 1e-3 * s**2 + art.damping_n_s_per_mm * s + art.stiffness_n_per_mm)
+    if art.model == "active":
+        gain = art.position_gain_1_s
+        return gain * art.compliance_mm_per_kn * 1e-3 / (s + gain)
+    return np.zeros_like(s)
 
 
 def loop_response(model: LinearModel, kp_v_per_n: float, w_rad_s: np.ndarray, delay_s: float = 0.0) -> np.ndarray:

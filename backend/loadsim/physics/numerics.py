@@ -17,6 +17,7 @@ __all__ = [
     "END_STOP_STIFFNESS_N_PER_MM",
     "MAX_MODE_OMEGA_H",
     "hydraulic_mode_rad_s",
+    "active_article_pole_1_s",
     "end_stop_rad_s",
     "fewest_substeps",
 ]
@@ -46,7 +47,17 @@ def end_stop_rad_s(bench: BenchConfig) -> float:
     return math.sqrt(END_STOP_STIFFNESS_N_PER_MM / bench.moving_mass_t)
 
 
+def active_article_pole_1_s(bench: BenchConfig) -> float:
+    """An active test article's real pole on the spring pack, K (1 + C k_s); 0 for the other models."""
+    art = bench.test_article
+    if art.model != "active":
+        return 0.0
+    return art.position_gain_1_s * (1 + art.compliance_mm_per_kn * 1e-3 * bench.spring_stiffness_n_per_mm)
+
+
 def fewest_substeps(bench: BenchConfig) -> int:
-    """The fewest sub-steps per control period with omega h <= 1 on the hydraulic mode."""
-    needed = hydraulic_mode_rad_s(bench) * bench.controller.period_s / MAX_MODE_OMEGA_H
+    """The fewest sub-steps per control period with omega h <= 1 on the hydraulic mode (and on an
+    active test article's pole)."""
+    fastest = max(hydraulic_mode_rad_s(bench), active_article_pole_1_s(bench))
+    needed = fastest * bench.controller.period_s / MAX_MODE_OMEGA_H
     return max(1, math.ceil(needed * (1 - 1e-9)))

@@ -24,6 +24,7 @@ import numpy as np
 
 from loadsim.compiled import njit
 from loadsim.errors import ConfigError
+from loadsim.physics.article import ACTIVE, COMPLIANT, MODELS, RIGID, active_speed_mm_s
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.numerics import (
     COULOMB_SPEED_MM_S,
@@ -99,10 +100,14 @@ class PlantParams(NamedTuple):
     stop_stiffness_n_per_mm: float
     stop_damping_n_s_per_mm: float
     stop_rate_rad_s: float  # the moving mass on the end-stop contact
-    compliant: float  # 1.0 compliant test article, 0.0 rigid
+    article: int  # the test article's model: article.RIGID, COMPLIANT or ACTIVE
     article_stiffness_n_per_mm: float
     article_damping_n_s_per_mm: float
     inverse_article_mass_1_t: float
+    article_gain_1_s: float  # an active article's position gain, feedforward, rate limit and compliance
+    article_feedforward: float
+    article_rate_limit_mm_s: float
+    article_compliance_mm_per_n: float
     chamber_rate_mm3_per_s_v: float  # beta K_v r_max / sqrt(dp_l): a chamber pole's bound is this |x_v| / V ...
     leakage_rate_mm3_per_s: float  # ... plus beta C / V
     friction_pole_1_s: float  # F_c / (v_s m): the Coulomb friction's stiffest pole, at standstill
@@ -183,10 +188,14 @@ def plant_params(bench: BenchConfig, substeps: int | None = None) -> PlantParams
         stop_stiffness_n_per_mm=END_STOP_STIFFNESS_N_PER_MM,
         stop_damping_n_s_per_mm=2 * END_STOP_DAMPING_RATIO * math.sqrt(END_STOP_STIFFNESS_N_PER_MM * mass_t),
         stop_rate_rad_s=end_stop_rad_s(bench),
-        compliant=1.0 if article.model == "compliant" else 0.0,
+        article=MODELS[article.model],
         article_stiffness_n_per_mm=article.stiffness_n_per_mm,
         article_damping_n_s_per_mm=article.damping_n_s_per_mm,
         inverse_article_mass_1_t=1 / (article.mass_kg * 1e-3),
+        article_gain_1_s=article.position_gain_1_s,
+        article_feedforward=article.velocity_feedforward,
+        article_rate_limit_mm_s=article.rate_limit_mm_s,
+        article_compliance_mm_per_n=article.compliance_mm_per_kn * 1e-3,
         chamber_rate_mm3_per_s_v=beta * bench.flow_gain_mm3_s_v_sqrt_mpa * _widest_ratio(bench) / math.sqrt(laminar),
         leakage_rate_mm3_per_s=beta * cylinder.leakage_mm3_s_per_mpa,
         friction_pole_1_s=cylinder.coulomb_friction_n / (COULOMB_SPEED_MM_S * mass_t),
@@ -236,12 +245,28 @@ def _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, x_sp_mm, v_sp_mm_s, p):
     if p.coulomb_friction_n > 0.0:
         friction_n += p.coulomb_friction_n * math.tanh(v_p / COULOMB_SPEED_MM_S)
     a_p = (p.area_a_mm2 * p_a - p.area_b_mm2 * p_b - friction_n - spring_n + stop_n) * p.inverse_mass_1_t
-    if p.compliant > 0.0:
+    if p.article == COMPLIANT:
         a_d = (
             p.article_stiffness_n_per_mm * (x_sp_mm - x_d) + p.article_damping_n_s_per_mm * (v_sp_mm_s - v_d) + spring_n
         ) * p.inverse_article_mass_1_t
         return dp_a, dp_b, v_p, a_p, v_d, a_d
+    if p.article == ACTIVE:
+        return dp_a, dp_b, v_p, a_p, _active_speed(x_d, x_sp_mm, v_sp_mm_s, spring_n, p), 0.0
     return dp_a, dp_b, v_p, a_p, v_sp_mm_s, 0.0
+
+
+@njit(cache=True, inline="always")
+def _active_speed(x_d, x_sp_mm, v_sp_mm_s, spring_n, p):
+    return active_speed_mm_s(
+        x_d,
+        x_sp_mm,
+        v_sp_mm_s,
+        spring_n,
+        p.article_gain_1_s,
+        p.article_feedforward,
+        p.article_rate_limit_mm_s,
+        p.article_compliance_mm_per_n,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -296,9 +321,10 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
     The command is held over the period (zero-order hold), so a first-order spool follows its
     lag exactly (a second-order one is integrated by RK4, apart from the hydraulics it drives); a sub-step on the end stop or with a stiff chamber is split into equal
     micro-steps (their largest count goes to ``work[0]``). The test-article set-point moves from
-    ``x_sp_mm`` at ``v_sp_mm_s``; a rigid test article is put on its set-point.
+    ``x_sp_mm`` at ``v_sp_mm_s``; a rigid test article is put on its set-point, an active one's
+    speed is set from its law at the period's end.
     """
-    if p.compliant == 0.0:
+    if p.article == RIGID:
         x[X_D] = x_sp_mm
         x[V_D] = v_sp_mm_s
     u = min(max(u_v, -p.max_command_v), p.max_command_v)
@@ -357,6 +383,8 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
             v_d += w * (f1 + 2.0 * (f2 + f3) + f4)
             x_v = x_v_next
             t += h
+    if p.article == ACTIVE:  # its speed is its law's at the period's end (the state holds no speed of its own)
+        v_d = _active_speed(x_d, x_sp_mm + v_sp_mm_s * period_s, v_sp_mm_s, p.spring_n_per_mm * (x_p - x_d), p)
     x[X_V], x[P_A], x[P_B], x[X_P], x[V_P], x[X_D], x[V_D], x[V_V] = x_v, p_a, p_b, x_p, v_p, x_d, v_d, v_v
     work[0] = most
 
@@ -382,7 +410,8 @@ def initial_state(bench: BenchConfig, force_n: float = 0.0, test_position_mm: fl
     """An equilibrium holding ``force_n`` on a test article whose set-point is ``test_position_mm``.
 
     The valve is at null, the chamber pressures are the extension-steady ones for
-    p_L = F/A_A, and the spring is compressed by F/k_s (a compliant article yields F/k).
+    p_L = F/A_A, and the spring is compressed by F/k_s (a compliant article yields F/k, an
+    active one C F).
     """
     x = np.zeros(STATE_SIZE)
     coupled = bench.spring.coupled
@@ -391,6 +420,8 @@ def initial_state(bench: BenchConfig, force_n: float = 0.0, test_position_mm: fl
     x_d = test_position_mm
     if bench.test_article.model == "compliant" and coupled:
         x_d += load_n / bench.test_article.stiffness_n_per_mm
+    elif bench.test_article.model == "active" and coupled:
+        x_d += load_n * bench.test_article.compliance_mm_per_kn * 1e-3
     x[X_D] = x_d
     x[X_P] = x_d + load_n / bench.spring_stiffness_n_per_mm if coupled else 0.0
     return x

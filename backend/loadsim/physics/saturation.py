@@ -183,11 +183,16 @@ def loaded_test_velocity_mm_s(bench: BenchConfig, force_n: np.ndarray, setpoint_
     """Test-article speed under load: its set-point motion plus the yield the force causes.
 
     A compliant article is the servo ``m x'' = k (x_sp - x) + c (x_sp' - x') + F``; its linear
-    response is computed from rest by a bilinear discretisation. A rigid article follows
-    its set-point.
+    response is computed from rest by a bilinear discretisation. An active article's speed
+    is its law's, rate limit included (:func:`loadsim.physics.article.loaded_speed_mm_s`). A
+    rigid article follows its set-point.
     """
     if bench.test_article.model == "rigid" or not bench.spring.coupled:
         return np.gradient(setpoint_mm, period_s) if setpoint_mm.size > 1 else np.zeros_like(setpoint_mm)
+    if bench.test_article.model == "active":
+        from loadsim.physics.article import loaded_speed_mm_s  # compiled: loaded only for an active article
+
+        return loaded_speed_mm_s(bench, force_n, setpoint_mm, period_s)
     art = bench.test_article
     m, c, k = art.mass_kg * 1e-3, art.damping_n_s_per_mm, art.stiffness_n_per_mm
     den = [m, c, k]
