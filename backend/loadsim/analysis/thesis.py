@@ -161,4 +161,12 @@ def comparison_markdown(catalogue_path: Path, revised_path: Path, rows: list[dic
             f"| {q.label} ({q.unit}) | {q.source} | {q.thesis:g} | {row['catalogue']:.4g} | {row['catalogue_difference']} "
             f"| {row['revised']:.4g} | {row['revised_difference']} |"
         )
+    lines += [
+        "",
+        "The revised bench changes only the test article (its file gives the thesis source of each value). Left",
+        "as differences: the 10 Hz gain with F_u (0.7 dB measured) wants a softer article than the 5.1 errors",
+        "allow; the errors with F_d are dominated by the sensor noise and the Kalman estimate, whose thesis",
+        "readings (100 and 200 N) are rough; and the article's speed under 5.3's large loads comes from its",
+        "valve's flow falling with load pressure, which the active model's linear compliance does not model.",
+    ]
     return "\n".join(lines) + "\n"
