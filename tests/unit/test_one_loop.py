@@ -36,11 +36,17 @@ def _cli(*args, timeout=300):
         ("hil/hinge-table-manoeuvre", ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"], None),
         ("hil/spring-300n-per-mm-2hz", [], True),
         ("hil/hinge-table-manoeuvre", ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"], True),
+        (
+            "thesis/disturbance-rejection",
+            ["test_article.model=active", "test_article.rate_limit_mm_s=180", "io.measurement_delay_ticks=2"],
+            None,
+        ),
     ],
 )
 def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_aware_ff):
-    """Ticked by the worker, the simulated bench gives the offline record sample for sample,
-    with the I/O delays too, at 2 and 4 kHz, and with a virtual load (whose force is recorded),
+    """Ticked by the worker, the simulated bench gives the offline record sample for sample (its
+    truth channels included), with the I/O delays too, at 2 and 4 kHz, on the active test article
+    at its rate limit, and with a virtual load (whose force is recorded),
     also with the load-aware reference feedforward (``load_aware_ff``: set on the profile's load)."""
     bench = load_bench(BENCHES / "metu-2014.yaml", overrides)
     profile = load_profile(REPO / "profiles" / f"{name}.yaml")
@@ -59,6 +65,7 @@ def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_awa
     assert len(record) > len(expected)  # the unload is recorded too
     np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
     assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
+    assert np.isfinite(expected.channel("force_true_n")).all()
 
 
 def test_real_time_run_gives_the_metrics_of_simulate(tmp_path):
