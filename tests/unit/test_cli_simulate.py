@@ -15,7 +15,7 @@ from tests.conftest import BENCHES, REPO
 THESIS = REPO / "profiles" / "thesis"
 CHIRP = THESIS / "force-tracking-chirp.yaml"
 FREE_PISTON = BENCHES / "metu-2014-free-piston.yaml"
-RUN_KEYS = {"rms_error_n", "max_abs_error_n", "saturated_fraction", "peak_force_n", "duration_s", "samples", "warnings"}
+RUN_KEYS = {"rms_error_n", "max_abs_error_n", "rms_error_true_n", "saturated_fraction", "peak_force_n", "duration_s", "samples", "warnings"}
 
 
 def run(*args) -> subprocess.CompletedProcess:
@@ -96,7 +96,7 @@ def test_open_loop_simulate_has_no_force_error(open_loop_record):
     """An open-loop run reports null force-error metrics (its reference is a command in V)."""
     data, _ = open_loop_record
     assert set(data) == RUN_KEYS
-    assert data["rms_error_n"] is None and data["max_abs_error_n"] is None
+    assert data["rms_error_n"] is None and data["max_abs_error_n"] is None and data["rms_error_true_n"] is None
     assert data["duration_s"] == pytest.approx(10.0, abs=0.01)
 
 
