@@ -20,7 +20,7 @@ from loadsim.campaigns.spec import CampaignSpec, resolve_campaign
 from loadsim.physics.bench import load_bench
 from tests.api.conftest import Deployment, deployment
 from tests.api.live import audit_entries, bearer, settle, wait_bench_state, wait_until
-from tests.campaign_specs import PROFILE, small_sizing
+from tests.campaign_specs import PROFILE, assert_parquet_matches_csv, small_sizing
 from tests.dask_loopback import start_dask, start_scheduler, stop_dask
 from tests.db import BACKENDS
 
@@ -131,6 +131,10 @@ def test_a_campaign_runs_to_its_summary_and_rows_that_viewers_read_and_export(id
         assert line[2] == row["verdict"] and float(line[4]) == row["parameters"]["supply.pressure_mpa"]
         rms = row["metrics"].get(f"{PROFILE}:rms_error_n")
         assert line[table[0].index(f"{PROFILE}:rms_error_n")] == ("" if rms is None else repr(rms))
+    parquet = viewer.get(f"/campaigns/{campaign_id}/samples.parquet")
+    assert parquet.status_code == 200 and parquet.headers["content-type"] == "application/vnd.apache.parquet"
+    assert f'filename="campaign-{campaign_id}-samples.parquet"' in parquet.headers["content-disposition"]
+    assert assert_parquet_matches_csv(parquet.content, exported.text) == 10
 
     # Viewers read; only operators start and cancel.
     assert viewer.get(f"/campaigns/{campaign_id}").json()["summary"] == summary
@@ -141,6 +145,7 @@ def test_a_campaign_runs_to_its_summary_and_rows_that_viewers_read_and_export(id
     assert refused.status_code == 409 and "is done" in refused.json()["detail"]
     assert http.get("/campaigns/999999").status_code == 404
     assert http.get("/campaigns/999999/samples").status_code == 404
+    assert http.get("/campaigns/999999/samples.parquet").status_code == 404
     assert server.client().get("/campaigns").status_code == 401
 
 
@@ -169,6 +174,8 @@ def test_a_sizing_study_stores_its_designs_with_their_cost(idle_bench, make_user
         "valve.rated_drop_mpa",
     ]
     assert [line[1] for line in table[1:]] == [row["design"] for row in rows]
+    exported = http.get(f"/campaigns/{done['id']}/samples.csv").text
+    assert assert_parquet_matches_csv(http.get(f"/campaigns/{done['id']}/samples.parquet").content, exported) == 4
     refused = http.post("/campaigns", json={**SIZING, "sizing": {**SIZING["sizing"], "valves": "valves.yaml"}})
     assert refused.status_code == 422 and "give the catalogue inline" in refused.text, refused.text
 
@@ -240,6 +247,7 @@ def test_refused_while_the_bench_is_armed_and_held_to_one_process_if_it_arms_dur
         campaign_id = started.json()["id"]
         wait_campaign(http, campaign_id, lambda c: c["samples_done"] > 0, what="its first batch")
         assert cluster_processes(server) == PROCESSES
+        assert http.post("/bench/lease").status_code == 200  # renewed: a loaded machine may take the lease's 30 s to start the cluster
         assert http.post("/bench/arm").status_code == 200
         held = wait_campaign(
             http, campaign_id, lambda c: "held to 1 process while the bench is armed" in c["message"] or c["state"] in ENDED

@@ -3,6 +3,7 @@ started Dask clusters against a brute-force loop, the summaries and ``loadsim ca
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import os
@@ -13,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import yaml
 
@@ -20,8 +22,9 @@ from loadsim.analysis.metrics import run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.campaigns import load_campaign, sample_parameters
 from loadsim.campaigns.execute import run_campaign
+from loadsim.campaigns.sampling import sample_seed
 from loadsim.campaigns.spec import Budget
-from loadsim.campaigns.summary import spearman, summarize, wilson_interval
+from loadsim.campaigns.summary import first_order_index, spearman, summarize, wilson_interval
 from loadsim.cli.main import main
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
@@ -153,6 +156,21 @@ def test_wilson_interval_and_rank_correlation():
     assert spearman(x, np.ones_like(x)) is None
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_first_order_index_of_a_linear_metric_is_its_share_of_the_variance(seed):
+    """y = 4 a + b, a and b uniform: S_a = 16/17 and S_b = 1/17 within 0.03 from 2000 samples, an
+    unrelated parameter's index within 0.02 of 0; a parameter of three values is grouped by value."""
+    rng = np.random.default_rng(seed)
+    a, b, c = rng.random((3, 2000))
+    y = 4 * a + b
+    assert first_order_index(a, y) == pytest.approx(16 / 17, abs=0.03)
+    assert first_order_index(b, y) == pytest.approx(1 / 17, abs=0.03)
+    assert first_order_index(c, y) < 0.02
+    levels = np.repeat([1.0, 2.0, 3.0], 1000)
+    assert first_order_index(levels, levels + rng.normal(0, 1, 3000)) == pytest.approx((2 / 3) / (2 / 3 + 1), abs=0.03)
+    assert first_order_index(a[:10], y[:10]) is None and first_order_index(np.ones(100), y[:100]) is None
+
+
 def test_same_seed_gives_identical_results_on_one_and_two_workers(small, on_two):
     on_one = run_campaign(small, workers=1, batch_size=7)
     assert on_one.workers == 1 and on_two.workers == 2 and on_one.batch_size != on_two.batch_size
@@ -254,21 +272,44 @@ def test_cli_bad_spec_is_one_line(tmp_path, capsys):
     assert err.startswith("loadsim campaign: spec.yaml: criteria.0.metric: ") and err.count("\n") == 1
     assert main(["campaign", "run", str(REPO / "profiles" / "campaigns" / "thesis-tolerance.yaml"), "--samples", "0"]) == 2
     assert "--samples 0" in capsys.readouterr().err
+    assert main(["campaign", "run", str(REPO / "profiles" / "campaigns" / "thesis-tolerance.yaml"), "--out", "samples.xlsx"]) == 2
+    assert capsys.readouterr().err == "loadsim campaign: --out samples.xlsx: give a file ending in .csv or .parquet\n"
 
 
-def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring():
-    """200 samples of the shipped study: the JSON contract, and for the 6 kN profile a parameter
-    of the valve's speed (flow gain or supply) drives its margin and saturation more than the spring."""
+def test_cli_writes_every_sample_as_csv(small, tmp_path, capsys):
+    spec, out = write_spec(tmp_path, SMALL), tmp_path / "samples.csv"
+    assert main(["campaign", "run", str(spec), "--samples", "6", "--workers", "1", "--json", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    lines = list(csv.reader(out.open(encoding="utf-8")))
+    assert lines[0][:8] == ["index", "seed", "verdict", "reason", *SMALL["parameters"]]
+    assert [line[0] for line in lines[1:]] == [str(i) for i in range(6)]
+    assert [line[2] for line in lines[1:]].count("pass") == summary["passed"]
+    assert [float(line[4]) for line in lines[1:]] == [sample_parameters(small, i)["supply.pressure_mpa"] for i in range(6)]
+
+
+def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring(tmp_path):
+    """200 samples of the shipped study: the JSON contract, every sample written as Parquet, and for
+    the 6 kN profile a parameter of the valve's speed (flow gain or supply) drives its margin and
+    saturation more than the spring."""
     spec = REPO / "profiles" / "campaigns" / "thesis-tolerance.yaml"
     out = subprocess.run(
-        [sys.executable, "-m", "loadsim.cli.main", "campaign", "run", str(spec), "--samples", "200", "--workers", "2", "--json"],
+        [sys.executable, "-m", "loadsim.cli.main", "campaign", "run", str(spec), "--samples", "200", "--workers", "2", "--json",
+         "--out", str(tmp_path / "samples.parquet")],
         capture_output=True,
         text=True,
         timeout=900,
-    )
+    )  # fmt: skip
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
-    assert list(data) == ["samples", "valid", "passed", "pass_probability", "pass_probability_ci95", "metrics", "sensitivity", "wall_s"]
+    written = pq.read_table(tmp_path / "samples.parquet")
+    assert written.num_rows == 200 and written.column("index").to_pylist() == list(range(200))
+    assert written.column("seed").to_pylist() == [sample_seed(2014, i) for i in range(200)]
+    assert written.column_names[4:7] == ["supply.pressure_mpa", "valve.rated_flow_l_min", "spring.stiffness_n_per_mm"]
+    passed = written.column("passed:thesis/loading-6kn-1hz").to_pylist()
+    assert written.column("verdict").to_pylist().count("pass") == data["passed"] <= sum(passed) < 200
+    assert list(data) == [
+        "samples", "valid", "passed", "pass_probability", "pass_probability_ci95", "metrics", "sensitivity", "sensitivity_index", "wall_s",
+    ]  # fmt: skip
     assert data["samples"] == data["valid"] == 200 and data["wall_s"] > 0
     lo, hi = data["pass_probability_ci95"]
     assert 0 < lo <= data["pass_probability"] <= hi < 1  # the edge profile passes on some benches, not all
@@ -278,6 +319,9 @@ def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring():
         rho = data["sensitivity"][f"thesis/loading-6kn-1hz:{metric}"]
         assert set(rho) == {"supply.pressure_mpa", "valve.rated_flow_l_min", "spring.stiffness_n_per_mm"}
         assert max(abs(rho["valve.rated_flow_l_min"]), abs(rho["supply.pressure_mpa"])) > abs(rho["spring.stiffness_n_per_mm"])
+        index = data["sensitivity_index"][f"thesis/loading-6kn-1hz:{metric}"]
+        assert all(0 <= value <= 1 for value in index.values()) and sum(index.values()) <= 1.1, index
+        assert max(index["valve.rated_flow_l_min"], index["supply.pressure_mpa"]) > index["spring.stiffness_n_per_mm"], index
 
 
 SIZING = {

@@ -7,7 +7,7 @@ from __future__ import annotations
 import csv
 import io
 
-from loadsim.exports.campaigncsv import campaign_csv_blocks
+from loadsim.exports.campaignsamples import campaign_csv_blocks, campaign_parquet_blocks
 from loadsim.server.campaigns import interrupt_orphans
 from loadsim.storage.campaigns import (
     STREAM_ROWS,
@@ -20,6 +20,7 @@ from loadsim.storage.campaigns import (
 )
 from loadsim.storage.db import session_factory
 from loadsim.storage.models import CampaignRow
+from tests.campaign_specs import assert_parquet_matches_csv
 
 PARAMS = {"supply.pressure_mpa": {"distribution": "uniform", "tolerance": "5 %"}}
 
@@ -40,6 +41,11 @@ def _sample(index: int) -> dict:
         "verdict": "pass" if index % 2 else "fail", "reason": "", "metrics": {"p:rms_error_n": 100.0 + index, "p:gain_db_at_hz[5.0]": None},
         "profile_passed": {"p": bool(index % 2)},
     }  # fmt: skip
+
+
+def _empty(sessions) -> CampaignRow:
+    with sessions.begin() as session:
+        return _campaign(session, "empty", total=0)
 
 
 def test_samples_are_stored_in_batches_counted_paged_and_streamed(migrated_engine):
@@ -66,6 +72,9 @@ def test_samples_are_stored_in_batches_counted_paged_and_streamed(migrated_engin
     assert table[1] == ["0", "10", "fail", "", "12.0", "100.0", "", "0"]
     assert table[4] == ["3", "13", "invalid", "cylinder: rod_diameter_mm must be below bore_diameter_mm", "12.003", "", "", ""]
     assert table[STREAM_ROWS + 1][:3] == [str(STREAM_ROWS), str(10 + STREAM_ROWS), "fail"]
+    assert assert_parquet_matches_csv(b"".join(campaign_parquet_blocks(migrated_engine, campaign)), text) == total
+    empty = b"".join(campaign_parquet_blocks(migrated_engine, _empty(sessions)))
+    assert assert_parquet_matches_csv(empty, "index,seed,verdict,reason,supply.pressure_mpa\n") == 0
 
 
 def test_campaigns_left_live_are_interrupted_and_keep_their_samples(migrated_engine):

@@ -26,7 +26,7 @@ from pydantic import ValidationError
 
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
-from loadsim.campaigns.sampling import sample_parameters
+from loadsim.campaigns.sampling import sample_parameters, sample_seed
 from loadsim.campaigns.spec import Campaign
 from loadsim.controller.virtual_load import planned_force_n
 from loadsim.errors import ConfigError, describe_validation_error
@@ -82,18 +82,33 @@ class SampleResult:
     compute_s: float = field(default=0.0, compare=False)  # wall time of the sample's own work
     design: str = ""  # a sizing study's combination, named
     cost: float | None = None  # and its cost proxy
+    seed: int | None = None  # a Monte Carlo sample's own seed (sampling.sample_seed)
 
     @classmethod
     def of(cls, campaign: Campaign, index: int, status: SampleStatus, **fields) -> SampleResult:
-        """Sample ``index`` of the campaign with its parameter values (and design) filled in."""
+        """Sample ``index`` of the campaign with its parameter values (and design, or seed) filled in."""
         if campaign.sizing:
             design = campaign.design(index)
             return cls(index, design.values, status, design=design.label, cost=design.cost, **fields)
-        return cls(index, sample_parameters(campaign, index), status, **fields)
+        return cls(index, sample_parameters(campaign, index), status, seed=sample_seed(campaign.spec.seed, index), **fields)
 
     @property
     def passed(self) -> bool:
         return self.status == "ok" and all(self.profile_passed.values())
+
+    @property
+    def verdict(self) -> str:
+        """pass or fail for a graded sample, invalid for no bench, error for a failed task."""
+        if self.status == "ok":
+            return "pass" if self.passed else "fail"
+        return "invalid" if self.status == "invalid" else "error"
+
+    def row(self) -> dict:
+        """The sample as the console stores it (a campaign sample row's values)."""
+        return {
+            "index": self.index, "seed": self.seed, "parameters": self.parameters, "verdict": self.verdict, "reason": self.reason,
+            "metrics": self.metrics, "profile_passed": self.profile_passed, "design": self.design, "cost": self.cost,
+        }  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -140,14 +155,19 @@ def profile_metrics(bench: BenchConfig, profile: Profile, at_hz: tuple[float, ..
     return metrics
 
 
+def _finite(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
 def _flat(metrics: dict[str, Any]) -> dict[str, float | None]:
-    """Scalar metrics as they are, ``name[F]`` for those measured at frequencies; constants left out."""
+    """Scalar metrics as they are, ``name[F]`` for those measured at frequencies, None where not
+    finite; constants left out."""
     flat: dict[str, float | None] = {}
     for key, value in metrics.items():
         if isinstance(value, dict):
-            flat.update({f"{key}[{freq}]": v for freq, v in value.items()})
+            flat.update({f"{key}[{freq}]": _finite(v) for freq, v in value.items()})
         elif key not in _CONSTANT_METRICS:
-            flat[key] = None if value is None or not math.isfinite(value) else float(value)
+            flat[key] = _finite(value)
     return flat
 
 

@@ -1,8 +1,17 @@
 """Summaries of a campaign's samples: the pass probability with its 95 % Wilson interval, the
 5th, 50th and 95th percentiles of each metric, and each metric's sensitivity to each
-parameter as a Spearman rank correlation (-1 .. 1; None where a metric or parameter does not
-vary). Only ``ok`` samples count: an invalid bench is no plausible bench, and a failed task
-measured nothing.
+parameter two ways: as a Spearman rank correlation (-1 .. 1, its sign the direction) and as a
+variance-based (Sobol) first-order index (0 .. 1: the share of the metric's variance that the
+parameter explains alone), each None where a metric or parameter does not vary. Only ``ok``
+samples count: an invalid bench is no plausible bench, and a failed task measured nothing.
+
+The first-order index S_i = Var(E[y | x_i]) / Var(y) is estimated from the Monte Carlo samples
+themselves, with no special design: the samples are put in bins of x_i (equal counts of the
+sorted values, about sqrt(n) bins and at most ``MAX_BINS``; a parameter with that few distinct
+values, as a sizing study's grid, is grouped by value), and the share of y's variance between
+the bins' means, less its sampling bias, is the index (the unbiased one-way ANOVA ratio
+(SSB - (k - 1) SSW / (n - k)) / SST, clipped to 0 .. 1). Binning a smooth effect loses about
+1/k^2 of it. A total index would need n (d + 2) predictions of a pick-freeze design: not given.
 
 A sizing study's summary adds its designs, cheapest first, each with its cost proxy, its
 margin (the least feasibility margin over the profiles, a fraction of the valve's limit speed)
@@ -18,12 +27,25 @@ from scipy.stats import rankdata
 
 from loadsim.campaigns.execute import CampaignRun, SampleResult
 
-__all__ = ["Z_95", "designs", "pareto", "percentiles", "profile_pass", "spearman", "summarize", "wilson_interval"]
+__all__ = [
+    "Z_95",
+    "designs",
+    "first_order_index",
+    "pareto",
+    "percentiles",
+    "profile_pass",
+    "spearman",
+    "summarize",
+    "wilson_interval",
+]
 
 #: The standard normal's two-sided 95 % quantile.
 Z_95 = 1.959963984540054
 #: The fewest samples a percentile or a rank correlation is given for.
 MIN_SAMPLES = 3
+#: The fewest samples a first-order index is given for, and the most bins it uses.
+MIN_INDEX_SAMPLES = 20
+MAX_BINS = 100
 
 
 def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float | None, float | None]:
@@ -54,6 +76,28 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float | None:
     return float(np.corrcoef(rankdata(x), rankdata(y))[0, 1])
 
 
+def first_order_index(x: np.ndarray, y: np.ndarray) -> float | None:
+    """The first-order Sobol index of y on x from given samples, over the pairs where both are
+    finite (the binned estimator of the module's docstring); None with too few samples or no spread."""
+    keep = np.isfinite(x) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    n = x.size
+    if n < MIN_INDEX_SAMPLES or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    bins = int(min(MAX_BINS, max(2, round(math.sqrt(n)))))
+    values, groups = np.unique(x, return_inverse=True)
+    if values.size > bins:  # a continuous parameter: equal-count bins of its sorted values
+        groups = (rankdata(x, method="ordinal").astype(np.int64) - 1) * bins // n
+    counts = np.bincount(groups)
+    counts, means = counts[counts > 0], (np.bincount(groups, y) / np.maximum(counts, 1))[counts > 0]
+    k = counts.size
+    deviation = y - y.mean()
+    total = float(deviation @ deviation)
+    between = float(counts @ (means - y.mean()) ** 2)
+    index = (between - (k - 1) * (total - between) / (n - k)) / total
+    return min(1.0, max(0.0, index))
+
+
 def _column(samples: list[SampleResult], get) -> np.ndarray:
     return np.array([np.nan if (v := get(s)) is None else v for s in samples], dtype=float)
 
@@ -76,6 +120,7 @@ def summarize(run: CampaignRun) -> dict:
         **_proportion(sum(s.passed for s in ok), len(ok)),
         "metrics": {name: percentiles(column) for name, column in columns.items()},
         "sensitivity": {name: {key: spearman(values[key], column) for key in params} for name, column in columns.items()},
+        "sensitivity_index": {name: {key: first_order_index(values[key], column) for key in params} for name, column in columns.items()},
         "wall_s": run.timings_s["wall_s"],
     }
     if run.campaign.sizing:

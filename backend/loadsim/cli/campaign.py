@@ -9,7 +9,12 @@ import signal
 import sys
 from pathlib import Path
 
-__all__ = ["register"]
+from loadsim.errors import ConfigError
+
+__all__ = ["OUT_SUFFIXES", "register"]
+
+#: What ``--out`` writes: CSV or Parquet.
+OUT_SUFFIXES = (".csv", ".parquet")
 
 
 def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
@@ -27,6 +32,7 @@ def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
     )
     run.add_argument("--workers", type=int, help="processes of the local cluster (default: one per core)")
     run.add_argument("--samples", type=int, help="override the specification's sample count")
+    run.add_argument("--out", type=Path, metavar="FILE", help="write every sample (.csv or .parquet), the console's export's columns")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(handler=run_command)
 
@@ -72,11 +78,29 @@ def _progress(done: int, total: int) -> None:
     print(f"\r{done}/{total} samples", end="" if done < total else "\n", file=sys.stderr, flush=True)
 
 
+def _write_samples(path: Path, run) -> None:
+    """Every sample of the run as CSV or Parquet, by the file's suffix."""
+    from loadsim.exports.campaignsamples import SampleColumns, csv_blocks, write_parquet
+
+    graded = next((s for s in run.samples if s.status == "ok"), None)
+    columns = SampleColumns.of(run.campaign.sizing, graded, run.campaign.parameter_names)
+    try:
+        if path.suffix.lower() == ".parquet":
+            write_parquet(path, columns, run.samples)
+        else:
+            with path.open("wb") as out:
+                out.writelines(csv_blocks(columns, run.samples))
+    except OSError as exc:
+        raise ConfigError(f"--out {path}: {exc.strerror or exc}") from None
+
+
 def run_command(args) -> tuple[dict, str]:
     from loadsim.campaigns import load_campaign
     from loadsim.campaigns.execute import run_campaign
     from loadsim.campaigns.summary import profile_pass, summarize
 
+    if args.out is not None and args.out.suffix.lower() not in OUT_SUFFIXES:
+        raise ConfigError(f"--out {args.out}: give a file ending in {' or '.join(OUT_SUFFIXES)}")
     campaign = load_campaign(args.spec)
     if args.samples is not None:
         campaign = campaign.with_samples(args.samples)
@@ -93,4 +117,6 @@ def run_command(args) -> tuple[dict, str]:
     finally:
         signal.signal(signal.SIGINT, previous)
     summary = summarize(run)
+    if args.out is not None:
+        _write_samples(args.out, run)
     return summary, _table(run, summary, profile_pass(run))

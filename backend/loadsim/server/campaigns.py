@@ -2,7 +2,8 @@
 background job, its samples stored batch by batch as they finish, its summary stored at the end.
 
 On the console's own machine (no ``dask_scheduler`` setting) a campaign is a heavy job: it is
-refused while the bench is armed or running, and should the bench arm while it runs, its local
+refused while the bench is armed or running, and should the bench arm while it runs (as the
+supervisor's last heartbeat status says: the campaign never asks the worker itself), its local
 cluster is held to one process until the bench is idle again, so the 1 kHz worker keeps a core
 (the campaign goes on, more slowly). On an external Dask cluster neither applies. A cancel stops
 the batches not yet finished; the finished samples stay, with the summary of those.
@@ -12,7 +13,6 @@ from __future__ import annotations
 
 import logging
 import re
-import time
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING
@@ -20,14 +20,13 @@ from typing import TYPE_CHECKING
 from sqlalchemy.orm import Session, sessionmaker
 
 from loadsim.campaigns import CampaignSpec
-from loadsim.campaigns.sampling import sample_seed
 from loadsim.campaigns.spec import Campaign, resolve_campaign
 from loadsim.errors import ConfigError
-from loadsim.exports.campaigncsv import campaign_csv_blocks
+from loadsim.exports.campaignsamples import campaign_csv_blocks, campaign_parquet_blocks
 from loadsim.jsonsafe import finite_or_none
 from loadsim.server import audit
 from loadsim.server.errors import Conflict, Invalid, NotFound
-from loadsim.server.jobs import Job, JobCancelled, JobContext, JobService
+from loadsim.server.jobs import BUSY_BENCH_STATES, Job, JobCancelled, JobContext, JobService
 from loadsim.server.lifecycles import CAMPAIGNS, advance
 from loadsim.server.settings import Settings
 from loadsim.storage.campaigns import add_samples, count_samples, list_campaigns, live_campaigns, sample_page
@@ -46,9 +45,8 @@ __all__ = [
     "job_of",
     "list_all",
     "samples",
-    "samples_csv",
+    "samples_export",
     "start_campaign",
-    "verdict",
 ]
 
 log = logging.getLogger(__name__)
@@ -56,8 +54,6 @@ log = logging.getLogger(__name__)
 JOB_KIND = "campaign"
 #: Worker processes a local campaign is held to while the bench is armed or running.
 HOLD_PROCESSES = 1
-#: How often a running local campaign asks whether the bench is busy.
-HOLD_CHECK_S = 0.5
 _PROFILE_ERROR = re.compile(r"^profiles\.(\d+): ")
 
 
@@ -76,22 +72,6 @@ def _invalid(spec: CampaignSpec, exc: ConfigError) -> Invalid:
     return Invalid(["body"], text)
 
 
-def verdict(sample: SampleResult) -> str:
-    """pass or fail for a graded sample, invalid for no bench, error for a failed task."""
-    if sample.status == "ok":
-        return "pass" if sample.passed else "fail"
-    return "invalid" if sample.status == "invalid" else "error"
-
-
-def _row(seed: int | None, sample: SampleResult) -> dict:
-    """The stored row of a sample (``seed`` None: a sizing study's, which has a design instead)."""
-    return {
-        "index": sample.index, "seed": None if seed is None else sample_seed(seed, sample.index), "parameters": sample.parameters,
-        "verdict": verdict(sample), "reason": sample.reason, "metrics": finite_or_none(sample.metrics),
-        "profile_passed": sample.profile_passed, "design": sample.design, "cost": sample.cost,
-    }  # fmt: skip
-
-
 def _summary(run: CampaignRun) -> dict:
     """The CLI's JSON summary, with the pass of each profile, why it stopped and its timings."""
     from loadsim.campaigns.summary import profile_pass, summarize
@@ -103,15 +83,16 @@ def _summary(run: CampaignRun) -> dict:
 
 
 class _Hold:
-    """``processes()`` of a local campaign: one while the bench is armed or running (asked every
-    ``HOLD_CHECK_S``), else no cap; ``busy`` is the bench state that holds it."""
+    """``processes()`` of a local campaign: one while ``bench_state()`` (the supervisor's last
+    status, kept fresh by its heartbeat) is armed, running or unloading, else no cap; ``busy`` is
+    the bench state that holds it."""
 
-    def __init__(self, busy_bench: Callable[[], str | None]):
-        self._busy_bench, self._asked, self.busy = busy_bench, -HOLD_CHECK_S, None
+    def __init__(self, bench_state: Callable[[], str]):
+        self._bench_state, self.busy = bench_state, None
 
     def __call__(self) -> int | None:
-        if (now := time.monotonic()) - self._asked >= HOLD_CHECK_S:
-            self._asked, self.busy = now, self._busy_bench()
+        state = self._bench_state()
+        self.busy = state if state in BUSY_BENCH_STATES else None
         return HOLD_PROCESSES if self.busy else None
 
 
@@ -124,19 +105,18 @@ def _advance(sessions: sessionmaker, campaign_id: int, event: str, **values) -> 
             setattr(row, name, value)
 
 
-def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings: Settings, jobs: JobService):
+def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings: Settings, bench_state: Callable[[], str]):
     local = settings.dask_scheduler is None
-    seed = campaign.spec.seed
 
     def work(job: JobContext) -> dict:
         from loadsim.campaigns.execute import run_campaign
 
-        hold = _Hold(jobs.busy_bench) if local else None
+        hold = _Hold(bench_state) if local else None
         _advance(sessions, campaign_id, "start", started_at=_now())
 
         def collect(batch: list[SampleResult]) -> None:
             with sessions.begin() as session:
-                add_samples(session, campaign_id, [_row(seed, sample) for sample in batch])
+                add_samples(session, campaign_id, [sample.row() for sample in batch])
 
         def progress(done: int, total: int) -> None:
             held = f", held to {HOLD_PROCESSES} process while the bench is {hold.busy}" if hold is not None and hold.busy else ""
@@ -193,7 +173,7 @@ def start_campaign(state, session: Session, user: User, spec: CampaignSpec, remo
     session.add(row)
     session.commit()
     try:
-        job = state.jobs.submit(JOB_KIND, f"campaign {spec.name}", _work(state.sessions, row.id, campaign, settings, state.jobs),
+        job = state.jobs.submit(JOB_KIND, f"campaign {spec.name}", _work(state.sessions, row.id, campaign, settings, lambda: state.worker.status.state),
                                 user.id, user.username, heavy=local)  # fmt: skip
     except Conflict:
         session.delete(row)
@@ -230,10 +210,13 @@ def samples(session: Session, campaign_id: int, offset: int, limit: int) -> tupl
     return count_samples(session, campaign_id), sample_page(session, campaign_id, offset, limit)
 
 
-def samples_csv(session: Session, campaign_id: int) -> tuple[str, Iterator[bytes]]:
-    """The file name and CSV blocks of the campaign's stored samples (read with sessions of their own)."""
+_EXPORTERS = {"csv": campaign_csv_blocks, "parquet": campaign_parquet_blocks}
+
+
+def samples_export(session: Session, campaign_id: int, fmt: str) -> tuple[str, Iterator[bytes]]:
+    """The file name and blocks of the campaign's stored samples as ``fmt`` (csv or parquet; read with sessions of their own)."""
     row = get_campaign(session, campaign_id)
-    return f"campaign-{row.id}-samples.csv", campaign_csv_blocks(session.get_bind(), row)
+    return f"campaign-{row.id}-samples.{fmt}", _EXPORTERS[fmt](session.get_bind(), row)
 
 
 def cancel_campaign(state, session: Session, user: User, campaign_id: int, remote_addr: str) -> CampaignRow:

@@ -18,6 +18,7 @@ router = APIRouter(prefix="/campaigns", tags=["campaigns"])
 
 #: Samples one page may hold at most.
 MAX_PAGE = 1000
+PARQUET = "application/vnd.apache.parquet"
 
 
 class CampaignOut(BaseModel):
@@ -112,6 +113,10 @@ def samples(
     return SamplePage(total=total, offset=offset, samples=[SampleOut.model_validate(row, from_attributes=True) for row in rows])
 
 
+def _attachment(filename: str, blocks, media_type: str) -> StreamingResponse:
+    return StreamingResponse(blocks, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
 @router.get(
     "/{campaign_id}/samples.csv",
     response_class=StreamingResponse,
@@ -119,8 +124,17 @@ def samples(
     summary="the campaign's stored samples as CSV: index, seed, verdict, reason, parameters, metrics, passed:PROFILE (streamed)",
 )
 def samples_csv(campaign_id: RowId, session: SessionDep, _user: CurrentUser):
-    filename, blocks = campaigns.samples_csv(session, campaign_id)
-    return StreamingResponse(blocks, media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+    return _attachment(*campaigns.samples_export(session, campaign_id, "csv"), "text/csv")
+
+
+@router.get(
+    "/{campaign_id}/samples.parquet",
+    response_class=StreamingResponse,
+    responses={200: {"description": "the stored samples as Parquet, as an attachment", "content": {PARQUET: {}}}},
+    summary="the campaign's stored samples as Parquet: the CSV's columns, integers as int64, numbers as double, null where empty",
+)
+def samples_parquet(campaign_id: RowId, session: SessionDep, _user: CurrentUser):
+    return _attachment(*campaigns.samples_export(session, campaign_id, "parquet"), PARQUET)
 
 
 @router.get(
