@@ -1,6 +1,6 @@
 // The campaigns view: start a Monte Carlo or sizing study from its specification, follow its
 // progress from the stream's live jobs (each campaign read once more when its job leaves them),
-// cancel it, and read one: pass probability per profile, a histogram, the sensitivities and the
+// cancel it, and read one: pass probability per profile, a histogram, the sensitivities (rank correlation and first-order index) and the
 // parameters against a chosen metric, a sizing study's designs and Pareto front; CSV and report links.
 import { API, ApiError, get, post } from "./api.js";
 import { subscribe } from "./store.js";
@@ -77,6 +77,7 @@ function showCampaign(campaign) {
   $("campaign-progress").value = campaign.progress;
   $("campaign-cancel").disabled = !live;
   $("campaign-csv").href = `${API}/campaigns/${campaign.id}/samples.csv`;
+  $("campaign-parquet").href = `${API}/campaigns/${campaign.id}/samples.parquet`;
   $("campaign-report").href = `${API}/campaigns/${campaign.id}/report`;
   if (live) $("campaign-results").hidden = true;
 }
@@ -133,8 +134,11 @@ async function plotMetric() {
   }));
   await Plotly.react($("campaign-histogram"), histogram, layout(metric, "samples", { barmode: "stack", title: { text: "histogram" } }), PLOT_CONFIG);
   const rho = params.map((key) => shown.summary.sensitivity[metric][key]);
-  await Plotly.react($("campaign-sensitivity"), [{ type: "bar", x: params, y: rho }],
-    layout("parameter", "rank correlation", { yaxis: { range: [-1, 1], title: { text: "rank correlation" } }, title: { text: `sensitivity of ${metric}` } }), PLOT_CONFIG);
+  const index = params.map((key) => (shown.summary.sensitivity_index?.[metric] || {})[key] ?? null);
+  await Plotly.react($("campaign-sensitivity"),
+    [{ type: "bar", name: "rank correlation", x: params, y: rho }, { type: "bar", name: "first-order index (share of variance)", x: params, y: index }],
+    layout("parameter", "rank correlation / first-order index",
+      { barmode: "group", yaxis: { range: [-1, 1], title: { text: "rank correlation / first-order index" } }, title: { text: `sensitivity of ${metric}` } }), PLOT_CONFIG);
   const scatter = params.map((key, i) => ({
     type: "scatter", mode: "markers", name: key, xaxis: i ? `x${i + 1}` : "x", yaxis: "y",
     x: graded.map((s) => s.parameters[key]), y: graded.map((s) => s.metrics[metric]),

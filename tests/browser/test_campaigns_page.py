@@ -101,9 +101,12 @@ def test_a_monte_carlo_study_runs_from_the_page_and_reports(new_page, make_user,
     values = sorted(x for trace in histogram for x in trace["x"])
     samples = admin.get(f"/campaigns/{campaign_id}/samples", params={"limit": 100}).json()["samples"]
     assert values == sorted(s["metrics"][chosen] for s in samples if s["verdict"] in ("pass", "fail"))
-    sensitivity = _plot(page, "campaign-sensitivity")[0]
-    assert sensitivity["x"] == list(spec["parameters"])
+    sensitivity, index = _plot(page, "campaign-sensitivity")
+    assert sensitivity["x"] == index["x"] == list(spec["parameters"])
     assert sensitivity["y"] == [summary["sensitivity"][chosen][key] for key in spec["parameters"]]
+    assert index["name"].startswith("first-order index") and index["y"] == [
+        summary["sensitivity_index"][chosen][key] for key in spec["parameters"]
+    ]
     scatter = _plot(page, "campaign-scatter")
     assert [t["name"] for t in scatter] == list(spec["parameters"]) and all(len(t["x"]) == len(t["y"]) == graded for t in scatter)
     passing = _plot(page, "campaign-pass")[0]
@@ -111,6 +114,7 @@ def test_a_monte_carlo_study_runs_from_the_page_and_reports(new_page, make_user,
     profiles = page.get_by_role("table", name="Pass probability per profile")
     assert profiles.locator("tbody tr").count() == 2  # all profiles, then each one
     assert page.get_by_role("link", name="Samples (CSV)").get_attribute("href") == f"/api/v1/campaigns/{campaign_id}/samples.csv"
+    assert page.get_by_role("link", name="Samples (Parquet)").get_attribute("href") == f"/api/v1/campaigns/{campaign_id}/samples.parquet"
     assert page.get_by_role("link", name="Report (HTML)").get_attribute("href") == f"/api/v1/campaigns/{campaign_id}/report"
 
     # The report: served with the report CSP, the specification and the plots with the stored data.
@@ -122,7 +126,9 @@ def test_a_monte_carlo_study_runs_from_the_page_and_reports(new_page, make_user,
     assert errors == [] and drawn == len(figures) >= 5
     assert figures["campaign-pass"][0]["y"] == passing["y"]
     histograms = [traces for name, traces in figures.items() if name.startswith("campaign-histogram-")]
-    assert len(histograms) == 2 and all(sum(len(t["x"]) for t in traces) == graded for traces in histograms)  # one per graded metric
+    assert len(histograms) == 2 and all(
+        sum(sum(t["y"]) for t in traces) == graded for traces in histograms
+    )  # one per graded metric, as bin counts
     dimensions = figures["campaign-splom"][0]["dimensions"]
     assert [d["label"] for d in dimensions] == [*spec["parameters"], *graded_metrics]
     assert {len(d["values"]) for d in dimensions} == {graded}

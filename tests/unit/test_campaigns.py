@@ -281,10 +281,11 @@ def test_cli_writes_every_sample_as_csv(small, tmp_path, capsys):
     assert main(["campaign", "run", str(spec), "--samples", "6", "--workers", "1", "--json", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out)
     lines = list(csv.reader(out.open(encoding="utf-8")))
-    assert lines[0][:8] == ["index", "seed", "verdict", "reason", *SMALL["parameters"]]
+    assert lines[0][:8] == ["index", "seed", "verdict", "reason", *small.parameter_names]
     assert [line[0] for line in lines[1:]] == [str(i) for i in range(6)]
     assert [line[2] for line in lines[1:]].count("pass") == summary["passed"]
-    assert [float(line[4]) for line in lines[1:]] == [sample_parameters(small, i)["supply.pressure_mpa"] for i in range(6)]
+    supply = lines[0].index("supply.pressure_mpa")
+    assert [float(line[supply]) for line in lines[1:]] == [sample_parameters(small, i)["supply.pressure_mpa"] for i in range(6)]
 
 
 def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring(tmp_path):

@@ -23,7 +23,7 @@ def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
     campaign_sub = campaign.add_subparsers(dest="campaign_command", required=True, parser_class=parser_class)
     run = campaign_sub.add_parser(
         "run",
-        help="run a campaign: pass probability, percentiles and sensitivities (a sizing study: its designs and Pareto front)",
+        help="run a campaign: pass probability, percentiles and sensitivities (rank correlation, first-order index) (a sizing study: its designs and Pareto front)",
         description="run every sample of a campaign specification on a local Dask cluster (or an existing scheduler) and summarise",
     )
     run.add_argument("spec", type=Path, help="campaign specification, YAML or JSON")
@@ -57,10 +57,14 @@ def _table(run, summary: dict, per_profile: dict[str, dict]) -> str:
     ]
     params = list(run.campaign.parameter_names)
     width = max([len("metric"), *(len(name) for name in summary["metrics"])])
-    lines += ["", f"{'metric':<{width}} {'p5':>10} {'p50':>10} {'p95':>10}  rank correlation with " + ", ".join(params)]
+    lines += [
+        "",
+        f"{'metric':<{width}} {'p5':>10} {'p50':>10} {'p95':>10}  rank correlation | first-order index, with " + ", ".join(params),
+    ]
     for name, pct in summary["metrics"].items():
         rho = "  ".join(f"{_fmt(summary['sensitivity'][name][key], '+.2f'):>6}" for key in params)
-        lines.append(f"{name:<{width}} {_fmt(pct['p5']):>10} {_fmt(pct['p50']):>10} {_fmt(pct['p95']):>10}  {rho}")
+        index = "  ".join(f"{_fmt(summary['sensitivity_index'][name][key], '.2f'):>5}" for key in params)
+        lines.append(f"{name:<{width}} {_fmt(pct['p5']):>10} {_fmt(pct['p50']):>10} {_fmt(pct['p95']):>10}  {rho} | {index}")
     if "designs" in summary:
         front = set(summary["pareto"])
         width = max(len(row["design"]) for row in summary["designs"]) if summary["designs"] else 6

@@ -1,7 +1,8 @@
 """A campaign's report sections, from its stored row and samples: what it is, its specification,
 the pass probability of each profile, the metrics' percentiles, the sensitivities and, for the
-metrics its criteria grade, histograms and a scatter matrix of the parameters against them; a
-sizing study's designs and its Pareto front of margin against cost.
+metrics its criteria grade, histograms (bin counts) and a scatter matrix of the parameters
+against them (at most ``MAX_SCATTER_POINTS`` samples, so a 100 000-sample study's report stays a
+few MB); a sizing study's designs and its Pareto front of margin against cost.
 
 The criteria's metrics are the graded ones (``PROFILE:METRIC`` for every profile); a sizing
 study's feasibility margin is always among them.
@@ -9,12 +10,20 @@ study's feasibility margin is always among them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
+
+import numpy as np
 
 from loadsim.reports.page import Fragment, figure, json_block, paragraph, table
 from loadsim.storage.models import CampaignRow, CampaignSample
 
-__all__ = ["campaign_sections", "graded_metrics"]
+__all__ = ["HISTOGRAM_BINS", "MAX_SCATTER_POINTS", "campaign_sections", "graded_metrics"]
+
+#: Bins of a graded metric's histogram.
+HISTOGRAM_BINS = 40
+#: Graded samples the scatter matrix shows at most (beyond: an evenly spaced subset).
+MAX_SCATTER_POINTS = 2000
 
 _GRADED = ("pass", "fail")
 _COLOURS = {"pass": "seagreen", "fail": "firebrick"}
@@ -78,39 +87,79 @@ def _summary_fragments(summary: dict) -> list[Fragment]:
 
 
 def _sensitivity(summary: dict, graded: list[str]) -> Fragment:
-    sensitivity = summary["sensitivity"]
+    sensitivity, index = summary["sensitivity"], summary.get("sensitivity_index", {})
     params = list(next(iter(sensitivity.values()), {}))
-    rows = [(name, *(sensitivity[name][key] for key in params)) for name in sensitivity]
-    bars = [{"type": "bar", "name": name, "x": params, "y": [sensitivity[name][key] for key in params]} for name in graded]
-    layout = _layout("parameter", "Spearman rank correlation", barmode="group", yaxis={"range": [-1, 1]})
+    rho_rows = [(name, *(sensitivity[name][key] for key in params)) for name in sensitivity]
+    index_rows = [(name, *(index[name][key] for key in params)) for name in index]
+    rho_bars = [{"type": "bar", "name": name, "x": params, "y": [sensitivity[name][key] for key in params]} for name in graded]
+    index_bars = [{"type": "bar", "name": name, "x": params, "y": [index[name][key] for key in params]} for name in graded if name in index]
+    rho_layout = _layout("parameter", "Spearman rank correlation", barmode="group", yaxis={"range": [-1, 1]})
+    index_layout = _layout("parameter", "first-order index (share of variance)", barmode="group", yaxis={"range": [0, 1]})
     return Fragment(
-        "Sensitivity (rank correlation of each metric with each parameter)",
-        (figure("campaign-sensitivity", bars, layout) if bars else "") + table(rows, header=("metric", *params)),
+        "Sensitivity (rank correlation of each metric with each parameter; first-order variance-based index)",
+        (figure("campaign-sensitivity", rho_bars, rho_layout) if rho_bars else "")
+        + table(rho_rows, header=("metric", *params))
+        + (figure("campaign-sensitivity-index", index_bars, index_layout) if index_bars else "")
+        + paragraph(
+            "The first-order index is the share of a metric's variance that one parameter explains alone, estimated "
+            "from the samples by binning the parameter (none from too few graded samples)."
+        )
+        + table(index_rows, header=("metric", *params)),
     )
 
 
-def _distributions(samples: list[CampaignSample], graded: list[str], params: list[str]) -> list[Fragment]:
-    """Histograms of each graded metric (passes and failures stacked) and the scatter matrix."""
-    ok = [s for s in samples if s.verdict in _GRADED]
-    if not ok or not graded:
+def _histogram(name: str, values: np.ndarray, verdicts: np.ndarray) -> list[dict]:
+    """Passes and failures of one metric as stacked bars over shared bins (counts, not samples)."""
+    finite = np.isfinite(values)
+    if not finite.any():
+        return []
+    edges = np.histogram_bin_edges(values[finite], bins=HISTOGRAM_BINS)
+    centres, widths = ((edges[:-1] + edges[1:]) / 2).tolist(), np.diff(edges).tolist()
+    traces = []
+    for verdict, colour in _COLOURS.items():
+        counts, _ = np.histogram(values[finite & (verdicts == verdict)], bins=edges)
+        traces.append({"type": "bar", "name": verdict, "x": centres, "y": counts.tolist(), "width": widths, "marker": {"color": colour}})
+    return traces
+
+
+def _distributions(row: CampaignRow, samples: Iterable[CampaignSample], graded: list[str], params: list[str]) -> list[Fragment]:
+    """Histograms of each graded metric (passes and failures stacked, over every graded sample,
+    as bin counts) and the scatter matrix (every graded sample up to ``MAX_SCATTER_POINTS``, else
+    an evenly spaced subset of them, said so)."""
+    stride = max(1, math.ceil(row.samples_done / MAX_SCATTER_POINTS))
+    verdicts: list[str] = []
+    values: list[list[float]] = []
+    shown: list[CampaignSample] = []
+    for sample in samples:
+        if sample.verdict not in _GRADED:
+            continue
+        if len(verdicts) % stride == 0:
+            shown.append(sample)
+        verdicts.append(sample.verdict)
+        values.append([math.nan if (v := sample.metrics.get(name)) is None else v for name in graded])
+    if not verdicts or not graded:
         return [Fragment("Distributions", paragraph("No sample was graded."))]
-    histograms = ""
-    for number, name in enumerate(graded):
-        traces = [
-            {"type": "histogram", "name": verdict, "x": [s.metrics.get(name) for s in ok if s.verdict == verdict], "marker": {"color": colour}}
-            for verdict, colour in _COLOURS.items()
-        ]  # fmt: skip
-        histograms += figure(f"campaign-histogram-{number}", traces, _layout(name, "samples", barmode="stack"))
-    dimensions = [{"label": key, "values": [s.parameters.get(key) for s in ok]} for key in params]
-    dimensions += [{"label": name, "values": [s.metrics.get(name) for s in ok]} for name in graded]
+    columns, verdict_of = np.array(values, dtype=float).reshape(len(verdicts), len(graded)), np.array(verdicts)
+    histograms = "".join(
+        figure(
+            f"campaign-histogram-{number}",
+            _histogram(name, columns[:, number], verdict_of),
+            _layout(name, "samples", barmode="stack", bargap=0),
+        )
+        for number, name in enumerate(graded)
+    )
+    dimensions = [{"label": key, "values": [s.parameters.get(key) for s in shown]} for key in params]
+    dimensions += [{"label": name, "values": [s.metrics.get(name) for s in shown]} for name in graded]
     splom = {
-        "type": "splom", "dimensions": dimensions, "showupperhalf": False, "text": [s.design or f"sample {s.index}" for s in ok],
-        "marker": {"size": 5, "color": [_COLOURS[s.verdict] for s in ok]},
+        "type": "splom", "dimensions": dimensions, "showupperhalf": False, "text": [s.design or f"sample {s.index}" for s in shown],
+        "marker": {"size": 5, "color": [_COLOURS[s.verdict] for s in shown]},
     }  # fmt: skip
     side_px = max(380, 130 * len(dimensions))
     matrix = figure("campaign-splom", [splom], {"margin": {"l": 90, "r": 20, "t": 30, "b": 90}, "dragmode": "select"}, height_px=side_px)
+    if len(shown) < len(verdicts):
+        matrix = paragraph(f"{len(shown)} of the {len(verdicts)} graded samples are shown: every {stride}th, in index order.") + matrix
     return [
-        Fragment("Histograms of the graded metrics", histograms),
+        Fragment(f"Histograms of the graded metrics ({len(verdicts)} graded samples)", histograms),
         Fragment("Parameters against the graded metrics (green: pass, red: fail)", matrix),
     ]
 
@@ -145,7 +194,7 @@ def campaign_sections(row: CampaignRow, samples: Iterable[CampaignSample]) -> li
     params = list(next(iter(summary["sensitivity"].values()), {}))
     sections += _summary_fragments(summary)
     sections.append(_sensitivity(summary, graded))
-    sections += _distributions(list(samples), graded, params)
+    sections += _distributions(row, samples, graded, params)
     if "designs" in summary:
         sections.append(_designs(summary))
     return sections
