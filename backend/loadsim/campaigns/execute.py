@@ -22,15 +22,14 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from distributed.diagnostics.plugin import WorkerPlugin
-from pydantic import ValidationError
 
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
-from loadsim.campaigns.sampling import sample_parameters, sample_seed
+from loadsim.campaigns.sampling import bench_with, sample_parameters, sample_seed
 from loadsim.campaigns.spec import Campaign
 from loadsim.controller.virtual_load import planned_force_n
-from loadsim.errors import ConfigError, describe_validation_error
-from loadsim.physics.bench import BenchConfig, load_bench, merge
+from loadsim.errors import ConfigError
+from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.physics.saturation import check_profile
 from loadsim.plans import frequencies_hz, grade
 from loadsim.profiles import Profile
@@ -126,24 +125,9 @@ class CampaignRun:
     timings_s: dict[str, float]
 
 
-def _nested(values: dict[str, float]) -> dict[str, Any]:
-    """``{"supply.pressure_mpa": 12.1}`` as ``{"supply": {"pressure_mpa": 12.1}}``."""
-    nested: dict[str, Any] = {}
-    for key, value in values.items():
-        *sections, last = key.split(".")
-        target = nested
-        for section in sections:
-            target = target.setdefault(section, {})
-        target[last] = value
-    return nested
-
-
 def sample_bench(campaign: Campaign, values: dict[str, float]) -> BenchConfig:
     """The base bench with a sample's values; ConfigError naming the key when they make no bench."""
-    try:
-        return BenchConfig.model_validate(merge(campaign.base, _nested(values)))
-    except ValidationError as exc:
-        raise ConfigError(describe_validation_error(exc)) from None
+    return bench_with(campaign.base, values)
 
 
 def profile_metrics(bench: BenchConfig, profile: Profile, at_hz: tuple[float, ...]) -> dict[str, Any]:

@@ -62,6 +62,7 @@ __all__ = [
     "Uniform",
     "load_campaign",
     "resolve_campaign",
+    "resolve_nominals",
 ]
 
 #: The most samples one campaign may ask for.
@@ -442,6 +443,17 @@ def _nominal(key: str, distribution: Normal | Uniform | Triangular, bench: Bench
     return distribution.nominal if distribution.nominal is not None else _bench_number(key, bench, "parameters")
 
 
+def resolve_nominals(parameters: dict[str, Distribution], bench: BenchConfig) -> dict[str, float]:
+    """Each parameter's nominal on the bench, its distribution checked there; ConfigError ``parameters.KEY: ...``."""
+    nominals = {key: _nominal(key, dist, bench) for key, dist in parameters.items()}
+    for key, dist in parameters.items():
+        try:
+            dist.quantile(0.5, nominals[key])
+        except ConfigError as exc:
+            raise ConfigError(f"parameters.{key}: {exc}") from None
+    return nominals
+
+
 def _valves(sizing: Sizing, base_dir: Path | None) -> tuple[ValveCandidate, ...]:
     """The sizing study's valve catalogue, inline or read from its file (refused without
     ``base_dir``: a specification sent to the console names no files)."""
@@ -486,12 +498,7 @@ def _profile(entry: str, base_dir: Path | None, index: int) -> tuple[str, Profil
 def resolve_campaign(spec: CampaignSpec, bench: BenchConfig, base_dir: Path | None = None) -> Campaign:
     """A validated specification on its base bench, with its nominals and profiles resolved;
     ConfigError naming the field (``parameters.KEY: ...``, ``profiles.N: ...``)."""
-    nominals = {key: _nominal(key, dist, bench) for key, dist in spec.parameters.items()}
-    for key, dist in spec.parameters.items():
-        try:
-            dist.quantile(0.5, nominals[key])
-        except ConfigError as exc:
-            raise ConfigError(f"parameters.{key}: {exc}") from None
+    nominals = resolve_nominals(spec.parameters, bench)
     profiles = tuple(_profile(entry, base_dir, i) for i, entry in enumerate(spec.profiles))
     labels = [label for label, _ in profiles]
     if len(set(labels)) != len(labels):

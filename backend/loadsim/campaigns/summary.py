@@ -21,11 +21,13 @@ design matches in margin at a lower cost or beats in margin at no higher cost.""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import rankdata
 
-from loadsim.campaigns.execute import CampaignRun, SampleResult
+if TYPE_CHECKING:  # the summaries' statistics need no Dask
+    from loadsim.campaigns.execute import CampaignRun, SampleResult
 
 __all__ = [
     "Z_95",

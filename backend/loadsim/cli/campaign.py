@@ -124,3 +124,38 @@ def run_command(args) -> tuple[dict, str]:
     if args.out is not None:
         _write_samples(args.out, run)
     return summary, _table(run, summary, profile_pass(run))
+
+
+def tolerance_check(bench, profile, spec: str, samples: int | None, margin_fraction: float) -> tuple[dict, str]:
+    """``check --tolerances SPEC``: the profile on plausible benches drawn from a campaign file's
+    parameters (its seed too) or a shipped campaign's, and its line of text."""
+    from pydantic import ValidationError
+
+    from loadsim.campaigns.spec import CampaignSpec
+    from loadsim.campaigns.tolerance import DEFAULT_SAMPLES, Tolerances, check_with_tolerances
+    from loadsim.errors import describe_validation_error
+    from loadsim.plans.schema import read_document
+
+    path = Path(spec)
+    try:
+        if path.suffix.lower() in (".yaml", ".yml", ".json"):
+            campaign = CampaignSpec.model_validate(read_document(path, "campaign"))
+            if not campaign.parameters:
+                raise ConfigError(f"{path.name}: a sizing study has no tolerances (give a Monte Carlo study's parameters)")
+            source = {"parameters": campaign.parameters, "seed": campaign.seed}
+        else:
+            source = {"campaign": spec}
+        tolerances = Tolerances.model_validate({**source, "samples": DEFAULT_SAMPLES if samples is None else samples})
+    except ValidationError as exc:
+        raise ConfigError(f"--tolerances {spec}: {describe_validation_error(exc)}") from None
+    try:
+        result = check_with_tolerances(bench, profile, tolerances, margin_fraction)
+    except ConfigError as exc:
+        raise ConfigError(f"--tolerances {spec}: {exc}") from None
+    lo, hi = result["feasible_fraction_ci95"]
+    text = (
+        f"feasible on {_fmt(100 * result['feasible_fraction'], '.1f')} % of {result['valid']} plausible benches "
+        f"(95 % CI {_fmt(100 * lo, '.1f')} .. {_fmt(100 * hi, '.1f')} %; {result['source']}, seed {result['seed']}); "
+        f"the parameter that matters most: {result['most_important']}"
+    )
+    return result, text

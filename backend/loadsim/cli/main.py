@@ -168,6 +168,11 @@ def _check(args) -> tuple[dict, str, int]:
         f"friction and inertia {'included' if FRICTION_AND_INERTIA_INCLUDED else 'neglected'}; "
         f"test article {bench.test_article.model}",
     ]
+    if args.tolerances is not None:
+        from loadsim.cli.campaign import tolerance_check
+
+        result["tolerance"], text = tolerance_check(bench, profile, args.tolerances, args.tolerance_samples, args.margin_fraction)
+        lines.append(text)
     if result["violations"]:
         lines += ["", f"{'start s':>9} {'end s':>9} {'force N':>9} {'needs mm/s':>11} {'limit mm/s':>11}"]
         lines += [
@@ -605,6 +610,12 @@ def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
     check = command("check", _check, "feasibility of a force profile against the valve's saturation limits")
     check.add_argument("profile", type=Path, help="profile YAML or JSON")
     check.add_argument("--margin-fraction", type=float, default=0.0, help="headroom to keep, as a fraction of the limit speed")
+    check.add_argument(
+        "--tolerances",
+        metavar="SPEC",
+        help="also check on plausible benches: a campaign specification's parameter distributions (a file, or a shipped name such as thesis-tolerance)",
+    )
+    check.add_argument("--tolerance-samples", type=int, default=None, metavar="N", help="plausible benches to draw (default 300)")
     simulate = command("simulate", _simulate, "offline prediction: the closed loop run as fast as possible")
     simulate.add_argument("profile", type=Path, nargs="?", help="profile YAML or JSON")
     simulate.add_argument("--no-reference-ff", action="store_true", help="switch the reference feedforward off")

@@ -34,8 +34,10 @@ __all__ = [
     "check_load_clamp",
     "check_locus",
     "check_profile",
+    "LOCUS_SECTIONS",
     "loaded_test_velocity_mm_s",
     "loading_limits",
+    "profile_locus",
 ]
 
 #: The check counts the force that friction and the piston's inertia take from the actuator.
@@ -207,6 +209,17 @@ def check_profile(bench: BenchConfig, profile: Profile, margin_fraction: float =
     (:func:`loadsim.controller.virtual_load.planned_force_n`), added to the reference; its
     clamp must lie below the bench's force interlock limit.
     """
+    return check_locus(bench, *profile_locus(bench, profile, load_n), margin_fraction)
+
+
+#: The bench keys a profile's locus (:func:`profile_locus`) depends on: those in these sections, and ``spring.coupled``.
+LOCUS_SECTIONS = ("controller", "interlocks", "test_article")
+
+
+def profile_locus(bench: BenchConfig, profile: Profile, load_n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The load locus :func:`check_profile` checks: time, force (the reference, the virtual load's
+    ``load_n`` added) and the test article's loaded speed. It depends on the bench only through
+    the keys of :data:`LOCUS_SECTIONS` and ``spring.coupled``."""
     if profile.mode != "force":
         raise ConfigError("an open_loop profile commands the valve directly: there is no force locus to check")
     period_s = bench.controller.period_s
@@ -217,8 +230,7 @@ def check_profile(bench: BenchConfig, profile: Profile, margin_fraction: float =
         if load_n is None:
             raise ValueError("a virtual-load profile is checked with its load's force along the planned motion (load_n)")
         reference = reference + load_n
-    speed_d = loaded_test_velocity_mm_s(bench, reference, samples.test_position_mm, period_s)
-    return check_locus(bench, samples.time_s, reference, speed_d, margin_fraction)
+    return samples.time_s, reference, loaded_test_velocity_mm_s(bench, reference, samples.test_position_mm, period_s)
 
 
 def check_load_clamp(profile: Profile, force_limit_n: float) -> None:

@@ -21,9 +21,12 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from loadsim.campaigns import CampaignSpec
 from loadsim.campaigns.spec import Campaign, resolve_campaign
+from loadsim.campaigns.tolerance import Tolerances, check_with_tolerances
 from loadsim.errors import ConfigError
 from loadsim.exports.campaignsamples import campaign_csv_blocks, campaign_parquet_blocks
 from loadsim.jsonsafe import finite_or_none
+from loadsim.physics.bench import BenchConfig
+from loadsim.profiles import Profile
 from loadsim.server import audit
 from loadsim.server.errors import Conflict, Invalid, NotFound
 from loadsim.server.jobs import BUSY_BENCH_STATES, Job, JobCancelled, JobContext, JobService
@@ -37,6 +40,7 @@ if TYPE_CHECKING:  # Dask is imported only when a campaign runs
 
 __all__ = [
     "CampaignSpec",
+    "Tolerances",
     "HOLD_PROCESSES",
     "JOB_KIND",
     "cancel_campaign",
@@ -47,6 +51,7 @@ __all__ = [
     "samples",
     "samples_export",
     "start_campaign",
+    "tolerance_check",
 ]
 
 log = logging.getLogger(__name__)
@@ -55,6 +60,7 @@ JOB_KIND = "campaign"
 #: Worker processes a local campaign is held to while the bench is armed or running.
 HOLD_PROCESSES = 1
 _PROFILE_ERROR = re.compile(r"^profiles\.(\d+): ")
+_TOLERANCE_ERROR = re.compile(r"^(campaign|parameters\.(?P<key>[^:]+)): ")
 
 
 def _now() -> datetime:
@@ -242,3 +248,16 @@ def interrupt_orphans(sessions: sessionmaker) -> list[int]:
             advance(row, CAMPAIGNS, "interrupt")
             row.ended_at = _now()
         return [row.id for row in rows]
+
+
+def tolerance_check(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float) -> dict:
+    """The profile's feasibility on plausible benches drawn from ``tolerances`` (the check alone, in
+    this process); Invalid (422) at ``body.tolerances.campaign`` or ``body.tolerances.parameters.KEY``."""
+    try:
+        return finite_or_none(check_with_tolerances(bench, profile, tolerances, margin_fraction))
+    except ConfigError as exc:
+        text = str(exc)
+        if (match := _TOLERANCE_ERROR.match(text)) is None:
+            raise
+        loc = ["body", "tolerances", "parameters", match["key"]] if match["key"] else ["body", "tolerances", "campaign"]
+        raise Invalid(loc, text[match.end() :]) from None

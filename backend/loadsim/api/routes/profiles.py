@@ -10,7 +10,8 @@ from pydantic import BaseModel, Field
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
 from loadsim.api.schemas import SaturationCurves, arrays_response
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.server import profiles
+from loadsim.server import campaigns, profiles
+from loadsim.server.campaigns import Tolerances
 from loadsim.server.profiles import PLOT_POINTS
 
 router = APIRouter(prefix="/profiles", tags=["profiles"])
@@ -32,6 +33,9 @@ class ProfileOut(BaseModel):
 class CheckIn(BaseModel):
     profile: ProfileBody
     margin_fraction: float = Field(0.0, ge=0, lt=1, description="headroom to keep, as a fraction of the limit speed")
+    tolerances: Tolerances | None = Field(
+        None, description="check it on plausible benches too: a shipped campaign's parameter distributions (campaign) or inline ones"
+    )
 
 
 class MarginIn(BaseModel):
@@ -83,6 +87,25 @@ class FeasibilityOut(BaseModel):
         "commanded_phase_deg; dB of N/mm) of its stiffest linear law (stiffness_n_per_mm, damping_n_s_per_mm, mass_kg; a hinge "
         "table at its stiffest slope), null for a zero load; a run refuses a load that is not accepted",
     )
+    tolerance: ToleranceOut | None = Field(None, description="with tolerances: feasible on what fraction of plausible benches")
+
+
+class ToleranceOut(BaseModel):
+    """The profile's feasibility on benches drawn from the tolerances (the saturation check alone)."""
+
+    source: str = Field(description="inline, or campaign NAME")
+    parameters: list[str] = Field(description="the bench keys drawn")
+    seed: int
+    samples: int = Field(description="benches drawn")
+    valid: int = Field(description="of them, those that make a bench")
+    feasible: int = Field(description="of the valid ones, those on which the profile is feasible")
+    feasible_fraction: float | None
+    feasible_fraction_ci95: list[float | None] = Field(description="95 % Wilson interval")
+    min_margin: dict[str, float | None] = Field(description="p5, p50, p95 of the check's minimum margin")
+    sensitivity: dict[str, float | None] = Field(description="rank correlation of the minimum margin with each parameter")
+    sensitivity_index: dict[str, float | None] = Field(description="first-order variance-based index of the minimum margin (0 .. 1)")
+    most_important: str | None = Field(description="the parameter that matters most (largest first-order index)")
+    wall_s: float
 
 
 class PredictedTrace(BaseModel):
@@ -146,9 +169,16 @@ def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
     return arrays_response(profiles.sampled(state.bench, body))
 
 
-@router.post("/check", response_model=FeasibilityOut, summary="feasibility of a profile against the valve's saturation limits")
+@router.post(
+    "/check",
+    response_model=FeasibilityOut,
+    summary="feasibility of a profile against the valve's saturation limits (with tolerances: on what fraction of plausible benches)",
+)
 def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
-    return profiles.feasibility(state.bench, body.profile, body.margin_fraction)
+    checked = profiles.feasibility(state.bench, body.profile, body.margin_fraction)
+    if body.tolerances is None:
+        return checked
+    return {**checked, "tolerance": campaigns.tolerance_check(state.bench, body.profile, body.tolerances, body.margin_fraction)}
 
 
 @router.post("/{profile_id}/check", response_model=FeasibilityOut, summary="feasibility of a stored profile")
