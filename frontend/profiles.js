@@ -141,9 +141,16 @@ export function wireProfiles() {
 async function checkProfile() {
   const p = selectedProfile();
   if (!p) return say("Check feasibility: select a profile first", "error");
+  let tolerances;
   try {
-    const result = await post("/profiles/check", { profile: p.body });
+    tolerances = checkTolerances();
+  } catch (error) {
+    return say(`Check feasibility: tolerances: ${error.message}`, "error");
+  }
+  try {
+    const result = await post("/profiles/check", tolerances ? { profile: p.body, tolerances } : { profile: p.body });
     plotLocus(result);
+    showTolerance(result.tolerance);
     const worst = result.violations.length ? `; ${result.violations.length} violating interval(s)` : "";
     $("check-summary").textContent = `${result.feasible ? "Feasible" : "NOT feasible: the valve saturates"}; minimum margin ${fmt(result.min_margin, 3)}${worst}`;
     $("check-summary").dataset.feasible = String(result.feasible);
@@ -152,6 +159,38 @@ async function checkProfile() {
   } catch (error) {
     refusal("Check feasibility", error);
   }
+}
+
+// The Tolerances field: empty (none), JSON (the tolerances object as POST /profiles/check takes
+// it), or a shipped campaign's name.
+function checkTolerances() {
+  const text = $("check-tolerances").value.trim();
+  if (!text) return null;
+  if (!text.startsWith("{")) return { campaign: text };
+  const parsed = JSON.parse(text);
+  if (typeof parsed !== "object" || parsed === null || Array.isArray(parsed)) throw new Error("expected a JSON object");
+  return parsed;
+}
+
+// Feasibility on plausible benches: the fraction with its interval, and the margin's first-order
+// index (bars) and rank correlation per parameter.
+function showTolerance(t) {
+  $("check-tolerance").hidden = $("plot-tolerance").hidden = !t;
+  if (!t) return Plotly.purge($("plot-tolerance"));
+  const pct = (v) => (v === null ? "–" : fmt(100 * v, 3));
+  const [lo, hi] = t.feasible_fraction_ci95;
+  $("check-tolerance").textContent = `Feasible on ${pct(t.feasible_fraction)} % of ${t.valid} plausible benches `
+    + `(95 % CI ${pct(lo)} .. ${pct(hi)} %; ${t.source}, seed ${t.seed}); the parameter that matters most: ${t.most_important ?? "none"}`;
+  $("check-tolerance").dataset.fraction = String(t.feasible_fraction);
+  const data = [
+    { type: "bar", name: "first-order index", x: t.parameters, y: t.parameters.map((k) => t.sensitivity_index[k]) },
+    { type: "bar", name: "rank correlation", x: t.parameters, y: t.parameters.map((k) => t.sensitivity[k]) },
+  ];
+  const layout = baseLayout(`Minimum margin on plausible benches: p5 ${fmt(t.min_margin.p5, 3)}, p50 ${fmt(t.min_margin.p50, 3)}, p95 ${fmt(t.min_margin.p95, 3)}`,
+    "parameter", "first-order index / rank correlation");
+  layout.barmode = "group";
+  layout.yaxis.range = [-1, 1];
+  Plotly.react($("plot-tolerance"), data, layout, PLOT_CONFIG);
 }
 
 // A virtual load's verdict (accepted, or refused with the reason), its margins and rendered
