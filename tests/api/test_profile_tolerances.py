@@ -46,7 +46,7 @@ def test_a_check_with_tolerances_gives_the_feasible_fraction_of_plausible_benche
          ["body", "tolerances", "parameters", "valve.no_such_key"], "not a bench value"),
         ({"parameters": {"supply.pressure_mpa": {"distribution": "uniform", "tolerance": "five"}}},
          ["body", "tolerances", "parameters", "supply.pressure_mpa", "uniform", "tolerance"], "percentage"),
-        ({"campaign": "thesis-tolerance", "samples": 100_000}, ["body", "tolerances", "samples"], "less than or equal to 5000"),
+        ({"campaign": "thesis-tolerance", "samples": 100_000}, ["body", "tolerances", "samples"], "less than or equal to 2000"),
         ({}, ["body", "tolerances"], "give campaign"),
     ],
 )  # fmt: skip

@@ -34,7 +34,7 @@ __all__ = ["DEFAULT_SAMPLES", "MAX_SAMPLES", "Tolerances", "check_with_tolerance
 
 #: Plausible benches checked by default, and at most.
 DEFAULT_SAMPLES = 300
-MAX_SAMPLES = 5000
+MAX_SAMPLES = 2000
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
