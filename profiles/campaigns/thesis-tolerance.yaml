@@ -10,6 +10,11 @@
 # pass: 1000 samples gave a pass probability of 0.29 (95 % CI 0.26 .. 0.32), well inside
 # (0, 1), where the feasibility verdict alone (margin >= 0) holds on about half of them.
 # The 3 kN 5 Hz profile (margin about +24 %) passed on every sample.
+#
+# The same tolerances serve the profile check (`loadsim check PROFILE --tolerances
+# thesis-tolerance`, or `tolerances: {campaign: thesis-tolerance}` in POST /profiles/check):
+# on 300 benches the 6 kN profile is feasible on 50 % (95 % CI 44 .. 56 %), the flow gain
+# mattering most, and the 3 kN 5 Hz one on all.
 name: thesis tolerance study
 description: supply ±5 %, flow gain ±10 %, spring ±10 % on the METU 2014 bench; 6 kN 1 Hz beside 3 kN 5 Hz
 parameters:
