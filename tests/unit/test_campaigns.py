@@ -24,7 +24,7 @@ from loadsim.campaigns import load_campaign, sample_parameters
 from loadsim.campaigns.execute import run_campaign
 from loadsim.campaigns.sampling import sample_seed
 from loadsim.campaigns.spec import Budget
-from loadsim.campaigns.summary import first_order_index, spearman, summarize, wilson_interval
+from loadsim.campaigns.summary import first_order_index, spearman, summarize, total_indices, wilson_interval
 from loadsim.cli.main import main
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
@@ -157,9 +157,10 @@ def test_wilson_interval_and_rank_correlation():
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_first_order_index_of_a_linear_metric_is_its_share_of_the_variance(seed):
-    """y = 4 a + b, a and b uniform: S_a = 16/17 and S_b = 1/17 within 0.03 from 2000 samples, an
-    unrelated parameter's index within 0.02 of 0; a parameter of three values is grouped by value."""
+def test_first_order_and_total_indices_of_a_linear_metric_are_its_shares_of_the_variance(seed):
+    """y = 4 a + b, a and b uniform: S_a = 16/17 and S_b = 1/17 within 0.03 from 2000 samples (T_a
+    within 0.1, T_b within 0.02), an unrelated parameter's within 0.02 of 0; a parameter of three
+    values is grouped by value; a pure interaction has no first-order index and total indices near 1."""
     rng = np.random.default_rng(seed)
     a, b, c = rng.random((3, 2000))
     y = 4 * a + b
@@ -169,6 +170,13 @@ def test_first_order_index_of_a_linear_metric_is_its_share_of_the_variance(seed)
     levels = np.repeat([1.0, 2.0, 3.0], 1000)
     assert first_order_index(levels, levels + rng.normal(0, 1, 3000)) == pytest.approx((2 / 3) / (2 / 3 + 1), abs=0.03)
     assert first_order_index(a[:10], y[:10]) is None and first_order_index(np.ones(100), y[:100]) is None
+    totals = total_indices({"a": a, "b": b, "c": c}, y)  # no interaction: the total indices are the first-order ones
+    # the pick-freeze on neighbours is noisier than the binning: over 40 seeds T_a's error had a sd of 0.028 (max 0.09), T_b's 0.002
+    assert totals["a"] == pytest.approx(16 / 17, abs=0.1) and totals["b"] == pytest.approx(1 / 17, abs=0.02) and totals["c"] < 0.02
+    product = (a - 0.5) * (b - 0.5)  # all interaction: no first-order effect, every total one
+    assert first_order_index(a, product) < 0.02 and first_order_index(b, product) < 0.02
+    assert all(value > 0.9 for value in total_indices({"a": a, "b": b}, product).values())
+    assert total_indices({"a": a[:10]}, y[:10]) == {"a": None}
 
 
 def test_same_seed_gives_identical_results_on_one_and_two_workers(small, on_two):
@@ -309,7 +317,8 @@ def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring(tmp
     passed = written.column("passed:thesis/loading-6kn-1hz").to_pylist()
     assert written.column("verdict").to_pylist().count("pass") == data["passed"] <= sum(passed) < 200
     assert list(data) == [
-        "samples", "valid", "passed", "pass_probability", "pass_probability_ci95", "metrics", "sensitivity", "sensitivity_index", "wall_s",
+        "samples", "valid", "passed", "pass_probability", "pass_probability_ci95", "metrics", "sensitivity", "sensitivity_index",
+        "sensitivity_total", "wall_s",
     ]  # fmt: skip
     assert data["samples"] == data["valid"] == 200 and data["wall_s"] > 0
     lo, hi = data["pass_probability_ci95"]
@@ -323,6 +332,8 @@ def test_cli_json_on_the_shipped_study_ranks_flow_or_supply_above_the_spring(tmp
         index = data["sensitivity_index"][f"thesis/loading-6kn-1hz:{metric}"]
         assert all(0 <= value <= 1 for value in index.values()) and sum(index.values()) <= 1.1, index
         assert max(index["valve.rated_flow_l_min"], index["supply.pressure_mpa"]) > index["spring.stiffness_n_per_mm"], index
+        total = data["sensitivity_total"][f"thesis/loading-6kn-1hz:{metric}"]
+        assert all(index[key] - 0.05 <= total[key] <= 1 for key in total), (index, total)  # the total index holds the first-order one
 
 
 SIZING = {

@@ -11,7 +11,14 @@ sorted values, about sqrt(n) bins and at most ``MAX_BINS``; a parameter with tha
 values, as a sizing study's grid, is grouped by value), and the share of y's variance between
 the bins' means, less its sampling bias, is the index (the unbiased one-way ANOVA ratio
 (SSB - (k - 1) SSW / (n - k)) / SST, clipped to 0 .. 1). Binning a smooth effect loses about
-1/k^2 of it. A total index would need n (d + 2) predictions of a pick-freeze design: not given.
+1/k^2 of it.
+
+The total index T_i = E[Var(y | x_~i)] / Var(y) (x_i's share with its interactions) is
+estimated from the same samples by pick-freeze on nearest neighbours: each sample is paired with
+its nearest other sample in the other parameters (their ranks scaled to 0 .. 1, so units do not
+matter), a pair that differs mainly in x_i, and T_i = mean((y - y')^2) / (2 Var(y)), clipped to
+0 .. 1. The neighbours' own distance adds a little (the more so with more parameters and fewer
+samples): read it as an upper estimate.
 
 A sizing study's summary adds its designs, cheapest first, each with its cost proxy, its
 margin (the least feasibility margin over the profiles, a fraction of the valve's limit speed)
@@ -24,6 +31,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.stats import rankdata
 
 if TYPE_CHECKING:  # the summaries' statistics need no Dask
@@ -38,6 +46,7 @@ __all__ = [
     "profile_pass",
     "spearman",
     "summarize",
+    "total_indices",
     "wilson_interval",
 ]
 
@@ -100,6 +109,36 @@ def first_order_index(x: np.ndarray, y: np.ndarray) -> float | None:
     return min(1.0, max(0.0, index))
 
 
+def total_indices(params: dict[str, np.ndarray], y: np.ndarray) -> dict[str, float | None]:
+    """Each parameter's total Sobol index of y from given samples, over the samples where all are
+    finite (the nearest-neighbour pick-freeze of the module's docstring); None with too few samples
+    or no spread."""
+    keys = list(params)
+    if not keys:
+        return {}
+    x = np.column_stack([params[key] for key in keys])
+    keep = np.isfinite(y) & np.all(np.isfinite(x), axis=1)
+    x, y = x[keep], y[keep]
+    n = y.size
+    if n < MIN_INDEX_SAMPLES or np.ptp(y) == 0:
+        return dict.fromkeys(keys)
+    scaled = np.column_stack([(rankdata(column) - 1) / max(n - 1, 1) for column in x.T])
+    variance = float(np.var(y))
+    totals: dict[str, float | None] = {}
+    for i, key in enumerate(keys):
+        if np.ptp(x[:, i]) == 0:
+            totals[key] = None
+            continue
+        others = np.delete(scaled, i, axis=1)
+        if others.shape[1] == 0:  # one parameter: it explains all there is
+            totals[key] = 1.0
+            continue
+        _, nearest = cKDTree(others).query(others, k=2)
+        partner = np.where(nearest[:, 0] == np.arange(n), nearest[:, 1], nearest[:, 0])  # the nearest other sample
+        totals[key] = min(1.0, max(0.0, float(np.mean((y - y[partner]) ** 2)) / (2 * variance)))
+    return totals
+
+
 def _column(samples: list[SampleResult], get) -> np.ndarray:
     return np.array([np.nan if (v := get(s)) is None else v for s in samples], dtype=float)
 
@@ -123,6 +162,7 @@ def summarize(run: CampaignRun) -> dict:
         "metrics": {name: percentiles(column) for name, column in columns.items()},
         "sensitivity": {name: {key: spearman(values[key], column) for key in params} for name, column in columns.items()},
         "sensitivity_index": {name: {key: first_order_index(values[key], column) for key in params} for name, column in columns.items()},
+        "sensitivity_total": {name: total_indices(values, column) for name, column in columns.items()},
         "wall_s": run.timings_s["wall_s"],
     }
     if run.campaign.sizing:

@@ -90,13 +90,15 @@ def _sensitivity(summary: dict, graded: list[str]) -> Fragment:
     sensitivity, index = summary["sensitivity"], summary.get("sensitivity_index", {})
     params = list(next(iter(sensitivity.values()), {}))
     rho_rows = [(name, *(sensitivity[name][key] for key in params)) for name in sensitivity]
+    total = summary.get("sensitivity_total", {})
     index_rows = [(name, *(index[name][key] for key in params)) for name in index]
+    total_rows = [(name, *(total[name][key] for key in params)) for name in total]
     rho_bars = [{"type": "bar", "name": name, "x": params, "y": [sensitivity[name][key] for key in params]} for name in graded]
     index_bars = [{"type": "bar", "name": name, "x": params, "y": [index[name][key] for key in params]} for name in graded if name in index]
     rho_layout = _layout("parameter", "Spearman rank correlation", barmode="group", yaxis={"range": [-1, 1]})
     index_layout = _layout("parameter", "first-order index (share of variance)", barmode="group", yaxis={"range": [0, 1]})
     return Fragment(
-        "Sensitivity (rank correlation of each metric with each parameter; first-order variance-based index)",
+        "Sensitivity (rank correlation of each metric with each parameter; first-order and total variance-based indices)",
         (figure("campaign-sensitivity", rho_bars, rho_layout) if rho_bars else "")
         + table(rho_rows, header=("metric", *params))
         + (figure("campaign-sensitivity-index", index_bars, index_layout) if index_bars else "")
@@ -104,7 +106,9 @@ def _sensitivity(summary: dict, graded: list[str]) -> Fragment:
             "The first-order index is the share of a metric's variance that one parameter explains alone, estimated "
             "from the samples by binning the parameter (none from too few graded samples)."
         )
-        + table(index_rows, header=("metric", *params)),
+        + table(index_rows, header=("metric", *params))
+        + paragraph("The total index adds the parameter's interactions (nearest-neighbour pick-freeze on the samples; an upper estimate).")
+        + table(total_rows, header=("metric", *params)),
     )
 
 

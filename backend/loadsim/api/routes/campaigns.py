@@ -40,7 +40,8 @@ class CampaignOut(BaseModel):
     summary: dict | None = Field(
         description="once ended: samples, valid, passed, pass_probability, pass_probability_ci95, metrics (p5, p50, p95), "
         "sensitivity (rank correlation of each metric with each parameter), sensitivity_index (first-order "
-        "variance-based index, 0 .. 1: the share of each metric's variance each parameter explains alone), wall_s, profiles (each one's pass), "
+        "variance-based index, 0 .. 1: the share of each metric's variance each parameter explains alone), sensitivity_total (the "
+        "total index: that share with its interactions), wall_s, profiles (each one's pass), "
         "stopped (done, cancelled or budget), workers, batch_size, timings_s"
     )
 
