@@ -9,7 +9,12 @@ import signal
 import sys
 from pathlib import Path
 
-__all__ = ["register"]
+from loadsim.errors import ConfigError
+
+__all__ = ["OUT_SUFFIXES", "register"]
+
+#: What ``--out`` writes: CSV or Parquet.
+OUT_SUFFIXES = (".csv", ".parquet")
 
 
 def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
@@ -18,7 +23,7 @@ def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
     campaign_sub = campaign.add_subparsers(dest="campaign_command", required=True, parser_class=parser_class)
     run = campaign_sub.add_parser(
         "run",
-        help="run a campaign: pass probability, percentiles and sensitivities (a sizing study: its designs and Pareto front)",
+        help="run a campaign: pass probability, percentiles and sensitivities (rank correlation, first-order index) (a sizing study: its designs and Pareto front)",
         description="run every sample of a campaign specification on a local Dask cluster (or an existing scheduler) and summarise",
     )
     run.add_argument("spec", type=Path, help="campaign specification, YAML or JSON")
@@ -27,6 +32,7 @@ def register(sub, parser_class: type[argparse.ArgumentParser]) -> None:
     )
     run.add_argument("--workers", type=int, help="processes of the local cluster (default: one per core)")
     run.add_argument("--samples", type=int, help="override the specification's sample count")
+    run.add_argument("--out", type=Path, metavar="FILE", help="write every sample (.csv or .parquet), the console's export's columns")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(handler=run_command)
 
@@ -51,10 +57,14 @@ def _table(run, summary: dict, per_profile: dict[str, dict]) -> str:
     ]
     params = list(run.campaign.parameter_names)
     width = max([len("metric"), *(len(name) for name in summary["metrics"])])
-    lines += ["", f"{'metric':<{width}} {'p5':>10} {'p50':>10} {'p95':>10}  rank correlation with " + ", ".join(params)]
+    lines += [
+        "",
+        f"{'metric':<{width}} {'p5':>10} {'p50':>10} {'p95':>10}  rank correlation | first-order index, with " + ", ".join(params),
+    ]
     for name, pct in summary["metrics"].items():
         rho = "  ".join(f"{_fmt(summary['sensitivity'][name][key], '+.2f'):>6}" for key in params)
-        lines.append(f"{name:<{width}} {_fmt(pct['p5']):>10} {_fmt(pct['p50']):>10} {_fmt(pct['p95']):>10}  {rho}")
+        index = "  ".join(f"{_fmt(summary['sensitivity_index'][name][key], '.2f'):>5}" for key in params)
+        lines.append(f"{name:<{width}} {_fmt(pct['p5']):>10} {_fmt(pct['p50']):>10} {_fmt(pct['p95']):>10}  {rho} | {index}")
     if "designs" in summary:
         front = set(summary["pareto"])
         width = max(len(row["design"]) for row in summary["designs"]) if summary["designs"] else 6
@@ -72,11 +82,29 @@ def _progress(done: int, total: int) -> None:
     print(f"\r{done}/{total} samples", end="" if done < total else "\n", file=sys.stderr, flush=True)
 
 
+def _write_samples(path: Path, run) -> None:
+    """Every sample of the run as CSV or Parquet, by the file's suffix."""
+    from loadsim.exports.campaignsamples import SampleColumns, csv_blocks, write_parquet
+
+    graded = next((s for s in run.samples if s.status == "ok"), None)
+    columns = SampleColumns.of(run.campaign.sizing, graded, run.campaign.parameter_names)
+    try:
+        if path.suffix.lower() == ".parquet":
+            write_parquet(path, columns, run.samples)
+        else:
+            with path.open("wb") as out:
+                out.writelines(csv_blocks(columns, run.samples))
+    except OSError as exc:
+        raise ConfigError(f"--out {path}: {exc.strerror or exc}") from None
+
+
 def run_command(args) -> tuple[dict, str]:
     from loadsim.campaigns import load_campaign
     from loadsim.campaigns.execute import run_campaign
     from loadsim.campaigns.summary import profile_pass, summarize
 
+    if args.out is not None and args.out.suffix.lower() not in OUT_SUFFIXES:
+        raise ConfigError(f"--out {args.out}: give a file ending in {' or '.join(OUT_SUFFIXES)}")
     campaign = load_campaign(args.spec)
     if args.samples is not None:
         campaign = campaign.with_samples(args.samples)
@@ -93,4 +121,41 @@ def run_command(args) -> tuple[dict, str]:
     finally:
         signal.signal(signal.SIGINT, previous)
     summary = summarize(run)
+    if args.out is not None:
+        _write_samples(args.out, run)
     return summary, _table(run, summary, profile_pass(run))
+
+
+def tolerance_check(bench, profile, spec: str, samples: int | None, margin_fraction: float) -> tuple[dict, str]:
+    """``check --tolerances SPEC``: the profile on plausible benches drawn from a campaign file's
+    parameters (its seed too) or a shipped campaign's, and its line of text."""
+    from pydantic import ValidationError
+
+    from loadsim.campaigns.spec import CampaignSpec
+    from loadsim.campaigns.tolerance import DEFAULT_SAMPLES, Tolerances, check_with_tolerances
+    from loadsim.errors import describe_validation_error
+    from loadsim.plans.schema import read_document
+
+    path = Path(spec)
+    try:
+        if path.suffix.lower() in (".yaml", ".yml", ".json"):
+            campaign = CampaignSpec.model_validate(read_document(path, "campaign"))
+            if not campaign.parameters:
+                raise ConfigError(f"{path.name}: a sizing study has no tolerances (give a Monte Carlo study's parameters)")
+            source = {"parameters": campaign.parameters, "seed": campaign.seed}
+        else:
+            source = {"campaign": spec}
+        tolerances = Tolerances.model_validate({**source, "samples": DEFAULT_SAMPLES if samples is None else samples})
+    except ValidationError as exc:
+        raise ConfigError(f"--tolerances {spec}: {describe_validation_error(exc)}") from None
+    try:
+        result = check_with_tolerances(bench, profile, tolerances, margin_fraction)
+    except ConfigError as exc:
+        raise ConfigError(f"--tolerances {spec}: {exc}") from None
+    lo, hi = result["feasible_fraction_ci95"]
+    text = (
+        f"feasible on {_fmt(100 * result['feasible_fraction'], '.1f')} % of {result['valid']} plausible benches "
+        f"(95 % CI {_fmt(100 * lo, '.1f')} .. {_fmt(100 * hi, '.1f')} %; {result['source']}, seed {result['seed']}); "
+        f"the parameter that matters most: {result['most_important']}"
+    )
+    return result, text
