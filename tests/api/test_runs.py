@@ -8,7 +8,7 @@ import io
 import numpy as np
 import pytest
 
-from loadsim.analysis.rendered import rendered_impedance
+from loadsim.analysis.rendered import LoadLaw, rendered_impedance
 from loadsim.channels import SIGNALS
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import load_profile
@@ -95,7 +95,7 @@ def test_a_virtual_load_run_is_checked_against_the_bench_and_graded_by_its_rende
     assert check["virtual_load"]["margins"]["accepted"] is True and check["virtual_load"]["rendered_dual_ten_hz"]["gain_hz"] > 5
     bode = check["virtual_load"]["bode"]  # the rendered impedance beside the commanded 300 N/mm, as the analysis gives it
     bench = BenchConfig.model_validate(http.get("/bench").json()["configuration"])
-    expected = rendered_impedance(bench, 300, 0, 0, np.asarray(bode["freq_hz"]))
+    expected = rendered_impedance(bench, LoadLaw(300), np.asarray(bode["freq_hz"]))
     np.testing.assert_allclose(bode["rendered_gain_db"], 20 * np.log10(np.abs(expected.rendered_n_per_mm)))
     np.testing.assert_allclose(bode["commanded_gain_db"], 20 * np.log10(300))
     assert bode["commanded_phase_deg"] == [0] * len(bode["freq_hz"]) and bode["stiffness_n_per_mm"] == 300

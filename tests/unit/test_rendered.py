@@ -14,6 +14,7 @@ from loadsim.analysis.metrics import virtual_load_metrics
 from loadsim.analysis.predict import predict
 from loadsim.analysis.rendered import (
     MIN_GAIN_MARGIN_DB,
+    LoadLaw,
     kalman_steady_gain,
     profile_load_analysis,
     rendered_dual_ten_hz,
@@ -47,16 +48,16 @@ def test_an_ideal_bench_renders_the_commanded_impedance():
     nominal = load_bench(BENCHES / "metu-2014.yaml")
     ideal = load_bench(BENCHES / "metu-2014.yaml", IDEAL)
     freq_hz = np.array([1.0, 5.0, 10.0])
-    ratio = rendered_impedance(ideal, 300, 2, 5, freq_hz).ratio
+    ratio = rendered_impedance(ideal, LoadLaw(300, 2, 5), freq_hz).ratio
     assert np.abs(ratio) == pytest.approx(1.0, abs=0.005)
     assert np.all(np.abs(np.degrees(np.angle(ratio))) < 0.5)
-    assert np.abs(rendered_impedance(nominal, 300, 2, 5, freq_hz).ratio[-1] - 1) > 0.1  # the real bench does not
-    assert rendered_dual_ten_hz(ideal, 300, 2, 5).combined_hz > 4 * rendered_dual_ten_hz(nominal, 300, 2, 5).combined_hz
+    assert np.abs(rendered_impedance(nominal, LoadLaw(300, 2, 5), freq_hz).ratio[-1] - 1) > 0.1  # the real bench does not
+    assert rendered_dual_ten_hz(ideal, LoadLaw(300, 2, 5)).combined_hz > 4 * rendered_dual_ten_hz(nominal, LoadLaw(300, 2, 5)).combined_hz
 
 
 def test_commanded_impedance_and_static_stiffness():
     bench = load_bench(BENCHES / "metu-2014.yaml")
-    impedance = rendered_impedance(bench, 300, 2, 5, [0.01, 10.0])
+    impedance = rendered_impedance(bench, LoadLaw(300, 2, 5), [0.01, 10.0])
     w = 2 * np.pi * 10.0
     assert impedance.commanded_n_per_mm[1] == pytest.approx(300 + 2j * w - 5e-3 * w**2)
     assert impedance.rendered_n_per_mm[0] == pytest.approx(300, rel=1e-3)  # the integrating loop holds k at rest
@@ -64,7 +65,7 @@ def test_commanded_impedance_and_static_stiffness():
 
 def test_todays_paths_reach_the_issues_simulated_band():
     """Issue 12: today's paths reach about 6.9 Hz (1 dB) and 9.8 Hz (10 deg) at 300 N/mm in simulation."""
-    band = rendered_dual_ten_hz(load_bench(BENCHES / "metu-2014.yaml"), 300)
+    band = rendered_dual_ten_hz(load_bench(BENCHES / "metu-2014.yaml"), LoadLaw(300))
     assert band.gain_hz == pytest.approx(6.9, rel=0.1)
     assert band.phase_hz == pytest.approx(9.8, rel=0.1)
     assert band.combined_hz == band.gain_hz
@@ -80,7 +81,7 @@ def test_the_linear_prediction_matches_the_shipped_springs_in_the_one_loop(freq_
     bench = load_bench(BENCHES / "metu-2014.yaml").without_sensor_noise()
     profile = load_profile(HIL / f"{name}.yaml")
     metrics = virtual_load_metrics(predict(bench, profile), profile)
-    predicted = rendered_impedance(bench, 300, 0, 0, [freq_hz]).rendered_n_per_mm[0]
+    predicted = rendered_impedance(bench, LoadLaw(300), [freq_hz]).rendered_n_per_mm[0]
     assert metrics["rendered_stiffness_n_per_mm"] == pytest.approx(abs(predicted), rel=0.015)
     assert metrics["rendered_phase_deg"] == pytest.approx(math.degrees(np.angle(predicted)), abs=1.0)
 
@@ -94,7 +95,7 @@ def test_the_dual_ten_band_matches_the_shipped_sweep(load_aware_ff):
     profile = load_profile(HIL / "sweep-2mm-0p5-15hz-spring-300n-per-mm.yaml")
     profile = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"load_aware_ff": load_aware_ff})})
     measured = virtual_load_metrics(predict(bench, profile), profile)
-    predicted = rendered_dual_ten_hz(bench, 300, load_aware_ff=load_aware_ff)
+    predicted = rendered_dual_ten_hz(bench, LoadLaw(300, load_aware_ff=load_aware_ff))
     assert measured["rendered_dual_ten_gain_hz"] == pytest.approx(predicted.gain_hz, rel=0.1)
     assert measured["rendered_dual_ten_phase_hz"] == pytest.approx(predicted.phase_hz, rel=0.1)
 
@@ -106,17 +107,17 @@ def test_the_compensated_bench_inertia_widens_the_band_past_8_hz():
     bench = load_bench(BENCHES / "metu-2014.yaml")
     profile = load_profile(HIL / "sweep-2mm-0p5-15hz-spring-300n-per-mm-compensated.yaml")
     measured = virtual_load_metrics(predict(bench, profile), profile)
-    predicted = rendered_dual_ten_hz(bench, 300, inertia_compensation_kg=12)
+    predicted = rendered_dual_ten_hz(bench, LoadLaw(300, inertia_compensation_kg=12))
     assert min(measured["rendered_dual_ten_gain_hz"], measured["rendered_dual_ten_phase_hz"]) >= 8.0
     assert measured["rendered_dual_ten_gain_hz"] == pytest.approx(predicted.gain_hz, rel=0.1)
     assert measured["rendered_dual_ten_phase_hz"] == pytest.approx(predicted.phase_hz, rel=0.1)
-    assert predicted.combined_hz > rendered_dual_ten_hz(bench, 300).combined_hz + 1
+    assert predicted.combined_hz > rendered_dual_ten_hz(bench, LoadLaw(300)).combined_hz + 1
     verdict, band = profile_load_analysis(bench, profile.virtual_load)
     assert verdict.accepted and band == predicted
 
 
 def test_a_300_n_per_mm_spring_on_the_compliant_article_has_a_large_margin():
-    verdict = virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml"), 300)
+    verdict = virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml"), LoadLaw(300))
     assert verdict.stable and verdict.accepted and verdict.reason == ""
     assert 25 < verdict.gain_margin_db < 45
     assert verdict.phase_margin_deg > 90
@@ -125,32 +126,32 @@ def test_a_300_n_per_mm_spring_on_the_compliant_article_has_a_large_margin():
 
 def test_negative_stiffness_beyond_the_articles_is_refused_with_the_margin_named():
     bench = load_bench(BENCHES / "metu-2014.yaml")
-    verdict = virtual_load_margins(bench, -250)
+    verdict = virtual_load_margins(bench, LoadLaw(-250))
     assert not verdict.stable and not verdict.accepted
     gain = next(s for s in verdict.shortfalls if s.name == "gain_margin_db")
     assert gain.value == pytest.approx(20 * math.log10(170 / 250), abs=0.01)  # the static loop gain k/k_article
     assert gain.by == pytest.approx(MIN_GAIN_MARGIN_DB - gain.value)
     assert "gain_margin_db" in verdict.reason and "unstable" in verdict.reason
     # within the article's stiffness it is stable, yet short of 6 dB until |k| < k_article / 2
-    mild = virtual_load_margins(bench, -100)
+    mild = virtual_load_margins(bench, LoadLaw(-100))
     assert mild.stable and [s.name for s in mild.shortfalls] == ["gain_margin_db"]
-    assert virtual_load_margins(bench, -60).accepted
+    assert virtual_load_margins(bench, LoadLaw(-60)).accepted
 
 
 def test_a_delay_of_the_loads_path_lowers_the_phase_margin_by_w_t():
     bench = load_bench(BENCHES / "metu-2014.yaml")
-    prompt = virtual_load_margins(bench, 3000)
-    late = virtual_load_margins(bench, 3000, load_delay_s=0.002)
+    prompt = virtual_load_margins(bench, LoadLaw(3000))
+    late = virtual_load_margins(bench, LoadLaw(3000, load_delay_s=0.002))
     assert late.gain_crossover_hz == pytest.approx(prompt.gain_crossover_hz)
     w_t_deg = math.degrees(2 * math.pi * prompt.gain_crossover_hz * 0.002)
     assert prompt.phase_margin_deg - late.phase_margin_deg == pytest.approx(w_t_deg, abs=0.01)
 
 
 def test_a_stiff_spring_with_an_added_io_delay_is_refused():
-    prompt = virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml"), 3000)
+    prompt = virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml"), LoadLaw(3000))
     assert prompt.accepted
     delayed_bench = load_bench(BENCHES / "metu-2014.yaml", ["io.command_delay_ticks=2", "io.measurement_delay_ticks=1"])
-    delayed = virtual_load_margins(delayed_bench, 3000)
+    delayed = virtual_load_margins(delayed_bench, LoadLaw(3000))
     assert not delayed.accepted and {s.name for s in delayed.shortfalls} >= {"gain_margin_db", "phase_margin_deg"}
     # the bench's delay sits in the force loop too, so the crossover moves: the loss is near, not at, w T
     w_t_deg = math.degrees(2 * math.pi * prompt.gain_crossover_hz * delayed_bench.io_delay_s)
@@ -159,24 +160,24 @@ def test_a_stiff_spring_with_an_added_io_delay_is_refused():
 
 def test_virtual_mass_large_enough_is_refused():
     bench = load_bench(BENCHES / "metu-2014.yaml")
-    assert virtual_load_margins(bench, 0, 0, 5).accepted
-    assert virtual_load_margins(bench, 0, 0, 100).accepted
-    heavy = virtual_load_margins(bench, 0, 0, 200)  # still stable, too little margin
+    assert virtual_load_margins(bench, LoadLaw(0, 0, 5)).accepted
+    assert virtual_load_margins(bench, LoadLaw(0, 0, 100)).accepted
+    heavy = virtual_load_margins(bench, LoadLaw(0, 0, 200))  # still stable, too little margin
     assert heavy.stable and not heavy.accepted and heavy.shortfalls[0].name == "gain_margin_db"
     assert heavy.gain_crossover_hz > 10  # the mass loop's gain grows with frequency
-    assert not virtual_load_margins(bench, 0, 0, 400).stable
+    assert not virtual_load_margins(bench, LoadLaw(0, 0, 400)).stable
 
 
 def test_bad_inputs_are_config_errors():
     bench = load_bench(BENCHES / "metu-2014.yaml")
     with pytest.raises(ConfigError, match="stiffness_n_per_mm"):
-        virtual_load_margins(bench, math.nan)
+        virtual_load_margins(bench, LoadLaw(math.nan))
     with pytest.raises(ConfigError, match="zero"):
-        rendered_dual_ten_hz(bench, 0)
+        rendered_dual_ten_hz(bench, LoadLaw(0))
     with pytest.raises(ConfigError, match="rigid"):
-        virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml", ["test_article.model=rigid"]), 300)
+        virtual_load_margins(load_bench(BENCHES / "metu-2014.yaml", ["test_article.model=rigid"]), LoadLaw(300))
     with pytest.raises(ConfigError, match="load_delay_s"):
-        virtual_load_margins(bench, 300, load_delay_s=-1)
+        virtual_load_margins(bench, LoadLaw(300, load_delay_s=-1))
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
@@ -225,10 +226,13 @@ def test_the_analysis_before_a_run_reads_the_flag_from_the_load():
     plain = _spring(3000).virtual_load
     aware = plain.model_copy(update={"load_aware_ff": True})
     (verdict, band), (aware_verdict, aware_band) = profile_load_analysis(bench, plain), profile_load_analysis(bench, aware)
-    assert verdict.accepted and verdict == virtual_load_margins(bench, 3000)
-    assert not aware_verdict.accepted and aware_verdict == virtual_load_margins(bench, 3000, load_aware_ff=True)
+    assert verdict.accepted and verdict == virtual_load_margins(bench, LoadLaw(3000))
+    assert not aware_verdict.accepted and aware_verdict == virtual_load_margins(bench, LoadLaw(3000, load_aware_ff=True))
     assert aware_verdict.shortfalls[0].name == "gain_margin_db"
-    assert (band, aware_band) == (rendered_dual_ten_hz(bench, 3000), rendered_dual_ten_hz(bench, 3000, load_aware_ff=True))
+    assert (band, aware_band) == (
+        rendered_dual_ten_hz(bench, LoadLaw(3000)),
+        rendered_dual_ten_hz(bench, LoadLaw(3000, load_aware_ff=True)),
+    )
 
 
 def test_cli_load_aware_ff_is_the_profiles_flag(tmp_path):
@@ -247,8 +251,10 @@ def test_cli_load_aware_ff_is_the_profiles_flag(tmp_path):
 
 def test_paths_default_to_the_benchs_controller_section():
     off = load_bench(BENCHES / "metu-2014.yaml", ["controller.reference_ff.enabled=false"])
-    assert rendered_dual_ten_hz(off, 300) == rendered_dual_ten_hz(load_bench(BENCHES / "metu-2014.yaml"), 300, reference_ff=False)
-    assert rendered_dual_ten_hz(off, 300, reference_ff=True).phase_hz == pytest.approx(9.72, abs=0.01)
+    assert rendered_dual_ten_hz(off, LoadLaw(300)) == rendered_dual_ten_hz(
+        load_bench(BENCHES / "metu-2014.yaml"), LoadLaw(300, reference_ff=False)
+    )
+    assert rendered_dual_ten_hz(off, LoadLaw(300, reference_ff=True)).phase_hz == pytest.approx(9.72, abs=0.01)
 
 
 def _spring(k: float):

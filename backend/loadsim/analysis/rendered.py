@@ -57,6 +57,7 @@ from loadsim.physics.linear import linearise, margins
 __all__ = [
     "MIN_GAIN_MARGIN_DB",
     "MIN_PHASE_MARGIN_DEG",
+    "LoadLaw",
     "RenderedImpedance",
     "RenderedDualTen",
     "MarginShortfall",
@@ -175,26 +176,55 @@ def kalman_steady_gain(bench: BenchConfig) -> np.ndarray:
     return (predicted @ h.T / (predicted[0, 0] + params.kalman_r_mm2)).ravel()
 
 
-class _LoadLoop:
-    """The module docstring's loop for one bench, load and choice of paths, built once and
-    then evaluated cheaply at any frequencies (the margin search calls it many times)."""
+@dataclass(frozen=True)
+class LoadLaw:
+    """One linear law a virtual load acts as, with the paths that render it.
 
-    def __init__(self, bench, k, c, m_kg, reference_ff, disturbance_ff, load_aware_ff, compensation_kg=0.0):
-        for name, value in (
-            ("stiffness_n_per_mm", k),
-            ("damping_n_s_per_mm", c),
-            ("mass_kg", m_kg),
-            ("inertia_compensation_kg", compensation_kg),
-        ):
+    ``stiffness_n_per_mm`` k, ``damping_n_s_per_mm`` c, ``mass_kg`` m: the commanded impedance
+    k + c s + m s^2. ``reference_ff`` / ``disturbance_ff`` switch the controller's feedforward
+    paths (None: as the bench's controller section sets them); ``load_aware_ff`` feeds the
+    reference feedforward K* g_u (k v_est + c a_est) instead of differentiating the reference;
+    ``inertia_compensation_kg`` takes that mass off the law's (the bench's residual inertia
+    cancelled), not off the commanded impedance; ``load_delay_s`` is a delay of the load's own
+    path on top of the bench's I/O delay (a model evaluated elsewhere, a stream), e^{-s T_load}
+    on the loop. ConfigError for a parameter that is not finite or a negative delay.
+    """
+
+    stiffness_n_per_mm: float
+    damping_n_s_per_mm: float = 0.0
+    mass_kg: float = 0.0
+    reference_ff: bool | None = None
+    disturbance_ff: bool | None = None
+    load_aware_ff: bool = False
+    inertia_compensation_kg: float = 0.0
+    load_delay_s: float = 0.0
+
+    def __post_init__(self):
+        for name in ("stiffness_n_per_mm", "damping_n_s_per_mm", "mass_kg", "inertia_compensation_kg"):
+            value = getattr(self, name)
             if not math.isfinite(value):
                 raise ConfigError(f"{name}={value}: the virtual load's parameters must be finite numbers")
+        if not (math.isfinite(self.load_delay_s) and self.load_delay_s >= 0):
+            raise ConfigError(f"load_delay_s={self.load_delay_s}: give a delay of zero or more seconds")
+
+    @property
+    def zero(self) -> bool:
+        """True for a law that commands no impedance."""
+        return self.stiffness_n_per_mm == 0 and self.damping_n_s_per_mm == 0 and self.mass_kg == 0
+
+
+class _LoadLoop:
+    """The module docstring's loop for one bench and load law, built once and then evaluated
+    cheaply at any frequencies (the margin search calls it many times)."""
+
+    def __init__(self, bench: BenchConfig, law: LoadLaw):
         if not bench.spring.coupled:
             raise ConfigError("spring.coupled is false: a free piston renders no load")
         if bench.test_article.model != "compliant":
             raise ConfigError("test_article.model is rigid: a rigid article does not yield, so no loop closes through it")
         paths = {
             name: {"enabled": getattr(bench.controller, name).enabled if on is None else on}
-            for name, on in (("reference_ff", reference_ff), ("disturbance_ff", disturbance_ff))
+            for name, on in (("reference_ff", law.reference_ff), ("disturbance_ff", law.disturbance_ff))
         }
         settings = bench.controller.model_copy(
             update={name: getattr(bench.controller, name).model_copy(update=value) for name, value in paths.items()}
@@ -202,9 +232,10 @@ class _LoadLoop:
         self.params = design_controller(bench, False, settings)
         self.model = linearise(bench, "extension")
         self.bench = bench
-        self.k, self.c, self.m = k, c, m_kg * _KG_TO_T
-        self.m_law = (m_kg - compensation_kg) * _KG_TO_T  # the law's mass: the load's less the bench's compensated inertia
-        self.load_aware_ff = load_aware_ff
+        self.law = law
+        self.k, self.c, self.m = law.stiffness_n_per_mm, law.damping_n_s_per_mm, law.mass_kg * _KG_TO_T
+        self.m_law = (law.mass_kg - law.inertia_compensation_kg) * _KG_TO_T  # the law's mass: the load's less the compensated inertia
+        self.load_aware_ff = law.load_aware_ff
         gain = kalman_steady_gain(bench)
         self.kalman_gain = gain.astype(complex)
         self.kalman_closed = (np.eye(3) - np.outer(gain, [1.0, 0.0, 0.0])) @ self.params.kalman_phi
@@ -247,90 +278,51 @@ class _LoadLoop:
         return (forward * n - b) / (1.0 + self.params.kp_v_per_n * forward)
 
     def loop(self, w_rad_s) -> np.ndarray:
-        """L = P_a G H e^{-sT} N / (1 + K_p G H e^{-sT} - P_a B)."""
+        """L = e^{-s T_load} P_a G H e^{-sT} N / (1 + K_p G H e^{-sT} - P_a B)."""
         n, b, forward, p_a, _ = self.paths(w_rad_s)
-        return p_a * forward * n / (1.0 + self.params.kp_v_per_n * forward - p_a * b)
+        delay = np.exp(-1j * np.atleast_1d(np.asarray(w_rad_s, dtype=float)) * self.law.load_delay_s)
+        return delay * p_a * forward * n / (1.0 + self.params.kp_v_per_n * forward - p_a * b)
 
 
-def rendered_impedance(
-    bench: BenchConfig,
-    stiffness_n_per_mm: float,
-    damping_n_s_per_mm: float,
-    mass_kg: float,
-    freq_hz: np.ndarray,
-    reference_ff: bool | None = None,
-    disturbance_ff: bool | None = None,
-    load_aware_ff: bool = False,
-    inertia_compensation_kg: float = 0.0,
-) -> RenderedImpedance:
+def rendered_impedance(bench: BenchConfig, law: LoadLaw, freq_hz: np.ndarray) -> RenderedImpedance:
     """The restoring impedance -F/X_d the closed loop renders against the commanded k + c s + m s^2.
 
-    ``reference_ff`` / ``disturbance_ff`` switch the controller's feedforward paths (None: as
-    the bench's controller section sets them);
-    ``load_aware_ff`` feeds the reference feedforward K* g_u (k v_est + c a_est) instead of
-    differentiating the reference; ``inertia_compensation_kg`` takes that mass off the law's
-    (the bench's residual inertia cancelled), not off the commanded impedance. ConfigError for
-    a free piston or a rigid test article.
+    ConfigError for a free piston or a rigid test article.
     """
+    return _rendered(_LoadLoop(bench, law), freq_hz)
+
+
+def _rendered(loop: _LoadLoop, freq_hz) -> RenderedImpedance:
     freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=float))
     if freq_hz.size == 0 or not np.all(freq_hz > 0):
         raise ConfigError("freq_hz: give positive frequencies")
-    loop = _LoadLoop(
-        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff, inertia_compensation_kg
-    )
     w = 2 * np.pi * freq_hz
     return RenderedImpedance(freq_hz, loop.rendered(w), loop.paths(w)[-1])
 
 
-def rendered_dual_ten_hz(
-    bench: BenchConfig,
-    stiffness_n_per_mm: float,
-    damping_n_s_per_mm: float = 0.0,
-    mass_kg: float = 0.0,
-    reference_ff: bool | None = None,
-    disturbance_ff: bool | None = None,
-    load_aware_ff: bool = False,
-    inertia_compensation_kg: float = 0.0,
-) -> RenderedDualTen:
+def rendered_dual_ten_hz(bench: BenchConfig, law: LoadLaw) -> RenderedDualTen:
     """Dual-ten band of the rendered impedance over the commanded one, by frf.py's definition
     (from the low end; the top of a 1 kHz loop's band, 500 Hz, when it never leaves)."""
-    if stiffness_n_per_mm == 0 and damping_n_s_per_mm == 0 and mass_kg == 0:
+    if law.zero:
         raise ConfigError("the virtual load is zero: there is no impedance to render")
-    rendered = rendered_impedance(
-        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, _BAND_GRID_HZ, reference_ff, disturbance_ff, load_aware_ff,
-        inertia_compensation_kg,
-    )  # fmt: skip
+    return _dual_ten(_LoadLoop(bench, law))
+
+
+def _dual_ten(loop: _LoadLoop) -> RenderedDualTen:
+    rendered = _rendered(loop, _BAND_GRID_HZ)
     ratio = FrequencyResponse(rendered.freq_hz, rendered.ratio, np.ones(rendered.freq_hz.size))
     band = ratio.dual_ten_hz()
     return RenderedDualTen(band.magnitude_hz, band.phase_hz)
 
 
-def virtual_load_margins(
-    bench: BenchConfig,
-    stiffness_n_per_mm: float,
-    damping_n_s_per_mm: float = 0.0,
-    mass_kg: float = 0.0,
-    reference_ff: bool | None = None,
-    disturbance_ff: bool | None = None,
-    load_aware_ff: bool = False,
-    load_delay_s: float = 0.0,
-    inertia_compensation_kg: float = 0.0,
-) -> VirtualLoadMargins:
-    """Gain and phase margins of the loop the virtual load closes, and the refusal verdict.
+def virtual_load_margins(bench: BenchConfig, law: LoadLaw) -> VirtualLoadMargins:
+    """Gain and phase margins of the loop the virtual load closes, and the refusal verdict."""
+    return _margins(_LoadLoop(bench, law))
 
-    ``load_delay_s``: a delay of the load's own path on top of the bench's I/O delay (a model
-    evaluated elsewhere, a stream), e^{-s T_load} on the loop.
-    """
-    if not (math.isfinite(load_delay_s) and load_delay_s >= 0):
-        raise ConfigError(f"load_delay_s={load_delay_s}: give a delay of zero or more seconds")
-    model = _LoadLoop(
-        bench, stiffness_n_per_mm, damping_n_s_per_mm, mass_kg, reference_ff, disturbance_ff, load_aware_ff, inertia_compensation_kg
-    )
 
-    def loop(w):
-        return model.loop(w) * np.exp(-1j * np.asarray(w) * load_delay_s)
-
-    static = stiffness_n_per_mm / bench.test_article.stiffness_n_per_mm
+def _margins(model: _LoadLoop) -> VirtualLoadMargins:
+    loop = model.loop
+    static = model.k / model.bench.test_article.stiffness_n_per_mm
     gm, pm = margins(loop)
     if static < 0 and (not math.isfinite(gm) or abs(math.log(-static)) < abs(math.log(gm))):
         gm = 1 / -static  # the loop sits on the negative real axis at 0 Hz
@@ -362,26 +354,25 @@ def _last_crossover_hz(loop) -> float:
     return float(np.exp(log_w[0] + fraction * (log_w[1] - log_w[0])) / (2 * math.pi))
 
 
-def load_laws(load) -> list[tuple[float, float, float]]:
-    """The linear laws (k N/mm, c N s/mm, m kg) a profile's virtual load acts as: a
-    spring-damper-mass its own; a hinge table its softest and its stiffest local slope over
-    every row, each with the rate term as damping."""
+def load_laws(load) -> list[LoadLaw]:
+    """The linear laws a profile's virtual load acts as, with its ``load_aware_ff`` and
+    ``inertia_compensation_kg``: a spring-damper-mass its own; a hinge table its softest and its
+    stiffest local slope over every row, each with the rate term as damping."""
+    paths = {"load_aware_ff": load.load_aware_ff, "inertia_compensation_kg": load.inertia_compensation_kg}
     if load.model == "spring_damper_mass":
-        return [(load.stiffness_n_per_mm, load.damping_n_s_per_mm, load.mass_kg)]
+        return [LoadLaw(load.stiffness_n_per_mm, load.damping_n_s_per_mm, load.mass_kg, **paths)]
     position = np.asarray(load.position_mm)
     slopes = np.diff(np.asarray(load.force_n), axis=1) / np.diff(position)
-    return list(dict.fromkeys((float(k), load.rate_n_s_per_mm, 0.0) for k in (slopes.min(), slopes.max())))
+    return list(dict.fromkeys(LoadLaw(float(k), load.rate_n_s_per_mm, **paths) for k in (slopes.min(), slopes.max())))
 
 
 def profile_load_analysis(bench: BenchConfig, load) -> tuple[VirtualLoadMargins, RenderedDualTen | None]:
     """A profile's virtual load before it runs: the margins of its least stable linear law (a
     refused one first, else the smallest gain margin) and the rendered dual-ten band of its
-    stiffest (None for a load that renders no impedance), with the reference feedforward the
-    load's ``load_aware_ff`` sets and its ``inertia_compensation_kg``."""
-    paths = {"load_aware_ff": load.load_aware_ff, "inertia_compensation_kg": load.inertia_compensation_kg}
+    stiffest (None for a load that renders no impedance)."""
     laws = load_laws(load)
-    assessed = [virtual_load_margins(bench, *law, **paths) for law in laws]
+    assessed = [virtual_load_margins(bench, law) for law in laws]
     worst = min(assessed, key=lambda m: (m.accepted, m.gain_margin_db))
-    stiffest = max(laws, key=lambda law: law[0])
-    band = None if not any(stiffest) else rendered_dual_ten_hz(bench, *stiffest, **paths)
+    stiffest = max(laws, key=lambda law: law.stiffness_n_per_mm)
+    band = None if stiffest.zero else rendered_dual_ten_hz(bench, stiffest)
     return worst, band

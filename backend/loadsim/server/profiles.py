@@ -115,10 +115,10 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
 def load_bode(bench: BenchConfig, load) -> dict | None:
     """The impedance the bench renders and the one commanded, in dB of N/mm and degrees, for the
     load's stiffest linear law (a hinge table at its stiffest slope); None for a zero load."""
-    law = max(load_laws(load), key=lambda law: law[0])
-    if not any(law):
+    law = max(load_laws(load), key=lambda law: law.stiffness_n_per_mm)
+    if law.zero:
         return None
-    impedance = rendered_impedance(bench, *law, BODE_FREQ_HZ)
+    impedance = rendered_impedance(bench, law, BODE_FREQ_HZ)
 
     def bode(values: np.ndarray) -> tuple[list[float], list[float]]:
         return (20 * np.log10(np.abs(values))).tolist(), np.degrees(np.unwrap(np.angle(values))).tolist()
@@ -126,9 +126,9 @@ def load_bode(bench: BenchConfig, load) -> dict | None:
     rendered_db, rendered_deg = bode(impedance.rendered_n_per_mm)
     commanded_db, commanded_deg = bode(impedance.commanded_n_per_mm)
     return {
-        "stiffness_n_per_mm": law[0],
-        "damping_n_s_per_mm": law[1],
-        "mass_kg": law[2],
+        "stiffness_n_per_mm": law.stiffness_n_per_mm,
+        "damping_n_s_per_mm": law.damping_n_s_per_mm,
+        "mass_kg": law.mass_kg,
         "freq_hz": BODE_FREQ_HZ.tolist(),
         "rendered_gain_db": rendered_db,
         "rendered_phase_deg": rendered_deg,
