@@ -20,6 +20,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from loadsim.profiles.limits import MAX_FORCE_N
+
 __all__ = ["LOAD_MODELS", "MAX_LOAD_TABLE_CELLS", "HingeTable", "SpringDamperMass", "VirtualLoad"]
 
 #: Bound on a hinge table's size (positions times schedule rows): far above a real hinge-moment
@@ -27,14 +29,13 @@ __all__ = ["LOAD_MODELS", "MAX_LOAD_TABLE_CELLS", "HingeTable", "SpringDamperMas
 MAX_LOAD_TABLE_CELLS = 10_000
 #: Bound on the bench inertia a law may cancel: far above the shipped bench's residual (about 20 kg).
 MAX_INERTIA_COMPENSATION_KG = 200.0
-_MAX_LOAD_FORCE_N = 50_000.0  # the profile schema's MAX_FORCE_N (not imported: schema imports this module)
 
 
 class _Load(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     max_force_n: float = Field(
-        gt=0, le=_MAX_LOAD_FORCE_N, description="Clamp of the model's force in N; must be below the bench's force interlock limit."
+        gt=0, le=MAX_FORCE_N, description="Clamp of the model's force in N; must be below the bench's force interlock limit."
     )
     load_aware_ff: bool = Field(
         False, description="Reference feedforward of the load's rate from the model and the estimated motion, not differentiated."
@@ -63,7 +64,7 @@ class SpringDamperMass(_Load):
     stiffness_n_per_mm: float = Field(description="k in N/mm; a negative stiffness is accepted here and refused by the analysis.")
     damping_n_s_per_mm: float = Field(0.0, ge=0, description="c in N s/mm.")
     mass_kg: float = Field(0.0, ge=0, description="m in kg (m a in N with a in mm/s^2 times 1e-3).")
-    preload_n: float = Field(0.0, ge=-_MAX_LOAD_FORCE_N, le=_MAX_LOAD_FORCE_N, description="Constant force in N.")
+    preload_n: float = Field(0.0, ge=-MAX_FORCE_N, le=MAX_FORCE_N, description="Constant force in N.")
     dead_band_mm: float = Field(0.0, ge=0, description="Width in mm of the band about the start without spring force.")
     backlash_mm: float = Field(0.0, ge=0, description="Play in mm between the motion and the spring's end.")
 
