@@ -16,7 +16,7 @@ from loadsim.analysis.rendered import (
     MIN_GAIN_MARGIN_DB,
     LoadLaw,
     kalman_steady_gain,
-    profile_load_analysis,
+    load_analysis,
     rendered_dual_ten_hz,
     rendered_impedance,
     virtual_load_margins,
@@ -112,8 +112,8 @@ def test_the_compensated_bench_inertia_widens_the_band_past_8_hz():
     assert measured["rendered_dual_ten_gain_hz"] == pytest.approx(predicted.gain_hz, rel=0.1)
     assert measured["rendered_dual_ten_phase_hz"] == pytest.approx(predicted.phase_hz, rel=0.1)
     assert predicted.combined_hz > rendered_dual_ten_hz(bench, LoadLaw(300)).combined_hz + 1
-    verdict, band = profile_load_analysis(bench, profile.virtual_load)
-    assert verdict.accepted and band == predicted
+    analysis = load_analysis(bench, profile.virtual_load)
+    assert analysis.margins.accepted and analysis.band == predicted
 
 
 def test_a_300_n_per_mm_spring_on_the_compliant_article_has_a_large_margin():
@@ -220,12 +220,12 @@ def test_cli_a_table_steeper_than_the_article_is_refused_and_bad_arguments(tmp_p
 
 
 def test_the_analysis_before_a_run_reads_the_flag_from_the_load():
-    """profile_load_analysis (the check, the run's start, analyze) with the load's load_aware_ff:
+    """load_analysis (the check, the run's start, analyze) with the load's load_aware_ff:
     at 3000 N/mm it costs the margin that refuses the load (13.0 dB without it, 5.8 with it)."""
     bench = load_bench(BENCHES / "metu-2014.yaml")
     plain = _spring(3000).virtual_load
     aware = plain.model_copy(update={"load_aware_ff": True})
-    (verdict, band), (aware_verdict, aware_band) = profile_load_analysis(bench, plain), profile_load_analysis(bench, aware)
+    (verdict, band), (aware_verdict, aware_band) = ((a.margins, a.band) for a in (load_analysis(bench, plain), load_analysis(bench, aware)))
     assert verdict.accepted and verdict == virtual_load_margins(bench, LoadLaw(3000))
     assert not aware_verdict.accepted and aware_verdict == virtual_load_margins(bench, LoadLaw(3000, load_aware_ff=True))
     assert aware_verdict.shortfalls[0].name == "gain_margin_db"
@@ -271,7 +271,7 @@ def test_refused_loads_forced_through_in_simulation_diverge_or_oscillate():
 
     def forced(on, k):
         profile = _spring(k)
-        verdict, _ = profile_load_analysis(on, profile.virtual_load)
+        verdict = load_analysis(on, profile.virtual_load).margins
         record = predict(on, profile)
         force = record.channel("force_n")
         middle = force[force.size // 4 : 3 * force.size // 4]
@@ -286,3 +286,49 @@ def test_refused_loads_forced_through_in_simulation_diverge_or_oscillate():
     verdict, _, rough, _ = forced(delayed, 3000)
     assert not verdict.accepted and not verdict.stable
     assert rough > 5 * smooth  # a tick-to-tick oscillation of the force
+
+
+def test_one_analysis_serves_the_check_its_bode_plot_and_the_runs_start(monkeypatch):
+    """The check (margins, band, Bode plot) and the run's start (with the run's controller
+    settings, unchanged) build the load's loop once; another bench's controller is analysed anew."""
+    from loadsim.analysis import rendered
+    from loadsim.runtime.runspec import controller_settings
+    from loadsim.server.profiles import feasibility
+    from loadsim.server.runs import refuse_unstable_load
+
+    built = []
+    original = rendered._LoadLoop
+
+    class Counted(original):
+        def __init__(self, bench, law):
+            built.append(law)
+            super().__init__(bench, law)
+
+    monkeypatch.setattr(rendered, "_LoadLoop", Counted)
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    profile = _spring(301.25)  # a law no other test analyses
+    checked = feasibility(bench, profile, 0.0)["virtual_load"]
+    refuse_unstable_load(bench.model_copy(update={"controller": controller_settings(bench, {})}), profile.virtual_load)
+    assert built == [LoadLaw(301.25)]
+    analysis = load_analysis(bench, profile.virtual_load)
+    assert analysis.margins == virtual_load_margins(bench, LoadLaw(301.25)) and analysis.band == rendered_dual_ten_hz(
+        bench, LoadLaw(301.25)
+    )
+    assert checked["rendered_dual_ten_hz"] == analysis.band.as_dict() and checked["bode"]["stiffness_n_per_mm"] == 301.25
+    built.clear()
+    softer = controller_settings(bench, {"disturbance_ff": {"enabled": False}})
+    assert load_analysis(bench.model_copy(update={"controller": softer}), profile.virtual_load) != analysis
+    assert len(built) == 1
+
+
+def test_the_analysis_cache_is_bounded(monkeypatch):
+    from loadsim.analysis import rendered
+
+    monkeypatch.setattr(rendered, "ANALYSIS_CACHE_SIZE", 2)
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    first = load_analysis(bench, _spring(302.5).virtual_load)
+    for k in (303.5, 304.5):
+        load_analysis(bench, _spring(k).virtual_load)
+    assert len(rendered._CACHE) == 2
+    assert load_analysis(bench, _spring(302.5).virtual_load) is not first  # evicted, analysed again
+    assert load_analysis(bench, _spring(302.5).virtual_load) is load_analysis(bench, _spring(302.5).virtual_load)

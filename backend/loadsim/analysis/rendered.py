@@ -42,8 +42,12 @@ encirclements of -1 (the open loop being stable), so a static divergence (L(0) =
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
-from dataclasses import dataclass
+import threading
+from collections import OrderedDict
+from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -55,8 +59,11 @@ from loadsim.physics.bench import BenchConfig
 from loadsim.physics.linear import linearise, margins
 
 __all__ = [
+    "ANALYSIS_CACHE_SIZE",
+    "BODE_FREQ_HZ",
     "MIN_GAIN_MARGIN_DB",
     "MIN_PHASE_MARGIN_DEG",
+    "LoadAnalysis",
     "LoadLaw",
     "RenderedImpedance",
     "RenderedDualTen",
@@ -64,7 +71,7 @@ __all__ = [
     "VirtualLoadMargins",
     "kalman_steady_gain",
     "load_laws",
-    "profile_load_analysis",
+    "load_analysis",
     "rendered_impedance",
     "rendered_dual_ten_hz",
     "virtual_load_margins",
@@ -79,6 +86,12 @@ _BAND_GRID_HZ = np.logspace(-2, math.log10(500.0), 4000)
 #: Frequencies over which the load loop's encirclements of -1 are counted.
 _NYQUIST_GRID_RAD_S = np.logspace(-4, 5, 40000)
 _KG_TO_T = 1e-3
+#: Frequencies of the rendered-impedance Bode plot of a virtual load, Hz.
+BODE_FREQ_HZ = np.logspace(-1, 2, 200)
+#: Analyses kept by :func:`load_analysis` (a few benches times the loads being edited and run).
+ANALYSIS_CACHE_SIZE = 32
+_CACHE: OrderedDict[str, LoadAnalysis] = OrderedDict()
+_CACHE_LOCK = threading.Lock()
 
 
 class RenderedImpedance(NamedTuple):
@@ -366,13 +379,65 @@ def load_laws(load) -> list[LoadLaw]:
     return list(dict.fromkeys(LoadLaw(float(k), load.rate_n_s_per_mm, **paths) for k in (slopes.min(), slopes.max())))
 
 
-def profile_load_analysis(bench: BenchConfig, load) -> tuple[VirtualLoadMargins, RenderedDualTen | None]:
+@dataclass(frozen=True)
+class LoadAnalysis:
     """A profile's virtual load before it runs: the margins of its least stable linear law (a
-    refused one first, else the smallest gain margin) and the rendered dual-ten band of its
-    stiffest (None for a load that renders no impedance)."""
-    laws = load_laws(load)
-    assessed = [virtual_load_margins(bench, law) for law in laws]
-    worst = min(assessed, key=lambda m: (m.accepted, m.gain_margin_db))
+    refused one first, else the smallest gain margin), and for its stiffest law (a hinge table
+    at its stiffest slope) the rendered dual-ten band and the rendered against the commanded
+    impedance at :data:`BODE_FREQ_HZ` (both None for a load that renders no impedance)."""
+
+    margins: VirtualLoadMargins
+    stiffest: LoadLaw
+    band: RenderedDualTen | None
+    bode: RenderedImpedance | None
+
+    def as_dict(self) -> dict:
+        """margins, rendered_dual_ten_hz and bode (dB of N/mm and degrees, with the stiffest law's k, c and m)."""
+        return {
+            "margins": self.margins.as_dict(),
+            "rendered_dual_ten_hz": None if self.band is None else self.band.as_dict(),
+            "bode": None if self.bode is None else self._bode(),
+        }
+
+    def _bode(self) -> dict:
+        def bode(values: np.ndarray) -> tuple[list[float], list[float]]:
+            return (20 * np.log10(np.abs(values))).tolist(), np.degrees(np.unwrap(np.angle(values))).tolist()
+
+        rendered_db, rendered_deg = bode(self.bode.rendered_n_per_mm)
+        commanded_db, commanded_deg = bode(self.bode.commanded_n_per_mm)
+        law = self.stiffest
+        return {
+            "stiffness_n_per_mm": law.stiffness_n_per_mm,
+            "damping_n_s_per_mm": law.damping_n_s_per_mm,
+            "mass_kg": law.mass_kg,
+            "freq_hz": self.bode.freq_hz.tolist(),
+            "rendered_gain_db": rendered_db,
+            "rendered_phase_deg": rendered_deg,
+            "commanded_gain_db": commanded_db,
+            "commanded_phase_deg": commanded_deg,
+        }
+
+
+def load_analysis(bench: BenchConfig, load) -> LoadAnalysis:
+    """The :class:`LoadAnalysis` of ``load`` on ``bench`` (its controller section as the run will
+    have it), each law's loop built once; the last :data:`ANALYSIS_CACHE_SIZE` are kept, keyed by
+    a hash of the bench and the load's laws, so the check, its Bode plot and the run's start
+    share one analysis."""
+    laws = tuple(load_laws(load))
+    key = hashlib.sha256(json.dumps([bench.model_dump(mode="json"), [asdict(law) for law in laws]], sort_keys=True).encode()).hexdigest()
+    with _CACHE_LOCK:
+        if key in _CACHE:
+            _CACHE.move_to_end(key)
+            return _CACHE[key]
+    loops = {law: _LoadLoop(bench, law) for law in laws}
+    worst = min((_margins(loop) for loop in loops.values()), key=lambda m: (m.accepted, m.gain_margin_db))
     stiffest = max(laws, key=lambda law: law.stiffness_n_per_mm)
-    band = None if stiffest.zero else rendered_dual_ten_hz(bench, stiffest)
-    return worst, band
+    zero = stiffest.zero
+    analysis = LoadAnalysis(
+        worst, stiffest, None if zero else _dual_ten(loops[stiffest]), None if zero else _rendered(loops[stiffest], BODE_FREQ_HZ)
+    )
+    with _CACHE_LOCK:
+        _CACHE[key] = analysis
+        while len(_CACHE) > ANALYSIS_CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    return analysis

@@ -91,14 +91,15 @@ def _analyze(args) -> tuple[dict, str]:
 
 def _analyze_virtual_load(args, fig: dict) -> str:
     """Add the profile's virtual load, its rendered dual-ten band and its loop's margins to ``fig``; return their lines."""
-    from loadsim.analysis.rendered import profile_load_analysis
+    from loadsim.analysis.rendered import load_analysis
     from loadsim.profiles import load_profile
 
     profile = load_profile(args.virtual_load)
     if profile.virtual_load is None:
         raise ConfigError(f"--virtual-load {args.virtual_load.name}: the profile has no virtual_load section")
     load = profile.virtual_load.model_copy(update={"load_aware_ff": True}) if args.load_aware_ff else profile.virtual_load
-    verdict, band = profile_load_analysis(_bench(args), load)
+    analysis = load_analysis(_bench(args), load)
+    verdict, band = analysis.margins, analysis.band
     fig["virtual_load"] = load.model_dump(mode="json")
     fig["rendered_dual_ten_hz"] = None if band is None else band.as_dict()
     fig["virtual_load_stable"] = verdict.stable

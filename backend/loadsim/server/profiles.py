@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
-from loadsim.analysis.rendered import load_laws, profile_load_analysis, rendered_impedance
+from loadsim.analysis.rendered import load_analysis
 from loadsim.controller.virtual_load import planned_force_n
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import BenchConfig
@@ -28,7 +28,6 @@ __all__ = [
     "create_profile",
     "feasibility",
     "library_profile",
-    "load_bode",
     "list_profiles",
     "load_version",
     "prediction",
@@ -39,8 +38,6 @@ __all__ = [
 
 #: The most samples of a series given for plotting.
 PLOT_POINTS = 2000
-#: Frequencies of the rendered-impedance Bode plot of a virtual load, Hz.
-BODE_FREQ_HZ = np.logspace(-1, 2, 200)
 #: The channels of a predicted run given for plotting (and its time).
 PREDICTED = ("force_ref_n", "force_n", "command_v", "spool_v", "test_position_mm")
 
@@ -101,40 +98,8 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
         "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
     }
     if profile.virtual_load is not None:
-        verdict, band = profile_load_analysis(bench, profile.virtual_load)
-        checked["virtual_load"] = finite_or_none(
-            {
-                "margins": verdict.as_dict(),
-                "rendered_dual_ten_hz": None if band is None else band.as_dict(),
-                "bode": load_bode(bench, profile.virtual_load),
-            }
-        )
+        checked["virtual_load"] = finite_or_none(load_analysis(bench, profile.virtual_load).as_dict())
     return checked
-
-
-def load_bode(bench: BenchConfig, load) -> dict | None:
-    """The impedance the bench renders and the one commanded, in dB of N/mm and degrees, for the
-    load's stiffest linear law (a hinge table at its stiffest slope); None for a zero load."""
-    law = max(load_laws(load), key=lambda law: law.stiffness_n_per_mm)
-    if law.zero:
-        return None
-    impedance = rendered_impedance(bench, law, BODE_FREQ_HZ)
-
-    def bode(values: np.ndarray) -> tuple[list[float], list[float]]:
-        return (20 * np.log10(np.abs(values))).tolist(), np.degrees(np.unwrap(np.angle(values))).tolist()
-
-    rendered_db, rendered_deg = bode(impedance.rendered_n_per_mm)
-    commanded_db, commanded_deg = bode(impedance.commanded_n_per_mm)
-    return {
-        "stiffness_n_per_mm": law.stiffness_n_per_mm,
-        "damping_n_s_per_mm": law.damping_n_s_per_mm,
-        "mass_kg": law.mass_kg,
-        "freq_hz": BODE_FREQ_HZ.tolist(),
-        "rendered_gain_db": rendered_db,
-        "rendered_phase_deg": rendered_deg,
-        "commanded_gain_db": commanded_db,
-        "commanded_phase_deg": commanded_deg,
-    }
 
 
 def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 
 from loadsim import __version__
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
-from loadsim.analysis.rendered import profile_load_analysis
+from loadsim.analysis.rendered import load_analysis
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.controller.virtual_load import planned_force_n
 from loadsim.jsonsafe import finite_or_none
@@ -124,7 +124,7 @@ def run_frf(session: Session, run_id: str, input: str, output: str) -> dict:
 
 def refuse_unstable_load(bench, load) -> None:
     """Invalid (naming the virtual load) when the loop it closes with the bench has too little margin."""
-    verdict, _band = profile_load_analysis(bench, load)
+    verdict = load_analysis(bench, load).margins
     if not verdict.accepted:
         raise Invalid(
             ["body", "profile", "virtual_load"],
@@ -152,8 +152,8 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
     except LimitError as exc:
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
-    if profile.virtual_load is not None:
-        refuse_unstable_load(state.bench, profile.virtual_load)
+    if profile.virtual_load is not None:  # with the run's controller settings (the check's analysis when unchanged)
+        refuse_unstable_load(state.bench.model_copy(update={"controller": settings}), profile.virtual_load)
     if profile.mode == "force":
         check = check_profile(state.bench, profile, load_n=planned_force_n(profile, state.bench.controller.period_s))
         if not check.feasible and not body.allow_saturation:
