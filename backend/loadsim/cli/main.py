@@ -152,14 +152,13 @@ def _limits(args) -> tuple[dict, str]:
 
 
 def _check(args) -> tuple[dict, str, int]:
-    from loadsim.controller.virtual_load import planned_force_n
-    from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile
+    from loadsim.analysis.load_check import check_with_load
+    from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED
     from loadsim.profiles import load_profile
 
     profile = load_profile(args.profile)
     bench = _bench(args)
-    load_n = planned_force_n(profile, bench.controller.period_s)
-    result = check_profile(bench, profile, args.margin_fraction, load_n).summary()
+    result = check_with_load(bench, profile, args.margin_fraction).summary()
     result["warnings"] = profile.bench_warnings(bench.name)
     verdict = "feasible" if result["feasible"] else "NOT feasible: the valve saturates"
     lines = [

@@ -33,6 +33,7 @@ __all__ = [
     "Feasibility",
     "check_load_clamp",
     "check_locus",
+    "check_piston_locus",
     "check_profile",
     "loaded_test_velocity_mm_s",
     "loading_limits",
@@ -144,13 +145,25 @@ def check_locus(
     margin_fraction: float = 0.0,
 ) -> Feasibility:
     """Check a sampled load locus: spring force F(t) and test-article speed v_d(t)."""
+    period_s = _period_s(bench, time_s)
+    force_rate = np.gradient(force_n, period_s) if force_n.size > 1 else np.zeros_like(force_n)
+    return check_piston_locus(bench, time_s, force_n, force_rate / bench.spring_stiffness_n_per_mm + test_velocity_mm_s, margin_fraction)
+
+
+def _period_s(bench: BenchConfig, time_s: np.ndarray) -> float:
+    return float(time_s[1] - time_s[0]) if time_s.size > 1 else bench.controller.period_s
+
+
+def check_piston_locus(
+    bench: BenchConfig, time_s: np.ndarray, force_n: np.ndarray, piston_speed_mm_s: np.ndarray, margin_fraction: float = 0.0
+) -> Feasibility:
+    """Check a sampled load locus given as the spring force F(t) and the load piston's speed v_p(t)."""
+    speed = piston_speed_mm_s
     if not bench.spring.coupled:
         raise ConfigError("spring.coupled is false: a free piston applies no force to check")
     if not 0.0 <= margin_fraction < 1.0:
         raise ConfigError(f"margin fraction {margin_fraction} must be in [0, 1)")
-    period_s = float(time_s[1] - time_s[0]) if time_s.size > 1 else bench.controller.period_s
-    force_rate = np.gradient(force_n, period_s) if force_n.size > 1 else np.zeros_like(force_n)
-    speed = force_rate / bench.spring_stiffness_n_per_mm + test_velocity_mm_s
+    period_s = _period_s(bench, time_s)
     margin, limit = _margins(bench, speed, _actuator_force_n(bench, force_n, speed, period_s))
     bad = margin < margin_fraction
     violations = []

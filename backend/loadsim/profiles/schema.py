@@ -8,7 +8,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from loadsim.profiles.limits import MAX_FORCE_N
+from loadsim.profiles.limits import MAX_FORCE_N, MAX_FREQ_HZ, MAX_POSITION_MM
 from loadsim.profiles.virtual_load import LOAD_MODELS, VirtualLoad
 
 __all__ = [
@@ -40,9 +40,7 @@ __all__ = [
 ]
 
 MAX_DURATION_S = 3600.0
-MAX_FREQ_HZ = 200.0
 MAX_COMMAND_V = 10.0
-MAX_POSITION_MM = 500.0
 #: The fastest control loop a bench runs (period 0.25 ms): tables recorded at the loop rate scale with it.
 MAX_LOOP_RATE_HZ = 4000
 #: Bounds on a profile's size: far above what a test programme needs (a block programme has

@@ -16,19 +16,53 @@ differentiating the noisy measured position through the load (docs/virtual-loads
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-from loadsim.profiles.limits import MAX_FORCE_N
+from loadsim.profiles.limits import MAX_FORCE_N, MAX_FREQ_HZ, MAX_POSITION_MM
 
-__all__ = ["LOAD_MODELS", "MAX_LOAD_TABLE_CELLS", "HingeTable", "SpringDamperMass", "VirtualLoad"]
+__all__ = ["LOAD_MODELS", "MAX_LOAD_TABLE_CELLS", "HingeTable", "MotionEnvelope", "SpringDamperMass", "VirtualLoad"]
 
 #: Bound on a hinge table's size (positions times schedule rows): far above a real hinge-moment
 #: table, low enough that the compiled tick's interpolation stays a bounded lookup.
 MAX_LOAD_TABLE_CELLS = 10_000
 #: Bound on the bench inertia a law may cancel: far above the shipped bench's residual (about 20 kg).
 MAX_INERTIA_COMPENSATION_KG = 200.0
+
+
+class MotionEnvelope(BaseModel):
+    """The test article's motion when it comes from outside (a flight computer moves the article):
+    a sine of ``amplitude_mm`` at ``freq_hz``, or the sine whose peak speed and acceleration are
+    ``peak_speed_mm_s`` and ``peak_accel_mm_s2`` (A = V^2 / a, f = a / (2 pi V)). The feasibility
+    check judges the load's needs along this sine in place of the planned set-point."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    amplitude_mm: float | None = Field(None, gt=0, le=MAX_POSITION_MM, description="Amplitude of the article's sine in mm.")
+    freq_hz: float | None = Field(None, gt=0, le=MAX_FREQ_HZ, description="Frequency of the article's sine in Hz.")
+    peak_speed_mm_s: float | None = Field(None, gt=0, description="Or the article's peak speed in mm/s ...")
+    peak_accel_mm_s2: float | None = Field(None, gt=0, description="... with its peak acceleration in mm/s^2.")
+
+    @model_validator(mode="after")
+    def _one_pair(self) -> MotionEnvelope:
+        sine = (self.amplitude_mm, self.freq_hz)
+        peaks = (self.peak_speed_mm_s, self.peak_accel_mm_s2)
+        if not ((None not in sine and peaks == (None, None)) or (None not in peaks and sine == (None, None))):
+            raise ValueError("give amplitude_mm and freq_hz, or peak_speed_mm_s and peak_accel_mm_s2")
+        amplitude_mm, freq_hz = self.sine()
+        if amplitude_mm > MAX_POSITION_MM or freq_hz > MAX_FREQ_HZ:
+            raise ValueError(
+                f"the peaks make a sine of {amplitude_mm:.4g} mm at {freq_hz:.4g} Hz, beyond {MAX_POSITION_MM:g} mm or {MAX_FREQ_HZ:g} Hz"
+            )
+        return self
+
+    def sine(self) -> tuple[float, float]:
+        """(amplitude mm, frequency Hz) of the envelope's sine."""
+        if self.amplitude_mm is not None:
+            return self.amplitude_mm, self.freq_hz
+        return self.peak_speed_mm_s**2 / self.peak_accel_mm_s2, self.peak_accel_mm_s2 / (2 * math.pi * self.peak_speed_mm_s)
 
 
 class _Load(BaseModel):
@@ -46,6 +80,9 @@ class _Load(BaseModel):
         le=MAX_INERTIA_COMPENSATION_KG,
         description="The bench's residual inertia in kg cancelled by the law (its mass times the estimated acceleration taken "
         "off the commanded force); not part of the load, whose impedance is judged without it.",
+    )
+    motion_envelope: MotionEnvelope | None = Field(
+        None, description="The article's motion when it comes from outside: the check judges the load along it, not the set-point."
     )
 
 

@@ -8,13 +8,13 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
 from loadsim.analysis.rendered import load_analysis
-from loadsim.controller.virtual_load import planned_force_n
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
+from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, saturation_curves
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.profiles import sample_profile
 from loadsim.server import audit, versions
@@ -88,7 +88,7 @@ def _plotted(series: dict[str, np.ndarray], keep: tuple[str, ...]) -> dict[str, 
 
 def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float) -> dict:
     """Violations, the load locus (min/max decimated per series) and both saturation curves."""
-    result = check_profile(bench, profile, margin_fraction, planned_force_n(profile, bench.controller.period_s))
+    result = check_with_load(bench, profile, margin_fraction)
     series = {"time_s": result.time_s, "force_n": result.force_n, "speed_mm_s": result.speed_mm_s, "margin": result.margin}
     locus = _plotted(series, ("force_n", "speed_mm_s", "margin"))
     checked = {

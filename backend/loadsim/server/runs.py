@@ -14,11 +14,10 @@ from sqlalchemy.orm import Session
 
 from loadsim import __version__
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
+from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.rendered import load_analysis
 from loadsim.channels import CHANNELS, SIGNALS
-from loadsim.controller.virtual_load import planned_force_n
 from loadsim.jsonsafe import finite_or_none
-from loadsim.physics.saturation import check_profile
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
@@ -152,10 +151,11 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
     except LimitError as exc:
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
-    if profile.virtual_load is not None:  # with the run's controller settings (the check's analysis when unchanged)
-        refuse_unstable_load(state.bench.model_copy(update={"controller": settings}), profile.virtual_load)
+    run_bench = state.bench.model_copy(update={"controller": settings})  # the check's bench when nothing is overridden
+    if profile.virtual_load is not None:
+        refuse_unstable_load(run_bench, profile.virtual_load)
     if profile.mode == "force":
-        check = check_profile(state.bench, profile, load_n=planned_force_n(profile, state.bench.controller.period_s))
+        check = check_with_load(run_bench, profile)
         if not check.feasible and not body.allow_saturation:
             raise Invalid(
                 ["body", "profile"],
