@@ -21,19 +21,24 @@ from sqlalchemy import delete
 from sqlalchemy.orm import Session
 
 import loadsim
+from loadsim.analysis.metric_registry import VIRTUAL_LOAD_METRICS
+from loadsim.analysis.metrics import run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
+from loadsim.analysis.rendered import load_analysis
 from loadsim.channels import CHANNELS, SIGNALS, UNITS
 from loadsim.exports import FORMATS, export_stream, h5file
 from loadsim.exports.matfile import MATLAB_NAME
 from loadsim.exports.metadata import run_metadata
+from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import load_bench
-from loadsim.profiles import Profile
+from loadsim.profiles import Profile, load_profile
 from loadsim.reports import render_page, run_sections
 from loadsim.reports.run import actuator_force_n
 from loadsim.server.recorder import CHUNK_ROWS
 from loadsim.storage.chunks import encode_rows
 from loadsim.storage.models import Bench, BenchConfigVersion, Run, RunEvent, TraceChunk, User
 from loadsim.storage.traces import counted_chunks, decimate
+from tests.conftest import REPO
 from tests.extremes import assert_every_bucket_extreme
 
 T0 = datetime(2026, 3, 1, 8, 0, 0, tzinfo=UTC)
@@ -51,7 +56,15 @@ def record():
     return bench, predict(bench, Profile.model_validate(PROFILE))
 
 
-def _store(engine, bench, samples: np.ndarray | None, name: str = PROFILE["name"], run_id: str = "run-export") -> Run:
+def _store(
+    engine,
+    bench,
+    samples: np.ndarray | None,
+    name: str = PROFILE["name"],
+    run_id: str = "run-export",
+    profile: dict = PROFILE,
+    metrics=None,
+) -> Run:
     """A finished run with ``samples`` stored in recorder-sized chunks from tick 0, and two events."""
     with Session(engine, expire_on_commit=False) as session:
         operator = User(username="olga", password_hash="x", role="operator")
@@ -65,9 +78,9 @@ def _store(engine, bench, samples: np.ndarray | None, name: str = PROFILE["name"
         run = Run(
             id=run_id, bench_id=hardware.id, bench_config_version_id=config.id, operator_id=operator.id, state="done",
             profile_name=name, started_at=T0, ended_at=T0 + timedelta(seconds=10), bench_snapshot=bench.model_dump(mode="json"),
-            controller=bench.controller.model_dump(mode="json"), profile_snapshot={**PROFILE, "name": name}, limits={"max_force_n": 9000.0},
+            controller=bench.controller.model_dump(mode="json"), profile_snapshot={**profile, "name": name}, limits={"max_force_n": 9000.0},
             period_s=bench.controller.period_s, channels=list(CHANNELS), samples=n, duration_s=n * bench.controller.period_s,
-            timing={"period_p99_us": 12.5, "late_ticks": 0}, metrics={"rms_error_n": 41.5, "gain_db_at_hz": {"10": -0.4}},
+            timing={"period_p99_us": 12.5, "late_ticks": 0}, metrics=metrics or {"rms_error_n": 41.5, "gain_db_at_hz": {"10": -0.4}},
             software_version="0.0.9",
         )  # fmt: skip
         session.add(run)
@@ -319,3 +332,55 @@ def test_report_of_a_run_without_samples(migrated_engine, record):
     bench, _ = record
     page = _report(migrated_engine, _store(migrated_engine, bench, None, run_id="run-none"))
     assert "No samples were stored for this run." in page and _figures(page) == {}
+
+
+@pytest.fixture
+def load_run(migrated_engine):
+    """A stored run of the shipped 2 Hz 300 N/mm spring (its prediction and metrics)."""
+    bench = load_bench()
+    profile = load_profile(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml")
+    predicted = predict(bench, profile)
+    metrics = {**run_metrics(predicted, bench.valve.max_command_v), **virtual_load_metrics(predicted, profile)}
+    run = _store(migrated_engine, bench, predicted.samples, profile.name, "run-load", profile.model_dump(mode="json"), metrics)
+    return migrated_engine, run, bench, profile
+
+
+def _expected_load(bench, profile, metrics) -> dict:
+    analysis = load_analysis(bench, profile.virtual_load)
+    return {
+        "model": "spring_damper_mass",
+        "parameters": profile.virtual_load.model_dump(mode="json", exclude={"model"}),
+        "analysis": json.loads(json.dumps(finite_or_none(analysis.as_dict(bode=False)))),
+        "measured": {name: metrics[name] for name in VIRTUAL_LOAD_METRICS if name in metrics},
+    }
+
+
+def test_the_virtual_load_is_in_the_h5_and_mat_metadata(load_run, tmp_path):
+    engine, run, bench, profile = load_run
+    expected = _expected_load(bench, profile, run.metrics)
+    assert expected["parameters"]["stiffness_n_per_mm"] == 300 and expected["analysis"]["margins"]["accepted"] is True
+    assert set(expected["measured"]) == {"rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n"}
+    assert expected["measured"]["rendered_stiffness_n_per_mm"] == pytest.approx(300, rel=0.05)
+    with h5py.File(_file(engine, run, "h5", tmp_path), "r") as h5:
+        assert json.loads(h5.attrs["virtual_load_json"]) == expected
+    mat = scipy.io.loadmat(_file(engine, run, "mat", tmp_path), squeeze_me=True, chars_as_strings=True)
+    assert json.loads(str(mat["run"]["virtual_load_json"])) == expected
+
+
+def test_a_run_without_a_load_has_none_in_metadata_and_report(stored):
+    engine, run, _ = stored
+    assert run_metadata(engine, run)["virtual_load_json"] == "null"
+    with Session(engine) as session:
+        assert "Virtual load" not in {fragment.title for fragment in run_sections(session, session.get(Run, run.id))}
+
+
+def test_the_report_has_the_virtual_load_section(load_run):
+    engine, run, bench, profile = load_run
+    with Session(engine) as session:
+        sections = {fragment.title: fragment.html for fragment in run_sections(session, session.get(Run, run.id))}
+    html = sections["Virtual load"]
+    analysis = load_analysis(bench, profile.virtual_load)
+    assert "Model: spring_damper_mass" in html and "stiffness_n_per_mm" in html and "max_force_n" in html
+    for figure_value in (analysis.margins.gain_margin_db, analysis.band.gain_hz, analysis.band.phase_hz, run.metrics["rendered_phase_deg"]):
+        assert f"{figure_value:.6g}" in html, figure_value
+    assert "accepted" in html and "rendered_stiffness_n_per_mm" in html and "N/mm" in html

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["METRICS", "Metric", "metric"]
+__all__ = ["METRICS", "VIRTUAL_LOAD_METRICS", "Metric", "metric"]
 
 
 class Metric(BaseModel):
@@ -80,6 +80,14 @@ METRICS: tuple[Metric, ...] = (
     ),
 )
 _BY_NAME = {m.name: m for m in METRICS}
+#: The metrics measured of a virtual-load run, in the registry's order.
+VIRTUAL_LOAD_METRICS: tuple[str, ...] = (
+    "rendered_stiffness_n_per_mm",
+    "rendered_phase_deg",
+    "rendered_dual_ten_gain_hz",
+    "rendered_dual_ten_phase_hz",
+    "virtual_load_error_rms_n",
+)
 
 
 def metric(name: str) -> Metric:

@@ -391,13 +391,10 @@ class LoadAnalysis:
     band: RenderedDualTen | None
     bode: RenderedImpedance | None
 
-    def as_dict(self) -> dict:
-        """margins, rendered_dual_ten_hz and bode (dB of N/mm and degrees, with the stiffest law's k, c and m)."""
-        return {
-            "margins": self.margins.as_dict(),
-            "rendered_dual_ten_hz": None if self.band is None else self.band.as_dict(),
-            "bode": None if self.bode is None else self._bode(),
-        }
+    def as_dict(self, bode: bool = True) -> dict:
+        """margins, rendered_dual_ten_hz and (with ``bode``) bode: dB of N/mm and degrees, with the stiffest law's k, c and m."""
+        figures = {"margins": self.margins.as_dict(), "rendered_dual_ten_hz": None if self.band is None else self.band.as_dict()}
+        return {**figures, "bode": None if self.bode is None else self._bode()} if bode else figures
 
     def _bode(self) -> dict:
         def bode(values: np.ndarray) -> tuple[list[float], list[float]]:

@@ -1,5 +1,5 @@
-"""A run's report sections, from its stored row and samples: summary, metrics, settings, plots,
-frequency response, load locus, events and timing.
+"""A run's report sections, from its stored row and samples: summary, metrics, settings, the
+virtual load, plots, frequency response, load locus, events and timing.
 
 The time plots show the samples decimated exactly as ``GET /runs/{id}/data`` with every
 channel and the same ``max_points`` (:func:`loadsim.storage.traces.decimate`: every signal
@@ -15,11 +15,11 @@ from sqlalchemy.orm import Session
 
 import loadsim
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
-from loadsim.analysis.metric_registry import METRICS
+from loadsim.analysis.metric_registry import METRICS, metric
 from loadsim.analysis.metrics import excitation_band_hz
 from loadsim.channels import SIGNALS, UNITS
 from loadsim.errors import ConfigError
-from loadsim.exports.metadata import utc_text
+from loadsim.exports.metadata import run_load, utc_text
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import saturation_curves
 from loadsim.profiles import Profile, sample_count
@@ -195,6 +195,31 @@ def _summary(session: Session, run: Run, profile: Profile, level: int) -> Fragme
     return Fragment("Run summary", table(rows), level)
 
 
+def _virtual_load(load: dict, level: int) -> Fragment:
+    """The run's virtual load (:func:`loadsim.exports.metadata.run_load`): its parameters, the
+    analysis it was admitted by, and what the run measured of it."""
+    scalars = [(name, value) for name, value in load["parameters"].items() if not isinstance(value, list | dict)]
+    tables = {name: value for name, value in load["parameters"].items() if isinstance(value, list | dict)}
+    margins, band = load["analysis"]["margins"], load["analysis"]["rendered_dual_ten_hz"] or {}
+    verdict = "accepted" if margins["accepted"] else f"refused: {margins['reason']}"
+    analysis = [
+        ("gain margin of the load loop (dB)", margins["gain_margin_db"]), ("phase margin of the load loop (deg)", margins["phase_margin_deg"]),
+        ("gain crossover (Hz)", margins["gain_crossover_hz"]), ("static loop gain k / k_article", margins["static_loop_gain"]),
+        ("stable", "yes" if margins["stable"] else "no"), ("verdict", verdict),
+        ("rendered dual-ten, 1 dB (Hz)", band.get("gain_hz")), ("rendered dual-ten, 10 deg (Hz)", band.get("phase_hz")),
+        ("rendered dual-ten, both (Hz)", band.get("combined_hz")),
+    ]  # fmt: skip
+    measured = [(name, value, metric(name).unit) for name, value in load["measured"].items()]
+    body = (
+        f"<h4>Model: {load['model']}</h4>" + table(scalars, header=("parameter", "value"))
+        + "".join(json_block(value, f"{name} (JSON)") for name, value in tables.items())
+        + "<h4>Analysis before the run (the run's bench and controller)</h4>" + table(analysis)
+        + "<h4>Measured</h4>"
+        + (table(measured, header=("metric", "value", "unit")) if measured else paragraph("No rendered-stiffness metrics were measured."))
+    )  # fmt: skip
+    return Fragment("Virtual load", body, level)
+
+
 def _events(session: Session, run: Run, level: int) -> Fragment:
     events = session.scalars(select(RunEvent).where(RunEvent.run_id == run.id).order_by(RunEvent.id)).all()
     if not events:
@@ -228,6 +253,9 @@ def run_sections(session: Session, run: Run, max_points: int = DEFAULT_MAX_POINT
             + json_block(run.bench_snapshot, "Bench configuration (JSON)") + json_block(run.profile_snapshot, "Profile (JSON)")
         ), level),
     ]  # fmt: skip
+    load = run_load(run)
+    if load is not None:
+        sections.append(_virtual_load(load, level))
     if len(ticks):
         shown = decimate(ticks, rows, run.period_s, SIGNALS, max_points)
         sections += _time_plots(run, profile, bench, shown.time_s, shown.channels, level)
