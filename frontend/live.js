@@ -163,6 +163,7 @@ export class LiveView {
     const locusCapacity = Math.ceil(LOCUS_WINDOW_S * NOMINAL_FRAME_HZ * buckets * 1.5);
     this.locus = { position: new Ring(locusCapacity), force: new Ring(locusCapacity) };
     this.runStartS = null;                 // bench time of the run's first sample, while one goes on
+    this.loadRun = false;                  // whether that run has a virtual load (the locus plot shows only then)
     this.paused = false;
     this.lastTick = -1;
     this.dirty = false;
@@ -323,6 +324,7 @@ export class LiveView {
     this.frames++;
     const run = frame.bench && frame.bench.run;
     this.runStartS = run ? run.first_tick * frame.period_s : null;
+    this.loadRun = Boolean(run && run.virtual_load);  // the stream says whether the run has a virtual load
     if (frame.buckets > 0 && frame.first_tick !== null) {
       if (frame.first_tick < this.lastTick) this.clear();   // ticks restarted
       const span = frame.last_tick - frame.first_tick + 1;
@@ -350,10 +352,13 @@ export class LiveView {
     this.locus.force.push(t, (force.min[b] + force.max[b]) / 2);
   }
 
-  // The last LOCUS_WINDOW_S of force against the test article's position (a virtual load's loop).
+  // The last LOCUS_WINDOW_S of force against the test article's position (a virtual load's loop),
+  // shown only while a run with a virtual load goes on.
   renderLocus() {
     const el = $("plot-live-load");
     if (!el) return;
+    el.hidden = !this.loadRun;
+    if (el.hidden) return;
     const { position, force } = this.locus;
     const i0 = position.lowerBound(this.tEnd - LOCUS_WINDOW_S);
     const x = [], y = [];

@@ -2,7 +2,7 @@
 the rendered dual-ten band, the Bode plot of the rendered impedance beside the commanded one), see
 a negative stiffness refused with its margin named, run the accepted one and review its run page
 (force against the test article's position, the virtual-load metrics); the live view draws force
-against position during the run.
+against position during the run, and only during a run with a load (the stream says whether it has one).
 
 Drives Debian's chromium against a real ``loadsim serve``; saves docs/screenshots/virtual-load.png (the check) and
 virtual-load-run.png (the run's force against position).
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from playwright.sync_api import expect
 
-from tests.api.live import unique, wait_run_final
+from tests.api.live import short_profile, unique, wait_run_final
 from tests.browser.journey import log_in, settle_idle, start_run, wait_state
 
 SPRING = "Virtual spring 300 N/mm, 5 mm at 2 Hz"
@@ -97,7 +97,9 @@ def test_operator_sets_up_checks_runs_and_reviews_a_virtual_spring(new_page, mak
     page.locator("#hdr-lease").filter(has_text=username).wait_for()
     page.get_by_label("Profile", exact=True).select_option(label=name)
     start_run(page)
-    # The live view draws force against position as the run goes: the spring's line, some mm and kN long.
+    # The live view draws force against position as the run goes (a run with a load: the stream says so):
+    # the spring's line, some mm and kN long.
+    expect(page.get_by_role("img", name="Live force against the test article's position")).to_be_visible()
     page.wait_for_function(f"() => {{ const [n, dx, dy] = ({LIVE_LOAD})(); return n > 50 && dx > 3 && dy > 1000; }}", timeout=20_000)
     wait_state(page, ("idle",), 60)
     page.get_by_role("button", name="Release control").click()
@@ -122,3 +124,24 @@ def test_operator_sets_up_checks_runs_and_reviews_a_virtual_spring(new_page, mak
     )
     expect(metrics.locator("tr").filter(has_text="virtual_load_error_rms_n")).to_have_count(1)
     page.get_by_role("region", name="Virtual load").screenshot(path=str(screenshots / "virtual-load-run.png"))
+
+
+def test_a_plain_run_does_not_show_the_live_force_against_position(new_page, make_user, admin):
+    """The stream's ``bench.run.virtual_load`` is null for a run without a load: the live view keeps
+    its time plots and leaves the force-against-position plot out."""
+    username, password = make_user("operator")
+    name = unique("plain sine")
+    assert admin.post("/profiles", json=short_profile(8.0, name=name)).status_code == 201
+    page = new_page()
+    log_in(page, username, password)
+    settle_idle(page)
+    page.get_by_role("button", name="Bench", exact=True).click()
+    page.get_by_role("button", name="Take control").click()
+    page.locator("#hdr-lease").filter(has_text=username).wait_for()
+    page.get_by_label("Profile", exact=True).select_option(label=name)
+    start_run(page)
+    page.wait_for_function("() => parseFloat(document.getElementById('live-time').textContent) > 1", timeout=15_000)
+    assert page.get_by_role("img", name="Force reference and force", exact=True).is_visible()
+    expect(page.get_by_role("img", name="Live force against the test article's position")).to_be_hidden()
+    wait_state(page, ("idle",), 60)
+    page.get_by_role("button", name="Release control").click()

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.metrics import steady_part, virtual_load_error_n, virtual_load_metrics
 from loadsim.analysis.predict import predict, run_loop
 from loadsim.analysis.records import Record
@@ -195,6 +196,20 @@ def test_the_spring_follows_the_measured_motion_of_the_compliant_article(bench):
     assert _rms(blind_error[steady]) / _rms(blind_load_n[steady]) > 0.05 * 4
 
 
+@pytest.mark.parametrize(("with_load", "model"), [(True, "spring_damper_mass"), (False, None)])
+def test_the_status_says_whether_the_run_has_a_load(bench, tmp_path, with_load, model):
+    """The worker's run status (the stream's ``bench.run``) names the run's load model, null without one."""
+    profile = load_profile(SPRING_2HZ)
+    if not with_load:
+        profile = profile.model_copy(update={"virtual_load": None})
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})
+    worker.tick()
+    assert worker.status().run.virtual_load == model
+    assert worker.status().model_dump(mode="json")["run"]["virtual_load"] == model
+
+
 def test_an_unload_drops_the_load_and_ramps_from_the_total_reference(bench, tmp_path):
     profile = load_profile(SPRING_2HZ)
     worker = Worker(bench, SimulatedBench(bench), tmp_path)
@@ -281,3 +296,5 @@ def test_the_shipped_virtual_load_profiles_are_feasible_with_their_load(bench, p
     assert np.max(np.abs(check.force_n)) > 400  # the load's force is what is checked
     with pytest.raises(ValueError, match="load_n"):
         check_profile(bench, profile)
+    loaded = check_with_load(bench, profile)  # along the article's loaded motion, as the check and a run's start judge it
+    assert loaded.feasible and np.max(np.abs(loaded.force_n)) > 400

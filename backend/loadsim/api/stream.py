@@ -5,7 +5,8 @@ Frame (JSON, ``type: "frame"``): ``seq``; ``bench`` (state, valve, trip, run, co
 ``state``, ``current``, ``total``, ``step_name``, ``repeat_index``, ``message``);
 ``period_s``; ``first_tick`` and ``last_tick`` of the rows the frame covers (the worker's
 ticks, idle or not: time = tick * period_s; a run's row k is tick ``bench.run.first_tick + k``,
-and a frame may hold rows from before or after the run); ``buckets`` (how many time buckets); ``channels``: for every
+and a frame may hold rows from before or after the run; ``bench.run.virtual_load`` names the run's
+virtual-load model, null without one); ``buckets`` (how many time buckets); ``channels``: for every
 subscribed channel ``{"min": [...], "max": [...]}`` per bucket; ``lost``: rows the hub
 missed since the last frame. A client subscribes by sending ``{"channels": ["force_n", ...],
 "buckets": 20}``; the channels are the record's signals and ``force_error_n``. A slow client

@@ -39,6 +39,9 @@ class RunProgress(BaseModel):
     rows: int = Field(description="samples recorded so far, the unload's included")
     profile_samples: int = Field(description="samples of the profile, one per control period")
     end_state: RunEnd | None = Field(description="how it ends, once decided (the unload may still be running)")
+    virtual_load: str | None = Field(
+        None, description="the model of the run's virtual load (its profile's virtual_load.model); null without one"
+    )
 
 
 class Percentiles(BaseModel):

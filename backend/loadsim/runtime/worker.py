@@ -508,6 +508,7 @@ class Worker:
                 rows=self.run_rows,
                 profile_samples=int(run.reference.size),
                 end_state=run.end,
+                virtual_load=None if run.spec.profile.virtual_load is None else run.spec.profile.virtual_load.model,
             ),
             last_run=None if last is None else LastRun.model_validate({k: v for k, v in last.items() if k != "events"}),
             controller=self._settings,
