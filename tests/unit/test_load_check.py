@@ -9,10 +9,10 @@ from pydantic import ValidationError
 
 from loadsim.analysis.load_check import check_with_load, enveloped
 from loadsim.analysis.predict import predict
-from loadsim.controller.virtual_load import planned_force_n
+from loadsim.controller.virtual_load import on_motion
 from loadsim.physics.bench import load_bench
-from loadsim.physics.saturation import check_profile
-from loadsim.profiles import HoldSegment, Profile, load_profile
+from loadsim.physics.saturation import check_locus, loaded_test_velocity_mm_s
+from loadsim.profiles import HoldSegment, Profile, load_profile, sample_profile
 from tests.conftest import BENCHES, REPO
 
 SPRING_8HZ = REPO / "profiles" / "hil" / "spring-300n-per-mm-8hz-2p5mm.yaml"
@@ -30,6 +30,14 @@ def _moved_from_outside(profile: Profile, **envelope) -> Profile:
     return Profile.model_validate(data)
 
 
+def _along_setpoint(bench, profile: Profile):
+    """The check as it was: the load on the planned set-point, the article's yield under that force."""
+    period_s = bench.controller.period_s
+    samples = sample_profile(profile, period_s)
+    force_n = samples.reference + on_motion(profile.virtual_load, samples.test_position_mm, period_s)
+    return check_locus(bench, samples.time_s, force_n, loaded_test_velocity_mm_s(bench, force_n, samples.test_position_mm, period_s))
+
+
 @pytest.fixture(scope="module")
 def bench():
     return load_bench(BENCHES / "metu-2014.yaml")
@@ -42,7 +50,7 @@ def test_5_mm_at_8_hz_saturates_the_valve_where_the_simulation_does(bench):
     shipped = load_profile(SPRING_8HZ)
     assert check_with_load(bench, shipped).feasible and check_with_load(bench, shipped).min_margin > 0.4
     wide = _amplitude(shipped, 5.0)
-    assert check_profile(bench, wide, load_n=planned_force_n(wide, bench.controller.period_s)).feasible  # what it was
+    assert _along_setpoint(bench, wide).feasible  # what it was
     check = check_with_load(bench, wide)
     assert not check.feasible and check.min_margin < 0
     record = predict(bench.without_sensor_noise(), wide)
@@ -65,7 +73,7 @@ def test_a_motion_from_outside_is_judged_by_the_loads_envelope(bench):
     peaks = _moved_from_outside(shipped, peak_speed_mm_s=2.5 * w, peak_accel_mm_s2=2.5 * w * w)
     assert peaks.virtual_load.motion_envelope.sine() == pytest.approx((2.5, 8.0))
     assert check_with_load(bench, peaks).min_margin == pytest.approx(check_with_load(bench, shipped).min_margin, abs=1e-3)
-    assert check_profile(bench, peaks, load_n=planned_force_n(peaks, bench.controller.period_s)).min_margin > 0.9  # at rest
+    assert _along_setpoint(bench, peaks).min_margin > 0.9  # the set-point rests
 
 
 @pytest.mark.parametrize(

@@ -71,7 +71,7 @@ def test_a_virtual_load_needs_force_mode():
 def test_the_clamp_must_lie_below_the_force_interlock(bench, tmp_path):
     profile = Profile.model_validate({**_BASE, "virtual_load": {**_SPRING, "max_force_n": 17_000}})
     with pytest.raises(ConfigError, match=r"^profile\.virtual_load\.max_force_n: 17000 N must be below the force interlock limit 17000 N"):
-        check_profile(bench, profile, load_n=vload.planned_force_n(profile, 0.001))
+        check_with_load(bench, profile)
     worker = Worker(bench, SimulatedBench(bench), tmp_path)
     worker.connect()
     with pytest.raises(CommandError, match="virtual_load.max_force_n"):
@@ -288,13 +288,12 @@ def test_simulate_json_gives_the_virtual_load_metrics():
 
 @pytest.mark.parametrize("path", sorted(HIL.glob("*.yaml")), ids=lambda p: p.stem)
 def test_the_shipped_virtual_load_profiles_are_feasible_with_their_load(bench, path):
+    """Judged along the article's loaded motion (the noise-free prediction), as the check and a run's start judge them."""
     profile = load_profile(path)
-    load_n = vload.planned_force_n(profile, bench.controller.period_s)
-    check = check_profile(bench, profile, load_n=load_n)
+    check = check_with_load(bench, profile)
     assert check.feasible and check.min_margin > 0
-    np.testing.assert_allclose(check.force_n, sample_profile(profile, bench.controller.period_s).reference + load_n)
+    predicted = predict(bench.without_sensor_noise(), profile)
+    np.testing.assert_array_equal(check.force_n, predicted.channel("force_n"))
     assert np.max(np.abs(check.force_n)) > 400  # the load's force is what is checked
-    with pytest.raises(ValueError, match="load_n"):
+    with pytest.raises(ValueError, match="check_with_load"):
         check_profile(bench, profile)
-    loaded = check_with_load(bench, profile)  # along the article's loaded motion, as the check and a run's start judge it
-    assert loaded.feasible and np.max(np.abs(loaded.force_n)) > 400

@@ -23,14 +23,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from loadsim.analysis.frf import estimate_frf
+from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.metrics import excitation_band_hz
 from loadsim.analysis.predict import run_loop
 from loadsim.analysis.records import Record
 from loadsim.analysis.tracking import linear_tracking
-from loadsim.controller.virtual_load import planned_force_n
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.saturation import check_profile
 from loadsim.profiles import Profile, sample_profile
 
 __all__ = ["DEFAULT_CUTOFF_HZ", "MIN_GAIN", "DriveIteration", "Iteration", "iterate_drive"]
@@ -138,7 +137,7 @@ def iterate_drive(
     drive of another length."""
     if profile.mode != "force":
         raise ConfigError("drive iteration compensates a force profile; this one commands the valve (open_loop)")
-    if not check_profile(bench, profile, load_n=planned_force_n(profile, bench.controller.period_s)).feasible:
+    if not check_with_load(bench, profile).feasible:
         raise ConfigError(f"“{profile.name}” saturates the valve on {bench.name}: no drive can make the force follow it")
     if not (0.0 < gain <= 1.0):
         raise ConfigError(f"gain {gain:g}: must lie in (0, 1]")

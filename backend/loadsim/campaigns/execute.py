@@ -24,14 +24,13 @@ from typing import Any, Literal
 from distributed.diagnostics.plugin import WorkerPlugin
 from pydantic import ValidationError
 
+from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
 from loadsim.campaigns.sampling import sample_parameters
 from loadsim.campaigns.spec import Campaign
-from loadsim.controller.virtual_load import planned_force_n
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.bench import BenchConfig, load_bench, merge
-from loadsim.physics.saturation import check_profile
 from loadsim.plans import frequencies_hz, grade
 from loadsim.profiles import Profile
 
@@ -133,7 +132,7 @@ def sample_bench(campaign: Campaign, values: dict[str, float]) -> BenchConfig:
 
 def profile_metrics(bench: BenchConfig, profile: Profile, at_hz: tuple[float, ...]) -> dict[str, Any]:
     """The run metrics of the profile's prediction on the bench, and the feasibility margin."""
-    margin = check_profile(bench, profile, load_n=planned_force_n(profile, bench.controller.period_s)).min_margin
+    margin = check_with_load(bench, profile).min_margin
     band = excitation_band_hz(profile)
     metrics = run_metrics(predict(bench, profile), bench.valve.max_command_v, band_hz=band, at_hz=at_hz if band else ())
     metrics["feasibility_margin"] = margin
@@ -180,7 +179,7 @@ def warm_up() -> float:
     start = time.perf_counter()
     bench = load_bench()
     profile = Profile(name="warm-up", reference=[{"type": "sine", "duration_s": 0.02, "amplitude": 100.0, "freq_hz": 50.0}])
-    check_profile(bench, profile, load_n=planned_force_n(profile, bench.controller.period_s))
+    check_with_load(bench, profile)
     predict(bench, profile)
     return time.perf_counter() - start
 

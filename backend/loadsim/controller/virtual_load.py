@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from loadsim.compiled import njit
-from loadsim.profiles import HingeTable, Profile, SpringDamperMass, VirtualLoad, sample_profile
+from loadsim.profiles import HingeTable, SpringDamperMass, VirtualLoad
 
 __all__ = [
     "NONE",
@@ -26,7 +26,6 @@ __all__ = [
     "force",
     "evaluate",
     "on_motion",
-    "planned_force_n",
 ]
 
 # Model kinds.
@@ -206,10 +205,3 @@ def on_motion(load: VirtualLoad, position_mm: np.ndarray, period_s: float) -> np
     accel_mm_s2 = np.gradient(speed_mm_s, period_s)
     params, table, _ = pack(load, compensated=False)
     return evaluate(params, table, position_mm, speed_mm_s, accel_mm_s2, np.arange(position_mm.size) * period_s)
-
-
-def planned_force_n(profile: Profile, period_s: float) -> np.ndarray | None:
-    """A profile's virtual-load force along its planned (set-point) motion, or None without a load."""
-    if profile.virtual_load is None:
-        return None
-    return on_motion(profile.virtual_load, sample_profile(profile, period_s).test_position_mm, period_s)

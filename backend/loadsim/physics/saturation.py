@@ -213,25 +213,20 @@ def loaded_test_velocity_mm_s(bench: BenchConfig, force_n: np.ndarray, setpoint_
     return speed
 
 
-def check_profile(bench: BenchConfig, profile: Profile, margin_fraction: float = 0.0, load_n: np.ndarray | None = None) -> Feasibility:
+def check_profile(bench: BenchConfig, profile: Profile, margin_fraction: float = 0.0) -> Feasibility:
     """Feasibility of a force profile on this bench, with the test article's own motion.
 
-    A profile with a virtual load needs ``load_n``, the load's force along the planned motion
-    (:func:`loadsim.controller.virtual_load.planned_force_n`), added to the reference; its
-    clamp must lie below the bench's force interlock limit.
+    A profile with a virtual load is checked along the motion the load makes
+    (:func:`loadsim.analysis.load_check.check_with_load`), not here: ValueError.
     """
     if profile.mode != "force":
         raise ConfigError("an open_loop profile commands the valve directly: there is no force locus to check")
+    if profile.virtual_load is not None:
+        raise ValueError("a virtual-load profile is checked along its loaded motion: loadsim.analysis.load_check.check_with_load")
     period_s = bench.controller.period_s
     samples = sample_profile(profile, period_s)
-    reference = samples.reference
-    if profile.virtual_load is not None:
-        check_load_clamp(profile, bench.interlocks.force_limit_n)
-        if load_n is None:
-            raise ValueError("a virtual-load profile is checked with its load's force along the planned motion (load_n)")
-        reference = reference + load_n
-    speed_d = loaded_test_velocity_mm_s(bench, reference, samples.test_position_mm, period_s)
-    return check_locus(bench, samples.time_s, reference, speed_d, margin_fraction)
+    speed_d = loaded_test_velocity_mm_s(bench, samples.reference, samples.test_position_mm, period_s)
+    return check_locus(bench, samples.time_s, samples.reference, speed_d, margin_fraction)
 
 
 def check_load_clamp(profile: Profile, force_limit_n: float) -> None:
