@@ -1,11 +1,12 @@
 """Benchmark of a virtual load's analysis before a run: the profile check (margins, rendered
-dual-ten band, Bode plot) and then the run start's refusal of an unstable load, in process.
+dual-ten band, Bode plot, feasibility along the loaded motion) and then the run start's checks, in process.
 
 Run from the repository root: ``PYTHONPATH=. .venv/bin/python tests/perf/bench_load_analysis.py [--repeat 7]``.
 Each repeat checks the shipped 2 Hz 300 N/mm spring with a stiffness of its own (300 + i N/mm,
-so no repeat finds an earlier one's analysis) and then refuses or admits it as a run's start
-does (``server.runs.refuse_unstable_load`` with the run's unchanged controller settings).
-Medians in s; the start shares the check's analysis (``analysis.rendered.load_analysis``).
+so no repeat finds an earlier one's analysis) and then judges it as a run's start does
+(``server.runs.refuse_unstable_load`` and ``analysis.load_check.check_with_load`` with the run's
+unchanged controller settings). Medians in s; the start shares the check's analysis
+(``analysis.rendered.load_analysis``) and repeats only the feasibility's noise-free prediction.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import statistics
 import time
 from pathlib import Path
 
+from loadsim.analysis.load_check import check_with_load
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import load_profile
 from loadsim.runtime.runspec import controller_settings
@@ -38,11 +40,12 @@ def main() -> None:
         feasibility(bench, profile, 0.0)
         checked = time.perf_counter()
         refuse_unstable_load(run_bench, profile.virtual_load)
+        check_with_load(run_bench, profile)
         if i:
             checks_s.append(checked - started)
             starts_s.append(time.perf_counter() - checked)
-    print(f"{'profile check (analysis, band, Bode)':44} {statistics.median(checks_s):8.3f} s")
-    print(f"{'run start: the load refusal after the check':44} {statistics.median(starts_s):8.3f} s")
+    print(f"{'profile check (analysis, band, Bode, locus)':44} {statistics.median(checks_s):8.3f} s")
+    print(f"{'run start: load refusal and feasibility':44} {statistics.median(starts_s):8.3f} s")
     print(f"{'check + start':44} {statistics.median(c + s for c, s in zip(checks_s, starts_s)):8.3f} s  (median of {args.repeat})")
 
 
