@@ -146,7 +146,14 @@ def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
     return arrays_response(profiles.sampled(state.bench, body))
 
 
-@router.post("/check", response_model=FeasibilityOut, summary="feasibility of a profile against the valve's saturation limits")
+@router.post(
+    "/check",
+    response_model=FeasibilityOut,
+    summary="feasibility of a profile against the valve's saturation limits",
+    description="A profile with a virtual load is judged along the motion the test article will have under the load (its "
+    "noise-free prediction: measured force and load-piston speed), or along its load's motion_envelope when the motion "
+    "comes from outside; the violations give the instants.",
+)
 def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
     return profiles.feasibility(state.bench, body.profile, body.margin_fraction)
 
