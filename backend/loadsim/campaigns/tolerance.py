@@ -19,10 +19,10 @@ import time
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from loadsim.analysis.load_check import check_with_load
 from loadsim.campaigns.sampling import bench_with, draw
 from loadsim.campaigns.spec import CampaignSpec, Distribution, resolve_nominals
 from loadsim.campaigns.summary import first_order_index, percentiles, spearman, wilson_interval
-from loadsim.controller.virtual_load import planned_force_n
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import LOCUS_SECTIONS, check_locus, profile_locus
@@ -87,8 +87,9 @@ def check_with_tolerances(bench: BenchConfig, profile: Profile, tolerances: Tole
         parameters, seed = tolerances.parameters, tolerances.seed or 0
     nominals = resolve_nominals(parameters, bench)
     base = bench.model_dump(mode="json")
-    varies_locus = any(key.split(".")[0] in LOCUS_SECTIONS or key == "spring.coupled" for key in parameters)
-    locus = None if varies_locus else profile_locus(bench, profile, planned_force_n(profile, bench.controller.period_s))
+    loaded = profile.virtual_load is not None  # its locus is a prediction on each bench
+    varies_locus = loaded or any(key.split(".")[0] in LOCUS_SECTIONS or key == "spring.coupled" for key in parameters)
+    locus = None if varies_locus else profile_locus(bench, profile)
     drawn: list[dict[str, float]] = []
     margins: list[float] = []
     feasible = 0
@@ -98,9 +99,10 @@ def check_with_tolerances(bench: BenchConfig, profile: Profile, tolerances: Tole
             plausible = bench_with(base, values)
         except ConfigError:
             continue  # no bench: not a plausible one
-        if varies_locus:
-            locus = profile_locus(plausible, profile, planned_force_n(profile, plausible.controller.period_s))
-        checked = check_locus(plausible, *locus, margin_fraction)
+        if loaded:
+            checked = check_with_load(plausible, profile, margin_fraction)
+        else:
+            checked = check_locus(plausible, *(profile_locus(plausible, profile) if varies_locus else locus), margin_fraction)
         margins.append(checked.min_margin)
         feasible += checked.feasible
         drawn.append(values)

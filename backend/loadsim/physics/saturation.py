@@ -33,6 +33,7 @@ __all__ = [
     "Feasibility",
     "check_load_clamp",
     "check_locus",
+    "check_piston_locus",
     "check_profile",
     "LOCUS_SECTIONS",
     "loaded_test_velocity_mm_s",
@@ -146,13 +147,25 @@ def check_locus(
     margin_fraction: float = 0.0,
 ) -> Feasibility:
     """Check a sampled load locus: spring force F(t) and test-article speed v_d(t)."""
+    period_s = _period_s(bench, time_s)
+    force_rate = np.gradient(force_n, period_s) if force_n.size > 1 else np.zeros_like(force_n)
+    return check_piston_locus(bench, time_s, force_n, force_rate / bench.spring_stiffness_n_per_mm + test_velocity_mm_s, margin_fraction)
+
+
+def _period_s(bench: BenchConfig, time_s: np.ndarray) -> float:
+    return float(time_s[1] - time_s[0]) if time_s.size > 1 else bench.controller.period_s
+
+
+def check_piston_locus(
+    bench: BenchConfig, time_s: np.ndarray, force_n: np.ndarray, piston_speed_mm_s: np.ndarray, margin_fraction: float = 0.0
+) -> Feasibility:
+    """Check a sampled load locus given as the spring force F(t) and the load piston's speed v_p(t)."""
+    speed = piston_speed_mm_s
     if not bench.spring.coupled:
         raise ConfigError("spring.coupled is false: a free piston applies no force to check")
     if not 0.0 <= margin_fraction < 1.0:
         raise ConfigError(f"margin fraction {margin_fraction} must be in [0, 1)")
-    period_s = float(time_s[1] - time_s[0]) if time_s.size > 1 else bench.controller.period_s
-    force_rate = np.gradient(force_n, period_s) if force_n.size > 1 else np.zeros_like(force_n)
-    speed = force_rate / bench.spring_stiffness_n_per_mm + test_velocity_mm_s
+    period_s = _period_s(bench, time_s)
     margin, limit = _margins(bench, speed, _actuator_force_n(bench, force_n, speed, period_s))
     bad = margin < margin_fraction
     violations = []
@@ -207,35 +220,30 @@ def loaded_test_velocity_mm_s(bench: BenchConfig, force_n: np.ndarray, setpoint_
     return speed
 
 
-def check_profile(bench: BenchConfig, profile: Profile, margin_fraction: float = 0.0, load_n: np.ndarray | None = None) -> Feasibility:
+def check_profile(bench: BenchConfig, profile: Profile, margin_fraction: float = 0.0) -> Feasibility:
     """Feasibility of a force profile on this bench, with the test article's own motion.
 
-    A profile with a virtual load needs ``load_n``, the load's force along the planned motion
-    (:func:`loadsim.controller.virtual_load.planned_force_n`), added to the reference; its
-    clamp must lie below the bench's force interlock limit.
+    A profile with a virtual load is checked along the motion the load makes
+    (:func:`loadsim.analysis.load_check.check_with_load`), not here: ValueError.
     """
-    return check_locus(bench, *profile_locus(bench, profile, load_n), margin_fraction)
+    return check_locus(bench, *profile_locus(bench, profile), margin_fraction)
 
 
 #: The bench keys a profile's locus (:func:`profile_locus`) depends on: those in these sections, and ``spring.coupled``.
 LOCUS_SECTIONS = ("controller", "interlocks", "test_article")
 
 
-def profile_locus(bench: BenchConfig, profile: Profile, load_n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The load locus :func:`check_profile` checks: time, force (the reference, the virtual load's
-    ``load_n`` added) and the test article's loaded speed. It depends on the bench only through
+def profile_locus(bench: BenchConfig, profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The load locus :func:`check_profile` checks: time, force reference and the test article's
+    loaded speed. It depends on the bench only through
     the keys of :data:`LOCUS_SECTIONS` and ``spring.coupled``."""
     if profile.mode != "force":
         raise ConfigError("an open_loop profile commands the valve directly: there is no force locus to check")
+    if profile.virtual_load is not None:
+        raise ValueError("a virtual-load profile is checked along its loaded motion: loadsim.analysis.load_check.check_with_load")
     period_s = bench.controller.period_s
     samples = sample_profile(profile, period_s)
-    reference = samples.reference
-    if profile.virtual_load is not None:
-        check_load_clamp(profile, bench.interlocks.force_limit_n)
-        if load_n is None:
-            raise ValueError("a virtual-load profile is checked with its load's force along the planned motion (load_n)")
-        reference = reference + load_n
-    return samples.time_s, reference, loaded_test_velocity_mm_s(bench, reference, samples.test_position_mm, period_s)
+    return samples.time_s, samples.reference, loaded_test_velocity_mm_s(bench, samples.reference, samples.test_position_mm, period_s)
 
 
 def check_load_clamp(profile: Profile, force_limit_n: float) -> None:

@@ -173,6 +173,9 @@ def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
     "/check",
     response_model=FeasibilityOut,
     summary="feasibility of a profile against the valve's saturation limits (with tolerances: on what fraction of plausible benches)",
+    description="A profile with a virtual load is judged along the motion the test article will have under the load (its "
+    "noise-free prediction: measured force and load-piston speed), or along its load's motion_envelope when the motion "
+    "comes from outside; the violations give the instants.",
 )
 def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
     checked = profiles.feasibility(state.bench, body.profile, body.margin_fraction)
