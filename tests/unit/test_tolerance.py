@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from loadsim.analysis.load_check import check_with_load
 from loadsim.campaigns import load_campaign, sample_parameters
+from loadsim.campaigns.sampling import bench_with
 from loadsim.campaigns.spec import resolve_nominals
 from loadsim.campaigns.tolerance import DEFAULT_SAMPLES, Tolerances, check_with_tolerances
 from loadsim.cli.main import main
@@ -122,3 +124,12 @@ def test_cli_check_with_tolerances(capsys):
     )
     assert main(["check", str(THREE_KN), "--tolerances", str(REPO / "profiles" / "campaigns" / "thesis-sizing.yaml")]) == 2
     assert "a sizing study has no tolerances" in capsys.readouterr().err
+
+
+def test_a_virtual_load_profile_is_judged_along_its_prediction_on_each_plausible_bench():
+    profile = load_profile(REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml")
+    result = check_with_tolerances(load_bench(), profile, Tolerances(campaign="thesis-tolerance", samples=20))
+    assert result["valid"] == 20 and result["feasible_fraction"] == 1.0, result
+    first = sample_parameters(load_campaign(SHIPPED), 0)
+    own = check_with_load(bench_with(load_bench().model_dump(mode="json"), first), profile)
+    assert own.feasible and result["min_margin"]["p5"] <= own.min_margin
