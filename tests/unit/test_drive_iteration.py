@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from loadsim.analysis.drive_iteration import iterate_drive
+from loadsim.analysis.drive_iteration import FRF_POINTS, drive_feasibility, final_figures, iterate_drive
 from loadsim.analysis.harmonics import first_harmonic, harmonic_error_pct, sine_frequency_hz
 from loadsim.analysis.predict import run_loop
 from loadsim.controller.design import designed_gains
@@ -29,6 +29,17 @@ EDGE = Profile.model_validate(
         "fade_in_s": 1,
         "fade_out_s": 1,
         "reference": [{"type": "sine", "duration_s": 10, "amplitude": 6000, "freq_hz": 1}],
+    }
+)
+
+
+#: A short 2 Hz sine for the quick cases.
+SHORT = Profile.model_validate(
+    {
+        "name": "2 kN at 5 Hz",
+        "fade_in_s": 0.2,
+        "fade_out_s": 0.2,
+        "reference": [{"type": "sine", "duration_s": 2, "amplitude": 2000, "freq_hz": 5}],
     }
 )
 
@@ -123,6 +134,32 @@ def test_bad_input_is_refused_with_the_reason():
         iterate_drive(BENCH, EDGE, cutoff_hz=400)
 
 
+def test_progress_frf_and_a_cancel_before_the_next_repeat():
+    """Each repeat is reported as it ends, with the response its drive was learnt through; a cancel
+    stops before the next repeat, keeping the repeats done and the best drive so far."""
+    seen = []
+    result = iterate_drive(BENCH, SHORT, iterations=5, progress=seen.append, cancelled=lambda: len(seen) >= 2)
+    assert result.stopped == "cancelled" and [i.index for i in seen] == [0, 1] == [i.index for i in result.iterations]
+    assert seen[0].frf is None
+    frf = seen[1].frf
+    assert 20 <= len(frf["freq_hz"]) <= FRF_POINTS and frf["freq_hz"] == sorted(frf["freq_hz"])
+    assert frf["magnitude"][0] == pytest.approx(1.0, abs=0.05)  # the loop follows a slow drive
+    assert set(frf["coherence"]) == {0.0}  # the first correction knows the model alone
+    assert result.kept[-1].index == 1 and result.drive_n is not result.target_n
+    final = final_figures(BENCH, SHORT, result, model_only=True)
+    assert final["stopped"] == "cancelled" and final["iterations_run"] == 1 and final["reduction"] > 5
+    assert final["drive_saturation"]["feasible"] is True and 0 < final["drive_saturation"]["min_margin"] < 1
+
+
+def test_the_drive_has_its_own_saturation_margin():
+    """A drive asks for more than its target where it compensates the loop's lag: its margin is less than the profile's."""
+    result = iterate_drive(BENCH, EDGE, iterations=2)
+    profile_margin = drive_feasibility(BENCH, EDGE, result.target_n).min_margin
+    drive_margin = drive_feasibility(BENCH, EDGE, result.drive_n).min_margin
+    assert 0 < profile_margin < 0.01 and drive_margin < profile_margin
+    assert not drive_feasibility(BENCH, EDGE, 1.2 * result.drive_n).feasible
+
+
 def test_the_first_harmonic_reads_a_sine_amplitude_and_phase():
     t = np.arange(5000) * 0.001
     value = first_harmonic(3.0 * np.cos(2 * np.pi * 5 * t - 0.5) + 1.0, 0.001, 5.0)
@@ -141,6 +178,7 @@ def test_compensate_on_the_command_line():
     assert [i["index"] for i in result["iterations"]] == [0, 1, 2]
     assert result["iterations"][0]["harmonic_error_pct"] > 5 and result["final"]["harmonic_error_pct"] < 1
     assert result["final"]["noise_floor_n"] == 0.0 and result["final"]["reduction"] > 10
+    assert result["final"]["drive_saturation"]["feasible"] is True and "saturation margin" not in done.stderr
     bad = subprocess.run(
         [sys.executable, "-m", "loadsim.cli.main", "compensate", str(REPO / "profiles" / "thesis" / "loading-10kn-1hz.yaml")],
         capture_output=True,

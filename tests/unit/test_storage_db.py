@@ -68,8 +68,9 @@ BASE_TABLES = {
 }
 PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
 CAMPAIGN_TABLES = {"campaigns", "campaign_samples"}
-TABLES = BASE_TABLES | PLAN_TABLES | CAMPAIGN_TABLES
-HEAD = "0008"
+DRIVE_TABLES = {"drives"}
+TABLES = BASE_TABLES | PLAN_TABLES | CAMPAIGN_TABLES | DRIVE_TABLES
+HEAD = "0009"
 SECRET = "s3cret-pa55"
 
 
@@ -461,8 +462,11 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
         assert "provenance" in {c["name"] for c in inspect(engine).get_columns("bench_config_versions")}
         assert CAMPAIGN_TABLES.isdisjoint(inspect(engine).get_table_names())
         command.upgrade(config, "0008")
-        assert current_revision(engine) == HEAD and schema_diff(engine) == []
         assert set(inspect(engine).get_table_names()) >= CAMPAIGN_TABLES
+        assert DRIVE_TABLES.isdisjoint(inspect(engine).get_table_names())
+        command.upgrade(config, "0009")
+        assert current_revision(engine) == HEAD and schema_diff(engine) == []
+        assert set(inspect(engine).get_table_names()) >= DRIVE_TABLES
         with session_factory(engine)() as session:
             run = session.get(Run, "run-0001")
             assert (run.software_version, run.response_at_hz, run.settings_history) == (None, [], [])

@@ -30,10 +30,19 @@ from loadsim.analysis.tracking import linear_tracking
 from loadsim.controller.virtual_load import planned_force_n
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.saturation import check_profile
+from loadsim.physics.saturation import Feasibility, check_locus, check_profile, loaded_test_velocity_mm_s
 from loadsim.profiles import Profile, sample_profile
 
-__all__ = ["DEFAULT_CUTOFF_HZ", "MIN_GAIN", "DriveIteration", "Iteration", "iterate_drive"]
+__all__ = [
+    "DEFAULT_CUTOFF_HZ",
+    "FRF_POINTS",
+    "MIN_GAIN",
+    "DriveIteration",
+    "Iteration",
+    "drive_feasibility",
+    "final_figures",
+    "iterate_drive",
+]
 
 #: Q's pass band ends here for a profile that sweeps no band (sines, tables, random).
 DEFAULT_CUTOFF_HZ = 30.0
@@ -43,6 +52,8 @@ CUTOFF_FACTOR = 1.5
 MIN_GAIN = 1.0 / 16
 #: Measured response bins weighted by coherence; below this they count for nothing.
 MIN_COHERENCE = 0.5
+#: The response an iteration learnt through is kept at this many log-spaced frequencies (Q's band).
+FRF_POINTS = 120
 
 
 @dataclass(frozen=True)
@@ -56,6 +67,9 @@ class Iteration:
     accepted: bool
     reason: str = ""  # why a drive was refused
     record: Record | None = field(default=None, repr=False, compare=False)
+    #: the force-over-drive response this drive was learnt through (none for the first repeat):
+    #: freq_hz, magnitude, phase_deg, coherence (of the measured part; 0 where the model's alone)
+    frf: dict[str, list[float]] | None = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict:
         return {
@@ -76,6 +90,7 @@ class DriveIteration:
     drive_n: np.ndarray
     record: Record
     iterations: list[Iteration] = field(default_factory=list)
+    stopped: str = "done"  # done (target, count or gain reached) or cancelled
 
     @property
     def kept(self) -> list[Iteration]:
@@ -92,18 +107,21 @@ def _low_pass(freq_hz: np.ndarray, pass_hz: float) -> np.ndarray:
     return 0.5 * (1.0 + np.cos(np.pi * x))
 
 
-def _response(bench: BenchConfig, freq_hz: np.ndarray, history: list[tuple[np.ndarray, np.ndarray]], period_s: float) -> np.ndarray:
+def _response(
+    bench: BenchConfig, freq_hz: np.ndarray, history: list[tuple[np.ndarray, np.ndarray]], period_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Force over drive at ``freq_hz``: the linear model's, blended with the one measured over
-    the kept iterations where their coherence says it is known."""
+    the kept iterations where their coherence says it is known; and the coherence there (0: the model's alone)."""
     linear = linear_tracking(bench, freq_hz)
+    coherence = np.zeros(freq_hz.shape)
     if not history:
-        return linear
+        return linear, coherence
     drive = np.concatenate([d for d, _ in history])
     force = np.concatenate([f for _, f in history])
     try:
         measured = estimate_frf(drive, force, period_s)
     except ConfigError:
-        return linear
+        return linear, coherence
     inside = (freq_hz >= measured.freq_hz[0]) & (freq_hz <= measured.freq_hz[-1])
     weight = np.clip((measured.coherence - MIN_COHERENCE) / (1.0 - MIN_COHERENCE), 0.0, 1.0)
     blended = linear.copy()
@@ -111,13 +129,59 @@ def _response(bench: BenchConfig, freq_hz: np.ndarray, history: list[tuple[np.nd
     w = np.interp(f, measured.freq_hz, weight)
     h = np.interp(f, measured.freq_hz, measured.response.real) + 1j * np.interp(f, measured.freq_hz, measured.response.imag)
     blended[inside] = w * h + (1.0 - w) * linear[inside]
-    return blended
+    coherence[inside] = np.interp(f, measured.freq_hz, measured.coherence)
+    return blended, coherence
+
+
+def _frf(freq_hz: np.ndarray, response: np.ndarray, coherence: np.ndarray, pass_hz: float) -> dict[str, list[float]]:
+    """The response used, at FRF_POINTS log-spaced bins up to the end of Q's roll-off (2 × ``pass_hz``)."""
+    first = freq_hz[1]
+    wanted = np.geomspace(first, max(2.0 * pass_hz, 2.0 * first), FRF_POINTS)
+    index = np.unique(np.clip(np.searchsorted(freq_hz, wanted), 1, freq_hz.size - 1))
+    h = response[index]
+    return {
+        "freq_hz": freq_hz[index].tolist(),
+        "magnitude": np.abs(h).tolist(),
+        "phase_deg": np.degrees(np.angle(h)).tolist(),
+        "coherence": coherence[index].tolist(),
+    }
+
+
+def drive_feasibility(bench: BenchConfig, profile: Profile, drive_n: np.ndarray) -> Feasibility:
+    """The saturation check of the drive itself as the loop's reference, with the test article's
+    motion (and a virtual load's force) as the profile plans them: the drive's own margin."""
+    period_s = bench.controller.period_s
+    samples = sample_profile(profile, period_s)
+    reference = np.asarray(drive_n, dtype=np.float64)
+    if profile.virtual_load is not None:
+        reference = reference + planned_force_n(profile, period_s)
+    speed_mm_s = loaded_test_velocity_mm_s(bench, reference, samples.test_position_mm, period_s)
+    return check_locus(bench, samples.time_s, reference, speed_mm_s)
 
 
 def _correction(error_n: np.ndarray, response: np.ndarray, q: np.ndarray, size: int) -> np.ndarray:
     """Q(e / T) over the record, zero-padded against wrap-around."""
     spectrum = np.fft.rfft(error_n, size)
     return np.fft.irfft(q * spectrum / response, size)[: error_n.size]
+
+
+def final_figures(bench: BenchConfig, profile: Profile, result: DriveIteration, model_only: bool) -> dict:
+    """What the iteration reached: the kept drive's errors against the first repeat's, the noise
+    floor beside them, whether its record saturates the valve, and the drive's own saturation check."""
+    first, last = result.iterations[0], result.kept[-1]
+    return {
+        "rms_error_n": last.rms_error_n,
+        "max_abs_error_n": last.max_abs_error_n,
+        "initial_rms_error_n": first.rms_error_n,
+        "reduction": first.rms_error_n / last.rms_error_n if last.rms_error_n > 0 else None,
+        "kept_index": last.index,
+        "iterations_run": len(result.iterations) - 1,
+        "iterations_kept": len(result.kept) - 1,
+        "noise_floor_n": 0.0 if model_only else bench.sensors.force_noise_std_n,
+        "saturated": bool(np.max(np.abs(result.record.channel("command_v"))) >= bench.valve.max_command_v),
+        "drive_saturation": drive_feasibility(bench, profile, result.drive_n).summary(),
+        "stopped": result.stopped,
+    }
 
 
 def iterate_drive(
@@ -130,10 +194,13 @@ def iterate_drive(
     model_only: bool = True,
     drive_n: np.ndarray | None = None,
     progress: Callable[[Iteration], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
 ) -> DriveIteration:
     """Learn a drive for ``profile`` on ``bench``: at most ``iterations`` repeats after the first,
     which plays ``drive_n`` (default: the reference itself, uncompensated), stopping early once
-    the RMS error is at most ``target_rms_n``. ConfigError for an open-loop profile, a free
+    the RMS error is at most ``target_rms_n``. ``progress`` is told of every repeat as it ends;
+    ``cancelled`` is asked before each further one, and once it says so the iteration stops
+    with what it has (``stopped`` is then ``cancelled``). ConfigError for an open-loop profile, a free
     piston, a reference the saturation check rejects (compensation cannot beat the valve) or a
     drive of another length."""
     if profile.mode != "force":
@@ -178,13 +245,17 @@ def iterate_drive(
     for index in range(1, iterations + 1):
         if result.kept[-1].rms_error_n <= target_rms_n or gain < MIN_GAIN:
             break
-        response = _response(bench, freq_hz, history, period_s)
+        if cancelled is not None and cancelled():
+            result.stopped = "cancelled"
+            break
+        response, coherence = _response(bench, freq_hz, history, period_s)
         candidate = drive + gain * _correction(error, response, q, size)
         trial, trial_error = attempt(candidate, index)
         saturated = bool(np.any(np.abs(trial.channel("command_v")) >= limit_v))
         grew = not _rms(trial_error) < result.kept[-1].rms_error_n  # NaN included
         reason = "the valve saturates" if saturated else "the error grew" if grew else ""
-        step = Iteration(index, _rms(trial_error), float(np.max(np.abs(trial_error))), gain, not reason, reason, trial)
+        frf = _frf(freq_hz, response, coherence, pass_hz)
+        step = Iteration(index, _rms(trial_error), float(np.max(np.abs(trial_error))), gain, not reason, reason, trial, frf)
         result.iterations.append(step)
         if progress:
             progress(step)

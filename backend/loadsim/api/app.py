@@ -23,7 +23,7 @@ from loadsim.errors import ConfigError
 from loadsim.logs import REQUEST_ID
 from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.runtime.channel import ChannelError, WorkerInternalError
-from loadsim.server import campaigns
+from loadsim.server import campaigns, drives
 from loadsim.server.bootstrap import ensure_admin, ensure_bench, sync_library
 from loadsim.server.errors import Conflict, Forbidden, Invalid, NotFound, ServiceError, Throttled, Unauthenticated
 from loadsim.server.executor import Executor, interrupt_orphans
@@ -86,6 +86,9 @@ def _start(settings: Settings) -> AppState:
     orphans = campaigns.interrupt_orphans(sessions)
     if orphans:
         log.warning("marked %d campaign(s) the last server left unfinished as interrupted", len(orphans))
+    drives_left = drives.interrupt_orphans(sessions)
+    if drives_left:
+        log.warning("marked %d drive iteration(s) the last server left unfinished as interrupted", len(drives_left))
     bench_file = settings.data_dir / "bench-active.yaml"
     bench_file.write_text(yaml.safe_dump(bench.model_dump(mode="json"), sort_keys=False))
     ring = f"loadsim-{os.getpid()}"

@@ -310,7 +310,7 @@ def _identify(args) -> tuple[dict, str]:
 
 
 def _compensate(args) -> tuple[dict, str]:
-    from loadsim.analysis.drive_iteration import iterate_drive
+    from loadsim.analysis.drive_iteration import final_figures, iterate_drive
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
     from loadsim.profiles import load_profile
 
@@ -327,15 +327,8 @@ def _compensate(args) -> tuple[dict, str]:
 
     rows = [dict(i.as_dict(), harmonic_error_pct=harmonic(i.record)) for i in result.iterations]
     first, last = result.iterations[0], result.kept[-1]
-    final = {
-        "rms_error_n": last.rms_error_n,
-        "max_abs_error_n": last.max_abs_error_n,
-        "harmonic_error_pct": harmonic(last.record),
-        "reduction": first.rms_error_n / last.rms_error_n if last.rms_error_n > 0 else None,
-        "iterations_kept": len(result.kept) - 1,
-        "noise_floor_n": 0.0 if args.model_only else bench.sensors.force_noise_std_n,
-    }
-    saturated = bool(abs(result.record.channel("command_v")).max() >= bench.valve.max_command_v)
+    final = dict(final_figures(bench, profile, result, args.model_only), harmonic_error_pct=harmonic(last.record))
+    saturated = final.pop("saturated")
     out = {"method": args.method, "model_only": args.model_only, "iterations": rows, "final": final, "saturated": saturated}
     where = "the model alone (noise-free)" if args.model_only else "the simulated bench (sensor noise, reseeded per repeat)"
     lines = [
@@ -347,7 +340,11 @@ def _compensate(args) -> tuple[dict, str]:
         f"{r['index']:>3} {r['rms_error_n']:>12.2f} {r['max_abs_error_n']:>12.1f} {r['gain']:>6.3g}  {'kept' if r['accepted'] else 'refused: ' + r['reason']}"
         for r in rows
     ]
-    lines += ["", f"rms error {first.rms_error_n:.1f} N -> {last.rms_error_n:.2f} N ({_fmt(final['reduction'], 3)}x)"]
+    lines += [
+        "",
+        f"rms error {first.rms_error_n:.1f} N -> {last.rms_error_n:.2f} N ({_fmt(final['reduction'], 3)}x)",
+        f"the drive's own saturation margin: {final['drive_saturation']['min_margin']:.3f}",
+    ]
     return out, "\n".join(lines)
 
 

@@ -28,7 +28,7 @@ from loadsim.jsonsafe import finite_or_none
 from loadsim.server import audit
 from loadsim.server.errors import Conflict, Invalid, NotFound
 from loadsim.server.jobs import Job, JobCancelled, JobContext, JobService
-from loadsim.server.lifecycles import CAMPAIGNS, advance
+from loadsim.server.lifecycles import CAMPAIGNS, advance, advance_stored
 from loadsim.server.settings import Settings
 from loadsim.storage.campaigns import add_samples, count_samples, list_campaigns, live_campaigns, sample_page
 from loadsim.storage.models import CampaignRow, CampaignSample, User
@@ -117,11 +117,7 @@ class _Hold:
 
 def _advance(sessions: sessionmaker, campaign_id: int, event: str, **values) -> None:
     """Take the stored campaign through ``event`` (its lifecycle's table) and set ``values``."""
-    with sessions.begin() as session:
-        row = session.get(CampaignRow, campaign_id)
-        advance(row, CAMPAIGNS, event)
-        for name, value in values.items():
-            setattr(row, name, value)
+    advance_stored(sessions, CampaignRow, campaign_id, CAMPAIGNS, event, **values)
 
 
 def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings: Settings, jobs: JobService):

@@ -1,4 +1,4 @@
-"""The lifecycles of runs, plan executions and their step runs, as transition tables.
+"""The lifecycles of runs, plan executions and their step runs, campaigns and drive iterations, as transition tables.
 
 Every change of a stored state goes through :func:`advance`, so a refused change is named
 ("run: cannot start while done (allowed: ...)") instead of silently overwriting a state
@@ -9,7 +9,18 @@ from __future__ import annotations
 
 from loadsim.lifecycle import Lifecycle, TransitionError
 
-__all__ = ["EXECUTIONS", "RUNS", "RUN_END_EVENTS", "STEPS", "TransitionError", "advance", "end_run_event"]
+__all__ = [
+    "CAMPAIGNS",
+    "DRIVES",
+    "EXECUTIONS",
+    "RUNS",
+    "RUN_END_EVENTS",
+    "STEPS",
+    "TransitionError",
+    "advance",
+    "advance_stored",
+    "end_run_event",
+]
 
 #: How a run ends (its journal's end state, or the server's verdict) -> the run's event.
 RUN_END_EVENTS = {"done": "finish", "stopped": "stop", "aborted": "abort", "tripped": "trip", "failed": "fail", "interrupted": "interrupt"}
@@ -50,23 +61,31 @@ STEPS = Lifecycle(
     },
 )
 
-
-CAMPAIGNS = Lifecycle(
-    "campaign",
-    {
-        ("queued", "start"): "running",
-        **{(state, "cancel"): "cancelled" for state in ("queued", "running")},
-        **{(state, "fail"): "failed" for state in ("queued", "running")},
-        ("running", "finish"): "done",
-        **{(state, "interrupt"): "interrupted" for state in ("queued", "running")},  # the server stopped under it
-    },
-)
+#: A stored piece of background work (a campaign, a drive iteration): what it keeps when cancelled is its own.
+_BACKGROUND = {
+    ("queued", "start"): "running",
+    **{(state, "cancel"): "cancelled" for state in ("queued", "running")},
+    **{(state, "fail"): "failed" for state in ("queued", "running")},
+    ("running", "finish"): "done",
+    **{(state, "interrupt"): "interrupted" for state in ("queued", "running")},  # the server stopped under it
+}
+CAMPAIGNS = Lifecycle("campaign", _BACKGROUND)
+DRIVES = Lifecycle("drive", _BACKGROUND)
 
 
 def advance(row, lifecycle: Lifecycle, event: str) -> str:
     """Set ``row.state`` to the state after ``event``; TransitionError (naming both) if refused."""
     row.state = lifecycle.next(row.state, event)
     return row.state
+
+
+def advance_stored(sessions, model, row_id, lifecycle: Lifecycle, event: str, **values) -> None:
+    """In a transaction of its own: take the stored ``model`` row ``row_id`` through ``event`` and set ``values``."""
+    with sessions.begin() as session:
+        row = session.get(model, row_id)
+        advance(row, lifecycle, event)
+        for name, value in values.items():
+            setattr(row, name, value)
 
 
 def end_run_event(end_state: str) -> str:

@@ -39,6 +39,7 @@ __all__ = [
     "ExecutionStep",
     "CampaignRow",
     "CampaignSample",
+    "DriveRow",
     "ROLES",
     "RUN_STATES",
     "EXECUTION_STATES",
@@ -47,6 +48,8 @@ __all__ = [
     "CAMPAIGN_STATES",
     "LIVE_CAMPAIGN_STATES",
     "SAMPLE_VERDICTS",
+    "DRIVE_STATES",
+    "LIVE_DRIVE_STATES",
 ]
 
 ROLES = ("viewer", "operator", "admin")
@@ -62,6 +65,9 @@ CAMPAIGN_STATES = ("queued", "running", "done", "cancelled", "failed", "interrup
 LIVE_CAMPAIGN_STATES = CAMPAIGN_STATES[:2]
 #: A campaign sample's verdict: graded pass or fail, an invalid bench, or an error (its task failed).
 SAMPLE_VERDICTS = ("pass", "fail", "invalid", "error")
+#: A drive iteration: queued or running while it goes on, then how it ended (cancelled keeps the iterations done).
+DRIVE_STATES = ("queued", "running", "done", "cancelled", "failed", "interrupted")
+LIVE_DRIVE_STATES = DRIVE_STATES[:2]
 
 
 def utcnow() -> datetime:
@@ -338,3 +344,35 @@ class CampaignSample(Base):
     profile_passed: Mapped[dict] = mapped_column(JSON)  # PROFILE -> passed every criterion
     design: Mapped[str] = mapped_column(String(300), default="")  # a sizing study's combination, named
     cost: Mapped[float | None] = mapped_column(Float, nullable=True)  # and its cost proxy
+
+
+class DriveRow(Base):
+    """A compensated drive learnt by drive iteration for one profile version on one bench
+    configuration version with one controller: its iteration history and its samples. Not a
+    profile version: nothing that runs the profile plays it."""
+
+    __tablename__ = "drives"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    profile_id: Mapped[int] = mapped_column(ForeignKey("profiles.id"), index=True)
+    profile_version: Mapped[int] = mapped_column(Integer)
+    profile_name: Mapped[str] = mapped_column(String(200), default="")
+    bench_config_version_id: Mapped[int] = mapped_column(ForeignKey("bench_config_versions.id"))
+    controller: Mapped[dict] = mapped_column(JSON)  # the controller settings it was learnt with
+    method: Mapped[str] = mapped_column(String(16))  # drive
+    model_only: Mapped[bool] = mapped_column(Boolean)
+    max_iterations: Mapped[int] = mapped_column(Integer)
+    target_rms_n: Mapped[float] = mapped_column(Float, default=0.0)
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    job_id: Mapped[str] = mapped_column(String(32), default="")  # the background job that iterates it
+    created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id"), nullable=True)
+    created_by_name: Mapped[str] = mapped_column(String(64), default="")
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow, index=True)
+    started_at: Mapped[datetime | None] = mapped_column(UtcDateTime, nullable=True)
+    ended_at: Mapped[datetime | None] = mapped_column(UtcDateTime, nullable=True)
+    #: per repeat: index, rms_error_n, max_abs_error_n, gain, accepted, reason, frf (freq_hz, magnitude, phase_deg, coherence)
+    history: Mapped[list] = mapped_column(JSON, default=list)
+    final: Mapped[dict | None] = mapped_column(JSON, nullable=True)  # the figures of the drive kept
+    period_s: Mapped[float] = mapped_column(Float)
+    #: target_n, drive_n and the last kept repeat's force_n as one chunk (storage/chunks.py); None until a repeat is kept
+    samples: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+    error: Mapped[str] = mapped_column(Text, default="")
