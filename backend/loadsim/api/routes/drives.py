@@ -47,6 +47,15 @@ class DriveOut(BaseModel):
     )
 
 
+class DriveSamplesOut(BaseModel):
+    time_s: list[float]
+    target_n: list[float] = Field(description="the profile's reference: what the force must follow")
+    drive_n: list[float] = Field(description="the reference the loop is given to get there")
+    force_n: list[float] = Field(description="the force of the last kept repeat")
+    period_s: float
+    samples: int = Field(description="samples stored (at period_s)")
+
+
 def _out(state, row) -> DriveOut:
     job = drives.job_of(state.jobs, row)
     live = row.state in ("queued", "running")
@@ -93,6 +102,7 @@ def get_drive(drive_id: RowId, state: StateDep, session: SessionDep, _user: Curr
 
 @router.get(
     "/{drive_id}/samples",
+    responses={200: {"model": DriveSamplesOut}},
     summary="the ended drive's target (the profile's reference), drive and the force of its last kept repeat, min/max decimated "
     "(each series keeps its extremes) for plotting: time_s, target_n, drive_n, force_n, period_s, samples",
 )
