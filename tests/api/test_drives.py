@@ -10,7 +10,7 @@ import httpx
 import pytest
 from websockets.sync.client import connect
 
-from tests.api.live import audit_entries, bearer, wait_until
+from tests.api.live import audit_entries, bearer, short_profile, unique, wait_until
 
 ENDED = ("done", "cancelled", "failed", "interrupted")
 
@@ -159,3 +159,52 @@ def test_bad_input_is_a_422_naming_the_field(idle_bench, make_user, server):
     assert error["type"] == "value_error.saturation" and error["feasible"] is False and error["violations"]
     refused({"profile_id": profile_id, "controller": {"period_s": 0.002}}, ["body", "controller"], "period_s")
     assert http.get("/drives/999999").status_code == 404
+
+
+def test_a_plan_iterates_a_drive_unattended_and_grades_its_final_error(idle_bench, make_user, server):
+    """Over REST: a plan's iterate steps learn drives for a stored profile as jobs and are graded by
+    their final rms error (one reaches it, one cannot in a single repeat); a run step follows on the bench."""
+    _, _, http = make_user("operator")
+    profile_id = stored_profile(http, chirp("drive chirp, plan"))
+    steps = [
+        {"name": "compensate", "profile_id": profile_id, "iterate": {"max_repeats": 3, "until_rms_error_n": 20}},
+        {"name": "too strict", "profile_id": profile_id, "iterate": {"max_repeats": 1, "until_rms_error_n": 0.01, "model_only": True}},
+        {"name": "then a run", "profile": short_profile(1.0), "criteria": [{"metric": "saturated_fraction", "equals": 0}]},
+    ]
+    plan = http.post("/plans", json={"name": unique("iterate plan"), "on_failure": "continue", "steps": steps})
+    assert plan.status_code == 201, plan.text
+    started = http.post(f"/plans/{plan.json()['id']}/executions")
+    assert started.status_code == 201, started.text
+    eid = started.json()["id"]
+    ended = wait_until(
+        lambda: (body := http.get(f"/executions/{eid}").json()) and body["state"] not in ("running", "paused") and body,
+        240,
+        interval_s=0.3,
+        what="the execution to end",
+    )
+    assert ended["verdict"] == "fail", ended
+    compensate, strict, run = ended["steps"]
+    assert (compensate["state"], strict["state"], run["state"]) == ("passed", "failed", "passed"), ended["steps"]
+    assert compensate["run_id"] is None and run["run_id"] is not None
+    ((measurement,),) = [compensate["measurements"]]
+    assert measurement["metric"] == "rms_error_n" and measurement["upper"] == 20 and measurement["value"] <= 20
+    ((strict_measurement,),) = [strict["measurements"]]
+    assert strict_measurement["passed"] is False and strict_measurement["text"].endswith("limit <= 0.01 N: FAIL")
+    drive_id = int(compensate["message"].split()[1].rstrip(":"))
+    drive = http.get(f"/drives/{drive_id}").json()
+    assert drive["state"] == "done" and drive["final"]["rms_error_n"] == measurement["value"] and drive["target_rms_n"] == 20
+    assert drive["final"]["stopped"] == "done" and len(drive["history"]) <= 4
+    (entry,) = audit_entries(server.server, "drive_started", str(drive_id))
+    assert entry.details["execution"] == eid
+
+    inline = {"name": "inline", "profile": short_profile(1.0), "iterate": {"until_rms_error_n": 5}}
+    refused = http.post("/plans", json={"name": unique("bad iterate"), "steps": [inline]})
+    assert refused.status_code == 422 and "give profile_key or profile_id" in refused.text, refused.text
+    graded = {
+        "name": "graded",
+        "profile_id": profile_id,
+        "iterate": {"until_rms_error_n": 5},
+        "criteria": [{"metric": "rms_error_n", "upper": 1}],
+    }
+    refused = http.post("/plans", json={"name": unique("bad iterate"), "steps": [graded]})
+    assert refused.status_code == 422 and "leave out criteria" in refused.text, refused.text

@@ -14,7 +14,7 @@ from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.plans.criteria import MAX_RESPONSE_FREQUENCIES, frequencies_hz, parse_metric
 from loadsim.profiles import Profile, StoredText
 
-__all__ = ["Criterion", "Step", "PlanBody", "Policy", "load_plan", "read_document"]
+__all__ = ["Criterion", "Iterate", "Step", "PlanBody", "Policy", "load_plan", "read_document"]
 
 Policy = Literal["stop", "continue"]
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -51,8 +51,17 @@ class Criterion(BaseModel):
         return self
 
 
+class Iterate(BaseModel):
+    """Drive iteration as the step: a drive learnt for the step's stored profile, graded by its final rms error."""
+
+    model_config = _STRICT
+    max_repeats: int = Field(5, ge=1, le=50, description="repeats after the uncompensated one, at most")
+    until_rms_error_n: float = Field(gt=0, description="stop once the rms error is at most this (N); the step passes if it got there")
+    model_only: bool = Field(True, description="iterate on the noise-free model alone; false: the simulated bench with sensor noise")
+
+
 class Step(BaseModel):
-    """One profile run (``repeat`` times), graded by its criteria."""
+    """One profile run (``repeat`` times), graded by its criteria; or, with ``iterate``, a drive iteration of the profile."""
 
     model_config = _STRICT
     name: StoredText = Field(min_length=1, max_length=200)
@@ -69,6 +78,7 @@ class Step(BaseModel):
     pause_message: StoredText = Field("", max_length=2000)
     on_failure: Policy | None = Field(None, description="null: the plan's policy")
     criteria: list[Criterion] = Field(default_factory=list, max_length=50)
+    iterate: Iterate | None = Field(None, description="learn a drive for the profile instead of running it (a stored profile)")
 
     @field_validator("criteria")
     @classmethod
@@ -85,6 +95,14 @@ class Step(BaseModel):
         given = [name for name in ("profile_key", "profile_id", "profile") if getattr(self, name) is not None]
         if len(given) != 1:
             raise ValueError(f"give exactly one of profile_key, profile_id and profile (got {', '.join(given) or 'none'})")
+        if self.iterate is not None:
+            if self.profile is not None:
+                raise ValueError("iterate learns a drive for a stored profile: give profile_key or profile_id")
+            kept = [name for name in ("criteria", "limits", "allow_saturation") if getattr(self, name)]
+            if kept:
+                raise ValueError(
+                    f"an iterate step is graded by until_rms_error_n and runs nothing on the bench: leave out {', '.join(kept)}"
+                )
         return self
 
 

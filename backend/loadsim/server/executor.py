@@ -4,7 +4,10 @@ One execution at a time. It holds the bench lease for its operator (purpose ``pl
 and renews it until the end; each step's run is started exactly as an operator's
 ``POST /runs`` (:func:`loadsim.server.runs.start_run`, with the response at the
 frequencies its criteria name), awaited until the recorder announces it stored as ended,
-and graded by the step's criteria on the metrics the recorder stored. A run that trips or
+and graded by the step's criteria on the metrics the recorder stored. An ``iterate`` step
+instead learns a drive for its profile as an operator's ``POST /drives``
+(:func:`loadsim.server.drives.start_drive`, on a disarmed bench), awaited until its job ends,
+and graded by the drive's final rms error against ``until_rms_error_n``. A run that trips or
 ends other than ``done`` makes the step ``error`` (the cause in its message) and the bench
 is reset before the next step. Every wait is bounded; an unexpected exception ends the
 execution in ``error`` with the message and unloads the bench.
@@ -21,12 +24,14 @@ from datetime import UTC, datetime
 
 from sqlalchemy import select
 
-from loadsim.plans import PlanBody, Step, frequencies_hz, grade
+from loadsim.plans import Criterion, PlanBody, Step, evaluate, frequencies_hz, grade
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.server.bench import worker_call
+from loadsim.server.drives import DriveIn, get_drive, start_drive
 from loadsim.server.errors import Conflict, Invalid, ServiceError
+from loadsim.server.jobs import LIVE_JOB_STATES
 from loadsim.server.lifecycles import EXECUTIONS, STEPS, advance
-from loadsim.server.profiles import library_profile
+from loadsim.server.profiles import library_profile, load_version
 from loadsim.server.runs import RunIn, start_run
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, PlanVersion, Run, User
 
@@ -45,6 +50,9 @@ BENCH_READY_S = 60.0
 PAUSE_LIMIT_S = 8 * 3600.0
 #: How long an abort or a shutdown waits for the execution's thread to end.
 ABORT_WAIT_S = 60.0
+#: An iterate step's repeat may take this many times its profile's duration, plus ITERATION_OVERTIME_S, before it is cancelled.
+ITERATION_SLOWDOWN = 20.0
+ITERATION_OVERTIME_S = 60.0
 
 
 class _Aborted(Exception):
@@ -384,21 +392,74 @@ class Executor:
 
     # --- a step --------------------------------------------------------------------------
 
+    @staticmethod
+    def _profile_id(session, step: Step) -> int | None:
+        """The stored profile a step names (a library key looked up), or None for an inline one."""
+        if step.profile_key is not None:
+            row = library_profile(session, step.profile_key)
+            if row is None:
+                raise Invalid(["steps", "profile_key"], f"no library profile {step.profile_key!r}")
+            return row.id
+        return step.profile_id
+
     def _run_in(self, session, step: Step) -> RunIn:
         settings = {
             "controller": step.controller, "limits": step.limits, "allow_saturation": step.allow_saturation,
             "response_at_hz": list(frequencies_hz(step.criteria)),
         }  # fmt: skip
-        if step.profile_key is not None:
-            row = library_profile(session, step.profile_key)
-            if row is None:
-                raise Invalid(["steps", "profile_key"], f"no library profile {step.profile_key!r}")
-            return RunIn(profile_id=row.id, **settings)
-        if step.profile_id is not None:
-            return RunIn(profile_id=step.profile_id, **settings)
+        profile_id = self._profile_id(session, step)
+        if profile_id is not None:
+            return RunIn(profile_id=profile_id, **settings)
         return RunIn(profile=step.profile, **settings)
 
+    def _iterate_step(self, active: _Active, row_id: int, step: Step) -> str:
+        """A drive iteration of the step's profile as its job, awaited (cancelled on an abort or overtime) and graded."""
+        self._bench_ready(active)
+        if self._state.worker.status.state == "armed":  # a heavy job waits for an idle bench
+            worker_call(self._state, "disarm")
+        self._set_execution(active, row_id, "next", "start")
+        iterate = step.iterate
+        with self._state.sessions() as session:
+            user = session.get(User, active.user_id)
+            try:
+                body = DriveIn(profile_id=self._profile_id(session, step), iterations=iterate.max_repeats,
+                               target_rms_n=iterate.until_rms_error_n, model_only=iterate.model_only, controller=step.controller)  # fmt: skip
+                drive = start_drive(self._state, session, user, body, execution=active.execution_id)
+            except ServiceError as exc:
+                self._set_row(row_id, "error", message=f"the drive iteration did not start: {exc}")
+                return "error"
+            drive_id, job_id = drive.id, drive.job_id
+            duration_s = ProfileBody.model_validate(load_version(session, drive.profile_id, drive.profile_version)[1].body).duration_s
+        self._set_row(row_id, message=f"drive {drive_id}")
+        deadline = time.monotonic() + (iterate.max_repeats + 1) * duration_s * ITERATION_SLOWDOWN + ITERATION_OVERTIME_S
+        while self._state.jobs.get(job_id).state in LIVE_JOB_STATES:
+            if active.abort.is_set() or time.monotonic() > deadline:
+                active.abort_reason = active.abort_reason or f"drive {drive_id} did not end in time"
+                active.abort.set()
+                if self._state.jobs.get(job_id).state in ("queued", "running"):
+                    self._state.jobs.cancel(job_id, active.user_id, admin=True)
+            self._tick(active, abortable=False)
+        with self._state.sessions() as session:
+            drive = get_drive(session, drive_id)
+            state, final, error = drive.state, drive.final, drive.error
+        if active.abort.is_set():
+            self._set_row(row_id, "abort", message=f"drive {drive_id}: {active.abort_reason}")
+            raise _Aborted
+        if state != "done":
+            self._set_row(row_id, "error", message=f"drive {drive_id} ended {state}" + (f": {error}" if error else ""))
+            return "error"
+        measurement = evaluate(Criterion(metric="rms_error_n", upper=iterate.until_rms_error_n), {"rms_error_n": final["rms_error_n"]})
+        passed = measurement["passed"]
+        kept = final["iterations_kept"]
+        self._set_row(
+            row_id, "pass" if passed else "fail", measurements=[measurement],
+            message=f"drive {drive_id}: rms error {final['initial_rms_error_n']:.4g} -> {final['rms_error_n']:.4g} N in {kept} kept repeat(s)",
+        )  # fmt: skip
+        return "passed" if passed else "failed"
+
     def _run_step(self, active: _Active, row_id: int, step: Step) -> str:
+        if step.iterate is not None:
+            return self._iterate_step(active, row_id, step)
         self._bench_ready(active)
         self._set_execution(active, row_id, "next", "start")
         with self._state.sessions() as session:
