@@ -7,6 +7,7 @@ import { $, say, refusal, headerLink } from "./ui.js";
 import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
 import { loadIdentify, wireIdentify } from "./identify.js";
+import { loadCompensate, wireCompensate } from "./compensate.js";
 import { showCampaigns, wireCampaigns } from "./campaigns.js";
 import { showPlans, wirePlans } from "./plans.js";
 import { loadProfiles, setBench, showProfiles, wireProfiles } from "./profiles.js";
@@ -236,6 +237,7 @@ function route() {
   if (view === "profiles") showProfiles(kind === "profiles" ? id : null);
   if (view === "plans") showPlans(kind, id);
   if (view === "identify") loadIdentify(app.me);
+  if (view === "compensate") loadCompensate();
   if (view === "campaigns") showCampaigns(kind === "campaigns" ? id : null);
   if (view === "users") loadUsers();
   window.dispatchEvent(new Event("resize")); // responsive plots in a newly shown view
@@ -256,6 +258,7 @@ wireDesign();
 wirePlans();
 wireUsers();
 wireIdentify();
+wireCompensate();
 wireCampaigns();
 // Leaving the page lets go of the bench (the lease would expire anyway without renewals).
 window.addEventListener("pagehide", () => { if (leaseMine()) fetch(`${API}/bench/lease`, { method: "DELETE", keepalive: true, credentials: "same-origin" }); });

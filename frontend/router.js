@@ -1,8 +1,8 @@
-// The page's addresses: a view (#/bench, #/profiles, #/runs, #/plans, #/design, #/identify, #/campaigns, #/users)
+// The page's addresses: a view (#/bench, #/profiles, #/runs, #/plans, #/design, #/identify, #/compensate, #/campaigns, #/users)
 // or an object in one (#/runs/<id>, #/plans/<id>, #/executions/<id>, #/profiles/<id>, #/campaigns/<id>), in the URL's
 // hash so that a reload, a bookmark and back/forward keep them.
 
-export const VIEWS = ["bench", "profiles", "runs", "design", "plans", "identify", "campaigns", "users"];
+export const VIEWS = ["bench", "profiles", "runs", "design", "plans", "identify", "compensate", "campaigns", "users"];
 // The view an object kind opens in (an execution is shown beside the plans).
 const KINDS = { profiles: "profiles", runs: "runs", plans: "plans", executions: "plans", campaigns: "campaigns" };
 
