@@ -40,7 +40,7 @@ function plotErrors(history) {
     marker: { color: history.map((h) => (h.accepted ? "seagreen" : "firebrick")) },
     text: history.map((h) => (h.accepted ? "kept" : `refused: ${h.reason}`)),
   };
-  Plotly.react($("compensate-error"), [trace], layout("repeat", "rms error (N)", { yaxis: { type: "log", title: { text: "rms error (N)" } } }), PLOT_CONFIG);
+  Plotly.react($("compensate-error"), [trace], layout("repeat", "rms error (N)", { xaxis: { dtick: 1, title: { text: "repeat" } }, yaxis: { type: "log", title: { text: "rms error (N)" } } }), PLOT_CONFIG);
   shownRepeats = history.length;
 }
 
