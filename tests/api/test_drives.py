@@ -162,8 +162,9 @@ def test_bad_input_is_a_422_naming_the_field(idle_bench, make_user, server):
 
 
 def test_a_plan_iterates_a_drive_unattended_and_grades_its_final_error(idle_bench, make_user, server):
-    """Over REST: a plan's iterate steps learn drives for a stored profile as jobs and are graded by
-    their final rms error (one reaches it, one cannot in a single repeat); a run step follows on the bench."""
+    """Over REST: a plan's iterate steps learn drives for a stored profile as jobs (the armed bench
+    disarmed first) and are graded by their final rms error (one reaches it, one cannot in a single
+    repeat); a run step follows on the bench."""
     _, _, http = make_user("operator")
     profile_id = stored_profile(http, chirp("drive chirp, plan"))
     steps = [
@@ -173,6 +174,9 @@ def test_a_plan_iterates_a_drive_unattended_and_grades_its_final_error(idle_benc
     ]
     plan = http.post("/plans", json={"name": unique("iterate plan"), "on_failure": "continue", "steps": steps})
     assert plan.status_code == 201, plan.text
+    assert http.post("/bench/lease").status_code == 200
+    armed = http.post("/bench/arm")
+    assert armed.status_code == 200, armed.text  # the iterate step disarms it
     started = http.post(f"/plans/{plan.json()['id']}/executions")
     assert started.status_code == 201, started.text
     eid = started.json()["id"]
@@ -184,7 +188,7 @@ def test_a_plan_iterates_a_drive_unattended_and_grades_its_final_error(idle_benc
     )
     assert ended["verdict"] == "fail", ended
     compensate, strict, run = ended["steps"]
-    assert (compensate["state"], strict["state"], run["state"]) == ("passed", "failed", "passed"), ended["steps"]
+    assert (compensate["state"], strict["state"], run["state"]) == ("passed", "failed", "passed"), [s["message"] for s in ended["steps"]]
     assert compensate["run_id"] is None and run["run_id"] is not None
     ((measurement,),) = [compensate["measurements"]]
     assert measurement["metric"] == "rms_error_n" and measurement["upper"] == 20 and measurement["value"] <= 20

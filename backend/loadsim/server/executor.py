@@ -26,7 +26,7 @@ from sqlalchemy import select
 
 from loadsim.plans import Criterion, PlanBody, Step, evaluate, frequencies_hz, grade
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.server.bench import worker_call
+from loadsim.server.bench import worker_call, worker_status
 from loadsim.server.drives import DriveIn, get_drive, start_drive
 from loadsim.server.errors import Conflict, Invalid, ServiceError
 from loadsim.server.jobs import LIVE_JOB_STATES
@@ -354,6 +354,19 @@ class Executor:
                 raise _BenchFault(f"the bench was {bench} for {BENCH_READY_S:g} s, not ready for the next step")
             self._tick(active)
 
+    def _bench_idle(self, active: _Active) -> None:
+        """Wait until the bench is ready and disarm it if armed (a heavy job is refused on an armed
+        bench); a bench not idle after the bound ends the execution (_BenchFault). The worker is
+        asked, as the job service asks it: its last heartbeat's state may lag."""
+        self._bench_ready(active)
+        if worker_status(self._state).state == "armed":
+            worker_call(self._state, "disarm")
+        deadline = time.monotonic() + BENCH_READY_S
+        while (bench := worker_status(self._state).state) != "idle":
+            if time.monotonic() > deadline:
+                raise _BenchFault(f"the bench was {bench} for {BENCH_READY_S:g} s after its disarm, not idle for a drive iteration")
+            self._tick(active)
+
     def _unload(self) -> None:
         """Controlled unload of whatever the bench is doing (errors ignored: best effort)."""
         if self._state.worker.status.state in ("armed", "running"):
@@ -414,9 +427,7 @@ class Executor:
 
     def _iterate_step(self, active: _Active, row_id: int, step: Step) -> str:
         """A drive iteration of the step's profile as its job, awaited (cancelled on an abort or overtime) and graded."""
-        self._bench_ready(active)
-        if self._state.worker.status.state == "armed":  # a heavy job waits for an idle bench
-            worker_call(self._state, "disarm")
+        self._bench_idle(active)
         self._set_execution(active, row_id, "next", "start")
         iterate = step.iterate
         with self._state.sessions() as session:
