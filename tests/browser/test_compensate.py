@@ -70,6 +70,11 @@ def test_the_compensate_view_learns_a_drive_and_plots_it(new_page, make_user, ad
     report = opened.value
     report.wait_for_load_state()
     assert report.title() == "Drive iteration of browser drive chirp (v1): done"
+    count = report.evaluate("() => document.querySelectorAll('script[data-figure-for]').length")
+    assert count == 7  # error per repeat, the learnt response (magnitude, phase, coherence), force, error and drive in time
+    report.wait_for_function(
+        f"document.querySelectorAll('.js-plotly-plot').length === {count}", timeout=30_000
+    )  # drawn by its own plotly.js
     report.close()
 
     # A long iteration on the noisy bench, cancelled from the page: the repeats done stay.
