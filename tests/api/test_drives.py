@@ -1,6 +1,7 @@
 """Drive iteration on a real server: started as a heavy background job for a stored profile version,
 its progress per repeat on the stream, its history, final figures, samples and report read back by
-viewers; a cancel keeps the repeats done; refused while the bench is armed; 422 naming the field."""
+viewers; one at a time; a cancel keeps the repeats done; refused while the bench is armed; 422
+naming the field; a plan's iterate steps run unattended."""
 
 from __future__ import annotations
 
@@ -107,6 +108,10 @@ def test_cancel_keeps_the_repeats_done(idle_bench, make_user, server):
     started = http.post("/drives", json={"profile_id": profile_id, "iterations": 50, "model_only": False})
     assert started.status_code == 202, started.text
     drive_id = started.json()["id"]
+    second = http.post("/drives", json={"profile_id": profile_id})
+    assert (
+        second.status_code == 409 and f"drive {drive_id} is" in second.json()["detail"] and "one drive iteration at a time" in second.text
+    )
     wait_drive(http, drive_id, lambda d: len(d["history"]) >= 2 or d["state"] in ENDED, what="two repeats")
     cancelled = http.post(f"/drives/{drive_id}/cancel")
     assert cancelled.status_code == 200, cancelled.text

@@ -137,9 +137,12 @@ def start_drive(state, session: Session, user: User, body: DriveIn, remote_addr:
     """Start a drive iteration of a stored profile version on the console's bench as a heavy job (audited).
 
     Invalid (422) naming the field: no such profile or version, not a force profile, bad controller
-    settings, a profile the saturation check rejects; Conflict (409) while the bench is armed or running.
+    settings, a profile the saturation check rejects; Conflict (409) while the bench is armed or
+    running, or another drive iteration is queued or running.
     """
     profile, version = _profile(session, body)
+    if live := live_drives(session):
+        raise Conflict(f"drive {live[0].id} is {live[0].state}: one drive iteration at a time (it needs both cores); cancel it or wait")
     try:
         settings = controller_settings(state.bench, body.controller)
     except ConfigError as exc:
