@@ -33,6 +33,7 @@ REGISTRY: tuple[Channel, ...] = (
     Channel("pressure_b_mpa", "MPa", "rod-side chamber pressure"),
     Channel("test_setpoint_mm", "mm", "test-article set-point from the profile"),
     Channel("virtual_load_n", "N", "the virtual load's force, included in force_ref_n (0 without a load)"),
+    Channel("drive_n", "N", "the reference the loop follows: force_ref_n plus a compensator's correction (equal without one)"),
 )
 #: Channel name -> unit, in record order.
 UNITS: dict[str, str] = {c.name: c.unit for c in REGISTRY}

@@ -59,6 +59,7 @@ def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_awa
     assert len(record) > len(expected)  # the unload is recorded too
     np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
     assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
+    np.testing.assert_array_equal(expected.channel("drive_n"), expected.channel("force_ref_n"))  # no compensator: the drive is the target
 
 
 def test_real_time_run_gives_the_metrics_of_simulate(tmp_path):

@@ -36,16 +36,18 @@ _PA = column("pressure_a_mpa")
 _PB = column("pressure_b_mpa")
 _SETPOINT = column("test_setpoint_mm")
 _LOAD = column("virtual_load_n")
+_DRIVE = column("drive_n")
 
 #: Channels compared between a record and its replay through the model.
 RESIDUAL_CHANNELS = ("force_n", "command_v", "spool_v", "load_position_mm", "load_velocity_mm_s", "pressure_a_mpa", "pressure_b_mpa")
 
 
 @njit(cache=True)
-def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n):
+def record_row(row, reference, drive_n, command_v, reading, cstate, setpoint_mm, load_n):
     """Fill one record row from what a tick read, commanded and estimated (``reference`` the
-    total, ``load_n`` the virtual load's part of it)."""
+    target, ``load_n`` the virtual load's part of it, ``drive_n`` the reference the loop followed)."""
     row[_REF] = reference
+    row[_DRIVE] = drive_n
     row[_FORCE] = reading[sensors.FORCE]
     row[_COMMAND] = command_v
     row[_SPOOL] = reading[sensors.SPOOL]
@@ -79,7 +81,7 @@ def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setp
         )
         force_ref = reference[k] + load_n
         u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
-        record_row(out[k], force_ref, u, reading, cstate, setpoint_mm[k], load_n)
+        record_row(out[k], force_ref, force_ref, u, reading, cstate, setpoint_mm[k], load_n)
         applied[0] = u
         delay.shift(command_line.ring, command_line.head, applied)
         speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0

@@ -96,7 +96,8 @@ TICK_STATE = np.dtype(
         ("period_s", np.float64),
         ("unload_rate_n_per_s", np.float64),
         # this tick's targets and command, kept for the write and the record
-        ("reference", np.float64),
+        ("reference", np.float64),  # the target (force_ref_n)
+        ("drive_n", np.float64),  # the reference the loop follows: the target plus a compensator's correction
         ("setpoint_mm", np.float64),
         ("speed_mm_s", np.float64),
         ("command_v", np.float64),
@@ -231,6 +232,7 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
     reading = a.reading
     st.command_v = 0.0
     st.load_n = 0.0
+    st.drive_n = st.reference
     if controlling:
         first = control.observe(a.cstate, a.cparams, reading[sensors.TEST_POSITION])
         if st.mode == _RUNNING and st.has_run:  # the load acts while the profile runs, not in its unload
@@ -244,13 +246,14 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 st.index * st.period_s,
             )
             st.reference += st.load_n
-            st.hold_force_n = st.reference  # an unload ramps from the total
+            st.drive_n = st.reference
+            st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last
             st.hold_known_n = known_n
         st.command_v = control.command(
-            a.cstate, a.cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s
+            a.cstate, a.cparams, st.drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s
         )
     fired = interlocks.check(
-        a.istate, a.iparams, reading, st.command_v, st.reference, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
+        a.istate, a.iparams, reading, st.command_v, st.drive_n, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
     )
     return fired & ~st.reported
 
@@ -272,7 +275,7 @@ def record(a):
     st = a.k[0]
     row = a.row
     if st.has_run or st.ring:
-        record_row(row, st.reference, st.command_v, a.reading, a.cstate, st.setpoint_mm, st.load_n)
+        record_row(row, st.reference, st.drive_n, st.command_v, a.reading, a.cstate, st.setpoint_mm, st.load_n)
     if st.ring:
         write_row(a.ring_counters, a.ring_ticks, a.ring_values, st.tick, row)
     if st.has_run:
