@@ -14,6 +14,7 @@ import numpy as np
 from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS, column
 from loadsim.compiled import njit
+from loadsim.controller import amplitude_phase as apc
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import ControllerParams, design_controller
@@ -62,7 +63,9 @@ def record_row(row, reference, drive_n, command_v, reading, cstate, setpoint_mm,
 
 
 @njit(cache=True, nogil=True)
-def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, load, period_s, substeps, out):
+def _loop(
+    x, cstate, apc_state, pp, cp, sp, command_line, measurement_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out
+):
     load_params, load_table, load_state = load
     work = np.zeros(1)  # what plant.new_workspace() makes
     reading = np.empty(sensors.READINGS)
@@ -80,8 +83,9 @@ def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setp
             load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
         )
         force_ref = reference[k] + load_n
-        u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
-        record_row(out[k], force_ref, force_ref, u, reading, cstate, setpoint_mm[k], load_n)
+        drive_n = apc.drive(apc_state, cp, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
+        u = control.command(cstate, cp, drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
+        record_row(out[k], force_ref, drive_n, u, reading, cstate, setpoint_mm[k], load_n)
         applied[0] = u
         delay.shift(command_line.ring, command_line.head, applied)
         speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
@@ -96,13 +100,17 @@ def run_loop(
     meta: dict | None = None,
     controller: ControllerParams | None = None,
     virtual_load: VirtualLoad | None = None,
+    frequency_hz: np.ndarray | None = None,
 ) -> Record:
     """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
     set-point, from the equilibrium that holds the first reference, sensor noise seeded.
 
     ``controller``: the parameters a record ran with (default: designed from this bench);
-    ``virtual_load``: a load whose force is added to the reference every tick."""
+    ``virtual_load``: a load whose force is added to the reference every tick;
+    ``frequency_hz``: what amplitude-phase control follows per sample
+    (:func:`loadsim.controller.amplitude_phase.commanded_hz`; default 0: it passes through)."""
     reference = np.ascontiguousarray(reference, dtype=np.float64)
+    frequency_hz = np.zeros_like(reference) if frequency_hz is None else np.ascontiguousarray(frequency_hz, dtype=np.float64)
     setpoint_mm = np.ascontiguousarray(setpoint_mm, dtype=np.float64)
     period_s = bench.controller.period_s
     substeps = bench.simulation.substeps_per_period
@@ -113,12 +121,14 @@ def run_loop(
     _loop(
         x,
         control.new_state(),
+        apc.new_state(),
         pp,
         design_controller(bench, open_loop) if controller is None else controller,
         sensors.sensor_params(bench),
         delay.new_line(bench.io.command_delay_ticks, 1),
         delay.new_line(bench.io.measurement_delay_ticks, sensors.READINGS),
         reference,
+        frequency_hz,
         setpoint_mm,
         vload.pack(virtual_load),
         period_s,
@@ -138,6 +148,7 @@ def predict(bench: BenchConfig, profile: Profile) -> Record:
         open_loop=profile.mode == "open_loop",
         meta={"profile": profile.name},
         virtual_load=profile.virtual_load,
+        frequency_hz=apc.commanded_hz(profile, samples),
     )
 
 

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from loadsim.controller.design import design_controller
+from loadsim.controller.design import closed_loop_response
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.linear import linearise
 
 __all__ = ["linear_tracking"]
 
@@ -23,10 +22,4 @@ def linear_tracking(bench: BenchConfig, freq_hz: np.ndarray) -> np.ndarray:
     exactly). ConfigError for a free piston (no force loop)."""
     if not bench.spring.coupled:
         raise ConfigError("spring.coupled is false: a free piston has no force loop")
-    model = linearise(bench, "extension")
-    params = design_controller(bench, False)
-    freq_hz = np.asarray(freq_hz, dtype=np.float64)
-    s = 2j * np.pi * np.where(freq_hz == 0.0, 1.0, freq_hz)
-    plant = model.g_fu_at(s) * np.exp(-s * bench.io_delay_s)
-    feedforward = params.reference_gain_extension_v_s_per_n * s / (bench.controller.reference_ff.filter_time_s * s + 1.0)
-    return np.where(freq_hz == 0.0, 1.0, (params.kp_v_per_n + feedforward) * plant / (1.0 + params.kp_v_per_n * plant))
+    return closed_loop_response(bench, freq_hz)

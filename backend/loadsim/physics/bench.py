@@ -28,6 +28,7 @@ __all__ = [
     "ReferenceFeedforward",
     "DisturbanceFeedforward",
     "Kalman",
+    "AmplitudePhaseControl",
     "Sensors",
     "Interlocks",
     "Calibration",
@@ -149,6 +150,21 @@ class DisturbanceFeedforward(BaseModel):
     gain_retraction_v_per_mm_s: float | None = Field(None, ge=0, description="default: designed from the bench")
 
 
+class AmplitudePhaseControl(BaseModel):
+    """Amplitude-phase control of sines and sweeps: the drive's first harmonic is corrected by a
+    complex gain, seeded from the linear model, until the force's matches the target's."""
+
+    model_config = _STRICT
+    enabled: bool = False
+    max_gain: float = Field(2.0, gt=1, le=5, description="bound of the drive's amplitude gain over the target (and 1/max_gain below)")
+    max_phase_deg: float = Field(45.0, gt=0, le=90, description="bound of the drive's phase shift from the target")
+    adaptation_cycles: float = Field(
+        3.0, ge=2, le=100, description="time constant of the gain's adaptation, in cycles of the commanded frequency"
+    )
+    tolerance_pct: float = Field(0.5, gt=0, le=20, description="converged once the first-harmonic error estimate is within this")
+    max_cycles: float = Field(50.0, gt=0, le=100_000, description="cycles to converge within; beyond, it warns and holds its gain")
+
+
 class Kalman(BaseModel):
     """Kinematic Kalman filter of the test-article motion (thesis 4.54-4.72)."""
 
@@ -172,6 +188,7 @@ class ControllerDefaults(BaseModel):
     reference_ff: ReferenceFeedforward = ReferenceFeedforward()
     disturbance_ff: DisturbanceFeedforward = DisturbanceFeedforward()
     kalman: Kalman = Kalman()
+    amplitude_phase_control: AmplitudePhaseControl = AmplitudePhaseControl()
     blend_time_s: float = Field(0.05, gt=0, le=10, description="time constant with which a changed gain or switched path takes effect")
 
 

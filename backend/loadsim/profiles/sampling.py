@@ -38,12 +38,16 @@ class ProfileSamples:
         Set-point position of the test article in mm.
     test_velocity_mm_s : ndarray
         Set-point velocity of the test article in mm/s.
+    frequency_hz : ndarray
+        The reference's frequency in Hz: a sine segment's, a chirp's instantaneous one, 0 in
+        any other segment (what amplitude-phase control follows).
     """
 
     time_s: np.ndarray
     reference: np.ndarray
     test_position_mm: np.ndarray
     test_velocity_mm_s: np.ndarray
+    frequency_hz: np.ndarray
 
 
 def sample_profile(profile: Profile, period_s: float) -> ProfileSamples:
@@ -80,7 +84,7 @@ def sample_profile(profile: Profile, period_s: float) -> ProfileSamples:
         velocity_mm_s = np.gradient(position_mm, time_s)
     else:
         position_mm, velocity_mm_s = np.zeros_like(time_s), np.zeros_like(time_s)
-    arrays = (time_s, reference, position_mm, velocity_mm_s)
+    arrays = (time_s, reference, position_mm, velocity_mm_s, _frequencies(profile.reference, time_s))
     for array in arrays:
         array.flags.writeable = False
     return ProfileSamples(*arrays)
@@ -104,18 +108,36 @@ def _envelope(time_s: np.ndarray, duration_s: float, fade_in_s: float, fade_out_
     return envelope
 
 
-def _sample_segments(segments: Sequence[Segment], time_s: np.ndarray) -> np.ndarray:
-    """Concatenated segment signals at ``time_s``; past the last segment its end value is held."""
+def _spans(segments: Sequence[Segment], time_s: np.ndarray):
+    """(segment, its start level, its samples' slice, their times from its start) per segment
+    (the last segment's samples run on to the profile's end)."""
     durations_s = np.array([segment.duration_s for segment in segments])
     starts_s = np.concatenate(([0.0], np.cumsum(durations_s)[:-1]))
     first = np.searchsorted(time_s, starts_s, side="left")
     stops = np.append(first[1:], len(time_s))
     start_levels = [0.0, *segment_end_values(segments)[:-1]]
-    values = np.empty_like(time_s)
     for segment, start_s, lo, hi, start_level in zip(segments, starts_s, first, stops, start_levels):
-        tau_s = np.clip(time_s[lo:hi] - start_s, 0.0, segment.duration_s)
-        values[lo:hi] = _evaluate(segment, tau_s, start_level)
+        yield segment, start_level, slice(lo, hi), np.maximum(time_s[lo:hi] - start_s, 0.0)
+
+
+def _sample_segments(segments: Sequence[Segment], time_s: np.ndarray) -> np.ndarray:
+    """Concatenated segment signals at ``time_s``; past the last segment its end value is held."""
+    values = np.empty_like(time_s)
+    for segment, start_level, span, tau_s in _spans(segments, time_s):
+        values[span] = _evaluate(segment, np.minimum(tau_s, segment.duration_s), start_level)
     return values
+
+
+def _frequencies(segments: Sequence[Segment], time_s: np.ndarray) -> np.ndarray:
+    """The frequency of sine and chirp segments at ``time_s`` (a chirp's instantaneous one), 0 elsewhere."""
+    freq_hz = np.zeros_like(time_s)
+    for segment, _, span, tau_s in _spans(segments, time_s):
+        inside = tau_s <= segment.duration_s  # past the last segment its end value is held
+        if isinstance(segment, SineSegment):
+            freq_hz[span] = np.where(inside, segment.freq_hz, 0.0)
+        elif isinstance(segment, ChirpSegment):
+            freq_hz[span] = np.where(inside, segment.frequency_hz(tau_s), 0.0)
+    return freq_hz
 
 
 def _evaluate(segment: Segment, tau_s: np.ndarray, start_level: float) -> np.ndarray:

@@ -193,6 +193,12 @@ class ChirpSegment(_OscillationSegment):
             return self.start_hz * tau_s
         return self.start_hz * self.duration_s / log_ratio * np.expm1(log_ratio * tau_s / self.duration_s)
 
+    def frequency_hz(self, tau_s: float | np.ndarray) -> float | np.ndarray:
+        """Instantaneous frequency in Hz at time ``tau_s`` from the segment start (the derivative of :meth:`cycles`)."""
+        if self.sweep == "linear":
+            return self.start_hz + (self.end_hz - self.start_hz) * tau_s / self.duration_s
+        return self.start_hz * (self.end_hz / self.start_hz) ** (tau_s / self.duration_s)
+
     def end_value(self, start_level: float) -> float:
         cycles = float(self.cycles(self.duration_s))
         return self.resolved_offset(start_level) + self.amplitude * math.sin(2 * math.pi * cycles)

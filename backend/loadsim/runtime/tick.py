@@ -27,6 +27,7 @@ import numpy as np
 from loadsim.analysis.predict import record_row
 from loadsim.bench import simulated
 from loadsim.compiled import njit, structref, types
+from loadsim.controller import amplitude_phase as apc
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.physics import sensors
@@ -41,6 +42,7 @@ __all__ = [
     "UNLOADED",
     "CLOSE_RUN",
     "FLUSH",
+    "APC_HELD",
     "PENDING_SHIFT",
     "UNLOADED_FORCE_N",
     "UNLOADED_HOLD_S",
@@ -71,6 +73,7 @@ FINISHED = 1  # the profile's last sample was applied: the run is done, its unlo
 UNLOADED = 2  # the unload has completed: valve off, run closed
 CLOSE_RUN = 4  # the valve is off after a trip: close the run
 FLUSH = 8  # the journal buffer is full: flush it before the next tick
+APC_HELD = 16  # amplitude-phase control did not converge in its cycles: it holds its gain (an event)
 #: :func:`simulated_tick` returns the causes to handle before the write shifted by this.
 PENDING_SHIFT = 8
 
@@ -137,6 +140,7 @@ structref.define_proxy(
         "istate",
         "iparams",
         "reference",
+        "frequency_hz",
         "setpoint_mm",
         "row",
         "ring_counters",
@@ -147,6 +151,7 @@ structref.define_proxy(
         "load_params",
         "load_table",
         "load_state",
+        "apc_state",
     ],
 )
 
@@ -161,6 +166,7 @@ def bind(
     istate,
     iparams,
     reference,
+    frequency_hz,
     setpoint_mm,
     row,
     ring_counters,
@@ -171,13 +177,15 @@ def bind(
     load_params,
     load_table,
     load_state,
+    apc_state,
 ):
     """The :class:`TickArgs` of these (the arrays are shared, not copied): the tick state, the
     bench I/O (``io``: the simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`,
     or 0), the reading buffer, controller state and parameters, interlock state and
-    parameters, the run's samples, the record row, the ring's writer views, the
-    journal's buffer (scratch arrays when there is no run or ring) and the run's virtual
-    load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)."""
+    parameters, the run's samples (reference, commanded frequency, set-point), the record row,
+    the ring's writer views, the journal's buffer (scratch arrays when there is no run or ring),
+    the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)
+    and the amplitude-phase control's state."""
     return TickArgs(
         k,
         io,
@@ -187,6 +195,7 @@ def bind(
         istate,
         iparams,
         reference,
+        frequency_hz,
         setpoint_mm,
         row,
         ring_counters,
@@ -197,6 +206,7 @@ def bind(
         load_params,
         load_table,
         load_state,
+        apc_state,
     )
 
 
@@ -246,7 +256,11 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 st.index * st.period_s,
             )
             st.reference += st.load_n
-            st.drive_n = st.reference
+            st.drive_n, held = apc.drive(
+                a.apc_state, a.cparams, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s
+            )
+            if held:
+                st.outcome |= APC_HELD
             st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last
             st.hold_known_n = known_n
         st.command_v = control.command(

@@ -31,6 +31,7 @@ from loadsim.bench.base import BenchIO
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.compiled import entry
+from loadsim.controller import amplitude_phase as apc
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import design_controller
@@ -85,6 +86,7 @@ class _Run:
 
     spec: RunSpec
     reference: np.ndarray
+    frequency_hz: np.ndarray  # what amplitude-phase control follows (apc.commanded_hz)
     setpoint_mm: np.ndarray
     open_loop: bool
     journal: JournalWriter
@@ -129,6 +131,7 @@ class Worker:
         self._settings = bench.controller
         self._params = design_controller(bench)
         self._cstate = control.new_state()
+        self._apc = apc.new_state()
         self._monitor = InterlockMonitor(bench)
         self._row = np.empty(len(SIGNALS), dtype=np.float32)
         self._reading = np.zeros(sensors.READINGS)
@@ -148,12 +151,24 @@ class Worker:
         k["unload_rate_n_per_s"] = self._monitor.limits.unload_rate_n_per_s
         ring = _NO_RING if self.ring is None else self.ring.arrays
         journal = _NO_JOURNAL if run is None else run.journal.buffer
-        samples = (_NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.setpoint_mm)
+        samples = (_NO_SAMPLES, _NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.frequency_hz, run.setpoint_mm)
         load = _NO_LOAD if run is None else run.load
         m = self._monitor
         io = self.io.io if self._simulated else 0
         self._args = kernel.bind(
-            self._k, io, self._reading, self._cstate, self._params, m.state, m.params, *samples, self._row, *ring, *journal, *load
+            self._k,
+            io,
+            self._reading,
+            self._cstate,
+            self._params,
+            m.state,
+            m.params,
+            *samples,
+            self._row,
+            *ring,
+            *journal,
+            *load,
+            self._apc,
         )
         if self._simulated:
             self._simulated_tick = entry(kernel.simulated_tick, self._args, False, math.nan)
@@ -278,7 +293,10 @@ class Worker:
         # (as sampling gives them) is another type that would compile again inside this command.
         reference = np.array(samples.reference, dtype=np.float64)
         setpoint_mm = np.array(samples.test_position_mm, dtype=np.float64)
-        self.run = _Run(spec, reference, setpoint_mm, open_loop, journal, self.tick_count, vload.pack(spec.profile.virtual_load))
+        frequency_hz = apc.commanded_hz(spec.profile, samples)
+        load = vload.pack(spec.profile.virtual_load)
+        self.run = _Run(spec, reference, frequency_hz, setpoint_mm, open_loop, journal, self.tick_count, load)
+        apc.reset(self._apc)
         self._k[0]["index"] = 0
         self._k[0]["rows"] = 0
         self._settings = settings
@@ -321,6 +339,7 @@ class Worker:
             self.run.end = end
         if not self._unloading:
             self._begin_unload()
+        apc.reset(self._apc)
         self._go(event)
         return {"state": self.state}
 
@@ -328,6 +347,11 @@ class Worker:
         """New controller settings take effect through the blend: no bump in the command."""
         settings = controller_settings(self.bench, controller)
         open_loop = self.run.open_loop if self.run else False
+        if (settings.reference_ff.enabled, settings.disturbance_ff.enabled) != (
+            self._settings.reference_ff.enabled,
+            self._settings.disturbance_ff.enabled,
+        ):
+            apc.restart(self._apc)  # what it learnt was for the other paths
         self._params = design_controller(self.bench, open_loop, settings)
         self._settings = settings
         self._event({"kind": "controller", "settings": controller})
@@ -400,6 +424,8 @@ class Worker:
         if outcome & kernel.FINISHED:
             self.run.end = "done"
             self._go("finish")
+        if outcome & kernel.APC_HELD:
+            self._event({"kind": "compensator", "compensator": "amplitude_phase", "message": self._held_message()})
         if outcome & kernel.UNLOADED:
             self._finish_unload()
         elif outcome & kernel.CLOSE_RUN:
@@ -418,6 +444,10 @@ class Worker:
         self._tick[0] += 1
         return flush_s
 
+    def _held_message(self) -> str:
+        cycles = self._settings.amplitude_phase_control.max_cycles
+        return f"amplitude-phase control did not converge within {cycles:g} cycles: it holds its gain"
+
     def _interlocks(self, fired: int) -> None:
         for event in self._monitor.events(fired, self.tick_count):
             self._interlock(event)
@@ -430,6 +460,7 @@ class Worker:
         if not event.trips:
             return
         self._reported |= 1 << CAUSES.index(event.cause)
+        apc.reset(self._apc)
         if self.trip is None:
             self.trip = event
         if self.run is not None and self.run.end in (None, "done", "stopped", "aborted") and self.run.cause is None:

@@ -1,0 +1,188 @@
+"""Amplitude-phase control (APC): the online compensator of sines and sine sweeps, compiled and
+allocation-free, between the target and the controller in the one control path.
+
+At the commanded frequency f (per sample, 0 where the profile is no sine or sweep) a recursive
+quadrature demodulation (two cascaded one-poles of one cycle each, after removing the target's
+mean) estimates every tick the first harmonic R of the target and E of the tracking error
+(target - force). A complex gain G = G0(f) C, seeded with G0 = 1/T(j 2 pi f) of the linear loop
+(:func:`loadsim.controller.design.closed_loop_response`), adapts C with a bounded rate until E
+is 0; the drive is the target plus the quadrature correction
+
+    drive = target + w Re{(G - 1) R e^{j theta}},    theta = the phase of f integrated,
+
+whose weight w blends in and out with the controller's blend, so switching it (or a segment
+that is no sine) is bumpless. |G| stays within [1/max_gain, max_gain] and |arg G| within the
+maximum phase; a gain that has not converged within the set cycles is held (:func:`drive`
+says so once, for the worker's event).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from loadsim.compiled import njit
+from loadsim.profiles import Profile
+from loadsim.profiles.sampling import ProfileSamples
+
+__all__ = ["STATE_SIZE", "new_state", "reset", "restart", "drive", "commanded_hz", "ADAPTING", "CONVERGED", "HELD"]
+
+# State layout.
+MEAN_1, MEAN = 0, 1  # the target's mean, two one-pole stages
+TARGET_1, TARGET = 2, 4  # (Re, Im) of the target's first harmonic R, two stages
+ERROR_1, ERROR = 6, 8  # (Re, Im) of the error's first harmonic E, two stages
+PHASE = 10  # theta in rad, in [0, 2 pi)
+FREQ = 11  # the frequency last commanded, Hz
+CORRECTION = 12  # (Re, Im) of C, the learnt correction of the seed
+GAIN = 14  # (Re, Im) of G
+WEIGHT = 16  # w, the contribution's blend
+CYCLES = 17  # cycles adapted since the last (re)start
+STATUS = 18  # ADAPTING, CONVERGED or HELD
+STATE_SIZE = 19
+ADAPTING, CONVERGED, HELD = 0.0, 1.0, 2.0
+#: Below this weight a compensator switched off has faded out: its state resets.
+WEIGHT_FLOOR = 1e-6
+#: Each stage of the harmonics' low-pass has this time constant, in cycles.
+HARMONIC_STAGE_CYCLES = 0.5
+#: The estimates settle over this many cycles (two one-cycle poles) before the gain adapts.
+SETTLING_CYCLES = 2.0
+#: The error-over-target ratio is regularised by this target amplitude squared (N^2).
+_FLOOR_N2 = 1.0
+
+
+def new_state() -> np.ndarray:
+    """A compensator that has not run: gain at its seed, nothing estimated, no contribution."""
+    s = np.zeros(STATE_SIZE)
+    reset(s)
+    return s
+
+
+@njit(cache=True)
+def reset(s):
+    """Forget everything (a trip, an abort, a new run): no contribution, the gain back to its seed."""
+    s[:] = 0.0
+    s[CORRECTION] = 1.0
+
+
+@njit(cache=True)
+def restart(s):
+    """Forget what was learnt (a feedforward path switched): the gain back to its seed, the error
+    estimate and the convergence count cleared; the target's estimate and the blend kept."""
+    s[ERROR_1 : ERROR + 2] = 0.0
+    s[CORRECTION] = 1.0
+    s[CORRECTION + 1] = 0.0
+    s[CYCLES] = 0.0
+    s[STATUS] = ADAPTING
+
+
+@njit(cache=True)
+def _seed(table, freq_hz):
+    """G0 at ``freq_hz``, linear in the uniform grid (held beyond its ends)."""
+    n = table.shape[1]
+    if n == 1:
+        return table[1, 0], table[2, 0]
+    x = (freq_hz - table[0, 0]) / (table[0, 1] - table[0, 0])
+    if x >= n - 1:
+        return table[1, n - 1], table[2, n - 1]
+    i = int(x)
+    w = x - i
+    return (1.0 - w) * table[1, i] + w * table[1, i + 1], (1.0 - w) * table[2, i] + w * table[2, i + 1]
+
+
+@njit(cache=True)
+def _bounded(re, im, max_gain, max_phase_rad):
+    """(re, im) clamped to 1/max_gain <= |G| <= max_gain, |arg G| <= max_phase_rad."""
+    magnitude = math.hypot(re, im)
+    angle = math.atan2(im, re)
+    bounded_magnitude = min(max(magnitude, 1.0 / max_gain), max_gain)
+    bounded_angle = min(max(angle, -max_phase_rad), max_phase_rad)
+    if bounded_magnitude == magnitude and bounded_angle == angle:
+        return re, im
+    return bounded_magnitude * math.cos(bounded_angle), bounded_magnitude * math.sin(bounded_angle)
+
+
+@njit(cache=True)
+def _adapt(s, p, freq_hz, period_s):
+    """One bounded step of C toward E = 0, then G = G0 C within its bounds; True when it is held now."""
+    if s[STATUS] == HELD:
+        return False
+    r_re, r_im = s[TARGET], s[TARGET + 1]
+    e_re, e_im = s[ERROR], s[ERROR + 1]
+    scale = 1.0 / (r_re * r_re + r_im * r_im + _FLOOR_N2)
+    q_re = (e_re * r_re + e_im * r_im) * scale  # E / R, regularised
+    q_im = (e_im * r_re - e_re * r_im) * scale
+    q = math.hypot(q_re, q_im)
+    if q > 1.0:  # the rate's bound: C moves by at most mu per tick
+        q_re, q_im = q_re / q, q_im / q
+    cycles_per_tick = freq_hz * period_s
+    s[CYCLES] += cycles_per_tick
+    mu = p.apc_rate_per_cycle * cycles_per_tick if s[CYCLES] >= SETTLING_CYCLES else 0.0
+    s[CORRECTION] += mu * q_re
+    s[CORRECTION + 1] += mu * q_im
+    g0_re, g0_im = _seed(p.apc_seed, freq_hz)
+    c_re, c_im = s[CORRECTION], s[CORRECTION + 1]
+    g_re, g_im = _bounded(g0_re * c_re - g0_im * c_im, g0_re * c_im + g0_im * c_re, p.apc_max_gain, p.apc_max_phase_rad)
+    s[GAIN], s[GAIN + 1] = g_re, g_im
+    seed2 = g0_re * g0_re + g0_im * g0_im
+    s[CORRECTION] = (g_re * g0_re + g_im * g0_im) / seed2  # C = G / G0: no wind-up against a bound
+    s[CORRECTION + 1] = (g_im * g0_re - g_re * g0_im) / seed2
+    if s[STATUS] == ADAPTING and s[CYCLES] >= SETTLING_CYCLES:
+        if q <= p.apc_tolerance:
+            s[STATUS] = CONVERGED
+        elif s[CYCLES] > p.apc_max_cycles:
+            s[STATUS] = HELD
+            return True
+    return False
+
+
+@njit(cache=True)
+def drive(s, p, target_n, force_n, freq_hz, period_s):
+    """(drive_n, held): the reference the loop follows for this tick's ``target_n``, measured
+    ``force_n`` and commanded ``freq_hz`` (0: not a sine; the contribution fades out), and True
+    in the tick the gain is held for not converging. Off and faded out, the target at once."""
+    on = p.apc_on > 0.0 and freq_hz > 0.0
+    if not on and s[WEIGHT] == 0.0:
+        return target_n, False
+    f = freq_hz if freq_hz > 0.0 else s[FREQ]  # fading out after a sine: its last frequency
+    theta = (s[PHASE] + math.pi * period_s * (s[FREQ] + f)) % (2.0 * math.pi)  # trapezoidal: sweeps too
+    s[PHASE] = theta
+    s[FREQ] = f
+    c, sn = math.cos(theta), math.sin(theta)
+    held = False
+    if freq_hz > 0.0:
+        alpha = min(freq_hz * period_s, 0.5)  # the mean: one cycle per stage
+        s[MEAN_1] += alpha * (target_n - s[MEAN_1])
+        s[MEAN] += alpha * (s[MEAN_1] - s[MEAN])
+        alpha = min(alpha / HARMONIC_STAGE_CYCLES, 0.5)
+        ac = target_n - s[MEAN]
+        error = target_n - force_n
+        s[TARGET_1] += alpha * (2.0 * ac * c - s[TARGET_1])
+        s[TARGET_1 + 1] += alpha * (-2.0 * ac * sn - s[TARGET_1 + 1])
+        s[ERROR_1] += alpha * (2.0 * error * c - s[ERROR_1])
+        s[ERROR_1 + 1] += alpha * (-2.0 * error * sn - s[ERROR_1 + 1])
+        for i in range(2):
+            s[TARGET + i] += alpha * (s[TARGET_1 + i] - s[TARGET + i])
+            s[ERROR + i] += alpha * (s[ERROR_1 + i] - s[ERROR + i])
+        if on:
+            held = _adapt(s, p, freq_hz, period_s)
+    s[WEIGHT] += p.blend * ((1.0 if on else 0.0) - s[WEIGHT])
+    if not on and s[WEIGHT] < WEIGHT_FLOOR:
+        reset(s)
+        return target_n, held
+    if s[GAIN] == 0.0 and s[GAIN + 1] == 0.0:  # not adapted yet (switched on between sines)
+        return target_n, held
+    d_re = s[GAIN] - 1.0  # (G - 1) R
+    d_im = s[GAIN + 1]
+    p_re = d_re * s[TARGET] - d_im * s[TARGET + 1]
+    p_im = d_re * s[TARGET + 1] + d_im * s[TARGET]
+    return target_n + s[WEIGHT] * (p_re * c - p_im * sn), held
+
+
+def commanded_hz(profile: Profile, samples: ProfileSamples) -> np.ndarray:
+    """The frequency amplitude-phase control follows at each sample (:attr:`ProfileSamples.frequency_hz`);
+    all 0 for an open-loop profile and for one with a virtual load (whose reference depends on
+    the motion: compensators do not apply to it)."""
+    if profile.mode != "force" or profile.virtual_load is not None:
+        return np.zeros_like(samples.time_s)
+    return np.array(samples.frequency_hz, dtype=np.float64)
