@@ -316,6 +316,8 @@ def _compensate(args) -> tuple[dict, str]:
 
     profile = load_profile(args.profile)
     bench = _bench(args)
+    if args.method == "apc":
+        return _compensate_apc(args, bench, profile)
     if args.iterations < 1 or args.iterations > 50:
         raise ConfigError(f"--iterations {args.iterations}: give 1 to 50")
     result = iterate_drive(bench, profile, args.iterations, args.target_rms_n or 0.0, model_only=args.model_only)
@@ -348,6 +350,72 @@ def _compensate(args) -> tuple[dict, str]:
         for r in rows
     ]
     lines += ["", f"rms error {first.rms_error_n:.1f} N -> {last.rms_error_n:.2f} N ({_fmt(final['reduction'], 3)}x)"]
+    return out, "\n".join(lines)
+
+
+def _cycles_per_block(samples_per_cycle: float) -> int:
+    """The fewest whole cycles (at most 10) that span a whole number of samples."""
+    return next((k for k in range(1, 11) if abs(k * samples_per_cycle - round(k * samples_per_cycle)) < 1e-6), 10)
+
+
+def _compensate_apc(args, bench, profile) -> tuple[dict, str]:
+    """Amplitude-phase control over one run of the profile on the simulated bench (its sensor
+    noise, seeded with the bench's seed: one repeat); an iteration per block of cycles of a sine."""
+    import numpy as np
+
+    from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
+    from loadsim.analysis.predict import predict
+
+    freq_hz = sine_frequency_hz(profile)
+    if freq_hz is None or profile.virtual_load is not None:
+        raise ConfigError(f"--method apc: “{profile.name}” is not a force profile of sines of one frequency without a virtual load")
+    apc = bench.controller.amplitude_phase_control.model_copy(update={"enabled": True})
+    bench = bench.model_copy(update={"controller": bench.controller.model_copy(update={"amplitude_phase_control": apc})})
+    record = predict(bench, profile)
+    period_s = bench.controller.period_s
+    samples_per_cycle = 1.0 / (freq_hz * period_s)
+    block = _cycles_per_block(samples_per_cycle)
+    target, force = record.channel("force_ref_n"), record.channel("force_n")
+    sine = np.flatnonzero(record.channel("drive_n") != target)
+    start = int(sine[0]) if sine.size else 0
+    rows = []
+    for index in range(int((len(record) - start) / (block * samples_per_cycle))):
+        lo, hi = (start + int(round(k * block * samples_per_cycle)) for k in (index, index + 1))
+        error = target[lo:hi] - force[lo:hi]
+        rows.append(
+            {
+                "index": index,
+                "cycles": (index + 1) * block,
+                "rms_error_n": float(np.sqrt(np.mean(error**2))),
+                "harmonic_error_pct": harmonic_error_pct(target[lo:hi], force[lo:hi], period_s, freq_hz),
+            }
+        )
+    if not rows:
+        raise ConfigError(f"--method apc: “{profile.name}” holds fewer than {block} cycles of {freq_hz:g} Hz")
+    final = dict(
+        rows[-1],
+        noise_floor_n=bench.sensors.force_noise_std_n,
+        max_abs_drive_correction_n=float(np.max(np.abs(record.channel("drive_n") - target))),
+    )
+    saturated = bool(np.abs(record.channel("command_v")).max() >= bench.valve.max_command_v)
+    out = {
+        "method": "apc",
+        "frequency_hz": freq_hz,
+        "cycles_per_iteration": block,
+        "iterations": rows,
+        "final": final,
+        "saturated": saturated,
+    }
+    lines = [
+        f"amplitude-phase control of {profile.name} ({freq_hz:g} Hz) on {bench.name}, the simulated bench (sensor noise)",
+        "",
+        f"{'#':>3} {'cycles':>6} {'rms error N':>12} {'harmonic %':>11}",
+    ]
+    lines += [f"{r['index']:>3} {r['cycles']:>6} {r['rms_error_n']:>12.2f} {r['harmonic_error_pct']:>11.3f}" for r in rows]
+    lines += [
+        "",
+        f"first-harmonic error {rows[0]['harmonic_error_pct']:.2f} % -> {final['harmonic_error_pct']:.3f} % (noise floor {final['noise_floor_n']:g} N rms)",
+    ]
     return out, "\n".join(lines)
 
 
@@ -688,9 +756,16 @@ def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
     )
     identify.add_argument("--rest", type=Path, metavar="RECORD", help="a rest record whose spread gives each channel's noise level")
     identify.add_argument("--max-iterations", type=int, default=40, help="iterations of the fit at most (default 40)")
-    compensate = command("compensate", _compensate, "learn a drive that makes the force follow a repeated profile (drive iteration)")
+    compensate = command(
+        "compensate", _compensate, "make the force follow a profile: drive iteration over repeats, or amplitude-phase control online"
+    )
     compensate.add_argument("profile", type=Path, help="force profile YAML or JSON")
-    compensate.add_argument("--method", choices=("drive",), default="drive", help="drive: iterate the whole drive between repeats")
+    compensate.add_argument(
+        "--method",
+        choices=("drive", "apc"),
+        default="drive",
+        help="drive: iterate the whole drive between repeats; apc: amplitude-phase control of a sine during one run",
+    )
     compensate.add_argument("--iterations", type=int, default=5, help="repeats after the uncompensated one (default 5)")
     compensate.add_argument("--target-rms-n", type=float, help="stop once the rms error is at most this (N)")
     compensate.add_argument(

@@ -1,0 +1,165 @@
+"""Amplitude-phase control on the shipped thesis bench with its sensor noise: a 1.5 kN sine at 5,
+10 and 15 Hz converges to a first-harmonic error of at most 1 % within 20 cycles; switching it
+on or off mid-run is bumpless; its bounds hold; a gain that cannot converge is held (an event);
+an abort resets it and the unload is not compensated."""
+
+import math
+
+import numpy as np
+import pytest
+
+from loadsim.analysis.harmonics import first_harmonic, harmonic_error_pct
+from loadsim.analysis.predict import predict
+from loadsim.bench.simulated import SimulatedBench
+from loadsim.controller import amplitude_phase as apc
+from loadsim.physics.bench import load_bench
+from loadsim.physics.saturation import check_profile
+from loadsim.profiles import Profile, sample_profile
+from loadsim.runtime.journal import read_journal
+from loadsim.runtime.worker import Worker
+from tests.conftest import BENCHES
+
+ON = ["controller.amplitude_phase_control.enabled=true"]
+AMPLITUDE_N = 1500.0
+
+
+def _sine(freq_hz: float, cycles: int = 30, **extra) -> Profile:
+    segment = {"type": "sine", "duration_s": cycles / freq_hz, "amplitude": AMPLITUDE_N, "freq_hz": freq_hz}
+    return Profile.model_validate({"name": f"sine {freq_hz:g} Hz", "mode": "force", "reference": [segment], **extra})
+
+
+def _error_pct(record, freq_hz: float, first_cycle: int, cycles: int = 3) -> float:
+    """First-harmonic error over ``cycles`` whole cycles from ``first_cycle`` (of the sine that starts at 0 s)."""
+    period_s = record.period_s
+    lo, hi = (int(round(c / freq_hz / period_s)) for c in (first_cycle, first_cycle + cycles))
+    return harmonic_error_pct(record.channel("force_ref_n")[lo:hi], record.channel("force_n")[lo:hi], period_s, freq_hz)
+
+
+@pytest.mark.parametrize(("freq_hz", "uncompensated_pct"), [(5.0, 7.2), (10.0, 17.2), (15.0, 30.0)])
+def test_a_sine_converges_to_1_percent_within_20_cycles(freq_hz, uncompensated_pct):
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    assert bench.sensors.force_noise_std_n > 0
+    profile = _sine(freq_hz)
+    assert check_profile(bench, profile).feasible
+    plain = predict(bench, profile)
+    assert _error_pct(plain, freq_hz, 17) == pytest.approx(uncompensated_pct, abs=1.0)
+    record = predict(load_bench(BENCHES / "metu-2014.yaml", ON), profile)
+    for first_cycle in (17, 20, 24):
+        assert _error_pct(record, freq_hz, first_cycle) <= 1.0
+    correction = record.channel("drive_n") - record.channel("force_ref_n")
+    assert np.max(np.abs(correction)) > 0.05 * AMPLITUDE_N  # the drive is not the target
+
+
+def test_the_bounds_hold_and_a_gain_that_cannot_converge_is_held(tmp_path):
+    """max_gain 1.02 and max_phase 2 deg cannot reach the 10 Hz sine (about +2 % and 9 deg are
+    needed): the drive's first harmonic stays within them, and after max_cycles the worker
+    records the compensator's warning once."""
+    freq_hz = 10.0
+    overrides = {"amplitude_phase_control": {"enabled": True, "max_gain": 1.02, "max_phase_deg": 2.0, "max_cycles": 8}}
+    record, worker = _worker_run(tmp_path, _sine(freq_hz, cycles=20), overrides)
+    lo = int(round(4 / freq_hz / record.period_s))
+    ratio = _harmonic(record.channel("drive_n")[lo:], freq_hz, record.period_s) / _harmonic(
+        record.channel("force_ref_n")[lo:], freq_hz, record.period_s
+    )
+    assert 1 / 1.02 - 1e-3 <= abs(ratio) <= 1.02 + 1e-3
+    assert abs(math.degrees(np.angle(ratio))) <= 2.0 + 0.1
+    assert abs(math.degrees(np.angle(ratio))) > 1.5  # the phase bound is what it pressed against
+    assert _error_pct(record, freq_hz, 16) > 5.0
+    held = [e for e in worker.last_run["events"] if e["kind"] == "compensator"]
+    assert len(held) == 1 and "did not converge within 8 cycles" in held[0]["message"]
+    assert held[0]["run_tick"] == pytest.approx(8 / freq_hz / record.period_s, abs=2)
+
+
+def _harmonic(values, freq_hz, period_s):
+    n = int(round(math.floor(values.size * freq_hz * period_s) / (freq_hz * period_s)))
+    return first_harmonic(values[:n], period_s, freq_hz)
+
+
+def _worker_run(tmp_path, profile, controller, at_tick=None, change=None, abort_at=None):
+    """A run on a worker (simulated bench): its journal's record and the worker; ``change``
+    (controller overrides) is sent at run tick ``at_tick``, an abort at ``abort_at``."""
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json"), "controller": controller}})["run_id"]
+    for _ in range(10**6):
+        if worker.run is None:
+            break
+        if at_tick is not None and worker.run_rows == at_tick:
+            worker.command("set_controller", {"controller": change})
+        if abort_at is not None and worker.run_rows == abort_at:
+            worker.command("abort")
+            abort_at = None
+        worker.tick()
+    return read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s), worker
+
+
+@pytest.mark.parametrize("switch", ["off", "on"])
+def test_switching_mid_run_is_bumpless(tmp_path, switch):
+    """Switched at 1.5 s of a 10 Hz sine, the drive leaves the unswitched run (the prediction,
+    which the worker equals sample for sample before the switch) no faster than the blend:
+    after n ticks by at most 1 - (1 - blend)^n of the contribution's amplitude (about 2 % in
+    the first tick), where a switch in one tick would jump by up to all of it."""
+    freq_hz, switch_tick = 10.0, 1500
+    profile = _sine(freq_hz, cycles=35)
+    bench_on = load_bench(BENCHES / "metu-2014.yaml", ON)
+    on_first = switch == "off"
+    twin = predict(bench_on if on_first else load_bench(BENCHES / "metu-2014.yaml"), profile)
+    settings = {"amplitude_phase_control": {"enabled": on_first}}
+    record, _ = _worker_run(tmp_path, profile, settings, switch_tick, {"amplitude_phase_control": {"enabled": not on_first}})
+    np.testing.assert_array_equal(record.samples[:switch_tick], twin.samples[:switch_tick])
+    reference = twin.channel("force_ref_n")
+    contribution = predict(bench_on, profile).channel("drive_n") - reference
+    amplitude_n = np.max(np.abs(contribution[switch_tick - 300 : switch_tick + 300]))
+    assert amplitude_n > 0.1 * AMPLITUDE_N
+    blend = 1.0 - math.exp(-bench_on.controller.period_s / bench_on.controller.blend_time_s)
+    assert blend < 0.02
+    ticks = np.arange(1, 400)
+    deviation = np.abs(
+        record.channel("drive_n")[switch_tick : switch_tick + ticks.size] - twin.channel("drive_n")[switch_tick : switch_tick + ticks.size]
+    )
+    allowed = (1.0 - (1.0 - blend) ** ticks) * amplitude_n * 1.02
+    assert np.all(deviation <= allowed)
+    assert deviation[0] <= 0.02 * amplitude_n
+    assert deviation[100:].max() > 0.5 * amplitude_n  # it did switch
+    if switch == "off":
+        late = slice(switch_tick + 1000, len(twin))
+        np.testing.assert_allclose(record.channel("drive_n")[late], reference[late], atol=1e-3 * amplitude_n)
+    else:
+        assert _error_pct(record, freq_hz, 30) <= 1.0
+
+
+def test_an_abort_resets_it_and_the_unload_is_not_compensated(tmp_path):
+    record, worker = _worker_run(tmp_path, _sine(10.0), {"amplitude_phase_control": {"enabled": True}}, abort_at=1500)
+    assert worker.last_run["end_state"] == "aborted"
+    np.testing.assert_array_equal(worker._apc, apc.new_state())
+    drive, reference = record.channel("drive_n"), record.channel("force_ref_n")
+    assert np.max(np.abs(drive[1000:1500] - reference[1000:1500])) > 100.0
+    np.testing.assert_array_equal(drive[1501:], reference[1501:])  # the ramp is the loop's reference
+    assert abs(reference[1501] - drive[1499]) < 0.05 * AMPLITUDE_N  # it ramps from the drive last followed
+
+
+def test_a_sweep_is_followed_and_other_segments_pass_through():
+    """The commanded frequency follows a chirp's instantaneous one and is 0 in a hold and for a
+    profile with a virtual load; there the drive is the target."""
+    profile = Profile.model_validate(
+        {
+            "name": "hold, sweep",
+            "mode": "force",
+            "reference": [
+                {"type": "hold", "duration_s": 0.5, "value": 0.0},
+                {"type": "chirp", "duration_s": 4.0, "amplitude": AMPLITUDE_N, "start_hz": 4.0, "end_hz": 12.0},
+            ],
+        }
+    )
+    samples = sample_profile(profile, 0.001)
+    freq_hz = apc.commanded_hz(profile, samples)
+    assert np.all(freq_hz[:500] == 0.0)
+    np.testing.assert_allclose(freq_hz[500:4499], 4.0 + 2.0 * (samples.time_s[500:4499] - 0.5), atol=1e-9)
+    record = predict(load_bench(BENCHES / "metu-2014.yaml", ON), profile)
+    np.testing.assert_array_equal(record.channel("drive_n")[:500], record.channel("force_ref_n")[:500])
+    error = record.channel("force_ref_n") - record.channel("force_n")
+    plain = predict(load_bench(BENCHES / "metu-2014.yaml"), profile)
+    plain_error = plain.channel("force_ref_n") - plain.channel("force_n")
+    late = slice(3000, 4400)  # 9 to 12 Hz
+    assert np.sqrt(np.mean(error[late] ** 2)) < 0.3 * np.sqrt(np.mean(plain_error[late] ** 2))
