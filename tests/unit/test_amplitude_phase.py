@@ -3,6 +3,7 @@
 on or off mid-run is bumpless; its bounds hold; a gain that cannot converge is held (an event);
 an abort resets it and the unload is not compensated."""
 
+import json
 import math
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from loadsim.analysis.harmonics import first_harmonic, harmonic_error_pct
 from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
+from loadsim.cli.main import main
 from loadsim.controller import amplitude_phase as apc
 from loadsim.physics.bench import load_bench
 from loadsim.physics.saturation import check_profile
@@ -163,3 +165,23 @@ def test_a_sweep_is_followed_and_other_segments_pass_through():
     plain_error = plain.channel("force_ref_n") - plain.channel("force_n")
     late = slice(3000, 4400)  # 9 to 12 Hz
     assert np.sqrt(np.mean(error[late] ** 2)) < 0.3 * np.sqrt(np.mean(plain_error[late] ** 2))
+
+
+def test_the_cli_prints_the_error_per_block_of_cycles(tmp_path, capsys):
+    """`loadsim compensate PROFILE --method apc --json`: the issue's JSON, an iteration per block
+    of whole cycles spanning whole samples (3 cycles at 15 Hz and 1 kHz); a profile without
+    one sine frequency is a one-line error."""
+    path = tmp_path / "sine.json"
+    path.write_text(_sine(15.0, cycles=30).model_dump_json())
+    assert main(["compensate", str(path), "--method", "apc", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["method"] == "apc" and out["cycles_per_iteration"] == 3 and out["saturated"] is False
+    rows = out["iterations"]
+    assert [r["index"] for r in rows] == list(range(10)) and rows[-1]["cycles"] == 30
+    assert rows[0]["harmonic_error_pct"] > 10.0 and out["final"]["harmonic_error_pct"] <= 1.0
+    assert out["final"]["noise_floor_n"] == 33.0 and rows[-1]["rms_error_n"] < rows[0]["rms_error_n"]
+    path.write_text(
+        Profile.model_validate({"name": "hold", "reference": [{"type": "hold", "duration_s": 1.0, "value": 0.0}]}).model_dump_json()
+    )
+    assert main(["compensate", str(path), "--method", "apc"]) == 2
+    assert "not a force profile of sines of one frequency" in capsys.readouterr().err

@@ -365,6 +365,8 @@ def _compensate_apc(args, bench, profile) -> tuple[dict, str]:
 
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
     from loadsim.analysis.predict import predict
+    from loadsim.controller.amplitude_phase import commanded_hz
+    from loadsim.profiles import sample_profile
 
     freq_hz = sine_frequency_hz(profile)
     if freq_hz is None or profile.virtual_load is not None:
@@ -376,8 +378,7 @@ def _compensate_apc(args, bench, profile) -> tuple[dict, str]:
     samples_per_cycle = 1.0 / (freq_hz * period_s)
     block = _cycles_per_block(samples_per_cycle)
     target, force = record.channel("force_ref_n"), record.channel("force_n")
-    sine = np.flatnonzero(record.channel("drive_n") != target)
-    start = int(sine[0]) if sine.size else 0
+    start = int(np.argmax(commanded_hz(profile, sample_profile(profile, period_s)) > 0.0))  # the sine's first sample
     rows = []
     for index in range(int((len(record) - start) / (block * samples_per_cycle))):
         lo, hi = (start + int(round(k * block * samples_per_cycle)) for k in (index, index + 1))
