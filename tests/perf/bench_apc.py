@@ -14,7 +14,6 @@ from pathlib import Path
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.compiled import njit
 from loadsim.controller import amplitude_phase as apc
-from loadsim.controller.design import design_controller
 from loadsim.physics.bench import load_bench
 from loadsim.runtime import tick as kernel
 from loadsim.runtime.worker import Worker
@@ -33,10 +32,10 @@ def _prepare_many(a, calls):
 
 
 @njit
-def _drive_many(s, p, calls):
+def _drive_many(s, calls):
     total = 0.0
     for k in range(calls):
-        total += apc.drive(s, p, 1500.0 * ((k % 100) - 50) / 50, 1400.0, 10.0, 0.001)[0]
+        total += apc.drive(s, 1500.0 * ((k % 100) - 50) / 50, 1400.0, 10.0, 0.001)[0]
     return total
 
 
@@ -59,9 +58,9 @@ def main() -> None:
             worker.command("start", {"run": {"profile": SINE, "controller": {"amplitude_phase_control": {"enabled": enabled}}}})
             for _ in range(1500):  # into the sine, the compensator adapting
                 worker.tick()
-            state, params = apc.new_state(), design_controller(bench)
+            state = apc.new(bench)
             timed[f"prepare, {label}"] = lambda w=worker: _prepare_many(w._args, CALLS)
-            timed[f"drive alone, {label}"] = lambda s=state, p=params: _drive_many(s, p, CALLS)
+            timed[f"drive alone, {label}"] = lambda s=state: _drive_many(s, CALLS)
             workers.append(worker)
         samples = {label: [] for label in timed}
         for round_ in range(args.repeat + 1):  # interleaved rounds, the first a warm-up

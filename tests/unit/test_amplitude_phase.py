@@ -134,7 +134,7 @@ def test_switching_mid_run_is_bumpless(tmp_path, switch):
 def test_an_abort_resets_it_and_the_unload_is_not_compensated(tmp_path):
     record, worker = _worker_run(tmp_path, _sine(10.0), {"amplitude_phase_control": {"enabled": True}}, abort_at=1500)
     assert worker.last_run["end_state"] == "aborted"
-    np.testing.assert_array_equal(worker._apc, apc.new_state())
+    np.testing.assert_array_equal(worker._apc[: apc.STATE_SIZE], apc.new(worker.bench)[: apc.STATE_SIZE])
     drive, reference = record.channel("drive_n"), record.channel("force_ref_n")
     assert np.max(np.abs(drive[1000:1500] - reference[1000:1500])) > 100.0
     np.testing.assert_array_equal(drive[1501:], reference[1501:])  # the ramp is the loop's reference

@@ -64,7 +64,7 @@ def record_row(row, reference, drive_n, command_v, reading, cstate, setpoint_mm,
 
 @njit(cache=True, nogil=True)
 def _loop(
-    x, cstate, apc_state, pp, cp, sp, command_line, measurement_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out
+    x, cstate, compensator, pp, cp, sp, command_line, measurement_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out
 ):
     load_params, load_table, load_state = load
     work = np.zeros(1)  # what plant.new_workspace() makes
@@ -83,7 +83,7 @@ def _loop(
             load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
         )
         force_ref = reference[k] + load_n
-        drive_n = apc.drive(apc_state, cp, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
+        drive_n = apc.drive(compensator, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
         u = control.command(cstate, cp, drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
         record_row(out[k], force_ref, drive_n, u, reading, cstate, setpoint_mm[k], load_n)
         applied[0] = u
@@ -121,7 +121,7 @@ def run_loop(
     _loop(
         x,
         control.new_state(),
-        apc.new_state(),
+        apc.new(bench, open_loop=open_loop),
         pp,
         design_controller(bench, open_loop) if controller is None else controller,
         sensors.sensor_params(bench),

@@ -14,6 +14,9 @@ whose weight w blends in and out with the controller's blend, so switching it (o
 that is no sine) is bumpless. |G| stays within [1/max_gain, max_gain] and |arg G| within the
 maximum phase; a gain that has not converged within the set cycles is held (:func:`drive`
 says so once, for the worker's event).
+
+One float64 array holds its state, its parameters and the seed table (:func:`new`,
+:func:`configure`), so the tick passes one array and the controller's parameters are untouched.
 """
 
 from __future__ import annotations
@@ -23,10 +26,12 @@ import math
 import numpy as np
 
 from loadsim.compiled import njit
+from loadsim.controller.design import closed_loop_response
+from loadsim.physics.bench import BenchConfig, ControllerDefaults
 from loadsim.profiles import Profile
 from loadsim.profiles.sampling import ProfileSamples
 
-__all__ = ["STATE_SIZE", "new_state", "reset", "restart", "drive", "commanded_hz", "ADAPTING", "CONVERGED", "HELD"]
+__all__ = ["SIZE", "new", "configure", "reset", "restart", "drive", "commanded_hz", "ADAPTING", "CONVERGED", "HELD"]
 
 # State layout.
 MEAN_1, MEAN = 0, 1  # the target's mean, two one-pole stages
@@ -40,6 +45,22 @@ WEIGHT = 16  # w, the contribution's blend
 CYCLES = 17  # cycles adapted since the last (re)start
 STATUS = 18  # ADAPTING, CONVERGED or HELD
 STATE_SIZE = 19
+# Parameter layout (after the state).
+ON = 19  # 1.0: switched on (its contribution blends in)
+MAX_GAIN = 20
+MAX_PHASE = 21  # rad
+RATE = 22  # the gain's adaptation per cycle: 1 / its time constant in cycles
+TOLERANCE = 23  # a fraction of the target's first harmonic
+MAX_CYCLES = 24
+BLEND = 25  # per-tick fraction of the blend (the controller's)
+SEED_COUNT = 26  # points of the seed table: 1/T at 0, SEED_STEP, 2 SEED_STEP, ... Hz
+SEED_STEP = 27
+SEED_RE = 28
+#: The seed table spans 0 Hz to this fraction of the loop rate.
+SEED_TOP_FRACTION = 0.125
+SEED_POINTS = 501
+SEED_IM = SEED_RE + SEED_POINTS
+SIZE = SEED_IM + SEED_POINTS
 ADAPTING, CONVERGED, HELD = 0.0, 1.0, 2.0
 #: Below this weight a compensator switched off has faded out: its state resets.
 WEIGHT_FLOOR = 1e-6
@@ -51,17 +72,41 @@ SETTLING_CYCLES = 2.0
 _FLOOR_N2 = 1.0
 
 
-def new_state() -> np.ndarray:
-    """A compensator that has not run: gain at its seed, nothing estimated, no contribution."""
-    s = np.zeros(STATE_SIZE)
-    reset(s)
-    return s
+def new(bench: BenchConfig, settings: ControllerDefaults | None = None, open_loop: bool = False) -> np.ndarray:
+    """A compensator configured for ``bench`` and its (or the given) controller settings, not yet run."""
+    a = np.zeros(SIZE)
+    reset(a)
+    configure(a, bench, settings, open_loop)
+    return a
+
+
+def configure(a: np.ndarray, bench: BenchConfig, settings: ControllerDefaults | None = None, open_loop: bool = False) -> None:
+    """Write the parameters and the seed table (1/T of the linear loop with these settings; 1
+    without a force loop or switched off) into ``a`` in place; its state is kept."""
+    c = settings or bench.controller
+    apc = c.amplitude_phase_control
+    on = apc.enabled and not open_loop
+    a[ON] = 1.0 if on else 0.0
+    a[MAX_GAIN] = apc.max_gain
+    a[MAX_PHASE] = math.radians(apc.max_phase_deg)
+    a[RATE] = 1.0 / apc.adaptation_cycles
+    a[TOLERANCE] = apc.tolerance_pct / 100.0
+    a[MAX_CYCLES] = apc.max_cycles
+    a[BLEND] = 1.0 - math.exp(-c.period_s / c.blend_time_s)
+    if on and bench.spring.coupled:
+        freq_hz = np.linspace(0.0, SEED_TOP_FRACTION / c.period_s, SEED_POINTS)
+        inverse = 1.0 / closed_loop_response(bench, freq_hz, c)
+        a[SEED_COUNT], a[SEED_STEP] = SEED_POINTS, freq_hz[1]
+        a[SEED_RE:SEED_IM], a[SEED_IM:SIZE] = inverse.real, inverse.imag
+    else:
+        a[SEED_COUNT], a[SEED_STEP], a[SEED_RE], a[SEED_IM] = 1.0, 1.0, 1.0, 0.0
 
 
 @njit(cache=True)
 def reset(s):
-    """Forget everything (a trip, an abort, a new run): no contribution, the gain back to its seed."""
-    s[:] = 0.0
+    """Forget everything (a trip, an abort, a new run): no contribution, the gain back to its seed;
+    the parameters are kept."""
+    s[:STATE_SIZE] = 0.0
     s[CORRECTION] = 1.0
 
 
@@ -77,17 +122,15 @@ def restart(s):
 
 
 @njit(cache=True)
-def _seed(table, freq_hz):
-    """G0 at ``freq_hz``, linear in the uniform grid (held beyond its ends)."""
-    n = table.shape[1]
-    if n == 1:
-        return table[1, 0], table[2, 0]
-    x = (freq_hz - table[0, 0]) / (table[0, 1] - table[0, 0])
+def _seed(s, freq_hz):
+    """G0 at ``freq_hz``, linear in the seed table (held beyond its end)."""
+    n = int(s[SEED_COUNT])
+    x = freq_hz / s[SEED_STEP]
     if x >= n - 1:
-        return table[1, n - 1], table[2, n - 1]
+        return s[SEED_RE + n - 1], s[SEED_IM + n - 1]
     i = int(x)
     w = x - i
-    return (1.0 - w) * table[1, i] + w * table[1, i + 1], (1.0 - w) * table[2, i] + w * table[2, i + 1]
+    return (1.0 - w) * s[SEED_RE + i] + w * s[SEED_RE + i + 1], (1.0 - w) * s[SEED_IM + i] + w * s[SEED_IM + i + 1]
 
 
 @njit(cache=True)
@@ -103,7 +146,7 @@ def _bounded(re, im, max_gain, max_phase_rad):
 
 
 @njit(cache=True)
-def _adapt(s, p, freq_hz, period_s):
+def _adapt(s, freq_hz, period_s):
     """One bounded step of C toward E = 0, then G = G0 C within its bounds; True when it is held now."""
     if s[STATUS] == HELD:
         return False
@@ -117,31 +160,31 @@ def _adapt(s, p, freq_hz, period_s):
         q_re, q_im = q_re / q, q_im / q
     cycles_per_tick = freq_hz * period_s
     s[CYCLES] += cycles_per_tick
-    mu = p.apc_rate_per_cycle * cycles_per_tick if s[CYCLES] >= SETTLING_CYCLES else 0.0
+    mu = s[RATE] * cycles_per_tick if s[CYCLES] >= SETTLING_CYCLES else 0.0
     s[CORRECTION] += mu * q_re
     s[CORRECTION + 1] += mu * q_im
-    g0_re, g0_im = _seed(p.apc_seed, freq_hz)
+    g0_re, g0_im = _seed(s, freq_hz)
     c_re, c_im = s[CORRECTION], s[CORRECTION + 1]
-    g_re, g_im = _bounded(g0_re * c_re - g0_im * c_im, g0_re * c_im + g0_im * c_re, p.apc_max_gain, p.apc_max_phase_rad)
+    g_re, g_im = _bounded(g0_re * c_re - g0_im * c_im, g0_re * c_im + g0_im * c_re, s[MAX_GAIN], s[MAX_PHASE])
     s[GAIN], s[GAIN + 1] = g_re, g_im
     seed2 = g0_re * g0_re + g0_im * g0_im
     s[CORRECTION] = (g_re * g0_re + g_im * g0_im) / seed2  # C = G / G0: no wind-up against a bound
     s[CORRECTION + 1] = (g_im * g0_re - g_re * g0_im) / seed2
     if s[STATUS] == ADAPTING and s[CYCLES] >= SETTLING_CYCLES:
-        if q <= p.apc_tolerance:
+        if q <= s[TOLERANCE]:
             s[STATUS] = CONVERGED
-        elif s[CYCLES] > p.apc_max_cycles:
+        elif s[CYCLES] > s[MAX_CYCLES]:
             s[STATUS] = HELD
             return True
     return False
 
 
 @njit(cache=True)
-def drive(s, p, target_n, force_n, freq_hz, period_s):
+def drive(s, target_n, force_n, freq_hz, period_s):
     """(drive_n, held): the reference the loop follows for this tick's ``target_n``, measured
     ``force_n`` and commanded ``freq_hz`` (0: not a sine; the contribution fades out), and True
     in the tick the gain is held for not converging. Off and faded out, the target at once."""
-    on = p.apc_on > 0.0 and freq_hz > 0.0
+    on = s[ON] > 0.0 and freq_hz > 0.0
     if not on and s[WEIGHT] == 0.0:
         return target_n, False
     f = freq_hz if freq_hz > 0.0 else s[FREQ]  # fading out after a sine: its last frequency
@@ -165,8 +208,8 @@ def drive(s, p, target_n, force_n, freq_hz, period_s):
             s[TARGET + i] += alpha * (s[TARGET_1 + i] - s[TARGET + i])
             s[ERROR + i] += alpha * (s[ERROR_1 + i] - s[ERROR + i])
         if on:
-            held = _adapt(s, p, freq_hz, period_s)
-    s[WEIGHT] += p.blend * ((1.0 if on else 0.0) - s[WEIGHT])
+            held = _adapt(s, freq_hz, period_s)
+    s[WEIGHT] += s[BLEND] * ((1.0 if on else 0.0) - s[WEIGHT])
     if not on and s[WEIGHT] < WEIGHT_FLOOR:
         reset(s)
         return target_n, held

@@ -151,7 +151,7 @@ structref.define_proxy(
         "load_params",
         "load_table",
         "load_state",
-        "apc_state",
+        "compensator",  # amplitude-phase control: state, parameters, seed
     ],
 )
 
@@ -177,7 +177,7 @@ def bind(
     load_params,
     load_table,
     load_state,
-    apc_state,
+    compensator,
 ):
     """The :class:`TickArgs` of these (the arrays are shared, not copied): the tick state, the
     bench I/O (``io``: the simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`,
@@ -185,7 +185,7 @@ def bind(
     parameters, the run's samples (reference, commanded frequency, set-point), the record row,
     the ring's writer views, the journal's buffer (scratch arrays when there is no run or ring),
     the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)
-    and the amplitude-phase control's state."""
+    and the amplitude-phase control (:func:`loadsim.controller.amplitude_phase.new`)."""
     return TickArgs(
         k,
         io,
@@ -206,7 +206,7 @@ def bind(
         load_params,
         load_table,
         load_state,
-        apc_state,
+        compensator,
     )
 
 
@@ -256,9 +256,7 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 st.index * st.period_s,
             )
             st.reference += st.load_n
-            st.drive_n, held = apc.drive(
-                a.apc_state, a.cparams, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s
-            )
+            st.drive_n, held = apc.drive(a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s)
             if held:
                 st.outcome |= APC_HELD
             st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last

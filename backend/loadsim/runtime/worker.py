@@ -131,7 +131,7 @@ class Worker:
         self._settings = bench.controller
         self._params = design_controller(bench)
         self._cstate = control.new_state()
-        self._apc = apc.new_state()
+        self._apc = apc.new(bench)
         self._monitor = InterlockMonitor(bench)
         self._row = np.empty(len(SIGNALS), dtype=np.float32)
         self._reading = np.zeros(sensors.READINGS)
@@ -297,6 +297,7 @@ class Worker:
         load = vload.pack(spec.profile.virtual_load)
         self.run = _Run(spec, reference, frequency_hz, setpoint_mm, open_loop, journal, self.tick_count, load)
         apc.reset(self._apc)
+        apc.configure(self._apc, self.bench, settings, open_loop)
         self._k[0]["index"] = 0
         self._k[0]["rows"] = 0
         self._settings = settings
@@ -353,6 +354,7 @@ class Worker:
         ):
             apc.restart(self._apc)  # what it learnt was for the other paths
         self._params = design_controller(self.bench, open_loop, settings)
+        apc.configure(self._apc, self.bench, settings, open_loop)
         self._settings = settings
         self._event({"kind": "controller", "settings": controller})
         run = self.run
@@ -507,6 +509,7 @@ class Worker:
         self.last_run = summary
         self.run = None
         self._params = design_controller(self.bench, False, self._settings)
+        apc.configure(self._apc, self.bench, self._settings)
         self._bind()
 
     def fail(self, reason: str) -> None:
