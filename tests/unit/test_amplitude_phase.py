@@ -185,3 +185,33 @@ def test_the_cli_prints_the_error_per_block_of_cycles(tmp_path, capsys):
     )
     assert main(["compensate", str(path), "--method", "apc"]) == 2
     assert "not a force profile of sines of one frequency" in capsys.readouterr().err
+
+
+def test_switching_a_feedforward_path_restarts_what_it_learnt(tmp_path):
+    """A feedforward switch mid-run puts the gain back to the seed of the new paths and restarts
+    its convergence count; it converges again on the new loop (reference feedforward off: a
+    larger correction)."""
+    freq_hz = 10.0
+    seen = {}
+
+    def change_and_look(worker):
+        worker.command("set_controller", {"controller": {"reference_ff": {"enabled": False}, "amplitude_phase_control": {"enabled": True}}})
+        seen["correction"] = worker._apc[apc.CORRECTION : apc.CORRECTION + 2].copy()
+        seen["cycles"] = worker._apc[apc.CYCLES]
+
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    profile = _sine(freq_hz, cycles=40)
+    run_id = worker.command(
+        "start", {"run": {"profile": profile.model_dump(mode="json"), "controller": {"amplitude_phase_control": {"enabled": True}}}}
+    )["run_id"]
+    while worker.run is not None:
+        if worker.run_rows == 1500:
+            assert worker._apc[apc.CYCLES] > 10 and worker._apc[apc.CORRECTION] != 1.0
+            change_and_look(worker)
+        worker.tick()
+    np.testing.assert_array_equal(seen["correction"], [1.0, 0.0])
+    assert seen["cycles"] == 0.0
+    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    assert _error_pct(record, freq_hz, 36) <= 1.0
