@@ -215,3 +215,32 @@ def test_switching_a_feedforward_path_restarts_what_it_learnt(tmp_path):
     assert seen["cycles"] == 0.0
     record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
     assert _error_pct(record, freq_hz, 36) <= 1.0
+
+
+def test_the_tracking_interlock_compares_the_force_with_the_drive(tmp_path):
+    """A 15 Hz sine faded in over 1 s: APC converges while the amplitude is small, so the force
+    follows the target within a few tens of N while the drive leads it by more and more (about
+    430 N at full amplitude); a run's tracking limit of 250 N for 5 ms trips on the drive's
+    error during the fade-in, and the trip resets the compensator."""
+    freq_hz = 15.0
+    profile = _sine(freq_hz, cycles=45, fade_in_s=1.0)
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    run = {
+        "profile": profile.model_dump(mode="json"),
+        "controller": {"amplitude_phase_control": {"enabled": True}},
+        "limits": {"tracking_error_n": 250.0, "tracking_time_s": 0.005},
+    }
+    run_id = worker.command("start", {"run": run})["run_id"]
+    while worker.run is not None:
+        worker.tick()
+    assert worker.last_run["end_state"] == "tripped" and worker.last_run["cause"]["cause"] == "tracking_error"
+    np.testing.assert_array_equal(worker._apc[: apc.STATE_SIZE], apc.new(bench)[: apc.STATE_SIZE])
+    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    tick = worker.last_run["cause"]["tick"] - worker.last_run["first_tick"]
+    assert tick > 300  # the compensator at work
+    window = slice(tick - bench.ticks_in(0.005) + 1, tick + 1)  # the ticks the interlock counted
+    force = record.channel("force_n")[window]
+    assert np.all(np.abs(record.channel("drive_n")[window] - force) > 250.0)
+    assert np.max(np.abs(record.channel("force_ref_n")[window] - force)) < 150.0
