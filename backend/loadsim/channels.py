@@ -40,6 +40,7 @@ REGISTRY: tuple[Channel, ...] = (
     Channel("force_true_n", "N", "the simulated plant's noise-free spring force (NaN from a real bench)"),
     Channel("test_position_true_mm", "mm", "the simulated test article's position, unquantised (NaN from a real bench)"),
     Channel("test_velocity_true_mm_s", "mm/s", "the simulated test article's speed (NaN from a real bench)"),
+    Channel("drive_n", "N", "the reference the loop follows: force_ref_n plus a compensator's correction (equal without one)"),
 )
 #: Channel name -> unit, in record order.
 UNITS: dict[str, str] = {c.name: c.unit for c in REGISTRY}

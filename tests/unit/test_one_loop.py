@@ -66,6 +66,7 @@ def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_awa
     np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
     assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
     assert np.isfinite(expected.channel("force_true_n")).all()
+    np.testing.assert_array_equal(expected.channel("drive_n"), expected.channel("force_ref_n"))  # no compensator: the drive is the target
 
 
 def test_real_time_run_gives_the_metrics_of_simulate(tmp_path):

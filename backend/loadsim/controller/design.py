@@ -12,7 +12,7 @@ from loadsim.controller.kalman import initial_covariance, process_covariance, tr
 from loadsim.physics.bench import BenchConfig, ControllerDefaults
 from loadsim.physics.linear import linearise
 
-__all__ = ["ControllerParams", "design_controller", "designed_gains"]
+__all__ = ["ControllerParams", "closed_loop_response", "design_controller", "designed_gains"]
 
 
 class ControllerParams(NamedTuple):
@@ -50,6 +50,18 @@ def designed_gains(bench: BenchConfig) -> dict[str, float]:
         "disturbance_extension_v_per_mm_s": ext.disturbance_ff_gain_v_per_mm_s,
         "disturbance_retraction_v_per_mm_s": ret.disturbance_ff_gain_v_per_mm_s,
     }
+
+
+def closed_loop_response(bench: BenchConfig, freq_hz: np.ndarray, settings: ControllerDefaults | None = None) -> np.ndarray:
+    """T(j 2 pi f), force over reference of the linearised loop (extension side, coupled spring)
+    with the bench's (or the given) controller settings; 1 at 0 Hz."""
+    c = settings or bench.controller
+    params = design_controller(bench, False, c)
+    freq_hz = np.asarray(freq_hz, dtype=np.float64)
+    s = 2j * np.pi * np.where(freq_hz == 0.0, 1.0, freq_hz)
+    plant = linearise(bench, "extension").g_fu_at(s) * np.exp(-s * bench.io_delay_s)
+    feedforward = params.reference_gain_extension_v_s_per_n * s / (c.reference_ff.filter_time_s * s + 1.0)
+    return np.where(freq_hz == 0.0, 1.0, (params.kp_v_per_n + feedforward) * plant / (1.0 + params.kp_v_per_n * plant))
 
 
 def _given_or(value: float | None, designed: float) -> float:

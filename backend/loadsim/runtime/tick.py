@@ -27,6 +27,7 @@ import numpy as np
 from loadsim.analysis.predict import record_row
 from loadsim.bench import simulated
 from loadsim.compiled import njit, structref, types
+from loadsim.controller import amplitude_phase as apc
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.physics import sensors
@@ -41,6 +42,7 @@ __all__ = [
     "UNLOADED",
     "CLOSE_RUN",
     "FLUSH",
+    "APC_HELD",
     "PENDING_SHIFT",
     "UNLOADED_FORCE_N",
     "UNLOADED_HOLD_S",
@@ -71,6 +73,7 @@ FINISHED = 1  # the profile's last sample was applied: the run is done, its unlo
 UNLOADED = 2  # the unload has completed: valve off, run closed
 CLOSE_RUN = 4  # the valve is off after a trip: close the run
 FLUSH = 8  # the journal buffer is full: flush it before the next tick
+APC_HELD = 16  # amplitude-phase control did not converge in its cycles: it holds its gain (an event)
 #: :func:`simulated_tick` returns the causes to handle before the write shifted by this.
 PENDING_SHIFT = 8
 
@@ -96,7 +99,8 @@ TICK_STATE = np.dtype(
         ("period_s", np.float64),
         ("unload_rate_n_per_s", np.float64),
         # this tick's targets and command, kept for the write and the record
-        ("reference", np.float64),
+        ("reference", np.float64),  # the target (force_ref_n)
+        ("drive_n", np.float64),  # the reference the loop follows: the target plus a compensator's correction
         ("setpoint_mm", np.float64),
         ("speed_mm_s", np.float64),
         ("command_v", np.float64),
@@ -136,6 +140,7 @@ structref.define_proxy(
         "istate",
         "iparams",
         "reference",
+        "frequency_hz",
         "setpoint_mm",
         "row",
         "ring_counters",
@@ -146,6 +151,7 @@ structref.define_proxy(
         "load_params",
         "load_table",
         "load_state",
+        "compensator",  # amplitude-phase control: state, parameters, seed
     ],
 )
 
@@ -160,6 +166,7 @@ def bind(
     istate,
     iparams,
     reference,
+    frequency_hz,
     setpoint_mm,
     row,
     ring_counters,
@@ -170,13 +177,15 @@ def bind(
     load_params,
     load_table,
     load_state,
+    compensator,
 ):
     """The :class:`TickArgs` of these (the arrays are shared, not copied): the tick state, the
     bench I/O (``io``: the simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`,
     or 0), the reading buffer, controller state and parameters, interlock state and
-    parameters, the run's samples, the record row, the ring's writer views, the
-    journal's buffer (scratch arrays when there is no run or ring) and the run's virtual
-    load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)."""
+    parameters, the run's samples (reference, commanded frequency, set-point), the record row,
+    the ring's writer views, the journal's buffer (scratch arrays when there is no run or ring),
+    the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)
+    and the amplitude-phase control (:func:`loadsim.controller.amplitude_phase.new`)."""
     return TickArgs(
         k,
         io,
@@ -186,6 +195,7 @@ def bind(
         istate,
         iparams,
         reference,
+        frequency_hz,
         setpoint_mm,
         row,
         ring_counters,
@@ -196,6 +206,7 @@ def bind(
         load_params,
         load_table,
         load_state,
+        compensator,
     )
 
 
@@ -231,6 +242,7 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
     reading = a.reading
     st.command_v = 0.0
     st.load_n = 0.0
+    st.drive_n = st.reference
     if controlling:
         first = control.observe(a.cstate, a.cparams, reading[sensors.TEST_POSITION])
         if st.mode == _RUNNING and st.has_run:  # the load acts while the profile runs, not in its unload
@@ -244,13 +256,16 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 st.index * st.period_s,
             )
             st.reference += st.load_n
-            st.hold_force_n = st.reference  # an unload ramps from the total
+            st.drive_n, held = apc.drive(a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s)
+            if held:
+                st.outcome |= APC_HELD
+            st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last
             st.hold_known_n = known_n
         st.command_v = control.command(
-            a.cstate, a.cparams, st.reference, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s
+            a.cstate, a.cparams, st.drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s
         )
     fired = interlocks.check(
-        a.istate, a.iparams, reading, st.command_v, st.reference, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
+        a.istate, a.iparams, reading, st.command_v, st.drive_n, controlling and not open_loop, inputs_ok, late, heartbeat_age_s, io_lost
     )
     return fired & ~st.reported
 
@@ -272,7 +287,7 @@ def record(a):
     st = a.k[0]
     row = a.row
     if st.has_run or st.ring:
-        record_row(row, st.reference, st.command_v, a.reading, a.cstate, st.setpoint_mm, st.load_n)
+        record_row(row, st.reference, st.drive_n, st.command_v, a.reading, a.cstate, st.setpoint_mm, st.load_n)
     if st.ring:
         write_row(a.ring_counters, a.ring_ticks, a.ring_values, st.tick, row)
     if st.has_run:
