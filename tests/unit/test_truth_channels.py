@@ -22,8 +22,9 @@ def _bench(*overrides: str):
     return load_bench(BENCHES / "metu-2014.yaml", list(overrides))
 
 
-def test_truth_channels_are_the_last_of_the_registry():
-    assert SIGNALS[-3:] == ("force_true_n", "test_position_true_mm", "test_velocity_true_mm_s")
+def test_truth_channels_follow_the_virtual_load_in_the_registry():
+    start = SIGNALS.index("virtual_load_n") + 1  # appended after it: older records keep their columns
+    assert SIGNALS[start : start + 3] == ("force_true_n", "test_position_true_mm", "test_velocity_true_mm_s")
 
 
 @pytest.mark.parametrize("delay_ticks", [0, 3])
