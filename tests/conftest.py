@@ -1,5 +1,7 @@
 """Fixtures shared by every suite."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -26,3 +28,12 @@ def rigid_bench() -> BenchConfig:
 def free_piston() -> BenchConfig:
     """The open-loop validation bench: 3 kg bare piston, spring uncoupled."""
     return load_bench(BENCHES / "metu-2014-free-piston.yaml")
+
+
+@pytest.fixture(scope="session")
+def spring_fmu(tmp_path_factory) -> Path:
+    """The example spring-damper FMU (FMI 2.0 co-simulation), built from its C source in
+    profiles/hil/fmu-src with gcc into a temporary directory."""
+    out = tmp_path_factory.mktemp("fmu") / "spring-damper.fmu"
+    subprocess.run([sys.executable, str(REPO / "profiles" / "hil" / "fmu-src" / "build_fmu.py"), str(out)], check=True)
+    return out

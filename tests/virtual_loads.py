@@ -28,3 +28,24 @@ def motion() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     x = 3.0 + 4.0 * np.sin(2 * np.pi * 1.3 * t) * np.exp(-0.3 * t)
     v = np.gradient(x, PERIOD_S)
     return t, x, v, np.gradient(v, PERIOD_S)
+
+
+def fmu_profile(path, duration_s: float = 3.0, nan_after_s: float = -1.0, stiffness_n_per_mm: float = 300.0) -> dict:
+    """A profile whose virtual load is the example spring-damper FMU at ``path`` against a
+    5 mm, 2 Hz test-article sine; ``nan_after_s`` >= 0 makes the FMU return NaN after that time."""
+    return {
+        "name": "FMU spring",
+        "mode": "force",
+        "fade_in_s": 0.5,
+        "fade_out_s": 0.5,
+        "reference": [{"type": "hold", "duration_s": duration_s, "value": 0}],
+        "test_article": [{"type": "sine", "duration_s": duration_s, "amplitude": 5, "freq_hz": 2}],
+        "virtual_load": {
+            "model": "fmu",
+            "path": str(path),
+            "inputs": {"position_mm": "x_mm", "velocity_mm_s": "v_mm_s", "time_s": "t_s"},
+            "outputs": {"force_n": "F_n"},
+            "parameters": {"k_n_per_mm": stiffness_n_per_mm, "nan_after_s": nan_after_s},
+            "max_force_n": 5000,
+        },
+    }

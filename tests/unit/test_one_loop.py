@@ -12,10 +12,12 @@ import pytest
 from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.physics.bench import load_bench
-from loadsim.profiles import load_profile
+from loadsim.profiles import Profile, load_profile
+from loadsim.runtime.external_load import open_external
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import Worker
 from tests.conftest import BENCHES, REPO
+from tests.virtual_loads import fmu_profile
 
 THESIS = REPO / "profiles" / "thesis"
 
@@ -47,7 +49,13 @@ def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_awa
     if load_aware_ff is not None:
         profile = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"load_aware_ff": load_aware_ff})})
     expected = predict(bench, profile)
-    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    _assert_worker_record_equals(expected, bench, profile, tmp_path)
+    assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
+
+
+def _assert_worker_record_equals(expected, bench, profile, journal_dir):
+    """The worker's record of ``profile`` on the simulated bench starts with ``expected``, sample for sample."""
+    worker = Worker(bench, SimulatedBench(bench), journal_dir)
     worker.connect()
     run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})["run_id"]
     for _ in range(len(expected) + 20_000):
@@ -55,10 +63,24 @@ def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_awa
             break
         worker.tick()
     assert worker.last_run["end_state"] == "done"
-    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    record = read_journal(journal_dir / f"{run_id}.journal").record(bench.controller.period_s)
     assert len(record) > len(expected)  # the unload is recorded too
     np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
-    assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
+
+
+@pytest.mark.parametrize("overrides", [[], ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"]])
+def test_worker_record_equals_the_prediction_with_an_fmu_load(tmp_path, spring_fmu, overrides):
+    """An FMU load, evaluated in Python between the tick's compiled halves by the worker and by
+    prediction's loop alike, keeps the one-loop equality."""
+    bench = load_bench(BENCHES / "metu-2014.yaml", overrides)
+    profile = Profile.model_validate(fmu_profile(spring_fmu, duration_s=2.0))
+    external = open_external(profile.virtual_load, bench.controller.period_s)
+    try:
+        expected = predict(bench, profile, external)
+    finally:
+        external.close()
+    assert np.abs(expected.channel("virtual_load_n")).max() > 500
+    _assert_worker_record_equals(expected, bench, profile, tmp_path)
 
 
 def test_real_time_run_gives_the_metrics_of_simulate(tmp_path):

@@ -11,7 +11,7 @@ from loadsim.analysis.frf import FrequencyResponse, estimate_frf
 from loadsim.analysis.harmonics import first_harmonic, motion_frequency_hz
 from loadsim.analysis.records import Record
 from loadsim.errors import ConfigError
-from loadsim.profiles import ChirpSegment, MultisineSegment, Profile, sample_profile
+from loadsim.profiles import COMPILED_MODELS, ChirpSegment, MultisineSegment, Profile, sample_profile
 
 __all__ = ["excitation_band_hz", "run_metrics", "steady_part", "virtual_load_error_n", "virtual_load_metrics"]
 
@@ -84,12 +84,16 @@ def steady_part(profile: Profile, period_s: float, samples: int) -> slice:
 def virtual_load_error_n(record: Record, profile: Profile) -> np.ndarray:
     """force_n minus the reference the profile asks for on the measured motion: its own
     reference plus its virtual load evaluated on the recorded test_position_mm (not the
-    recorded virtual_load_n, which the loop computed from its estimates)."""
+    recorded virtual_load_n, which the loop computed from its estimates). A load not compiled
+    (an FMU) cannot be evaluated offline: its recorded virtual_load_n stands in."""
     from loadsim.controller.virtual_load import on_motion  # compiled: imported when a load is evaluated
 
     n = len(record)
     planned = sample_profile(profile, record.period_s).reference[:n]
-    load_n = on_motion(profile.virtual_load, record.channel("test_position_mm"), record.period_s)
+    if profile.virtual_load.model in COMPILED_MODELS:
+        load_n = on_motion(profile.virtual_load, record.channel("test_position_mm"), record.period_s)
+    else:
+        load_n = record.channel("virtual_load_n")
     return record.channel("force_n") - (planned + load_n)
 
 

@@ -9,6 +9,8 @@ delay), as the worker records them.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from loadsim.analysis.records import Record
@@ -20,7 +22,7 @@ from loadsim.controller.design import ControllerParams, design_controller
 from loadsim.errors import ConfigError
 from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
-from loadsim.profiles import Profile, VirtualLoad, sample_profile
+from loadsim.profiles import COMPILED_MODELS, Profile, VirtualLoad, sample_profile
 
 __all__ = ["predict", "run_loop", "replay", "RESIDUAL_CHANNELS"]
 
@@ -59,31 +61,62 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n):
     row[_LOAD] = load_n
 
 
-@njit(cache=True, nogil=True)
-def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, load, period_s, substeps, out):
-    load_params, load_table, load_state = load
-    work = np.zeros(1)  # what plant.new_workspace() makes
-    reading = np.empty(sensors.READINGS)
+@njit(cache=True)
+def _buffers(command_line):
+    """The loop's scratch: the plant's workspace, the reading, the applied command (the valve at rest)."""
     applied = np.zeros(1)
     delay.fill(command_line.ring, command_line.head, applied)  # the valve at rest before the first tick
+    return np.zeros(1), np.empty(sensors.READINGS), applied  # the first what plant.new_workspace() makes
+
+
+@njit(cache=True, nogil=True)
+def _observe(k, x, cstate, cp, sp, measurement_line, reading):
+    """Tick ``k``'s first half: the delayed reading and the observer's update (what it returns)."""
+    sensors.measure(x, sp, reading)
+    if k == 0:
+        delay.fill(measurement_line.ring, measurement_line.head, reading)  # the plant at rest before the first tick
+    delay.shift(measurement_line.ring, measurement_line.head, reading)
+    return control.observe(cstate, cp, reading[sensors.TEST_POSITION])
+
+
+@njit(cache=True, nogil=True)
+def _finish(k, x, cstate, pp, cp, command_line, reference, setpoint_mm, load, period_s, substeps, out, buffers, first):
+    """Tick ``k``'s second half: the load, the command, the record row and the plant's step."""
+    load_params, load_table, load_state = load
+    work, reading, applied = buffers
     n = reference.shape[0]
-    for k in range(n):
-        sensors.measure(x, sp, reading)
-        if k == 0:
-            delay.fill(measurement_line.ring, measurement_line.head, reading)  # the plant at rest before the first tick
-        delay.shift(measurement_line.ring, measurement_line.head, reading)
-        position_mm = reading[sensors.TEST_POSITION]
-        first = control.observe(cstate, cp, position_mm)
-        load_n, known_n, known_rate_n_s = vload.force_and_rate(
-            load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
+    position_mm = reading[sensors.TEST_POSITION]
+    load_n, known_n, known_rate_n_s = vload.force_and_rate(
+        load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
+    )
+    force_ref = reference[k] + load_n
+    u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
+    record_row(out[k], force_ref, u, reading, cstate, setpoint_mm[k], load_n)
+    applied[0] = u
+    delay.shift(command_line.ring, command_line.head, applied)
+    speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
+    plant.step(x, applied[0], setpoint_mm[k], speed, pp, period_s, substeps, work)
+
+
+@njit(cache=True, nogil=True)
+def _loop(x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, load, period_s, substeps, out):
+    buffers = _buffers(command_line)
+    for k in range(reference.shape[0]):
+        first = _observe(k, x, cstate, cp, sp, measurement_line, buffers[1])
+        _finish(k, x, cstate, pp, cp, command_line, reference, setpoint_mm, load, period_s, substeps, out, buffers, first)
+
+
+def _external_loop(external, x, cstate, pp, cp, sp, command_line, measurement_line, reference, setpoint_mm, load, period_s, substeps, out):
+    """:func:`_loop` with a load evaluated in Python between the halves of every tick, on the
+    estimates of that tick, as the worker does (its force written to the load state)."""
+    buffers = _buffers(command_line)
+    reading, load_state = buffers[1], load[2]
+    for k in range(reference.shape[0]):
+        first = _observe(k, x, cstate, cp, sp, measurement_line, reading)
+        load_state[vload.EXTERNAL_N] = external.force_n(
+            reading[sensors.TEST_POSITION], cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
         )
-        force_ref = reference[k] + load_n
-        u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
-        record_row(out[k], force_ref, u, reading, cstate, setpoint_mm[k], load_n)
-        applied[0] = u
-        delay.shift(command_line.ring, command_line.head, applied)
-        speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
-        plant.step(x, applied[0], setpoint_mm[k], speed, pp, period_s, substeps, work)
+        _finish(k, x, cstate, pp, cp, command_line, reference, setpoint_mm, load, period_s, substeps, out, buffers, first)
 
 
 def run_loop(
@@ -94,12 +127,18 @@ def run_loop(
     meta: dict | None = None,
     controller: ControllerParams | None = None,
     virtual_load: VirtualLoad | None = None,
+    external=None,
 ) -> Record:
     """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
     set-point, from the equilibrium that holds the first reference, sensor noise seeded.
 
     ``controller``: the parameters a record ran with (default: designed from this bench);
-    ``virtual_load``: a load whose force is added to the reference every tick."""
+    ``virtual_load``: a load whose force is added to the reference every tick; ``external``:
+    for a load not compiled (an FMU), the object that evaluates it
+    (:class:`loadsim.runtime.external_load.ExternalLoad`: its ``force_n`` called each tick)."""
+    compiled = virtual_load is None or virtual_load.model in COMPILED_MODELS
+    if compiled != (external is None):
+        raise ConfigError("a virtual load that is not compiled needs its external evaluator, and only such a load has one")
     reference = np.ascontiguousarray(reference, dtype=np.float64)
     setpoint_mm = np.ascontiguousarray(setpoint_mm, dtype=np.float64)
     period_s = bench.controller.period_s
@@ -108,7 +147,8 @@ def run_loop(
     x = plant.initial_state(bench, 0.0 if open_loop else float(reference[0]), float(setpoint_mm[0]))
     out = np.empty((reference.shape[0], len(SIGNALS)), dtype=np.float32)
     sensors.seed(bench.simulation.seed)
-    _loop(
+    loop = _loop if external is None else partial(_external_loop, external)
+    loop(
         x,
         control.new_state(),
         pp,
@@ -126,8 +166,8 @@ def run_loop(
     return Record(period_s, out, meta=dict(meta or {}, bench=bench.name, seed=bench.simulation.seed))
 
 
-def predict(bench: BenchConfig, profile: Profile) -> Record:
-    """The record a profile is predicted to give on this bench."""
+def predict(bench: BenchConfig, profile: Profile, external=None) -> Record:
+    """The record a profile is predicted to give on this bench (``external``: as for :func:`run_loop`)."""
     samples = sample_profile(profile, bench.controller.period_s)
     return run_loop(
         bench,
@@ -136,6 +176,7 @@ def predict(bench: BenchConfig, profile: Profile) -> Record:
         open_loop=profile.mode == "open_loop",
         meta={"profile": profile.name},
         virtual_load=profile.virtual_load,
+        external=external,
     )
 
 

@@ -3,8 +3,12 @@
 A profile's :data:`~loadsim.profiles.virtual_load.VirtualLoad` is packed once (:func:`pack`)
 into a parameter header, a table (a hinge table's axes and forces, flattened) and a state
 (the start position and the backlash's spring end), so the tick passes three float64 arrays
-whatever the model. Kind 0 is no load: :func:`force` returns 0.0 at once. The motion and
-sign conventions are those of :mod:`loadsim.profiles.virtual_load`.
+whatever the model. Kind 0 is no load: :func:`force` returns 0.0 at once. A model that is
+not compiled (an FMU: :data:`~loadsim.profiles.COMPILED_MODELS`) packs as kind EXTERNAL: the
+caller evaluates it in Python between :func:`loadsim.controller.step.observe` and this, and
+writes its force to the state's EXTERNAL_N, which :func:`force_and_rate` takes as the model's
+force (then compensated and clamped like any other). The motion and sign conventions are
+those of :mod:`loadsim.profiles.virtual_load`.
 """
 
 from __future__ import annotations
@@ -12,12 +16,14 @@ from __future__ import annotations
 import numpy as np
 
 from loadsim.compiled import njit
-from loadsim.profiles import HingeTable, Profile, SpringDamperMass, VirtualLoad, sample_profile
+from loadsim.profiles import COMPILED_MODELS, HingeTable, Profile, SpringDamperMass, VirtualLoad, sample_profile
 
 __all__ = [
     "NONE",
     "SPRING_DAMPER_MASS",
     "HINGE_TABLE",
+    "EXTERNAL",
+    "EXTERNAL_N",
     "HEADER_SIZE",
     "STATE_SIZE",
     "no_load",
@@ -30,7 +36,7 @@ __all__ = [
 ]
 
 # Model kinds.
-NONE, SPRING_DAMPER_MASS, HINGE_TABLE = 0, 1, 2
+NONE, SPRING_DAMPER_MASS, HINGE_TABLE, EXTERNAL = 0, 1, 2, 3
 # Header layout.
 KIND = 0
 MAX_FORCE = 1
@@ -49,7 +55,8 @@ HEADER_SIZE = 12
 STARTED = 0
 X_START = 1
 SPRING_END = 2
-STATE_SIZE = 3
+EXTERNAL_N = 3  # an EXTERNAL model's force for this tick, written by its Python caller
+STATE_SIZE = 4
 
 
 def no_load() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -66,7 +73,10 @@ def pack(load: VirtualLoad | None, compensated: bool = True) -> tuple[np.ndarray
     params[MAX_FORCE] = load.max_force_n
     params[LOAD_AWARE] = float(load.load_aware_ff)
     params[COMPENSATION] = load.inertia_compensation_kg if compensated else 0.0
-    if isinstance(load, SpringDamperMass):
+    if load.model not in COMPILED_MODELS:
+        params[KIND] = EXTERNAL
+        params[LOAD_AWARE] = 0.0  # its rate is not known
+    elif isinstance(load, SpringDamperMass):
         params[KIND] = SPRING_DAMPER_MASS
         params[PRELOAD] = load.preload_n
         params[STIFFNESS] = load.stiffness_n_per_mm
@@ -146,7 +156,10 @@ def force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
     x = state[X_START] - x_mm  # toward the load actuator
     v = -v_mm_s
     a = -a_mm_s2
-    if kind == SPRING_DAMPER_MASS:
+    if kind == EXTERNAL:
+        f = state[EXTERNAL_N]
+        rate = 0.0
+    elif kind == SPRING_DAMPER_MASS:
         half_band = 0.5 * params[DEAD_BAND]
         engaged = True
         if x > half_band:
@@ -209,7 +222,8 @@ def on_motion(load: VirtualLoad, position_mm: np.ndarray, period_s: float) -> np
 
 
 def planned_force_n(profile: Profile, period_s: float) -> np.ndarray | None:
-    """A profile's virtual-load force along its planned (set-point) motion, or None without a load."""
-    if profile.virtual_load is None:
+    """A profile's virtual-load force along its planned (set-point) motion, or None without a
+    compiled load (a model evaluated outside the tick is not known before it runs)."""
+    if profile.virtual_load is None or profile.virtual_load.model not in COMPILED_MODELS:
         return None
     return on_motion(profile.virtual_load, sample_profile(profile, period_s).test_position_mm, period_s)

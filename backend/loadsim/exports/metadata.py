@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from datetime import UTC, datetime
+from pathlib import Path
 
 from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session
@@ -26,6 +27,7 @@ def _json(value) -> str:
 
 def run_metadata(engine: Engine, run: Run) -> dict[str, str | float | int]:
     """Flat metadata of a run for file headers: text and numbers only, dicts as JSON text."""
+    load = run.profile_snapshot.get("virtual_load") or {}
     with Session(engine) as reader:
         config_version = reader.scalar(select(BenchConfigVersion.version).where(BenchConfigVersion.id == run.bench_config_version_id))
     return {
@@ -47,4 +49,7 @@ def run_metadata(engine: Engine, run: Run) -> dict[str, str | float | int]:
         "profile_json": _json(run.profile_snapshot),
         "metrics_json": _json(run.metrics),
         "trip_cause_json": _json(run.trip_cause),
+        "virtual_load_model": load.get("model", ""),
+        "virtual_load_fmu": Path(load["path"]).name if load.get("model") == "fmu" else "",
+        "virtual_load_fmu_sha256": (load.get("sha256") or "") if load.get("model") == "fmu" else "",
     }

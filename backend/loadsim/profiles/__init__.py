@@ -29,7 +29,7 @@ from loadsim.profiles.schema import (
     TableSegment,
     segment_end_values,
 )
-from loadsim.profiles.virtual_load import MAX_LOAD_TABLE_CELLS, HingeTable, SpringDamperMass, VirtualLoad
+from loadsim.profiles.virtual_load import COMPILED_MODELS, MAX_LOAD_TABLE_CELLS, FmuLoad, HingeTable, SpringDamperMass, VirtualLoad
 
 __all__ = [
     "DURATION_TOLERANCE_S",
@@ -47,7 +47,9 @@ __all__ = [
     "MAX_TABLE_POINTS",
     "PROFILES_DIR_ENV",
     "PROFILE_SUFFIXES",
+    "COMPILED_MODELS",
     "ChirpSegment",
+    "FmuLoad",
     "HingeTable",
     "HoldSegment",
     "MultisineSegment",

@@ -16,11 +16,22 @@ differentiating the noisy measured position through the load (docs/virtual-loads
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-__all__ = ["LOAD_MODELS", "MAX_LOAD_TABLE_CELLS", "HingeTable", "SpringDamperMass", "VirtualLoad"]
+__all__ = [
+    "COMPILED_MODELS",
+    "LOAD_MODELS",
+    "MAX_LOAD_TABLE_CELLS",
+    "FmuLoad",
+    "FmuInputs",
+    "FmuOutputs",
+    "HingeTable",
+    "SpringDamperMass",
+    "VirtualLoad",
+]
 
 #: Bound on a hinge table's size (positions times schedule rows): far above a real hinge-moment
 #: table, low enough that the compiled tick's interpolation stays a bounded lookup.
@@ -120,6 +131,59 @@ def _increasing(axis: list[float]) -> list[float]:
     return axis
 
 
+_VARIABLE = Field(min_length=1, max_length=200, pattern=r"^[^\x00-\x1f]+$")
+
+
+class FmuInputs(BaseModel):
+    """The FMU's input variables each motion quantity is written to (their names in its model
+    description); position is required, the others optional."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    position_mm: Annotated[str, _VARIABLE] = Field(description="Input taking x in mm.")
+    velocity_mm_s: Annotated[str, _VARIABLE] | None = Field(None, description="Input taking v in mm/s.")
+    acceleration_mm_s2: Annotated[str, _VARIABLE] | None = Field(None, description="Input taking a in mm/s^2.")
+    time_s: Annotated[str, _VARIABLE] | None = Field(None, description="Input taking the run time in s.")
+
+
+class FmuOutputs(BaseModel):
+    """The FMU's output variable of the force (its name in its model description)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    force_n: Annotated[str, _VARIABLE] = Field(description="Output giving the load's force in N.")
+
+
+class FmuLoad(_Load):
+    """``F = FMU(x, v, a, t)``: a Functional Mock-up Unit (FMI 2.0 or 3.0 co-simulation), its
+    inputs set from the motion and stepped one period every tick, its ``outputs.force_n`` the
+    force, clamped to ``+-max_force_n``. Not compiled: the worker and prediction call it each
+    tick (loadsim.runtime.external_load), which checks the file and its variables at load time."""
+
+    model: Literal["fmu"] = "fmu"
+    path: str = Field(min_length=1, max_length=1000, description="The .fmu file: absolute, or relative to the profile library.")
+    inputs: FmuInputs = Field(description="Input variable names of the motion.")
+    outputs: FmuOutputs = Field(description="Output variable name of the force.")
+    sha256: str | None = Field(
+        None,
+        pattern=r"^[0-9a-f]{64}$",
+        description="The file's SHA-256 (hex): given, a file that differs is refused; a run's record pins the one it ran.",
+    )
+    parameters: dict[Annotated[str, _VARIABLE], float] = Field(
+        default_factory=dict, max_length=200, description="Values set before the FMU initialises, by variable name."
+    )
+
+    @field_validator("parameters")
+    @classmethod
+    def _finite(cls, values: dict[str, float]) -> dict[str, float]:
+        for name, value in values.items():
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: must be finite, not {value}")
+        return values
+
+
 #: A profile's virtual load, told apart by ``model``.
-VirtualLoad = Annotated[SpringDamperMass | HingeTable, Field(discriminator="model")]
-LOAD_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable))
+VirtualLoad = Annotated[SpringDamperMass | HingeTable | FmuLoad, Field(discriminator="model")]
+LOAD_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable, FmuLoad))
+#: The models the compiled tick evaluates itself; any other is evaluated in Python each tick.
+COMPILED_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable))

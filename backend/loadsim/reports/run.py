@@ -9,6 +9,8 @@ numbers.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -192,6 +194,11 @@ def _summary(session: Session, run: Run, profile: Profile, level: int) -> Fragme
         ("loadsim version (run)", run.software_version or "not recorded"),
         ("loadsim version (this report)", loadsim.__version__),
     ]  # fmt: skip
+    load = profile.virtual_load
+    if load is not None:
+        rows.append(("virtual load", load.model))
+    if load is not None and load.model == "fmu":
+        rows.append(("FMU", f"{Path(load.path).name}, SHA-256 {load.sha256 or 'not recorded'}"))
     return Fragment("Run summary", table(rows), level)
 
 

@@ -6,6 +6,11 @@ decides what goes to the valve; :func:`record` fills the record row, publishes i
 trace ring, appends it to the run's journal buffer and advances the run and the unload.
 On the simulated bench :func:`simulated_tick` does all of that around the bench's own
 compiled read and write; any other bench is read and written by Python around them.
+A run whose virtual load is evaluated in Python (an FMU) splits the tick at the observer:
+:func:`observe` (or :func:`simulated_observe`) updates the estimates from this tick's reading,
+the worker evaluates the load on them and writes its force to the load state
+(:data:`loadsim.controller.virtual_load.EXTERNAL_N`), then :func:`prepare` (or
+:func:`simulated_continue`) goes on without observing again.
 
 The worker's state for the tick lives in one record (:data:`TICK_STATE`), so nothing on
 the tick path allocates. Every function here takes the tick's arrays and parameters bound
@@ -49,10 +54,13 @@ __all__ = [
     "TickArgs",
     "bind",
     "begin_unload",
+    "observe",
     "prepare",
     "settle",
     "record",
     "simulated_tick",
+    "simulated_observe",
+    "simulated_continue",
     "simulated_resume",
 ]
 
@@ -101,6 +109,8 @@ TICK_STATE = np.dtype(
         ("speed_mm_s", np.float64),
         ("command_v", np.float64),
         ("load_n", np.float64),  # the virtual load's force in the reference
+        ("observed", np.bool_),  # observe() ran in this tick: prepare() takes its result
+        ("first", np.bool_),  # what it returned
         ("outcome", np.int64),
     ]
 )
@@ -200,6 +210,16 @@ def bind(
 
 
 @njit(cache=True)
+def observe(a):
+    """The observer's update from this tick's reading, ahead of :func:`prepare` (which then
+    skips it), so that a load evaluated in Python sees this tick's estimates."""
+    st = a.k[0]
+    if not st.valve_off and st.mode != _IDLE:
+        st.first = control.observe(a.cstate, a.cparams, a.reading[sensors.TEST_POSITION])
+        st.observed = True
+
+
+@njit(cache=True)
 def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
     """Targets, control step and interlock checks; the mask of causes Python must handle (0: none)."""
     st = a.k[0]
@@ -231,8 +251,9 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
     reading = a.reading
     st.command_v = 0.0
     st.load_n = 0.0
+    observed, st.observed = st.observed, False
     if controlling:
-        first = control.observe(a.cstate, a.cparams, reading[sensors.TEST_POSITION])
+        first = st.first if observed else control.observe(a.cstate, a.cparams, reading[sensors.TEST_POSITION])
         if st.mode == _RUNNING and st.has_run:  # the load acts while the profile runs, not in its unload
             st.load_n, known_n, known_rate_n_s = vload.force_and_rate(
                 a.load_params,
@@ -313,6 +334,19 @@ def simulated_tick(a, late, heartbeat_age_s):
     that Python must handle first, that mask shifted by PENDING_SHIFT (the tick then stopped
     before the write: finish it with :func:`simulated_resume`)."""
     simulated.read(a.io, a.reading)
+    return simulated_continue(a, late, heartbeat_age_s)
+
+
+@njit(cache=True)
+def simulated_observe(a):
+    """The first part of a split simulated tick: the bench's read and :func:`observe`."""
+    simulated.read(a.io, a.reading)
+    observe(a)
+
+
+@njit(cache=True)
+def simulated_continue(a, late, heartbeat_age_s):
+    """The rest of :func:`simulated_tick` after the read (and :func:`simulated_observe`'s observer)."""
     pending = prepare(a, True, late, heartbeat_age_s, False)
     if pending:
         return pending << PENDING_SHIFT

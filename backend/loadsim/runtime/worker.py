@@ -41,6 +41,7 @@ from loadsim.physics.saturation import check_load_clamp
 from loadsim.profiles import sample_profile
 from loadsim.runtime import tick as kernel
 from loadsim.runtime.channel import WorkerInternalError
+from loadsim.runtime.external_load import ExternalLoad, LoadFault, open_external
 from loadsim.runtime.interlocks import CAUSES, InterlockEvent, InterlockMonitor, LimitError, tightened
 from loadsim.runtime.journal import JournalWriter
 from loadsim.runtime.runspec import RunSpec, controller_settings
@@ -90,6 +91,7 @@ class _Run:
     journal: JournalWriter
     first_tick: int  # the worker tick of the run's first row (its ring tick; the journal's is 0)
     load: tuple[np.ndarray, np.ndarray, np.ndarray]  # the virtual load, packed (vload.pack)
+    external: ExternalLoad | None = None  # the evaluator of a load not compiled (an FMU)
     end: str | None = None
     cause: dict | None = None
     events: list[dict] = field(default_factory=list)
@@ -155,13 +157,19 @@ class Worker:
         self._args = kernel.bind(
             self._k, io, self._reading, self._cstate, self._params, m.state, m.params, *samples, self._row, *ring, *journal, *load
         )
+        self._external = None if run is None else run.external
         if self._simulated:
             self._simulated_tick = entry(kernel.simulated_tick, self._args, False, math.nan)
             self._simulated_resume = entry(kernel.simulated_resume, self._args)
+            if self._external is not None:
+                self._simulated_observe = entry(kernel.simulated_observe, self._args)
+                self._simulated_continue = entry(kernel.simulated_continue, self._args, False, math.nan)
         else:
             self._prepare = entry(kernel.prepare, self._args, True, False, math.nan, False)
             self._settle = entry(kernel.settle, self._args)
             self._record = entry(kernel.record, self._args)
+            if self._external is not None:
+                self._observe = entry(kernel.observe, self._args)
 
     # --- commands -------------------------------------------------------------------
 
@@ -261,24 +269,19 @@ class Worker:
         settings = controller_settings(self.bench, spec.controller)
         samples = sample_profile(spec.profile, self.period_s)
         open_loop = spec.profile.mode == "open_loop"
-        journal = JournalWriter(
-            self.journal_dir / f"{spec.run_id}.journal",
-            {
-                "run_id": spec.run_id,
-                "period_s": self.period_s,
-                "channels": list(CHANNELS),
-                "profile_samples": int(samples.reference.size),
-                "spec": spec.model_dump(mode="json"),
-                "bench": self.bench.model_dump(mode="json"),
-                "limits": limits.model_dump(mode="json"),
-                "realtime": self.realtime,
-            },
-        )
+        external = open_external(spec.profile.virtual_load, self.period_s, measure=False)  # checked at run start
+        try:
+            journal = self._journal(spec, samples, limits, external)
+        except BaseException:
+            if external is not None:
+                external.close()
+            raise
         # Writable copies: the compiled tick was compiled for writable arrays, and a read-only one
         # (as sampling gives them) is another type that would compile again inside this command.
         reference = np.array(samples.reference, dtype=np.float64)
         setpoint_mm = np.array(samples.test_position_mm, dtype=np.float64)
-        self.run = _Run(spec, reference, setpoint_mm, open_loop, journal, self.tick_count, vload.pack(spec.profile.virtual_load))
+        load = vload.pack(spec.profile.virtual_load)
+        self.run = _Run(spec, reference, setpoint_mm, open_loop, journal, self.tick_count, load, external)
         self._k[0]["index"] = 0
         self._k[0]["rows"] = 0
         self._settings = settings
@@ -293,6 +296,23 @@ class Worker:
         gc.freeze()
         gc.disable()
         return {"state": self.state, "run_id": spec.run_id}
+
+    def _journal(self, spec: RunSpec, samples, limits, external: ExternalLoad | None) -> JournalWriter:
+        """The run's journal, its header written."""
+        return JournalWriter(
+            self.journal_dir / f"{spec.run_id}.journal",
+            {
+                "run_id": spec.run_id,
+                "period_s": self.period_s,
+                "channels": list(CHANNELS),
+                "profile_samples": int(samples.reference.size),
+                "spec": spec.model_dump(mode="json"),
+                "bench": self.bench.model_dump(mode="json"),
+                "limits": limits.model_dump(mode="json"),
+                "realtime": self.realtime,
+                "virtual_load": None if external is None else external.info(),
+            },
+        )
 
     def _cmd_disarm(self) -> dict:
         """Armed -> idle, valve closed: at once, or through the unload ramp if a force is held."""
@@ -367,9 +387,15 @@ class Worker:
         clock = time.perf_counter_ns
         heartbeat_age_s = (clock() - self.heartbeat_ns) / 1e9 if self.supervised else math.nan
         late = bool(late)
+        external = self._external
         if self._simulated:
             start_ns = clock()
-            outcome = self._simulated_tick(self._args, late, heartbeat_age_s)
+            if external is None:
+                outcome = self._simulated_tick(self._args, late, heartbeat_age_s)
+            else:
+                self._simulated_observe(self._args)
+                self._evaluate(external)
+                outcome = self._simulated_continue(self._args, late, heartbeat_age_s)
             self.kernel_ns = clock() - start_ns
             if outcome >> kernel.PENDING_SHIFT:
                 self._interlocks(outcome >> kernel.PENDING_SHIFT)
@@ -382,6 +408,9 @@ class Worker:
         self._reading[:] = reading
         io_lost = bool(getattr(self.io, "stale", False))
         start_ns = clock()
+        if external is not None:
+            self._observe(self._args)
+            self._evaluate(external)
         pending = self._prepare(self._args, bool(self.io.inputs_ok), late, heartbeat_age_s, io_lost)
         self.kernel_ns = clock() - start_ns
         if pending:
@@ -392,6 +421,20 @@ class Worker:
         start_ns = clock()
         self._outcome = self._record(self._args)
         self.kernel_ns += clock() - start_ns
+
+    def _evaluate(self, external: ExternalLoad) -> None:
+        """While the profile runs, the load evaluated in Python on this tick's reading and
+        estimates, its force written for :func:`~loadsim.runtime.tick.prepare`; a failure trips
+        the run to a controlled unload in this tick (cause ``virtual_load``)."""
+        if self.state != "running":
+            return
+        t_s = self._k[0]["index"] * self.period_s
+        try:
+            self.run.load[2][vload.EXTERNAL_N] = external.force_n(
+                self._reading[sensors.TEST_POSITION], self._cstate[control.TEST_SPEED_EST], self._cstate[control.TEST_ACCEL_EST], t_s
+            )
+        except LoadFault as exc:
+            self._interlock(InterlockEvent("virtual_load", "unload", self.tick_count, str(exc), {"time_s": float(t_s)}))
 
     def after_tick(self) -> float:
         """Between ticks: the state changes the tick reported, the journal flush (its time in
@@ -429,7 +472,8 @@ class Worker:
         self._event({"kind": "interlock", **event.as_dict()})
         if not event.trips:
             return
-        self._reported |= 1 << CAUSES.index(event.cause)
+        if event.cause in CAUSES:  # a virtual load's fault is not one of the tick's interlocks
+            self._reported |= 1 << CAUSES.index(event.cause)
         if self.trip is None:
             self.trip = event
         if self.run is not None and self.run.end in (None, "done", "stopped", "aborted") and self.run.cause is None:
@@ -473,6 +517,8 @@ class Worker:
             "events": run.events[-100:],
         }
         run.journal.close(summary)
+        if run.external is not None:
+            run.external.close()
         self.last_run = summary
         self.run = None
         self._params = design_controller(self.bench, False, self._settings)

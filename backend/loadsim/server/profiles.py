@@ -15,10 +15,11 @@ from loadsim.controller.virtual_load import planned_force_n
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
+from loadsim.profiles import COMPILED_MODELS, sample_profile
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.profiles import sample_profile
+from loadsim.runtime.external_load import LoadRefused, open_external
 from loadsim.server import audit, versions
-from loadsim.server.errors import Forbidden
+from loadsim.server.errors import Forbidden, Invalid
 from loadsim.server.heavy import heavy
 from loadsim.storage.models import Profile, ProfileVersion, User
 from loadsim.storage.traces import minmax_indices
@@ -100,7 +101,9 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
         "saturation_curves": saturation_curves(bench),
         "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
     }
-    if profile.virtual_load is not None:
+    if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
+        checked["virtual_load"] = {"external": check_external_load(bench, profile.virtual_load)}
+    elif profile.virtual_load is not None:
         verdict, band = profile_load_analysis(bench, profile.virtual_load)
         checked["virtual_load"] = finite_or_none(
             {
@@ -110,6 +113,24 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
             }
         )
     return checked
+
+
+def opened_external(bench: BenchConfig, load):
+    """A load that is not compiled, opened as a run opens it (its file, variables and step cost
+    checked at the bench's period); Invalid naming the field under ``body.profile.virtual_load``."""
+    try:
+        return open_external(load, bench.controller.period_s)
+    except LoadRefused as exc:
+        raise Invalid(["body", "profile", "virtual_load", *exc.field], exc.reason, "value_error.virtual_load") from None
+
+
+def check_external_load(bench: BenchConfig, load) -> dict:
+    """What :func:`opened_external` finds: the load's name, file hash and step cost."""
+    external = opened_external(bench, load)
+    try:
+        return external.info()
+    finally:
+        external.close()
 
 
 def load_bode(bench: BenchConfig, load) -> dict | None:
@@ -149,7 +170,12 @@ def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:
 def prediction(bench: BenchConfig, profile: ProfileBody) -> dict:
     """The offline prediction of a run of ``profile`` (on a low-priority thread): the metrics it would
     be graded by and its trace, min/max decimated per channel."""
-    record = heavy(predict, bench, profile)
+    external = None if profile.virtual_load is None else heavy(opened_external, bench, profile.virtual_load)
+    try:
+        record = heavy(predict, bench, profile, external)
+    finally:
+        if external is not None:
+            external.close()
     metrics = heavy(run_metrics, record, bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
     metrics.update(heavy(virtual_load_metrics, record, profile))
     trace = heavy(_plotted, {name: record.channel(name) for name in ("time_s", *PREDICTED)}, PREDICTED)

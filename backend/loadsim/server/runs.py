@@ -20,6 +20,7 @@ from loadsim.controller.virtual_load import planned_force_n
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.saturation import check_profile
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
+from loadsim.profiles import COMPILED_MODELS
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
@@ -27,7 +28,7 @@ from loadsim.server import audit
 from loadsim.server.bench import require_lease, worker_call, worker_status
 from loadsim.server.errors import Conflict, Invalid, NotFound, ServiceError
 from loadsim.server.lifecycles import RUNS, advance
-from loadsim.server.profiles import load_version
+from loadsim.server.profiles import check_external_load, load_version
 from loadsim.storage.models import Run, RunEvent
 from loadsim.storage.traces import Decimated, load_samples, read_decimated
 
@@ -134,6 +135,13 @@ def refuse_unstable_load(bench, load) -> None:
         )
 
 
+def pinned_external_load(bench, profile: ProfileBody) -> ProfileBody:
+    """``profile`` with its load that is not compiled checked (Invalid naming the field) and its
+    file pinned by SHA-256, so that the run's record names the very file it ran."""
+    info = check_external_load(bench, profile.virtual_load)
+    return profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"sha256": info["sha256"]})})
+
+
 def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_details) -> Run:
     """Start a run as ``user`` (who must hold the lease): feasibility, limits, audit, worker.
 
@@ -152,7 +160,9 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
     except LimitError as exc:
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
-    if profile.virtual_load is not None:
+    if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
+        profile = pinned_external_load(state.bench, profile)
+    elif profile.virtual_load is not None:
         refuse_unstable_load(state.bench, profile.virtual_load)
     if profile.mode == "force":
         check = check_profile(state.bench, profile, load_n=planned_force_n(profile, state.bench.controller.period_s))

@@ -1,0 +1,283 @@
+"""Virtual loads evaluated in Python every tick, beside the compiled step: an FMU through fmpy.
+
+The worker calls :meth:`ExternalLoad.force_n` between the compiled halves of the tick (after the
+observer, :func:`loadsim.runtime.tick.observe`) and prediction's loop does the same
+(:func:`loadsim.analysis.predict.run_loop` with ``external``), so the one-loop equality holds;
+the force then enters the tick as a compiled model's does (kind EXTERNAL of
+:mod:`loadsim.controller.virtual_load`: the ``virtual_load_n`` channel, the clamp at
+``max_force_n``). A failure (an exception, a non-finite force) raises :class:`LoadFault`, which
+the worker turns into a trip and a controlled unload in that tick.
+
+An FMU (:class:`loadsim.profiles.FmuLoad`) is checked when it is loaded: a missing file, a
+variable missing or not a real of the right causality, no co-simulation interface, or a step
+cost whose p99 over :data:`COST_STEPS` steps exceeds :data:`COST_BUDGET_FRACTION` of the period
+raise :class:`LoadRefused` naming the field under ``virtual_load`` (the cost as CPU time: the
+thread's preemption on a loaded machine is the host's, not the FMU's).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from loadsim.errors import ConfigError
+from loadsim.profiles import COMPILED_MODELS, FmuLoad, VirtualLoad, profiles_dir
+
+__all__ = [
+    "COST_BUDGET_FRACTION",
+    "COST_STEPS",
+    "ExternalLoad",
+    "Fmu",
+    "LoadFault",
+    "LoadRefused",
+    "fmu_file",
+    "open_external",
+]
+
+#: Steps timed at load time, and the share of the period their p99 may take.
+COST_STEPS = 2000
+COST_BUDGET_FRACTION = 0.30
+_REAL_TYPES = ("Real", "Float64")  # FMI 2.0, FMI 3.0
+_INPUTS = ("position_mm", "velocity_mm_s", "acceleration_mm_s2", "time_s")
+
+
+class LoadFault(ConfigError):
+    """A virtual load failed while it ran: an exception, or a force that is not finite."""
+
+
+class LoadRefused(ConfigError):
+    """A virtual load that cannot be used, at ``field`` (keys under the profile's ``virtual_load``)."""
+
+    def __init__(self, field: tuple[str, ...], message: str):
+        super().__init__(f"virtual_load.{'.'.join(field)}: {message}")
+        self.field, self.reason = field, message
+
+
+class ExternalLoad:
+    """A load evaluated in Python: :meth:`force_n` takes the tick's measured test-article
+    position and its speed and acceleration estimates (as the compiled models do) and the run
+    time, and gives the model the motion toward the load actuator from the first call's
+    position (the convention of :mod:`loadsim.profiles.virtual_load`)."""
+
+    name = "external load"
+
+    def __init__(self) -> None:
+        self._start_mm = math.nan
+
+    def force_n(self, test_position_mm: float, test_speed_mm_s: float, test_accel_mm_s2: float, t_s: float) -> float:
+        """The model's force in N (unclamped); :class:`LoadFault` when it fails."""
+        if math.isnan(self._start_mm):
+            self._start_mm = test_position_mm
+        try:
+            force = self._force_n(self._start_mm - test_position_mm, -test_speed_mm_s, -test_accel_mm_s2, t_s)
+        except Exception as exc:
+            raise LoadFault(f"{self.name} failed at t = {t_s:.4f} s: {type(exc).__name__}: {exc}") from None
+        if not math.isfinite(force):
+            raise LoadFault(f"{self.name} returned {force} at t = {t_s:.4f} s")
+        return force
+
+    def _force_n(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release what the load holds (idempotent)."""
+
+    def info(self) -> dict:
+        """What the run record says about the load."""
+        return {}
+
+
+def fmu_file(load: FmuLoad) -> Path:
+    """The FMU's file: ``load.path`` if absolute, else in the profile library."""
+    path = Path(load.path).expanduser()
+    return path if path.is_absolute() else profiles_dir() / path
+
+
+def _digest(path: Path) -> str:
+    sha = hashlib.sha256()
+    with path.open("rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            sha.update(block)
+    return sha.hexdigest()
+
+
+class Fmu(ExternalLoad):
+    """An FMI 2.0 or 3.0 co-simulation FMU, instantiated once, its declared inputs set and one
+    period stepped every tick (the values and references in ctypes arrays made once)."""
+
+    def __init__(self, load: FmuLoad, period_s: float, measure: bool = True):
+        super().__init__()
+        import fmpy  # the FMU machinery loads only for an FMU
+
+        path = fmu_file(load)
+        if not path.is_file():
+            raise LoadRefused(("path",), f"no FMU file at {path}")
+        self.sha256 = _digest(path)
+        if load.sha256 is not None and load.sha256 != self.sha256:
+            raise LoadRefused(("sha256",), f"{path.name} has SHA-256 {self.sha256}, not the {load.sha256} the profile pins")
+        try:
+            md = fmpy.read_model_description(str(path))
+        except Exception as exc:
+            raise LoadRefused(("path",), f"{path.name} is not a readable FMU: {exc}") from None
+        if md.coSimulation is None:
+            raise LoadRefused(("path",), f"{path.name} has no co-simulation interface (FMI {md.fmiVersion})")
+        if md.fmiVersion not in ("2.0", "3.0"):
+            raise LoadRefused(("path",), f"{path.name} is FMI {md.fmiVersion}; FMI 2.0 or 3.0 is needed")
+        self.name = f"FMU {md.modelName}"
+        self.path, self.model_name, self.fmi_version, self.period_s = path, md.modelName, md.fmiVersion, period_s
+        variables = {v.name: v for v in md.modelVariables}
+        inputs = [(key, getattr(load.inputs, key)) for key in _INPUTS if getattr(load.inputs, key) is not None]
+        self._slots = [_INPUTS.index(key) for key, _ in inputs]
+        input_refs = [_real(variables, ("inputs", key), name, ("input",)) for key, name in inputs]
+        output_ref = _real(variables, ("outputs", "force_n"), load.outputs.force_n, ("output",))
+        parameters = {
+            _real(variables, ("parameters", name), name, ("parameter", "input")): value for name, value in load.parameters.items()
+        }
+        self._unzipped = fmpy.extract(str(path), tempfile.mkdtemp(prefix="loadsim-fmu-"))
+        self.step_cost_p99_s = None
+        try:
+            if measure:
+                self.step_cost_p99_s = _step_cost_p99_s(md, self._unzipped, input_refs, output_ref, parameters, period_s)
+                budget_s = COST_BUDGET_FRACTION * period_s
+                if self.step_cost_p99_s > budget_s:
+                    over = self.step_cost_p99_s / budget_s - 1
+                    raise LoadRefused(
+                        ("path",),
+                        f"{path.name}'s step cost p99 {self.step_cost_p99_s * 1e6:.1f} us exceeds {COST_BUDGET_FRACTION:.0%} of the "
+                        f"{period_s * 1e6:g} us period ({budget_s * 1e6:.1f} us) by {over:.0%}",
+                    )
+            self._step = _Stepper(md, self._unzipped, input_refs, output_ref, parameters, period_s)
+        except BaseException:
+            self.close()
+            raise
+        self._values = np.zeros(len(_INPUTS))
+
+    def _force_n(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
+        values = self._values
+        values[0], values[1], values[2], values[3] = x_mm, v_mm_s, a_mm_s2, t_s
+        return self._step(values, self._slots, t_s)
+
+    def close(self) -> None:
+        stepper = getattr(self, "_step", None)
+        if stepper is not None:
+            stepper.close()
+            self._step = None
+        if getattr(self, "_unzipped", None):
+            shutil.rmtree(self._unzipped, ignore_errors=True)
+            self._unzipped = None
+
+    def info(self) -> dict:
+        return {
+            "model": "fmu",
+            "fmu": self.model_name,
+            "file": self.path.name,
+            "sha256": self.sha256,
+            "fmi_version": self.fmi_version,
+            "step_cost_p99_s": self.step_cost_p99_s,
+        }
+
+
+def _real(variables: dict, field: tuple[str, ...], name: str, causalities: tuple[str, ...]) -> int:
+    """The value reference of ``name``, a real of one of ``causalities``; else LoadRefused at ``field``."""
+    variable = variables.get(name)
+    if variable is None:
+        raise LoadRefused(field, f"the FMU has no variable {name!r}")
+    if variable.type not in _REAL_TYPES:
+        raise LoadRefused(field, f"the FMU's {name!r} is {variable.type}, not a real")
+    if variable.causality not in causalities:
+        raise LoadRefused(field, f"the FMU's {name!r} has causality {variable.causality}, not {' or '.join(causalities)}")
+    return variable.valueReference
+
+
+class _Stepper:
+    """One FMU instance, initialised with the parameters; calling it sets the inputs, steps one
+    period from ``t_s`` and returns the output."""
+
+    def __init__(self, md, unzipped: str, input_refs: list[int], output_ref: int, parameters: dict[int, float], period_s: float):
+        from fmpy import instantiate_fmu
+
+        self._fmi3 = md.fmiVersion == "3.0"
+        self._fmu = instantiate_fmu(unzipped, md, fmi_type="CoSimulation")
+        self.period_s = period_s
+        fmu = self._fmu
+        count = len(input_refs)
+        self._in_refs = (ctypes.c_uint32 * count)(*input_refs)
+        self._in_values = (ctypes.c_double * count)()
+        self._out_ref = (ctypes.c_uint32 * 1)(output_ref)
+        self._out_value = (ctypes.c_double * 1)()
+        refs, values = list(parameters), list(parameters.values())
+        if self._fmi3:
+            fmu.enterInitializationMode(startTime=0.0)
+            if refs:
+                fmu.setFloat64(refs, values)
+        else:
+            fmu.setupExperiment(startTime=0.0)
+            if refs:
+                fmu.setReal(refs, values)  # parameters before initialisation (FMI 2.0)
+            fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        self._count = count
+
+    def __call__(self, values: np.ndarray, slots: list[int], t_s: float) -> float:
+        fmu, inputs, count = self._fmu, self._in_values, self._count
+        for i in range(count):
+            inputs[i] = values[slots[i]]
+        if self._fmi3:
+            fmu.fmi3SetFloat64(fmu.component, self._in_refs, count, inputs, count)
+            fmu.doStep(t_s, self.period_s)
+            fmu.fmi3GetFloat64(fmu.component, self._out_ref, 1, self._out_value, 1)
+        else:
+            fmu.fmi2SetReal(fmu.component, self._in_refs, count, inputs)
+            fmu.fmi2DoStep(fmu.component, t_s, self.period_s, 1)
+            fmu.fmi2GetReal(fmu.component, self._out_ref, 1, self._out_value)
+        return self._out_value[0]
+
+    def close(self) -> None:
+        if self._fmu is None:
+            return
+        fmu, self._fmu = self._fmu, None
+        try:
+            fmu.terminate()
+        except Exception:  # a faulted FMU may refuse to terminate; its instance is freed all the same
+            pass
+        fmu.freeInstance()
+
+
+def _step_cost_p99_s(md, unzipped: str, input_refs, output_ref, parameters, period_s: float) -> float:
+    """p99 of the time one tick's set, step and get takes, over COST_STEPS steps of a probe
+    instance driven by a 1 mm, 5 Hz sine (its outputs not judged): the thread's CPU time, so
+    that a loaded machine's preemption of the thread is not charged to the FMU."""
+    stepper = _Stepper(md, unzipped, input_refs, output_ref, parameters, period_s)
+    values = np.zeros(len(_INPUTS))
+    slots = list(range(len(input_refs)))
+    costs_s = np.empty(COST_STEPS)
+    clock = time.thread_time_ns
+    try:
+        for k in range(COST_STEPS):
+            t_s = k * period_s
+            values[:] = math.sin(2 * math.pi * 5 * t_s)
+            start_ns = clock()
+            stepper(values, slots, t_s)
+            costs_s[k] = (clock() - start_ns) * 1e-9
+    except Exception as exc:
+        raise LoadRefused(("path",), f"the FMU failed while its step cost was measured: {type(exc).__name__}: {exc}") from None
+    finally:
+        stepper.close()
+    return float(np.percentile(costs_s, 99))
+
+
+def open_external(load: VirtualLoad | None, period_s: float, measure: bool = True) -> ExternalLoad | None:
+    """The evaluator of a load that is not compiled (None for no load or a compiled one);
+    ``measure``: time its step cost and refuse one over budget (at check and run start)."""
+    if load is None or load.model in COMPILED_MODELS:
+        return None
+    if isinstance(load, FmuLoad):
+        return Fmu(load, period_s, measure)
+    raise TypeError(f"no evaluator for the virtual load {load.model!r}")
