@@ -30,15 +30,23 @@ const NEW_SEGMENT = {
   table: { type: "table", points: [[0, 0], [1, 1000]] },
 };
 const CHANNELS = { reference: "Reference", test_article: "Test-article" };
-const LOAD_MODELS = { "": "none", spring_damper_mass: "spring-damper-mass", hinge_table: "hinge table" };
+const LOAD_MODELS = { "": "none", spring_damper_mass: "spring-damper-mass", hinge_table: "hinge table", fmu: "FMU (co-simulation)" };
 const NEW_LOAD = {
   spring_damper_mass: { model: "spring_damper_mass", stiffness_n_per_mm: 300, max_force_n: 5000 },
   hinge_table: { model: "hinge_table", position_mm: [-5, 0, 5], force_n: [[-1500, 0, 1500]], max_force_n: 5000 },
+  fmu: { model: "fmu", path: "hil/spring-damper.fmu", inputs: { position_mm: "x_mm" }, outputs: { force_n: "F_n" }, max_force_n: 5000 },
 };
+// An FMU's variable names (text): [path under virtual_load, label, required].
+const FMU_FIELDS = [
+  [["path"], "FMU file (absolute, or in the profile library)", true], [["outputs", "force_n"], "force output (N)", true],
+  [["inputs", "position_mm"], "position input (mm)", true], [["inputs", "velocity_mm_s"], "velocity input (mm/s)", false],
+  [["inputs", "acceleration_mm_s2"], "acceleration input (mm/s²)", false], [["inputs", "time_s"], "time input (s)", false],
+];
 // Each load model's number fields (virtual_load.py): [name, label with its unit].
 const LOAD_FIELDS = {
   spring_damper_mass: [["stiffness_n_per_mm", "stiffness k (N/mm)"], ["damping_n_s_per_mm", "damping c (N·s/mm)"], ["mass_kg", "mass m (kg)"], ["preload_n", "preload (N)"], ["dead_band_mm", "dead band (mm)"], ["backlash_mm", "backlash (mm)"], ["max_force_n", "max force (N)"], ["inertia_compensation_kg", "bench inertia compensated (kg)"]],
   hinge_table: [["rate_n_s_per_mm", "rate term (N·s/mm)"], ["max_force_n", "max force (N)"], ["inertia_compensation_kg", "bench inertia compensated (kg)"]],
+  fmu: [["max_force_n", "max force (N)"], ["inertia_compensation_kg", "bench inertia compensated (kg)"]],
 };
 
 // "1, 2.5, 4" (commas, semicolons, tabs or spaces) -> numbers.
@@ -169,6 +177,14 @@ export class ProfileEditor {
     const fields = el("div", { class: "editor-grid" });
     for (const [name, text] of LOAD_FIELDS[load.model]) fields.append(this.input(["virtual_load", name], text, load[name], { required: name === "stiffness_n_per_mm" || name === "max_force_n" }));
     box.append(fields);
+    if (load.model === "fmu") {
+      const names = el("div", { class: "editor-grid" });
+      for (const [key, text, required] of FMU_FIELDS) {
+        const value = key.reduce((node, part) => (node ? node[part] : undefined), load);
+        names.append(this.input(["virtual_load", ...key], text, value, { type: "text", required, unsetEmpty: !required }));
+      }
+      box.append(names);
+    }
     if (load.model === "hinge_table") {
       box.append(el("div", { class: "editor-grid" },
         this.numbers(["virtual_load", "position_mm"], "positions (mm, comma-separated, increasing)", load.position_mm, 2, parseRow, (v) => v.join(", ")),
@@ -212,12 +228,12 @@ export class ProfileEditor {
     return text;
   }
 
-  input(path, labelText, value, { type = "number", required = false, min } = {}) {
+  input(path, labelText, value, { type = "number", required = false, min, unsetEmpty = false } = {}) {
     const control = el("input", { type, step: type === "number" ? "any" : undefined, min, required });
     control.value = value === null || value === undefined ? "" : String(value);
     control.addEventListener("input", () => {
       const raw = control.value.trim();
-      this.set(path, type === "number" ? (raw === "" ? undefined : Number(raw)) : control.value);
+      this.set(path, type === "number" ? (raw === "" ? undefined : Number(raw)) : raw === "" && unsetEmpty ? undefined : control.value);
     });
     return this.field(path, labelText, control, OPTIONAL_HINT[path[path.length - 1]] && !required ? OPTIONAL_HINT[path[path.length - 1]] : "");
   }

@@ -159,6 +159,13 @@ async function checkProfile() {
 function showLoadVerdict(load) {
   $("check-load").hidden = $("plot-impedance").hidden = !load;
   if (!load) return;
+  if (load.external) {  // an FMU: checked by loading it (a refusal is a 422 naming the field), not linearised
+    const e = load.external;
+    $("check-load").textContent = `Virtual load accepted: FMU ${e.fmu} (${e.file}, FMI ${e.fmi_version}), SHA-256 ${e.sha256}; step cost p99 ${fmt(e.step_cost_p99_s * 1e6, 3)} µs (at most 30 % of the period); not linearised: no margins or rendered band`;
+    $("check-load").dataset.accepted = "true";
+    $("plot-impedance").hidden = true;
+    return Plotly.purge($("plot-impedance"));
+  }
   const { margins: m, rendered_dual_ten_hz: band, bode } = load;
   const verdict = m.accepted ? "Virtual load accepted" : `Virtual load REFUSED: ${m.reason}`;
   const bandText = band ? `; rendered dual-ten band: gain ${fmt(band.gain_hz, 3)} Hz, phase ${fmt(band.phase_hz, 3)} Hz, both ${fmt(band.combined_hz, 3)} Hz` : "";

@@ -49,3 +49,12 @@ def fmu_profile(path, duration_s: float = 3.0, nan_after_s: float = -1.0, stiffn
             "max_force_n": 5000,
         },
     }
+
+
+def stream_profile(port: int, duration_s: float = 3.0, stale_after_s: float = 0.2, **load) -> dict:
+    """A profile whose virtual load streams in on UDP ``port`` (its force, unless ``load`` says
+    otherwise) against a 5 mm, 2 Hz test-article sine."""
+    body = fmu_profile("unused.fmu", duration_s)
+    body["name"] = "stream load"
+    body["virtual_load"] = {"model": "stream", "port": port, "stale_after_s": stale_after_s, "max_force_n": 5000, **load}
+    return body

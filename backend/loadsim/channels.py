@@ -33,6 +33,12 @@ REGISTRY: tuple[Channel, ...] = (
     Channel("pressure_b_mpa", "MPa", "rod-side chamber pressure"),
     Channel("test_setpoint_mm", "mm", "test-article set-point from the profile"),
     Channel("virtual_load_n", "N", "the virtual load's force, included in force_ref_n (0 without a load)"),
+    Channel(
+        "virtual_load_input",
+        "",
+        "the input of a virtual load evaluated outside the compiled step, per tick: an FMU's force in N, a stream's "
+        "received value (its force in N or the flight condition); 0 otherwise",
+    ),
 )
 #: Channel name -> unit, in record order.
 UNITS: dict[str, str] = {c.name: c.unit for c in REGISTRY}

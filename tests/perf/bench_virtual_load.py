@@ -7,15 +7,26 @@ A worker on the simulated bench starts a run of each kind; the tick's compiled `
 computes before the write) is then called in a compiled loop on the worker's own bound
 arguments, and the load model alone likewise. Medians of repeats, in ns per tick; the goal
 is at most 2 us added to the tick by a built-in model.
+
+Then the loads evaluated in Python each tick: the example FMU (built from profiles/hil/fmu-src
+into a temporary directory) with its load-time step cost p99 (the refusal's measure, CPU
+time; budget 30 % of the period), and the per-tick cost (wall clock, median and p99 over
+``EXTERNAL_CALLS`` calls) of the FMU's evaluation and of a stream's non-blocking read while a
+sender on loopback sends frames at 1 kHz.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.compiled import njit
@@ -23,11 +34,15 @@ from loadsim.controller import virtual_load as vload
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.runtime import tick as kernel
+from loadsim.runtime.external_load import COST_BUDGET_FRACTION, open_external
 from loadsim.runtime.worker import Worker
+from tests.stream_sender import StreamSender, free_udp_port
+from tests.virtual_loads import fmu_profile, stream_profile
 
 ROOT = Path(__file__).resolve().parents[2]
 GOAL_ADDED_NS = 2000.0
 CALLS = 200_000
+EXTERNAL_CALLS = 5000
 _MOTION = {"test_article": [{"type": "sine", "duration_s": 60, "amplitude": 5, "freq_hz": 2}], "fade_in_s": 1, "fade_out_s": 1}
 LOADS = {
     "none": None,
@@ -107,6 +122,51 @@ def main() -> None:
         added = tick_ns - base_ns
         met = "-" if label == "none" else "met" if added <= GOAL_ADDED_NS else "missed"
         print(f"{label:10} {tick_ns:>11.1f} {added:>9.1f} {model_ns:>9.1f}  {met}")
+    _external(bench.controller.period_s)
+
+
+def _evaluate_costs_us(external, pace_s: float = 0.0) -> tuple[float, float]:
+    """(median, p99) in us of ``external.evaluate`` over EXTERNAL_CALLS ticks of a 5 mm, 2 Hz motion."""
+    costs = np.empty(EXTERNAL_CALLS)
+    for k in range(EXTERNAL_CALLS):
+        t_s = k * 1e-3
+        start = time.perf_counter_ns()
+        external.evaluate(5 * math.sin(2 * math.pi * 2 * t_s), 0.0, 0.0, t_s)
+        costs[k] = (time.perf_counter_ns() - start) / 1e3
+        if pace_s:
+            time.sleep(pace_s)
+    return float(np.median(costs)), float(np.percentile(costs, 99))
+
+
+def _external(period_s: float) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "spring-damper.fmu"
+        subprocess.run(
+            [sys.executable, str(ROOT / "profiles" / "hil" / "fmu-src" / "build_fmu.py"), str(path)], check=True, capture_output=True
+        )
+        fmu = open_external(Profile.model_validate(fmu_profile(path)).virtual_load, period_s)
+        try:
+            p99_us = fmu.info()["step_cost_p99_s"] * 1e6
+            fmu_median, fmu_p99 = _evaluate_costs_us(fmu)
+        finally:
+            fmu.close()
+    port = free_udp_port()
+    sender = StreamSender(port, lambda t: 400 * math.sin(2 * math.pi * 2 * t), duration_s=30.0)
+    sender.start()
+    stream = open_external(Profile.model_validate(stream_profile(port, stale_after_s=1.0)).virtual_load, period_s)
+    try:
+        time.sleep(0.05)
+        stream_median, stream_p99 = _evaluate_costs_us(stream, pace_s=period_s)
+        frames = stream.info()["frames"]
+    finally:
+        stream.close()
+        sender.stop()
+    budget_us = COST_BUDGET_FRACTION * period_s * 1e6
+    print()
+    print(f"loads evaluated in Python each tick, {EXTERNAL_CALLS} ticks (period {period_s * 1e6:g} us)")
+    print(f"FMU load-time step cost p99 (CPU time): {p99_us:.1f} us (budget {budget_us:.0f} us)")
+    print(f"FMU evaluate per tick (wall clock):      median {fmu_median:.1f} us, p99 {fmu_p99:.1f} us")
+    print(f"stream read per tick (wall clock):       median {stream_median:.1f} us, p99 {stream_p99:.1f} us ({frames} frames kept)")
 
 
 if __name__ == "__main__":

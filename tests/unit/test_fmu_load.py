@@ -51,8 +51,8 @@ def test_the_force_follows_the_motion_toward_the_load(spring_fmu):
     """x, v are measured toward the load actuator from the first call's position: F = k x + c v."""
     external = open_external(_load(spring_fmu, parameters={"k_n_per_mm": 200.0, "c_n_s_per_mm": 3.0}), 0.001)
     try:
-        assert external.force_n(2.0, 0.0, 0.0, 0.0) == 0.0
-        assert external.force_n(1.5, -10.0, 0.0, 0.001) == pytest.approx(200 * 0.5 + 3 * 10)
+        assert external.evaluate(2.0, 0.0, 0.0, 0.0) == 0.0
+        assert external.evaluate(1.5, -10.0, 0.0, 0.001) == pytest.approx(200 * 0.5 + 3 * 10)
         info = external.info()
     finally:
         external.close()
@@ -105,9 +105,9 @@ def test_nan_from_the_fmu_is_a_load_fault(spring_fmu):
     external = open_external(_load(spring_fmu, parameters={"k_n_per_mm": 300.0, "nan_after_s": 0.005}), 0.001)
     try:
         for k in range(5):
-            assert math.isfinite(external.force_n(0.0, 0.0, 0.0, k * 0.001))
+            assert math.isfinite(external.evaluate(0.0, 0.0, 0.0, k * 0.001))
         with pytest.raises(LoadFault, match=r"FMU spring_damper returned nan at t = 0.0050 s"):
-            external.force_n(0.0, 0.0, 0.0, 0.005)
+            external.evaluate(0.0, 0.0, 0.0, 0.005)
     finally:
         external.close()
 

@@ -52,7 +52,7 @@ def _errors(data: dict) -> list[tuple[tuple, str]]:
         ({**_TABLE, "rate_n_s_per_mm": -1}, ("virtual_load", "rate_n_s_per_mm"), "greater than or equal to 0"),
         ({**_TABLE, "position_mm": list(range(101)), "force_n": [list(range(101))] * 100, "schedule_time_s": list(range(100))},
          ("virtual_load", "force_n"), "exceed the 10000 limit"),
-        ({"model": "fmu", "max_force_n": 1}, ("virtual_load",), "does not match any of the expected tags"),
+        ({"model": "neural_net", "max_force_n": 1}, ("virtual_load",), "does not match any of the expected tags"),
         ({**_SPRING, "load_aware_ff": "maybe"}, ("virtual_load", "load_aware_ff"), "valid boolean"),
         ({**_TABLE, "inertia_compensation_kg": -5}, ("virtual_load", "inertia_compensation_kg"), "greater than or equal to 0"),
     ],

@@ -38,15 +38,17 @@ _PA = column("pressure_a_mpa")
 _PB = column("pressure_b_mpa")
 _SETPOINT = column("test_setpoint_mm")
 _LOAD = column("virtual_load_n")
+_LOAD_INPUT = column("virtual_load_input")
 
 #: Channels compared between a record and its replay through the model.
 RESIDUAL_CHANNELS = ("force_n", "command_v", "spool_v", "load_position_mm", "load_velocity_mm_s", "pressure_a_mpa", "pressure_b_mpa")
 
 
 @njit(cache=True)
-def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n):
+def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n, load_input):
     """Fill one record row from what a tick read, commanded and estimated (``reference`` the
-    total, ``load_n`` the virtual load's part of it)."""
+    total, ``load_n`` the virtual load's part of it, ``load_input`` the input of a load
+    evaluated outside the compiled step)."""
     row[_REF] = reference
     row[_FORCE] = reading[sensors.FORCE]
     row[_COMMAND] = command_v
@@ -59,6 +61,7 @@ def record_row(row, reference, command_v, reading, cstate, setpoint_mm, load_n):
     row[_PB] = reading[sensors.PRESSURE_B]
     row[_SETPOINT] = setpoint_mm
     row[_LOAD] = load_n
+    row[_LOAD_INPUT] = load_input
 
 
 @njit(cache=True)
@@ -91,7 +94,7 @@ def _finish(k, x, cstate, pp, cp, command_line, reference, setpoint_mm, load, pe
     )
     force_ref = reference[k] + load_n
     u = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
-    record_row(out[k], force_ref, u, reading, cstate, setpoint_mm[k], load_n)
+    record_row(out[k], force_ref, u, reading, cstate, setpoint_mm[k], load_n, load_state[vload.EXTERNAL_N])
     applied[0] = u
     delay.shift(command_line.ring, command_line.head, applied)
     speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
@@ -113,7 +116,7 @@ def _external_loop(external, x, cstate, pp, cp, sp, command_line, measurement_li
     reading, load_state = buffers[1], load[2]
     for k in range(reference.shape[0]):
         first = _observe(k, x, cstate, cp, sp, measurement_line, reading)
-        load_state[vload.EXTERNAL_N] = external.force_n(
+        load_state[vload.EXTERNAL_N] = external.evaluate(
             reading[sensors.TEST_POSITION], cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
         )
         _finish(k, x, cstate, pp, cp, command_line, reference, setpoint_mm, load, period_s, substeps, out, buffers, first)
@@ -135,7 +138,7 @@ def run_loop(
     ``controller``: the parameters a record ran with (default: designed from this bench);
     ``virtual_load``: a load whose force is added to the reference every tick; ``external``:
     for a load not compiled (an FMU), the object that evaluates it
-    (:class:`loadsim.runtime.external_load.ExternalLoad`: its ``force_n`` called each tick)."""
+    (:class:`loadsim.runtime.external_load.ExternalLoad`: its ``evaluate`` called each tick)."""
     compiled = virtual_load is None or virtual_load.model in COMPILED_MODELS
     if compiled != (external is None):
         raise ConfigError("a virtual load that is not compiled needs its external evaluator, and only such a load has one")

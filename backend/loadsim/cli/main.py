@@ -227,7 +227,14 @@ def _simulate(args) -> tuple[dict, str]:
         band = excitation_band_hz(profile)
         if at_hz and band is None:
             raise ConfigError("--at-hz needs a chirp or multisine force reference; use `loadsim frf` on the record")
-        record = predict(bench, profile)
+        from loadsim.runtime.external_load import open_external
+
+        external = open_external(profile.virtual_load, bench.controller.period_s)  # an FMU's checks refuse it here
+        try:
+            record = predict(bench, profile, external)
+        finally:
+            if external is not None:
+                external.close()
         result = run_metrics(record, bench.valve.max_command_v, profile.mode == "open_loop", band, at_hz)
         result.update(virtual_load_metrics(record, profile))
         result["warnings"] = profile.bench_warnings(bench.name)

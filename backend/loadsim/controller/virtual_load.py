@@ -7,8 +7,9 @@ whatever the model. Kind 0 is no load: :func:`force` returns 0.0 at once. A mode
 not compiled (an FMU: :data:`~loadsim.profiles.COMPILED_MODELS`) packs as kind EXTERNAL: the
 caller evaluates it in Python between :func:`loadsim.controller.step.observe` and this, and
 writes its force to the state's EXTERNAL_N, which :func:`force_and_rate` takes as the model's
-force (then compensated and clamped like any other). The motion and sign conventions are
-those of :mod:`loadsim.profiles.virtual_load`.
+force (then compensated and clamped like any other); a stream of a flight condition packs as
+a HINGE_TABLE scheduled by that slot (SCHEDULE_INPUT) instead of by time. The motion and sign
+conventions are those of :mod:`loadsim.profiles.virtual_load`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from loadsim.compiled import njit
-from loadsim.profiles import COMPILED_MODELS, HingeTable, Profile, SpringDamperMass, VirtualLoad, sample_profile
+from loadsim.profiles import COMPILED_MODELS, HingeTable, Profile, SpringDamperMass, StreamLoad, VirtualLoad, sample_profile
 
 __all__ = [
     "NONE",
@@ -50,7 +51,8 @@ POSITIONS = 8  # a table's position points
 ROWS = 9  # a table's schedule rows
 LOAD_AWARE = 10  # 1.0: the reference feedforward takes the load's rate from the model
 COMPENSATION = 11  # the bench inertia in kg the law cancels (0 for the load model alone)
-HEADER_SIZE = 12
+SCHEDULE_INPUT = 12  # 1.0: a table scheduled by EXTERNAL_N (a streamed flight condition), not by time
+HEADER_SIZE = 13
 # State layout.
 STARTED = 0
 X_START = 1
@@ -73,7 +75,15 @@ def pack(load: VirtualLoad | None, compensated: bool = True) -> tuple[np.ndarray
     params[MAX_FORCE] = load.max_force_n
     params[LOAD_AWARE] = float(load.load_aware_ff)
     params[COMPENSATION] = load.inertia_compensation_kg if compensated else 0.0
-    if load.model not in COMPILED_MODELS:
+    if isinstance(load, StreamLoad) and load.carries == "condition":
+        params[KIND] = HINGE_TABLE
+        params[SCHEDULE_INPUT] = 1.0
+        params[LOAD_AWARE] = 0.0  # the condition's rate is not known
+        params[DAMPING] = load.rate_n_s_per_mm
+        params[POSITIONS] = len(load.position_mm)
+        params[ROWS] = len(load.force_n)
+        table = np.concatenate([load.position_mm, load.condition, np.ravel(load.force_n)]).astype(np.float64)
+    elif load.model not in COMPILED_MODELS:
         params[KIND] = EXTERNAL
         params[LOAD_AWARE] = 0.0  # its rate is not known
     elif isinstance(load, SpringDamperMass):
@@ -181,7 +191,10 @@ def force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
         f = params[PRELOAD] + params[STIFFNESS] * end + params[DAMPING] * v + 1e-3 * params[MASS] * a
         rate = (params[STIFFNESS] * v if engaged else 0.0) + params[DAMPING] * a
     else:
-        f, slope, schedule_rate = _table(params, table, x, t_s)
+        by_input = params[SCHEDULE_INPUT] != 0.0
+        f, slope, schedule_rate = _table(params, table, x, state[EXTERNAL_N] if by_input else t_s)
+        if by_input:
+            schedule_rate = 0.0
         f += params[DAMPING] * v
         rate = slope * v + schedule_rate + params[DAMPING] * a
     f -= 1e-3 * params[COMPENSATION] * a  # the bench's residual inertia cancelled (its jerk left out of the rate)

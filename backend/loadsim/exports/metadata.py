@@ -13,7 +13,10 @@ import loadsim
 from loadsim.jsonsafe import finite_or_none
 from loadsim.storage.models import BenchConfigVersion, Run
 
-__all__ = ["run_metadata", "utc_text"]
+__all__ = ["STREAM_COUNTS", "run_metadata", "utc_text"]
+
+#: A streamed virtual load's counters, as its run's timing records them (runtime.external_load.Stream).
+STREAM_COUNTS = ("frames", "dropped", "malformed", "lost", "late")
 
 
 def utc_text(value: datetime | None) -> str:
@@ -28,6 +31,7 @@ def _json(value) -> str:
 def run_metadata(engine: Engine, run: Run) -> dict[str, str | float | int]:
     """Flat metadata of a run for file headers: text and numbers only, dicts as JSON text."""
     load = run.profile_snapshot.get("virtual_load") or {}
+    stream = (run.timing or {}).get("virtual_load") or {}
     with Session(engine) as reader:
         config_version = reader.scalar(select(BenchConfigVersion.version).where(BenchConfigVersion.id == run.bench_config_version_id))
     return {
@@ -52,4 +56,6 @@ def run_metadata(engine: Engine, run: Run) -> dict[str, str | float | int]:
         "virtual_load_model": load.get("model", ""),
         "virtual_load_fmu": Path(load["path"]).name if load.get("model") == "fmu" else "",
         "virtual_load_fmu_sha256": (load.get("sha256") or "") if load.get("model") == "fmu" else "",
+        **{f"virtual_load_stream_{key}": int(stream.get(key, 0)) for key in STREAM_COUNTS},
+        "virtual_load_stream_max_gap_s": float(stream.get("max_gap_s", 0.0)),
     }

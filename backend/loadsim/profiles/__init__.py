@@ -29,7 +29,15 @@ from loadsim.profiles.schema import (
     TableSegment,
     segment_end_values,
 )
-from loadsim.profiles.virtual_load import COMPILED_MODELS, MAX_LOAD_TABLE_CELLS, FmuLoad, HingeTable, SpringDamperMass, VirtualLoad
+from loadsim.profiles.virtual_load import (
+    COMPILED_MODELS,
+    MAX_LOAD_TABLE_CELLS,
+    FmuLoad,
+    HingeTable,
+    SpringDamperMass,
+    StreamLoad,
+    VirtualLoad,
+)
 
 __all__ = [
     "DURATION_TOLERANCE_S",
@@ -62,6 +70,7 @@ __all__ = [
     "SineSegment",
     "SpringDamperMass",
     "StepSegment",
+    "StreamLoad",
     "StoredText",
     "TableSegment",
     "VirtualLoad",

@@ -30,6 +30,7 @@ __all__ = [
     "FmuOutputs",
     "HingeTable",
     "SpringDamperMass",
+    "StreamLoad",
     "VirtualLoad",
 ]
 
@@ -107,13 +108,7 @@ class HingeTable(_Load):
     @field_validator("force_n")
     @classmethod
     def _rows(cls, rows: list[list[float]], info: ValidationInfo) -> list[list[float]]:
-        columns = len(info.data.get("position_mm", rows[0]))
-        for index, row in enumerate(rows):
-            if len(row) != columns:
-                raise ValueError(f"row {index} has {len(row)} values; position_mm has {columns}")
-        if len(rows) * columns > MAX_LOAD_TABLE_CELLS:
-            raise ValueError(f"{len(rows)} x {columns} values exceed the {MAX_LOAD_TABLE_CELLS} limit")
-        return rows
+        return _table_rows(rows, info)
 
     @field_validator("schedule_time_s")
     @classmethod
@@ -122,6 +117,17 @@ class HingeTable(_Load):
         if len(times) != rows and not (rows == 1 and not times):
             raise ValueError(f"has {len(times)} times for {rows} rows of force_n")
         return _increasing(times)
+
+
+def _table_rows(rows: list[list[float]], info: ValidationInfo) -> list[list[float]]:
+    """A table's force rows, each as long as its ``position_mm``, their cells bounded."""
+    columns = len(info.data.get("position_mm", rows[0] if rows else ()))
+    for index, row in enumerate(rows):
+        if len(row) != columns:
+            raise ValueError(f"row {index} has {len(row)} values; position_mm has {columns}")
+    if len(rows) * columns > MAX_LOAD_TABLE_CELLS:
+        raise ValueError(f"{len(rows)} x {columns} values exceed the {MAX_LOAD_TABLE_CELLS} limit")
+    return rows
 
 
 def _increasing(axis: list[float]) -> list[float]:
@@ -182,8 +188,60 @@ class FmuLoad(_Load):
         return values
 
 
+class StreamLoad(_Load):
+    """A load streamed over UDP from outside (a flight simulator), one frame per tick or so
+    (the frame: docs/virtual-loads.md). With ``carries: force_n`` each frame's value is the
+    load's force in N; with ``carries: condition`` it is a flight condition (dynamic pressure,
+    Mach) that schedules a hinge table: ``force_n`` rows against ``position_mm``, one row per
+    ``condition`` value, bilinear and flat beyond the ends as :class:`HingeTable`, plus
+    ``rate_n_s_per_mm`` v. The worker reads the newest frame each tick; no frame for
+    ``stale_after_s`` (or none by then) unloads the run with the cause. Not compiled for the
+    socket: the worker reads it and prediction replays the values a run received."""
+
+    model: Literal["stream"] = "stream"
+    port: int = Field(ge=1024, le=65535, description="Local UDP port the frames arrive on (bound on 127.0.0.1).")
+    stale_after_s: float = Field(0.05, gt=0, le=5, description="A stream silent this long (or silent from the start) unloads the run.")
+    carries: Literal["force_n", "condition"] = Field("force_n", description="What a frame's value is: the force, or a flight condition.")
+    position_mm: list[float] = Field(
+        default_factory=list, max_length=MAX_LOAD_TABLE_CELLS, description="A condition table's position axis in mm."
+    )
+    force_n: list[list[float]] = Field(
+        default_factory=list, max_length=MAX_LOAD_TABLE_CELLS, description="A condition table's force rows in N, one per condition."
+    )
+    condition: list[float] = Field(
+        default_factory=list,
+        max_length=MAX_LOAD_TABLE_CELLS,
+        validate_default=True,
+        description="The condition of each row, strictly increasing.",
+    )
+    rate_n_s_per_mm: float = Field(0.0, ge=0, description="A condition table's rate term in N s/mm on v.")
+
+    @field_validator("position_mm")
+    @classmethod
+    def _positions(cls, axis: list[float]) -> list[float]:
+        return _increasing(axis)
+
+    @field_validator("force_n")
+    @classmethod
+    def _rows(cls, rows: list[list[float]], info: ValidationInfo) -> list[list[float]]:
+        return _table_rows(rows, info)
+
+    @field_validator("condition")
+    @classmethod
+    def _condition(cls, axis: list[float], info: ValidationInfo) -> list[float]:
+        rows, positions = info.data.get("force_n", []), info.data.get("position_mm", [])
+        if info.data.get("carries") == "force_n" and (axis or rows or positions):
+            raise ValueError("a stream that carries the force has no table (position_mm, force_n, condition)")
+        if info.data.get("carries") == "condition":
+            if len(positions) < 2:
+                raise ValueError("a stream that carries a condition needs a table: position_mm of at least 2 points")
+            if len(axis) != len(rows) or not rows:
+                raise ValueError(f"has {len(axis)} values for {len(rows)} rows of force_n (one each, at least one)")
+        return _increasing(axis)
+
+
 #: A profile's virtual load, told apart by ``model``.
-VirtualLoad = Annotated[SpringDamperMass | HingeTable | FmuLoad, Field(discriminator="model")]
-LOAD_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable, FmuLoad))
+VirtualLoad = Annotated[SpringDamperMass | HingeTable | FmuLoad | StreamLoad, Field(discriminator="model")]
+LOAD_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable, FmuLoad, StreamLoad))
 #: The models the compiled tick evaluates itself; any other is evaluated in Python each tick.
 COMPILED_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable))

@@ -21,7 +21,7 @@ from loadsim.analysis.metric_registry import METRICS
 from loadsim.analysis.metrics import excitation_band_hz
 from loadsim.channels import SIGNALS, UNITS
 from loadsim.errors import ConfigError
-from loadsim.exports.metadata import utc_text
+from loadsim.exports.metadata import STREAM_COUNTS, utc_text
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import saturation_curves
 from loadsim.profiles import Profile, sample_count
@@ -199,6 +199,10 @@ def _summary(session: Session, run: Run, profile: Profile, level: int) -> Fragme
         rows.append(("virtual load", load.model))
     if load is not None and load.model == "fmu":
         rows.append(("FMU", f"{Path(load.path).name}, SHA-256 {load.sha256 or 'not recorded'}"))
+    stream = (run.timing or {}).get("virtual_load") or {}
+    if stream.get("model") == "stream":
+        rows.append(("stream (frames, dropped, malformed, lost, late)", ", ".join(str(stream[key]) for key in STREAM_COUNTS)))
+        rows.append(("stream's longest gap (s)", stream["max_gap_s"]))
     return Fragment("Run summary", table(rows), level)
 
 

@@ -1,12 +1,16 @@
 """Virtual loads evaluated in Python every tick, beside the compiled step: an FMU through fmpy.
 
-The worker calls :meth:`ExternalLoad.force_n` between the compiled halves of the tick (after the
+The worker calls :meth:`ExternalLoad.evaluate` between the compiled halves of the tick (after the
 observer, :func:`loadsim.runtime.tick.observe`) and prediction's loop does the same
 (:func:`loadsim.analysis.predict.run_loop` with ``external``), so the one-loop equality holds;
 the force then enters the tick as a compiled model's does (kind EXTERNAL of
 :mod:`loadsim.controller.virtual_load`: the ``virtual_load_n`` channel, the clamp at
 ``max_force_n``). A failure (an exception, a non-finite force) raises :class:`LoadFault`, which
 the worker turns into a trip and a controlled unload in that tick.
+
+A stream (:class:`loadsim.profiles.StreamLoad`) is read from its UDP socket (:class:`Stream`,
+the frame :data:`FRAME`); prediction replays the values a run received (:class:`Replayed`,
+from the run's ``virtual_load_input`` channel).
 
 An FMU (:class:`loadsim.profiles.FmuLoad`) is checked when it is loaded: a missing file, a
 variable missing or not a real of the right causality, no co-simulation interface, or a step
@@ -21,6 +25,8 @@ import ctypes
 import hashlib
 import math
 import shutil
+import socket
+import struct
 import tempfile
 import time
 from pathlib import Path
@@ -28,15 +34,19 @@ from pathlib import Path
 import numpy as np
 
 from loadsim.errors import ConfigError
-from loadsim.profiles import COMPILED_MODELS, FmuLoad, VirtualLoad, profiles_dir
+from loadsim.profiles import COMPILED_MODELS, FmuLoad, StreamLoad, VirtualLoad, profiles_dir
 
 __all__ = [
     "COST_BUDGET_FRACTION",
     "COST_STEPS",
+    "FRAME",
+    "FRAME_MAGIC",
     "ExternalLoad",
     "Fmu",
     "LoadFault",
     "LoadRefused",
+    "Replayed",
+    "Stream",
     "fmu_file",
     "open_external",
 ]
@@ -46,6 +56,11 @@ COST_STEPS = 2000
 COST_BUDGET_FRACTION = 0.30
 _REAL_TYPES = ("Real", "Float64")  # FMI 2.0, FMI 3.0
 _INPUTS = ("position_mm", "velocity_mm_s", "acceleration_mm_s2", "time_s")
+#: A stream's frame, little-endian, 24 bytes: magic, sequence number (uint32, increasing by one
+#: per frame), the sender's timestamp in s (float64), the value (float64: the force in N or the
+#: flight condition).
+FRAME = struct.Struct("<4sIdd")
+FRAME_MAGIC = b"LSVL"
 
 
 class LoadFault(ConfigError):
@@ -71,19 +86,22 @@ class ExternalLoad:
     def __init__(self) -> None:
         self._start_mm = math.nan
 
-    def force_n(self, test_position_mm: float, test_speed_mm_s: float, test_accel_mm_s2: float, t_s: float) -> float:
-        """The model's force in N (unclamped); :class:`LoadFault` when it fails."""
+    def evaluate(self, test_position_mm: float, test_speed_mm_s: float, test_accel_mm_s2: float, t_s: float) -> float:
+        """The tick's input to the compiled step: the model's force in N (unclamped), or for a
+        stream of a flight condition that condition; :class:`LoadFault` when it fails."""
         if math.isnan(self._start_mm):
             self._start_mm = test_position_mm
         try:
-            force = self._force_n(self._start_mm - test_position_mm, -test_speed_mm_s, -test_accel_mm_s2, t_s)
+            value = self._evaluate(self._start_mm - test_position_mm, -test_speed_mm_s, -test_accel_mm_s2, t_s)
+        except LoadFault:
+            raise
         except Exception as exc:
             raise LoadFault(f"{self.name} failed at t = {t_s:.4f} s: {type(exc).__name__}: {exc}") from None
-        if not math.isfinite(force):
-            raise LoadFault(f"{self.name} returned {force} at t = {t_s:.4f} s")
-        return force
+        if not math.isfinite(value):
+            raise LoadFault(f"{self.name} returned {value} at t = {t_s:.4f} s")
+        return value
 
-    def _force_n(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
+    def _evaluate(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
         raise NotImplementedError
 
     def close(self) -> None:
@@ -159,7 +177,7 @@ class Fmu(ExternalLoad):
             raise
         self._values = np.zeros(len(_INPUTS))
 
-    def _force_n(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
+    def _evaluate(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
         values = self._values
         values[0], values[1], values[2], values[3] = x_mm, v_mm_s, a_mm_s2, t_s
         return self._step(values, self._slots, t_s)
@@ -273,11 +291,115 @@ def _step_cost_p99_s(md, unzipped: str, input_refs, output_ref, parameters, peri
     return float(np.percentile(costs_s, 99))
 
 
+class Stream(ExternalLoad):
+    """A stream's socket on 127.0.0.1:``port``, read without blocking once per tick: every
+    datagram waiting is read (``recv_into`` one preallocated buffer) and the newest valid
+    frame's value kept; a frame whose sequence number is not above the last one kept is dropped
+    (a duplicate or out of order), a datagram that is not a frame too, and both are counted.
+    Silent for ``stale_after_s`` of wall-clock time (or from its opening), it raises
+    :class:`LoadFault` ("stale"). The run's statistics: frames kept, dropped, malformed, lost
+    (gaps in the sequence), late (kept more than 1.5 periods after the one before) and the
+    longest gap between frames kept."""
+
+    def __init__(self, load: StreamLoad, period_s: float):
+        super().__init__()
+        self.name = f"stream on UDP port {load.port}"
+        self.port, self.stale_after_s, self.period_s = load.port, load.stale_after_s, period_s
+        self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._socket.bind(("127.0.0.1", load.port))
+        except OSError as exc:
+            self._socket.close()
+            raise LoadRefused(("port",), f"cannot listen on UDP port {load.port}: {exc.strerror or exc}") from None
+        self._socket.setblocking(False)
+        self._buffer = bytearray(FRAME.size + 1)  # one byte over: a longer datagram shows as too long
+        self._sequence = -1
+        self._value = 0.0  # until the first frame: no force (a condition table at its lowest row)
+        self._opened_s = time.monotonic()  # staleness and gaps in wall-clock time: the sender's is real time
+        self._received_s = math.nan  # when the last frame kept arrived
+        self.frames = self.dropped = self.malformed = self.lost = self.late = 0
+        self.max_gap_s = 0.0
+
+    def _evaluate(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
+        receive, buffer, unpack = self._socket.recv_into, self._buffer, FRAME.unpack_from
+        now_s = time.monotonic()
+        while True:
+            try:
+                size = receive(buffer)
+            except BlockingIOError:
+                break
+            if size != FRAME.size:
+                self.malformed += 1
+                continue
+            magic, sequence, _sent_s, value = unpack(buffer)
+            if magic != FRAME_MAGIC or not math.isfinite(value):
+                self.malformed += 1
+                continue
+            if sequence <= self._sequence:
+                self.dropped += 1
+                continue
+            if self._sequence >= 0:
+                self.lost += sequence - self._sequence - 1
+            self._sequence, self._value = sequence, value
+            self.frames += 1
+            self._kept(now_s)
+        last_s = self._opened_s if math.isnan(self._received_s) else self._received_s
+        if now_s - last_s >= self.stale_after_s:
+            since = "since the stream was opened" if math.isnan(self._received_s) else f"after frame {self._sequence}"
+            raise LoadFault(
+                f"{self.name} is stale: no frame for {now_s - last_s:.3f} s ({since}; stale after {self.stale_after_s:g} s) "
+                f"at t = {t_s:.4f} s"
+            )
+        return self._value
+
+    def _kept(self, now_s: float) -> None:
+        """Count the gap since the frame kept before (late: over 1.5 periods)."""
+        if not math.isnan(self._received_s):
+            gap_s = now_s - self._received_s
+            self.max_gap_s = max(self.max_gap_s, gap_s)
+            self.late += gap_s > 1.5 * self.period_s
+        self._received_s = now_s
+
+    def close(self) -> None:
+        self._socket.close()
+
+    def info(self) -> dict:
+        return {
+            "model": "stream",
+            "port": self.port,
+            "frames": self.frames,
+            "dropped": self.dropped,
+            "malformed": self.malformed,
+            "lost": self.lost,
+            "late": self.late,
+            "max_gap_s": self.max_gap_s,
+        }
+
+
+class Replayed(ExternalLoad):
+    """The values a run's load received, one per tick (its ``virtual_load_input`` channel over
+    the profile's samples), given back in order: a stream's run replayed by prediction."""
+
+    name = "replayed stream"
+
+    def __init__(self, values: np.ndarray):
+        super().__init__()
+        self._values = np.asarray(values, dtype=np.float64)
+        self._next = 0
+
+    def _evaluate(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
+        value = self._values[self._next]
+        self._next += 1
+        return float(value)
+
+
 def open_external(load: VirtualLoad | None, period_s: float, measure: bool = True) -> ExternalLoad | None:
     """The evaluator of a load that is not compiled (None for no load or a compiled one);
-    ``measure``: time its step cost and refuse one over budget (at check and run start)."""
+    ``measure``: time an FMU's step cost and refuse one over budget (at check and run start)."""
     if load is None or load.model in COMPILED_MODELS:
         return None
     if isinstance(load, FmuLoad):
         return Fmu(load, period_s, measure)
+    if isinstance(load, StreamLoad):
+        return Stream(load, period_s)
     raise TypeError(f"no evaluator for the virtual load {load.model!r}")

@@ -78,6 +78,9 @@ class LastRun(BaseModel):
     timing: Timing
     io: dict[str, Any] = Field(description="the bench I/O's counters (e.g. frames sent, lost)")
     realtime: dict[str, str] = Field(description="real-time privileges asked for, and whether each was granted")
+    virtual_load: dict[str, Any] | None = Field(
+        None, description="a virtual load evaluated outside the compiled step: what it was (an FMU's hash) and a stream's statistics"
+    )
 
 
 class WorkerStatus(BaseModel):

@@ -293,7 +293,7 @@ def record(a):
     st = a.k[0]
     row = a.row
     if st.has_run or st.ring:
-        record_row(row, st.reference, st.command_v, a.reading, a.cstate, st.setpoint_mm, st.load_n)
+        record_row(row, st.reference, st.command_v, a.reading, a.cstate, st.setpoint_mm, st.load_n, a.load_state[vload.EXTERNAL_N])
     if st.ring:
         write_row(a.ring_counters, a.ring_ticks, a.ring_values, st.tick, row)
     if st.has_run:

@@ -426,14 +426,17 @@ class Worker:
         """While the profile runs, the load evaluated in Python on this tick's reading and
         estimates, its force written for :func:`~loadsim.runtime.tick.prepare`; a failure trips
         the run to a controlled unload in this tick (cause ``virtual_load``)."""
+        load_state = self.run.load[2]
         if self.state != "running":
+            load_state[vload.EXTERNAL_N] = 0.0  # recorded: no input once the profile has ended
             return
         t_s = self._k[0]["index"] * self.period_s
         try:
-            self.run.load[2][vload.EXTERNAL_N] = external.force_n(
+            load_state[vload.EXTERNAL_N] = external.evaluate(
                 self._reading[sensors.TEST_POSITION], self._cstate[control.TEST_SPEED_EST], self._cstate[control.TEST_ACCEL_EST], t_s
             )
         except LoadFault as exc:
+            load_state[vload.EXTERNAL_N] = 0.0
             self._interlock(InterlockEvent("virtual_load", "unload", self.tick_count, str(exc), {"time_s": float(t_s)}))
 
     def after_tick(self) -> float:
@@ -514,6 +517,7 @@ class Worker:
             "timing": self.timing.summary(),
             "io": self.io.status(),
             "realtime": self.realtime,
+            "virtual_load": None if run.external is None else run.external.info(),
             "events": run.events[-100:],
         }
         run.journal.close(summary)

@@ -78,6 +78,8 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     run.duration_s = run.samples * run.period_s
     advance(run, RUNS, end_run_event(end_state or trailer.get("end_state", "interrupted")))
     run.timing = trailer.get("timing")
+    if run.timing is not None and trailer.get("virtual_load"):
+        run.timing = {**run.timing, "virtual_load": trailer["virtual_load"]}  # a stream's statistics beside the loop's
     run.trip_cause = cause or trailer.get("cause")
     run.ended_at = run.ended_at or datetime.now(UTC)
     run.metrics = run_record_metrics(run, record, tuple(run.response_at_hz)) if record is not None else None

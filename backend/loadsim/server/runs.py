@@ -135,10 +135,12 @@ def refuse_unstable_load(bench, load) -> None:
         )
 
 
-def pinned_external_load(bench, profile: ProfileBody) -> ProfileBody:
-    """``profile`` with its load that is not compiled checked (Invalid naming the field) and its
-    file pinned by SHA-256, so that the run's record names the very file it ran."""
+def checked_external_load(bench, profile: ProfileBody) -> ProfileBody:
+    """``profile`` with its load that is not compiled checked (Invalid naming the field) and an
+    FMU's file pinned by SHA-256, so that the run's record names the very file it ran."""
     info = check_external_load(bench, profile.virtual_load)
+    if profile.virtual_load.model != "fmu":
+        return profile
     return profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"sha256": info["sha256"]})})
 
 
@@ -161,7 +163,7 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
     if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
-        profile = pinned_external_load(state.bench, profile)
+        profile = checked_external_load(state.bench, profile)
     elif profile.virtual_load is not None:
         refuse_unstable_load(state.bench, profile.virtual_load)
     if profile.mode == "force":

@@ -1,0 +1,123 @@
+"""Virtual loads that are not compiled, on a real server: an FMU refused naming the field, a run
+to done whose record, report and export name the FMU and its hash, an FMU that returns NaN
+ending its run in an unload; a streamed load run to done with its statistics, and one whose
+stream stops unloading as stale."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+
+import h5py
+import numpy as np
+
+from tests.api.live import wait_bench_state, wait_run_final
+from tests.stream_sender import StreamSender, free_udp_port
+from tests.virtual_loads import fmu_profile, stream_profile
+
+
+def test_a_bad_fmu_is_refused_naming_the_field_at_check_and_run_start(idle_bench, make_user, spring_fmu, tmp_path):
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    missing = fmu_profile(tmp_path / "absent.fmu")
+    integer_input = fmu_profile(spring_fmu)
+    integer_input["virtual_load"]["inputs"]["position_mm"] = "steps"
+    for body, loc, reason in (
+        (missing, ["body", "profile", "virtual_load", "path"], "no FMU file"),
+        (integer_input, ["body", "profile", "virtual_load", "inputs", "position_mm"], "is Integer, not a real"),
+    ):
+        for path in ("/profiles/check", "/runs"):
+            refused = http.post(path, json={"profile": body})
+            assert refused.status_code == 422, (path, refused.text)
+            (error,) = refused.json()["detail"]
+            assert error["loc"] == loc and reason in error["msg"], (path, error)
+    assert http.get("/runs", params={"profile_name": "FMU spring"}).json() == []  # nothing half-started
+
+
+def test_an_fmu_run_runs_to_done_and_its_record_names_the_fmu(idle_bench, make_user, spring_fmu, tmp_path):
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    body = fmu_profile(spring_fmu, duration_s=3.0)
+    sha256 = hashlib.sha256(spring_fmu.read_bytes()).hexdigest()
+    check = http.post("/profiles/check", json={"profile": body})
+    assert check.status_code == 200, check.text
+    external = check.json()["virtual_load"]["external"]
+    assert external["fmu"] == "spring_damper" and external["sha256"] == sha256 and external["step_cost_p99_s"] < 0.3e-3
+    started = http.post("/runs", json={"profile": body})
+    assert started.status_code == 201, started.text
+    run = wait_run_final(http, started.json()["id"], 90)
+    assert run["state"] == "done", run["trip_cause"]
+    assert run["profile"]["virtual_load"]["sha256"] == sha256  # pinned: the record names the very file
+    metrics = run["metrics"]
+    assert abs(metrics["rendered_stiffness_n_per_mm"] - 300) < 20
+    data = http.get(f"/runs/{run['id']}/data", params={"channels": "virtual_load_n,test_position_mm", "max_points": 20000}).json()
+    load_n = np.asarray(data["channels"]["virtual_load_n"])
+    assert 800 < np.abs(load_n).max() < 1600  # about 300 N/mm times the article's 4 to 5 mm
+    report = http.get(f"/runs/{run['id']}/report")
+    assert report.status_code == 200 and sha256 in report.text and "spring-damper.fmu" in report.text
+    export = http.get(f"/runs/{run['id']}/export", params={"format": "h5"})
+    assert export.status_code == 200, export.text[:300]
+    (tmp_path / "run.h5").write_bytes(export.content)
+    with h5py.File(tmp_path / "run.h5", "r") as h5:
+        assert h5.attrs["virtual_load_model"] == "fmu"
+        assert h5.attrs["virtual_load_fmu"] == "spring-damper.fmu" and h5.attrs["virtual_load_fmu_sha256"] == sha256
+
+
+def test_an_fmu_returning_nan_unloads_the_run_with_its_cause(idle_bench, make_user, spring_fmu):
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    started = http.post("/runs", json={"profile": fmu_profile(spring_fmu, duration_s=3.0, nan_after_s=1.0)})
+    assert started.status_code == 201, started.text
+    run = wait_run_final(http, started.json()["id"], 90)
+    assert run["state"] == "tripped"
+    cause = run["trip_cause"]
+    assert cause["cause"] == "virtual_load" and cause["action"] == "unload" and "returned nan" in cause["message"]
+    assert 1.0 <= cause["values"]["time_s"] < 1.01
+    data = http.get(f"/runs/{run['id']}/data", params={"channels": "force_ref_n,virtual_load_n", "max_points": 20000}).json()
+    reference = np.asarray(data["channels"]["force_ref_n"])
+    assert np.isfinite(reference).all() and abs(reference[-1]) < 1  # unloaded to zero
+    assert not http.get("/bench").json()["valve_enabled"]
+    assert http.post("/bench/reset").status_code == 200
+    wait_bench_state(http, "idle")
+
+
+def test_a_streamed_load_runs_to_done_with_its_statistics(idle_bench, make_user):
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    port = free_udp_port()
+    sender = StreamSender(port, lambda t: 400 * math.sin(2 * math.pi * 2 * t), duration_s=60.0, repeat_every=101)
+    sender.start()
+    try:
+        time.sleep(0.05)
+        started = http.post("/runs", json={"profile": stream_profile(port, duration_s=3.0)})
+        assert started.status_code == 201, started.text
+        run = wait_run_final(http, started.json()["id"], 90)
+    finally:
+        sender.stop()
+    assert run["state"] == "done", run["trip_cause"]
+    stats = run["timing"]["virtual_load"]
+    assert stats["model"] == "stream" and stats["frames"] > 2000 and stats["dropped"] > 10 and stats["max_gap_s"] < 0.2
+    data = http.get(f"/runs/{run['id']}/data", params={"channels": "virtual_load_n,virtual_load_input", "max_points": 20000}).json()
+    assert 300 < np.abs(data["channels"]["virtual_load_n"]).max() <= 400
+    report = http.get(f"/runs/{run['id']}/report")
+    assert report.status_code == 200 and "stream (frames, dropped, malformed, lost, late)" in report.text
+
+
+def test_a_stream_that_stops_unloads_its_run_as_stale(idle_bench, make_user):
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    port = free_udp_port()
+    sender = StreamSender(port, lambda t: 300.0, duration_s=2.0)
+    sender.start()
+    try:
+        time.sleep(0.05)
+        started = http.post("/runs", json={"profile": stream_profile(port, duration_s=4.0, stale_after_s=0.1)})
+        assert started.status_code == 201, started.text
+        run = wait_run_final(http, started.json()["id"], 90)
+    finally:
+        sender.stop()
+    assert run["state"] == "tripped"
+    cause = run["trip_cause"]
+    assert cause["cause"] == "virtual_load" and "is stale" in cause["message"]
+    assert not http.get("/bench").json()["valve_enabled"]
