@@ -159,9 +159,13 @@ async function checkProfile() {
 function showLoadVerdict(load) {
   $("check-load").hidden = $("plot-impedance").hidden = !load;
   if (!load) return;
-  if (load.external) {  // an FMU: checked by loading it (a refusal is a 422 naming the field), not linearised
+  if (load.external) {  // an FMU or a stream: checked by opening it (a refusal is a 422 naming the field), not linearised
     const e = load.external;
-    $("check-load").textContent = `Virtual load accepted: FMU ${e.fmu} (${e.file}, FMI ${e.fmi_version}), SHA-256 ${e.sha256}; step cost p99 ${fmt(e.step_cost_p99_s * 1e6, 3)} µs (at most 30 % of the period); not linearised: no margins or rendered band`;
+    const what = e.model === "fmu"
+      ? `FMU ${e.fmu} (${e.file}, FMI ${e.fmi_version}), SHA-256 ${e.sha256}; step cost p99 ${fmt(e.step_cost_p99_s * 1e6, 3)} µs (at most 30 % of the period)`
+      : `stream on UDP port ${e.port} (its force is not known before it runs)`;
+    const fault = e.planned_fault ? `; WARNING ${e.planned_fault} (a run trips to an unload when it fails)` : "";
+    $("check-load").textContent = `Virtual load accepted: ${what}${fault}; not linearised: no margins or rendered band`;
     $("check-load").dataset.accepted = "true";
     $("plot-impedance").hidden = true;
     return Plotly.purge($("plot-impedance"));

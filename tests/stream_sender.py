@@ -18,7 +18,8 @@ def free_udp_port() -> int:
 
 
 class StreamSender(threading.Thread):
-    """Sends ``value(t_s)`` every ``period_s`` for ``duration_s``, each frame numbered; every
+    """Sends ``value(t_s)`` every ``period_s`` for ``duration_s``, each frame numbered (behind
+    its schedule, it skips ahead rather than sending the missed frames at once); every
     ``repeat_every``-th frame is sent twice and, after it, the frame before it again (a
     duplicate and an out-of-order frame the receiver must drop)."""
 
@@ -44,6 +45,8 @@ class StreamSender(threading.Thread):
                 delay_s = start + t_s - time.monotonic()
                 if delay_s > 0:
                     time.sleep(delay_s)
+                elif delay_s < -10 * self.period_s:  # far behind (a stalled thread): go on from now, no burst
+                    start -= delay_s
 
     def stop(self) -> None:
         self._halt.set()

@@ -44,6 +44,7 @@ def test_an_fmu_run_runs_to_done_and_its_record_names_the_fmu(idle_bench, make_u
     assert check.status_code == 200, check.text
     external = check.json()["virtual_load"]["external"]
     assert external["fmu"] == "spring_damper" and external["sha256"] == sha256 and external["step_cost_p99_s"] < 0.3e-3
+    assert check.json()["feasible"] and max(map(abs, check.json()["locus"]["force_n"])) > 1000  # the FMU's force on the planned motion
     started = http.post("/runs", json={"profile": body})
     assert started.status_code == 201, started.text
     run = wait_run_final(http, started.json()["id"], 90)
@@ -67,7 +68,10 @@ def test_an_fmu_run_runs_to_done_and_its_record_names_the_fmu(idle_bench, make_u
 def test_an_fmu_returning_nan_unloads_the_run_with_its_cause(idle_bench, make_user, spring_fmu):
     _, _, http = make_user("operator")
     assert http.post("/bench/lease").status_code == 200
-    started = http.post("/runs", json={"profile": fmu_profile(spring_fmu, duration_s=3.0, nan_after_s=1.0)})
+    body = fmu_profile(spring_fmu, duration_s=3.0, nan_after_s=1.0)
+    check = http.post("/profiles/check", json={"profile": body}).json()
+    assert "returned nan" in check["virtual_load"]["external"]["planned_fault"]  # told beforehand; the run trips if it happens
+    started = http.post("/runs", json={"profile": body})
     assert started.status_code == 201, started.text
     run = wait_run_final(http, started.json()["id"], 90)
     assert run["state"] == "tripped"

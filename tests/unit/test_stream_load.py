@@ -71,7 +71,7 @@ def test_a_silent_stream_is_stale():
     try:
         assert stream.evaluate(0.0, 0.0, 0.0, 0.0) == 0.0  # no frame yet: no force
         time.sleep(0.06)
-        with pytest.raises(LoadFault, match=r"is stale: no frame for 0\.0\d+ s \(since the stream was opened"):
+        with pytest.raises(LoadFault, match=r"is stale: no frame for 0\.0\d+ s \(since the run's first tick"):
             stream.evaluate(0.0, 0.0, 0.0, 0.06)
     finally:
         stream.close()
@@ -85,9 +85,11 @@ def test_a_port_in_use_is_refused_naming_the_port():
     assert caught.value.field == ("port",) and "cannot listen" in caught.value.reason
 
 
-def _paced_run(worker: Worker, body: dict, limit_ticks: int):
-    """Start a run of ``body`` and tick the worker at about its period until the run ends."""
+def _paced_run(worker: Worker, body: dict, limit_ticks: int, sender: StreamSender):
+    """Start a run of ``body``, then the sender, and tick the worker at about its period until
+    the run ends (the sender after the start: the tick's first compilation holds the GIL)."""
     run_id = worker.command("start", {"run": {"profile": body}})["run_id"]
+    sender.start()
     start = time.monotonic()
     for k in range(limit_ticks):
         if worker.run is None:
@@ -107,13 +109,11 @@ def test_a_streamed_run_is_replayed_by_prediction_sample_for_sample(bench, tmp_p
     body = stream_profile(port, duration_s=2.0, **load)
     profile = Profile.model_validate(body)
     value = (lambda t: 400 * math.sin(2 * math.pi * 2 * t)) if not load else (lambda t: 5 * t)
-    sender = StreamSender(port, value, duration_s=4.0, repeat_every=97)
-    sender.start()
+    sender = StreamSender(port, value, duration_s=30.0, repeat_every=97)
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
     try:
-        time.sleep(0.05)
-        worker = Worker(bench, SimulatedBench(bench), tmp_path)
-        worker.connect()
-        run_id = _paced_run(worker, body, 10_000)
+        run_id = _paced_run(worker, body, 10_000, sender)
     finally:
         sender.stop()
     summary = worker.last_run
@@ -126,19 +126,20 @@ def test_a_streamed_run_is_replayed_by_prediction_sample_for_sample(bench, tmp_p
     assert np.ptp(received) > (500 if not load else 5)  # the stream's values reached the load
     expected = predict(bench, profile, Replayed(received))
     np.testing.assert_array_equal(record.samples[:samples], expected.samples)
-    if load:  # the condition schedules the table: the force grows with it at the same position
-        assert np.abs(record.channel("virtual_load_n")[samples // 2 : samples]).max() > 1000
+    if load:  # the condition (5 t) schedules the table: its stiffness grows from 100 N/mm at 0 to 300 at 10
+        x_mm = record.channel("test_position_mm")[0] - record.channel("test_position_mm")[:samples]
+        stiffness = record.channel("virtual_load_n")[:samples] / np.where(np.abs(x_mm) > 1, x_mm, np.nan)
+        early, late = np.nanmedian(stiffness[250:1000]), np.nanmedian(stiffness[1000:2000])
+        assert 120 < early < 200 and 200 < late < 300
 
 
 def test_a_stream_that_stops_unloads_the_run_as_stale(bench, tmp_path):
     port = free_udp_port()
     sender = StreamSender(port, lambda t: 300.0, duration_s=1.0)
-    sender.start()
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
     try:
-        time.sleep(0.05)
-        worker = Worker(bench, SimulatedBench(bench), tmp_path)
-        worker.connect()
-        _paced_run(worker, stream_profile(port, duration_s=3.0, stale_after_s=0.1), 10_000)
+        _paced_run(worker, stream_profile(port, duration_s=3.0, stale_after_s=0.1), 10_000, sender)
     finally:
         sender.stop()
     summary = worker.last_run

@@ -271,8 +271,9 @@ def test_simulate_json_gives_the_virtual_load_metrics():
     assert 0 < result["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / math.sqrt(2)
 
 
-@pytest.mark.parametrize("path", sorted(HIL.glob("*.yaml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(set(HIL.glob("*.yaml")) - set(HIL.glob("fmu-*.yaml"))), ids=lambda p: p.stem)
 def test_the_shipped_virtual_load_profiles_are_feasible_with_their_load(bench, path):
+    """Each shipped compiled load (the FMU's profile loads a file `make fmu` builds: test_fmu_load.py)."""
     profile = load_profile(path)
     load_n = vload.planned_force_n(profile, bench.controller.period_s)
     check = check_profile(bench, profile, load_n=load_n)

@@ -49,6 +49,7 @@ __all__ = [
     "Stream",
     "fmu_file",
     "open_external",
+    "planned_force_n",
 ]
 
 #: Steps timed at load time, and the share of the period their p99 may take.
@@ -56,10 +57,10 @@ COST_STEPS = 2000
 COST_BUDGET_FRACTION = 0.30
 _REAL_TYPES = ("Real", "Float64")  # FMI 2.0, FMI 3.0
 _INPUTS = ("position_mm", "velocity_mm_s", "acceleration_mm_s2", "time_s")
-#: A stream's frame, little-endian, 24 bytes: magic, sequence number (uint32, increasing by one
-#: per frame), the sender's timestamp in s (float64), the value (float64: the force in N or the
-#: flight condition).
-FRAME = struct.Struct("<4sIdd")
+#: A stream's frame, little-endian, 20 bytes: magic, sequence number (uint32, increasing by one
+#: per frame), the sender's timestamp in s (float64), the value (float32: the force in N or the
+#: flight condition; float32 as the record keeps it, so that a replay is exact).
+FRAME = struct.Struct("<4sIdf")
 FRAME_MAGIC = b"LSVL"
 
 
@@ -296,7 +297,7 @@ class Stream(ExternalLoad):
     datagram waiting is read (``recv_into`` one preallocated buffer) and the newest valid
     frame's value kept; a frame whose sequence number is not above the last one kept is dropped
     (a duplicate or out of order), a datagram that is not a frame too, and both are counted.
-    Silent for ``stale_after_s`` of wall-clock time (or from its opening), it raises
+    Silent for ``stale_after_s`` of wall-clock time (or from the run's first tick), it raises
     :class:`LoadFault` ("stale"). The run's statistics: frames kept, dropped, malformed, lost
     (gaps in the sequence), late (kept more than 1.5 periods after the one before) and the
     longest gap between frames kept."""
@@ -315,7 +316,7 @@ class Stream(ExternalLoad):
         self._buffer = bytearray(FRAME.size + 1)  # one byte over: a longer datagram shows as too long
         self._sequence = -1
         self._value = 0.0  # until the first frame: no force (a condition table at its lowest row)
-        self._opened_s = time.monotonic()  # staleness and gaps in wall-clock time: the sender's is real time
+        self._opened_s = math.nan  # the first tick's time: staleness and gaps in wall-clock time, the sender's
         self._received_s = math.nan  # when the last frame kept arrived
         self.frames = self.dropped = self.malformed = self.lost = self.late = 0
         self.max_gap_s = 0.0
@@ -323,6 +324,8 @@ class Stream(ExternalLoad):
     def _evaluate(self, x_mm: float, v_mm_s: float, a_mm_s2: float, t_s: float) -> float:
         receive, buffer, unpack = self._socket.recv_into, self._buffer, FRAME.unpack_from
         now_s = time.monotonic()
+        if math.isnan(self._opened_s):
+            self._opened_s = now_s
         while True:
             try:
                 size = receive(buffer)
@@ -345,7 +348,7 @@ class Stream(ExternalLoad):
             self._kept(now_s)
         last_s = self._opened_s if math.isnan(self._received_s) else self._received_s
         if now_s - last_s >= self.stale_after_s:
-            since = "since the stream was opened" if math.isnan(self._received_s) else f"after frame {self._sequence}"
+            since = "since the run's first tick" if math.isnan(self._received_s) else f"after frame {self._sequence}"
             raise LoadFault(
                 f"{self.name} is stale: no frame for {now_s - last_s:.3f} s ({since}; stale after {self.stale_after_s:g} s) "
                 f"at t = {t_s:.4f} s"
@@ -403,3 +406,13 @@ def open_external(load: VirtualLoad | None, period_s: float, measure: bool = Tru
     if isinstance(load, StreamLoad):
         return Stream(load, period_s)
     raise TypeError(f"no evaluator for the virtual load {load.model!r}")
+
+
+def planned_force_n(external: ExternalLoad, position_mm: np.ndarray, period_s: float, max_force_n: float) -> np.ndarray:
+    """A load's force in N along a planned test-article motion (its speed and acceleration by
+    central differences, from run time 0), clamped to ``max_force_n``: what the feasibility
+    check takes for an FMU (a fresh instance: the run's own is opened when it starts)."""
+    speed_mm_s = np.gradient(position_mm, period_s)
+    accel_mm_s2 = np.gradient(speed_mm_s, period_s)
+    force_n = np.array([external.evaluate(*motion, k * period_s) for k, motion in enumerate(zip(position_mm, speed_mm_s, accel_mm_s2))])
+    return np.clip(force_n, -max_force_n, max_force_n)

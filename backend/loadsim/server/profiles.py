@@ -17,7 +17,8 @@ from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, check_profile, saturation_curves
 from loadsim.profiles import COMPILED_MODELS, sample_profile
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.runtime.external_load import LoadRefused, open_external
+from loadsim.runtime.external_load import LoadFault, LoadRefused, open_external
+from loadsim.runtime.external_load import planned_force_n as external_force_n
 from loadsim.server import audit, versions
 from loadsim.server.errors import Forbidden, Invalid
 from loadsim.server.heavy import heavy
@@ -92,7 +93,10 @@ def _plotted(series: dict[str, np.ndarray], keep: tuple[str, ...]) -> dict[str, 
 
 def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float) -> dict:
     """Violations, the load locus (min/max decimated per series) and both saturation curves."""
-    result = check_profile(bench, profile, margin_fraction, planned_force_n(profile, bench.controller.period_s))
+    external, load_n = None, planned_force_n(profile, bench.controller.period_s)
+    if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
+        external, load_n = check_external_load(bench, profile)
+    result = check_profile(bench, profile, margin_fraction, load_n)
     series = {"time_s": result.time_s, "force_n": result.force_n, "speed_mm_s": result.speed_mm_s, "margin": result.margin}
     locus = _plotted(series, ("force_n", "speed_mm_s", "margin"))
     checked = {
@@ -101,8 +105,8 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
         "saturation_curves": saturation_curves(bench),
         "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
     }
-    if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
-        checked["virtual_load"] = {"external": check_external_load(bench, profile.virtual_load)}
+    if external is not None:
+        checked["virtual_load"] = {"external": external}
     elif profile.virtual_load is not None:
         verdict, band = profile_load_analysis(bench, profile.virtual_load)
         checked["virtual_load"] = finite_or_none(
@@ -124,11 +128,23 @@ def opened_external(bench: BenchConfig, load):
         raise Invalid(["body", "profile", "virtual_load", *exc.field], exc.reason, "value_error.virtual_load") from None
 
 
-def check_external_load(bench: BenchConfig, load) -> dict:
-    """What :func:`opened_external` finds: the load's name, file hash and step cost."""
+def check_external_load(bench: BenchConfig, profile: ProfileBody) -> tuple[dict, np.ndarray | None]:
+    """What :func:`opened_external` finds (an FMU's name, file hash and step cost), and an FMU's
+    force along the profile's planned motion for the feasibility check (None for a stream,
+    whose force is not known before it runs, and for an FMU that fails on that motion: its
+    ``planned_fault`` says how; a run of it trips when it fails)."""
+    load, period_s = profile.virtual_load, bench.controller.period_s
     external = opened_external(bench, load)
     try:
-        return external.info()
+        load_n, fault = None, None
+        if load.model == "fmu":
+            motion_mm = sample_profile(profile, period_s).test_position_mm
+            try:
+                load_n = external_force_n(external, motion_mm, period_s, load.max_force_n)
+            except LoadFault as exc:
+                fault = f"on the planned motion: {exc}"
+        info = external.info()
+        return (info if fault is None else {**info, "planned_fault": fault}), load_n
     finally:
         external.close()
 

@@ -135,13 +135,14 @@ def refuse_unstable_load(bench, load) -> None:
         )
 
 
-def checked_external_load(bench, profile: ProfileBody) -> ProfileBody:
+def checked_external_load(bench, profile: ProfileBody):
     """``profile`` with its load that is not compiled checked (Invalid naming the field) and an
-    FMU's file pinned by SHA-256, so that the run's record names the very file it ran."""
-    info = check_external_load(bench, profile.virtual_load)
-    if profile.virtual_load.model != "fmu":
-        return profile
-    return profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"sha256": info["sha256"]})})
+    FMU's file pinned by SHA-256, so that the run's record names the very file it ran; and the
+    load's planned force (:func:`~loadsim.server.profiles.check_external_load`)."""
+    info, load_n = check_external_load(bench, profile)
+    if profile.virtual_load.model == "fmu":
+        profile = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"sha256": info["sha256"]})})
+    return profile, load_n
 
 
 def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_details) -> Run:
@@ -162,12 +163,13 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
     except LimitError as exc:
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
+    load_n = planned_force_n(profile, state.bench.controller.period_s)
     if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
-        profile = checked_external_load(state.bench, profile)
+        profile, load_n = checked_external_load(state.bench, profile)
     elif profile.virtual_load is not None:
         refuse_unstable_load(state.bench, profile.virtual_load)
     if profile.mode == "force":
-        check = check_profile(state.bench, profile, load_n=planned_force_n(profile, state.bench.controller.period_s))
+        check = check_profile(state.bench, profile, load_n=load_n)
         if not check.feasible and not body.allow_saturation:
             raise Invalid(
                 ["body", "profile"],
