@@ -165,7 +165,8 @@ function showLoadVerdict(load) {
       ? `FMU ${e.fmu} (${e.file}, FMI ${e.fmi_version}), SHA-256 ${e.sha256}; step cost p99 ${fmt(e.step_cost_p99_s * 1e6, 3)} µs (at most 30 % of the period)`
       : `stream on UDP port ${e.port} (its force is not known before it runs)`;
     const fault = e.planned_fault ? `; WARNING ${e.planned_fault} (a run trips to an unload when it fails)` : "";
-    $("check-load").textContent = `Virtual load accepted: ${what}${fault}; not linearised: no margins or rendered band`;
+    const locus = e.planned_force_known ? "the locus includes its force on the planned motion" : "the locus does not include its force (not known beforehand)";
+    $("check-load").textContent = `Virtual load accepted: ${what}${fault}; ${locus}; not linearised: no margins or rendered band`;
     $("check-load").dataset.accepted = "true";
     $("plot-impedance").hidden = true;
     return Plotly.purge($("plot-impedance"));

@@ -129,22 +129,23 @@ def opened_external(bench: BenchConfig, load):
 
 
 def check_external_load(bench: BenchConfig, profile: ProfileBody) -> tuple[dict, np.ndarray | None]:
-    """What :func:`opened_external` finds (an FMU's name, file hash and step cost), and an FMU's
-    force along the profile's planned motion for the feasibility check (None for a stream,
-    whose force is not known before it runs, and for an FMU that fails on that motion: its
-    ``planned_fault`` says how; a run of it trips when it fails)."""
+    """What :func:`opened_external` finds (an FMU's name, file hash and step cost, and
+    ``planned_force_known``), and the load's force along the profile's planned motion for the
+    feasibility check: an FMU's, evaluated; zeros for a stream, whose force is not known before
+    it runs, and for an FMU that fails on that motion (its ``planned_fault`` says how; a run of
+    it trips when it fails)."""
     load, period_s = profile.virtual_load, bench.controller.period_s
+    motion_mm = sample_profile(profile, period_s).test_position_mm
     external = opened_external(bench, load)
     try:
-        load_n, fault = None, None
+        load_n, info = None, external.info()
         if load.model == "fmu":
-            motion_mm = sample_profile(profile, period_s).test_position_mm
             try:
                 load_n = external_force_n(external, motion_mm, period_s, load.max_force_n)
             except LoadFault as exc:
-                fault = f"on the planned motion: {exc}"
-        info = external.info()
-        return (info if fault is None else {**info, "planned_fault": fault}), load_n
+                info["planned_fault"] = f"on the planned motion: {exc}"
+        info["planned_force_known"] = load_n is not None
+        return info, np.zeros(motion_mm.size) if load_n is None else load_n
     finally:
         external.close()
 
