@@ -35,9 +35,9 @@ REGISTRY: tuple[Channel, ...] = (
     Channel("virtual_load_n", "N", "the virtual load's force, included in force_ref_n (0 without a load)"),
     Channel(
         "virtual_load_input",
-        "",
-        "the input of a virtual load evaluated outside the compiled step, per tick: an FMU's force in N, a stream's "
-        "received value (its force in N or the flight condition); 0 otherwise",
+        "-",
+        "the input of a virtual load evaluated outside the compiled step, per tick, in the load's unit: an FMU's force "
+        "in N, a stream's received value (its force in N, or the flight condition in the unit of its table); 0 otherwise",
     ),
 )
 #: Channel name -> unit, in record order.
