@@ -14,6 +14,7 @@ import pytest
 
 from loadsim.analysis.records import read_record
 from tests.conftest import REPO
+from tests.virtual_loads import fmu_profile
 
 PROFILE = str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
 CHIRP = str(REPO / "profiles" / "thesis" / "force-tracking-chirp.yaml")
@@ -93,6 +94,18 @@ def test_a_virtual_load_runs_through_the_emulated_target(target, tmp_path):
     assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
     assert abs(result["rendered_stiffness_n_per_mm"] - 300) < 30 and -15 < result["rendered_phase_deg"] < 5
     assert result["virtual_load_error_rms_n"] < 0.15 * 300 * 5 / 2**0.5
+
+
+def test_an_fmu_load_runs_through_the_emulated_target(target, tmp_path, spring_fmu):
+    """The FMU spring on an I/O target: the tick split at the observer by Python around the
+    compiled prepare, the FMU stepped in between, answers the measured motion through the network."""
+    url, _ = target
+    profile = tmp_path / "fmu.json"
+    profile.write_text(json.dumps(fmu_profile(spring_fmu, duration_s=4.0)))
+    out = _run(url, tmp_path, profile=str(profile))
+    result = json.loads(out.stdout)
+    assert result["end_state"] == "done", (result["cause"], result["io"], result["timing"])
+    assert abs(result["rendered_stiffness_n_per_mm"] - 300) < 30 and -15 < result["rendered_phase_deg"] < 5
 
 
 @pytest.mark.parametrize("target", [["--drop-fraction", "0.01"]], indirect=True)
