@@ -15,6 +15,8 @@ from loadsim.profiles import Profile
 from loadsim.runtime.external_load import FRAME, FRAME_MAGIC, LoadFault, LoadRefused, Replayed, open_external
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import Worker
+from loadsim.server.errors import Invalid
+from loadsim.server.profiles import prediction
 from tests.stream_sender import StreamSender, free_udp_port
 from tests.virtual_loads import stream_profile
 
@@ -75,6 +77,16 @@ def test_a_silent_stream_is_stale():
             stream.evaluate(0.0, 0.0, 0.0, 0.06)
     finally:
         stream.close()
+
+
+def test_a_stream_cannot_be_predicted_before_it_runs(bench):
+    profile = Profile.model_validate(stream_profile(5000))
+    with pytest.raises(LoadRefused, match="not known before it runs") as caught:
+        open_external(profile.virtual_load, 0.001, predicting=True)
+    assert caught.value.field == ("model",)
+    with pytest.raises(Invalid) as refused:  # the console's prediction: a 422 naming the field
+        prediction(bench, profile)
+    assert refused.value.loc == ["body", "profile", "virtual_load", "model"]
 
 
 def test_a_port_in_use_is_refused_naming_the_port():

@@ -229,7 +229,7 @@ def _simulate(args) -> tuple[dict, str]:
             raise ConfigError("--at-hz needs a chirp or multisine force reference; use `loadsim frf` on the record")
         from loadsim.runtime.external_load import open_external
 
-        external = open_external(profile.virtual_load, bench.controller.period_s)  # an FMU's checks refuse it here
+        external = open_external(profile.virtual_load, bench.controller.period_s, predicting=True)  # an FMU's checks refuse it here
         try:
             record = predict(bench, profile, external)
         finally:

@@ -396,13 +396,16 @@ class Replayed(ExternalLoad):
         return float(value)
 
 
-def open_external(load: VirtualLoad | None, period_s: float, measure: bool = True) -> ExternalLoad | None:
+def open_external(load: VirtualLoad | None, period_s: float, measure: bool = True, predicting: bool = False) -> ExternalLoad | None:
     """The evaluator of a load that is not compiled (None for no load or a compiled one);
-    ``measure``: time an FMU's step cost and refuse one over budget (at check and run start)."""
+    ``measure``: time an FMU's step cost and refuse one over budget (at check and run start);
+    ``predicting``: for a prediction, which a stream cannot have before it runs (refused)."""
     if load is None or load.model in COMPILED_MODELS:
         return None
     if isinstance(load, FmuLoad):
         return Fmu(load, period_s, measure)
+    if isinstance(load, StreamLoad) and predicting:
+        raise LoadRefused(("model",), "a streamed load is not known before it runs: a prediction replays a run's received values")
     if isinstance(load, StreamLoad):
         return Stream(load, period_s)
     raise TypeError(f"no evaluator for the virtual load {load.model!r}")

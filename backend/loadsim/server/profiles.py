@@ -119,11 +119,12 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
     return checked
 
 
-def opened_external(bench: BenchConfig, load):
+def opened_external(bench: BenchConfig, load, predicting: bool = False):
     """A load that is not compiled, opened as a run opens it (its file, variables and step cost
-    checked at the bench's period); Invalid naming the field under ``body.profile.virtual_load``."""
+    checked at the bench's period; for a prediction, a stream refused); Invalid naming the field
+    under ``body.profile.virtual_load``."""
     try:
-        return open_external(load, bench.controller.period_s)
+        return open_external(load, bench.controller.period_s, predicting=predicting)
     except LoadRefused as exc:
         raise Invalid(["body", "profile", "virtual_load", *exc.field], exc.reason, "value_error.virtual_load") from None
 
@@ -187,7 +188,7 @@ def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:
 def prediction(bench: BenchConfig, profile: ProfileBody) -> dict:
     """The offline prediction of a run of ``profile`` (on a low-priority thread): the metrics it would
     be graded by and its trace, min/max decimated per channel."""
-    external = None if profile.virtual_load is None else heavy(opened_external, bench, profile.virtual_load)
+    external = None if profile.virtual_load is None else heavy(opened_external, bench, profile.virtual_load, True)
     try:
         record = heavy(predict, bench, profile, external)
     finally:
