@@ -198,6 +198,18 @@ function showTolerance(t) {
 function showLoadVerdict(load) {
   $("check-load").hidden = $("plot-impedance").hidden = !load;
   if (!load) return;
+  if (load.external) {  // an FMU or a stream: checked by opening it (a refusal is a 422 naming the field), not linearised
+    const e = load.external;
+    const what = e.model === "fmu"
+      ? `FMU ${e.fmu} (${e.file}, FMI ${e.fmi_version}), SHA-256 ${e.sha256}; step cost p99 ${fmt(e.step_cost_p99_s * 1e6, 3)} µs (at most 30 % of the period)`
+      : `stream on UDP port ${e.port} (its force is not known before it runs)`;
+    const fault = e.planned_fault ? `; WARNING ${e.planned_fault} (a run trips to an unload when it fails)` : "";
+    const locus = e.planned_force_known ? "the locus includes its force on the planned motion" : "the locus does not include its force (not known beforehand)";
+    $("check-load").textContent = `Virtual load accepted: ${what}${fault}; ${locus}; not linearised: no margins or rendered band`;
+    $("check-load").dataset.accepted = "true";
+    $("plot-impedance").hidden = true;
+    return Plotly.purge($("plot-impedance"));
+  }
   const { margins: m, rendered_dual_ten_hz: band, bode } = load;
   const verdict = m.accepted ? "Virtual load accepted" : `Virtual load REFUSED: ${m.reason}`;
   const bandText = band ? `; rendered dual-ten band: gain ${fmt(band.gain_hz, 3)} Hz, phase ${fmt(band.phase_hz, 3)} Hz, both ${fmt(band.combined_hz, 3)} Hz` : "";

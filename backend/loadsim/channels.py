@@ -41,6 +41,12 @@ REGISTRY: tuple[Channel, ...] = (
     Channel("test_position_true_mm", "mm", "the simulated test article's position, unquantised (NaN from a real bench)"),
     Channel("test_velocity_true_mm_s", "mm/s", "the simulated test article's speed (NaN from a real bench)"),
     Channel("drive_n", "N", "the reference the loop follows: force_ref_n plus a compensator's correction (equal without one)"),
+    Channel(
+        "virtual_load_input",
+        "-",
+        "the input of a virtual load evaluated outside the compiled step, per tick, in the load's unit: an FMU's force "
+        "in N, a stream's received value (its force in N, or the flight condition in the unit of its table); 0 otherwise",
+    ),
 )
 #: Channel name -> unit, in record order.
 UNITS: dict[str, str] = {c.name: c.unit for c in REGISTRY}

@@ -53,7 +53,7 @@ def _errors(data: dict) -> list[tuple[tuple, str]]:
         ({**_TABLE, "rate_n_s_per_mm": -1}, ("virtual_load", "rate_n_s_per_mm"), "greater than or equal to 0"),
         ({**_TABLE, "position_mm": list(range(101)), "force_n": [list(range(101))] * 100, "schedule_time_s": list(range(100))},
          ("virtual_load", "force_n"), "exceed the 10000 limit"),
-        ({"model": "fmu", "max_force_n": 1}, ("virtual_load",), "does not match any of the expected tags"),
+        ({"model": "neural_net", "max_force_n": 1}, ("virtual_load",), "does not match any of the expected tags"),
         ({**_SPRING, "load_aware_ff": "maybe"}, ("virtual_load", "load_aware_ff"), "valid boolean"),
         ({**_TABLE, "inertia_compensation_kg": -5}, ("virtual_load", "inertia_compensation_kg"), "greater than or equal to 0"),
     ],
@@ -286,9 +286,11 @@ def test_simulate_json_gives_the_virtual_load_metrics():
     assert 0 < result["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / math.sqrt(2)
 
 
-@pytest.mark.parametrize("path", sorted(HIL.glob("*.yaml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(set(HIL.glob("*.yaml")) - set(HIL.glob("fmu-*.yaml"))), ids=lambda p: p.stem)
 def test_the_shipped_virtual_load_profiles_are_feasible_with_their_load(bench, path):
-    """Judged along the article's loaded motion (the noise-free prediction), as the check and a run's start judge them."""
+    """Each shipped compiled load, judged along the article's loaded motion (the noise-free
+    prediction), as the check and a run's start judge them (the FMU's profile loads a file
+    `make fmu` builds: test_fmu_load.py)."""
     profile = load_profile(path)
     check = check_with_load(bench, profile)
     assert check.feasible and check.min_margin > 0

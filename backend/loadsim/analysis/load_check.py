@@ -14,19 +14,24 @@ from __future__ import annotations
 from loadsim.analysis.predict import predict
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import Feasibility, check_load_clamp, check_piston_locus, check_profile
-from loadsim.profiles import Profile, SineSegment
+from loadsim.profiles import COMPILED_MODELS, Profile, SineSegment
 
 __all__ = ["check_with_load", "enveloped"]
 
 
-def check_with_load(bench: BenchConfig, profile: Profile, margin_fraction: float = 0.0) -> Feasibility:
+def check_with_load(bench: BenchConfig, profile: Profile, margin_fraction: float = 0.0, external=None) -> Feasibility:
     """:func:`~loadsim.physics.saturation.check_profile` for a profile without a virtual load; with
     one, the locus of its noise-free prediction (on the envelope's motion when the load has one).
-    ConfigError for an open-loop profile or a load clamped at or above the force interlock."""
+    A load that is not compiled is predicted through ``external``, its opened evaluator
+    (:func:`loadsim.runtime.external_load.open_external`); without one (a stream, not known
+    before it runs) the profile's own reference is checked. ConfigError for an open-loop profile
+    or a load clamped at or above the force interlock."""
     if profile.virtual_load is None or profile.mode != "force":
         return check_profile(bench, profile, margin_fraction)
     check_load_clamp(profile, bench.interlocks.force_limit_n)
-    record = predict(bench.without_sensor_noise(), enveloped(profile))
+    if profile.virtual_load.model not in COMPILED_MODELS and external is None:
+        return check_profile(bench, profile.model_copy(update={"virtual_load": None}), margin_fraction)
+    record = predict(bench.without_sensor_noise(), enveloped(profile), external)
     return check_piston_locus(
         bench, record.channel("time_s"), record.channel("force_n"), record.channel("load_velocity_mm_s"), margin_fraction
     )

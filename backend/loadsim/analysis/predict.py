@@ -9,6 +9,8 @@ delay), as the worker records them.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from loadsim.analysis.records import Record
@@ -21,7 +23,7 @@ from loadsim.controller.design import ControllerParams, design_controller
 from loadsim.errors import ConfigError
 from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
-from loadsim.profiles import Profile, VirtualLoad, sample_profile
+from loadsim.profiles import COMPILED_MODELS, Profile, VirtualLoad, sample_profile
 
 __all__ = ["predict", "run_loop", "replay", "RESIDUAL_CHANNELS"]
 
@@ -41,16 +43,18 @@ _FORCE_TRUE = column("force_true_n")
 _TEST_POS_TRUE = column("test_position_true_mm")
 _TEST_VEL_TRUE = column("test_velocity_true_mm_s")
 _DRIVE = column("drive_n")
+_LOAD_INPUT = column("virtual_load_input")
 
 #: Channels compared between a record and its replay through the model.
 RESIDUAL_CHANNELS = ("force_n", "command_v", "spool_v", "load_position_mm", "load_velocity_mm_s", "pressure_a_mpa", "pressure_b_mpa")
 
 
 @njit(cache=True)
-def record_row(row, reference, drive_n, command_v, reading, cstate, setpoint_mm, load_n):
+def record_row(row, reference, drive_n, command_v, reading, cstate, setpoint_mm, load_n, load_input):
     """Fill one record row from what a tick read (the plant's truth included), commanded and
     estimated (``reference`` the target, ``load_n`` the virtual load's part of it, ``drive_n``
-    the reference the loop followed)."""
+    the reference the loop followed, ``load_input`` the input of a load evaluated outside the
+    compiled step)."""
     row[_REF] = reference
     row[_DRIVE] = drive_n
     row[_FORCE] = reading[sensors.FORCE]
@@ -67,37 +71,124 @@ def record_row(row, reference, drive_n, command_v, reading, cstate, setpoint_mm,
     row[_FORCE_TRUE] = reading[sensors.FORCE_TRUE]
     row[_TEST_POS_TRUE] = reading[sensors.TEST_POSITION_TRUE]
     row[_TEST_VEL_TRUE] = reading[sensors.TEST_VELOCITY_TRUE]
+    row[_LOAD_INPUT] = load_input
+
+
+@njit(cache=True)
+def _buffers(command_line):
+    """The loop's scratch: the plant's workspace, the reading, the applied command (the valve at rest)."""
+    applied = np.zeros(1)
+    delay.fill(command_line.ring, command_line.head, applied)  # the valve at rest before the first tick
+    return np.zeros(1), np.empty(sensors.READING_SIZE), applied  # the first what plant.new_workspace() makes
+
+
+@njit(cache=True, nogil=True)
+def _observe(k, x, cstate, cp, sp, measurement_line, reading):
+    """Tick ``k``'s first half: the delayed reading (the plant's truth beside it) and the
+    observer's update (what it returns)."""
+    sensors.measure(x, sp, reading)
+    sensors.measure_truth(x, sp, reading)
+    if k == 0:
+        delay.fill(measurement_line.ring, measurement_line.head, reading)  # the plant at rest before the first tick
+    delay.shift(measurement_line.ring, measurement_line.head, reading)
+    return control.observe(cstate, cp, reading[sensors.TEST_POSITION])
+
+
+@njit(cache=True, nogil=True)
+def _finish(
+    k, x, cstate, compensator, pp, cp, command_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out, buffers, first
+):
+    """Tick ``k``'s second half: the load, the compensator's drive, the command, the record row
+    and the plant's step."""
+    load_params, load_table, load_state = load
+    work, reading, applied = buffers
+    n = reference.shape[0]
+    position_mm = reading[sensors.TEST_POSITION]
+    load_n, known_n, known_rate_n_s = vload.force_and_rate(
+        load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
+    )
+    force_ref = reference[k] + load_n
+    drive_n = apc.drive(compensator, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
+    u = control.command(cstate, cp, drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
+    record_row(out[k], force_ref, drive_n, u, reading, cstate, setpoint_mm[k], load_n, load_state[vload.EXTERNAL_N])
+    applied[0] = u
+    delay.shift(command_line.ring, command_line.head, applied)
+    speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
+    plant.step(x, applied[0], setpoint_mm[k], speed, pp, period_s, substeps, work)
 
 
 @njit(cache=True, nogil=True)
 def _loop(
     x, cstate, compensator, pp, cp, sp, command_line, measurement_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out
 ):
-    load_params, load_table, load_state = load
-    work = np.zeros(1)  # what plant.new_workspace() makes
-    reading = np.empty(sensors.READING_SIZE)
-    applied = np.zeros(1)
-    delay.fill(command_line.ring, command_line.head, applied)  # the valve at rest before the first tick
-    n = reference.shape[0]
-    for k in range(n):
-        sensors.measure(x, sp, reading)
-        sensors.measure_truth(x, sp, reading)
-        if k == 0:
-            delay.fill(measurement_line.ring, measurement_line.head, reading)  # the plant at rest before the first tick
-        delay.shift(measurement_line.ring, measurement_line.head, reading)
-        position_mm = reading[sensors.TEST_POSITION]
-        first = control.observe(cstate, cp, position_mm)
-        load_n, known_n, known_rate_n_s = vload.force_and_rate(
-            load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
+    buffers = _buffers(command_line)
+    for k in range(reference.shape[0]):
+        first = _observe(k, x, cstate, cp, sp, measurement_line, buffers[1])
+        _finish(
+            k,
+            x,
+            cstate,
+            compensator,
+            pp,
+            cp,
+            command_line,
+            reference,
+            frequency_hz,
+            setpoint_mm,
+            load,
+            period_s,
+            substeps,
+            out,
+            buffers,
+            first,
         )
-        force_ref = reference[k] + load_n
-        drive_n = apc.drive(compensator, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
-        u = control.command(cstate, cp, drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
-        record_row(out[k], force_ref, drive_n, u, reading, cstate, setpoint_mm[k], load_n)
-        applied[0] = u
-        delay.shift(command_line.ring, command_line.head, applied)
-        speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
-        plant.step(x, applied[0], setpoint_mm[k], speed, pp, period_s, substeps, work)
+
+
+def _external_loop(
+    external,
+    x,
+    cstate,
+    compensator,
+    pp,
+    cp,
+    sp,
+    command_line,
+    measurement_line,
+    reference,
+    frequency_hz,
+    setpoint_mm,
+    load,
+    period_s,
+    substeps,
+    out,
+):
+    """:func:`_loop` with a load evaluated in Python between the halves of every tick, on the
+    estimates of that tick, as the worker does (its force written to the load state)."""
+    buffers = _buffers(command_line)
+    reading, load_state = buffers[1], load[2]
+    for k in range(reference.shape[0]):
+        first = _observe(k, x, cstate, cp, sp, measurement_line, reading)
+        load_state[vload.EXTERNAL_N] = external.evaluate(
+            reading[sensors.TEST_POSITION], cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
+        )
+        _finish(
+            k,
+            x,
+            cstate,
+            compensator,
+            pp,
+            cp,
+            command_line,
+            reference,
+            frequency_hz,
+            setpoint_mm,
+            load,
+            period_s,
+            substeps,
+            out,
+            buffers,
+            first,
+        )
 
 
 def run_loop(
@@ -109,14 +200,20 @@ def run_loop(
     controller: ControllerParams | None = None,
     virtual_load: VirtualLoad | None = None,
     frequency_hz: np.ndarray | None = None,
+    external=None,
 ) -> Record:
     """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
     set-point, from the equilibrium that holds the first reference, sensor noise seeded.
 
     ``controller``: the parameters a record ran with (default: designed from this bench);
-    ``virtual_load``: a load whose force is added to the reference every tick;
+    ``virtual_load``: a load whose force is added to the reference every tick; ``external``:
+    for a load not compiled (an FMU), the object that evaluates it
+    (:class:`loadsim.runtime.external_load.ExternalLoad`: its ``evaluate`` called each tick);
     ``frequency_hz``: what amplitude-phase control follows per sample
     (:func:`loadsim.controller.amplitude_phase.commanded_hz`; default 0: it passes through)."""
+    compiled = virtual_load is None or virtual_load.model in COMPILED_MODELS
+    if compiled != (external is None):
+        raise ConfigError("a virtual load that is not compiled needs its external evaluator, and only such a load has one")
     reference = np.ascontiguousarray(reference, dtype=np.float64)
     frequency_hz = np.zeros_like(reference) if frequency_hz is None else np.ascontiguousarray(frequency_hz, dtype=np.float64)
     setpoint_mm = np.ascontiguousarray(setpoint_mm, dtype=np.float64)
@@ -126,7 +223,8 @@ def run_loop(
     x = plant.initial_state(bench, 0.0 if open_loop else float(reference[0]), float(setpoint_mm[0]))
     out = np.empty((reference.shape[0], len(SIGNALS)), dtype=np.float32)
     sensors.seed(bench.simulation.seed)
-    _loop(
+    loop = _loop if external is None else partial(_external_loop, external)
+    loop(
         x,
         control.new_state(),
         apc.new(bench, open_loop=open_loop),
@@ -146,8 +244,8 @@ def run_loop(
     return Record(period_s, out, meta=dict(meta or {}, bench=bench.name, seed=bench.simulation.seed))
 
 
-def predict(bench: BenchConfig, profile: Profile) -> Record:
-    """The record a profile is predicted to give on this bench."""
+def predict(bench: BenchConfig, profile: Profile, external=None) -> Record:
+    """The record a profile is predicted to give on this bench (``external``: as for :func:`run_loop`)."""
     samples = sample_profile(profile, bench.controller.period_s)
     return run_loop(
         bench,
@@ -157,6 +255,7 @@ def predict(bench: BenchConfig, profile: Profile) -> Record:
         meta={"profile": profile.name},
         virtual_load=profile.virtual_load,
         frequency_hz=apc.commanded_hz(profile, samples),
+        external=external,
     )
 
 

@@ -3,8 +3,13 @@
 A profile's :data:`~loadsim.profiles.virtual_load.VirtualLoad` is packed once (:func:`pack`)
 into a parameter header, a table (a hinge table's axes and forces, flattened) and a state
 (the start position and the backlash's spring end), so the tick passes three float64 arrays
-whatever the model. Kind 0 is no load: :func:`force` returns 0.0 at once. The motion and
-sign conventions are those of :mod:`loadsim.profiles.virtual_load`.
+whatever the model. Kind 0 is no load: :func:`force` returns 0.0 at once. A model that is
+not compiled (an FMU: :data:`~loadsim.profiles.COMPILED_MODELS`) packs as kind EXTERNAL: the
+caller evaluates it in Python between :func:`loadsim.controller.step.observe` and this, and
+writes its force to the state's EXTERNAL_N, which :func:`force_and_rate` takes as the model's
+force (then compensated and clamped like any other); a stream of a flight condition packs as
+a HINGE_TABLE scheduled by that slot (SCHEDULE_INPUT) instead of by time. The motion and sign
+conventions are those of :mod:`loadsim.profiles.virtual_load`.
 """
 
 from __future__ import annotations
@@ -12,12 +17,14 @@ from __future__ import annotations
 import numpy as np
 
 from loadsim.compiled import njit
-from loadsim.profiles import HingeTable, SpringDamperMass, VirtualLoad
+from loadsim.profiles import COMPILED_MODELS, HingeTable, SpringDamperMass, StreamLoad, VirtualLoad
 
 __all__ = [
     "NONE",
     "SPRING_DAMPER_MASS",
     "HINGE_TABLE",
+    "EXTERNAL",
+    "EXTERNAL_N",
     "HEADER_SIZE",
     "STATE_SIZE",
     "no_load",
@@ -29,7 +36,7 @@ __all__ = [
 ]
 
 # Model kinds.
-NONE, SPRING_DAMPER_MASS, HINGE_TABLE = 0, 1, 2
+NONE, SPRING_DAMPER_MASS, HINGE_TABLE, EXTERNAL = 0, 1, 2, 3
 # Header layout.
 KIND = 0
 MAX_FORCE = 1
@@ -43,12 +50,14 @@ POSITIONS = 8  # a table's position points
 ROWS = 9  # a table's schedule rows
 LOAD_AWARE = 10  # 1.0: the reference feedforward takes the load's rate from the model
 COMPENSATION = 11  # the bench inertia in kg the law cancels (0 for the load model alone)
-HEADER_SIZE = 12
+SCHEDULE_INPUT = 12  # 1.0: a table scheduled by EXTERNAL_N (a streamed flight condition), not by time
+HEADER_SIZE = 13
 # State layout.
 STARTED = 0
 X_START = 1
 SPRING_END = 2
-STATE_SIZE = 3
+EXTERNAL_N = 3  # an EXTERNAL model's force for this tick, written by its Python caller
+STATE_SIZE = 4
 
 
 def no_load() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -65,7 +74,18 @@ def pack(load: VirtualLoad | None, compensated: bool = True) -> tuple[np.ndarray
     params[MAX_FORCE] = load.max_force_n
     params[LOAD_AWARE] = float(load.load_aware_ff)
     params[COMPENSATION] = load.inertia_compensation_kg if compensated else 0.0
-    if isinstance(load, SpringDamperMass):
+    if isinstance(load, StreamLoad) and load.carries == "condition":
+        params[KIND] = HINGE_TABLE
+        params[SCHEDULE_INPUT] = 1.0
+        params[LOAD_AWARE] = 0.0  # the condition's rate is not known
+        params[DAMPING] = load.rate_n_s_per_mm
+        params[POSITIONS] = len(load.position_mm)
+        params[ROWS] = len(load.force_n)
+        table = np.concatenate([load.position_mm, load.condition, np.ravel(load.force_n)]).astype(np.float64)
+    elif load.model not in COMPILED_MODELS:
+        params[KIND] = EXTERNAL
+        params[LOAD_AWARE] = 0.0  # its rate is not known
+    elif isinstance(load, SpringDamperMass):
         params[KIND] = SPRING_DAMPER_MASS
         params[PRELOAD] = load.preload_n
         params[STIFFNESS] = load.stiffness_n_per_mm
@@ -145,7 +165,10 @@ def force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
     x = state[X_START] - x_mm  # toward the load actuator
     v = -v_mm_s
     a = -a_mm_s2
-    if kind == SPRING_DAMPER_MASS:
+    if kind == EXTERNAL:
+        f = state[EXTERNAL_N]
+        rate = 0.0
+    elif kind == SPRING_DAMPER_MASS:
         half_band = 0.5 * params[DEAD_BAND]
         engaged = True
         if x > half_band:
@@ -167,7 +190,10 @@ def force_and_rate(params, table, state, x_mm, v_mm_s, a_mm_s2, t_s):
         f = params[PRELOAD] + params[STIFFNESS] * end + params[DAMPING] * v + 1e-3 * params[MASS] * a
         rate = (params[STIFFNESS] * v if engaged else 0.0) + params[DAMPING] * a
     else:
-        f, slope, schedule_rate = _table(params, table, x, t_s)
+        by_input = params[SCHEDULE_INPUT] != 0.0
+        f, slope, schedule_rate = _table(params, table, x, state[EXTERNAL_N] if by_input else t_s)
+        if by_input:
+            schedule_rate = 0.0
         f += params[DAMPING] * v
         rate = slope * v + schedule_rate + params[DAMPING] * a
     f -= 1e-3 * params[COMPENSATION] * a  # the bench's residual inertia cancelled (its jerk left out of the rate)

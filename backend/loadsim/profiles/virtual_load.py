@@ -23,7 +23,19 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 
 from loadsim.profiles.limits import MAX_FORCE_N, MAX_FREQ_HZ, MAX_POSITION_MM
 
-__all__ = ["LOAD_MODELS", "MAX_LOAD_TABLE_CELLS", "HingeTable", "MotionEnvelope", "SpringDamperMass", "VirtualLoad"]
+__all__ = [
+    "COMPILED_MODELS",
+    "LOAD_MODELS",
+    "MAX_LOAD_TABLE_CELLS",
+    "FmuLoad",
+    "FmuInputs",
+    "FmuOutputs",
+    "HingeTable",
+    "MotionEnvelope",
+    "SpringDamperMass",
+    "StreamLoad",
+    "VirtualLoad",
+]
 
 #: Bound on a hinge table's size (positions times schedule rows): far above a real hinge-moment
 #: table, low enough that the compiled tick's interpolation stays a bounded lookup.
@@ -134,13 +146,7 @@ class HingeTable(_Load):
     @field_validator("force_n")
     @classmethod
     def _rows(cls, rows: list[list[float]], info: ValidationInfo) -> list[list[float]]:
-        columns = len(info.data.get("position_mm", rows[0]))
-        for index, row in enumerate(rows):
-            if len(row) != columns:
-                raise ValueError(f"row {index} has {len(row)} values; position_mm has {columns}")
-        if len(rows) * columns > MAX_LOAD_TABLE_CELLS:
-            raise ValueError(f"{len(rows)} x {columns} values exceed the {MAX_LOAD_TABLE_CELLS} limit")
-        return rows
+        return _table_rows(rows, info)
 
     @field_validator("schedule_time_s")
     @classmethod
@@ -151,6 +157,17 @@ class HingeTable(_Load):
         return _increasing(times)
 
 
+def _table_rows(rows: list[list[float]], info: ValidationInfo) -> list[list[float]]:
+    """A table's force rows, each as long as its ``position_mm``, their cells bounded."""
+    columns = len(info.data.get("position_mm", rows[0] if rows else ()))
+    for index, row in enumerate(rows):
+        if len(row) != columns:
+            raise ValueError(f"row {index} has {len(row)} values; position_mm has {columns}")
+    if len(rows) * columns > MAX_LOAD_TABLE_CELLS:
+        raise ValueError(f"{len(rows)} x {columns} values exceed the {MAX_LOAD_TABLE_CELLS} limit")
+    return rows
+
+
 def _increasing(axis: list[float]) -> list[float]:
     for index in range(1, len(axis)):
         if axis[index] <= axis[index - 1]:
@@ -158,6 +175,111 @@ def _increasing(axis: list[float]) -> list[float]:
     return axis
 
 
+_VARIABLE = Field(min_length=1, max_length=200, pattern=r"^[^\x00-\x1f]+$")
+
+
+class FmuInputs(BaseModel):
+    """The FMU's input variables each motion quantity is written to (their names in its model
+    description); position is required, the others optional."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    position_mm: Annotated[str, _VARIABLE] = Field(description="Input taking x in mm.")
+    velocity_mm_s: Annotated[str, _VARIABLE] | None = Field(None, description="Input taking v in mm/s.")
+    acceleration_mm_s2: Annotated[str, _VARIABLE] | None = Field(None, description="Input taking a in mm/s^2.")
+    time_s: Annotated[str, _VARIABLE] | None = Field(None, description="Input taking the run time in s.")
+
+
+class FmuOutputs(BaseModel):
+    """The FMU's output variable of the force (its name in its model description)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    force_n: Annotated[str, _VARIABLE] = Field(description="Output giving the load's force in N.")
+
+
+class FmuLoad(_Load):
+    """``F = FMU(x, v, a, t)``: a Functional Mock-up Unit (FMI 2.0 or 3.0 co-simulation), its
+    inputs set from the motion and stepped one period every tick, its ``outputs.force_n`` the
+    force, clamped to ``+-max_force_n``. Not compiled: the worker and prediction call it each
+    tick (loadsim.runtime.external_load), which checks the file and its variables at load time."""
+
+    model: Literal["fmu"] = "fmu"
+    path: str = Field(min_length=1, max_length=1000, description="The .fmu file: absolute, or relative to the profile library.")
+    inputs: FmuInputs = Field(description="Input variable names of the motion.")
+    outputs: FmuOutputs = Field(description="Output variable name of the force.")
+    sha256: str | None = Field(
+        None,
+        pattern=r"^[0-9a-f]{64}$",
+        description="The file's SHA-256 (hex): given, a file that differs is refused; a run's record pins the one it ran.",
+    )
+    parameters: dict[Annotated[str, _VARIABLE], float] = Field(
+        default_factory=dict, max_length=200, description="Values set before the FMU initialises, by variable name."
+    )
+
+    @field_validator("parameters")
+    @classmethod
+    def _finite(cls, values: dict[str, float]) -> dict[str, float]:
+        for name, value in values.items():
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: must be finite, not {value}")
+        return values
+
+
+class StreamLoad(_Load):
+    """A load streamed over UDP from outside (a flight simulator), one frame per tick or so
+    (the frame: docs/virtual-loads.md). With ``carries: force_n`` each frame's value is the
+    load's force in N; with ``carries: condition`` it is a flight condition (dynamic pressure,
+    Mach) that schedules a hinge table: ``force_n`` rows against ``position_mm``, one row per
+    ``condition`` value, bilinear and flat beyond the ends as :class:`HingeTable`, plus
+    ``rate_n_s_per_mm`` v. The worker reads the newest frame each tick; no frame for
+    ``stale_after_s`` (or none by then) unloads the run with the cause. Not compiled for the
+    socket: the worker reads it and prediction replays the values a run received."""
+
+    model: Literal["stream"] = "stream"
+    port: int = Field(ge=1024, le=65535, description="Local UDP port the frames arrive on (bound on 127.0.0.1).")
+    stale_after_s: float = Field(0.05, gt=0, le=5, description="A stream silent this long (or silent from the start) unloads the run.")
+    carries: Literal["force_n", "condition"] = Field("force_n", description="What a frame's value is: the force, or a flight condition.")
+    position_mm: list[float] = Field(
+        default_factory=list, max_length=MAX_LOAD_TABLE_CELLS, description="A condition table's position axis in mm."
+    )
+    force_n: list[list[float]] = Field(
+        default_factory=list, max_length=MAX_LOAD_TABLE_CELLS, description="A condition table's force rows in N, one per condition."
+    )
+    condition: list[float] = Field(
+        default_factory=list,
+        max_length=MAX_LOAD_TABLE_CELLS,
+        validate_default=True,
+        description="The condition of each row, strictly increasing.",
+    )
+    rate_n_s_per_mm: float = Field(0.0, ge=0, description="A condition table's rate term in N s/mm on v.")
+
+    @field_validator("position_mm")
+    @classmethod
+    def _positions(cls, axis: list[float]) -> list[float]:
+        return _increasing(axis)
+
+    @field_validator("force_n")
+    @classmethod
+    def _rows(cls, rows: list[list[float]], info: ValidationInfo) -> list[list[float]]:
+        return _table_rows(rows, info)
+
+    @field_validator("condition")
+    @classmethod
+    def _condition(cls, axis: list[float], info: ValidationInfo) -> list[float]:
+        rows, positions = info.data.get("force_n", []), info.data.get("position_mm", [])
+        if info.data.get("carries") == "force_n" and (axis or rows or positions):
+            raise ValueError("a stream that carries the force has no table (position_mm, force_n, condition)")
+        if info.data.get("carries") == "condition":
+            if len(positions) < 2:
+                raise ValueError("a stream that carries a condition needs a table: position_mm of at least 2 points")
+            if len(axis) != len(rows) or not rows:
+                raise ValueError(f"has {len(axis)} values for {len(rows)} rows of force_n (one each, at least one)")
+        return _increasing(axis)
+
+
 #: A profile's virtual load, told apart by ``model``.
-VirtualLoad = Annotated[SpringDamperMass | HingeTable, Field(discriminator="model")]
-LOAD_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable))
+VirtualLoad = Annotated[SpringDamperMass | HingeTable | FmuLoad | StreamLoad, Field(discriminator="model")]
+LOAD_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable, FmuLoad, StreamLoad))
+#: The models the compiled tick evaluates itself; any other is evaluated in Python each tick.
+COMPILED_MODELS = frozenset(model.model_fields["model"].default for model in (SpringDamperMass, HingeTable))

@@ -9,6 +9,8 @@ numbers.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -19,7 +21,7 @@ from loadsim.analysis.metric_registry import METRICS, metric
 from loadsim.analysis.metrics import excitation_band_hz
 from loadsim.channels import SIGNALS, UNITS
 from loadsim.errors import ConfigError
-from loadsim.exports.metadata import run_load, utc_text
+from loadsim.exports.metadata import STREAM_COUNTS, run_load, utc_text
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import saturation_curves
 from loadsim.profiles import Profile, sample_count
@@ -192,7 +194,31 @@ def _summary(session: Session, run: Run, profile: Profile, level: int) -> Fragme
         ("loadsim version (run)", run.software_version or "not recorded"),
         ("loadsim version (this report)", loadsim.__version__),
     ]  # fmt: skip
+    load = profile.virtual_load
+    if load is not None:
+        rows.append(("virtual load", load.model))
+    if load is not None and load.model == "fmu":
+        rows.append(("FMU", f"{Path(load.path).name}, SHA-256 {load.sha256 or 'not recorded'}"))
+    stream = (run.timing or {}).get("virtual_load") or {}
+    if stream.get("model") == "stream":
+        rows.append(("stream (frames, dropped, malformed, lost, late)", ", ".join(str(stream[key]) for key in STREAM_COUNTS)))
+        rows.append(("stream's longest gap (s)", stream["max_gap_s"]))
     return Fragment("Run summary", table(rows), level)
+
+
+def _load_analysis(analysis: dict | None) -> list[tuple]:
+    """The rows of a virtual load's analysis before its run (none without one)."""
+    if analysis is None:
+        return []
+    margins, band = analysis["margins"], analysis["rendered_dual_ten_hz"] or {}
+    verdict = "accepted" if margins["accepted"] else f"refused: {margins['reason']}"
+    return [
+        ("gain margin of the load loop (dB)", margins["gain_margin_db"]), ("phase margin of the load loop (deg)", margins["phase_margin_deg"]),
+        ("gain crossover (Hz)", margins["gain_crossover_hz"]), ("static loop gain k / k_article", margins["static_loop_gain"]),
+        ("stable", "yes" if margins["stable"] else "no"), ("verdict", verdict),
+        ("rendered dual-ten, 1 dB (Hz)", band.get("gain_hz")), ("rendered dual-ten, 10 deg (Hz)", band.get("phase_hz")),
+        ("rendered dual-ten, both (Hz)", band.get("combined_hz")),
+    ]  # fmt: skip
 
 
 def _virtual_load(load: dict, level: int) -> Fragment:
@@ -200,20 +226,13 @@ def _virtual_load(load: dict, level: int) -> Fragment:
     analysis it was admitted by, and what the run measured of it."""
     scalars = [(name, value) for name, value in load["parameters"].items() if not isinstance(value, list | dict)]
     tables = {name: value for name, value in load["parameters"].items() if isinstance(value, list | dict)}
-    margins, band = load["analysis"]["margins"], load["analysis"]["rendered_dual_ten_hz"] or {}
-    verdict = "accepted" if margins["accepted"] else f"refused: {margins['reason']}"
-    analysis = [
-        ("gain margin of the load loop (dB)", margins["gain_margin_db"]), ("phase margin of the load loop (deg)", margins["phase_margin_deg"]),
-        ("gain crossover (Hz)", margins["gain_crossover_hz"]), ("static loop gain k / k_article", margins["static_loop_gain"]),
-        ("stable", "yes" if margins["stable"] else "no"), ("verdict", verdict),
-        ("rendered dual-ten, 1 dB (Hz)", band.get("gain_hz")), ("rendered dual-ten, 10 deg (Hz)", band.get("phase_hz")),
-        ("rendered dual-ten, both (Hz)", band.get("combined_hz")),
-    ]  # fmt: skip
+    analysis = _load_analysis(load["analysis"])
     measured = [(name, value, metric(name).unit) for name, value in load["measured"].items()]
     body = (
         f"<h4>Model: {load['model']}</h4>" + table(scalars, header=("parameter", "value"))
         + "".join(json_block(value, f"{name} (JSON)") for name, value in tables.items())
-        + "<h4>Analysis before the run (the run's bench and controller)</h4>" + table(analysis)
+        + "<h4>Analysis before the run (the run's bench and controller)</h4>"
+        + (table(analysis) if analysis else paragraph("A load evaluated outside the compiled step (an FMU, a stream) has no linear analysis."))
         + "<h4>Measured</h4>"
         + (table(measured, header=("metric", "value", "unit")) if measured else paragraph("No rendered-stiffness metrics were measured."))
     )  # fmt: skip

@@ -14,11 +14,12 @@ from loadsim.analysis.predict import predict
 from loadsim.analysis.rendered import load_analysis
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, saturation_curves
+from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, Feasibility, saturation_curves
+from loadsim.profiles import COMPILED_MODELS, sample_profile
 from loadsim.profiles import Profile as ProfileBody
-from loadsim.profiles import sample_profile
+from loadsim.runtime.external_load import LoadFault, LoadRefused, open_external
 from loadsim.server import audit, versions
-from loadsim.server.errors import Forbidden
+from loadsim.server.errors import Forbidden, Invalid
 from loadsim.server.heavy import heavy
 from loadsim.storage.models import Profile, ProfileVersion, User
 from loadsim.storage.traces import minmax_indices
@@ -88,7 +89,10 @@ def _plotted(series: dict[str, np.ndarray], keep: tuple[str, ...]) -> dict[str, 
 
 def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float) -> dict:
     """Violations, the load locus (min/max decimated per series) and both saturation curves."""
-    result = check_with_load(bench, profile, margin_fraction)
+    if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
+        external, result = check_external_load(bench, profile, margin_fraction)
+    else:
+        external, result = None, check_with_load(bench, profile, margin_fraction)
     series = {"time_s": result.time_s, "force_n": result.force_n, "speed_mm_s": result.speed_mm_s, "margin": result.margin}
     locus = _plotted(series, ("force_n", "speed_mm_s", "margin"))
     checked = {
@@ -97,9 +101,41 @@ def feasibility(bench: BenchConfig, profile: ProfileBody, margin_fraction: float
         "saturation_curves": saturation_curves(bench),
         "friction_and_inertia_included": FRICTION_AND_INERTIA_INCLUDED,
     }
-    if profile.virtual_load is not None:
+    if external is not None:
+        checked["virtual_load"] = {"external": external}
+    elif profile.virtual_load is not None:
         checked["virtual_load"] = finite_or_none(load_analysis(bench, profile.virtual_load).as_dict())
     return checked
+
+
+def opened_external(bench: BenchConfig, load, predicting: bool = False):
+    """A load that is not compiled, opened as a run opens it (its file, variables and step cost
+    checked at the bench's period; for a prediction, a stream refused); Invalid naming the field
+    under ``body.profile.virtual_load``."""
+    try:
+        return open_external(load, bench.controller.period_s, predicting=predicting)
+    except LoadRefused as exc:
+        raise Invalid(["body", "profile", "virtual_load", *exc.field], exc.reason, "value_error.virtual_load") from None
+
+
+def check_external_load(bench: BenchConfig, profile: ProfileBody, margin_fraction: float = 0.0) -> tuple[dict, Feasibility]:
+    """What :func:`opened_external` finds (an FMU's name, file hash and step cost, and
+    ``planned_force_known``), and the feasibility: an FMU's along its noise-free prediction; a
+    stream's, whose force is not known before it runs, and an FMU's that fails on the predicted
+    motion (its ``planned_fault`` says how; a run of it trips when it fails), along the profile's
+    own reference."""
+    external = opened_external(bench, profile.virtual_load)
+    try:
+        info, checked = external.info(), None
+        if profile.virtual_load.model == "fmu":
+            try:
+                checked = check_with_load(bench, profile, margin_fraction, external)
+            except LoadFault as exc:
+                info["planned_fault"] = f"on the predicted motion: {exc}"
+        info["planned_force_known"] = checked is not None
+        return info, check_with_load(bench, profile, margin_fraction) if checked is None else checked
+    finally:
+        external.close()
 
 
 def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:
@@ -114,7 +150,12 @@ def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:
 def prediction(bench: BenchConfig, profile: ProfileBody) -> dict:
     """The offline prediction of a run of ``profile`` (on a low-priority thread): the metrics it would
     be graded by and its trace, min/max decimated per channel."""
-    record = heavy(predict, bench, profile)
+    external = None if profile.virtual_load is None else heavy(opened_external, bench, profile.virtual_load, True)
+    try:
+        record = heavy(predict, bench, profile, external)
+    finally:
+        if external is not None:
+            external.close()
     metrics = heavy(run_metrics, record, bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
     metrics.update(heavy(virtual_load_metrics, record, profile))
     trace = heavy(_plotted, {name: record.channel(name) for name in ("time_s", *PREDICTED)}, PREDICTED)

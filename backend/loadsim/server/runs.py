@@ -19,6 +19,7 @@ from loadsim.analysis.rendered import load_analysis
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.jsonsafe import finite_or_none
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
+from loadsim.profiles import COMPILED_MODELS
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
@@ -26,7 +27,7 @@ from loadsim.server import audit
 from loadsim.server.bench import require_lease, worker_call, worker_status
 from loadsim.server.errors import Conflict, Invalid, NotFound, ServiceError
 from loadsim.server.lifecycles import RUNS, advance
-from loadsim.server.profiles import load_version
+from loadsim.server.profiles import check_external_load, load_version
 from loadsim.storage.models import Run, RunEvent
 from loadsim.storage.traces import Decimated, load_samples, read_decimated
 
@@ -133,6 +134,16 @@ def refuse_unstable_load(bench, load) -> None:
         )
 
 
+def checked_external_load(bench, profile: ProfileBody):
+    """``profile`` with its load that is not compiled checked (Invalid naming the field) and an
+    FMU's file pinned by SHA-256, so that the run's record names the very file it ran; and its
+    feasibility (:func:`~loadsim.server.profiles.check_external_load`)."""
+    info, check = check_external_load(bench, profile)
+    if profile.virtual_load.model == "fmu":
+        profile = profile.model_copy(update={"virtual_load": profile.virtual_load.model_copy(update={"sha256": info["sha256"]})})
+    return profile, check
+
+
 def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_details) -> Run:
     """Start a run as ``user`` (who must hold the lease): feasibility, limits, audit, worker.
 
@@ -152,10 +163,13 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
     run_bench = state.bench.model_copy(update={"controller": settings})  # the check's bench when nothing is overridden
-    if profile.virtual_load is not None:
+    check = None
+    if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
+        profile, check = checked_external_load(run_bench, profile)
+    elif profile.virtual_load is not None:
         refuse_unstable_load(run_bench, profile.virtual_load)
     if profile.mode == "force":
-        check = check_with_load(run_bench, profile)
+        check = check or check_with_load(run_bench, profile)
         if not check.feasible and not body.allow_saturation:
             raise Invalid(
                 ["body", "profile"],
