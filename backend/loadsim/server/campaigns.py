@@ -28,9 +28,10 @@ from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import Profile
 from loadsim.server import audit
+from loadsim.server.background import cancel_stored, interrupt_live, job_of
 from loadsim.server.errors import Conflict, Invalid, NotFound
-from loadsim.server.jobs import BUSY_BENCH_STATES, Job, JobCancelled, JobContext, JobService
-from loadsim.server.lifecycles import CAMPAIGNS, advance, advance_stored
+from loadsim.server.jobs import BUSY_BENCH_STATES, JobCancelled, JobContext
+from loadsim.server.lifecycles import CAMPAIGNS, advance_stored
 from loadsim.server.settings import Settings
 from loadsim.storage.campaigns import add_samples, count_samples, list_campaigns, live_campaigns, sample_page
 from loadsim.storage.models import CampaignRow, CampaignSample, User
@@ -194,14 +195,6 @@ def get_campaign(session: Session, campaign_id: int) -> CampaignRow:
     return row
 
 
-def job_of(jobs: JobService, row: CampaignRow) -> Job | None:
-    """The background job running the campaign, while the server still keeps it."""
-    try:
-        return jobs.get(row.job_id) if row.job_id else None
-    except NotFound:
-        return None
-
-
 def list_all(session: Session, limit: int, offset: int) -> list[CampaignRow]:
     return list_campaigns(session, limit, offset)
 
@@ -223,27 +216,12 @@ def samples_export(session: Session, campaign_id: int, fmt: str) -> tuple[str, I
 
 def cancel_campaign(state, session: Session, user: User, campaign_id: int, remote_addr: str) -> CampaignRow:
     """Stop a live campaign (its starter or an admin); what finished is kept. Conflict once it has ended."""
-    row = get_campaign(session, campaign_id)
-    job = job_of(state.jobs, row)
-    if CAMPAIGNS.final(row.state) or job is None:
-        raise Conflict(f"campaign {campaign_id} is {row.state}: only a queued or running campaign can be cancelled")
-    job = state.jobs.cancel(job.id, user.id, admin=user.role == "admin")
-    if job.state == "cancelled":  # still queued: its work never runs
-        advance(row, CAMPAIGNS, "cancel")
-        row.ended_at = _now()
-    audit.record(session, user, "campaign_cancelled", str(campaign_id), remote_addr, job_id=job.id)
-    session.commit()
-    return row
+    return cancel_stored(state, session, user, get_campaign(session, campaign_id), CAMPAIGNS, "campaign", remote_addr)
 
 
 def interrupt_orphans(sessions: sessionmaker) -> list[int]:
     """At start-up: campaigns the last server left queued or running marked ``interrupted`` (their finished samples stay)."""
-    with sessions.begin() as session:
-        rows = live_campaigns(session)
-        for row in rows:
-            advance(row, CAMPAIGNS, "interrupt")
-            row.ended_at = _now()
-        return [row.id for row in rows]
+    return interrupt_live(sessions, live_campaigns, CAMPAIGNS)
 
 
 def tolerance_check(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float) -> dict:

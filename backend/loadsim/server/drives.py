@@ -26,8 +26,9 @@ from loadsim.physics.saturation import check_profile
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.runspec import controller_settings
 from loadsim.server import audit
+from loadsim.server.background import cancel_stored, interrupt_live, job_of
 from loadsim.server.errors import Conflict, Invalid, NotFound
-from loadsim.server.jobs import Job, JobCancelled, JobContext, JobService
+from loadsim.server.jobs import JobCancelled, JobContext
 from loadsim.server.lifecycles import DRIVES, advance, advance_stored
 from loadsim.server.profiles import PLOT_POINTS, load_version
 from loadsim.storage.drives import DriveSamples, add_iteration, list_drives, live_drives, read_samples, write_samples
@@ -185,14 +186,6 @@ def get_drive(session: Session, drive_id: int) -> DriveRow:
     return row
 
 
-def job_of(jobs: JobService, row: DriveRow) -> Job | None:
-    """The background job iterating the drive, while the server still keeps it."""
-    try:
-        return jobs.get(row.job_id) if row.job_id else None
-    except NotFound:
-        return None
-
-
 def list_all(session: Session, limit: int, offset: int, profile_id: int | None = None) -> list[DriveRow]:
     return list_drives(session, limit, offset, profile_id)
 
@@ -220,24 +213,9 @@ def plot_samples(samples: DriveSamples, max_points: int = PLOT_POINTS) -> dict[s
 
 def cancel_drive(state, session: Session, user: User, drive_id: int, remote_addr: str = "") -> DriveRow:
     """Stop a live drive iteration (its starter or an admin) before its next repeat; the repeats done stay."""
-    row = get_drive(session, drive_id)
-    job = job_of(state.jobs, row)
-    if DRIVES.final(row.state) or job is None:
-        raise Conflict(f"drive {drive_id} is {row.state}: only a queued or running drive iteration can be cancelled")
-    job = state.jobs.cancel(job.id, user.id, admin=user.role == "admin")
-    if job.state == "cancelled":  # still queued: its work never runs
-        advance(row, DRIVES, "cancel")
-        row.ended_at = _now()
-    audit.record(session, user, "drive_cancelled", str(drive_id), remote_addr, job_id=job.id)
-    session.commit()
-    return row
+    return cancel_stored(state, session, user, get_drive(session, drive_id), DRIVES, "drive iteration", remote_addr)
 
 
 def interrupt_orphans(sessions: sessionmaker) -> list[int]:
     """At start-up: drives the last server left queued or running marked ``interrupted`` (their history stays)."""
-    with sessions.begin() as session:
-        rows = live_drives(session)
-        for row in rows:
-            advance(row, DRIVES, "interrupt")
-            row.ended_at = _now()
-        return [row.id for row in rows]
+    return interrupt_live(sessions, live_drives, DRIVES)
