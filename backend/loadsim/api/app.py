@@ -58,8 +58,10 @@ class AppState:
     jobs: JobService
     executor: Executor = field(init=False)
     login_throttle: LoginThrottle = field(init=False)
+    bench_json: dict = field(init=False)  # the bench's configuration as JSON, made once: it holds for the process's life
 
     def __post_init__(self):
+        self.bench_json = self.bench.model_dump(mode="json")
         self.executor = Executor(self)
         self.recorder.on_run_end(self.executor.run_ended)
         self.login_throttle = LoginThrottle(self.settings.login_failures, self.settings.login_window_s)

@@ -38,14 +38,20 @@ _session_cookie = APIKeyCookie(
 )
 
 
-def get_state(request: Request):
+# The dependencies that do no I/O are ``async``: FastAPI runs a plain ``def`` dependency in its
+# thread pool, and each hand-off to a thread and back costs a GIL switch (up to 5 ms on a busy
+# loop), several per request. The session is made and closed on the loop too (no I/O until a
+# query; closing returns its connection to the pool); the token's lookup stays in the pool.
+
+
+async def get_state(request: Request):
     return request.app.state.loadsim
 
 
 StateDep = Annotated[object, Depends(get_state)]
 
 
-def get_session(request: Request):
+async def get_session(request: Request):
     with request.app.state.loadsim.sessions() as session:
         yield session
 
@@ -87,7 +93,7 @@ def get_signed_in(
 SignedInUser = Annotated[User, Depends(get_signed_in)]
 
 
-def get_user(user: SignedInUser) -> User:
+async def get_user(user: SignedInUser) -> User:
     if user.must_change_password:
         raise HTTPException(status.HTTP_403_FORBIDDEN, "change your password first (POST /api/v1/auth/password)")
     return user
@@ -99,7 +105,7 @@ CurrentUser = Annotated[User, Depends(get_user)]
 def _role(minimum: str):
     rank = ROLES.index(minimum)
 
-    def check(user: CurrentUser) -> User:
+    async def check(user: CurrentUser) -> User:
         if ROLES.index(user.role) < rank:
             raise HTTPException(status.HTTP_403_FORBIDDEN, f"needs the {minimum} role (you are {user.role})")
         return user

@@ -12,7 +12,7 @@ from loadsim.physics.bench import ControllerDefaults, Interlocks
 from loadsim.runtime.states import BenchState
 from loadsim.runtime.status import RunProgress, Timing, Trip
 
-__all__ = ["RowId", "BenchOut", "BenchStateOut", "LeaseOut", "SaturationCurves", "arrays_response", "unprocessable"]
+__all__ = ["RowId", "BenchOut", "BenchStateOut", "LeaseOut", "SaturationCurves", "arrays_response", "model_response", "unprocessable"]
 
 #: A database row's id in a path: what an INTEGER column holds on every back end.
 RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
@@ -58,6 +58,12 @@ def arrays_response(content: dict) -> Response:
     """A JSON response of numbers and numpy arrays, encoded by orjson (NaN and infinities as
     null): some 50x faster than FastAPI's encoder for the thousands of floats of a plot."""
     return Response(orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
+
+
+def model_response(model: BaseModel) -> Response:
+    """A response model encoded once by pydantic's own serializer: FastAPI would validate the
+    model again against the route's ``response_model`` before encoding it (which stays for the schema)."""
+    return Response(model.model_dump_json(), media_type="application/json")
 
 
 def unprocessable(loc: list, message: str) -> HTTPException:

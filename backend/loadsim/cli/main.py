@@ -517,9 +517,11 @@ def _serve(args) -> tuple[dict, str]:
     print(f"loadsim: console on {url} (database {mask_url(settings.database_url)})", flush=True)
     logging.getLogger("loadsim.server").info("console on %s, data in %s, log level %s", url, settings.data_dir, settings.log_level)
     trusted = ",".join(settings.trusted_proxies)
+    # No permessage-deflate: compressing every frame once per viewer (each connection has its own
+    # compressor) cost the event loop more than encoding it; a frame is some 20 kB of JSON at 25 Hz.
     uvicorn.run(
         app, host=settings.host, port=settings.port, log_config=None, access_log=False,
-        proxy_headers=bool(trusted), forwarded_allow_ips=trusted or None,
+        proxy_headers=bool(trusted), forwarded_allow_ips=trusted or None, ws_per_message_deflate=False,
     )  # fmt: skip
     return {}, "loadsim: stopped"
 

@@ -36,13 +36,15 @@ def token_user(session: Session, token: str | None) -> User | None:
     """The enabled user a valid (unrevoked, unexpired) bearer or session token belongs to."""
     if not token:
         return None
-    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token)))
-    if row is None or row.revoked:
+    query = (
+        select(User, ApiToken.expires_at)
+        .join(ApiToken, ApiToken.user_id == User.id)
+        .where(ApiToken.token_sha256 == token_digest(token), ApiToken.revoked.is_(False), User.disabled.is_(False))
+    )  # one lookup on the token's unique index
+    found = session.execute(query).first()
+    if found is None or (found.expires_at is not None and found.expires_at < datetime.now(UTC)):
         return None
-    if row.expires_at is not None and row.expires_at < datetime.now(UTC):
-        return None
-    user = session.get(User, row.user_id)
-    return None if user is None or user.disabled else user
+    return found.User
 
 
 def revoke_tokens(session: Session, user_id: int, kinds: tuple[str, ...] = ("session", "api"), keep: str | None = None) -> None:

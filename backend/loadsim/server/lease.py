@@ -79,8 +79,10 @@ class Lease:
         return current is not None and current.user_id == user_id
 
     def describe(self) -> dict | None:
-        current = self.holder()
-        if current is None:
+        """The holder as the API shows it. A read only (the event loop calls it): a lease seen
+        lapsed shows as none, and is ended, with its disarm, by the watch thread or the next change."""
+        current = self._holder
+        if current is None or (current.expires_monotonic < time.monotonic() and self.in_use() is None):
             return None
         return {
             "username": current.username,

@@ -59,12 +59,12 @@ def load_plan(session: Session, plan_id: int, version: int | None = None) -> tup
 
 
 def plan_versions(session: Session, plan_id: int) -> list[int]:
-    return versions.version_numbers(session, PlanVersion.plan_id, plan_id)
+    return versions.version_numbers(session, PlanVersion.plan_id, [plan_id])[plan_id]
 
 
-def list_plans(session: Session) -> list[tuple[Plan, PlanVersion]]:
-    """Every plan with its latest version, by name."""
-    return [load_plan(session, plan.id) for plan in session.scalars(select(Plan).order_by(Plan.name, Plan.id))]
+def list_plans(session: Session) -> list[tuple[Plan, PlanVersion, list[int]]]:
+    """Every plan with its latest version and its version numbers, by name."""
+    return versions.latest_versions(session, Plan, PlanVersion.plan_id, Plan.name, Plan.id)
 
 
 def create_plan(state, session: Session, user: User, body: PlanBody, remote_addr: str) -> tuple[Plan, PlanVersion]:

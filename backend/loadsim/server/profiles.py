@@ -51,7 +51,7 @@ def load_version(session: Session, profile_id: int, version: int | None = None) 
 
 
 def profile_versions(session: Session, profile_id: int) -> list[int]:
-    return versions.version_numbers(session, ProfileVersion.profile_id, profile_id)
+    return versions.version_numbers(session, ProfileVersion.profile_id, [profile_id])[profile_id]
 
 
 def library_profile(session: Session, key: str) -> Profile | None:
@@ -59,9 +59,9 @@ def library_profile(session: Session, key: str) -> Profile | None:
     return session.scalar(select(Profile).where(Profile.library_key == key))
 
 
-def list_profiles(session: Session) -> list[tuple[Profile, ProfileVersion]]:
-    """Every stored profile with its latest version, the library's first."""
-    return [load_version(session, row.id) for row in session.scalars(select(Profile).order_by(Profile.source, Profile.name))]
+def list_profiles(session: Session) -> list[tuple[Profile, ProfileVersion, list[int]]]:
+    """Every stored profile with its latest version and its version numbers, the library's first."""
+    return versions.latest_versions(session, Profile, ProfileVersion.profile_id, Profile.source, Profile.name)
 
 
 def create_profile(session: Session, user: User, body: ProfileBody, remote_addr: str) -> tuple[Profile, ProfileVersion]:

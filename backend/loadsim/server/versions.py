@@ -3,17 +3,33 @@ numbered versions, each pointing back at it through a foreign key column."""
 
 from __future__ import annotations
 
+from collections import defaultdict
+
 from sqlalchemy import select
 
 from loadsim.server.errors import NotFound
 
-__all__ = ["version_numbers", "load_version", "create", "add_version"]
+__all__ = ["version_numbers", "latest_versions", "load_version", "create", "add_version"]
 
 
-def version_numbers(session, back_reference, owner_id: int) -> list[int]:
-    """Every version number of the document ``owner_id``; ``back_reference`` is e.g. ``PlanVersion.plan_id``."""
+def version_numbers(session, back_reference, owner_ids: list[int]) -> dict[int, list[int]]:
+    """Every version number of each document of ``owner_ids``, in one query; ``back_reference`` is e.g. ``PlanVersion.plan_id``."""
     model = back_reference.class_
-    return list(session.scalars(select(model.version).where(back_reference == owner_id).order_by(model.version)))
+    numbers: dict[int, list[int]] = defaultdict(list)
+    query = select(back_reference, model.version).where(back_reference.in_(owner_ids)).order_by(back_reference, model.version)
+    for owner_id, number in session.execute(query):
+        numbers[owner_id].append(number)
+    return numbers
+
+
+def latest_versions(session, owner_model, back_reference, *order_by) -> list[tuple]:
+    """Every document with its latest version and all its version numbers, in two queries (not
+    three per document), ordered by ``order_by``."""
+    model = back_reference.class_
+    latest = (back_reference == owner_model.id) & (model.version == owner_model.latest_version)
+    rows = session.execute(select(owner_model, model).join(model, latest).order_by(*order_by)).all()
+    numbers = version_numbers(session, back_reference, [owner.id for owner, _ in rows])
+    return [(owner, version, numbers[owner.id]) for owner, version in rows]
 
 
 def load_version(session, owner_model, back_reference, owner_id: int, version: int | None, noun: str):

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
 from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep, client_address
-from loadsim.api.schemas import BenchOut, BenchStateOut, LeaseOut
+from loadsim.api.schemas import BenchOut, BenchStateOut, LeaseOut, model_response
 from loadsim.physics.bench import ControllerDefaults
 from loadsim.profiles import StoredText
 from loadsim.server import bench, bench_versions
@@ -48,20 +48,22 @@ class BenchConfigIn(BaseModel):
 
 
 @router.get("", response_model=BenchOut)
-def get_bench(state: StateDep, _user: CurrentUser):
-    s = state.worker.status
-    return BenchOut(
-        state=s.state,
-        valve_enabled=s.valve_enabled,
-        trip=s.trip,
-        run=s.run,
-        lease=state.lease.describe(),
-        controller=s.controller,
-        limits=s.limits,
-        timing=s.timing,
-        events=s.events,
-        configuration=state.bench.model_dump(mode="json"),
-        config_version_id=state.config_version_id,
+async def get_bench(state: StateDep, _user: CurrentUser):
+    s = state.worker.status  # the last heartbeat's: no I/O, so on the event loop
+    return model_response(
+        BenchOut(
+            state=s.state,
+            valve_enabled=s.valve_enabled,
+            trip=s.trip,
+            run=s.run,
+            lease=state.lease.describe(),
+            controller=s.controller,
+            limits=s.limits,
+            timing=s.timing,
+            events=s.events,
+            configuration=state.bench_json,
+            config_version_id=state.config_version_id,
+        )
     )
 
 

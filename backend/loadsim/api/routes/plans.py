@@ -73,15 +73,12 @@ class ExecutionOut(BaseModel):
     steps: list[ExecutionStepOut]
 
 
-def _plan_out(session, plan, version) -> PlanOut:
-    return PlanOut(
-        id=plan.id,
-        name=plan.name,
-        version=version.version,
-        versions=plans.plan_versions(session, plan.id),
-        body=version.body,
-        created_at=version.created_at,
-    )
+def _plan_out(plan, version, numbers: list[int]) -> PlanOut:
+    return PlanOut(id=plan.id, name=plan.name, version=version.version, versions=numbers, body=version.body, created_at=version.created_at)
+
+
+def _one_plan(session, plan, version) -> PlanOut:
+    return _plan_out(plan, version, plans.plan_versions(session, plan.id))
 
 
 def _execution_out(session, execution) -> ExecutionOut:
@@ -93,22 +90,22 @@ def _execution_out(session, execution) -> ExecutionOut:
 
 @router.post("/plans", response_model=PlanOut, status_code=201, summary="a new test plan (operator)")
 def create_plan(body: PlanBody, request: Request, state: StateDep, session: SessionDep, user: Operator):
-    return _plan_out(session, *plans.create_plan(state, session, user, body, client_address(request)))
+    return _one_plan(session, *plans.create_plan(state, session, user, body, client_address(request)))
 
 
 @router.get("/plans", response_model=list[PlanOut], summary="every plan, latest versions")
 def list_plans(session: SessionDep, _user: CurrentUser):
-    return [_plan_out(session, plan, version) for plan, version in plans.list_plans(session)]
+    return [_plan_out(*found) for found in plans.list_plans(session)]
 
 
 @router.get("/plans/{plan_id}", response_model=PlanOut)
 def get_plan(plan_id: Id, session: SessionDep, _user: CurrentUser, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None):
-    return _plan_out(session, *plans.load_plan(session, plan_id, version))
+    return _one_plan(session, *plans.load_plan(session, plan_id, version))
 
 
 @router.put("/plans/{plan_id}", response_model=PlanOut, summary="a new version of a plan (versions are never changed)")
 def update_plan(plan_id: Id, body: PlanBody, request: Request, state: StateDep, session: SessionDep, user: Operator):
-    return _plan_out(session, *plans.update_plan(state, session, user, plan_id, body, client_address(request)))
+    return _one_plan(session, *plans.update_plan(state, session, user, plan_id, body, client_address(request)))
 
 
 # --- executions ------------------------------------------------------------------------

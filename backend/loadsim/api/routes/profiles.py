@@ -101,38 +101,42 @@ class PredictionOut(BaseModel):
     trace: PredictedTrace
 
 
-def _out(session, row, version) -> ProfileOut:
+def _out(row, version, numbers: list[int]) -> ProfileOut:
     return ProfileOut(
         id=row.id,
         name=row.name,
         source=row.source,
         library_key=row.library_key,
         version=version.version,
-        versions=profiles.profile_versions(session, row.id),
+        versions=numbers,
         body=version.body,
     )
 
 
+def _one(session, row, version) -> ProfileOut:
+    return _out(row, version, profiles.profile_versions(session, row.id))
+
+
 @router.get("", response_model=list[ProfileOut])
 def list_all(session: SessionDep, _user: CurrentUser):
-    return [_out(session, row, version) for row, version in profiles.list_profiles(session)]
+    return [_out(*found) for found in profiles.list_profiles(session)]
 
 
 @router.post("", response_model=ProfileOut, status_code=201)
 def create(body: ProfileBody, request: Request, session: SessionDep, user: Operator):
-    return _out(session, *profiles.create_profile(session, user, body, client_address(request)))
+    return _one(session, *profiles.create_profile(session, user, body, client_address(request)))
 
 
 @router.get("/{profile_id}", response_model=ProfileOut)
 def get_one(
     profile_id: ProfileId, session: SessionDep, _user: CurrentUser, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None
 ):
-    return _out(session, *profiles.load_version(session, profile_id, version))
+    return _one(session, *profiles.load_version(session, profile_id, version))
 
 
 @router.put("/{profile_id}", response_model=ProfileOut, summary="a new version (versions are never changed)")
 def update(profile_id: ProfileId, body: ProfileBody, request: Request, session: SessionDep, user: Operator):
-    return _out(session, *profiles.update_profile(session, user, profile_id, body, client_address(request)))
+    return _one(session, *profiles.update_profile(session, user, profile_id, body, client_address(request)))
 
 
 @router.post(
