@@ -34,6 +34,8 @@ def four_khz(tmp_path_factory):
     try:
         with server.client(server.admin_token()) as admin:
             seen["bench_state"] = admin.get("/bench").json()
+            step = {"name": "sweep", "profile": seen["profile"], "criteria": [{"metric": "gain_db_at_hz[900]", "lower": -3}]}
+            seen["plan_900_hz"] = admin.post("/plans", json={"name": "900 Hz at 4 kHz", "steps": [step]})
             assert admin.post("/bench/lease").status_code == 200
             started = admin.post("/runs", json={"profile": seen["profile"]})
             assert started.status_code == 201, started.text
@@ -80,3 +82,10 @@ def test_exports_data_and_report_use_the_run_period(four_khz):
     np.testing.assert_allclose(data["time_s"], np.arange(n) * PERIOD_S, rtol=1e-12)
     assert len(data["channels"]["force_n"]) == n
     assert "0.00025" in four_khz["report"]
+
+
+def test_a_response_below_its_nyquist_frequency_is_a_criterion_at_4_khz(four_khz):
+    """900 Hz is above a 1 kHz record's Nyquist frequency (refused there: test_plans), below a 4 kHz one's."""
+    created = four_khz["plan_900_hz"]
+    assert created.status_code == 201, created.text
+    assert created.json()["body"]["steps"][0]["criteria"][0]["metric"] == "gain_db_at_hz[900]"

@@ -133,6 +133,10 @@ def test_plans_are_validated_versioned_and_guarded_by_roles(server, make_user, i
     bad_metric = good | {"steps": [good["steps"][0] | {"criteria": [{"metric": "rms_error", "upper": 1}]}]}
     (error,) = refused(bad_metric)
     assert error["loc"] == ["body", "steps", 0, "criteria", 0, "metric"] and "unknown metric 'rms_error'" in error["msg"]
+    above_nyquist = [{"metric": "gain_db_at_hz[5]", "lower": -1}, {"metric": "gain_db_at_hz[600]", "lower": -1}]
+    (error,) = refused(good | {"steps": [good["steps"][0] | {"criteria": above_nyquist}]})
+    assert error["loc"] == ["body", "steps", 0, "criteria", 1, "metric"]
+    assert error["msg"] == "600 Hz is not below 500 Hz, the Nyquist frequency of the 1000 Hz loop's record"
     (error,) = refused(good | {"steps": [good["steps"][0] | {"criteria": [{"metric": "rms_error_n"}]}]})
     assert error["loc"] == ["body", "steps", 0, "criteria", 0] and "at least one of" in error["msg"]
     (error,) = refused(good | {"steps": []})

@@ -501,8 +501,17 @@ def test_bad_run_requests_are_422(lease_holder):
         ),
         "response at 0 Hz": ({"profile": short_profile(), "response_at_hz": [5, 0]}, ["body", "response_at_hz", 1], "greater than 0"),
         "response at -5 Hz": ({"profile": short_profile(), "response_at_hz": [-5]}, ["body", "response_at_hz", 0], "greater than 0"),
-        "response at Nyquist": ({"profile": short_profile(), "response_at_hz": [500]}, ["body", "response_at_hz", 0], "less than 500"),
-        "response at 600 Hz": ({"profile": short_profile(), "response_at_hz": [600]}, ["body", "response_at_hz", 0], "less than 500"),
+        "response at Nyquist": (
+            {"profile": short_profile(), "response_at_hz": [5, 500]},
+            ["body", "response_at_hz", 1],
+            "500 Hz is not below 500 Hz, the Nyquist frequency of the 1000 Hz loop's record",
+        ),
+        "response at 600 Hz": ({"profile": short_profile(), "response_at_hz": [600]}, ["body", "response_at_hz", 0], "not below 500 Hz"),
+        "response above any loop's Nyquist": (
+            {"profile": short_profile(), "response_at_hz": [2000]},
+            ["body", "response_at_hz", 0],
+            "less than 2000",
+        ),
         "response at nan Hz": ({"profile": short_profile(), "response_at_hz": ["nan"]}, ["body", "response_at_hz", 0], "finite"),
         "response at ten Hz": ({"profile": short_profile(), "response_at_hz": ["ten"]}, ["body", "response_at_hz", 0], "valid number"),
         "response at 21 frequencies": (

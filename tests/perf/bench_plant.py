@@ -35,9 +35,9 @@ for d in linear.DIRECTIONS:
 """
 
 
-def python_step_us(repeat: int, ticks: int = 20_000) -> float:
+def python_step_us(repeat: int, overrides: list[str], ticks: int = 20_000) -> float:
     """One 1 ms step called from Python, once per tick, as the real-time worker does."""
-    bench = load_bench(SHIPPED)
+    bench = load_bench(SHIPPED, overrides)
     params = plant.plant_params(bench)
     period_s = bench.controller.period_s
     substeps = bench.simulation.substeps_per_period
@@ -53,9 +53,9 @@ def python_step_us(repeat: int, ticks: int = 20_000) -> float:
     return median_s(run, repeat) / ticks * 1e6
 
 
-def _open_loop_case(duration_s: float) -> tuple[object, np.ndarray, np.ndarray]:
+def _open_loop_case(duration_s: float, overrides: list[str]) -> tuple[object, np.ndarray, np.ndarray]:
     """Free piston, 3 V 1 Hz sine; starts 3 mm off the retraction stop so 60 cycles stay in stroke."""
-    bench = load_bench(FREE_PISTON)
+    bench = load_bench(FREE_PISTON, overrides)
     n = int(round(duration_s / bench.controller.period_s))
     t_s = np.arange(n) * bench.controller.period_s
     x0 = plant.initial_state(bench)
@@ -63,9 +63,9 @@ def _open_loop_case(duration_s: float) -> tuple[object, np.ndarray, np.ndarray]:
     return bench, 3.0 * np.sin(2 * np.pi * 1.0 * t_s), x0
 
 
-def open_loop_s(repeat: int, duration_s: float = 60.0) -> tuple[float, int]:
+def open_loop_s(repeat: int, overrides: list[str], duration_s: float = 60.0) -> tuple[float, int]:
     """Wall time of simulate_open_loop over ``duration_s`` of plant time, and its step count."""
-    bench, command_v, x0 = _open_loop_case(duration_s)
+    bench, command_v, x0 = _open_loop_case(duration_s, overrides)
     return median_s(lambda: plant.simulate_open_loop(bench, command_v, x0=x0), repeat), command_v.size
 
 
@@ -107,12 +107,15 @@ def analyze_cli_s(repeat: int) -> tuple[float | None, str]:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7, help="timed repetitions per figure (median)")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a bench value of the plant figures"
+    )
     args = parser.parse_args(argv)
     r = max(1, args.repeat)
     period_us = load_bench(SHIPPED).controller.period_s * 1e6
 
-    step_py_us = python_step_us(r)
-    sim_s, steps = open_loop_s(r)
+    step_py_us = python_step_us(r, args.set)
+    sim_s, steps = open_loop_s(r, args.set)
     step_loop_us = sim_s / steps * 1e6
     plant_time_s = steps * load_bench(FREE_PISTON).controller.period_s
     an_s = analyze_in_process_s(r)
@@ -138,7 +141,8 @@ def main(argv: list[str] | None = None) -> None:
             ("loadsim analyze --json (subprocess)", f"{cli_s * 1e3:.0f}", "ms", f"{cli_s / an_fresh_s:.2f}x imports-included figures")
         )
 
-    print_table(f"bench_plant: median of {r} runs after warm-up (fresh-interpreter lines: {max(1, r // 2)})", rows)
+    overridden = f"; plant figures with {', '.join(args.set)}" if args.set else ""
+    print_table(f"bench_plant: median of {r} runs after warm-up (fresh-interpreter lines: {max(1, r // 2)}){overridden}", rows)
 
 
 if __name__ == "__main__":

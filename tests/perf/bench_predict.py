@@ -67,9 +67,10 @@ def python_step_us(bench, repeat: int, ticks: int = 20_000) -> float:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7, help="timed repetitions per figure (median)")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a bench value")
     args = parser.parse_args(argv)
     r = max(1, args.repeat)
-    bench = load_bench(SHIPPED)
+    bench = load_bench(SHIPPED, args.set)
     period_us = bench.controller.period_s * 1e6
 
     rows = []
@@ -122,7 +123,8 @@ def main(argv: list[str] | None = None) -> None:
         )
     )
 
-    print_table(f"bench_predict: median of {r} runs after warm-up, {bench.name}", rows)
+    overridden = f" with {', '.join(args.set)}" if args.set else ""
+    print_table(f"bench_predict: median of {r} runs after warm-up, {bench.name}{overridden}", rows)
 
 
 if __name__ == "__main__":

@@ -153,6 +153,20 @@ def test_coulomb_friction_stays_stable_through_standstill():
     assert work[0] == math.ceil(params.friction_pole_1_s / plant.STIFF_CHAMBER_LAMBDA_H * h) > 1
 
 
+def test_coulomb_friction_splits_no_sub_step_at_a_steady_speed():
+    """Away from standstill the friction's pole (sech^2 of it) is nil: a piston at a steady speed
+    well above v_s takes the micro-steps it takes without the friction, one per sub-step."""
+    bench = load_bench(FREE_PISTON, ["cylinder.coulomb_friction_n=600"])
+    state = _steady(bench, 2.0)
+    assert abs(state[plant.V_P]) > 20 * COULOMB_SPEED_MM_S
+    params, work = plant.plant_params(bench), plant.new_workspace()
+    plant.step(state.copy(), 2.0, 0.0, 0.0, params, bench.controller.period_s, bench.simulation.substeps_per_period, work)
+    assert work[0] == 1
+    still = plant.initial_state(bench)  # at rest, about to move: split as at standstill
+    plant.step(still, 2.0, 0.0, 0.0, params, bench.controller.period_s, bench.simulation.substeps_per_period, work)
+    assert work[0] > 1
+
+
 def test_leakage_drains_a_held_pressure_difference():
     """With the valve at null and the piston still, each chamber's pressure moves at beta C (p_A - p_B) / V."""
     leakage = 50.0

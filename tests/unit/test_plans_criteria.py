@@ -7,7 +7,7 @@ import math
 import pytest
 
 from loadsim.plans import Criterion, evaluate, frequencies_hz, grade, parse_metric, unit_of
-from loadsim.plans.criteria import AT_HZ_METRICS, METRICS, MetricName
+from loadsim.plans.criteria import AT_HZ_METRICS, METRICS, MetricName, nyquist_hz, nyquist_problem
 
 
 @pytest.mark.parametrize(
@@ -45,7 +45,7 @@ def test_every_known_metric_parses():
         ("gain_db_at_hz[0]", "above 0"),
         ("phase_deg_at_hz[-3]", "above 0"),
         ("phase_deg_at_hz[nan]", "above 0"),
-        ("phase_deg_at_hz[500]", "below 500"),  # the Nyquist frequency of the 1 kHz loop
+        ("phase_deg_at_hz[2000]", "below 2000"),  # the Nyquist frequency of the fastest (4 kHz) loop
     ],
 )
 def test_unknown_or_malformed_metrics_are_refused(name, reason):
@@ -116,3 +116,11 @@ def test_frequencies_a_step_needs():
     ]
     assert frequencies_hz(criteria) == (2.5, 10.0)
     assert frequencies_hz([]) == ()
+
+
+def test_a_response_lies_below_the_nyquist_frequency_of_the_record():
+    assert nyquist_hz(0.001) == 500.0 and nyquist_hz(0.00025) == 2000.0
+    assert parse_metric("gain_db_at_hz[900]").freq_hz == 900.0  # a 4 kHz record can hold it
+    assert nyquist_problem(900.0, 0.00025) is None and nyquist_problem(499.9, 0.001) is None
+    assert nyquist_problem(500.0, 0.001) == "500 Hz is not below 500 Hz, the Nyquist frequency of the 1000 Hz loop's record"
+    assert "below 1000 Hz" in nyquist_problem(1200.0, 0.0005)

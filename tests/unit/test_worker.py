@@ -825,3 +825,16 @@ def test_abort_during_an_unload_never_raises_the_force_reference(rig):
     _, record = rig.journal()
     ref = record.channel("force_ref_n")[100:]
     assert np.all(np.diff(ref) <= 0.0), f"reference rose by {np.diff(ref).max():.0f} N in one tick"
+
+
+def test_a_run_start_collects_no_garbage_and_the_collector_rests_during_the_run(rig, monkeypatch):
+    """The worker froze its start-up heap when it connected; a start that collected it held the
+    loop some 65 ms (50-odd late ticks at every run's start). The start collects nothing, the
+    collector is off during the run and on again after it."""
+    assert gc.get_freeze_count() > 0
+    collections: list[int] = []
+    monkeypatch.setattr(gc, "collect", lambda *generation: collections.append(1) or 0)
+    rig.start(hold(duration_s=0.05))
+    assert collections == [] and not gc.isenabled()
+    rig.finish()
+    assert gc.isenabled() and collections == []

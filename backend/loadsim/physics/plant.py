@@ -69,6 +69,12 @@ STIFF_CHAMBER_LAMBDA_H = 2.0
 STIFFEST_CHAMBER_1_S = 2.0e4
 #: The laminar band is never narrower than this.
 MIN_LAMINAR_DROP_MPA = 0.05
+#: How far the piston's speed may move within a sub-step, in multiples of (the largest
+#: acceleration seen at its start and over the sub-step before) x (the sub-step): the Coulomb
+#: friction's pole is bounded at the least speed within that reach.
+FRICTION_REACH_FACTOR = 2.0
+#: Beyond this many v_s from standstill the friction's pole, sech^2 of it, is nil (< 1e-16).
+_FRICTION_FLAT_SPEEDS = 20.0
 
 
 class PlantParams(NamedTuple):
@@ -272,16 +278,32 @@ def new_workspace() -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _micro_steps(x_v, u, x_p, v_p, p, h):
+def _friction_pole_1_s(v_p, reach_mm_s, p):
+    """The Coulomb friction's stiffest pole over speeds within ``reach_mm_s`` of ``v_p``:
+    F_c sech^2(v / v_s) / (v_s m) at the least |v| there (F_c / (v_s m) if it may stop)."""
+    least = (abs(v_p) - reach_mm_s) / COULOMB_SPEED_MM_S
+    if least <= 0.0:
+        return p.friction_pole_1_s
+    if least >= _FRICTION_FLAT_SPEEDS:
+        return 0.0
+    c = math.cosh(least)
+    return p.friction_pole_1_s / (c * c)
+
+
+@njit(cache=True, inline="always")
+def _micro_steps(x_v, u, x_p, v_p, speed_reach_mm_s, p, h):
     """RK4 micro-steps a sub-step of ``h`` needs: the stiffest real pole within
     :data:`STIFF_CHAMBER_LAMBDA_H`, a chamber's (at most beta (r K_v |x_v| / sqrt(dp_l) + C) / V,
     the spool moving monotonically toward the held command ``u``) or the Coulomb friction's
-    (at most F_c / (v_s m), at standstill), and omega h <= 1 on the end-stop contact if the
-    piston may reach it within the sub-step; omega_n h <= 1 on a second-order spool."""
+    (F_c / (v_s m) at standstill, vanishing as sech^2 away from it: bounded at the least speed
+    within ``speed_reach_mm_s``), and omega h <= 1 on the end-stop contact if the piston may
+    reach it within the sub-step; omega_n h <= 1 on a second-order spool."""
     v_a = max(p.volume_a0_mm3 + p.area_a_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_a0_mm3)
     v_b = max(p.volume_b0_mm3 - p.area_b_mm2 * x_p, MIN_VOLUME_FRACTION * p.volume_b0_mm3)
     pole_1_s = (p.chamber_rate_mm3_per_s_v * max(abs(x_v), abs(u)) + p.leakage_rate_mm3_per_s) / min(v_a, v_b)
-    rate = max(pole_1_s, p.friction_pole_1_s) / STIFF_CHAMBER_LAMBDA_H
+    if p.friction_pole_1_s > 0.0:
+        pole_1_s = max(pole_1_s, _friction_pole_1_s(v_p, speed_reach_mm_s, p))
+    rate = pole_1_s / STIFF_CHAMBER_LAMBDA_H
     if p.spool_order == 2:
         rate = max(rate, p.spool_omega_rad_s / MAX_MODE_OMEGA_H)
     if abs(x_p) + abs(v_p) * h > p.half_stroke_mm:
@@ -309,15 +331,21 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
     half_decay = math.exp(-0.5 * h_sub / p.spool_time_constant_s)  # spool lag over half a micro-step
     most = 1
     t = 0.0
+    seen_accel = 0.0  # the largest |piston acceleration| of the sub-step before (in this period)
     for _ in range(substeps):
-        m = _micro_steps(x_v, u, x_p, v_p, p, h_sub)
+        # Stage 1 of the first micro-step is at the sub-step's start, whatever their count.
+        s1 = x_sp_mm + v_sp_mm_s * t
+        a1, b1, c1, d1, e1, f1 = _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, s1, v_sp_mm_s, p)
+        reach = FRICTION_REACH_FACTOR * max(abs(d1), seen_accel) * h_sub
+        m = _micro_steps(x_v, u, x_p, v_p, reach, p, h_sub)
         if m != m_sub:
             m_sub = m
             half_decay = math.exp(-0.5 * h_sub / m / p.spool_time_constant_s)
             most = max(most, m)
         h = h_sub / m
         hh = 0.5 * h
-        for _ in range(m):
+        seen_accel = 0.0
+        for i in range(m):
             if second:
                 # the spool's own RK4 stages (its motion does not depend on the hydraulics)
                 o1 = x_v - u
@@ -336,9 +364,10 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
                 x_v3 = x_v2
                 x_v4 = u + (x_v2 - u) * half_decay
                 x_v_next = x_v4
-            s1 = x_sp_mm + v_sp_mm_s * t
+            if i > 0:
+                s1 = x_sp_mm + v_sp_mm_s * t
+                a1, b1, c1, d1, e1, f1 = _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, s1, v_sp_mm_s, p)
             s2 = s1 + v_sp_mm_s * hh
-            a1, b1, c1, d1, e1, f1 = _rates(x_v, p_a, p_b, x_p, v_p, x_d, v_d, s1, v_sp_mm_s, p)
             a2, b2, c2, d2, e2, f2 = _rates(
                 x_v2, p_a + hh * a1, p_b + hh * b1, x_p + hh * c1, v_p + hh * d1, x_d + hh * e1, v_d + hh * f1, s2, v_sp_mm_s, p
             )
@@ -348,6 +377,7 @@ def step(x, u_v, x_sp_mm, v_sp_mm_s, p, period_s, substeps, work):
             a4, b4, c4, d4, e4, f4 = _rates(
                 x_v4, p_a + h * a3, p_b + h * b3, x_p + h * c3, v_p + h * d3, x_d + h * e3, v_d + h * f3, s1 + v_sp_mm_s * h, v_sp_mm_s, p
             )
+            seen_accel = max(seen_accel, abs(d1), abs(d2), abs(d3), abs(d4))
             w = h / 6.0
             p_a = max(p_a + w * (a1 + 2.0 * (a2 + a3) + a4), 0.0)
             p_b = max(p_b + w * (b1 + 2.0 * (b2 + b3) + b4), 0.0)

@@ -15,6 +15,7 @@ from typing import Protocol
 
 from loadsim.analysis.metric_registry import METRICS as REGISTRY
 from loadsim.analysis.metric_registry import metric
+from loadsim.profiles import MAX_LOOP_RATE_HZ
 
 __all__ = [
     "METRICS",
@@ -22,6 +23,8 @@ __all__ = [
     "MAX_AT_HZ",
     "MAX_RESPONSE_FREQUENCIES",
     "MetricName",
+    "nyquist_hz",
+    "nyquist_problem",
     "parse_metric",
     "unit_of",
     "frequencies_hz",
@@ -33,8 +36,9 @@ __all__ = [
 METRICS = tuple(m.name for m in REGISTRY if m.criterion and not m.at_hz)
 #: Metrics measured at a frequency, written ``name[F]`` with F in Hz.
 AT_HZ_METRICS = tuple(m.name for m in REGISTRY if m.criterion and m.at_hz)
-#: Response frequencies lie above 0 and below this, the loop's Nyquist frequency at 1 kHz.
-MAX_AT_HZ = 500.0
+#: Response frequencies lie above 0 and below this, the Nyquist frequency of the fastest loop;
+#: where the run's rate is known they lie below its record's own (:func:`nyquist_problem`).
+MAX_AT_HZ = MAX_LOOP_RATE_HZ / 2
 #: The most frequencies a run reports its response at.
 MAX_RESPONSE_FREQUENCIES = 20
 _AT_HZ = re.compile(r"^(\w+)\[\s*([^\]]+?)\s*\]$")
@@ -71,6 +75,19 @@ def parse_metric(name: str) -> MetricName:
         return MetricName(name)
     known = ", ".join([*METRICS, *(f"{m}[F]" for m in AT_HZ_METRICS)])
     raise ValueError(f"unknown metric {name!r}; metrics are {known}")
+
+
+def nyquist_hz(period_s: float) -> float:
+    """The Nyquist frequency of a record sampled every ``period_s``: half its rate."""
+    return 0.5 / period_s
+
+
+def nyquist_problem(freq_hz: float, period_s: float) -> str | None:
+    """Why a response at ``freq_hz`` cannot be measured from a record at ``period_s``, or None."""
+    limit_hz = nyquist_hz(period_s)
+    if freq_hz < limit_hz:
+        return None
+    return f"{freq_hz:g} Hz is not below {limit_hz:g} Hz, the Nyquist frequency of the {1 / period_s:g} Hz loop's record"
 
 
 def unit_of(name: str) -> str:

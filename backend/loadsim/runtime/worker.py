@@ -166,10 +166,17 @@ class Worker:
     # --- commands -------------------------------------------------------------------
 
     def connect(self) -> None:
-        """Take the bench: offline -> idle, valve off."""
+        """Take the bench: offline -> idle, valve off.
+
+        The heap made so far (modules, compiled code, schemas) is collected once and frozen:
+        the collector never walks it again, so a run's start need not collect (a full
+        collection of it took some 65 ms, 50-odd late ticks), and a collection between runs is short.
+        """
         self.io.safe()
         self._go("connect")
         self._bind()
+        gc.collect()
+        gc.freeze()
 
     def command(self, name: str, args: dict[str, Any] | None = None) -> dict:
         """Handle one command; refusals raise CommandError with the reason. Any other exception
@@ -289,9 +296,7 @@ class Worker:
         self._reported = 0
         self.timing = TimingStats(self.period_s)
         self._go("start")
-        gc.collect()
-        gc.freeze()
-        gc.disable()
+        gc.disable()  # no collection during the run (its start stays short: nothing collected here)
         return {"state": self.state, "run_id": spec.run_id}
 
     def _cmd_disarm(self) -> dict:
@@ -458,7 +463,6 @@ class Worker:
         if run is None:
             return
         gc.enable()
-        gc.unfreeze()
         summary = {
             "run_id": run.spec.run_id,
             "first_tick": run.first_tick,

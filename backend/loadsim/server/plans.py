@@ -9,7 +9,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from loadsim.errors import ConfigError
-from loadsim.plans import PlanBody
+from loadsim.plans import PlanBody, parse_metric
+from loadsim.plans.criteria import nyquist_problem
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
 from loadsim.server import audit, versions
@@ -45,9 +46,13 @@ def _validate_steps(state, session: Session, body: PlanBody) -> None:
         except LimitError as exc:
             raise Invalid(["body", "steps", i, "limits"], str(exc)) from None
         try:
-            controller_settings(state.bench, step.controller)
+            period_s = controller_settings(state.bench, step.controller).period_s
         except ConfigError as exc:
             raise Invalid(["body", "steps", i, "controller"], str(exc)) from None
+        for j, criterion in enumerate(step.criteria):
+            freq_hz = parse_metric(criterion.metric).freq_hz
+            if freq_hz is not None and (problem := nyquist_problem(freq_hz, period_s)):
+                raise Invalid(["body", "steps", i, "criteria", j, "metric"], problem)
 
 
 # --- plans -----------------------------------------------------------------------------

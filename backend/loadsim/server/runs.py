@@ -19,7 +19,7 @@ from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.controller.virtual_load import planned_force_n
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.saturation import check_profile
-from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES
+from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES, nyquist_problem
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
@@ -38,7 +38,8 @@ _STARTING = threading.Lock()
 
 ResponseHz = Annotated[float, Field(gt=0, lt=MAX_AT_HZ, allow_inf_nan=False)]
 RESPONSE_AT_HZ = (
-    f"the frequencies (Hz, above 0 and below {MAX_AT_HZ:g}, the 1 kHz loop's Nyquist frequency) at which a swept "
+    f"the frequencies (Hz, above 0 and below the Nyquist frequency of the run's record, half its rate: 500 at 1 kHz, "
+    f"{MAX_AT_HZ:g} at the fastest loop) at which a swept "
     "(chirp or multisine) run's tracking response is reported as gain_db_at_hz / phase_deg_at_hz in its metrics; "
     "sorted, each once (no response for a run that does not sweep, nor at any of them if one lies outside the band it estimates)"
 )
@@ -152,6 +153,9 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
     except LimitError as exc:
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
+    for i, freq_hz in enumerate(body.response_at_hz):
+        if problem := nyquist_problem(freq_hz, settings.period_s):
+            raise Invalid(["body", "response_at_hz", i], problem)
     if profile.virtual_load is not None:
         refuse_unstable_load(state.bench, profile.virtual_load)
     if profile.mode == "force":
