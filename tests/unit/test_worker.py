@@ -838,3 +838,20 @@ def test_a_run_start_collects_no_garbage_and_the_collector_rests_during_the_run(
     assert collections == [] and not gc.isenabled()
     rig.finish()
     assert gc.isenabled() and collections == []
+
+
+def test_a_status_between_ticks_leaves_the_tick_bound(rig, monkeypatch):
+    """The supervisor asks for the status every heartbeat: it rebinds nothing (a rebind and the
+    percentiles' Python loop made it 1 ms, a late tick every heartbeat); an arm rebinds."""
+    rebinds: list[int] = []
+    bind = rig.worker._bind
+    monkeypatch.setattr(rig.worker, "_bind", lambda: rebinds.append(1) or bind())
+    rig.start(hold(duration_s=0.05))
+    rig.ticks(20)
+    rebinds.clear()
+    for command in ("status", "heartbeat", "hello"):
+        rig.worker.command(command)
+    assert rebinds == []
+    rig.worker.command("abort")
+    assert rebinds == [1]
+    rig.finish()

@@ -7,6 +7,7 @@ mlockall) are requested when asked and reported as granted or not.
 
 from __future__ import annotations
 
+import bisect
 import ctypes
 import ctypes.util
 import itertools
@@ -73,19 +74,23 @@ class Histogram:
             self.counts[0] += 1
         self.count += 1
 
-    def quantile(self, q: float) -> float:
-        """The value below which a fraction ``q`` of the values lie (nearest rank), within 0.5 %."""
+    def quantile(self, q: float, cumulative: list[int] | None = None) -> float:
+        """The value below which a fraction ``q`` of the values lie (nearest rank), within 0.5 %;
+        ``cumulative``: the counts' running sum, if made already."""
         rank = max(1, math.ceil(q * self.count))
-        for i, seen in enumerate(itertools.accumulate(self.counts)):
-            if seen >= rank:
-                return 0.0 if i == 0 else min(_LOW_US * math.exp((i - 0.5) / _PER_LOG), self.max)
-        return self.max
+        # The running sum in C and a bisection: some 30 us for the 2000-odd bins, where a Python
+        # loop over them took 110 us a quantile, and a status (ten of them) held the loop 1 ms.
+        i = bisect.bisect_left(cumulative or list(itertools.accumulate(self.counts)), rank)
+        if i >= _BINS:
+            return self.max
+        return 0.0 if i == 0 else min(_LOW_US * math.exp((i - 0.5) / _PER_LOG), self.max)
 
     def percentiles(self) -> dict[str, float] | None:
         """p50, p99 and max; None without a value."""
         if not self.count:
             return None
-        return {"p50": self.quantile(0.5), "p99": self.quantile(0.99), "max": self.max}
+        cumulative = list(itertools.accumulate(self.counts))
+        return {"p50": self.quantile(0.5, cumulative), "p99": self.quantile(0.99, cumulative), "max": self.max}
 
 
 class TimingStats:

@@ -55,6 +55,8 @@ log = logging.getLogger("loadsim.worker")
 UNLOADED_FORCE_N = kernel.UNLOADED_FORCE_N
 #: Causes after which the sensors cannot be trusted to close a force loop.
 _UNTRUSTED = {"sensor_invalid", "sensor_range", "sensor_stuck", "io_lost", "inputs"}
+#: Commands that change nothing the compiled tick is bound to.
+_READ_ONLY = frozenset({"status", "hello", "heartbeat"})
 #: Scratch arrays the compiled tick takes in place of a ring or a journal it does not have.
 _NO_RING = (np.zeros(1, np.uint64), np.zeros(2, np.uint64), np.zeros((2, len(SIGNALS)), np.float32))
 _NO_JOURNAL = (np.zeros(3, np.int64), np.zeros((1, len(SIGNALS)), np.float32))
@@ -203,7 +205,8 @@ class Worker:
             log.exception("command %s failed", name)
             raise WorkerInternalError(f"{name}: {type(exc).__name__}: {exc}") from None
         finally:
-            self._bind()
+            if name not in _READ_ONLY:  # a status every heartbeat need not rebind the tick
+                self._bind()
 
     def _go(self, event: str) -> None:
         old = self.state
