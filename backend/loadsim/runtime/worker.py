@@ -57,6 +57,8 @@ log = logging.getLogger("loadsim.worker")
 UNLOADED_FORCE_N = kernel.UNLOADED_FORCE_N
 #: Causes after which the sensors cannot be trusted to close a force loop.
 _UNTRUSTED = {"sensor_invalid", "sensor_range", "sensor_stuck", "io_lost", "inputs"}
+#: Commands that change nothing the compiled tick is bound to.
+_READ_ONLY = frozenset({"status", "hello", "heartbeat"})
 #: Scratch arrays the compiled tick takes in place of a ring or a journal it does not have.
 _NO_RING = (np.zeros(1, np.uint64), np.zeros(2, np.uint64), np.zeros((2, len(SIGNALS)), np.float32))
 _NO_JOURNAL = (np.zeros(3, np.int64), np.zeros((1, len(SIGNALS)), np.float32))
@@ -189,10 +191,17 @@ class Worker:
     # --- commands -------------------------------------------------------------------
 
     def connect(self) -> None:
-        """Take the bench: offline -> idle, valve off."""
+        """Take the bench: offline -> idle, valve off.
+
+        The heap made so far (modules, compiled code, schemas) is collected once and frozen:
+        the collector never walks it again, so a run's start need not collect (a full
+        collection of it took some 65 ms, 50-odd late ticks), and a collection between runs is short.
+        """
         self.io.safe()
         self._go("connect")
         self._bind()
+        gc.collect()
+        gc.freeze()
 
     def command(self, name: str, args: dict[str, Any] | None = None) -> dict:
         """Handle one command; refusals raise CommandError with the reason. Any other exception
@@ -219,7 +228,8 @@ class Worker:
             log.exception("command %s failed", name)
             raise WorkerInternalError(f"{name}: {type(exc).__name__}: {exc}") from None
         finally:
-            self._bind()
+            if name not in _READ_ONLY:  # a status every heartbeat need not rebind the tick
+                self._bind()
 
     def _go(self, event: str) -> None:
         old = self.state
@@ -310,9 +320,7 @@ class Worker:
         self._reported = 0
         self.timing = TimingStats(self.period_s)
         self._go("start")
-        gc.collect()
-        gc.freeze()
-        gc.disable()
+        gc.disable()  # no collection during the run (its start stays short: nothing collected here)
         return {"state": self.state, "run_id": spec.run_id}
 
     def _journal(self, spec: RunSpec, samples, limits, external: ExternalLoad | None) -> JournalWriter:
@@ -537,7 +545,6 @@ class Worker:
         if run is None:
             return
         gc.enable()
-        gc.unfreeze()
         summary = {
             "run_id": run.spec.run_id,
             "first_tick": run.first_tick,

@@ -9,7 +9,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from loadsim.errors import ConfigError
-from loadsim.plans import PlanBody
+from loadsim.plans import PlanBody, parse_metric
+from loadsim.plans.criteria import nyquist_problem
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
 from loadsim.server import audit, versions
@@ -45,9 +46,13 @@ def _validate_steps(state, session: Session, body: PlanBody) -> None:
         except LimitError as exc:
             raise Invalid(["body", "steps", i, "limits"], str(exc)) from None
         try:
-            controller_settings(state.bench, step.controller)
+            period_s = controller_settings(state.bench, step.controller).period_s
         except ConfigError as exc:
             raise Invalid(["body", "steps", i, "controller"], str(exc)) from None
+        for j, criterion in enumerate(step.criteria):
+            freq_hz = parse_metric(criterion.metric).freq_hz
+            if freq_hz is not None and (problem := nyquist_problem(freq_hz, period_s)):
+                raise Invalid(["body", "steps", i, "criteria", j, "metric"], problem)
 
 
 # --- plans -----------------------------------------------------------------------------
@@ -59,12 +64,12 @@ def load_plan(session: Session, plan_id: int, version: int | None = None) -> tup
 
 
 def plan_versions(session: Session, plan_id: int) -> list[int]:
-    return versions.version_numbers(session, PlanVersion.plan_id, plan_id)
+    return versions.version_numbers(session, PlanVersion.plan_id, [plan_id])[plan_id]
 
 
-def list_plans(session: Session) -> list[tuple[Plan, PlanVersion]]:
-    """Every plan with its latest version, by name."""
-    return [load_plan(session, plan.id) for plan in session.scalars(select(Plan).order_by(Plan.name, Plan.id))]
+def list_plans(session: Session) -> list[tuple[Plan, PlanVersion, list[int]]]:
+    """Every plan with its latest version and its version numbers, by name."""
+    return versions.latest_versions(session, Plan, PlanVersion.plan_id, Plan.name, Plan.id)
 
 
 def create_plan(state, session: Session, user: User, body: PlanBody, remote_addr: str) -> tuple[Plan, PlanVersion]:
