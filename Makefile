@@ -29,8 +29,8 @@ test: $(STAMP) $(FMU)
 	$(VENV)/bin/python -m pytest
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check backend tests alembic examples
-	$(VENV)/bin/ruff format --check backend tests alembic examples
+	$(VENV)/bin/ruff check backend tests alembic examples scripts
+	$(VENV)/bin/ruff format --check backend tests alembic examples scripts
 
 perf: $(STAMP)
 	for script in tests/perf/bench_*.py; do PYTHONPATH=. $(VENV)/bin/python $$script || exit 1; done
