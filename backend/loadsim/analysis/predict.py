@@ -16,7 +16,7 @@ import numpy as np
 from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS, column
 from loadsim.compiled import njit
-from loadsim.controller import amplitude_phase as apc
+from loadsim.controller import compensator as comp
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import ControllerParams, design_controller
@@ -108,7 +108,7 @@ def _finish(
         load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
     )
     force_ref = reference[k] + load_n
-    drive_n = apc.drive(compensator, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
+    drive_n = comp.drive(compensator, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
     u = control.command(cstate, cp, drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
     record_row(out[k], force_ref, drive_n, u, reading, cstate, setpoint_mm[k], load_n, load_state[vload.EXTERNAL_N])
     applied[0] = u
@@ -209,8 +209,8 @@ def run_loop(
     ``virtual_load``: a load whose force is added to the reference every tick; ``external``:
     for a load not compiled (an FMU), the object that evaluates it
     (:class:`loadsim.runtime.external_load.ExternalLoad`: its ``evaluate`` called each tick);
-    ``frequency_hz``: what amplitude-phase control follows per sample
-    (:func:`loadsim.controller.amplitude_phase.commanded_hz`; default 0: it passes through)."""
+    ``frequency_hz``: what the online compensators follow per sample
+    (:func:`loadsim.controller.compensator.commanded_hz`; default 0: it passes through)."""
     compiled = virtual_load is None or virtual_load.model in COMPILED_MODELS
     if compiled != (external is None):
         raise ConfigError("a virtual load that is not compiled needs its external evaluator, and only such a load has one")
@@ -227,7 +227,7 @@ def run_loop(
     loop(
         x,
         control.new_state(),
-        apc.new(bench, open_loop=open_loop),
+        comp.new(bench, open_loop=open_loop),
         pp,
         design_controller(bench, open_loop) if controller is None else controller,
         sensors.sensor_params(bench),
@@ -254,7 +254,7 @@ def predict(bench: BenchConfig, profile: Profile, external=None) -> Record:
         open_loop=profile.mode == "open_loop",
         meta={"profile": profile.name},
         virtual_load=profile.virtual_load,
-        frequency_hz=apc.commanded_hz(profile, samples),
+        frequency_hz=comp.commanded_hz(profile, samples),
         external=external,
     )
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.numerics import fewest_substeps
@@ -165,6 +165,19 @@ class AmplitudePhaseControl(BaseModel):
     max_cycles: float = Field(50.0, gt=0, le=100_000, description="cycles to converge within; beyond, it warns and holds its gain")
 
 
+class PeakValleyControl(BaseModel):
+    """Peak-valley control of cyclic force profiles: the drive's amplitude and mean are corrected
+    per cycle until the force's peaks and valleys match the target's (docs/peak-valley-control.md)."""
+
+    model_config = _STRICT
+    enabled: bool = False
+    max_amplitude_gain: float = Field(0.5, gt=0, le=1, description="bound of |d_amp|, the drive's amplitude correction as a fraction")
+    max_mean_shift_n: float = Field(1000.0, gt=0, le=20_000, description="bound of |d_mean|, the drive's mean shift")
+    rate_per_cycle: float = Field(0.02, gt=0, le=0.5, description="bound of each correction's step per cycle, a fraction of the amplitude")
+    tolerance_pct: float = Field(0.5, gt=0, le=20, description="converged once peak and valley are within this % of the amplitude")
+    max_cycles: float = Field(50.0, gt=0, le=100_000, description="cycles to converge within; beyond, it warns and holds its corrections")
+
+
 class Kalman(BaseModel):
     """Kinematic Kalman filter of the test-article motion (thesis 4.54-4.72)."""
 
@@ -189,7 +202,16 @@ class ControllerDefaults(BaseModel):
     disturbance_ff: DisturbanceFeedforward = DisturbanceFeedforward()
     kalman: Kalman = Kalman()
     amplitude_phase_control: AmplitudePhaseControl = AmplitudePhaseControl()
+    peak_valley_control: PeakValleyControl = PeakValleyControl()
     blend_time_s: float = Field(0.05, gt=0, le=10, description="time constant with which a changed gain or switched path takes effect")
+
+    @field_validator("peak_valley_control")
+    @classmethod
+    def _one_compensator(cls, pvc: PeakValleyControl, info: ValidationInfo) -> PeakValleyControl:
+        apc = info.data.get("amplitude_phase_control")
+        if pvc.enabled and apc is not None and apc.enabled:
+            raise ValueError("peak-valley and amplitude-phase control are exclusive: enable one of them")
+        return pvc
 
 
 class Sensors(BaseModel):

@@ -32,7 +32,7 @@ import numpy as np
 from loadsim.analysis.predict import record_row
 from loadsim.bench import simulated
 from loadsim.compiled import njit, structref, types
-from loadsim.controller import amplitude_phase as apc
+from loadsim.controller import compensator
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.physics import sensors
@@ -47,7 +47,7 @@ __all__ = [
     "UNLOADED",
     "CLOSE_RUN",
     "FLUSH",
-    "APC_HELD",
+    "COMPENSATOR_HELD",
     "PENDING_SHIFT",
     "UNLOADED_FORCE_N",
     "UNLOADED_HOLD_S",
@@ -81,7 +81,7 @@ FINISHED = 1  # the profile's last sample was applied: the run is done, its unlo
 UNLOADED = 2  # the unload has completed: valve off, run closed
 CLOSE_RUN = 4  # the valve is off after a trip: close the run
 FLUSH = 8  # the journal buffer is full: flush it before the next tick
-APC_HELD = 16  # amplitude-phase control did not converge in its cycles: it holds its gain (an event)
+COMPENSATOR_HELD = 16  # an online compensator did not converge in its cycles: it holds its correction (an event)
 #: :func:`simulated_tick` returns the causes to handle before the write shifted by this.
 PENDING_SHIFT = 8
 
@@ -195,7 +195,7 @@ def bind(
     parameters, the run's samples (reference, commanded frequency, set-point), the record row,
     the ring's writer views, the journal's buffer (scratch arrays when there is no run or ring),
     the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)
-    and the amplitude-phase control (:func:`loadsim.controller.amplitude_phase.new`)."""
+    and the online compensators (:func:`loadsim.controller.compensator.new`)."""
     return TickArgs(
         k,
         io,
@@ -277,9 +277,9 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 st.index * st.period_s,
             )
             st.reference += st.load_n
-            st.drive_n, held = apc.drive(a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s)
+            st.drive_n, held = compensator.drive(a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s)
             if held:
-                st.outcome |= APC_HELD
+                st.outcome |= COMPENSATOR_HELD
             st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last
             st.hold_known_n = known_n
         st.command_v = control.command(

@@ -31,7 +31,7 @@ from loadsim.bench.base import BenchIO
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.channels import CHANNELS, SIGNALS
 from loadsim.compiled import entry
-from loadsim.controller import amplitude_phase as apc
+from loadsim.controller import compensator
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import design_controller
@@ -89,7 +89,7 @@ class _Run:
 
     spec: RunSpec
     reference: np.ndarray
-    frequency_hz: np.ndarray  # what amplitude-phase control follows (apc.commanded_hz)
+    frequency_hz: np.ndarray  # what the online compensators follow (compensator.commanded_hz)
     setpoint_mm: np.ndarray
     open_loop: bool
     journal: JournalWriter
@@ -135,7 +135,7 @@ class Worker:
         self._settings = bench.controller
         self._params = design_controller(bench)
         self._cstate = control.new_state()
-        self._apc = apc.new(bench)
+        self._compensator = compensator.new(bench)
         self._monitor = InterlockMonitor(bench)
         self._row = np.empty(len(SIGNALS), dtype=np.float32)
         self._reading = np.zeros(sensors.READING_SIZE)
@@ -172,7 +172,7 @@ class Worker:
             *ring,
             *journal,
             *load,
-            self._apc,
+            self._compensator,
         )
         self._external = None if run is None else run.external
         if self._simulated:
@@ -305,11 +305,11 @@ class Worker:
         # (as sampling gives them) is another type that would compile again inside this command.
         reference = np.array(samples.reference, dtype=np.float64)
         setpoint_mm = np.array(samples.test_position_mm, dtype=np.float64)
-        frequency_hz = apc.commanded_hz(spec.profile, samples)
+        frequency_hz = compensator.commanded_hz(spec.profile, samples)
         load = vload.pack(spec.profile.virtual_load)
         self.run = _Run(spec, reference, frequency_hz, setpoint_mm, open_loop, journal, self.tick_count, load, external)
-        apc.reset(self._apc)
-        apc.configure(self._apc, self.bench, settings, open_loop)
+        compensator.reset(self._compensator)
+        compensator.configure(self._compensator, self.bench, settings, open_loop)
         self._k[0]["index"] = 0
         self._k[0]["rows"] = 0
         self._settings = settings
@@ -367,7 +367,7 @@ class Worker:
             self.run.end = end
         if not self._unloading:
             self._begin_unload()
-        apc.reset(self._apc)
+        compensator.reset(self._compensator)
         self._go(event)
         return {"state": self.state}
 
@@ -379,9 +379,9 @@ class Worker:
             self._settings.reference_ff.enabled,
             self._settings.disturbance_ff.enabled,
         ):
-            apc.restart(self._apc)  # what it learnt was for the other paths
+            compensator.restart(self._compensator)  # what it learnt was for the other paths
         self._params = design_controller(self.bench, open_loop, settings)
-        apc.configure(self._apc, self.bench, settings, open_loop)
+        compensator.configure(self._compensator, self.bench, settings, open_loop)
         self._settings = settings
         self._event({"kind": "controller", "settings": controller})
         run = self.run
@@ -479,8 +479,8 @@ class Worker:
         if outcome & kernel.FINISHED:
             self.run.end = "done"
             self._go("finish")
-        if outcome & kernel.APC_HELD:
-            self._event({"kind": "compensator", "compensator": "amplitude_phase", "message": self._held_message()})
+        if outcome & kernel.COMPENSATOR_HELD:
+            self._compensator_held()
         if outcome & kernel.UNLOADED:
             self._finish_unload()
         elif outcome & kernel.CLOSE_RUN:
@@ -499,9 +499,20 @@ class Worker:
         self._tick[0] += 1
         return flush_s
 
-    def _held_message(self) -> str:
-        cycles = self._settings.amplitude_phase_control.max_cycles
-        return f"amplitude-phase control did not converge within {cycles:g} cycles: it holds its gain"
+    def _compensator_held(self) -> None:
+        """The event of the compensator switched on (they are exclusive) that holds its correction."""
+        pvc, apc = self._settings.peak_valley_control, self._settings.amplitude_phase_control
+        if pvc.enabled:
+            name, message = (
+                "peak_valley",
+                f"peak-valley control did not converge within {pvc.max_cycles:g} cycles: it holds its corrections",
+            )
+        else:
+            name, message = (
+                "amplitude_phase",
+                f"amplitude-phase control did not converge within {apc.max_cycles:g} cycles: it holds its gain",
+            )
+        self._event({"kind": "compensator", "compensator": name, "message": message})
 
     def _interlocks(self, fired: int) -> None:
         for event in self._monitor.events(fired, self.tick_count):
@@ -516,7 +527,7 @@ class Worker:
             return
         if event.cause in CAUSES:  # a virtual load's fault is not one of the tick's interlocks
             self._reported |= 1 << CAUSES.index(event.cause)
-        apc.reset(self._apc)
+        compensator.reset(self._compensator)
         if self.trip is None:
             self.trip = event
         if self.run is not None and self.run.end in (None, "done", "stopped", "aborted") and self.run.cause is None:
@@ -565,7 +576,7 @@ class Worker:
         self.last_run = summary
         self.run = None
         self._params = design_controller(self.bench, False, self._settings)
-        apc.configure(self._apc, self.bench, self._settings)
+        compensator.configure(self._compensator, self.bench, self._settings)
         self._bind()
 
     def fail(self, reason: str) -> None:

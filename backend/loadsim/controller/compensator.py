@@ -1,0 +1,53 @@
+"""The online compensators of the one control path in one float64 array: amplitude-phase
+control (:mod:`loadsim.controller.amplitude_phase`) from index 0, peak-valley control
+(:mod:`loadsim.controller.peak_valley`) after it. The two are exclusive (the bench's settings
+refuse both on), so :func:`drive` chains them: one passes the target through untouched."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from loadsim.compiled import njit
+from loadsim.controller import amplitude_phase as apc
+from loadsim.controller import peak_valley as pvc
+from loadsim.physics.bench import BenchConfig, ControllerDefaults
+
+__all__ = ["new", "configure", "reset", "restart", "drive", "commanded_hz"]
+
+commanded_hz = apc.commanded_hz
+
+
+def new(bench: BenchConfig, settings: ControllerDefaults | None = None, open_loop: bool = False) -> np.ndarray:
+    """The compensators configured for ``bench`` and its (or the given) controller settings, not yet run."""
+    a = np.zeros(pvc.SIZE)
+    reset(a)
+    configure(a, bench, settings, open_loop)
+    return a
+
+
+def configure(a: np.ndarray, bench: BenchConfig, settings: ControllerDefaults | None = None, open_loop: bool = False) -> None:
+    """Write both compensators' parameters into ``a`` in place; their state is kept."""
+    apc.configure(a, bench, settings, open_loop)
+    pvc.configure(a, settings or bench.controller, open_loop)
+
+
+@njit(cache=True)
+def reset(s):
+    """Forget everything (a trip, an abort, a new run, the end of a run)."""
+    apc.reset(s)
+    pvc.reset(s)
+
+
+@njit(cache=True)
+def restart(s):
+    """Forget what was learnt (a feedforward path switched)."""
+    apc.restart(s)
+    pvc.restart(s)
+
+
+@njit(cache=True)
+def drive(s, target_n, force_n, freq_hz, period_s):
+    """(drive_n, held): the reference the loop follows (see either module's ``drive``)."""
+    after_apc, apc_held = apc.drive(s, target_n, force_n, freq_hz, period_s)
+    drive_n, pvc_held = pvc.drive(s, after_apc, force_n, freq_hz, period_s)
+    return drive_n, apc_held or pvc_held
