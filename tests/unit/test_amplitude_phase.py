@@ -19,6 +19,7 @@ from loadsim.physics.saturation import check_profile
 from loadsim.profiles import Profile, sample_profile
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import Worker
+from tests.compensators import worker_run
 from tests.conftest import BENCHES
 
 ON = ["controller.amplitude_phase_control.enabled=true"]
@@ -58,7 +59,7 @@ def test_the_bounds_hold_and_a_gain_that_cannot_converge_is_held(tmp_path):
     records the compensator's warning once."""
     freq_hz = 10.0
     overrides = {"amplitude_phase_control": {"enabled": True, "max_gain": 1.02, "max_phase_deg": 2.0, "max_cycles": 8}}
-    record, worker = _worker_run(tmp_path, _sine(freq_hz, cycles=20), overrides)
+    record, worker = worker_run(tmp_path, _sine(freq_hz, cycles=20), overrides)
     lo = int(round(4 / freq_hz / record.period_s))
     ratio = _harmonic(record.channel("drive_n")[lo:], freq_hz, record.period_s) / _harmonic(
         record.channel("force_ref_n")[lo:], freq_hz, record.period_s
@@ -77,25 +78,6 @@ def _harmonic(values, freq_hz, period_s):
     return first_harmonic(values[:n], period_s, freq_hz)
 
 
-def _worker_run(tmp_path, profile, controller, at_tick=None, change=None, abort_at=None):
-    """A run on a worker (simulated bench): its journal's record and the worker; ``change``
-    (controller overrides) is sent at run tick ``at_tick``, an abort at ``abort_at``."""
-    bench = load_bench(BENCHES / "metu-2014.yaml")
-    worker = Worker(bench, SimulatedBench(bench), tmp_path)
-    worker.connect()
-    run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json"), "controller": controller}})["run_id"]
-    for _ in range(10**6):
-        if worker.run is None:
-            break
-        if at_tick is not None and worker.run_rows == at_tick:
-            worker.command("set_controller", {"controller": change})
-        if abort_at is not None and worker.run_rows == abort_at:
-            worker.command("abort")
-            abort_at = None
-        worker.tick()
-    return read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s), worker
-
-
 @pytest.mark.parametrize("switch", ["off", "on"])
 def test_switching_mid_run_is_bumpless(tmp_path, switch):
     """Switched at 1.5 s of a 10 Hz sine, the drive leaves the unswitched run (the prediction,
@@ -108,7 +90,7 @@ def test_switching_mid_run_is_bumpless(tmp_path, switch):
     on_first = switch == "off"
     twin = predict(bench_on if on_first else load_bench(BENCHES / "metu-2014.yaml"), profile)
     settings = {"amplitude_phase_control": {"enabled": on_first}}
-    record, _ = _worker_run(tmp_path, profile, settings, switch_tick, {"amplitude_phase_control": {"enabled": not on_first}})
+    record, _ = worker_run(tmp_path, profile, settings, switch_tick, {"amplitude_phase_control": {"enabled": not on_first}})
     np.testing.assert_array_equal(record.samples[:switch_tick], twin.samples[:switch_tick])
     reference = twin.channel("force_ref_n")
     contribution = predict(bench_on, profile).channel("drive_n") - reference
@@ -132,9 +114,9 @@ def test_switching_mid_run_is_bumpless(tmp_path, switch):
 
 
 def test_an_abort_resets_it_and_the_unload_is_not_compensated(tmp_path):
-    record, worker = _worker_run(tmp_path, _sine(10.0), {"amplitude_phase_control": {"enabled": True}}, abort_at=1500)
+    record, worker = worker_run(tmp_path, _sine(10.0), {"amplitude_phase_control": {"enabled": True}}, abort_at=1500)
     assert worker.last_run["end_state"] == "aborted"
-    np.testing.assert_array_equal(worker._apc[: apc.STATE_SIZE], apc.new(worker.bench)[: apc.STATE_SIZE])
+    np.testing.assert_array_equal(worker._compensator[: apc.STATE_SIZE], apc.new(worker.bench)[: apc.STATE_SIZE])
     drive, reference = record.channel("drive_n"), record.channel("force_ref_n")
     assert np.max(np.abs(drive[1000:1500] - reference[1000:1500])) > 100.0
     np.testing.assert_array_equal(drive[1501:], reference[1501:])  # the ramp is the loop's reference
@@ -196,8 +178,8 @@ def test_switching_a_feedforward_path_restarts_what_it_learnt(tmp_path):
 
     def change_and_look(worker):
         worker.command("set_controller", {"controller": {"reference_ff": {"enabled": False}, "amplitude_phase_control": {"enabled": True}}})
-        seen["correction"] = worker._apc[apc.CORRECTION : apc.CORRECTION + 2].copy()
-        seen["cycles"] = worker._apc[apc.CYCLES]
+        seen["correction"] = worker._compensator[apc.CORRECTION : apc.CORRECTION + 2].copy()
+        seen["cycles"] = worker._compensator[apc.CYCLES]
 
     bench = load_bench(BENCHES / "metu-2014.yaml")
     worker = Worker(bench, SimulatedBench(bench), tmp_path)
@@ -208,7 +190,7 @@ def test_switching_a_feedforward_path_restarts_what_it_learnt(tmp_path):
     )["run_id"]
     while worker.run is not None:
         if worker.run_rows == 1500:
-            assert worker._apc[apc.CYCLES] > 10 and worker._apc[apc.CORRECTION] != 1.0
+            assert worker._compensator[apc.CYCLES] > 10 and worker._compensator[apc.CORRECTION] != 1.0
             change_and_look(worker)
         worker.tick()
     np.testing.assert_array_equal(seen["correction"], [1.0, 0.0])
@@ -236,7 +218,7 @@ def test_the_tracking_interlock_compares_the_force_with_the_drive(tmp_path):
     while worker.run is not None:
         worker.tick()
     assert worker.last_run["end_state"] == "tripped" and worker.last_run["cause"]["cause"] == "tracking_error"
-    np.testing.assert_array_equal(worker._apc[: apc.STATE_SIZE], apc.new(bench)[: apc.STATE_SIZE])
+    np.testing.assert_array_equal(worker._compensator[: apc.STATE_SIZE], apc.new(bench)[: apc.STATE_SIZE])
     record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
     tick = worker.last_run["cause"]["tick"] - worker.last_run["first_tick"]
     assert tick > 300  # the compensator at work

@@ -43,13 +43,15 @@ def _cli(*args, timeout=300):
             ["test_article.model=active", "test_article.rate_limit_mm_s=180", "io.measurement_delay_ticks=2"],
             None,
         ),
+        ("cyclic/cyclic-5kn-1hz-preload-2kn", ["controller.peak_valley_control.enabled=true"], None),
     ],
 )
 def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_aware_ff):
     """Ticked by the worker, the simulated bench gives the offline record sample for sample (its
     truth channels included), with the I/O delays too, at 2 and 4 kHz, on the active test article
     at its rate limit, and with a virtual load (whose force is recorded),
-    also with the load-aware reference feedforward (``load_aware_ff``: set on the profile's load)."""
+    also with the load-aware reference feedforward (``load_aware_ff``: set on the profile's load)
+    and with peak-valley control."""
     bench = load_bench(BENCHES / "metu-2014.yaml", overrides)
     profile = load_profile(REPO / "profiles" / f"{name}.yaml")
     if load_aware_ff is not None:
@@ -73,7 +75,8 @@ def _assert_worker_record_equals(expected, bench, profile, journal_dir):
     np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
     assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
     assert np.isfinite(expected.channel("force_true_n")).all()
-    np.testing.assert_array_equal(expected.channel("drive_n"), expected.channel("force_ref_n"))  # no compensator: the drive is the target
+    compensated = bench.controller.peak_valley_control.enabled  # without a compensator the drive is the target
+    assert (expected.channel("drive_n") != expected.channel("force_ref_n")).any() == compensated
 
 
 @pytest.mark.parametrize("overrides", [[], ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"]])

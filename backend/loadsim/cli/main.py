@@ -328,8 +328,8 @@ def _compensate(args) -> tuple[dict, str]:
 
     profile = load_profile(args.profile)
     bench = _bench(args)
-    if args.method == "apc":
-        return _compensate_apc(args, bench, profile)
+    if args.method in _ONLINE:
+        return _compensate_online(args, bench, profile)
     if args.iterations < 1 or args.iterations > 50:
         raise ConfigError(f"--iterations {args.iterations}: give 1 to 50")
     result = iterate_drive(bench, profile, args.iterations, args.target_rms_n or 0.0, model_only=args.model_only)
@@ -367,41 +367,59 @@ def _cycles_per_block(samples_per_cycle: float) -> int:
     return next((k for k in range(1, 11) if abs(k * samples_per_cycle - round(k * samples_per_cycle)) < 1e-6), 10)
 
 
-def _compensate_apc(args, bench, profile) -> tuple[dict, str]:
-    """Amplitude-phase control over one run of the profile on the simulated bench (its sensor
-    noise, seeded with the bench's seed: one repeat); an iteration per block of cycles of a sine."""
+_ONLINE = {"apc": ("amplitude_phase_control", "amplitude-phase control"), "pvc": ("peak_valley_control", "peak-valley control")}
+
+
+def _peak_valley_pct(target, force) -> tuple[float, float]:
+    """(peak, valley) errors of ``force`` against ``target`` over whole cycles, target - force in
+    % of the target's amplitude."""
+    amplitude_n = 0.5 * float(target.max() - target.min())
+    return 100.0 * float(target.max() - force.max()) / amplitude_n, 100.0 * float(target.min() - force.min()) / amplitude_n
+
+
+def _compensate_online(args, bench, profile) -> tuple[dict, str]:
+    """An online compensator (``--method apc`` or ``pvc``) over one run of the profile on the
+    simulated bench (its sensor noise, seeded with the bench's seed: one repeat); an iteration
+    per block of cycles of a sine. Peak-valley control's peak and valley errors are judged on
+    the noise-free force (force_true_n)."""
     import numpy as np
 
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
     from loadsim.analysis.predict import predict
-    from loadsim.controller.amplitude_phase import commanded_hz
+    from loadsim.controller.compensator import commanded_hz
     from loadsim.profiles import sample_profile
 
+    key, title = _ONLINE[args.method]
     freq_hz = sine_frequency_hz(profile)
     if freq_hz is None or profile.virtual_load is not None:
-        raise ConfigError(f"--method apc: “{profile.name}” is not a force profile of sines of one frequency without a virtual load")
-    apc = bench.controller.amplitude_phase_control.model_copy(update={"enabled": True})
-    bench = bench.model_copy(update={"controller": bench.controller.model_copy(update={"amplitude_phase_control": apc})})
+        raise ConfigError(
+            f"--method {args.method}: “{profile.name}” is not a force profile of sines of one frequency without a virtual load"
+        )
+    others = {k: getattr(bench.controller, k).model_copy(update={"enabled": False}) for k, _ in _ONLINE.values() if k != key}
+    settings = {key: getattr(bench.controller, key).model_copy(update={"enabled": True}), **others}
+    bench = bench.model_copy(update={"controller": bench.controller.model_copy(update=settings)})
     record = predict(bench, profile)
     period_s = bench.controller.period_s
     samples_per_cycle = 1.0 / (freq_hz * period_s)
     block = _cycles_per_block(samples_per_cycle)
-    target, force = record.channel("force_ref_n"), record.channel("force_n")
-    start = int(np.argmax(commanded_hz(profile, sample_profile(profile, period_s)) > 0.0))  # the sine's first sample
+    target, force, true_force = record.channel("force_ref_n"), record.channel("force_n"), record.channel("force_true_n")
+    cyclic = commanded_hz(profile, sample_profile(profile, period_s)) > 0.0
+    start, stop = int(np.argmax(cyclic)), cyclic.size - int(np.argmax(cyclic[::-1]))  # the sines' first and past their last sample
     rows = []
-    for index in range(int((len(record) - start) / (block * samples_per_cycle))):
+    for index in range(int((stop - start) / (block * samples_per_cycle) + 1e-9)):
         lo, hi = (start + int(round(k * block * samples_per_cycle)) for k in (index, index + 1))
         error = target[lo:hi] - force[lo:hi]
-        rows.append(
-            {
-                "index": index,
-                "cycles": (index + 1) * block,
-                "rms_error_n": float(np.sqrt(np.mean(error**2))),
-                "harmonic_error_pct": harmonic_error_pct(target[lo:hi], force[lo:hi], period_s, freq_hz),
-            }
-        )
+        row = {
+            "index": index,
+            "cycles": (index + 1) * block,
+            "rms_error_n": float(np.sqrt(np.mean(error**2))),
+            "harmonic_error_pct": harmonic_error_pct(target[lo:hi], force[lo:hi], period_s, freq_hz),
+        }
+        if args.method == "pvc":
+            row["peak_error_pct"], row["valley_error_pct"] = _peak_valley_pct(target[lo:hi], true_force[lo:hi])
+        rows.append(row)
     if not rows:
-        raise ConfigError(f"--method apc: “{profile.name}” holds fewer than {block} cycles of {freq_hz:g} Hz")
+        raise ConfigError(f"--method {args.method}: “{profile.name}” holds fewer than {block} cycles of {freq_hz:g} Hz")
     final = dict(
         rows[-1],
         noise_floor_n=bench.sensors.force_noise_std_n,
@@ -409,23 +427,31 @@ def _compensate_apc(args, bench, profile) -> tuple[dict, str]:
     )
     saturated = bool(np.abs(record.channel("command_v")).max() >= bench.valve.max_command_v)
     out = {
-        "method": "apc",
+        "method": args.method,
         "frequency_hz": freq_hz,
         "cycles_per_iteration": block,
         "iterations": rows,
         "final": final,
         "saturated": saturated,
     }
+    pvc = args.method == "pvc"
     lines = [
-        f"amplitude-phase control of {profile.name} ({freq_hz:g} Hz) on {bench.name}, the simulated bench (sensor noise)",
+        f"{title} of {profile.name} ({freq_hz:g} Hz) on {bench.name}, the simulated bench (sensor noise)",
         "",
-        f"{'#':>3} {'cycles':>6} {'rms error N':>12} {'harmonic %':>11}",
+        f"{'#':>3} {'cycles':>6} {'rms error N':>12} {'harmonic %':>11}" + (f" {'peak %':>8} {'valley %':>8}" if pvc else ""),
     ]
-    lines += [f"{r['index']:>3} {r['cycles']:>6} {r['rms_error_n']:>12.2f} {r['harmonic_error_pct']:>11.3f}" for r in rows]
+    for r in rows:
+        extra = f" {r['peak_error_pct']:>8.2f} {r['valley_error_pct']:>8.2f}" if pvc else ""
+        lines.append(f"{r['index']:>3} {r['cycles']:>6} {r['rms_error_n']:>12.2f} {r['harmonic_error_pct']:>11.3f}{extra}")
     lines += [
         "",
         f"first-harmonic error {rows[0]['harmonic_error_pct']:.2f} % -> {final['harmonic_error_pct']:.3f} % (noise floor {final['noise_floor_n']:g} N rms)",
     ]
+    if pvc:
+        lines.append(
+            f"peak / valley error (noise-free force) {rows[0]['peak_error_pct']:.2f} / {rows[0]['valley_error_pct']:.2f} % -> "
+            f"{final['peak_error_pct']:.2f} / {final['valley_error_pct']:.2f} % of the amplitude"
+        )
     return out, "\n".join(lines)
 
 
@@ -775,14 +801,17 @@ def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
     identify.add_argument("--rest", type=Path, metavar="RECORD", help="a rest record whose spread gives each channel's noise level")
     identify.add_argument("--max-iterations", type=int, default=40, help="iterations of the fit at most (default 40)")
     compensate = command(
-        "compensate", _compensate, "make the force follow a profile: drive iteration over repeats, or amplitude-phase control online"
+        "compensate",
+        _compensate,
+        "make the force follow a profile: drive iteration over repeats, or amplitude-phase or peak-valley control online",
     )
     compensate.add_argument("profile", type=Path, help="force profile YAML or JSON")
     compensate.add_argument(
         "--method",
-        choices=("drive", "apc"),
+        choices=("drive", "apc", "pvc"),
         default="drive",
-        help="drive: iterate the whole drive between repeats; apc: amplitude-phase control of a sine during one run",
+        help="drive: iterate the whole drive between repeats; apc: amplitude-phase control of a sine during one run; "
+        "pvc: peak-valley control of a cyclic profile during one run",
     )
     compensate.add_argument("--iterations", type=int, default=5, help="repeats after the uncompensated one (default 5)")
     compensate.add_argument("--target-rms-n", type=float, help="stop once the rms error is at most this (N)")
