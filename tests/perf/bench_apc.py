@@ -1,7 +1,8 @@
-"""Amplitude-phase control's cost in the real-time tick: the tick's compiled ``prepare`` on a worker
-running a 10 Hz, 1.5 kN sine on the simulated bench with the compensator off and on, and the
-compensator's ``drive`` alone, off (its early return) and on; ns per call, medians of interleaved
-rounds (``prepare`` called in a compiled loop on the worker's own bound arguments)."""
+"""The online compensators' cost in the real-time tick: the tick's compiled ``prepare`` on a worker
+running a 10 Hz, 1.5 kN sine on the simulated bench with both off, amplitude-phase control (APC)
+on and peak-valley control (PVC) on, and the compensators' chained ``drive`` alone likewise (off:
+their early returns); ns per call, medians of interleaved rounds (``prepare`` called in a
+compiled loop on the worker's own bound arguments)."""
 
 from __future__ import annotations
 
@@ -13,14 +14,14 @@ from pathlib import Path
 
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.compiled import njit
-from loadsim.controller import amplitude_phase as apc
+from loadsim.controller import compensator
 from loadsim.physics.bench import load_bench
 from loadsim.runtime import tick as kernel
 from loadsim.runtime.worker import Worker
 
 ROOT = Path(__file__).resolve().parents[2]
 CALLS = 200_000
-SINE = {"name": "bench apc", "reference": [{"type": "sine", "duration_s": 60, "amplitude": 1500, "freq_hz": 10}]}
+SINE = {"name": "bench compensators", "reference": [{"type": "sine", "duration_s": 60, "amplitude": 1500, "freq_hz": 10}]}
 
 
 @njit
@@ -35,7 +36,7 @@ def _prepare_many(a, calls):
 def _drive_many(s, calls):
     total = 0.0
     for k in range(calls):
-        total += apc.drive(s, 1500.0 * ((k % 100) - 50) / 50, 1400.0, 10.0, 0.001)[0]
+        total += compensator.drive(s, 1500.0 * ((k % 100) - 50) / 50, 1400.0, 10.0, 0.001)[0]
     return total
 
 
@@ -51,14 +52,15 @@ def main() -> None:
     args = parser.parse_args()
     timed, workers = {}, []
     with tempfile.TemporaryDirectory() as tmp:
-        for label, enabled in (("off", False), ("on", True)):
-            bench = load_bench(ROOT / "profiles" / "benches" / "metu-2014.yaml", [f"controller.amplitude_phase_control.enabled={enabled}"])
-            worker = Worker(bench, SimulatedBench(bench), Path(tmp) / label)
+        for label, key in (("off", None), ("APC on", "amplitude_phase_control"), ("PVC on", "peak_valley_control")):
+            overrides = [] if key is None else [f"controller.{key}.enabled=true"]
+            bench = load_bench(ROOT / "profiles" / "benches" / "metu-2014.yaml", overrides)
+            worker = Worker(bench, SimulatedBench(bench), Path(tmp) / label.replace(" ", "-"))
             worker.connect()
-            worker.command("start", {"run": {"profile": SINE, "controller": {"amplitude_phase_control": {"enabled": enabled}}}})
+            worker.command("start", {"run": {"profile": SINE}})
             for _ in range(1500):  # into the sine, the compensator adapting
                 worker.tick()
-            state = apc.new(bench)
+            state = compensator.new(bench)
             timed[f"prepare, {label}"] = lambda w=worker: _prepare_many(w._args, CALLS)
             timed[f"drive alone, {label}"] = lambda s=state: _drive_many(s, CALLS)
             workers.append(worker)
@@ -73,10 +75,11 @@ def main() -> None:
             while worker.run is not None:
                 worker.tick()
     medians = {label: statistics.median(values) for label, values in samples.items()}
-    print(f"bench_apc: amplitude-phase control in the tick, median of {args.repeat} interleaved x {CALLS} calls")
+    print(f"bench_apc: the online compensators in the tick, median of {args.repeat} interleaved x {CALLS} calls")
     for label, ns in medians.items():
-        print(f"{label:18} {ns:>9.1f} ns")
-    print(f"{'added by APC on':18} {medians['prepare, on'] - medians['prepare, off']:>9.1f} ns (prepare)")
+        print(f"{label:22} {ns:>9.1f} ns")
+    for name in ("APC", "PVC"):
+        print(f"{'added by ' + name + ' on':22} {medians[f'prepare, {name} on'] - medians['prepare, off']:>9.1f} ns (prepare)")
 
 
 if __name__ == "__main__":

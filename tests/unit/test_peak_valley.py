@@ -3,7 +3,7 @@ profile of 5 kN about a 2 kN preload reaches peaks and valleys within 1 % of the
 the noise-free force, where uncompensated the asymmetric cylinder leaves them apart (a peak
 error above 1 %, a valley error of the other sign: an amplitude and a mean to correct); its
 bounds hold and corrections that cannot converge are held (an event); switching it off mid-run
-is bumpless; an abort resets it and the unload is not compensated; APC and PVC are exclusive."""
+is bumpless; a feedforward switch restarts it; an abort resets it and the unload is not compensated; APC and PVC are exclusive."""
 
 import json
 import math
@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from loadsim.analysis.predict import predict
+from loadsim.bench.simulated import SimulatedBench
 from loadsim.cli.main import main
 from loadsim.controller import compensator
 from loadsim.controller import peak_valley as pvc
@@ -19,7 +20,9 @@ from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
 from loadsim.physics.saturation import check_profile
 from loadsim.profiles import load_profile
+from loadsim.runtime.journal import read_journal
 from loadsim.runtime.runspec import controller_settings
+from loadsim.runtime.worker import Worker
 from tests.compensators import worker_run
 from tests.conftest import BENCHES, REPO
 
@@ -132,3 +135,28 @@ def test_the_cli_prints_peak_and_valley_errors_per_cycle(capsys):
     assert rows[1]["peak_error_pct"] > 1.0
     assert abs(out["final"]["peak_error_pct"]) <= 1.0 and abs(out["final"]["valley_error_pct"]) <= 1.0
     assert out["final"]["noise_floor_n"] == 33.0 and "rms_error_n" in rows[0] and "harmonic_error_pct" in rows[0]
+
+
+def test_a_feedforward_switch_restarts_what_it_learnt(tmp_path):
+    """A feedforward switch mid-run sets the corrections back to 0 (the effective ones follow
+    through the blend: no bump) and restarts the convergence count; it converges again."""
+    bench = load_bench(BENCHES / "metu-2014.yaml")
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    settings = {"peak_valley_control": {"enabled": True, "rate_per_cycle": 0.1}}  # without it the amplitude falls 13 % short
+    run = {"profile": load_profile(CYCLIC).model_dump(mode="json"), "controller": settings}
+    run_id = worker.command("start", {"run": run})["run_id"]
+    learnt = None
+    while worker.run is not None:
+        if worker.run_rows == SINE_START + 8 * CYCLE:
+            learnt = worker._compensator[[pvc.AMP, pvc.SHIFT, pvc.CYCLES]].copy()
+            worker.command("set_controller", {"controller": {"disturbance_ff": {"enabled": False}, **settings}})
+            assert worker._compensator[pvc.AMP] == worker._compensator[pvc.SHIFT] == worker._compensator[pvc.CYCLES] == 0.0
+            assert worker._compensator[pvc.AMP_E] != 0.0  # the effective correction fades: no bump
+        worker.tick()
+    assert learnt is not None and learnt[2] == 8.0 and (learnt[0] != 0.0 or learnt[1] != 0.0)
+    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    assert _cycle_errors_pct(record, 9)[0] > 5.0  # the loop without the disturbance feedforward
+    for cycle in range(15, 20):
+        peak, valley = _cycle_errors_pct(record, cycle)
+        assert abs(peak) <= 1.0 and abs(valley) <= 1.0, (cycle, peak, valley)
