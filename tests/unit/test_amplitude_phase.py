@@ -14,6 +14,7 @@ from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.cli.main import main
 from loadsim.controller import amplitude_phase as apc
+from loadsim.controller import compensator
 from loadsim.physics.bench import load_bench
 from loadsim.physics.saturation import check_profile
 from loadsim.profiles import Profile, sample_profile
@@ -116,7 +117,7 @@ def test_switching_mid_run_is_bumpless(tmp_path, switch):
 def test_an_abort_resets_it_and_the_unload_is_not_compensated(tmp_path):
     record, worker = worker_run(tmp_path, _sine(10.0), {"amplitude_phase_control": {"enabled": True}}, abort_at=1500)
     assert worker.last_run["end_state"] == "aborted"
-    np.testing.assert_array_equal(worker._compensator[: apc.STATE_SIZE], apc.new(worker.bench)[: apc.STATE_SIZE])
+    np.testing.assert_array_equal(worker._compensator[: apc.STATE_SIZE], compensator.new(worker.bench)[: apc.STATE_SIZE])
     drive, reference = record.channel("drive_n"), record.channel("force_ref_n")
     assert np.max(np.abs(drive[1000:1500] - reference[1000:1500])) > 100.0
     np.testing.assert_array_equal(drive[1501:], reference[1501:])  # the ramp is the loop's reference
@@ -218,7 +219,7 @@ def test_the_tracking_interlock_compares_the_force_with_the_drive(tmp_path):
     while worker.run is not None:
         worker.tick()
     assert worker.last_run["end_state"] == "tripped" and worker.last_run["cause"]["cause"] == "tracking_error"
-    np.testing.assert_array_equal(worker._compensator[: apc.STATE_SIZE], apc.new(bench)[: apc.STATE_SIZE])
+    np.testing.assert_array_equal(worker._compensator[: apc.STATE_SIZE], compensator.new(bench)[: apc.STATE_SIZE])
     record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
     tick = worker.last_run["cause"]["tick"] - worker.last_run["first_tick"]
     assert tick > 300  # the compensator at work

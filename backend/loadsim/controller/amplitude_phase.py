@@ -15,8 +15,9 @@ that is no sine) is bumpless. |G| stays within [1/max_gain, max_gain] and |arg G
 maximum phase; a gain that has not converged within the set cycles is held (:func:`drive`
 says so once, for the worker's event).
 
-One float64 array holds its state, its parameters and the seed table (:func:`new`,
-:func:`configure`), so the tick passes one array and the controller's parameters are untouched.
+One float64 array holds its state, its parameters and the seed table from index 0 (the online
+compensators' array, :func:`loadsim.controller.compensator.new`; :func:`configure`), so the tick
+passes one array and the controller's parameters are untouched.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from loadsim.physics.bench import BenchConfig, ControllerDefaults
 from loadsim.profiles import Profile
 from loadsim.profiles.sampling import ProfileSamples
 
-__all__ = ["SIZE", "new", "configure", "reset", "restart", "drive", "commanded_hz", "ADAPTING", "CONVERGED", "HELD"]
+__all__ = ["SIZE", "configure", "reset", "restart", "drive", "commanded_hz", "ADAPTING", "CONVERGED", "HELD"]
 
 # State layout.
 MEAN_1, MEAN = 0, 1  # the target's mean, two one-pole stages
@@ -72,17 +73,10 @@ SETTLING_CYCLES = 2.0
 _FLOOR_N2 = 1.0
 
 
-def new(bench: BenchConfig, settings: ControllerDefaults | None = None, open_loop: bool = False) -> np.ndarray:
-    """A compensator configured for ``bench`` and its (or the given) controller settings, not yet run."""
-    a = np.zeros(SIZE)
-    reset(a)
-    configure(a, bench, settings, open_loop)
-    return a
-
-
 def configure(a: np.ndarray, bench: BenchConfig, settings: ControllerDefaults | None = None, open_loop: bool = False) -> None:
-    """Write the parameters and the seed table (1/T of the linear loop with these settings; 1
-    without a force loop or switched off) into ``a`` in place; its state is kept."""
+    """Write the parameters and the seed table (1/T of the linear loop with these settings of
+    ``bench``'s, or its own; 1 without a force loop or switched off) into ``a`` in place; its
+    state is kept."""
     c = settings or bench.controller
     apc = c.amplitude_phase_control
     on = apc.enabled and not open_loop
