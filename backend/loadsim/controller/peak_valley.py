@@ -152,7 +152,8 @@ def drive(s, target_n, force_n, freq_hz, period_s):
         if s[STARTED] == 0.0:  # the filters start at the first sample: no transient from 0
             s[TARGET_1] = s[TARGET] = target_n
             s[FORCE_1] = s[FORCE] = force_n
-            s[MEAN_E] = target_n
+            if s[AMP_E] == 0.0:  # no contribution yet: the mean can start here without a bump
+                s[MEAN_E] = target_n
             s[STARTED] = 1.0
         s[TARGET_1] += alpha * (target_n - s[TARGET_1])
         s[TARGET] += alpha * (s[TARGET_1] - s[TARGET])
@@ -174,7 +175,9 @@ def drive(s, target_n, force_n, freq_hz, period_s):
         s[SHIFT_E] += w * (s[SHIFT] - s[SHIFT_E])
         if s[CYCLES] >= 1.0:
             s[MEAN_E] += w * (s[TARGET_MEAN] - s[MEAN_E])
-    else:
+    else:  # fading out; a cycle that follows starts afresh (its filters and window)
+        s[STARTED] = s[PHASE] = 0.0
+        _new_cycle(s)
         w = s[BLEND]
         s[AMP_E] -= w * s[AMP_E]
         s[SHIFT_E] -= w * s[SHIFT_E]
