@@ -19,7 +19,7 @@ from loadsim.controller import peak_valley as pvc
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
 from loadsim.physics.saturation import check_profile
-from loadsim.profiles import load_profile
+from loadsim.profiles import Profile, load_profile
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.runspec import controller_settings
 from loadsim.runtime.worker import Worker
@@ -160,3 +160,31 @@ def test_a_feedforward_switch_restarts_what_it_learnt(tmp_path):
     for cycle in range(15, 20):
         peak, valley = _cycle_errors_pct(record, cycle)
         assert abs(peak) <= 1.0 and abs(valley) <= 1.0, (cycle, peak, valley)
+
+
+def test_a_hold_between_cycles_fades_it_and_the_next_cycles_start_afresh():
+    """Two cyclic segments with a hold between: the contribution changes smoothly (no step of
+    more than the blend's share per tick), fades in the hold, and the next cycles start from a
+    fresh window and filters and stay within 1 %."""
+    sine = {"type": "sine", "amplitude": AMPLITUDE_N, "freq_hz": 1.0, "offset": PRELOAD_N}
+    profile = Profile.model_validate(
+        {
+            "name": "cycles, hold, cycles",
+            "mode": "force",
+            "reference": [
+                {"type": "ramp", "duration_s": 1.0, "to": PRELOAD_N},
+                dict(sine, duration_s=10.0),
+                {"type": "hold", "duration_s": 0.5},
+                dict(sine, duration_s=6.0),
+            ],
+        }
+    )
+    record = predict(load_bench(BENCHES / "metu-2014.yaml", ON), profile)
+    correction = record.channel("drive_n") - record.channel("force_ref_n")
+    assert np.max(np.abs(np.diff(correction))) < 2.0  # N per tick, against a correction of about 70 N
+    assert np.max(np.abs(correction[11_400:11_500])) < 0.01 * np.max(np.abs(correction[10_000:11_000]))  # faded in the hold
+    target, force = record.channel("force_ref_n"), record.channel("force_true_n")
+    for cycle in range(2, 6):
+        lo = 11_500 + cycle * CYCLE
+        assert abs(target[lo : lo + CYCLE].max() - force[lo : lo + CYCLE].max()) <= 0.01 * AMPLITUDE_N
+        assert abs(target[lo : lo + CYCLE].min() - force[lo : lo + CYCLE].min()) <= 0.01 * AMPLITUDE_N
