@@ -17,7 +17,7 @@ from loadsim.bench.simulated import SimulatedBench
 from loadsim.bench.udp import BenchIOError, UdpBench, parse_target, probe_target
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
-from loadsim.physics.sensors import FORCE, LOAD_POSITION, LOAD_VELOCITY, PRESSURE_A, PRESSURE_B, SPOOL, TEST_POSITION
+from loadsim.physics.sensors import FORCE, LOAD_POSITION, LOAD_VELOCITY, PRESSURE_A, PRESSURE_B, READINGS, SPOOL, TEST_POSITION
 from tests.conftest import BENCHES
 
 PERIOD_S = 0.001
@@ -44,10 +44,10 @@ def run_ticks(
     """Read, then write each command, paced at about 1 ms; the readings (and, into
     ``sequences``, the sequence number of the sensor frame behind each; into ``write_times``
     when each command went out)."""
-    readings = np.empty((len(commands), 7))
+    readings = np.empty((len(commands), READINGS))
     deadline = time.perf_counter()
     for k, command_v in enumerate(commands):
-        readings[k] = udp.read()
+        readings[k] = udp.read()[:READINGS]  # the sensors (a real bench's truth slots are NaN)
         if sequences is not None:
             sequences.append(udp.last_frame.sequence)
         udp.write(command_v, setpoint_mm, 0.0, True)
@@ -262,7 +262,7 @@ def test_reads_go_stale_when_the_target_stops(bench):
         reading = udp.read()
     assert time.perf_counter() - start < 0.1  # each read waits at most ~2 ms
     assert udp.stale_reads >= 4 and udp.status()["timeouts"] >= 4
-    assert np.array_equal(reading, last) or udp.stale_reads == 4
+    assert np.array_equal(reading, last, equal_nan=True) or udp.stale_reads == 4  # the truth slots are NaN
     assert not udp.stale  # not yet lost: that takes stale_limit reads in a row
     for _ in range(udp.stale_limit):
         udp.read()
