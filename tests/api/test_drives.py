@@ -104,8 +104,10 @@ def test_a_drive_is_learnt_for_a_profile_version_and_read_back(idle_bench, make_
 
 def test_cancel_keeps_the_repeats_done(idle_bench, make_user, server):
     _, _, http = make_user("operator")
-    profile_id = stored_profile(http, chirp("drive chirp, cancelled", duration_s=8))
-    started = http.post("/drives", json={"profile_id": profile_id, "iterations": 50, "model_only": False})
+    # Noise-free, the error falls repeat after repeat, so the iteration is still going when the cancel comes
+    # (with sensor noise it ends by itself within a few repeats once the gain has been halved to its least).
+    profile_id = stored_profile(http, chirp("drive chirp, cancelled", duration_s=30))
+    started = http.post("/drives", json={"profile_id": profile_id, "iterations": 50, "model_only": True})
     assert started.status_code == 202, started.text
     drive_id = started.json()["id"]
     second = http.post("/drives", json={"profile_id": profile_id})
@@ -118,7 +120,7 @@ def test_cancel_keeps_the_repeats_done(idle_bench, make_user, server):
     ended = wait_drive(http, drive_id, lambda d: d["state"] in ENDED, what="the drive to stop")
     assert ended["state"] == "cancelled", ended
     assert 2 <= len(ended["history"]) < 51 and ended["final"]["stopped"] == "cancelled"
-    assert ended["final"]["noise_floor_n"] > 0 and ended["final"]["iterations_run"] == len(ended["history"]) - 1
+    assert ended["final"]["noise_floor_n"] == 0 and ended["final"]["iterations_run"] == len(ended["history"]) - 1
     assert ended["final"]["rms_error_n"] < ended["history"][0]["rms_error_n"]  # the best drive so far is kept
     assert http.get(f"/drives/{drive_id}/samples").status_code == 200
     assert http.get(f"/jobs/{ended['job_id']}").json()["state"] == "cancelled"
