@@ -15,7 +15,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from loadsim.reports.page import Fragment, figure, json_block, paragraph, table
+from loadsim.reports.page import Fragment, figure, json_block, paragraph, plot_layout, table
 from loadsim.storage.models import CampaignRow, CampaignSample
 
 __all__ = ["HISTOGRAM_BINS", "MAX_SCATTER_POINTS", "campaign_sections", "graded_metrics"]
@@ -35,16 +35,6 @@ def graded_metrics(spec: dict, names: Iterable[str]) -> list[str]:
     if spec.get("sizing") is not None:
         graded.add("feasibility_margin")
     return [name for name in names if name.rsplit(":", 1)[-1] in graded]
-
-
-def _layout(x_title: str, y_title: str, **extra) -> dict:
-    return {
-        "margin": {"l": 70, "r": 20, "t": 30, "b": 60},
-        "xaxis": {"title": {"text": x_title}},
-        "yaxis": {"title": {"text": y_title}},
-        "legend": {"orientation": "h", "y": -0.25},
-        **extra,
-    }
 
 
 def _overview(row: CampaignRow) -> Fragment:
@@ -80,7 +70,7 @@ def _summary_fragments(summary: dict) -> list[Fragment]:
         Fragment(
             "Pass probability per profile",
             table(rows, header=("profile", "passed", "pass probability", "95 % low", "95 % high"))
-            + figure("campaign-pass", bars, _layout("profile", "pass probability", yaxis={"range": [0, 1]})),
+            + figure("campaign-pass", bars, plot_layout("profile", "pass probability", yaxis={"range": [0, 1]})),
         ),
         Fragment("Metrics", table(metrics, header=("metric", "p5", "p50", "p95"))),
     ]
@@ -95,8 +85,8 @@ def _sensitivity(summary: dict, graded: list[str]) -> Fragment:
     total_rows = [(name, *(total[name][key] for key in params)) for name in total]
     rho_bars = [{"type": "bar", "name": name, "x": params, "y": [sensitivity[name][key] for key in params]} for name in graded]
     index_bars = [{"type": "bar", "name": name, "x": params, "y": [index[name][key] for key in params]} for name in graded if name in index]
-    rho_layout = _layout("parameter", "Spearman rank correlation", barmode="group", yaxis={"range": [-1, 1]})
-    index_layout = _layout("parameter", "first-order index (share of variance)", barmode="group", yaxis={"range": [0, 1]})
+    rho_layout = plot_layout("parameter", "Spearman rank correlation", barmode="group", yaxis={"range": [-1, 1]})
+    index_layout = plot_layout("parameter", "first-order index (share of variance)", barmode="group", yaxis={"range": [0, 1]})
     return Fragment(
         "Sensitivity (rank correlation of each metric with each parameter; first-order and total variance-based indices)",
         (figure("campaign-sensitivity", rho_bars, rho_layout) if rho_bars else "")
@@ -148,7 +138,7 @@ def _distributions(row: CampaignRow, samples: Iterable[CampaignSample], graded: 
         figure(
             f"campaign-histogram-{number}",
             _histogram(name, columns[:, number], verdict_of),
-            _layout(name, "samples", barmode="stack", bargap=0),
+            plot_layout(name, "samples", barmode="stack", bargap=0),
         )
         for number, name in enumerate(graded)
     )
@@ -184,7 +174,7 @@ def _designs(summary: dict) -> Fragment:
     return Fragment(
         "Designs (cheapest first) and the Pareto front",
         table(rows, header=("design", "cost", "margin", "verdict", "failed profiles", "on the front"))
-        + figure("campaign-pareto", traces, _layout("cost proxy", "least feasibility margin")),
+        + figure("campaign-pareto", traces, plot_layout("cost proxy", "least feasibility margin")),
     )
 
 

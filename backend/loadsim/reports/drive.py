@@ -7,22 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from loadsim.reports.page import Fragment, figure, json_block, paragraph, table
+from loadsim.reports.page import Fragment, figure, json_block, paragraph, plot_layout, table
 from loadsim.storage.drives import DriveSamples
 from loadsim.storage.models import DriveRow
 from loadsim.storage.traces import minmax_indices
 
 __all__ = ["drive_sections"]
-
-
-def _layout(x_title: str, y_title: str, **extra) -> dict:
-    return {
-        "margin": {"l": 70, "r": 20, "t": 30, "b": 60},
-        "xaxis": {"title": {"text": x_title}},
-        "yaxis": {"title": {"text": y_title}},
-        "legend": {"orientation": "h", "y": -0.25},
-        **extra,
-    }
 
 
 def _overview(row: DriveRow) -> Fragment:
@@ -62,7 +52,7 @@ def _history(history: list[dict]) -> list[Fragment]:
         "type": "bar", "x": [h["index"] for h in history], "y": [h["rms_error_n"] for h in history],
         "marker": {"color": ["seagreen" if h["accepted"] else "firebrick" for h in history]}, "name": "rms error",
     }]  # fmt: skip
-    plot = figure("drive-error", bars, _layout("repeat", "rms error (N)", yaxis={"title": {"text": "rms error (N)"}, "type": "log"}))
+    plot = figure("drive-error", bars, plot_layout("repeat", "rms error (N)", yaxis={"title": {"text": "rms error (N)"}, "type": "log"}))
     fragments = [Fragment("Iteration history", table(rows, ("repeat", "rms error N", "max abs error N", "gain", "result")) + plot)]
     learnt = [h for h in history if h.get("frf")]
     if learnt:
@@ -76,9 +66,9 @@ def _history(history: list[dict]) -> list[Fragment]:
         log_x = {"title": {"text": "frequency (Hz)"}, "type": "log"}
         html = paragraph("Force over drive as each repeat's drive was learnt through it: the model's, blended with the response "
                          "measured over the repeats before where their coherence says it is known (coherence 0: the model's alone).")  # fmt: skip
-        html += figure("drive-frf-magnitude", magnitude, _layout("frequency (Hz)", "magnitude", xaxis=log_x))
-        html += figure("drive-frf-phase", phase, _layout("frequency (Hz)", "phase (deg)", xaxis=log_x))
-        html += figure("drive-frf-coherence", coherence, _layout("frequency (Hz)", "coherence", xaxis=log_x))
+        html += figure("drive-frf-magnitude", magnitude, plot_layout("frequency (Hz)", "magnitude", xaxis=log_x))
+        html += figure("drive-frf-phase", phase, plot_layout("frequency (Hz)", "phase (deg)", xaxis=log_x))
+        html += figure("drive-frf-coherence", coherence, plot_layout("frequency (Hz)", "coherence", xaxis=log_x))
         fragments.append(Fragment("Responses learnt through", html))
     return fragments
 
@@ -92,9 +82,9 @@ def _plots(samples: DriveSamples, max_points: int) -> Fragment:
 
     error = samples.target_n - samples.force_n
     html = figure("drive-force", [line("target", samples.target_n), line("force (last kept repeat)", samples.force_n)],
-                  _layout("time (s)", "force (N)"))  # fmt: skip
-    html += figure("drive-error-time", [line("target - force", error)], _layout("time (s)", "error (N)"))
-    html += figure("drive-drive", [line("target", samples.target_n), line("drive", samples.drive_n)], _layout("time (s)", "force (N)"))
+                  plot_layout("time (s)", "force (N)"))  # fmt: skip
+    html += figure("drive-error-time", [line("target - force", error)], plot_layout("time (s)", "error (N)"))
+    html += figure("drive-drive", [line("target", samples.target_n), line("drive", samples.drive_n)], plot_layout("time (s)", "force (N)"))
     return Fragment("Target, force and drive", html)
 
 

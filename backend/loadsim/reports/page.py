@@ -17,7 +17,7 @@ from plotly.offline import get_plotlyjs
 import loadsim
 from loadsim.jsonsafe import finite_or_none
 
-__all__ = ["Fragment", "figure", "json_block", "paragraph", "render_page", "table"]
+__all__ = ["Fragment", "figure", "json_block", "paragraph", "plot_layout", "render_page", "table"]
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,17 @@ def _script_json(value) -> str:
     """JSON safe inside a ``<script>`` element (no ``<``, ``>`` or ``&`` left to end it)."""
     text = json.dumps(finite_or_none(value), allow_nan=False)
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def plot_layout(x_title: str, y_title: str, **extra) -> dict:
+    """A plot's layout: titled axes and a legend under the plot; ``extra`` adds or replaces keys."""
+    return {
+        "margin": {"l": 70, "r": 20, "t": 30, "b": 60},
+        "xaxis": {"title": {"text": x_title}},
+        "yaxis": {"title": {"text": y_title}},
+        "legend": {"orientation": "h", "y": -0.25},
+        **extra,
+    }
 
 
 def figure(figure_id: str, traces: list[dict], layout: dict, height_px: int | None = None) -> str:
