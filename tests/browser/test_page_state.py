@@ -172,8 +172,12 @@ def test_the_preselected_profile_passes_the_feasibility_check(new_page, make_use
     choice = page.get_by_label("Profile", exact=True)
     page.wait_for_function("() => document.getElementById('run-profile').value !== ''")
     profile_id = int(choice.input_value())
-    listed = admin.get("/profiles").json()
-    assert listed[0]["source"] == "library" and not admin.post(f"/profiles/{listed[0]['id']}/check").json()["feasible"], (
-        "the list's first profile saturates: the preselection had to choose"
-    )
+    # The page walks the list in its order, past open-loop profiles and those the check refuses.
+    candidates = [p for p in admin.get("/profiles").json() if p["body"]["mode"] != "open_loop"]
+    skipped = []
+    for candidate in candidates:
+        if admin.post(f"/profiles/{candidate['id']}/check").json()["feasible"]:
+            break
+        skipped.append(candidate["id"])
+    assert profile_id == candidate["id"] and profile_id not in skipped, (profile_id, candidate["name"], skipped)
     assert admin.post(f"/profiles/{profile_id}/check").json()["feasible"] is True
