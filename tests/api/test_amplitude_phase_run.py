@@ -62,6 +62,10 @@ def test_a_run_switched_to_apc_follows_its_target_to_1_percent(operator):
         ({"max_phase_deg": 120}, "max_phase_deg", "less than or equal to 90"),
         ({"adaptation_cycles": 1}, "adaptation_cycles", "greater than or equal to 2"),
         ({"enabled": "sometimes"}, "enabled", "boolean"),
+        ({"cancel_harmonics": [4]}, ("cancel_harmonics", "0"), "input should be 2 or 3"),
+        ({"cancel_harmonics": [3, 3]}, "cancel_harmonics", "each harmonic at most once"),
+        ({"cancel_harmonics": 2}, "cancel_harmonics", "valid tuple"),
+        ({"max_harmonic_pct": 0}, "max_harmonic_pct", "greater than 0"),
     ],
 )
 def test_bad_apc_settings_are_422_naming_the_field(operator, settings, field, reason):
@@ -69,5 +73,5 @@ def test_bad_apc_settings_are_422_naming_the_field(operator, settings, field, re
     for response in (operator.put("/bench/controller", json=body), operator.post("/runs", json={"profile": SINE_10HZ, **body})):
         assert response.status_code == 422, response.text
         detail = response.json()["detail"]
-        loc = ["body", "controller", "amplitude_phase_control", field]
+        loc = ["body", "controller", "amplitude_phase_control", *((field,) if isinstance(field, str) else field)]
         assert any(e["loc"] == loc and reason in e["msg"].lower() for e in detail), detail

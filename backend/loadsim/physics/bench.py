@@ -163,6 +163,19 @@ class AmplitudePhaseControl(BaseModel):
     )
     tolerance_pct: float = Field(0.5, gt=0, le=20, description="converged once the first-harmonic error estimate is within this")
     max_cycles: float = Field(50.0, gt=0, le=100_000, description="cycles to converge within; beyond, it warns and holds its gain")
+    cancel_harmonics: tuple[Literal[2, 3], ...] = Field(
+        (), max_length=2, description="harmonics of the commanded frequency whose error the drive also cancels (2, 3 or both)"
+    )
+    max_harmonic_pct: float = Field(
+        10.0, gt=0, le=50, description="bound of each cancelled harmonic's correction, in % of the target's first harmonic"
+    )
+
+    @field_validator("cancel_harmonics")
+    @classmethod
+    def _distinct(cls, harmonics: tuple[int, ...]) -> tuple[int, ...]:
+        if len(set(harmonics)) != len(harmonics):
+            raise ValueError("each harmonic at most once")
+        return tuple(sorted(harmonics))
 
 
 class PeakValleyControl(BaseModel):
