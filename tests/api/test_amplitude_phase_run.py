@@ -75,3 +75,17 @@ def test_bad_apc_settings_are_422_naming_the_field(operator, settings, field, re
         detail = response.json()["detail"]
         loc = ["body", "controller", "amplitude_phase_control", *((field,) if isinstance(field, str) else field)]
         assert any(e["loc"] == loc and reason in e["msg"].lower() for e in detail), detail
+
+
+def test_a_held_gain_is_a_run_event(operator):
+    """A gain bounded away from convergence (max_gain 1.02, 2 deg) is held after max_cycles: the
+    stored run's events carry the warning once."""
+    settings = {"amplitude_phase_control": {"enabled": True, "max_gain": 1.02, "max_phase_deg": 2.0, "max_cycles": 8}}
+    profile = {**SINE_10HZ, "reference": [{**SINE_10HZ["reference"][0], "duration_s": 2.0}]}
+    started = operator.post("/runs", json={"profile": profile, "controller": settings})
+    assert started.status_code == 201, started.text
+    run_id = started.json()["id"]
+    assert wait_run_final(operator, run_id, 60)["state"] == "done"
+    events = operator.get(f"/runs/{run_id}/events").json()
+    (held,) = [e for e in events if e["kind"] == "compensator"]
+    assert held["compensator"] == "amplitude_phase" and "did not converge within 8 cycles: it holds its gain" in held["message"]

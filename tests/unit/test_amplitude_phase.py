@@ -74,6 +74,29 @@ def test_the_bounds_hold_and_a_gain_that_cannot_converge_is_held(tmp_path):
     assert held[0]["run_tick"] == pytest.approx(8 / freq_hz / record.period_s, abs=2)
 
 
+def test_a_held_gain_is_reported_by_the_prediction_and_the_cli(tmp_path, capsys):
+    """The same bounds in the prediction: its record's meta says the gain was held, at the cycle
+    past max_cycles, with the gain pressed against the phase bound; `loadsim compensate --method
+    apc --json` reports it in "final", and a gain that converges is reported as not held."""
+    held_settings = ["max_gain=1.02", "max_phase_deg=2", "max_cycles=8"]
+    overrides = [*ON, *(f"controller.amplitude_phase_control.{s}" for s in held_settings)]
+    report = predict(load_bench(BENCHES / "metu-2014.yaml", overrides), _sine(10.0, cycles=20)).meta["compensator"]
+    assert report["method"] == "apc" and report["held"] is True
+    assert 8.0 < report["held_at_cycle"] <= 8.0 + 10.0 * 0.001 + 1e-9  # the first tick past 8 cycles
+    assert 1 / 1.02 - 1e-9 <= report["gain"] <= 1.02 + 1e-9 and report["phase_deg"] == pytest.approx(2.0, abs=1e-6)  # the drive leads
+    path = tmp_path / "sine.json"
+    path.write_text(_sine(10.0, cycles=20).model_dump_json())
+    sets = [a for s in held_settings for a in ("--set", f"controller.amplitude_phase_control.{s}")]
+    assert main(["compensate", str(path), "--method", "apc", "--json", *sets]) == 0
+    final = json.loads(capsys.readouterr().out)["final"]
+    assert final["held"] is True and final["held_at_cycle"] == report["held_at_cycle"] and final["gain"] == report["gain"]
+    assert main(["compensate", str(path), "--method", "apc", *sets]) == 0
+    assert "held at cycle 8.0 (not converged within its cycles): gain" in capsys.readouterr().out
+    converged = predict(load_bench(BENCHES / "metu-2014.yaml", ON), _sine(10.0, cycles=20)).meta["compensator"]
+    assert converged["held"] is False and converged["held_at_cycle"] is None
+    assert 0.93 < converged["gain"] < 0.99 and 6.0 < converged["phase_deg"] < 12.0  # the loop's +0.4 dB and -9 deg undone
+
+
 def _harmonic(values, freq_hz, period_s):
     n = int(round(math.floor(values.size * freq_hz * period_s) / (freq_hz * period_s)))
     return first_harmonic(values[:n], period_s, freq_hz)

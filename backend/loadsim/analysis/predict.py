@@ -210,7 +210,9 @@ def run_loop(
     for a load not compiled (an FMU), the object that evaluates it
     (:class:`loadsim.runtime.external_load.ExternalLoad`: its ``evaluate`` called each tick);
     ``frequency_hz``: what the online compensators follow per sample
-    (:func:`loadsim.controller.compensator.commanded_hz`; default 0: it passes through)."""
+    (:func:`loadsim.controller.compensator.commanded_hz`; default 0: it passes through). With
+    amplitude-phase control on, ``meta["compensator"]`` says whether it held its gain, at which
+    cycle, and the gain (:func:`loadsim.controller.compensator.report`)."""
     compiled = virtual_load is None or virtual_load.model in COMPILED_MODELS
     if compiled != (external is None):
         raise ConfigError("a virtual load that is not compiled needs its external evaluator, and only such a load has one")
@@ -224,10 +226,11 @@ def run_loop(
     out = np.empty((reference.shape[0], len(SIGNALS)), dtype=np.float32)
     sensors.seed(bench.simulation.seed)
     loop = _loop if external is None else partial(_external_loop, external)
+    compensator = comp.new(bench, open_loop=open_loop)
     loop(
         x,
         control.new_state(),
-        comp.new(bench, open_loop=open_loop),
+        compensator,
         pp,
         design_controller(bench, open_loop) if controller is None else controller,
         sensors.sensor_params(bench),
@@ -241,7 +244,10 @@ def run_loop(
         substeps,
         out,
     )
-    return Record(period_s, out, meta=dict(meta or {}, bench=bench.name, seed=bench.simulation.seed))
+    meta = dict(meta or {}, bench=bench.name, seed=bench.simulation.seed)
+    if (compensated := comp.report(compensator)) is not None:
+        meta["compensator"] = compensated
+    return Record(period_s, out, meta=meta)
 
 
 def predict(bench: BenchConfig, profile: Profile, external=None) -> Record:

@@ -425,6 +425,8 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
         noise_floor_n=bench.sensors.force_noise_std_n,
         max_abs_drive_correction_n=float(np.max(np.abs(record.channel("drive_n") - target))),
     )
+    if args.method == "apc":
+        final.update({k: v for k, v in record.meta["compensator"].items() if k != "method"})
     saturated = bool(np.abs(record.channel("command_v")).max() >= bench.valve.max_command_v)
     out = {
         "method": args.method,
@@ -447,6 +449,9 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
         "",
         f"first-harmonic error {rows[0]['harmonic_error_pct']:.2f} % -> {final['harmonic_error_pct']:.3f} % (noise floor {final['noise_floor_n']:g} N rms)",
     ]
+    if not pvc and final["gain"] is not None:
+        state = f"held at cycle {final['held_at_cycle']:.1f} (not converged within its cycles)" if final["held"] else "its gain"
+        lines.append(f"{state}: gain {final['gain']:.4f}, phase {final['phase_deg']:+.2f} deg")
     if pvc:
         lines.append(
             f"peak / valley error (noise-free force) {rows[0]['peak_error_pct']:.2f} / {rows[0]['valley_error_pct']:.2f} % -> "

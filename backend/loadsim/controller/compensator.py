@@ -12,7 +12,7 @@ from loadsim.controller import amplitude_phase as apc
 from loadsim.controller import peak_valley as pvc
 from loadsim.physics.bench import BenchConfig, ControllerDefaults
 
-__all__ = ["new", "configure", "reset", "restart", "drive", "commanded_hz"]
+__all__ = ["new", "configure", "reset", "restart", "drive", "report", "commanded_hz"]
 
 commanded_hz = apc.commanded_hz
 
@@ -51,3 +51,10 @@ def drive(s, target_n, force_n, freq_hz, period_s):
     after_apc, apc_held = apc.drive(s, target_n, force_n, freq_hz, period_s)
     drive_n, pvc_held = pvc.drive(s, after_apc, force_n, freq_hz, period_s)
     return drive_n, apc_held or pvc_held
+
+
+def report(a: np.ndarray) -> dict | None:
+    """What the online compensator switched on did so far (amplitude-phase control: whether and
+    at which cycle it held, and its gain; :func:`loadsim.controller.amplitude_phase.report`), None
+    with amplitude-phase control off."""
+    return {"method": "apc", **apc.report(a)} if a[apc.ON] > 0.0 else None
