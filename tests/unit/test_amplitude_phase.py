@@ -193,6 +193,39 @@ def test_the_cli_prints_the_error_per_block_of_cycles(tmp_path, capsys):
     assert "not a force profile of sines of one frequency" in capsys.readouterr().err
 
 
+def test_the_cli_judges_on_the_noise_free_force(tmp_path, capsys):
+    """The CLI's rms and first-harmonic errors are those of force_true_n in the same prediction,
+    not of the noisy force_n: converged, the rms error is a few N where the noisy one sits on
+    the 33 N noise floor (reported beside it), and the noisy first-harmonic error differs."""
+    freq_hz = 10.0
+    profile = _sine(freq_hz, cycles=30)
+    path = tmp_path / "sine.json"
+    path.write_text(profile.model_dump_json())
+    assert main(["compensate", str(path), "--method", "apc", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["judged_on"] == "force_true_n" and out["final"]["noise_floor_n"] == 33.0
+    record = predict(load_bench(BENCHES / "metu-2014.yaml", ON), profile)
+    target = record.channel("force_ref_n")
+    per_block = int(round(out["cycles_per_iteration"] / freq_hz / record.period_s))
+    for row in out["iterations"]:
+        window = slice(row["index"] * per_block, (row["index"] + 1) * per_block)
+        figures = {}
+        for name in ("force_true_n", "force_n"):
+            error = target[window] - record.channel(name)[window]
+            figures[name] = (
+                float(np.sqrt(np.mean(error**2))),
+                harmonic_error_pct(target[window], record.channel(name)[window], 0.001, freq_hz),
+            )
+        assert (row["rms_error_n"], row["harmonic_error_pct"]) == pytest.approx(figures["force_true_n"], rel=1e-9)
+        assert abs(row["harmonic_error_pct"] - figures["force_n"][1]) > 1e-4
+    late = out["iterations"][-1]
+    noisy_rms_n = figures["force_n"][0]
+    assert late["rms_error_n"] < 15.0 and 30.0 < noisy_rms_n < 40.0
+    assert main(["compensate", str(path), "--method", "apc"]) == 0
+    text = capsys.readouterr().out
+    assert "judged on force_true_n" in text and f"-> {late['rms_error_n']:.2f} N (noise floor 33 N rms)" in text
+
+
 def test_switching_a_feedforward_path_restarts_what_it_learnt(tmp_path):
     """A feedforward switch mid-run puts the gain back to the seed of the new paths and restarts
     its convergence count; it converges again on the new loop (reference feedforward off: a

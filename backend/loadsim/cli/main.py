@@ -380,8 +380,9 @@ def _peak_valley_pct(target, force) -> tuple[float, float]:
 def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     """An online compensator (``--method apc`` or ``pvc``) over one run of the profile on the
     simulated bench (its sensor noise, seeded with the bench's seed: one repeat); an iteration
-    per block of cycles of a sine. Peak-valley control's peak and valley errors are judged on
-    the noise-free force (force_true_n)."""
+    per block of cycles of a sine. Its figures (rms and first-harmonic error, peak-valley
+    control's peak and valley errors) are judged on the noise-free force (force_true_n) where
+    the record has it, else on the measured force; the noise floor is reported beside them."""
     import numpy as np
 
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
@@ -402,7 +403,9 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     period_s = bench.controller.period_s
     samples_per_cycle = 1.0 / (freq_hz * period_s)
     block = _cycles_per_block(samples_per_cycle)
-    target, force, true_force = record.channel("force_ref_n"), record.channel("force_n"), record.channel("force_true_n")
+    target = record.channel("force_ref_n")
+    judged_on = "force_n" if np.isnan(record.channel("force_true_n")).all() else "force_true_n"
+    force = record.channel(judged_on)
     cyclic = commanded_hz(profile, sample_profile(profile, period_s)) > 0.0
     start, stop = int(np.argmax(cyclic)), cyclic.size - int(np.argmax(cyclic[::-1]))  # the sines' first and past their last sample
     rows = []
@@ -416,7 +419,7 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
             "harmonic_error_pct": harmonic_error_pct(target[lo:hi], force[lo:hi], period_s, freq_hz),
         }
         if args.method == "pvc":
-            row["peak_error_pct"], row["valley_error_pct"] = _peak_valley_pct(target[lo:hi], true_force[lo:hi])
+            row["peak_error_pct"], row["valley_error_pct"] = _peak_valley_pct(target[lo:hi], force[lo:hi])
         rows.append(row)
     if not rows:
         raise ConfigError(f"--method {args.method}: “{profile.name}” holds fewer than {block} cycles of {freq_hz:g} Hz")
@@ -432,13 +435,14 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
         "method": args.method,
         "frequency_hz": freq_hz,
         "cycles_per_iteration": block,
+        "judged_on": judged_on,
         "iterations": rows,
         "final": final,
         "saturated": saturated,
     }
     pvc = args.method == "pvc"
     lines = [
-        f"{title} of {profile.name} ({freq_hz:g} Hz) on {bench.name}, the simulated bench (sensor noise)",
+        f"{title} of {profile.name} ({freq_hz:g} Hz) on {bench.name}, the simulated bench (sensor noise), judged on {judged_on}",
         "",
         f"{'#':>3} {'cycles':>6} {'rms error N':>12} {'harmonic %':>11}" + (f" {'peak %':>8} {'valley %':>8}" if pvc else ""),
     ]
@@ -447,14 +451,15 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
         lines.append(f"{r['index']:>3} {r['cycles']:>6} {r['rms_error_n']:>12.2f} {r['harmonic_error_pct']:>11.3f}{extra}")
     lines += [
         "",
-        f"first-harmonic error {rows[0]['harmonic_error_pct']:.2f} % -> {final['harmonic_error_pct']:.3f} % (noise floor {final['noise_floor_n']:g} N rms)",
+        f"first-harmonic error {rows[0]['harmonic_error_pct']:.2f} % -> {final['harmonic_error_pct']:.3f} %, "
+        f"rms error {rows[0]['rms_error_n']:.1f} N -> {final['rms_error_n']:.2f} N (noise floor {final['noise_floor_n']:g} N rms)",
     ]
     if not pvc and final["gain"] is not None:
         state = f"held at cycle {final['held_at_cycle']:.1f} (not converged within its cycles)" if final["held"] else "its gain"
         lines.append(f"{state}: gain {final['gain']:.4f}, phase {final['phase_deg']:+.2f} deg")
     if pvc:
         lines.append(
-            f"peak / valley error (noise-free force) {rows[0]['peak_error_pct']:.2f} / {rows[0]['valley_error_pct']:.2f} % -> "
+            f"peak / valley error {rows[0]['peak_error_pct']:.2f} / {rows[0]['valley_error_pct']:.2f} % -> "
             f"{final['peak_error_pct']:.2f} / {final['valley_error_pct']:.2f} % of the amplitude"
         )
     return out, "\n".join(lines)
