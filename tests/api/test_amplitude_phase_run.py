@@ -89,3 +89,51 @@ def test_a_held_gain_is_a_run_event(operator):
     events = operator.get(f"/runs/{run_id}/events").json()
     (held,) = [e for e in events if e["kind"] == "compensator"]
     assert held["compensator"] == "amplitude_phase" and "did not converge within 8 cycles: it holds its gain" in held["message"]
+
+
+OPEN_LOOP = {
+    "name": "api open loop",
+    "mode": "open_loop",
+    "reference": [{"type": "sine", "duration_s": 3.0, "amplitude": 0.5, "freq_hz": 1.0}],
+}
+HELD_ONLY = {"name": "api hold", "reference": [{"type": "hold", "duration_s": 1.0, "value": 500.0}]}
+SPRING = {
+    "name": "api spring",
+    "reference": [{"type": "hold", "duration_s": 2.0, "value": 0.0}],
+    "test_article": [{"type": "sine", "duration_s": 2.0, "amplitude": 1.0, "freq_hz": 1.0}],
+    "virtual_load": {"model": "spring_damper_mass", "stiffness_n_per_mm": 100.0, "max_force_n": 2000.0},
+}
+
+
+@pytest.mark.parametrize(
+    ("profile", "key", "reason"),
+    [
+        (OPEN_LOOP, "amplitude_phase_control", "an open-loop profile has no force loop"),
+        (HELD_ONLY, "amplitude_phase_control", "no sine or sweep segment"),
+        (HELD_ONLY, "peak_valley_control", "no sine or sweep segment"),
+        (SPRING, "peak_valley_control", "virtual load"),
+    ],
+)
+def test_a_compensator_on_a_profile_it_cannot_apply_to_is_422(operator, profile, key, reason):
+    """POST /runs refuses a compensator switched on for a profile whose target it would pass
+    through, naming controller.<compensator>.enabled; nothing starts."""
+    response = operator.post("/runs", json={"profile": profile, "controller": {key: {"enabled": True}}})
+    assert response.status_code == 422, response.text
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body", "controller", key, "enabled"] and reason in error["msg"], error
+    assert operator.get("/bench").json()["state"] in ("idle", "armed")
+
+
+def test_switching_apc_on_during_an_open_loop_run_is_422(operator):
+    """PUT /bench/controller during an open-loop run refuses APC switched on, naming the field;
+    the run goes on and ends as it would."""
+    started = operator.post("/runs", json={"profile": OPEN_LOOP})
+    assert started.status_code == 201, started.text
+    run_id = started.json()["id"]
+    wait_until(lambda: ((operator.get("/bench").json()["run"] or {}).get("rows") or 0) >= 500, 15, what="half a second of the run")
+    response = operator.put("/bench/controller", json={"controller": {"amplitude_phase_control": {"enabled": True}}})
+    assert response.status_code == 422, response.text
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body", "controller", "amplitude_phase_control", "enabled"] and "open-loop" in error["msg"]
+    run = wait_run_final(operator, run_id, 60)
+    assert run["state"] == "done" and run["settings_history"] == []

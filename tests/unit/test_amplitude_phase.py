@@ -283,3 +283,16 @@ def test_the_tracking_interlock_compares_the_force_with_the_drive(tmp_path):
     force = record.channel("force_n")[window]
     assert np.all(np.abs(record.channel("drive_n")[window] - force) > 250.0)
     assert np.max(np.abs(record.channel("force_ref_n")[window] - force)) < 150.0
+
+
+def test_the_cli_refuses_a_compensator_it_cannot_apply(capsys):
+    """`loadsim simulate` with a compensator switched on for an open-loop or a virtual-load
+    profile says so in one line (exit 2), naming the setting."""
+    cases = [
+        (BENCHES.parent / "thesis" / "open-loop-validation.yaml", "amplitude_phase_control", "an open-loop profile"),
+        (BENCHES.parent / "hil" / "spring-300n-per-mm-2hz.yaml", "peak_valley_control", "a virtual load's reference"),
+    ]
+    for path, key, reason in cases:
+        assert main(["simulate", str(path), "--set", f"controller.{key}.enabled=true"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"controller.{key}.enabled:" in err and reason in err, err

@@ -226,9 +226,11 @@ def _simulate(args) -> tuple[dict, str]:
     else:
         if args.profile is None:
             raise ConfigError("give a PROFILE (or --replay RECORD)")
+        from loadsim.controller.compensator import refuse_inapplicable
         from loadsim.profiles import load_profile
 
         profile = load_profile(args.profile)
+        refuse_inapplicable(profile, bench.controller)
         band = excitation_band_hz(profile)
         if at_hz and band is None:
             raise ConfigError("--at-hz needs a chirp or multisine force reference; use `loadsim frf` on the record")

@@ -10,11 +10,14 @@ import numpy as np
 from loadsim.compiled import njit
 from loadsim.controller import amplitude_phase as apc
 from loadsim.controller import peak_valley as pvc
+from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig, ControllerDefaults
+from loadsim.profiles import ChirpSegment, Profile, SineSegment
 
-__all__ = ["new", "configure", "reset", "restart", "drive", "report", "commanded_hz"]
+__all__ = ["new", "configure", "reset", "restart", "drive", "report", "refuse_inapplicable", "commanded_hz"]
 
 commanded_hz = apc.commanded_hz
+_NAMES = {"amplitude_phase_control": "amplitude-phase control", "peak_valley_control": "peak-valley control"}
 
 
 def new(bench: BenchConfig, settings: ControllerDefaults | None = None, open_loop: bool = False) -> np.ndarray:
@@ -58,3 +61,22 @@ def report(a: np.ndarray) -> dict | None:
     at which cycle it held, and its gain; :func:`loadsim.controller.amplitude_phase.report`), None
     with amplitude-phase control off."""
     return {"method": "apc", **apc.report(a)} if a[apc.ON] > 0.0 else None
+
+
+def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
+    """ConfigError naming ``controller.<compensator>.enabled`` when an online compensator switched
+    on in ``settings`` cannot apply to ``profile`` (it would pass the target through): an
+    open-loop profile, one with a virtual load, or one without a sine or sweep segment
+    (:func:`commanded_hz` is 0 throughout)."""
+    for key, name in _NAMES.items():
+        if not getattr(settings, key).enabled:
+            continue
+        if profile.mode != "force":
+            reason = "an open-loop profile has no force loop to compensate"
+        elif profile.virtual_load is not None:
+            reason = "a virtual load's reference depends on the motion and does not repeat"
+        elif not any(isinstance(s, (SineSegment, ChirpSegment)) for s in profile.reference):
+            reason = "the profile has no sine or sweep segment to follow"
+        else:
+            continue
+        raise ConfigError(f"controller.{key}.enabled: {name} cannot apply to “{profile.name}”: {reason}")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
+from loadsim.controller import compensator
+from loadsim.profiles import Profile
 from loadsim.runtime.channel import ChannelError
 from loadsim.runtime.runspec import controller_settings
 from loadsim.runtime.status import WorkerStatus
@@ -113,7 +115,10 @@ def change_controller(state, session: Session, user: User, overrides: dict, remo
     run's settings history. The worker's answer: the controller in force, the run and its time."""
     state.executor.refuse_manual_control()
     require_lease(state, user)
-    controller_settings(state.bench, overrides)  # ConfigError naming the field before the worker sees it
+    settings = controller_settings(state.bench, overrides)  # ConfigError naming the field before the worker sees it
+    running = state.worker.status.run
+    if running is not None and (run := session.get(Run, running.run_id)) is not None:
+        compensator.refuse_inapplicable(Profile.model_validate(run.profile_snapshot), settings)
     result = worker_call(state, "set_controller", controller=overrides)
     run = session.get(Run, result["run_id"]) if result.get("run_id") else None
     if run is not None:

@@ -17,6 +17,7 @@ from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimat
 from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.rendered import load_analysis
 from loadsim.channels import CHANNELS, SIGNALS
+from loadsim.controller import compensator
 from loadsim.jsonsafe import finite_or_none
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES, nyquist_problem
 from loadsim.profiles import COMPILED_MODELS
@@ -163,6 +164,7 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
     except LimitError as exc:
         raise Invalid(["body", "limits"], str(exc)) from None
     settings = controller_settings(state.bench, body.controller)
+    compensator.refuse_inapplicable(profile, settings)
     for i, freq_hz in enumerate(body.response_at_hz):
         if problem := nyquist_problem(freq_hz, settings.period_s):
             raise Invalid(["body", "response_at_hz", i], problem)
