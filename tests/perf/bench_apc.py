@@ -1,8 +1,9 @@
 """The online compensators' cost in the real-time tick: the tick's compiled ``prepare`` on a worker
 running a 10 Hz, 1.5 kN sine on the simulated bench with both off, amplitude-phase control (APC)
-on and peak-valley control (PVC) on, and the compensators' chained ``drive`` alone likewise (off:
-their early returns); ns per call, medians of interleaved rounds (``prepare`` called in a
-compiled loop on the worker's own bound arguments)."""
+on, APC with its 2nd and 3rd harmonic cancellation (APC+H) and peak-valley control (PVC) on,
+and the compensators' chained ``drive`` alone likewise (off: their early returns); ns per call,
+medians of interleaved rounds (``prepare`` called in a compiled loop on the worker's own bound
+arguments)."""
 
 from __future__ import annotations
 
@@ -52,8 +53,13 @@ def main() -> None:
     args = parser.parse_args()
     timed, workers = {}, []
     with tempfile.TemporaryDirectory() as tmp:
-        for label, key in (("off", None), ("APC on", "amplitude_phase_control"), ("PVC on", "peak_valley_control")):
-            overrides = [] if key is None else [f"controller.{key}.enabled=true"]
+        harmonics = ["controller.amplitude_phase_control.enabled=true", "controller.amplitude_phase_control.cancel_harmonics=[2, 3]"]
+        for label, overrides in (
+            ("off", []),
+            ("APC on", ["controller.amplitude_phase_control.enabled=true"]),
+            ("APC+H on", harmonics),
+            ("PVC on", ["controller.peak_valley_control.enabled=true"]),
+        ):
             bench = load_bench(ROOT / "profiles" / "benches" / "metu-2014.yaml", overrides)
             worker = Worker(bench, SimulatedBench(bench), Path(tmp) / label.replace(" ", "-"))
             worker.connect()
@@ -78,7 +84,7 @@ def main() -> None:
     print(f"bench_apc: the online compensators in the tick, median of {args.repeat} interleaved x {CALLS} calls")
     for label, ns in medians.items():
         print(f"{label:22} {ns:>9.1f} ns")
-    for name in ("APC", "PVC"):
+    for name in ("APC", "APC+H", "PVC"):
         print(f"{'added by ' + name + ' on':22} {medians[f'prepare, {name} on'] - medians['prepare, off']:>9.1f} ns (prepare)")
 
 

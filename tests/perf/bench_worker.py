@@ -31,11 +31,13 @@ def _profile(duration_s: float, folder: Path) -> Path:
     return path
 
 
-def _run(profile: Path, realtime: bool, folder: Path, period_s: float, apc: bool) -> dict:
+def _run(profile: Path, realtime: bool, folder: Path, period_s: float, apc: bool, harmonics: bool) -> dict:
     args = [sys.executable, "-m", "loadsim.cli.main", "run", str(profile), "--json", "--journal-dir", str(folder)]
     args += ["--set", f"controller.period_s={period_s!r}"]
     if apc:
         args += ["--set", "controller.amplitude_phase_control.enabled=true"]
+    if harmonics:
+        args += ["--set", "controller.amplitude_phase_control.cancel_harmonics=[2, 3]"]
     if not realtime:
         args.append("--no-realtime")
     out = subprocess.run(args, capture_output=True, text=True, timeout=3600)
@@ -49,15 +51,17 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--period-s", type=float, default=0.001, help="control period (default 0.001: 1 kHz; 0.00025: 4 kHz)")
     parser.add_argument("--apc", action="store_true", help="with amplitude-phase control on (the chirp is a sweep it follows)")
+    parser.add_argument("--harmonics", action="store_true", help="with --apc: its 2nd and 3rd harmonic cancellation too")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         profile = _profile(args.duration_s, folder)
         results = {
-            label: _run(profile, realtime, folder, args.period_s, args.apc) for label, realtime in (("realtime", True), ("plain", False))
+            label: _run(profile, realtime, folder, args.period_s, args.apc, args.harmonics)
+            for label, realtime in (("realtime", True), ("plain", False))
         }
     rate = f"{1 / args.period_s / 1000:g} kHz (period {args.period_s * 1e6:g} us)"
-    apc = ", amplitude-phase control on" if args.apc else ""
+    apc = (", amplitude-phase control on" + (" with harmonic cancellation" if args.harmonics else "")) if args.apc else ""
     print(f"bench_worker: {args.duration_s:g} s chirp paced at {rate} on the simulated bench{apc}; {GOALS}")
     header = f"{'mode':10} {'end':6} {'ticks':>7} {'jit p50':>8} {'jit p99':>8} {'jit max':>9} {'late':>6} {'late %':>7} {'cost p50':>9} {'cost p99':>9}  privileges"
     print(header)
