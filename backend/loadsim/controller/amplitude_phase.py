@@ -299,7 +299,7 @@ def drive(s, target_n, force_n, freq_hz, period_s):
 def report(s: np.ndarray) -> dict:
     """What amplitude-phase control did in ``s`` so far: ``held`` (its gain held for not
     converging), the cycle it held at, and the gain held (or the one now) as amplitude gain
-    and phase in degrees; None without a gain yet."""
+    and phase in degrees (both None without a gain yet)."""
     held = s[HELD_AT] > 0.0
     g = complex(s[HELD_GAIN], s[HELD_GAIN + 1]) if held else complex(s[GAIN], s[GAIN + 1])
     if g == 0:
