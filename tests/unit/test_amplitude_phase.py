@@ -74,6 +74,29 @@ def test_the_bounds_hold_and_a_gain_that_cannot_converge_is_held(tmp_path):
     assert held[0]["run_tick"] == pytest.approx(8 / freq_hz / record.period_s, abs=2)
 
 
+def test_a_held_gain_is_reported_by_the_prediction_and_the_cli(tmp_path, capsys):
+    """The same bounds in the prediction: its record's meta says the gain was held, at the cycle
+    past max_cycles, with the gain pressed against the phase bound; `loadsim compensate --method
+    apc --json` reports it in "final", and a gain that converges is reported as not held."""
+    held_settings = ["max_gain=1.02", "max_phase_deg=2", "max_cycles=8"]
+    overrides = [*ON, *(f"controller.amplitude_phase_control.{s}" for s in held_settings)]
+    report = predict(load_bench(BENCHES / "metu-2014.yaml", overrides), _sine(10.0, cycles=20)).meta["compensator"]
+    assert report["method"] == "apc" and report["held"] is True
+    assert 8.0 < report["held_at_cycle"] <= 8.0 + 10.0 * 0.001 + 1e-9  # the first tick past 8 cycles
+    assert 1 / 1.02 - 1e-9 <= report["gain"] <= 1.02 + 1e-9 and report["phase_deg"] == pytest.approx(2.0, abs=1e-6)  # the drive leads
+    path = tmp_path / "sine.json"
+    path.write_text(_sine(10.0, cycles=20).model_dump_json())
+    sets = [a for s in held_settings for a in ("--set", f"controller.amplitude_phase_control.{s}")]
+    assert main(["compensate", str(path), "--method", "apc", "--json", *sets]) == 0
+    final = json.loads(capsys.readouterr().out)["final"]
+    assert final["held"] is True and final["held_at_cycle"] == report["held_at_cycle"] and final["gain"] == report["gain"]
+    assert main(["compensate", str(path), "--method", "apc", *sets]) == 0
+    assert "held at cycle 8.0 (not converged within its cycles): gain" in capsys.readouterr().out
+    converged = predict(load_bench(BENCHES / "metu-2014.yaml", ON), _sine(10.0, cycles=20)).meta["compensator"]
+    assert converged["held"] is False and converged["held_at_cycle"] is None
+    assert 0.93 < converged["gain"] < 0.99 and 6.0 < converged["phase_deg"] < 12.0  # the loop's +0.4 dB and -9 deg undone
+
+
 def _harmonic(values, freq_hz, period_s):
     n = int(round(math.floor(values.size * freq_hz * period_s) / (freq_hz * period_s)))
     return first_harmonic(values[:n], period_s, freq_hz)
@@ -170,6 +193,39 @@ def test_the_cli_prints_the_error_per_block_of_cycles(tmp_path, capsys):
     assert "not a force profile of sines of one frequency" in capsys.readouterr().err
 
 
+def test_the_cli_judges_on_the_noise_free_force(tmp_path, capsys):
+    """The CLI's rms and first-harmonic errors are those of force_true_n in the same prediction,
+    not of the noisy force_n: converged, the rms error is a few N where the noisy one sits on
+    the 33 N noise floor (reported beside it), and the noisy first-harmonic error differs."""
+    freq_hz = 10.0
+    profile = _sine(freq_hz, cycles=30)
+    path = tmp_path / "sine.json"
+    path.write_text(profile.model_dump_json())
+    assert main(["compensate", str(path), "--method", "apc", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["judged_on"] == "force_true_n" and out["final"]["noise_floor_n"] == 33.0
+    record = predict(load_bench(BENCHES / "metu-2014.yaml", ON), profile)
+    target = record.channel("force_ref_n")
+    per_block = int(round(out["cycles_per_iteration"] / freq_hz / record.period_s))
+    for row in out["iterations"]:
+        window = slice(row["index"] * per_block, (row["index"] + 1) * per_block)
+        figures = {}
+        for name in ("force_true_n", "force_n"):
+            error = target[window] - record.channel(name)[window]
+            figures[name] = (
+                float(np.sqrt(np.mean(error**2))),
+                harmonic_error_pct(target[window], record.channel(name)[window], 0.001, freq_hz),
+            )
+        assert (row["rms_error_n"], row["harmonic_error_pct"]) == pytest.approx(figures["force_true_n"], rel=1e-9)
+        assert abs(row["harmonic_error_pct"] - figures["force_n"][1]) > 1e-4
+    late = out["iterations"][-1]
+    noisy_rms_n = figures["force_n"][0]
+    assert late["rms_error_n"] < 15.0 and 30.0 < noisy_rms_n < 40.0
+    assert main(["compensate", str(path), "--method", "apc"]) == 0
+    text = capsys.readouterr().out
+    assert "judged on force_true_n" in text and f"-> {late['rms_error_n']:.2f} N (noise floor 33 N rms)" in text
+
+
 def test_switching_a_feedforward_path_restarts_what_it_learnt(tmp_path):
     """A feedforward switch mid-run puts the gain back to the seed of the new paths and restarts
     its convergence count; it converges again on the new loop (reference feedforward off: a
@@ -227,3 +283,16 @@ def test_the_tracking_interlock_compares_the_force_with_the_drive(tmp_path):
     force = record.channel("force_n")[window]
     assert np.all(np.abs(record.channel("drive_n")[window] - force) > 250.0)
     assert np.max(np.abs(record.channel("force_ref_n")[window] - force)) < 150.0
+
+
+def test_the_cli_refuses_a_compensator_it_cannot_apply(capsys):
+    """`loadsim simulate` with a compensator switched on for an open-loop or a virtual-load
+    profile says so in one line (exit 2), naming the setting."""
+    cases = [
+        (BENCHES.parent / "thesis" / "open-loop-validation.yaml", "amplitude_phase_control", "an open-loop profile"),
+        (BENCHES.parent / "hil" / "spring-300n-per-mm-2hz.yaml", "peak_valley_control", "a virtual load's reference"),
+    ]
+    for path, key, reason in cases:
+        assert main(["simulate", str(path), "--set", f"controller.{key}.enabled=true"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"controller.{key}.enabled:" in err and reason in err, err
