@@ -6,6 +6,7 @@ VENV := .venv
 STAMP := $(VENV)/.installed-stamp
 
 FMU := profiles/hil/spring-damper.fmu
+FMU3 := profiles/hil/spring-damper-fmi3.fmu
 FMU_SRC := profiles/hil/fmu-src
 
 .PHONY: run test lint perf clean fmu
@@ -19,13 +20,16 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/loadsim serve
 
-# The example FMU the shipped profiles/hil/fmu-*.yaml load, built from its C source (gcc).
-fmu: $(FMU)
+# The example FMUs the shipped profiles/hil/fmu-*.yaml load (FMI 2.0 and 3.0), built from their C source (gcc).
+fmu: $(FMU) $(FMU3)
 
-$(FMU): $(FMU_SRC)/spring_damper.c $(FMU_SRC)/modelDescription.xml $(FMU_SRC)/build_fmu.py $(STAMP)
+$(FMU): $(FMU_SRC)/spring_damper.c $(FMU_SRC)/spring_damper_model.h $(FMU_SRC)/modelDescription.xml $(FMU_SRC)/build_fmu.py $(STAMP)
 	$(VENV)/bin/python $(FMU_SRC)/build_fmu.py $@
 
-test: $(STAMP) $(FMU)
+$(FMU3): $(FMU_SRC)/spring_damper_fmi3.c $(FMU_SRC)/spring_damper_model.h $(FMU_SRC)/modelDescription-fmi3.xml $(FMU_SRC)/build_fmu.py $(STAMP)
+	$(VENV)/bin/python $(FMU_SRC)/build_fmu.py $@ --fmi 3
+
+test: $(STAMP) $(FMU) $(FMU3)
 	$(VENV)/bin/python -m pytest
 
 lint: $(STAMP)

@@ -30,10 +30,20 @@ def free_piston() -> BenchConfig:
     return load_bench(BENCHES / "metu-2014-free-piston.yaml")
 
 
+def _build_fmu(tmp_path_factory, name: str, fmi: str) -> Path:
+    out = tmp_path_factory.mktemp("fmu") / name
+    subprocess.run([sys.executable, str(REPO / "profiles" / "hil" / "fmu-src" / "build_fmu.py"), str(out), "--fmi", fmi], check=True)
+    return out
+
+
 @pytest.fixture(scope="session")
 def spring_fmu(tmp_path_factory) -> Path:
     """The example spring-damper FMU (FMI 2.0 co-simulation), built from its C source in
     profiles/hil/fmu-src with gcc into a temporary directory."""
-    out = tmp_path_factory.mktemp("fmu") / "spring-damper.fmu"
-    subprocess.run([sys.executable, str(REPO / "profiles" / "hil" / "fmu-src" / "build_fmu.py"), str(out)], check=True)
-    return out
+    return _build_fmu(tmp_path_factory, "spring-damper.fmu", "2")
+
+
+@pytest.fixture(scope="session")
+def spring_fmu3(tmp_path_factory) -> Path:
+    """The same spring-damper as an FMI 3.0 co-simulation FMU, built the same way."""
+    return _build_fmu(tmp_path_factory, "spring-damper-fmi3.fmu", "3")

@@ -231,7 +231,10 @@ class _Stepper:
         self._out_ref = (ctypes.c_uint32 * 1)(output_ref)
         self._out_value = (ctypes.c_double * 1)()
         refs, values = list(parameters), list(parameters.values())
-        if self._fmi3:
+        if self._fmi3:  # doStep's four results, made once
+            self._event, self._terminate, self._early = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
+            self._reached_s = ctypes.c_double()
+            self._step_results = tuple(ctypes.byref(v) for v in (self._event, self._terminate, self._early, self._reached_s))
             fmu.enterInitializationMode(startTime=0.0)
             if refs:
                 fmu.setFloat64(refs, values)
@@ -249,7 +252,9 @@ class _Stepper:
             inputs[i] = values[slots[i]]
         if self._fmi3:
             fmu.fmi3SetFloat64(fmu.component, self._in_refs, count, inputs, count)
-            fmu.doStep(t_s, self.period_s)
+            fmu.fmi3DoStep(fmu.component, t_s, self.period_s, True, *self._step_results)
+            if self._terminate.value or self._early.value:
+                raise RuntimeError(f"the FMU ended its step early at {self._reached_s.value:.4f} s (terminate: {self._terminate.value})")
             fmu.fmi3GetFloat64(fmu.component, self._out_ref, 1, self._out_value, 1)
         else:
             fmu.fmi2SetReal(fmu.component, self._in_refs, count, inputs)

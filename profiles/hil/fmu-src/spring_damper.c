@@ -1,17 +1,11 @@
 /* A spring-damper virtual load as an FMI 2.0 co-simulation FMU, for loadsim's FMU load tests
- * and the shipped profiles/hil example.
- *
- * F_n = k_n_per_mm * x_mm + c_n_s_per_mm * v_mm_s, evaluated at the end of each doStep from the
- * inputs set before it. With nan_after_s >= 0 the output turns NaN once the FMU's time passes
- * nan_after_s (to test a controlled unload on a faulty model). Value references as in
- * modelDescription.xml. */
-#include <math.h>
+ * and the shipped profiles/hil example (the model in spring_damper_model.h), evaluated at the end
+ * of each doStep from the inputs set before it. Value references as in modelDescription.xml. */
 #include <stdlib.h>
-#include <string.h>
 
 #include "fmi2Functions.h"
+#include "spring_damper_model.h"
 
-enum { X_MM, V_MM_S, A_MM_S2, T_S, F_N, K, C, NAN_AFTER_S, N_REALS };
 enum { STEPS, N_INTEGERS };
 
 typedef struct {
@@ -21,13 +15,7 @@ typedef struct {
     fmi2CallbackFunctions callbacks;
 } Instance;
 
-static void evaluate(Instance *s) {
-    if (s->real[NAN_AFTER_S] >= 0.0 && s->time_s > s->real[NAN_AFTER_S]) {
-        s->real[F_N] = NAN;
-    } else {
-        s->real[F_N] = s->real[K] * s->real[X_MM] + s->real[C] * s->real[V_MM_S];
-    }
-}
+static void evaluate(Instance *s) { s->real[F_N] = spring_damper_force(s->real, s->time_s); }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
@@ -38,9 +26,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (type != fmi2CoSimulation) return NULL;
     Instance *s = calloc(1, sizeof(Instance));
     if (!s) return NULL;
-    s->real[K] = 300.0;
-    s->real[C] = 0.0;
-    s->real[NAN_AFTER_S] = -1.0;
+    spring_damper_start(s->real);
     if (functions) s->callbacks = *functions;
     return s;
 }

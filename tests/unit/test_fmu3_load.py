@@ -1,0 +1,100 @@
+"""The FMI 3.0 build of the example spring-damper FMU: it loads through the FMI 3.0 path, its
+step cost is measured, it gives the FMI 2.0 build's and the compiled spring's figures, and a
+NaN from it trips the run."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from loadsim.analysis.predict import predict
+from loadsim.bench.simulated import SimulatedBench
+from loadsim.cli.main import main
+from loadsim.profiles import Profile
+from loadsim.runtime.external_load import COST_BUDGET_FRACTION, LoadFault, LoadRefused, open_external
+from loadsim.runtime.worker import Worker
+from tests.virtual_loads import fmu_profile
+
+
+def _load(path, **changes):
+    return Profile.model_validate(fmu_profile(path)).virtual_load.model_copy(update=changes)
+
+
+def test_it_loads_as_fmi_3_with_its_step_cost_measured(spring_fmu3):
+    external = open_external(_load(spring_fmu3, parameters={"k_n_per_mm": 200.0, "c_n_s_per_mm": 3.0}), 0.001)
+    try:
+        assert external.evaluate(2.0, 0.0, 0.0, 0.0) == 0.0
+        assert external.evaluate(1.5, -10.0, 0.0, 0.001) == pytest.approx(200 * 0.5 + 3 * 10)
+        info = external.info()
+    finally:
+        external.close()
+    assert info["fmu"] == "spring_damper" and info["fmi_version"] == "3.0" and len(info["sha256"]) == 64
+    assert 0 < info["step_cost_p99_s"] < COST_BUDGET_FRACTION * 0.001
+
+
+def test_an_fmi_3_integer_is_not_a_real(spring_fmu3):
+    body = fmu_profile(spring_fmu3)
+    body["virtual_load"]["inputs"] = {"position_mm": "steps"}
+    with pytest.raises(LoadRefused, match="is Int32, not a real") as caught:
+        open_external(Profile.model_validate(body).virtual_load, 0.001)
+    assert caught.value.field == ("inputs", "position_mm")
+
+
+def test_its_prediction_is_the_fmi_2_builds_sample_for_sample(spring_fmu, spring_fmu3, bench):
+    records = []
+    for path in (spring_fmu, spring_fmu3):
+        profile = Profile.model_validate(fmu_profile(path, duration_s=2.0))
+        external = open_external(profile.virtual_load, bench.controller.period_s)
+        try:
+            records.append(predict(bench, profile, external))
+        finally:
+            external.close()
+    fmi2, fmi3 = records
+    assert np.abs(fmi3.channel("virtual_load_n")).max() > 500  # the spring works
+    for channel in ("virtual_load_n", "force_n", "test_position_mm"):
+        np.testing.assert_array_equal(fmi3.channel(channel), fmi2.channel(channel))
+
+
+def _simulate(tmp_path, capsys, name: str, body: dict) -> dict:
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(body))
+    assert main(["simulate", str(path), "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_simulate_gives_the_fmi_2_and_the_compiled_springs_figures(spring_fmu, spring_fmu3, tmp_path, capsys):
+    """`loadsim simulate --json` of the same 300 N/mm spring: FMI 3.0, FMI 2.0 and compiled agree
+    on the rendered stiffness, phase and force error to the printed digits."""
+    body = fmu_profile(spring_fmu3)
+    compiled = {**body, "virtual_load": {"model": "spring_damper_mass", "stiffness_n_per_mm": 300, "max_force_n": 5000}}
+    fmi3 = _simulate(tmp_path, capsys, "fmi3", body)
+    fmi2 = _simulate(tmp_path, capsys, "fmi2", fmu_profile(spring_fmu))
+    spring = _simulate(tmp_path, capsys, "compiled", compiled)
+    keys = ("rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n")
+    assert fmi3["rendered_stiffness_n_per_mm"] == pytest.approx(300, rel=0.05)
+    for key in keys:
+        assert f"{fmi3[key]:.5g}" == f"{fmi2[key]:.5g}" == f"{spring[key]:.5g}", key
+
+
+def test_nan_from_the_fmi_3_fmu_trips_the_run_to_an_unload(spring_fmu3, bench, tmp_path):
+    external = open_external(_load(spring_fmu3, parameters={"k_n_per_mm": 300.0, "nan_after_s": 0.005}), 0.001)
+    try:
+        for k in range(5):
+            assert math.isfinite(external.evaluate(0.0, 0.0, 0.0, k * 0.001))
+        with pytest.raises(LoadFault, match=r"FMU spring_damper returned nan at t = 0.0050 s"):
+            external.evaluate(0.0, 0.0, 0.0, 0.005)
+    finally:
+        external.close()
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    worker.command("start", {"run": {"profile": fmu_profile(spring_fmu3, duration_s=3.0, nan_after_s=1.0)}})
+    for _ in range(20_000):
+        if worker.run is None:
+            break
+        worker.tick()
+    summary = worker.last_run
+    assert summary["end_state"] == "tripped"
+    assert summary["cause"]["cause"] == "virtual_load" and summary["cause"]["action"] == "unload"
+    assert summary["cause"]["tick"] - summary["first_tick"] == 1000
+    assert not worker.status().valve_enabled
