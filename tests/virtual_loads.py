@@ -3,6 +3,8 @@ interpolation, a schedule, the table's ends and the clamp."""
 
 from __future__ import annotations
 
+import socket
+
 import numpy as np
 
 from loadsim.profiles import HingeTable
@@ -58,3 +60,10 @@ def stream_profile(port: int, duration_s: float = 3.0, stale_after_s: float = 0.
     body["name"] = "stream load"
     body["virtual_load"] = {"model": "stream", "port": port, "stale_after_s": stale_after_s, "max_force_n": 5000, **load}
     return body
+
+
+def free_udp_port() -> int:
+    """A UDP port free on loopback now (for a stream load and its sender)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]

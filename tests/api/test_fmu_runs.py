@@ -1,20 +1,24 @@
 """Virtual loads that are not compiled, on a real server: an FMU refused naming the field, a run
 to done whose record, report and export name the FMU and its hash, an FMU that returns NaN
-ending its run in an unload; a streamed load run to done with its statistics, and one whose
-stream stops unloading as stale."""
+ending its run in an unload; a streamed load run to done with its statistics, one whose
+stream stops unloading as stale, and the shipped stream profile fed by `loadsim stream-send`."""
 
 from __future__ import annotations
 
 import hashlib
 import math
+import subprocess
+import sys
 import time
 
 import h5py
 import numpy as np
+import yaml
 
+from loadsim.runtime.stream_sender import StreamSender
 from tests.api.live import wait_bench_state, wait_run_final
-from tests.stream_sender import StreamSender, free_udp_port
-from tests.virtual_loads import fmu_profile, stream_profile
+from tests.conftest import REPO
+from tests.virtual_loads import fmu_profile, free_udp_port, stream_profile
 
 
 def test_a_bad_fmu_is_refused_naming_the_field_at_check_and_run_start(idle_bench, make_user, spring_fmu, tmp_path):
@@ -125,3 +129,33 @@ def test_a_stream_that_stops_unloads_its_run_as_stale(idle_bench, make_user):
     cause = run["trip_cause"]
     assert cause["cause"] == "virtual_load" and "is stale" in cause["message"]
     assert not http.get("/bench").json()["valve_enabled"]
+
+
+def test_the_shipped_stream_profile_runs_to_done_fed_by_loadsim_stream_send(idle_bench, make_user):
+    """profiles/hil/stream-hinge-table-dynamic-pressure.yaml (on a free port) fed by the CLI
+    sender as its description says: the streamed dynamic pressure schedules the table, the run
+    ends done, and the sender stops by itself with its one-line summary."""
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    body = yaml.safe_load((REPO / "profiles" / "hil" / "stream-hinge-table-dynamic-pressure.yaml").read_text())
+    port = body["virtual_load"]["port"] = free_udp_port()
+    command = [sys.executable, "-m", "loadsim.cli.main", "stream-send", "--port", str(port), "--condition", "6.5 - 3.5*cos(pi*t/6)"]
+    sender = subprocess.Popen([*command, "--duration-s", "40"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(0.5)
+        started = http.post("/runs", json={"profile": body})
+        assert started.status_code == 201, started.text
+        run = wait_run_final(http, started.json()["id"], 90)
+        out, err = sender.communicate(timeout=60)
+    finally:
+        sender.kill()
+    assert run["state"] == "done", run["trip_cause"]
+    assert sender.returncode == 0 and err == "", err
+    assert (
+        out.startswith("stream-send: done, 40000 frames (--condition 6.5 - 3.5*cos(pi*t/6)) to 127.0.0.1:") and len(out.splitlines()) == 1
+    )
+    stats = run["timing"]["virtual_load"]
+    assert stats["model"] == "stream" and stats["frames"] > 10_000
+    data = http.get(f"/runs/{run['id']}/data", params={"channels": "virtual_load_input", "max_points": 20000}).json()
+    condition = np.asarray(data["channels"]["virtual_load_input"], dtype=float)
+    assert 3 <= np.nanmin(condition) < 5 and 9 < np.nanmax(condition) <= 10  # the manoeuvre's dynamic pressure arrived

@@ -35,9 +35,9 @@ from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from loadsim.runtime import tick as kernel
 from loadsim.runtime.external_load import COST_BUDGET_FRACTION, open_external
+from loadsim.runtime.stream_sender import StreamSender
 from loadsim.runtime.worker import Worker
-from tests.stream_sender import StreamSender, free_udp_port
-from tests.virtual_loads import fmu_profile, stream_profile
+from tests.virtual_loads import fmu_profile, free_udp_port, stream_profile
 
 ROOT = Path(__file__).resolve().parents[2]
 GOAL_ADDED_NS = 2000.0

@@ -14,11 +14,11 @@ from loadsim.bench.simulated import SimulatedBench
 from loadsim.profiles import Profile
 from loadsim.runtime.external_load import FRAME, FRAME_MAGIC, LoadFault, LoadRefused, Replayed, open_external
 from loadsim.runtime.journal import read_journal
+from loadsim.runtime.stream_sender import StreamSender
 from loadsim.runtime.worker import Worker
 from loadsim.server.errors import Invalid
 from loadsim.server.profiles import prediction
-from tests.stream_sender import StreamSender, free_udp_port
-from tests.virtual_loads import stream_profile
+from tests.virtual_loads import free_udp_port, stream_profile
 
 TABLE = {"carries": "condition", "position_mm": [-6, 0, 6], "force_n": [[-600, 0, 600], [-1800, 0, 1800]], "condition": [0, 10]}
 

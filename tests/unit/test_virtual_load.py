@@ -286,11 +286,14 @@ def test_simulate_json_gives_the_virtual_load_metrics():
     assert 0 < result["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / math.sqrt(2)
 
 
-@pytest.mark.parametrize("path", sorted(set(HIL.glob("*.yaml")) - set(HIL.glob("fmu-*.yaml"))), ids=lambda p: p.stem)
+_COMPILED_LOADS = sorted(set(HIL.glob("*.yaml")) - set(HIL.glob("fmu-*.yaml")) - set(HIL.glob("stream-*.yaml")))
+
+
+@pytest.mark.parametrize("path", _COMPILED_LOADS, ids=lambda p: p.stem)
 def test_the_shipped_virtual_load_profiles_are_feasible_with_their_load(bench, path):
     """Each shipped compiled load, judged along the article's loaded motion (the noise-free
     prediction), as the check and a run's start judge them (the FMU's profile loads a file
-    `make fmu` builds: test_fmu_load.py)."""
+    `make fmu` builds: test_fmu_load.py; the stream's is run in test_stream_send.py)."""
     profile = load_profile(path)
     check = check_with_load(bench, profile)
     assert check.feasible and check.min_margin > 0

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from loadsim.cli import campaign as campaign_cli
+from loadsim.cli import stream_send as stream_send_cli
 from loadsim.errors import ConfigError
 from loadsim.jsonsafe import finite_or_none
 
@@ -787,6 +788,7 @@ def _parser(serve_flags: bool = True) -> argparse.ArgumentParser:
     plan_run.add_argument("--json", action="store_true", help="print the ended execution as one JSON object")
     plan_run.set_defaults(handler=_plan_run)
     campaign_cli.register(sub, _Parser)
+    stream_send_cli.register(sub, _Parser)
     sub.add_parser("emulate-target", help="a UDP I/O target with the plant inside and its own 20 ms watchdog", add_help=False)
     probe = command("probe-target", _probe, "measure an I/O target's loop delay in ticks, all its outputs switched off")
     probe.add_argument("target", help="udp://HOST:PORT (or HOST:PORT) of the target; no console may drive it meanwhile")
