@@ -8,7 +8,7 @@ import { href } from "./router.js";
 const MAX_POINTS = 2000;
 const CHANNELS = ["force_n", "force_ref_n", "command_v", "spool_v", "test_position_mm", "test_setpoint_mm"];
 const LOAD_CHANNELS = ["test_position_mm", "force_n", "virtual_load_n"];
-const LOAD_METRICS = ["rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n", "rendered_dual_ten_gain_hz", "rendered_dual_ten_phase_hz"];
+const LOAD_METRICS = ["rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n", "virtual_load_error_on_truth", "rendered_dual_ten_gain_hz", "rendered_dual_ten_phase_hz"];
 const SWEEPS = new Set(["chirp", "multisine"]);
 const FILTER_DELAY_MS = 300;
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import socket
 import subprocess
 import sys
 import time
@@ -140,15 +141,20 @@ def test_the_shipped_stream_profile_runs_to_done_fed_by_loadsim_stream_send(idle
     body = yaml.safe_load((REPO / "profiles" / "hil" / "stream-hinge-table-dynamic-pressure.yaml").read_text())
     port = body["virtual_load"]["port"] = free_udp_port()
     command = [sys.executable, "-m", "loadsim.cli.main", "stream-send", "--port", str(port), "--condition", "6.5 - 3.5*cos(pi*t/6)"]
-    sender = subprocess.Popen([*command, "--duration-s", "40"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sender = None
     try:
-        time.sleep(0.5)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # the port is the run's once the sender sends
+            probe.bind(("127.0.0.1", port))
+            probe.settimeout(30)
+            sender = subprocess.Popen([*command, "--duration-s", "40"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            probe.recv(64)
         started = http.post("/runs", json={"profile": body})
         assert started.status_code == 201, started.text
         run = wait_run_final(http, started.json()["id"], 90)
         out, err = sender.communicate(timeout=60)
     finally:
-        sender.kill()
+        if sender is not None:
+            sender.kill()
     assert run["state"] == "done", run["trip_cause"]
     assert sender.returncode == 0 and err == "", err
     assert (

@@ -359,7 +359,10 @@ def test_the_virtual_load_is_in_the_h5_and_mat_metadata(load_run, tmp_path):
     engine, run, bench, profile = load_run
     expected = _expected_load(bench, profile, run.metrics)
     assert expected["parameters"]["stiffness_n_per_mm"] == 300 and expected["analysis"]["margins"]["accepted"] is True
-    assert set(expected["measured"]) == {"rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n"}
+    assert set(expected["measured"]) == {
+        "rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n", "virtual_load_error_on_truth"
+    }  # fmt: skip
+    assert expected["measured"]["virtual_load_error_on_truth"] is True  # a simulated run: judged on the noise-free channels
     assert expected["measured"]["rendered_stiffness_n_per_mm"] == pytest.approx(300, rel=0.05)
     with h5py.File(_file(engine, run, "h5", tmp_path), "r") as h5:
         assert json.loads(h5.attrs["virtual_load_json"]) == expected

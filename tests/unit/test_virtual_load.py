@@ -8,10 +8,11 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 from pydantic import ValidationError
 
 from loadsim.analysis.load_check import check_with_load
-from loadsim.analysis.metrics import steady_part, virtual_load_error_n, virtual_load_metrics
+from loadsim.analysis.metrics import TRUTH_CHANNELS, steady_part, virtual_load_error_n, virtual_load_metrics
 from loadsim.analysis.predict import predict, run_loop
 from loadsim.analysis.records import Record
 from loadsim.bench.simulated import SimulatedBench
@@ -238,9 +239,11 @@ def test_an_unload_drops_the_load_and_ramps_from_the_total_reference(bench, tmp_
 
 
 def _synthetic(profile: Profile, stiffness_n_per_mm: float, damping_n_s_per_mm: float) -> Record:
-    """A record whose force is exactly a spring-damper on the set-point motion (a perfect bench)."""
+    """A record whose force is exactly a spring-damper on the set-point motion (a perfect real
+    bench: no noise-free channels, NaN as in a real bench's record)."""
     samples = sample_profile(profile, 0.001)
     rows = np.zeros((samples.time_s.size, len(SIGNALS)), dtype=np.float64)
+    rows[:, [column(name) for name in TRUTH_CHANNELS.values()]] = np.nan
     x = samples.test_position_mm
     rows[:, column("test_position_mm")] = x
     rows[:, column("force_n")] = -stiffness_n_per_mm * (x - x[0]) - damping_n_s_per_mm * np.gradient(x, 0.001)
@@ -260,6 +263,39 @@ def test_rendered_stiffness_and_phase_of_a_spring_damper():
     assert metrics["virtual_load_error_rms_n"] < 0.01
     softer = virtual_load_metrics(_synthetic(profile, 250, 2), profile)
     assert softer["virtual_load_error_rms_n"] == pytest.approx(50 * 4 / math.sqrt(2), rel=0.02)  # 50 N/mm short on 4 mm
+
+
+def test_the_load_error_is_judged_on_the_noise_free_channels_and_on_the_measured_ones_without_them(bench):
+    """A simulated run (sensor noise on) of a 300 N/mm, 0.5 N s/mm spring-damper: the error is
+    force_true_n against the model on test_position_true_mm and test_velocity_true_mm_s, and
+    says so; the same record without its truth (a real bench's NaN) is judged on force_n and
+    test_position_mm (speed by differences), which the sensor noise inflates."""
+    body = yaml.safe_load(SPRING_2HZ.read_text())
+    body["virtual_load"]["damping_n_s_per_mm"] = 0.5
+    profile = Profile.model_validate(body)
+    record = predict(bench, profile)
+    steady = steady_part(profile, record.period_s, len(record))
+    planned = sample_profile(profile, record.period_s).reference[: len(record)]
+
+    def expected_rms(force, position, speed):
+        load_n = 300 * (position[0] - position) - 0.5 * speed
+        return _rms((force - planned - load_n)[steady])
+
+    on_truth = virtual_load_metrics(record, profile)
+    true = [record.channel(name) for name in ("force_true_n", "test_position_true_mm", "test_velocity_true_mm_s")]
+    assert on_truth["virtual_load_error_on_truth"] is True
+    assert on_truth["virtual_load_error_rms_n"] == pytest.approx(expected_rms(*true), rel=1e-3)
+
+    samples = record.samples.copy()
+    samples[:, [column(name) for name in TRUTH_CHANNELS.values()]] = np.nan
+    real = Record(record.period_s, samples, first_tick=record.first_tick)
+    measured = virtual_load_metrics(real, profile)
+    position = real.channel("test_position_mm")
+    assert measured["virtual_load_error_on_truth"] is False
+    assert measured["virtual_load_error_rms_n"] == pytest.approx(
+        expected_rms(real.channel("force_n"), position, np.gradient(position, record.period_s)), rel=1e-3
+    )
+    assert measured["virtual_load_error_rms_n"] > 1.2 * on_truth["virtual_load_error_rms_n"]  # the noise the truth is free of
 
 
 def test_a_swept_motion_has_a_rendered_band_and_no_single_frequency_stiffness():

@@ -81,7 +81,15 @@ METRICS: tuple[Metric, ...] = (
     Metric(
         name="virtual_load_error_rms_n",
         unit="N",
-        description="RMS of force minus the reference with the load model evaluated on the measured motion, steady part (virtual loads)",
+        description="RMS of force minus the reference with the load model evaluated on the article's recorded motion, steady part, "
+        "on the noise-free channels where the record has them (the simulated bench), else the measured ones (virtual loads)",
+    ),
+    Metric(
+        name="virtual_load_error_on_truth",
+        unit="",
+        description="whether virtual_load_error_rms_n was judged on the noise-free channels (force_true_n, test_position_true_mm, "
+        "test_velocity_true_mm_s: a simulated bench) rather than the measured ones (a real bench, whose truth is NaN)",
+        criterion=False,
     ),
 )
 _BY_NAME = {m.name: m for m in METRICS}
@@ -92,6 +100,7 @@ VIRTUAL_LOAD_METRICS: tuple[str, ...] = (
     "rendered_dual_ten_gain_hz",
     "rendered_dual_ten_phase_hz",
     "virtual_load_error_rms_n",
+    "virtual_load_error_on_truth",
 )
 
 

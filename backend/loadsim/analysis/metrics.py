@@ -13,7 +13,15 @@ from loadsim.analysis.records import Record
 from loadsim.errors import ConfigError
 from loadsim.profiles import COMPILED_MODELS, ChirpSegment, MultisineSegment, Profile, sample_profile
 
-__all__ = ["excitation_band_hz", "run_metrics", "steady_part", "virtual_load_error_n", "virtual_load_metrics"]
+__all__ = [
+    "TRUTH_CHANNELS",
+    "excitation_band_hz",
+    "on_truth",
+    "run_metrics",
+    "steady_part",
+    "virtual_load_error_n",
+    "virtual_load_metrics",
+]
 
 
 def excitation_band_hz(profile: Profile) -> tuple[float, float] | None:
@@ -86,26 +94,47 @@ def steady_part(profile: Profile, period_s: float, samples: int) -> slice:
     return slice(start, max(start, stop))
 
 
+#: The noise-free channels of a simulated record that the virtual-load error is judged on, by
+#: the measured channel each stands for (NaN in a real bench's record).
+TRUTH_CHANNELS = {"force_n": "force_true_n", "test_position_mm": "test_position_true_mm", "test_velocity_mm_s": "test_velocity_true_mm_s"}
+
+
+def on_truth(record: Record) -> bool:
+    """Whether ``record`` carries the noise-free channels (:data:`TRUTH_CHANNELS`) throughout:
+    a simulated bench's record does, a real bench's (NaN) does not."""
+    return all(np.isfinite(record.channel(name)).all() for name in TRUTH_CHANNELS.values())
+
+
 def virtual_load_error_n(record: Record, profile: Profile) -> np.ndarray:
-    """force_n minus the reference the profile asks for on the measured motion: its own
-    reference plus its virtual load evaluated on the recorded test_position_mm (not the
-    recorded virtual_load_n, which the loop computed from its estimates). A load not compiled
-    (an FMU) cannot be evaluated offline: its recorded virtual_load_n stands in."""
+    """The force minus the reference the profile asks for on the article's motion: its own
+    reference plus its virtual load evaluated on the recorded motion (not the recorded
+    virtual_load_n, which the loop computed from its estimates). Judged on the noise-free
+    channels where the record has them (:func:`on_truth`: force_true_n, and the load on
+    test_position_true_mm with test_velocity_true_mm_s), else on the measured ones (force_n, and
+    the load on test_position_mm, its speed by central differences). A load not compiled (an
+    FMU, a stream) cannot be evaluated offline: its recorded virtual_load_n stands in."""
     from loadsim.controller.virtual_load import on_motion  # compiled: imported when a load is evaluated
 
     n = len(record)
     planned = sample_profile(profile, record.period_s).reference[:n]
-    if profile.virtual_load.model in COMPILED_MODELS:
-        load_n = on_motion(profile.virtual_load, record.channel("test_position_mm"), record.period_s)
-    else:
+    truth = on_truth(record)
+    force = record.channel(TRUTH_CHANNELS["force_n"] if truth else "force_n")
+    if profile.virtual_load.model not in COMPILED_MODELS:
         load_n = record.channel("virtual_load_n")
-    return record.channel("force_n") - (planned + load_n)
+    elif truth:
+        position, speed = (record.channel(TRUTH_CHANNELS[name]) for name in ("test_position_mm", "test_velocity_mm_s"))
+        load_n = on_motion(profile.virtual_load, position, record.period_s, speed)
+    else:
+        load_n = on_motion(profile.virtual_load, record.channel("test_position_mm"), record.period_s)
+    return force - (planned + load_n)
 
 
 def virtual_load_metrics(record: Record, profile: Profile) -> dict:
     """The metrics of a virtual-load run of ``profile`` over its steady part (none without a load).
 
-    ``virtual_load_error_rms_n`` is the RMS of :func:`virtual_load_error_n`. For a test-article
+    ``virtual_load_error_rms_n`` is the RMS of :func:`virtual_load_error_n`, and
+    ``virtual_load_error_on_truth`` says whether it was judged on the noise-free channels
+    (:func:`on_truth`) or, as on a real bench, on the measured ones. For a test-article
     motion whose dynamic segments are all sines of one frequency (:func:`motion_frequency_hz`)
     the rendered dynamic stiffness at that frequency is the first harmonic of force_n over the
     first harmonic of the article's displacement toward the load actuator (minus
@@ -120,7 +149,10 @@ def virtual_load_metrics(record: Record, profile: Profile) -> dict:
         return {}
     steady = steady_part(profile, record.period_s, len(record))
     error = virtual_load_error_n(record, profile)[steady]
-    metrics = {"virtual_load_error_rms_n": float(np.sqrt(np.mean(error**2))) if error.size else None}
+    metrics = {
+        "virtual_load_error_rms_n": float(np.sqrt(np.mean(error**2))) if error.size else None,
+        "virtual_load_error_on_truth": on_truth(record),
+    }
     freq_hz = motion_frequency_hz(profile)
     if freq_hz is not None:
         force = first_harmonic(record.channel("force_n")[steady], record.period_s, freq_hz)

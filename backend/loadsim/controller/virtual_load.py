@@ -222,12 +222,15 @@ def evaluate(params, table, x_mm, v_mm_s, a_mm_s2, t_s):
     return out
 
 
-def on_motion(load: VirtualLoad, position_mm: np.ndarray, period_s: float) -> np.ndarray:
-    """The load's force in N along a sampled test-article motion (its speed and acceleration by
-    central differences), from run time 0: the load model evaluated on a planned or recorded
-    motion (without the law's inertia compensation, which cancels the bench's, not the load's)."""
+def on_motion(load: VirtualLoad, position_mm: np.ndarray, period_s: float, speed_mm_s: np.ndarray | None = None) -> np.ndarray:
+    """The load's force in N along a sampled test-article motion (its speed, unless given, and
+    its acceleration by central differences), from run time 0: the load model evaluated on a
+    planned or recorded motion (without the law's inertia compensation, which cancels the
+    bench's, not the load's)."""
     position_mm = np.ascontiguousarray(position_mm, dtype=np.float64)
-    speed_mm_s = np.gradient(position_mm, period_s)
+    if speed_mm_s is None:
+        speed_mm_s = np.gradient(position_mm, period_s)
+    speed_mm_s = np.ascontiguousarray(speed_mm_s, dtype=np.float64)
     accel_mm_s2 = np.gradient(speed_mm_s, period_s)
     params, table, _ = pack(load, compensated=False)
     return evaluate(params, table, position_mm, speed_mm_s, accel_mm_s2, np.arange(position_mm.size) * period_s)
