@@ -41,6 +41,7 @@ const FMU_FIELDS = [
   [["path"], "FMU file (absolute, or in the profile library)", true], [["outputs", "force_n"], "force output (N)", true],
   [["inputs", "position_mm"], "position input (mm)", true], [["inputs", "velocity_mm_s"], "velocity input (mm/s)", false],
   [["inputs", "acceleration_mm_s2"], "acceleration input (mm/s²)", false], [["inputs", "time_s"], "time input (s)", false],
+  [["sha256"], "SHA-256 the file must have (optional; a run pins it)", false],
 ];
 // Each load model's number fields (virtual_load.py): [name, label with its unit].
 const LOAD_FIELDS = {
@@ -68,6 +69,20 @@ export function parseRows(text) {
       throw new Error(`line ${i + 1}: ${e.message}`);
     }
   });
+}
+
+// "name = value" lines (an FMU's parameters) -> { name: number }.
+export function parseParameters(text) {
+  const parameters = {};
+  text.split(/\r?\n/).forEach((line, i) => {
+    if (!line.trim()) return;
+    const match = /^\s*([^=\s]+)\s*=\s*(\S+)\s*$/.exec(line);
+    if (!match) throw new Error(`line ${i + 1}: write name = value`);
+    const value = Number(match[2]);
+    if (!Number.isFinite(value)) throw new Error(`line ${i + 1}: "${match[2].slice(0, 30)}" is not a number`);
+    parameters[match[1]] = value;
+  });
+  return parameters;
 }
 
 // "time_s,value" lines (a header line is allowed first; commas, semicolons or tabs) -> points.
@@ -159,7 +174,8 @@ export class ProfileEditor {
     this.root.replaceChildren(el("h2", { id: "editor-title" }, title), preview, form);
   }
 
-  // The virtual load (profiles/virtual_load.py): none, a spring-damper-mass or a hinge table.
+  // The virtual load (profiles/virtual_load.py): none, a spring-damper-mass, a hinge table or an FMU
+  // (its file, variable names and parameters).
   virtualLoad() {
     const load = this.draft.virtual_load;
     const model = el("select", {}, ...Object.entries(LOAD_MODELS).map(([value, text]) => new Option(text, value)));
@@ -183,6 +199,8 @@ export class ProfileEditor {
         const value = key.reduce((node, part) => (node ? node[part] : undefined), load);
         names.append(this.input(["virtual_load", ...key], text, value, { type: "text", required, unsetEmpty: !required }));
       }
+      names.append(this.numbers(["virtual_load", "parameters"], "parameters (one “name = value” per line, set before the FMU initialises)",
+        load.parameters || {}, 3, parseParameters, (v) => Object.entries(v).map(([name, value]) => `${name} = ${value}`).join("\n")));
       box.append(names);
     }
     if (load.model === "hinge_table") {

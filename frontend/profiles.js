@@ -1,9 +1,9 @@
 // The Profiles view: the library and the users' profiles with their versions, the editor,
 // the feasibility check (load locus against the saturation curves) and the prediction; and
 // the bench view's profile choice, which starts on a profile the feasibility check accepts.
-import { get, post } from "./api.js";
+import { ApiError, get, post } from "./api.js";
 import { TRACE_TYPE, baseLayout } from "./live.js";
-import { $, say, refusal, fmt, metricsTable, metricInfo, PLOT_CONFIG } from "./ui.js";
+import { $, say, refusal, fieldErrors, fmt, metricsTable, metricInfo, PLOT_CONFIG } from "./ui.js";
 import { ProfileEditor } from "./editor.js";
 import { go, record } from "./router.js";
 
@@ -157,7 +157,16 @@ async function checkProfile() {
     showLoadVerdict(result.virtual_load);
     say("Check feasibility: done");
   } catch (error) {
-    refusal("Check feasibility", error);
+    const problems = error instanceof ApiError && error.status === 422 ? fieldErrors(error, "profile") : null;
+    if (!problems) return refusal("Check feasibility", error);
+    // An FMU (or a stream's port) is checked by opening it: its refusal names the field.
+    say(`Check feasibility: refused: ${problems.join("; ")}`, "error");
+    if (problems.some((text) => text.startsWith("profile → virtual_load"))) {
+      $("check-load").hidden = false;
+      $("plot-impedance").hidden = true;
+      $("check-load").textContent = `Virtual load REFUSED: ${problems.join("; ")}`;
+      $("check-load").dataset.accepted = "false";
+    }
   }
 }
 

@@ -63,7 +63,10 @@ export async function openRun(id) {
     fillTable($("run-events"), ["run time (s)", "kind", "details"], events.map(eventRow));
     await plotData(run);
     $("run-load").hidden = !run.profile.virtual_load;
-    if (run.profile.virtual_load) await plotLoad(run, await metricInfo());
+    if (run.profile.virtual_load) {
+      $("run-load-source").textContent = loadSource(run);
+      await plotLoad(run, await metricInfo());
+    }
     $("run-frf").hidden = !sweeps(run);
     $("run-frf-note").textContent = "";
     if (sweeps(run)) await plotFrf(run).catch((error) => { $("run-frf-note").textContent = `No frequency response: ${error.detail || error}`; });
@@ -97,6 +100,15 @@ function eventRow(event) {
 }
 
 // --- a virtual-load run: force against the test article's position, and its metrics ----
+
+// What computed a run's load: an FMU's model, file, FMI version and SHA-256 (pinned at the
+// run's start), a stream's port and statistics, or the compiled model.
+function loadSource(run) {
+  const load = run.profile.virtual_load, info = (run.timing || {}).virtual_load || {};
+  if (load.model === "fmu") return `Model: FMU ${info.fmu ?? "?"} (${info.file ?? load.path}, FMI ${info.fmi_version ?? "?"}), SHA-256 ${load.sha256 ?? info.sha256}`;
+  if (load.model === "stream") return `Model: stream on UDP port ${load.port}: ${info.frames ?? 0} frames kept, ${info.dropped ?? 0} dropped, ${info.lost ?? 0} lost`;
+  return `Model: ${load.model} (compiled)`;
+}
 
 async function plotLoad(run, info) {
   const query = new URLSearchParams({ channels: LOAD_CHANNELS.join(","), max_points: String(MAX_POINTS) });
