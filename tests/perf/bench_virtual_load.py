@@ -8,8 +8,8 @@ computes before the write) is then called in a compiled loop on the worker's own
 arguments, and the load model alone likewise. Medians of repeats, in ns per tick; the goal
 is at most 2 us added to the tick by a built-in model.
 
-Then the loads evaluated in Python each tick: the example FMU (built from profiles/hil/fmu-src
-into a temporary directory) with its load-time step cost p99 (the refusal's measure, CPU
+Then the loads evaluated in Python each tick: the example FMU, FMI 2.0 and 3.0 (built from
+profiles/hil/fmu-src into a temporary directory), each with its load-time step cost p99 (the refusal's measure, CPU
 time; budget 30 % of the period), and the per-tick cost (wall clock, median and p99 over
 ``EXTERNAL_CALLS`` calls) of the FMU's evaluation and of a stream's non-blocking read while a
 sender on loopback sends frames at 1 kHz.
@@ -138,18 +138,21 @@ def _evaluate_costs_us(external, pace_s: float = 0.0) -> tuple[float, float]:
     return float(np.median(costs)), float(np.percentile(costs, 99))
 
 
-def _external(period_s: float) -> None:
+def _fmu_costs_us(period_s: float, fmi: str) -> tuple[float, float, float]:
+    """The example FMU of FMI version ``fmi``: its load-time step cost p99, and the median and p99 of its evaluation, in us."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "spring-damper.fmu"
-        subprocess.run(
-            [sys.executable, str(ROOT / "profiles" / "hil" / "fmu-src" / "build_fmu.py"), str(path)], check=True, capture_output=True
-        )
+        build = [sys.executable, str(ROOT / "profiles" / "hil" / "fmu-src" / "build_fmu.py"), str(path), "--fmi", fmi]
+        subprocess.run(build, check=True, capture_output=True)
         fmu = open_external(Profile.model_validate(fmu_profile(path)).virtual_load, period_s)
         try:
-            p99_us = fmu.info()["step_cost_p99_s"] * 1e6
-            fmu_median, fmu_p99 = _evaluate_costs_us(fmu)
+            return (fmu.info()["step_cost_p99_s"] * 1e6, *_evaluate_costs_us(fmu))
         finally:
             fmu.close()
+
+
+def _external(period_s: float) -> None:
+    fmus = {fmi: _fmu_costs_us(period_s, fmi) for fmi in ("2", "3")}
     port = free_udp_port()
     sender = StreamSender(port, lambda t: 400 * math.sin(2 * math.pi * 2 * t), duration_s=30.0)
     sender.start()
@@ -164,8 +167,9 @@ def _external(period_s: float) -> None:
     budget_us = COST_BUDGET_FRACTION * period_s * 1e6
     print()
     print(f"loads evaluated in Python each tick, {EXTERNAL_CALLS} ticks (period {period_s * 1e6:g} us)")
-    print(f"FMU load-time step cost p99 (CPU time): {p99_us:.1f} us (budget {budget_us:.0f} us)")
-    print(f"FMU evaluate per tick (wall clock):      median {fmu_median:.1f} us, p99 {fmu_p99:.1f} us")
+    for fmi, (p99_us, fmu_median, fmu_p99) in fmus.items():
+        print(f"FMI {fmi}.0 FMU load-time step cost p99 (CPU time): {p99_us:.1f} us (budget {budget_us:.0f} us)")
+        print(f"FMI {fmi}.0 FMU evaluate per tick (wall clock):      median {fmu_median:.1f} us, p99 {fmu_p99:.1f} us")
     print(f"stream read per tick (wall clock):       median {stream_median:.1f} us, p99 {stream_p99:.1f} us ({frames} frames kept)")
 
 
