@@ -64,17 +64,23 @@ def _simulate(tmp_path, capsys, name: str, body: dict) -> dict:
 
 
 def test_simulate_gives_the_fmi_2_and_the_compiled_springs_figures(spring_fmu, spring_fmu3, tmp_path, capsys):
-    """`loadsim simulate --json` of the same 300 N/mm spring: FMI 3.0, FMI 2.0 and compiled agree
-    on the rendered stiffness, phase and force error to the printed digits."""
+    """`loadsim simulate --json` of the same 300 N/mm spring: FMI 3.0 and FMI 2.0 agree on the
+    rendered stiffness, phase and force error to the printed digits, and with the compiled
+    spring on the stiffness and phase; the error, judged on the noise-free force, is against an
+    FMU's recorded force (the model on the loop's estimates: an FMU is not evaluated offline)
+    and the compiled model on the true motion, so those agree within 0.5 %."""
     body = fmu_profile(spring_fmu3)
     compiled = {**body, "virtual_load": {"model": "spring_damper_mass", "stiffness_n_per_mm": 300, "max_force_n": 5000}}
     fmi3 = _simulate(tmp_path, capsys, "fmi3", body)
     fmi2 = _simulate(tmp_path, capsys, "fmi2", fmu_profile(spring_fmu))
     spring = _simulate(tmp_path, capsys, "compiled", compiled)
-    keys = ("rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n")
     assert fmi3["rendered_stiffness_n_per_mm"] == pytest.approx(300, rel=0.05)
-    for key in keys:
-        assert f"{fmi3[key]:.5g}" == f"{fmi2[key]:.5g}" == f"{spring[key]:.5g}", key
+    for key in ("rendered_stiffness_n_per_mm", "rendered_phase_deg", "virtual_load_error_rms_n"):
+        assert f"{fmi3[key]:.5g}" == f"{fmi2[key]:.5g}", key
+    for key in ("rendered_stiffness_n_per_mm", "rendered_phase_deg"):
+        assert f"{fmi3[key]:.5g}" == f"{spring[key]:.5g}", key
+    assert fmi3["virtual_load_error_rms_n"] == pytest.approx(spring["virtual_load_error_rms_n"], rel=0.005)
+    assert fmi3["virtual_load_error_on_truth"] is spring["virtual_load_error_on_truth"] is True
 
 
 def test_nan_from_the_fmi_3_fmu_trips_the_run_to_an_unload(spring_fmu3, bench, tmp_path):

@@ -304,8 +304,13 @@ def test_a_swept_motion_has_a_rendered_band_and_no_single_frequency_stiffness():
          "test_article": [{"type": "chirp", "duration_s": 4, "amplitude": 2, "start_hz": 1, "end_hz": 5}], "virtual_load": _SPRING}
     )  # fmt: skip
     metrics = virtual_load_metrics(_synthetic(profile, 300, 0), profile)
-    assert set(metrics) == {"virtual_load_error_rms_n", "rendered_dual_ten_gain_hz", "rendered_dual_ten_phase_hz"}
-    assert metrics["virtual_load_error_rms_n"] < 0.01
+    assert set(metrics) == {
+        "virtual_load_error_rms_n",
+        "virtual_load_error_on_truth",
+        "rendered_dual_ten_gain_hz",
+        "rendered_dual_ten_phase_hz",
+    }
+    assert metrics["virtual_load_error_rms_n"] < 0.01 and metrics["virtual_load_error_on_truth"] is False
     # a perfect spring against the sweep: the rendered impedance never leaves the commanded one within the band
     assert metrics["rendered_dual_ten_gain_hz"] == metrics["rendered_dual_ten_phase_hz"] == pytest.approx(5, rel=0.05)
     assert virtual_load_metrics(_synthetic(profile, 300, 0), profile.model_copy(update={"virtual_load": None})) == {}
