@@ -164,4 +164,6 @@ def test_the_shipped_stream_profile_runs_to_done_fed_by_loadsim_stream_send(idle
     assert stats["model"] == "stream" and stats["frames"] > 10_000
     data = http.get(f"/runs/{run['id']}/data", params={"channels": "virtual_load_input", "max_points": 20000}).json()
     condition = np.asarray(data["channels"]["virtual_load_input"], dtype=float)
-    assert 3 <= np.nanmin(condition) < 5 and 9 < np.nanmax(condition) <= 10  # the manoeuvre's dynamic pressure arrived
+    received = condition[condition != 0]  # the unload after the profile has no load input
+    assert received.size > 0.9 * 12_000  # every tick of the 12 s profile had the stream's value
+    assert 3 <= received.min() < 5 and 9 < received.max() <= 10  # the manoeuvre's dynamic pressure arrived
