@@ -73,7 +73,7 @@ def test_operator_sets_up_checks_runs_and_reviews_an_fmu_load(new_page, make_use
     _save(page, editor, name, 1)
     refused = _check(page, False)
     assert refused.startswith("Virtual load REFUSED: profile → virtual_load → inputs → position_mm:"), refused
-    assert "the FMU has no variable 'x_position'" in refused
+    assert "the FMU has no variable 'x_position'; its real input variables: x_mm, v_mm_s, a_mm_s2, t_s" in refused
     expect(page.locator("#message")).to_contain_text("Check feasibility: refused: profile → virtual_load → inputs → position_mm")
 
     # Fixed (version 2): accepted, the verdict naming the FMU, its file, its FMI version and its hash.

@@ -36,7 +36,7 @@ def test_it_loads_as_fmi_3_with_its_step_cost_measured(spring_fmu3):
 def test_an_fmi_3_integer_is_not_a_real(spring_fmu3):
     body = fmu_profile(spring_fmu3)
     body["virtual_load"]["inputs"] = {"position_mm": "steps"}
-    with pytest.raises(LoadRefused, match="is Int32, not a real") as caught:
+    with pytest.raises(LoadRefused, match="is Int32, not a real; its real input variables: x_mm, v_mm_s, a_mm_s2, t_s$") as caught:
         open_external(Profile.model_validate(body).virtual_load, 0.001)
     assert caught.value.field == ("inputs", "position_mm")
 

@@ -67,8 +67,12 @@ def test_the_force_follows_the_motion_toward_the_load(spring_fmu):
         ({"inputs": {"position_mm": "steps"}}, ("inputs", "position_mm"), "is Integer, not a real"),
         ({"inputs": {"position_mm": "nope"}}, ("inputs", "position_mm"), "has no variable 'nope'"),
         ({"inputs": {"position_mm": "F_n"}}, ("inputs", "position_mm"), "causality output, not input"),
-        ({"outputs": {"force_n": "x_mm"}}, ("outputs", "force_n"), "causality input, not output"),
-        ({"parameters": {"spring": 1.0}}, ("parameters", "spring"), "has no variable 'spring'"),
+        ({"outputs": {"force_n": "x_mm"}}, ("outputs", "force_n"), "causality input, not output; its real output variables: F_n"),
+        (
+            {"parameters": {"spring": 1.0}},
+            ("parameters", "spring"),
+            "has no variable 'spring'; its real parameter or input variables: x_mm, v_mm_s, a_mm_s2, t_s, k_n_per_mm, c_n_s_per_mm, nan_after_s",
+        ),
         ({"sha256": "0" * 64}, ("sha256",), "not the 000"),
     ],
 )

@@ -56,6 +56,7 @@ COST_STEPS = 2000
 COST_BUDGET_FRACTION = 0.30
 _REAL_TYPES = ("Real", "Float64")  # FMI 2.0, FMI 3.0
 _INPUTS = ("position_mm", "velocity_mm_s", "acceleration_mm_s2", "time_s")
+_OFFERED_NAMES = 20  # variable names a refusal offers at most
 #: A stream's frame, little-endian, 20 bytes: magic, sequence number (uint32, increasing by one
 #: per frame), the sender's timestamp in s (float64), the value (float32: the force in N or the
 #: flight condition; float32 as the record keeps it, so that a replay is exact).
@@ -206,12 +207,26 @@ def _real(variables: dict, field: tuple[str, ...], name: str, causalities: tuple
     """The value reference of ``name``, a real of one of ``causalities``; else LoadRefused at ``field``."""
     variable = variables.get(name)
     if variable is None:
-        raise LoadRefused(field, f"the FMU has no variable {name!r}")
+        raise LoadRefused(field, f"the FMU has no variable {name!r}{_offered(variables, causalities)}")
     if variable.type not in _REAL_TYPES:
-        raise LoadRefused(field, f"the FMU's {name!r} is {variable.type}, not a real")
+        raise LoadRefused(field, f"the FMU's {name!r} is {variable.type}, not a real{_offered(variables, causalities)}")
     if variable.causality not in causalities:
-        raise LoadRefused(field, f"the FMU's {name!r} has causality {variable.causality}, not {' or '.join(causalities)}")
+        raise LoadRefused(
+            field,
+            f"the FMU's {name!r} has causality {variable.causality}, not {' or '.join(causalities)}{_offered(variables, causalities)}",
+        )
     return variable.valueReference
+
+
+def _offered(variables: dict, causalities: tuple[str, ...]) -> str:
+    """The names a refused variable could have been: the FMU's reals of ``causalities`` (the first
+    :data:`_OFFERED_NAMES`)."""
+    names = [v.name for v in variables.values() if v.type in _REAL_TYPES and v.causality in causalities]
+    kind = " or ".join(causalities)
+    if not names:
+        return f"; it has no real {kind} variable"
+    more = f" and {len(names) - _OFFERED_NAMES} more" if len(names) > _OFFERED_NAMES else ""
+    return f"; its real {kind} variables: {', '.join(names[:_OFFERED_NAMES])}{more}"
 
 
 class _Stepper:
