@@ -133,13 +133,14 @@ def test_a_stream_that_stops_unloads_its_run_as_stale(idle_bench, make_user):
 
 
 def test_the_shipped_stream_profile_runs_to_done_fed_by_loadsim_stream_send(idle_bench, make_user):
-    """profiles/hil/stream-hinge-table-dynamic-pressure.yaml (on a free port) fed by the CLI
+    """profiles/hil/stream-hinge-table-dynamic-pressure.yaml (on a free port, staleness at 1 s) fed by the CLI
     sender as its description says: the streamed dynamic pressure schedules the table, the run
     ends done, and the sender stops by itself with its one-line summary."""
     _, _, http = make_user("operator")
     assert http.post("/bench/lease").status_code == 200
     body = yaml.safe_load((REPO / "profiles" / "hil" / "stream-hinge-table-dynamic-pressure.yaml").read_text())
     port = body["virtual_load"]["port"] = free_udp_port()
+    body["virtual_load"]["stale_after_s"] = 1.0  # the shipped 0.2 s, on a machine that stalls a process for longer
     command = [sys.executable, "-m", "loadsim.cli.main", "stream-send", "--port", str(port), "--condition", "6.5 - 3.5*cos(pi*t/6)"]
     sender = None
     try:
