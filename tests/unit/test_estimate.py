@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from loadsim.analysis.estimate import FIT_CHANNELS, FIT_KEYS, FitRecord, estimate, noise_levels
-from loadsim.analysis.predict import run_loop
+from loadsim.analysis.predict import replay, run_loop
 from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS, column
 from loadsim.controller.design import design_controller
@@ -123,7 +123,10 @@ def test_result_shape_and_residuals(fitted, start):
     assert set(fitted["residual_rms"]) == set(FIT_CHANNELS)
     # the fitted model leaves the force transducer's noise, 33 N, and little else
     assert fitted["residual_rms"]["force_n"] == pytest.approx(start.sensors.force_noise_std_n, rel=0.15)
-    assert fitted["warnings"] == []
+    # from the valve commands the chamber-pressure levels pin rated flow and supply, each within 0.1 %,
+    # but along nearly one direction of the information: the one warning is theirs
+    assert len(fitted["warnings"]) == 1
+    assert "valve.rated_flow_l_min and supply.pressure_mpa are correlated" in fitted["warnings"][0]
 
 
 def test_open_loop_free_piston(free_piston):
@@ -164,24 +167,35 @@ def test_warnings_name_what_the_fit_could_not_do(start, records):
     assert "valve.bandwidth_hz stopped at its upper bound" in "\n".join(result["warnings"])
 
 
-def test_saturated_records_are_warned_of(start):
-    """A closed-loop record with the valve at its limit warns of the bias of a noise-free replay."""
-    record = _record(start, start, _disturbance(9.0))
-    result = estimate(start, [FitRecord(record, "fast sweep", False)], ["valve.bandwidth_hz"], max_iterations=3)
-    assert any("fast sweep: the valve command is at its limit" in text for text in result["warnings"])
+def test_saturated_records_are_fitted_from_their_valve_command(start):
+    """A closed-loop record with the valve at its limit: the replay through the controller clips no
+    noise there and is biased, the direct replay from the recorded command clips what the valve did."""
+    record = _record(_bench({"spring.stiffness_n_per_mm": 1250.0}), start, _disturbance(9.0))
+    command_v = record.channel("command_v")
+    assert np.mean(np.abs(command_v) >= start.valve.max_command_v * (1 - 1e-6)) > 0.01
+    result = estimate(start, [FitRecord(record, "fast sweep", False)], ["spring.stiffness_n_per_mm"])
+    fitted = result["parameters"]["spring.stiffness_n_per_mm"]
+    assert fitted["value"] == pytest.approx(1250.0, rel=0.005)
+    assert fitted["ci95"][0] <= 1250.0 <= fitted["ci95"][1]
+    assert result["warnings"] == []
 
 
-def test_the_controller_is_the_records(start):
-    """A record run without the reference feedforward is fitted with its own settings, not the bench's."""
+def test_the_controller_sets_the_start_and_the_valve_command_the_estimate(start):
+    """A record run without the reference feedforward is replayed through its own settings in the
+    first stage; the estimate comes from its valve command, whatever the settings."""
     settings = start.controller.model_copy(update={"reference_ff": start.controller.reference_ff.model_copy(update={"enabled": False})})
     truth = _bench({"spring.stiffness_n_per_mm": 1250.0})
     samples = sample_profile(CHIRP, start.controller.period_s)
     record = run_loop(truth, samples.reference, samples.test_position_mm, controller=design_controller(start, settings=settings))
     keys = ["spring.stiffness_n_per_mm"]
     own = estimate(start, [FitRecord(record, "chirp", False, controller=settings)], keys, max_iterations=10)
-    assert own["parameters"]["spring.stiffness_n_per_mm"]["value"] == pytest.approx(1250.0, rel=0.01)
-    wrong = estimate(start, [FitRecord(record, "chirp", False)], keys, max_iterations=10)
-    assert wrong["residual_rms"]["force_n"] > 2 * own["residual_rms"]["force_n"]
+    assert own["parameters"]["spring.stiffness_n_per_mm"]["value"] == pytest.approx(1250.0, rel=0.005)
+    replayed, _ = replay(start, record, controller=design_controller(start, settings=settings))
+    wrong, _ = replay(start, record)
+    error = record.channel("force_n") - replayed.channel("force_n")
+    assert np.sqrt(np.mean((record.channel("force_n") - wrong.channel("force_n")) ** 2)) > 2 * np.sqrt(np.mean(error**2))
+    stored = estimate(start, [FitRecord(record, "chirp", False)], keys, max_iterations=10)
+    assert stored["parameters"]["spring.stiffness_n_per_mm"]["value"] == pytest.approx(1250.0, rel=0.005)
 
 
 def test_noise_levels_from_a_rest_record(start):

@@ -1,19 +1,33 @@
 """Bench parameters fitted to records: nonlinear least squares of the one-loop replay (issue 14).
 
-Each record is replayed through :func:`loadsim.analysis.predict.replay` (its reference in
-closed loop, its valve command in open loop, its measured test-article motion; for a fit of
-a test-article key its set-point through the article's model instead) with the controller it ran with, designed once from the starting bench and its stored settings, never
-redesigned per candidate. The model's sensors are noise-free and fine-grained, so a replay
-gives the model's own outputs. The residual of each output channel (recorded minus simulated)
-is divided by the channel's noise level, from the bench's sensor section or from a rest
-record. The fit runs in log-ratios to the starting values, within a factor :data:`BOUND_RATIO`
-either side.
+Each record is replayed through :func:`loadsim.analysis.predict.replay` (with its measured
+test-article motion; for a fit of a test-article key its set-point through the article's model
+instead). The model's sensors are noise-free and fine-grained, so a replay gives the model's
+own outputs. The residual of each output channel (recorded minus simulated) is divided by the
+channel's noise level, from the bench's sensor section or from a rest record. The fit runs in
+log-ratios to the starting values, within a factor :data:`BOUND_RATIO` either side, in two
+stages when a record ran in closed loop:
+
+1. *Through the controller*: a closed-loop record's reference through the controller it ran
+   with (designed once from the starting bench and its stored settings, never redesigned per
+   candidate). The loop keeps the replay near the record from far starts, but a noise-free
+   replay of a noisy loop is biased: in the record the fed-back force noise dithers the spool
+   across null, where the orifice law is not linear, and the replay does not dither.
+2. *Direct*: from there, every record is replayed from its recorded valve command, which is
+   what the valve received, dither and clipping included (the direct method of closed-loop
+   identification). The plant integrates the command, so this replay drifts from a far start,
+   but near the estimate its residuals are the sensor noise alone, and its fit is unbiased.
+
+An open-loop record is replayed from its valve command in both stages.
 
 Confidence intervals: closed-loop residuals are coloured (the loop filters the sensor noise it
 feeds back), so the plain Jacobian interval is too narrow. Each parameter's variance is the
 Jacobian (sandwich) one with the long-run covariance of the per-tick scores ``J_t^T r_t``
 (Bartlett kernel, Newey-West, bandwidth where the scores' autocorrelation has died out):
 the plain interval inflated by the scores' effective sample size, never deflated below it.
+A replay takes the measured test-article motion as an input, which the article's encoder
+quantises: each of :data:`MOTION_DRAWS` draws of white noise of one count (uniform) moves the
+motion, and the linearised move of the estimate it causes adds to the variance.
 Correlations come from the Jacobian, with the bounds as a weak prior (so a pair that only a
 combination of pins shows as a correlation near +-1 rather than a singular matrix).
 """
@@ -30,6 +44,7 @@ from scipy.optimize import least_squares
 
 from loadsim.analysis.predict import replay, run_loop
 from loadsim.analysis.records import Record
+from loadsim.channels import column
 from loadsim.controller.design import ControllerParams, design_controller
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.physics.bench import BenchConfig, ControllerDefaults, merge
@@ -108,11 +123,13 @@ BOUND_RATIO = 3.0
 DIFF_STEP = 1e-3
 CORRELATION_WARNING = 0.95
 #: Share of a closed-loop record's samples at the command limit above which a bias is warned of.
-SATURATED_WARNING = 0.001
 MIN_ROWS = 500
 #: The simulated rest that gives the noise levels when no rest record is given: this long, after as long to settle.
 REST_S = 1.5
 Z95 = 1.959964
+#: Draws of the test-article encoder's quantisation whose effect on the estimate gives the
+#: measured motion's part of the variance.
+MOTION_DRAWS = 16
 #: The model's sensors in a replay: no noise, 24-bit analog inputs, micrometre encoders.
 _EXACT_SENSORS = {
     "force_noise_std_n": 0.0, "pressure_noise_std_mpa": 0.0, "spool_noise_std_v": 0.0,
@@ -231,7 +248,8 @@ class _Prepared:
     controller: ControllerParams
     channels: list[str]
     recorded: np.ndarray  # (rows, channels), NaN where missing
-    scale: np.ndarray  # 1 / noise level per channel
+    scale: np.ndarray  # 1 / noise level per channel, in the replay through the controller
+    direct_scale: np.ndarray  # 1 / noise level per channel, in the replay from the valve command
 
 
 def _check(bench: BenchConfig, items: Sequence[FitRecord], warnings: list[str]) -> None:
@@ -247,16 +265,9 @@ def _check(bench: BenchConfig, items: Sequence[FitRecord], warnings: list[str]) 
             )
         if len(record) < MIN_ROWS:
             raise ConfigError(f"{item.name}: {len(record)} samples; a fit needs at least {MIN_ROWS} per record")
-        drive = "command_v" if item.open_loop else "force_ref_n"
-        if not np.isfinite(record.channel(drive)).all():
-            raise ConfigError(f"{item.name}: no complete {drive} channel to replay ({'open' if item.open_loop else 'closed'} loop)")
-        command_v = record.channel("command_v")
-        saturated = np.count_nonzero(np.abs(command_v) >= bench.valve.max_command_v * (1 - 1e-6)) / len(record)
-        if not item.open_loop and saturated > SATURATED_WARNING:
-            warnings.append(
-                f"{item.name}: the valve command is at its limit in {saturated:.1%} of the samples; the noise-free "
-                "replay clips no noise there, so expect a bias"
-            )
+        for drive in ("command_v",) if item.open_loop else ("force_ref_n", "command_v"):
+            if not np.isfinite(record.channel(drive)).all():
+                raise ConfigError(f"{item.name}: no complete {drive} channel to replay ({'open' if item.open_loop else 'closed'} loop)")
         if item.bench is not None:
             differs = [s for s in plant if getattr(item.bench, s) != getattr(bench, s)]
             if item.bench.name != bench.name or differs:
@@ -271,7 +282,7 @@ def _through_article(keys: Sequence[str]) -> bool:
 
 def _prepare(bench: BenchConfig, items: Sequence[FitRecord], keys: list[str], rest: Record | None, warnings: list[str]) -> list[_Prepared]:
     prepared = []
-    noise = {loop: noise_levels(bench, loop, rest) for loop in {item.open_loop for item in items}}
+    noise = {loop: noise_levels(bench, loop, rest) for loop in {True} | {item.open_loop for item in items}}
     compared = FIT_CHANNELS + ((ARTICLE_CHANNEL,) if _through_article(keys) else ())
     for item in items:
         channels = []
@@ -287,6 +298,7 @@ def _prepare(bench: BenchConfig, items: Sequence[FitRecord], keys: list[str], re
             _Prepared(
                 item, design_controller(bench, item.open_loop, item.controller), channels, recorded,
                 np.array([1.0 / noise[item.open_loop][name] for name in channels]),
+                np.array([1.0 / noise[True][name] for name in channels]),
             )
         )  # fmt: skip
     for key in keys:
@@ -342,48 +354,74 @@ def estimate(
     start["sensors"] = {**start["sensors"], **_EXACT_SENSORS}
     initial = np.array([_value(bench, key) for key in keys])
     through_article = _through_article(keys)
+    open_controller = design_controller(bench, True)
 
-    def simulate(theta: np.ndarray) -> list[tuple[_Prepared, np.ndarray]]:
+    def simulate(theta: np.ndarray, direct: bool, motion_shifts_mm: list | None = None) -> list[tuple[_Prepared, np.ndarray]]:
+        """Each record's error (recorded minus replayed), replayed from its valve command when
+        ``direct``, its measured test-article motion moved by ``motion_shifts_mm`` (per record) if given."""
         candidate = bench_with(start, keys, initial * np.exp(theta))
         out = []
-        for p in prepared:
-            simulated, _ = replay(candidate, p.item.record, p.item.open_loop, controller=p.controller, through_article=through_article)
+        for i, p in enumerate(prepared):
+            open_loop = p.item.open_loop or direct
+            controller = p.controller if open_loop == p.item.open_loop else open_controller
+            record = p.item.record if motion_shifts_mm is None else _moved(p.item.record, motion_shifts_mm[i])
+            simulated, _ = replay(candidate, record, open_loop, controller=controller, through_article=through_article)
             error = p.recorded - np.column_stack([simulated.channel(name) for name in p.channels])
             out.append((p, error))
         return out
 
-    last: list = [None, None]  # the latest (theta, residuals): scipy asks the Jacobian where it last evaluated
+    last: list = [None, None]  # the latest ((theta, direct), residuals): scipy asks the Jacobian where it last evaluated
 
-    def residuals(theta: np.ndarray) -> np.ndarray:
-        if last[0] is None or not np.array_equal(last[0], theta):
-            last[:] = theta.copy(), np.concatenate([np.nan_to_num(error * p.scale).ravel() for p, error in simulate(theta)])
+    def weighted(errors: list[tuple[_Prepared, np.ndarray]], direct: bool) -> np.ndarray:
+        return np.concatenate([np.nan_to_num(error * (p.direct_scale if direct else p.scale)).ravel() for p, error in errors])
+
+    def residuals(theta: np.ndarray, direct: bool) -> np.ndarray:
+        if last[0] is None or last[0][1] != direct or not np.array_equal(last[0][0], theta):
+            last[:] = (theta.copy(), direct), weighted(simulate(theta, direct), direct)
         return last[1]
 
     bound = math.log(BOUND_RATIO)
 
-    def jacobian(theta: np.ndarray) -> np.ndarray:
+    def jacobian(theta: np.ndarray, direct: bool) -> np.ndarray:
         """Forward differences of DIFF_STEP in log-ratio, backward at the upper bound (scipy's own
         steps are relative to theta, which starts at 0)."""
-        base = residuals(theta)
+        base = residuals(theta, direct)
         columns = []
         for i in range(theta.size):
             step = DIFF_STEP if theta[i] + DIFF_STEP <= bound else -DIFF_STEP
             moved = theta.copy()
             moved[i] += step
-            columns.append((residuals(moved) - base) / step)
+            columns.append((residuals(moved, direct) - base) / step)
         return np.column_stack(columns)
+
+    done = [0]  # iterations of the stages before
 
     def callback(intermediate_result) -> None:  # the name scipy looks for
         if progress is not None:
-            progress(int(intermediate_result.nit), float(intermediate_result.cost))
+            progress(done[0] + int(intermediate_result.nit), float(intermediate_result.cost))
 
-    fit = least_squares(
-        residuals, np.zeros(len(keys)), jac=jacobian, bounds=(-bound, bound), x_scale=1.0, max_nfev=max_iterations, callback=callback
-    )
-    if fit.status <= 0:
-        warnings.append(f"the fit did not converge in {max_iterations} iterations ({fit.message}); the estimates are where it stopped")
+    theta = np.zeros(len(keys))
+    stages = (False, True) if any(not item.open_loop for item in records) else (True,)
+    for direct in stages:
+        fit = least_squares(
+            residuals, theta, jac=jacobian, bounds=(-bound, bound), x_scale=1.0, max_nfev=max_iterations, callback=callback, args=(direct,)
+        )
+        theta, done[0] = fit.x, done[0] + int(fit.njev)
+        if fit.status <= 0:
+            stage = "from the valve commands" if direct else "through the controller"
+            warnings.append(
+                f"the fit {stage} did not converge in {max_iterations} iterations ({fit.message}); the estimates are where it stopped"
+            )
     values = initial * np.exp(fit.x)
-    variance, correlation = _uncertainty(fit.jac, fit.fun, [p.recorded.shape for p in prepared], bound)
+    motion_shifts = []  # the residuals' change with the article motion moved by its encoder's quantisation
+    if not through_article:
+        rng = np.random.default_rng(0)
+        step_mm = bench.sensors.test_encoder_resolution_mm
+        base = residuals(fit.x, True)
+        for _ in range(MOTION_DRAWS):
+            shifts_mm = [rng.uniform(-step_mm / 2, step_mm / 2, len(p.item.record)) for p in prepared]
+            motion_shifts.append(weighted(simulate(fit.x, True, shifts_mm), True) - base)
+    variance, correlation = _uncertainty(fit.jac, fit.fun, [p.recorded.shape for p in prepared], bound, motion_shifts)
     half = Z95 * np.sqrt(variance)
     result = {
         "parameters": {
@@ -395,16 +433,26 @@ def estimate(
             for i, key in enumerate(keys)
         },
         "correlations": {a: {b: float(correlation[i, j]) for j, b in enumerate(keys)} for i, a in enumerate(keys)},
-        "residual_rms": _residual_rms(simulate(fit.x)),
+        "residual_rms": _residual_rms(simulate(fit.x, True)),
         "warnings": warnings,
     }
     _judge(result, fit.x, bound, warnings)
     return result
 
 
-def _uncertainty(jac: np.ndarray, fun: np.ndarray, shapes: list[tuple[int, int]], bound: float) -> tuple[np.ndarray, np.ndarray]:
-    """Variances (log-ratio) inflated for coloured residuals, and correlations (see the module's
-    docstring); ``shapes`` gives each record's (ticks, channels) in the residual vector."""
+def _moved(record: Record, shift_mm: np.ndarray) -> Record:
+    samples = record.samples.copy()
+    samples[:, column(ARTICLE_CHANNEL)] += shift_mm
+    return Record(record.period_s, samples, meta=record.meta)
+
+
+def _uncertainty(
+    jac: np.ndarray, fun: np.ndarray, shapes: list[tuple[int, int]], bound: float, motion_shifts: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Variances (log-ratio) inflated for coloured residuals, plus the measured motion's part, and
+    correlations (see the module's docstring); ``shapes`` gives each record's (ticks, channels) in
+    the residual vector, ``motion_shifts`` the residuals' change with the motion input moved by
+    each draw of its quantisation."""
     dof = max(fun.size - jac.shape[1], 1)
     sigma2 = float(fun @ fun) / dof
     information = jac.T @ jac + sigma2 / bound**2 * np.eye(jac.shape[1])  # the bounds as a weak prior
@@ -418,8 +466,12 @@ def _uncertainty(jac: np.ndarray, fun: np.ndarray, shapes: list[tuple[int, int]]
         # one score per tick: a tick's channels are consecutive entries of the residual vector
         scores = (jac[rows] * fun[rows, None]).reshape(ticks, channels, jac.shape[1]).sum(axis=1)
         long_run += _long_run_covariance(scores)
-    sandwich = np.diag(inverse @ long_run @ inverse)
-    variance = plain * np.maximum(1.0, sandwich / plain)
+    sandwich = inverse @ long_run @ inverse
+    motion = np.zeros_like(sandwich)
+    if motion_shifts:
+        moves = inverse @ (jac.T @ np.column_stack(motion_shifts))  # the estimate's move for each draw
+        motion = moves @ moves.T / len(motion_shifts)
+    variance = np.maximum(plain, np.diag(sandwich)) + np.diag(motion)
     scale = np.sqrt(np.diag(inverse))
     return variance, inverse / np.outer(scale, scale)
 
