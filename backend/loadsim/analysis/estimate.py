@@ -18,7 +18,8 @@ stages when a record ran in closed loop:
    identification). The plant integrates the command, so this replay drifts from a far start,
    but near the estimate its residuals are the sensor noise alone, and its fit is unbiased.
 
-An open-loop record is replayed from its valve command in both stages.
+An open-loop record is replayed from its valve command in both stages. A fit of a test-article
+key keeps to the first stage (the direct replay drifts against the simulated article).
 
 Confidence intervals: closed-loop residuals are coloured (the loop filters the sensor noise it
 feeds back), so the plain Jacobian interval is too narrow. Each parameter's variance is the
@@ -401,7 +402,10 @@ def estimate(
             progress(done[0] + int(intermediate_result.nit), float(intermediate_result.cost))
 
     theta = np.zeros(len(keys))
-    stages = (False, True) if any(not item.open_loop for item in records) else (True,)
+    closed = any(not item.open_loop for item in records)
+    # a fit of the article's model stays with the loop: the direct replay of the integrating plant
+    # against a simulated article wanders (position gain 69 from a start of 100, truth 80)
+    stages = ((False,) if through_article else (False, True)) if closed else (True,)
     for direct in stages:
         fit = least_squares(
             residuals, theta, jac=jacobian, bounds=(-bound, bound), x_scale=1.0, max_nfev=max_iterations, callback=callback, args=(direct,)
@@ -414,7 +418,7 @@ def estimate(
             )
     values = initial * np.exp(fit.x)
     motion_shifts = []  # the residuals' change with the article motion moved by its encoder's quantisation
-    if not through_article:
+    if stages[-1] and not through_article:
         rng = np.random.default_rng(0)
         step_mm = bench.sensors.test_encoder_resolution_mm
         base = residuals(fit.x, True)
@@ -433,7 +437,7 @@ def estimate(
             for i, key in enumerate(keys)
         },
         "correlations": {a: {b: float(correlation[i, j]) for j, b in enumerate(keys)} for i, a in enumerate(keys)},
-        "residual_rms": _residual_rms(simulate(fit.x, True)),
+        "residual_rms": _residual_rms(simulate(fit.x, stages[-1])),
         "warnings": warnings,
     }
     _judge(result, fit.x, bound, warnings)
