@@ -15,7 +15,6 @@ ones, each fitted from the shipped bench with the controller designed from it:
 from __future__ import annotations
 
 import statistics
-import sys
 from concurrent.futures import ProcessPoolExecutor
 
 from loadsim.analysis.estimate import FitRecord, estimate
@@ -84,4 +83,3 @@ def table(rows: dict[str, dict[str, float]], seeds: int = SEEDS) -> str:
 
 if __name__ == "__main__":
     print(table(summary(fit_seeds())))
-    sys.exit(0)

@@ -445,6 +445,7 @@ def estimate(
 
 
 def _moved(record: Record, shift_mm: np.ndarray) -> Record:
+    """``record`` with its measured test-article motion moved by ``shift_mm`` (per sample)."""
     samples = record.samples.copy()
     samples[:, column(ARTICLE_CHANNEL)] += shift_mm
     return Record(record.period_s, samples, meta=record.meta)
@@ -470,12 +471,11 @@ def _uncertainty(
         # one score per tick: a tick's channels are consecutive entries of the residual vector
         scores = (jac[rows] * fun[rows, None]).reshape(ticks, channels, jac.shape[1]).sum(axis=1)
         long_run += _long_run_covariance(scores)
-    sandwich = inverse @ long_run @ inverse
-    motion = np.zeros_like(sandwich)
+    sandwich = np.diag(inverse @ long_run @ inverse)
+    variance = np.maximum(plain, sandwich)
     if motion_shifts:
         moves = inverse @ (jac.T @ np.column_stack(motion_shifts))  # the estimate's move for each draw
-        motion = moves @ moves.T / len(motion_shifts)
-    variance = np.maximum(plain, np.diag(sandwich)) + np.diag(motion)
+        variance = variance + np.mean(moves**2, axis=1)
     scale = np.sqrt(np.diag(inverse))
     return variance, inverse / np.outer(scale, scale)
 
