@@ -70,7 +70,7 @@ PLAN_TABLES = {"plans", "plan_versions", "executions", "execution_steps"}
 CAMPAIGN_TABLES = {"campaigns", "campaign_samples"}
 DRIVE_TABLES = {"drives"}
 TABLES = BASE_TABLES | PLAN_TABLES | CAMPAIGN_TABLES | DRIVE_TABLES
-HEAD = "0009"
+HEAD = "0010"
 SECRET = "s3cret-pa55"
 
 
@@ -465,15 +465,19 @@ def test_later_migrations_upgrade_a_0001_database_and_downgrade_to_it(database_u
         assert set(inspect(engine).get_table_names()) >= CAMPAIGN_TABLES
         assert DRIVE_TABLES.isdisjoint(inspect(engine).get_table_names())
         command.upgrade(config, "0009")
-        assert current_revision(engine) == HEAD and schema_diff(engine) == []
         assert set(inspect(engine).get_table_names()) >= DRIVE_TABLES
+        assert "compensator" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+        command.upgrade(config, "0010")
+        assert current_revision(engine) == HEAD and schema_diff(engine) == []
         with session_factory(engine)() as session:
             run = session.get(Run, "run-0001")
-            assert (run.software_version, run.response_at_hz, run.settings_history) == (None, [], [])
+            assert (run.software_version, run.response_at_hz, run.settings_history, run.compensator) == (None, [], [], None)
         command.downgrade(config, "0001")
         assert set(inspect(engine).get_table_names()) == BASE_TABLES | {"alembic_version"}
         assert current_revision(engine) == "0001"
-        assert {"software_version", "response_at_hz", "settings_history"}.isdisjoint(c["name"] for c in inspect(engine).get_columns("runs"))
+        assert {"software_version", "response_at_hz", "settings_history", "compensator"}.isdisjoint(
+            c["name"] for c in inspect(engine).get_columns("runs")
+        )
         with engine.connect() as connection:
             assert connection.execute(text("select id from runs")).scalars().all() == ["run-0001"]
     finally:

@@ -84,6 +84,9 @@ class LastRun(BaseModel):
     virtual_load: dict[str, Any] | None = Field(
         None, description="a virtual load evaluated outside the compiled step: what it was (an FMU's hash) and a stream's statistics"
     )
+    compensator: dict[str, Any] | None = Field(
+        None, description="the compensator that ran (method: none, apc, pvc or drive), its settings and its final state"
+    )
 
 
 class WorkerStatus(BaseModel):

@@ -162,6 +162,7 @@ structref.define_proxy(
         "load_table",
         "load_state",
         "compensator",  # amplitude-phase control: state, parameters, seed
+        "drive",  # a stored drive the loop follows instead of the compensators' (empty: none)
     ],
 )
 
@@ -188,14 +189,16 @@ def bind(
     load_table,
     load_state,
     compensator,
+    drive,
 ):
     """The :class:`TickArgs` of these (the arrays are shared, not copied): the tick state, the
     bench I/O (``io``: the simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`,
     or 0), the reading buffer, controller state and parameters, interlock state and
     parameters, the run's samples (reference, commanded frequency, set-point), the record row,
     the ring's writer views, the journal's buffer (scratch arrays when there is no run or ring),
-    the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)
-    and the online compensators (:func:`loadsim.controller.compensator.new`)."""
+    the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs),
+    the online compensators (:func:`loadsim.controller.compensator.new`) and the stored drive the
+    run plays, one sample per profile sample (empty: the loop follows the compensators' drive)."""
     return TickArgs(
         k,
         io,
@@ -217,6 +220,7 @@ def bind(
         load_table,
         load_state,
         compensator,
+        drive,
     )
 
 
@@ -277,9 +281,14 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 st.index * st.period_s,
             )
             st.reference += st.load_n
-            st.drive_n, held = compensator.drive(a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s)
-            if held:
-                st.outcome |= COMPENSATOR_HELD
+            if a.drive.shape[0] > 0:  # a stored drive: no online compensator runs beside it (the run's settings refuse one)
+                st.drive_n = a.drive[st.index]
+            else:
+                st.drive_n, held = compensator.drive(
+                    a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s
+                )
+                if held:
+                    st.outcome |= COMPENSATOR_HELD
             st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last
             st.hold_known_n = known_n
         st.command_v = control.command(

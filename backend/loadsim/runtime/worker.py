@@ -63,6 +63,7 @@ _READ_ONLY = frozenset({"status", "hello", "heartbeat"})
 _NO_RING = (np.zeros(1, np.uint64), np.zeros(2, np.uint64), np.zeros((2, len(SIGNALS)), np.float32))
 _NO_JOURNAL = (np.zeros(3, np.int64), np.zeros((1, len(SIGNALS)), np.float32))
 _NO_SAMPLES = np.zeros(1)
+_NO_DRIVE = np.zeros(0)  # the tick's sign that the loop follows the compensators' drive
 _NO_LOAD = vload.no_load()  # never written: force() returns at once for no load
 
 
@@ -96,6 +97,9 @@ class _Run:
     first_tick: int  # the worker tick of the run's first row (its ring tick; the journal's is 0)
     load: tuple[np.ndarray, np.ndarray, np.ndarray]  # the virtual load, packed (vload.pack)
     external: ExternalLoad | None = None  # the evaluator of a load not compiled (an FMU)
+    drive: np.ndarray = field(default_factory=lambda: _NO_DRIVE)  # the stored drive the loop follows, one per profile sample (empty: none)
+    compensator: str = "none"  # the compensator that ran last (compensator.method)
+    compensator_final: dict | None = None  # its state when the profile ended or was ended (compensator.final_state)
     end: str | None = None
     cause: dict | None = None
     events: list[dict] = field(default_factory=list)
@@ -157,6 +161,7 @@ class Worker:
         journal = _NO_JOURNAL if run is None else run.journal.buffer
         samples = (_NO_SAMPLES, _NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.frequency_hz, run.setpoint_mm)
         load = _NO_LOAD if run is None else run.load
+        drive = _NO_DRIVE if run is None else run.drive
         m = self._monitor
         io = self.io.io if self._simulated else 0
         self._args = kernel.bind(
@@ -173,6 +178,7 @@ class Worker:
             *journal,
             *load,
             self._compensator,
+            drive,
         )
         self._external = None if run is None else run.external
         if self._simulated:
@@ -294,6 +300,12 @@ class Worker:
         settings = controller_settings(self.bench, spec.controller)
         samples = sample_profile(spec.profile, self.period_s)
         open_loop = spec.profile.mode == "open_loop"
+        drive = spec.drive_n()
+        if drive is not None:
+            if drive.size != samples.reference.size:
+                raise CommandError(f"the drive has {drive.size} samples; the profile has {samples.reference.size}")
+            if open_loop or compensator.method(settings) != "none":
+                raise CommandError("a drive is played by a force profile with no online compensator switched on")
         external = open_external(spec.profile.virtual_load, self.period_s, measure=False)  # checked at run start
         try:
             journal = self._journal(spec, samples, limits, external)
@@ -308,6 +320,10 @@ class Worker:
         frequency_hz = compensator.commanded_hz(spec.profile, samples)
         load = vload.pack(spec.profile.virtual_load)
         self.run = _Run(spec, reference, frequency_hz, setpoint_mm, open_loop, journal, self.tick_count, load, external)
+        if drive is not None:
+            self.run.drive, self.run.compensator = drive, "drive"
+        else:
+            self.run.compensator = compensator.method(settings)
         compensator.reset(self._compensator)
         compensator.configure(self._compensator, self.bench, settings, open_loop)
         self._k[0]["index"] = 0
@@ -367,14 +383,20 @@ class Worker:
             self.run.end = end
         if not self._unloading:
             self._begin_unload()
+        self._keep_compensator()
         compensator.reset(self._compensator)
         self._go(event)
         return {"state": self.state}
 
     def _cmd_set_controller(self, controller: dict) -> dict:
-        """New controller settings take effect through the blend: no bump in the command."""
-        settings = controller_settings(self.bench, controller)
-        open_loop = self.run.open_loop if self.run else False
+        """New controller settings take effect through the blend: no bump in the command. During a
+        run they change the run's settings in force (what a change does not name stays as it is)."""
+        run = self.run
+        settings = controller_settings(self.bench, controller, self._settings if run else None)
+        open_loop = run.open_loop if run else False
+        switched_on = compensator.method(settings)
+        if run is not None and run.drive.size and switched_on != "none":
+            raise CommandError("the run plays a stored drive: no online compensator runs beside it")
         if (settings.reference_ff.enabled, settings.disturbance_ff.enabled) != (
             self._settings.reference_ff.enabled,
             self._settings.disturbance_ff.enabled,
@@ -383,8 +405,9 @@ class Worker:
         self._params = design_controller(self.bench, open_loop, settings)
         compensator.configure(self._compensator, self.bench, settings, open_loop)
         self._settings = settings
+        if run is not None and switched_on != "none":
+            run.compensator = switched_on
         self._event({"kind": "controller", "settings": controller})
-        run = self.run
         return {
             "controller": settings.model_dump(mode="json"),
             "run_id": run.spec.run_id if run else None,
@@ -478,6 +501,7 @@ class Worker:
         outcome = self._outcome
         if outcome & kernel.FINISHED:
             self.run.end = "done"
+            self._keep_compensator()
             self._go("finish")
         if outcome & kernel.COMPENSATOR_HELD:
             self._compensator_held()
@@ -514,6 +538,12 @@ class Worker:
             )
         self._event({"kind": "compensator", "compensator": name, "message": message})
 
+    def _keep_compensator(self) -> None:
+        """The state of the run's compensator when its profile ends or is ended, before any reset."""
+        run = self.run
+        if run is not None and run.compensator_final is None:
+            run.compensator_final = compensator.final_state(self._compensator, run.compensator)
+
     def _interlocks(self, fired: int) -> None:
         for event in self._monitor.events(fired, self.tick_count):
             self._interlock(event)
@@ -527,6 +557,7 @@ class Worker:
             return
         if event.cause in CAUSES:  # a virtual load's fault is not one of the tick's interlocks
             self._reported |= 1 << CAUSES.index(event.cause)
+        self._keep_compensator()
         compensator.reset(self._compensator)
         if self.trip is None:
             self.trip = event
@@ -556,6 +587,7 @@ class Worker:
         if run is None:
             return
         gc.enable()
+        self._keep_compensator()
         summary = {
             "run_id": run.spec.run_id,
             "first_tick": run.first_tick,
@@ -569,6 +601,11 @@ class Worker:
             "realtime": self.realtime,
             "virtual_load": None if run.external is None else run.external.info(),
             "events": run.events[-100:],
+            "compensator": {
+                "method": run.compensator,
+                "settings": compensator.settings_of(self._settings, run.compensator),
+                "final": run.compensator_final,
+            },
         }
         run.journal.close(summary)
         if run.external is not None:

@@ -45,6 +45,7 @@ __all__ = [
     "interrupt_orphans",
     "job_of",
     "list_all",
+    "playable",
     "plot_samples",
     "start_drive",
 ]
@@ -177,6 +178,37 @@ def start_drive(state, session: Session, user: User, body: DriveIn, remote_addr:
                  iterations=body.iterations, model_only=body.model_only, **audit_details)  # fmt: skip
     session.commit()
     return row
+
+
+def playable(state, session: Session, drive_id: int, profile_id: int | None, version: int, settings) -> tuple[DriveRow, np.ndarray]:
+    """The stored drive ``drive_id`` and its samples, for a run of version ``version`` of stored
+    profile ``profile_id`` with controller ``settings`` on the console's bench; Invalid (422) at
+    ``drive_id`` unless it is done, learnt for that very profile version, on the bench configuration
+    version in force, with these controller settings (a drive is only honest where it was learnt)."""
+    loc = ["body", "drive_id"]
+    row = session.get(DriveRow, drive_id)
+    if row is None:
+        raise Invalid(loc, f"no drive {drive_id}")
+    if row.state != "done":
+        raise Invalid(loc, f"drive {drive_id} is {row.state}: only a drive whose iteration is done is played")
+    if profile_id is None:
+        raise Invalid(loc, "a drive is played with the stored profile it was learnt for: give profile_id, not an inline profile")
+    if (row.profile_id, row.profile_version) != (profile_id, version):
+        raise Invalid(
+            loc,
+            f"drive {drive_id} was learnt for version {row.profile_version} of profile {row.profile_id}; "
+            f"this run is of version {version} of profile {profile_id}",
+        )
+    if row.bench_config_version_id != state.config_version_id:
+        raise Invalid(
+            loc,
+            f"drive {drive_id} was learnt on bench configuration version id {row.bench_config_version_id}; "
+            f"the bench now runs version id {state.config_version_id}: iterate a new drive",
+        )
+    if settings.model_dump(mode="json") != row.controller:
+        changed = sorted(k for k, v in settings.model_dump(mode="json").items() if row.controller.get(k) != v)
+        raise Invalid(["body", "controller"], f"drive {drive_id} was learnt with other controller settings ({', '.join(changed)})")
+    return row, read_samples(row).drive_n
 
 
 def get_drive(session: Session, drive_id: int) -> DriveRow:

@@ -81,6 +81,8 @@ def store_journal(session: Session, run: Run, journal_path: Path, end_state: str
     if run.timing is not None and trailer.get("virtual_load"):
         run.timing = {**run.timing, "virtual_load": trailer["virtual_load"]}  # a stream's statistics beside the loop's
     run.trip_cause = cause or trailer.get("cause")
+    if trailer.get("compensator"):  # what ran last and its final state (the start's record names the drive)
+        run.compensator = {**(run.compensator or {}), **trailer["compensator"]}
     run.ended_at = run.ended_at or datetime.now(UTC)
     run.metrics = run_record_metrics(run, record, tuple(run.response_at_hz)) if record is not None else None
     for event in trailer.get("events", []):

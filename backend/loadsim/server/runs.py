@@ -13,17 +13,19 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from loadsim import __version__
+from loadsim.analysis.drive_iteration import drive_feasibility
 from loadsim.analysis.frf import GAIN_TOLERANCE_DB, PHASE_TOLERANCE_DEG, estimate_frf
 from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.rendered import load_analysis
 from loadsim.channels import CHANNELS, SIGNALS
+from loadsim.controller import compensator
 from loadsim.jsonsafe import finite_or_none
 from loadsim.plans.criteria import MAX_AT_HZ, MAX_RESPONSE_FREQUENCIES, nyquist_problem
 from loadsim.profiles import COMPILED_MODELS
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
-from loadsim.runtime.runspec import controller_settings
-from loadsim.server import audit
+from loadsim.runtime.runspec import controller_settings, encode_drive
+from loadsim.server import audit, drives
 from loadsim.server.bench import require_lease, worker_call, worker_status
 from loadsim.server.errors import Conflict, Invalid, NotFound, ServiceError
 from loadsim.server.lifecycles import RUNS, advance
@@ -52,6 +54,14 @@ class RunIn(BaseModel):
     limits: dict[str, float] = Field(default_factory=dict, description="interlock limits that only tighten the bench's")
     allow_saturation: bool = Field(False, description="run even though the feasibility check flags saturation (audited)")
     response_at_hz: list[ResponseHz] = Field(default_factory=list, max_length=MAX_RESPONSE_FREQUENCIES, description=RESPONSE_AT_HZ)
+    drive_id: int | None = Field(
+        None,
+        ge=1,
+        le=2**31 - 1,
+        description="a stored drive to play: the loop follows it while the target stays the profile's reference. It must be done, "
+        "learnt for the profile's latest version (profile_id), on the bench configuration version in force, with the run's "
+        "controller settings and no online compensator; else 422 naming drive_id (or controller)",
+    )
 
     @field_validator("response_at_hz")
     @classmethod
@@ -152,10 +162,10 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
     are Conflict (lease, bench), NotFound (profile) and Invalid (limits, controller, saturation).
     """
     require_lease(state, user)
-    version_id = None
+    version_id = version_number = None
     if body.profile_id is not None:
         _, version = load_version(session, body.profile_id)
-        profile, version_id = ProfileBody.model_validate(version.body), version.id
+        profile, version_id, version_number = ProfileBody.model_validate(version.body), version.id, version.version
     else:
         profile = body.profile
     try:
@@ -167,6 +177,14 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
         if problem := nyquist_problem(freq_hz, settings.period_s):
             raise Invalid(["body", "response_at_hz", i], problem)
     run_bench = state.bench.model_copy(update={"controller": settings})  # the check's bench when nothing is overridden
+    record = {"method": compensator.method(settings), "settings": None, "drive_id": None, "drive_iteration": None}
+    drive = None
+    if body.drive_id is not None:
+        drive_row, drive = drives.playable(state, session, body.drive_id, body.profile_id, version_number, settings)
+        if record["method"] != "none":
+            raise Invalid(["body", "controller"], "a run playing a drive runs no online compensator: switch it off")
+        record = {"method": "drive", "settings": None, "drive_id": drive_row.id, "drive_iteration": drive_row.final["kept_index"]}
+    record["settings"] = compensator.settings_of(settings, record["method"])
     check = None
     if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
         profile, check = checked_external_load(run_bench, profile)
@@ -180,6 +198,16 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
                 "the profile saturates the valve; fix it or set allow_saturation",
                 "value_error.saturation",
                 **check.summary(),
+            )
+    if drive is not None:  # compensation cannot beat the valve: the drive itself must pass the check
+        drive_check = drive_feasibility(run_bench, profile, drive)
+        record["drive_saturation"] = finite_or_none(drive_check.summary())
+        if not drive_check.feasible and not body.allow_saturation:
+            raise Invalid(
+                ["body", "drive_id"],
+                "the drive saturates the valve; iterate another or set allow_saturation",
+                "value_error.saturation",
+                **drive_check.summary(),
             )
     with _STARTING:  # the bench's state, read from the worker, holds until its start: no phantom runs
         busy = worker_status(state).state
@@ -204,10 +232,13 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
             journal_path=str(state.settings.journal_dir / f"{run_id}.journal"),
             software_version=__version__,
             response_at_hz=body.response_at_hz,
+            compensator={**record, "final": None},
         )
         session.add(run)
         session.commit()
         spec = {"run_id": run.id, "profile": run.profile_snapshot, "controller": body.controller, "limits": body.limits}
+        if drive is not None:
+            spec.update(drive_id=body.drive_id, drive=encode_drive(drive))
         try:
             worker_call(state, "start", run=spec)
         except ServiceError:
@@ -217,8 +248,9 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
         advance(run, RUNS, "start")
         run.started_at = datetime.now(UTC)
         audit.record(
-            session, user, "run_started", run.id, remote_addr, allow_saturation=body.allow_saturation, profile=profile.name, **audit_details
-        )
+            session, user, "run_started", run.id, remote_addr, allow_saturation=body.allow_saturation, profile=profile.name,
+            drive_id=body.drive_id, **audit_details
+        )  # fmt: skip
         session.commit()
         # Only now may the recorder finish it: a run shorter than a status poll cannot end before it is running.
         state.recorder.begin(run.id)

@@ -205,6 +205,8 @@ class Run(Base):
     software_version: Mapped[str | None] = mapped_column(String(32), nullable=True)  # the loadsim that ran it
     response_at_hz: Mapped[list] = mapped_column(JSON, default=list)  # where its metrics give the swept response
     settings_history: Mapped[list] = mapped_column(JSON, default=list)  # controller changes during it: time_s, user, change
+    #: the compensator that ran: method (none, apc, pvc, drive), settings, drive_id, drive_iteration, drive_saturation, final
+    compensator: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
 
 class TraceChunk(Base):

@@ -40,6 +40,14 @@ class RunOut(BaseModel):
     settings_history: list[dict] = Field(
         description="controller changes made during the run, in order: time_s into the run, user, and the change (controller overrides)"
     )
+    compensator: dict | None = Field(
+        description="the compensator that ran (null for runs stored before it was recorded): method (none, apc, pvc or drive; "
+        "an online one is the last switched on during the run), settings (its controller section, null for none and drive), "
+        "drive_id and drive_iteration (the repeat kept) of a played drive, drive_saturation (the drive's own saturation check), "
+        "and final: its state when the profile ended or was ended (apc: gain, phase_deg; pvc: amplitude_correction, "
+        "mean_correction_n, peak_error_n, valley_error_n; each with status, held, cycles; empty for none and drive; "
+        "null until the run ends)"
+    )
 
 
 class RunDataOut(BaseModel):
@@ -95,6 +103,7 @@ def _out(run) -> RunOut:
         software_version=run.software_version,
         response_at_hz=run.response_at_hz,
         settings_history=run.settings_history,
+        compensator=run.compensator,
     )
 
 
