@@ -150,17 +150,17 @@ def test_a_sweep_is_followed_and_other_segments_pass_through():
     assert np.sqrt(np.mean(error[late] ** 2)) < 0.3 * np.sqrt(np.mean(plain_error[late] ** 2))
 
 
-def test_the_cli_prints_the_error_per_block_of_cycles(tmp_path, capsys):
-    """`loadsim compensate PROFILE --method apc --json`: the issue's JSON, an iteration per block
-    of whole cycles spanning whole samples (3 cycles at 15 Hz and 1 kHz); a profile without
-    one sine frequency is a one-line error."""
+def test_the_cli_prints_the_error_per_cycle(tmp_path, capsys):
+    """`loadsim compensate PROFILE --method apc --json`: the issue's JSON, an iteration per cycle
+    (66.7 samples at 15 Hz and 1 kHz: to the nearest sample); a profile without one sine
+    frequency is a one-line error."""
     path = tmp_path / "sine.json"
     path.write_text(_sine(15.0, cycles=30).model_dump_json())
     assert main(["compensate", str(path), "--method", "apc", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["method"] == "apc" and out["cycles_per_iteration"] == 3 and out["saturated"] is False
+    assert out["method"] == "apc" and out["cycles_per_iteration"] == 1 and out["saturated"] is False
     rows = out["iterations"]
-    assert [r["index"] for r in rows] == list(range(10)) and rows[-1]["cycles"] == 30
+    assert [r["index"] for r in rows] == list(range(30)) and rows[-1]["cycles"] == 30
     assert rows[0]["harmonic_error_pct"] > 10.0 and out["final"]["harmonic_error_pct"] <= 1.0
     assert out["final"]["noise_floor_n"] == 33.0 and rows[-1]["rms_error_n"] < rows[0]["rms_error_n"]
     path.write_text(

@@ -13,13 +13,23 @@ __all__ = ["first_harmonic", "harmonic_error_pct", "motion_frequency_hz", "sine_
 
 
 def first_harmonic(values: np.ndarray, period_s: float, freq_hz: float) -> complex:
-    """Complex amplitude of ``values`` at ``freq_hz`` over the whole periods the record holds (the tail dropped)."""
+    """Complex amplitude of ``values`` at ``freq_hz`` over the whole periods the record holds (the tail dropped).
+
+    A least-squares fit of a mean and the sinusoid at ``freq_hz`` over the samples that span those
+    periods to within a sample, so a period need not be a whole number of samples (66.7 at 15 Hz
+    and 1 kHz: a cycle cut at the nearest samples holds 66 or 67); over whole periods of whole
+    samples it is the discrete Fourier coefficient. ValueError for a record shorter than one
+    period by more than a sample.
+    """
     per_cycle = 1.0 / (freq_hz * period_s)
-    n = int(math.floor(values.size / per_cycle) * per_cycle)
-    if n < per_cycle:
+    cycles = math.floor((values.size + 1) / per_cycle + 1e-9)
+    if cycles < 1:
         raise ValueError(f"the record is shorter than one period of {freq_hz:g} Hz")
-    t = np.arange(n) * period_s
-    return complex(2.0 / n * np.sum(values[:n] * np.exp(-2j * np.pi * freq_hz * t)))
+    n = min(values.size, round(cycles * per_cycle))
+    angle = 2.0 * np.pi * freq_hz * period_s * np.arange(n)
+    basis = np.column_stack([np.ones(n), np.cos(angle), np.sin(angle)])
+    (_, re, minus_im), *_ = np.linalg.lstsq(basis, np.asarray(values[:n], dtype=np.float64), rcond=None)
+    return complex(re, -minus_im)
 
 
 def _single_sine_hz(segments: Sequence[Segment]) -> float | None:

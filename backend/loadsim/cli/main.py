@@ -362,11 +362,6 @@ def _compensate(args) -> tuple[dict, str]:
     return out, "\n".join(lines)
 
 
-def _cycles_per_block(samples_per_cycle: float) -> int:
-    """The fewest whole cycles (at most 10) that span a whole number of samples."""
-    return next((k for k in range(1, 11) if abs(k * samples_per_cycle - round(k * samples_per_cycle)) < 1e-6), 10)
-
-
 _ONLINE = {"apc": ("amplitude_phase_control", "amplitude-phase control"), "pvc": ("peak_valley_control", "peak-valley control")}
 
 
@@ -380,7 +375,7 @@ def _peak_valley_pct(target, force) -> tuple[float, float]:
 def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     """An online compensator (``--method apc`` or ``pvc``) over one run of the profile on the
     simulated bench (its sensor noise, seeded with the bench's seed: one repeat); an iteration
-    per block of cycles of a sine. Peak-valley control's peak and valley errors are judged on
+    per cycle of a sine. Peak-valley control's peak and valley errors are judged on
     the noise-free force (force_true_n)."""
     import numpy as np
 
@@ -401,17 +396,16 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     record = predict(bench, profile)
     period_s = bench.controller.period_s
     samples_per_cycle = 1.0 / (freq_hz * period_s)
-    block = _cycles_per_block(samples_per_cycle)
     target, force, true_force = record.channel("force_ref_n"), record.channel("force_n"), record.channel("force_true_n")
     cyclic = commanded_hz(profile, sample_profile(profile, period_s)) > 0.0
     start, stop = int(np.argmax(cyclic)), cyclic.size - int(np.argmax(cyclic[::-1]))  # the sines' first and past their last sample
     rows = []
-    for index in range(int((stop - start) / (block * samples_per_cycle) + 1e-9)):
-        lo, hi = (start + int(round(k * block * samples_per_cycle)) for k in (index, index + 1))
+    for index in range(int((stop - start) / samples_per_cycle + 1e-9)):  # one iteration per cycle, to the nearest sample
+        lo, hi = (start + int(round(k * samples_per_cycle)) for k in (index, index + 1))
         error = target[lo:hi] - force[lo:hi]
         row = {
             "index": index,
-            "cycles": (index + 1) * block,
+            "cycles": index + 1,
             "rms_error_n": float(np.sqrt(np.mean(error**2))),
             "harmonic_error_pct": harmonic_error_pct(target[lo:hi], force[lo:hi], period_s, freq_hz),
         }
@@ -419,7 +413,7 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
             row["peak_error_pct"], row["valley_error_pct"] = _peak_valley_pct(target[lo:hi], true_force[lo:hi])
         rows.append(row)
     if not rows:
-        raise ConfigError(f"--method {args.method}: “{profile.name}” holds fewer than {block} cycles of {freq_hz:g} Hz")
+        raise ConfigError(f"--method {args.method}: “{profile.name}” holds no whole cycle of {freq_hz:g} Hz")
     final = dict(
         rows[-1],
         noise_floor_n=bench.sensors.force_noise_std_n,
@@ -429,7 +423,7 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     out = {
         "method": args.method,
         "frequency_hz": freq_hz,
-        "cycles_per_iteration": block,
+        "cycles_per_iteration": 1,
         "iterations": rows,
         "final": final,
         "saturated": saturated,
