@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.api.live import wait_run_final
+from tests.api.live import wait_run_final, wait_until
 from tests.api.test_drives import chirp, stored_profile, wait_drive
 
 PERIOD_S = 0.001
@@ -43,7 +43,14 @@ def test_a_run_playing_a_drive_follows_its_target_better_and_records_the_drive(o
     assert operator.post("/bench/lease").status_code == 200
 
     plain = finished_run(operator, {"profile_id": profile_id})
-    played = finished_run(operator, {"profile_id": profile_id, "drive_id": drive["id"]})
+    started = operator.post("/runs", json={"profile_id": profile_id, "drive_id": drive["id"]})
+    assert started.status_code == 201, started.text
+    wait_until(lambda: ((operator.get("/bench").json()["run"] or {}).get("rows") or 0) >= 500, 15, what="half a second of the run")
+    joined = operator.put("/bench/controller", json={"controller": {"amplitude_phase_control": {"enabled": True}}})
+    assert joined.status_code == 422, joined.text
+    assert joined.json()["detail"][0]["loc"] == ["body", "controller", "amplitude_phase_control", "enabled"]
+    played = wait_run_final(operator, started.json()["id"], 90)
+    assert played["state"] == "done" and played["settings_history"] == [], played
 
     # Both judged on the noise-free force against the same target: the drive cuts the error.
     plain_n, played_n = plain["metrics"]["rms_error_true_n"], played["metrics"]["rms_error_true_n"]

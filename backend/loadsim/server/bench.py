@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
+from loadsim.controller import compensator
 from loadsim.runtime.channel import ChannelError
 from loadsim.runtime.runspec import controller_settings
 from loadsim.runtime.status import WorkerStatus
 from loadsim.server import audit
-from loadsim.server.errors import Conflict
+from loadsim.server.errors import Conflict, Invalid
 from loadsim.storage.models import Run, User
 
 __all__ = [
@@ -110,10 +111,22 @@ def abort(state, session: Session, user: User, remote_addr: str) -> dict:
 
 def change_controller(state, session: Session, user: User, overrides: dict, remote_addr: str) -> dict:
     """Switch feedforward paths and change gains bumplessly (lease holder); recorded in a running
-    run's settings history. The worker's answer: the controller in force, the run and its time."""
+    run's settings history. During a run the change applies to the run's settings in force (what
+    it does not name stays as it is), and no online compensator joins a run playing a drive. The
+    worker's answer: the controller in force, the run and its time."""
     state.executor.refuse_manual_control()
     require_lease(state, user)
-    controller_settings(state.bench, overrides)  # ConfigError naming the field before the worker sees it
+    status = worker_status(state)
+    running = session.get(Run, status.run.run_id) if status.run is not None else None
+    # ConfigError naming the field before the worker sees it
+    settings = controller_settings(state.bench, overrides, status.controller if status.run is not None else None)
+    if running is not None and (running.compensator or {}).get("method") == "drive":
+        switched = compensator.method(settings)
+        if switched != "none":
+            section = {"apc": "amplitude_phase_control", "pvc": "peak_valley_control"}[switched]
+            raise Invalid(
+                ["body", "controller", section, "enabled"], f"run {running.id} plays a stored drive: no online compensator runs beside it"
+            )
     result = worker_call(state, "set_controller", controller=overrides)
     run = session.get(Run, result["run_id"]) if result.get("run_id") else None
     if run is not None:
