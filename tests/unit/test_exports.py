@@ -367,6 +367,22 @@ def test_the_virtual_load_is_in_the_h5_and_mat_metadata(load_run, tmp_path):
     assert json.loads(str(mat["run"]["virtual_load_json"])) == expected
 
 
+def test_the_compensator_is_in_the_h5_and_mat_metadata(stored, tmp_path):
+    engine, run, _ = stored
+    assert (run_metadata(engine, run)["compensator"], run_metadata(engine, run)["compensator_json"]) == ("", "null")  # not recorded
+    record = {"method": "drive", "settings": None, "drive_id": 7, "drive_iteration": 3, "final": {}, "drive_saturation": {"feasible": True}}
+    with Session(engine, expire_on_commit=False) as session:
+        session.get(Run, run.id).compensator = record
+        session.commit()
+        run = session.get(Run, run.id)
+    with h5py.File(_file(engine, run, "h5", tmp_path), "r") as h5:
+        assert (h5.attrs["compensator"], h5.attrs["compensator_drive_id"]) == ("drive", 7)
+        assert json.loads(h5.attrs["compensator_json"]) == record
+    mat = scipy.io.loadmat(_file(engine, run, "mat", tmp_path), squeeze_me=True, chars_as_strings=True)
+    assert (str(mat["run"]["compensator"]), int(mat["run"]["compensator_drive_id"])) == ("drive", 7)
+    assert json.loads(str(mat["run"]["compensator_json"])) == record
+
+
 def test_a_run_without_a_load_has_none_in_metadata_and_report(stored):
     engine, run, _ = stored
     assert run_metadata(engine, run)["virtual_load_json"] == "null"

@@ -78,4 +78,7 @@ def run_metadata(engine: Engine, run: Run) -> dict[str, str | float | int]:
         "virtual_load_fmu_sha256": (load.get("sha256") or "") if load.get("model") == "fmu" else "",
         **{f"virtual_load_stream_{key}": int(stream.get(key, 0)) for key in STREAM_COUNTS},
         "virtual_load_stream_max_gap_s": float(stream.get("max_gap_s", 0.0)),
+        "compensator": (run.compensator or {}).get("method", ""),  # "" for a run stored before it was recorded
+        "compensator_drive_id": int((run.compensator or {}).get("drive_id") or 0),  # 0: no drive played
+        "compensator_json": _json(run.compensator),
     }
