@@ -10,7 +10,7 @@ import { loadIdentify, wireIdentify } from "./identify.js";
 import { loadCompensate, wireCompensate } from "./compensate.js";
 import { showCampaigns, wireCampaigns } from "./campaigns.js";
 import { showPlans, wirePlans } from "./plans.js";
-import { loadProfiles, setBench, showProfiles, wireProfiles } from "./profiles.js";
+import { chosenDrive, loadProfiles, setBench, showProfiles, wireProfiles } from "./profiles.js";
 import { loadUsers, wireUsers } from "./users.js";
 import { current, fromFrame, markStale, subscribe } from "./store.js";
 import { go, href, parse } from "./router.js";
@@ -199,7 +199,8 @@ function wireBench() {
   $("start-run").onclick = () => act("Start run", async () => {
     const id = Number($("run-profile").value);
     if (!id) throw new Error("pick a profile first");
-    return post("/runs", { profile_id: id, allow_saturation: $("allow-saturation").checked });
+    const drive = chosenDrive();
+    return post("/runs", { profile_id: id, allow_saturation: $("allow-saturation").checked, ...(drive ? { drive_id: drive } : {}) });
   });
   const end = (label, command) => act(label, () => {
     const id = currentRunId();

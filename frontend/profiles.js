@@ -1,6 +1,7 @@
 // The Profiles view: the library and the users' profiles with their versions, the editor,
 // the feasibility check (load locus against the saturation curves) and the prediction; and
-// the bench view's profile choice, which starts on a profile the feasibility check accepts.
+// the bench view's profile choice, which starts on a profile the feasibility check accepts,
+// and its drive choice (a stored drive of that profile to play).
 import { get, post } from "./api.js";
 import { TRACE_TYPE, baseLayout } from "./live.js";
 import { $, say, refusal, fmt, metricsTable, metricInfo, PLOT_CONFIG } from "./ui.js";
@@ -44,6 +45,28 @@ export async function loadProfiles() {
     select.value = keep;  // none ("") until chosen
   }
   if (!profiles.chosen && !$("run-profile").value) preselectFeasible();
+  showRunDrives();
+}
+
+// The drives a run of the bench view's profile may play: those done for its latest version (the
+// server refuses one of another bench configuration or controller settings, naming drive_id).
+async function showRunDrives() {
+  const select = $("run-drive");
+  const p = profiles.list.find((q) => String(q.id) === $("run-profile").value);
+  const drives = p ? await get(`/drives?profile_id=${p.id}`).catch(() => []) : [];
+  if (!p || String(p.id) !== $("run-profile").value) return;  // another profile was chosen meanwhile
+  const keep = select.value;
+  const playable = drives.filter((d) => d.state === "done" && d.profile_version === p.version);
+  select.replaceChildren(
+    new Option("none (the profile's reference)", ""),
+    ...playable.map((d) => new Option(`drive ${d.id}: rms error ${fmt(d.final.initial_rms_error_n)} → ${fmt(d.final.rms_error_n)} N`, d.id)),
+  );
+  select.value = playable.some((d) => String(d.id) === keep) ? keep : "";
+}
+
+/** The drive chosen for the bench view's run, or null. */
+export function chosenDrive() {
+  return Number($("run-drive").value) || null;
 }
 
 // The check's verdict on a profile's latest version, asked once (POST /profiles/{id}/check).
@@ -60,7 +83,10 @@ async function preselectFeasible() {
   for (const p of profiles.list) {
     if (p.body.mode === "open_loop") continue;  // no force locus: nothing to check
     if ((await verdict(p)) !== true) continue;
-    if (!profiles.chosen && !$("run-profile").value) $("run-profile").value = String(p.id);
+    if (!profiles.chosen && !$("run-profile").value) {
+      $("run-profile").value = String(p.id);
+      showRunDrives();
+    }
     return;
   }
 }
@@ -135,7 +161,8 @@ export function wireProfiles() {
   $("profile-version").onchange = showVersion;
   $("check-profile").onclick = checkProfile;
   $("predict-profile").onclick = predictProfile;
-  $("run-profile").addEventListener("change", () => { profiles.chosen = true; });
+  $("run-profile").addEventListener("change", () => { profiles.chosen = true; showRunDrives(); });
+  $("run-drive").addEventListener("focus", showRunDrives);  // a drive learnt since the list was filled
 }
 
 async function checkProfile() {

@@ -57,6 +57,7 @@ export async function openRun(id) {
     shown = run;
     $("run-detail").hidden = false;
     $("run-title").textContent = `${run.profile_name}: ${run.state} (${id.slice(0, 8)})`;
+    $("run-compensator").textContent = compensatorText(run.compensator);
     links(id);
     metricsTable($("run-metrics"), run.metrics, await metricInfo());
     metricsTable($("run-timing"), timingRows(run));
@@ -78,6 +79,18 @@ function links(id) {
   set($("run-mat"), `${API}/runs/${id}/export?format=mat`, `run-${id}.mat`);
   set($("run-h5"), `${API}/runs/${id}/export?format=h5`, `run-${id}.h5`);
   set($("run-report"), `${API}/runs/${id}/report`, `run-${id}-report`);
+}
+
+// One line on the compensator that ran (the run's compensator record).
+function compensatorText(record) {
+  if (!record) return "Compensator: not recorded";
+  const final = record.final || {};
+  if (record.method === "drive") return `Compensator: drive ${record.drive_id} (repeat ${record.drive_iteration} of its iteration)`;
+  if (record.method === "apc") return `Compensator: amplitude-phase control, gain ${fmt(final.gain)}, phase ${fmt(final.phase_deg)}°, ${final.status || "running"}`;
+  if (record.method === "pvc") {
+    return `Compensator: peak-valley control, amplitude ${fmt(final.amplitude_correction)}, mean ${fmt(final.mean_correction_n)} N, ${final.status || "running"}`;
+  }
+  return "Compensator: none";
 }
 
 function timingRows(run) {
