@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.api.live import wait_run_final, wait_until
+from tests.api.live import unique, wait_run_final, wait_until
 from tests.api.test_drives import chirp, stored_profile, wait_drive
 
 PERIOD_S = 0.001
@@ -56,6 +56,7 @@ def test_a_run_playing_a_drive_follows_its_target_better_and_records_the_drive(o
     plain_n, played_n = plain["metrics"]["rms_error_true_n"], played["metrics"]["rms_error_true_n"]
     assert plain_n > 40.0, plain["metrics"]
     assert played_n < plain_n / 4, (plain_n, played_n)
+    print(f"\nnoise-free rms error of the chirp: {plain_n:.1f} N alone, {played_n:.1f} N playing drive {drive['id']}")
     assert plain["compensator"] == {"method": "none", "settings": None, "drive_id": None, "drive_iteration": None, "final": {}}
     record = played["compensator"]
     assert (record["method"], record["drive_id"], record["drive_iteration"]) == ("drive", drive["id"], drive["final"]["kept_index"])
@@ -100,3 +101,33 @@ def test_a_drive_that_does_not_fit_the_run_is_refused_naming_the_field(operator,
     (detail,) = refused.json()["detail"]
     assert detail["loc"] == ["body", field] and reason in detail["msg"], detail
     assert operator.get("/bench").json()["state"] == "idle"  # nothing armed
+
+
+def test_a_plan_step_plays_the_drive_it_names_and_only_that_step(operator):
+    profile_id = stored_profile(operator, chirp("plan played chirp", duration_s=2.0))
+    drive = learnt_drive(operator, profile_id)
+    steps = [
+        {"name": "plain", "profile_id": profile_id},
+        {"name": "played", "profile_id": profile_id, "drive_id": drive["id"], "criteria": [{"metric": "rms_error_true_n", "upper": 40}]},
+    ]
+    plan = operator.post("/plans", json={"name": unique("drive plan"), "steps": steps})
+    assert plan.status_code == 201, plan.text
+    assert operator.post("/bench/lease").status_code == 200
+    started = operator.post(f"/plans/{plan.json()['id']}/executions")
+    assert started.status_code == 201, started.text
+    eid = started.json()["id"]
+    ended = wait_until(
+        lambda: (body := operator.get(f"/executions/{eid}").json()) and body["state"] not in ("running", "paused") and body,
+        120,
+        interval_s=0.3,
+        what="the execution to end",
+    )
+    assert ended["verdict"] == "pass", [s["message"] for s in ended["steps"]]
+    plain, played = (operator.get(f"/runs/{s['run_id']}").json() for s in ended["steps"])
+    assert plain["compensator"]["method"] == "none" and plain["compensator"]["drive_id"] is None
+    assert played["compensator"]["method"] == "drive" and played["compensator"]["drive_id"] == drive["id"]
+    assert played["metrics"]["rms_error_true_n"] < plain["metrics"]["rms_error_true_n"] / 4
+
+    inline = {"name": "inline", "profile": chirp("inline"), "drive_id": drive["id"]}
+    refused = operator.post("/plans", json={"name": unique("bad drive plan"), "steps": [inline]})
+    assert refused.status_code == 422 and "give profile_key or profile_id" in refused.text, refused.text

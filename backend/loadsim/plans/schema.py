@@ -79,6 +79,9 @@ class Step(BaseModel):
     on_failure: Policy | None = Field(None, description="null: the plan's policy")
     criteria: list[Criterion] = Field(default_factory=list, max_length=50)
     iterate: Iterate | None = Field(None, description="learn a drive for the profile instead of running it (a stored profile)")
+    drive_id: int | None = Field(
+        None, ge=1, le=2**31 - 1, description="a stored drive the step's runs play (see POST /runs); a step without one plays none"
+    )
 
     @field_validator("criteria")
     @classmethod
@@ -95,6 +98,8 @@ class Step(BaseModel):
         given = [name for name in ("profile_key", "profile_id", "profile") if getattr(self, name) is not None]
         if len(given) != 1:
             raise ValueError(f"give exactly one of profile_key, profile_id and profile (got {', '.join(given) or 'none'})")
+        if self.drive_id is not None and (self.profile is not None or self.iterate is not None):
+            raise ValueError("drive_id plays a stored drive in a run step of a stored profile: give profile_key or profile_id, no iterate")
         if self.iterate is not None:
             if self.profile is not None:
                 raise ValueError("iterate learns a drive for a stored profile: give profile_key or profile_id")

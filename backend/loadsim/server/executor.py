@@ -422,7 +422,7 @@ class Executor:
         }  # fmt: skip
         profile_id = self._profile_id(session, step)
         if profile_id is not None:
-            return RunIn(profile_id=profile_id, **settings)
+            return RunIn(profile_id=profile_id, drive_id=step.drive_id, **settings)
         return RunIn(profile=step.profile, **settings)
 
     def _iterate_step(self, active: _Active, row_id: int, step: Step) -> str:
