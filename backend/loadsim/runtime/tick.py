@@ -82,6 +82,7 @@ UNLOADED = 2  # the unload has completed: valve off, run closed
 CLOSE_RUN = 4  # the valve is off after a trip: close the run
 FLUSH = 8  # the journal buffer is full: flush it before the next tick
 COMPENSATOR_HELD = 16  # an online compensator did not converge in its cycles: it holds its correction (an event)
+CYCLES_END = 32  # the last sample of a stretch of cycles (a sine, a sweep) was applied: the compensators' state is what they learnt
 #: :func:`simulated_tick` returns the causes to handle before the write shifted by this.
 PENDING_SHIFT = 8
 
@@ -289,6 +290,9 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 )
                 if held:
                     st.outcome |= COMPENSATOR_HELD
+                i = st.index
+                if a.frequency_hz[i] > 0.0 and (i + 1 == a.frequency_hz.shape[0] or a.frequency_hz[i + 1] == 0.0):
+                    st.outcome |= CYCLES_END
             st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last
             st.hold_known_n = known_n
         st.command_v = control.command(

@@ -99,7 +99,7 @@ class _Run:
     external: ExternalLoad | None = None  # the evaluator of a load not compiled (an FMU)
     drive: np.ndarray = field(default_factory=lambda: _NO_DRIVE)  # the stored drive the loop follows, one per profile sample (empty: none)
     compensator: str = "none"  # the compensator that ran last (compensator.method)
-    compensator_final: dict | None = None  # its state when the profile ended or was ended (compensator.final_state)
+    compensator_final: dict | None = None  # its state at the end of its last stretch of cycles (compensator.final_state)
     end: str | None = None
     cause: dict | None = None
     events: list[dict] = field(default_factory=list)
@@ -499,9 +499,10 @@ class Worker:
         """Between ticks: the state changes the tick reported, the journal flush (its time in
         seconds is returned: 0.0 when none was due), the tick count."""
         outcome = self._outcome
+        if outcome & kernel.CYCLES_END:
+            self._keep_compensator(True)
         if outcome & kernel.FINISHED:
             self.run.end = "done"
-            self._keep_compensator()
             self._go("finish")
         if outcome & kernel.COMPENSATOR_HELD:
             self._compensator_held()
@@ -538,10 +539,16 @@ class Worker:
             )
         self._event({"kind": "compensator", "compensator": name, "message": message})
 
-    def _keep_compensator(self) -> None:
-        """The state of the run's compensator when its profile ends or is ended, before any reset."""
+    def _keep_compensator(self, cycles_end: bool = False) -> None:
+        """Keep the state of the run's compensator: at the end of a stretch of cycles (after it the
+        compensator fades out and forgets), or when the running profile is ended within one (before
+        the reset); at the run's end, what it has if nothing was kept."""
         run = self.run
-        if run is not None and run.compensator_final is None:
+        if run is None:
+            return
+        index = min(int(self._k[0]["index"]), run.frequency_hz.size - 1)
+        within = self.state == "running" and run.frequency_hz[index] > 0.0
+        if cycles_end or within or run.compensator_final is None:
             run.compensator_final = compensator.final_state(self._compensator, run.compensator)
 
     def _interlocks(self, fired: int) -> None:
