@@ -155,11 +155,34 @@ def checked_external_load(bench, profile: ProfileBody):
     return profile, check
 
 
+def _compensation(state, session, body: RunIn, version_number: int | None, run_bench, profile: ProfileBody) -> tuple[dict, Any]:
+    """The run's compensator record as it starts (its final state comes with its end) and the
+    drive it plays (None: none). Invalid naming the field for a drive that does not fit the run
+    (:func:`loadsim.server.drives.playable`), beside an online compensator, or whose own
+    saturation check fails (compensation cannot beat the valve) unless saturation is allowed."""
+    method = compensator.method(run_bench.controller)
+    if body.drive_id is None:
+        settings = compensator.settings_of(run_bench.controller, method)
+        return {"method": method, "settings": settings, "drive_id": None, "drive_iteration": None, "final": None}, None
+    row, drive = drives.playable(state, session, body.drive_id, body.profile_id, version_number, run_bench.controller)
+    if method != "none":
+        raise Invalid(["body", "controller"], "a run playing a drive runs no online compensator: switch it off")
+    check = drive_feasibility(run_bench, profile, drive)
+    if not check.feasible and not body.allow_saturation:
+        raise Invalid(
+            ["body", "drive_id"], "the drive saturates the valve; iterate another or set allow_saturation", "value_error.saturation",
+            **check.summary(),
+        )  # fmt: skip
+    record = {"method": "drive", "settings": None, "drive_id": row.id, "drive_iteration": row.final["kept_index"], "final": None}
+    return {**record, "drive_saturation": finite_or_none(check.summary())}, drive
+
+
 def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_details) -> Run:
     """Start a run as ``user`` (who must hold the lease): feasibility, limits, audit, worker.
 
     The one way a run starts, for an operator's request and for a plan's step alike; refusals
-    are Conflict (lease, bench), NotFound (profile) and Invalid (limits, controller, saturation).
+    are Conflict (lease, bench), NotFound (profile) and Invalid (limits, controller, saturation,
+    a drive that does not fit the run).
     """
     require_lease(state, user)
     version_id = version_number = None
@@ -177,14 +200,6 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
         if problem := nyquist_problem(freq_hz, settings.period_s):
             raise Invalid(["body", "response_at_hz", i], problem)
     run_bench = state.bench.model_copy(update={"controller": settings})  # the check's bench when nothing is overridden
-    record = {"method": compensator.method(settings), "settings": None, "drive_id": None, "drive_iteration": None}
-    drive = None
-    if body.drive_id is not None:
-        drive_row, drive = drives.playable(state, session, body.drive_id, body.profile_id, version_number, settings)
-        if record["method"] != "none":
-            raise Invalid(["body", "controller"], "a run playing a drive runs no online compensator: switch it off")
-        record = {"method": "drive", "settings": None, "drive_id": drive_row.id, "drive_iteration": drive_row.final["kept_index"]}
-    record["settings"] = compensator.settings_of(settings, record["method"])
     check = None
     if profile.virtual_load is not None and profile.virtual_load.model not in COMPILED_MODELS:
         profile, check = checked_external_load(run_bench, profile)
@@ -199,16 +214,7 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
                 "value_error.saturation",
                 **check.summary(),
             )
-    if drive is not None:  # compensation cannot beat the valve: the drive itself must pass the check
-        drive_check = drive_feasibility(run_bench, profile, drive)
-        record["drive_saturation"] = finite_or_none(drive_check.summary())
-        if not drive_check.feasible and not body.allow_saturation:
-            raise Invalid(
-                ["body", "drive_id"],
-                "the drive saturates the valve; iterate another or set allow_saturation",
-                "value_error.saturation",
-                **drive_check.summary(),
-            )
+    record, drive = _compensation(state, session, body, version_number, run_bench, profile)
     with _STARTING:  # the bench's state, read from the worker, holds until its start: no phantom runs
         busy = worker_status(state).state
         if busy not in ("idle", "armed"):
@@ -232,7 +238,7 @@ def start_run(state, session, user, body: RunIn, remote_addr: str = "", **audit_
             journal_path=str(state.settings.journal_dir / f"{run_id}.journal"),
             software_version=__version__,
             response_at_hz=body.response_at_hz,
-            compensator={**record, "final": None},
+            compensator=record,
         )
         session.add(run)
         session.commit()
