@@ -14,7 +14,19 @@ from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig, ControllerDefaults
 from loadsim.profiles import ChirpSegment, Profile, SineSegment
 
-__all__ = ["new", "configure", "reset", "restart", "drive", "report", "refuse_inapplicable", "commanded_hz"]
+__all__ = [
+    "new",
+    "configure",
+    "reset",
+    "restart",
+    "drive",
+    "report",
+    "refuse_inapplicable",
+    "commanded_hz",
+    "method",
+    "settings_of",
+    "final_state",
+]
 
 commanded_hz = apc.commanded_hz
 _NAMES = {"amplitude_phase_control": "amplitude-phase control", "peak_valley_control": "peak-valley control"}
@@ -80,3 +92,41 @@ def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
         else:
             continue
         raise ConfigError(f"controller.{key}.enabled: {name} cannot apply to “{profile.name}”: {reason}")
+
+
+def method(settings: ControllerDefaults) -> str:
+    """The online compensator these settings switch on: ``apc``, ``pvc`` or ``none`` (they are exclusive)."""
+    if settings.amplitude_phase_control.enabled:
+        return "apc"
+    return "pvc" if settings.peak_valley_control.enabled else "none"
+
+
+def settings_of(settings: ControllerDefaults, name: str) -> dict | None:
+    """The settings section of compensator ``name`` (None for ``none`` and a stored ``drive``)."""
+    section = {"apc": settings.amplitude_phase_control, "pvc": settings.peak_valley_control}.get(name)
+    return None if section is None else section.model_dump(mode="json")
+
+
+_STATUS = {apc.ADAPTING: "adapting", apc.CONVERGED: "converged", apc.HELD: "held"}
+
+
+def final_state(a: np.ndarray, name: str) -> dict:
+    """What compensator ``name`` holds in ``a`` now: APC's complex gain G (the drive's first harmonic
+    over the target's) as gain and phase; PVC's amplitude and mean corrections and the last whole
+    cycle's filtered peak and valley errors; with its status, held or not, and cycles. Empty for
+    ``none`` and ``drive``."""
+    if name == "apc":
+        status, cycles = a[apc.STATUS], a[apc.CYCLES]
+        figures = apc.report(a)
+    elif name == "pvc":
+        status, cycles = a[pvc.STATUS], a[pvc.CYCLES]
+        peak_n, valley_n = pvc.peak_valley_errors_n(a)
+        figures = {
+            "amplitude_correction": float(a[pvc.AMP]),
+            "mean_correction_n": float(a[pvc.SHIFT]),
+            "peak_error_n": peak_n,
+            "valley_error_n": valley_n,
+        }
+    else:
+        return {}
+    return {"held": bool(status == apc.HELD), **figures, "status": _STATUS[float(status)], "cycles": int(cycles)}

@@ -82,6 +82,7 @@ UNLOADED = 2  # the unload has completed: valve off, run closed
 CLOSE_RUN = 4  # the valve is off after a trip: close the run
 FLUSH = 8  # the journal buffer is full: flush it before the next tick
 COMPENSATOR_HELD = 16  # an online compensator did not converge in its cycles: it holds its correction (an event)
+CYCLES_END = 32  # the last sample of a stretch of cycles (a sine, a sweep) was applied: the compensators' state is what they learnt
 #: :func:`simulated_tick` returns the causes to handle before the write shifted by this.
 PENDING_SHIFT = 8
 
@@ -162,6 +163,7 @@ structref.define_proxy(
         "load_table",
         "load_state",
         "compensator",  # amplitude-phase control: state, parameters, seed
+        "drive",  # a stored drive the loop follows instead of the compensators' (empty: none)
     ],
 )
 
@@ -188,14 +190,16 @@ def bind(
     load_table,
     load_state,
     compensator,
+    drive,
 ):
     """The :class:`TickArgs` of these (the arrays are shared, not copied): the tick state, the
     bench I/O (``io``: the simulated bench's :class:`~loadsim.bench.simulated.SimulatedIO`,
     or 0), the reading buffer, controller state and parameters, interlock state and
     parameters, the run's samples (reference, commanded frequency, set-point), the record row,
     the ring's writer views, the journal's buffer (scratch arrays when there is no run or ring),
-    the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs)
-    and the online compensators (:func:`loadsim.controller.compensator.new`)."""
+    the run's virtual load (:func:`loadsim.controller.virtual_load.pack`; no load between runs),
+    the online compensators (:func:`loadsim.controller.compensator.new`) and the stored drive the
+    run plays, one sample per profile sample (empty: the loop follows the compensators' drive)."""
     return TickArgs(
         k,
         io,
@@ -217,6 +221,7 @@ def bind(
         load_table,
         load_state,
         compensator,
+        drive,
     )
 
 
@@ -277,9 +282,17 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
                 st.index * st.period_s,
             )
             st.reference += st.load_n
-            st.drive_n, held = compensator.drive(a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s)
-            if held:
-                st.outcome |= COMPENSATOR_HELD
+            if a.drive.shape[0] > 0:  # a stored drive: no online compensator runs beside it (the run's settings refuse one)
+                st.drive_n = a.drive[st.index]
+            else:
+                st.drive_n, held = compensator.drive(
+                    a.compensator, st.reference, reading[sensors.FORCE], a.frequency_hz[st.index], st.period_s
+                )
+                if held:
+                    st.outcome |= COMPENSATOR_HELD
+                i = st.index
+                if a.frequency_hz[i] > 0.0 and (i + 1 == a.frequency_hz.shape[0] or a.frequency_hz[i + 1] == 0.0):
+                    st.outcome |= CYCLES_END
             st.hold_force_n = st.drive_n  # an unload ramps from the reference the loop followed last
             st.hold_known_n = known_n
         st.command_v = control.command(
