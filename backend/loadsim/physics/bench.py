@@ -250,7 +250,9 @@ InterlockAction = Literal["warn", "unload", "valve_off"]
 class Interlocks(BaseModel):
     """Limits the worker checks every tick, each with the action a violation takes.
 
-    ``unload`` ramps the force to zero under control, then nulls and disables the valve;
+    ``unload`` ramps the force to zero under control, then nulls and disables the valve (a
+    virtual-load run's unload goes on controlling zero force while something else moves the
+    test article, until it stops: the ``unload_follow_*`` keys, docs/virtual-loads.md);
     ``valve_off`` nulls and disables the valve at once; ``warn`` only records the event.
     A time of 0 s trips on the first violating tick. Every time is in seconds and becomes a
     count of ticks of the run's control period once, when a run's checks are built.
@@ -282,6 +284,16 @@ class Interlocks(BaseModel):
         0.005, gt=0, le=1, description="reads without a new frame from the I/O target for this long (at least one) (sensor_action)"
     )
     unload_rate_n_per_s: float = Field(20_000.0, gt=0, description="force ramp rate of a controlled unload")
+    unload_follow_stop_mm_s: float = Field(
+        1.0,
+        gt=0,
+        le=100,
+        description="a virtual-load run's unload holds zero force until the test article's mean speed stays below this ...",
+    )
+    unload_follow_hold_s: float = Field(0.2, gt=0, le=10, description="... over this long (the article has stopped) ...")
+    unload_follow_max_s: float = Field(
+        10.0, ge=0, le=600, description="... or nulls the valve this long after its ramp, the article still moving (0: at once)"
+    )
 
 
 class Calibration(BaseModel):

@@ -52,6 +52,7 @@ __all__ = [
     "UNLOADED_FORCE_N",
     "UNLOADED_HOLD_S",
     "UNLOAD_GRACE_S",
+    "UNLOAD_ENDS",
     "new_tick_state",
     "TickArgs",
     "bind",
@@ -71,6 +72,10 @@ UNLOADED_FORCE_N = 300.0
 #: ... for this long, or when this much time beyond the ramp has passed.
 UNLOADED_HOLD_S = 0.05
 UNLOAD_GRACE_S = 2.0
+
+#: How a following unload ended (``unload_end``): the article stopped, or the time ran out.
+UNLOAD_ENDS = {"article_stopped": 1, "timeout": 2}
+_STOPPED, _TIMEOUT = UNLOAD_ENDS["article_stopped"], UNLOAD_ENDS["timeout"]
 
 #: Bench states the tick tells apart (any other state is 0).
 MODES = {"idle": 1, "running": 2, "tripped": 3}
@@ -103,6 +108,12 @@ TICK_STATE = np.dtype(
         ("unload_from_n", np.float64),
         ("unload_elapsed_s", np.float64),
         ("unload_quiet_s", np.float64),
+        ("follow", np.bool_),  # the run's unload follows the test article (a virtual-load run in force mode)
+        ("follow_stop_mm_s", np.float64),  # ... until its mean speed stays below this
+        ("follow_hold_s", np.float64),  # ... for this long
+        ("unload_anchor_mm", np.float64),  # where the article was when it last moved (a following unload)
+        ("follow_max_s", np.float64),  # ... or this long after the ramp has passed
+        ("unload_end", np.int64),  # how a following unload ended (UNLOAD_ENDS)
         ("reported", np.int64),  # mask of tripping causes handled in this episode
         ("period_s", np.float64),
         ("unload_rate_n_per_s", np.float64),
@@ -246,13 +257,19 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
         st.hold_known_n = 0.0
         st.speed_mm_s = (following - setpoint_mm[i]) / st.period_s
     else:
+        if st.unloading and st.follow:  # the article goes on along its set-point, as a flight computer would move it
+            i = min(st.index, st.samples - 1)
+            following = a.setpoint_mm[i + 1] if i + 1 < st.samples else a.setpoint_mm[i]
+            st.hold_mm = a.setpoint_mm[i]
+            st.speed_mm_s = (following - a.setpoint_mm[i]) / st.period_s
+        else:
+            st.speed_mm_s = 0.0
         if st.unloading:
             left = max(abs(st.unload_from_n) - st.unload_rate_n_per_s * st.unload_elapsed_s, 0.0)
             st.hold_force_n = math.copysign(left, st.unload_from_n)
             if st.hold_known_n != 0.0 and st.unload_from_n != 0.0:  # the known part ramps with the rest: no step to differentiate
                 known_n = st.hold_known_n * left / abs(st.unload_from_n)
                 known_rate_n_s = -st.hold_known_n * st.unload_rate_n_per_s / abs(st.unload_from_n) if left > 0.0 else 0.0
-        st.speed_mm_s = 0.0
     st.reference = st.hold_force_n
     st.setpoint_mm = st.hold_mm
     open_loop = st.has_run and st.open_loop
@@ -294,11 +311,12 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
 @njit(cache=True)
 def settle(a):
     """What the valve and the test article are told: nothing while the valve is off or the
-    command not finite; the test article holds where it is unless a run is running."""
+    command not finite; the test article holds where it is unless a run is running or its
+    unload follows the article."""
     st = a.k[0]
     if st.valve_off or not math.isfinite(st.command_v):
         st.command_v = 0.0
-    if st.mode != _RUNNING:
+    if st.mode != _RUNNING and not (st.unloading and st.follow):
         st.speed_mm_s = 0.0
 
 
@@ -323,7 +341,9 @@ def record(a):
         if st.index >= st.samples:
             st.outcome |= FINISHED
             begin_unload(a.k)
-    if st.unloading:
+    if st.unloading and st.follow:
+        _follow(st, a.reading[sensors.TEST_POSITION])
+    elif st.unloading:
         st.unload_elapsed_s += st.period_s
         ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
         quiet = abs(a.reading[sensors.FORCE]) < UNLOADED_FORCE_N or (st.has_run and st.open_loop)
@@ -336,13 +356,41 @@ def record(a):
 
 
 @njit(cache=True)
+def _follow(st, position_mm):
+    """Advance a following unload: past its ramp the loop holds zero force while the article
+    moves; it completes once the article has stayed within ``follow_stop_mm_s`` times
+    ``follow_hold_s`` of one place for ``follow_hold_s`` (its mean speed below the stop speed:
+    the speed estimate's noise alone reaches some 1.5 mm/s), or once the maximum time has
+    passed; its end in ``unload_end``."""
+    st.unload_elapsed_s += st.period_s
+    st.index += 1  # the article's set-point goes on
+    ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
+    if st.unload_elapsed_s < ramp_s:
+        st.unload_anchor_mm = position_mm
+        return
+    if abs(position_mm - st.unload_anchor_mm) <= st.follow_stop_mm_s * st.follow_hold_s:
+        st.unload_quiet_s += st.period_s
+    else:
+        st.unload_anchor_mm = position_mm
+        st.unload_quiet_s = 0.0
+    if st.unload_quiet_s >= st.follow_hold_s:
+        st.unload_end = _STOPPED
+    elif st.unload_elapsed_s - ramp_s >= st.follow_max_s:
+        st.unload_end = _TIMEOUT
+    if st.unload_end:
+        st.outcome |= UNLOADED
+
+
+@njit(cache=True)
 def begin_unload(k):
-    """Ramp from the reference last applied (in the TICK_STATE record ``k``); the test article holds where it is."""
+    """Ramp from the reference last applied (in the TICK_STATE record ``k``); the test article
+    holds where it is, unless the unload follows it (``follow``: it goes on along its set-point)."""
     st = k[0]
     st.unloading = True
     st.unload_from_n = st.hold_force_n
     st.unload_elapsed_s = 0.0
     st.unload_quiet_s = 0.0
+    st.unload_end = 0
 
 
 @njit(cache=True)

@@ -64,6 +64,8 @@ _NO_RING = (np.zeros(1, np.uint64), np.zeros(2, np.uint64), np.zeros((2, len(SIG
 _NO_JOURNAL = (np.zeros(3, np.int64), np.zeros((1, len(SIGNALS)), np.float32))
 _NO_SAMPLES = np.zeros(1)
 _NO_LOAD = vload.no_load()  # never written: force() returns at once for no load
+#: How a following unload ended, by its code in the tick state.
+_ENDS = {code: how for how, code in kernel.UNLOAD_ENDS.items()}
 
 
 class _Field:
@@ -99,6 +101,11 @@ class _Run:
     end: str | None = None
     cause: dict | None = None
     events: list[dict] = field(default_factory=list)
+
+    @property
+    def follows(self) -> bool:
+        """Its unload follows the test article: a virtual load closes a loop through it."""
+        return self.spec.profile.virtual_load is not None and not self.open_loop
 
 
 class Worker:
@@ -152,7 +159,12 @@ class Worker:
         k["has_run"] = run is not None
         k["open_loop"] = run is not None and run.open_loop
         k["samples"] = 0 if run is None else run.reference.size
-        k["unload_rate_n_per_s"] = self._monitor.limits.unload_rate_n_per_s
+        limits = self._monitor.limits
+        k["unload_rate_n_per_s"] = limits.unload_rate_n_per_s
+        k["follow"] = run is not None and run.follows
+        k["follow_stop_mm_s"] = limits.unload_follow_stop_mm_s
+        k["follow_hold_s"] = limits.unload_follow_hold_s
+        k["follow_max_s"] = limits.unload_follow_max_s
         ring = _NO_RING if self.ring is None else self.ring.arrays
         journal = _NO_JOURNAL if run is None else run.journal.buffer
         samples = (_NO_SAMPLES, _NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.frequency_hz, run.setpoint_mm)
@@ -482,6 +494,8 @@ class Worker:
         if outcome & kernel.COMPENSATOR_HELD:
             self._compensator_held()
         if outcome & kernel.UNLOADED:
+            if self.run is not None and self.run.follows:
+                self._unload_ended(_ENDS[self._k[0]["unload_end"]])
             self._finish_unload()
         elif outcome & kernel.CLOSE_RUN:
             self._end_run()
@@ -541,6 +555,34 @@ class Worker:
             self._begin_unload()
         if self.state != "tripped":
             self._go("trip")
+
+    def _unload_ended(self, how: str) -> None:
+        """The event that says how a following unload (or any, for the operator's valve-off) ended."""
+        limits = self._monitor.limits
+        message = {
+            "article_stopped": f"the test article stopped (mean speed below {limits.unload_follow_stop_mm_s:g} mm/s "
+            f"for {limits.unload_follow_hold_s:g} s): the valve closed with no force held",
+            "timeout": f"the test article still moved {limits.unload_follow_max_s:g} s after the unload's ramp: "
+            "the valve was nulled (unload_follow_max_s)",
+            "valve_closed": "the operator closed the valve",
+        }[how]
+        self._event({"kind": "unload", "ended": how, "message": message})
+
+    def _cmd_valve_off(self) -> dict:
+        """Close the valve at once, whatever is under way: a run is aborted, an unload (one that
+        follows the test article too) ends there (the operator's; a valve_off trip does the same)."""
+        if self._valve_off:
+            raise CommandError("the valve is already closed")
+        if self.state == "running":
+            self._end_early("abort", "aborted", None)
+        if self.state == "armed":
+            self._valve_off = True
+            self.io.safe()
+            self._go("disarm")
+            return {"state": self.state}
+        self._unload_ended("valve_closed")
+        self._finish_unload()
+        return {"state": self.state}
 
     def _finish_unload(self) -> None:
         self._unloading = False

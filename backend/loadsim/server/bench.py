@@ -93,18 +93,19 @@ def command(state, session: Session, user: User, name: str, remote_addr: str, le
     return result
 
 
-def abort(state, session: Session, user: User, remote_addr: str) -> dict:
-    """Controlled unload of whatever runs or is armed (any operator); a plan's execution is aborted too."""
+def abort(state, session: Session, user: User, remote_addr: str, name: str = "abort") -> dict:
+    """Controlled unload of whatever runs or is armed (any operator); a plan's execution is aborted
+    too. ``name`` ``valve_off``: the valve closes at once instead, ending any unload there."""
     execution_id = state.executor.active_id()
     if execution_id is not None:
         state.executor.abort(execution_id, f"aborted by {user.username}", wait_s=0.0)  # its thread ends the execution
     try:
-        result = state.worker.request("abort")
+        result = state.worker.request(name)
     except ChannelError as exc:
         if execution_id is None:
             raise Conflict(str(exc)) from None
         result = {"state": state.worker.status.state}  # between steps: nothing was moving
-    audit.log(session, user, "bench_abort", "" if execution_id is None else f"execution {execution_id}", remote_addr)
+    audit.log(session, user, f"bench_{name}", "" if execution_id is None else f"execution {execution_id}", remote_addr)
     return result
 
 

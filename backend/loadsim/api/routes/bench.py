@@ -103,6 +103,15 @@ def abort(request: Request, state: StateDep, session: SessionDep, user: Operator
     return bench.abort(state, session, user, client_address(request))
 
 
+@router.post(
+    "/valve-off",
+    response_model=BenchStateOut,
+    summary="close the valve at once: a run is aborted, an unload (one following the test article too) ends there (any operator)",
+)
+def valve_off(request: Request, state: StateDep, session: SessionDep, user: Operator):
+    return bench.abort(state, session, user, client_address(request), "valve_off")
+
+
 @router.post("/reset", response_model=BenchStateOut, summary="clear a latched trip once its unload has finished (lease holder)")
 def reset(request: Request, state: StateDep, session: SessionDep, user: Operator):
     return bench.command(state, session, user, "reset", client_address(request))
