@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.physics.bench import Interlocks, load_bench
 from loadsim.profiles import load_profile
@@ -54,8 +55,7 @@ def _unload_events(worker):
 def test_an_aborted_virtual_load_run_holds_zero_force_while_the_article_moves_on(stiff_bench, tmp_path):
     record, worker = _aborted(stiff_bench, tmp_path)
     force, reference, setpoint = record.channel("force_n"), record.channel("force_ref_n"), record.channel("test_setpoint_mm")
-    ramp_ticks = int(np.ceil(abs(reference[ABORT_TICK]) / (stiff_bench.interlocks.unload_rate_n_per_s * record.period_s))) + 1
-    after_ramp = slice(ABORT_TICK + ramp_ticks, None)
+    after_ramp = slice(_ramp_end(record, stiff_bench), None)
     assert abs(reference[ABORT_TICK]) > 300  # the load was pushing when the abort came
     assert not reference[after_ramp].any() and not record.channel("virtual_load_n")[ABORT_TICK + 1 :].any()
     assert np.ptp(setpoint[after_ramp]) > 8  # the article went on along its sine through the unload ...
@@ -67,13 +67,32 @@ def test_an_aborted_virtual_load_run_holds_zero_force_while_the_article_moves_on
     assert not worker.status().valve_enabled and worker.state == "idle"
 
 
-def test_with_no_following_the_nulled_valve_locks_the_moving_article_into_kilonewtons(stiff_bench, tmp_path):
+def _without_following(bench):
     """``unload_follow_max_s`` 0: the valve is nulled when the ramp ends, the old unload."""
-    record, worker = _aborted(stiff_bench, tmp_path, {"unload_follow_max_s": 0.0})
-    ramp_s = abs(record.channel("force_ref_n")[ABORT_TICK]) / stiff_bench.interlocks.unload_rate_n_per_s
-    assert (len(record) - ABORT_TICK) * record.period_s == pytest.approx(ramp_s, abs=0.003)
-    (event,) = _unload_events(worker)
-    assert event["ended"] == "timeout" and "unload_follow_max_s" in event["message"]
+    return bench.model_copy(update={"interlocks": bench.interlocks.model_copy(update={"unload_follow_max_s": 0.0})})
+
+
+def _ramp_end(record, bench) -> int:
+    """The first row after an unload's ramp from the abort."""
+    ramp_s = abs(record.channel("force_ref_n")[ABORT_TICK]) / bench.interlocks.unload_rate_n_per_s
+    return ABORT_TICK + int(np.ceil(ramp_s / record.period_s)) + 1
+
+
+@pytest.mark.parametrize("article", ["active", "compliant"])
+def test_a_nulled_valve_would_lock_the_moving_article_into_kilonewtons_and_following_holds_it_near_zero(article):
+    """Predicted, aborted mid-sine while the article moves on: the old unload (valve nulled after
+    the ramp) lets the spring pack build kilonewtons, more against the stiff active article; the
+    following unload keeps |force| small until the article has stopped, and after."""
+    bench = load_bench(BENCHES / "metu-2014.yaml", [f"test_article.model={article}"])
+    profile = load_profile(SPRING_2HZ)
+    old = predict(_without_following(bench), profile, unload_at_s=ABORT_TICK * 0.001)
+    new = predict(bench, profile, unload_at_s=ABORT_TICK * 0.001)
+    assert old.meta["unload_ended"] == "timeout" and new.meta["unload_ended"] == "article_stopped"
+    assert len(old) == len(new) == 10_001  # the whole sine: after the unload the valve is nulled, the article goes on
+    after_old, after_new = np.abs(old.channel("force_n")[_ramp_end(old, bench) :]), np.abs(new.channel("force_n")[_ramp_end(new, bench) :])
+    assert after_old.max() > {"active": 4000, "compliant": 1500}[article]
+    assert after_new.max() < 300
+    assert new.meta["unload_rows"] * new.period_s > 6.5  # it followed the article to the sine's fade-out
 
 
 def test_a_following_unload_that_outlasts_its_maximum_nulls_the_valve_and_says_so(stiff_bench, tmp_path):
@@ -102,6 +121,30 @@ def test_the_operator_valve_off_of_a_running_run_aborts_it_with_the_valve_closed
         worker.tick()
     assert worker.command("valve_off") == {"state": "idle"}
     assert worker.run is None and worker.last_run["end_state"] == "aborted" and not worker.status().valve_enabled
+
+
+@pytest.mark.parametrize(
+    ("at_tick", "overrides"), [(ABORT_TICK, []), (None, []), (ABORT_TICK, ["io.command_delay_ticks=1", "io.measurement_delay_ticks=2"])]
+)
+def test_the_predicted_unload_equals_the_worker_record(tmp_path, at_tick, overrides):
+    """One loop: a virtual-load run aborted mid-sine, or at its normal end, gives the prediction's
+    rows sample for sample up to the unload's end, with the I/O delays too."""
+    bench = load_bench(BENCHES / "metu-2014.yaml", ["test_article.model=active", *overrides])
+    profile = load_profile(SPRING_2HZ)
+    expected = predict(bench, profile, unload_at_s=1e9 if at_tick is None else at_tick * bench.controller.period_s)
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})["run_id"]
+    while worker.state == "running" and worker.run_rows != at_tick:
+        worker.tick()
+    if at_tick is not None:
+        worker.command("abort")
+    while worker.run is not None:
+        worker.tick()
+    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    assert len(record) == expected.meta["unload_from_row"] + expected.meta["unload_rows"]
+    np.testing.assert_array_equal(record.samples, expected.samples[: len(record)])
+    assert _unload_events(worker)[0]["ended"] == expected.meta["unload_ended"] == "article_stopped"
 
 
 def test_a_force_profile_run_keeps_the_standard_unload(stiff_bench, tmp_path):

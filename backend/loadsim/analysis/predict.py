@@ -9,6 +9,7 @@ delay), as the worker records them.
 
 from __future__ import annotations
 
+import math
 from functools import partial
 
 import numpy as np
@@ -18,6 +19,7 @@ from loadsim.channels import SIGNALS, column
 from loadsim.compiled import njit
 from loadsim.controller import compensator as comp
 from loadsim.controller import step as control
+from loadsim.controller import unload
 from loadsim.controller import virtual_load as vload
 from loadsim.controller.design import ControllerParams, design_controller
 from loadsim.errors import ConfigError
@@ -99,10 +101,9 @@ def _finish(
     k, x, cstate, compensator, pp, cp, command_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out, buffers, first
 ):
     """Tick ``k``'s second half: the load, the compensator's drive, the command, the record row
-    and the plant's step."""
+    and the plant's step; the drive and its part whose rate is known (where an unload ramps from)."""
     load_params, load_table, load_state = load
-    work, reading, applied = buffers
-    n = reference.shape[0]
+    reading = buffers[1]
     position_mm = reading[sensors.TEST_POSITION]
     load_n, known_n, known_rate_n_s = vload.force_and_rate(
         load_params, load_table, load_state, position_mm, cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
@@ -111,20 +112,48 @@ def _finish(
     drive_n = comp.drive(compensator, force_ref, reading[sensors.FORCE], frequency_hz[k], period_s)[0]
     u = control.command(cstate, cp, drive_n, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
     record_row(out[k], force_ref, drive_n, u, reading, cstate, setpoint_mm[k], load_n, load_state[vload.EXTERNAL_N])
+    _apply(k, x, u, pp, command_line, setpoint_mm, period_s, substeps, buffers)
+    return drive_n, known_n
+
+
+@njit(cache=True, nogil=True)
+def _apply(k, x, u, pp, command_line, setpoint_mm, period_s, substeps, buffers):
+    """The plant's step under the command ``u`` (through the command delay) while the test article
+    is at set-point sample ``k`` (the last one held once they run out)."""
+    work, _, applied = buffers
+    n = setpoint_mm.shape[0]
+    i = min(k, n - 1)
     applied[0] = u
     delay.shift(command_line.ring, command_line.head, applied)
-    speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < n else 0.0
-    plant.step(x, applied[0], setpoint_mm[k], speed, pp, period_s, substeps, work)
+    speed = (setpoint_mm[i + 1] - setpoint_mm[i]) / period_s if i + 1 < n else 0.0
+    plant.step(x, applied[0], setpoint_mm[i], speed, pp, period_s, substeps, work)
 
 
 @njit(cache=True, nogil=True)
 def _loop(
-    x, cstate, compensator, pp, cp, sp, command_line, measurement_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out
+    x,
+    cstate,
+    compensator,
+    pp,
+    cp,
+    sp,
+    command_line,
+    measurement_line,
+    reference,
+    frequency_hz,
+    setpoint_mm,
+    load,
+    period_s,
+    substeps,
+    out,
+    buffers,
+    stop,
 ):
-    buffers = _buffers(command_line)
-    for k in range(reference.shape[0]):
+    """Ticks 0 to ``stop`` - 1 of the profile; the last drive and its known part."""
+    drive = (0.0, 0.0)
+    for k in range(stop):
         first = _observe(k, x, cstate, cp, sp, measurement_line, buffers[1])
-        _finish(
+        drive = _finish(
             k,
             x,
             cstate,
@@ -142,6 +171,7 @@ def _loop(
             buffers,
             first,
         )
+    return drive
 
 
 def _external_loop(
@@ -161,17 +191,19 @@ def _external_loop(
     period_s,
     substeps,
     out,
+    buffers,
+    stop,
 ):
     """:func:`_loop` with a load evaluated in Python between the halves of every tick, on the
     estimates of that tick, as the worker does (its force written to the load state)."""
-    buffers = _buffers(command_line)
     reading, load_state = buffers[1], load[2]
-    for k in range(reference.shape[0]):
+    drive = (0.0, 0.0)
+    for k in range(stop):
         first = _observe(k, x, cstate, cp, sp, measurement_line, reading)
         load_state[vload.EXTERNAL_N] = external.evaluate(
             reading[sensors.TEST_POSITION], cstate[control.TEST_SPEED_EST], cstate[control.TEST_ACCEL_EST], k * period_s
         )
-        _finish(
+        drive = _finish(
             k,
             x,
             cstate,
@@ -189,6 +221,58 @@ def _external_loop(
             buffers,
             first,
         )
+    load_state[vload.EXTERNAL_N] = 0.0  # not evaluated once the profile has ended, as the worker does
+    return drive
+
+
+@njit(cache=True, nogil=True)
+def _unload(x, cstate, pp, cp, sp, command_line, measurement_line, setpoint_mm, load_state, period_s, substeps, out, buffers, begin, u):
+    """The unload from tick ``begin`` on, as the worker's tick runs it (:mod:`loadsim.controller.unload`),
+    then, while set-point samples are left, the valve nulled and the article going on; the row
+    after the unload's last and how it ended.
+
+    ``u``: the ramp's start and its known part (the drive last applied), its rate, whether it
+    follows the article, the stop speed, hold and maximum times, whether the run is open-loop and
+    whether it began within the profile's last tick (a normal end: that tick advanced it once)."""
+    from_n, known_from_n, rate_n_per_s, follows, _, _, _, open_loop, at_end = u
+    reading = buffers[1]
+    motion = setpoint_mm if follows else setpoint_mm[begin - 1 : begin]  # a standard unload holds the article where it was
+    ramp_s = abs(from_n) / rate_n_per_s
+    elapsed_s = quiet_s = 0.0
+    anchor_mm = math.nan
+    end = 0
+    k = begin
+    if at_end:
+        elapsed_s, quiet_s, anchor_mm, end = _advance(elapsed_s, quiet_s, anchor_mm, reading, ramp_s, u, period_s)
+    while end == 0 and k < out.shape[0]:
+        first = _observe(k, x, cstate, cp, sp, measurement_line, reading)
+        force_ref, known_n, known_rate_n_s = unload.ramp(from_n, known_from_n, rate_n_per_s, elapsed_s)
+        if open_loop:
+            force_ref = 0.0  # an open-loop unload nulls the command
+        command_v = control.command(cstate, cp, force_ref, reading[sensors.FORCE], reading[sensors.SPOOL], first, known_n, known_rate_n_s)
+        position_mm = motion[min(k, motion.shape[0] - 1)]
+        record_row(out[k], force_ref, force_ref, command_v, reading, cstate, position_mm, 0.0, load_state[vload.EXTERNAL_N])
+        _apply(k, x, command_v, pp, command_line, motion, period_s, substeps, buffers)
+        elapsed_s, quiet_s, anchor_mm, end = _advance(elapsed_s, quiet_s, anchor_mm, reading, ramp_s, u, period_s)
+        k += 1
+    closed = k
+    while follows and k < setpoint_mm.shape[0] and k < out.shape[0]:  # the valve nulled at once (safe), the article moved on
+        _observe(k, x, cstate, cp, sp, measurement_line, reading)
+        record_row(out[k], 0.0, 0.0, 0.0, reading, cstate, setpoint_mm[k], 0.0, 0.0)
+        speed = (setpoint_mm[k + 1] - setpoint_mm[k]) / period_s if k + 1 < setpoint_mm.shape[0] else 0.0
+        plant.step(x, 0.0, setpoint_mm[k], speed, pp, period_s, substeps, buffers[0])
+        k += 1
+    return closed, k, end
+
+
+@njit(cache=True, nogil=True)
+def _advance(elapsed_s, quiet_s, anchor_mm, reading, ramp_s, u, period_s):
+    """One period of the unload's progress, as :func:`loadsim.runtime.tick.record` makes it."""
+    _, _, _, follows, stop_mm_s, hold_s, max_s, open_loop, _ = u
+    if follows:
+        return unload.follow(elapsed_s, quiet_s, anchor_mm, reading[sensors.TEST_POSITION], ramp_s, stop_mm_s, hold_s, max_s, period_s)
+    elapsed_s, quiet_s, end = unload.standard(elapsed_s, quiet_s, reading[sensors.FORCE], ramp_s, open_loop, period_s)
+    return elapsed_s, quiet_s, anchor_mm, end
 
 
 def run_loop(
@@ -201,9 +285,18 @@ def run_loop(
     virtual_load: VirtualLoad | None = None,
     frequency_hz: np.ndarray | None = None,
     external=None,
+    unload_at: int | None = None,
 ) -> Record:
     """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
     set-point, from the equilibrium that holds the first reference, sensor noise seeded.
+
+    ``unload_at``: the sample before which the run is stopped (an abort, a trip whose action is
+    ``unload``; the samples' length: its normal end), then the controlled unload as the worker
+    runs it (:mod:`loadsim.controller.unload`: a virtual-load run's follows the test article
+    along its set-point), recorded; its meta gives ``unload_from_row``, ``unload_rows`` and
+    ``unload_ended`` (an ``ENDS`` name). A following unload's record then goes on over the
+    set-point samples left with the valve nulled, as the bench would be once the worker closed it
+    with the article moved on by something else (the journal ends with the unload).
 
     ``controller``: the parameters a record ran with (default: designed from this bench);
     ``virtual_load``: a load whose force is added to the reference every tick; ``external``:
@@ -215,37 +308,48 @@ def run_loop(
     if compiled != (external is None):
         raise ConfigError("a virtual load that is not compiled needs its external evaluator, and only such a load has one")
     reference = np.ascontiguousarray(reference, dtype=np.float64)
+    n = reference.shape[0]
+    if unload_at is not None and not 1 <= unload_at <= n:
+        raise ConfigError(f"an unload begins after the first of the {n} samples and at their end at the latest, not at sample {unload_at}")
     frequency_hz = np.zeros_like(reference) if frequency_hz is None else np.ascontiguousarray(frequency_hz, dtype=np.float64)
     setpoint_mm = np.ascontiguousarray(setpoint_mm, dtype=np.float64)
     period_s = bench.controller.period_s
     substeps = bench.simulation.substeps_per_period
     pp = plant.plant_params(bench)
     x = plant.initial_state(bench, 0.0 if open_loop else float(reference[0]), float(setpoint_mm[0]))
-    out = np.empty((reference.shape[0], len(SIGNALS)), dtype=np.float32)
+    out = np.empty((n, len(SIGNALS)), dtype=np.float32)
     sensors.seed(bench.simulation.seed)
     loop = _loop if external is None else partial(_external_loop, external)
-    loop(
-        x,
-        control.new_state(),
-        comp.new(bench, open_loop=open_loop),
-        pp,
-        design_controller(bench, open_loop) if controller is None else controller,
-        sensors.sensor_params(bench),
-        delay.new_line(bench.io.command_delay_ticks, 1),
-        delay.new_line(bench.io.measurement_delay_ticks, sensors.READING_SIZE),
-        reference,
-        frequency_hz,
-        setpoint_mm,
-        vload.pack(virtual_load),
-        period_s,
-        substeps,
-        out,
+    cstate, cp = control.new_state(), design_controller(bench, open_loop) if controller is None else controller
+    sp = sensors.sensor_params(bench)
+    command_line = delay.new_line(bench.io.command_delay_ticks, 1)
+    measurement_line = delay.new_line(bench.io.measurement_delay_ticks, sensors.READING_SIZE)
+    load = vload.pack(virtual_load)
+    buffers = _buffers(command_line)
+    stop = n if unload_at is None else unload_at
+    args = (x, cstate, comp.new(bench, open_loop=open_loop), pp, cp, sp, command_line, measurement_line, reference, frequency_hz)
+    drive_n, known_n = loop(*args, setpoint_mm, load, period_s, substeps, out, buffers, stop)
+    meta = dict(meta or {}, bench=bench.name, seed=bench.simulation.seed)
+    if unload_at is None:
+        return Record(period_s, out, meta=meta)
+    limits = bench.interlocks
+    follows = virtual_load is not None and not open_loop
+    longest_s = abs(drive_n) / limits.unload_rate_n_per_s + max(limits.unload_follow_max_s, unload.UNLOAD_GRACE_S) + 1.0
+    rows = np.empty((max(n, stop + math.ceil(longest_s / period_s)), len(SIGNALS)), dtype=np.float32)
+    rows[:stop] = out[:stop]
+    u = (drive_n, known_n, limits.unload_rate_n_per_s, follows, limits.unload_follow_stop_mm_s, limits.unload_follow_hold_s)
+    u += (limits.unload_follow_max_s, open_loop, stop == n)
+    closed, length, end = _unload(
+        x, cstate, pp, cp, sp, command_line, measurement_line, setpoint_mm, load[2], period_s, substeps, rows, buffers, stop, u
     )
-    return Record(period_s, out, meta=dict(meta or {}, bench=bench.name, seed=bench.simulation.seed))
+    how = {code: name for name, code in unload.ENDS.items()}[end]
+    return Record(period_s, rows[:length], meta=dict(meta, unload_from_row=stop, unload_rows=closed - stop, unload_ended=how))
 
 
-def predict(bench: BenchConfig, profile: Profile, external=None) -> Record:
-    """The record a profile is predicted to give on this bench (``external``: as for :func:`run_loop`)."""
+def predict(bench: BenchConfig, profile: Profile, external=None, unload_at_s: float | None = None) -> Record:
+    """The record a profile is predicted to give on this bench (``external``: as for :func:`run_loop`);
+    ``unload_at_s``: with the run stopped at this time (the time of the unload's first row; past the
+    profile's last sample: at its normal end) and unloaded, as :func:`run_loop`'s ``unload_at``."""
     samples = sample_profile(profile, bench.controller.period_s)
     return run_loop(
         bench,
@@ -256,6 +360,7 @@ def predict(bench: BenchConfig, profile: Profile, external=None) -> Record:
         virtual_load=profile.virtual_load,
         frequency_hz=comp.commanded_hz(profile, samples),
         external=external,
+        unload_at=None if unload_at_s is None else min(round(unload_at_s / bench.controller.period_s), samples.reference.size),
     )
 
 

@@ -32,7 +32,7 @@ import numpy as np
 from loadsim.analysis.predict import record_row
 from loadsim.bench import simulated
 from loadsim.compiled import njit, structref, types
-from loadsim.controller import compensator
+from loadsim.controller import compensator, unload
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.physics import sensors
@@ -67,15 +67,8 @@ __all__ = [
     "simulated_resume",
 ]
 
-#: An unload is complete once the reference is at zero and |force| stays below this ...
-UNLOADED_FORCE_N = 300.0
-#: ... for this long, or when this much time beyond the ramp has passed.
-UNLOADED_HOLD_S = 0.05
-UNLOAD_GRACE_S = 2.0
-
-#: How a following unload ended (``unload_end``): the article stopped, or the time ran out.
-UNLOAD_ENDS = {"article_stopped": 1, "timeout": 2}
-_STOPPED, _TIMEOUT = UNLOAD_ENDS["article_stopped"], UNLOAD_ENDS["timeout"]
+UNLOADED_FORCE_N, UNLOADED_HOLD_S, UNLOAD_GRACE_S = unload.UNLOADED_FORCE_N, unload.UNLOADED_HOLD_S, unload.UNLOAD_GRACE_S
+UNLOAD_ENDS = unload.ENDS
 
 #: Bench states the tick tells apart (any other state is 0).
 MODES = {"idle": 1, "running": 2, "tripped": 3}
@@ -113,7 +106,7 @@ TICK_STATE = np.dtype(
         ("follow_hold_s", np.float64),  # ... for this long
         ("unload_anchor_mm", np.float64),  # where the article was when it last moved (a following unload)
         ("follow_max_s", np.float64),  # ... or this long after the ramp has passed
-        ("unload_end", np.int64),  # how a following unload ended (UNLOAD_ENDS)
+        ("unload_end", np.int64),  # how the unload ended (UNLOAD_ENDS; 0: not yet)
         ("reported", np.int64),  # mask of tripping causes handled in this episode
         ("period_s", np.float64),
         ("unload_rate_n_per_s", np.float64),
@@ -265,11 +258,9 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
         else:
             st.speed_mm_s = 0.0
         if st.unloading:
-            left = max(abs(st.unload_from_n) - st.unload_rate_n_per_s * st.unload_elapsed_s, 0.0)
-            st.hold_force_n = math.copysign(left, st.unload_from_n)
-            if st.hold_known_n != 0.0 and st.unload_from_n != 0.0:  # the known part ramps with the rest: no step to differentiate
-                known_n = st.hold_known_n * left / abs(st.unload_from_n)
-                known_rate_n_s = -st.hold_known_n * st.unload_rate_n_per_s / abs(st.unload_from_n) if left > 0.0 else 0.0
+            st.hold_force_n, known_n, known_rate_n_s = unload.ramp(
+                st.unload_from_n, st.hold_known_n, st.unload_rate_n_per_s, st.unload_elapsed_s
+            )
     st.reference = st.hold_force_n
     st.setpoint_mm = st.hold_mm
     open_loop = st.has_run and st.open_loop
@@ -341,44 +332,30 @@ def record(a):
         if st.index >= st.samples:
             st.outcome |= FINISHED
             begin_unload(a.k)
-    if st.unloading and st.follow:
-        _follow(st, a.reading[sensors.TEST_POSITION])
-    elif st.unloading:
-        st.unload_elapsed_s += st.period_s
+    if st.unloading:
         ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
-        quiet = abs(a.reading[sensors.FORCE]) < UNLOADED_FORCE_N or (st.has_run and st.open_loop)
-        st.unload_quiet_s = st.unload_quiet_s + st.period_s if quiet and st.unload_elapsed_s >= ramp_s else 0.0
-        if st.unload_quiet_s >= UNLOADED_HOLD_S or st.unload_elapsed_s > ramp_s + UNLOAD_GRACE_S:
+        if st.follow:
+            st.index += 1  # the article's set-point goes on
+            st.unload_elapsed_s, st.unload_quiet_s, st.unload_anchor_mm, st.unload_end = unload.follow(
+                st.unload_elapsed_s,
+                st.unload_quiet_s,
+                st.unload_anchor_mm,
+                a.reading[sensors.TEST_POSITION],
+                ramp_s,
+                st.follow_stop_mm_s,
+                st.follow_hold_s,
+                st.follow_max_s,
+                st.period_s,
+            )
+        else:
+            st.unload_elapsed_s, st.unload_quiet_s, st.unload_end = unload.standard(
+                st.unload_elapsed_s, st.unload_quiet_s, a.reading[sensors.FORCE], ramp_s, st.has_run and st.open_loop, st.period_s
+            )
+        if st.unload_end:
             st.outcome |= UNLOADED
     elif st.valve_off and st.has_run and st.mode == _TRIPPED:
         st.outcome |= CLOSE_RUN
     return st.outcome
-
-
-@njit(cache=True)
-def _follow(st, position_mm):
-    """Advance a following unload: past its ramp the loop holds zero force while the article
-    moves; it completes once the article has stayed within ``follow_stop_mm_s`` times
-    ``follow_hold_s`` of one place for ``follow_hold_s`` (its mean speed below the stop speed:
-    the speed estimate's noise alone reaches some 1.5 mm/s), or once the maximum time has
-    passed; its end in ``unload_end``."""
-    st.unload_elapsed_s += st.period_s
-    st.index += 1  # the article's set-point goes on
-    ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
-    if st.unload_elapsed_s < ramp_s:
-        st.unload_anchor_mm = position_mm
-        return
-    if abs(position_mm - st.unload_anchor_mm) <= st.follow_stop_mm_s * st.follow_hold_s:
-        st.unload_quiet_s += st.period_s
-    else:
-        st.unload_anchor_mm = position_mm
-        st.unload_quiet_s = 0.0
-    if st.unload_quiet_s >= st.follow_hold_s:
-        st.unload_end = _STOPPED
-    elif st.unload_elapsed_s - ramp_s >= st.follow_max_s:
-        st.unload_end = _TIMEOUT
-    if st.unload_end:
-        st.outcome |= UNLOADED
 
 
 @njit(cache=True)
@@ -390,6 +367,7 @@ def begin_unload(k):
     st.unload_from_n = st.hold_force_n
     st.unload_elapsed_s = 0.0
     st.unload_quiet_s = 0.0
+    st.unload_anchor_mm = math.nan  # a following unload takes the article's place when its ramp has passed
     st.unload_end = 0
 
 
