@@ -1,5 +1,6 @@
 """Fixtures shared by every suite."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -7,9 +8,23 @@ from pathlib import Path
 import pytest
 
 from loadsim.physics.bench import BenchConfig, load_bench
+from loadsim.profiles import FMU_DIRS_ENV
 
 REPO = Path(__file__).resolve().parents[1]
 BENCHES = REPO / "profiles" / "benches"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fmus_from_temporary_directories(tmp_path_factory):
+    """The FMUs tests build live in pytest's temporary directories: those are allowed beside the
+    library, in this process and in the servers and workers it starts (they inherit it)."""
+    before = os.environ.get(FMU_DIRS_ENV)
+    os.environ[FMU_DIRS_ENV] = str(tmp_path_factory.getbasetemp().resolve())
+    yield
+    if before is None:
+        del os.environ[FMU_DIRS_ENV]
+    else:
+        os.environ[FMU_DIRS_ENV] = before
 
 
 @pytest.fixture(scope="session")

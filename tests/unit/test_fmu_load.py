@@ -63,7 +63,8 @@ def test_the_force_follows_the_motion_toward_the_load(spring_fmu):
 @pytest.mark.parametrize(
     ("change", "field", "reason"),
     [
-        ({"path": "/nonexistent/x.fmu"}, ("path",), "no FMU file"),
+        ({"path": "hil/absent.fmu"}, ("path",), "no FMU file"),
+        ({"path": "/nonexistent/x.fmu"}, ("path",), "outside the directories FMUs may be loaded from"),
         ({"inputs": {"position_mm": "steps"}}, ("inputs", "position_mm"), "is Integer, not a real"),
         ({"inputs": {"position_mm": "nope"}}, ("inputs", "position_mm"), "has no variable 'nope'"),
         ({"inputs": {"position_mm": "F_n"}}, ("inputs", "position_mm"), "causality output, not input"),

@@ -611,6 +611,7 @@ def _serve(args) -> tuple[dict, str]:
     from loadsim.storage.db import mask_url, upgrade_to_head
 
     settings = Settings.from_environment(**{name: getattr(args, name) for name in Settings.model_fields})
+    settings.export_fmu_dirs()
     configure_logging(settings.log_level, settings.log_format, settings.log_file)
     try:
         upgrade_to_head(settings.database_url)

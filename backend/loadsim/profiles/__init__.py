@@ -1,6 +1,15 @@
 """Test profiles: schema, sampling at the control period and the shipped library."""
 
-from loadsim.profiles.library import PROFILE_SUFFIXES, PROFILES_DIR_ENV, list_profiles, load_profile, profiles_dir
+from loadsim.profiles.library import (
+    FMU_DIRS_ENV,
+    PROFILE_SUFFIXES,
+    PROFILES_DIR_ENV,
+    fmu_dirs,
+    fmu_path,
+    list_profiles,
+    load_profile,
+    profiles_dir,
+)
 from loadsim.profiles.sampling import ProfileSamples, sample_count, sample_profile
 from loadsim.profiles.schema import (
     DURATION_TOLERANCE_S,
@@ -77,6 +86,9 @@ __all__ = [
     "list_profiles",
     "load_profile",
     "profiles_dir",
+    "fmu_dirs",
+    "fmu_path",
+    "FMU_DIRS_ENV",
     "sample_count",
     "sample_profile",
     "segment_end_values",

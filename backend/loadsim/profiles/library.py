@@ -12,9 +12,11 @@ from pydantic import ValidationError
 from loadsim.errors import ConfigError, describe_validation_error
 from loadsim.profiles.schema import Profile
 
-__all__ = ["PROFILES_DIR_ENV", "PROFILE_SUFFIXES", "list_profiles", "load_profile", "profiles_dir"]
+__all__ = ["FMU_DIRS_ENV", "PROFILES_DIR_ENV", "PROFILE_SUFFIXES", "fmu_dirs", "fmu_path", "list_profiles", "load_profile", "profiles_dir"]
 
 PROFILES_DIR_ENV = "LOADSIM_PROFILES_DIR"
+#: Directories beside the library that FMUs may be loaded from, comma separated (an admin's setting).
+FMU_DIRS_ENV = "LOADSIM_FMU_DIRS"
 PROFILE_SUFFIXES = (".yaml", ".yml", ".json")
 #: Folders of the library that hold other documents than profiles.
 _NOT_PROFILES = ("benches", "plans", "campaigns")
@@ -27,6 +29,28 @@ def profiles_dir() -> Path:
     if override:
         return Path(override).expanduser()
     return Path(__file__).resolve().parents[3] / "profiles"
+
+
+def fmu_dirs() -> tuple[Path, ...]:
+    """The directories an FMU may be loaded from, resolved: the profile library and those of
+    ``$LOADSIM_FMU_DIRS`` (``loadsim serve --fmu-dirs``). An FMU is native code that the server and
+    the worker run with their own privileges, so no operator may name just any file."""
+    extra = [part.strip() for part in os.environ.get(FMU_DIRS_ENV, "").split(",") if part.strip()]
+    return tuple(Path(directory).expanduser().resolve() for directory in (profiles_dir(), *extra))
+
+
+def fmu_path(path: str) -> Path:
+    """The FMU file ``path`` names (absolute, or relative to the library), resolved with its
+    symbolic links; ValueError saying why when it lies outside :func:`fmu_dirs` (a ``..`` or a
+    link that leads out counts as outside)."""
+    given = Path(path).expanduser()
+    resolved = (given if given.is_absolute() else profiles_dir() / given).resolve()
+    if not any(resolved.is_relative_to(directory) for directory in fmu_dirs()):
+        raise ValueError(
+            f"{path} lies outside the directories FMUs may be loaded from (the profile library and ${FMU_DIRS_ENV}, "
+            "which an admin sets): an FMU runs native code with the console's privileges"
+        )
+    return resolved
 
 
 def load_profile(path: str | os.PathLike[str]) -> Profile:

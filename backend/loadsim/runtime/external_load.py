@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from loadsim.errors import ConfigError
-from loadsim.profiles import COMPILED_MODELS, FmuLoad, StreamLoad, VirtualLoad, profiles_dir
+from loadsim.profiles import COMPILED_MODELS, FmuLoad, StreamLoad, VirtualLoad, fmu_path
 
 __all__ = [
     "COST_BUDGET_FRACTION",
@@ -113,9 +113,12 @@ class ExternalLoad:
 
 
 def fmu_file(load: FmuLoad) -> Path:
-    """The FMU's file: ``load.path`` if absolute, else in the profile library."""
-    path = Path(load.path).expanduser()
-    return path if path.is_absolute() else profiles_dir() / path
+    """The FMU's file: ``load.path`` if absolute, else in the profile library; LoadRefused at
+    ``path`` when it lies outside the directories FMUs may be loaded from (:func:`loadsim.profiles.fmu_path`)."""
+    try:
+        return fmu_path(load.path)
+    except ValueError as exc:
+        raise LoadRefused(("path",), str(exc)) from None
 
 
 def _digest(path: Path) -> str:

@@ -3,6 +3,7 @@ variables, which win over the defaults here (every one is listed in the README's
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -10,6 +11,7 @@ from pydantic import Field, ValidationError, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from loadsim.errors import ConfigError
+from loadsim.profiles.library import FMU_DIRS_ENV
 
 __all__ = ["Settings", "ENV_PREFIX"]
 
@@ -49,6 +51,9 @@ class Settings(BaseSettings):
         description="an existing Dask scheduler (tcp://HOST:PORT) for campaigns; unset: a local cluster, held to one process while the bench is busy",
     )
     campaign_workers: int | None = Field(None, ge=1, le=256, description="processes of a campaign's local cluster (default: one per core)")
+    fmu_dirs: CommaList = Field(
+        [], description="directories beside the profile library that virtual-load FMUs may be loaded from, comma separated (absolute)"
+    )
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="lowest level logged")
     log_format: Literal["plain", "json"] = Field("plain", description="log lines as text or as one JSON object each")
 
@@ -86,7 +91,7 @@ class Settings(BaseSettings):
             raise ValueError("expected sim or udp://HOST:PORT")
         return value
 
-    @field_validator("cors_origins", "trusted_proxies", mode="before")
+    @field_validator("cors_origins", "trusted_proxies", "fmu_dirs", mode="before")
     @classmethod
     def _split(cls, value):
         return [part.strip() for part in value.split(",") if part.strip()] if isinstance(value, str) else value
@@ -99,6 +104,19 @@ class Settings(BaseSettings):
             if scheme not in ("http", "https") or not sep or not rest or "/" in rest:
                 raise ValueError(f"{origin!r} is not an origin like https://host:port")
         return value
+
+    @field_validator("fmu_dirs")
+    @classmethod
+    def _directories(cls, value: list[str]) -> list[str]:
+        for directory in value:
+            if not Path(directory).is_absolute() or not Path(directory).is_dir():
+                raise ValueError(f"{directory!r} is not an absolute path of a directory")
+        return value
+
+    def export_fmu_dirs(self) -> None:
+        """Make :attr:`fmu_dirs` the policy of this process and of the worker it starts (which
+        inherits the environment): :func:`loadsim.profiles.fmu_dirs` reads it there."""
+        os.environ[FMU_DIRS_ENV] = ",".join(self.fmu_dirs)
 
     @property
     def journal_dir(self) -> Path:
