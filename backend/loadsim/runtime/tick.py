@@ -1,7 +1,8 @@
 """The worker's compiled tick: from the readings to the recorded row in one call per period.
 
 :func:`prepare` sets the tick's targets (the run's profile sample plus its virtual load's force,
-the unload ramp, or the force and position held), steps the controller and checks every interlock; :func:`settle`
+the unload ramp (:mod:`loadsim.controller.unload`; a virtual-load run's article going on along its
+set-point), or the force and position held), steps the controller and checks every interlock; :func:`settle`
 decides what goes to the valve; :func:`record` fills the record row, publishes it to the
 trace ring, appends it to the run's journal buffer and advances the run and the unload.
 On the simulated bench :func:`simulated_tick` does all of that around the bench's own

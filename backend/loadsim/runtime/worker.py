@@ -10,7 +10,9 @@ reports are handled between ticks; a start from idle arms and starts
 before the next tick, so a run on the simulated bench reproduces the offline prediction.
 Every stop, abort, trip or lost supervisor ends in a controlled unload: the force ramps to
 zero at a bounded rate, the test article holds where it is, then the valve is nulled and
-disabled (at once, if the sensors cannot be trusted).
+disabled (at once, if the sensors cannot be trusted, or on the operator's ``valve_off``). A
+virtual-load run's unload follows the test article instead (:mod:`loadsim.controller.unload`):
+zero force held while the article moves on, until it stops; an ``unload`` event says how it ended.
 """
 
 from __future__ import annotations
@@ -415,7 +417,7 @@ class Worker:
     # --- the tick ------------------------------------------------------------------
 
     def _begin_unload(self) -> None:
-        """Ramp from the reference last applied; the test article holds where it is."""
+        """Ramp from the reference last applied (:func:`loadsim.runtime.tick.begin_unload`)."""
         kernel.begin_unload(self._k)
 
     def tick(self, late: bool = False) -> None:
