@@ -9,10 +9,12 @@ from pydantic import ValidationError
 from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.physics.bench import Interlocks, load_bench
-from loadsim.profiles import load_profile
+from loadsim.profiles import Profile, load_profile
+from loadsim.runtime.external_load import open_external
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import CommandError, Worker
 from tests.conftest import BENCHES, REPO
+from tests.virtual_loads import fmu_profile
 
 SPRING_2HZ = REPO / "profiles" / "hil" / "spring-300n-per-mm-2hz.yaml"
 ABORT_TICK = 3125  # 3.125 s into the 10 s sine: the article mid-stroke at speed
@@ -145,6 +147,29 @@ def test_the_predicted_unload_equals_the_worker_record(tmp_path, at_tick, overri
     assert len(record) == expected.meta["unload_from_row"] + expected.meta["unload_rows"]
     np.testing.assert_array_equal(record.samples, expected.samples[: len(record)])
     assert _unload_events(worker)[0]["ended"] == expected.meta["unload_ended"] == "article_stopped"
+
+
+def test_the_predicted_unload_of_an_fmu_run_equals_the_worker_record(tmp_path, spring_fmu):
+    """The same with an FMU load, evaluated in Python while the profile runs and not in its unload."""
+    bench = load_bench(BENCHES / "metu-2014.yaml", ["test_article.model=active"])
+    profile = Profile.model_validate(fmu_profile(spring_fmu, duration_s=3.0))
+    external = open_external(profile.virtual_load, bench.controller.period_s)
+    try:
+        expected = predict(bench, profile, external, unload_at_s=1.625)
+    finally:
+        external.close()
+    worker = Worker(bench, SimulatedBench(bench), tmp_path)
+    worker.connect()
+    run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})["run_id"]
+    for _ in range(1625):
+        worker.tick()
+    worker.command("abort")
+    while worker.run is not None:
+        worker.tick()
+    record = read_journal(tmp_path / f"{run_id}.journal").record(bench.controller.period_s)
+    assert len(record) == expected.meta["unload_from_row"] + expected.meta["unload_rows"] > 2000
+    np.testing.assert_array_equal(record.samples, expected.samples[: len(record)])
+    assert not record.channel("virtual_load_input")[1625:].any()  # the FMU is not stepped in the unload
 
 
 def test_a_force_profile_run_keeps_the_standard_unload(stiff_bench, tmp_path):
