@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -32,7 +33,7 @@ from loadsim.bench.simulated import SimulatedBench
 from loadsim.compiled import njit
 from loadsim.controller import virtual_load as vload
 from loadsim.physics.bench import load_bench
-from loadsim.profiles import Profile
+from loadsim.profiles import FMU_DIRS_ENV, Profile
 from loadsim.runtime import tick as kernel
 from loadsim.runtime.external_load import COST_BUDGET_FRACTION, open_external
 from loadsim.runtime.worker import Worker
@@ -140,6 +141,7 @@ def _evaluate_costs_us(external, pace_s: float = 0.0) -> tuple[float, float]:
 
 def _external(period_s: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
+        os.environ[FMU_DIRS_ENV] = tmp  # the FMU built here is allowed beside the library
         path = Path(tmp) / "spring-damper.fmu"
         subprocess.run(
             [sys.executable, str(ROOT / "profiles" / "hil" / "fmu-src" / "build_fmu.py"), str(path)], check=True, capture_output=True
