@@ -105,8 +105,8 @@ TICK_STATE = np.dtype(
         ("follow", np.bool_),  # the run's unload follows the test article (a virtual-load run in force mode)
         ("follow_stop_mm_s", np.float64),  # ... until its mean speed stays below this
         ("follow_hold_s", np.float64),  # ... for this long
-        ("unload_anchor_mm", np.float64),  # where the article was when it last moved (a following unload)
         ("follow_max_s", np.float64),  # ... or this long after the ramp has passed
+        ("unload_anchor_mm", np.float64),  # where the article was when it last moved (a following unload)
         ("unload_end", np.int64),  # how the unload ended (UNLOAD_ENDS; 0: not yet)
         ("reported", np.int64),  # mask of tripping causes handled in this episode
         ("period_s", np.float64),
