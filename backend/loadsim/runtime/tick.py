@@ -1,7 +1,8 @@
 """The worker's compiled tick: from the readings to the recorded row in one call per period.
 
 :func:`prepare` sets the tick's targets (the run's profile sample plus its virtual load's force,
-the unload ramp, or the force and position held), steps the controller and checks every interlock; :func:`settle`
+the unload ramp (:mod:`loadsim.controller.unload`; a virtual-load run's article going on along its
+set-point), or the force and position held), steps the controller and checks every interlock; :func:`settle`
 decides what goes to the valve; :func:`record` fills the record row, publishes it to the
 trace ring, appends it to the run's journal buffer and advances the run and the unload.
 On the simulated bench :func:`simulated_tick` does all of that around the bench's own
@@ -32,7 +33,7 @@ import numpy as np
 from loadsim.analysis.predict import record_row
 from loadsim.bench import simulated
 from loadsim.compiled import njit, structref, types
-from loadsim.controller import compensator
+from loadsim.controller import compensator, unload
 from loadsim.controller import step as control
 from loadsim.controller import virtual_load as vload
 from loadsim.physics import sensors
@@ -52,6 +53,7 @@ __all__ = [
     "UNLOADED_FORCE_N",
     "UNLOADED_HOLD_S",
     "UNLOAD_GRACE_S",
+    "UNLOAD_ENDS",
     "new_tick_state",
     "TickArgs",
     "bind",
@@ -66,11 +68,8 @@ __all__ = [
     "simulated_resume",
 ]
 
-#: An unload is complete once the reference is at zero and |force| stays below this ...
-UNLOADED_FORCE_N = 300.0
-#: ... for this long, or when this much time beyond the ramp has passed.
-UNLOADED_HOLD_S = 0.05
-UNLOAD_GRACE_S = 2.0
+UNLOADED_FORCE_N, UNLOADED_HOLD_S, UNLOAD_GRACE_S = unload.UNLOADED_FORCE_N, unload.UNLOADED_HOLD_S, unload.UNLOAD_GRACE_S
+UNLOAD_ENDS = unload.ENDS
 
 #: Bench states the tick tells apart (any other state is 0).
 MODES = {"idle": 1, "running": 2, "tripped": 3}
@@ -104,6 +103,12 @@ TICK_STATE = np.dtype(
         ("unload_from_n", np.float64),
         ("unload_elapsed_s", np.float64),
         ("unload_quiet_s", np.float64),
+        ("follow", np.bool_),  # the run's unload follows the test article (a virtual-load run in force mode)
+        ("follow_stop_mm_s", np.float64),  # ... until its mean speed stays below this
+        ("follow_hold_s", np.float64),  # ... for this long
+        ("follow_max_s", np.float64),  # ... or this long after the ramp has passed
+        ("unload_anchor_mm", np.float64),  # where the article was when it last moved (a following unload)
+        ("unload_end", np.int64),  # how the unload ended (UNLOAD_ENDS; 0: not yet)
         ("reported", np.int64),  # mask of tripping causes handled in this episode
         ("period_s", np.float64),
         ("unload_rate_n_per_s", np.float64),
@@ -251,13 +256,17 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
         st.hold_known_n = 0.0
         st.speed_mm_s = (following - setpoint_mm[i]) / st.period_s
     else:
+        if st.unloading and st.follow:  # the article goes on along its set-point, as a flight computer would move it
+            i = min(st.index, st.samples - 1)
+            following = a.setpoint_mm[i + 1] if i + 1 < st.samples else a.setpoint_mm[i]
+            st.hold_mm = a.setpoint_mm[i]
+            st.speed_mm_s = (following - a.setpoint_mm[i]) / st.period_s
+        else:
+            st.speed_mm_s = 0.0
         if st.unloading:
-            left = max(abs(st.unload_from_n) - st.unload_rate_n_per_s * st.unload_elapsed_s, 0.0)
-            st.hold_force_n = math.copysign(left, st.unload_from_n)
-            if st.hold_known_n != 0.0 and st.unload_from_n != 0.0:  # the known part ramps with the rest: no step to differentiate
-                known_n = st.hold_known_n * left / abs(st.unload_from_n)
-                known_rate_n_s = -st.hold_known_n * st.unload_rate_n_per_s / abs(st.unload_from_n) if left > 0.0 else 0.0
-        st.speed_mm_s = 0.0
+            st.hold_force_n, known_n, known_rate_n_s = unload.ramp(
+                st.unload_from_n, st.hold_known_n, st.unload_rate_n_per_s, st.unload_elapsed_s
+            )
     st.reference = st.hold_force_n
     st.setpoint_mm = st.hold_mm
     open_loop = st.has_run and st.open_loop
@@ -307,11 +316,12 @@ def prepare(a, inputs_ok, late, heartbeat_age_s, io_lost):
 @njit(cache=True)
 def settle(a):
     """What the valve and the test article are told: nothing while the valve is off or the
-    command not finite; the test article holds where it is unless a run is running."""
+    command not finite; the test article holds where it is unless a run is running or its
+    unload follows the article."""
     st = a.k[0]
     if st.valve_off or not math.isfinite(st.command_v):
         st.command_v = 0.0
-    if st.mode != _RUNNING:
+    if st.mode != _RUNNING and not (st.unloading and st.follow):
         st.speed_mm_s = 0.0
 
 
@@ -337,11 +347,25 @@ def record(a):
             st.outcome |= FINISHED
             begin_unload(a.k)
     if st.unloading:
-        st.unload_elapsed_s += st.period_s
         ramp_s = abs(st.unload_from_n) / st.unload_rate_n_per_s
-        quiet = abs(a.reading[sensors.FORCE]) < UNLOADED_FORCE_N or (st.has_run and st.open_loop)
-        st.unload_quiet_s = st.unload_quiet_s + st.period_s if quiet and st.unload_elapsed_s >= ramp_s else 0.0
-        if st.unload_quiet_s >= UNLOADED_HOLD_S or st.unload_elapsed_s > ramp_s + UNLOAD_GRACE_S:
+        if st.follow:
+            st.index += 1  # the article's set-point goes on
+            st.unload_elapsed_s, st.unload_quiet_s, st.unload_anchor_mm, st.unload_end = unload.follow(
+                st.unload_elapsed_s,
+                st.unload_quiet_s,
+                st.unload_anchor_mm,
+                a.reading[sensors.TEST_POSITION],
+                ramp_s,
+                st.follow_stop_mm_s,
+                st.follow_hold_s,
+                st.follow_max_s,
+                st.period_s,
+            )
+        else:
+            st.unload_elapsed_s, st.unload_quiet_s, st.unload_end = unload.standard(
+                st.unload_elapsed_s, st.unload_quiet_s, a.reading[sensors.FORCE], ramp_s, st.has_run and st.open_loop, st.period_s
+            )
+        if st.unload_end:
             st.outcome |= UNLOADED
     elif st.valve_off and st.has_run and st.mode == _TRIPPED:
         st.outcome |= CLOSE_RUN
@@ -350,12 +374,15 @@ def record(a):
 
 @njit(cache=True)
 def begin_unload(k):
-    """Ramp from the reference last applied (in the TICK_STATE record ``k``); the test article holds where it is."""
+    """Ramp from the reference last applied (in the TICK_STATE record ``k``); the test article
+    holds where it is, unless the unload follows it (``follow``: it goes on along its set-point)."""
     st = k[0]
     st.unloading = True
     st.unload_from_n = st.hold_force_n
     st.unload_elapsed_s = 0.0
     st.unload_quiet_s = 0.0
+    st.unload_anchor_mm = math.nan  # a following unload takes the article's place when its ramp has passed
+    st.unload_end = 0
 
 
 @njit(cache=True)
