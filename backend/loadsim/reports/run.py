@@ -1,5 +1,5 @@
 """A run's report sections, from its stored row and samples: summary, metrics, settings, the
-virtual load, plots, frequency response, load locus, events and timing.
+virtual load, the compensator, plots, frequency response, load locus, events and timing.
 
 The time plots show the samples decimated exactly as ``GET /runs/{id}/data`` with every
 channel and the same ``max_points`` (:func:`loadsim.storage.traces.decimate`: every signal
@@ -25,6 +25,7 @@ from loadsim.exports.metadata import STREAM_COUNTS, run_load, utc_text
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import saturation_curves
 from loadsim.profiles import Profile, sample_count
+from loadsim.reports.compensator import compensator_section
 from loadsim.reports.page import Fragment, figure, json_block, paragraph, table
 from loadsim.storage.models import BenchConfigVersion, Run, RunEvent, User
 from loadsim.storage.traces import decimate, load_samples
@@ -277,6 +278,8 @@ def run_sections(session: Session, run: Run, max_points: int = DEFAULT_MAX_POINT
         sections.append(_virtual_load(load, level))
     if len(ticks):
         shown = decimate(ticks, rows, run.period_s, SIGNALS, max_points)
+        compensated = compensator_section(run, profile, bench, rows, shown.time_s, shown.channels, level)
+        sections += [compensated] if compensated is not None else []
         sections += _time_plots(run, profile, bench, shown.time_s, shown.channels, level)
         band_hz = excitation_band_hz(profile)
         if band_hz is not None:
