@@ -117,6 +117,21 @@ def _bench_state(worker: WorkerLink) -> str:
         return worker.status.state
 
 
+def config_problems(message: str) -> list[dict]:
+    """A ConfigError's 422 detail: one problem per ``dotted.key: reason`` it joins with "; " (as
+    :func:`loadsim.errors.describe_validation_error` does), each with ``loc`` naming its key; any
+    other message is one problem, at its leading key if it has one."""
+
+    def loc(text: str) -> list | None:
+        key, sep, _ = text.partition(": ")
+        return ["body", *key.split(".")] if sep and key and " " not in key else None
+
+    parts = message.split("; ")
+    if len(parts) > 1 and all(loc(part) for part in parts):
+        return [{"loc": loc(part), "msg": part, "type": "value_error"} for part in parts]
+    return [{"loc": loc(message) or ["body"], "msg": message, "type": "value_error"}]
+
+
 def create_app(settings: Settings) -> FastAPI:
     """The console's application on a migrated database; the worker starts with it and stops with it."""
 
@@ -144,9 +159,7 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.exception_handler(ConfigError)
     async def config_error(_request: Request, exc: ConfigError):
-        key, sep, _reason = str(exc).partition(": ")
-        loc = ["body", *key.split(".")] if sep and " " not in key else ["body"]
-        return JSONResponse(status_code=422, content={"detail": [{"loc": loc, "msg": str(exc), "type": "value_error"}]})
+        return JSONResponse(status_code=422, content={"detail": config_problems(str(exc))})
 
     @app.exception_handler(ServiceError)
     async def service_error(_request: Request, exc: ServiceError):
