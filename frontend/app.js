@@ -8,6 +8,7 @@ import { loadRuns, openRun, wireRuns } from "./runs.js";
 import { loadDesign, wireDesign } from "./design.js";
 import { loadIdentify, wireIdentify } from "./identify.js";
 import { loadCompensate, wireCompensate } from "./compensate.js";
+import { compensatorSettings, showCompensators, wireCompensators } from "./compensators.js";
 import { showCampaigns, wireCampaigns } from "./campaigns.js";
 import { showPlans, wirePlans } from "./plans.js";
 import { loadProfiles, setBench, showProfiles, wireProfiles } from "./profiles.js";
@@ -160,6 +161,7 @@ function showBench(state, previous) {
   if (controller) {
     if (document.activeElement !== $("ff-reference")) $("ff-reference").checked = !!(controller.reference_ff && controller.reference_ff.enabled);
     if (document.activeElement !== $("ff-disturbance")) $("ff-disturbance").checked = !!(controller.disturbance_ff && controller.disturbance_ff.enabled);
+    showCompensators(controller, app.live);
   }
   showTiming(state.timing);
 }
@@ -199,7 +201,9 @@ function wireBench() {
   $("start-run").onclick = () => act("Start run", async () => {
     const id = Number($("run-profile").value);
     if (!id) throw new Error("pick a profile first");
-    return post("/runs", { profile_id: id, allow_saturation: $("allow-saturation").checked });
+    // The compensators switched in the console before the run stay as they are for it.
+    const controller = compensatorSettings(current().bench && current().bench.controller);
+    return post("/runs", { profile_id: id, allow_saturation: $("allow-saturation").checked, controller });
   });
   const end = (label, command) => act(label, () => {
     const id = currentRunId();
@@ -252,6 +256,7 @@ $("password-form").addEventListener("submit", changePassword);
 $("password-cancel").onclick = leavePassword;
 for (const button of document.querySelectorAll("nav [data-view]")) button.onclick = () => { if (!go(button.dataset.view)) route(); };
 wireBench();
+wireCompensators();
 wireProfiles();
 wireRuns();
 wireDesign();

@@ -9,6 +9,8 @@
 // of every tick label it has drawn (text and position, up to 10,000, then it starts again):
 // labels sliding with run time would fill that cache every half a minute, and the page's
 // heap would swing by several MiB with it.
+import { compensating } from "./compensators.js";
+
 export const WINDOWS_S = [5, 15, 60];  // window lengths the operator can choose
 export const DEFAULT_WINDOW_S = 15;
 export const MAX_RENDER_HZ = 10;       // redraws per second at most (never more than the frame rate)
@@ -120,9 +122,10 @@ function webglKind() {
 export const TRACE_TYPE = webglKind();
 
 // Plot definitions: div id, title, y axis label (and y2 for a second axis), traces
-// [channel, label, axis]; force_error_n is the server's, from every sample of the loop.
+// [channel, label, axis, "compensated" for a trace shown only while a compensator is on]; force_error_n is the server's, from every sample of the loop.
 export const LIVE_PLOTS = [
-  { id: "plot-force", title: "Force", y: "force (N)", channels: [["force_ref_n", "force reference"], ["force_n", "force"]] },
+  // The drive (the reference the loop follows) shows only while a compensator is on.
+  { id: "plot-force", title: "Force", y: "force (N)", channels: [["force_ref_n", "force reference"], ["force_n", "force"], ["drive_n", "drive", undefined, "compensated"]] },
   { id: "plot-error", title: "Force error", y: "reference − force (N)", channels: [["force_error_n", "force error"]] },
   { id: "plot-valve", title: "Valve", y: "volts (V)", channels: [["command_v", "command"], ["spool_v", "spool"]], band: true },
   { id: "plot-position", title: "Test article", y: "position (mm)", y2: "estimated speed (mm/s)", channels: [["test_position_mm", "position"], ["test_velocity_est_mm_s", "estimated speed", "y2"]] },
@@ -164,6 +167,7 @@ export class LiveView {
     this.locus = { position: new Ring(locusCapacity), force: new Ring(locusCapacity) };
     this.runStartS = null;                 // bench time of the run's first sample, while one goes on
     this.loadRun = false;                  // whether that run has a virtual load (the locus plot shows only then)
+    this.compensated = false;              // whether a compensator is on (the drive trace shows only then)
     this.paused = false;
     this.lastTick = -1;
     this.dirty = false;
@@ -325,6 +329,7 @@ export class LiveView {
     const run = frame.bench && frame.bench.run;
     this.runStartS = run ? run.first_tick * frame.period_s : null;
     this.loadRun = Boolean(run && run.virtual_load);  // the stream says whether the run has a virtual load
+    this.compensated = compensating(frame.bench && frame.bench.controller);
     if (frame.buckets > 0 && frame.first_tick !== null) {
       if (frame.first_tick < this.lastTick) this.clear();   // ticks restarted
       const span = frame.last_tick - frame.first_tick + 1;
@@ -344,6 +349,19 @@ export class LiveView {
       this.dirty = true;
     }
     if (this.onFrame) this.onFrame(frame);
+  }
+
+  // The extent (max - min) of a channel over its last `seconds` (NaN without samples).
+  span(name, seconds) {
+    const ring = this.rings[name];
+    if (!ring || !ring.length) return NaN;
+    let lo = Infinity, hi = -Infinity;
+    for (let i = ring.lowerBound(ring.last() - seconds); i < ring.length; i++) {
+      const v = ring.v[ring.at(i)];
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+    }
+    return hi - lo;
   }
 
   pushLocus(t, position, force, b) {
@@ -377,7 +395,7 @@ export class LiveView {
       if (!zoomed || !(plot.id in this.origin)) this.origin[plot.id] = this.tEnd;
       const origin = this.origin[plot.id];
       const range = zoomed ? el.layout.xaxis.range.slice() : [-this.windowS, 0];
-      const data = plot.channels.map(([name, label, axis]) => {
+      const data = plot.channels.filter((channel) => channel[3] !== "compensated" || this.compensated).map(([name, label, axis]) => {
         const { x, y } = this.rings[name].window(origin + range[0], origin + range[1], origin);
         return { type: TRACE_TYPE, mode: "lines", name: label, x, y, line: { width: 1 }, ...(axis ? { yaxis: axis } : {}) };
       });
