@@ -10,6 +10,8 @@ Saves docs/screenshots/compensator-console.png.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from loadsim.analysis.harmonics import harmonic_error_pct
@@ -181,5 +183,49 @@ def test_apc_switched_on_in_the_console_brings_a_10_hz_sine_to_1_percent(new_pag
 
     page.get_by_role("button", name="Bench", exact=True).click()
     page.get_by_role("switch", name="Amplitude-phase control").uncheck()
+    page.locator("#compensator-state").filter(has_text="off").wait_for()
+    page.get_by_role("button", name="Release control").click()
+
+
+def test_pvc_switched_on_mid_run_brings_the_shipped_cyclic_profile_to_its_peaks_and_valleys(new_page, make_user, admin, tmp_path):
+    """The shipped cyclic profile (5 kN at 1 Hz about 2 kN, 20 cycles) started without a
+    compensator; peak-valley control switched on in the console after three cycles. The report's
+    cycles before the switch miss a peak or a valley by more than 1 % of the amplitude; the last
+    cycle is within 1 % and at most half the error before the switch."""
+    (shipped,) = [p for p in admin.get("/profiles").json() if p["name"] == "Cyclic 5 kN at 1 Hz about a 2 kN preload"]
+    username, password = make_user("operator")
+    page = new_page()
+    log_in(page, username, password)
+    settle_idle(page)
+    page.get_by_role("button", name="Take control").click()
+    page.locator("#hdr-lease").filter(has_text=username).wait_for()
+    page.get_by_label("Profile", exact=True).select_option(str(shipped["id"]))
+    assert not page.get_by_role("switch", name="Peak-valley control").is_checked()
+    start_run(page)
+    run_id = _run_id(page)
+    page.wait_for_function("() => Number(document.getElementById('live-time').textContent) >= 4.6", timeout=30_000)  # 3 cycles
+    page.get_by_role("switch", name="Peak-valley control").check()
+    page.locator("#compensator-state").filter(has_text="Peak-valley control on").wait_for()
+    page.wait_for_function(f"() => ({FORCE_TRACES})().some((t) => t.name === 'drive')")
+    run = wait_run_final(admin, run_id, 90)
+    assert run["state"] == "done"
+    (switch,) = run["settings_history"]
+    assert switch["change"]["peak_valley_control"]["enabled"] is True and switch["time_s"] >= 4.5
+
+    report = _report(page, run_id, tmp_path)
+    section = report.locator("section").filter(has=report.locator("h2", has_text="Compensator"))
+    assert "peak-valley control" in section.inner_text() and f"on at {switch['time_s']:g} s" in section.inner_text()
+    cycles = json.loads(section.locator("details", has_text="Every cycle").locator("pre").text_content())
+    report.close()
+    assert len(cycles) == 20
+
+    def worst(cycle):
+        return max(abs(cycle["peak error (%)"]), abs(cycle["valley error (%)"]))
+
+    before = [worst(c) for c in cycles if c["start (s)"] + 1.0 <= switch["time_s"]]
+    assert before and max(before) > 1.0, before
+    assert worst(cycles[-1]) <= 1.0 and worst(cycles[-1]) <= 0.5 * max(before), (cycles[-1], before)
+    page.get_by_role("button", name="Bench", exact=True).click()
+    page.get_by_role("switch", name="Peak-valley control").uncheck()
     page.locator("#compensator-state").filter(has_text="off").wait_for()
     page.get_by_role("button", name="Release control").click()
