@@ -134,6 +134,24 @@ def test_a_run_without_a_compensator_has_no_section():
     bench, profile, record, run = _recorded(SINE_10HZ)
     assert online_compensator(run) is None
     assert _section(bench, profile, record, run) is None
+    run.compensator = {"kind": "none"}  # a record that says none ran
+    assert _section(bench, profile, record, run) is None
+
+
+def test_a_run_that_played_a_drive_has_the_section_without_online_figures():
+    bench, profile, record, run = _recorded(SINE_10HZ)
+    run.compensator = {"kind": "drive", "drive_id": 7}
+    section = _section(bench, profile, record, run)
+    assert "a stored drive (drive iteration)" in section.html and "drive_id" in section.html
+    assert "Error per cycle" not in section.html and "saturation check" in section.html
+
+
+def test_a_run_ended_early_has_the_cycles_it_ran_and_no_saturation_check(apc_run):
+    bench, profile, record, run = apc_run
+    early = type(record)(record.period_s, record.samples[:1500], record.first_tick)
+    section = _section(bench, profile, early, run)
+    (errors,) = [trace["y"] for trace in _figure(section.html, f"{run.id}-compensator-cycles")["data"]]
+    assert len(errors) == 15 and "saturation check" not in section.html  # 1.5 s of the sine (its fade-in is part of it)
 
 
 def test_a_stored_runs_report_places_the_section_before_the_plots(migrated_engine, apc_run):

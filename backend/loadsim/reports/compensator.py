@@ -26,12 +26,23 @@ ONLINE = {
 _BY_NAME = {name: key for key, (name, _) in ONLINE.items()}
 
 
+#: What a run's compensator record may name besides the online ones.
+_OTHER_TITLES = {"drive": "a stored drive (drive iteration)"}
+
+
+def _kind(recorded: dict) -> str | None:
+    return recorded.get("kind") or recorded.get("method") or recorded.get("name")
+
+
 def _record(run: Run) -> dict | None:
-    """The run's own compensator record (which ran, its final state), on runs that carry one."""
+    """The run's own compensator record (which ran, its final state), on runs that carry one and
+    ran a compensator (older runs have no record; one that names none is none)."""
     recorded = getattr(run, "compensator", None)
     if isinstance(recorded, str):
-        return {"kind": recorded}
-    return recorded if isinstance(recorded, dict) else None
+        recorded = {"kind": recorded}
+    if not isinstance(recorded, dict) or _kind(recorded) in (None, "none"):
+        return None
+    return recorded
 
 
 def _switches(run: Run, key: str) -> list[tuple[float, bool]]:
@@ -49,8 +60,7 @@ def online_compensator(run: Run) -> str | None:
     names it where it has one; else the one enabled at the start or switched on by a change."""
     recorded = _record(run)
     if recorded is not None:
-        kind = recorded.get("kind") or recorded.get("method") or recorded.get("name")
-        return _BY_NAME.get(kind)
+        return _BY_NAME.get(_kind(recorded))
     for key in ONLINE:
         if (run.controller.get(key) or {}).get("enabled") or any(on for _, on in _switches(run, key)):
             return key
@@ -126,17 +136,19 @@ def compensator_section(
     key = online_compensator(run)
     if key is None and recorded is None:
         return None
-    title = ONLINE[key][1] if key is not None else f"{recorded.get('kind', 'a compensator')}"
+    title = ONLINE[key][1] if key is not None else _OTHER_TITLES.get(_kind(recorded), str(_kind(recorded)))
     rows = np.asarray(rows, dtype=np.float64)
     n = min(len(rows), sample_count(profile, run.period_s))
     target, drive = rows[:n, SIGNALS.index("force_ref_n")], rows[:n, SIGNALS.index("drive_n")]
     force, force_name = _force(rows[:n])
-    started = bool(key and (run.controller.get(key) or {}).get("enabled"))
-    switched = _switches(run, key) if key else []
-    overview = [
-        ("compensator", title),
-        ("on at the start", "yes" if started else "no"),
-        ("switched during the run", ", ".join(f"{'on' if on else 'off'} at {t:g} s" for t, on in switched) or "never"),
+    overview = [("compensator", title)]
+    if key is not None:
+        switched = _switches(run, key)
+        overview += [
+            ("on at the start", "yes" if (run.controller.get(key) or {}).get("enabled") else "no"),
+            ("switched during the run", ", ".join(f"{'on' if on else 'off'} at {t:g} s" for t, on in switched) or "never"),
+        ]
+    overview += [
         ("largest |drive - target| (N)", float(np.max(np.abs(drive - target))) if n else None),
         ("figures judged on", force_name),
         ("noise floor, force sensor 1 sigma (N)", bench.sensors.force_noise_std_n),
@@ -146,11 +158,12 @@ def compensator_section(
         body += f"<h4>Settings at the start</h4>{table(sorted((run.controller.get(key) or {}).items()))}"
     if recorded is not None:
         body += json_block(recorded, "The run's compensator record (JSON)")
-    if n:
+    if n == sample_count(profile, run.period_s):  # the whole drive (a run ended early has only part of it)
         feasibility = drive_feasibility(bench, profile, drive)
         body += "<h4>The drive's own saturation check</h4>" + table(
             [("feasible", "yes" if feasibility.feasible else "no"), ("least margin", feasibility.min_margin)]
         )
+    if n:
         body += "<h4>Target, drive and force</h4>" + _drive_plot(run, shown_time_s, shown, force_name)
     if key is not None and n:
         cycle_rows, note = _cycle_rows(key, profile, run.period_s, target, force)
