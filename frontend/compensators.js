@@ -6,16 +6,16 @@
 import { ApiError, put } from "./api.js";
 import { $, el, refusal, say } from "./ui.js";
 
-// Settings key, switch label, limits [field, label, hint, step].
-export const COMPENSATORS = [
+// Settings key, switch label, limits [field, label, hint, step]; their bounds are the server's (a 422 states them).
+const COMPENSATORS = [
   ["amplitude_phase_control", "Amplitude-phase control", [
-    ["max_gain", "max amplitude gain", "> 1, at most 5", "0.1"],
-    ["max_phase_deg", "max phase shift (deg)", "up to 90", "1"],
+    ["max_gain", "max amplitude gain", "drive over target", "0.1"],
+    ["max_phase_deg", "max phase shift (deg)", "drive from target", "1"],
     ["tolerance_pct", "tolerance (%)", "first-harmonic error", "0.1"],
   ]],
   ["peak_valley_control", "Peak-valley control", [
-    ["max_amplitude_gain", "max amplitude correction", "fraction, up to 1", "0.05"],
-    ["max_mean_shift_n", "max mean shift (N)", "up to 20000", "50"],
+    ["max_amplitude_gain", "max amplitude correction", "fraction of the amplitude", "0.05"],
+    ["max_mean_shift_n", "max mean shift (N)", "of the drive's mean", "50"],
     ["tolerance_pct", "tolerance (%)", "peaks and valleys", "0.1"],
   ]],
 ];
@@ -28,7 +28,7 @@ const switchId = (key) => fieldId(key, "enabled");
 
 let shown = "";  // the settings last written into the fields (changed by the server, not by typing)
 
-export function buildCompensators() {
+function buildCompensators() {
   const group = $("compensators");
   group.replaceChildren(
     el("legend", {}, "Online compensator: one at a time (switching one on switches the other off)"),
