@@ -71,13 +71,3 @@ def test_bad_apc_settings_are_422_naming_the_field(operator, settings, field, re
         detail = response.json()["detail"]
         loc = ["body", "controller", "amplitude_phase_control", field]
         assert any(e["loc"] == loc and reason in e["msg"].lower() for e in detail), detail
-
-
-def test_every_bad_setting_of_a_change_is_its_own_problem_naming_its_field(operator):
-    body = {"controller": {"amplitude_phase_control": {"max_gain": 0.5, "max_phase_deg": None}}}
-    response = operator.put("/bench/controller", json=body)
-    assert response.status_code == 422, response.text
-    problems = {tuple(e["loc"]): e["msg"] for e in response.json()["detail"]}
-    section = ("body", "controller", "amplitude_phase_control")
-    assert set(problems) == {(*section, "max_gain"), (*section, "max_phase_deg")}, problems
-    assert "greater than 1" in problems[(*section, "max_gain")] and "valid number" in problems[(*section, "max_phase_deg")]

@@ -362,7 +362,19 @@ def _compensate(args) -> tuple[dict, str]:
     return out, "\n".join(lines)
 
 
+def _cycles_per_block(samples_per_cycle: float) -> int:
+    """The fewest whole cycles (at most 10) that span a whole number of samples."""
+    return next((k for k in range(1, 11) if abs(k * samples_per_cycle - round(k * samples_per_cycle)) < 1e-6), 10)
+
+
 _ONLINE = {"apc": ("amplitude_phase_control", "amplitude-phase control"), "pvc": ("peak_valley_control", "peak-valley control")}
+
+
+def _peak_valley_pct(target, force) -> tuple[float, float]:
+    """(peak, valley) errors of ``force`` against ``target`` over whole cycles, target - force in
+    % of the target's amplitude."""
+    amplitude_n = 0.5 * float(target.max() - target.min())
+    return 100.0 * float(target.max() - force.max()) / amplitude_n, 100.0 * float(target.min() - force.min()) / amplitude_n
 
 
 def _compensate_online(args, bench, profile) -> tuple[dict, str]:
@@ -372,9 +384,10 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     the noise-free force (force_true_n)."""
     import numpy as np
 
-    from loadsim.analysis.cycles import cycle_blocks, peak_valley_error_pct
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
     from loadsim.analysis.predict import predict
+    from loadsim.controller.compensator import commanded_hz
+    from loadsim.profiles import sample_profile
 
     key, title = _ONLINE[args.method]
     freq_hz = sine_frequency_hz(profile)
@@ -387,11 +400,14 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     bench = bench.model_copy(update={"controller": bench.controller.model_copy(update=settings)})
     record = predict(bench, profile)
     period_s = bench.controller.period_s
-    block, blocks = cycle_blocks(profile, period_s, freq_hz)
+    samples_per_cycle = 1.0 / (freq_hz * period_s)
+    block = _cycles_per_block(samples_per_cycle)
     target, force, true_force = record.channel("force_ref_n"), record.channel("force_n"), record.channel("force_true_n")
+    cyclic = commanded_hz(profile, sample_profile(profile, period_s)) > 0.0
+    start, stop = int(np.argmax(cyclic)), cyclic.size - int(np.argmax(cyclic[::-1]))  # the sines' first and past their last sample
     rows = []
-    for index, part in enumerate(blocks):
-        lo, hi = part.start, part.stop
+    for index in range(int((stop - start) / (block * samples_per_cycle) + 1e-9)):
+        lo, hi = (start + int(round(k * block * samples_per_cycle)) for k in (index, index + 1))
         error = target[lo:hi] - force[lo:hi]
         row = {
             "index": index,
@@ -400,7 +416,7 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
             "harmonic_error_pct": harmonic_error_pct(target[lo:hi], force[lo:hi], period_s, freq_hz),
         }
         if args.method == "pvc":
-            row["peak_error_pct"], row["valley_error_pct"] = peak_valley_error_pct(target[lo:hi], true_force[lo:hi])
+            row["peak_error_pct"], row["valley_error_pct"] = _peak_valley_pct(target[lo:hi], true_force[lo:hi])
         rows.append(row)
     if not rows:
         raise ConfigError(f"--method {args.method}: “{profile.name}” holds fewer than {block} cycles of {freq_hz:g} Hz")
