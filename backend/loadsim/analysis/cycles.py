@@ -8,27 +8,20 @@ import numpy as np
 from loadsim.controller.compensator import commanded_hz
 from loadsim.profiles import Profile, sample_profile
 
-__all__ = ["cycle_blocks", "cycles_per_block", "peak_valley_error_pct"]
+__all__ = ["cycles", "peak_valley_error_pct"]
 
 
-def cycles_per_block(samples_per_cycle: float) -> int:
-    """The fewest whole cycles (at most 10) that span a whole number of samples."""
-    return next((k for k in range(1, 11) if abs(k * samples_per_cycle - round(k * samples_per_cycle)) < 1e-6), 10)
-
-
-def cycle_blocks(profile: Profile, period_s: float, freq_hz: float) -> tuple[int, list[slice]]:
-    """(cycles per block, the blocks): consecutive blocks of whole cycles of ``freq_hz`` from the
-    profile's first sine sample, each a whole number of samples, over the sines' span."""
+def cycles(profile: Profile, period_s: float, freq_hz: float) -> list[slice]:
+    """Consecutive whole cycles of ``freq_hz`` from the profile's first sine sample over the
+    sines' span, each bounded to the nearest sample (a period need not be a whole number of
+    samples: :func:`loadsim.analysis.harmonics.first_harmonic` fits over fractional periods)."""
     samples_per_cycle = 1.0 / (freq_hz * period_s)
-    block = cycles_per_block(samples_per_cycle)
     cyclic = commanded_hz(profile, sample_profile(profile, period_s)) > 0.0
     if not cyclic.any():
-        return block, []
+        return []
     start, stop = int(np.argmax(cyclic)), cyclic.size - int(np.argmax(cyclic[::-1]))  # the sines' first and past their last sample
-    bounds = [
-        start + int(round(k * block * samples_per_cycle)) for k in range(int((stop - start) / (block * samples_per_cycle) + 1e-9) + 1)
-    ]
-    return block, [slice(lo, hi) for lo, hi in zip(bounds, bounds[1:], strict=False)]
+    bounds = [start + int(round(k * samples_per_cycle)) for k in range(int((stop - start) / samples_per_cycle + 1e-9) + 1)]
+    return [slice(lo, hi) for lo, hi in zip(bounds, bounds[1:], strict=False)]
 
 
 def peak_valley_error_pct(target: np.ndarray, force: np.ndarray) -> tuple[float, float]:

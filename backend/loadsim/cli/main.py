@@ -368,13 +368,6 @@ def _compensate(args) -> tuple[dict, str]:
 _ONLINE = {"apc": ("amplitude_phase_control", "amplitude-phase control"), "pvc": ("peak_valley_control", "peak-valley control")}
 
 
-def _peak_valley_pct(target, force) -> tuple[float, float]:
-    """(peak, valley) errors of ``force`` against ``target`` over whole cycles, target - force in
-    % of the target's amplitude."""
-    amplitude_n = 0.5 * float(target.max() - target.min())
-    return 100.0 * float(target.max() - force.max()) / amplitude_n, 100.0 * float(target.min() - force.min()) / amplitude_n
-
-
 def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     """An online compensator (``--method apc`` or ``pvc``) over one run of the profile on the
     simulated bench (its sensor noise, seeded with the bench's seed: one repeat); an iteration
@@ -383,10 +376,9 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     it, else on the measured force; the noise floor is reported beside them."""
     import numpy as np
 
+    from loadsim.analysis.cycles import cycles, peak_valley_error_pct
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
     from loadsim.analysis.predict import predict
-    from loadsim.controller.compensator import commanded_hz
-    from loadsim.profiles import sample_profile
 
     key, title = _ONLINE[args.method]
     freq_hz = sine_frequency_hz(profile)
@@ -399,24 +391,20 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     bench = bench.model_copy(update={"controller": bench.controller.model_copy(update=settings)})
     record = predict(bench, profile)
     period_s = bench.controller.period_s
-    samples_per_cycle = 1.0 / (freq_hz * period_s)
     target = record.channel("force_ref_n")
     judged_on = "force_n" if np.isnan(record.channel("force_true_n")).all() else "force_true_n"
     force = record.channel(judged_on)
-    cyclic = commanded_hz(profile, sample_profile(profile, period_s)) > 0.0
-    start, stop = int(np.argmax(cyclic)), cyclic.size - int(np.argmax(cyclic[::-1]))  # the sines' first and past their last sample
     rows = []
-    for index in range(int((stop - start) / samples_per_cycle + 1e-9)):  # one iteration per cycle, to the nearest sample
-        lo, hi = (start + int(round(k * samples_per_cycle)) for k in (index, index + 1))
-        error = target[lo:hi] - force[lo:hi]
+    for index, cycle in enumerate(cycles(profile, period_s, freq_hz)):
+        error = target[cycle] - force[cycle]
         row = {
             "index": index,
             "cycles": index + 1,
             "rms_error_n": float(np.sqrt(np.mean(error**2))),
-            "harmonic_error_pct": harmonic_error_pct(target[lo:hi], force[lo:hi], period_s, freq_hz),
+            "harmonic_error_pct": harmonic_error_pct(target[cycle], force[cycle], period_s, freq_hz),
         }
         if args.method == "pvc":
-            row["peak_error_pct"], row["valley_error_pct"] = _peak_valley_pct(target[lo:hi], force[lo:hi])
+            row["peak_error_pct"], row["valley_error_pct"] = peak_valley_error_pct(target[cycle], force[cycle])
         rows.append(row)
     if not rows:
         raise ConfigError(f"--method {args.method}: “{profile.name}” holds no whole cycle of {freq_hz:g} Hz")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loadsim.analysis.cycles import cycle_blocks, peak_valley_error_pct
+from loadsim.analysis.cycles import cycles, peak_valley_error_pct
 from loadsim.analysis.drive_iteration import drive_feasibility
 from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
 from loadsim.channels import SIGNALS
@@ -68,13 +68,12 @@ def _force(rows: np.ndarray) -> tuple[np.ndarray, str]:
 
 
 def _cycle_rows(key: str, profile: Profile, period_s: float, target: np.ndarray, force: np.ndarray) -> tuple[list[tuple], str]:
-    """(rows per block of cycles, a note): the first-harmonic error (APC) or the peak and valley
-    errors (PVC) of every block of whole cycles of the profile's sine."""
+    """(rows per cycle, a note): the first-harmonic error (APC) or the peak and valley errors
+    (PVC) of every whole cycle of the profile's sine."""
     freq_hz = sine_frequency_hz(profile)
     if freq_hz is None:
         return [], "No per-cycle figures: the profile is not sines of one frequency."
-    block, blocks = cycle_blocks(profile, period_s, freq_hz)
-    blocks = [part for part in blocks if part.stop <= min(target.size, force.size)]
+    blocks = [part for part in cycles(profile, period_s, freq_hz) if part.stop <= min(target.size, force.size)]
     rows = []
     for index, part in enumerate(blocks):
         start_s = part.start * period_s
@@ -82,8 +81,7 @@ def _cycle_rows(key: str, profile: Profile, period_s: float, target: np.ndarray,
             rows.append((index, start_s, harmonic_error_pct(target[part], force[part], period_s, freq_hz)))
         else:
             rows.append((index, start_s, *peak_valley_error_pct(target[part], force[part])))
-    cycles = "cycle" if block == 1 else f"block of {block} cycles"
-    return rows, f"Per {cycles} of {freq_hz:g} Hz, from the first sine sample."
+    return rows, f"Per cycle of {freq_hz:g} Hz, from the first sine sample."
 
 
 def _cycle_plot(run: Run, key: str, rows: list[tuple]) -> str:
