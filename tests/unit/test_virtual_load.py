@@ -327,6 +327,18 @@ def test_simulate_json_gives_the_virtual_load_metrics():
     assert 0 < result["virtual_load_error_rms_n"] < 0.06 * 300 * 5 / math.sqrt(2)
 
 
+
+def test_a_run_ended_before_a_whole_cycle_has_no_rendered_stiffness(bench):
+    """A run tripped within its first cycle (a stream stale at once, say) has too little record to
+    render a stiffness at the motion's frequency: the keys are absent, the error is still there."""
+    profile = load_profile(SPRING_2HZ)
+    record = predict(bench, profile)
+    short = Record(record.period_s, record.samples[: int(0.2 / record.period_s)], meta=record.meta)
+    metrics = virtual_load_metrics(short, profile)
+    assert "rendered_stiffness_n_per_mm" not in metrics and "rendered_phase_deg" not in metrics
+    assert "virtual_load_error_rms_n" in metrics
+    assert "rendered_stiffness_n_per_mm" in virtual_load_metrics(record, profile)
+
 _COMPILED_LOADS = sorted(set(HIL.glob("*.yaml")) - set(HIL.glob("fmu-*.yaml")) - set(HIL.glob("stream-*.yaml")))
 
 

@@ -140,7 +140,8 @@ def virtual_load_metrics(record: Record, profile: Profile) -> dict:
     first harmonic of the article's displacement toward the load actuator (minus
     test_position_mm, the virtual load's convention): its magnitude ``rendered_stiffness_n_per_mm``
     and its phase ``rendered_phase_deg`` (0 for a pure spring, positive for a damper's lead).
-    Any other motion has no single frequency to render at, and these two keys are absent. A
+    Any other motion has no single frequency to render at, nor a run that ended before a whole
+    cycle of it, and these two keys are absent. A
     spring-damper-mass against a swept motion (chirp or multisine) gets the dual-ten band of its
     rendered impedance measured from the sweep: ``rendered_dual_ten_gain_hz`` (within 1 dB of the
     commanded) and ``rendered_dual_ten_phase_hz`` (within 10 degrees), from the low end.
@@ -154,7 +155,7 @@ def virtual_load_metrics(record: Record, profile: Profile) -> dict:
         "virtual_load_error_on_truth": on_truth(record),
     }
     freq_hz = motion_frequency_hz(profile)
-    if freq_hz is not None:
+    if freq_hz is not None and len(range(len(record))[steady]) * record.period_s * freq_hz >= 1.0:  # a run ended early may hold no cycle
         force = first_harmonic(record.channel("force_n")[steady], record.period_s, freq_hz)
         motion = first_harmonic(-record.channel("test_position_mm")[steady], record.period_s, freq_hz)
         rendered = force / motion
