@@ -79,6 +79,11 @@ def store_release(typingctx, array, index, value):
     return sig, codegen
 
 
+#: The entries found so far, by function and argument types: numba's own look-up of a compiled
+#: signature costs some 30 us, and the worker asks for its entries again at every command.
+_ENTRIES: dict[tuple, object] = {}
+
+
 def entry(function, *args):
     """The machine code of ``function`` (an ``@njit`` dispatcher) for the types of ``args``.
 
@@ -88,4 +93,9 @@ def entry(function, *args):
     same arrays (or arrays of the same dtype, layout and dimensions), tuples of the same
     types, and Python ``bool``, ``int`` or ``float`` scalars where ``args`` had them.
     """
-    return function.compile(tuple(function.typeof_pyval(arg) for arg in args))
+    signature = tuple(function.typeof_pyval(arg) for arg in args)
+    key = (function, signature)
+    found = _ENTRIES.get(key)
+    if found is None:
+        found = _ENTRIES[key] = function.compile(signature)
+    return found

@@ -57,6 +57,31 @@ def test_round_trip(tmp_path):
     assert contents.record(0.002).period_s == 0.002
 
 
+def test_a_close_without_waiting_leaves_the_file_whole_and_fsyncs_on_a_thread(tmp_path, monkeypatch):
+    """``close(end, wait=False)`` returns with every row and the trailer in the file, readable at
+    once, while the fsync (held back here) is still to come on another thread; then the file is closed."""
+    synced, release = [], threading.Event()
+
+    def slow_fsync(fd):
+        assert release.wait(10)
+        synced.append(threading.current_thread().name)
+
+    monkeypatch.setattr("loadsim.runtime.journal.os.fsync", slow_fsync)
+    path = tmp_path / "run.journal"
+    writer = JournalWriter(path, HEADER)
+    for tick in range(30):
+        writer.append(tick, _rows([tick])[0])
+    writer.close({"end_state": "done", "rows": 30}, wait=False)
+    contents = read_journal(path)
+    assert contents.trailer == {"end_state": "done", "rows": 30} and contents.ticks.tolist() == list(range(30))
+    assert synced == []  # the fsync has not happened, yet close returned
+    [thread] = [t for t in threading.enumerate() if t.name == "journal-sync"]
+    assert not thread.daemon  # the process waits for it before it exits
+    release.set()
+    thread.join(10)
+    assert synced == ["journal-sync"]
+
+
 def test_buffer_full_flushes_by_itself_and_flush_if_due_paces(tmp_path):
     path = tmp_path / "run.journal"
     writer = JournalWriter(path, HEADER, buffer_rows=8)

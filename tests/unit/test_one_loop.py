@@ -11,10 +11,12 @@ import pytest
 
 from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
+from loadsim.channels import SIGNALS
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile, load_profile
 from loadsim.runtime.external_load import open_external
 from loadsim.runtime.journal import read_journal
+from loadsim.runtime.ring import TraceRing
 from loadsim.runtime.worker import Worker
 from tests.conftest import BENCHES, REPO
 from tests.virtual_loads import fmu_profile
@@ -60,14 +62,17 @@ def test_worker_record_equals_the_prediction(tmp_path, name, overrides, load_awa
     _assert_worker_record_equals(expected, bench, profile, tmp_path)
 
 
-def _assert_worker_record_equals(expected, bench, profile, journal_dir):
-    """The worker's record of ``profile`` on the simulated bench starts with ``expected``, sample for sample."""
-    worker = Worker(bench, SimulatedBench(bench), journal_dir)
+def _assert_worker_record_equals(expected, bench, profile, journal_dir, ring=None, rehearse=False):
+    """The worker's record of ``profile`` on the simulated bench starts with ``expected``, sample
+    for sample; with ``rehearse``, the worker rehearses every tick before it (as the paced loop does)."""
+    worker = Worker(bench, SimulatedBench(bench), journal_dir, ring=ring)
     worker.connect()
     run_id = worker.command("start", {"run": {"profile": profile.model_dump(mode="json")}})["run_id"]
     for _ in range(len(expected) + 20_000):
         if worker.run is None:
             break
+        if rehearse:
+            worker.rehearse()
         worker.tick()
     assert worker.last_run["end_state"] == "done"
     record = read_journal(journal_dir / f"{run_id}.journal").record(bench.controller.period_s)
@@ -75,7 +80,8 @@ def _assert_worker_record_equals(expected, bench, profile, journal_dir):
     np.testing.assert_array_equal(record.samples[: len(expected)], expected.samples)
     assert expected.channel("virtual_load_n").any() == (profile.virtual_load is not None)
     assert np.isfinite(expected.channel("force_true_n")).all()
-    compensated = bench.controller.peak_valley_control.enabled  # without a compensator the drive is the target
+    controller = bench.controller  # without a compensator the drive is the target
+    compensated = controller.peak_valley_control.enabled or controller.amplitude_phase_control.enabled
     assert (expected.channel("drive_n") != expected.channel("force_ref_n")).any() == compensated
 
 
@@ -92,6 +98,32 @@ def test_worker_record_equals_the_prediction_with_an_fmu_load(tmp_path, spring_f
         external.close()
     assert np.abs(expected.channel("virtual_load_n")).max() > 500
     _assert_worker_record_equals(expected, bench, profile, tmp_path)
+
+
+def test_rehearsals_change_nothing_the_worker_records_or_holds(tmp_path):
+    """A rehearsal before every tick (noisy sensors, a trace ring) leaves the record equal to the
+    prediction, and leaves every array the tick works on (its state, the plant's, the controller's,
+    the interlocks', the compensators', the ring's counter) byte for byte as it was."""
+    bench = load_bench(BENCHES / "metu-2014.yaml", ["controller.amplitude_phase_control.enabled=true"])
+    assert bench.sensors.force_noise_std_n > 0
+    profile = load_profile(THESIS / "loading-3kn-5hz.yaml")
+    ring = TraceRing.create(None, 4096, len(SIGNALS))
+    try:
+        _assert_worker_record_equals(predict(bench, profile), bench, profile, tmp_path, ring=ring, rehearse=True)
+        worker = Worker(bench, SimulatedBench(bench), tmp_path, ring=ring)
+        worker.connect()
+        worker.command("start", {"run": {"profile": profile.model_dump(mode="json"), "run_id": "held"}})
+        for _ in range(500):
+            worker.tick()
+        held = [worker._k, worker.io.state, worker._reading, worker._cstate, worker._monitor.state, worker._compensator, worker._row]
+        held += [*ring.arrays, *worker.run.journal.buffer]
+        before = [a.copy() for a in held]
+        worker.rehearse()
+        for a, b in zip(held, before, strict=True):
+            np.testing.assert_array_equal(a, b)
+    finally:
+        ring.close()
+        ring.unlink()
 
 
 def test_real_time_run_gives_the_metrics_of_simulate(tmp_path):

@@ -1,11 +1,12 @@
 """The loop's timing statistics: bounded histograms whose percentiles stay within 0.5 %."""
 
+import time
 import tracemalloc
 
 import numpy as np
 import pytest
 
-from loadsim.runtime.timing import Histogram, TimingStats
+from loadsim.runtime.timing import Histogram, Pacer, TimingStats
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -50,3 +51,19 @@ def test_timing_stats_stay_small_and_count_every_tick_at_4_khz():
     assert summary["period_jitter_us"]["p50"] == pytest.approx(2.0, rel=0.005)
     assert summary["tick_cost_us"]["p99"] == pytest.approx(20.0, rel=0.005)
     assert summary["breakdown_us"]["flush"]["p50"] == pytest.approx(40.0, rel=0.005)
+
+
+def test_the_pacer_warms_once_a_period_shortly_before_the_deadline():
+    """``wait(warm)`` calls ``warm`` once per period, not before ``warm_lead_s`` ahead of the
+    deadline and before it returns; without it the pacer waits as before."""
+    pacer = Pacer(0.002, spin_s=500e-6, warm_lead_s=200e-6)
+    pacer.restart()
+    calls = []
+    for _ in range(20):
+        deadline_ns = pacer.deadline_ns + pacer.period_ns
+        pacer.wait(lambda: calls.append(time.perf_counter_ns()))
+        returned_ns = time.perf_counter_ns()
+        assert len(calls) == 1 and deadline_ns - pacer.warm_lead_ns <= calls[0] <= returned_ns
+        calls.clear()
+    period_s, _ = pacer.wait()
+    assert period_s > 0

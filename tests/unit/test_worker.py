@@ -695,7 +695,7 @@ class NoPacer:
     def restart(self) -> None:
         pass
 
-    def wait(self):
+    def wait(self, warm=None):
         return 0.001, False
 
 
@@ -855,3 +855,26 @@ def test_a_status_between_ticks_leaves_the_tick_bound(rig, monkeypatch):
     rig.worker.command("abort")
     assert rebinds == [1]
     rig.finish()
+
+
+def test_a_runs_end_is_split_the_controller_restored_a_tick_later_or_before_a_command(rig, monkeypatch):
+    """The tick that completes the unload ends the run (valve off, the summary, the whole journal;
+    its fsync on a thread) but leaves the closed loop's redesign and the rebind, together some
+    0.5 ms, to the next tick's ``after_tick``, or to a command that comes before it."""
+    designs: list[int] = []
+    design = worker_module.design_controller
+    monkeypatch.setattr(worker_module, "design_controller", lambda *a, **kw: designs.append(1) or design(*a, **kw))
+    for then in ("tick", "command"):
+        rig.start(hold(duration_s=0.05), run_id=then)
+        designs.clear()
+        rig.tick_until(lambda: rig.worker.run is None)
+        contents, record = rig.journal()
+        assert contents.trailer["end_state"] == "done" and len(record) == rig.worker.last_run["rows"]
+        assert rig.worker.status().valve_enabled is False and designs == []
+        if then == "tick":
+            rig.ticks(1)
+        else:
+            rig.worker.command("heartbeat")
+        assert designs == [1]
+        rig.ticks(5)
+        assert designs == [1]

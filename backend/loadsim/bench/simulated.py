@@ -20,7 +20,7 @@ from loadsim.compiled import njit
 from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
 
-__all__ = ["SimulatedBench", "SimulatedIO", "read", "write"]
+__all__ = ["SimulatedBench", "SimulatedIO", "copy_state", "read", "write"]
 
 
 class SimulatedIO(NamedTuple):
@@ -61,6 +61,20 @@ def write(io, command_v, setpoint_mm, setpoint_speed_mm_s, valve_enabled):
     delay.shift(io.command_ring, io.command_head, io.command)
     applied = 0.0 if io.safe[0] else io.command[0]
     plant.step(io.state, applied, setpoint_mm, setpoint_speed_mm_s, io.plant, io.period_s, io.substeps, io.work)
+
+
+@njit(cache=True)
+def copy_state(src, dst):
+    """Copy everything :func:`read` and :func:`write` change from one SimulatedIO into another of the same shapes."""
+    dst.state[:] = src.state
+    dst.work[:] = src.work
+    dst.safe[:] = src.safe
+    dst.command[:] = src.command
+    dst.command_ring[:] = src.command_ring
+    dst.command_head[:] = src.command_head
+    dst.measurement_ring[:] = src.measurement_ring
+    dst.measurement_head[:] = src.measurement_head
+    dst.primed[:] = src.primed
 
 
 class SimulatedBench(BenchIO):
@@ -115,3 +129,9 @@ class SimulatedBench(BenchIO):
     def safe(self) -> None:
         """Null the model's valve until the next ``configure``."""
         self.io.safe[0] = True
+
+    def understudy(self) -> SimulatedIO:
+        """A SimulatedIO of the same types on arrays of its own (fill them with :func:`copy_state`),
+        its sensors noise-free: its reads draw nothing from the seeded noise generator."""
+        quiet = self.io.sensors._replace(force_noise_std_n=0.0, spool_noise_std_v=0.0, pressure_noise_std_mpa=0.0)
+        return SimulatedIO(*(x.copy() if isinstance(x, np.ndarray) else x for x in self.io._replace(sensors=quiet)))

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import struct
+import threading
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +18,8 @@ from loadsim.channels import SIGNALS
 from loadsim.compiled import njit
 
 __all__ = ["JournalWriter", "JournalContents", "JournalFormatError", "append_row", "read_journal"]
+
+log = logging.getLogger("loadsim.journal")
 
 MAGIC = b"LSJOURNL"
 VERSION = 1
@@ -151,8 +155,13 @@ class JournalWriter:
         self._due_s = now_s + interval_s
         return True
 
-    def close(self, end: dict) -> None:
-        """Flush, append the trailer (``end``: end state, timing ... as JSON), fsync, close."""
+    def close(self, end: dict, wait: bool = True) -> None:
+        """Flush, append the trailer (``end``: end state, timing ... as JSON), fsync, close.
+
+        With ``wait`` false the fsync and the close run on a thread of their own (not a daemon:
+        the process waits for it before it exits); the file is complete, for any reader, when
+        this returns, and only a kernel crash or a power cut before the fsync can lose its end.
+        """
         self.flush()
         text = json.dumps(end).encode("utf-8")
         frame = bytearray(_FRAME.size + len(text))
@@ -160,9 +169,23 @@ class JournalWriter:
         frame[_FRAME.size :] = text
         struct.pack_into("<I", frame, 20, _crc(memoryview(frame), len(text)))
         _write_all(self._fd, memoryview(frame))
-        os.fsync(self._fd)
-        os.close(self._fd)
-        self._fd = -1
+        fd, self._fd = self._fd, -1
+        if wait:
+            _sync_and_close(fd)
+        else:
+            threading.Thread(target=_sync_and_close, args=(fd, self.path), name="journal-sync").start()
+
+
+def _sync_and_close(fd: int, path: Path | None = None) -> None:
+    """fsync and close ``fd``; on a thread (``path`` given) a failure is logged, not raised."""
+    try:
+        os.fsync(fd)
+    except OSError:
+        if path is None:
+            raise
+        log.exception("journal %s: fsync failed; its rows are in the page cache", path)
+    finally:
+        os.close(fd)
 
 
 @njit(cache=True)

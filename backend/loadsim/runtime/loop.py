@@ -32,7 +32,7 @@ def run_paced(
     pacer.restart()
     clock = time.perf_counter_ns
     while not should_stop():
-        period_s, late = pacer.wait()
+        period_s, late = pacer.wait(worker.rehearse)
         start_ns = clock()
         try:
             worker.control_tick(late)

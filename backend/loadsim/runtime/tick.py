@@ -64,6 +64,7 @@ __all__ = [
     "simulated_observe",
     "simulated_continue",
     "simulated_resume",
+    "rehearse",
 ]
 
 #: An unload is complete once the reference is at zero and |force| stays below this ...
@@ -377,3 +378,25 @@ def simulated_resume(a):
     st = a.k[0]
     simulated.write(a.io, st.command_v, st.setpoint_mm, st.speed_mm_s, not st.valve_off)
     return record(a)
+
+
+@njit(cache=True)
+def rehearse(a, s):
+    """A dry run of :func:`simulated_tick` on ``s``, an understudy of ``a``: the same types, its
+    own arrays for everything a tick writes (the bench's from
+    :meth:`~loadsim.bench.simulated.SimulatedBench.understudy`, a scratch ring), the same ones
+    for what it only reads. ``a``'s state is copied into ``s`` first, so the dry run takes the
+    branches the next tick will and brings its code and data into the caches; ``a`` is not
+    changed, and the noise-free sensors draw no random number. Run shortly before a deadline,
+    it cuts the cost of a tick after a sleep to about that of back-to-back ticks."""
+    s.k[:] = a.k
+    simulated.copy_state(a.io, s.io)
+    s.reading[:] = a.reading
+    s.cstate[:] = a.cstate
+    s.istate[:] = a.istate
+    s.row[:] = a.row
+    s.ring_counters[0] = a.ring_counters[0]  # a scratch ring of its own size
+    s.journal_fill[:] = a.journal_fill
+    s.load_state[:] = a.load_state
+    s.compensator[:] = a.compensator
+    simulated_tick(s, False, math.nan)

@@ -14,6 +14,7 @@ import itertools
 import math
 import os
 import time
+from collections.abc import Callable
 
 __all__ = ["Histogram", "Pacer", "TimingStats", "request_realtime"]
 
@@ -144,7 +145,9 @@ class TimingStats:
 
 
 class Pacer:
-    """Absolute deadlines every ``period_s``: sleep, then spin the last ``spin_s``.
+    """Absolute deadlines every ``period_s``: sleep, then spin the last ``spin_s``; ``warm``,
+    given to :meth:`wait`, is called in the spin ``warm_lead_s`` before the deadline (a sleep
+    leaves the caches cold, and a tick after it cost several times a tick after a tick).
 
     With ``external`` the bench paces the loop (an I/O target whose frames arrive at its own
     rate, waited for in ``read``): the pacer does not sleep, it only measures. ``late_s`` is
@@ -152,10 +155,11 @@ class Pacer:
     4 kHz); a spin longer than the period is cut to the period.
     """
 
-    def __init__(self, period_s: float, spin_s: float = 150e-6, late_s: float = 0.0005, external: bool = False):
+    def __init__(self, period_s: float, spin_s: float = 150e-6, late_s: float = 0.0005, external: bool = False, warm_lead_s: float = 30e-6):
         self.external = external
         self.period_ns = round(period_s * 1e9)
         self.spin_ns = round(min(spin_s, period_s) * 1e9)
+        self.warm_lead_ns = round(min(warm_lead_s, spin_s, period_s) * 1e9)
         self.late_ns = round(late_s * 1e9)
         self.deadline_ns = time.perf_counter_ns()
         self.last_wake_ns = self.deadline_ns
@@ -165,8 +169,9 @@ class Pacer:
         self.deadline_ns = time.perf_counter_ns()
         self.last_wake_ns = self.deadline_ns
 
-    def wait(self) -> tuple[float, bool]:
-        """Sleep to the next deadline; return the measured period (s) and whether it was late.
+    def wait(self, warm: Callable[[], object] | None = None) -> tuple[float, bool]:
+        """Sleep to the next deadline (calling ``warm`` shortly before it); return the measured
+        period (s) and whether it was late.
 
         A tick later than a whole period is not made up: the deadline moves on.
         """
@@ -179,6 +184,10 @@ class Pacer:
         remaining = self.deadline_ns - time.perf_counter_ns() - self.spin_ns
         if remaining > 0:
             time.sleep(remaining / 1e9)
+        if warm is not None:
+            while time.perf_counter_ns() < self.deadline_ns - self.warm_lead_ns:
+                pass
+            warm()
         while time.perf_counter_ns() < self.deadline_ns:
             pass
         now = time.perf_counter_ns()

@@ -140,6 +140,7 @@ class Worker:
         self._row = np.empty(len(SIGNALS), dtype=np.float32)
         self._reading = np.zeros(sensors.READING_SIZE)
         self._simulated = isinstance(io, SimulatedBench)
+        self._understudy_io = io.understudy() if self._simulated else None
         self._bind()
 
     def _bind(self) -> None:
@@ -148,11 +149,10 @@ class Worker:
         Called after anything that changes them (every command, a run's end); it also
         compiles the tick for these argument types, or loads it, if not done yet.
         """
-        run, k = self.run, self._k[0]
-        k["has_run"] = run is not None
-        k["open_loop"] = run is not None and run.open_loop
-        k["samples"] = 0 if run is None else run.reference.size
-        k["unload_rate_n_per_s"] = self._monitor.limits.unload_rate_n_per_s
+        self._restore_due = False
+        run = self.run
+        self._bind_run()
+        self._k[0]["unload_rate_n_per_s"] = self._monitor.limits.unload_rate_n_per_s
         ring = _NO_RING if self.ring is None else self.ring.arrays
         journal = _NO_JOURNAL if run is None else run.journal.buffer
         samples = (_NO_SAMPLES, _NO_SAMPLES, _NO_SAMPLES) if run is None else (run.reference, run.frequency_hz, run.setpoint_mm)
@@ -174,8 +174,26 @@ class Worker:
             *load,
             self._compensator,
         )
-        self._external = None if run is None else run.external
         if self._simulated:
+            params, table, load_state = load
+            self._understudy = kernel.bind(
+                np.empty_like(self._k),
+                self._understudy_io,
+                np.empty_like(self._reading),
+                np.empty_like(self._cstate),
+                self._params,
+                np.empty_like(m.state),
+                m.params,
+                *samples,
+                np.empty_like(self._row),
+                *_NO_RING,
+                *(np.empty_like(x) for x in journal),
+                params,
+                table,
+                np.empty_like(load_state),
+                np.empty_like(self._compensator),
+            )
+            self._rehearse = entry(kernel.rehearse, self._args, self._understudy)
             self._simulated_tick = entry(kernel.simulated_tick, self._args, False, math.nan)
             self._simulated_resume = entry(kernel.simulated_resume, self._args)
             if self._external is not None:
@@ -187,6 +205,15 @@ class Worker:
             self._record = entry(kernel.record, self._args)
             if self._external is not None:
                 self._observe = entry(kernel.observe, self._args)
+
+    def _bind_run(self) -> None:
+        """Tell the tick whether a run is on, and its kind and length (enough, without a
+        rebind, to stop recording a run that ended)."""
+        run, k = self.run, self._k[0]
+        k["has_run"] = run is not None
+        k["open_loop"] = run is not None and run.open_loop
+        k["samples"] = 0 if run is None else run.reference.size
+        self._external = None if run is None else run.external
 
     # --- commands -------------------------------------------------------------------
 
@@ -207,6 +234,8 @@ class Worker:
         """Handle one command; refusals raise CommandError with the reason. Any other exception
         is a bug: logged here with its traceback, it raises WorkerInternalError."""
         args = args or {}
+        if self._restore_due:
+            self._restore_controller()
         handler = getattr(self, f"_cmd_{name}", None)
         if handler is None:
             raise CommandError(f"unknown command {name!r}")
@@ -406,6 +435,12 @@ class Worker:
         """Ramp from the reference last applied; the test article holds where it is."""
         kernel.begin_unload(self._k)
 
+    def rehearse(self) -> None:
+        """Ahead of a deadline, warm the caches for the next tick with a dry run of it on copies
+        (:func:`~loadsim.runtime.tick.rehearse`): the simulated bench's ticks only, nothing changes."""
+        if self._simulated:
+            self._rehearse(self._args, self._understudy)
+
     def tick(self, late: bool = False) -> None:
         """One control period: :meth:`control_tick`, then :meth:`after_tick`."""
         self.control_tick(late)
@@ -485,6 +520,8 @@ class Worker:
             self._finish_unload()
         elif outcome & kernel.CLOSE_RUN:
             self._end_run()
+        elif self._restore_due:  # the tick after a run's end
+            self._restore_controller()
         run = self.run
         flush_s = 0.0
         if run is not None:
@@ -570,11 +607,17 @@ class Worker:
             "virtual_load": None if run.external is None else run.external.info(),
             "events": run.events[-100:],
         }
-        run.journal.close(summary)
         if run.external is not None:
             run.external.close()
+        run.journal.close(summary, wait=False)  # its fsync on a thread: it took up to 16 ms
         self.last_run = summary
         self.run = None
+        self._bind_run()
+        self._restore_due = True  # the rest in the next tick's after_tick, or before the next command
+
+    def _restore_controller(self) -> None:
+        """After a run, with the valve off: the closed loop of the run's settings (after an
+        open-loop run too), the tick rebound without the run's arrays."""
         self._params = design_controller(self.bench, False, self._settings)
         compensator.configure(self._compensator, self.bench, self._settings)
         self._bind()
@@ -591,7 +634,10 @@ class Worker:
         if self.state != "offline":
             self._go("fail")
         self._end_run()
-        self._bind()
+        if self._restore_due:
+            self._restore_controller()
+        else:
+            self._bind()
 
     def status(self) -> WorkerStatus:
         run = self.run
