@@ -54,16 +54,19 @@ def test_timing_stats_stay_small_and_count_every_tick_at_4_khz():
 
 
 def test_the_pacer_warms_once_a_period_shortly_before_the_deadline():
-    """``wait(warm)`` calls ``warm`` once per period, not before ``warm_lead_s`` ahead of the
-    deadline and before it returns; without it the pacer waits as before."""
-    pacer = Pacer(0.002, spin_s=500e-6, warm_lead_s=200e-6)
+    """``wait(warm)`` calls ``warm`` at most once per period (not when the sleep overshot its
+    time), not before ``warm_lead_s`` ahead of the deadline and before it returns; without it
+    the pacer waits as before."""
+    pacer = Pacer(0.005, spin_s=3e-3, warm_lead_s=200e-6)
     pacer.restart()
-    calls = []
+    warmed = 0
     for _ in range(20):
+        calls = []
         deadline_ns = pacer.deadline_ns + pacer.period_ns
-        pacer.wait(lambda: calls.append(time.perf_counter_ns()))
+        pacer.wait(lambda calls=calls: calls.append(time.perf_counter_ns()))
         returned_ns = time.perf_counter_ns()
-        assert len(calls) == 1 and deadline_ns - pacer.warm_lead_ns <= calls[0] <= returned_ns
-        calls.clear()
+        assert len(calls) <= 1 and all(deadline_ns - pacer.warm_lead_ns <= t <= returned_ns for t in calls)
+        warmed += len(calls)
+    assert warmed > 0  # a sleep overshoots by 2.8 ms only on a machine far too loaded for this test
     period_s, _ = pacer.wait()
     assert period_s > 0

@@ -147,7 +147,8 @@ class TimingStats:
 class Pacer:
     """Absolute deadlines every ``period_s``: sleep, then spin the last ``spin_s``; ``warm``,
     given to :meth:`wait`, is called in the spin ``warm_lead_s`` before the deadline (a sleep
-    leaves the caches cold, and a tick after it cost several times a tick after a tick).
+    leaves the caches cold, and a tick after it cost several times a tick after a tick), and not
+    at all when the sleep overshot that point.
 
     With ``external`` the bench paces the loop (an I/O target whose frames arrive at its own
     rate, waited for in ``read``): the pacer does not sleep, it only measures. ``late_s`` is
@@ -184,8 +185,9 @@ class Pacer:
         remaining = self.deadline_ns - time.perf_counter_ns() - self.spin_ns
         if remaining > 0:
             time.sleep(remaining / 1e9)
-        if warm is not None:
-            while time.perf_counter_ns() < self.deadline_ns - self.warm_lead_ns:
+        warm_ns = self.deadline_ns - self.warm_lead_ns
+        if warm is not None and time.perf_counter_ns() < warm_ns:  # not when the sleep overshot: the tick is due
+            while time.perf_counter_ns() < warm_ns:
                 pass
             warm()
         while time.perf_counter_ns() < self.deadline_ns:
