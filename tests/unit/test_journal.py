@@ -59,7 +59,7 @@ def test_round_trip(tmp_path):
 
 def test_a_close_without_waiting_leaves_the_file_whole_and_fsyncs_on_a_thread(tmp_path, monkeypatch):
     """``close(end, wait=False)`` returns with every row and the trailer in the file, readable at
-    once, while the fsync (held back here) is still to come on another thread; then the file is closed."""
+    once, while the fsync (held back here) is still to come on the sync thread, which then does it."""
     synced, release = [], threading.Event()
 
     def slow_fsync(fd):
@@ -75,10 +75,10 @@ def test_a_close_without_waiting_leaves_the_file_whole_and_fsyncs_on_a_thread(tm
     contents = read_journal(path)
     assert contents.trailer == {"end_state": "done", "rows": 30} and contents.ticks.tolist() == list(range(30))
     assert synced == []  # the fsync has not happened, yet close returned
-    [thread] = [t for t in threading.enumerate() if t.name == "journal-sync"]
-    assert not thread.daemon  # the process waits for it before it exits
     release.set()
-    thread.join(10)
+    deadline = time.monotonic() + 10
+    while not synced and time.monotonic() < deadline:
+        time.sleep(0.01)
     assert synced == ["journal-sync"]
 
 

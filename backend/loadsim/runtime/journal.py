@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
 import os
+import queue
 import struct
 import threading
 import zlib
@@ -17,7 +19,7 @@ from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS
 from loadsim.compiled import njit
 
-__all__ = ["JournalWriter", "JournalContents", "JournalFormatError", "append_row", "read_journal"]
+__all__ = ["JournalWriter", "JournalContents", "JournalFormatError", "append_row", "read_journal", "start_background_sync"]
 
 log = logging.getLogger("loadsim.journal")
 
@@ -158,9 +160,10 @@ class JournalWriter:
     def close(self, end: dict, wait: bool = True) -> None:
         """Flush, append the trailer (``end``: end state, timing ... as JSON), fsync, close.
 
-        With ``wait`` false the fsync and the close run on a thread of their own (not a daemon:
-        the process waits for it before it exits); the file is complete, for any reader, when
-        this returns, and only a kernel crash or a power cut before the fsync can lose its end.
+        With ``wait`` false the fsync and the close are handed to a sync thread
+        (:func:`start_background_sync`; the process drains it at exit); the file is complete,
+        for any reader, when this returns, and only a kernel crash or a power cut before the
+        fsync can lose its end.
         """
         self.flush()
         text = json.dumps(end).encode("utf-8")
@@ -173,11 +176,12 @@ class JournalWriter:
         if wait:
             _sync_and_close(fd)
         else:
-            threading.Thread(target=_sync_and_close, args=(fd, self.path), name="journal-sync").start()
+            start_background_sync()
+            _SYNC_QUEUE.put((fd, self.path))
 
 
 def _sync_and_close(fd: int, path: Path | None = None) -> None:
-    """fsync and close ``fd``; on a thread (``path`` given) a failure is logged, not raised."""
+    """fsync and close ``fd``; on the sync thread (``path`` given) a failure is logged, not raised."""
     try:
         os.fsync(fd)
     except OSError:
@@ -186,6 +190,33 @@ def _sync_and_close(fd: int, path: Path | None = None) -> None:
         log.exception("journal %s: fsync failed; its rows are in the page cache", path)
     finally:
         os.close(fd)
+
+
+#: Journals closed without waiting, for the sync thread: (fd, path), or None to stop it.
+_SYNC_QUEUE: queue.SimpleQueue = queue.SimpleQueue()
+_sync_thread: threading.Thread | None = None
+
+
+def _sync_forever() -> None:
+    while (item := _SYNC_QUEUE.get()) is not None:
+        _sync_and_close(*item)
+
+
+def _drain_background_sync() -> None:
+    """At exit: every journal handed to the sync thread synced and closed, then the thread stopped."""
+    _SYNC_QUEUE.put(None)
+    _sync_thread.join()
+
+
+def start_background_sync() -> None:
+    """Start the thread that fsyncs and closes the journals closed with ``wait=False`` (once;
+    the real-time worker does it when it connects: a thread's start waits for the thread to
+    run, which took up to 66 ms on a loaded machine). The process drains it at exit."""
+    global _sync_thread
+    if _sync_thread is None:
+        _sync_thread = threading.Thread(target=_sync_forever, name="journal-sync", daemon=True)
+        _sync_thread.start()
+        atexit.register(_drain_background_sync)
 
 
 @njit(cache=True)

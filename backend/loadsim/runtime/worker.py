@@ -44,7 +44,7 @@ from loadsim.runtime import tick as kernel
 from loadsim.runtime.channel import WorkerInternalError
 from loadsim.runtime.external_load import ExternalLoad, LoadFault, open_external
 from loadsim.runtime.interlocks import CAUSES, InterlockEvent, InterlockMonitor, LimitError, tightened
-from loadsim.runtime.journal import JournalWriter
+from loadsim.runtime.journal import JournalWriter, start_background_sync
 from loadsim.runtime.runspec import RunSpec, controller_settings
 from loadsim.runtime.states import BenchState, TransitionError, transition
 from loadsim.runtime.status import LastRun, RunProgress, Timing, Trip, WorkerStatus
@@ -227,6 +227,7 @@ class Worker:
         self.io.safe()
         self._go("connect")
         self._bind()
+        start_background_sync()  # the journals' fsyncs, off the paced thread
         gc.collect()
         gc.freeze()
 
