@@ -46,7 +46,7 @@ from loadsim.runtime import tick as kernel
 from loadsim.runtime.channel import WorkerInternalError
 from loadsim.runtime.external_load import ExternalLoad, LoadFault, open_external
 from loadsim.runtime.interlocks import CAUSES, InterlockEvent, InterlockMonitor, LimitError, tightened
-from loadsim.runtime.journal import JournalWriter
+from loadsim.runtime.journal import JournalWriter, start_background_sync
 from loadsim.runtime.runspec import RunSpec, controller_settings
 from loadsim.runtime.states import BenchState, TransitionError, transition
 from loadsim.runtime.status import LastRun, RunProgress, Timing, Trip, WorkerStatus
@@ -153,6 +153,7 @@ class Worker:
         self._row = np.empty(len(SIGNALS), dtype=np.float32)
         self._reading = np.zeros(sensors.READING_SIZE)
         self._simulated = isinstance(io, SimulatedBench)
+        self._understudy_io = io.understudy() if self._simulated else None
         self._bind()
 
     def _bind(self) -> None:
@@ -161,13 +162,11 @@ class Worker:
         Called after anything that changes them (every command, a run's end); it also
         compiles the tick for these argument types, or loads it, if not done yet.
         """
-        run, k = self.run, self._k[0]
-        k["has_run"] = run is not None
-        k["open_loop"] = run is not None and run.open_loop
-        k["samples"] = 0 if run is None else run.reference.size
-        limits = self._monitor.limits
+        self._restore_due = False
+        run = self.run
+        self._bind_run()
+        k, limits = self._k[0], self._monitor.limits
         k["unload_rate_n_per_s"] = limits.unload_rate_n_per_s
-        k["follow"] = run is not None and run.follows
         k["follow_stop_mm_s"] = limits.unload_follow_stop_mm_s
         k["follow_hold_s"] = limits.unload_follow_hold_s
         k["follow_max_s"] = limits.unload_follow_max_s
@@ -194,8 +193,27 @@ class Worker:
             self._compensator,
             drive,
         )
-        self._external = None if run is None else run.external
         if self._simulated:
+            params, table, load_state = load
+            self._understudy = kernel.bind(
+                np.empty_like(self._k),
+                self._understudy_io,
+                np.empty_like(self._reading),
+                np.empty_like(self._cstate),
+                self._params,
+                np.empty_like(m.state),
+                m.params,
+                *samples,
+                np.empty_like(self._row),
+                *_NO_RING,
+                *(np.empty_like(x) for x in journal),
+                params,
+                table,
+                np.empty_like(load_state),
+                np.empty_like(self._compensator),
+                drive,
+            )
+            self._rehearse = entry(kernel.rehearse, self._args, self._understudy)
             self._simulated_tick = entry(kernel.simulated_tick, self._args, False, math.nan)
             self._simulated_resume = entry(kernel.simulated_resume, self._args)
             if self._external is not None:
@@ -207,6 +225,16 @@ class Worker:
             self._record = entry(kernel.record, self._args)
             if self._external is not None:
                 self._observe = entry(kernel.observe, self._args)
+
+    def _bind_run(self) -> None:
+        """Tell the tick whether a run is on, and its kind and length (enough, without a
+        rebind, to stop recording a run that ended)."""
+        run, k = self.run, self._k[0]
+        k["has_run"] = run is not None
+        k["open_loop"] = run is not None and run.open_loop
+        k["samples"] = 0 if run is None else run.reference.size
+        k["follow"] = run is not None and run.follows
+        self._external = None if run is None else run.external
 
     # --- commands -------------------------------------------------------------------
 
@@ -220,6 +248,7 @@ class Worker:
         self.io.safe()
         self._go("connect")
         self._bind()
+        start_background_sync()  # the journals' fsyncs, off the paced thread
         gc.collect()
         gc.freeze()
 
@@ -227,6 +256,8 @@ class Worker:
         """Handle one command; refusals raise CommandError with the reason. Any other exception
         is a bug: logged here with its traceback, it raises WorkerInternalError."""
         args = args or {}
+        if self._restore_due:
+            self._restore_controller()
         handler = getattr(self, f"_cmd_{name}", None)
         if handler is None:
             raise CommandError(f"unknown command {name!r}")
@@ -443,6 +474,12 @@ class Worker:
         """Ramp from the reference last applied (:func:`loadsim.runtime.tick.begin_unload`)."""
         kernel.begin_unload(self._k)
 
+    def rehearse(self) -> None:
+        """Ahead of a deadline, warm the caches for the next tick with a dry run of it on copies
+        (:func:`~loadsim.runtime.tick.rehearse`): the simulated bench's ticks only, nothing changes."""
+        if self._simulated:
+            self._rehearse(self._args, self._understudy)
+
     def tick(self, late: bool = False) -> None:
         """One control period: :meth:`control_tick`, then :meth:`after_tick`."""
         self.control_tick(late)
@@ -526,6 +563,8 @@ class Worker:
             self._finish_unload()
         elif outcome & kernel.CLOSE_RUN:
             self._end_run()
+        elif self._restore_due:  # the tick after a run's end
+            self._restore_controller()
         run = self.run
         flush_s = 0.0
         if run is not None:
@@ -658,11 +697,17 @@ class Worker:
                 "final": run.compensator_final,
             },
         }
-        run.journal.close(summary)
         if run.external is not None:
             run.external.close()
+        run.journal.close(summary, wait=False)  # its fsync on a thread: it took up to 16 ms
         self.last_run = summary
         self.run = None
+        self._bind_run()
+        self._restore_due = True  # the rest in the next tick's after_tick, or before the next command
+
+    def _restore_controller(self) -> None:
+        """After a run, with the valve off: the closed loop of the run's settings (after an
+        open-loop run too), the tick rebound without the run's arrays."""
         self._params = design_controller(self.bench, False, self._settings)
         compensator.configure(self._compensator, self.bench, self._settings)
         self._bind()
@@ -679,7 +724,10 @@ class Worker:
         if self.state != "offline":
             self._go("fail")
         self._end_run()
-        self._bind()
+        if self._restore_due:
+            self._restore_controller()
+        else:
+            self._bind()
 
     def status(self) -> WorkerStatus:
         run = self.run
