@@ -138,6 +138,12 @@ export function wireProfiles() {
   $("run-profile").addEventListener("change", () => { profiles.chosen = true; });
 }
 
+// Plausible benches POST /profiles/check answers within the request at most; more are a
+// background job (POST /profiles/check/tolerances), followed until it ends.
+const SYNC_TOLERANCE_SAMPLES = 300;
+const JOB_POLL_MS = 500;
+let toleranceJob = null;  // the id of the tolerance check job followed
+
 async function checkProfile() {
   const p = selectedProfile();
   if (!p) return say("Check feasibility: select a profile first", "error");
@@ -147,18 +153,43 @@ async function checkProfile() {
   } catch (error) {
     return say(`Check feasibility: tolerances: ${error.message}`, "error");
   }
+  const asJob = tolerances !== null && (tolerances.samples ?? SYNC_TOLERANCE_SAMPLES) > SYNC_TOLERANCE_SAMPLES;
+  toleranceJob = null;
   try {
-    const result = await post("/profiles/check", tolerances ? { profile: p.body, tolerances } : { profile: p.body });
+    const result = await post("/profiles/check", tolerances && !asJob ? { profile: p.body, tolerances } : { profile: p.body });
     plotLocus(result);
     showTolerance(result.tolerance);
     const worst = result.violations.length ? `; ${result.violations.length} violating interval(s)` : "";
     $("check-summary").textContent = `${result.feasible ? "Feasible" : "NOT feasible: the valve saturates"}; minimum margin ${fmt(result.min_margin, 3)}${worst}`;
     $("check-summary").dataset.feasible = String(result.feasible);
     showLoadVerdict(result.virtual_load);
-    say("Check feasibility: done");
+    if (!asJob) return say("Check feasibility: done");
+    const job = await post("/profiles/check/tolerances", { profile: p.body, tolerances });
+    say(`Check feasibility: ${job.title}: started`);
+    followTolerance(job);
   } catch (error) {
     refusal("Check feasibility", error);
   }
+}
+
+// A tolerance check job: its progress in the panel until it ends, then its answer (or why not).
+async function followTolerance(job) {
+  toleranceJob = job.id;
+  while (["queued", "running", "cancelling"].includes(job.state)) {
+    $("check-tolerance").hidden = false;
+    $("check-tolerance").textContent = `Checking on plausible benches: ${job.state}${job.message ? `: ${job.message}` : ""}`;
+    await new Promise((resolve) => setTimeout(resolve, JOB_POLL_MS));
+    if (toleranceJob !== job.id) return;  // another check replaced it
+    job = await get(`/jobs/${job.id}`);
+  }
+  if (toleranceJob !== job.id) return;
+  toleranceJob = null;
+  if (job.state !== "done") {
+    showTolerance(null);
+    return say(`Check feasibility on plausible benches: ${job.state}${job.error ? `: ${job.error}` : ""}`, "error");
+  }
+  showTolerance(job.result);
+  say("Check feasibility: done");
 }
 
 // The Tolerances field: empty (none), JSON (the tolerances object as POST /profiles/check takes

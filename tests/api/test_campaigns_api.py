@@ -1,6 +1,7 @@
-"""Campaigns on a real server: started as background jobs on a local Dask cluster, followed,
-stored sample by sample, paged, exported as CSV, cancelled keeping what finished; refused
-while the bench is armed, held to one process if the bench arms during one; 422 naming the field."""
+"""Campaigns on a real server: started as background jobs on a local Dask cluster kept between
+them (closed once idle and at the server's stop), followed, stored sample by sample, paged,
+exported as CSV, cancelled keeping what finished; refused while the bench is armed, held to one
+process if the bench arms during one; 422 naming the field."""
 
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ from tests.db import BACKENDS
 
 #: The local cluster's processes on the module's server (two, whatever the machine's core count).
 PROCESSES = 2
+#: The module's server closes its cluster this long after the last campaign.
+IDLE_S = 8.0
 SPEC = {
     "name": "api campaign",
     "parameters": {
@@ -46,7 +49,10 @@ ENDED = ("done", "cancelled", "failed", "interrupted")
 def server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
     """A server of this module's own whose campaigns run on a local cluster of two processes."""
     with deployment(
-        request.param, tmp_path_factory.mktemp(f"campaigns-{request.param}"), "campaigns", env={"LOADSIM_CAMPAIGN_WORKERS": str(PROCESSES)}
+        request.param,
+        tmp_path_factory.mktemp(f"campaigns-{request.param}"),
+        "campaigns",
+        env={"LOADSIM_CAMPAIGN_WORKERS": str(PROCESSES), "LOADSIM_CAMPAIGN_CLUSTER_IDLE_S": str(IDLE_S)},
     ) as deployed:
         yield deployed
 
@@ -65,9 +71,14 @@ def wait_campaign(http: httpx.Client, campaign_id: int, predicate, timeout_s: fl
 
 
 def cluster_processes(server: Deployment) -> int:
+    """How many local Dask worker processes the server has."""
+    return len(cluster_pids(server))
+
+
+def cluster_pids(server: Deployment) -> list[int]:
     """The server's local Dask worker processes (its children started by multiprocessing's spawn)."""
     parent = str(server.server.process.pid).encode()
-    count = 0
+    pids = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -79,8 +90,15 @@ def cluster_processes(server: Deployment) -> int:
         fields = stat.rsplit(b")", 1)[1].split()
         # a worker's parent is the server: its nanny runs there
         if b"spawn_main" in argv and fields[0] not in (b"Z", b"X") and fields[1] == parent:
-            count += 1
-    return count
+            pids.append(int(entry.name))
+    return pids
+
+
+def alive(pid: int) -> bool:
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_bytes().rsplit(b")", 1)[1].split()[0] not in (b"Z", b"X")
+    except OSError:
+        return False
 
 
 def test_a_campaign_runs_to_its_summary_and_rows_that_viewers_read_and_export(idle_bench, make_user, server):
@@ -265,8 +283,45 @@ def test_refused_while_the_bench_is_armed_and_held_to_one_process_if_it_arms_dur
         http.delete("/bench/lease")
 
 
-def test_no_cluster_process_outlives_its_campaign(server):
+def test_two_campaigns_reuse_one_cluster_which_closes_once_idle(idle_bench, make_user, server):
+    _, _, http = make_user("operator")
+    ids = []
+    for name in ("api campaign, first", "api campaign, second"):
+        started = http.post("/campaigns", json=spec(name=name, samples=4))
+        assert started.status_code == 202, started.text
+        done = wait_campaign(http, started.json()["id"], lambda c: c["state"] in ENDED, what=f"{name} to end")
+        assert done["state"] == "done", done
+        ids.append(done["id"])
+    first, second = (http.get(f"/campaigns/{i}").json()["summary"] for i in ids)
+    assert second["cluster"]["scheduler"] == first["cluster"]["scheduler"] and second["cluster"]["reused"] is True
+    assert second["cluster"]["start_s"] == 0 and second["timings_s"]["cluster_start_s"] == 0 and second["timings_s"]["warm_up_s"] == 0
+    if not first["cluster"]["reused"]:  # it started the cluster: the start is reported apart from its wall time
+        assert first["cluster"]["start_s"] > 0 and first["timings_s"]["cluster_start_s"] == 0
+    status = http.get("/campaigns/cluster").json()
+    assert status["running"] and status["kind"] == "local" and status["scheduler"] == first["cluster"]["scheduler"]
+    assert status["processes"] == PROCESSES and status["jobs_served"] >= 2 and status["in_use"] == 0
+    assert status["idle_timeout_s"] == IDLE_S and cluster_processes(server) == PROCESSES
+    # Idle: it closes, and no worker process is left.
+    wait_until(lambda: not http.get("/campaigns/cluster").json()["running"], IDLE_S + 30, what="the idle cluster to close")
     wait_until(lambda: cluster_processes(server) == 0, 30, what="no cluster process left")
+    assert http.get("/campaigns/cluster").json()["jobs_served"] == 0
+    # The next campaign starts a new one.
+    started = http.post("/campaigns", json=spec(name="api campaign, after idle", samples=2))
+    done = wait_campaign(http, started.json()["id"], lambda c: c["state"] in ENDED, what="the campaign after idle to end")
+    assert done["state"] == "done" and done["summary"]["cluster"]["reused"] is False and done["summary"]["cluster"]["start_s"] > 0
+
+
+def test_the_server_stop_leaves_no_cluster_process(tmp_path):
+    with deployment("sqlite", tmp_path, "cluster stop", env={"LOADSIM_CAMPAIGN_WORKERS": "1"}) as deployed:
+        with deployed.client(deployed.admin_token) as http:
+            started = http.post("/campaigns", json=spec(name="api campaign, then the server stops", samples=2))
+            assert started.status_code == 202, started.text
+            done = wait_campaign(http, started.json()["id"], lambda c: c["state"] in ENDED, what="the campaign to end")
+            assert done["state"] == "done", done
+            assert http.get("/campaigns/cluster").json()["running"]  # kept for the next campaign (idle timeout 300 s)
+            pids = cluster_pids(deployed)
+            assert len(pids) == 1
+    wait_until(lambda: not any(alive(pid) for pid in pids), 30, what="the cluster's worker to end with the server")
 
 
 def test_on_an_external_cluster_a_campaign_runs_while_the_bench_is_armed(tmp_path):

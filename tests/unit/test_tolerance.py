@@ -16,7 +16,7 @@ from loadsim.analysis.load_check import check_with_load
 from loadsim.campaigns import load_campaign, sample_parameters
 from loadsim.campaigns.sampling import bench_with
 from loadsim.campaigns.spec import resolve_nominals
-from loadsim.campaigns.tolerance import DEFAULT_SAMPLES, Tolerances, check_with_tolerances
+from loadsim.campaigns.tolerance import DEFAULT_SAMPLES, Tolerances, check_on_cluster, check_with_tolerances, tolerance_study
 from loadsim.cli.main import main
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import load_bench
@@ -133,3 +133,19 @@ def test_a_virtual_load_profile_is_judged_along_its_prediction_on_each_plausible
     first = sample_parameters(load_campaign(SHIPPED), 0)
     own = check_with_load(bench_with(load_bench().model_dump(mode="json"), first), profile)
     assert own.feasible and result["min_margin"]["p5"] <= own.min_margin
+
+
+def test_on_a_dask_cluster_the_answer_is_the_in_process_one(six_kn):
+    """The benches checked in batches on two worker processes give the in-process answer; a cancel gives none."""
+    from loadsim.campaigns.cluster import connect
+
+    study = tolerance_study(load_bench(), load_profile(SIX_KN), Tolerances(campaign="thesis-tolerance"))
+    cluster = connect(None, 2)
+    try:
+        seen: list[tuple[int, int]] = []
+        on_cluster = check_on_cluster(study, cluster, progress=lambda done, total: seen.append((done, total)))
+        assert check_on_cluster(study, cluster, cancelled=lambda: True) is None
+    finally:
+        cluster.close()
+    assert {k: v for k, v in on_cluster.items() if k != "wall_s"} == {k: v for k, v in six_kn.items() if k != "wall_s"}
+    assert len(seen) > 2 and seen[-1] == (DEFAULT_SAMPLES, DEFAULT_SAMPLES) and [d for d, _ in seen] == sorted(d for d, _ in seen)

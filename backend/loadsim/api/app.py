@@ -25,6 +25,7 @@ from loadsim.physics.bench import BenchConfig, load_bench
 from loadsim.runtime.channel import ChannelError, WorkerInternalError
 from loadsim.server import campaigns, drives
 from loadsim.server.bootstrap import ensure_admin, ensure_bench, sync_library
+from loadsim.server.dask_cluster import ConsoleCluster
 from loadsim.server.errors import Conflict, Forbidden, Invalid, NotFound, ServiceError, Throttled, Unauthenticated
 from loadsim.server.executor import Executor, interrupt_orphans
 from loadsim.server.jobs import JobService
@@ -56,12 +57,14 @@ class AppState:
     recorder: Recorder
     lease: Lease
     jobs: JobService
+    dask: ConsoleCluster = field(init=False)  # campaigns' and tolerance checks' Dask cluster
     executor: Executor = field(init=False)
     login_throttle: LoginThrottle = field(init=False)
     bench_json: dict = field(init=False)  # the bench's configuration as JSON, made once: it holds for the process's life
 
     def __post_init__(self):
         self.bench_json = self.bench.model_dump(mode="json")
+        self.dask = ConsoleCluster(self.settings)
         self.executor = Executor(self)
         self.recorder.on_run_end(self.executor.run_ended)
         self.login_throttle = LoginThrottle(self.settings.login_failures, self.settings.login_window_s)
@@ -134,6 +137,7 @@ def create_app(settings: Settings) -> FastAPI:
         finally:
             await asyncio.to_thread(state.executor.shutdown)  # its run unloads while the recorder still records
             await asyncio.to_thread(state.jobs.shutdown)
+            await asyncio.to_thread(state.dask.close)  # after the jobs that used it
             task.cancel()
             state.recorder.close()
             await asyncio.to_thread(state.worker.close)

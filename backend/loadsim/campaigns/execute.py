@@ -12,20 +12,17 @@ base bench's seed, so samples differ by their parameters alone.
 
 from __future__ import annotations
 
-import logging
 import math
 import os
 import time
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from distributed.diagnostics.plugin import WorkerPlugin
-
 from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics
 from loadsim.analysis.predict import predict
+from loadsim.campaigns.cluster import SCHEDULER_ENV, DaskCluster, StopReason, batches, connect, run_batches
 from loadsim.campaigns.sampling import bench_with, sample_parameters, sample_seed
 from loadsim.campaigns.spec import Campaign
 from loadsim.errors import ConfigError
@@ -34,10 +31,8 @@ from loadsim.plans import frequencies_hz, grade
 from loadsim.profiles import Profile
 
 __all__ = [
-    "SCHEDULER_ENV",
     "CampaignRun",
     "SampleResult",
-    "WarmUp",
     "run_batch",
     "run_campaign",
     "profile_metrics",
@@ -46,23 +41,13 @@ __all__ = [
     "warm_up",
 ]
 
-log = logging.getLogger(__name__)
 
-#: An existing Dask scheduler's address (``tcp://HOST:PORT``), used when none is given.
-SCHEDULER_ENV = "LOADSIM_DASK_SCHEDULER"
 #: Run metrics that are the same for every sample of a profile, left out of the summaries.
 _CONSTANT_METRICS = ("duration_s", "samples")
-#: How often the collecting loop looks at the cancel callback and the wall-time budget.
-_POLL_S = 0.05
-#: A batch lost with a dying worker (not failed by its own code) runs again up to this many times.
-_MAX_LOST = 3
-#: Batches per worker thread the default batch size aims at (load balance against overhead).
-_BATCHES_PER_THREAD = 4
+#: Samples in a batch at most (a sample takes tenths of a second: the task's overhead is small against it).
 _MAX_BATCH = 25
-_CONNECT_TIMEOUT_S = 10.0
 
 SampleStatus = Literal["ok", "invalid", "failed"]
-StopReason = Literal["done", "cancelled", "budget"]
 
 
 @dataclass(frozen=True)
@@ -188,45 +173,10 @@ def warm_up() -> float:
     return time.perf_counter() - start
 
 
-class WarmUp(WorkerPlugin):
-    """Warms each worker once, as it joins (numba's cache loaded, not recompiled per task)."""
-
-    name = "loadsim-warm-up"
-
-    def setup(self, worker) -> None:
-        seconds = warm_up()
-        log.info("worker %s warmed up in %.2f s", worker.address, seconds)
-
-
-def _batches(samples: int, batch_size: int) -> list[list[int]]:
-    return [list(range(start, min(start + batch_size, samples))) for start in range(0, samples, batch_size)]
-
-
-def _connect(scheduler: str | None, workers: int | None):
-    """A Dask client on ``scheduler`` (or $LOADSIM_DASK_SCHEDULER), else on a new local cluster."""
-    from distributed import Client, LocalCluster
-
-    scheduler = scheduler or os.environ.get(SCHEDULER_ENV) or None
-    if scheduler is not None:
-        if workers is not None:
-            raise ConfigError("--workers sizes the local cluster; an existing scheduler has its own workers")
-        try:
-            return Client(scheduler, timeout=_CONNECT_TIMEOUT_S), None
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-    count = workers if workers is not None else os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR)
-    return Client(cluster), cluster
-
-
-def _failed(batch: list[int], campaign: Campaign, exc: BaseException) -> list[SampleResult]:
-    reason = f"task failed twice: {type(exc).__name__}: {exc}"
-    return [SampleResult.of(campaign, index, "failed", reason=reason) for index in batch]
-
-
 def run_campaign(
     campaign: Campaign,
     *,
+    cluster: DaskCluster | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
     batch_size: int | None = None,
@@ -237,95 +187,59 @@ def run_campaign(
 ) -> CampaignRun:
     """Run every sample of the campaign on Dask and collect them.
 
-    ``collect(samples)`` receives each finished batch's samples, then ``progress(done, total)``
-    is called; ``cancelled()`` is asked between batches, and a true answer (or the budget's wall
-    time running out) cancels the batches not yet finished and keeps those that did. A failed
-    task is retried once, then its samples are recorded as ``failed``. On a local cluster,
-    ``processes()`` may cap its worker processes (None: no cap): the cluster is scaled down to it,
-    the batches of a retired worker run again on the others, and it grows back once the cap is lifted.
+    On ``cluster`` when given (kept open, its start reported by whoever started it: the timings'
+    compile, start and warm-up are then 0), else on a cluster of its own (``scheduler`` or a local
+    one of ``workers`` processes), closed at the end. ``collect(samples)`` receives each finished
+    batch's samples, then ``progress(done, total)`` is called; ``cancelled()`` is asked between
+    batches, and a true answer (or the budget's wall time running out) cancels the batches not yet
+    finished and keeps those that did. A failed task is retried once, then its samples are recorded
+    as ``failed``. On a local cluster, ``processes()`` may cap its worker processes (None: no cap):
+    the cluster is scaled down to it, the batches of a retired worker run again on the others, and
+    it grows back once the cap is lifted.
     """
-    from distributed import as_completed
-
     start = time.perf_counter()
     total = campaign.samples
     if batch_size is not None and batch_size < 1:
         raise ConfigError(f"batch size {batch_size}: must be at least 1")
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers {workers}: must be at least 1")
-    local = scheduler is None and not os.environ.get(SCHEDULER_ENV)
-    compile_s = warm_up() if local else 0.0  # a cold cache compiles once here; the local workers load it
-    client, cluster = _connect(scheduler, workers)
+    own = cluster is None
+    compile_s = 0.0
+    if own:
+        local = scheduler is None and not os.environ.get(SCHEDULER_ENV)
+        compile_s = warm_up() if local else 0.0  # a cold cache compiles once here; the local workers load it
+        cluster = connect(scheduler, workers)
     try:
-        cluster_start_s = time.perf_counter() - start - compile_s
-        client.register_plugin(WarmUp(), name=WarmUp.name)
-        warm_up_s = time.perf_counter() - start - compile_s - cluster_start_s
-        threads = sum(client.nthreads().values())
+        threads = cluster.threads()
         if threads == 0:
             raise ConfigError("the Dask scheduler has no workers")
-        size = batch_size or max(1, min(_MAX_BATCH, math.ceil(total / (threads * _BATCHES_PER_THREAD))))
-        shared = client.scatter(campaign, broadcast=True, hash=False)
-        run_id = uuid.uuid4().hex[:8]
-        futures = {
-            client.submit(run_batch, shared, batch, retries=1, pure=False, key=f"loadsim-campaign-{run_id}-{i}"): batch
-            for i, batch in enumerate(_batches(total, size))
-        }
+        planned = batches(total, threads, _MAX_BATCH, batch_size)
         results: list[SampleResult] = []
-        stopped: StopReason = "done"
-        deadline = None if campaign.spec.budget.max_wall_s is None else start + campaign.spec.budget.max_wall_s
-        finished = as_completed(futures)
-        lost: dict[str, int] = {}  # key -> times its batch was lost with a worker
-        full = size_now = len(cluster.worker_spec) if cluster is not None else 0
-        while not finished.is_empty():
-            if cluster is not None and processes is not None:
-                cap = processes()
-                if (wanted := full if cap is None else max(1, min(full, cap))) != size_now:
-                    log.info("campaign: the local cluster goes from %d to %d worker processes", size_now, wanted)
-                    cluster.scale(wanted)
-                    size_now = wanted
-            if cancelled is not None and cancelled():
-                stopped = "cancelled"
-            elif deadline is not None and time.perf_counter() > deadline:
-                stopped = "budget"
-            if stopped != "done":
-                client.cancel([f for f in futures if not f.done()])
-                break
-            if not finished.has_ready():
-                time.sleep(_POLL_S)
-                continue
-            for future in finished.next_batch(block=False):
-                batch = futures[future]
-                if future.status == "finished":
-                    done = future.result()
-                    results += done
-                elif future.status == "error":
-                    exc = future.exception()
-                    log.warning("campaign batch %s failed twice", future.key, exc_info=exc)
-                    done = _failed(batch, campaign, exc)
-                    results += done
-                elif (tries := lost.get(future.key, 0) + 1) <= _MAX_LOST:
-                    # Lost with a worker that died (its result, or its run): not failed by it, so it runs again.
-                    again = client.submit(run_batch, shared, batch, retries=1, pure=False, key=f"{future.key}-again")
-                    futures[again], lost[again.key] = batch, tries
-                    finished.add(again)
-                    continue
-                else:
-                    done = [SampleResult.of(campaign, i, "failed", reason=f"lost with a worker {_MAX_LOST + 1} times") for i in batch]
-                    results += done
-                if collect is not None:
-                    collect(done)
-                if progress is not None:
-                    progress(len(results), total)
-        run_s = time.perf_counter() - start - compile_s - cluster_start_s - warm_up_s
+
+        def done(batch: list[int], samples: list[SampleResult]) -> None:
+            results.extend(samples)
+            if collect is not None:
+                collect(samples)
+            if progress is not None:
+                progress(len(results), total)
+
+        def failed(batch: list[int], reason: str) -> list[SampleResult]:
+            return [SampleResult.of(campaign, index, "failed", reason=reason) for index in batch]
+
+        run_start = time.perf_counter()
+        budget = campaign.spec.budget.max_wall_s
+        stopped = run_batches(
+            cluster, run_batch, campaign, planned, done, failed,
+            cancelled=cancelled, deadline=None if budget is None else start + budget, processes=processes,
+        )  # fmt: skip
+        run_s = time.perf_counter() - run_start
     finally:
-        client.close()
-        if cluster is not None:
+        if own:
             cluster.close()
     results.sort(key=lambda r: r.index)
     timings = {
         "compile_s": compile_s,
-        "cluster_start_s": cluster_start_s,
-        "warm_up_s": warm_up_s,
+        "cluster_start_s": cluster.start_s - cluster.warm_up_s if own else 0.0,
+        "warm_up_s": cluster.warm_up_s if own else 0.0,
         "run_s": run_s,
         "wall_s": time.perf_counter() - start,
     }
-    return CampaignRun(campaign, results, stopped, threads, size, timings)
+    return CampaignRun(campaign, results, stopped, threads, max(map(len, planned), default=0), timings)

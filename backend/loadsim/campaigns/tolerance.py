@@ -3,8 +3,9 @@
 The tolerances are a campaign's parameter distributions, inline or those of a shipped campaign
 specification (``profiles/campaigns/NAME.yaml``). Each sample is the bench with one draw of
 them (drawn as a campaign's samples are, :func:`loadsim.campaigns.sampling.draw`); the
-saturation check alone runs on it, in this process (no prediction, no Dask; the profile's locus
-is computed once unless a parameter changes it). The answer: the
+saturation check alone runs on it (no prediction; the profile's locus is computed once unless a
+parameter changes it), in this process or in batches on a Dask cluster, with the same answer
+(the console runs a large check as a background job on its cluster). The answer: the
 fraction of the valid benches on which the profile is feasible with its 95 % Wilson interval,
 the percentiles of the check's minimum margin, and that margin's sensitivity to each parameter
 (rank correlation and first-order index), the parameter that matters most being the one of the
@@ -15,6 +16,9 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -30,11 +34,27 @@ from loadsim.plans.schema import read_document
 from loadsim.profiles import Profile, profiles_dir
 from loadsim.profiles.schema import BenchKey
 
-__all__ = ["DEFAULT_SAMPLES", "MAX_SAMPLES", "Tolerances", "check_with_tolerances", "shipped_campaign"]
+if TYPE_CHECKING:  # Dask is imported only when a check runs on it
+    from loadsim.campaigns.cluster import DaskCluster
+
+__all__ = [
+    "DEFAULT_SAMPLES",
+    "MAX_SAMPLES",
+    "ToleranceStudy",
+    "Tolerances",
+    "check_benches",
+    "check_on_cluster",
+    "check_with_tolerances",
+    "shipped_campaign",
+    "tolerance_study",
+    "tolerance_summary",
+]
 
 #: Plausible benches checked by default, and at most.
 DEFAULT_SAMPLES = 300
 MAX_SAMPLES = 2000
+#: Benches in a batch on a Dask cluster at most (a bench's check takes milliseconds).
+_MAX_BATCH = 100
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -76,46 +96,80 @@ def _most_important(index: dict[str, float | None], rho: dict[str, float | None]
     return max(known, key=lambda key: abs(rho[key])) if known else None
 
 
-def check_with_tolerances(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float = 0.0) -> dict:
-    """The profile's feasibility on ``tolerances.samples`` benches drawn about ``bench``;
-    ConfigError naming the field (``campaign: ...``, ``parameters.KEY: ...``)."""
-    start = time.perf_counter()
+@dataclass(frozen=True)
+class ToleranceStudy:
+    """What checking the plausible benches needs, resolved once (and sent once to every Dask
+    worker): the base bench as data, the profile, the parameters with their nominals, the seed,
+    how many benches, the headroom, and the profile's locus when no parameter changes it."""
+
+    base: dict[str, Any]
+    profile: Profile
+    parameters: dict[str, Distribution]
+    nominals: dict[str, float]
+    seed: int
+    samples: int
+    margin_fraction: float
+    source: str
+    varies_locus: bool
+    locus: tuple | None
+
+
+#: One bench's answer: its drawn values, the check's minimum margin and whether it is feasible (None: no bench).
+Checked = tuple[dict[str, float], float, bool] | None
+
+
+def tolerance_study(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float = 0.0) -> ToleranceStudy:
+    """The study of ``tolerances.samples`` benches drawn about ``bench``; ConfigError naming the
+    field (``campaign: ...``, ``parameters.KEY: ...``)."""
     if tolerances.campaign is not None:
         spec = shipped_campaign(tolerances.campaign)
         parameters, seed = spec.parameters, spec.seed if tolerances.seed is None else tolerances.seed
     else:
         parameters, seed = tolerances.parameters, tolerances.seed or 0
     nominals = resolve_nominals(parameters, bench)
-    base = bench.model_dump(mode="json")
     loaded = profile.virtual_load is not None  # its locus is a prediction on each bench
     varies_locus = loaded or any(key.split(".")[0] in LOCUS_SECTIONS or key == "spring.coupled" for key in parameters)
-    locus = None if varies_locus else profile_locus(bench, profile)
-    drawn: list[dict[str, float]] = []
-    margins: list[float] = []
-    feasible = 0
-    for index in range(tolerances.samples):
-        values = draw(parameters, nominals, seed, index)
+    return ToleranceStudy(
+        base=bench.model_dump(mode="json"), profile=profile, parameters=dict(parameters), nominals=nominals, seed=seed,
+        samples=tolerances.samples, margin_fraction=margin_fraction,
+        source=f"campaign {tolerances.campaign}" if tolerances.campaign is not None else "inline",
+        varies_locus=varies_locus, locus=None if varies_locus else profile_locus(bench, profile),
+    )  # fmt: skip
+
+
+def check_benches(study: ToleranceStudy, indices: list[int]) -> list[Checked]:
+    """The check on the plausible benches of the given indices, in their order (one Dask task)."""
+    checked: list[Checked] = []
+    for index in indices:
+        values = draw(study.parameters, study.nominals, study.seed, index)
         try:
-            plausible = bench_with(base, values)
+            plausible = bench_with(study.base, values)
         except ConfigError:
-            continue  # no bench: not a plausible one
-        if loaded:
-            checked = check_with_load(plausible, profile, margin_fraction)
+            checked.append(None)  # no bench: not a plausible one
+            continue
+        if study.profile.virtual_load is not None:
+            result = check_with_load(plausible, study.profile, study.margin_fraction)
         else:
-            checked = check_locus(plausible, *(profile_locus(plausible, profile) if varies_locus else locus), margin_fraction)
-        margins.append(checked.min_margin)
-        feasible += checked.feasible
-        drawn.append(values)
-    margin = np.array(margins, dtype=float)
+            locus = profile_locus(plausible, study.profile) if study.varies_locus else study.locus
+            result = check_locus(plausible, *locus, study.margin_fraction)
+        checked.append((values, result.min_margin, result.feasible))
+    return checked
+
+
+def tolerance_summary(study: ToleranceStudy, checked: list[Checked], wall_s: float) -> dict:
+    """The answer from every bench's check, in index order."""
+    valid = [c for c in checked if c is not None]
+    margin = np.array([m for _, m, _ in valid], dtype=float)
+    feasible = sum(bool(f) for _, _, f in valid)
     lo, hi = wilson_interval(feasible, margin.size)
-    columns = {key: np.array([values[key] for values in drawn], dtype=float) for key in parameters}
+    columns = {key: np.array([values[key] for values, _, _ in valid], dtype=float) for key in study.parameters}
     rho = {key: spearman(column, margin) for key, column in columns.items()}
     index = {key: first_order_index(column, margin) for key, column in columns.items()}
     return {
-        "source": f"campaign {tolerances.campaign}" if tolerances.campaign is not None else "inline",
-        "parameters": list(parameters),
-        "seed": seed,
-        "samples": tolerances.samples,
+        "source": study.source,
+        "parameters": list(study.parameters),
+        "seed": study.seed,
+        "samples": study.samples,
         "valid": int(margin.size),
         "feasible": feasible,
         "feasible_fraction": feasible / margin.size if margin.size else None,
@@ -124,5 +178,43 @@ def check_with_tolerances(bench: BenchConfig, profile: Profile, tolerances: Tole
         "sensitivity": rho,
         "sensitivity_index": index,
         "most_important": _most_important(index, rho),
-        "wall_s": time.perf_counter() - start,
+        "wall_s": wall_s,
     }
+
+
+def check_with_tolerances(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float = 0.0) -> dict:
+    """The profile's feasibility on ``tolerances.samples`` benches drawn about ``bench``, in this
+    process; ConfigError naming the field (``campaign: ...``, ``parameters.KEY: ...``)."""
+    start = time.perf_counter()
+    study = tolerance_study(bench, profile, tolerances, margin_fraction)
+    return tolerance_summary(study, check_benches(study, list(range(study.samples))), time.perf_counter() - start)
+
+
+def check_on_cluster(
+    study: ToleranceStudy,
+    cluster: DaskCluster,
+    progress: Callable[[int, int], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    processes: Callable[[], int | None] | None = None,
+) -> dict | None:
+    """The answer of :func:`check_with_tolerances`, the benches checked in batches on a Dask
+    cluster (``progress(done, total)`` after each; ``cancelled`` and ``processes`` as
+    :func:`loadsim.campaigns.cluster.run_batches` takes them); None once cancelled. A batch
+    that failed twice fails the whole check (ConfigError with the reason)."""
+    from loadsim.campaigns.cluster import batches, run_batches
+
+    start = time.perf_counter()
+    checked: dict[int, Checked] = {}
+
+    def done(batch: list[int], outputs: list[Checked]) -> None:
+        checked.update(zip(batch, outputs, strict=True))
+        if progress is not None:
+            progress(len(checked), study.samples)
+
+    def failed(batch: list[int], reason: str) -> list[Checked]:
+        raise ConfigError(f"benches {batch[0]}..{batch[-1]}: {reason}")
+
+    planned = batches(study.samples, cluster.threads(), _MAX_BATCH)
+    if run_batches(cluster, check_benches, study, planned, done, failed, cancelled=cancelled, processes=processes) != "done":
+        return None
+    return tolerance_summary(study, [checked[i] for i in range(study.samples)], time.perf_counter() - start)

@@ -1,18 +1,22 @@
 """Campaigns from the console: a specification resolved on the console's bench, run on Dask as a
-background job, its samples stored batch by batch as they finish, its summary stored at the end.
+background job, its samples stored batch by batch as they finish, its summary stored at the end;
+and the tolerance check, within the request up to SYNC_TOLERANCE_SAMPLES benches, else as a job.
+Both run on the console's cluster (:mod:`loadsim.server.dask_cluster`), kept between jobs.
 
 On the console's own machine (no ``dask_scheduler`` setting) a campaign is a heavy job: it is
 refused while the bench is armed or running, and should the bench arm while it runs (as the
 supervisor's last heartbeat status says: the campaign never asks the worker itself), its local
 cluster is held to one process until the bench is idle again, so the 1 kHz worker keeps a core
 (the campaign goes on, more slowly). On an external Dask cluster neither applies. A cancel stops
-the batches not yet finished; the finished samples stay, with the summary of those.
+the batches not yet finished; the finished samples stay, with the summary of those. A tolerance
+check job follows the same rules.
 """
 
 from __future__ import annotations
 
 import logging
 import re
+import time
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING
@@ -21,7 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from loadsim.campaigns import CampaignSpec
 from loadsim.campaigns.spec import Campaign, resolve_campaign
-from loadsim.campaigns.tolerance import Tolerances, check_with_tolerances
+from loadsim.campaigns.tolerance import DEFAULT_SAMPLES, Tolerances, ToleranceStudy, check_benches, tolerance_study, tolerance_summary
 from loadsim.errors import ConfigError
 from loadsim.exports.campaignsamples import campaign_csv_blocks, campaign_parquet_blocks
 from loadsim.jsonsafe import finite_or_none
@@ -29,10 +33,10 @@ from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import Profile
 from loadsim.server import audit
 from loadsim.server.background import cancel_stored, interrupt_live, job_of
+from loadsim.server.dask_cluster import ConsoleCluster
 from loadsim.server.errors import Conflict, Invalid, NotFound
 from loadsim.server.jobs import BUSY_BENCH_STATES, JobCancelled, JobContext
 from loadsim.server.lifecycles import CAMPAIGNS, advance_stored
-from loadsim.server.settings import Settings
 from loadsim.storage.campaigns import add_samples, count_samples, list_campaigns, live_campaigns, sample_page
 from loadsim.storage.models import CampaignRow, CampaignSample, User
 
@@ -44,6 +48,8 @@ __all__ = [
     "Tolerances",
     "HOLD_PROCESSES",
     "JOB_KIND",
+    "SYNC_TOLERANCE_SAMPLES",
+    "TOLERANCE_JOB_KIND",
     "cancel_campaign",
     "get_campaign",
     "interrupt_orphans",
@@ -53,11 +59,15 @@ __all__ = [
     "samples_export",
     "start_campaign",
     "tolerance_check",
+    "tolerance_work",
 ]
 
 log = logging.getLogger(__name__)
 
 JOB_KIND = "campaign"
+TOLERANCE_JOB_KIND = "tolerance_check"
+#: Plausible benches a tolerance check answers within its request at most; more run as a job.
+SYNC_TOLERANCE_SAMPLES = DEFAULT_SAMPLES
 #: Worker processes a local campaign is held to while the bench is armed or running.
 HOLD_PROCESSES = 1
 _PROFILE_ERROR = re.compile(r"^profiles\.(\d+): ")
@@ -108,13 +118,11 @@ def _advance(sessions: sessionmaker, campaign_id: int, event: str, **values) -> 
     advance_stored(sessions, CampaignRow, campaign_id, CAMPAIGNS, event, **values)
 
 
-def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings: Settings, bench_state: Callable[[], str]):
-    local = settings.dask_scheduler is None
-
+def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, dask: ConsoleCluster, bench_state: Callable[[], str]):
     def work(job: JobContext) -> dict:
         from loadsim.campaigns.execute import run_campaign
 
-        hold = _Hold(bench_state) if local else None
+        hold = _Hold(bench_state) if dask.local else None
         _advance(sessions, campaign_id, "start", started_at=_now())
 
         def collect(batch: list[SampleResult]) -> None:
@@ -129,23 +137,18 @@ def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, settings
                 pass  # run_campaign sees the cancel before its next batch and keeps what finished
 
         try:
-            job.progress(0.0, "starting the Dask cluster" if local else f"connecting to {settings.dask_scheduler}")
-            run = run_campaign(
-                campaign,
-                scheduler=settings.dask_scheduler,
-                workers=settings.campaign_workers if local else None,
-                progress=progress,
-                cancelled=lambda: job.cancel_asked,
-                collect=collect,
-                processes=hold,
-            )
+            job.progress(0.0, "starting the Dask cluster" if dask.local else "connecting to the Dask scheduler")
+            with dask.use() as used:
+                run = run_campaign(
+                    campaign, cluster=used.cluster, progress=progress, cancelled=lambda: job.cancel_asked, collect=collect, processes=hold
+                )
         except JobCancelled:  # asked before the cluster was up: nothing ran
             _advance(sessions, campaign_id, "cancel", ended_at=_now())
             raise
         except Exception as exc:
             _advance(sessions, campaign_id, "fail", ended_at=_now(), error=str(exc) or type(exc).__name__)
             raise
-        summary = _summary(run)
+        summary = {**_summary(run), "cluster": used.describe()}
         cancelled = run.stopped == "cancelled"
         _advance(sessions, campaign_id, "cancel" if cancelled else "finish", ended_at=_now(), summary=summary)
         log.info("campaign %d %s: %d of %d samples", campaign_id, run.stopped, len(run.samples), campaign.samples)
@@ -167,8 +170,7 @@ def start_campaign(state, session: Session, user: User, spec: CampaignSpec, remo
         campaign = resolve_campaign(spec, state.bench)
     except ConfigError as exc:
         raise _invalid(spec, exc) from None
-    settings: Settings = state.settings
-    local = settings.dask_scheduler is None
+    local = state.dask.local
     row = CampaignRow(
         name=spec.name, kind="sizing" if campaign.sizing else "monte_carlo", spec=spec.model_dump(mode="json", exclude_none=True), state="queued", created_by=user.id,
         created_by_name=user.username, samples_total=campaign.samples,
@@ -176,7 +178,7 @@ def start_campaign(state, session: Session, user: User, spec: CampaignSpec, remo
     session.add(row)
     session.commit()
     try:
-        job = state.jobs.submit(JOB_KIND, f"campaign {spec.name}", _work(state.sessions, row.id, campaign, settings, lambda: state.worker.status.state),
+        job = state.jobs.submit(JOB_KIND, f"campaign {spec.name}", _work(state.sessions, row.id, campaign, state.dask, lambda: state.worker.status.state),
                                 user.id, user.username, heavy=local)  # fmt: skip
     except Conflict:
         session.delete(row)
@@ -224,14 +226,55 @@ def interrupt_orphans(sessions: sessionmaker) -> list[int]:
     return interrupt_live(sessions, live_campaigns, CAMPAIGNS)
 
 
-def tolerance_check(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float) -> dict:
-    """The profile's feasibility on plausible benches drawn from ``tolerances`` (the check alone, in
-    this process); Invalid (422) at ``body.tolerances.campaign`` or ``body.tolerances.parameters.KEY``."""
+def _tolerance_study(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float) -> ToleranceStudy:
+    """The tolerance study; Invalid (422) at ``body.tolerances.campaign`` or ``body.tolerances.parameters.KEY``."""
     try:
-        return finite_or_none(check_with_tolerances(bench, profile, tolerances, margin_fraction))
+        return tolerance_study(bench, profile, tolerances, margin_fraction)
     except ConfigError as exc:
         text = str(exc)
         if (match := _TOLERANCE_ERROR.match(text)) is None:
             raise
         loc = ["body", "tolerances", "parameters", match["key"]] if match["key"] else ["body", "tolerances", "campaign"]
         raise Invalid(loc, text[match.end() :]) from None
+
+
+def tolerance_check(bench: BenchConfig, profile: Profile, tolerances: Tolerances, margin_fraction: float) -> dict:
+    """The profile's feasibility on plausible benches drawn from ``tolerances``, in this process (at
+    most SYNC_TOLERANCE_SAMPLES of them: more are a job, :func:`start_tolerance_check`); Invalid (422) naming the field."""
+    if tolerances.samples > SYNC_TOLERANCE_SAMPLES:
+        raise Invalid(
+            ["body", "tolerances", "samples"],
+            f"{tolerances.samples} benches: a check of more than {SYNC_TOLERANCE_SAMPLES} runs as a background job (POST /profiles/check/tolerances)",
+        )
+    start = time.perf_counter()
+    study = _tolerance_study(bench, profile, tolerances, margin_fraction)
+    return finite_or_none(tolerance_summary(study, check_benches(study, list(range(study.samples))), time.perf_counter() - start))
+
+
+def tolerance_work(state, profile: Profile, tolerances: Tolerances, margin_fraction: float):
+    """The job of a tolerance check on the console's Dask cluster (held to one process while the
+    bench is busy, as a campaign is); its result is the answer :func:`tolerance_check` gives, with
+    the cluster it ran on. Invalid (422) naming the field, before any job starts."""
+    study = _tolerance_study(state.bench, profile, tolerances, margin_fraction)
+    dask: ConsoleCluster = state.dask
+
+    def work(job: JobContext) -> dict:
+        from loadsim.campaigns.tolerance import check_on_cluster
+
+        hold = _Hold(lambda: state.worker.status.state) if dask.local else None
+        job.progress(0.0, "starting the Dask cluster" if dask.local else "connecting to the Dask scheduler")
+
+        def progress(done: int, total: int) -> None:
+            held = f", held to {HOLD_PROCESSES} process while the bench is {hold.busy}" if hold is not None and hold.busy else ""
+            try:
+                job.progress(done / total, f"{done}/{total} benches{held}")
+            except JobCancelled:
+                pass  # check_on_cluster sees the cancel at its next poll
+
+        with dask.use() as used:
+            result = check_on_cluster(study, used.cluster, progress, cancelled=lambda: job.cancel_asked, processes=hold)
+        if result is None:
+            raise JobCancelled
+        return finite_or_none({**result, "cluster": used.describe()})
+
+    return work

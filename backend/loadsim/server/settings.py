@@ -49,6 +49,12 @@ class Settings(BaseSettings):
         description="an existing Dask scheduler (tcp://HOST:PORT) for campaigns; unset: a local cluster, held to one process while the bench is busy",
     )
     campaign_workers: int | None = Field(None, ge=1, le=256, description="processes of a campaign's local cluster (default: one per core)")
+    campaign_cluster_idle_s: float = Field(
+        300.0,
+        gt=0,
+        le=86400,
+        description="the local cluster, kept between campaigns and tolerance checks, closes this long after the last one",
+    )
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="lowest level logged")
     log_format: Literal["plain", "json"] = Field("plain", description="log lines as text or as one JSON object each")
 

@@ -98,6 +98,24 @@ def list_campaigns(
     return [_out(state, row) for row in campaigns.list_all(session, limit, offset)]
 
 
+class ClusterOut(BaseModel):
+    kind: str = Field(description="local (the console's own cluster, kept between jobs) or external (LOADSIM_DASK_SCHEDULER)")
+    running: bool = Field(description="whether the local cluster is up")
+    scheduler: str | None = Field(description="the scheduler's address")
+    processes: int = Field(description="the local cluster's worker processes now (fewer while a bench holds it)")
+    started_at: datetime | None
+    start_s: float | None = Field(description="what starting it took (its workers warmed up)")
+    jobs_served: int = Field(description="campaigns and tolerance checks it has run since it started")
+    in_use: int = Field(description="jobs using it now")
+    idle_s: float | None = Field(description="since the last job using it ended")
+    idle_timeout_s: float = Field(description="it closes once idle this long (campaign_cluster_idle_s)")
+
+
+@router.get("/cluster", response_model=ClusterOut, summary="the console's Dask cluster for campaigns and tolerance checks")
+def cluster(state: StateDep, _user: CurrentUser):
+    return state.dask.status()
+
+
 @router.get("/{campaign_id}", response_model=CampaignOut, summary="a campaign: state, progress and, once ended, its summary")
 def get_campaign(campaign_id: RowId, state: StateDep, session: SessionDep, _user: CurrentUser):
     return _out(state, campaigns.get_campaign(session, campaign_id))

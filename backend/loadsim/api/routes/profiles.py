@@ -8,7 +8,9 @@ from fastapi import APIRouter, Path, Query, Request
 from pydantic import BaseModel, Field
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
+from loadsim.api.routes.jobs import JobOut, start_job
 from loadsim.api.schemas import SaturationCurves, arrays_response
+from loadsim.campaigns.tolerance import MAX_SAMPLES
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.server import campaigns, profiles
 from loadsim.server.campaigns import Tolerances
@@ -36,6 +38,12 @@ class CheckIn(BaseModel):
     tolerances: Tolerances | None = Field(
         None, description="check it on plausible benches too: a shipped campaign's parameter distributions (campaign) or inline ones"
     )
+
+
+class ToleranceCheckIn(BaseModel):
+    profile: ProfileBody
+    margin_fraction: float = Field(0.0, ge=0, lt=1, description="headroom to keep, as a fraction of the limit speed")
+    tolerances: Tolerances = Field(description="a shipped campaign's parameter distributions (campaign) or inline ones")
 
 
 class MarginIn(BaseModel):
@@ -177,7 +185,9 @@ def sample(body: ProfileBody, state: StateDep, _user: CurrentUser):
     "/check",
     response_model=FeasibilityOut,
     summary="feasibility of a profile against the valve's saturation limits (with tolerances: on what fraction of plausible benches)",
-    description="A profile with a virtual load is judged along the motion the test article will have under the load (its "
+    description=f"With tolerances of at most {campaigns.SYNC_TOLERANCE_SAMPLES} benches the answer comes within the request "
+    "(a few seconds); more are a 422 at tolerances.samples pointing to POST /profiles/check/tolerances, which runs them as a "
+    "background job. A profile with a virtual load is judged along the motion the test article will have under the load (its "
     "noise-free prediction: measured force and load-piston speed), or along its load's motion_envelope when the motion "
     "comes from outside; the violations give the instants.",
 )
@@ -186,6 +196,25 @@ def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
     if body.tolerances is None:
         return checked
     return {**checked, "tolerance": campaigns.tolerance_check(state.bench, body.profile, body.tolerances, body.margin_fraction)}
+
+
+@router.post(
+    "/check/tolerances",
+    response_model=JobOut,
+    status_code=202,
+    summary="feasibility of a profile on plausible benches, as a background job on the console's Dask cluster (operator; "
+    "on a local cluster refused while the bench is armed or running, as a campaign is)",
+    description=f"For checks of any size up to {MAX_SAMPLES} benches (POST /profiles/check answers up to "
+    f"{campaigns.SYNC_TOLERANCE_SAMPLES} within the request). The job's result, once done, is the `tolerance` object "
+    "POST /profiles/check gives, with `cluster` (scheduler, reused, start_s); follow it with GET /jobs/{id}, cancel with "
+    "POST /jobs/{id}/cancel.",
+)
+def check_tolerances_job(body: ToleranceCheckIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    work = campaigns.tolerance_work(state, body.profile, body.tolerances, body.margin_fraction)
+    title = f"tolerance check of {body.profile.name} on {body.tolerances.samples} benches"
+    return start_job(
+        state, session, user, request, campaigns.TOLERANCE_JOB_KIND, title, work, heavy=state.dask.local, samples=body.tolerances.samples
+    )
 
 
 @router.post("/{profile_id}/check", response_model=FeasibilityOut, summary="feasibility of a stored profile")
