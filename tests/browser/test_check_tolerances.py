@@ -44,3 +44,24 @@ def test_the_check_panel_shows_the_feasible_fraction_on_plausible_benches(new_pa
     page.get_by_label("Tolerances").fill("no-such-study")
     page.get_by_role("button", name="Check feasibility").click()
     expect(page.locator("#message")).to_contain_text("no shipped campaign 'no-such-study'")
+
+
+def test_a_check_on_more_than_300_benches_follows_its_job_to_the_answer(new_page, make_user, admin):
+    """Above the request's 300 benches the panel starts the check as a job, shows its progress and then the job's answer."""
+    username, password = make_user("operator")
+    page = new_page()
+    log_in(page, username, password)
+    page.get_by_role("button", name="Profiles", exact=True).click()
+    page.get_by_label("Profile library").select_option(label=EDGE)
+    page.get_by_label("Tolerances").fill('{"campaign": "thesis-tolerance", "samples": 600}')
+    page.get_by_role("button", name="Check feasibility").click()
+    figure = page.get_by_label("Feasibility on plausible benches")
+    expect(figure).to_contain_text("of 600 plausible benches", timeout=240_000)
+    page.wait_for_function(TOLERANCE_PLOT)
+    expect(page.locator("#check-summary")).to_contain_text("Feasible")
+    job = next(j for j in admin.get("/jobs").json() if j["kind"] == "tolerance_check" and j["owner"] == username)
+    assert job["state"] == "done", job
+    result = job["result"]
+    percent = f"{100 * result['feasible_fraction']:.3g}"
+    assert figure.inner_text().startswith(f"Feasible on {percent} % of 600 plausible benches (95 % CI "), figure.inner_text()
+    assert float(figure.get_attribute("data-fraction")) == result["feasible_fraction"]

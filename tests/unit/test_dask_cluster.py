@@ -43,19 +43,20 @@ def test_the_first_job_starts_it_the_next_reuses_it_and_it_closes_once_idle():
         assert console.status()["running"] is False
         with console.use() as first:
             assert not first.reused and first.start_s > 0
+            address = first.cluster.address
             pid, nice = first.cluster.client.submit(_task_nice, pure=False).result(timeout=60)
             assert nice == CLUSTER_NICE  # the worker's task thread is at the lowest priority
             status = console.status()
             assert status["running"] and status["in_use"] == 1 and status["scheduler"] == first.cluster.address
         with console.use() as second:
-            assert second.reused and second.start_s == 0 and second.cluster.address == first.cluster.address
+            assert second.reused and second.start_s == 0 and second.cluster.address == address
             assert second.cluster.client.submit(_task_nice, pure=False).result(timeout=60)[0] == pid
         status = console.status()
         assert status["jobs_served"] == 2 and status["in_use"] == 0 and status["idle_s"] is not None
         wait_until(lambda: not console.status()["running"], 30, what="the idle cluster to close")
         wait_until(lambda: not _alive(pid), 30, what="its worker process to end")
         with console.use() as third:  # a later job starts a new one
-            assert not third.reused and third.cluster.address != first.cluster.address
+            assert not third.reused and third.cluster.address != address
             pid = third.cluster.client.submit(_task_nice, pure=False).result(timeout=60)[0]
     finally:
         console.close()
