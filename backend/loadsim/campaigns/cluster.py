@@ -74,24 +74,21 @@ class WarmUp(WorkerPlugin):
 
 @dataclass
 class DaskCluster:
-    """A Dask client and, for a local cluster, the cluster itself, its full size in worker
-    processes and the size it is scaled to now; ``start_s`` (the cluster started and its workers
-    warmed) and ``warm_up_s`` (of that, the workers' warm-up)."""
+    """A Dask client and its scheduler's address; for a local cluster, the cluster itself, its
+    full size in worker processes and the size it is scaled to now; ``start_s`` (the cluster
+    started and its workers warmed) and ``warm_up_s`` (of that, the workers' warm-up)."""
 
     client: Any
     local: Any = None
     processes: int = 0
     start_s: float = 0.0
     warm_up_s: float = 0.0
+    address: str = field(init=False)
     size: int = field(init=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def __post_init__(self):
-        self.size = self.processes
-
-    @property
-    def address(self) -> str:
-        return self.client.scheduler.address
+        self.address, self.size = self.client.scheduler.address, self.processes
 
     def threads(self) -> int:
         """Worker threads the scheduler has now."""

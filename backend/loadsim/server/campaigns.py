@@ -142,13 +142,14 @@ def _work(sessions: sessionmaker, campaign_id: int, campaign: Campaign, dask: Co
                 run = run_campaign(
                     campaign, cluster=used.cluster, progress=progress, cancelled=lambda: job.cancel_asked, collect=collect, processes=hold
                 )
+                cluster = used.describe()
         except JobCancelled:  # asked before the cluster was up: nothing ran
             _advance(sessions, campaign_id, "cancel", ended_at=_now())
             raise
         except Exception as exc:
             _advance(sessions, campaign_id, "fail", ended_at=_now(), error=str(exc) or type(exc).__name__)
             raise
-        summary = {**_summary(run), "cluster": used.describe()}
+        summary = {**_summary(run), "cluster": cluster}
         cancelled = run.stopped == "cancelled"
         _advance(sessions, campaign_id, "cancel" if cancelled else "finish", ended_at=_now(), summary=summary)
         log.info("campaign %d %s: %d of %d samples", campaign_id, run.stopped, len(run.samples), campaign.samples)
@@ -273,8 +274,9 @@ def tolerance_work(state, profile: Profile, tolerances: Tolerances, margin_fract
 
         with dask.use() as used:
             result = check_on_cluster(study, used.cluster, progress, cancelled=lambda: job.cancel_asked, processes=hold)
+            cluster = used.describe()
         if result is None:
             raise JobCancelled
-        return finite_or_none({**result, "cluster": used.describe()})
+        return finite_or_none({**result, "cluster": cluster})
 
     return work
