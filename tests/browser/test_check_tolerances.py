@@ -56,7 +56,7 @@ def test_a_check_on_more_than_300_benches_follows_its_job_to_the_answer(new_page
     page.get_by_label("Tolerances").fill('{"campaign": "thesis-tolerance", "samples": 600}')
     page.get_by_role("button", name="Check feasibility").click()
     figure = page.get_by_label("Feasibility on plausible benches")
-    expect(figure).to_contain_text("of 600 plausible benches", timeout=240_000)
+    expect(figure).to_contain_text("of 600 plausible benches", timeout=600_000)  # the cluster starts at nice 19 on a shared machine
     page.wait_for_function(TOLERANCE_PLOT)
     expect(page.locator("#check-summary")).to_contain_text("Feasible")
     job = next(j for j in admin.get("/jobs").json() if j["kind"] == "tolerance_check" and j["owner"] == username)

@@ -4,7 +4,10 @@ of a sample's own work). Cluster start and the workers' warm-up (numba's cache l
 compiled on a cold cache) are reported apart, never in the throughput.
 
 The overhead is measured inside the run: the workers' busy time (worker count x the run's
-wall time) less the samples' own work, timed in the workers, per sample. On a shared machine
+wall time) less the samples' own work, timed in the workers, per sample. The scheduler, the
+client and the nannies live in this process: the CPU time it takes during the run, as a share
+of one core, is what it takes from the workers when they hold both cores (a figure the machine's
+load does not change much, since it is CPU time, not wall time). On a shared machine
 the other processes take cores from the workers, so the rounds interleave the Dask runs with
 the same samples on 1 and 2 bare processes (a process pool, no Dask): their scaling is what
 the machine's load allowed, to read the Dask figure against. Medians over the rounds.
@@ -41,10 +44,15 @@ def _bare_run_s(campaign, processes: int) -> float:
         return time.perf_counter() - start
 
 
+def _mark(marks: list[tuple[float, float]], _done: int, _total: int) -> None:
+    marks.append((time.process_time(), time.perf_counter()))
+
+
 def _round(campaign) -> dict[str, float]:
     figures: dict[str, float] = {}
     for workers in (1, 2):
-        run = run_campaign(campaign, workers=workers)
+        marks: list[tuple[float, float]] = []  # (CPU, wall) of this process at each finished batch
+        run = run_campaign(campaign, workers=workers, progress=partial(_mark, marks))
         t = run.timings_s
         work_s = sum(s.compute_s for s in run.samples)
         figures |= {
@@ -54,6 +62,7 @@ def _round(campaign) -> dict[str, float]:
             f"overhead_{workers}": (t["run_s"] * run.workers - work_s) / work_s,
             f"sample_{workers}": work_s / len(run.samples),
             f"batch_{workers}": run.batch_size,
+            f"main_cpu_{workers}": (marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1]),
         }
         figures[f"bare_{workers}"] = _bare_run_s(campaign, workers)
     return figures
@@ -105,6 +114,13 @@ def main() -> None:
             f"of a sample's own work; goal <= {OVERHEAD_GOAL * 100:.0f} %: {'met' if overhead <= OVERHEAD_GOAL else 'NOT met'}",
         ),
         ("scheduling overhead per sample (2 workers)", f"{med('overhead_2') * 100:.1f}", "%", "idle worker time included"),
+        (
+            "scheduler + client process, 2 workers",
+            f"{med('main_cpu_2') * 100:.1f}",
+            "% of a core",
+            "CPU it takes from the two workers, from the first finished batch to the last",
+        ),
+        ("scheduler + client process, 1 worker", f"{med('main_cpu_1') * 100:.1f}", "% of a core", "the same with one worker"),
     ]
     title = (
         f"campaign on local Dask clusters, median of {args.rounds} rounds ({os.cpu_count()} cores; "
