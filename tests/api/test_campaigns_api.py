@@ -297,6 +297,8 @@ def test_two_campaigns_reuse_one_cluster_which_closes_once_idle(idle_bench, make
     assert second["cluster"]["start_s"] == 0 and second["timings_s"]["cluster_start_s"] == 0 and second["timings_s"]["warm_up_s"] == 0
     if not first["cluster"]["reused"]:  # it started the cluster: the start is reported apart from its wall time
         assert first["cluster"]["start_s"] > 0 and first["timings_s"]["cluster_start_s"] == 0
+    report = http.get(f"/campaigns/{ids[1]}/report").text
+    assert "cluster start (s)" in report and second["cluster"]["scheduler"] in report
     status = http.get("/campaigns/cluster").json()
     assert status["running"] and status["kind"] == "local" and status["scheduler"] == first["cluster"]["scheduler"]
     assert status["processes"] == PROCESSES and status["jobs_served"] >= 2 and status["in_use"] == 0

@@ -7,7 +7,9 @@ The overhead is measured inside the run: the workers' busy time (worker count x 
 wall time) less the samples' own work, timed in the workers, per sample. The scheduler, the
 client and the nannies live in this process: the CPU time it takes during the run, as a share
 of one core, is what it takes from the workers when they hold both cores (a figure the machine's
-load does not change much, since it is CPU time, not wall time). On a shared machine
+load does not change much, since it is CPU time, not wall time). The batch plan's own bound on
+the scaling comes from the samples' times on one worker: the 2-worker makespan of the batches
+handed to whichever worker is free first, against their sum (1.0 would be a perfect split). On a shared machine
 the other processes take cores from the workers, so the rounds interleave the Dask runs with
 the same samples on 1 and 2 bare processes (a process pool, no Dask): their scaling is what
 the machine's load allowed, to read the Dask figure against. Medians over the rounds.
@@ -18,6 +20,7 @@ Usage: PYTHONPATH=. .venv/bin/python tests/perf/bench_campaign.py [--samples 40]
 from __future__ import annotations
 
 import argparse
+import heapq
 import multiprocessing
 import os
 import statistics
@@ -27,6 +30,7 @@ from functools import partial
 from pathlib import Path
 
 from loadsim.campaigns import load_campaign
+from loadsim.campaigns.cluster import batches
 from loadsim.campaigns.execute import run_campaign, run_sample, warm_up
 from tests.perf.perfkit import print_table
 
@@ -42,6 +46,14 @@ def _bare_run_s(campaign, processes: int) -> float:
         start = time.perf_counter()
         list(pool.map(partial(run_sample, campaign), range(campaign.spec.samples)))
         return time.perf_counter() - start
+
+
+def _plan_bound(times: dict[int, float], batch_size: int) -> float:
+    """The scaling the 2-worker batch plan allows with these sample times (greedy: the first free worker takes the next batch)."""
+    free = [0.0, 0.0]
+    for batch in batches(len(times), 2, batch_size):
+        heapq.heappush(free, heapq.heappop(free) + sum(times[i] for i in batch))
+    return sum(times.values()) / max(free)
 
 
 def _mark(marks: list[tuple[float, float]], _done: int, _total: int) -> None:
@@ -64,6 +76,10 @@ def _round(campaign) -> dict[str, float]:
             f"batch_{workers}": run.batch_size,
             f"main_cpu_{workers}": (marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1]),
         }
+        if workers == 1:
+            times = {sample.index: sample.compute_s for sample in run.samples}
+        else:
+            figures["plan_bound"] = _plan_bound(times, run.batch_size)
         figures[f"bare_{workers}"] = _bare_run_s(campaign, workers)
     return figures
 
@@ -105,6 +121,7 @@ def main() -> None:
         ]
     rows += [
         ("scaling 1 -> 2 workers", f"{scaling:.2f}", "x", f"goal >= {SCALING_GOAL}: {'met' if scaling >= SCALING_GOAL else 'NOT met'}"),
+        ("the batch plan's bound on it", f"{med('plan_bound'):.2f}", "x", "from the samples' times on 1 worker: the tail's idle worker"),
         ("bare processes, no Dask: 1 -> 2", f"{bare_scaling:.2f}", "x", "what the machine's load allowed"),
         ("Dask scaling / bare scaling", f"{scaling / bare_scaling:.2f}", "", "1.0: Dask loses nothing against bare processes"),
         (

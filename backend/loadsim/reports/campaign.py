@@ -54,6 +54,8 @@ def _summary_fragments(summary: dict) -> list[Fragment]:
         ("pass probability", summary["pass_probability"]), ("95 % interval", summary["pass_probability_ci95"]),
         ("stopped", summary.get("stopped")), ("workers", summary.get("workers")), ("wall time (s)", summary["wall_s"]),
     ]  # fmt: skip
+    if (cluster := summary.get("cluster")) is not None:  # the console's cluster: its start is not in the wall time
+        totals += [("Dask scheduler", cluster["scheduler"]), ("cluster start (s)", "reused" if cluster["reused"] else cluster["start_s"])]
     profiles = summary.get("profiles", {})
     rows = [(label, p["passed"], p["pass_probability"], *p["pass_probability_ci95"]) for label, p in profiles.items()]
     bars = [
