@@ -54,6 +54,12 @@ class Settings(BaseSettings):
     fmu_dirs: CommaList = Field(
         [], description="directories beside the profile library that virtual-load FMUs may be loaded from, comma separated (absolute)"
     )
+    campaign_cluster_idle_s: float = Field(
+        300.0,
+        gt=0,
+        le=86400,
+        description="the local cluster, kept between campaigns and tolerance checks, closes this long after the last one",
+    )
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="lowest level logged")
     log_format: Literal["plain", "json"] = Field("plain", description="log lines as text or as one JSON object each")
 
