@@ -128,6 +128,15 @@ def idle_bench(server: Deployment, admin: httpx.Client) -> Iterator[None]:
     settle(admin)
 
 
+@pytest.fixture
+def lease_holder(idle_bench, make_user) -> Iterator[httpx.Client]:
+    """An operator holding the bench's lease on an idle bench (released after the test)."""
+    _, _, http = make_user("operator")
+    assert http.post("/bench/lease").status_code == 200
+    yield http
+    http.delete("/bench/lease")
+
+
 # --- stop each server after its last test ---------------------------------------------
 
 

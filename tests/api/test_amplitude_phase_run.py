@@ -19,30 +19,22 @@ SINE_10HZ = {
 }
 
 
-@pytest.fixture
-def operator(idle_bench, make_user):
-    _, _, http = make_user("operator")
-    assert http.post("/bench/lease").status_code == 200
-    yield http
-    http.delete("/bench/lease")
-
-
-def test_a_run_switched_to_apc_follows_its_target_to_1_percent(operator):
-    started = operator.post("/runs", json={"profile": SINE_10HZ, "controller": {"amplitude_phase_control": {"max_gain": 1.5}}})
+def test_a_run_switched_to_apc_follows_its_target_to_1_percent(lease_holder):
+    started = lease_holder.post("/runs", json={"profile": SINE_10HZ, "controller": {"amplitude_phase_control": {"max_gain": 1.5}}})
     assert started.status_code == 201, started.text
     run_id = started.json()["id"]
-    wait_until(lambda: ((operator.get("/bench").json()["run"] or {}).get("rows") or 0) >= 1000, 15, what="a second of the run")
+    wait_until(lambda: ((lease_holder.get("/bench").json()["run"] or {}).get("rows") or 0) >= 1000, 15, what="a second of the run")
     change = {"amplitude_phase_control": {"enabled": True, "max_gain": 1.5}}
-    changed = operator.put("/bench/controller", json={"controller": change})
+    changed = lease_holder.put("/bench/controller", json={"controller": change})
     assert changed.status_code == 200, changed.text
     assert changed.json()["controller"]["amplitude_phase_control"]["enabled"] is True
-    run = wait_run_final(operator, run_id, 60)
+    run = wait_run_final(lease_holder, run_id, 60)
     assert run["state"] == "done"
     stored = run["controller"]["amplitude_phase_control"]  # the settings the run started with
     assert stored["enabled"] is False and stored["max_gain"] == 1.5 and stored["max_phase_deg"] == 45.0
     (entry,) = run["settings_history"]
     assert entry["change"] == change and 1.0 <= entry["time_s"] < 2.0, entry
-    data = operator.get(f"/runs/{run_id}/data", params={"channels": "force_ref_n,force_n,drive_n", "max_points": 200_000}).json()
+    data = lease_holder.get(f"/runs/{run_id}/data", params={"channels": "force_ref_n,force_n,drive_n", "max_points": 200_000}).json()
     assert not data["decimated"]
     channels = {name: np.asarray(values)[:4001] for name, values in data["channels"].items()}
     ref, force, drive = channels["force_ref_n"], channels["force_n"], channels["drive_n"]
@@ -68,25 +60,25 @@ def test_a_run_switched_to_apc_follows_its_target_to_1_percent(operator):
         ({"max_harmonic_pct": 0}, "max_harmonic_pct", "greater than 0"),
     ],
 )
-def test_bad_apc_settings_are_422_naming_the_field(operator, settings, field, reason):
+def test_bad_apc_settings_are_422_naming_the_field(lease_holder, settings, field, reason):
     body = {"controller": {"amplitude_phase_control": settings}}
-    for response in (operator.put("/bench/controller", json=body), operator.post("/runs", json={"profile": SINE_10HZ, **body})):
+    for response in (lease_holder.put("/bench/controller", json=body), lease_holder.post("/runs", json={"profile": SINE_10HZ, **body})):
         assert response.status_code == 422, response.text
         detail = response.json()["detail"]
         loc = ["body", "controller", "amplitude_phase_control", *((field,) if isinstance(field, str) else field)]
         assert any(e["loc"] == loc and reason in e["msg"].lower() for e in detail), detail
 
 
-def test_a_held_gain_is_a_run_event(operator):
+def test_a_held_gain_is_a_run_event(lease_holder):
     """A gain bounded away from convergence (max_gain 1.02, 2 deg) is held after max_cycles: the
     stored run's events carry the warning once."""
     settings = {"amplitude_phase_control": {"enabled": True, "max_gain": 1.02, "max_phase_deg": 2.0, "max_cycles": 8}}
     profile = {**SINE_10HZ, "reference": [{**SINE_10HZ["reference"][0], "duration_s": 2.0}]}
-    started = operator.post("/runs", json={"profile": profile, "controller": settings})
+    started = lease_holder.post("/runs", json={"profile": profile, "controller": settings})
     assert started.status_code == 201, started.text
     run_id = started.json()["id"]
-    assert wait_run_final(operator, run_id, 60)["state"] == "done"
-    events = operator.get(f"/runs/{run_id}/events").json()
+    assert wait_run_final(lease_holder, run_id, 60)["state"] == "done"
+    events = lease_holder.get(f"/runs/{run_id}/events").json()
     (held,) = [e for e in events if e["kind"] == "compensator"]
     assert held["compensator"] == "amplitude_phase" and "did not converge within 8 cycles: it holds its gain" in held["message"]
 
@@ -114,26 +106,26 @@ SPRING = {
         (SPRING, "peak_valley_control", "virtual load"),
     ],
 )
-def test_a_compensator_on_a_profile_it_cannot_apply_to_is_422(operator, profile, key, reason):
+def test_a_compensator_on_a_profile_it_cannot_apply_to_is_422(lease_holder, profile, key, reason):
     """POST /runs refuses a compensator switched on for a profile whose target it would pass
     through, naming controller.<compensator>.enabled; nothing starts."""
-    response = operator.post("/runs", json={"profile": profile, "controller": {key: {"enabled": True}}})
+    response = lease_holder.post("/runs", json={"profile": profile, "controller": {key: {"enabled": True}}})
     assert response.status_code == 422, response.text
     (error,) = response.json()["detail"]
     assert error["loc"] == ["body", "controller", key, "enabled"] and reason in error["msg"], error
-    assert operator.get("/bench").json()["state"] in ("idle", "armed")
+    assert lease_holder.get("/bench").json()["state"] in ("idle", "armed")
 
 
-def test_switching_apc_on_during_an_open_loop_run_is_422(operator):
+def test_switching_apc_on_during_an_open_loop_run_is_422(lease_holder):
     """PUT /bench/controller during an open-loop run refuses APC switched on, naming the field;
     the run goes on and ends as it would."""
-    started = operator.post("/runs", json={"profile": OPEN_LOOP})
+    started = lease_holder.post("/runs", json={"profile": OPEN_LOOP})
     assert started.status_code == 201, started.text
     run_id = started.json()["id"]
-    wait_until(lambda: ((operator.get("/bench").json()["run"] or {}).get("rows") or 0) >= 500, 15, what="half a second of the run")
-    response = operator.put("/bench/controller", json={"controller": {"amplitude_phase_control": {"enabled": True}}})
+    wait_until(lambda: ((lease_holder.get("/bench").json()["run"] or {}).get("rows") or 0) >= 500, 15, what="half a second of the run")
+    response = lease_holder.put("/bench/controller", json={"controller": {"amplitude_phase_control": {"enabled": True}}})
     assert response.status_code == 422, response.text
     (error,) = response.json()["detail"]
     assert error["loc"] == ["body", "controller", "amplitude_phase_control", "enabled"] and "open-loop" in error["msg"]
-    run = wait_run_final(operator, run_id, 60)
+    run = wait_run_final(lease_holder, run_id, 60)
     assert run["state"] == "done" and run["settings_history"] == []

@@ -3,22 +3,12 @@ entry naming its field (the console marks each field), not one entry at the firs
 
 from __future__ import annotations
 
-import pytest
 
-
-@pytest.fixture
-def operator(idle_bench, make_user):
-    _, _, http = make_user("operator")
-    assert http.post("/bench/lease").status_code == 200
-    yield http
-    http.delete("/bench/lease")
-
-
-def test_every_bad_setting_of_a_change_is_its_own_problem_naming_its_field(operator):
+def test_every_bad_setting_of_a_change_is_its_own_problem_naming_its_field(lease_holder):
     body = {
         "controller": {"amplitude_phase_control": {"max_gain": 0.5, "max_phase_deg": None}, "peak_valley_control": {"rate_per_cycle": 0}}
     }
-    response = operator.put("/bench/controller", json=body)
+    response = lease_holder.put("/bench/controller", json=body)
     assert response.status_code == 422, response.text
     problems = {tuple(e["loc"]): e["msg"] for e in response.json()["detail"]}
     apc, pvc = ("body", "controller", "amplitude_phase_control"), ("body", "controller", "peak_valley_control")

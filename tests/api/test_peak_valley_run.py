@@ -20,18 +20,10 @@ CYCLIC_2HZ = {
 }
 
 
-@pytest.fixture
-def operator(idle_bench, make_user):
-    _, _, http = make_user("operator")
-    assert http.post("/bench/lease").status_code == 200
-    yield http
-    http.delete("/bench/lease")
-
-
-def test_a_run_with_pvc_reaches_its_peaks_and_valleys(operator):
-    started = operator.post("/runs", json={"profile": CYCLIC_2HZ, "controller": {"peak_valley_control": {"enabled": True}}})
+def test_a_run_with_pvc_reaches_its_peaks_and_valleys(lease_holder):
+    started = lease_holder.post("/runs", json={"profile": CYCLIC_2HZ, "controller": {"peak_valley_control": {"enabled": True}}})
     assert started.status_code == 201, started.text
-    run = wait_run_final(operator, started.json()["id"], 60)
+    run = wait_run_final(lease_holder, started.json()["id"], 60)
     assert run["state"] == "done"
     assert run["controller"]["peak_valley_control"] == {
         "enabled": True,
@@ -42,7 +34,7 @@ def test_a_run_with_pvc_reaches_its_peaks_and_valleys(operator):
         "max_cycles": 50.0,
     }
     params = {"channels": "force_ref_n,force_true_n,drive_n", "max_points": 200_000}
-    data = operator.get(f"/runs/{run['id']}/data", params=params).json()
+    data = lease_holder.get(f"/runs/{run['id']}/data", params=params).json()
     assert not data["decimated"]
     ref, force, drive = (np.asarray(data["channels"][name])[:6500] for name in ("force_ref_n", "force_true_n", "drive_n"))
     assert np.max(np.abs(drive - ref)) > 0.005 * AMPLITUDE_N
@@ -64,9 +56,9 @@ def test_a_run_with_pvc_reaches_its_peaks_and_valleys(operator):
         ),
     ],
 )
-def test_bad_pvc_settings_are_422_naming_the_field(operator, settings, loc, reason):
+def test_bad_pvc_settings_are_422_naming_the_field(lease_holder, settings, loc, reason):
     body = {"controller": settings}
-    for response in (operator.put("/bench/controller", json=body), operator.post("/runs", json={"profile": CYCLIC_2HZ, **body})):
+    for response in (lease_holder.put("/bench/controller", json=body), lease_holder.post("/runs", json={"profile": CYCLIC_2HZ, **body})):
         assert response.status_code == 422, response.text
         detail = response.json()["detail"]
         assert any(e["loc"] == ["body", "controller", *loc] and reason in e["msg"].lower() for e in detail), detail

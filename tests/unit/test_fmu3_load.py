@@ -1,5 +1,5 @@
-"""The FMI 3.0 build of the example spring-damper FMU: it loads through the FMI 3.0 path, its
-step cost is measured, it gives the FMI 2.0 build's and the compiled spring's figures, and a
+"""The FMI 3.0 build of the example spring-damper FMU (its loading and step cost: with the FMI 2.0
+build's in test_fmu_load.py): it gives the FMI 2.0 build's and the compiled spring's figures, and a
 NaN from it trips the run."""
 
 import json
@@ -12,25 +12,13 @@ from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.cli.main import main
 from loadsim.profiles import Profile
-from loadsim.runtime.external_load import COST_BUDGET_FRACTION, LoadFault, LoadRefused, open_external
+from loadsim.runtime.external_load import LoadFault, LoadRefused, open_external
 from loadsim.runtime.worker import Worker
 from tests.virtual_loads import fmu_profile
 
 
 def _load(path, **changes):
     return Profile.model_validate(fmu_profile(path)).virtual_load.model_copy(update=changes)
-
-
-def test_it_loads_as_fmi_3_with_its_step_cost_measured(spring_fmu3):
-    external = open_external(_load(spring_fmu3, parameters={"k_n_per_mm": 200.0, "c_n_s_per_mm": 3.0}), 0.001)
-    try:
-        assert external.evaluate(2.0, 0.0, 0.0, 0.0) == 0.0
-        assert external.evaluate(1.5, -10.0, 0.0, 0.001) == pytest.approx(200 * 0.5 + 3 * 10)
-        info = external.info()
-    finally:
-        external.close()
-    assert info["fmu"] == "spring_damper" and info["fmi_version"] == "3.0" and len(info["sha256"]) == 64
-    assert 0 < info["step_cost_p99_s"] < COST_BUDGET_FRACTION * 0.001
 
 
 def test_an_fmi_3_integer_is_not_a_real(spring_fmu3):

@@ -11,7 +11,7 @@ from loadsim.analysis.predict import predict
 from loadsim.bench.simulated import SimulatedBench
 from loadsim.errors import ConfigError
 from loadsim.profiles import FmuLoad, Profile
-from loadsim.runtime.external_load import COST_STEPS, LoadFault, LoadRefused, open_external
+from loadsim.runtime.external_load import COST_BUDGET_FRACTION, COST_STEPS, LoadFault, LoadRefused, open_external
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.worker import Worker
 from tests.virtual_loads import fmu_profile
@@ -47,17 +47,19 @@ def test_a_non_finite_parameter_is_refused(tmp_path):
         Profile.model_validate(body)
 
 
-def test_the_force_follows_the_motion_toward_the_load(spring_fmu):
-    """x, v are measured toward the load actuator from the first call's position: F = k x + c v."""
-    external = open_external(_load(spring_fmu, parameters={"k_n_per_mm": 200.0, "c_n_s_per_mm": 3.0}), 0.001)
+@pytest.mark.parametrize(("fmu", "fmi_version"), [("spring_fmu", "2.0"), ("spring_fmu3", "3.0")])
+def test_the_force_follows_the_motion_toward_the_load(request, fmu, fmi_version):
+    """x, v are measured toward the load actuator from the first call's position: F = k x + c v,
+    through either FMI version's path, with the step cost measured at load time."""
+    external = open_external(_load(request.getfixturevalue(fmu), parameters={"k_n_per_mm": 200.0, "c_n_s_per_mm": 3.0}), 0.001)
     try:
         assert external.evaluate(2.0, 0.0, 0.0, 0.0) == 0.0
         assert external.evaluate(1.5, -10.0, 0.0, 0.001) == pytest.approx(200 * 0.5 + 3 * 10)
         info = external.info()
     finally:
         external.close()
-    assert info["fmu"] == "spring_damper" and info["fmi_version"] == "2.0" and len(info["sha256"]) == 64
-    assert 0 < info["step_cost_p99_s"] < 0.3e-3
+    assert info["fmu"] == "spring_damper" and info["fmi_version"] == fmi_version and len(info["sha256"]) == 64
+    assert 0 < info["step_cost_p99_s"] < COST_BUDGET_FRACTION * 0.001
 
 
 @pytest.mark.parametrize(
