@@ -84,7 +84,9 @@ def _buffers(command_line):
     return np.zeros(1), np.empty(sensors.READING_SIZE), applied  # the first what plant.new_workspace() makes
 
 
-@njit(cache=True, nogil=True)
+# The per-tick pieces are inlined into the loops: a call per piece and tick, with these argument
+# lists, cost about a fifth of the closed-loop tick (tests/perf/bench_predict.py).
+@njit(cache=True, nogil=True, inline="always")
 def _observe(k, x, cstate, cp, sp, measurement_line, reading):
     """Tick ``k``'s first half: the delayed reading (the plant's truth beside it) and the
     observer's update (what it returns)."""
@@ -96,7 +98,7 @@ def _observe(k, x, cstate, cp, sp, measurement_line, reading):
     return control.observe(cstate, cp, reading[sensors.TEST_POSITION])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _finish(
     k, x, cstate, compensator, pp, cp, command_line, reference, frequency_hz, setpoint_mm, load, period_s, substeps, out, buffers, first
 ):
@@ -116,7 +118,7 @@ def _finish(
     return drive_n, known_n
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _apply(k, x, u, pp, command_line, setpoint_mm, period_s, substeps, buffers):
     """The plant's step under the command ``u`` (through the command delay) while the test article
     is at set-point sample ``k`` (the last one held once they run out)."""
