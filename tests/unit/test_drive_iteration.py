@@ -179,6 +179,18 @@ def test_compensate_on_the_command_line():
     assert result["iterations"][0]["harmonic_error_pct"] > 5 and result["final"]["harmonic_error_pct"] < 1
     assert result["final"]["noise_floor_n"] == 0.0 and result["final"]["reduction"] > 10
     assert result["final"]["drive_saturation"]["feasible"] is True and "saturation margin" not in done.stderr
+    noisy = subprocess.run(
+        [sys.executable, "-m", "loadsim.cli.main", "compensate", str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml"), "--iterations", "1", "--json"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert noisy.returncode == 0, noisy.stderr
+    noisy = json.loads(noisy.stdout)
+    final, floor_n = noisy["final"], noisy["final"]["noise_floor_n"]
+    # the interface's rms_error_n is the noise-free force's; the measured one carries the sensor noise beside it
+    assert noisy["judged_on"] == "force_true_n" and floor_n > 0
+    for figures in (*noisy["iterations"], final):
+        assert figures["rms_error_measured_n"] ** 2 == pytest.approx(figures["rms_error_n"] ** 2 + floor_n**2, rel=0.1)
+    assert final["initial_rms_error_measured_n"] > final["initial_rms_error_n"]
     bad = subprocess.run(
         [sys.executable, "-m", "loadsim.cli.main", "compensate", str(REPO / "profiles" / "thesis" / "loading-10kn-1hz.yaml")],
         capture_output=True,

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from loadsim.analysis.frf import estimate_frf
-from loadsim.analysis.metrics import excitation_band_hz
+from loadsim.analysis.metrics import excitation_band_hz, judged_force
 from loadsim.analysis.predict import run_loop
 from loadsim.analysis.records import Record
 from loadsim.analysis.tracking import linear_tracking
@@ -69,11 +69,15 @@ class Iteration:
     #: the force-over-drive response this drive was learnt through (none for the first repeat):
     #: freq_hz, magnitude, phase_deg, coherence (of the measured part; 0 where the model's alone)
     frf: dict[str, list[float]] | None = field(default=None, repr=False, compare=False)
+    #: the rms error on the noise-free force (None where the record has no truth); the iteration
+    #: itself judges by the measured one, as it would on a real bench
+    rms_error_true_n: float | None = None
 
     def as_dict(self) -> dict:
         return {
             "index": self.index,
             "rms_error_n": self.rms_error_n,
+            "rms_error_true_n": self.rms_error_true_n,
             "max_abs_error_n": self.max_abs_error_n,
             "gain": self.gain,
             "accepted": self.accepted,
@@ -94,6 +98,12 @@ class DriveIteration:
     @property
     def kept(self) -> list[Iteration]:
         return [i for i in self.iterations if i.accepted]
+
+
+def _true_rms(target_n: np.ndarray, record: Record) -> float | None:
+    """The rms error on the noise-free force, None where the record has no truth."""
+    force, channel = judged_force(record)
+    return _rms(target_n - force) if channel == "force_true_n" else None
 
 
 def _rms(values: np.ndarray) -> float:
@@ -170,6 +180,8 @@ def final_figures(bench: BenchConfig, profile: Profile, result: DriveIteration, 
         "rms_error_n": last.rms_error_n,
         "max_abs_error_n": last.max_abs_error_n,
         "initial_rms_error_n": first.rms_error_n,
+        "rms_error_true_n": last.rms_error_true_n,
+        "initial_rms_error_true_n": first.rms_error_true_n,
         "reduction": first.rms_error_n / last.rms_error_n if last.rms_error_n > 0 else None,
         "kept_index": last.index,
         "iterations_run": len(result.iterations) - 1,
@@ -236,7 +248,7 @@ def iterate_drive(
     drive = target.copy() if drive_n is None else np.asarray(drive_n, dtype=np.float64).copy()
     record, error = attempt(drive, 0)
     result = DriveIteration(target, drive, record)
-    first = Iteration(0, _rms(error), float(np.max(np.abs(error))), 0.0, True, record=record)
+    first = Iteration(0, _rms(error), float(np.max(np.abs(error))), 0.0, True, record=record, rms_error_true_n=_true_rms(target, record))
     result.iterations.append(first)
     if progress:
         progress(first)
@@ -254,7 +266,9 @@ def iterate_drive(
         grew = not _rms(trial_error) < result.kept[-1].rms_error_n  # NaN included
         reason = "the valve saturates" if saturated else "the error grew" if grew else ""
         frf = _frf(freq_hz, response, coherence, pass_hz)
-        step = Iteration(index, _rms(trial_error), float(np.max(np.abs(trial_error))), gain, not reason, reason, trial, frf)
+        step = Iteration(
+            index, _rms(trial_error), float(np.max(np.abs(trial_error))), gain, not reason, reason, trial, frf, _true_rms(target, trial)
+        )
         result.iterations.append(step)
         if progress:
             progress(step)

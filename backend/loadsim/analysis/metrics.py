@@ -14,6 +14,7 @@ from loadsim.errors import ConfigError
 from loadsim.profiles import COMPILED_MODELS, ChirpSegment, MultisineSegment, Profile, sample_profile
 
 __all__ = [
+    "judged_force",
     "TRUTH_CHANNELS",
     "excitation_band_hz",
     "on_truth",
@@ -71,9 +72,9 @@ def run_metrics(
         error = record.channel("force_ref_n") - force
         metrics["rms_error_n"] = float(np.sqrt(np.mean(error**2)))
         metrics["max_abs_error_n"] = float(np.max(np.abs(error)))
-        true_force = record.channel("force_true_n")
-        if np.isfinite(true_force).all():
-            metrics["rms_error_true_n"] = float(np.sqrt(np.mean((record.channel("force_ref_n") - true_force) ** 2)))
+        judged, channel = judged_force(record)
+        if channel == "force_true_n":
+            metrics["rms_error_true_n"] = float(np.sqrt(np.mean((record.channel("force_ref_n") - judged) ** 2)))
     if band_hz is not None and not open_loop:
         response = estimate_frf(record.channel("force_ref_n"), force, record.period_s, band_hz=band_hz)
         dual = response.dual_ten_hz()
@@ -97,6 +98,16 @@ def steady_part(profile: Profile, period_s: float, samples: int) -> slice:
 #: The noise-free channels of a simulated record that the virtual-load error is judged on, by
 #: the measured channel each stands for (NaN in a real bench's record).
 TRUTH_CHANNELS = {"force_n": "force_true_n", "test_position_mm": "test_position_true_mm", "test_velocity_mm_s": "test_velocity_true_mm_s"}
+
+
+def judged_force(record: Record) -> tuple[np.ndarray, str]:
+    """The force that tracking figures are judged on, and its channel: the noise-free
+    force_true_n where the record has it throughout (a simulated bench), else the measured
+    force_n (a real bench records NaN truth)."""
+    true_force = record.channel("force_true_n")
+    if np.isfinite(true_force).all():
+        return true_force, "force_true_n"
+    return record.channel("force_n"), "force_n"
 
 
 def on_truth(record: Record) -> bool:

@@ -327,6 +327,7 @@ def _identify(args) -> tuple[dict, str]:
 def _compensate(args) -> tuple[dict, str]:
     from loadsim.analysis.drive_iteration import final_figures, iterate_drive
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
+    from loadsim.analysis.metrics import judged_force
     from loadsim.profiles import load_profile
 
     profile = load_profile(args.profile)
@@ -339,14 +340,34 @@ def _compensate(args) -> tuple[dict, str]:
     freq_hz = sine_frequency_hz(profile)
     period_s = bench.controller.period_s
 
-    def harmonic(record) -> float | None:
-        return None if freq_hz is None else harmonic_error_pct(result.target_n, record.channel("force_n"), period_s, freq_hz)
+    judged_on = judged_force(result.record)[1]
 
-    rows = [dict(i.as_dict(), harmonic_error_pct=harmonic(i.record)) for i in result.iterations]
-    first, last = result.iterations[0], result.kept[-1]
-    final = dict(final_figures(bench, profile, result, args.model_only), harmonic_error_pct=harmonic(last.record))
+    def judged(figures: dict, record, prefix: str = "") -> dict:
+        """The interface's figures on the noise-free force where the record has it: rms_error_n
+        (the measured one the iteration judged by beside it) and harmonic_error_pct."""
+        true_rms = figures.pop(f"{prefix}rms_error_true_n")
+        measured = figures[f"{prefix}rms_error_n"]
+        if true_rms is not None:
+            figures[f"{prefix}rms_error_n"] = true_rms
+        figures[f"{prefix}rms_error_measured_n"] = measured
+        if record is not None:
+            force = judged_force(record)[0]
+            figures["harmonic_error_pct"] = None if freq_hz is None else harmonic_error_pct(result.target_n, force, period_s, freq_hz)
+        return figures
+
+    rows = [judged(i.as_dict(), i.record) for i in result.iterations]
+    final = judged(judged(final_figures(bench, profile, result, args.model_only), result.kept[-1].record), None, "initial_")
+    if final["rms_error_n"] > 0:
+        final["reduction"] = final["initial_rms_error_n"] / final["rms_error_n"]
     saturated = final.pop("saturated")
-    out = {"method": args.method, "model_only": args.model_only, "iterations": rows, "final": final, "saturated": saturated}
+    out = {
+        "method": args.method,
+        "model_only": args.model_only,
+        "judged_on": judged_on,
+        "iterations": rows,
+        "final": final,
+        "saturated": saturated,
+    }
     where = "the model alone (noise-free)" if args.model_only else "the simulated bench (sensor noise, reseeded per repeat)"
     lines = [
         f"drive iteration of {profile.name} on {bench.name}, {where}",
@@ -359,7 +380,7 @@ def _compensate(args) -> tuple[dict, str]:
     ]
     lines += [
         "",
-        f"rms error {first.rms_error_n:.1f} N -> {last.rms_error_n:.2f} N ({_fmt(final['reduction'], 3)}x)",
+        f"rms error on {judged_on} {final['initial_rms_error_n']:.1f} N -> {final['rms_error_n']:.2f} N ({_fmt(final['reduction'], 3)}x)",
         f"the drive's own saturation margin: {final['drive_saturation']['min_margin']:.3f}",
     ]
     return out, "\n".join(lines)
@@ -378,6 +399,7 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
 
     from loadsim.analysis.cycles import cycles, peak_valley_error_pct
     from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
+    from loadsim.analysis.metrics import judged_force
     from loadsim.analysis.predict import predict
 
     key, title = _ONLINE[args.method]
@@ -392,8 +414,7 @@ def _compensate_online(args, bench, profile) -> tuple[dict, str]:
     record = predict(bench, profile)
     period_s = bench.controller.period_s
     target = record.channel("force_ref_n")
-    judged_on = "force_n" if np.isnan(record.channel("force_true_n")).all() else "force_true_n"
-    force = record.channel(judged_on)
+    force, judged_on = judged_force(record)
     rows = []
     for index, cycle in enumerate(cycles(profile, period_s, freq_hz)):
         error = target[cycle] - force[cycle]

@@ -10,6 +10,8 @@ import numpy as np
 from loadsim.analysis.cycles import cycles, peak_valley_error_pct
 from loadsim.analysis.drive_iteration import drive_feasibility
 from loadsim.analysis.harmonics import harmonic_error_pct, sine_frequency_hz
+from loadsim.analysis.metrics import judged_force
+from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS
 from loadsim.physics.bench import BenchConfig
 from loadsim.profiles import Profile, sample_count
@@ -57,14 +59,6 @@ def online_compensator(run: Run) -> str | None:
         if (run.controller.get(key) or {}).get("enabled") or any(on for _, on in _switches(run, key)):
             return key
     return None
-
-
-def _force(rows: np.ndarray) -> tuple[np.ndarray, str]:
-    """The force the figures are judged on: the noise-free one where the record has it."""
-    true_force = rows[:, SIGNALS.index("force_true_n")]
-    if np.all(np.isfinite(true_force)):
-        return true_force, "force_true_n"
-    return rows[:, SIGNALS.index("force_n")], "force_n"
 
 
 def _cycle_rows(key: str, profile: Profile, period_s: float, target: np.ndarray, force: np.ndarray) -> tuple[list[tuple], str]:
@@ -130,7 +124,7 @@ def compensator_section(
     rows = np.asarray(rows, dtype=np.float64)
     n = min(len(rows), sample_count(profile, run.period_s))
     target, drive = rows[:n, SIGNALS.index("force_ref_n")], rows[:n, SIGNALS.index("drive_n")]
-    force, force_name = _force(rows[:n])
+    force, force_name = judged_force(Record(run.period_s, rows[:n]))
     overview = [("compensator", title)]
     if key is not None:
         switched = _switches(run, key)

@@ -38,11 +38,13 @@ class DriveOut(BaseModel):
     ended_at: datetime | None
     error: str = Field(description="why it failed")
     history: list[dict] = Field(
-        description="per repeat: index, rms_error_n, max_abs_error_n, gain, accepted, reason and frf (the response it was learnt "
+        description="per repeat: index, rms_error_n (on the measured force, what the iteration judges by), rms_error_true_n (on the "
+        "noise-free force; null without it), max_abs_error_n, gain, accepted, reason and frf (the response it was learnt "
         "through: freq_hz, magnitude, phase_deg, coherence; null for the first, uncompensated repeat)"
     )
     final: dict | None = Field(
-        description="once ended: rms_error_n, max_abs_error_n, initial_rms_error_n, reduction, kept_index, iterations_run, "
+        description="once ended: rms_error_n, max_abs_error_n, initial_rms_error_n, rms_error_true_n and initial_rms_error_true_n "
+        "(on the noise-free force; null without it), reduction, kept_index, iterations_run, "
         "iterations_kept, noise_floor_n, saturated, drive_saturation (the drive's own check: feasible, min_margin, violations), stopped"
     )
 
