@@ -25,7 +25,15 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from loadsim.campaigns import CampaignSpec
 from loadsim.campaigns.spec import Campaign, resolve_campaign
-from loadsim.campaigns.tolerance import DEFAULT_SAMPLES, Tolerances, ToleranceStudy, check_benches, tolerance_study, tolerance_summary
+from loadsim.campaigns.tolerance import (
+    DEFAULT_SAMPLES,
+    MAX_SAMPLES,
+    Tolerances,
+    ToleranceStudy,
+    check_benches,
+    tolerance_study,
+    tolerance_summary,
+)
 from loadsim.errors import ConfigError
 from loadsim.exports.campaignsamples import campaign_csv_blocks, campaign_parquet_blocks
 from loadsim.jsonsafe import finite_or_none
@@ -48,6 +56,7 @@ __all__ = [
     "Tolerances",
     "HOLD_PROCESSES",
     "JOB_KIND",
+    "MAX_TOLERANCE_SAMPLES",
     "SYNC_TOLERANCE_SAMPLES",
     "TOLERANCE_JOB_KIND",
     "cancel_campaign",
@@ -68,6 +77,8 @@ JOB_KIND = "campaign"
 TOLERANCE_JOB_KIND = "tolerance_check"
 #: Plausible benches a tolerance check answers within its request at most; more run as a job.
 SYNC_TOLERANCE_SAMPLES = DEFAULT_SAMPLES
+#: Plausible benches a tolerance check takes at most.
+MAX_TOLERANCE_SAMPLES = MAX_SAMPLES
 #: Worker processes a local campaign is held to while the bench is armed or running.
 HOLD_PROCESSES = 1
 _PROFILE_ERROR = re.compile(r"^profiles\.(\d+): ")

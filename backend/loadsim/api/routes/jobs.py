@@ -1,4 +1,4 @@
-"""Background jobs: list, follow, cancel; and the jobs a user can start (identification from runs)."""
+"""Background jobs: list, follow, cancel; and the jobs a user can start (identification from runs, a tolerance check of a profile)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ from pydantic import BaseModel, Field
 from loadsim.analysis.estimate import FIT_KEYS
 from loadsim.api.context import REPORT_CSP
 from loadsim.api.deps import Admin, CurrentUser, Operator, SessionDep, StateDep, client_address
+from loadsim.profiles import Profile as ProfileBody
 from loadsim.profiles import StoredText
-from loadsim.server import audit
+from loadsim.server import audit, campaigns
+from loadsim.server.campaigns import Tolerances
 from loadsim.server.identification import accept_fit, fit_work, friction_work, validation_report
 from loadsim.server.jobs import Job
 
@@ -34,6 +36,12 @@ class JobOut(BaseModel):
     created_at: datetime
     started_at: datetime | None
     ended_at: datetime | None
+
+
+class ToleranceCheckIn(BaseModel):
+    profile: ProfileBody
+    margin_fraction: float = Field(0.0, ge=0, lt=1, description="headroom to keep, as a fraction of the limit speed")
+    tolerances: Tolerances = Field(description="a shipped campaign's parameter distributions (campaign) or inline ones")
 
 
 class IdentifyIn(BaseModel):
@@ -143,3 +151,22 @@ def validation(
         "X-Validation-Passed": str(passed).lower(),
     }
     return HTMLResponse(page, headers=headers)
+
+
+@router.post(
+    "/profiles/check/tolerances",
+    response_model=JobOut,
+    status_code=202,
+    summary="feasibility of a profile on plausible benches, as a background job on the console's Dask cluster (operator; "
+    "on a local cluster refused while the bench is armed or running, as a campaign is)",
+    description=f"For checks of any size up to {campaigns.MAX_TOLERANCE_SAMPLES} benches (POST /profiles/check answers up to "
+    f"{campaigns.SYNC_TOLERANCE_SAMPLES} within the request). The job's result, once done, is the `tolerance` object "
+    "POST /profiles/check gives, with `cluster` (scheduler, reused, start_s); follow it with GET /jobs/{id}, cancel with "
+    "POST /jobs/{id}/cancel.",
+)
+def check_tolerances_job(body: ToleranceCheckIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
+    work = campaigns.tolerance_work(state, body.profile, body.tolerances, body.margin_fraction)
+    title = f"tolerance check of {body.profile.name} on {body.tolerances.samples} benches"
+    return start_job(
+        state, session, user, request, campaigns.TOLERANCE_JOB_KIND, title, work, heavy=state.dask.local, samples=body.tolerances.samples
+    )

@@ -8,9 +8,7 @@ from fastapi import APIRouter, Path, Query, Request
 from pydantic import BaseModel, Field
 
 from loadsim.api.deps import CurrentUser, Operator, SessionDep, StateDep, client_address
-from loadsim.api.routes.jobs import JobOut, start_job
 from loadsim.api.schemas import SaturationCurves, arrays_response
-from loadsim.campaigns.tolerance import MAX_SAMPLES
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.server import campaigns, profiles
 from loadsim.server.campaigns import Tolerances
@@ -38,12 +36,6 @@ class CheckIn(BaseModel):
     tolerances: Tolerances | None = Field(
         None, description="check it on plausible benches too: a shipped campaign's parameter distributions (campaign) or inline ones"
     )
-
-
-class ToleranceCheckIn(BaseModel):
-    profile: ProfileBody
-    margin_fraction: float = Field(0.0, ge=0, lt=1, description="headroom to keep, as a fraction of the limit speed")
-    tolerances: Tolerances = Field(description="a shipped campaign's parameter distributions (campaign) or inline ones")
 
 
 class MarginIn(BaseModel):
@@ -196,25 +188,6 @@ def check_inline(body: CheckIn, state: StateDep, _user: CurrentUser):
     if body.tolerances is None:
         return checked
     return {**checked, "tolerance": campaigns.tolerance_check(state.bench, body.profile, body.tolerances, body.margin_fraction)}
-
-
-@router.post(
-    "/check/tolerances",
-    response_model=JobOut,
-    status_code=202,
-    summary="feasibility of a profile on plausible benches, as a background job on the console's Dask cluster (operator; "
-    "on a local cluster refused while the bench is armed or running, as a campaign is)",
-    description=f"For checks of any size up to {MAX_SAMPLES} benches (POST /profiles/check answers up to "
-    f"{campaigns.SYNC_TOLERANCE_SAMPLES} within the request). The job's result, once done, is the `tolerance` object "
-    "POST /profiles/check gives, with `cluster` (scheduler, reused, start_s); follow it with GET /jobs/{id}, cancel with "
-    "POST /jobs/{id}/cancel.",
-)
-def check_tolerances_job(body: ToleranceCheckIn, request: Request, state: StateDep, session: SessionDep, user: Operator):
-    work = campaigns.tolerance_work(state, body.profile, body.tolerances, body.margin_fraction)
-    title = f"tolerance check of {body.profile.name} on {body.tolerances.samples} benches"
-    return start_job(
-        state, session, user, request, campaigns.TOLERANCE_JOB_KIND, title, work, heavy=state.dask.local, samples=body.tolerances.samples
-    )
 
 
 @router.post("/{profile_id}/check", response_model=FeasibilityOut, summary="feasibility of a stored profile")
