@@ -28,6 +28,7 @@ def test_the_compensate_view_learns_a_drive_and_plots_it(new_page, make_user, ad
     assert made.status_code == 201, made.text
     profile_id = made.json()["id"]
     too_much = admin.post("/profiles", json=chirp("browser drive, too much", amplitude=9000)).json()["id"]
+    long_chirp = admin.post("/profiles", json=chirp("browser drive chirp, cancelled", duration_s=30)).json()["id"]
     username, password = make_user("operator")
     page = new_page()
     log_in(page, username, password)
@@ -77,13 +78,15 @@ def test_the_compensate_view_learns_a_drive_and_plots_it(new_page, make_user, ad
     )  # drawn by its own plotly.js
     report.close()
 
-    # A long iteration on the noisy bench, cancelled from the page: the repeats done stay.
+    # A long iteration cancelled from the page: the repeats done stay. Noise-free, the error falls repeat
+    # after repeat, so it is still going when the cancel comes (with sensor noise it may end by itself
+    # within a few repeats once its gain has been halved to its least).
+    page.get_by_label("Profile to compensate").select_option(str(long_chirp))
     page.get_by_label("Repeats after the first, at most").fill("50")
-    page.get_by_label("Model only (noise-free; else the simulated bench with noise)").uncheck()
     page.get_by_role("button", name="Start iteration").click()
     status.filter(has_text=re.compile(r"running, ([2-9]|\d\d) of at most 51 repeats")).wait_for(timeout=60_000)
     page.get_by_role("button", name="Cancel iteration").click()
     status.filter(has_text=": cancelled").wait_for(timeout=60_000)
-    latest = admin.get("/drives", params={"profile_id": profile_id}).json()[0]
+    latest = admin.get("/drives", params={"profile_id": long_chirp}).json()[0]
     assert latest["state"] == "cancelled" and 2 <= len(latest["history"]) < 51 and latest["final"]["stopped"] == "cancelled"
     assert page.get_by_role("button", name="Cancel iteration").is_disabled()

@@ -51,8 +51,8 @@ def setup(migrated_engine):
     return sessions
 
 
-def start(sessions, bench_state: str) -> tuple[Executor, SimpleNamespace, int]:
-    state = SimpleNamespace(sessions=sessions, lease=Lease(30.0), worker=FakeWorker(bench_state))
+def start(sessions, bench_state: str, worker: type[FakeWorker] = FakeWorker) -> tuple[Executor, SimpleNamespace, int]:
+    state = SimpleNamespace(sessions=sessions, lease=Lease(30.0), worker=worker(bench_state))
     executor = Executor(state)
     with sessions() as session:
         user = session.scalars(select(User)).one()
@@ -99,11 +99,24 @@ def test_an_unexpected_exception_ends_the_execution_in_error_and_unloads_the_ben
     assert state.lease.describe() is None and executor.describe() is None
 
 
+class VanishingWorker(FakeWorker):
+    """Idle when the execution starts (its one read of the state), offline from then on: the
+    worker went away before the first step, however soon the execution's thread gets there."""
+
+    @property
+    def status(self) -> WorkerStatus:
+        self.reads += 1
+        return WorkerStatus(state="idle") if self.reads == 1 else WorkerStatus.offline("worker not answering")
+
+    @status.setter
+    def status(self, _value) -> None:
+        self.reads = 0
+
+
 def test_a_bench_that_never_gets_ready_ends_the_execution_in_error(setup, monkeypatch):
     monkeypatch.setattr(executor_module, "BENCH_READY_S", 0.3)
-    executor, state, execution_id = start(setup, "idle")
+    executor, state, execution_id = start(setup, "idle", VanishingWorker)
     assert executor.describe()["id"] == execution_id
-    state.worker.status = WorkerStatus.offline("worker not answering")  # the worker went away
     execution, rows = ended(setup, executor, execution_id)
     assert (execution.state, execution.verdict) == ("error", "fail")
     assert execution.message == "the bench was offline for 0.3 s, not ready for the next step"
