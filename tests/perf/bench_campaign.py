@@ -29,10 +29,11 @@ from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 from pathlib import Path
 
+from perfkit import print_table
+
 from loadsim.campaigns import load_campaign
 from loadsim.campaigns.cluster import batches
 from loadsim.campaigns.execute import run_campaign, run_sample, warm_up
-from tests.perf.perfkit import print_table
 
 SHIPPED = Path(__file__).resolve().parents[2] / "profiles" / "campaigns" / "thesis-tolerance.yaml"
 SCALING_GOAL = 1.8
