@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 import uuid
+import warnings
 from pathlib import Path
 
 import httpx
@@ -353,6 +354,7 @@ def settle(admin: httpx.Client, timeout_s: float = 60.0) -> dict:
     """
     bench = wait_bench_state(admin, ("idle", "tripped", "armed"), timeout_s)
     if bench["state"] == "tripped":
+        warnings.warn(f"the bench was left tripped ({bench.get('trip')}); reset", stacklevel=2)
         if admin.post("/bench/lease").status_code == 200:
             try:
                 wait_until(lambda: admin.post("/bench/reset").status_code == 200, timeout_s, interval_s=0.2, what="bench reset")

@@ -11,7 +11,7 @@ import threading
 
 import pytest
 
-from tests.api.live import API, wait_bench_state
+from tests.api.live import API, settle, wait_bench_state
 from tests.browser.journey import log_in
 
 ATTACK = """<!doctype html><title>innocent</title>
@@ -49,7 +49,7 @@ def attacker(live):
 
 
 def test_a_form_from_another_port_is_refused_and_the_console_itself_still_acts(new_page, make_user, admin, attacker, live):
-    wait_bench_state(admin, "idle", 60)
+    assert settle(admin)["state"] == "idle"  # a trip a starved host left behind is reset first
     username, password = make_user("operator")
     page = new_page()
     violations: list[str] = []
@@ -87,7 +87,7 @@ def test_the_report_served_by_the_console_draws_under_its_own_policy(new_page, m
     """The self-contained report, opened from the server: inline plotly and scripts allowed by its CSP."""
     runs = admin.get("/runs", params={"limit": 1}).json()
     if not runs:
-        wait_bench_state(admin, "idle", 60)
+        settle(admin)
         assert admin.post("/bench/lease").status_code == 200
         try:
             started = admin.post("/runs", json={"profile": {"name": "csp report", "reference": [{"type": "hold", "duration_s": 1}]}})

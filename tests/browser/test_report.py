@@ -11,7 +11,7 @@ import pytest
 
 from loadsim.physics.bench import load_bench
 from loadsim.reports.run import actuator_force_n
-from tests.api.live import wait_bench_state, wait_run_final
+from tests.api.live import settle, wait_bench_state, wait_run_final
 
 #: A 9 s force chirp: long enough for a frequency response (8 s at least).
 SWEEP = {
@@ -26,7 +26,7 @@ FIGURES = ("force", "error", "valve", "motion", "pressures", "frf", "locus")
 
 @pytest.fixture(scope="module")
 def finished_run(admin) -> dict:
-    wait_bench_state(admin, "idle", 60)
+    settle(admin)
     assert admin.post("/bench/lease").status_code == 200
     try:
         started = admin.post("/runs", json={"profile": SWEEP})
