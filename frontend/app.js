@@ -156,6 +156,8 @@ function showBench(state, previous) {
   $("hdr-trip").textContent = trip ? `TRIPPED: ${tripText(trip)}` : "ok";
   $("hdr-trip").dataset.tripped = trip ? "yes" : "no";
   announceTrip(trip, previous.bench && previous.bench.trip);
+  // Closing the valve is offered while it is on, and while the stream cannot say that it is off.
+  $("hdr-valve-off").disabled = !bench.valve_enabled && !state.stale;
   headerLink("hdr-run", bench.run ? bench.run.run_id.slice(0, 8) : "", bench.run ? href("runs", bench.run.run_id) : "");
   const controller = bench.controller;
   if (controller) {
@@ -190,6 +192,11 @@ function abort() {
   return act("Abort", () => post("/bench/abort"));
 }
 
+// Close the valve at once, without asking: a run or plan is aborted, an unload ends where it is.
+function closeValve() {
+  return act("Close valve", () => post("/bench/valve-off"));
+}
+
 // --- bench view ------------------------------------------------------------------------
 
 function wireBench() {
@@ -214,6 +221,7 @@ function wireBench() {
   $("stop-run").onclick = () => end("Stop", "stop");
   $("abort-run").onclick = abort;
   $("hdr-abort").onclick = abort;
+  $("hdr-valve-off").onclick = closeValve;
   for (const [id, key] of [["ff-reference", "reference_ff"], ["ff-disturbance", "disturbance_ff"]]) {
     $(id).onchange = async (event) => {
       const enabled = event.target.checked;
