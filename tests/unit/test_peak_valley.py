@@ -78,6 +78,9 @@ def test_the_bounds_hold_and_corrections_that_cannot_converge_are_held(tmp_path)
     assert len(held) == 1 and held[0]["compensator"] == "peak_valley"
     assert "peak-valley control did not converge within 5 cycles" in held[0]["message"]
     assert held[0]["run_tick"] == pytest.approx(SINE_START + 6 * CYCLE, abs=2)  # the end of the 6th cycle
+    final = worker.last_run["compensator"]["final"]  # pvc.report, read by the one rule APC's is
+    assert final["held"] is True and final["status"] == "held" and final["cycles"] >= 6
+    assert (final["amplitude_correction"], final["mean_correction_n"]) == (0.001, 5.0)  # held at its bounds
 
 
 def test_switching_it_off_mid_run_is_bumpless(tmp_path):

@@ -107,26 +107,16 @@ def settings_of(settings: ControllerDefaults, name: str) -> dict | None:
     return None if section is None else section.model_dump(mode="json")
 
 
+_MODULES = {"apc": apc, "pvc": pvc}
 _STATUS = {apc.ADAPTING: "adapting", apc.CONVERGED: "converged", apc.HELD: "held"}
 
 
 def final_state(a: np.ndarray, name: str) -> dict:
-    """What compensator ``name`` holds in ``a`` now: APC's complex gain G (the drive's first harmonic
-    over the target's) as gain and phase; PVC's amplitude and mean corrections and the last whole
-    cycle's filtered peak and valley errors; with its status, held or not, and cycles. Empty for
-    ``none`` and ``drive``."""
-    if name == "apc":
-        status, cycles = a[apc.STATUS], a[apc.CYCLES]
-        figures = apc.report(a)
-    elif name == "pvc":
-        status, cycles = a[pvc.STATUS], a[pvc.CYCLES]
-        peak_n, valley_n = pvc.peak_valley_errors_n(a)
-        figures = {
-            "amplitude_correction": float(a[pvc.AMP]),
-            "mean_correction_n": float(a[pvc.SHIFT]),
-            "peak_error_n": peak_n,
-            "valley_error_n": valley_n,
-        }
-    else:
+    """What compensator ``name`` holds in ``a`` now: its report (APC's complex gain G, the drive's
+    first harmonic over the target's, as gain and phase; PVC's amplitude and mean corrections and
+    the last whole cycle's filtered peak and valley errors; each saying whether it held), with its
+    status and cycles. Empty for ``none`` and ``drive``."""
+    module = _MODULES.get(name)
+    if module is None:
         return {}
-    return {"held": bool(status == apc.HELD), **figures, "status": _STATUS[float(status)], "cycles": int(cycles)}
+    return {**module.report(a), "status": _STATUS[float(a[module.STATUS])], "cycles": int(a[module.CYCLES])}

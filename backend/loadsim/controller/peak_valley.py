@@ -29,7 +29,7 @@ from loadsim.compiled import njit
 from loadsim.controller import amplitude_phase as apc
 from loadsim.physics.bench import ControllerDefaults
 
-__all__ = ["BASE", "SIZE", "configure", "reset", "restart", "drive", "peak_valley_errors_n", "ADAPTING", "CONVERGED", "HELD"]
+__all__ = ["BASE", "SIZE", "configure", "reset", "restart", "drive", "report", "ADAPTING", "CONVERGED", "HELD"]
 
 BASE = apc.SIZE
 # State layout.
@@ -187,6 +187,14 @@ def drive(s, target_n, force_n, freq_hz, period_s):
     return target_n + s[SHIFT_E] + s[AMP_E] * (target_n - s[MEAN_E]), held
 
 
-def peak_valley_errors_n(a: np.ndarray) -> tuple[float, float]:
-    """The last whole cycle's (peak, valley) errors, target - force after the low-pass, in N."""
-    return float(a[PEAK_ERROR]), float(a[VALLEY_ERROR])
+def report(s: np.ndarray) -> dict:
+    """What peak-valley control did in ``s`` so far: ``held`` (its corrections held for not
+    converging), the set amplitude correction (a fraction) and mean correction, and the last whole
+    cycle's peak and valley errors, target - force after the low-pass, in N."""
+    return {
+        "held": bool(s[STATUS] == HELD),
+        "amplitude_correction": float(s[AMP]),
+        "mean_correction_n": float(s[SHIFT]),
+        "peak_error_n": float(s[PEAK_ERROR]),
+        "valley_error_n": float(s[VALLEY_ERROR]),
+    }
