@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from loadsim.analysis.harmonics import harmonic_error_pct
-from tests.api.live import wait_run_final, wait_until
+from tests.api.live import unique, wait_run_final, wait_until
 
 FREQ_HZ = 10.0
 SINE_10HZ = {
@@ -129,3 +129,38 @@ def test_switching_apc_on_during_an_open_loop_run_is_422(lease_holder):
     assert error["loc"] == ["body", "controller", "amplitude_phase_control", "enabled"] and "open-loop" in error["msg"]
     run = wait_run_final(lease_holder, run_id, 60)
     assert run["state"] == "done" and run["settings_history"] == []
+
+
+def test_the_prediction_returns_the_compensators_report(lease_holder):
+    """POST /profiles/{id}/predict with the controller overrides a run takes: APC's held gain (at
+    the cycle past max_cycles) in ``compensator``, as the prediction's meta and the CLI have it;
+    APC off, it is null; bad settings and a compensator that cannot apply are 422 naming the
+    field, as for a run."""
+    sine = {**SINE_10HZ, "name": unique("api predict apc 10 Hz"), "reference": [{**SINE_10HZ["reference"][0], "duration_s": 2.0}]}
+    stored = lease_holder.post("/profiles", json=sine)
+    assert stored.status_code == 201, stored.text
+    predict = f"/profiles/{stored.json()['id']}/predict"
+    plain = lease_holder.post(predict)
+    assert plain.status_code == 200, plain.text
+    assert plain.json()["compensator"] is None
+    held_settings = {"enabled": True, "max_gain": 1.02, "max_phase_deg": 2.0, "max_cycles": 8}
+    held = lease_holder.post(predict, json={"controller": {"amplitude_phase_control": held_settings}})
+    assert held.status_code == 200, held.text
+    report = held.json()["compensator"]
+    assert report["method"] == "apc" and report["held"] is True and 8.0 < report["held_at_cycle"] <= 8.011, report
+    assert 1 / 1.02 - 1e-9 <= report["gain"] <= 1.02 + 1e-9 and report["phase_deg"] == pytest.approx(2.0, abs=1e-6)
+    assert held.json()["metrics"] != plain.json()["metrics"]  # the prediction ran with the overrides
+
+    for body, loc, reason in (
+        ({"amplitude_phase_control": {"max_gain": 0.5}}, ["amplitude_phase_control", "max_gain"], "greater than 1"),
+        ({"amplitude_phase_control": {"enabled": True}, "peak_valley_control": {"enabled": True}}, None, "exclusive"),
+    ):
+        refused = lease_holder.post(predict, json={"controller": body})
+        assert refused.status_code == 422, refused.text
+        (error,) = refused.json()["detail"]
+        assert (loc is None or error["loc"] == ["body", "controller", *loc]) and reason in error["msg"], error
+    open_loop = lease_holder.post("/profiles", json={**OPEN_LOOP, "name": unique("api predict open loop")}).json()
+    refused = lease_holder.post(f"/profiles/{open_loop['id']}/predict", json={"controller": {"amplitude_phase_control": {"enabled": True}}})
+    assert refused.status_code == 422, refused.text
+    (error,) = refused.json()["detail"]
+    assert error["loc"] == ["body", "controller", "amplitude_phase_control", "enabled"] and "open-loop" in error["msg"], error

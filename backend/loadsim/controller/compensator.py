@@ -71,7 +71,8 @@ def drive(s, target_n, force_n, freq_hz, period_s):
 def report(a: np.ndarray) -> dict | None:
     """What the online compensator switched on did so far (amplitude-phase control: whether and
     at which cycle it held, and its gain; :func:`loadsim.controller.amplitude_phase.report`), None
-    with amplitude-phase control off."""
+    with amplitude-phase control off. Peak-valley control has none here: it forgets what it did
+    once its cycles fade out (a run keeps :func:`final_state` from the end of its cycles)."""
     return {"method": "apc", **apc.report(a)} if a[apc.ON] > 0.0 else None
 
 

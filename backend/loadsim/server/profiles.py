@@ -12,12 +12,14 @@ from loadsim.analysis.load_check import check_with_load
 from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
 from loadsim.analysis.predict import predict
 from loadsim.analysis.rendered import load_analysis
+from loadsim.controller import compensator
 from loadsim.jsonsafe import finite_or_none
 from loadsim.physics.bench import BenchConfig
 from loadsim.physics.saturation import FRICTION_AND_INERTIA_INCLUDED, Feasibility, saturation_curves
 from loadsim.profiles import COMPILED_MODELS, sample_profile
 from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.external_load import LoadFault, LoadRefused, open_external
+from loadsim.runtime.runspec import controller_settings
 from loadsim.server import audit, versions
 from loadsim.server.errors import Forbidden, Invalid
 from loadsim.server.heavy import heavy
@@ -147,9 +149,15 @@ def sampled(bench: BenchConfig, profile: ProfileBody) -> dict:
     return {"duration_s": profile.duration_s, "reference_unit": profile.reference_unit, "samples": int(samples.time_s.size), **shown}
 
 
-def prediction(bench: BenchConfig, profile: ProfileBody) -> dict:
-    """The offline prediction of a run of ``profile`` (on a low-priority thread): the metrics it would
-    be graded by and its trace, min/max decimated per channel."""
+def prediction(bench: BenchConfig, profile: ProfileBody, controller: dict | None = None) -> dict:
+    """The offline prediction of a run of ``profile`` (on a low-priority thread) with ``controller``'s
+    overrides of the bench's controller section, as a run takes them (ConfigError naming the field,
+    a compensator that cannot apply too): the metrics it would be graded by, its trace, min/max
+    decimated per channel, and amplitude-phase control's report (``compensator``, whether it held
+    its gain: :func:`loadsim.controller.compensator.report`; None with it off)."""
+    settings = controller_settings(bench, controller or {})
+    compensator.refuse_inapplicable(profile, settings)
+    bench = bench.model_copy(update={"controller": settings})
     external = None if profile.virtual_load is None else heavy(opened_external, bench, profile.virtual_load, True)
     try:
         record = heavy(predict, bench, profile, external)
@@ -159,4 +167,5 @@ def prediction(bench: BenchConfig, profile: ProfileBody) -> dict:
     metrics = heavy(run_metrics, record, bench.valve.max_command_v, profile.mode == "open_loop", excitation_band_hz(profile))
     metrics.update(heavy(virtual_load_metrics, record, profile))
     trace = heavy(_plotted, {name: record.channel(name) for name in ("time_s", *PREDICTED)}, PREDICTED)
-    return {"metrics": metrics, "trace": {name: values.tolist() for name, values in trace.items()}}
+    trace = {name: values.tolist() for name, values in trace.items()}
+    return {"metrics": metrics, "trace": trace, "compensator": record.meta.get("compensator")}

@@ -119,9 +119,18 @@ class PredictedTrace(BaseModel):
     test_position_mm: list[float]
 
 
+class PredictIn(BaseModel):
+    controller: dict[str, Any] = Field(
+        default_factory=dict, description="overrides of the bench's controller section, as POST /runs takes them"
+    )
+
+
 class PredictionOut(BaseModel):
     metrics: dict[str, Any] = Field(description="the metrics a run of it would be graded by, as GET /runs/{id} gives")
     trace: PredictedTrace
+    compensator: dict[str, Any] | None = Field(
+        description="amplitude-phase control's report (null with it off): method apc, held, held_at_cycle, gain, phase_deg"
+    )
 
 
 def _out(row, version, numbers: list[int]) -> ProfileOut:
@@ -196,7 +205,11 @@ def check_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _u
     return profiles.feasibility(state.bench, ProfileBody.model_validate(found.body), (body or MarginIn()).margin_fraction)
 
 
-@router.post("/{profile_id}/predict", response_model=PredictionOut, summary="offline prediction: metrics and a decimated predicted trace")
-def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser):
+@router.post(
+    "/{profile_id}/predict",
+    response_model=PredictionOut,
+    summary="offline prediction (with controller overrides, as a run takes them): metrics, a decimated predicted trace and the online compensator's report",
+)
+def predict_stored(profile_id: ProfileId, state: StateDep, session: SessionDep, _user: CurrentUser, body: PredictIn | None = None):
     _, found = profiles.load_version(session, profile_id)
-    return profiles.prediction(state.bench, ProfileBody.model_validate(found.body))
+    return profiles.prediction(state.bench, ProfileBody.model_validate(found.body), (body or PredictIn()).controller)
