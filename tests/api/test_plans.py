@@ -177,6 +177,35 @@ def test_plans_are_validated_versioned_and_guarded_by_roles(server, make_user, i
     assert holder.delete("/bench/lease").status_code == 204
 
 
+def test_a_step_whose_compensator_cannot_apply_is_refused_when_the_plan_is_saved(server, make_user):
+    """POST and PUT /plans refuse a run step switching on a compensator its profile (inline,
+    stored or shipped) would pass through, naming the step's field, as a run would be refused."""
+    _, _, http = make_user("operator")
+    open_loop = {
+        "name": unique("open loop"),
+        "mode": "open_loop",
+        "reference": [{"type": "sine", "duration_s": 1.0, "amplitude": 0.5, "freq_hz": 1.0}],
+    }
+    held = http.post("/profiles", json={"name": unique("hold only"), "reference": [{"type": "hold", "duration_s": 1.0, "value": 500.0}]})
+    assert held.status_code == 201, held.text
+    apc, pvc = ({key: {"enabled": True}} for key in ("amplitude_phase_control", "peak_valley_control"))
+    good = short_plan(unique("compensated"), controller=apc)  # a sine: APC applies
+    created = http.post("/plans", json=good)
+    assert created.status_code == 201, created.text
+    plan_id = created.json()["id"]
+    for step, key, reason in (
+        ({"name": "open loop", "profile": open_loop, "controller": apc}, "amplitude_phase_control", "an open-loop profile"),
+        ({"name": "hold", "profile_id": held.json()["id"], "controller": pvc}, "peak_valley_control", "no sine or sweep segment"),
+        ({"name": "spring", "profile_key": "hil/spring-300n-per-mm-2hz", "controller": pvc}, "peak_valley_control", "a virtual load"),
+    ):
+        body = good | {"steps": [good["steps"][0], step]}
+        for response in (http.post("/plans", json=body), http.put(f"/plans/{plan_id}", json=body)):
+            assert response.status_code == 422, response.text
+            (error,) = response.json()["detail"]
+            assert error["loc"] == ["body", "steps", 1, "controller", key, "enabled"] and reason in error["msg"], error
+    assert http.get(f"/plans/{plan_id}").json()["version"] == 1  # nothing half-written
+
+
 def test_an_abort_unloads_the_run_skips_the_rest_and_frees_the_lease(server, make_user, idle_bench):
     _, _, http = make_user("operator")
     _, _, other = make_user("operator")

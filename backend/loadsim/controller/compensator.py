@@ -21,6 +21,7 @@ __all__ = [
     "restart",
     "drive",
     "report",
+    "inapplicable",
     "refuse_inapplicable",
     "commanded_hz",
     "method",
@@ -76,11 +77,11 @@ def report(a: np.ndarray) -> dict | None:
     return {"method": "apc", **apc.report(a)} if a[apc.ON] > 0.0 else None
 
 
-def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
-    """ConfigError naming ``controller.<compensator>.enabled`` when an online compensator switched
-    on in ``settings`` cannot apply to ``profile`` (it would pass the target through): an
-    open-loop profile, one with a virtual load, or one without a sine or sweep segment
-    (:func:`commanded_hz` is 0 throughout)."""
+def inapplicable(profile: Profile, settings: ControllerDefaults) -> tuple[str, str] | None:
+    """(``controller.<compensator>.enabled``, why) when an online compensator switched on in
+    ``settings`` cannot apply to ``profile`` (it would pass the target through): an open-loop
+    profile, one with a virtual load, or one without a sine or sweep segment (:func:`commanded_hz`
+    is 0 throughout); None when it applies or none is on."""
     for key, name in _NAMES.items():
         if not getattr(settings, key).enabled:
             continue
@@ -92,7 +93,15 @@ def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
             reason = "the profile has no sine or sweep segment to follow"
         else:
             continue
-        raise ConfigError(f"controller.{key}.enabled: {name} cannot apply to “{profile.name}”: {reason}")
+        return f"controller.{key}.enabled", f"{name} cannot apply to “{profile.name}”: {reason}"
+    return None
+
+
+def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
+    """ConfigError ``controller.<compensator>.enabled: why`` when an online compensator switched on
+    in ``settings`` cannot apply to ``profile`` (:func:`inapplicable`)."""
+    if (problem := inapplicable(profile, settings)) is not None:
+        raise ConfigError(": ".join(problem))
 
 
 def method(settings: ControllerDefaults) -> str:

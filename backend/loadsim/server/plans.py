@@ -8,15 +8,17 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from loadsim.controller import compensator
 from loadsim.errors import ConfigError
-from loadsim.plans import PlanBody, parse_metric
+from loadsim.plans import PlanBody, Step, parse_metric
 from loadsim.plans.criteria import nyquist_problem
+from loadsim.profiles import Profile as ProfileBody
 from loadsim.runtime.interlocks import LimitError, tightened
 from loadsim.runtime.runspec import controller_settings
 from loadsim.server import audit, versions
 from loadsim.server.bench import require_lease
 from loadsim.server.errors import Conflict, Invalid, NotFound
-from loadsim.server.profiles import library_profile
+from loadsim.server.profiles import library_profile, load_version
 from loadsim.storage.models import LIVE_EXECUTION_STATES, Execution, ExecutionStep, Plan, PlanVersion, Profile, Run, User
 
 __all__ = [
@@ -34,8 +36,17 @@ __all__ = [
 ]
 
 
+def _step_profile(session: Session, step: Step) -> ProfileBody:
+    """The profile a step runs as it stands now: inline, or a stored one's latest version (both checked to exist)."""
+    if step.profile is not None:
+        return step.profile
+    profile_id = library_profile(session, step.profile_key).id if step.profile_key is not None else step.profile_id
+    return ProfileBody.model_validate(load_version(session, profile_id)[1].body)
+
+
 def _validate_steps(state, session: Session, body: PlanBody) -> None:
-    """What the schema alone cannot know: the profiles exist, limits only tighten, the controller overrides apply."""
+    """What the schema alone cannot know: the profiles exist, limits only tighten, the controller
+    overrides apply, and a run step's online compensator can apply to its profile (as a run checks)."""
     for i, step in enumerate(body.steps):
         if step.profile_key is not None and library_profile(session, step.profile_key) is None:
             raise Invalid(["body", "steps", i, "profile_key"], f"no library profile {step.profile_key!r}")
@@ -46,9 +57,12 @@ def _validate_steps(state, session: Session, body: PlanBody) -> None:
         except LimitError as exc:
             raise Invalid(["body", "steps", i, "limits"], str(exc)) from None
         try:
-            period_s = controller_settings(state.bench, step.controller).period_s
+            settings = controller_settings(state.bench, step.controller)
         except ConfigError as exc:
             raise Invalid(["body", "steps", i, "controller"], str(exc)) from None
+        if step.iterate is None and (problem := compensator.inapplicable(_step_profile(session, step), settings)) is not None:
+            raise Invalid(["body", "steps", i, *problem[0].split(".")], ": ".join(problem))
+        period_s = settings.period_s
         for j, criterion in enumerate(step.criteria):
             freq_hz = parse_metric(criterion.metric).freq_hz
             if freq_hz is not None and (problem := nyquist_problem(freq_hz, period_s)):
