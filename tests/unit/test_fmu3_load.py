@@ -1,19 +1,16 @@
-"""The FMI 3.0 build of the example spring-damper FMU (its loading and step cost: with the FMI 2.0
-build's in test_fmu_load.py): it gives the FMI 2.0 build's and the compiled spring's figures, and a
-NaN from it trips the run."""
+"""The FMI 3.0 build of the example spring-damper FMU (its loading, step cost and NaN faults, in the
+evaluator and in a worker's run: with the FMI 2.0 build's in test_fmu_load.py): it gives the FMI
+2.0 build's and the compiled spring's figures."""
 
 import json
-import math
 
 import numpy as np
 import pytest
 
 from loadsim.analysis.predict import predict
-from loadsim.bench.simulated import SimulatedBench
 from loadsim.cli.main import main
 from loadsim.profiles import Profile
-from loadsim.runtime.external_load import LoadFault, LoadRefused, open_external
-from loadsim.runtime.worker import Worker
+from loadsim.runtime.external_load import LoadRefused, open_external
 from tests.virtual_loads import fmu_profile
 
 
@@ -69,26 +66,3 @@ def test_simulate_gives_the_fmi_2_and_the_compiled_springs_figures(spring_fmu, s
         assert f"{fmi3[key]:.5g}" == f"{spring[key]:.5g}", key
     assert fmi3["virtual_load_error_rms_n"] == pytest.approx(spring["virtual_load_error_rms_n"], rel=0.005)
     assert fmi3["virtual_load_error_on_truth"] is spring["virtual_load_error_on_truth"] is True
-
-
-def test_nan_from_the_fmi_3_fmu_trips_the_run_to_an_unload(spring_fmu3, bench, tmp_path):
-    external = open_external(_load(spring_fmu3, parameters={"k_n_per_mm": 300.0, "nan_after_s": 0.005}), 0.001)
-    try:
-        for k in range(5):
-            assert math.isfinite(external.evaluate(0.0, 0.0, 0.0, k * 0.001))
-        with pytest.raises(LoadFault, match=r"FMU spring_damper returned nan at t = 0.0050 s"):
-            external.evaluate(0.0, 0.0, 0.0, 0.005)
-    finally:
-        external.close()
-    worker = Worker(bench, SimulatedBench(bench), tmp_path)
-    worker.connect()
-    worker.command("start", {"run": {"profile": fmu_profile(spring_fmu3, duration_s=3.0, nan_after_s=1.0)}})
-    for _ in range(20_000):
-        if worker.run is None:
-            break
-        worker.tick()
-    summary = worker.last_run
-    assert summary["end_state"] == "tripped"
-    assert summary["cause"]["cause"] == "virtual_load" and summary["cause"]["action"] == "unload"
-    assert summary["cause"]["tick"] - summary["first_tick"] == 1000
-    assert not worker.status().valve_enabled

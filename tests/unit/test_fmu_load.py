@@ -1,4 +1,5 @@
-"""The FMU virtual load: its schema, its checks at load time, its force, and a run that it faults."""
+"""The FMU virtual load: its schema, its checks at load time, its force, and a run that it faults
+(the force, the step cost and the faults through both FMI versions' builds)."""
 
 import math
 import zipfile
@@ -108,8 +109,10 @@ def test_a_step_cost_over_budget_is_refused_saying_by_how_much(spring_fmu):
     assert COST_STEPS == 2000
 
 
-def test_nan_from_the_fmu_is_a_load_fault(spring_fmu):
-    external = open_external(_load(spring_fmu, parameters={"k_n_per_mm": 300.0, "nan_after_s": 0.005}), 0.001)
+@pytest.mark.parametrize("fmu", ["spring_fmu", "spring_fmu3"])
+def test_nan_from_the_fmu_is_a_load_fault(request, fmu):
+    """Either FMI version's build: finite forces until its nan_after_s, then a LoadFault saying when."""
+    external = open_external(_load(request.getfixturevalue(fmu), parameters={"k_n_per_mm": 300.0, "nan_after_s": 0.005}), 0.001)
     try:
         for k in range(5):
             assert math.isfinite(external.evaluate(0.0, 0.0, 0.0, k * 0.001))
@@ -143,10 +146,11 @@ def test_the_fmu_spring_renders_the_compiled_spring(spring_fmu, bench):
     np.testing.assert_allclose(through_fmu.channel("force_n"), expected.channel("force_n"), rtol=0, atol=0.5)
 
 
-def test_nan_trips_the_run_to_a_controlled_unload_in_that_tick(spring_fmu, bench, tmp_path):
-    """A NaN from the FMU at 1 s: the run trips (cause virtual_load) in that very tick and unloads
-    from the reference last applied, without a step, to the valve off."""
-    body = fmu_profile(spring_fmu, duration_s=3.0, nan_after_s=1.0)
+@pytest.mark.parametrize("fmu", ["spring_fmu", "spring_fmu3"])
+def test_nan_trips_the_run_to_a_controlled_unload_in_that_tick(request, fmu, bench, tmp_path):
+    """A NaN from the FMU (either FMI version's build) at 1 s: the run trips (cause virtual_load)
+    in that very tick and unloads from the reference last applied, without a step, to the valve off."""
+    body = fmu_profile(request.getfixturevalue(fmu), duration_s=3.0, nan_after_s=1.0)
     worker = Worker(bench, SimulatedBench(bench), tmp_path)
     worker.connect()
     run_id = worker.command("start", {"run": {"profile": body}})["run_id"]
