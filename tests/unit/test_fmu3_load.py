@@ -14,10 +14,6 @@ from loadsim.runtime.external_load import LoadRefused, open_external
 from tests.virtual_loads import fmu_profile
 
 
-def _load(path, **changes):
-    return Profile.model_validate(fmu_profile(path)).virtual_load.model_copy(update=changes)
-
-
 def test_an_fmi_3_integer_is_not_a_real(spring_fmu3):
     body = fmu_profile(spring_fmu3)
     body["virtual_load"]["inputs"] = {"position_mm": "steps"}
