@@ -60,7 +60,8 @@ def _validate_steps(state, session: Session, body: PlanBody) -> None:
             settings = controller_settings(state.bench, step.controller)
         except ConfigError as exc:
             raise Invalid(["body", "steps", i, "controller"], str(exc)) from None
-        if step.iterate is None and (problem := compensator.inapplicable(_step_profile(session, step), settings)) is not None:
+        runs_compensated = step.iterate is None and compensator.method(settings) != "none"
+        if runs_compensated and (problem := compensator.inapplicable(_step_profile(session, step), settings)) is not None:
             raise Invalid(["body", "steps", i, *problem[0].split(".")], ": ".join(problem))
         period_s = settings.period_s
         for j, criterion in enumerate(step.criteria):
