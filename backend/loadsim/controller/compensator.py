@@ -21,6 +21,7 @@ __all__ = [
     "restart",
     "drive",
     "report",
+    "inapplicable",
     "refuse_inapplicable",
     "commanded_hz",
     "method",
@@ -71,15 +72,16 @@ def drive(s, target_n, force_n, freq_hz, period_s):
 def report(a: np.ndarray) -> dict | None:
     """What the online compensator switched on did so far (amplitude-phase control: whether and
     at which cycle it held, and its gain; :func:`loadsim.controller.amplitude_phase.report`), None
-    with amplitude-phase control off."""
+    with amplitude-phase control off. Peak-valley control has none here: it forgets what it did
+    once its cycles fade out (a run keeps :func:`final_state` from the end of its cycles)."""
     return {"method": "apc", **apc.report(a)} if a[apc.ON] > 0.0 else None
 
 
-def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
-    """ConfigError naming ``controller.<compensator>.enabled`` when an online compensator switched
-    on in ``settings`` cannot apply to ``profile`` (it would pass the target through): an
-    open-loop profile, one with a virtual load, or one without a sine or sweep segment
-    (:func:`commanded_hz` is 0 throughout)."""
+def inapplicable(profile: Profile, settings: ControllerDefaults) -> tuple[str, str] | None:
+    """(``controller.<compensator>.enabled``, why) when an online compensator switched on in
+    ``settings`` cannot apply to ``profile`` (it would pass the target through): an open-loop
+    profile, one with a virtual load, or one without a sine or sweep segment (:func:`commanded_hz`
+    is 0 throughout); None when it applies or none is on."""
     for key, name in _NAMES.items():
         if not getattr(settings, key).enabled:
             continue
@@ -91,7 +93,15 @@ def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
             reason = "the profile has no sine or sweep segment to follow"
         else:
             continue
-        raise ConfigError(f"controller.{key}.enabled: {name} cannot apply to “{profile.name}”: {reason}")
+        return f"controller.{key}.enabled", f"{name} cannot apply to “{profile.name}”: {reason}"
+    return None
+
+
+def refuse_inapplicable(profile: Profile, settings: ControllerDefaults) -> None:
+    """ConfigError ``controller.<compensator>.enabled: why`` when an online compensator switched on
+    in ``settings`` cannot apply to ``profile`` (:func:`inapplicable`)."""
+    if (problem := inapplicable(profile, settings)) is not None:
+        raise ConfigError(": ".join(problem))
 
 
 def method(settings: ControllerDefaults) -> str:
@@ -107,26 +117,16 @@ def settings_of(settings: ControllerDefaults, name: str) -> dict | None:
     return None if section is None else section.model_dump(mode="json")
 
 
+_MODULES = {"apc": apc, "pvc": pvc}
 _STATUS = {apc.ADAPTING: "adapting", apc.CONVERGED: "converged", apc.HELD: "held"}
 
 
 def final_state(a: np.ndarray, name: str) -> dict:
-    """What compensator ``name`` holds in ``a`` now: APC's complex gain G (the drive's first harmonic
-    over the target's) as gain and phase; PVC's amplitude and mean corrections and the last whole
-    cycle's filtered peak and valley errors; with its status, held or not, and cycles. Empty for
-    ``none`` and ``drive``."""
-    if name == "apc":
-        status, cycles = a[apc.STATUS], a[apc.CYCLES]
-        figures = apc.report(a)
-    elif name == "pvc":
-        status, cycles = a[pvc.STATUS], a[pvc.CYCLES]
-        peak_n, valley_n = pvc.peak_valley_errors_n(a)
-        figures = {
-            "amplitude_correction": float(a[pvc.AMP]),
-            "mean_correction_n": float(a[pvc.SHIFT]),
-            "peak_error_n": peak_n,
-            "valley_error_n": valley_n,
-        }
-    else:
+    """What compensator ``name`` holds in ``a`` now: its report (APC's complex gain G, the drive's
+    first harmonic over the target's, as gain and phase; PVC's amplitude and mean corrections and
+    the last whole cycle's filtered peak and valley errors; each saying whether it held), with its
+    status and cycles. Empty for ``none`` and ``drive``."""
+    module = _MODULES.get(name)
+    if module is None:
         return {}
-    return {"held": bool(status == apc.HELD), **figures, "status": _STATUS[float(status)], "cycles": int(cycles)}
+    return {**module.report(a), "status": _STATUS[float(a[module.STATUS])], "cycles": int(a[module.CYCLES])}
