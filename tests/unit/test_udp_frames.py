@@ -1,10 +1,12 @@
-"""UDP frames of the I/O target, and the calibration of its raw channels: pure, no sockets."""
+"""UDP frames of the I/O target (the compiled codec and its wrappers), and the calibration of its raw channels: no sockets."""
 
 import math
 import struct
 
+import numpy as np
 import pytest
 
+from loadsim.bench import frame_codec as codec
 from loadsim.bench import frames
 from loadsim.bench.frames import (
     COMMAND_FRAME_SIZE,
@@ -19,6 +21,7 @@ from loadsim.bench.frames import (
     unpack_sensor_frame,
 )
 from loadsim.errors import ConfigError
+from loadsim.physics import sensors
 from loadsim.physics.bench import Calibration, load_bench
 from tests.conftest import BENCHES, REPO
 
@@ -209,3 +212,112 @@ def test_calibration_from_overrides():
     assert bench.calibration.pressure_a_table == ((0.0, 0.0), (10.0, 25.5))
     assert bench.calibration.test_position_mm(200) == pytest.approx(-1.0)
     assert math.isclose(bench.calibration.pressure_a_mpa(5.0), 12.75)
+
+
+# --- the compiled codec --------------------------------------------------------------
+def _random_frames(count: int, seed: int = 7):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        f32 = rng.standard_normal(4).astype(np.float32) * 10
+        yield (
+            SensorFrame(
+                int(rng.integers(0, 2**32)),
+                float(rng.random() * 1e4),
+                *map(float, f32),
+                int(rng.integers(-(2**31), 2**31)),
+                int(rng.integers(-(2**31), 2**31)),
+                int(rng.integers(0, 32)),
+                int(rng.integers(0, 2**32)),
+            ),
+            CommandFrame(int(rng.integers(0, 2**32)), *map(float, f32[:3]), int(rng.integers(0, 8))),
+        )
+
+
+def test_the_codec_writes_the_bytes_struct_writes():
+    """Bit-identical to the documented ``struct`` formats, both ways, at the ranges' ends too."""
+    cases = [*_random_frames(200), (SENSOR, COMMAND)]
+    cases.append((SENSOR._replace(sequence=0, load_counts=-(2**31), test_counts=2**31 - 1), COMMAND._replace(sequence=2**32 - 1)))
+    for sensor, command in cases:
+        data = pack_sensor_frame(sensor)
+        assert data == struct.pack("<4sIdffffiiII", b"LSS1", *sensor)
+        assert unpack_sensor_frame(data) == struct.unpack("<4sIdffffiiII", data)[1:]
+        cmd = pack_command_frame(command)
+        assert cmd == struct.pack("<4sIfffI", b"LSC1", *command)
+        assert unpack_command_frame(cmd) == struct.unpack("<4sIfffI", cmd)[1:]
+
+
+def test_the_codec_decodes_a_preallocated_buffer_and_returns_codes():
+    buf = np.zeros(256, dtype=np.uint8)
+    fields = np.zeros(codec.SENSOR_FIELDS)
+    data = pack_sensor_frame(SENSOR)
+    buf[:48] = np.frombuffer(data, dtype=np.uint8)
+    assert codec.decode_sensor(buf, 48, fields) == codec.OK
+    assert frames.sensor_frame(fields) == unpack_sensor_frame(data)
+    assert codec.decode_sensor(buf, 47, fields) == codec.WRONG_SIZE
+    assert codec.decode_sensor(buf, 256, fields) == codec.WRONG_SIZE
+    command = np.zeros(codec.COMMAND_FIELDS)
+    assert codec.decode_command(buf, 24, command) == codec.WRONG_MAGIC  # a sensor frame's magic
+    out = np.full(24, 0xAA, dtype=np.uint8)
+    assert codec.encode_command(7.0, 1e39, 0.0, 0.0, 0.0, out) == codec.CANNOT_PACK + codec.C_VALVE_COMMAND_V
+    assert codec.encode_command(-1.0, 0.0, 0.0, 0.0, 0.0, out) == codec.CANNOT_PACK + codec.C_SEQUENCE
+    assert codec.encode_command(1.0, 0.0, 0.0, 0.0, 0.5, out) == codec.CANNOT_PACK + codec.C_ENABLES  # not whole
+    assert (out == 0xAA).all()  # nothing written
+    assert codec.encode_command(7.0, math.inf, math.nan, 0.0, 7.0, out) == codec.OK  # as struct: inf and NaN pack
+    assert out.tobytes() == struct.pack("<4sIfffI", b"LSC1", 7, math.inf, math.nan, 0.0, 7)
+
+
+def test_a_field_that_does_not_fit_is_named():
+    with pytest.raises(FrameError, match=r"sensor frame: cannot pack .* \(test_counts: 2147483648 is not a i32\)"):
+        pack_sensor_frame(SENSOR._replace(test_counts=2**31))
+    with pytest.raises(FrameError, match=r"command frame: cannot pack .* \(valve_command_v: 1e\+39 is not a f32\)"):
+        pack_command_frame(COMMAND._replace(valve_command_v=1e39))
+    with pytest.raises(FrameError, match="command frame: cannot pack"):
+        pack_command_frame(COMMAND._replace(setpoint_mm=[1, 2]))  # not a number
+
+
+CALIBRATIONS = [
+    Calibration(),
+    Calibration(
+        force_n_per_v=-1990.0,
+        force_offset_v=0.02,
+        spool_v_per_v=1.05,
+        spool_offset_v=-0.01,
+        pressure_mpa_per_v=2.4,
+        pressure_a_table=[[0.02, 0.0], [2.0, 4.9], [4.0, 10.1], [8.0, 20.0]],
+        pressure_b_offset_v=-0.03,
+        load_encoder_zero_counts=100_000,
+        load_encoder_sign=-1,
+        test_encoder_sign=-1,
+        test_encoder_zero_counts=-40,
+    ),
+    Calibration(pressure_a_table=[[0.0, 0.0], [10.0, 25.0]], pressure_b_table=[[0.0, 0.1], [3.0, 8.0], [10.0, 26.0]]),
+]
+
+
+@pytest.mark.parametrize("cal", CALIBRATIONS)
+def test_compiled_calibration_is_the_calibrations_to_the_bit(cal):
+    array = codec.calibration_array(cal)
+    reading = np.zeros(sensors.READING_SIZE)
+    fields = np.zeros(codec.SENSOR_FIELDS)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        volts = rng.uniform(-12, 12, 4)
+        counts = rng.integers(-(2**31), 2**31, 2)
+        fields[codec.S_FORCE_V : codec.S_PRESSURE_B_V + 1] = volts
+        fields[codec.S_LOAD_COUNTS : codec.S_TEST_COUNTS + 1] = counts
+        codec.to_working(fields, array, reading)
+        assert reading[sensors.FORCE] == cal.force_n(volts[0])
+        assert reading[sensors.SPOOL] == cal.spool_v(volts[1])
+        assert reading[sensors.PRESSURE_A] == cal.pressure_a_mpa(volts[2])
+        assert reading[sensors.PRESSURE_B] == cal.pressure_b_mpa(volts[3])
+        assert reading[sensors.LOAD_POSITION] == cal.load_position_mm(int(counts[0]))
+        assert reading[sensors.TEST_POSITION] == cal.test_position_mm(int(counts[1]))
+        reading[: sensors.READINGS] = rng.uniform(-300, 300, sensors.READINGS)
+        reading[sensors.LOAD_POSITION] = cal.load_position_mm(int(counts[0])) + 0.5 * cal.load_encoder_mm_per_count  # a tie
+        codec.to_raw(reading, array, fields)
+        assert fields[codec.S_FORCE_V] == cal.force_volts(reading[sensors.FORCE])
+        assert fields[codec.S_SPOOL_V] == cal.spool_volts(reading[sensors.SPOOL])
+        assert fields[codec.S_PRESSURE_A_V] == cal.pressure_a_volts(reading[sensors.PRESSURE_A])
+        assert fields[codec.S_PRESSURE_B_V] == cal.pressure_b_volts(reading[sensors.PRESSURE_B])
+        assert fields[codec.S_LOAD_COUNTS] == cal.load_counts(reading[sensors.LOAD_POSITION])
+        assert fields[codec.S_TEST_COUNTS] == cal.test_counts(reading[sensors.TEST_POSITION])

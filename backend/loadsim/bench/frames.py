@@ -46,14 +46,21 @@ Enables: bit 0 ``EN_VALVE`` valve output enabled; bit 1 ``EN_SUPPLY`` hydraulic 
 bit 2 ``EN_DRIVE`` test-article drive enabled; bits 3-31 reserved, sent as 0.
 
 A receiver discards a datagram of the wrong size or magic (:class:`FrameError` here).
+The frames are decoded and encoded by the compiled codec of :mod:`loadsim.bench.frame_codec`
+(into preallocated buffers, on the tick path); the NamedTuples and the ``pack``/``unpack``
+functions here wrap it for what runs off the tick (tests, status, a target written in Python).
 The timing contract, the target's watchdog and the calibration of the raw channels are in
 ``docs/io-target-frames.md``.
 """
 
 from __future__ import annotations
 
-import struct
 from typing import NamedTuple
+
+import numpy as np
+
+from loadsim.bench import frame_codec as codec
+from loadsim.bench.frame_codec import COMMAND_FRAME_SIZE, SENSOR_FRAME_SIZE
 
 __all__ = [
     "FrameError",
@@ -73,6 +80,10 @@ __all__ = [
     "SEQUENCE_MODULUS",
     "SensorFrame",
     "CommandFrame",
+    "sensor_frame",
+    "command_frame",
+    "decode_error",
+    "pack_error",
     "pack_sensor_frame",
     "unpack_sensor_frame",
     "pack_command_frame",
@@ -82,11 +93,6 @@ __all__ = [
 
 SENSOR_MAGIC = b"LSS1"
 COMMAND_MAGIC = b"LSC1"
-
-_SENSOR = struct.Struct("<4sIdffffiiII")
-_COMMAND = struct.Struct("<4sIfffI")
-SENSOR_FRAME_SIZE = _SENSOR.size  # 48
-COMMAND_FRAME_SIZE = _COMMAND.size  # 24
 
 DI_ESTOP_OK = 1 << 0
 DI_SUPPLY_ON = 1 << 1
@@ -134,39 +140,91 @@ class CommandFrame(NamedTuple):
     enables: int
 
 
-def _check(kind: str, data: bytes, size: int, magic: bytes) -> None:
-    if len(data) != size:
-        raise FrameError(f"{kind} frame: {len(data)} bytes, expected {size}")
-    if data[:4] != magic:
-        raise FrameError(f"{kind} frame: magic {bytes(data[:4])!r}, expected {magic!r}")
+#: What a field that does not fit should have been, by frame kind and field index.
+_FIELD_TYPES = {
+    "sensor": ("u32", "f64", "f32", "f32", "f32", "f32", "i32", "i32", "u32", "u32"),
+    "command": ("u32", "f32", "f32", "f32", "u32"),
+}
+_INTEGER_FIELDS = {
+    SensorFrame: (codec.S_SEQUENCE, codec.S_LOAD_COUNTS, codec.S_TEST_COUNTS, codec.S_DIGITAL_INPUTS, codec.S_LAST_COMMAND_SEQUENCE),
+    CommandFrame: (codec.C_SEQUENCE, codec.C_ENABLES),
+}
+
+
+def _frame(kind: type, fields: np.ndarray) -> NamedTuple:
+    integers = _INTEGER_FIELDS[kind]
+    return kind._make(int(value) if i in integers else float(value) for i, value in enumerate(fields))
+
+
+def sensor_frame(fields: np.ndarray) -> SensorFrame:
+    """The SensorFrame of decoded sensor fields (:mod:`loadsim.bench.frame_codec`)."""
+    return _frame(SensorFrame, fields)
+
+
+def command_frame(fields: np.ndarray) -> CommandFrame:
+    """The CommandFrame of decoded command fields (:mod:`loadsim.bench.frame_codec`)."""
+    return _frame(CommandFrame, fields)
+
+
+def decode_error(kind: str, code: int, datagram: bytes | np.ndarray, nbytes: int) -> FrameError:
+    """The FrameError of a decoder's ``code`` for the first ``nbytes`` of ``datagram``."""
+    size, magic = (SENSOR_FRAME_SIZE, SENSOR_MAGIC) if kind == "sensor" else (COMMAND_FRAME_SIZE, COMMAND_MAGIC)
+    if code == codec.WRONG_SIZE:
+        return FrameError(f"{kind} frame: {nbytes} bytes, expected {size}")
+    return FrameError(f"{kind} frame: magic {bytes(datagram[:4])!r}, expected {magic!r}")
+
+
+def pack_error(frame: SensorFrame | CommandFrame, code: int) -> FrameError:
+    """The FrameError of an encoder's ``code`` (CANNOT_PACK + field) for ``frame``."""
+    kind = "sensor" if isinstance(frame, SensorFrame) else "command"
+    i = code - codec.CANNOT_PACK
+    return FrameError(f"{kind} frame: cannot pack {frame!r} ({frame._fields[i]}: {frame[i]!r} is not a {_FIELD_TYPES[kind][i]})")
+
+
+def _fields(frame: SensorFrame | CommandFrame, kind: str) -> np.ndarray:
+    try:
+        return np.array(frame, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise FrameError(f"{kind} frame: cannot pack {frame!r} ({exc})") from None
 
 
 def pack_sensor_frame(frame: SensorFrame) -> bytes:
     """The 48 bytes of a sensor frame."""
-    try:
-        return _SENSOR.pack(SENSOR_MAGIC, *frame)
-    except (struct.error, OverflowError, TypeError) as exc:
-        raise FrameError(f"sensor frame: cannot pack {frame!r} ({exc})") from None
+    buf = np.zeros(SENSOR_FRAME_SIZE, dtype=np.uint8)
+    code = codec.encode_sensor(_fields(frame, "sensor"), buf)
+    if code:
+        raise pack_error(frame, code)
+    return buf.tobytes()
 
 
 def unpack_sensor_frame(data: bytes) -> SensorFrame:
     """A sensor frame from its 48 bytes; FrameError on a wrong size or magic."""
-    _check("sensor", data, SENSOR_FRAME_SIZE, SENSOR_MAGIC)
-    return SensorFrame._make(_SENSOR.unpack(data)[1:])
+    fields = np.zeros(codec.SENSOR_FIELDS)
+    code = codec.decode_sensor(np.frombuffer(data, dtype=np.uint8).copy(), len(data), fields)
+    if code:
+        raise decode_error("sensor", code, data, len(data))
+    return sensor_frame(fields)
 
 
 def pack_command_frame(frame: CommandFrame) -> bytes:
     """The 24 bytes of a command frame."""
-    try:
-        return _COMMAND.pack(COMMAND_MAGIC, *frame)
-    except (struct.error, OverflowError, TypeError) as exc:
-        raise FrameError(f"command frame: cannot pack {frame!r} ({exc})") from None
+    fields = _fields(frame, "command")
+    if fields.shape != (codec.COMMAND_FIELDS,):
+        raise FrameError(f"command frame: cannot pack {frame!r} (expected {codec.COMMAND_FIELDS} fields)")
+    buf = np.zeros(COMMAND_FRAME_SIZE, dtype=np.uint8)
+    code = codec.encode_command(*fields, buf)
+    if code:
+        raise pack_error(frame, code)
+    return buf.tobytes()
 
 
 def unpack_command_frame(data: bytes) -> CommandFrame:
     """A command frame from its 24 bytes; FrameError on a wrong size or magic."""
-    _check("command", data, COMMAND_FRAME_SIZE, COMMAND_MAGIC)
-    return CommandFrame._make(_COMMAND.unpack(data)[1:])
+    fields = np.zeros(codec.COMMAND_FIELDS)
+    code = codec.decode_command(np.frombuffer(data, dtype=np.uint8).copy(), len(data), fields)
+    if code:
+        raise decode_error("command", code, data, len(data))
+    return command_frame(fields)
 
 
 def sequence_delta(newer: int, older: int) -> int:
