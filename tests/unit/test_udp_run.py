@@ -1,5 +1,6 @@
 """A run through the networked I/O path: `loadsim run --io udp://…` against `loadsim emulate-target`."""
 
+import gc
 import json
 import os
 import re
@@ -8,13 +9,18 @@ import socket
 import subprocess
 import sys
 import time
+import tracemalloc
 
 import numpy as np
 import pytest
+from numba.core.runtime import _nrt_python as nrt
 
 from loadsim.analysis.records import read_record
+from loadsim.bench import base, frame_codec, frames, udp
+from loadsim.physics.bench import load_bench
+from loadsim.physics.sensors import READING_SIZE
 from loadsim.runtime.journal import read_journal
-from tests.conftest import REPO
+from tests.conftest import BENCHES, REPO
 from tests.virtual_loads import fmu_profile
 
 PROFILE = str(REPO / "profiles" / "thesis" / "loading-3kn-5hz.yaml")
@@ -60,6 +66,61 @@ def target(request):
         process.wait(timeout=20)
     except subprocess.TimeoutExpired:
         process.kill()
+
+
+def _nrt_counts() -> np.ndarray:
+    """numba's runtime: data allocations and frees, meminfo allocations and frees."""
+    return np.array(
+        [nrt.memsys_get_stats_alloc(), nrt.memsys_get_stats_free(), nrt.memsys_get_stats_mi_alloc(), nrt.memsys_get_stats_mi_free()]
+    )
+
+
+def test_the_udp_tick_path_allocates_nothing_that_stays(target):
+    """Issue 15: a tick's read decodes the target's datagram from a preallocated receive buffer
+    into the tick's reading and its write encodes into a preallocated send buffer. Over 3000
+    read/write pairs against the emulator (its own process) the compiled code allocates no array
+    at all, and nothing allocated in the bench's modules, nor in the process, stays."""
+    url, _ = target
+    pairs = 3000
+    watched = [tracemalloc.Filter(True, module.__file__) for module in (udp, frames, frame_codec, base)]
+    out = np.zeros(READING_SIZE)
+    stats_were_on = nrt.memsys_stats_enabled()
+
+    def pairs_of(count: int) -> None:
+        for _ in range(count):
+            io.read_into(out)
+            io.write(0.0, 0.0, 0.0, False)
+
+    with udp.UdpBench(load_bench(BENCHES / "metu-2014.yaml"), url) as io:
+        io.configure(0.0, 0.0)
+        pairs_of(200)  # every branch of read and write taken
+        gc.collect()
+        nrt.memsys_enable_stats()
+        tracemalloc.start()
+        try:
+            pairs_of(1000)  # traced, so that what the interpreter's free lists keep is traced before the count starts
+            received = io.status()["received"]
+            before, blocks, counts = tracemalloc.take_snapshot(), sys.getallocatedblocks(), _nrt_counts()
+            positions = np.empty(pairs)
+            for i in range(pairs):
+                positions[i] = io.read_into(out)[0]
+                io.write(0.0, 0.0, 0.0, False)
+            counts, blocks = _nrt_counts() - counts, sys.getallocatedblocks() - blocks
+            after = tracemalloc.take_snapshot()
+        finally:
+            tracemalloc.stop()
+            if not stats_were_on:
+                nrt.memsys_disable_stats()
+        status = io.status()
+    assert status["received"] - received >= 0.9 * pairs and status["bad_frames"] == 0  # real frames were decoded
+    assert np.isfinite(positions).all() and np.ptp(positions) > 0  # the force reading moved with the sensor noise
+    data_allocs, data_frees, meminfo_allocs, meminfo_frees = counts
+    assert data_allocs == 0 and data_frees == 0, counts  # no array made in compiled code
+    assert meminfo_allocs == meminfo_frees, counts  # the arguments' wrappers, all released
+    grown = [stat for stat in after.filter_traces(watched).compare_to(before.filter_traces(watched), "lineno") if stat.size_diff > 0]
+    # (some 15 blocks, 0.8 kB were seen after 3000 pairs and after 6000: the free lists' churn)
+    assert sum(stat.count_diff for stat in grown) <= 50 and sum(stat.size_diff for stat in grown) <= 4096, [str(stat) for stat in grown]
+    assert blocks < 100, blocks  # one block a tick would be 3000
 
 
 def _run(url: str, tmp_path, *extra, profile: str = PROFILE):

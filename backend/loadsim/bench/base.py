@@ -33,6 +33,11 @@ class BenchIO(ABC):
     def read(self) -> np.ndarray:
         """The sensors now."""
 
+    def read_into(self, out: np.ndarray) -> np.ndarray:
+        """:meth:`read` into ``out`` (the caller's reading array, READING_SIZE values); ``out``."""
+        out[:] = self.read()
+        return out
+
     @abstractmethod
     def write(self, command_v: float, setpoint_mm: float, setpoint_speed_mm_s: float, valve_enabled: bool) -> None:
         """The valve command and the test article's set-point for the coming period."""

@@ -49,6 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
+from loadsim.bench import frame_codec as codec
+from loadsim.bench.frame_codec import C_ENABLES, C_SEQUENCE, C_SETPOINT_MM, C_SETPOINT_SPEED_MM_S, C_VALVE_COMMAND_V
 from loadsim.bench.frames import (
     DI_DRIVE_ENABLED,
     DI_ESTOP_OK,
@@ -60,16 +62,14 @@ from loadsim.bench.frames import (
     EN_VALVE,
     SEQUENCE_MODULUS,
     BenchIOError,
-    CommandFrame,
-    FrameError,
-    SensorFrame,
-    pack_sensor_frame,
-    unpack_command_frame,
+    pack_error,
+    sensor_frame,
 )
+from loadsim.compiled import entry
 from loadsim.errors import ConfigError
 from loadsim.physics import delay, plant, sensors
 from loadsim.physics.bench import BenchConfig
-from loadsim.physics.sensors import FORCE, LOAD_POSITION, PRESSURE_A, PRESSURE_B, READINGS, SPOOL, TEST_POSITION
+from loadsim.physics.sensors import READINGS
 
 __all__ = [
     "WATCHDOG_S",
@@ -93,6 +93,8 @@ _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 _TIMESPEC = struct.Struct("qq")
 #: Answer latencies are kept for the last this many answers.
 _LATENCY_RING = 1 << 16
+#: The receive buffer: longer datagrams are cut to this and refused for their size.
+_RX_BYTES = 256
 
 
 @dataclass(frozen=True)
@@ -223,6 +225,15 @@ class TargetEmulator:
         self._command_line = delay.new_line(self.command_delay_ticks - 1, 2)
         self._measurement_line = delay.new_line(self.measurement_delay_ticks, READINGS + 1)
         self._latency_ns = np.zeros(_LATENCY_RING, dtype=np.int64)
+        # The frames' buffers and fields, and the codec's entries (compiled or loaded now).
+        self._rx = np.zeros(_RX_BYTES, dtype=np.uint8)
+        self._tx = np.zeros(codec.SENSOR_FRAME_SIZE, dtype=np.uint8)
+        self._incoming = np.zeros(codec.COMMAND_FIELDS)
+        self._outgoing = np.zeros(codec.SENSOR_FIELDS)
+        self._cal = codec.calibration_array(bench.calibration)
+        self._decode = entry(codec.decode_command, self._rx, 0, self._incoming)
+        self._to_raw = entry(codec.to_raw, self._reading, self._cal, self._outgoing)
+        self._encode = entry(codec.encode_sensor, self._outgoing, self._tx)
         self.state = plant.initial_state(bench, force_n, test_position_mm)
         self._setpoint_mm = float(test_position_mm)
         self._sock = _bind(host, port)
@@ -269,7 +280,6 @@ class TargetEmulator:
     # --- the loop ---------------------------------------------------------------------
     def _loop(self, duration_s: float | None, stop_event: threading.Event | None) -> None:
         stats = self.stats
-        cal = self.bench.calibration
         period_s = self._period_s
         period_ns = round(period_s * 1e9)
         late_ns = round(self.bench.interlocks.late_tick_s * 1e9)
@@ -282,10 +292,15 @@ class TargetEmulator:
         command_out = self._command
         latency_ns = self._latency_ns
         log = self._log
+        rx, tx, incoming, outgoing, cal = self._rx, self._tx, self._incoming, self._outgoing, self._cal
+        decode, to_raw, encode = self._decode, self._to_raw, self._encode
+        rx_buffers = [rx]
 
         sensors.seed(self.bench.simulation.seed)  # the noise stream of this thread
         console = None
-        command: CommandFrame | None = None
+        command = np.zeros(codec.COMMAND_FIELDS)  # the fields of the newest command applied
+        commanded = False  # since the first command
+        command_enables = 0
         last_command_ns = 0
         tripped = False
         estop_was_ok = True
@@ -319,21 +334,18 @@ class TargetEmulator:
             t_s = t_ns * 1e-9
 
             # 1. The newest command.
-            fresh = None
+            fresh = False
             while True:
                 try:
-                    data, ancillary, _, sender = sock.recvmsg(256, 64)
+                    nbytes, ancillary, _, sender = sock.recvmsg_into(rx_buffers, 64)
                 except (BlockingIOError, InterruptedError):
                     break
                 except ConnectionError:
                     continue
-                try:
-                    frame = unpack_command_frame(data)
-                except FrameError:
-                    stats.bad_frames += 1
-                    continue
-                if not (
-                    math.isfinite(frame.valve_command_v) and math.isfinite(frame.setpoint_mm) and math.isfinite(frame.setpoint_speed_mm_s)
+                if decode(rx, nbytes, incoming) != codec.OK or not (
+                    math.isfinite(incoming[C_VALVE_COMMAND_V])
+                    and math.isfinite(incoming[C_SETPOINT_MM])
+                    and math.isfinite(incoming[C_SETPOINT_SPEED_MM_S])
                 ):
                     stats.bad_frames += 1
                     continue
@@ -353,24 +365,25 @@ class TargetEmulator:
                     console = sender
                     stats.console = _format_address(sender)
                     log(f"[{t_s:9.3f} s] console connected from {stats.console}")
-                fresh = frame
-            if fresh is not None:
-                command = fresh
+                command[:] = incoming
+                fresh = commanded = True
+            if fresh:
+                command_enables = int(command[C_ENABLES])
                 last_command_ns = t_ns
                 stats.last_command_s = t_s
-                if tripped and command.enables & EN_VALVE:
+                if tripped and command_enables & EN_VALVE:
                     tripped = False
                     log(f"[{t_s:9.3f} s] watchdog reset: commands resumed with the valve enabled")
-                if command.enables & EN_DRIVE:
-                    setpoint_mm = command.setpoint_mm
-                    speed_mm_s = command.setpoint_speed_mm_s
+                if command_enables & EN_DRIVE:
+                    setpoint_mm = float(command[C_SETPOINT_MM])
+                    speed_mm_s = float(command[C_SETPOINT_SPEED_MM_S])
                 else:
                     speed_mm_s = 0.0
 
             # 2. The watchdog.
-            if command is not None and not tripped and t_ns - last_command_ns >= watchdog_ns:
+            if commanded and not tripped and t_ns - last_command_ns >= watchdog_ns:
                 tripped = True
-                was_enabled = bool(command.enables & EN_VALVE)
+                was_enabled = bool(command_enables & EN_VALVE)
                 event = WatchdogEvent(last_command_ns * 1e-9, t_s, (t_ns - last_command_ns) * 1e-6, was_enabled, lateness * 1e-6)
                 stats.watchdog_events.append(event)
                 stats.watchdog_trips += 1
@@ -386,7 +399,7 @@ class TargetEmulator:
             if estop_ok != estop_was_ok:
                 estop_was_ok = estop_ok
                 log(f"[{t_s:9.3f} s] emergency-stop chain {'closed' if estop_ok else 'opened: valve nulled'}")
-            enables = command.enables if command is not None else 0
+            enables = command_enables
             supply = estop_ok and bool(enables & EN_SUPPLY)
             valve = supply and bool(enables & EN_VALVE) and not tripped
             drive = bool(enables & EN_DRIVE)
@@ -394,8 +407,8 @@ class TargetEmulator:
                 speed_mm_s = 0.0
             # The valve command through the added command delay, the readings through the
             # measurement delay together with the sequence of the command then applied.
-            command_out[0] = command.valve_command_v if command is not None and command.enables & EN_VALVE else 0.0
-            command_out[1] = command.sequence if command is not None else 0
+            command_out[0] = command[C_VALVE_COMMAND_V] if command_enables & EN_VALVE else 0.0
+            command_out[1] = command[C_SEQUENCE]
             delay.shift(*self._command_line, command_out)
             command_v = command_out[0] if valve else 0.0
             sensors.measure(self.state, self._sensors, reading)
@@ -412,26 +425,20 @@ class TargetEmulator:
                     | (DI_WATCHDOG_TRIPPED if tripped else 0)
                     | (DI_DRIVE_ENABLED if drive else 0)
                 )
-                out = pack_sensor_frame(
-                    SensorFrame(
-                        sequence,
-                        t_s,
-                        cal.force_volts(reading[FORCE]),
-                        cal.spool_volts(reading[SPOOL]),
-                        cal.pressure_a_volts(reading[PRESSURE_A]),
-                        cal.pressure_b_volts(reading[PRESSURE_B]),
-                        cal.load_counts(reading[LOAD_POSITION]),
-                        cal.test_counts(reading[TEST_POSITION]),
-                        digital,
-                        int(reading[READINGS]),
-                    )
-                )
+                outgoing[codec.S_SEQUENCE] = sequence
+                outgoing[codec.S_TARGET_TIME_S] = t_s
+                to_raw(reading, cal, outgoing)
+                outgoing[codec.S_DIGITAL_INPUTS] = digital
+                outgoing[codec.S_LAST_COMMAND_SEQUENCE] = reading[READINGS]
+                code = encode(outgoing, tx)
+                if code:
+                    raise pack_error(sensor_frame(outgoing), code)
                 if drop and rng.random() < drop:
                     stats.frames_dropped += 1
                 else:
                     sent_ns = time.time_ns()  # before: the console may answer before sendto returns
                     try:
-                        sock.sendto(out, console)
+                        sock.sendto(tx, console)
                         if frame_sent_ns is None or sent_ns - frame_sent_ns > RESYNC_PERIODS * period_ns:
                             frame_sent_ns = sent_ns  # (an older one unanswered this long: its answer was lost)
                         stats.frames_sent += 1

@@ -511,8 +511,7 @@ class Worker:
                 self.kernel_ns += clock() - start_ns
             self._outcome = outcome
             return
-        reading = self.io.read()
-        self._reading[:] = reading
+        self.io.read_into(self._reading)
         io_lost = bool(getattr(self.io, "stale", False))
         start_ns = clock()
         if external is not None:
