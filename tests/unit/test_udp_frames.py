@@ -267,9 +267,9 @@ def test_the_codec_decodes_a_preallocated_buffer_and_returns_codes():
 
 
 def test_a_field_that_does_not_fit_is_named():
-    with pytest.raises(FrameError, match=r"sensor frame: cannot pack .* \(test_counts: 2147483648 is not a i32\)"):
+    with pytest.raises(FrameError, match=r"sensor frame: cannot pack .* \(test_counts: 2147483648 does not fit i32\)"):
         pack_sensor_frame(SENSOR._replace(test_counts=2**31))
-    with pytest.raises(FrameError, match=r"command frame: cannot pack .* \(valve_command_v: 1e\+39 is not a f32\)"):
+    with pytest.raises(FrameError, match=r"command frame: cannot pack .* \(valve_command_v: 1e\+39 does not fit f32\)"):
         pack_command_frame(COMMAND._replace(valve_command_v=1e39))
     with pytest.raises(FrameError, match="command frame: cannot pack"):
         pack_command_frame(COMMAND._replace(setpoint_mm=[1, 2]))  # not a number

@@ -41,6 +41,8 @@ __all__ = [
     "encode_command",
     "to_working",
     "to_raw",
+    "SEQUENCE_MODULUS",
+    "sequence_delta",
 ]
 
 if sys.byteorder != "little":  # the frames are little-endian and decoded through native views
@@ -59,6 +61,7 @@ SENSOR_FIELDS = 10
 #: Command fields (CommandFrame's order).
 C_SEQUENCE, C_VALVE_COMMAND_V, C_SETPOINT_MM, C_SETPOINT_SPEED_MM_S, C_ENABLES = 0, 1, 2, 3, 4
 COMMAND_FIELDS = 5
+SEQUENCE_MODULUS = 1 << 32
 
 OK, WRONG_SIZE, WRONG_MAGIC = 0, 1, 2
 #: ``CANNOT_PACK + i``: field ``i`` does not fit its type (an integer out of range or not
@@ -211,6 +214,12 @@ def encode_command(sequence, valve_command_v, setpoint_mm, setpoint_speed_mm_s, 
     f32[4] = setpoint_speed_mm_s
     u32[5] = np.uint32(enables)
     return OK
+
+
+@njit(cache=True)
+def sequence_delta(newer, older):
+    """``newer - older`` across the 2^32 wrap, in [-2^31, 2^31): 1 for the next frame."""
+    return ((newer - older + (1 << 31)) % SEQUENCE_MODULUS) - (1 << 31)
 
 
 # --- calibration ----------------------------------------------------------------------

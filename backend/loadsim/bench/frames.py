@@ -60,7 +60,7 @@ from typing import NamedTuple
 import numpy as np
 
 from loadsim.bench import frame_codec as codec
-from loadsim.bench.frame_codec import COMMAND_FRAME_SIZE, SENSOR_FRAME_SIZE
+from loadsim.bench.frame_codec import COMMAND_FRAME_SIZE, SENSOR_FRAME_SIZE, SEQUENCE_MODULUS, sequence_delta
 
 __all__ = [
     "FrameError",
@@ -103,8 +103,6 @@ DI_DRIVE_ENABLED = 1 << 4
 EN_VALVE = 1 << 0
 EN_SUPPLY = 1 << 1
 EN_DRIVE = 1 << 2
-
-SEQUENCE_MODULUS = 1 << 32
 
 
 class FrameError(ValueError):
@@ -178,7 +176,7 @@ def pack_error(frame: SensorFrame | CommandFrame, code: int) -> FrameError:
     """The FrameError of an encoder's ``code`` (CANNOT_PACK + field) for ``frame``."""
     kind = "sensor" if isinstance(frame, SensorFrame) else "command"
     i = code - codec.CANNOT_PACK
-    return FrameError(f"{kind} frame: cannot pack {frame!r} ({frame._fields[i]}: {frame[i]!r} is not a {_FIELD_TYPES[kind][i]})")
+    return FrameError(f"{kind} frame: cannot pack {frame!r} ({frame._fields[i]}: {frame[i]!r} does not fit {_FIELD_TYPES[kind][i]})")
 
 
 def _fields(frame: SensorFrame | CommandFrame, kind: str) -> np.ndarray:
@@ -225,8 +223,3 @@ def unpack_command_frame(data: bytes) -> CommandFrame:
     if code:
         raise decode_error("command", code, data, len(data))
     return command_frame(fields)
-
-
-def sequence_delta(newer: int, older: int) -> int:
-    """``newer - older`` across the 2^32 wrap, in [-2^31, 2^31): 1 for the next frame."""
-    return ((newer - older + (1 << 31)) % SEQUENCE_MODULUS) - (1 << 31)

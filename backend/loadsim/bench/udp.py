@@ -184,12 +184,6 @@ def bind(state, rx, tx, frame, newest, used, sent_ns, answered, loop_delays, cal
 
 
 @njit(cache=True)
-def _delta(newer, older):
-    """:func:`~loadsim.bench.frames.sequence_delta` compiled."""
-    return ((newer - older + (1 << 31)) % SEQUENCE_MODULUS) - (1 << 31)
-
-
-@njit(cache=True)
 def receive(a, nbytes, recv_ns):
     """The datagram of ``nbytes`` in the receive buffer, received at ``recv_ns``: decoded, its
     sequence checked against the newest (lost, late, a restarted target), its acknowledgement
@@ -203,7 +197,7 @@ def receive(a, nbytes, recv_ns):
     st.received += 1
     sequence = np.int64(frame[codec.S_SEQUENCE])
     if st.have_newest:
-        gap = _delta(sequence, np.int64(a.newest[codec.S_SEQUENCE]))
+        gap = sequence_delta(sequence, np.int64(a.newest[codec.S_SEQUENCE]))
         if gap <= 0:
             if gap > -_RESTART_GAP:  # a late or duplicated frame: it was counted lost, or seen
                 st.late += 1
@@ -223,7 +217,7 @@ def receive(a, nbytes, recv_ns):
     ack = np.int64(frame[codec.S_LAST_COMMAND_SEQUENCE])
     if ack != st.last_ack:
         st.last_ack = ack
-        age = _delta(st.seq, ack)
+        age = sequence_delta(st.seq, ack)
         if 0 <= age < _RING:
             slot = ack & (_RING - 1)
             rtt_ms = (recv_ns - a.sent_ns[slot]) * 1e-6
@@ -232,7 +226,7 @@ def receive(a, nbytes, recv_ns):
                 st.round_trip_max_ms = rtt_ms
             answered = a.answered[slot]
             if answered >= 0:
-                a.loop_delays[st.acknowledged % _RING] = _delta(sequence, answered)
+                a.loop_delays[st.acknowledged % _RING] = sequence_delta(sequence, answered)
                 st.acknowledged += 1
     return codec.OK
 
@@ -248,7 +242,7 @@ def take(a):
     codec.to_working(frame, a.cal, r)
     load_mm = r[LOAD_POSITION]
     if st.prev_load_valid and st.have_used:
-        ticks = _delta(np.int64(frame[codec.S_SEQUENCE]), np.int64(a.used[codec.S_SEQUENCE]))
+        ticks = sequence_delta(np.int64(frame[codec.S_SEQUENCE]), np.int64(a.used[codec.S_SEQUENCE]))
         r[LOAD_VELOCITY] = (load_mm - st.prev_load_mm) / (ticks * st.period_s) if ticks > 0 else 0.0
     else:
         r[LOAD_VELOCITY] = 0.0
