@@ -341,6 +341,8 @@ class UdpBench(BenchIO):
             self._sock.close()
             raise BenchIOError(f"I/O target {target}: cannot open a socket to it ({exc.strerror or exc})") from None
         self._sock.setblocking(False)
+        self._poll = select.poll()
+        self._poll.register(self._sock, select.POLLIN)
         self._closed = False
         self._configured = False
         self._safe = True
@@ -627,7 +629,9 @@ class UdpBench(BenchIO):
             select.select([self._sock], [], [], seconds)
 
     def _drain(self) -> None:
-        sock, rx, receive, link, clock = self._sock, self._rx, self._receive, self._link, time.perf_counter_ns
+        """Every datagram waiting, each through :func:`receive`. After one, a poll (about half
+        the cost of a receive that fails, whose exception is the rest) says whether more wait."""
+        sock, rx, receive, link, clock, waiting = self._sock, self._rx, self._receive, self._link, time.perf_counter_ns, self._poll.poll
         for _ in range(_MAX_DRAIN):
             try:
                 nbytes = sock.recv_into(rx)
@@ -636,6 +640,8 @@ class UdpBench(BenchIO):
             except ConnectionRefusedError:  # an ICMP from a target not (yet) listening
                 continue
             receive(link, nbytes, clock())
+            if not waiting(0):
+                return
 
 
 def _number(value) -> float | None:
