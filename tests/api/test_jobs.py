@@ -89,7 +89,7 @@ def test_bench_parameters_are_fitted_to_stored_runs_as_a_heavy_job(idle_bench, m
     assert job["state"] == "done", job
     assert any(message.startswith("iteration ") for message in messages), messages
     result = job["result"]
-    assert set(result) == {"parameters", "correlations", "residual_rms", "warnings", "run_ids", "rest_run_id"}
+    assert set(result) == {"parameters", "correlations", "residual_rms", "warnings", "start", "run_ids", "rest_run_id"}
     assert result["run_ids"] == [first, second] and result["rest_run_id"] is None
     bench = load_bench()  # the server's bench, which simulated the runs: the fit finds its own values
     for key, value in (("valve.bandwidth_hz", bench.valve.bandwidth_hz), ("spring.stiffness_n_per_mm", bench.spring.stiffness_n_per_mm)):

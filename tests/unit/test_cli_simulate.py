@@ -150,7 +150,7 @@ def test_identify_fit_json_contract(short_chirp_record):
     """identify --fit replays the record and returns the issue's JSON; the shipped values come back within 3 %."""
     keys = {"valve.bandwidth_hz": 80.0, "spring.stiffness_n_per_mm": 1130.0}
     data = run_json("identify", short_chirp_record, "--fit", ",".join(keys))
-    assert set(data) == {"parameters", "correlations", "residual_rms", "warnings"}
+    assert set(data) == {"parameters", "correlations", "residual_rms", "warnings", "start"}
     for key, value in keys.items():
         estimate = data["parameters"][key]
         assert set(estimate) == {"value", "ci95", "initial"}

@@ -111,7 +111,7 @@ def test_intervals_are_honest(fitted):
 
 def test_result_shape_and_residuals(fitted, start):
     """The JSON shape of the issue; correlations symmetric with a unit diagonal; the residuals are the noise."""
-    assert set(fitted) == {"parameters", "correlations", "residual_rms", "warnings"}
+    assert set(fitted) == {"parameters", "correlations", "residual_rms", "warnings", "start"}
     assert list(fitted["parameters"]) == list(TRUTH)
     for estimate_ in fitted["parameters"].values():
         assert set(estimate_) == {"value", "ci95", "initial"} and len(estimate_["ci95"]) == 2
@@ -138,7 +138,8 @@ def test_open_loop_free_piston(free_piston):
         estimate_ = result["parameters"][key]
         assert estimate_["value"] == pytest.approx(value, rel=0.03), key
         assert estimate_["ci95"][0] <= value <= estimate_["ci95"][1], key
-    assert result["warnings"] == []
+    # 3 s is too short for a Welch estimate (test_frequency_start.py has the open-loop start)
+    assert len(result["warnings"]) == 1 and "a frequency response needs at least 4 s" in result["warnings"][0]
 
 
 def test_flow_and_supply_without_pressures_are_one_product(start, records):
@@ -177,7 +178,8 @@ def test_saturated_records_are_fitted_from_their_valve_command(start):
     fitted = result["parameters"]["spring.stiffness_n_per_mm"]
     assert fitted["value"] == pytest.approx(1250.0, rel=0.005)
     assert fitted["ci95"][0] <= 1250.0 <= fitted["ci95"][1]
-    assert result["warnings"] == []
+    # the one warning: a 1-9 Hz sweep of 4 s at the valve's limit has too few coherent bins for the frequency start
+    assert len(result["warnings"]) == 1 and result["warnings"][0].startswith("the frequency-domain start was not used"), result["warnings"]
 
 
 def test_the_controller_sets_the_start_and_the_valve_command_the_estimate(start):

@@ -21,6 +21,10 @@ stages when a record ran in closed loop:
 An open-loop record is replayed from its valve command in both stages. A fit of a test-article
 key keeps to the first stage (the direct replay drifts against the simulated article).
 
+The start: the frequency-domain fit of the linear model (:mod:`loadsim.analysis.frequency_start`)
+when its cost through the controller is below the bench's (one evaluation each); it lies near
+enough for the direct stage alone. Otherwise, or with ``start="bench"``, the bench.
+
 Confidence intervals: closed-loop residuals are coloured (the loop filters the sensor noise it
 feeds back), so the plain Jacobian interval is too narrow. Each parameter's variance is the
 Jacobian (sandwich) one with the long-run covariance of the per-tick scores ``J_t^T r_t``
@@ -43,6 +47,7 @@ import numpy as np
 from pydantic import ValidationError
 from scipy.optimize import least_squares
 
+from loadsim.analysis.frequency_start import frequency_start
 from loadsim.analysis.predict import replay, run_loop
 from loadsim.analysis.records import Record
 from loadsim.channels import column
@@ -61,6 +66,7 @@ __all__ = [
     "looks_open_loop",
     "noise_levels",
     "parse_fit_keys",
+    "START_METHODS",
 ]
 
 #: The test article's measured motion: compared with the model's when a fit moves a test-article
@@ -118,6 +124,8 @@ _COMBINATIONS = {
         "the flow gain per direction, rated flow x flow ratio; fit the rated flow or both flow ratios, not all three"
     ),
 }
+#: Where the fit starts: the frequency-domain fit when it is nearer the records, or the bench.
+START_METHODS = ("auto", "bench")
 #: A fit moves each parameter at most this factor away from its starting value.
 BOUND_RATIO = 3.0
 #: Finite-difference step of the Jacobian, in log-ratio (the replay's outputs are float32).
@@ -335,14 +343,20 @@ def estimate(
     rest: Record | None = None,
     max_iterations: int = 40,
     progress: Callable[[int, float], None] | None = None,
+    start: str = "auto",
 ) -> dict:
     """Fit ``keys`` of ``bench`` to ``records`` by nonlinear least squares of their replays.
 
     ``progress(iteration, cost)`` is called after each iteration (an exception it raises stops
-    the fit). Returns ``{"parameters": {key: {"value", "ci95": [lo, hi], "initial"}},
-    "correlations": {key: {key: r}}, "residual_rms": {channel: value}, "warnings": [...]}``;
+    the fit). ``start="auto"`` starts from the frequency-domain fit of the linear model
+    (:mod:`loadsim.analysis.frequency_start`) when its cost is below the bench's, ``"bench"``
+    from the bench. Returns ``{"parameters": {key: {"value", "ci95": [lo, hi], "initial"}},
+    "correlations": {key: {key: r}}, "residual_rms": {channel: value}, "warnings": [...],
+    "start": {"method": "frequency" | "bench", key: value}}`` (``initial`` is the bench's value);
     raises ConfigError for keys, records or a rest record that cannot be fitted.
     """
+    if start not in START_METHODS:
+        raise ValueError(f"start={start!r}: one of {', '.join(START_METHODS)}")
     keys = parse_fit_keys(keys, bench)
     warnings: list[str] = []
     _check(bench, records, warnings)
@@ -351,8 +365,8 @@ def estimate(
             f"the rest record is sampled every {rest.period_s * 1e3:g} ms, the bench's period is {bench.controller.period_s * 1e3:g} ms"
         )
     prepared = _prepare(bench, records, keys, rest, warnings)
-    start = bench.model_dump()
-    start["sensors"] = {**start["sensors"], **_EXACT_SENSORS}
+    exact = bench.model_dump()
+    exact["sensors"] = {**exact["sensors"], **_EXACT_SENSORS}
     initial = np.array([_value(bench, key) for key in keys])
     through_article = _through_article(keys)
     open_controller = design_controller(bench, True)
@@ -360,7 +374,7 @@ def estimate(
     def simulate(theta: np.ndarray, direct: bool, motion_shifts_mm: list | None = None) -> list[tuple[_Prepared, np.ndarray]]:
         """Each record's error (recorded minus replayed), replayed from its valve command when
         ``direct``, its measured test-article motion moved by ``motion_shifts_mm`` (per record) if given."""
-        candidate = bench_with(start, keys, initial * np.exp(theta))
+        candidate = bench_with(exact, keys, initial * np.exp(theta))
         out = []
         for i, p in enumerate(prepared):
             open_loop = p.item.open_loop or direct
@@ -401,11 +415,22 @@ def estimate(
         if progress is not None:
             progress(done[0] + int(intermediate_result.nit), float(intermediate_result.cost))
 
-    theta = np.zeros(len(keys))
     closed = any(not item.open_loop for item in records)
     # a fit of the article's model stays with the loop: the direct replay of the integrating plant
     # against a simulated article wanders (position gain 69 from a start of 100, truth 80)
     stages = ((False,) if through_article else (False, True)) if closed else (True,)
+    theta, method = np.zeros(len(keys)), "bench"
+    if start == "auto":
+        found = frequency_start(bench, [item.record for item in records], keys)
+        warnings += found.warnings
+        if found.values:
+            candidate = np.clip([math.log(found.values.get(key, value) / value) for key, value in zip(keys, initial)], -bound, bound)
+            bench_cost = float(np.sum(residuals(theta, stages[0]) ** 2))
+            if float(np.sum(residuals(candidate, stages[0]) ** 2)) < bench_cost:
+                theta, method = candidate, "frequency"
+                # near the records already: the direct stage can start here (the loop's stage is for far starts)
+                stages = stages[-1:]
+    first = initial * np.exp(theta)
     for direct in stages:
         fit = least_squares(
             residuals, theta, jac=jacobian, bounds=(-bound, bound), x_scale=1.0, max_nfev=max_iterations, callback=callback, args=(direct,)
@@ -439,6 +464,7 @@ def estimate(
         "correlations": {a: {b: float(correlation[i, j]) for j, b in enumerate(keys)} for i, a in enumerate(keys)},
         "residual_rms": _residual_rms(simulate(fit.x, stages[-1])),
         "warnings": warnings,
+        "start": {"method": method, **{key: float(first[i]) for i, key in enumerate(keys)}},
     }
     _judge(result, fit.x, bound, warnings)
     return result

@@ -70,7 +70,7 @@ LOW_HZ = 1.0
 TOP_OF_NYQUIST = 0.8
 MIN_COHERENCE = 0.9
 #: Fewest coherent bins, over all records, for a key's value to be taken from its response.
-MIN_BINS = 5
+MIN_BINS = 3
 #: Weight cap: a bin at coherence 0.9999 counts as much as one at 1.
 MAX_WEIGHT = 100.0
 BOUND_RATIO = 3.0

@@ -319,6 +319,9 @@ def _identify(args) -> tuple[dict, str]:
         lo, hi = p["ci95"]
         lines.append(f"{key:40} {_fmt(p['value']):>10} {'[' + _fmt(lo) + ', ' + _fmt(hi) + ']':>23} {_fmt(p['initial']):>10}")
     lines.append("")
+    lines.append(
+        f"started from {'the frequency-domain fit of the linear model' if result['start']['method'] == 'frequency' else 'the bench'}"
+    )
     lines += [f"residual rms {channel:22} {_fmt(value)}" for channel, value in result["residual_rms"].items()]
     lines += [f"warning: {text}" for text in result["warnings"]]
     return result, "\n".join(lines)
