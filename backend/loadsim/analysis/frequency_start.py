@@ -23,7 +23,7 @@ The flow gain and the supply appear in K_q only as one product (rated flow / sqr
 x sqrt(drop)), so the supply comes from the chamber-pressure levels: a spool dithering about null
 balances each chamber's inflow and outflow, which puts p_A + p_B at p_S + p_T (the record's
 second half, once the levels have settled). The log-magnitude and wrapped-phase residuals are
-fitted by :func:`scipy.optimize.least_squares` over the keys in :data:`FREQUENCY_KEYS`; every
+fitted by :func:`scipy.optimize.least_squares`, in log-ratios to the bench's values, over the keys in :data:`FREQUENCY_KEYS`; every
 other key (Coulomb friction, the per-direction ratios, bulk modulus, ...) keeps the bench's value.
 """
 
@@ -73,7 +73,6 @@ MIN_COHERENCE = 0.9
 MIN_BINS = 3
 #: Weight cap: a bin at coherence 0.9999 counts as much as one at 1.
 MAX_WEIGHT = 100.0
-BOUND_RATIO = 3.0
 
 
 @dataclass(frozen=True)
@@ -90,7 +89,7 @@ class _Measured:
     w_rad_s: np.ndarray
     value: np.ndarray  # complex
     weight: np.ndarray
-    levels_mpa: tuple[float, float]  # the record's chamber-pressure levels (p_A, p_B)
+    levels_mpa: tuple[float, float]  # the record's chamber-pressure levels (p_A, p_B), for the flow
 
 
 def _instrument(record: Record) -> np.ndarray | None:
@@ -117,28 +116,32 @@ def _measure(bench: BenchConfig, record: Record, z: np.ndarray, response: str) -
         if not np.isfinite(record.channel(name)).all():
             raise ConfigError(f"no complete {name}")
     c = record.channel
-    position = frf(c("load_position_mm"))
-    w = 2 * np.pi * position.freq_hz
+    levels = (math.nan, math.nan)
     if response == "spool_v / command_v":
         x, y = frf(c("command_v")), frf(c("spool_v"))
-        value, coherence = y.response / x.response, np.minimum(x.coherence, y.coherence)
+        value = y.response / x.response
     elif response == "force_n / spring deflection":
         x, y = frf(c("load_position_mm") - c("test_position_mm")), frf(c("force_n"))
-        value, coherence = y.response / x.response, np.minimum(x.coherence, y.coherence)
+        value = y.response / x.response
     elif response == "net piston force / piston speed":
-        y = frf(bench.area_a_mm2 * c("pressure_a_mpa") - bench.area_b_mm2 * c("pressure_b_mpa") - c("force_n"))
-        value, coherence = y.response / (1j * w * position.response), np.minimum(position.coherence, y.coherence)
+        x, y = (
+            frf(c("load_position_mm")),
+            frf(bench.area_a_mm2 * c("pressure_a_mpa") - bench.area_b_mm2 * c("pressure_b_mpa") - c("force_n")),
+        )
+        value = y.response / (2j * np.pi * x.freq_hz * x.response)
     else:
-        x, p_a, p_b = frf(c("spool_v")), frf(c("pressure_a_mpa")), frf(c("pressure_b_mpa"))
+        x, y, p_a, p_b = frf(c("spool_v")), frf(c("load_position_mm")), frf(c("pressure_a_mpa")), frf(c("pressure_b_mpa"))
+        s = 2j * np.pi * x.freq_hz
         flow = (
-            (bench.area_a_mm2 + bench.area_b_mm2) * 1j * w * position.response
-            + 1j * w * (bench.volume_a0_mm3 * p_a.response - bench.volume_b0_mm3 * p_b.response) / bench.fluid.bulk_modulus_mpa
+            (bench.area_a_mm2 + bench.area_b_mm2) * s * y.response
+            + s * (bench.volume_a0_mm3 * p_a.response - bench.volume_b0_mm3 * p_b.response) / bench.fluid.bulk_modulus_mpa
             + 2 * bench.cylinder.leakage_mm3_s_per_mpa * (p_a.response - p_b.response)
         )
-        value, coherence = flow / x.response, np.minimum(position.coherence, x.coherence)
+        value, levels = flow / x.response, _levels_mpa(record)
+    coherence = np.minimum(x.coherence, y.coherence)
     keep = coherence >= MIN_COHERENCE
     weight = np.minimum(np.sqrt(coherence[keep] / np.maximum(1 - coherence[keep], 1e-12)), MAX_WEIGHT)
-    return _Measured(response, w[keep], value[keep], weight, _levels_mpa(record))
+    return _Measured(response, 2 * np.pi * x.freq_hz[keep], value[keep], weight, levels)
 
 
 def _model(bench: BenchConfig, m: _Measured) -> np.ndarray:
@@ -177,8 +180,8 @@ def _candidate(bench: BenchConfig, values: dict[str, float]) -> BenchConfig:
 
 def frequency_start(bench: BenchConfig, records: Sequence[Record], keys: Sequence[str]) -> FrequencyStart:
     """Values of those ``keys`` that the linear model holds, fitted to the records' measured
-    responses (within a factor :data:`BOUND_RATIO` of the bench's), and a warning for each such
-    key the records do not inform (too short, no excitation, too few coherent bins)."""
+    responses, and a warning for each such key the records do not inform (too short, no
+    excitation, too few coherent bins)."""
     wanted = [key for key in keys if key in FREQUENCY_KEYS]
     warnings: list[str] = []
     if "valve.rated_flow_l_min" in wanted and "valve.rated_drop_mpa" in wanted:
@@ -190,10 +193,7 @@ def frequency_start(bench: BenchConfig, records: Sequence[Record], keys: Sequenc
     if SUPPLY_KEY in keys:
         levels = [sum(_levels_mpa(r)) for r in records if all(np.isfinite(r.channel(name)).all() for name in SUPPLY_CHANNELS)]
         if levels:
-            start = bench.supply.pressure_mpa
-            values[SUPPLY_KEY] = float(
-                np.clip(np.median(levels) - bench.supply.tank_pressure_mpa, start / BOUND_RATIO, start * BOUND_RATIO)
-            )
+            values[SUPPLY_KEY] = float(np.median(levels)) - bench.supply.tank_pressure_mpa
         else:
             warnings.append(f"{SUPPLY_KEY} keeps the bench's value in the frequency-domain start: no record has both chamber pressures")
     if not wanted:
@@ -238,8 +238,7 @@ def frequency_start(bench: BenchConfig, records: Sequence[Record], keys: Sequenc
             out += [m.weight * np.log(np.abs(ratio)), m.weight * np.angle(ratio)]
         return np.concatenate(out)
 
-    bound = math.log(BOUND_RATIO)
-    fit = least_squares(residuals, np.zeros(len(fitted)), bounds=(-bound, bound), x_scale=1.0)
+    fit = least_squares(residuals, np.zeros(len(fitted)), x_scale=1.0)
     values.update({key: float(value) for key, value in zip(fitted, initial * np.exp(fit.x))})
     return FrequencyStart(values, warnings)
 
