@@ -89,6 +89,19 @@ def test_the_open_loop_start_on_the_free_piston(start):
     assert result["start"].pop("method") == "frequency" and result["start"] == pytest.approx(found.values, rel=1e-12)
 
 
+def test_a_second_order_spool_gives_its_damping():
+    """A second-order spool's natural frequency and damping come from the spool response (truth 90 Hz,
+    0.5; the bench's 80 Hz, 0.7)."""
+    truth = {"valve.bandwidth_hz": 90.0, "valve.damping_ratio": 0.5}
+    chirp = Profile.model_validate({
+        "name": "valve chirp to 120 Hz", "mode": "open_loop",
+        "reference": [{"type": "chirp", "duration_s": 5, "amplitude": 1.5, "start_hz": 2, "end_hz": 120, "sweep": "linear"}],
+    })  # fmt: skip
+    record = predict(load_bench(FREE_PISTON, ["valve.order=2"] + [f"{key}={value}" for key, value in truth.items()]), chirp)
+    found = frequency_start(load_bench(FREE_PISTON, ["valve.order=2"]), [record], list(truth))
+    assert found.values == pytest.approx(truth, rel=0.03) and found.warnings == []
+
+
 def test_the_fit_from_it_reaches_the_same_estimate_in_fewer_replays(start, records, monkeypatch):
     """From the frequency start the fit lands within the intervals of the fit from the bench, with
     fewer replays; each parameter's ``initial`` stays the bench's value."""
