@@ -200,13 +200,14 @@ def frequency_start(bench: BenchConfig, records: Sequence[Record], keys: Sequenc
         return FrequencyStart(values, warnings)
     measured: list[_Measured] = []
     why: dict[str, list[str]] = {}
+    responses = list(dict.fromkeys(FREQUENCY_KEYS[key] for key in wanted))  # in order: the fit is the same in every process
     for i, record in enumerate(records):
         z = _instrument(record)
         if z is None:
-            for response in {FREQUENCY_KEYS[key] for key in wanted}:
+            for response in responses:
                 why.setdefault(response, []).append(f"record {i + 1} has no excitation ({' and '.join(EXCITATIONS)} constant)")
             continue
-        for response in {FREQUENCY_KEYS[key] for key in wanted}:
+        for response in responses:
             try:
                 measured.append(_measure(bench, record, z, response))
             except ConfigError as exc:
