@@ -17,7 +17,7 @@ from loadsim.analysis.predict import predict
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from tests.unit.identification_coverage import FREE_PISTON, VALVE_CHIRP
-from tests.unit.test_estimate import CHIRP, DISTURBANCE, TRUTH, _bench, _record
+from tests.unit.test_estimate import CHIRP, DISTURBANCE, TRUTH, _bench, _record, _with
 
 #: A closed-loop hold at zero force with the article at rest: nothing but sensor noise moves.
 HOLD = Profile.model_validate({"name": "hold", "mode": "force", "reference": [{"type": "hold", "duration_s": 5, "value": 0}]})
@@ -142,6 +142,16 @@ def test_keys_the_linear_model_cannot_see_keep_the_bench_values(start, records):
     assert set(found.values) == {"spring.stiffness_n_per_mm"}
     with pytest.raises(ValueError, match="start='far'"):
         estimate(start, records, ["spring.stiffness_n_per_mm"], start="far")
+
+
+def test_the_supply_comes_from_the_pressure_levels_only_when_they_hold_one(start, records):
+    """Chambers at the tank pressure, or without pressures, give no supply: it keeps the bench's value, warned."""
+    chirp = records[0].record
+    for record, why in ((_with(chirp, pressure_a_mpa=0.0, pressure_b_mpa=0.0), "levels sum to 0 MPa above the tank"),
+                        (_with(chirp, pressure_a_mpa=float("nan")), "no record has both chamber pressures")):  # fmt: skip
+        found = frequency_start(start, [record], ["supply.pressure_mpa"])
+        assert found.values == {} and len(found.warnings) == 1, found
+        assert found.warnings[0].startswith("supply.pressure_mpa keeps the bench's value") and why in found.warnings[0]
 
 
 if __name__ == "__main__":

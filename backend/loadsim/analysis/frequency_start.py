@@ -23,8 +23,9 @@ The flow gain and the supply appear in K_q only as one product (rated flow / sqr
 x sqrt(drop)), so the supply comes from the chamber-pressure levels: a spool dithering about null
 balances each chamber's inflow and outflow, which puts p_A + p_B at p_S + p_T (the record's
 second half, once the levels have settled). The log-magnitude and wrapped-phase residuals are
-fitted by :func:`scipy.optimize.least_squares`, in log-ratios to the bench's values, over the keys in :data:`FREQUENCY_KEYS`; every
-other key (Coulomb friction, the per-direction ratios, bulk modulus, ...) keeps the bench's value.
+fitted by :func:`scipy.optimize.least_squares`, in log-ratios to the bench's values, over the
+keys in :data:`FREQUENCY_KEYS`; every other key (Coulomb friction, the per-direction ratios,
+bulk modulus, ...) keeps the bench's value.
 """
 
 from __future__ import annotations
@@ -192,10 +193,16 @@ def frequency_start(bench: BenchConfig, records: Sequence[Record], keys: Sequenc
     values: dict[str, float] = {}
     if SUPPLY_KEY in keys:
         levels = [sum(_levels_mpa(r)) for r in records if all(np.isfinite(r.channel(name)).all() for name in SUPPLY_CHANNELS)]
-        if levels:
-            values[SUPPLY_KEY] = float(np.median(levels)) - bench.supply.tank_pressure_mpa
+        supply_mpa = float(np.median(levels)) - bench.supply.tank_pressure_mpa if levels else math.nan
+        if supply_mpa > 0:
+            values[SUPPLY_KEY] = supply_mpa
         else:
-            warnings.append(f"{SUPPLY_KEY} keeps the bench's value in the frequency-domain start: no record has both chamber pressures")
+            reason = (
+                "no record has both chamber pressures"
+                if not levels
+                else f"the chamber-pressure levels sum to {supply_mpa:.3g} MPa above the tank"
+            )
+            warnings.append(f"{SUPPLY_KEY} keeps the bench's value in the frequency-domain start: {reason}")
     if not wanted:
         return FrequencyStart(values, warnings)
     measured: list[_Measured] = []
