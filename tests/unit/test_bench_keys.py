@@ -263,9 +263,10 @@ def test_flow_ratios_and_coulomb_are_fitted_from_the_open_loop_valve_chirp():
         assert estimate_["value"] == pytest.approx(value, rel=0.01), key
         lo, hi = estimate_["ci95"]
         assert lo < estimate_["value"] < hi and hi - lo < 0.02 * value, key
-    # the two directions' ratios are pinned tightly but not independently: the one warning is theirs
-    assert len(result["warnings"]) <= 1
-    assert all("valve.flow_ratio_extension and valve.flow_ratio_retraction are correlated" in w for w in result["warnings"])
+    # the two directions' ratios correlate (their difference drives the piston's drift, which the
+    # encoder sees), but both are pinned tightly: no warning
+    assert abs(result["correlations"]["valve.flow_ratio_extension"]["valve.flow_ratio_retraction"]) > 0.95
+    assert result["warnings"] == []
 
 
 def test_a_fit_of_coulomb_friction_needs_a_positive_start():

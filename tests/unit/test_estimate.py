@@ -10,7 +10,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from loadsim.analysis.estimate import FIT_CHANNELS, FIT_KEYS, FitRecord, estimate, noise_levels
+from loadsim.analysis.estimate import (
+    CORRELATION_WARNING,
+    FIT_CHANNELS,
+    FIT_KEYS,
+    LOOSE_HALF_WIDTH,
+    FitRecord,
+    estimate,
+    noise_levels,
+)
 from loadsim.analysis.predict import replay, run_loop
 from loadsim.analysis.records import Record
 from loadsim.channels import SIGNALS, column
@@ -124,9 +132,11 @@ def test_result_shape_and_residuals(fitted, start):
     # the fitted model leaves the force transducer's noise, 33 N, and little else
     assert fitted["residual_rms"]["force_n"] == pytest.approx(start.sensors.force_noise_std_n, rel=0.15)
     # from the valve commands the chamber-pressure levels pin rated flow and supply, each within 0.1 %,
-    # but along nearly one direction of the information: the one warning is theirs
-    assert len(fitted["warnings"]) == 1
-    assert "valve.rated_flow_l_min and supply.pressure_mpa are correlated" in fitted["warnings"][0]
+    # along nearly one direction of the information: correlated, yet both identified, so not warned of
+    assert abs(fitted["correlations"]["valve.rated_flow_l_min"]["supply.pressure_mpa"]) > CORRELATION_WARNING
+    for key in ("valve.rated_flow_l_min", "supply.pressure_mpa"):
+        assert fitted["parameters"][key]["ci95"][1] / fitted["parameters"][key]["value"] - 1 < 0.1 * LOOSE_HALF_WIDTH
+    assert fitted["warnings"] == []
 
 
 def test_open_loop_free_piston(free_piston):
@@ -150,8 +160,11 @@ def test_flow_and_supply_without_pressures_are_one_product(start, records):
     assert "chirp without pressures has no pressure_a_mpa" in warnings
     assert "supply.pressure_mpa: no record has pressure_a_mpa or pressure_b_mpa" in warnings
     assert "valve.rated_flow_l_min and supply.pressure_mpa are correlated" in warnings
+    assert "which leaves supply.pressure_mpa +-" in warnings
     assert "flow gain x sqrt(supply)" in warnings
-    assert abs(result["correlations"]["valve.rated_flow_l_min"]["supply.pressure_mpa"]) > 0.95
+    assert abs(result["correlations"]["valve.rated_flow_l_min"]["supply.pressure_mpa"]) > CORRELATION_WARNING
+    supply = result["parameters"]["supply.pressure_mpa"]
+    assert supply["ci95"][1] / supply["value"] - 1 > LOOSE_HALF_WIDTH
 
 
 def test_warnings_name_what_the_fit_could_not_do(start, records):

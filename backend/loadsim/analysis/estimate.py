@@ -123,6 +123,9 @@ BOUND_RATIO = 3.0
 #: Finite-difference step of the Jacobian, in log-ratio (the replay's outputs are float32).
 DIFF_STEP = 1e-3
 CORRELATION_WARNING = 0.95
+#: A parameter whose 95 % interval's half-width exceeds this share of its value is loose (a third
+#: of issue 14's 3 % goal): a correlated pair is warned of only when it leaves one of them loose.
+LOOSE_HALF_WIDTH = 0.01
 #: Share of a closed-loop record's samples at the command limit above which a bias is warned of.
 MIN_ROWS = 500
 #: The simulated rest that gives the noise levels when no rest record is given: this long, after as long to settle.
@@ -493,7 +496,9 @@ def _residual_rms(errors: list[tuple[_Prepared, np.ndarray]]) -> dict[str, float
 
 
 def _judge(result: dict, theta: np.ndarray, bound: float, warnings: list[str]) -> None:
-    """Warnings for what the data cannot pin: a bound reached, a correlated pair, a wide interval."""
+    """Warnings for what the data cannot pin: a bound reached, a wide interval, a correlated pair
+    that leaves one of them loose (an interval half-width over :data:`LOOSE_HALF_WIDTH`; a pair
+    pinned tightly in both, however correlated, is identified)."""
     keys = list(result["parameters"])
     for i, key in enumerate(keys):
         estimate = result["parameters"][key]
@@ -505,9 +510,14 @@ def _judge(result: dict, theta: np.ndarray, bound: float, warnings: list[str]) -
         lo, hi = estimate["ci95"]
         if hi - lo > abs(estimate["value"]):
             warnings.append(f"{key}: the 95 % interval [{lo:.4g}, {hi:.4g}] is wider than the value itself; these records barely inform it")
+    half_width = {key: estimate["ci95"][1] / estimate["value"] - 1 for key, estimate in result["parameters"].items()}
     for i, a in enumerate(keys):
         for b in keys[i + 1 :]:
             r = result["correlations"][a][b]
-            if abs(r) > CORRELATION_WARNING:
+            loose = [key for key in (a, b) if half_width[key] > LOOSE_HALF_WIDTH]
+            if abs(r) > CORRELATION_WARNING and loose:
                 what = _COMBINATIONS.get(frozenset({a, b}), "a combination of them")
-                warnings.append(f"{a} and {b} are correlated (r = {r:.3f}): only {what} is identifiable from these records")
+                widths = " and ".join(f"{key} +-{half_width[key]:.2%}" for key in loose)
+                warnings.append(
+                    f"{a} and {b} are correlated (r = {r:.3f}), which leaves {widths}: only {what} is identifiable from these records"
+                )
