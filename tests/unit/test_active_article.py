@@ -165,3 +165,39 @@ def test_article_keys_belong_to_their_model():
         estimate(_bench(), [], ["test_article.position_gain_1_s"])
     with pytest.raises(ConfigError, match="test_article.stiffness_n_per_mm belongs to the compliant"):
         estimate(_bench(*ACTIVE), [], ["test_article.stiffness_n_per_mm"])
+
+
+#: Short experiments for the coverage seeds: the motion sweep's band in 6 s under its 1 kN hold,
+#: and 5 mm swept up to 9 Hz (283 mm/s, past the 180 mm/s rate limit and the 220 mm/s start).
+SHORT_SWEEP = Profile.model_validate({
+    "name": "short motion sweep", "mode": "force", "preload_n": 1000, "fade_in_s": 0.5, "fade_out_s": 0.5,
+    "reference": [{"type": "hold", "duration_s": 6, "value": 0}],
+    "test_article": [{"type": "chirp", "duration_s": 6, "amplitude": 1.5, "start_hz": 0.5, "end_hz": 12, "sweep": "logarithmic"}],
+})  # fmt: skip
+SHORT_DISTURBANCE = Profile.model_validate({
+    "name": "short disturbance", "mode": "force", "fade_in_s": 0.5, "fade_out_s": 0.5,
+    "reference": [{"type": "hold", "duration_s": 3, "value": 0}],
+    "test_article": [{"type": "chirp", "duration_s": 3, "amplitude": 5, "start_hz": 4, "end_hz": 9, "sweep": "linear"}],
+})  # fmt: skip
+COVERAGE_SEEDS = 8
+
+
+def test_the_articles_intervals_cover_the_truth_over_noise_seeds():
+    """Over 8 noise seeds each 95 % interval of the four article keys covers the truth at least 6
+    times (issue 14's 15 of 20), each estimate within 3 %. The direct stage replays the article
+    alone from its set-point and the measured force; the first stage alone (through the
+    controller) kept a bias of a few hundredths of a percent that its intervals, a few
+    hundredths wide, missed (compliance [0.600002, 0.60052] for a truth of 0.6)."""
+    keys = [f"test_article.{k}" for k in TRUE]
+    start = _bench(*_article(START))
+    covered = dict.fromkeys(TRUE, 0)
+    for seed in range(COVERAGE_SEEDS):
+        truth = _bench(*_article(TRUE), f"simulation.seed={seed + 1}")
+        records = [FitRecord(predict(truth, profile), profile.name, False) for profile in (SHORT_SWEEP, SHORT_DISTURBANCE)]
+        result = estimate(start, records, keys)
+        assert result["warnings"] == [], (seed, result["warnings"])
+        for key, true in TRUE.items():
+            fitted = result["parameters"][f"test_article.{key}"]
+            assert fitted["value"] == pytest.approx(true, rel=0.03), (seed, key, fitted)
+            covered[key] += fitted["ci95"][0] <= true <= fitted["ci95"][1]
+    assert all(count >= 6 for count in covered.values()), covered

@@ -151,20 +151,33 @@ def test_open_loop_free_piston(free_piston):
     assert result["warnings"] == []
 
 
-def test_flow_and_supply_without_pressures_are_one_product(start, records):
-    """Without the chamber pressures, rated flow and supply show only as flow gain x sqrt(supply): warned."""
+@pytest.mark.parametrize(
+    ("blinded", "loose"),
+    [
+        (("pressure_a_mpa", "pressure_b_mpa"), "supply.pressure_mpa +-"),
+        (("pressure_a_mpa", "pressure_b_mpa", "load_position_mm", "load_velocity_mm_s"), "valve.rated_flow_l_min +-"),
+    ],
+)
+def test_flow_and_supply_without_pressures_are_one_product(start, records, blinded, loose):
+    """Without the chamber pressures, rated flow and supply show only as flow gain x sqrt(supply):
+    warned. From the force (and spool) alone both intervals are wide (measured +-2.8 % and +-5.2 %);
+    with the piston's motion too the split rests on a weak effect whose linearised interval is
+    narrow and misses (+4.3 % and -7.7 % off, +-0.4 % and +-0.7 %), so a key without the channels
+    that inform it counts as loose whatever its interval."""
     chirp = records[0]
-    blind = FitRecord(_with(chirp.record, pressure_a_mpa=np.nan, pressure_b_mpa=np.nan), "chirp without pressures", False)
+    blind = FitRecord(_with(chirp.record, **dict.fromkeys(blinded, np.nan)), "chirp without pressures", False)
     result = estimate(start, [blind], ["valve.rated_flow_l_min", "supply.pressure_mpa"], max_iterations=15)
     warnings = "\n".join(result["warnings"])
     assert "chirp without pressures has no pressure_a_mpa" in warnings
     assert "supply.pressure_mpa: no record has pressure_a_mpa or pressure_b_mpa" in warnings
     assert "valve.rated_flow_l_min and supply.pressure_mpa are correlated" in warnings
-    assert "which leaves supply.pressure_mpa +-" in warnings
+    assert "supply.pressure_mpa +-" in warnings and "without pressure_a_mpa or pressure_b_mpa" in warnings
+    assert loose in warnings
     assert "flow gain x sqrt(supply)" in warnings
     assert abs(result["correlations"]["valve.rated_flow_l_min"]["supply.pressure_mpa"]) > CORRELATION_WARNING
-    supply = result["parameters"]["supply.pressure_mpa"]
-    assert supply["ci95"][1] / supply["value"] - 1 > LOOSE_HALF_WIDTH
+    if "load_velocity_mm_s" in blinded:
+        flow = result["parameters"]["valve.rated_flow_l_min"]
+        assert flow["ci95"][1] / flow["value"] - 1 > LOOSE_HALF_WIDTH
 
 
 def test_warnings_name_what_the_fit_could_not_do(start, records):
@@ -278,3 +291,23 @@ def test_every_fit_key_is_a_bench_key(start):
     for key in FIT_KEYS:
         section, name = key.split(".")
         assert dump[section][name] == 0 if key in OFF_BY_DEFAULT else dump[section][name] > 0, key
+
+
+def test_a_first_reading_off_its_count_does_not_move_the_estimate(start):
+    """On a real bench the article rests anywhere within a count: here 0.4 of a count off the
+    encoder's grid, so the first reading, which the direct replay starts from at rest, is 2 µm off
+    (k_s x 2 µm = 2.6 N of spring force for the whole replay, which moved the spring ~1 %). The
+    fitted offset of that reading takes it up: the spring comes back within its interval, and the
+    interval stays narrow (measured: +0.02 %, +-0.12 %; without the offset +1.5 %, +-1.9 %)."""
+    truth = _bench(TRUTH, seed=4)
+    offset_mm = 0.4 * start.sensors.test_encoder_resolution_mm
+    samples = sample_profile(CHIRP, start.controller.period_s)  # the article yields under the force: the record that pins the spring
+    record = run_loop(truth, samples.reference, samples.test_position_mm + offset_mm, controller=design_controller(start))
+    assert record.channel("test_position_mm")[0] == 0.0 and record.channel("test_position_true_mm")[0] == pytest.approx(offset_mm)
+    keys = ["spring.stiffness_n_per_mm", "cylinder.viscous_friction_n_s_per_mm"]
+    known = _bench({**TRUTH, **{key: start.model_dump()[key.split(".")[0]][key.split(".")[1]] for key in keys}})
+    result = estimate(known, [FitRecord(record, "off-grid", False)], keys)
+    spring = result["parameters"]["spring.stiffness_n_per_mm"]
+    assert spring["ci95"][0] <= TRUTH["spring.stiffness_n_per_mm"] <= spring["ci95"][1], spring
+    assert spring["ci95"][1] / spring["value"] - 1 < 0.004, spring
+    assert result["warnings"] == []

@@ -17,6 +17,10 @@ stages when a record ran in closed loop:
    what the valve received, dither and clipping included (the direct method of closed-loop
    identification). The plant integrates the command, so this replay drifts from a far start,
    but near the estimate its residuals are the sensor noise alone, and its fit is unbiased.
+   On a coupled bench it starts at rest at the first test-article reading, which the encoder
+   gives to half a count: a constant error of the spring's deflection for the whole replay,
+   which the fit would take up in the parameters. So each record's offset of that reading
+   (in counts, within :data:`FIRST_READING_BOUND`) is fitted beside them.
 
 An open-loop record is replayed from its valve command in both stages. A fit of a test-article
 key keeps to the first stage (the direct replay drifts against the simulated article).
@@ -28,7 +32,10 @@ Jacobian (sandwich) one with the long-run covariance of the per-tick scores ``J_
 the plain interval inflated by the scores' effective sample size, never deflated below it.
 A replay takes the measured test-article motion as an input, which the article's encoder
 quantises: each of :data:`MOTION_DRAWS` draws of white noise of one count (uniform) moves the
-motion, and the linearised move of the estimate it causes adds to the variance.
+motion, and the linearised move of the estimate it causes (the first reading's offset fitted
+with it) adds to the variance. White, because an article that crosses a count on most ticks
+(90-96 % of them in the shipped experiments) has a quantisation error that is: its
+autocorrelation is under 0.02 at lags 1-50, its spread 1/sqrt(12) of a count.
 Correlations come from the Jacobian, with the bounds as a weak prior (so a pair that only a
 combination of pins shows as a correlation near +-1 rather than a singular matrix).
 """
@@ -48,6 +55,7 @@ from loadsim.analysis.records import Record
 from loadsim.channels import column
 from loadsim.controller.design import ControllerParams, design_controller
 from loadsim.errors import ConfigError, describe_validation_error
+from loadsim.physics.article import track_mm
 from loadsim.physics.bench import BenchConfig, ControllerDefaults, merge
 
 __all__ = [
@@ -131,6 +139,11 @@ MIN_ROWS = 500
 #: The simulated rest that gives the noise levels when no rest record is given: this long, after as long to settle.
 REST_S = 1.5
 Z95 = 1.959964
+#: The direct replay starts from the equilibrium at the first test-article reading, which the
+#: encoder knows to half a count: that reading's offset (in counts, within this bound) is fitted
+#: per record on a coupled bench (a constant error of the start's spring deflection, k_s x 2.5 µm
+#: = 2.8 N on the shipped bench, moved the spring's estimate by up to 1 %).
+FIRST_READING_BOUND = 1.0
 #: Draws of the test-article encoder's quantisation whose effect on the estimate gives the
 #: measured motion's part of the variance.
 MOTION_DRAWS = 16
@@ -288,7 +301,11 @@ def _prepare(bench: BenchConfig, items: Sequence[FitRecord], keys: list[str], re
     prepared = []
     noise = {loop: noise_levels(bench, loop, rest) for loop in {True} | {item.open_loop for item in items}}
     compared = FIT_CHANNELS + ((ARTICLE_CHANNEL,) if _through_article(keys) else ())
+    drives = ("test_setpoint_mm", "force_n") if bench.test_article.model == "active" else ("test_setpoint_mm",)
     for item in items:
+        for name in drives if _through_article(keys) else ():
+            if not np.isfinite(item.record.channel(name)).all():
+                raise ConfigError(f"{item.name}: no complete {name} channel to replay the test article's model with (a fit of its keys)")
         channels = []
         for name in compared:
             if np.isfinite(item.record.channel(name)).any():
@@ -305,10 +322,14 @@ def _prepare(bench: BenchConfig, items: Sequence[FitRecord], keys: list[str], re
                 np.array([1.0 / noise[True][name] for name in channels]),
             )
         )  # fmt: skip
-    for key in keys:
-        if not any(name in p.channels for p in prepared for name in FIT_KEYS[key]):
-            warnings.append(f"{key}: no record has {' or '.join(FIT_KEYS[key])}, which inform it most directly")
+    for key in _uninformed(prepared, keys):
+        warnings.append(f"{key}: no record has {' or '.join(FIT_KEYS[key])}, which inform it most directly")
     return prepared
+
+
+def _uninformed(prepared: Sequence[_Prepared], keys: Sequence[str]) -> list[str]:
+    """The keys for which no record has any of the channels that inform them most directly."""
+    return [key for key in keys if not any(name in p.channels for p in prepared for name in FIT_KEYS[key])]
 
 
 def _long_run_covariance(scores: np.ndarray) -> np.ndarray:
@@ -358,26 +379,53 @@ def estimate(
     start["sensors"] = {**start["sensors"], **_EXACT_SENSORS}
     initial = np.array([_value(bench, key) for key in keys])
     through_article = _through_article(keys)
+    # the direct stage replays an active article alone, from its set-point and the measured force
+    article_alone = through_article and bench.test_article.model == "active"
+    plant_keys = any(key not in _ARTICLE_MODEL for key in keys)
     open_controller = design_controller(bench, True)
+
+    step_mm = bench.sensors.test_encoder_resolution_mm
+    offsets = len(prepared) if bench.spring.coupled and plant_keys else 0  # the direct stage's first-reading offsets, one per record
+
+    def compared(p: _Prepared, direct: bool) -> list[int]:
+        """The columns of ``p``'s channels in a stage's residuals: in the direct stage of a fit of
+        the article's keys alone, its position only (the plant's replay does not depend on them)."""
+        if direct and article_alone and not plant_keys:
+            return [p.channels.index(ARTICLE_CHANNEL)] if ARTICLE_CHANNEL in p.channels else []
+        return list(range(len(p.channels)))
 
     def simulate(theta: np.ndarray, direct: bool, motion_shifts_mm: list | None = None) -> list[tuple[_Prepared, np.ndarray]]:
         """Each record's error (recorded minus replayed), replayed from its valve command when
-        ``direct``, its measured test-article motion moved by ``motion_shifts_mm`` (per record) if given."""
-        candidate = bench_with(start, keys, initial * np.exp(theta))
+        ``direct`` (its first test-article reading moved by its offset in ``theta``, in counts), its
+        measured test-article motion moved by ``motion_shifts_mm`` (per record) if given."""
+        candidate = bench_with(start, keys, initial * np.exp(theta[: len(keys)]))
+        first_mm = theta[len(keys) :] * step_mm if direct else np.zeros(0)
         out = []
         for i, p in enumerate(prepared):
             open_loop = p.item.open_loop or direct
             controller = p.controller if open_loop == p.item.open_loop else open_controller
-            record = p.item.record if motion_shifts_mm is None else _moved(p.item.record, motion_shifts_mm[i])
-            simulated, _ = replay(candidate, record, open_loop, controller=controller, through_article=through_article)
-            error = p.recorded - np.column_stack([simulated.channel(name) for name in p.channels])
+            shift_mm = None if motion_shifts_mm is None else motion_shifts_mm[i]
+            if first_mm.size:
+                shift_mm = np.zeros(len(p.item.record)) if shift_mm is None else shift_mm.copy()
+                shift_mm[0] += first_mm[i]
+            record = p.item.record if shift_mm is None else _moved(p.item.record, shift_mm)
+            error = np.full(p.recorded.shape, np.nan)
+            alone = direct and article_alone
+            if not alone or plant_keys:
+                simulated, _ = replay(candidate, record, open_loop, controller=controller, through_article=through_article and not alone)
+                error = p.recorded - np.column_stack([simulated.channel(name) for name in p.channels])
+            if alone and ARTICLE_CHANNEL in p.channels:
+                j = p.channels.index(ARTICLE_CHANNEL)
+                error[:, j] = p.recorded[:, j] - article_alone_mm(candidate, p.item.record)
             out.append((p, error))
         return out
 
     last: list = [None, None]  # the latest ((theta, direct), residuals): scipy asks the Jacobian where it last evaluated
 
     def weighted(errors: list[tuple[_Prepared, np.ndarray]], direct: bool) -> np.ndarray:
-        return np.concatenate([np.nan_to_num(error * (p.direct_scale if direct else p.scale)).ravel() for p, error in errors])
+        return np.concatenate(
+            [np.nan_to_num((error * (p.direct_scale if direct else p.scale))[:, compared(p, direct)]).ravel() for p, error in errors]
+        )
 
     def residuals(theta: np.ndarray, direct: bool) -> np.ndarray:
         if last[0] is None or last[0][1] != direct or not np.array_equal(last[0][0], theta):
@@ -386,13 +434,19 @@ def estimate(
 
     bound = math.log(BOUND_RATIO)
 
+    def upper(direct: bool) -> np.ndarray:
+        """Each fitted value's upper bound (the lower is its negative): the keys' log-ratio bound,
+        then in the direct stage the first readings' offsets, in counts."""
+        return np.concatenate([np.full(len(keys), bound), np.full(offsets if direct else 0, FIRST_READING_BOUND)])
+
     def jacobian(theta: np.ndarray, direct: bool) -> np.ndarray:
-        """Forward differences of DIFF_STEP in log-ratio, backward at the upper bound (scipy's own
-        steps are relative to theta, which starts at 0)."""
+        """Forward differences of DIFF_STEP (log-ratio, or counts), backward at the upper bound
+        (scipy's own steps are relative to theta, which starts at 0)."""
         base = residuals(theta, direct)
+        top = upper(direct)
         columns = []
         for i in range(theta.size):
-            step = DIFF_STEP if theta[i] + DIFF_STEP <= bound else -DIFF_STEP
+            step = DIFF_STEP if theta[i] + DIFF_STEP <= top[i] else -DIFF_STEP
             moved = theta.copy()
             moved[i] += step
             columns.append((residuals(moved, direct) - base) / step)
@@ -406,12 +460,14 @@ def estimate(
 
     theta = np.zeros(len(keys))
     closed = any(not item.open_loop for item in records)
-    # a fit of the article's model stays with the loop: the direct replay of the integrating plant
-    # against a simulated article wanders (position gain 69 from a start of 100, truth 80)
-    stages = ((False,) if through_article else (False, True)) if closed else (True,)
+    # a fit of the compliant article's keys stays with the loop: the direct replay of the integrating
+    # plant against a simulated article wanders (active: position gain 69 from a start of 100, truth 80)
+    stages = ((False,) if through_article and not article_alone else (False, True)) if closed else (True,)
     for direct in stages:
+        theta = np.concatenate([theta[: len(keys)], np.zeros(offsets if direct else 0)])
+        top = upper(direct)
         fit = least_squares(
-            residuals, theta, jac=jacobian, bounds=(-bound, bound), x_scale=1.0, max_nfev=max_iterations, callback=callback, args=(direct,)
+            residuals, theta, jac=jacobian, bounds=(-top, top), x_scale=1.0, max_nfev=max_iterations, callback=callback, args=(direct,)
         )
         theta, done[0] = fit.x, done[0] + int(fit.njev)
         if fit.status <= 0:
@@ -419,16 +475,24 @@ def estimate(
             warnings.append(
                 f"the fit {stage} did not converge in {max_iterations} iterations ({fit.message}); the estimates are where it stopped"
             )
-    values = initial * np.exp(fit.x)
+    values = initial * np.exp(fit.x[: len(keys)])
+    if stages[-1]:
+        for p, offset in zip(prepared[:offsets], fit.x[len(keys) :]):
+            if abs(offset) >= FIRST_READING_BOUND * (1 - 1e-3):
+                warnings.append(
+                    f"{p.item.name}: the replay's start, at rest at the first test-article reading, needed that reading moved "
+                    f"{FIRST_READING_BOUND:g} count or more; the record does not start at the rest the replay assumes"
+                )
     motion_shifts = []  # the residuals' change with the article motion moved by its encoder's quantisation
-    if stages[-1] and not through_article:
+    if stages[-1] and plant_keys and (article_alone or not through_article):
         rng = np.random.default_rng(0)
-        step_mm = bench.sensors.test_encoder_resolution_mm
         base = residuals(fit.x, True)
         for _ in range(MOTION_DRAWS):
             shifts_mm = [rng.uniform(-step_mm / 2, step_mm / 2, len(p.item.record)) for p in prepared]
             motion_shifts.append(weighted(simulate(fit.x, True, shifts_mm), True) - base)
-    variance, correlation = _uncertainty(fit.jac, fit.fun, [p.recorded.shape for p in prepared], bound, motion_shifts)
+    shapes = [(len(p.item.record), len(compared(p, stages[-1]))) for p in prepared]
+    variance, correlation = _uncertainty(fit.jac, fit.fun, shapes, upper(stages[-1]), motion_shifts)
+    variance, correlation = variance[: len(keys)], correlation[: len(keys), : len(keys)]
     half = Z95 * np.sqrt(variance)
     result = {
         "parameters": {
@@ -443,8 +507,24 @@ def estimate(
         "residual_rms": _residual_rms(simulate(fit.x, stages[-1])),
         "warnings": warnings,
     }
-    _judge(result, fit.x, bound, warnings)
+    _judge(result, fit.x[: len(keys)], bound, _uninformed(prepared, keys), warnings)
     return result
+
+
+def article_alone_mm(bench: BenchConfig, record: Record) -> np.ndarray:
+    """The active test article's position replayed alone: its model driven by the record's
+    set-point and measured force, from its first reading, in the readings' delay (the row of a
+    reading holds the plant's state ``io.measurement_delay_ticks`` periods back). Without the
+    plant and its controller in the loop, nothing integrates the command, so it stays on the
+    record from a far start, and the force noise enters as an input, not a bias of the loop."""
+    delay, rows = bench.io.measurement_delay_ticks, len(record)
+    force_n = record.channel("force_n").astype(np.float64)
+    force_n = np.concatenate([force_n[delay:], np.repeat(force_n[-1], delay)])  # the force of each state
+    start_mm = float(record.channel(ARTICLE_CHANNEL)[delay])  # else its static yield under the first force
+    positions_mm, _ = track_mm(
+        bench, force_n, record.channel("test_setpoint_mm"), record.period_s, start_mm if math.isfinite(start_mm) else None
+    )
+    return np.concatenate([np.repeat(positions_mm[0], delay), positions_mm[: rows - delay]])
 
 
 def _moved(record: Record, shift_mm: np.ndarray) -> Record:
@@ -455,15 +535,15 @@ def _moved(record: Record, shift_mm: np.ndarray) -> Record:
 
 
 def _uncertainty(
-    jac: np.ndarray, fun: np.ndarray, shapes: list[tuple[int, int]], bound: float, motion_shifts: list[np.ndarray]
+    jac: np.ndarray, fun: np.ndarray, shapes: list[tuple[int, int]], bounds: np.ndarray, motion_shifts: list[np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Variances (log-ratio) inflated for coloured residuals, plus the measured motion's part, and
-    correlations (see the module's docstring); ``shapes`` gives each record's (ticks, channels) in
-    the residual vector, ``motion_shifts`` the residuals' change with the motion input moved by
-    each draw of its quantisation."""
+    """Variances (of each fitted value: log-ratio, or counts) inflated for coloured residuals, plus
+    the measured motion's part, and correlations (see the module's docstring); ``shapes`` gives
+    each record's (ticks, channels) in the residual vector, ``bounds`` each value's bound,
+    ``motion_shifts`` the residuals' change with the motion input moved by each draw of its quantisation."""
     dof = max(fun.size - jac.shape[1], 1)
     sigma2 = float(fun @ fun) / dof
-    information = jac.T @ jac + sigma2 / bound**2 * np.eye(jac.shape[1])  # the bounds as a weak prior
+    information = jac.T @ jac + sigma2 * np.diag(1.0 / bounds**2)  # the bounds as a weak prior
     inverse = np.linalg.inv(information)
     plain = sigma2 * np.diag(inverse)
     long_run = np.zeros_like(information)
@@ -495,10 +575,12 @@ def _residual_rms(errors: list[tuple[_Prepared, np.ndarray]]) -> dict[str, float
     return {name: math.sqrt(s / n) for name, (s, n) in sums.items() if n}
 
 
-def _judge(result: dict, theta: np.ndarray, bound: float, warnings: list[str]) -> None:
+def _judge(result: dict, theta: np.ndarray, bound: float, uninformed: list[str], warnings: list[str]) -> None:
     """Warnings for what the data cannot pin: a bound reached, a wide interval, a correlated pair
-    that leaves one of them loose (an interval half-width over :data:`LOOSE_HALF_WIDTH`; a pair
-    pinned tightly in both, however correlated, is identified)."""
+    that leaves one of them loose: its interval's half-width over :data:`LOOSE_HALF_WIDTH`, or no
+    record with the channels that inform it (``uninformed``; then the pair's split rests on a weak
+    effect, and its interval, linearised, can be narrow yet miss). A pair pinned tightly in both by
+    records that carry those channels is identified, however correlated."""
     keys = list(result["parameters"])
     for i, key in enumerate(keys):
         estimate = result["parameters"][key]
@@ -514,10 +596,13 @@ def _judge(result: dict, theta: np.ndarray, bound: float, warnings: list[str]) -
     for i, a in enumerate(keys):
         for b in keys[i + 1 :]:
             r = result["correlations"][a][b]
-            loose = [key for key in (a, b) if half_width[key] > LOOSE_HALF_WIDTH]
+            loose = [key for key in (a, b) if half_width[key] > LOOSE_HALF_WIDTH or key in uninformed]
             if abs(r) > CORRELATION_WARNING and loose:
                 what = _COMBINATIONS.get(frozenset({a, b}), "a combination of them")
-                widths = " and ".join(f"{key} +-{half_width[key]:.2%}" for key in loose)
+                widths = " and ".join(
+                    f"{key} +-{half_width[key]:.2%}" + (f" without {' or '.join(FIT_KEYS[key])}" if key in uninformed else "")
+                    for key in loose
+                )
                 warnings.append(
                     f"{a} and {b} are correlated (r = {r:.3f}), which leaves {widths}: only {what} is identifiable from these records"
                 )
