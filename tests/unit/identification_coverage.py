@@ -9,6 +9,9 @@ ones, each fitted from the shipped bench with the controller designed from it:
 - open loop, the free piston: a 4 s valve chirp (1.5 V, 1-40 Hz) for the flow ratio per
   direction and Coulomb friction (started at 100 N, since the shipped bench has none).
 
+And one fit per seed of the active test article's four keys (:func:`article_fit_seed`, 8 seeds,
+asserted in tests/unit/test_active_article.py).
+
 ``python -m tests.unit.identification_coverage`` prints the table of docs/identification.md.
 """
 
@@ -22,6 +25,10 @@ from loadsim.analysis.predict import predict
 from loadsim.physics.bench import load_bench
 from loadsim.profiles import Profile
 from tests.conftest import BENCHES
+from tests.unit.test_active_article import ARTICLE_DISTURBANCE, ARTICLE_SWEEP, _article
+from tests.unit.test_active_article import START as ARTICLE_START
+from tests.unit.test_active_article import TRUE as ARTICLE_TRUE
+from tests.unit.test_active_article import _bench as _metu
 from tests.unit.test_estimate import CHIRP, DISTURBANCE, TRUTH, _bench, _record
 
 FREE_PISTON = BENCHES / "metu-2014-free-piston.yaml"
@@ -33,6 +40,7 @@ VALVE_CHIRP = Profile.model_validate({
     "reference": [{"type": "chirp", "duration_s": 4, "amplitude": 1.5, "start_hz": 1, "end_hz": 40, "sweep": "logarithmic"}],
 })  # fmt: skip
 SEEDS = 20
+ARTICLE_SEEDS = 8
 
 
 def fit_seed(seed: int) -> dict[str, tuple[float, float, float, float]]:
@@ -49,6 +57,15 @@ def fit_seed(seed: int) -> dict[str, tuple[float, float, float, float]]:
         for key, estimate_ in estimate(bench, records, list(keys))["parameters"].items():
             out[key] = (keys[key], estimate_["value"], *estimate_["ci95"])
     return out
+
+
+def article_fit_seed(seed: int) -> dict[str, tuple[float, float, float, float]]:
+    """Per active-article key: (truth, estimate, lower, upper) on noise seed ``seed``, fitted from
+    starts 15-25 % off (tests/unit/test_active_article.py's TRUE and START)."""
+    truth = _metu(*_article(ARTICLE_TRUE), f"simulation.seed={seed + 1}")
+    records = [FitRecord(predict(truth, profile), profile.name, False) for profile in (ARTICLE_SWEEP, ARTICLE_DISTURBANCE)]
+    result = estimate(_metu(*_article(ARTICLE_START)), records, [f"test_article.{key}" for key in ARTICLE_TRUE])
+    return {key: (ARTICLE_TRUE[key.split(".")[1]], fitted["value"], *fitted["ci95"]) for key, fitted in result["parameters"].items()}
 
 
 def fit_seeds(seeds: int = SEEDS, workers: int = 2) -> list[dict[str, tuple[float, float, float, float]]]:
@@ -83,3 +100,5 @@ def table(rows: dict[str, dict[str, float]], seeds: int = SEEDS) -> str:
 
 if __name__ == "__main__":
     print(table(summary(fit_seeds())))
+    print()
+    print(table(summary([article_fit_seed(seed) for seed in range(ARTICLE_SEEDS)]), ARTICLE_SEEDS))

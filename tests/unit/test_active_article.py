@@ -10,9 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from loadsim.analysis.estimate import FitRecord, estimate
+from loadsim.analysis.estimate import FitRecord, article_alone_mm, estimate
 from loadsim.analysis.harmonics import first_harmonic
 from loadsim.analysis.predict import predict
+from loadsim.analysis.records import Record
+from loadsim.channels import column
 from loadsim.errors import ConfigError
 from loadsim.physics import plant
 from loadsim.physics.bench import load_bench
@@ -141,6 +143,20 @@ TRUE = {"position_gain_1_s": 80.0, "velocity_feedforward": 0.85, "compliance_mm_
 START = {"position_gain_1_s": 100.0, "velocity_feedforward": 1.0, "compliance_mm_per_kn": 0.5, "rate_limit_mm_s": 220.0}
 
 
+#: The active article's experiments, short: the motion sweep's band in 6 s under its 1 kN hold, and
+#: 5 mm swept up to 9 Hz (283 mm/s, past the true 180 mm/s rate limit and the 220 mm/s start).
+ARTICLE_SWEEP = Profile.model_validate({
+    "name": "short motion sweep", "mode": "force", "preload_n": 1000, "fade_in_s": 0.5, "fade_out_s": 0.5,
+    "reference": [{"type": "hold", "duration_s": 6, "value": 0}],
+    "test_article": [{"type": "chirp", "duration_s": 6, "amplitude": 1.5, "start_hz": 0.5, "end_hz": 12, "sweep": "logarithmic"}],
+})  # fmt: skip
+ARTICLE_DISTURBANCE = Profile.model_validate({
+    "name": "short disturbance", "mode": "force", "fade_in_s": 0.5, "fade_out_s": 0.5,
+    "reference": [{"type": "hold", "duration_s": 3, "value": 0}],
+    "test_article": [{"type": "chirp", "duration_s": 3, "amplitude": 5, "start_hz": 4, "end_hz": 9, "sweep": "linear"}],
+})  # fmt: skip
+
+
 def _article(values: dict) -> list[str]:
     return [*ACTIVE, *(f"test_article.{k}={v}" for k, v in values.items())]
 
@@ -148,7 +164,7 @@ def _article(values: dict) -> list[str]:
 def test_the_article_is_fitted_back_from_a_simulated_motion_sweep():
     """The shipped motion sweep (1.5 mm, 0.5-12 Hz, at most 113 mm/s) pins gain, feedforward and
     compliance; the 5 mm disturbance chirp, reaching 220 mm/s, pins the rate limit. Each within 3 %
-    with sensor noise on (measured: within 0.12 %), from starts 15-25 % off."""
+    with sensor noise on (measured: within 0.04 %, each interval covering it), from starts 15-25 % off."""
     sweep = load_profile(profiles_dir() / "identification" / "article-motion-sweep.yaml")
     truth = _bench(*_article(TRUE))
     records = [FitRecord(predict(truth, sweep), "sweep", False), FitRecord(predict(truth, DISTURBANCE), "disturbance", False)]
@@ -157,7 +173,28 @@ def test_the_article_is_fitted_back_from_a_simulated_motion_sweep():
     for key, true in TRUE.items():
         fitted = result["parameters"][f"test_article.{key}"]
         assert fitted["value"] == pytest.approx(true, rel=0.03), (key, fitted, result["warnings"])
-    assert "test_position_mm" in result["residual_rms"]
+        assert fitted["ci95"][0] <= true <= fitted["ci95"][1], (key, fitted)
+    assert result["warnings"] == []
+    # the article replayed alone leaves the force noise through its compliance, 4 µm, above its encoder's 1.4
+    assert 0.002 < result["residual_rms"]["test_position_mm"] < 0.008
+
+
+@pytest.mark.parametrize("delay_ticks", [0, 2])
+def test_the_article_replayed_alone_follows_the_plants(delay_ticks):
+    """The direct stage's replay of the article alone, fed the plant's true force, gives the plant's
+    true article position to a fifth of its encoder's count (5 µm), past the rate limit and with a
+    measurement delay: the model of the fit's direct stage is the plant's, to well under the 4 µm
+    that the measured force's noise leaves in the fit's residual."""
+    bench = _bench(*_article(TRUE), f"io.measurement_delay_ticks={delay_ticks}").without_sensor_noise()
+    record = predict(bench, ARTICLE_DISTURBANCE)
+    samples = record.samples.copy()
+    samples[:, column("force_n")] = record.channel("force_true_n")
+    replayed = article_alone_mm(bench, Record(record.period_s, samples))
+    truth = record.channel("test_position_true_mm")
+    assert np.abs(record.channel("test_velocity_true_mm_s")).max() == pytest.approx(TRUE["rate_limit_mm_s"], rel=0.1)
+    error_mm = replayed - truth
+    assert np.abs(error_mm).max() < 1e-3  # measured 0.56 and 0.70 µm
+    assert np.sqrt(np.mean(error_mm**2)) < 4e-4  # measured 0.26 and 0.28 µm, against the fit's 4 µm of residual
 
 
 def test_article_keys_belong_to_their_model():
@@ -167,37 +204,17 @@ def test_article_keys_belong_to_their_model():
         estimate(_bench(*ACTIVE), [], ["test_article.stiffness_n_per_mm"])
 
 
-#: Short experiments for the coverage seeds: the motion sweep's band in 6 s under its 1 kN hold,
-#: and 5 mm swept up to 9 Hz (283 mm/s, past the 180 mm/s rate limit and the 220 mm/s start).
-SHORT_SWEEP = Profile.model_validate({
-    "name": "short motion sweep", "mode": "force", "preload_n": 1000, "fade_in_s": 0.5, "fade_out_s": 0.5,
-    "reference": [{"type": "hold", "duration_s": 6, "value": 0}],
-    "test_article": [{"type": "chirp", "duration_s": 6, "amplitude": 1.5, "start_hz": 0.5, "end_hz": 12, "sweep": "logarithmic"}],
-})  # fmt: skip
-SHORT_DISTURBANCE = Profile.model_validate({
-    "name": "short disturbance", "mode": "force", "fade_in_s": 0.5, "fade_out_s": 0.5,
-    "reference": [{"type": "hold", "duration_s": 3, "value": 0}],
-    "test_article": [{"type": "chirp", "duration_s": 3, "amplitude": 5, "start_hz": 4, "end_hz": 9, "sweep": "linear"}],
-})  # fmt: skip
-COVERAGE_SEEDS = 8
-
-
 def test_the_articles_intervals_cover_the_truth_over_noise_seeds():
     """Over 8 noise seeds each 95 % interval of the four article keys covers the truth at least 6
-    times (issue 14's 15 of 20), each estimate within 3 %. The direct stage replays the article
-    alone from its set-point and the measured force; the first stage alone (through the
-    controller) kept a bias of a few hundredths of a percent that its intervals, a few
-    hundredths wide, missed (compliance [0.600002, 0.60052] for a truth of 0.6)."""
-    keys = [f"test_article.{k}" for k in TRUE]
-    start = _bench(*_article(START))
-    covered = dict.fromkeys(TRUE, 0)
-    for seed in range(COVERAGE_SEEDS):
-        truth = _bench(*_article(TRUE), f"simulation.seed={seed + 1}")
-        records = [FitRecord(predict(truth, profile), profile.name, False) for profile in (SHORT_SWEEP, SHORT_DISTURBANCE)]
-        result = estimate(start, records, keys)
-        assert result["warnings"] == [], (seed, result["warnings"])
-        for key, true in TRUE.items():
-            fitted = result["parameters"][f"test_article.{key}"]
-            assert fitted["value"] == pytest.approx(true, rel=0.03), (seed, key, fitted)
-            covered[key] += fitted["ci95"][0] <= true <= fitted["ci95"][1]
-    assert all(count >= 6 for count in covered.values()), covered
+    times (issue 14's 15 of 20), each estimate within 3 % (the fits of
+    :func:`tests.unit.identification_coverage.article_fit_seed`, whose table docs/identification.md
+    shows). The direct stage replays the article alone from its set-point and the measured force;
+    the first stage alone (through the controller) kept a bias its intervals missed (compliance
+    [0.600002, 0.60052] for a truth of 0.6)."""
+    from tests.unit.identification_coverage import ARTICLE_SEEDS, article_fit_seed, summary  # it imports this module
+
+    rows = summary([article_fit_seed(seed) for seed in range(ARTICLE_SEEDS)])
+    assert set(rows) == {f"test_article.{key}" for key in TRUE}
+    for key, row in rows.items():
+        assert row["covered"] >= 6, (key, row)
+        assert row["largest_error"] < 0.03, (key, row)

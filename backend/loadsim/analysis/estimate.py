@@ -22,8 +22,11 @@ stages when a record ran in closed loop:
    which the fit would take up in the parameters. So each record's offset of that reading
    (in counts, within :data:`FIRST_READING_BOUND`) is fitted beside them.
 
-An open-loop record is replayed from its valve command in both stages. A fit of a test-article
-key keeps to the first stage (the direct replay drifts against the simulated article).
+An open-loop record is replayed from its valve command in both stages. A fit of an active
+test article's keys replays, in the direct stage, the article alone (:func:`article_alone_mm`:
+its model driven by its set-point and the measured force, compared with its reading); a
+compliant article's keys keep to the first stage (the plant's direct replay against the
+simulated article drifts).
 
 Confidence intervals: closed-loop residuals are coloured (the loop filters the sensor noise it
 feeds back), so the plain Jacobian interval is too narrow. Each parameter's variance is the
@@ -60,6 +63,7 @@ from loadsim.physics.bench import BenchConfig, ControllerDefaults, merge
 
 __all__ = [
     "ARTICLE_CHANNEL",
+    "article_alone_mm",
     "BOUND_RATIO",
     "bench_with",
     "FIT_CHANNELS",
