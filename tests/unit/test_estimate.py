@@ -311,3 +311,18 @@ def test_a_first_reading_off_its_count_does_not_move_the_estimate(start):
     assert spring["ci95"][0] <= TRUTH["spring.stiffness_n_per_mm"] <= spring["ci95"][1], spring
     assert spring["ci95"][1] / spring["value"] - 1 < 0.004, spring
     assert result["warnings"] == []
+
+
+def test_a_preloaded_record_is_replayed_from_its_preload(start):
+    """A closed-loop record that starts holding 2 kN (the held-article force sweep's preload) is
+    replayed from its valve command starting at that rest, not at zero force: from zero, the
+    command's integral kept the force some 580 N rms off the record, the spring came back 3.4 % off
+    and the first reading's offset stopped at its bound (warned)."""
+    profile = CHIRP.model_copy(update={"preload_n": 2000.0, "name": "preloaded chirp"})
+    record = _record(_bench({"spring.stiffness_n_per_mm": 1250.0}), start, profile)
+    assert record.channel("force_ref_n")[0] == 2000.0
+    result = estimate(start, [FitRecord(record, "preloaded chirp", False)], ["spring.stiffness_n_per_mm"])
+    spring = result["parameters"]["spring.stiffness_n_per_mm"]
+    assert spring["value"] == pytest.approx(1250.0, rel=0.002) and spring["ci95"][0] <= 1250.0 <= spring["ci95"][1], spring
+    assert result["residual_rms"]["force_n"] == pytest.approx(start.sensors.force_noise_std_n, rel=0.15)
+    assert result["warnings"] == []

@@ -17,10 +17,12 @@ stages when a record ran in closed loop:
    what the valve received, dither and clipping included (the direct method of closed-loop
    identification). The plant integrates the command, so this replay drifts from a far start,
    but near the estimate its residuals are the sensor noise alone, and its fit is unbiased.
-   On a coupled bench it starts at rest at the first test-article reading, which the encoder
-   gives to half a count: a constant error of the spring's deflection for the whole replay,
-   which the fit would take up in the parameters. So each record's offset of that reading
-   (in counts, within :data:`FIRST_READING_BOUND`) is fitted beside them.
+   It starts at rest where the record did, holding its first reference (a preload: with the
+   valve's command replayed, the force is integrated from there). On a coupled bench that rest
+   is at the first test-article reading, which the encoder gives to half a count: a constant
+   error of the spring's deflection for the whole replay, which the fit would take up in the
+   parameters. So each record's offset of that reading (in counts, within
+   :data:`FIRST_READING_BOUND_COUNTS`) is fitted beside them.
 
 An open-loop record is replayed from its valve command in both stages. A fit of an active
 test article's keys replays, in the direct stage, the article alone (:func:`article_alone_mm`:
@@ -147,7 +149,7 @@ Z95 = 1.959964
 #: encoder knows to half a count: that reading's offset (in counts, within this bound) is fitted
 #: per record on a coupled bench (a constant error of the start's spring deflection, k_s x 2.5 µm
 #: = 2.8 N on the shipped bench, moved the spring's estimate by up to 1 %).
-FIRST_READING_BOUND = 1.0
+FIRST_READING_BOUND_COUNTS = 1.0
 #: Draws of the test-article encoder's quantisation whose effect on the estimate gives the
 #: measured motion's part of the variance.
 MOTION_DRAWS = 16
@@ -416,7 +418,15 @@ def estimate(
             error = np.full(p.recorded.shape, np.nan)
             alone = direct and article_alone
             if not alone or plant_keys:
-                simulated, _ = replay(candidate, record, open_loop, controller=controller, through_article=through_article and not alone)
+                held_n = 0.0 if p.item.open_loop else float(record.channel("force_ref_n")[0])  # the record's start
+                simulated, _ = replay(
+                    candidate,
+                    record,
+                    open_loop,
+                    controller=controller,
+                    through_article=through_article and not alone,
+                    initial_force_n=held_n,
+                )
                 error = p.recorded - np.column_stack([simulated.channel(name) for name in p.channels])
             if alone and ARTICLE_CHANNEL in p.channels:
                 j = p.channels.index(ARTICLE_CHANNEL)
@@ -441,7 +451,7 @@ def estimate(
     def upper(direct: bool) -> np.ndarray:
         """Each fitted value's upper bound (the lower is its negative): the keys' log-ratio bound,
         then in the direct stage the first readings' offsets, in counts."""
-        return np.concatenate([np.full(len(keys), bound), np.full(offsets if direct else 0, FIRST_READING_BOUND)])
+        return np.concatenate([np.full(len(keys), bound), np.full(offsets if direct else 0, FIRST_READING_BOUND_COUNTS)])
 
     def jacobian(theta: np.ndarray, direct: bool) -> np.ndarray:
         """Forward differences of DIFF_STEP (log-ratio, or counts), backward at the upper bound
@@ -482,10 +492,10 @@ def estimate(
     values = initial * np.exp(fit.x[: len(keys)])
     if stages[-1]:
         for p, offset in zip(prepared[:offsets], fit.x[len(keys) :]):
-            if abs(offset) >= FIRST_READING_BOUND * (1 - 1e-3):
+            if abs(offset) >= FIRST_READING_BOUND_COUNTS * (1 - 1e-3):
                 warnings.append(
                     f"{p.item.name}: the replay's start, at rest at the first test-article reading, needed that reading moved "
-                    f"{FIRST_READING_BOUND:g} count or more; the record does not start at the rest the replay assumes"
+                    f"{FIRST_READING_BOUND_COUNTS:g} count or more; the record does not start at the rest the replay assumes"
                 )
     motion_shifts = []  # the residuals' change with the article motion moved by its encoder's quantisation
     if stages[-1] and plant_keys and (article_alone or not through_article):

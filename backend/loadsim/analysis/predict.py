@@ -288,6 +288,7 @@ def run_loop(
     frequency_hz: np.ndarray | None = None,
     external=None,
     unload_at: int | None = None,
+    initial_force_n: float | None = None,
 ) -> Record:
     """Run the loop over a sampled reference (N, or V when ``open_loop``) and test-article
     set-point, from the equilibrium that holds the first reference, sensor noise seeded.
@@ -305,7 +306,9 @@ def run_loop(
     for a load not compiled (an FMU), the object that evaluates it
     (:class:`loadsim.runtime.external_load.ExternalLoad`: its ``evaluate`` called each tick);
     ``frequency_hz``: what the online compensators follow per sample
-    (:func:`loadsim.controller.compensator.commanded_hz`; default 0: it passes through). With
+    (:func:`loadsim.controller.compensator.commanded_hz`; default 0: it passes through);
+    ``initial_force_n``: the force the start's equilibrium holds (default: the first reference,
+    none in open loop). With
     amplitude-phase control on, ``meta["compensator"]`` says whether it held its gain, at which
     cycle, and the gain (:func:`loadsim.controller.compensator.report`)."""
     compiled = virtual_load is None or virtual_load.model in COMPILED_MODELS
@@ -320,7 +323,9 @@ def run_loop(
     period_s = bench.controller.period_s
     substeps = bench.simulation.substeps_per_period
     pp = plant.plant_params(bench)
-    x = plant.initial_state(bench, 0.0 if open_loop else float(reference[0]), float(setpoint_mm[0]))
+    if initial_force_n is None:
+        initial_force_n = 0.0 if open_loop else float(reference[0])
+    x = plant.initial_state(bench, initial_force_n, float(setpoint_mm[0]))
     out = np.empty((n, len(SIGNALS)), dtype=np.float32)
     sensors.seed(bench.simulation.seed)
     loop = _loop if external is None else partial(_external_loop, external)
@@ -377,6 +382,7 @@ def replay(
     open_loop: bool = False,
     controller: ControllerParams | None = None,
     through_article: bool = False,
+    initial_force_n: float | None = None,
 ) -> tuple[Record, dict[str, dict[str, float]]]:
     """Drive the model with a record's measured test-article motion and its reference
     (closed loop, thesis 5.3) or its valve command (open loop, thesis 3.2); return the
@@ -384,7 +390,9 @@ def replay(
 
     ``controller``: the parameters the record ran with (default: designed from this bench);
     ``through_article``: drive the bench's own test-article model with the record's set-point
-    instead, so that its motion is simulated too (and compared, as ``test_position_mm``)."""
+    instead, so that its motion is simulated too (and compared, as ``test_position_mm``);
+    ``initial_force_n``: the force the start holds (:func:`run_loop`; a closed-loop record
+    replayed from its command starts at its first reference)."""
     drive = record.channel("command_v" if open_loop else "force_ref_n")
     if np.isnan(drive).any():
         raise ConfigError(f"the record has no complete {'command_v' if open_loop else 'force_ref_n'} channel to replay")
@@ -396,7 +404,7 @@ def replay(
         model = bench.model_copy(update={"test_article": bench.test_article.model_copy(update={"model": "rigid"})})
         motion = np.nan_to_num(record.channel("test_position_mm"), nan=0.0)
     meta = {"replay_of": record.meta.get("profile", "")}
-    simulated = run_loop(model, drive, motion, open_loop=open_loop, meta=meta, controller=controller)
+    simulated = run_loop(model, drive, motion, open_loop=open_loop, meta=meta, controller=controller, initial_force_n=initial_force_n)
     residuals = {}
     for name in RESIDUAL_CHANNELS + (("test_position_mm",) if through_article else ()):
         error = record.channel(name) - simulated.channel(name)
