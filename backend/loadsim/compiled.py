@@ -5,12 +5,15 @@ calls in another module does; keying the whole cache on every source file of the
 an edited or upgraded installation from running stale machine code. Commands that compile
 nothing (``loadsim --help``, the API's routes) never pay for hashing the sources.
 
-numba loads its CPU target the first time anything is compiled or loaded from the cache, and
-two optional probes cost most of that: its array library imports scipy.linalg to look for a
-BLAS (about half a second, numpy.f2py included) and its typing imports cffi (with pycparser).
-loadsim's compiled code uses neither, so the target is loaded here with both hidden: numba
-then uses its own inner product in ``np.convolve``/``np.correlate`` and types no cffi
-functions; its linear algebra, typed later, still imports the BLAS it needs.
+numba refreshes its CPU target (imports and installs every typing and lowering registry, about
+a fifth of a second) before anything is compiled or loaded from the cache, although loading
+machine code from the cache needs only its runtime. Here the runtime is started at import and
+the refresh waits for the first compile (a command that only loads from the cache, such as
+``loadsim simulate`` with the cache warm, never pays it). Two optional probes of that refresh
+are hidden: its array library imports scipy.linalg to look for a BLAS (about half a second,
+numpy.f2py included) and its typing imports cffi (with pycparser). loadsim's compiled code uses
+neither, so numba then uses its own inner product in ``np.convolve``/``np.correlate`` and types
+no cffi functions; its linear algebra, typed later, still imports the BLAS it needs.
 
 :func:`store_release` is the one memory-ordering primitive compiled code needs: a writer
 publishing rows to readers in other processes (the trace ring's counter). :func:`entry`
@@ -21,6 +24,7 @@ the real-time tick's whole computation when the arguments include parameter tupl
 import hashlib
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["entry", "njit", "store_release", "structref", "types"]
@@ -34,22 +38,44 @@ def _compiled_cache_dir() -> Path:
     return base / f"numba-{digest.hexdigest()[:16]}"
 
 
-def _load_cpu_target() -> None:
-    """Load numba's CPU target with its optional BLAS and cffi probes skipped."""
+@contextmanager
+def _probes_hidden():
+    """numba's optional BLAS and cffi probes skipped: an import of either fails at once."""
     hidden = [name for name in ("scipy.linalg.cython_blas", "cffi") if name not in sys.modules]
     for name in hidden:
-        sys.modules[name] = None  # an import of it now fails at once
+        sys.modules[name] = None
     try:
-        from numba.core.registry import cpu_target
-
-        cpu_target.target_context.refresh()
+        yield
     finally:
         for name in hidden:
             del sys.modules[name]
 
 
+def _defer_cpu_target() -> None:
+    """Start numba's runtime now; refresh its CPU target at the first compile only (probes hidden)."""
+    from numba.core.caching import Cache
+    from numba.core.registry import cpu_target
+    from numba.core.runtime import rtsys
+
+    context = cpu_target.target_context
+    refresh = context.refresh
+
+    def refresh_hiding_probes() -> None:
+        with _probes_hidden():
+            refresh()
+
+    def load_overload(cache, sig, target_context):
+        """numba's ``Cache.load_overload`` without its refresh; unpickling may import numba's array library."""
+        with _probes_hidden(), cache._guard_against_spurious_io_errors():
+            return cache._load_overload(sig, target_context)
+
+    context.refresh = refresh_hiding_probes
+    Cache.load_overload = load_overload
+    rtsys.initialize(context)  # all that machine code loaded from the cache needs of the refresh
+
+
 os.environ["NUMBA_CACHE_DIR"] = str(_compiled_cache_dir())
-_load_cpu_target()
+_defer_cpu_target()
 
 from numba import njit, types  # noqa: E402  (after the cache directory is set)
 from numba.core import cgutils  # noqa: E402

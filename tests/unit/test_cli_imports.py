@@ -39,3 +39,44 @@ def test_simulate_imports_no_plotting_linear_algebra_or_control():
     imported = _imported("simulate", CHIRP)
     assert {"numba", "numpy", "pydantic", "yaml"} <= imported
     assert imported.isdisjoint({"control", "matplotlib", "scipy.linalg", "scipy.signal", "pydantic_settings"}), imported
+
+
+#: Modules that only numba's CPU-target refresh imports (its typing and lowering registries).
+_REGISTRIES = ("numba.np.polynomial", "numba.cpython.setobj", "numba.typed.typedlist", "numba.misc.gdb_hook")
+
+
+def test_simulate_loads_its_compiled_code_without_refreshing_numbas_target():
+    """With numba's cache warm, ``loadsim simulate`` loads machine code only: the registries that
+    numba's refresh imports (a fifth of a second) wait for a compile that never comes."""
+    _imported("simulate", CHIRP)  # warm the cache
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE.format(heavy=_REGISTRIES), "simulate", str(CHIRP)], capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.splitlines()[-1]) == []
+
+
+_COMPILE_AFTER_LOAD = """
+import contextlib, io, json, sys
+import numpy as np
+from loadsim.cli.main import main
+from loadsim.compiled import njit
+with contextlib.redirect_stdout(io.StringIO()):
+    main(["simulate", sys.argv[1]])
+
+@njit
+def distinct_convolved(a, b):
+    return len(set(np.convolve(a, b))), np.convolve(a, b)
+
+count, values = distinct_convolved(np.array([1.0, 2.0]), np.array([1.0, 1.0]))
+print(json.dumps([count, values.tolist(), "scipy.linalg" in sys.modules]))
+"""
+
+
+def test_a_compile_after_cached_loads_refreshes_numbas_target_with_its_probes_hidden():
+    """The deferred refresh happens at the first compile: a new function using sets and
+    ``np.convolve`` compiles and runs after ``simulate`` loaded from the cache, and numba's BLAS
+    probe stays hidden (scipy.linalg not imported)."""
+    out = subprocess.run([sys.executable, "-c", _COMPILE_AFTER_LOAD, str(CHIRP)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.splitlines()[-1]) == [3, [1.0, 3.0, 2.0], False]
