@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	$(VENV)/bin/python -m compileall -q backend/loadsim  # the editable install writes no bytecode; a start without it compiles ~40 modules
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -3,12 +3,15 @@
 Run from the repository root: ``.venv/bin/python tests/perf/bench_cli.py [--repeat N]``.
 Each command runs once untimed (numba's cache warm), then ``--repeat`` times; the table gives
 the median wall time beside its goal and the median CPU time (user + system) of the child,
-which a loaded machine inflates less. Not collected by pytest.
+which a loaded machine inflates less. The package's bytecode is written first, as the install
+does (``make`` runs compileall), so ``PYTHONDONTWRITEBYTECODE`` in the environment does not add
+the compilation of its modules to every start. Not collected by pytest.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import resource
 import shutil
@@ -52,6 +55,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     r = max(1, args.repeat)
     entry = _entry_point()
+    package = Path(importlib.util.find_spec("loadsim").origin).parent  # the one the commands import
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(package)], check=True, stdout=subprocess.DEVNULL)
     rows = []
     for label, arguments, goal_s in COMMANDS:
         cmd = entry + arguments
