@@ -1,6 +1,7 @@
 """What each command's start imports: the heavy libraries only where they are used."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -80,3 +81,31 @@ def test_a_compile_after_cached_loads_refreshes_numbas_target_with_its_probes_hi
     out = subprocess.run([sys.executable, "-c", _COMPILE_AFTER_LOAD, str(CHIRP)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout.splitlines()[-1]) == [3, [1.0, 3.0, 2.0], False]
+
+
+_THREADS = """
+import contextlib, io, os, sys
+from loadsim.cli.main import main
+with contextlib.redirect_stdout(io.StringIO()):
+    main(["simulate", sys.argv[1]])
+print(len(os.listdir("/proc/self/task")))
+"""
+
+
+def test_simulate_runs_on_one_thread():
+    """``loadsim simulate`` starts no BLAS thread pool (numpy's OpenBLAS would start one thread per
+    core as it loads) unless ``OPENBLAS_NUM_THREADS`` asks for one."""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", _THREADS, str(CHIRP)], capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-1] == "1"
+    if os.cpu_count() > 1:  # the user's own setting wins
+        asked = subprocess.run(
+            [sys.executable, "-c", _THREADS, str(CHIRP)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=dict(env, OPENBLAS_NUM_THREADS="2"),
+        )
+        assert asked.returncode == 0, asked.stderr
+        assert asked.stdout.split()[-1] == "2"

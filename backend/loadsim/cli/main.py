@@ -208,6 +208,9 @@ def _metric_lines(metrics: dict) -> list[str]:
 
 
 def _simulate(args) -> tuple[dict, str]:
+    # One BLAS thread, unless the user says otherwise: the prediction is compiled code and FFTs, and
+    # numpy's OpenBLAS otherwise starts a thread per core as it loads (about 0.08 s of CPU here).
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from loadsim.analysis.metrics import excitation_band_hz, run_metrics, virtual_load_metrics
     from loadsim.analysis.predict import predict, replay
     from loadsim.analysis.records import read_record
