@@ -13,7 +13,9 @@ the refresh waits for the first compile (a command that only loads from the cach
 are hidden: its array library imports scipy.linalg to look for a BLAS (about half a second,
 numpy.f2py included) and its typing imports cffi (with pycparser). loadsim's compiled code uses
 neither, so numba then uses its own inner product in ``np.convolve``/``np.correlate`` and types
-no cffi functions; its linear algebra, typed later, still imports the BLAS it needs.
+no cffi functions; its linear algebra, typed later, still imports the BLAS it needs. numba's own
+import checks scipy's version when scipy is installed, at the cost of importing it (0.02 s);
+loadsim needs no such check, so scipy is hidden from it too.
 
 :func:`store_release` is the one memory-ordering primitive compiled code needs: a writer
 publishing rows to readers in other processes (the trace ring's counter). :func:`entry`
@@ -38,10 +40,14 @@ def _compiled_cache_dir() -> Path:
     return base / f"numba-{digest.hexdigest()[:16]}"
 
 
+#: What numba's CPU target probes for as it loads: a BLAS (scipy.linalg, numpy.f2py) and cffi.
+_PROBES = ("scipy.linalg.cython_blas", "cffi")
+
+
 @contextmanager
-def _probes_hidden():
-    """numba's optional BLAS and cffi probes skipped: an import of either fails at once."""
-    hidden = [name for name in ("scipy.linalg.cython_blas", "cffi") if name not in sys.modules]
+def _probes_hidden(*names: str):
+    """numba's optional probes of ``names`` skipped: an import of any fails at once."""
+    hidden = [name for name in names if name not in sys.modules]
     for name in hidden:
         sys.modules[name] = None
     try:
@@ -52,21 +58,23 @@ def _probes_hidden():
 
 
 def _defer_cpu_target() -> None:
-    """Start numba's runtime now; refresh its CPU target at the first compile only (probes hidden)."""
-    from numba.core.caching import Cache
-    from numba.core.registry import cpu_target
-    from numba.core.runtime import rtsys
+    """Import numba (its check of scipy's version skipped) and start its runtime; refresh its CPU
+    target at the first compile only (its BLAS and cffi probes hidden)."""
+    with _probes_hidden("scipy"):
+        from numba.core.caching import Cache
+        from numba.core.registry import cpu_target
+        from numba.core.runtime import rtsys
 
     context = cpu_target.target_context
     refresh = context.refresh
 
     def refresh_hiding_probes() -> None:
-        with _probes_hidden():
+        with _probes_hidden(*_PROBES):
             refresh()
 
     def load_overload(cache, sig, target_context):
         """numba's ``Cache.load_overload`` without its refresh; unpickling may import numba's array library."""
-        with _probes_hidden(), cache._guard_against_spurious_io_errors():
+        with _probes_hidden(*_PROBES), cache._guard_against_spurious_io_errors():
             return cache._load_overload(sig, target_context)
 
     context.refresh = refresh_hiding_probes

@@ -35,11 +35,11 @@ def test_help_imports_no_heavy_library():
 
 
 def test_simulate_imports_no_plotting_linear_algebra_or_control():
-    """``loadsim simulate`` needs numba, numpy, pydantic and yaml; not python-control, scipy's
-    linear algebra or signal processing, nor any plotting library."""
+    """``loadsim simulate`` needs numba, numpy, pydantic and yaml; not python-control, scipy (not
+    even for numba's check of its version), nor any plotting library."""
     imported = _imported("simulate", CHIRP)
     assert {"numba", "numpy", "pydantic", "yaml"} <= imported
-    assert imported.isdisjoint({"control", "matplotlib", "scipy.linalg", "scipy.signal", "pydantic_settings"}), imported
+    assert imported.isdisjoint({"control", "matplotlib", "scipy", "scipy.linalg", "scipy.signal", "pydantic_settings"}), imported
 
 
 #: Modules that only numba's CPU-target refresh imports (its typing and lowering registries).
