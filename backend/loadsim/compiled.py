@@ -9,13 +9,15 @@ numba refreshes its CPU target (imports and installs every typing and lowering r
 a fifth of a second) before anything is compiled or loaded from the cache, although loading
 machine code from the cache needs only its runtime. Here the runtime is started at import and
 the refresh waits for the first compile (a command that only loads from the cache, such as
-``loadsim simulate`` with the cache warm, never pays it). Two optional probes of that refresh
-are hidden: its array library imports scipy.linalg to look for a BLAS (about half a second,
-numpy.f2py included) and its typing imports cffi (with pycparser). loadsim's compiled code uses
-neither, so numba then uses its own inner product in ``np.convolve``/``np.correlate`` and types
-no cffi functions; its linear algebra, typed later, still imports the BLAS it needs. numba's own
-import checks scipy's version when scipy is installed, at the cost of importing it (0.02 s);
-loadsim needs no such check, so scipy is hidden from it too.
+``loadsim simulate`` with the cache warm, never pays it).
+
+Three optional probes are settled once, at import, with their targets hidden: numba's import
+checks scipy's version (importing scipy), its array library imports scipy.linalg to look for a
+BLAS (about half a second, numpy.f2py included) and its typing imports cffi (with pycparser).
+loadsim's compiled code uses neither, so numba then uses its own inner product in
+``np.convolve``/``np.correlate`` and types no cffi functions; its linear algebra, typed later,
+still imports the BLAS it needs. Nothing is hidden after this module's import, so no other
+thread's import can meet a hidden module.
 
 :func:`store_release` is the one memory-ordering primitive compiled code needs: a writer
 publishing rows to readers in other processes (the trace ring's counter). :func:`entry`
@@ -40,13 +42,9 @@ def _compiled_cache_dir() -> Path:
     return base / f"numba-{digest.hexdigest()[:16]}"
 
 
-#: What numba's CPU target probes for as it loads: a BLAS (scipy.linalg, numpy.f2py) and cffi.
-_PROBES = ("scipy.linalg.cython_blas", "cffi")
-
-
 @contextmanager
 def _probes_hidden(*names: str):
-    """numba's optional probes of ``names`` skipped: an import of any fails at once."""
+    """Imports of ``names`` fail at once (those already imported stay)."""
     hidden = [name for name in names if name not in sys.modules]
     for name in hidden:
         sys.modules[name] = None
@@ -57,33 +55,27 @@ def _probes_hidden(*names: str):
             del sys.modules[name]
 
 
-def _defer_cpu_target() -> None:
-    """Import numba (its check of scipy's version skipped) and start its runtime; refresh its CPU
-    target at the first compile only (its BLAS and cffi probes hidden)."""
-    with _probes_hidden("scipy"):
+def _load_numba() -> None:
+    """Import numba with its optional probes settled as absent and start its runtime; its CPU
+    target's refresh waits for the first compile."""
+    with _probes_hidden("scipy", "scipy.linalg.cython_blas", "cffi"):
         from numba.core.caching import Cache
         from numba.core.registry import cpu_target
         from numba.core.runtime import rtsys
-
-    context = cpu_target.target_context
-    refresh = context.refresh
-
-    def refresh_hiding_probes() -> None:
-        with _probes_hidden(*_PROBES):
-            refresh()
+        from numba.core.typing import cffi_utils  # noqa: F401  (its cffi probe, once)
+        from numba.np import arraymath  # noqa: F401  (its BLAS probe, once)
 
     def load_overload(cache, sig, target_context):
-        """numba's ``Cache.load_overload`` without its refresh; unpickling may import numba's array library."""
-        with _probes_hidden(*_PROBES), cache._guard_against_spurious_io_errors():
+        """numba's ``Cache.load_overload`` without its refresh of ``target_context``."""
+        with cache._guard_against_spurious_io_errors():
             return cache._load_overload(sig, target_context)
 
-    context.refresh = refresh_hiding_probes
     Cache.load_overload = load_overload
-    rtsys.initialize(context)  # all that machine code loaded from the cache needs of the refresh
+    rtsys.initialize(cpu_target.target_context)  # all that machine code loaded from the cache needs of the refresh
 
 
 os.environ["NUMBA_CACHE_DIR"] = str(_compiled_cache_dir())
-_defer_cpu_target()
+_load_numba()
 
 from numba import njit, types  # noqa: E402  (after the cache directory is set)
 from numba.core import cgutils  # noqa: E402
