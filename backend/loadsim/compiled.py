@@ -5,12 +5,19 @@ calls in another module does; keying the whole cache on every source file of the
 an edited or upgraded installation from running stale machine code. Commands that compile
 nothing (``loadsim --help``, the API's routes) never pay for hashing the sources.
 
-numba loads its CPU target the first time anything is compiled or loaded from the cache, and
-two optional probes cost most of that: its array library imports scipy.linalg to look for a
+numba refreshes its CPU target (imports and installs every typing and lowering registry, about
+a fifth of a second) before anything is compiled or loaded from the cache, although loading
+machine code from the cache needs only its runtime. Here the runtime is started at import and
+the refresh waits for the first compile (a command that only loads from the cache, such as
+``loadsim simulate`` with the cache warm, never pays it).
+
+Three optional probes are settled once, at import, with their targets hidden: numba's import
+checks scipy's version (importing scipy), its array library imports scipy.linalg to look for a
 BLAS (about half a second, numpy.f2py included) and its typing imports cffi (with pycparser).
-loadsim's compiled code uses neither, so the target is loaded here with both hidden: numba
-then uses its own inner product in ``np.convolve``/``np.correlate`` and types no cffi
-functions; its linear algebra, typed later, still imports the BLAS it needs.
+loadsim's compiled code uses neither, so numba then uses its own inner product in
+``np.convolve``/``np.correlate`` and types no cffi functions; its linear algebra, typed later,
+still imports the BLAS it needs. Nothing is hidden after this module's import, so no other
+thread's import can meet a hidden module.
 
 :func:`store_release` is the one memory-ordering primitive compiled code needs: a writer
 publishing rows to readers in other processes (the trace ring's counter). :func:`entry`
@@ -21,6 +28,7 @@ the real-time tick's whole computation when the arguments include parameter tupl
 import hashlib
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["entry", "njit", "store_release", "structref", "types"]
@@ -34,22 +42,40 @@ def _compiled_cache_dir() -> Path:
     return base / f"numba-{digest.hexdigest()[:16]}"
 
 
-def _load_cpu_target() -> None:
-    """Load numba's CPU target with its optional BLAS and cffi probes skipped."""
-    hidden = [name for name in ("scipy.linalg.cython_blas", "cffi") if name not in sys.modules]
+@contextmanager
+def _probes_hidden(*names: str):
+    """Imports of ``names`` fail at once (those already imported stay)."""
+    hidden = [name for name in names if name not in sys.modules]
     for name in hidden:
-        sys.modules[name] = None  # an import of it now fails at once
+        sys.modules[name] = None
     try:
-        from numba.core.registry import cpu_target
-
-        cpu_target.target_context.refresh()
+        yield
     finally:
         for name in hidden:
             del sys.modules[name]
 
 
+def _load_numba() -> None:
+    """Import numba with its optional probes settled as absent and start its runtime; its CPU
+    target's refresh waits for the first compile."""
+    with _probes_hidden("scipy", "scipy.linalg.cython_blas", "cffi"):
+        from numba.core.caching import Cache
+        from numba.core.registry import cpu_target
+        from numba.core.runtime import rtsys
+        from numba.core.typing import cffi_utils  # noqa: F401  (its cffi probe, once)
+        from numba.np import arraymath  # noqa: F401  (its BLAS probe, once)
+
+    def load_overload(cache, sig, target_context):
+        """numba's ``Cache.load_overload`` without its refresh of ``target_context``."""
+        with cache._guard_against_spurious_io_errors():
+            return cache._load_overload(sig, target_context)
+
+    Cache.load_overload = load_overload
+    rtsys.initialize(cpu_target.target_context)  # all that machine code loaded from the cache needs of the refresh
+
+
 os.environ["NUMBA_CACHE_DIR"] = str(_compiled_cache_dir())
-_load_cpu_target()
+_load_numba()
 
 from numba import njit, types  # noqa: E402  (after the cache directory is set)
 from numba.core import cgutils  # noqa: E402
