@@ -65,6 +65,9 @@ def _load_numba() -> None:
         from numba.core.typing import cffi_utils  # noqa: F401  (its cffi probe, once)
         from numba.np import arraymath  # noqa: F401  (its BLAS probe, once)
 
+    if not all(hasattr(Cache, name) for name in ("_load_overload", "_guard_against_spurious_io_errors")):
+        return  # a numba whose cache is built otherwise: its own load, refresh included
+
     def load_overload(cache, sig, target_context):
         """numba's ``Cache.load_overload`` without its refresh of ``target_context``."""
         with cache._guard_against_spurious_io_errors():
