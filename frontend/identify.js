@@ -3,7 +3,7 @@
 // and (admin) accept the result as the bench's next configuration version.
 import { API, get, post } from "./api.js";
 import { subscribe } from "./store.js";
-import { $, el, fillTable, refusal, say } from "./ui.js";
+import { $, el, fillTable, fmt, refusal, say } from "./ui.js";
 
 const LIVE_RUN_STATES = new Set(["pending", "running"]);
 
@@ -61,9 +61,11 @@ function show(shown) {
 }
 
 function showResult(result) {
-  $("identify-title").textContent = `Estimates of fit ${job.id.slice(0, 8)}`;
-  fillTable($("identify-estimates"), ["parameter", "value", "95 % low", "95 % high", "initial"],
-    Object.entries(result.parameters).map(([key, p]) => [key, p.value, p.ci95[0], p.ci95[1], p.initial]));
+  const from = result.start.method === "frequency" ? "the frequency-domain fit of the linear model" : "the bench";
+  $("identify-title").textContent = `Estimates of fit ${job.id.slice(0, 8)}, started from ${from}`;
+  fillTable($("identify-estimates"), ["parameter", "value", "95 % low", "95 % high", "initial", "start"],
+    // six digits: the intervals are often a few hundredths of a per cent wide
+    Object.entries(result.parameters).map(([key, p]) => [key, ...[p.value, p.ci95[0], p.ci95[1], p.initial, result.start[key]].map((v) => fmt(v, 6))]));
   fillTable($("identify-residuals"), ["channel", "residual rms"], Object.entries(result.residual_rms));
   $("identify-warnings").replaceChildren(...(result.warnings.length ? result.warnings : ["no warnings"]).map((w) => el("li", {}, w)));
   $("identify-accepted").replaceChildren();

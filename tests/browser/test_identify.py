@@ -46,8 +46,10 @@ def test_the_identify_view_fits_validates_and_accepts(new_page, make_user, admin
     estimates = _rows(page.get_by_role("table", name="Estimates"))
     assert set(estimates) == set(KEYS)
     for key, truth in zip(KEYS, (bench.valve.bandwidth_hz, bench.spring.stiffness_n_per_mm)):
-        value, low, high, initial = map(float, estimates[key])
+        value, low, high, initial, start = map(float, estimates[key])
         assert low < value < high and value == pytest.approx(truth, rel=0.03) and initial == pytest.approx(truth, rel=1e-3)
+        assert start == pytest.approx(truth, rel=0.05)  # the bench's value or the frequency-domain fit's
+    assert "started from the" in page.locator("#identify-title").inner_text()
     assert "force_n" in _rows(page.get_by_role("table", name="Residual RMS per channel"))
 
     page.get_by_label("Validation runs (not fitted)").select_option([unused])
