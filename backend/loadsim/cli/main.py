@@ -317,10 +317,11 @@ def _identify(args) -> tuple[dict, str]:
     rest = read_record(args.rest) if args.rest is not None else None
     result = estimate(bench, items, args.fit.split(","), rest=rest, max_iterations=args.max_iterations)
     loops = ", ".join(f"{item.name} ({'open' if item.open_loop else 'closed'} loop)" for item in items)
-    lines = [f"fit of {bench.name} to {loops}", "", f"{'parameter':40} {'value':>10} {'95 % interval':>23} {'initial':>10}"]
-    for key, p in result["parameters"].items():
+    lines = [f"fit of {bench.name} to {loops}", "", f"{'parameter':40} {'value':>12} {'95 % interval':>27} {'initial':>12}"]
+    for key, p in result["parameters"].items():  # six digits: an interval is often a few hundredths of a per cent wide
         lo, hi = p["ci95"]
-        lines.append(f"{key:40} {_fmt(p['value']):>10} {'[' + _fmt(lo) + ', ' + _fmt(hi) + ']':>23} {_fmt(p['initial']):>10}")
+        interval = f"[{_fmt(lo, 6)}, {_fmt(hi, 6)}]"
+        lines.append(f"{key:40} {_fmt(p['value'], 6):>12} {interval:>27} {_fmt(p['initial'], 6):>12}")
     lines.append("")
     lines.append(
         f"started from {'the frequency-domain fit of the linear model' if result['start']['method'] == 'frequency' else 'the bench'}"
