@@ -6,6 +6,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from loadsim.runtime import timing
 from loadsim.runtime.timing import Histogram, Pacer, TimingStats
 
 
@@ -70,3 +71,26 @@ def test_the_pacer_warms_once_a_period_shortly_before_the_deadline():
     assert warmed > 0  # a sleep overshoots by 2.8 ms only on a machine far too loaded for this test
     period_s, _ = pacer.wait()
     assert period_s > 0
+
+
+def _quantile_over_every_bin(histogram: Histogram, q: float) -> float:
+    """The quantile as a running sum over all bins gives it: the reference for the blocks' shortcut."""
+    rank = max(1, int(np.ceil(q * histogram.count)))
+    i = int(np.searchsorted(np.cumsum(histogram.counts), rank))
+    return 0.0 if i == 0 else min(timing._LOW_US * np.exp((i - 0.5) / timing._PER_LOG), histogram.max)
+
+
+@pytest.mark.parametrize("q", [0.0, 0.01, 0.5, 0.9, 0.99, 0.999, 1.0])
+def test_a_quantile_through_the_block_counts_is_the_one_over_every_bin(q):
+    """Values on block edges, in one block, across many and in the top bin: the same bin, so the same value."""
+    rng = np.random.default_rng(3)
+    edges = [timing._LOW_US * (1 + timing._RESOLUTION) ** (k << timing._BLOCK_SHIFT) for k in range(1, 30)]
+    values = np.concatenate([rng.lognormal(0.0, 3.0, 5000), edges, [0.0] * 7, [2e6, 5e6]])
+    histogram = Histogram()
+    for value in values:
+        histogram.add(float(value))
+    assert sum(histogram.blocks) == histogram.count == values.size
+    assert histogram.quantile(q) == pytest.approx(_quantile_over_every_bin(histogram, q), rel=1e-12)
+    single = Histogram()
+    single.add(3.0)
+    assert single.quantile(q) == pytest.approx(3.0, rel=0.005)

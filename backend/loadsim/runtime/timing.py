@@ -50,6 +50,9 @@ _LOW_US = 0.001
 _RESOLUTION = 0.01
 _PER_LOG = 1 / math.log1p(_RESOLUTION)
 _BINS = int(math.log(1e6 / _LOW_US) * _PER_LOG) + 2
+#: The bins are also counted in blocks of 2**_BLOCK_SHIFT, so that a quantile sums some 30
+#: block counts and one block's 64 bins instead of all 2000-odd bins.
+_BLOCK_SHIFT = 6
 
 
 class Histogram:
@@ -59,39 +62,44 @@ class Histogram:
     value grows with both (4 M ticks are 1000 s at 4 kHz).
     """
 
-    __slots__ = ("count", "counts", "max")
+    __slots__ = ("blocks", "count", "counts", "max")
 
     def __init__(self):
         self.counts = [0] * _BINS
+        self.blocks = [0] * ((_BINS >> _BLOCK_SHIFT) + 1)
         self.count = 0
         self.max = 0.0
 
     def add(self, value_us: float) -> None:
         if value_us > _LOW_US:
-            self.counts[min(int(math.log(value_us / _LOW_US) * _PER_LOG) + 1, _BINS - 1)] += 1
+            i = min(int(math.log(value_us / _LOW_US) * _PER_LOG) + 1, _BINS - 1)
             if value_us > self.max:
                 self.max = value_us
         else:
-            self.counts[0] += 1
+            i = 0
+        self.counts[i] += 1
+        self.blocks[i >> _BLOCK_SHIFT] += 1
         self.count += 1
 
-    def quantile(self, q: float, cumulative: list[int] | None = None) -> float:
+    def quantile(self, q: float, block_sums: list[int] | None = None) -> float:
         """The value below which a fraction ``q`` of the values lie (nearest rank), within 0.5 %;
-        ``cumulative``: the counts' running sum, if made already."""
+        ``block_sums``: the block counts' running sum, if made already."""
         rank = max(1, math.ceil(q * self.count))
-        # The running sum in C and a bisection: some 30 us for the 2000-odd bins, where a Python
-        # loop over them took 110 us a quantile, and a status (ten of them) held the loop 1 ms.
-        i = bisect.bisect_left(cumulative or list(itertools.accumulate(self.counts)), rank)
-        if i >= _BINS:
-            return self.max
+        # Sums in C and bisections over the blocks, then over one block's bins: a few us. A sum
+        # over every bin took 30 us a quantile, and made the status (ten of them) cost 0.35 ms.
+        block_sums = block_sums or list(itertools.accumulate(self.blocks))
+        block = bisect.bisect_left(block_sums, rank)
+        start = block << _BLOCK_SHIFT
+        within = list(itertools.accumulate(self.counts[start : start + (1 << _BLOCK_SHIFT)]))
+        i = start + bisect.bisect_left(within, rank - (block_sums[block - 1] if block else 0))
         return 0.0 if i == 0 else min(_LOW_US * math.exp((i - 0.5) / _PER_LOG), self.max)
 
     def percentiles(self) -> dict[str, float] | None:
         """p50, p99 and max; None without a value."""
         if not self.count:
             return None
-        cumulative = list(itertools.accumulate(self.counts))
-        return {"p50": self.quantile(0.5, cumulative), "p99": self.quantile(0.99, cumulative), "max": self.max}
+        block_sums = list(itertools.accumulate(self.blocks))
+        return {"p50": self.quantile(0.5, block_sums), "p99": self.quantile(0.99, block_sums), "max": self.max}
 
 
 class TimingStats:

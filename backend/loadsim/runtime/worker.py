@@ -17,6 +17,7 @@ zero force held while the article moves on, until it stops; an ``unload`` event 
 
 from __future__ import annotations
 
+import functools
 import gc
 import inspect
 import logging
@@ -84,6 +85,12 @@ class _Field:
         worker._k[0][self.key] = value
 
 
+@functools.cache
+def _signature(function) -> inspect.Signature:
+    """A command handler's signature, made once per handler (it took some 20 us a command)."""
+    return inspect.signature(function)
+
+
 class CommandError(ValueError):
     """A command the worker refuses; the message says why."""
 
@@ -139,6 +146,7 @@ class Worker:
         self.state: BenchState = "offline"
         self.run: _Run | None = None
         self.last_run: dict | None = None
+        self._last_run_status: LastRun | None = None  # last_run as the status has it, made on the first status after it
         self.trip: InterlockEvent | None = None
         self.events: list[dict] = []
         self.timing = TimingStats(self.period_s)
@@ -262,7 +270,7 @@ class Worker:
         if handler is None:
             raise CommandError(f"unknown command {name!r}")
         try:
-            inspect.signature(handler).bind(**args)
+            _signature(handler.__func__).bind(self, **args)
         except TypeError as exc:
             raise CommandError(f"{name}: {exc}") from None
         try:
@@ -701,6 +709,7 @@ class Worker:
             run.external.close()
         run.journal.close(summary, wait=False)  # its fsync on a thread: it took up to 16 ms
         self.last_run = summary
+        self._last_run_status = None
         self.run = None
         self._bind_run()
         self._restore_due = True  # the rest in the next tick's after_tick, or before the next command
@@ -731,7 +740,8 @@ class Worker:
 
     def status(self) -> WorkerStatus:
         run = self.run
-        last = self.last_run
+        if self._last_run_status is None and self.last_run is not None:
+            self._last_run_status = LastRun.model_validate({k: v for k, v in self.last_run.items() if k != "events"})
         return WorkerStatus(
             state=self.state,
             tick=self.tick_count,
@@ -747,7 +757,7 @@ class Worker:
                 end_state=run.end,
                 virtual_load=None if run.spec.profile.virtual_load is None else run.spec.profile.virtual_load.model,
             ),
-            last_run=None if last is None else LastRun.model_validate({k: v for k, v in last.items() if k != "events"}),
+            last_run=self._last_run_status,
             controller=self._settings,
             limits=self._monitor.limits,
             timing=Timing.model_validate(self.timing.summary()),
