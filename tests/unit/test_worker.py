@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import gc
 import math
+import time
 from pathlib import Path
 from typing import ClassVar
 
@@ -27,6 +28,7 @@ from loadsim.runtime import worker as worker_module
 from loadsim.runtime.journal import read_journal
 from loadsim.runtime.loop import run_paced
 from loadsim.runtime.ring import TraceRing
+from loadsim.runtime.status import LastRun
 from loadsim.runtime.worker import UNLOADED_FORCE_N, CommandError, Worker
 from tests.conftest import BENCHES
 
@@ -878,3 +880,33 @@ def test_a_runs_end_is_split_the_controller_restored_a_tick_later_or_before_a_co
         assert designs == [1]
         rig.ticks(5)
         assert designs == [1]
+
+
+def test_the_status_reports_the_last_run_that_ended_each_time(rig):
+    """The status keeps the last run's record (made once), and a newer run's end replaces it:
+    what it reports is the worker's summary, events apart."""
+    assert rig.worker.status().last_run is None
+    for run_id in ("first", "second"):
+        rig.start(hold(duration_s=0.05), run_id)
+        summary = rig.finish()
+        last = rig.worker.status().last_run
+        assert last.run_id == run_id and rig.worker.status().last_run is last
+        assert last == LastRun.model_validate({k: v for k, v in summary.items() if k != "events"})
+
+
+def test_a_run_started_between_paced_ticks_has_its_first_period_from_the_start(rig, monkeypatch):
+    """In the server a start comes between two paced ticks and holds the loop for its own time
+    (some 2 ms; 50 ms here): the run's first period begins at its end, as that of a run started
+    before the loop (``loadsim run``) does, so the start is not the run's first tick, late."""
+    worker, start = rig.worker, Worker._cmd_start
+    monkeypatch.setattr(Worker, "_cmd_start", lambda self, run: (start(self, run), time.sleep(0.05))[0])
+    ticks = []
+
+    def between_ticks():
+        ticks.append(1)
+        if len(ticks) == 20:
+            worker.command("start", {"run": spec(hold(duration_s=0.05))})
+
+    run_paced(worker, lambda: len(ticks) > 20 and worker.run is None, between_ticks)
+    timing = worker.last_run["timing"]
+    assert timing["ticks"] > 50 and timing["period_jitter_us"]["max"] < 25_000  # 50 ms and more without

@@ -25,7 +25,9 @@ def run_paced(
     timed apart.
 
     An exception in a tick makes the bench safe and ends the run as failed; the loop goes
-    on in the safe state, so the worker still answers.
+    on in the safe state, so the worker still answers. A run started between ticks has its
+    first period from the start's end, as one started before the loop does: the start (some
+    2 ms) is not counted as the run's first tick, late.
     """
     external = bool(getattr(worker.io, "self_paced", False))
     pacer = pacer or Pacer(worker.period_s, late_s=worker.bench.interlocks.late_tick_s, external=external)
@@ -47,4 +49,7 @@ def run_paced(
                     period_s, (written_ns - start_ns) / 1e9, late, worker.kernel_ns / 1e9, (done_ns - written_ns) / 1e9 - flush_s, flush_s
                 )
         if between_ticks is not None:
+            run = worker.run
             between_ticks()
+            if worker.run is not None and worker.run is not run:
+                pacer.restart()
