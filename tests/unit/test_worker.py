@@ -910,3 +910,52 @@ def test_a_run_started_between_paced_ticks_has_its_first_period_from_the_start(r
     run_paced(worker, lambda: len(ticks) > 20 and worker.run is None, between_ticks)
     timing = worker.last_run["timing"]
     assert timing["ticks"] > 50 and timing["period_jitter_us"]["max"] < 25_000  # 50 ms and more without
+
+
+def test_a_controller_change_mid_run_sets_its_field_and_records_as_a_whole_rebind_does(rigid_bench, tmp_path, monkeypatch):
+    """A ``set_controller`` during a run points the tick (and its rehearsal's understudy) at the new
+    parameters without a whole rebind; the record is the one a whole rebind gives, sample for sample."""
+    profile = Profile.model_validate(
+        {"name": "sine", "preload_n": 2000.0, "reference": [{"type": "sine", "duration_s": 0.6, "amplitude": 1000.0, "freq_hz": 5.0}]}
+    )
+    change = {"controller": {"reference_ff": {"enabled": False}, "kp_v_per_n": 0.004}}
+    records = {}
+    for how in ("field", "whole"):
+        worker = Worker(rigid_bench, SimulatedBench(rigid_bench), tmp_path / how)
+        worker.connect()
+        worker.command("start", {"run": spec(profile, how)})
+        for _ in range(300):
+            worker.rehearse()
+            worker.tick()
+        binds: list[int] = []
+        if how == "whole":
+            monkeypatch.setattr(worker, "_bind_controller", worker._bind)
+        else:
+            monkeypatch.setattr(worker, "_bind", lambda binds=binds: binds.append(1))
+        worker.command("set_controller", change)
+        monkeypatch.undo()
+        assert binds == []
+        while worker.run is not None:
+            worker.rehearse()
+            worker.tick()
+        records[how] = read_journal(tmp_path / how / f"{how}.journal").record()
+    for name in ("command_v", "force_n", "force_ref_n"):
+        assert np.array_equal(records["field"].channel(name), records["whole"].channel(name))
+
+
+def test_connect_loads_the_compiled_code_that_commands_call_between_ticks(rigid_bench, tmp_path, monkeypatch):
+    """The first stop's unload, controller change and feedforward switch of a worker's life find
+    their compiled code loaded at connect: at its first call from Python during a run, its load
+    held the loop 7-11 ms. Connect calls each on the worker's own types."""
+    called = []
+
+    def spy(module, name):
+        compiled = getattr(module, name)
+        monkeypatch.setattr(module, name, lambda a: (called.append((name, a.dtype)), compiled(a)))
+
+    spy(worker_module.kernel, "begin_unload")
+    spy(worker_module.compensator, "restart")
+    worker = Worker(rigid_bench, SimulatedBench(rigid_bench), tmp_path)
+    worker.connect()
+    assert called == [("begin_unload", worker._k.dtype), ("restart", worker._compensator.dtype)]
+    assert worker._set_controller is not None  # the controller change's entry, made for the bound types

@@ -57,6 +57,7 @@ __all__ = [
     "new_tick_state",
     "TickArgs",
     "bind",
+    "set_controller",
     "begin_unload",
     "observe",
     "prepare",
@@ -229,6 +230,13 @@ def bind(
         compensator,
         drive,
     )
+
+
+@njit(cache=True)
+def set_controller(a, cparams):
+    """Point ``a`` at new controller parameters of the same types: a controller change needs no
+    whole :func:`bind` (the compensators' array is written in place)."""
+    a.cparams = cparams
 
 
 @njit(cache=True)

@@ -60,8 +60,8 @@ log = logging.getLogger("loadsim.worker")
 UNLOADED_FORCE_N = kernel.UNLOADED_FORCE_N
 #: Causes after which the sensors cannot be trusted to close a force loop.
 _UNTRUSTED = {"sensor_invalid", "sensor_range", "sensor_stuck", "io_lost", "inputs"}
-#: Commands that change nothing the compiled tick is bound to.
-_READ_ONLY = frozenset({"status", "hello", "heartbeat"})
+#: Commands that change nothing the compiled tick is bound to, or bind what they change themselves.
+_NO_REBIND = frozenset({"status", "hello", "heartbeat", "set_controller"})
 #: Scratch arrays the compiled tick takes in place of a ring or a journal it does not have.
 _NO_RING = (np.zeros(1, np.uint64), np.zeros(2, np.uint64), np.zeros((2, len(SIGNALS)), np.float32))
 _NO_JOURNAL = (np.zeros(3, np.int64), np.zeros((1, len(SIGNALS)), np.float32))
@@ -171,6 +171,7 @@ class Worker:
         compiles the tick for these argument types, or loads it, if not done yet.
         """
         self._restore_due = False
+        self._set_controller = None  # its entry for these types, made by the first controller change
         run = self.run
         self._bind_run()
         k, limits = self._k[0], self._monitor.limits
@@ -234,6 +235,15 @@ class Worker:
             if self._external is not None:
                 self._observe = entry(kernel.observe, self._args)
 
+    def _bind_controller(self) -> None:
+        """Point the tick (and its understudy) at the controller parameters now in force: one field
+        set (some 90 us less than a whole :meth:`_bind` between two ticks of a run)."""
+        if self._set_controller is None:
+            self._set_controller = entry(kernel.set_controller, self._args, self._params)
+        self._set_controller(self._args, self._params)
+        if self._simulated:
+            self._set_controller(self._understudy, self._params)
+
     def _bind_run(self) -> None:
         """Tell the tick whether a run is on, and its kind and length (enough, without a
         rebind, to stop recording a run that ended)."""
@@ -256,9 +266,19 @@ class Worker:
         self.io.safe()
         self._go("connect")
         self._bind()
+        self._load_compiled()
         start_background_sync()  # the journals' fsyncs, off the paced thread
         gc.collect()
         gc.freeze()
+
+    def _load_compiled(self) -> None:
+        """Load the compiled code that commands call between ticks, beside the tick's own entries
+        (:meth:`_bind`): loaded from numba's cache at its first use, during a run, it held the loop
+        7 ms (the first stop or abort's unload), 8 ms (a controller change) and 11 ms (a feedforward
+        switch). Each runs here on scratch copies or as a no-op."""
+        kernel.begin_unload(np.empty_like(self._k))
+        compensator.restart(np.empty_like(self._compensator))
+        self._bind_controller()
 
     def command(self, name: str, args: dict[str, Any] | None = None) -> dict:
         """Handle one command; refusals raise CommandError with the reason. Any other exception
@@ -287,7 +307,7 @@ class Worker:
             log.exception("command %s failed", name)
             raise WorkerInternalError(f"{name}: {type(exc).__name__}: {exc}") from None
         finally:
-            if name not in _READ_ONLY:  # a status every heartbeat need not rebind the tick
+            if name not in _NO_REBIND:  # a status every heartbeat need not rebind the tick
                 self._bind()
 
     def _go(self, event: str) -> None:
@@ -457,6 +477,7 @@ class Worker:
             compensator.restart(self._compensator)  # what it learnt was for the other paths
         self._params = design_controller(self.bench, open_loop, settings)
         compensator.configure(self._compensator, self.bench, settings, open_loop)
+        self._bind_controller()
         self._settings = settings
         if run is not None and switched_on != "none":
             run.compensator = switched_on
