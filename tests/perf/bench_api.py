@@ -1,11 +1,12 @@
 """Benchmark of the console under load: REST latency at 50 requests/s and 20 WebSocket
 clients during a run, with the loop's jitter measured alongside and without that load.
 
-Run from the repository root: ``.venv/bin/python tests/perf/bench_api.py [--duration-s 20]``.
+Run from the repository root: ``.venv/bin/python tests/perf/bench_api.py [--duration-s 20] [--loaded-only]``.
 Starts its own ``loadsim serve`` on a free loopback port with a fresh SQLite database.
 Then ``/bench`` reads alone at 200 requests/s (four clients at 50/s). Goals (measured, not
 asserted): REST p99 <= 50 ms, frame interval p99 <= 100 ms, loop jitter p99 <= 50 us and at most
-0.01 % late ticks under load, 200 ``/bench`` reads/s sustained.
+0.01 % late ticks under load, 200 ``/bench`` reads/s sustained. ``--loaded-only`` runs the loaded
+run alone (no quiet run, no ``/bench`` reads): the 10-minute late-tick figure in a third of the time.
 """
 
 from __future__ import annotations
@@ -159,11 +160,12 @@ def _bench_reads(server: Server, duration_s: float) -> tuple[list[float], float]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=20.0)
+    parser.add_argument("--loaded-only", action="store_true", help="only the run under load: no quiet run, no /bench reads alone")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         server = Server(Path(tmp))
         try:
-            quiet = server.wait(server.run(args.duration_s))
+            quiet = None if args.loaded_only else server.wait(server.run(args.duration_s))
             stop = threading.Event()
             latencies: list[float] = []
             gaps: list[float] = []
@@ -177,11 +179,12 @@ def main() -> None:
             stop.set()
             for t in threads:
                 t.join(timeout=10)
-            reads, read_rate = _bench_reads(server, args.duration_s)
+            reads, read_rate = ([], float("nan")) if args.loaded_only else _bench_reads(server, args.duration_s)
         finally:
             server.close()
-    quiet_j, loaded_j = _jitter(quiet), _jitter(loaded)
-    ratio = loaded_j["p99_us"] / quiet_j["p99_us"] if quiet_j["p99_us"] else float("nan")
+    loaded_j = _jitter(loaded)
+    quiet_j = _jitter(quiet) if quiet else None
+    ratio = f"; ratio to quiet {loaded_j['p99_us'] / quiet_j['p99_us']:.2f}" if quiet_j and quiet_j["p99_us"] else ""
     print(f"bench_api: {args.duration_s:g} s chirp on the simulated bench, SQLite; 50 REST requests/s, 20 WebSocket clients")
     print(f"{'quantity':44} {'value':>10}  note")
     print("-" * 80)
@@ -189,12 +192,16 @@ def main() -> None:
     print(f"{'REST latency p99':44} {1000 * _percentile(latencies, 99):>8.1f}ms  goal <= 50 ms")
     print(f"{'frame interval p50 (25 Hz = 40 ms)':44} {1000 * statistics.median(gaps):>8.1f}ms  {sum(frames)} frames over 20 clients")
     print(f"{'frame interval p99':44} {1000 * _percentile(gaps, 99):>8.1f}ms  goal: frame latency <= 100 ms")
-    print(f"{'loop jitter p99 without load':44} {quiet_j['p99_us']:>8.1f}us  late ticks {quiet_j['late']} ({quiet_j['late_pct']:.3f} %)")
-    print(f"{'loop jitter p99 with load':44} {loaded_j['p99_us']:>8.1f}us  goal <= 50 us; ratio to quiet {ratio:.2f}")
+    if quiet_j:
+        print(
+            f"{'loop jitter p99 without load':44} {quiet_j['p99_us']:>8.1f}us  late ticks {quiet_j['late']} ({quiet_j['late_pct']:.3f} %)"
+        )
+    print(f"{'loop jitter p99 with load':44} {loaded_j['p99_us']:>8.1f}us  goal <= 50 us{ratio}")
     print(f"{'late ticks with load':44} {loaded_j['late_pct']:>9.3f}%  {loaded_j['late']} ticks; goal <= 0.01 %")
-    print(
-        f"{'/bench reads alone, offered 200/s':44} {read_rate:>8.1f}/s  p50 {1000 * statistics.median(reads):.1f} ms, p99 {1000 * _percentile(reads, 99):.1f} ms; goal 200/s"
-    )
+    if reads:
+        print(
+            f"{'/bench reads alone, offered 200/s':44} {read_rate:>8.1f}/s  p50 {1000 * statistics.median(reads):.1f} ms, p99 {1000 * _percentile(reads, 99):.1f} ms; goal 200/s"
+        )
 
 
 if __name__ == "__main__":

@@ -156,7 +156,9 @@ class Pacer:
     """Absolute deadlines every ``period_s``: sleep, then spin the last ``spin_s``; ``warm``,
     given to :meth:`wait`, is called in the spin ``warm_lead_s`` before the deadline (a sleep
     leaves the caches cold, and a tick after it cost several times a tick after a tick), and not
-    at all when the sleep overshot that point.
+    at all when the sleep overshot that point. Under the server's load (bench_api's, four interleaved
+    20 s runs each) a 30 us lead gave 4.5 late ticks (median), no rehearsal 8.5 and a 100 us lead 13;
+    tick cost p99 11.0, 18.4 and 12.2 us; jitter p99 at the floor (0.1-0.2 us) in all three.
 
     With ``external`` the bench paces the loop (an I/O target whose frames arrive at its own
     rate, waited for in ``read``): the pacer does not sleep, it only measures. ``late_s`` is
