@@ -130,10 +130,35 @@ def test_sequence_delta_wraps():
 
 
 # --- calibration ---------------------------------------------------------------------
+def _working(cal: Calibration, volts=(0.0, 0.0, 0.0, 0.0), counts=(0, 0)) -> np.ndarray:
+    """The reading the compiled calibration makes of a sensor frame's (force, spool, pressure A,
+    pressure B) volts and (load, test) encoder counts."""
+    fields = np.zeros(codec.SENSOR_FIELDS)
+    fields[codec.S_FORCE_V : codec.S_PRESSURE_B_V + 1] = volts
+    fields[codec.S_LOAD_COUNTS : codec.S_TEST_COUNTS + 1] = counts
+    reading = np.zeros(sensors.READING_SIZE)
+    codec.to_working(fields, codec.calibration_array(cal), reading)
+    return reading
+
+
+def _raw(cal: Calibration, reading: np.ndarray) -> np.ndarray:
+    """The sensor fields the compiled calibration makes of ``reading`` (an emulator's way)."""
+    fields = np.zeros(codec.SENSOR_FIELDS)
+    codec.to_raw(reading, codec.calibration_array(cal), fields)
+    return fields
+
+
+def _reading(**values: float) -> np.ndarray:
+    reading = np.zeros(sensors.READING_SIZE)
+    for name, value in values.items():
+        reading[getattr(sensors, name.upper())] = value
+    return reading
+
+
 def test_default_calibration_spans_the_sensor_ranges(bench):
     cal = bench.calibration
-    assert cal.force_n(10.0) == pytest.approx(bench.sensors.force_range_n)
-    assert cal.pressure_a_mpa(10.0) == pytest.approx(bench.sensors.pressure_range_mpa)
+    assert _working(cal, (10.0, 0.0, 10.0, 0.0))[sensors.FORCE] == pytest.approx(bench.sensors.force_range_n)
+    assert _working(cal, (10.0, 0.0, 10.0, 0.0))[sensors.PRESSURE_A] == pytest.approx(bench.sensors.pressure_range_mpa)
     assert cal.load_encoder_mm_per_count == bench.sensors.load_encoder_resolution_mm
     assert cal.test_encoder_mm_per_count == bench.sensors.test_encoder_resolution_mm
 
@@ -148,35 +173,39 @@ def test_gain_and_offset_both_ways():
         pressure_a_offset_v=0.05,
         pressure_b_offset_v=-0.03,
     )
-    assert cal.force_n(1.02) == pytest.approx(-1990.0)
-    assert cal.force_n(cal.force_volts(12_345.0)) == pytest.approx(12_345.0)
-    assert cal.spool_v(0.99) == pytest.approx(1.05)
-    assert cal.spool_v(cal.spool_volts(-7.5)) == pytest.approx(-7.5)
-    assert cal.pressure_a_mpa(5.05) == pytest.approx(12.0)
-    assert cal.pressure_b_mpa(-0.03) == pytest.approx(0.0)
-    assert cal.pressure_b_mpa(cal.pressure_b_volts(4.75)) == pytest.approx(4.75)
+    reading = _working(cal, (1.02, 0.99, 5.05, -0.03))
+    assert reading[sensors.FORCE] == pytest.approx(-1990.0)
+    assert reading[sensors.SPOOL] == pytest.approx(1.05)
+    assert reading[sensors.PRESSURE_A] == pytest.approx(12.0)
+    assert reading[sensors.PRESSURE_B] == pytest.approx(0.0)
+    back = _working(cal, _raw(cal, _reading(force=12_345.0, spool=-7.5, pressure_b=4.75))[codec.S_FORCE_V : codec.S_PRESSURE_B_V + 1])
+    assert back[[sensors.FORCE, sensors.SPOOL, sensors.PRESSURE_B]] == pytest.approx([12_345.0, -7.5, 4.75])
 
 
 def test_pressure_table_interpolates_and_extrapolates_both_ways():
     table = [[0.02, 0.0], [2.0, 4.9], [4.0, 10.1], [8.0, 20.0]]
     cal = Calibration(pressure_a_table=table, pressure_b_offset_v=0.1)
-    assert cal.pressure_a_mpa(2.0) == pytest.approx(4.9)
-    assert cal.pressure_a_mpa(3.0) == pytest.approx(7.5)  # halfway between rows 1 and 2
-    assert cal.pressure_a_mpa(10.0) == pytest.approx(20.0 + 2 * (20.0 - 10.1) / 4)  # above the table: keeps rising
-    assert cal.pressure_a_mpa(0.0) < 0.0  # below the table, along the first segment
+
+    def pressure_a_mpa(volts: float) -> float:
+        return _working(cal, (0.0, 0.0, volts, 0.0))[sensors.PRESSURE_A]
+
+    assert pressure_a_mpa(2.0) == pytest.approx(4.9)
+    assert pressure_a_mpa(3.0) == pytest.approx(7.5)  # halfway between rows 1 and 2
+    assert pressure_a_mpa(10.0) == pytest.approx(20.0 + 2 * (20.0 - 10.1) / 4)  # above the table: keeps rising
+    assert pressure_a_mpa(0.0) < 0.0  # below the table, along the first segment
     for mpa in (-0.5, 0.0, 3.56, 4.9, 12.0, 24.0):
-        assert cal.pressure_a_mpa(cal.pressure_a_volts(mpa)) == pytest.approx(mpa)
-    assert cal.pressure_b_mpa(2.1) == pytest.approx(5.0)  # the other channel keeps gain/offset
+        assert pressure_a_mpa(_raw(cal, _reading(pressure_a=mpa))[codec.S_PRESSURE_A_V]) == pytest.approx(mpa)
+    assert _working(cal, (0.0, 0.0, 0.0, 2.1))[sensors.PRESSURE_B] == pytest.approx(5.0)  # the other channel keeps gain/offset
 
 
 def test_encoders_with_zero_and_sign():
     cal = Calibration(load_encoder_zero_counts=100_000, test_encoder_sign=-1, test_encoder_zero_counts=-40)
-    assert cal.load_position_mm(100_000) == 0.0
-    assert cal.load_position_mm(112_345) == pytest.approx(12.345)
-    assert cal.load_counts(12.345) == 112_345
-    assert cal.test_position_mm(-40 - 200) == pytest.approx(1.0)  # counts down while x_d increases
-    assert cal.test_counts(1.0) == -240
-    assert cal.test_counts(cal.test_position_mm(-12_345)) == -12_345
+    assert _working(cal, counts=(100_000, 0))[sensors.LOAD_POSITION] == 0.0
+    assert _working(cal, counts=(112_345, 0))[sensors.LOAD_POSITION] == pytest.approx(12.345)
+    assert _raw(cal, _reading(load_position=12.345))[codec.S_LOAD_COUNTS] == 112_345
+    assert _working(cal, counts=(0, -40 - 200))[sensors.TEST_POSITION] == pytest.approx(1.0)  # counts down while x_d increases
+    assert _raw(cal, _reading(test_position=1.0))[codec.S_TEST_COUNTS] == -240
+    assert _raw(cal, _working(cal, counts=(0, -12_345)))[codec.S_TEST_COUNTS] == -12_345
 
 
 @pytest.mark.parametrize(
@@ -210,8 +239,9 @@ def test_bad_calibration_is_refused_in_one_line(override, reason):
 def test_calibration_from_overrides():
     bench = load_bench(BENCHES / "metu-2014.yaml", ["calibration.pressure_a_table=[[0,0],[10,25.5]]", "calibration.test_encoder_sign=-1"])
     assert bench.calibration.pressure_a_table == ((0.0, 0.0), (10.0, 25.5))
-    assert bench.calibration.test_position_mm(200) == pytest.approx(-1.0)
-    assert math.isclose(bench.calibration.pressure_a_mpa(5.0), 12.75)
+    reading = _working(bench.calibration, (0.0, 0.0, 5.0, 0.0), (0, 200))
+    assert reading[sensors.TEST_POSITION] == pytest.approx(-1.0)
+    assert math.isclose(reading[sensors.PRESSURE_A], 12.75)
 
 
 # --- the compiled codec --------------------------------------------------------------
@@ -295,29 +325,17 @@ CALIBRATIONS = [
 
 
 @pytest.mark.parametrize("cal", CALIBRATIONS)
-def test_compiled_calibration_is_the_calibrations_to_the_bit(cal):
-    array = codec.calibration_array(cal)
-    reading = np.zeros(sensors.READING_SIZE)
-    fields = np.zeros(codec.SENSOR_FIELDS)
+def test_the_calibration_goes_there_and_back(cal):
+    """Volts come back to within rounding and counts exactly; a position half a count off rounds
+    half to even, as Python's ``round``."""
     rng = np.random.default_rng(3)
     for _ in range(200):
         volts = rng.uniform(-12, 12, 4)
         counts = rng.integers(-(2**31), 2**31, 2)
-        fields[codec.S_FORCE_V : codec.S_PRESSURE_B_V + 1] = volts
-        fields[codec.S_LOAD_COUNTS : codec.S_TEST_COUNTS + 1] = counts
-        codec.to_working(fields, array, reading)
-        assert reading[sensors.FORCE] == cal.force_n(volts[0])
-        assert reading[sensors.SPOOL] == cal.spool_v(volts[1])
-        assert reading[sensors.PRESSURE_A] == cal.pressure_a_mpa(volts[2])
-        assert reading[sensors.PRESSURE_B] == cal.pressure_b_mpa(volts[3])
-        assert reading[sensors.LOAD_POSITION] == cal.load_position_mm(int(counts[0]))
-        assert reading[sensors.TEST_POSITION] == cal.test_position_mm(int(counts[1]))
-        reading[: sensors.READINGS] = rng.uniform(-300, 300, sensors.READINGS)
-        reading[sensors.LOAD_POSITION] = cal.load_position_mm(int(counts[0])) + 0.5 * cal.load_encoder_mm_per_count  # a tie
-        codec.to_raw(reading, array, fields)
-        assert fields[codec.S_FORCE_V] == cal.force_volts(reading[sensors.FORCE])
-        assert fields[codec.S_SPOOL_V] == cal.spool_volts(reading[sensors.SPOOL])
-        assert fields[codec.S_PRESSURE_A_V] == cal.pressure_a_volts(reading[sensors.PRESSURE_A])
-        assert fields[codec.S_PRESSURE_B_V] == cal.pressure_b_volts(reading[sensors.PRESSURE_B])
-        assert fields[codec.S_LOAD_COUNTS] == cal.load_counts(reading[sensors.LOAD_POSITION])
-        assert fields[codec.S_TEST_COUNTS] == cal.test_counts(reading[sensors.TEST_POSITION])
+        reading = _working(cal, volts, counts)
+        fields = _raw(cal, reading)
+        assert fields[codec.S_FORCE_V : codec.S_PRESSURE_B_V + 1] == pytest.approx(volts, rel=1e-12, abs=1e-12)
+        assert list(fields[codec.S_LOAD_COUNTS : codec.S_TEST_COUNTS + 1]) == list(counts)
+        reading[sensors.LOAD_POSITION] += 0.5 * cal.load_encoder_mm_per_count * cal.load_encoder_sign  # a tie
+        tie = cal.load_encoder_sign * reading[sensors.LOAD_POSITION] / cal.load_encoder_mm_per_count
+        assert _raw(cal, reading)[codec.S_LOAD_COUNTS] == round(tie) + cal.load_encoder_zero_counts

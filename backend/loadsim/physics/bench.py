@@ -318,7 +318,8 @@ class Calibration(BaseModel):
     linearly between its points and extrapolated along its end segments, so an
     over-pressure beyond the table still reads high. Encoders read
     ``mm = sign * mm_per_count * (counts - zero_counts)``: ``zero_counts`` is the count at
-    position 0, and ``sign`` -1 turns round an encoder that counts the other way.
+    position 0, and ``sign`` -1 turns round an encoder that counts the other way. The
+    conversion itself is compiled, with the frames (:mod:`loadsim.bench.frame_codec`).
     """
 
     model_config = _STRICT
@@ -363,63 +364,6 @@ class Calibration(BaseModel):
                 if p1 <= p0:
                     raise ValueError(f"{key}: MPa must be strictly increasing ({p1:g} after {p0:g} at row {row})")
         return self
-
-    @staticmethod
-    def _interpolate(x: float, table: tuple[tuple[float, float], ...], column: int) -> float:
-        """Piecewise-linear through ``table`` from its ``column`` (0: volts, 1: MPa) to the other,
-        extrapolated along the end segments."""
-        other = 1 - column
-        last = len(table) - 1
-        i = 1
-        while i < last and x > table[i][column]:
-            i += 1
-        x0, y0 = table[i - 1][column], table[i - 1][other]
-        x1, y1 = table[i][column], table[i][other]
-        return y0 + (x - x0) * (y1 - y0) / (x1 - x0)
-
-    def force_n(self, volts: float) -> float:
-        return self.force_n_per_v * (volts - self.force_offset_v)
-
-    def force_volts(self, force_n: float) -> float:
-        return force_n / self.force_n_per_v + self.force_offset_v
-
-    def spool_v(self, volts: float) -> float:
-        return self.spool_v_per_v * (volts - self.spool_offset_v)
-
-    def spool_volts(self, spool_v: float) -> float:
-        return spool_v / self.spool_v_per_v + self.spool_offset_v
-
-    def pressure_a_mpa(self, volts: float) -> float:
-        if self.pressure_a_table is not None:
-            return self._interpolate(volts, self.pressure_a_table, 0)
-        return self.pressure_mpa_per_v * (volts - self.pressure_a_offset_v)
-
-    def pressure_a_volts(self, mpa: float) -> float:
-        if self.pressure_a_table is not None:
-            return self._interpolate(mpa, self.pressure_a_table, 1)
-        return mpa / self.pressure_mpa_per_v + self.pressure_a_offset_v
-
-    def pressure_b_mpa(self, volts: float) -> float:
-        if self.pressure_b_table is not None:
-            return self._interpolate(volts, self.pressure_b_table, 0)
-        return self.pressure_mpa_per_v * (volts - self.pressure_b_offset_v)
-
-    def pressure_b_volts(self, mpa: float) -> float:
-        if self.pressure_b_table is not None:
-            return self._interpolate(mpa, self.pressure_b_table, 1)
-        return mpa / self.pressure_mpa_per_v + self.pressure_b_offset_v
-
-    def load_position_mm(self, counts: int) -> float:
-        return self.load_encoder_sign * self.load_encoder_mm_per_count * (counts - self.load_encoder_zero_counts)
-
-    def load_counts(self, position_mm: float) -> int:
-        return round(self.load_encoder_sign * position_mm / self.load_encoder_mm_per_count) + self.load_encoder_zero_counts
-
-    def test_position_mm(self, counts: int) -> float:
-        return self.test_encoder_sign * self.test_encoder_mm_per_count * (counts - self.test_encoder_zero_counts)
-
-    def test_counts(self, position_mm: float) -> int:
-        return round(self.test_encoder_sign * position_mm / self.test_encoder_mm_per_count) + self.test_encoder_zero_counts
 
 
 class Simulation(BaseModel):
