@@ -11,8 +11,8 @@ FrameError.
 
 :func:`calibration_array` packs a bench's :class:`~loadsim.physics.bench.Calibration` for
 :func:`to_working` (raw fields to the reading vector, on the console) and :func:`to_raw` (the
-reverse, on a target's emulator); both compute what the Calibration's methods compute, in the
-same order, so the results are the same to the bit.
+reverse, on a target's emulator): the one implementation of the conversions its docstring
+states.
 """
 
 from __future__ import annotations
@@ -225,7 +225,8 @@ def sequence_delta(newer, older):
 # --- calibration ----------------------------------------------------------------------
 @njit(cache=True)
 def _interpolate(x, cal, start, rows, column):
-    """Calibration._interpolate over the ``rows`` [volts, MPa] pairs at ``cal[start:]``."""
+    """Piecewise-linear through the ``rows`` [volts, MPa] pairs at ``cal[start:]``, from their
+    ``column`` (0: volts, 1: MPa) to the other, extrapolated along the end segments."""
     other = 1 - column
     last = rows - 1
     i = 1
