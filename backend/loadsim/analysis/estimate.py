@@ -59,7 +59,7 @@ import numpy as np
 from pydantic import ValidationError
 from scipy.optimize import least_squares
 
-from loadsim.analysis.frequency_start import frequency_start
+from loadsim.analysis.frequency_start import bench_value, frequency_start
 from loadsim.analysis.predict import replay, run_loop
 from loadsim.analysis.records import Record
 from loadsim.channels import column
@@ -199,14 +199,9 @@ def parse_fit_keys(given: Sequence[str], bench: BenchConfig) -> list[str]:
             raise ConfigError(
                 f"fit: {key} belongs to the {model} test article; the bench's is {bench.test_article.model} (test_article.model)"
             )
-        if not _value(bench, key) > 0:
-            raise ConfigError(f"fit: {key} starts at {_value(bench, key)!r}; a fit needs a positive starting value (--set it)")
+        if not bench_value(bench, key) > 0:
+            raise ConfigError(f"fit: {key} starts at {bench_value(bench, key)!r}; a fit needs a positive starting value (--set it)")
     return keys
-
-
-def _value(bench: BenchConfig, key: str) -> float:
-    section, name = key.split(".")
-    return getattr(getattr(bench, section), name)
 
 
 def looks_open_loop(record: Record, max_command_v: float) -> bool:
@@ -397,7 +392,7 @@ def estimate(
     prepared = _prepare(bench, records, keys, rest, warnings)
     exact = bench.model_dump()
     exact["sensors"] = {**exact["sensors"], **_EXACT_SENSORS}
-    initial = np.array([_value(bench, key) for key in keys])
+    initial = np.array([bench_value(bench, key) for key in keys])
     through_article = _through_article(keys)
     # the direct stage replays an active article alone, from its set-point and the measured force
     article_alone = through_article and bench.test_article.model == "active"

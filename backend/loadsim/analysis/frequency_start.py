@@ -42,7 +42,7 @@ from loadsim.analysis.records import Record
 from loadsim.errors import ConfigError
 from loadsim.physics.bench import BenchConfig
 
-__all__ = ["FREQUENCY_KEYS", "MIN_BINS", "MIN_COHERENCE", "RESPONSES", "SUPPLY_KEY", "FrequencyStart", "frequency_start"]
+__all__ = ["FREQUENCY_KEYS", "MIN_BINS", "MIN_COHERENCE", "RESPONSES", "SUPPLY_KEY", "FrequencyStart", "bench_value", "frequency_start"]
 
 #: The measured responses, each with the channels it needs.
 RESPONSES: dict[str, tuple[str, ...]] = {
@@ -235,7 +235,7 @@ def frequency_start(bench: BenchConfig, records: Sequence[Record], keys: Sequenc
     if not fitted:
         return FrequencyStart(values, warnings)
     used = [m for m in measured if any(FREQUENCY_KEYS[key] == m.response for key in fitted)]
-    initial = np.array([_value(bench, key) for key in fitted])
+    initial = np.array([bench_value(bench, key) for key in fitted])
     fixed = dict(values)
 
     def residuals(theta: np.ndarray) -> np.ndarray:
@@ -251,6 +251,7 @@ def frequency_start(bench: BenchConfig, records: Sequence[Record], keys: Sequenc
     return FrequencyStart(values, warnings)
 
 
-def _value(bench: BenchConfig, key: str) -> float:
+def bench_value(bench: BenchConfig, key: str) -> float:
+    """The bench's value of dotted ``key`` (``section.name``, as ``--set`` takes it)."""
     section, name = key.split(".")
     return getattr(getattr(bench, section), name)
